@@ -1,0 +1,458 @@
+"""Bridge builder: units, spans, bearings and joints -> the generic lumped network.
+
+Coordinates (relative to the ground, or to the unit's own support for multi-support input):
+
+* abutment ``A``: ``u_A`` (abutment-backfill mass, m)
+* pier ``P``: ``u_P_cap`` (cap), and with a footing ``u_P_ftg`` (sway, m), ``th_P_ftg``
+  (rocking, rad)
+* span ``S``: ``u_S`` (rigid superstructure, m)
+
+Elements: ``backfill_A`` (deformation ``n u_A``, positive into the backfill: n = -1 for a
+left abutment, +1 for a right one), ``pier_P`` on ``u_cap - u_ftg - L th_ftg``,
+``footing_sway_P`` on ``u_ftg``, ``footing_rocking_P`` on ``th_ftg``, one bearing per span
+end on ``u_span - u_support``, ``joint_X_Y`` on ``u_left - u_right`` (relative distance,
+positive when the two sides approach; pounding laws subtract the gap), and restrainers on the
+opening ``u_right - u_left``.
+
+A span belongs to the vibration unit of its first non-friction (fixed or elastomeric)
+bearing, as in the paper (span 1 to A1, span 2 to P1, span 3 to P2).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import sympy as sp
+
+from .elements import LAWS, zeta_from_restitution
+from .errors import TopologyError
+from .network import Element, Mass, Network, OutputDef, Param, is_identifier, psym, qsym
+from .topology import Source, check_ident, check_keys, parse_linear_expr, parse_params
+
+FRICTION_LAWS = {"friction"}
+UNIT_TYPES = {"abutment", "pier"}
+
+
+class _Ctx:
+    """Shared state while building: parameters (ordered) and their symbols."""
+
+    def __init__(self, src: Source, data: dict):
+        self.src = src
+        self.params: dict[str, Param] = parse_params(src, data)
+        self.laws: dict = data.get("laws", {})
+        if not isinstance(self.laws, dict):
+            raise src.error("laws", "expected a table of named law instances")
+        self.g_name = "g"
+        self.default_cache: dict[tuple[str, str], sp.Expr] = {}
+        if "g" not in self.params:
+            g = float(data["model"].get("g", 9.81))
+            self.params["g"] = Param("g", g, "m/s^2", "acceleration of gravity")
+
+    def syms(self) -> dict[str, sp.Symbol]:
+        return {n: psym(n) for n in self.params}
+
+    def value(self, expr: sp.Expr) -> float:
+        return float(expr.subs({psym(n): p.value for n, p in self.params.items()}))
+
+    def add_param(self, name: str, value: float, unit: str, doc: str) -> sp.Symbol:
+        base, i = name, 2
+        while name in self.params:
+            name = f"{base}_{i}"
+            i += 1
+        self.params[name] = Param(name, float(value), unit, doc)
+        return psym(name)
+
+    def binding(self, val: Any, key: str, law_name: str, pname: str, unit: str) -> sp.Expr:
+        if isinstance(val, (int, float)) and not isinstance(val, bool):
+            return self.add_param(f"{law_name}_{pname}", float(val), unit, f"{pname} of law {law_name}")
+        return parse_linear_expr(self.src, val, key, self.syms())
+
+    def law(self, law_name: Any, key: str, supplied: dict[str, sp.Expr], carried: sp.Expr | None = None):
+        """Resolve a named law instance -> (law type, {param: expr}, options).
+
+        ``supplied`` holds values the builder derives (masses, normal force); ``carried`` is
+        the mass the element carries, used when damping is given as a ratio ``zeta``.
+        """
+        src = self.src
+        if not isinstance(law_name, str) or law_name not in self.laws:
+            raise src.error(key, f"unknown law instance '{law_name}'; [laws] defines: "
+                            f"{', '.join(self.laws) or 'none'}")
+        tbl = self.laws[law_name]
+        lkey = f"laws.{law_name}"
+        if not isinstance(tbl, dict) or "type" not in tbl:
+            raise src.error(f"{lkey}.type", "missing required key")
+        ltype = tbl["type"]
+        if ltype not in LAWS:
+            raise src.error(f"{lkey}.type", f"unknown law type '{ltype}'; known: {', '.join(sorted(LAWS))}")
+        law = LAWS[ltype]
+        pnames = {p.name for p in law.params}
+        onames = {k for k, _ in law.options}
+        extra = {"type", "doc"}
+        ratio_damped = "c" in pnames and "zeta" not in pnames
+        if ratio_damped:
+            extra |= {"zeta", "mass"}
+        check_keys(src, tbl, pnames | onames | extra, lkey)
+        opts = {}
+        for oname, allowed in law.options:
+            v = tbl.get(oname, allowed[0])
+            if v not in allowed:
+                raise src.error(f"{lkey}.{oname}", f"'{v}' is not one of {', '.join(allowed)}")
+            opts[oname] = v
+        opts["__law_name__"] = law_name
+        out: dict[str, sp.Expr] = {}
+        for spec in law.params:
+            k = f"{lkey}.{spec.name}"
+            if spec.name in tbl:
+                out[spec.name] = self.binding(tbl[spec.name], k, law_name, spec.name, spec.unit)
+            elif spec.name in supplied:
+                out[spec.name] = supplied[spec.name]
+        if ratio_damped and "c" not in tbl and "zeta" in tbl:
+            zeta = self.binding(tbl["zeta"], f"{lkey}.zeta", law_name, "zeta", "-")
+            if "mass" in tbl:
+                m = self.binding(tbl["mass"], f"{lkey}.mass", law_name, "mass", "t")
+            elif carried is not None:
+                m = carried
+            else:
+                raise src.error(f"{lkey}.mass", "damping given as a ratio needs the carried mass here")
+            out["c"] = 2 * zeta * sp.sqrt(out["k"] * m)
+        if ltype == "pounding" and opts.get("variant") in ("clip", "approach") and "zeta" not in tbl:
+            e = self.value(out.get("e", sp.Float(0.65)))
+            z = zeta_from_restitution(e, opts["variant"])
+            if (law_name, "zeta") not in self.default_cache:
+                self.default_cache[(law_name, "zeta")] = self.add_param(
+                    f"{law_name}_zeta", z, "-", f"impact damping ratio giving e = {e!r} for the {opts['variant']} law")
+            out["zeta"] = self.default_cache[(law_name, "zeta")]
+        for spec in law.params:
+            if spec.name in out or spec.optional:
+                continue
+            if (law_name, spec.name) in self.default_cache:
+                out[spec.name] = self.default_cache[(law_name, spec.name)]
+                continue
+            if spec.default is None:
+                raise src.error(f"{lkey}.{spec.name}", f"missing parameter '{spec.name}' ({spec.doc}, {spec.unit}) "
+                                f"of law type '{ltype}'")
+            out[spec.name] = self.add_param(f"{law_name}_{spec.name}", spec.default, spec.unit, spec.doc)
+            self.default_cache[(law_name, spec.name)] = out[spec.name]
+        return ltype, out, opts
+
+    def mass_expr(self, val: Any, key: str) -> sp.Expr:
+        if isinstance(val, (int, float)) and not isinstance(val, bool):
+            if val <= 0:
+                raise self.src.error(key, f"mass must be positive, got {val}")
+            return self.add_param(key.replace(".", "_").replace("[", "_").replace("]", ""), float(val), "t", "mass")
+        e = parse_linear_expr(self.src, val, key, self.syms())
+        v = self.value(e)
+        if not v > 0:
+            pname = str(val) if isinstance(val, str) and val in self.params else None
+            where = f"parameters.{pname}.value" if pname else key
+            raise self.src.error(where, f"mass must be positive, got {v!r}")
+        return e
+
+
+def _element(name, law, deformation, params, opts, label, group, support=None) -> Element:
+    dterms = tuple((q, sp.sympify(c)) for q, c in deformation.items() if c != 0)
+    opts = dict(opts)
+    law_name = opts.pop("__law_name__", "")
+    return Element(name=name, law=law, deformation=dterms, params=tuple(params.items()),
+                   options=tuple(sorted(opts.items())), label=label, group=group, support=support,
+                   law_name=law_name)
+
+
+def _finish(ctx: _Ctx, name: str, masses, elements, outputs, data, variant, excitation, supports) -> Network:
+    model = data["model"]
+    meta = (("variant", variant or ""), ("level", model.get("level", "bridge")))
+    return Network(name=name, masses=tuple(masses), elements=tuple(elements),
+                   params=tuple(ctx.params.values()), outputs=tuple(outputs),
+                   excitation=excitation, supports=tuple(supports),
+                   title=str(model.get("title", "")), meta=meta)
+
+
+def _excitation(src: Source, model: dict) -> str:
+    exc = model.get("excitation", "uniform")
+    if exc not in ("uniform", "multi"):
+        raise src.error("model.excitation", f"'{exc}' is not 'uniform' or 'multi'")
+    return exc
+
+
+def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Network:
+    """Bridge level -> network (see module docstring)."""
+    ctx = _Ctx(src, data)
+    excitation = _excitation(src, data["model"])
+    units = data.get("units")
+    spans = data.get("spans")
+    if not isinstance(units, list) or not units:
+        raise src.error("units", "a bridge needs a non-empty [[units]] array")
+    if not isinstance(spans, list) or not spans:
+        raise src.error("spans", "a bridge needs a non-empty [[spans]] array")
+    for k in ("masses", "elements"):
+        if k in data:
+            raise src.error(k, "network-level key in a bridge-level file (set model.level = 'network')")
+
+    masses: list[Mass] = []
+    elements: list[Element] = []
+    outputs: list[OutputDef] = []
+    unit_by_name: dict[str, dict] = {}
+    support_mass: dict[str, str] = {}     # unit -> coordinate that bearings rest on
+    multi = excitation == "multi"
+
+    def sup(unit: str) -> str:
+        return unit if multi else "ground"
+
+    # --- units: masses first (elements that depend on carried mass come after the spans)
+    abut_idx = [i for i, u in enumerate(units) if isinstance(u, dict) and u.get("type") == "abutment"]
+    for i, u in enumerate(units):
+        key = f"units[{i}]"
+        if not isinstance(u, dict):
+            raise src.error(key, "expected a table")
+        utype = u.get("type")
+        if utype not in UNIT_TYPES:
+            raise src.error(f"{key}.type", f"unknown unit type '{utype}'; use one of: {', '.join(sorted(UNIT_TYPES))}")
+        if utype == "abutment":
+            check_keys(src, u, {"name", "type", "mass", "backfill", "side", "doc"}, key,
+                       required=("name", "mass", "backfill"))
+        else:
+            check_keys(src, u, {"name", "type", "cap_mass", "pier", "height", "footing", "doc"}, key,
+                       required=("name", "cap_mass", "pier"))
+        uname = check_ident(src, u["name"], f"{key}.name")
+        if uname in unit_by_name:
+            raise src.error(f"{key}.name", f"duplicate unit name '{uname}'")
+        unit_by_name[uname] = {"index": i, **u}
+        if utype == "abutment":
+            q = f"u_{uname}"
+            masses.append(Mass(q, ctx.mass_expr(u["mass"], f"{key}.mass"), "translation", sup(uname),
+                               f"abutment-backfill {uname}", uname))
+            support_mass[uname] = q
+        else:
+            q = f"u_{uname}_cap"
+            masses.append(Mass(q, ctx.mass_expr(u["cap_mass"], f"{key}.cap_mass"), "translation", sup(uname),
+                               f"pier cap {uname}", uname))
+            support_mass[uname] = q
+            ftg = u.get("footing", "fixed")
+            if ftg != "fixed":
+                fk = f"{key}.footing"
+                check_keys(src, ftg, {"mass", "inertia", "sway", "rocking"}, fk,
+                           required=("mass", "inertia", "sway", "rocking"))
+                masses.append(Mass(f"u_{uname}_ftg", ctx.mass_expr(ftg["mass"], f"{fk}.mass"), "translation",
+                                   sup(uname), f"footing {uname} (sway)", uname))
+                masses.append(Mass(f"th_{uname}_ftg", ctx.mass_expr(ftg["inertia"], f"{fk}.inertia"), "rotation",
+                                   sup(uname), f"footing {uname} (rocking, t m^2)", uname))
+
+    # --- spans and their bearings
+    span_owner: dict[str, str] = {}
+    span_q: dict[str, str] = {}
+    bearing_specs = []
+    for i, s in enumerate(spans):
+        key = f"spans[{i}]"
+        if not isinstance(s, dict):
+            raise src.error(key, "expected a table")
+        check_keys(src, s, {"name", "mass", "left", "right", "bearings", "seat", "doc"}, key,
+                   required=("name", "mass", "left", "right", "bearings"))
+        sname = check_ident(src, s["name"], f"{key}.name")
+        if sname in unit_by_name or sname in span_q:
+            raise src.error(f"{key}.name", f"duplicate name '{sname}'")
+        ends = []
+        for side in ("left", "right"):
+            un = s[side]
+            if un not in unit_by_name:
+                raise src.error(f"{key}.{side}", f"span '{sname}' rests on unit '{un}', which does not exist; "
+                                f"units: {', '.join(unit_by_name)}")
+            ends.append(un)
+        if ends[0] == ends[1]:
+            raise src.error(f"{key}.right", f"span '{sname}' rests twice on unit '{ends[0]}'")
+        b = s["bearings"]
+        if not (isinstance(b, list) and len(b) == 2):
+            raise src.error(f"{key}.bearings", "expected [left bearing law, right bearing law]")
+        btypes = []
+        for j, bl in enumerate(b):
+            if bl not in ctx.laws:
+                raise src.error(f"{key}.bearings[{j}]", f"unknown law instance '{bl}'")
+            btypes.append(ctx.laws[bl].get("type"))
+        fixed = [j for j in (0, 1) if btypes[j] not in FRICTION_LAWS]
+        if not fixed:
+            raise src.error(f"{key}.bearings", f"span '{sname}' has friction bearings at both ends: "
+                            "it would be unsupported in the linearised model; make one end fixed or elastomeric")
+        owner = ends[fixed[0]]
+        span_owner[sname] = owner
+        q = f"u_{sname}"
+        span_q[sname] = q
+        masses.append(Mass(q, ctx.mass_expr(s["mass"], f"{key}.mass"), "translation", sup(owner),
+                           f"span {sname}", owner))
+        bearing_specs.append((i, sname, ends, b))
+
+    mass_of = {m.name: m.value for m in masses}
+
+    # --- unit elements (now the carried masses are known)
+    for uname, u in unit_by_name.items():
+        key = f"units[{u['index']}]"
+        owned = [mass_of[span_q[s]] for s, o in span_owner.items() if o == uname]
+        if u["type"] == "abutment":
+            side = u.get("side")
+            if side is None:
+                side = "left" if u["index"] == abut_idx[0] else "right"
+            if side not in ("left", "right"):
+                raise src.error(f"{key}.side", f"'{side}' is not 'left' or 'right'")
+            n = -1 if side == "left" else 1
+            q = f"u_{uname}"
+            ltype, P, O = ctx.law(u["backfill"], f"{key}.backfill", {"m": mass_of[q]})
+            elements.append(_element(f"backfill_{uname}", ltype, {q: n}, P, O, f"backfill.{uname}", "abutment",
+                                     sup(uname)))
+            outputs.append(OutputDef(f"unit.{uname}", ((span_q[[s for s, o in span_owner.items() if o == uname][0]], 1),)
+                                     if owned else ((q, 1),), "m", f"displacement of unit {uname} relative to its ground"))
+        else:
+            cap = f"u_{uname}_cap"
+            carried = mass_of[cap] + sum(owned, sp.Integer(0))
+            ftg = u.get("footing", "fixed")
+            footing_elements = []
+            if ftg == "fixed":
+                deform = {cap: 1}
+            else:
+                if "height" not in u:
+                    raise src.error(f"{key}.height", "a pier on a footing needs the lever arm 'height' (m)")
+                L = ctx.binding(u["height"], f"{key}.height", uname, "height", "m")
+                uf, th = f"u_{uname}_ftg", f"th_{uname}_ftg"
+                deform = {cap: 1, uf: -1, th: -L}
+                ltype, P, O = ctx.law(ftg["sway"], f"{key}.footing.sway", {}, carried + mass_of[uf])
+                footing_elements.append(_element(f"footing_sway_{uname}", ltype, {uf: 1}, P, O,
+                                                 f"footing_sway.{uname}", "footing", sup(uname)))
+                ltype, P, O = ctx.law(ftg["rocking"], f"{key}.footing.rocking", {},
+                                      mass_of[th] + carried * L**2)
+                footing_elements.append(_element(f"footing_rocking_{uname}", ltype, {th: 1}, P, O,
+                                                 f"footing_rocking.{uname}", "footing", sup(uname)))
+            ltype, P, O = ctx.law(u["pier"], f"{key}.pier", {}, carried)
+            elements.append(_element(f"pier_{uname}", ltype, deform, P, O, f"pier.{uname}", "pier", sup(uname)))
+            elements.extend(footing_elements)
+            own = [s for s, o in span_owner.items() if o == uname]
+            outputs.append(OutputDef(f"unit.{uname}", ((span_q[own[0]], 1),) if own else ((cap, 1),), "m",
+                                     f"displacement of unit {uname} relative to its ground"))
+
+    # --- bearings
+    for i, sname, ends, b in bearing_specs:
+        q = span_q[sname]
+        for j, (un, bl) in enumerate(zip(ends, b)):
+            supplied = {"N": sp.Rational(1, 2) * mass_of[q] * psym("g")}
+            ltype, P, O = ctx.law(bl, f"spans[{i}].bearings[{j}]", supplied)
+            elements.append(_element(f"bearing_{sname}_{un}", ltype, {q: 1, support_mass[un]: -1}, P, O,
+                                     f"bearing.{sname}.{un}", "bearing"))
+
+    # --- joints and restrainers
+    def side_of(ref, key):
+        if ref in span_q:
+            return span_q[ref], span_owner[ref]
+        if ref in unit_by_name and unit_by_name[ref]["type"] == "abutment":
+            return support_mass[ref], ref
+        raise src.error(key, f"'{ref}' is neither a span nor an abutment unit")
+
+    for kind in ("joints", "restrainers"):
+        lst = data.get(kind, [])
+        if not isinstance(lst, list):
+            raise src.error(kind, "expected an array of tables")
+        for i, jt in enumerate(lst):
+            key = f"{kind}[{i}]"
+            allowed = {"between", "law", "gap", "doc"} if kind == "joints" else {"between", "law", "doc"}
+            check_keys(src, jt, allowed, key, required=("between", "law"))
+            bt = jt["between"]
+            if not (isinstance(bt, list) and len(bt) == 2):
+                raise src.error(f"{key}.between", "expected [left, right]")
+            (ql, ul), (qr, ur) = side_of(bt[0], f"{key}.between[0]"), side_of(bt[1], f"{key}.between[1]")
+            supplied = {"m1": mass_of[ql], "m2": mass_of[qr]}
+            if kind == "joints":
+                if "gap" in jt:
+                    gexpr = ctx.binding(jt["gap"], f"{key}.gap", f"joint_{ul}_{ur}", "gap", "m")
+                    if ctx.value(gexpr) < 0:
+                        gname = jt["gap"] if isinstance(jt["gap"], str) and jt["gap"] in ctx.params else None
+                        raise src.error(f"parameters.{gname}.value" if gname else f"{key}.gap",
+                                        f"gap must not be negative, got {ctx.value(gexpr)!r}")
+                    supplied["gap"] = gexpr
+                ltype, P, O = ctx.law(jt["law"], f"{key}.law", supplied)
+                if "gap" in P and ctx.value(P["gap"]) < 0:
+                    raise src.error(f"{key}.gap", "gap must not be negative")
+                nm, lab, deform = f"joint_{ul}_{ur}", f"joint.{ul}-{ur}", {ql: 1, qr: -1}
+                group = "joint"
+            else:
+                ltype, P, O = ctx.law(jt["law"], f"{key}.law", supplied)
+                nm, lab, deform = f"restrainer_{ul}_{ur}", f"restrainer.{ul}-{ur}", {ql: -1, qr: 1}
+                group = "restrainer"
+            if any(e.name == nm for e in elements):
+                raise src.error(key, f"a second {kind[:-1]} between '{bt[0]}' and '{bt[1]}'")
+            elements.append(_element(nm, ltype, deform, P, O, lab, group))
+            if kind == "joints":
+                outputs.append(OutputDef(lab, ((ql, 1), (qr, -1)), "m",
+                                         f"relative distance {ul}-{ur}, positive when approaching"))
+
+    # coordinates unit by unit (the unit's spans first, then its own masses), as physics.md 1.5
+    order = {u: i for i, u in enumerate(unit_by_name)}
+    masses.sort(key=lambda m: (order[m.unit_name], 0 if m.name in span_q.values() else 1))
+    supports = tuple(unit_by_name) if multi else ("ground",)
+    return _finish(ctx, name, masses, elements, outputs, data, variant, excitation, supports)
+
+
+def build_network_level(data: dict, src: Source, name: str, variant: str | None) -> Network:
+    """Network level: ``[[masses]]``, ``[[elements]]`` with explicit deformations, ``[[outputs]]``."""
+    ctx = _Ctx(src, data)
+    excitation = _excitation(src, data["model"])
+    for k in ("units", "spans", "joints", "restrainers"):
+        if k in data:
+            raise src.error(k, "bridge-level key in a network-level file (set model.level = 'bridge')")
+    raw_m = data.get("masses")
+    if not isinstance(raw_m, list) or not raw_m:
+        raise src.error("masses", "a network needs a non-empty [[masses]] array")
+    masses = []
+    for i, m in enumerate(raw_m):
+        key = f"masses[{i}]"
+        check_keys(src, m, {"name", "mass", "kind", "support", "doc"}, key, required=("name", "mass"))
+        q = check_ident(src, m["name"], f"{key}.name")
+        if q in ctx.params or any(x.name == q for x in masses):
+            raise src.error(f"{key}.name", f"name '{q}' is already used")
+        kind = m.get("kind", "translation")
+        if kind not in ("translation", "rotation"):
+            raise src.error(f"{key}.kind", f"'{kind}' is not 'translation' or 'rotation'")
+        support = m.get("support", "ground")
+        check_ident(src, support, f"{key}.support")
+        masses.append(Mass(q, ctx.mass_expr(m["mass"], f"{key}.mass"), kind,
+                           support if excitation == "multi" else "ground", str(m.get("doc", q)), support))
+    coords = {m.name: qsym(m.name) for m in masses}
+    elements = []
+    for i, e in enumerate(data.get("elements", [])):
+        key = f"elements[{i}]"
+        check_keys(src, e, {"name", "law", "deformation", "support", "label", "doc"}, key,
+                   required=("name", "law", "deformation"))
+        en = check_ident(src, e["name"], f"{key}.name")
+        if any(x.name == en for x in elements):
+            raise src.error(f"{key}.name", f"duplicate element name '{en}'")
+        expr = parse_linear_expr(src, e["deformation"], f"{key}.deformation", {**ctx.syms(), **coords})
+        deform = {}
+        for q, s in coords.items():
+            c = sp.diff(expr, s)
+            if c.free_symbols & set(coords.values()):
+                raise src.error(f"{key}.deformation", f"'{e['deformation']}' is not linear in the coordinates")
+            if c != 0:
+                deform[q] = c
+        rest = sp.expand(expr - sum((c * coords[q] for q, c in deform.items()), sp.Integer(0)))
+        if rest != 0:
+            raise src.error(f"{key}.deformation", f"'{e['deformation']}' has a constant term ({rest}); "
+                            "put offsets such as gaps into the law parameters")
+        if not deform:
+            raise src.error(f"{key}.deformation", "deformation involves no coordinate")
+        supplied = {}
+        qs = list(deform)
+        if len(qs) >= 1:
+            supplied["m1"] = next(mm.value for mm in masses if mm.name == qs[0])
+            supplied["m"] = supplied["m1"]
+        if len(qs) >= 2:
+            supplied["m2"] = next(mm.value for mm in masses if mm.name == qs[1])
+        else:
+            supplied["m2"] = sp.Float(1e30)  # a rigid wall
+        ltype, P, O = ctx.law(e["law"], f"{key}.law", supplied, supplied["m1"])
+        support = e.get("support")
+        if support is not None:
+            check_ident(src, support, f"{key}.support")
+        elements.append(_element(en, ltype, deform, P, O, str(e.get("label", en)), "element",
+                                 support if excitation == "multi" else None))
+    outputs = []
+    for i, o in enumerate(data.get("outputs", [])):
+        key = f"outputs[{i}]"
+        check_keys(src, o, {"name", "expr", "unit", "doc"}, key, required=("name", "expr"))
+        expr = parse_linear_expr(src, o["expr"], f"{key}.expr", {**ctx.syms(), **coords})
+        comb = tuple((q, sp.diff(expr, s)) for q, s in coords.items() if sp.diff(expr, s) != 0)
+        outputs.append(OutputDef(str(o["name"]), comb, str(o.get("unit", "m")), str(o.get("doc", ""))))
+    supports = tuple(sorted({m.support for m in masses})) if excitation == "multi" else ("ground",)
+    return _finish(ctx, name, masses, elements, outputs, data, variant, excitation, supports)

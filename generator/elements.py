@@ -1,0 +1,519 @@
+"""The element library: every element law, written once.
+
+A law turns an element's parameters into a :class:`LawModel`: per-mode force, per-mode rates
+of its internal states, per-mode stored energy, guard functions with their jumps, and the
+initial-mode rule. Everything is a sympy expression in the law-local symbols
+
+* ``DELTA`` (the element deformation, m or rad) and ``DELTA_DOT`` (its rate, m/s or rad/s),
+* ``state(name)`` for each internal continuous state,
+* the element's parameter expressions and ``derived(name)`` for derived constants,
+
+so that the C emitter, the CasADi emitter and the Python evaluator all read the same law.
+Sign convention (physics.md section 1.3): the law returns the resisting force ``R`` that
+the element exerts against an increase of ``Delta``; generalised forces are ``Q = -B^T R``.
+
+Modes follow architecture principle 2: inside a mode the force is smooth; every switch is a
+guard of the current mode that falls to zero, after which the jump sets the new mode (and
+may reset states) so that the new mode's guards are non-negative.
+
+Units: kN, m, s, t, rad.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import sympy as sp
+
+DELTA = sp.Symbol("Delta", real=True)
+DELTA_DOT = sp.Symbol("Delta_dot", real=True)
+G_ACC = 9.81  # m/s^2
+
+
+def state(name: str) -> sp.Symbol:
+    """Law-local symbol of an internal state."""
+    return sp.Symbol(f"z__{name}", real=True)
+
+
+def derived(name: str) -> sp.Symbol:
+    """Law-local symbol of a derived constant (computed once from the parameters)."""
+    return sp.Symbol(f"c__{name}", real=True)
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    unit: str
+    doc: str
+    default: float | None = None   # None: required (unless optional)
+    optional: bool = False         # may be left out entirely (the law does without it)
+
+
+@dataclass
+class Guard:
+    """One guard of one mode: the event fires when ``expr`` falls to <= 0."""
+
+    expr: sp.Expr
+    event: str
+    target: int
+    resets: dict[str, sp.Expr] = field(default_factory=dict)
+
+
+@dataclass
+class LawModel:
+    """The symbolic content of one element law instance (see module docstring)."""
+
+    law: str
+    modes: list[str]
+    force: list[sp.Expr]
+    states: list[tuple[str, str, sp.Expr]] = field(default_factory=list)  # name, unit, initial value
+    rates: list[list[sp.Expr]] = field(default_factory=list)               # [mode][state]
+    energy: list[sp.Expr] | None = None                                     # stored energy per mode
+    guards: list[list[Guard | None]] = field(default_factory=list)          # [slot][mode]
+    init_mode: sp.Expr = sp.Integer(0)
+    derived: dict[str, sp.Expr] = field(default_factory=dict)
+    k0: sp.Expr = sp.Integer(0)     # initial (linearised) stiffness, for modal analysis
+    c0: sp.Expr = sp.Integer(0)     # initial (linearised) damping
+    linear: bool = False            # spring / dashpot: enters V and D of Lagrange's equations
+    dissipative: bool = True        # track dissipated energy as a state
+    force_unit: str = "kN"
+    doc: str = ""
+
+    def __post_init__(self) -> None:
+        n = len(self.modes)
+        if self.energy is None:
+            self.energy = [sp.Integer(0)] * n
+        if not self.rates:
+            self.rates = [[] for _ in range(n)]
+
+
+@dataclass(frozen=True)
+class Law:
+    name: str
+    params: tuple[ParamSpec, ...]
+    build: Callable[[dict[str, sp.Expr], dict[str, str]], LawModel]
+    options: tuple[tuple[str, tuple[str, ...]], ...] = ()   # option name -> allowed values (first default)
+    doc: str = ""
+
+    def option_default(self, key: str) -> str:
+        for k, vals in self.options:
+            if k == key:
+                return vals[0]
+        raise KeyError(key)
+
+
+LAWS: dict[str, Law] = {}
+
+
+def register(name, params, options=(), doc=""):
+    def deco(fn):
+        LAWS[name] = Law(name, tuple(params), fn, tuple(options), doc or (fn.__doc__ or "").strip())
+        return fn
+    return deco
+
+
+def pw(*pairs):
+    return sp.Piecewise(*pairs)
+
+
+# ---------------------------------------------------------------------------------------
+# Linear elements
+# ---------------------------------------------------------------------------------------
+
+@register("spring", [ParamSpec("k", "kN/m", "stiffness (kN m/rad for a rotation)")])
+def _spring(P, O):
+    """Linear spring R = k Delta."""
+    k = P["k"]
+    return LawModel("spring", ["elastic"], [k * DELTA], energy=[k * DELTA**2 / 2], k0=k,
+                    linear=True, dissipative=False)
+
+
+@register("dashpot", [ParamSpec("c", "kN s/m", "damping coefficient")])
+def _dashpot(P, O):
+    """Linear dashpot R = c dDelta/dt."""
+    c = P["c"]
+    return LawModel("dashpot", ["viscous"], [c * DELTA_DOT], c0=c, linear=True)
+
+
+@register("kelvin", [ParamSpec("k", "kN/m", "stiffness"), ParamSpec("c", "kN s/m", "damping coefficient")])
+def _kelvin(P, O):
+    """Linear spring and dashpot in parallel, R = k Delta + c dDelta/dt."""
+    k, c = P["k"], P["c"]
+    return LawModel("kelvin", ["elastic"], [k * DELTA + c * DELTA_DOT], energy=[k * DELTA**2 / 2],
+                    k0=k, c0=c, linear=True)
+
+
+# ---------------------------------------------------------------------------------------
+# Pounding (physics.md section 3). Deformation: relative distance, positive when the two
+# sides approach (u_left - u_right); penetration delta = Delta - gap.
+# ---------------------------------------------------------------------------------------
+
+_POUND_COMMON = [
+    ParamSpec("gap", "m", "initial gap (penetration delta = Delta - gap)"),
+    ParamSpec("m1", "t", "mass of the left body"),
+    ParamSpec("m2", "t", "mass of the right body"),
+]
+
+
+def zeta_from_restitution(e: float, variant: str = "keep") -> float:
+    """Impact damping ratio giving the restitution coefficient ``e`` for a Kelvin contact.
+
+    ``keep``: Anagnostopoulos' closed form; ``clip`` (force clipped at zero, separation
+    when F = 0) and ``approach`` (damper active only while approaching) are inverted
+    from their closed-form single-impact restitution by bisection.
+    """
+    if not 0.0 < e < 1.0:
+        raise ValueError("restitution coefficient must lie in (0, 1)")
+    if variant == "keep":
+        le = math.log(e)
+        return -le / math.sqrt(math.pi**2 + le**2)
+    f = restitution_of_zeta_clip if variant == "clip" else restitution_of_zeta_approach
+    lo, hi = 1e-12, 0.999999
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if f(mid) > e:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def restitution_of_zeta_clip(z: float) -> float:
+    """Single-impact restitution of the clipped Kelvin law (separation when S d + C d' = 0)."""
+    b = math.sqrt(1 - z * z)
+    phi = math.pi - math.atan2(2 * z * b, 1 - 2 * z * z)
+    return math.exp(-z * phi / b) * abs(math.cos(phi) - z / b * math.sin(phi))
+
+
+def restitution_of_zeta_approach(z: float) -> float:
+    """Single-impact restitution of the Kelvin law with damping only while approaching."""
+    b = math.sqrt(1 - z * z)
+    return math.exp(-z * math.acos(z) / b)
+
+
+@register("pounding", [ParamSpec("k", "kN/m", "impact spring stiffness S"),
+                       ParamSpec("e", "-", "coefficient of restitution (keep) / unused otherwise", 0.65),
+                       ParamSpec("zeta", "-", "impact damping ratio for clip/approach (from e by bisection)",
+                                 optional=True),
+                       *_POUND_COMMON],
+          options=[("variant", ("keep", "clip", "approach"))])
+def _pounding(P, O):
+    """Kelvin-Voigt impact element (Anagnostopoulos 1988): F = S delta + C delta' in contact.
+
+    variant ``keep`` (the paper): C from e in closed form, tensile force near separation kept.
+    ``clip``: F = max(0, ...) with separation when F = 0; ``approach``: damper only while
+    approaching. For these two the damping ratio ``zeta`` is a parameter (the bridge builder
+    computes it from e by :func:`zeta_from_restitution`).
+    """
+    k, gap, m1, m2 = P["k"], P["gap"], P["m1"], P["m2"]
+    variant = O.get("variant", "keep")
+    delta = DELTA - gap
+    meff = m1 * m2 / (m1 + m2)
+    der = {}
+    if variant == "keep":
+        le = sp.log(P["e"])
+        der["zeta"] = -le / sp.sqrt(sp.pi**2 + le**2)
+    else:
+        if "zeta" not in P:
+            raise KeyError("zeta")
+        der["zeta"] = P["zeta"]
+    der["C"] = 2 * derived("zeta") * sp.sqrt(k * meff)
+    C = derived("C")
+    E_el = k * delta**2 / 2
+    if variant in ("keep", "clip"):
+        modes = ["open", "contact"]
+        force = [sp.Integer(0), k * delta + C * DELTA_DOT]
+        energy = [sp.Integer(0), E_el]
+        sep = delta if variant == "keep" else k * delta + C * DELTA_DOT
+        guards = [[Guard(-delta, "contact", 1), Guard(sep, "separation", 0)]]
+        init = pw((1, sp.Gt(delta, 0) | (sp.Eq(delta, 0) & sp.Gt(DELTA_DOT, 0))), (0, True))
+    else:
+        modes = ["open", "approach", "restitution"]
+        force = [sp.Integer(0), k * delta + C * DELTA_DOT, k * delta]
+        energy = [sp.Integer(0), E_el, E_el]
+        guards = [[Guard(-delta, "contact", 1), Guard(DELTA_DOT, "rebound", 2),
+                   Guard(delta, "separation", 0)]]
+        init = pw((1, sp.Gt(delta, 0) & sp.Gt(DELTA_DOT, 0)), (2, sp.Gt(delta, 0)), (0, True))
+    return LawModel("pounding", modes, force, energy=energy, guards=guards, init_mode=init,
+                    derived=der)
+
+
+@register("hertz", [ParamSpec("kh", "kN/m^1.5", "Hertz stiffness"), *_POUND_COMMON[:1]])
+def _hertz(P, O):
+    """Hertz contact F = k_h delta^1.5 (elastic, e = 1). delta is clamped at 0 inside stages."""
+    kh, gap = P["kh"], P["gap"]
+    delta = DELTA - gap
+    dp = sp.Max(delta, 0)
+    return LawModel("hertz", ["open", "contact"], [sp.Integer(0), kh * dp**sp.Rational(3, 2)],
+                    energy=[sp.Integer(0), sp.Rational(2, 5) * kh * dp**sp.Rational(5, 2)],
+                    guards=[[Guard(-delta, "contact", 1), Guard(delta, "separation", 0)]],
+                    init_mode=pw((1, sp.Gt(delta, 0)), (0, True)), dissipative=False)
+
+
+@register("hertzdamp", [ParamSpec("kh", "kN/m^1.5", "Hertz stiffness"),
+                        ParamSpec("e", "-", "coefficient of restitution"), *_POUND_COMMON[:1]])
+def _hertzdamp(P, O):
+    """Hertzdamp (Muthukumar & DesRoches 2006) with Ye, Li & Zhu (2009) damping:
+    F = k_h delta^n (1 + xi delta'/v0), xi = 8(1-e)/(5e); v0 (approach velocity at onset)
+    is an internal state written by the contact jump."""
+    kh, gap, e = P["kh"], P["gap"], P["e"]
+    delta = DELTA - gap
+    dp = sp.Max(delta, 0)
+    v0 = state("v0")
+    der = {"xi": 8 * (1 - e) / (5 * e)}
+    f = kh * dp**sp.Rational(3, 2) * (1 + derived("xi") * DELTA_DOT / v0)
+    return LawModel("hertzdamp", ["open", "contact"], [sp.Integer(0), f],
+                    states=[("v0", "m/s", sp.Integer(1))], rates=[[0], [0]],
+                    energy=[sp.Integer(0), sp.Rational(2, 5) * kh * dp**sp.Rational(5, 2)],
+                    guards=[[Guard(-delta, "contact", 1, {"v0": sp.Max(DELTA_DOT, sp.Float(1e-9))}),
+                             Guard(delta, "separation", 0)]],
+                    init_mode=pw((1, sp.Gt(delta, 0)), (0, True)), derived=der)
+
+
+@register("jankowski", [ParamSpec("beta", "kN/m^1.5", "stiffness"),
+                        ParamSpec("e", "-", "coefficient of restitution"), *_POUND_COMMON])
+def _jankowski(P, O):
+    """Nonlinear viscoelastic pounding (Jankowski 2005, xi from Jankowski 2006):
+    F = beta delta^1.5 + c delta' while approaching, beta delta^1.5 while restituting."""
+    b, gap, e, m1, m2 = P["beta"], P["gap"], P["e"], P["m1"], P["m2"]
+    delta = DELTA - gap
+    dp = sp.Max(delta, 0)
+    der = {"xi": 9 * sp.sqrt(5) / 2 * (1 - e**2) / (e * (e * (9 * sp.pi - 16) + 16)),
+           "meff": m1 * m2 / (m1 + m2)}
+    c = 2 * derived("xi") * sp.sqrt(b * sp.sqrt(dp) * derived("meff"))
+    fel = b * dp**sp.Rational(3, 2)
+    eel = sp.Rational(2, 5) * b * dp**sp.Rational(5, 2)
+    return LawModel("jankowski", ["open", "approach", "restitution"],
+                    [sp.Integer(0), fel + c * DELTA_DOT, fel],
+                    energy=[sp.Integer(0), eel, eel],
+                    guards=[[Guard(-delta, "contact", 1), Guard(DELTA_DOT, "rebound", 2),
+                             Guard(delta, "separation", 0)]],
+                    init_mode=pw((1, sp.Gt(delta, 0) & sp.Gt(DELTA_DOT, 0)), (2, sp.Gt(delta, 0)), (0, True)),
+                    derived=der)
+
+
+# ---------------------------------------------------------------------------------------
+# Friction at movable bearings (physics.md section 4). Deformation: span end relative to
+# its seat.
+# ---------------------------------------------------------------------------------------
+
+@register("friction", [ParamSpec("mu", "-", "friction coefficient"),
+                       ParamSpec("N", "kN", "normal force (half the span weight)"),
+                       ParamSpec("eps", "m/s", "regularisation velocity", 0.001)])
+def _friction(P, O):
+    """The paper's modified bilinear Coulomb law (Kim, Lee & Mha 2000; paper Eq. 3):
+    F = mu N v/eps for |v| < eps, mu N sgn(v) beyond, with v the relative velocity.
+    The two kinks are mode switches (band, slip+, slip-) located as events."""
+    mu, N, eps = P["mu"], P["N"], P["eps"]
+    der = {"F": mu * N, "c": mu * N / eps}
+    F, c = derived("F"), derived("c")
+    guards = [[Guard(eps - DELTA_DOT, "slip_pos", 1), Guard(DELTA_DOT - eps, "band", 0),
+               Guard(-DELTA_DOT - eps, "band", 0)],
+              [Guard(eps + DELTA_DOT, "slip_neg", 2), None, None]]
+    init = pw((1, sp.Ge(DELTA_DOT, eps)), (2, sp.Le(DELTA_DOT, -eps)), (0, True))
+    return LawModel("friction", ["band", "slip_pos", "slip_neg"], [c * DELTA_DOT, F, -F],
+                    guards=guards, init_mode=init, derived=der)
+
+
+# ---------------------------------------------------------------------------------------
+# Abutment backfill (physics.md section 2). Deformation: x = n u_A, positive into the backfill.
+# ---------------------------------------------------------------------------------------
+
+_ABUT_COMMON = [ParamSpec("zeta", "-", "damping ratio of the abutment damper", 0.05),
+                ParamSpec("m", "t", "abutment-backfill mass (for the damper)"),
+                ParamSpec("ratio_active", "-", "active / passive stiffness", 0.1)]
+
+
+@register("abutment_linear", [ParamSpec("k", "kN/m", "passive stiffness"), *_ABUT_COMMON],
+          options=[("active_damping", ("active", "passive"))])
+def _abutment_linear(P, O):
+    """Linear abutment (paper L-C1 / L-C2): passive k, active ratio*k, 5 % damper on the
+    side's stiffness. Modes: passive (x >= 0), active (x < 0)."""
+    k, z, m, ra = P["k"], P["zeta"], P["m"], P["ratio_active"]
+    ka = ra * k
+    der = {"cp": 2 * z * sp.sqrt(k * m),
+           "ca": 2 * z * sp.sqrt((ka if O.get("active_damping", "active") == "active" else k) * m)}
+    return LawModel("abutment_linear", ["passive", "active"],
+                    [k * DELTA + derived("cp") * DELTA_DOT, ka * DELTA + derived("ca") * DELTA_DOT],
+                    energy=[k * DELTA**2 / 2, ka * DELTA**2 / 2],
+                    guards=[[Guard(DELTA, "active", 1), Guard(-DELTA, "passive", 0)]],
+                    init_mode=pw((1, sp.Lt(DELTA, 0)), (0, True)), derived=der,
+                    k0=k, c0=2 * z * sp.sqrt(k * m))
+
+
+@register("abutment_siddharthan",
+          [ParamSpec("DL", "-", "dimensionless stiffness coefficient D_L"),
+           ParamSpec("gamma", "kN/m^3", "backfill unit weight"),
+           ParamSpec("B", "m", "abutment width in the longitudinal direction (Siddharthan B)"),
+           ParamSpec("H", "m", "abutment height"),
+           ParamSpec("w", "m", "abutment width in the transverse direction"),
+           ParamSpec("x_min", "m", "displacement below which the stiffness is constant", 0.001),
+           ParamSpec("x_cr", "m", "critical displacement beyond which the stiffness stays constant (1e3: none)", 1e3),
+           ParamSpec("exponent", "-", "Siddharthan exponent (K ~ x^-exponent)", 0.96),
+           *_ABUT_COMMON],
+          options=[("active_damping", ("active", "passive"))])
+def _abutment_siddharthan(P, O):
+    """Siddharthan et al. (1997) secant stiffness as used by the paper (Eqs. 4-5):
+    K(x_m) = w D_L E_L (x_m[mm]/H[m])^-0.96, E_L = gamma B^3/H^2, x_m = largest |x| reached
+    (never below x_min: constant stiffness below 1 mm; degradation irreversible; one history
+    over both sides). Secant, origin-oriented force R = K_side x + c_side x'. Active side:
+    K_a = ratio_active K_p. Damper: 5 % of critical on the current stiffness of the side.
+
+    Modes: 0 inside-passive, 1 inside-active, 2 envelope-passive (x = x_m, loading),
+    3 envelope-active (x = -x_m, loading). x_m grows at |x'| on the envelope only.
+    The critical displacement is applied as K(min(x_m, x_cr)) (a kink, not an event).
+    """
+    DL, gam, B, H, w = P["DL"], P["gamma"], P["B"], P["H"], P["w"]
+    z, m, ra, xcr, nexp = P["zeta"], P["m"], P["ratio_active"], P["x_cr"], P["exponent"]
+    xm = state("xm")
+    der = {"Kref": w * DL * gam * B**3 / H**2 * (1000 / H) ** (-nexp)}  # K at x_m = 1 m
+    Kp = derived("Kref") * sp.Min(xm, xcr) ** (-nexp)
+    Ka = ra * Kp
+    cp = 2 * z * sp.sqrt(Kp * m)
+    ca = 2 * z * sp.sqrt((Ka if O.get("active_damping", "active") == "active" else Kp) * m)
+    fp = Kp * DELTA + cp * DELTA_DOT
+    fa = Ka * DELTA + ca * DELTA_DOT
+    ep, ea = Kp * DELTA**2 / 2, Ka * DELTA**2 / 2
+    guards = [[Guard(DELTA, "active", 1), Guard(-DELTA, "passive", 0),
+               Guard(DELTA_DOT, "unload", 0), Guard(-DELTA_DOT, "unload", 1)],
+              [Guard(xm - DELTA, "load", 2, {"xm": DELTA}), Guard(xm + DELTA, "load", 3, {"xm": -DELTA}),
+               None, None]]
+    init = pw((2, sp.Ge(DELTA, xm) & sp.Gt(DELTA_DOT, 0)), (3, sp.Le(DELTA, -xm) & sp.Lt(DELTA_DOT, 0)),
+              (1, sp.Lt(DELTA, 0)), (0, True))
+    k0 = derived("Kref") * P["x_min"] ** (-nexp)
+    return LawModel("abutment_siddharthan", ["inside_passive", "inside_active", "envelope_passive",
+                                             "envelope_active"],
+                    [fp, fa, fp, fa], states=[("xm", "m", P["x_min"])],
+                    rates=[[0], [0], [DELTA_DOT], [-DELTA_DOT]],
+                    energy=[ep, ea, ep, ea], guards=guards, init_mode=init, derived=der,
+                    k0=k0, c0=2 * z * sp.sqrt(k0 * m))
+
+
+def siddharthan_stiffness(x: float, DL=7000.0, gamma=20.0, B=3.0, H=6.5, w=17.0, x_min=0.001,
+                          exponent=0.96) -> float:
+    """Secant stiffness K_NL(x) in kN/m for a displacement x in m (numeric helper)."""
+    EL = gamma * B**3 / H**2
+    xl = max(x, x_min) * 1000.0
+    return w * DL * EL * (xl / H) ** (-exponent)
+
+
+def caltrans_abutment_stiffness(w: float, h: float, Ki: float = 11.5e3) -> float:
+    """Caltrans SDC 1.2 abutment stiffness K = K_i w h/1.7 (kN/m); K_i in kN/m per m."""
+    return Ki * w * h / 1.7
+
+
+# ---------------------------------------------------------------------------------------
+# Pier (physics.md section 5). Deformation: u_cap - u_footing - L theta.
+# ---------------------------------------------------------------------------------------
+
+@register("pier_bilinear", [ParamSpec("k", "kN/m", "initial stiffness"),
+                            ParamSpec("Fy", "kN", "yield force"),
+                            ParamSpec("alpha", "-", "post-yield stiffness ratio"),
+                            ParamSpec("c", "kN s/m", "parallel dashpot", 0.0)])
+def _pier_bilinear(P, O):
+    """Bilinear kinematic hardening: F = alpha k u + (1-alpha) k z, |z| <= u_y = Fy/k,
+    z' = u' elastic, 0 yielding. Modes elastic, yield_pos, yield_neg; plus dashpot c u'."""
+    k, Fy, a, c = P["k"], P["Fy"], P["alpha"], P["c"]
+    z = state("z")
+    der = {"uy": Fy / k}
+    uy = derived("uy")
+    f = a * k * DELTA + (1 - a) * k * z + c * DELTA_DOT
+    en = a * k * DELTA**2 / 2 + (1 - a) * k * z**2 / 2
+    guards = [[Guard(uy - z, "yield_pos", 1, {"z": uy}), Guard(DELTA_DOT, "unload", 0),
+               Guard(-DELTA_DOT, "unload", 0)],
+              [Guard(uy + z, "yield_neg", 2, {"z": -uy}), None, None]]
+    init = pw((1, sp.Ge(z, uy) & sp.Gt(DELTA_DOT, 0)), (2, sp.Le(z, -uy) & sp.Lt(DELTA_DOT, 0)), (0, True))
+    return LawModel("pier_bilinear", ["elastic", "yield_pos", "yield_neg"], [f, f, f],
+                    states=[("z", "m", sp.Integer(0))], rates=[[DELTA_DOT], [0], [0]],
+                    energy=[en, en, en], guards=guards, init_mode=init, derived=der, k0=k, c0=c)
+
+
+@register("pier_boucwen", [ParamSpec("k", "kN/m", "initial stiffness"),
+                           ParamSpec("Fy", "kN", "yield force"),
+                           ParamSpec("alpha", "-", "post-yield stiffness ratio"),
+                           ParamSpec("n", "-", "Bouc-Wen smoothness exponent", 2.0),
+                           ParamSpec("c", "kN s/m", "parallel dashpot", 0.0)])
+def _pier_boucwen(P, O):
+    """Bouc-Wen: F = alpha k u + (1-alpha) k z, z' = u' [A - |z|^n (gamma + beta sgn(u' z))],
+    A = 1, beta = gamma = 0.5 u_y^-n (z in m; z_max = u_y). Smooth ODE, no modes."""
+    k, Fy, a, n, c = P["k"], P["Fy"], P["alpha"], P["n"], P["c"]
+    z = state("z")
+    der = {"uy": Fy / k, "bg": sp.Rational(1, 2) * (Fy / k) ** (-n)}
+    bg = derived("bg")
+    zdot = DELTA_DOT * (1 - sp.Abs(z) ** n * (bg + bg * sp.sign(DELTA_DOT * z)))
+    f = a * k * DELTA + (1 - a) * k * z + c * DELTA_DOT
+    en = a * k * DELTA**2 / 2 + (1 - a) * k * z**2 / 2
+    return LawModel("pier_boucwen", ["smooth"], [f], states=[("z", "m", sp.Integer(0))],
+                    rates=[[zdot]], energy=[en], derived=der, k0=k, c0=c)
+
+
+# ---------------------------------------------------------------------------------------
+# Restrainer (physics.md section 10.2). Deformation: opening (>= 0 when the units move apart).
+# ---------------------------------------------------------------------------------------
+
+@register("restrainer", [ParamSpec("k", "kN/m", "cable stiffness n E A / L"),
+                         ParamSpec("slack", "m", "slack (stand-by clearance)"),
+                         ParamSpec("Fy", "kN", "yield force"),
+                         ParamSpec("alpha", "-", "post-yield stiffness ratio", 0.0),
+                         ParamSpec("du", "m", "opening at fracture (1e3: never)", 1e3)])
+def _restrainer(P, O):
+    """Tension-only cable with slack, yield (elastic unloading, slack grows by the plastic
+    elongation) and irreversible fracture. Modes slack, taut, yield, broken; state s."""
+    k, s0, Fy, a, du = P["k"], P["slack"], P["Fy"], P["alpha"], P["du"]
+    s = state("s")
+    env = Fy + a * k * (DELTA - s0 - Fy / k)
+    f_t = k * (DELTA - s)
+    guards = [[Guard(s - DELTA, "taut", 1), Guard(DELTA - s, "slack", 0), Guard(DELTA_DOT, "unload", 1), None],
+              [None, Guard(env - f_t, "yield", 2), Guard(du - DELTA, "fracture", 3), None],
+              [None, Guard(du - DELTA, "fracture", 3), None, None]]
+    init = pw((1, sp.Gt(DELTA, s)), (0, True))
+    return LawModel("restrainer", ["slack", "taut", "yield", "broken"],
+                    [sp.Integer(0), f_t, f_t, sp.Integer(0)],
+                    states=[("s", "m", s0)], rates=[[0], [0], [(1 - a) * DELTA_DOT], [0]],
+                    energy=[sp.Integer(0), k * (DELTA - s)**2 / 2, k * (DELTA - s)**2 / 2, sp.Integer(0)],
+                    guards=guards, init_mode=init)
+
+
+# ---------------------------------------------------------------------------------------
+# Helpers
+# ---------------------------------------------------------------------------------------
+
+def gazetas_footing(length_long: float, width_trans: float, G: float, nu: float,
+                    embed_depth: float = 0.0, sidewall: float = 0.0) -> dict[str, float]:
+    """Static impedances of a rectangular footing (Gazetas 1991, physics.md section 6).
+
+    ``length_long``: footing dimension along the bridge (m); ``width_trans``: across (m);
+    G: soil shear modulus (kPa); nu: Poisson's ratio; embed_depth D and sidewall contact
+    height d (m) for the embedment factors. Returns the longitudinal sway stiffness
+    ``K_sway`` (kN/m) and the longitudinal rocking stiffness ``K_rock`` (kN m/rad).
+    """
+    a, b = max(length_long, width_trans) / 2, min(length_long, width_trans) / 2  # L >= B
+    chi = b / a
+    Ky = 2 * G * a / (2 - nu) * (2 + 2.5 * chi**0.85)
+    Kx = Ky - 0.2 / (0.75 - nu) * G * a * (1 - b / a)
+    Ibx = (2 * a) * (2 * b) ** 3 / 12
+    Iby = (2 * b) * (2 * a) ** 3 / 12
+    Krx = G / (1 - nu) * Ibx**0.75 * (a / b) ** 0.25 * (2.4 + 0.5 * b / a)
+    Kry = 3 * G / (1 - nu) * Iby**0.75 * (a / b) ** 0.15
+    long_is_short_side = length_long <= width_trans
+    sway, rock = (Ky, Krx) if long_is_short_side else (Kx, Kry)
+    D, d = embed_depth, sidewall
+    if D > 0:
+        h = D - d / 2
+        Aw = 2 * d * (2 * a + 2 * b)
+        if long_is_short_side:
+            sway *= (1 + 0.15 * math.sqrt(D / b)) * (1 + 0.52 * (h * Aw / (b * a * a)) ** 0.4)
+            if d > 0:
+                rock *= 1 + 1.26 * (d / b) * (1 + (d / b) * (d / D) ** -0.2 * math.sqrt(b / a))
+        else:
+            sway *= (1 + 0.15 * math.sqrt(D / b)) * (1 + 0.52 * (h * Aw / (a * b * b)) ** 0.4)
+            if d > 0:
+                rock *= 1 + 0.92 * (d / a) ** 0.6 * (1.5 + (d / a) ** 1.9 * (d / D) ** -0.6)
+    return {"K_sway": sway, "K_rock": rock}
+
+
+def aashto_seat_length(L_deck: float, H_col: float, skew_deg: float = 0.0) -> float:
+    """AASHTO LRFD 4.7.4.4 minimum seat length N (m): (200 + 0.0017 L + 0.0067 H)(1 + 0.000125 S^2) mm,
+    with L and H given in m."""
+    return (200 + 0.0017 * L_deck * 1000 + 0.0067 * H_col * 1000) * (1 + 0.000125 * skew_deg**2) / 1000

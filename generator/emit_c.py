@@ -1,0 +1,314 @@
+"""Standalone C from the IR, rendered through the jinja2 templates in ``templates/``.
+
+All decisions are taken here; the templates only loop over the prepared lists. Output is
+deterministic: sorted/declaration order everywhere, our own CSE temporaries (``t0, t1, ...``
+per block), floats printed with ``repr``, no dates, paths or versions.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import jinja2
+import sympy as sp
+from sympy.printing.c import C99CodePrinter
+
+from .ir import ABI_VERSION, LOCAL_D, LOCAL_V, ModelIR
+
+TEMPLATE_DIR = Path(__file__).resolve().parent.parent / "templates"
+RUNTIME_DIR = Path(__file__).resolve().parent / "runtime"
+
+
+class BGPrinter(C99CodePrinter):
+    """C99 printer: small integer powers as products, fmin/fmax, literal floats by repr."""
+
+    def _print_Float(self, expr):
+        r = repr(float(expr))
+        return r if ("." in r or "e" in r or "n" in r) else r + ".0"
+
+    def _print_Integer(self, expr):
+        return f"{int(expr)}"
+
+    def _print_Rational(self, expr):
+        return f"({float(expr.p)!r}/{float(expr.q)!r})"
+
+    def _print_Pi(self, expr):
+        return "3.141592653589793"
+
+    def _print_Pow(self, expr):
+        b, e = expr.base, expr.exp
+        bs = self.parenthesize(b, 60)
+        if e.is_Integer:
+            k = int(e)
+            if k == 1:
+                return self._print(b)
+            if 2 <= k <= 4:
+                return "(" + "*".join([bs] * k) + ")"
+            if k == -1:
+                return f"(1.0/{bs})"
+            if -4 <= k <= -2:
+                return "(1.0/(" + "*".join([bs] * (-k)) + "))"
+        if e == sp.Rational(1, 2):
+            return f"sqrt({self._print(b)})"
+        if e == -sp.Rational(1, 2):
+            return f"(1.0/sqrt({self._print(b)}))"
+        if e == sp.Rational(3, 2):
+            return f"({bs}*sqrt({self._print(b)}))"
+        return f"pow({self._print(b)}, {self._print(e)})"
+
+    def _print_Max(self, expr):
+        args = [self._print(a) for a in expr.args]
+        out = args[0]
+        for a in args[1:]:
+            out = f"fmax({out}, {a})"
+        return out
+
+    def _print_Min(self, expr):
+        args = [self._print(a) for a in expr.args]
+        out = args[0]
+        for a in args[1:]:
+            out = f"fmin({out}, {a})"
+        return out
+
+    def _print_sign(self, expr):
+        a = self._print(expr.args[0])
+        return f"(double)(({a} > 0) - ({a} < 0))"
+
+    def _print_Abs(self, expr):
+        return f"fabs({self._print(expr.args[0])})"
+
+    def _print_And(self, expr):
+        return " && ".join(f"({self._print(a)})" for a in expr.args)
+
+    def _print_Or(self, expr):
+        return " || ".join(f"({self._print(a)})" for a in expr.args)
+
+    def _print_Piecewise(self, expr):
+        out = None
+        for val, cond in reversed(expr.args):
+            v = self._print(val)
+            if cond == sp.true:
+                out = v
+            else:
+                out = f"(({self._print(cond)}) ? ({v}) : ({out if out is not None else 'NAN'}))"
+        return out
+
+
+PRINTER = BGPrinter({"strict": False})
+
+
+def c(expr: sp.Expr) -> str:
+    return PRINTER.doprint(sp.sympify(expr))
+
+
+def cse_lines(assign: list[tuple[str, sp.Expr]], indent: str, prefix: str = "t") -> list[str]:
+    """C statements for ``target = expr`` assignments after common-subexpression elimination."""
+    if not assign:
+        return []
+    exprs = [sp.sympify(e) for _, e in assign]
+    repl, red = sp.cse(exprs, symbols=sp.numbered_symbols(prefix), optimizations=None, order="canonical")
+    lines = [f"{indent}const double {sym} = {c(val)};" for sym, val in repl]
+    for (target, _), e in zip(assign, red):
+        lines.append(f"{indent}{target} = {c(e)};")
+    return lines
+
+
+def _uses(exprs, sym) -> bool:
+    return any(sym in sp.sympify(e).free_symbols for e in exprs)
+
+
+def context(ir: ModelIR) -> dict:
+    """The flat template context of one model."""
+    P = ir.prefix
+    U = P.upper()
+    dims = ir.dims()
+
+    def entries(lst, kind):
+        return [{"index": i, "macro": e.macro, "name": e.name, "unit": e.unit, "doc": e.doc, "kind": e.kind}
+                for i, e in enumerate(lst)]
+
+    derived = [f"    p[{e.macro}] = {c(e.expr)};" for e in ir.params[ir.n_user_params:]]
+    init_state = [f"    x[{ir.states[i].macro}] = {c(v)};" for i, v in enumerate(ir.init_state)]
+
+    def block_ctx(b, what: str):
+        """what: 'rhs' (forces, state rates, dissipation) or 'out' (forces and energies)."""
+        cases = []
+        for cs in b.cases:
+            assign = [(str(b.R), cs.force)]
+            if what == "rhs":
+                assign += [(f"xdot[{ir.states[i].macro}]", r) for i, r in cs.rates]
+                if cs.diss is not None:
+                    di = next(si for si, bi in ir.diss_states if ir.blocks[bi] is b)
+                    assign.append((f"xdot[{ir.states[di].macro}]", cs.diss))
+            else:
+                assign.append((str(b.U), cs.energy))
+            cases.append({"mode": cs.mode, "name": cs.name,
+                          "lines": cse_lines(assign, "            " if b.mode_index is not None else "        ")})
+        all_exprs = [e for cs in b.cases for e in ([cs.force, cs.energy] + [r for _, r in cs.rates]
+                                                   + ([cs.diss] if cs.diss is not None else []))]
+        need_v = _uses(all_exprs, LOCAL_V) or what == "out"
+        pre = []
+        if _uses(all_exprs, LOCAL_D) or what == "out":
+            pre.append(f"        const double D = {c(b.D)};  /* deformation */")
+        if need_v:
+            pre.append(f"        const double V = {c(b.V)};  /* deformation rate */")
+        if what == "out":
+            pre = [f"        const double D = {c(b.D)};  /* deformation */",
+                   f"        const double V = {c(b.V)};  /* deformation rate */",
+                   "        (void)V;"]
+        mode = f"d[{ir.modes[b.mode_index].macro}]" if b.mode_index is not None else None
+        return {"comment": b.comment, "pre": pre, "mode": mode, "cases": cases, "R": str(b.R), "U": str(b.U),
+                "name": b.name}
+
+    rhs_blocks = [block_ctx(b, "rhs") for b in ir.blocks]
+    out_blocks = [block_ctx(b, "out") for b in ir.blocks]
+    rhs_tail = [f"    xdot[{ir.states[i].macro}] = x[{ir.states[j].macro}];" for i, j in ir.qdot]
+    acc = []
+    for i, e in ir.accel:
+        st = ir.states[i]
+        acc.append(f"    /* {st.name}: {st.doc} [{st.unit}/s] */")
+        acc.append(f"    xdot[{st.macro}] = {c(e)};")
+    if getattr(ir, "ein_index", None) is not None:
+        acc.append("    /* relative input energy [kN m/s] */")
+        acc.extend(cse_lines([(f"xdot[{ir.states[ir.ein_index].macro}]", ir.ein_rate)], "    ", "e"))
+    out_lines = []
+    for i, o in enumerate(ir.outputs):
+        expr = o.expr
+        if expr is None:
+            continue
+    # outputs: element-local ones are written inside the blocks
+    out_named = []
+    elem_out = {b.name: [] for b in ir.blocks}
+    for o in ir.outputs:
+        if o.kind in ("deformation", "force") or (o.kind == "energy" and o.name.endswith(".dissipated")
+                                                   and not o.name.startswith("energy.")):
+            continue
+        out_named.append(f"    y[{o.macro}] = {c(o.expr)};")
+    for b, blk in zip(ir.blocks, out_blocks):
+        lines = []
+        for o in ir.outputs:
+            if o.name == f"{b.label}.deformation":
+                lines.append(f"        y[{o.macro}] = D;")
+            elif o.name == f"{b.label}.force":
+                lines.append(f"        y[{o.macro}] = {b.R};")
+            elif o.name == f"{b.label}.dissipated":
+                lines.append(f"        y[{o.macro}] = {c(o.expr)};")
+        blk["post"] = lines
+    for blk in rhs_blocks:
+        blk["post"] = []
+
+    # guards
+    guard_blocks = []
+    for g in ir.guards:
+        b = next(bb for bb in ir.blocks if bb.name == g.element)
+        exprs = [gc.expr for gc in g.cases]
+        pre = []
+        if _uses(exprs, LOCAL_D):
+            pre.append(f"        const double D = {c(b.D)};")
+        if _uses(exprs, LOCAL_V):
+            pre.append(f"        const double V = {c(b.V)};")
+        cases = [{"mode": gc.mode, "name": f"{b.cases[gc.mode].name} -> {b.cases[gc.target].name} ({gc.event})",
+                  "lines": cse_lines([(f"g[{g.index}]", gc.expr)], "            " if g.mode_index >= 0 else "        ")}
+                 for gc in g.cases]
+        mode = f"d[{ir.modes[g.mode_index].macro}]" if g.mode_index >= 0 else None
+        guard_blocks.append({"index": g.index, "comment": f"{b.label} slot {g.slot}", "pre": pre, "mode": mode,
+                             "cases": cases})
+    jump_cases = []
+    for g in ir.guards:
+        b = next(bb for bb in ir.blocks if bb.name == g.element)
+        cases = []
+        for gc in g.cases:
+            lines = []
+            exprs = [e for _, e in gc.resets]
+            if _uses(exprs, LOCAL_D):
+                lines.append(f"            const double D = {c(b.D)};")
+            if _uses(exprs, LOCAL_V):
+                lines.append(f"            const double V = {c(b.V)};")
+            tmp = []
+            for j, (xi, e) in enumerate(gc.resets):
+                lines.append(f"            const double r{j} = {c(e)};")
+                tmp.append(f"            x[{ir.states[xi].macro}] = r{j};")
+            lines += tmp
+            lines.append(f"            d[{ir.modes[g.mode_index].macro}] = {gc.target};")
+            cases.append({"mode": gc.mode, "name": f"{gc.event}: {b.cases[gc.mode].name} -> {b.cases[gc.target].name}",
+                          "lines": lines})
+        jump_cases.append({"index": g.index, "comment": f"{b.label} slot {g.slot}",
+                           "mode": f"d[{ir.modes[g.mode_index].macro}]" if g.mode_index >= 0 else None,
+                           "cases": cases})
+    init_modes = []
+    for b in ir.blocks:
+        if b.mode_index is None:
+            continue
+        e = b.init_mode
+        init_modes.append(f"    {{ /* {b.label} */")
+        if _uses([e], LOCAL_D):
+            init_modes.append(f"        const double D = {c(b.D)};")
+        if _uses([e], LOCAL_V):
+            init_modes.append(f"        const double V = {c(b.V)};")
+        init_modes.append(f"        d[{ir.modes[b.mode_index].macro}] = {c(e)};")
+        init_modes.append("    }")
+
+    return {
+        "name": P, "NAME": U, "title": ir.title, "hash": ir.model_hash(), "abi_version": ABI_VERSION,
+        "dims": dims, "n_user_params": ir.n_user_params,
+        "states": entries(ir.states, "x"), "modes": entries(ir.modes, "d"), "params": entries(ir.params, "p"),
+        "inputs": entries(ir.inputs, "u"), "outputs": entries(ir.outputs, "y"),
+        "guards": [{"index": g.index, "name": f"{next(b.label for b in ir.blocks if b.name == g.element)}"
+                    f"#{g.slot}", "mode_index": g.mode_index} for g in ir.guards],
+        "derived": derived, "init_state": init_state,
+        "R": [b.R for b in ir.blocks], "Us": [b.U for b in ir.blocks],
+        "rhs_blocks": rhs_blocks, "rhs_tail": rhs_tail, "accel": acc,
+        "out_blocks": out_blocks, "out_named": out_named,
+        "guard_blocks": guard_blocks, "jump_cases": jump_cases, "init_modes": init_modes,
+        "multi": ir.multi, "multi_flag": 1 if ir.multi else 0, "nsup": len(ir.supports),
+        "n_named": sum(1 for o in ir.outputs if o.kind == "named"),
+        "defaults": [repr(float(e.default)) for e in ir.params[:ir.n_user_params]],
+    }
+
+
+def environment() -> jinja2.Environment:
+    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)), undefined=jinja2.StrictUndefined,
+                              trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True,
+                              autoescape=False)
+
+
+def render_files(ir: ModelIR) -> dict[str, str]:
+    """Relative path -> file text of the C model folder."""
+    import json
+    env = environment()
+    ctx = context(ir)
+    P = ir.prefix
+    files = {
+        f"{P}.h": env.get_template("model.h.j2").render(**ctx),
+        f"{P}.c": env.get_template("model.c.j2").render(**ctx),
+        f"{P}_bind.c": env.get_template("bind.c.j2").render(**ctx),
+        f"main_{P}.c": env.get_template("main.c.j2").render(**ctx),
+        "CMakeLists.txt": env.get_template("CMakeLists.txt.j2").render(**ctx),
+        f"{P}.json": json.dumps(ir.metadata(), indent=1, sort_keys=False) + "\n",
+        "bg_integrator.h": (RUNTIME_DIR / "bg_integrator.h").read_text(),
+        "bg_integrator.c": (RUNTIME_DIR / "bg_integrator.c").read_text(),
+    }
+    return files
+
+
+def write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_folder(files: dict[str, str], out: Path) -> list[Path]:
+    written = []
+    for rel in sorted(files):
+        p = out / rel
+        write_atomic(p, files[rel])
+        written.append(p)
+    return written

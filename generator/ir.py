@@ -1,0 +1,399 @@
+"""The intermediate representation between the symbolic layer and the emitters.
+
+Ordered index tables of the continuous states x, modes d, parameters p (user parameters
+first, then derived constants that the model computes once from them), inputs u, guards g
+and outputs y, plus the expression blocks of every function, all as sympy expressions in
+*IR symbols* (``x[X_name]``, ``p[P_name]``, ...). The C emitter prints them, the CasADi
+emitter translates them and :func:`evaluate` runs them in Python: the three backends read
+one description.
+
+State layout: ``[q (n), q' (n), internal element states, dissipated energy per dissipative
+element, input energy]``; units m or rad, m/s or rad/s, the law's unit, kN m.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+from .elements import DELTA, DELTA_DOT, LAWS
+from .mechanics import SymbolicModel, acc, vel
+from .network import psym, qsym
+
+ABI_VERSION = 1
+LOCAL_D = sp.Symbol("D", real=True)
+LOCAL_V = sp.Symbol("V", real=True)
+
+
+def cname(s: str) -> str:
+    """A C identifier fragment from a display name."""
+    return re.sub(r"[^A-Za-z0-9_]", "_", s)
+
+
+@dataclass
+class Entry:
+    name: str
+    unit: str = ""
+    doc: str = ""
+    default: float | None = None
+    kind: str = ""
+    macro: str = ""
+    expr: sp.Expr | None = None        # derived parameters: expression of earlier parameters
+    sym: sp.Symbol | None = None
+
+
+@dataclass
+class Case:
+    """One mode of one element: its force, state rates, dissipation rate, stored energy."""
+
+    mode: int
+    name: str
+    force: sp.Expr
+    rates: list[tuple[int, sp.Expr]]
+    diss: sp.Expr | None
+    energy: sp.Expr
+
+
+@dataclass
+class GuardCase:
+    mode: int
+    expr: sp.Expr
+    event: str
+    target: int
+    resets: list[tuple[int, sp.Expr]]
+
+
+@dataclass
+class GuardSlot:
+    index: int
+    element: str
+    slot: int
+    mode_index: int
+    cases: list[GuardCase]
+
+
+@dataclass
+class Block:
+    """The per-element code block shared by rhs and outputs."""
+
+    name: str
+    label: str
+    law: str
+    comment: str
+    D: sp.Expr
+    V: sp.Expr
+    ground_rate: sp.Expr
+    mode_index: int | None
+    cases: list[Case]
+    R: sp.Symbol
+    U: sp.Symbol
+    init_mode: sp.Expr | None
+
+
+@dataclass
+class ModelIR:
+    name: str
+    title: str
+    states: list[Entry]
+    modes: list[Entry]
+    params: list[Entry]
+    n_user_params: int
+    inputs: list[Entry]
+    guards: list[GuardSlot]
+    outputs: list[Entry]
+    blocks: list[Block]
+    accel: list[tuple[int, sp.Expr]]          # x index -> q'' expression (R symbols, p, u)
+    qdot: list[tuple[int, int]]               # x index of q -> x index of q'
+    ein_rate: sp.Expr
+    init_state: list[sp.Expr]                 # of p
+    multi: bool
+    supports: list[str]
+    n_coords: int
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def prefix(self) -> str:
+        return self.name
+
+    def dims(self) -> dict[str, int]:
+        return {"nx": len(self.states), "nd": len(self.modes), "np": len(self.params),
+                "nu": len(self.inputs), "ng": len(self.guards), "ny": len(self.outputs)}
+
+    def symbol_table(self) -> dict[sp.Symbol, tuple[str, int]]:
+        tab = {}
+        for kind, lst in (("x", self.states), ("d", self.modes), ("p", self.params), ("u", self.inputs)):
+            for i, e in enumerate(lst):
+                tab[e.sym] = (kind, i)
+        return tab
+
+    def guard_mode_index(self) -> list[int]:
+        return [g.mode_index for g in self.guards]
+
+    def event_names(self) -> dict[tuple[int, int], str]:
+        """(guard index, mode before) -> '<element label>.<event>'."""
+        labels = {b.name: b.label for b in self.blocks}
+        out = {}
+        for g in self.guards:
+            for c in g.cases:
+                out[(g.index, c.mode)] = f"{labels[g.element]}.{c.event}"
+        return out
+
+    # --- serialisation -------------------------------------------------------------
+    def to_json_dict(self, with_defaults: bool = True) -> dict:
+        def ent(e: Entry):
+            d = {"name": e.name, "unit": e.unit, "kind": e.kind}
+            if e.doc:
+                d["doc"] = e.doc
+            if with_defaults and e.default is not None:
+                d["default"] = e.default
+            if e.expr is not None:
+                d["expr"] = sp.sstr(e.expr)
+            return d
+        return {
+            "abi_version": ABI_VERSION,
+            "name": self.name,
+            "title": self.title,
+            "dims": self.dims(),
+            "n_user_params": self.n_user_params,
+            "excitation": "multi" if self.multi else "uniform",
+            "supports": self.supports,
+            "states": [ent(e) for e in self.states],
+            "modes": [{**ent(e), "values": e.doc.split(",") if e.doc else []} for e in self.modes],
+            "params": [ent(e) for e in self.params],
+            "inputs": [ent(e) for e in self.inputs],
+            "guards": [{"index": g.index, "element": g.element, "slot": g.slot, "mode_index": g.mode_index,
+                        "cases": [{"mode": c.mode, "event": c.event, "target": c.target,
+                                   "expr": sp.sstr(c.expr)} for c in g.cases]} for g in self.guards],
+            "outputs": [ent(e) for e in self.outputs],
+            "elements": [{"name": b.name, "label": b.label, "law": b.law,
+                          "deformation": sp.sstr(b.D), "mode_index": b.mode_index,
+                          "modes": [{"mode": c.mode, "name": c.name, "force": sp.sstr(c.force),
+                                     "rates": [[i, sp.sstr(r)] for i, r in c.rates],
+                                     "energy": sp.sstr(c.energy)} for c in b.cases]} for b in self.blocks],
+            "accelerations": [[i, sp.sstr(e)] for i, e in self.accel],
+            "input_energy_rate": sp.sstr(self.ein_rate),
+        }
+
+    def model_hash(self) -> str:
+        """sha256 of the canonical IR without parameter defaults (a parameter change keeps the hash)."""
+        s = json.dumps(self.to_json_dict(with_defaults=False), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(s.encode()).hexdigest()
+
+    def metadata(self) -> dict:
+        d = self.to_json_dict(with_defaults=True)
+        d["model_hash"] = self.model_hash()
+        d["meta"] = self.meta
+        return d
+
+
+def _no_heaviside(e: sp.Expr) -> sp.Expr:
+    """Derivatives of Min/Max produce Heaviside; print it as a step (1 for a positive argument)."""
+    return e.replace(sp.Heaviside, lambda *a: sp.Piecewise((1, sp.Gt(a[0], 0)), (0, True)))
+
+
+def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
+    """Build the IR of a derived model. ``energy=False`` leaves out the energy states."""
+    net = sm.network
+    n = sm.n
+    coords = sm.coords
+
+    def mk(space: str, lst: list[Entry], name: str, **kw) -> Entry:
+        macro = f"{space.upper()}_{cname(name)}"
+        e = Entry(name=name, macro=macro, sym=sp.Symbol(f"{space}[{macro}]", real=True), **kw)
+        lst.append(e)
+        return e
+
+    states: list[Entry] = []
+    for m in net.masses:
+        mk("x", states, m.name, unit="rad" if m.kind == "rotation" else "m", kind="q", doc=m.label)
+    for m in net.masses:
+        mk("x", states, f"{m.name}_dot", unit="rad/s" if m.kind == "rotation" else "m/s", kind="v",
+           doc=f"velocity of {m.name}")
+    params: list[Entry] = []
+    for p in net.params:
+        mk("p", params, p.name, unit=p.unit, doc=p.doc, default=p.value, kind="user")
+    n_user = len(params)
+    psub = {psym(p.name): params[i].sym for i, p in enumerate(net.params)}
+    inputs: list[Entry] = []
+    gsub = {}
+    for s in sm.supports:
+        a, v, u = sm.ground[s]
+        gsub[a] = mk("u", inputs, str(a), unit="m/s^2", kind="acceleration",
+                     doc=f"ground acceleration ({s})").sym
+    if sm.multi:
+        for s in sm.supports:
+            gsub[sm.ground[s][1]] = mk("u", inputs, str(sm.ground[s][1]), unit="m/s", kind="velocity",
+                                       doc=f"ground velocity ({s})").sym
+        for s in sm.supports:
+            gsub[sm.ground[s][2]] = mk("u", inputs, str(sm.ground[s][2]), unit="m", kind="displacement",
+                                       doc=f"ground displacement ({s})").sym
+
+    derived_cache: dict[str, sp.Symbol] = {}
+    used_names: set[str] = {p.name for p in net.params}
+
+    def to_param(expr: sp.Expr, name: str, unit: str = "", alt: str | None = None) -> sp.Expr:
+        """Parameter expression -> a p symbol (plain parameter) or a derived slot.
+
+        Derived slots are named after the law instance (``pier.c``) when that name is free,
+        else after the element (``pier_P1.c``)."""
+        e = sp.sympify(expr).xreplace(psub)
+        if e.is_Number or e.is_Symbol:
+            return e
+        key = sp.srepr(e)
+        if key not in derived_cache:
+            if alt and alt not in used_names:
+                name = alt
+            used_names.add(name)
+            ent = mk("p", params, name, unit=unit, kind="derived", expr=e,
+                     doc=f"derived: {sp.sstr(sp.sympify(expr))}")
+            derived_cache[key] = ent.sym
+        return derived_cache[key]
+
+    xsub = {qsym(q): states[i].sym for i, q in enumerate(coords)}
+    xsub.update({vel(q): states[n + i].sym for i, q in enumerate(coords)})
+    modes: list[Entry] = []
+    blocks: list[Block] = []
+    guards: list[GuardSlot] = []
+    diss_states: list[tuple[int, int]] = []
+    for em in sm.elements:
+        el = em.element
+        ename = el.name
+        lname = el.law_name or ename
+        P = {k: to_param(v, f"{ename}.{k}", alt=f"{lname}.{k}") for k, v in el.params}
+        lm = LAWS[el.law].build(P, dict(el.options))   # the law again, now in IR symbols
+        loc: dict[sp.Symbol, sp.Expr] = {}
+        for dname, dexpr in lm.derived.items():
+            loc[sp.Symbol(f"c__{dname}", real=True)] = to_param(sp.sympify(dexpr).xreplace(loc), f"{ename}.{dname}",
+                                                                 alt=f"{lname}.{dname}")
+        st = {}
+        for sname, sunit, sinit in lm.states:
+            ent = mk("x", states, f"{ename}.{sname}", unit=sunit, kind="internal",
+                     doc=f"{lm.law} state {sname} of {el.display}")
+            st[sp.Symbol(f"z__{sname}", real=True)] = ent.sym
+            ent.expr = sp.sympify(sinit)
+        mode_index = None
+        if len(lm.modes) > 1:
+            me = mk("d", modes, ename, kind="mode", doc=",".join(lm.modes))
+            mode_index = len(modes) - 1
+        D = em.deformation().xreplace(xsub).xreplace(gsub).xreplace(psub)
+        V = em.deformation_rate().xreplace(xsub).xreplace(gsub).xreplace(psub)
+        gr = em.ground_rate.xreplace(gsub)
+
+        def localise(e: sp.Expr) -> sp.Expr:
+            return sp.sympify(e).xreplace(loc).xreplace(st).xreplace({DELTA: LOCAL_D, DELTA_DOT: LOCAL_V})
+
+        diss_idx = None
+        if lm.dissipative and energy:
+            diss_idx = len(states)
+            mk("x", states, f"{ename}.dissipated", unit="kN m", kind="energy",
+               doc=f"energy dissipated by {el.display}")
+            states[-1].expr = sp.Integer(0)
+        cases = []
+        for mi, mname in enumerate(lm.modes):
+            f = localise(lm.force[mi])
+            rates = [(states.index(next(s for s in states if s.sym == st[sp.Symbol(f"z__{sn}", real=True)])),
+                      localise(lm.rates[mi][si])) for si, (sn, _, _) in enumerate(lm.states)]
+            U = localise(lm.energy[mi])
+            diss = None
+            if diss_idx is not None:
+                # dissipation rate = R V - dU/dt, dU/dt = dU/dD V + sum dU/dz z'
+                dU = sp.diff(U, LOCAL_D) * LOCAL_V
+                for (xi, r) in rates:
+                    dU += sp.diff(U, states[xi].sym) * r
+                diss = f * LOCAL_V - dU
+                diss = sp.expand(diss) if diss.count_ops() < 40 else diss
+                diss = _no_heaviside(diss)
+            cases.append(Case(mi, mname, f, rates, diss, U))
+        for si, slot in enumerate(lm.guards):
+            gcases = []
+            for mi, gd in enumerate(slot):
+                if gd is None:
+                    continue
+                resets = []
+                for sn, rexpr in gd.resets.items():
+                    xi = states.index(next(s for s in states if s.sym == st[sp.Symbol(f"z__{sn}", real=True)]))
+                    resets.append((xi, localise(rexpr)))
+                gcases.append(GuardCase(mi, localise(gd.expr), gd.event, gd.target, resets))
+            guards.append(GuardSlot(len(guards), ename, si, mode_index if mode_index is not None else -1, gcases))
+        init_mode = localise(lm.init_mode) if mode_index is not None else None
+        law_doc = lm.law
+        comment = f"{el.display}: {law_doc} on Delta = {sp.sstr(em.deformation())}"
+        blocks.append(Block(ename, el.display, lm.law, comment, D, V, gr, mode_index, cases,
+                            sp.Symbol(f"R_{ename}", real=True), sp.Symbol(f"U_{ename}", real=True), init_mode))
+        if diss_idx is not None:
+            diss_states.append((diss_idx, len(blocks) - 1))
+    ein_idx = None
+    if energy:
+        ein_idx = len(states)
+        mk("x", states, "energy.input", unit="kN m", kind="energy", doc="relative input energy")
+        states[-1].expr = sp.Integer(0)
+    # inverse masses (derived once) and accelerations
+    accel = []
+    force_sum = [sp.Integer(0)] * n
+    for b, em in zip(blocks, sm.elements):
+        for q, c in em.B.items():
+            force_sum[coords.index(q)] += c.xreplace(psub) * b.R
+    ein = sp.Integer(0)
+    for i, m in enumerate(net.masses):
+        inv = to_param(1 / m.value, f"inv_{m.value}" if m.value.is_Symbol else f"inv_mass_{m.name}",
+                       "1/t" if m.kind == "translation" else "1/(t m^2)")
+        a = sp.Integer(0)
+        for s in sm.supports:
+            coeff = sm.load[s][i]
+            if coeff != 0:
+                a -= (coeff / m.value) * gsub[sm.ground[s][0]]
+                ein -= coeff.xreplace(psub) * gsub[sm.ground[s][0]] * states[n + i].sym
+        accel.append((n + i, sp.sympify(a).xreplace(psub) - inv * force_sum[i]))
+    for b in blocks:
+        if b.ground_rate != 0:
+            ein += b.R * b.ground_rate
+    qdot = [(i, n + i) for i in range(n)]
+    init_state = [e.expr.xreplace(psub) if e.expr is not None else sp.Integer(0) for e in states]
+    for e in states:
+        e.expr = None
+    # outputs
+    outputs: list[Entry] = []
+    for o in net.outputs:
+        expr = sum((c * qsym(q) for q, c in o.combination), sp.Integer(0))
+        if sm.multi:
+            masses = {m.name: m for m in net.masses}
+            for q, c in o.combination:
+                m = masses[q]
+                if m.iota:
+                    expr += c * sm.ground[m.support][2]
+        mk("y", outputs, o.name, unit=o.unit, doc=o.doc, kind="named",
+           expr=expr.xreplace(xsub).xreplace(gsub).xreplace(psub))
+    for i, m in enumerate(net.masses):
+        mk("y", outputs, m.name, unit=states[i].unit, doc=f"{m.label}, relative displacement", kind="coordinate",
+           expr=states[i].sym)
+    for b, em in zip(blocks, sm.elements):
+        lm = em.law
+        dunit = "rad" if any(net.mass(q).kind == "rotation" for q in em.B) and len(em.B) == 1 else "m"
+        mk("y", outputs, f"{b.label}.deformation", unit=dunit, kind="deformation",
+           doc=f"deformation of {b.label}", expr=LOCAL_D)
+        mk("y", outputs, f"{b.label}.force", unit=lm.force_unit if dunit == "m" else "kN m", kind="force",
+           doc=f"force of {b.label}", expr=b.R)
+        if energy and lm.dissipative:
+            idx = next(si for si, bi in diss_states if blocks[bi] is b)
+            mk("y", outputs, f"{b.label}.dissipated", unit="kN m", kind="energy",
+               doc=f"energy dissipated by {b.label}", expr=states[idx].sym)
+    if energy:
+        kin = sum((m.value.xreplace(psub) * states[n + i].sym**2 / 2 for i, m in enumerate(net.masses)),
+                  sp.Integer(0))
+        strain = sum((b.U for b in blocks), sp.Integer(0))
+        diss = sum((states[si].sym for si, _ in diss_states), sp.Integer(0))
+        mk("y", outputs, "energy.input", unit="kN m", kind="energy", doc="relative input energy",
+           expr=states[ein_idx].sym)
+        mk("y", outputs, "energy.kinetic", unit="kN m", kind="energy", doc="relative kinetic energy", expr=kin)
+        mk("y", outputs, "energy.strain", unit="kN m", kind="energy", doc="stored strain energy", expr=strain)
+        mk("y", outputs, "energy.dissipated", unit="kN m", kind="energy", doc="dissipated energy", expr=diss)
+    ir = ModelIR(name=net.name, title=net.title, states=states, modes=modes, params=params, n_user_params=n_user,
+                 inputs=inputs, guards=guards, outputs=outputs, blocks=blocks, accel=accel, qdot=qdot,
+                 ein_rate=ein, init_state=init_state, multi=sm.multi, supports=list(sm.supports), n_coords=n,
+                 meta={k: v for k, v in net.meta})
+    ir.diss_states = diss_states  # type: ignore[attr-defined]
+    ir.ein_index = ein_idx        # type: ignore[attr-defined]
+    return ir

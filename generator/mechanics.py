@@ -1,0 +1,378 @@
+"""Lagrange's equations of a lumped network, derived with sympy (physics.md section 1).
+
+``T = 1/2 sum m_i (q_i' + iota_i u_g,s(i)')^2``, ``V = sum_linear U_e(Delta_e)``,
+``D = 1/2 sum_linear c_e Delta_e'^2`` and the generalised forces of the other elements by
+virtual work, ``Q_j = -sum_e R_e dDelta_e/dq_j``. Lagrange's equations
+
+    d/dt(dT/dq_j') - dT/dq_j + dV/dq_j + dD/dq_j' = Q_j
+
+give the equations of motion; from them we extract the mass matrix M (Hessian of T), the
+stiffness K and damping C of the linear elements, the deformation map B (Delta = B q) and
+the load vectors of the ground motions (``-dEOM/da_g = M iota``). Every derivative is taken
+element by element, so the work grows linearly with the network; M is never inverted
+symbolically and nothing large is simplified.
+
+Coordinates are relative to the ground (uniform excitation) or to the unit's own support
+(multi-support, unit-relative form of physics.md section 1.4): elements joining two units
+then carry the support-displacement difference in their deformation.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import sympy as sp
+
+from .elements import DELTA, DELTA_DOT, LAWS, LawModel
+from .errors import TopologyError
+from .network import Element, Network, psym, qsym
+
+
+def vel(q: str) -> sp.Symbol:
+    return sp.Symbol(f"{q}_dot", real=True)
+
+
+def acc(q: str) -> sp.Symbol:
+    return sp.Symbol(f"{q}_ddot", real=True)
+
+
+def ground_symbols(support: str, multi: bool) -> tuple[sp.Symbol, sp.Symbol, sp.Symbol]:
+    """(acceleration, velocity, displacement) symbols of a support's ground motion."""
+    sfx = f"_{support}" if multi else ""
+    return (sp.Symbol(f"a_g{sfx}", real=True), sp.Symbol(f"v_g{sfx}", real=True),
+            sp.Symbol(f"u_g{sfx}", real=True))
+
+
+@dataclass
+class ElementModel:
+    """An element with its resolved law and kinematics."""
+
+    element: Element
+    law: LawModel
+    B: dict[str, sp.Expr]              # coordinate -> dDelta/dq
+    ground: sp.Expr                    # support-displacement part of Delta (0 for uniform input)
+    ground_rate: sp.Expr               # its rate
+    R: sp.Symbol                       # the element's resisting force (symbol in the EOM)
+
+    @property
+    def name(self) -> str:
+        return self.element.name
+
+    def deformation(self) -> sp.Expr:
+        return sum((c * qsym(q) for q, c in self.B.items()), sp.Integer(0)) + self.ground
+
+    def deformation_rate(self) -> sp.Expr:
+        return sum((c * vel(q) for q, c in self.B.items()), sp.Integer(0)) + self.ground_rate
+
+
+@dataclass
+class SymbolicModel:
+    """The derived, inspectable model (sympy objects)."""
+
+    network: Network
+    coords: list[str]
+    elements: list[ElementModel]
+    T: sp.Expr
+    V: sp.Expr
+    D: sp.Expr
+    eom: list[sp.Expr]                 # residuals: EOM_j = 0
+    M: sp.Matrix
+    K: sp.Matrix                       # linear elements
+    C: sp.Matrix
+    K0: sp.Matrix                      # linearised: every element at its initial stiffness
+    C0: sp.Matrix
+    B: sp.Matrix                       # rows: elements, columns: coordinates
+    load: dict[str, sp.Matrix]         # support -> M iota_s (the a_g coefficient vector)
+    supports: list[str]
+    ground: dict[str, tuple[sp.Symbol, sp.Symbol, sp.Symbol]]
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return len(self.coords)
+
+    @property
+    def multi(self) -> bool:
+        return self.network.excitation == "multi"
+
+    def influence(self, support: str | None = None) -> list[sp.Expr]:
+        """Influence vector iota (1 translation, 0 rotation) of a support (uniform: the only one)."""
+        s = support or self.supports[0]
+        L = self.load[s]
+        return [sp.simplify(L[i] / self.M[i, i]) if L[i] != 0 else sp.Integer(0) for i in range(self.n)]
+
+    def values(self, overrides: dict[str, float] | None = None) -> dict[sp.Symbol, float]:
+        vals = {psym(p.name): p.value for p in self.network.params}
+        for k, v in (overrides or {}).items():
+            vals[psym(k)] = float(v)
+        return vals
+
+    def numeric(self, mat: sp.Matrix, overrides: dict[str, float] | None = None) -> np.ndarray:
+        vals = self.values(overrides)
+        out = np.zeros(mat.shape)
+        for (i, j), v in mat.todok().items():
+            out[i, j] = float(v.subs(vals)) if not v.is_Number else float(v)
+        return out
+
+    def modal(self, overrides: dict[str, float] | None = None):
+        """Natural periods (s, descending) and mode shapes (columns, max |.| = 1) of the
+        linearised model (abutments passive and undegraded, gaps open, bearings free,
+        piers elastic)."""
+        Mn = self.numeric(self.M, overrides)
+        Kn = self.numeric(self.K0, overrides)
+        m = np.diag(Mn)
+        if np.any(m <= 0):
+            raise TopologyError("mass matrix is not positive definite", self.network.name)
+        s = 1.0 / np.sqrt(m)
+        A = Kn * s[:, None] * s[None, :]
+        w2, V = np.linalg.eigh(A)
+        if np.min(w2) <= 1e-9 * max(1.0, np.max(np.abs(w2))):
+            k = int(np.argmin(w2))
+            q = self.coords[int(np.argmax(np.abs(V[:, k])))]
+            raise TopologyError(f"the linearised model has a zero-frequency mode (mass '{q}' is not supported)",
+                                self.network.name)
+        phi = V * s[:, None]
+        phi = phi / np.max(np.abs(phi), axis=0)[None, :]
+        for k in range(phi.shape[1]):
+            i = int(np.argmax(np.abs(phi[:, k])))
+            if phi[i, k] < 0:
+                phi[:, k] *= -1
+        periods = 2 * math.pi / np.sqrt(w2)
+        order = np.argsort(-periods)
+        return periods[order], phi[:, order]
+
+
+def _ground_terms(el: Element, B: dict[str, sp.Expr], net: Network, multi: bool, gsyms) -> tuple[sp.Expr, sp.Expr]:
+    """Support-motion part of an element's deformation (unit-relative coordinates)."""
+    if not multi:
+        return sp.Integer(0), sp.Integer(0)
+    masses = {m.name: m for m in net.masses}
+    gsum = sum((c * masses[q].iota for q, c in B.items()), sp.Integer(0))
+    own = el.support or masses[next(iter(B))].support
+    disp, rate = sp.Integer(0), sp.Integer(0)
+    for q, c in B.items():
+        m = masses[q]
+        if m.iota:
+            disp += c * gsyms[m.support][2]
+            rate += c * gsyms[m.support][1]
+    disp -= gsum * gsyms[own][2]
+    rate -= gsum * gsyms[own][1]
+    return sp.expand(disp), sp.expand(rate)
+
+
+def _time_derivative(expr: sp.Expr, coords: list[str], gsyms) -> sp.Expr:
+    out = sp.Integer(0)
+    fs = expr.free_symbols
+    for q in coords:
+        if qsym(q) in fs:
+            out += sp.diff(expr, qsym(q)) * vel(q)
+        if vel(q) in fs:
+            out += sp.diff(expr, vel(q)) * acc(q)
+    for a, v, u in gsyms.values():
+        if v in fs:
+            out += sp.diff(expr, v) * a
+        if u in fs:
+            out += sp.diff(expr, u) * v
+    return out
+
+
+def instantiate(el: Element) -> LawModel:
+    law = LAWS[el.law]
+    try:
+        return law.build(dict(el.params), dict(el.options))
+    except KeyError as exc:
+        raise TopologyError(f"element '{el.display}': law '{el.law}' misses parameter {exc}") from None
+
+
+def derive(net: Network) -> SymbolicModel:
+    """Derive the equations of motion of a network (see module docstring)."""
+    import time
+    t0 = time.perf_counter()
+    coords = [m.name for m in net.masses]
+    index = {q: i for i, q in enumerate(coords)}
+    multi = net.excitation == "multi"
+    supports = list(net.supports)
+    gsyms = {s: ground_symbols(s, multi) for s in supports}
+    n = len(coords)
+
+    # kinetic energy and its Lagrange terms, mass by mass
+    T = sp.Integer(0)
+    lag_T = [sp.Integer(0)] * n
+    for i, m in enumerate(net.masses):
+        a, v, _ = gsyms[m.support]
+        Ti = m.value * (vel(m.name) + m.iota * v) ** 2 / 2
+        T += Ti
+        lag_T[i] = _time_derivative(sp.diff(Ti, vel(m.name)), coords, gsyms) - sp.diff(Ti, qsym(m.name))
+
+    emodels: list[ElementModel] = []
+    V = sp.Integer(0)
+    D = sp.Integer(0)
+    lag_V = [sp.Integer(0)] * n
+    lag_D = [sp.Integer(0)] * n
+    Q = [sp.Integer(0)] * n
+    for el in net.elements:
+        for q, _ in el.deformation:
+            if q not in index:
+                raise TopologyError(f"element '{el.display}' uses unknown coordinate '{q}'", net.name)
+        B = {q: sp.sympify(c) for q, c in el.deformation}
+        lm = instantiate(el)
+        g, gr = _ground_terms(el, B, net, multi, gsyms)
+        em = ElementModel(el, lm, B, g, gr, sp.Symbol(f"R_{el.name}", real=True))
+        emodels.append(em)
+        if lm.linear:
+            delta = em.deformation()
+            rate = em.deformation_rate()
+            Ue = lm.energy[0].subs(DELTA, delta)
+            De = lm.c0 * rate**2 / 2
+            V += Ue
+            D += De
+            for q in B:
+                lag_V[index[q]] += sp.diff(Ue, qsym(q))
+                lag_D[index[q]] += sp.diff(De, vel(q))
+        else:
+            for q, c in B.items():
+                Q[index[q]] += -em.R * c
+    eom = [lag_T[j] + lag_V[j] + lag_D[j] - Q[j] for j in range(n)]
+    t1 = time.perf_counter()
+
+    # extract the linear operators, row by row over the symbols each row contains
+    M = sp.zeros(n, n)
+    K = sp.zeros(n, n)
+    C = sp.zeros(n, n)
+    load = {s: sp.zeros(n, 1) for s in supports}
+    for i, r in enumerate(eom):
+        fs = r.free_symbols
+        for q in coords:
+            j = index[q]
+            if acc(q) in fs:
+                M[i, j] = sp.expand(sp.diff(r, acc(q)))
+            if qsym(q) in fs:
+                K[i, j] = sp.expand(sp.diff(r, qsym(q)))
+            if vel(q) in fs:
+                C[i, j] = sp.expand(sp.diff(r, vel(q)))
+        for s in supports:
+            a = gsyms[s][0]
+            if a in fs:
+                load[s][i] = sp.expand(sp.diff(r, a))
+    for i in range(n):
+        for j in range(n):
+            if i != j and M[i, j] != 0:
+                raise TopologyError("the mass matrix is not diagonal: only lumped masses are supported", net.name)
+    Bm = sp.zeros(len(emodels), n)
+    K0, C0 = K.copy(), C.copy()
+    for e, em in enumerate(emodels):
+        for q, c in em.B.items():
+            Bm[e, index[q]] = c
+        if not em.law.linear:
+            for qa, ca in em.B.items():
+                for qb, cb in em.B.items():
+                    if em.law.k0 != 0:
+                        K0[index[qa], index[qb]] += em.law.k0 * ca * cb
+                    if em.law.c0 != 0:
+                        C0[index[qa], index[qb]] += em.law.c0 * ca * cb
+    t2 = time.perf_counter()
+    return SymbolicModel(net, coords, emodels, T, V, D, eom, M, K, C, K0, C0, Bm, load, supports, gsyms,
+                         {"lagrange_s": t1 - t0, "extract_s": t2 - t1})
+
+
+# ---------------------------------------------------------------------------------------
+# Inspection
+# ---------------------------------------------------------------------------------------
+
+def _eom_equation(sm: SymbolicModel, j: int) -> sp.Eq:
+    r = sm.eom[j]
+    rhs = sp.Integer(0)
+    for s in sm.supports:
+        a = sm.ground[s][0]
+        rhs -= sm.load[s][j] * a
+    lhs = sp.expand(r + rhs) if False else r - (-rhs)
+    return sp.Eq(lhs, rhs, evaluate=False)
+
+
+def inspect_data(sm: SymbolicModel, overrides: dict[str, float] | None = None) -> dict:
+    """Numbers at the file's parameter values (the JSON of ``bridgegen inspect``)."""
+    periods, shapes = sm.modal(overrides)
+    infl = [[float(v) for v in sm.influence(s)] for s in sm.supports]
+    data = {
+        "model": sm.network.name,
+        "dofs": sm.coords,
+        "dof_units": ["rad" if m.kind == "rotation" else "m" for m in sm.network.masses],
+        "M": sm.numeric(sm.M, overrides).tolist(),
+        "K": sm.numeric(sm.K0, overrides).tolist(),
+        "C": sm.numeric(sm.C0, overrides).tolist(),
+        "K_linear_elements": sm.numeric(sm.K, overrides).tolist(),
+        "C_linear_elements": sm.numeric(sm.C, overrides).tolist(),
+        "B": sm.numeric(sm.B, overrides).tolist(),
+        "influence": infl[0] if len(infl) == 1 else infl,
+        "supports": sm.supports,
+        "periods": [float(t) for t in periods],
+        "frequencies_hz": [float(1 / t) for t in periods],
+        "mode_shapes": shapes.T.tolist(),
+        "elements": [{"name": em.name, "label": em.element.display, "law": em.element.law,
+                      "deformation": str(em.deformation()), "modes": em.law.modes}
+                     for em in sm.elements],
+        "notes": "K and C are the linearised matrices (every element at its initial stiffness: abutments "
+                 "passive and undegraded, gaps open, movable bearings free, piers elastic); "
+                 "K_linear_elements/C_linear_elements hold the linear elements only.",
+    }
+    return data
+
+
+def _fmt_matrix(A: np.ndarray, names: list[str]) -> str:
+    w = max(len(n) for n in names)
+    rows = []
+    for i, n in enumerate(names):
+        rows.append(f"  {n:<{w}} " + " ".join(f"{v:11.4g}" for v in A[i]))
+    return "\n".join(rows)
+
+
+def inspect_text(sm: SymbolicModel) -> str:
+    net = sm.network
+    out = [f"model {net.name}: {net.title}".rstrip(": "), ""]
+    out.append(f"coordinates ({sm.n}), relative to the {'unit supports' if sm.multi else 'ground'}:")
+    for m in net.masses:
+        out.append(f"  {m.name:<14} {m.kind:<11} mass {m.value}  ({m.label})")
+    out.append("")
+    out.append("elements (deformation, law):")
+    for em in sm.elements:
+        out.append(f"  {em.element.display:<22} Delta = {em.deformation()}   law {em.element.law}"
+                   + (f" modes {', '.join(em.law.modes)}" if len(em.law.modes) > 1 else ""))
+        for k, v in em.element.params:
+            out.append(f"      {k} = {v}")
+    out.append("")
+    out.append("equations of motion (Lagrange):")
+    for j in range(sm.n):
+        out.append(f"  [{sm.coords[j]}]  {sp.sstr(_eom_equation(sm, j))}")
+    names = sm.coords
+    out += ["", "M (t, t m^2):", _fmt_matrix(sm.numeric(sm.M), names)]
+    out += ["", "K linearised (kN/m, kN/rad, kN m/rad):", _fmt_matrix(sm.numeric(sm.K0), names)]
+    out += ["", "C linearised (kN s/m ...):", _fmt_matrix(sm.numeric(sm.C0), names)]
+    for s in sm.supports:
+        out += ["", f"influence vector ({s}): " + ", ".join(str(v) for v in sm.influence(s))]
+    periods, shapes = sm.modal()
+    out += ["", "natural periods of the linearised model:"]
+    for k, T in enumerate(periods):
+        i = int(np.argmax(np.abs(shapes[:, k])))
+        out.append(f"  mode {k + 1:2d}: T = {T:8.4f} s  f = {1 / T:8.3f} Hz  dominant {sm.coords[i]}")
+    return "\n".join(out) + "\n"
+
+
+def inspect_latex(sm: SymbolicModel) -> str:
+    out = ["% equations of motion of " + sm.network.name, r"\begin{align}"]
+    lines = []
+    for j in range(sm.n):
+        eq = _eom_equation(sm, j)
+        lines.append(sp.latex(eq.lhs) + " &= " + sp.latex(eq.rhs))
+    out.append(" \\\\\n".join(lines))
+    out.append(r"\end{align}")
+    out.append(r"\[ M = " + sp.latex(sm.M) + r" \]")
+    out.append(r"\[ K = " + sp.latex(sm.K0) + r" \]")
+    out.append(r"\[ C = " + sp.latex(sm.C0) + r" \]")
+    out.append(r"\[ B = " + sp.latex(sm.B) + r" \]")
+    return "\n".join(out) + "\n"
+
+
+def inspect_json(sm: SymbolicModel, overrides=None) -> str:
+    return json.dumps(inspect_data(sm, overrides), indent=2) + "\n"
