@@ -181,9 +181,19 @@ def _time_derivative(expr: sp.Expr, coords: list[str], gsyms) -> sp.Expr:
 def instantiate(el: Element) -> LawModel:
     law = LAWS[el.law]
     try:
-        return law.build(dict(el.params), dict(el.options))
+        lm = law.build(dict(el.params), dict(el.options))
     except KeyError as exc:
         raise TopologyError(f"element '{el.display}': law '{el.law}' misses parameter {exc}") from None
+    # the symbolic layer works with the derived constants written out
+    sub: dict[sp.Symbol, sp.Expr] = {}
+    for name, expr in lm.derived.items():
+        sub[sp.Symbol(f"c__{name}", real=True)] = sp.sympify(expr).xreplace(sub)
+    if sub:
+        lm.k0 = sp.sympify(lm.k0).xreplace(sub)
+        lm.c0 = sp.sympify(lm.c0).xreplace(sub)
+        lm.energy = [sp.sympify(e).xreplace(sub) for e in lm.energy]
+        lm.force = [sp.sympify(f).xreplace(sub) for f in lm.force]
+    return lm
 
 
 def derive(net: Network) -> SymbolicModel:
@@ -229,8 +239,8 @@ def derive(net: Network) -> SymbolicModel:
             V += Ue
             D += De
             for q in B:
-                lag_V[index[q]] += sp.diff(Ue, qsym(q))
-                lag_D[index[q]] += sp.diff(De, vel(q))
+                lag_V[index[q]] += sp.factor_terms(sp.diff(Ue, qsym(q)))
+                lag_D[index[q]] += sp.factor_terms(sp.diff(De, vel(q)))
         else:
             for q, c in B.items():
                 Q[index[q]] += -em.R * c
@@ -359,18 +369,30 @@ def inspect_text(sm: SymbolicModel) -> str:
     return "\n".join(out) + "\n"
 
 
+def _latex_names(sm: SymbolicModel) -> dict:
+    names = {}
+    for q in sm.coords:
+        base, _, sub = q.partition("_")
+        sub = sub.replace("_", r"\,")
+        names[qsym(q)] = f"{base}_{{{sub}}}" if sub else base
+        names[vel(q)] = rf"\dot{{{base}}}_{{{sub}}}" if sub else rf"\dot{{{base}}}"
+        names[acc(q)] = rf"\ddot{{{base}}}_{{{sub}}}" if sub else rf"\ddot{{{base}}}"
+    return names
+
+
 def inspect_latex(sm: SymbolicModel) -> str:
     out = ["% equations of motion of " + sm.network.name, r"\begin{align}"]
     lines = []
+    names = _latex_names(sm)
     for j in range(sm.n):
         eq = _eom_equation(sm, j)
-        lines.append(sp.latex(eq.lhs) + " &= " + sp.latex(eq.rhs))
+        lines.append(sp.latex(eq.lhs, symbol_names=names) + " &= " + sp.latex(eq.rhs, symbol_names=names))
     out.append(" \\\\\n".join(lines))
     out.append(r"\end{align}")
-    out.append(r"\[ M = " + sp.latex(sm.M) + r" \]")
-    out.append(r"\[ K = " + sp.latex(sm.K0) + r" \]")
-    out.append(r"\[ C = " + sp.latex(sm.C0) + r" \]")
-    out.append(r"\[ B = " + sp.latex(sm.B) + r" \]")
+    out.append(r"\[ M = " + sp.latex(sm.M, symbol_names=names) + r" \]")
+    out.append(r"\[ K = " + sp.latex(sm.K0, symbol_names=names) + r" \]")
+    out.append(r"\[ C = " + sp.latex(sm.C0, symbol_names=names) + r" \]")
+    out.append(r"\[ B = " + sp.latex(sm.B, symbol_names=names) + r" \]")
     return "\n".join(out) + "\n"
 
 

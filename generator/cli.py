@@ -1,0 +1,307 @@
+"""The ``bridgegen`` command.
+
+Subcommands: inspect, generate, simulate, motions, spectrum, study, reproduce. Every user
+error is caught once here and printed as one line (exit code 2), with no traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from .errors import BridgegenError, TopologyError
+
+REPO = Path(__file__).resolve().parent.parent
+GENERATED = REPO / "generated"
+# the reference layouts whose emitted code is committed under generated/
+REFERENCE_LAYOUTS = [
+    ("examples/won2008/bridge.toml", "N-L"),
+    ("examples/won2008/bridge.toml", "L-C1"),
+    ("examples/won2008/bridge.toml", "L-C2"),
+    ("examples/networks/sdof.toml", None),
+    ("examples/networks/two_masses_gap.toml", None),
+]
+
+
+def _sets(items: list[str] | None) -> dict[str, float]:
+    out = {}
+    for it in items or []:
+        if "=" not in it:
+            raise TopologyError(f"'{it}' is not NAME=VALUE", None, "--set")
+        k, v = it.split("=", 1)
+        try:
+            out[k.strip()] = float(v)
+        except ValueError:
+            raise TopologyError(f"value of '{k}' is not a number: '{v}'", None, "--set") from None
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+
+def cmd_inspect(a) -> int:
+    from . import mechanics, topology
+    net = topology.load(a.topology, a.variant)
+    sm = mechanics.derive(net)
+    if a.format == "json":
+        sys.stdout.write(mechanics.inspect_json(sm, _sets(a.set)))
+    elif a.format == "latex":
+        sys.stdout.write(mechanics.inspect_latex(sm))
+    else:
+        sys.stdout.write(mechanics.inspect_text(sm))
+    return 0
+
+
+def generate_files(topology_path: str, variant: str | None, backend: str) -> tuple[str, dict[str, str], dict]:
+    """(model name, {relative path: text}, phase timings) of one layout."""
+    from . import emit_c, ir, mechanics, topology
+    tm = {}
+    t0 = time.perf_counter()
+    net = topology.load(topology_path, variant)
+    sm = mechanics.derive(net)
+    tm["derive"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    model = ir.build(sm)
+    tm["ir+cse"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    files: dict[str, str] = {}
+    if backend in ("c", "both"):
+        files.update(emit_c.render_files(model))
+    if backend in ("casadi", "both"):
+        from . import emit_casadi
+        cf, _ = emit_casadi.render_files(model)
+        files.update({f"casadi/{k}": v for k, v in cf.items()})
+    tm["render"] = time.perf_counter() - t0
+    return model.name, files, tm
+
+
+def _reference_files() -> dict[str, str]:
+    out = {}
+    for path, variant in REFERENCE_LAYOUTS:
+        name, files, _ = generate_files(str(REPO / path), variant, "both")
+        out.update({f"{name}/{k}": v for k, v in files.items()})
+    return out
+
+
+def check_generated() -> tuple[bool, str]:
+    """Compare generated/ with what the generator produces now; (in sync, unified diff)."""
+    import difflib
+    want = _reference_files()
+    have = {}
+    if GENERATED.exists():
+        for p in sorted(GENERATED.rglob("*")):
+            if p.is_file() and p.name != "README.md":
+                have[str(p.relative_to(GENERATED))] = p.read_text()
+    diff = []
+    for rel in sorted(set(want) | set(have)):
+        a, b = have.get(rel, ""), want.get(rel, "")
+        if a != b:
+            diff.extend(difflib.unified_diff(a.splitlines(True), b.splitlines(True), f"generated/{rel} (committed)",
+                                             f"generated/{rel} (generator now)", n=2))
+            if rel not in want:
+                diff.append(f"generated/{rel}: not produced by the generator any more\n")
+    return not diff, "".join(diff)
+
+
+def cmd_generate(a) -> int:
+    from .emit_c import write_folder
+    if a.check or a.update:
+        if a.topology:
+            raise TopologyError("--check and --update take no topology argument", None, "generate")
+        if a.check:
+            ok, diff = check_generated()
+            if ok:
+                print(f"generated/ is in sync ({len(_reference_files())} files)")
+                return 0
+            sys.stdout.write(diff)
+            print("generated/ is out of date: run 'bridgegen generate --update'")
+            return 1
+        files = _reference_files()
+        import shutil
+        for p in sorted(GENERATED.glob("*")):
+            if p.is_dir() and not any(k.startswith(p.name + "/") for k in files):
+                shutil.rmtree(p)
+        write_folder(files, GENERATED)
+        print(f"wrote {len(files)} files under generated/")
+        return 0
+    if not a.topology:
+        raise TopologyError("missing TOPOLOGY (or use --check / --update)", None, "generate")
+    name, files, tm = generate_files(a.topology, a.variant, a.backend)
+    out = Path(a.output or name)
+    write_folder(files, out)
+    if not a.no_compile and a.backend in ("c", "both"):
+        from . import build
+        t0 = time.perf_counter()
+        P = name
+        res = build.build_library(P, {k: v for k, v in files.items() if "/" not in k},
+                                  [f"{P}.c", f"{P}_bind.c", "bg_integrator.c"])
+        tm["compile"] = time.perf_counter() - t0
+        tm["cache"] = "hit" if res.hit else "miss"
+    print(f"wrote {len(files)} files to {out}/")
+    print("phases: " + ", ".join(f"{k} {v:.3f} s" if isinstance(v, float) else f"{k} {v}" for k, v in tm.items()))
+    return 0
+
+
+def cmd_simulate(a) -> int:
+    from .model import load_model
+    from .motions.records import read_record
+    from .runtime import Options
+    rec = read_record(a.record)
+    if a.pga is not None:
+        rec = rec.scaled_to_pga(a.pga)
+    cm = load_model(a.topology, a.variant, a.backend)
+    opts = Options(method=a.method, dt=a.dt, rtol=a.rtol, atol=a.atol, out_dt=a.out_dt or rec.dt)
+    named = [n for n, e in zip(cm.output_names, cm.ir.outputs) if e.kind == "named"]
+    sample = named + [n for n in cm.output_names if n.startswith("energy.")]
+    res = cm.simulate(rec.acc, rec.dt, opts, params=_sets(a.set), sample=sample, t0=rec.t0)
+    summary = res.summary()
+    summary["model"] = cm.name
+    summary["record"] = {"file": str(a.record), "dt": rec.dt, "duration": rec.duration, "pga": rec.pga}
+    if a.output:
+        from .emit_c import write_atomic
+        out = Path(a.output)
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(out / "result.json", json.dumps(summary, indent=2) + "\n")
+        res.to_csv(out / "timeseries.csv")
+        res.to_npz(out / "result.npz")
+    if a.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    print(f"{cm.name}: {a.method}, {res.stats['steps']} steps ({res.stats['rejected']} rejected), "
+          f"{res.stats['rhs_calls']} rhs calls, {res.stats['events']} events, {res.stats['wall_s'] * 1e3:.1f} ms")
+    print(f"{'output':<24}{'max':>12}{'min':>12}{'|max|':>12}{'t(|max|) s':>12}")
+    for n in named:
+        pk = res.peak(n)
+        print(f"{n:<24}{pk['max']:12.5g}{pk['min']:12.5g}{pk['absmax']:12.5g}{pk['t_absmax']:12.4f}")
+    e = res.energy()
+    if e:
+        print("energy (kN m): " + ", ".join(f"{k} {v:.6g}" for k, v in e.items()))
+    ev = res.events
+    if ev:
+        print("events: " + ", ".join(f"{k} {v}" for k, v in sorted(ev.items())))
+    if a.output:
+        print(f"wrote {a.output}/result.json, timeseries.csv, result.npz")
+    return 0
+
+
+def cmd_motions(a) -> int:
+    from .motions.cli import run_motions
+    return run_motions(a)
+
+
+def cmd_spectrum(a) -> int:
+    from .motions.cli import run_spectrum
+    return run_spectrum(a)
+
+
+def cmd_study(a) -> int:
+    from .study import run_study_cli
+    return run_study_cli(a)
+
+
+def cmd_reproduce(a) -> int:
+    from .study import run_reproduce_cli
+    return run_reproduce_cli(a)
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="bridgegen", description="Symbolic-to-code model generator for the seismic "
+                                 "analysis of multi-span bridges (units: kN, m, s, t).")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    p = sub.add_parser("inspect", help="print coordinates, matrices, equations of motion and periods")
+    p.add_argument("topology")
+    p.add_argument("--variant")
+    p.add_argument("--format", choices=["text", "latex", "json"], default="text")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE")
+    p.set_defaults(fn=cmd_inspect)
+
+    p = sub.add_parser("generate", help="emit C (and CasADi) code of a layout; --check/--update generated/")
+    p.add_argument("topology", nargs="?")
+    p.add_argument("--variant")
+    p.add_argument("-o", "--output")
+    p.add_argument("--backend", choices=["c", "casadi", "both"], default="c")
+    p.add_argument("--check", action="store_true", help="verify that generated/ is in sync (exit 1 with a diff)")
+    p.add_argument("--update", action="store_true", help="rewrite generated/")
+    p.add_argument("--no-compile", action="store_true")
+    p.set_defaults(fn=cmd_generate)
+
+    p = sub.add_parser("simulate", help="integrate a layout under a ground-motion record")
+    p.add_argument("topology")
+    p.add_argument("--record", required=True, help="two-column text (t s, a m/s^2) or PEER .AT2 (g)")
+    p.add_argument("--variant")
+    p.add_argument("--pga", type=float, help="scale the record to this PGA (g)")
+    p.add_argument("--method", choices=["rk4", "dopri5"], default="dopri5")
+    p.add_argument("--dt", type=float, default=2e-5, help="RK4 step (s)")
+    p.add_argument("--rtol", type=float, default=1e-6)
+    p.add_argument("--atol", type=float, default=1e-8)
+    p.add_argument("--out-dt", type=float, default=0.0, help="output sampling interval (s); default: record dt")
+    p.add_argument("--backend", choices=["c", "casadi"], default="c")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE")
+    p.add_argument("-o", "--output")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(fn=cmd_simulate)
+
+    p = sub.add_parser("motions", help="generate spectrum-compatible artificial records (SIMQKE type)")
+    p.add_argument("--spectrum", default="moct2005", choices=["moct2005", "ec8-1", "ec8-2", "asce7"])
+    p.add_argument("--soil", default="I")
+    p.add_argument("--pga", type=float, required=True, help="g")
+    p.add_argument("--count", type=int, default=10)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--duration", type=float, default=20.0)
+    p.add_argument("--dt", type=float, default=0.01)
+    p.add_argument("--damping", type=float, default=0.05)
+    p.add_argument("--envelope", default="compound", choices=["compound", "trapezoidal", "exponential"])
+    p.add_argument("--iterations", type=int, default=30)
+    p.add_argument("--no-plot", action="store_true")
+    p.add_argument("-o", "--output", required=True)
+    p.set_defaults(fn=cmd_motions)
+
+    p = sub.add_parser("spectrum", help="response spectrum of a record")
+    p.add_argument("record")
+    p.add_argument("--damping", type=float, default=0.05)
+    p.add_argument("--periods", type=int, default=50)
+    p.add_argument("--tmin", type=float, default=0.02)
+    p.add_argument("--tmax", type=float, default=5.0)
+    p.add_argument("--plot", metavar="PNG")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(fn=cmd_spectrum)
+
+    p = sub.add_parser("study", help="run a probabilistic study described in a TOML file")
+    p.add_argument("study")
+    p.add_argument("-o", "--output")
+    p.add_argument("--workers", type=int)
+    p.add_argument("--dask", metavar="ADDRESS", help="tcp://host:port of a Dask scheduler, or 'local'")
+    p.add_argument("--resume", action="store_true")
+    p.set_defaults(fn=cmd_study)
+
+    p = sub.add_parser("reproduce", help="reproduce a reference study end to end (won2008)")
+    p.add_argument("case", choices=["won2008"])
+    p.add_argument("-o", "--output")
+    p.add_argument("--quick", action="store_true", help="3 records per PGA level instead of 10")
+    p.add_argument("--workers", type=int)
+    p.add_argument("--dask", metavar="ADDRESS")
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("--method", choices=["rk4", "dopri5"], default="dopri5")
+    p.set_defaults(fn=cmd_reproduce)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return int(args.fn(args) or 0)
+    except BridgegenError as exc:
+        msg = str(exc).splitlines()
+        print(f"bridgegen {args.cmd}: error: {msg[0] if msg else exc.__class__.__name__}", file=sys.stderr)
+        if len(msg) > 1 and getattr(exc, "compiler_output", ""):
+            print("\n".join(msg[1:]), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("bridgegen: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

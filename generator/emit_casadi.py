@@ -1,0 +1,267 @@
+"""The IR as CasADi functions (SX), and CasADi's own C code adapted to the bridgegen ABI.
+
+The same IR expressions as the C emitter, translated node by node into CasADi SX. The
+functions keep the ABI names and argument order: ``rhs(t, x, d, p, u) -> xdot``,
+``guards``, ``outputs``, ``init_modes(t, x, p, u) -> d``, ``jump_k(t, x, d, p, u) ->
+(x', d', ok)``, ``derived(p) -> p``, ``init_state(p) -> x``. They give automatic
+derivatives (e.g. :func:`jacobians`) and can be saved with ``Function.save``.
+Mode switches become ``if_else`` chains on ``d``.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import sympy as sp
+
+from .ir import LOCAL_D, LOCAL_V, ModelIR
+
+
+class Translator:
+    """sympy expression -> CasADi SX, with a symbol environment and memoisation."""
+
+    def __init__(self, env: dict):
+        self.env = dict(env)
+        self.memo: dict = {}
+
+    def __call__(self, e):
+        e = sp.sympify(e)
+        key = e
+        if key in self.memo:
+            return self.memo[key]
+        out = self._tr(e)
+        self.memo[key] = out
+        return out
+
+    def _tr(self, e):
+        if e in self.env:
+            return self.env[e]
+        if e.is_Symbol:
+            raise KeyError(f"symbol {e} is not an argument of the function")
+        if e is sp.true or e == sp.true:
+            return ca.SX(1)
+        if e is sp.false or e == sp.false:
+            return ca.SX(0)
+        if e.is_Number:
+            return ca.SX(float(e))
+        if e is sp.pi:
+            return ca.SX(float(sp.pi))
+        a = [self(x) for x in e.args] if not isinstance(e, sp.Piecewise) else None
+        if isinstance(e, sp.Add):
+            out = a[0]
+            for x in a[1:]:
+                out = out + x
+            return out
+        if isinstance(e, sp.Mul):
+            out = a[0]
+            for x in a[1:]:
+                out = out * x
+            return out
+        if isinstance(e, sp.Pow):
+            b, ex = e.args
+            if ex == sp.Rational(1, 2):
+                return ca.sqrt(a[0])
+            if ex == -1:
+                return 1 / a[0]
+            if ex.is_Integer and 2 <= int(ex) <= 4:
+                out = a[0]
+                for _ in range(int(ex) - 1):
+                    out = out * a[0]
+                return out
+            return a[0] ** a[1]
+        funcs = {sp.exp: ca.exp, sp.log: ca.log, sp.sin: ca.sin, sp.cos: ca.cos, sp.Abs: ca.fabs,
+                 sp.sign: ca.sign}
+        for f, g in funcs.items():
+            if isinstance(e, f):
+                return g(a[0])
+        if isinstance(e, sp.Max):
+            out = a[0]
+            for x in a[1:]:
+                out = ca.fmax(out, x)
+            return out
+        if isinstance(e, sp.Min):
+            out = a[0]
+            for x in a[1:]:
+                out = ca.fmin(out, x)
+            return out
+        if isinstance(e, sp.Piecewise):
+            out = None
+            for val, cond in reversed(e.args):
+                v = self(val)
+                out = v if cond == sp.true or out is None else ca.if_else(self(cond), v, out)
+            return out
+        rel = {sp.StrictGreaterThan: lambda x, y: x > y, sp.GreaterThan: lambda x, y: x >= y,
+               sp.StrictLessThan: lambda x, y: x < y, sp.LessThan: lambda x, y: x <= y,
+               sp.Equality: lambda x, y: x == y, sp.Unequality: lambda x, y: x != y}
+        for r, g in rel.items():
+            if isinstance(e, r):
+                return g(a[0], a[1])
+        if isinstance(e, sp.And):
+            out = a[0]
+            for x in a[1:]:
+                out = ca.logic_and(out, x)
+            return out
+        if isinstance(e, sp.Or):
+            out = a[0]
+            for x in a[1:]:
+                out = ca.logic_or(out, x)
+            return out
+        if isinstance(e, sp.Not):
+            return ca.logic_not(a[0])
+        raise NotImplementedError(f"no CasADi translation for {type(e).__name__}: {e}")
+
+
+def _chain(dm, pairs):
+    """if_else chain over mode values: pairs [(mode, expr)]; the last is the default."""
+    out = pairs[-1][1]
+    for m, v in reversed(pairs[:-1]):
+        out = ca.if_else(dm == m, v, out)
+    return out
+
+
+def build_functions(ir: ModelIR, prefix: str = "") -> dict[str, ca.Function]:
+    dims = ir.dims()
+    t = ca.SX.sym("t")
+    x = ca.SX.sym("x", dims["nx"])
+    d = ca.SX.sym("d", dims["nd"])
+    p = ca.SX.sym("p", dims["np"])
+    u = ca.SX.sym("u", dims["nu"])
+    env = {}
+    for kind, vec, lst in (("x", x, ir.states), ("d", d, ir.modes), ("p", p, ir.params), ("u", u, ir.inputs)):
+        for i, e in enumerate(lst):
+            env[e.sym] = vec[i]
+    base = Translator(env)
+    xdot = [None] * dims["nx"]
+    Rs, Us = {}, {}
+    blocks_env = {}
+    for b in ir.blocks:
+        D, V = base(b.D), base(b.V)
+        loc = Translator({**env, LOCAL_D: D, LOCAL_V: V})
+        dm = d[b.mode_index] if b.mode_index is not None else None
+        def per_mode(getter):
+            vals = [(cs.mode, loc(getter(cs))) for cs in b.cases]
+            return vals[0][1] if dm is None else _chain(dm, vals)
+        Rs[b.R] = per_mode(lambda cs: cs.force)
+        Us[b.U] = per_mode(lambda cs: cs.energy)
+        for k, (xi, _) in enumerate(b.cases[0].rates):
+            xdot[xi] = per_mode(lambda cs, k=k: cs.rates[k][1])
+        di = [si for si, bi in getattr(ir, "diss_states", []) if ir.blocks[bi] is b]
+        if di:
+            xdot[di[0]] = per_mode(lambda cs: cs.diss)
+        blocks_env[b.name] = (D, V, loc)
+    full = Translator({**env, **Rs, **Us})
+    for i, j in ir.qdot:
+        xdot[i] = x[j]
+    for i, e in ir.accel:
+        xdot[i] = full(e)
+    if getattr(ir, "ein_index", None) is not None:
+        xdot[ir.ein_index] = full(ir.ein_rate)
+    for i in range(dims["nx"]):
+        if xdot[i] is None:
+            xdot[i] = ca.SX(0)
+    fx = {}
+    P = prefix
+    args = [t, x, d, p, u]
+    names = ["t", "x", "d", "p", "u"]
+    fx["rhs"] = ca.Function(f"{P}rhs", args, [ca.vertcat(*xdot)], names, ["xdot"])
+    # outputs
+    y = []
+    for o in ir.outputs:
+        if o.kind in ("deformation",):
+            b = next(bb for bb in ir.blocks if f"{bb.label}.deformation" == o.name)
+            y.append(blocks_env[b.name][0])
+        else:
+            y.append(full(o.expr))
+    fx["outputs"] = ca.Function(f"{P}outputs", args, [ca.vertcat(*y) if y else ca.SX(0, 1)], names, ["y"])
+    # guards and jumps
+    g = []
+    jumps = []
+    for gs in ir.guards:
+        b = next(bb for bb in ir.blocks if bb.name == gs.element)
+        D, V, loc = blocks_env[b.name]
+        dm = d[gs.mode_index]
+        pairs = [(gc.mode, loc(gc.expr)) for gc in gs.cases]
+        val = ca.SX(1.0)
+        for m, v in reversed(pairs):
+            val = ca.if_else(dm == m, v, val)
+        g.append(val)
+        xn = [x[i] for i in range(dims["nx"])]
+        dn = [d[i] for i in range(dims["nd"])]
+        ok = ca.SX(0)
+        newmode = dm
+        for gc in gs.cases:
+            cond = dm == gc.mode
+            ok = ca.if_else(cond, 1, ok)
+            newmode = ca.if_else(cond, gc.target, newmode)
+            for xi, rexpr in gc.resets:
+                xn[xi] = ca.if_else(cond, loc(rexpr), xn[xi])
+        dn[gs.mode_index] = newmode
+        jumps.append(ca.Function(f"{P}jump_{gs.index}", args, [ca.vertcat(*xn), ca.vertcat(*dn), ok],
+                                 names, ["x_new", "d_new", "ok"]))
+    fx["guards"] = ca.Function(f"{P}guards", args, [ca.vertcat(*g) if g else ca.SX(0, 1)], names, ["g"])
+    for jf in jumps:
+        fx[jf.name()[len(P):]] = jf
+    # init modes
+    dinit = [None] * dims["nd"]
+    for b in ir.blocks:
+        if b.mode_index is not None:
+            D, V, loc = blocks_env[b.name]
+            dinit[b.mode_index] = loc(b.init_mode)
+    fx["init_modes"] = ca.Function(f"{P}init_modes", [t, x, p, u], [ca.vertcat(*dinit) if dinit else ca.SX(0, 1)],
+                                   ["t", "x", "p", "u"], ["d"])
+    # derived parameters (in order, each may use the ones before)
+    pv = [p[i] for i in range(dims["np"])]
+    tr = Translator(dict(env))
+    for i in range(ir.n_user_params, dims["np"]):
+        e = ir.params[i]
+        pv[i] = tr(e.expr)
+        tr.env[e.sym] = pv[i]
+        tr.memo.clear()
+    fx["derived"] = ca.Function(f"{P}derived", [p], [ca.vertcat(*pv)], ["p"], ["p_full"])
+    x0 = [base(v) for v in ir.init_state]
+    fx["init_state"] = ca.Function(f"{P}init_state", [p], [ca.vertcat(*x0)], ["p"], ["x0"])
+    return fx
+
+
+def jacobians(ir: ModelIR) -> dict[str, ca.Function]:
+    """Jacobians of the right-hand side with respect to the states and the parameters."""
+    f = build_functions(ir)["rhs"]
+    t, x, d, p, u = (ca.SX.sym(n, f.size1_in(i)) for i, n in enumerate(["t", "x", "d", "p", "u"]))
+    xd = f(t, x, d, p, u)
+    return {"dfdx": ca.Function("dfdx", [t, x, d, p, u], [ca.jacobian(xd, x)]),
+            "dfdp": ca.Function("dfdp", [t, x, d, p, u], [ca.jacobian(xd, p)])}
+
+
+def render_files(ir: ModelIR) -> tuple[dict[str, str], list[str]]:
+    """Files of the CasADi backend: header (same ABI), CasADi C, adapter, bind, integrator."""
+    from .emit_c import RUNTIME_DIR, context, environment
+    import json
+    P = ir.prefix
+    fx = build_functions(ir, prefix=f"{P}_cg_")
+    cg = ca.CodeGenerator(f"{P}_cg.c", {"with_header": False, "casadi_int": "long long int",
+                                         "casadi_real": "double"})
+    keys = ["derived", "init_state", "rhs", "guards", "init_modes", "outputs"] + \
+        [k for k in fx if k.startswith("jump_")]
+    for k in keys:
+        cg.add(fx[k])
+    code = cg.dump()
+    code = "/* " + f"{P}_cg.c - generated by CasADi for bridgegen (model hash {ir.model_hash()}). Do not edit. */\n" + code
+    env = environment()
+    ctx = context(ir)
+    info = {}
+    for k in keys:
+        f = fx[k]
+        info[k] = {"key": k, "cname": f.name(), "sz_arg": f.sz_arg(), "sz_res": f.sz_res(), "sz_iw": f.sz_iw(),
+                   "sz_w": f.sz_w()}
+    jk = [k for k in keys if k.startswith("jump_")]
+    ctx.update({"cg_functions": [info[k] for k in keys], "cg": info, "jump_keys": jk,
+                "jump_sz_arg": max([info[k]["sz_arg"] for k in jk] or [5]),
+                "jump_sz_res": max([info[k]["sz_res"] for k in jk] or [3])})
+    files = {
+        f"{P}.h": env.get_template("model.h.j2").render(**ctx),
+        f"{P}_cg.c": code,
+        f"{P}_casadi.c": env.get_template("casadi_adapter.c.j2").render(**ctx),
+        f"{P}_bind.c": env.get_template("bind.c.j2").render(**ctx),
+        f"{P}.json": json.dumps(ir.metadata(), indent=1) + "\n",
+        "bg_integrator.h": (RUNTIME_DIR / "bg_integrator.h").read_text(),
+        "bg_integrator.c": (RUNTIME_DIR / "bg_integrator.c").read_text(),
+    }
+    return files, [f"{P}_casadi.c", f"{P}_cg.c", f"{P}_bind.c", "bg_integrator.c"]

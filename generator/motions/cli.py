@@ -1,0 +1,65 @@
+"""CLI of the ground-motion tools: ``bridgegen motions`` and ``bridgegen spectrum``."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..emit_c import write_atomic
+from . import simqke, spectra
+from .records import read_record, write_text
+
+
+def run_motions(a) -> int:
+    spec = spectra.target(a.spectrum, a.pga, a.soil, a.damping)
+    o = simqke.SimqkeOptions(duration=a.duration, dt=a.dt, damping=a.damping, envelope=a.envelope,
+                             iterations=a.iterations)
+    out = Path(a.output)
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = [a.seed + i for i in range(a.count)]
+    recs, infos = [], []
+    for i, sd in enumerate(seeds):
+        rec, info = simqke.generate(spec, sd, o, f"{a.spectrum}_pga{a.pga:g}_{i + 1:02d}")
+        fn = out / f"{rec.name}.txt"
+        write_text(fn, rec, f"SIMQKE-type record, seed {sd}, target {spec.description}")
+        info["file"] = fn.name
+        recs.append(rec)
+        infos.append(info)
+    comp = simqke.compatibility(recs, spec, a.damping, o.band)
+    for info, pr in zip(infos, comp["records"]):
+        info["compatibility"] = pr
+        info.pop("options", None)
+    summary = {"spectrum": spec.name, "description": spec.description, "pga_g": a.pga, "count": a.count,
+               "options": simqke.asdict(o), "records": infos,
+               "suite": {k: comp[k] for k in ("band_s", "suite_mean_min_ratio", "project_ok", "criteria", "en1998")}}
+    write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    if not a.no_plot:
+        try:
+            from ..report import plot_compatibility
+            plot_compatibility(comp, spec, out / "spectra.png")
+        except ImportError:
+            print("matplotlib not installed: no plot (pip install 'bridgegen[plots]')")
+    ok = "yes" if comp["project_ok"] else "NO"
+    print(f"wrote {a.count} records to {out}/ (suite mean / target >= {comp['suite_mean_min_ratio']:.3f} in "
+          f"{o.band[0]}-{o.band[1]} s; project criteria met: {ok})")
+    return 0
+
+
+def run_spectrum(a) -> int:
+    rec = read_record(a.record)
+    acc = rec.acc if rec.acc.ndim == 1 else rec.acc[:, 0]
+    T = spectra.default_periods(a.periods, a.tmin, a.tmax)
+    rs = spectra.response_spectrum(acc, rec.dt, T, a.damping)
+    if a.json:
+        print(json.dumps({"record": str(a.record), "damping": a.damping, "periods": T.tolist(),
+                          "psa": rs["psa"].tolist(), "sd": rs["sd"].tolist(), "sv": rs["sv"].tolist()}, indent=1))
+    else:
+        print(f"# {a.record}: PGA {rec.pga:.4g} m/s^2, damping {a.damping}")
+        print(f"{'T (s)':>10}{'PSA (m/s^2)':>14}{'PSA (g)':>10}{'Sd (m)':>12}{'Sv (m/s)':>12}")
+        for i, t in enumerate(T):
+            print(f"{t:10.4f}{rs['psa'][i]:14.5g}{rs['psa'][i] / 9.81:10.4f}{rs['sd'][i]:12.5g}{rs['sv'][i]:12.5g}")
+    if a.plot:
+        from ..report import plot_spectrum
+        plot_spectrum(T, rs["psa"], Path(a.plot), str(a.record))
+    return 0

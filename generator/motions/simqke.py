@@ -1,0 +1,228 @@
+"""SIMQKE-type spectrum-compatible artificial accelerograms (Gasparini & Vanmarcke 1976;
+physics.md section 7.2).
+
+1. one-sided PSD G(w) from the target spectrum (Vanmarcke 1976 recursion, peak factor of
+   Vanmarcke 1975 with p = 0.5, iterated);
+2. stationary motion: sum of sinusoids, amplitudes sqrt(2 G dw), phases uniform from a
+   seeded generator;
+3. deterministic envelope (trapezoidal, exponential or compound);
+4. iterative amplitude correction by the ratio target / computed response spectrum, each
+   pass including the PGA scaling and the baseline correction, so what is checked is what is
+   written;
+5. a soft peak limiter at the target PGA, a / (1 + |a/PGA|^k)^(1/k) (k = 8), then scaling to
+   the target PGA. Without it the amplitude correction and the PGA scaling fight: the
+   random-phase sum has a crest factor that leaves the scaled spectrum about 20 % below the
+   target everywhere. This limiter is a project choice, not part of SIMQKE;
+6. baseline correction: subtract c0 + c1 t so that the final velocity and displacement of
+   the piecewise-linear record are zero (solved exactly for the discrete integrals).
+
+Every choice is an option with the project defaults of physics.md; a record is reproducible
+bit for bit from its seed. Units: s, m/s^2, rad/s.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .records import Record
+from .spectra import Spectrum, response_spectrum
+
+
+@dataclass(frozen=True)
+class SimqkeOptions:
+    duration: float = 20.0        # s
+    dt: float = 0.01              # s
+    envelope: str = "compound"    # compound | trapezoidal | exponential | none
+    t_rise: float = 2.0           # s: compound t1 / trapezoidal rise
+    t_level: float = 12.0         # s: compound t2 / trapezoidal end of the plateau
+    end_level: float = 0.05       # compound: I(duration)
+    exp_alpha: float = 0.4        # 1/s, exponential envelope
+    exp_beta: float = 1.2         # 1/s
+    f_max: float = 25.0           # Hz, highest frequency of the sum of sinusoids
+    f_min: float = 0.1            # Hz, lowest frequency (longer periods carry no energy)
+    freq_density: float = 4.0     # frequency step = 2 pi / (freq_density x duration)
+    damping: float = 0.05
+    iterations: int = 30
+    band: tuple = (0.05, 4.0)     # s, periods where the spectrum is matched and checked
+    aim: float = 1.04             # each pass aims at aim x target
+    accept_min: float = 0.95      # stop when every ordinate in the band is >= accept_min x target
+    accept_max: float = 1.25      # ... and none above accept_max x target
+    peak_probability: float = 0.5
+    baseline: bool = True
+    limiter: float = 8.0          # exponent of the soft peak limiter (0: off)
+    control_points: int = 300     # log-spaced control periods over the band (+-10 %)
+
+
+def envelope(t: np.ndarray, o: SimqkeOptions) -> np.ndarray:
+    T = o.duration
+    if o.envelope == "none":
+        return np.ones_like(t)
+    if o.envelope == "trapezoidal":
+        return np.where(t < o.t_rise, t / o.t_rise,
+                        np.where(t <= o.t_level, 1.0, np.maximum(0.0, 1 - (t - o.t_level) / (T - o.t_level))))
+    if o.envelope == "exponential":
+        a, b = o.exp_alpha, o.exp_beta
+        tm = np.log(b / a) / (b - a)
+        A0 = 1.0 / (np.exp(-a * tm) - np.exp(-b * tm))
+        return A0 * (np.exp(-a * t) - np.exp(-b * t))
+    if o.envelope == "compound":
+        c = -np.log(o.end_level) / (T - o.t_level)
+        return np.where(t < o.t_rise, (t / o.t_rise) ** 2,
+                        np.where(t <= o.t_level, 1.0, np.exp(-c * (t - o.t_level))))
+    raise ValueError(f"unknown envelope '{o.envelope}' (compound, trapezoidal, exponential, none)")
+
+
+def strong_motion_duration(o: SimqkeOptions) -> float:
+    if o.envelope in ("compound", "trapezoidal"):
+        return o.t_level - o.t_rise
+    return 0.5 * o.duration
+
+
+def peak_factor(w: np.ndarray, s: float, zeta_s: np.ndarray, p: float = 0.5) -> np.ndarray:
+    """Vanmarcke (1975) peak factor of an oscillator response of duration s."""
+    n = np.maximum(w * s / (2 * np.pi) / (-np.log(p)), 1.0 + 1e-9)
+    delta = np.sqrt(4 * zeta_s / np.pi)
+    de = delta**1.2
+    arg = 2 * n * (1 - np.exp(-de * np.sqrt(np.pi * np.log(2 * n))))
+    return np.sqrt(2 * np.log(np.maximum(arg, 1.0 + 1e-9)))
+
+
+def psd_from_spectrum(w: np.ndarray, sa: np.ndarray, zeta: float, s: float, p: float = 0.5) -> np.ndarray:
+    """One-sided PSD of ground acceleration ((m/s^2)^2/(rad/s)) compatible with sa(w) (Vanmarcke 1976)."""
+    dw = w[1] - w[0]
+    zs = zeta / (1 - np.exp(-2 * zeta * w * s))
+    r = peak_factor(w, s, zs, p)
+    G = np.zeros_like(w)
+    acc = 0.0
+    for k in range(len(w)):
+        val = ((sa[k] / r[k]) ** 2 - acc) / (w[k] * (np.pi / (4 * zs[k]) - 1))
+        G[k] = max(val, 0.0)
+        acc += G[k] * dw
+    return G
+
+
+def baseline_correct(a: np.ndarray, dt: float) -> np.ndarray:
+    """Subtract c0 + c1 t so that the piecewise-linear record ends at zero velocity and
+    displacement (exact for the discrete integrals)."""
+    n = len(a)
+    t = dt * np.arange(n)
+
+    def VD(x):
+        v = np.concatenate([[0.0], np.cumsum(0.5 * dt * (x[:-1] + x[1:]))])
+        d = np.sum(v[:-1] * dt + dt * dt * (2 * x[:-1] + x[1:]) / 6.0)
+        return v[-1], d
+
+    V, D = VD(a)
+    V1, D1 = VD(np.ones(n))
+    Vt, Dt = VD(t)
+    c0, c1 = np.linalg.solve(np.array([[V1, Vt], [D1, Dt]]), np.array([V, D]))
+    return a - c0 - c1 * t
+
+
+def final_velocity_displacement(a: np.ndarray, dt: float) -> tuple[float, float, float, float]:
+    """(final v, final d, peak |v|, peak |d|) of the piecewise-linear record."""
+    v = np.concatenate([[0.0], np.cumsum(0.5 * dt * (a[:-1] + a[1:]))])
+    d = np.concatenate([[0.0], np.cumsum(v[:-1] * dt + dt * dt * (2 * a[:-1] + a[1:]) / 6.0)])
+    return float(v[-1]), float(d[-1]), float(np.max(np.abs(v))), float(np.max(np.abs(d)))
+
+
+def generate(spec: Spectrum, seed: int, opts: SimqkeOptions | None = None, name: str = "") -> tuple[Record, dict]:
+    """One spectrum-compatible record scaled to the spectrum's PGA. Returns (record, info)."""
+    o = opts or SimqkeOptions()
+    rng = np.random.default_rng(seed)
+    n = int(round(o.duration / o.dt)) + 1
+    t = o.dt * np.arange(n)
+    dw = 2 * np.pi / (o.duration * o.freq_density)
+    w = dw * np.arange(max(1, int(np.ceil(2 * np.pi * o.f_min / dw))), int(np.floor(2 * np.pi * o.f_max / dw)) + 1)
+    T_w = 2 * np.pi / w
+    sa_w = spec.sa(T_w)
+    s = strong_motion_duration(o)
+    G = psd_from_spectrum(w, sa_w, o.damping, s, o.peak_probability)
+    amp = np.sqrt(2 * G * dw)
+    phases = rng.uniform(0.0, 2 * np.pi, len(w))
+    basis = np.sin(np.outer(t, w) + phases[None, :])  # n x nw
+    env = envelope(t, o)
+    lo, hi = o.band
+    ctrl = (T_w >= lo * 0.9) & (T_w <= hi * 1.1)
+    pga = spec.pga
+    history = []
+
+    def synth(am):
+        a = env * (basis @ am)
+        if o.limiter > 0:
+            # soft peak limiter at the target PGA: lowers the crest factor so that the spectrum can
+            # reach the target while the record keeps the target PGA (project choice, see module doc)
+            k = o.limiter
+            a = a / (1.0 + np.abs(a / pga) ** k) ** (1.0 / k)
+        if o.baseline:
+            a = baseline_correct(a, o.dt)
+        return a * (pga / np.max(np.abs(a)))
+
+    Tc = np.geomspace(lo * 0.9, hi * 1.1, o.control_points)
+    tgt_c = spec.sa(Tc)
+    inband = (Tc >= lo) & (Tc <= hi)
+    logT_ctrl = np.log(T_w[ctrl])[::-1]
+    a = synth(amp)
+    best = None
+    it = 0
+    for it in range(1, o.iterations + 1):
+        ratio_c = tgt_c / response_spectrum(a, o.dt, Tc, o.damping)["psa"]
+        lo_r, hi_r = float(np.min(1 / ratio_c[inband])), float(np.max(1 / ratio_c[inband]))
+        history.append((lo_r, hi_r))
+        score = max(o.accept_min - lo_r, 0) * 4 + max(hi_r - o.accept_max, 0)
+        if best is None or score < best[0]:
+            best = (score, a, it)
+        if lo_r >= o.accept_min and hi_r <= o.accept_max:
+            break
+        corr = np.exp(np.interp(logT_ctrl, np.log(Tc), np.log(ratio_c)))[::-1]
+        amp = amp.copy()
+        amp[ctrl] *= o.aim * corr
+        a = synth(amp)
+    if best is not None:
+        a = best[1]
+    rec = Record(a, o.dt, 0.0, name or f"simqke-{seed}")
+    info = {"seed": int(seed), "iterations": it, "pga": float(np.max(np.abs(a))), "spectrum": spec.name,
+            "spectrum_description": spec.description, "options": asdict(o),
+            "history_min_max_ratio": history}
+    return rec, info
+
+
+def suite(spec: Spectrum, seeds, opts: SimqkeOptions | None = None, prefix: str = "rec") -> list[tuple[Record, dict]]:
+    return [generate(spec, int(sd), opts, f"{prefix}{i + 1:02d}") for i, sd in enumerate(seeds)]
+
+
+def compatibility(records: list[Record], spec: Spectrum, damping: float = 0.05, band=(0.05, 4.0),
+                  n_periods: int = 100, T1: float | None = None) -> dict:
+    """Compatibility figures: project default (each record >= 0.90 target in the band, suite
+    mean >= 1.00, PGA = target) and EN 1998-1 3.2.3.1.2 (mean PGA >= target PGA; mean >= 0.90
+    target in 0.2 T1 - 2 T1, when T1 is given)."""
+    T = np.geomspace(band[0], band[1], n_periods)
+    tgt = spec.sa(T)
+    per = []
+    spectra = []
+    for r in records:
+        a = r.acc if r.acc.ndim == 1 else r.acc[:, 0]
+        psa = response_spectrum(a, r.dt, T, damping)["psa"]
+        spectra.append(psa)
+        v, d, vm, dm = final_velocity_displacement(a, r.dt)
+        per.append({"name": r.name, "pga": float(np.max(np.abs(a))), "pga_ratio": float(np.max(np.abs(a)) / spec.pga),
+                    "min_ratio": float(np.min(psa / tgt)), "max_ratio": float(np.max(psa / tgt)),
+                    "final_velocity": v, "final_displacement": d, "peak_velocity": vm, "peak_displacement": dm,
+                    "ok": bool(np.min(psa / tgt) >= 0.90 and abs(np.max(np.abs(a)) / spec.pga - 1) < 1e-3)})
+    mean = np.mean(spectra, axis=0)
+    out = {"band_s": list(band), "periods": T.tolist(), "target": tgt.tolist(), "mean": mean.tolist(),
+           "records": per, "suite_mean_min_ratio": float(np.min(mean / tgt)),
+           "project_ok": bool(all(p["ok"] for p in per) and np.min(mean / tgt) >= 1.0),
+           "criteria": "project: every record >= 0.90 x target in the band and PGA = target (0.1 %), "
+                       "suite mean >= 1.00 x target; EN 1998-1: mean PGA >= target PGA, mean >= 0.90 x target "
+                       "in 0.2 T1 - 2 T1"}
+    ec8 = {"mean_pga_ok": bool(np.mean([p["pga"] for p in per]) >= spec.pga * (1 - 1e-9))}
+    if T1:
+        m = (T >= 0.2 * T1) & (T <= 2 * T1)
+        ec8["T1"] = T1
+        ec8["mean_min_ratio_0.2T1_2T1"] = float(np.min(mean[m] / tgt[m])) if np.any(m) else None
+        ec8["ok"] = bool(ec8["mean_pga_ok"] and (ec8["mean_min_ratio_0.2T1_2T1"] or 0) >= 0.9)
+    out["en1998"] = ec8
+    out["spectra"] = [s.tolist() for s in spectra]
+    return out
