@@ -353,6 +353,8 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
             if not (isinstance(bt, list) and len(bt) == 2):
                 raise src.error(f"{key}.between", "expected [left, right]")
             (ql, ul), (qr, ur) = side_of(bt[0], f"{key}.between[0]"), side_of(bt[1], f"{key}.between[1]")
+            if ul == ur:   # two spans of one unit: name the joint after the spans
+                ul, ur = bt[0], bt[1]
             supplied = {"m1": mass_of[ql], "m2": mass_of[qr]}
             if kind == "joints":
                 if "gap" in jt:

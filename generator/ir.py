@@ -113,6 +113,8 @@ class ModelIR:
     supports: list[str]
     n_coords: int
     meta: dict = field(default_factory=dict)
+    diss_states: list = field(default_factory=list)    # (x index, block index) of dissipated energies
+    ein_index: int | None = None                        # x index of the input energy
 
     @property
     def prefix(self) -> str:
@@ -394,6 +396,117 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
                  inputs=inputs, guards=guards, outputs=outputs, blocks=blocks, accel=accel, qdot=qdot,
                  ein_rate=ein, init_state=init_state, multi=sm.multi, supports=list(sm.supports), n_coords=n,
                  meta={k: v for k, v in net.meta})
-    ir.diss_states = diss_states  # type: ignore[attr-defined]
-    ir.ein_index = ein_idx        # type: ignore[attr-defined]
+    ir.diss_states = diss_states
+    ir.ein_index = ein_idx
     return ir
+
+
+class PythonModel:
+    """Evaluates the IR in Python through ``sympy.lambdify`` (an independent check of the
+    printed C and the CasADi translation; slow, for tests and debugging)."""
+
+    def __init__(self, ir: ModelIR):
+        self.ir = ir
+        self.syms = {}
+        for kind, lst in (("x", ir.states), ("d", ir.modes), ("p", ir.params), ("u", ir.inputs)):
+            for i, e in enumerate(lst):
+                self.syms[e.sym] = (kind, i)
+        self._cache = {}
+
+    def _f(self, expr, extra=()):
+        key = (sp.srepr(expr), tuple(str(s) for s in extra))
+        if key not in self._cache:
+            args = list(self.syms) + list(extra)
+            self._cache[key] = (sp.lambdify(args, expr, modules="math"), args)
+        return self._cache[key][0]
+
+    def _vals(self, x, d, p, u):
+        arr = {"x": x, "d": d, "p": p, "u": u}
+        return [arr[k][i] for k, i in self.syms.values()]
+
+    def _block(self, b, vals, d, what):
+        D = self._f(b.D)(*vals)
+        V = self._f(b.V)(*vals)
+        m = int(d[b.mode_index]) if b.mode_index is not None else 0
+        cs = next(c for c in b.cases if c.mode == m)
+        f = lambda e: self._f(e, (LOCAL_D, LOCAL_V))(*vals, D, V)  # noqa: E731
+        out = {"D": D, "V": V, "R": f(cs.force), "U": f(cs.energy), "rates": [(i, f(r)) for i, r in cs.rates],
+               "diss": f(cs.diss) if cs.diss is not None else None}
+        return out
+
+    def rhs(self, t, x, d, p, u):
+        vals = self._vals(x, d, p, u)
+        ir = self.ir
+        xdot = [0.0] * len(ir.states)
+        Rv = {}
+        for b in ir.blocks:
+            r = self._block(b, vals, d, "rhs")
+            Rv[b.R] = r["R"]
+            for i, v in r["rates"]:
+                xdot[i] = v
+            di = [si for si, bi in ir.diss_states if ir.blocks[bi] is b]
+            if di:
+                xdot[di[0]] = r["diss"]
+        for i, j in ir.qdot:
+            xdot[i] = x[j]
+        rs = list(Rv)
+        for i, e in ir.accel:
+            xdot[i] = self._f(e, rs)(*vals, *[Rv[s] for s in rs])
+        if ir.ein_index is not None:
+            xdot[ir.ein_index] = self._f(ir.ein_rate, rs)(*vals, *[Rv[s] for s in rs])
+        return xdot
+
+    def outputs(self, t, x, d, p, u):
+        vals = self._vals(x, d, p, u)
+        ir = self.ir
+        env = {}
+        blk = {}
+        for b in ir.blocks:
+            r = self._block(b, vals, d, "out")
+            env[b.R], env[b.U] = r["R"], r["U"]
+            blk[b.label] = r
+        extra = list(env)
+        y = []
+        for o in ir.outputs:
+            if o.kind == "deformation":
+                y.append(blk[o.name[: -len(".deformation")]]["D"])
+            else:
+                y.append(self._f(o.expr, extra)(*vals, *[env[s] for s in extra]))
+        return y
+
+    def guards(self, t, x, d, p, u):
+        vals = self._vals(x, d, p, u)
+        out = []
+        for g in self.ir.guards:
+            b = next(bb for bb in self.ir.blocks if bb.name == g.element)
+            m = int(d[g.mode_index])
+            gc = [c for c in g.cases if c.mode == m]
+            if not gc:
+                out.append(1.0)
+                continue
+            D, V = self._f(b.D)(*vals), self._f(b.V)(*vals)
+            out.append(self._f(gc[0].expr, (LOCAL_D, LOCAL_V))(*vals, D, V))
+        return out
+
+    def jump(self, k, t, x, d, p, u):
+        g = self.ir.guards[k]
+        b = next(bb for bb in self.ir.blocks if bb.name == g.element)
+        vals = self._vals(x, d, p, u)
+        m = int(d[g.mode_index])
+        gc = [c for c in g.cases if c.mode == m]
+        if not gc:
+            return -1, list(x), list(d)
+        D, V = self._f(b.D)(*vals), self._f(b.V)(*vals)
+        xn, dn = list(x), list(d)
+        for xi, e in gc[0].resets:
+            xn[xi] = self._f(e, (LOCAL_D, LOCAL_V))(*vals, D, V)
+        dn[g.mode_index] = float(gc[0].target)
+        return 0, xn, dn
+
+    def derived(self, p_user):
+        p = list(p_user) + [0.0] * (len(self.ir.params) - len(p_user))
+        for i in range(self.ir.n_user_params, len(self.ir.params)):
+            p[i] = self._f(self.ir.params[i].expr)(*self._vals([0.0] * len(self.ir.states),
+                                                                [0.0] * len(self.ir.modes), p,
+                                                                [0.0] * len(self.ir.inputs)))
+        return p

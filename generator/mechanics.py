@@ -104,16 +104,16 @@ class SymbolicModel:
         return [sp.simplify(L[i] / self.M[i, i]) if L[i] != 0 else sp.Integer(0) for i in range(self.n)]
 
     def values(self, overrides: dict[str, float] | None = None) -> dict[sp.Symbol, float]:
-        vals = {psym(p.name): p.value for p in self.network.params}
+        vals = {psym(p.name): sp.Float(p.value) for p in self.network.params}
         for k, v in (overrides or {}).items():
-            vals[psym(k)] = float(v)
+            vals[psym(k)] = sp.Float(float(v))
         return vals
 
     def numeric(self, mat: sp.Matrix, overrides: dict[str, float] | None = None) -> np.ndarray:
         vals = self.values(overrides)
         out = np.zeros(mat.shape)
         for (i, j), v in mat.todok().items():
-            out[i, j] = float(v.subs(vals)) if not v.is_Number else float(v)
+            out[i, j] = float(v) if v.is_Number else float(v.xreplace(vals))
         return out
 
     def modal(self, overrides: dict[str, float] | None = None):

@@ -46,26 +46,37 @@ class Source:
     text: str = ""
 
     def line_of(self, key: str) -> int | None:
-        """Best-effort line number of a dotted key (last component) in the source text."""
+        """Best-effort line number of a dotted key such as ``units[1].cap_mass`` in the source."""
         if not self.text:
             return None
-        parts = [p for p in re.split(r"[.\[\]]", key) if p and not p.isdigit()]
-        if not parts:
-            return None
-        last = parts[-1]
-        pat = re.compile(r"^\s*(\"?)" + re.escape(last) + r"\1\s*=")
-        head = re.compile(r"^\s*\[+\s*" + re.escape(".".join(parts)) + r"\s*\]+")
         lines = self.text.splitlines()
-        for i, ln in enumerate(lines, 1):
-            if head.match(ln):
-                return i
-        for i, ln in enumerate(lines, 1):
-            if pat.match(ln):
-                return i
-        for i, ln in enumerate(lines, 1):
-            if re.search(r"\b" + re.escape(last) + r"\b", ln):
-                return i
-        return None
+        tokens = re.findall(r"([A-Za-z0-9_\-]+)(?:\[(\d+)\])?", key)
+        if not tokens:
+            return None
+        headers = []
+        for i, ln in enumerate(lines):
+            m = re.match(r"^\s*\[(\[?)\s*([^\]]+?)\s*\]", ln)
+            if m:
+                headers.append((i, m.group(2).replace('"', ""), bool(m.group(1))))
+        start, end, rest = 0, len(lines), tokens
+        for n in range(len(tokens), 0, -1):
+            path = ".".join(t for t, _ in tokens[:n])
+            idx = tokens[n - 1][1]
+            hits = [h for h in headers if h[1] == path]
+            if not hits:
+                continue
+            h = hits[int(idx)] if idx and int(idx) < len(hits) else hits[0]
+            start = h[0]
+            later = [x[0] for x in headers if x[0] > start]
+            end = later[0] if later else len(lines)
+            rest = tokens[n:]
+            break
+        for name, _ in reversed(rest):
+            pat = re.compile(r"^\s*\"?" + re.escape(name) + r"\"?\s*=")
+            for i in range(start, end):
+                if pat.match(lines[i]):
+                    return i + 1
+        return start + 1 if start or rest != tokens else None
 
     def error(self, key: str, msg: str) -> TopologyError:
         line = self.line_of(key)

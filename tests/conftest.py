@@ -1,0 +1,51 @@
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+WON = REPO / "examples" / "won2008" / "bridge.toml"
+NETS = REPO / "examples" / "networks"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _cache(tmp_path_factory):
+    if not os.environ.get("BRIDGEGEN_CACHE"):
+        os.environ["BRIDGEGEN_CACHE"] = str(tmp_path_factory.mktemp("bgcache"))
+    yield
+
+
+@pytest.fixture(scope="session")
+def won():
+    from generator.model import load_model
+    cache = {}
+
+    def get(variant="N-L", backend="c", energy=True):
+        key = (variant, backend, energy)
+        if key not in cache:
+            cache[key] = load_model(WON, variant, backend, energy)
+        return cache[key]
+    return get
+
+
+@pytest.fixture(scope="session")
+def record():
+    """A SIMQKE record compatible with the MOCT 2005 spectrum, soil I, scaled to pga (g)."""
+    from generator.motions import simqke, spectra
+    cache = {}
+
+    def get(pga=0.3, seed=1):
+        if (pga, seed) not in cache:
+            rec, _ = simqke.generate(spectra.moct2005(pga, "I"), seed)
+            cache[(pga, seed)] = rec
+        return cache[(pga, seed)]
+    return get
+
+
+def write(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
