@@ -252,7 +252,10 @@ def render_files(ir: ModelIR) -> tuple[dict[str, str], list[str]]:
         info[k] = {"key": k, "cname": f.name(), "sz_arg": f.sz_arg(), "sz_res": f.sz_res(), "sz_iw": f.sz_iw(),
                    "sz_w": f.sz_w()}
     jk = [k for k in keys if k.startswith("jump_")]
-    ctx.update({"cg_functions": [info[k] for k in keys], "cg": info, "jump_keys": jk,
+    dims = ir.dims()
+    called = [k for k in keys if not ((k == "guards" and dims["ng"] == 0) or (k == "init_modes" and dims["nd"] == 0))]
+    ctx.update({"cg_functions": [info[k] for k in keys], "cg_called": [info[k] for k in called], "cg": info,
+                "jump_keys": jk,
                 "jump_sz_arg": max([info[k]["sz_arg"] for k in jk] or [5]),
                 "jump_sz_res": max([info[k]["sz_res"] for k in jk] or [3])})
     files = {

@@ -1,0 +1,236 @@
+"""Emission: determinism, strict compilation, three backends agreeing, builds and caching, generated/."""
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from conftest import NETS, REPO, WON
+
+CC = shutil.which("cc") or shutil.which("gcc")
+CXX = shutil.which("g++") or shutil.which("c++")
+
+
+def _digest_script(seed):
+    code = textwrap.dedent(f"""
+        import hashlib, sys
+        sys.path.insert(0, {str(REPO)!r})
+        from generator.cli import generate_files
+        h = hashlib.sha256()
+        for path, variant in [({str(WON)!r}, "N-L"), ({str(REPO / 'examples/six_span/bridge.toml')!r}, None)]:
+            name, files, _ = generate_files(path, variant, "both")
+            for k in sorted(files):
+                h.update(k.encode()); h.update(files[k].encode())
+        print(h.hexdigest())
+    """)
+    env = dict(os.environ, PYTHONHASHSEED=str(seed))
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout.strip()
+
+
+def test_generation_is_byte_identical_across_hash_seeds():
+    assert _digest_script(0) == _digest_script(12345) == _digest_script(987654321)
+
+
+def test_generated_folder_is_in_sync():
+    r = subprocess.run([sys.executable, "-m", "generator", "generate", "--check"], capture_output=True, text=True,
+                       cwd=REPO)
+    assert r.returncode == 0, r.stdout[-4000:] + "\nrun: bridgegen generate --update"
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler")
+@pytest.mark.parametrize("model", ["won2008_N_L", "won2008_L_C1", "sdof", "two_masses_gap"])
+def test_generated_c_compiles_strictly(model, tmp_path):
+    d = REPO / "generated" / model
+    for f in [f"{model}.c", f"{model}_bind.c", "bg_integrator.c", f"main_{model}.c", f"casadi/{model}_casadi.c"]:
+        r = subprocess.run([CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-c", str(d / f), "-I", str(d),
+                            "-o", str(tmp_path / "o.o")], capture_output=True, text=True)
+        assert r.returncode == 0, f + "\n" + r.stderr
+    if CXX:
+        r = subprocess.run([CXX, "-x", "c++", "-std=c++11", "-Wall", "-Wextra", "-Werror", "-fsyntax-only",
+                            str(d / f"{model}.h")], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        r = subprocess.run([CXX, "-x", "c++", "-fsyntax-only", str(d / "bg_integrator.h")], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+
+
+def _random_points(ir, n, rng):
+    """Random states, parameters and inputs covering every mode of every element."""
+    pts = []
+    for k in range(n):
+        x = np.zeros(len(ir.states))
+        for i, e in enumerate(ir.states):
+            if e.kind == "q":
+                x[i] = rng.normal(0, 0.05) if e.unit == "m" else rng.normal(0, 2e-3)
+            elif e.kind == "v":
+                x[i] = rng.normal(0, 0.5)
+            elif e.name.endswith(".xm"):
+                x[i] = rng.uniform(0.001, 0.08)
+            elif e.name.endswith(".z"):
+                x[i] = rng.uniform(-0.05, 0.05)
+            elif e.name.endswith(".s"):
+                x[i] = rng.uniform(0.0, 0.05)
+            elif e.name.endswith(".v0"):
+                x[i] = rng.uniform(0.1, 1.0)
+            else:
+                x[i] = rng.uniform(0, 100)
+        d = np.zeros(len(ir.modes))
+        for b in ir.blocks:
+            if b.mode_index is not None:
+                nm = len(b.cases)
+                d[b.mode_index] = k % nm if k < 8 else rng.integers(nm)
+        scale = rng.uniform(0.8, 1.25, ir.n_user_params)
+        u = rng.normal(0, 3.0, len(ir.inputs))
+        pts.append((rng.uniform(0, 20), x, d, scale, u))
+    return pts
+
+
+def _close(a, b, what):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    scale = np.maximum(np.abs(a), np.abs(b))
+    tol = 1e-12 * scale + 1e-12 * max(1.0, float(np.max(scale)) if scale.size else 1.0) * 1e-2
+    bad = np.nonzero(np.abs(a - b) > tol)[0]
+    assert not len(bad), f"{what}: {len(bad)} entries differ, first {bad[0]}: {a[bad[0]]!r} vs {b[bad[0]]!r}"
+
+
+@pytest.mark.parametrize("path,variant", [(WON, "N-L"), (WON, "L-C2"), (REPO / "examples/six_span/bridge.toml", None),
+                                          (NETS / "two_masses_gap.toml", None)])
+def test_c_casadi_and_python_agree(path, variant):
+    from generator.ir import PythonModel
+    from generator.model import load_model
+    cc = load_model(path, variant, "c")
+    ck = load_model(path, variant, "casadi")
+    ir = cc.ir
+    py = PythonModel(ir)
+    rng = np.random.default_rng(7)
+    defaults = np.array([e.default for e in ir.params[: ir.n_user_params]])
+    for t, x, d, scale, u in _random_points(ir, 14, rng):
+        pu = defaults * scale
+        over = dict(zip(cc.param_names, pu))
+        pc, pk = cc.params(over), ck.params(over)
+        _close(pc, pk, "derived parameters C/CasADi")
+        _close(pc, py.derived(pu), "derived parameters C/Python")
+        _close(cc.init_state(pc), ck.init_state(pc), "init_state")
+        rc, rk, rp = cc.rhs(t, x, d, pc, u), ck.rhs(t, x, d, pc, u), py.rhs(t, x, d, pc, u)
+        _close(rc, rk, "rhs C/CasADi")
+        _close(rc, rp, "rhs C/Python")
+        _close(cc.guards(t, x, d, pc, u), ck.guards(t, x, d, pc, u), "guards C/CasADi")
+        _close(cc.guards(t, x, d, pc, u), py.guards(t, x, d, pc, u), "guards C/Python")
+        yc = cc.outputs(t, x, d, pc, u)
+        _close(yc, ck.outputs(t, x, d, pc, u), "outputs C/CasADi")
+        _close(yc, py.outputs(t, x, d, pc, u), "outputs C/Python")
+        _close(cc.init_modes(t, x, pc, u), ck.init_modes(t, x, pc, u), "init_modes")
+        for g in ir.guards:
+            okc, xc, dc = cc.jump(g.index, t, x, d, pc, u)
+            okk, xk, dk = ck.jump(g.index, t, x, d, pc, u)
+            okp, xp, dp = py.jump(g.index, t, x, d, pc, u)
+            assert okc == okk == okp
+            if okc == 0:
+                _close(xc, xk, "jump x C/CasADi")
+                _close(xc, xp, "jump x C/Python")
+                assert list(dc) == list(dk) == list(dp[: len(dc)])
+
+
+def test_casadi_jacobians_match_finite_differences():
+    import casadi as ca
+    from generator.emit_casadi import jacobians
+    from generator.model import load_model
+    cm = load_model(WON, "L-C1", "c")
+    J = jacobians(cm.ir)
+    rng = np.random.default_rng(3)
+    t, x, d, scale, u = _random_points(cm.ir, 1, rng)[0]
+    p = cm.params()
+    Jx = np.array(J["dfdx"](t, x, d, p, u))
+    h = 1e-6
+    for j in (0, 3, 15):
+        e = np.zeros_like(x)
+        e[j] = h
+        fd = (cm.rhs(t, x + e, d, p, u) - cm.rhs(t, x - e, d, p, u)) / (2 * h)
+        np.testing.assert_allclose(Jx[:, j], fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
+    Jp = np.array(J["dfdp"](t, x, d, p, u))
+    assert Jp.shape == (len(x), len(p)) and np.isfinite(Jp).all()
+    f = ca.Function.load if hasattr(ca.Function, "load") else None
+    assert f is not None
+
+
+def test_build_cache_hit_miss_and_concurrency(tmp_path, monkeypatch):
+    from generator import build
+    from generator.cli import generate_files
+    monkeypatch.setenv("BRIDGEGEN_CACHE", str(tmp_path / "cache"))
+    name, files, _ = generate_files(str(NETS / "sdof.toml"), None, "c")
+    srcs = [f"{name}.c", f"{name}_bind.c", "bg_integrator.c"]
+    cfiles = {k: v for k, v in files.items() if "/" not in k}
+    r1 = build.build_library(name, cfiles, srcs)
+    r2 = build.build_library(name, cfiles, srcs)
+    assert not r1.hit and r2.hit and r1.path == r2.path
+    changed = dict(cfiles)
+    changed[f"{name}.c"] = changed[f"{name}.c"].replace("/* Right-hand side", "/* (changed) Right-hand side")
+    r3 = build.build_library(name, changed, srcs)
+    assert not r3.hit and r3.path != r1.path
+    # two processes building the same new model at once both succeed with one library
+    monkeypatch.setenv("BRIDGEGEN_CACHE", str(tmp_path / "cache2"))
+    code = textwrap.dedent(f"""
+        import sys; sys.path.insert(0, {str(REPO)!r})
+        from generator.model import load_model
+        cm = load_model({str(NETS / 'two_masses_gap.toml')!r})
+        print(cm.path)
+    """)
+    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              env=dict(os.environ)) for _ in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert all(p.returncode == 0 for p in procs), outs
+    paths = {o[0].strip() for o in outs}
+    assert len(paths) == 1
+    leftovers = [p for p in (tmp_path / "cache2").iterdir() if p.name.startswith(".build-")]
+    assert not leftovers
+
+
+def test_failed_compile_reports_compiler_message(tmp_path, monkeypatch):
+    from generator import build
+    from generator.errors import BuildError
+    monkeypatch.setenv("BRIDGEGEN_CACHE", str(tmp_path))
+    with pytest.raises(BuildError) as ei:
+        build.build_library("broken", {"broken.c": "int f(void) { return undefined_symbol; }\n"}, ["broken.c"])
+    assert "undefined_symbol" in str(ei.value) and ei.value.build_dir and os.path.isdir(ei.value.build_dir)
+
+
+def test_missing_compiler_is_said_plainly(monkeypatch):
+    from generator import build
+    from generator.errors import BuildError
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    build.compiler_identity.cache_clear()
+    with pytest.raises(BuildError) as ei:
+        build.build_library("x", {"x.c": "int x;"}, ["x.c"])
+    assert "cannot be run" in str(ei.value)
+    build.compiler_identity.cache_clear()
+
+
+@pytest.mark.skipif(shutil.which("cmake") is None or CC is None, reason="needs cmake and a C compiler")
+def test_emitted_cmake_project_builds_outside_the_repo_and_matches_python(tmp_path, record):
+    from generator.model import load_model
+    from generator.motions.records import write_text
+    from generator.runtime import Options
+    src = REPO / "generated" / "won2008_L_C1"
+    proj = tmp_path / "proj"
+    shutil.copytree(src, proj, ignore=shutil.ignore_patterns("casadi"))
+    rec = record(0.3, 2)
+    write_text(tmp_path / "rec.txt", rec)
+    subprocess.run(["cmake", "-S", str(proj), "-B", str(proj / "build"), "-DCMAKE_BUILD_TYPE=Release"],
+                   check=True, capture_output=True)
+    subprocess.run(["cmake", "--build", str(proj / "build")], check=True, capture_output=True)
+    out = subprocess.run([str(proj / "build" / "main_won2008_L_C1"), str(tmp_path / "rec.txt")], capture_output=True,
+                         text=True, check=True).stdout
+    peaks = {ln.split()[0]: (float(ln.split()[1]), float(ln.split()[2])) for ln in out.splitlines()
+             if ln and not ln.startswith("#")}
+    from generator.motions.records import read_text
+    rr = read_text(tmp_path / "rec.txt")
+    res = load_model(WON, "L-C1").simulate(rr.acc, rr.dt, Options(method="dopri5"))
+    assert set(peaks) == {"unit.A1", "unit.P1", "unit.P2", "unit.A2", "joint.A1-P1", "joint.P1-P2", "joint.P2-A2"}
+    for k, (mx, mn) in peaks.items():
+        pk = res.peak(k)
+        assert mx == pytest.approx(pk["max"], rel=1e-9, abs=1e-12)
+        assert mn == pytest.approx(pk["min"], rel=1e-9, abs=1e-12)
