@@ -18,7 +18,7 @@ typedef struct {
     double *k[7];
     double *rr[5];
     double *g0, *g1, *ge, *gi, *gA, *gB;
-    double *y;
+    double *y, *yprev, *Y;
     unsigned char *armed, *due, *loc_armed;
     double t, h;
     long next_out;
@@ -246,11 +246,60 @@ static int peaks_at(W *w, double t, const double *x)
     input_at(w, t);
     rc = w->m->outputs(t, x, w->d, w->p, w->u, w->y);
     if (rc < 0) return fail(w, BG_ERR_RHS, "outputs", t, x, "outputs function failed");
+    memcpy(w->yprev, w->y, sizeof(double) * (size_t)w->ny);
     for (i = 0; i < w->ny; ++i) {
         double v = w->y[i];
         if (v > r->peak_max[i]) { r->peak_max[i] = v; r->t_max[i] = t; }
         if (v < r->peak_min[i]) { r->peak_min[i] = v; r->t_min[i] = t; }
     }
+    return 0;
+}
+
+/* Peaks over the current step from its dense output: the outputs at the step start (yprev),
+   at the interior scan points and at the end; an interior extremum is refined by the vertex
+   of the parabola through it and its two neighbours. */
+static int peaks_dense(W *w)
+{
+    int npts = w->nscan + 1, j, i, k, rc, ny = w->ny;
+    bg_result *r = w->r;
+    double dth = 1.0 / (double)npts;
+    if (ny == 0) return 0;
+    memcpy(w->Y, w->yprev, sizeof(double) * (size_t)ny);
+    for (j = 1; j <= npts; ++j) {
+        double th = (double)j * dth, tj = w->t + th * w->h;
+        const double *xs = w->x1;
+        if (j < npts) { interp(w, th, w->xi); xs = w->xi; }
+        input_at(w, tj);
+        rc = w->m->outputs(tj, xs, w->d, w->p, w->u, w->Y + (size_t)j * (size_t)ny);
+        if (rc < 0) return fail(w, BG_ERR_RHS, "outputs", tj, xs, "outputs function failed");
+    }
+    for (i = 0; i < ny; ++i) {
+        int kmax = 0, kmin = 0;
+        for (k = 1; k <= npts; ++k) {
+            double v = w->Y[(size_t)k * (size_t)ny + (size_t)i];
+            if (v > w->Y[(size_t)kmax * (size_t)ny + (size_t)i]) kmax = k;
+            if (v < w->Y[(size_t)kmin * (size_t)ny + (size_t)i]) kmin = k;
+        }
+        for (j = 0; j < 2; ++j) {
+            int kk = j == 0 ? kmax : kmin;
+            double v = w->Y[(size_t)kk * (size_t)ny + (size_t)i], tv = w->t + (double)kk * dth * w->h;
+            if (kk > 0 && kk < npts) {
+                double a = w->Y[(size_t)(kk - 1) * (size_t)ny + (size_t)i];
+                double b = w->Y[(size_t)(kk + 1) * (size_t)ny + (size_t)i];
+                double den = a - 2.0 * v + b;
+                if (den != 0.0) {
+                    double off = 0.5 * (a - b) / den;
+                    if (off > -1.0 && off < 1.0) {
+                        v = v - 0.125 * (a - b) * (a - b) / den;
+                        tv += off * dth * w->h;
+                    }
+                }
+            }
+            if (j == 0 && v > r->peak_max[i]) { r->peak_max[i] = v; r->t_max[i] = tv; }
+            if (j == 1 && v < r->peak_min[i]) { r->peak_min[i] = v; r->t_min[i] = tv; }
+        }
+    }
+    memcpy(w->yprev, w->Y + (size_t)npts * (size_t)ny, sizeof(double) * (size_t)ny);
     return 0;
 }
 
@@ -479,7 +528,7 @@ static void free_w(W *w)
     free(w->x); free(w->d); free(w->f0); free(w->x1); free(w->f1); free(w->xe); free(w->xi);
     free(w->tmp); free(w->dsave);
     { int i; for (i = 0; i < 7; ++i) free(w->k[i]); for (i = 0; i < 5; ++i) free(w->rr[i]); }
-    free(w->g0); free(w->g1); free(w->ge); free(w->gi); free(w->gA); free(w->gB); free(w->y);
+    free(w->g0); free(w->g1); free(w->ge); free(w->gi); free(w->gA); free(w->gB); free(w->y); free(w->yprev); free(w->Y);
     free(w->armed); free(w->due); free(w->loc_armed);
 }
 
@@ -514,9 +563,11 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     w.ge = zalloc((size_t)ng, sizeof(double)); w.gi = zalloc((size_t)ng, sizeof(double));
     w.gA = zalloc((size_t)ng, sizeof(double)); w.gB = zalloc((size_t)ng, sizeof(double));
     w.y = zalloc((size_t)m->ny, sizeof(double));
+    w.yprev = zalloc((size_t)m->ny, sizeof(double));
+    w.Y = zalloc((size_t)(m->ny * (w.nscan + 2)), sizeof(double));
     w.armed = zalloc((size_t)ng, 1); w.due = zalloc((size_t)ng, 1); w.loc_armed = zalloc((size_t)ng, 1);
     if (!w.u || !w.vcum || !w.dcum || !w.x || !w.d || !w.f0 || !w.x1 || !w.f1 || !w.xe || !w.xi || !w.tmp ||
-        !w.dsave || !w.k[6] || !w.rr[4] || !w.g0 || !w.g1 || !w.ge || !w.gi || !w.gA || !w.gB || !w.y || !w.armed || !w.due ||
+        !w.dsave || !w.k[6] || !w.rr[4] || !w.g0 || !w.g1 || !w.ge || !w.gi || !w.gA || !w.gB || !w.y || !w.yprev || !w.Y || !w.armed || !w.due ||
         !w.loc_armed) {
         free_w(&w);
         return fail(&w, BG_ERR_ALLOC, "bg_integrate", o->t0, NULL, "out of memory");
@@ -613,13 +664,10 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
         if (!ev) {
             int j;
             if ((rc = sample_outputs(&w, w.t + h, 1)) != 0) break;
-            for (j = 1; j <= w.nscan && o->method == BG_DOPRI5; ++j) {
-                double thj = (double)j / (double)(w.nscan + 1);
-                interp(&w, thj, w.xi);
-                if ((rc = peaks_at(&w, w.t + thj * h, w.xi)) != 0) break;
-            }
-            if (rc) break;
-            if ((rc = peaks_at(&w, w.t + h, w.x1)) != 0) break;
+            if (w.nscan > 0) {
+                if ((rc = peaks_dense(&w)) != 0) break;
+            } else if ((rc = peaks_at(&w, w.t + h, w.x1)) != 0) break;
+            (void)j;
             w.t += h;
             { double *s = w.x; w.x = w.x1; w.x1 = s; s = w.f0; w.f0 = w.f1; w.f1 = s; s = w.g0; w.g0 = w.g1; w.g1 = s; }
             memcpy(w.armed, w.loc_armed, (size_t)ng);

@@ -1,0 +1,272 @@
+"""The shared event integrator: orders, analytic solutions, event semantics, references, energy."""
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from generator.errors import IntegrationError
+from generator.model import compile_network
+from generator.runtime import Options
+from nets import sdof, two_bodies, wall
+
+
+def free_response(t, u0, v0, w, z):
+    wd = w * math.sqrt(1 - z * z)
+    return np.exp(-z * w * t) * (u0 * np.cos(wd * t) + (v0 + z * w * u0) / wd * np.sin(wd * t))
+
+
+@pytest.fixture(scope="module")
+def osc():
+    return compile_network(sdof())
+
+
+def run_free(cm, opts, u0=0.05, v0=0.3, T=3.0):
+    p = cm.params()
+    x0 = cm.init_state(p)
+    x0[0], x0[1] = u0, v0
+    acc = np.zeros(int(T / 0.5) + 1)
+    return cm.simulate(acc, 0.5, opts, sample=["disp"], x0=x0)
+
+
+def test_free_vibration_rk4_order_4(osc):
+    w, z = 2 * math.pi, 0.05
+    errs = []
+    for h in (4e-3, 2e-3, 1e-3):
+        r = run_free(osc, Options(method="rk4", dt=h, out_dt=0.01))
+        errs.append(np.max(np.abs(r.series("disp") - free_response(r.t, 0.05, 0.3, w, z))))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(np.abs(orders - 4) < 0.25), orders
+
+
+def test_dopri5_order_5_at_fixed_steps(osc):
+    w, z = 2 * math.pi, 0.05
+    errs = []
+    for h in (0.02, 0.01, 0.005):
+        r = run_free(osc, Options(method="dopri5", rtol=1e3, atol=1e3, hmax=h, out_dt=0.5))
+        errs.append(abs(r.x_final[0] - free_response(np.array([3.0]), 0.05, 0.3, w, z)[0]))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(np.abs(orders - 5) < 0.3), orders
+
+
+def test_dopri5_error_follows_rtol(osc):
+    w, z = 2 * math.pi, 0.05
+    errs = []
+    for rtol in (1e-4, 1e-6, 1e-8, 1e-10):
+        r = run_free(osc, Options(method="dopri5", rtol=rtol, atol=rtol * 1e-2, out_dt=0.01))
+        errs.append(np.max(np.abs(r.series("disp") - free_response(r.t, 0.05, 0.3, w, z))) / 0.1)
+    errs = np.array(errs)
+    assert np.all(errs[1:] < errs[:-1] / 20), errs   # 100x tighter rtol: at least 20x smaller error
+    assert np.all(errs < 50 * np.array([1e-4, 1e-6, 1e-8, 1e-10])), errs
+
+
+def exact_piecewise_linear(acc, dt, w, z):
+    """Exact SDOF response to a piecewise-linear ground acceleration (augmented matrix exponential)."""
+    F = np.array([[0, 1, 0, 0], [-w * w, -2 * z * w, -1, 0], [0, 0, 0, 1], [0, 0, 0, 0.0]])
+    E = expm(F * dt)
+    u = np.zeros(len(acc))
+    s = np.zeros(2)
+    for i in range(len(acc) - 1):
+        zv = E @ np.array([s[0], s[1], acc[i], (acc[i + 1] - acc[i]) / dt])
+        s = zv[:2]
+        u[i + 1] = s[0]
+    return u
+
+
+@pytest.mark.parametrize("method,opts", [("dopri5", dict(rtol=1e-10, atol=1e-12)), ("rk4", dict(dt=1e-3))])
+def test_harmonic_response_is_exact_for_piecewise_linear_input(osc, method, opts):
+    dt = 0.01
+    t = np.arange(0, 6 + dt / 2, dt)
+    acc = 2.0 * np.sin(2 * math.pi * 0.8 * t) + 0.7 * np.sin(2 * math.pi * 3.1 * t)
+    r = osc.simulate(acc, dt, Options(method=method, out_dt=dt, **opts), sample=["disp"])
+    ref = exact_piecewise_linear(acc, dt, 2 * math.pi, 0.05)
+    err = np.max(np.abs(r.series("disp") - ref[: len(r.t)])) / np.max(np.abs(ref))
+    assert err < (1e-8 if method == "dopri5" else 1e-9), err
+
+
+def kelvin_zeta(e):
+    le = math.log(e)
+    return -le / math.sqrt(math.pi**2 + le**2)
+
+
+@pytest.mark.parametrize("method", ["dopri5", "rk4"])
+def test_single_impact_event_times_in_closed_form(method):
+    m, S, e, gap, v0 = 600.0, 1.0e6, 0.65, 0.1, 1.0
+    cm = compile_network(wall(m, S, e, gap))
+    p = cm.params()
+    x0 = cm.init_state(p)
+    x0[1] = v0   # velocity of u1
+    opts = Options(method=method, rtol=1e-12, atol=1e-14, dt=1e-5, event_tol=1e-14)
+    r = cm.simulate(np.zeros(3), 0.2, opts, x0=x0)
+    meff = m * 1e30 / (m + 1e30)
+    w = math.sqrt(S / meff)
+    z = kelvin_zeta(e)
+    tc = math.pi / (w * math.sqrt(1 - z * z))
+    ev = [(t, name) for t, _, name, _, _ in r.event_log]
+    assert [n for _, n in ev] == ["wall1.contact", "wall1.separation"]
+    assert ev[0][0] == pytest.approx(gap / v0, abs=1e-10)
+    assert ev[1][0] == pytest.approx(gap / v0 + tc, abs=1e-10)
+    assert -r.x_final[1] / v0 == pytest.approx(e, rel=1e-8)
+
+
+def test_guard_zero_at_t0_fires_at_t0():
+    cm = compile_network(wall(gap=0.1))
+    p = cm.params()
+    x0 = cm.init_state(p)
+    x0[0], x0[1] = 0.1, 1.0       # exactly at the wall, approaching
+    r = cm.simulate(np.zeros(3), 0.1, Options(rtol=1e-10), x0=x0, d0=np.array([0.0]))
+    assert r.event_log[0][2] == "wall1.contact" and r.event_log[0][0] == 0.0
+    # without d0 the initial modes come from init_modes: already in contact, no onset event
+    r2 = cm.simulate(np.zeros(3), 0.1, Options(rtol=1e-10), x0=x0)
+    assert [e[2] for e in r2.event_log] == ["wall1.separation"]
+    assert r2.event_log[0][0] == pytest.approx(r.event_log[1][0], abs=1e-10)
+
+
+def detector_osc(gap):
+    """An undamped oscillator with a zero-stiffness contact element: a pure crossing detector."""
+    return compile_network(sdof(T=2.0, zeta=0.0, extra_params={"gap": gap, "tiny": 1e-12, "big": 1e30},
+                                extra_elements=[{"name": "det", "deformation": "u",
+                                                 "law": {"type": "pounding", "k": "tiny", "e": 0.9, "gap": "gap",
+                                                         "m2": "big"}}]))
+
+
+def crossings(A, gap, w, T):
+    """Times where A sin(w t) crosses gap (up, then down) in (0, T)."""
+    a = math.acos(gap / A) / w
+    out = []
+    k = 0
+    while True:
+        tk = (math.pi / 2 + 2 * math.pi * k) / w
+        if tk - a > T:
+            break
+        out += [t for t in (tk - a, tk + a) if 0 < t < T]
+        k += 1
+    return out
+
+
+def test_grazing_crossing_located():
+    A = 0.1
+    gap = A * (1 - 1e-6)
+    cm = detector_osc(gap)
+    p = cm.params()
+    x0 = cm.init_state(p)
+    x0[0] = 0.0
+    x0[1] = A * math.pi          # u = A sin(pi t)
+    r = cm.simulate(np.zeros(5), 1.0, Options(method="rk4", dt=1e-4), x0=x0)
+    got = [e[0] for e in r.event_log]
+    want = crossings(A, gap, math.pi, 4.0)
+    assert len(got) == len(want) == 4
+    np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+def test_crossing_and_recrossing_inside_one_step_is_caught():
+    A = 0.1
+    gap = A * math.cos(0.09)
+    cm = detector_osc(gap)
+    p = cm.params()
+    x0 = cm.init_state(p)
+    x0[0] = 0.0
+    x0[1] = A * math.pi      # u = A sin(pi t)
+    opts = dict(method="dopri5", rtol=1e-3, atol=1e-3, hmax=0.2)
+    r = cm.simulate(np.zeros(3), 2.0, Options(n_scan=4, **opts), x0=x0)
+    assert r.stats["steps"] < 40
+    want = crossings(A, gap, math.pi, 4.0)
+    got = [e[0] for e in r.event_log]
+    assert len(want) == 4 and len(got) == 4
+    np.testing.assert_allclose(got, want, atol=1e-3)   # loose rtol: located on a loose solution
+    # without interior scan points the same step hides the double crossing
+    r0 = cm.simulate(np.zeros(3), 2.0, Options(n_scan=0, **opts), x0=x0)
+    assert len(r0.event_log) < 4
+
+
+def test_two_simultaneous_contacts_in_guard_order():
+    cm = compile_network(wall(n=2, gap=0.1))
+    p = cm.params()
+    x0 = cm.init_state(p)
+    x0[2], x0[3] = 1.0, 1.0
+    r = cm.simulate(np.zeros(3), 0.2, Options(rtol=1e-12), x0=x0)
+    ev = r.event_log
+    assert [e[2] for e in ev[:2]] == ["wall1.contact", "wall2.contact"]
+    assert ev[0][0] == ev[1][0] == pytest.approx(0.1, abs=1e-12)
+    assert [e[2] for e in ev[2:4]] == ["wall1.separation", "wall2.separation"]
+
+
+def test_against_solve_ivp_with_events(tmp_path):
+    """Two oscillators pounding across a gap, against an independent NumPy/SciPy implementation."""
+    from scipy.integrate import solve_ivp
+    from conftest import NETS
+    from generator import topology
+    cm = compile_network(topology.load(NETS / "two_masses_gap.toml"))
+    v = cm.defaults()
+    m1, m2, k1, k2, z, gap, S, e = (v[k] for k in ("m1", "m2", "k1", "k2", "zeta", "gap", "S", "e"))
+    c1, c2 = 2 * z * math.sqrt(k1 * m1), 2 * z * math.sqrt(k2 * m2)
+    C = 2 * kelvin_zeta(e) * math.sqrt(S * m1 * m2 / (m1 + m2))
+    dt = 0.01
+    t = np.arange(0, 8 + dt / 2, dt)
+    acc = 3.0 * np.sin(2 * math.pi * 0.9 * t) * np.exp(-0.2 * t)
+
+    def ag(tt):
+        return np.interp(tt, t, acc)
+
+    def f(tt, y, contact):
+        u1, u2, v1, v2 = y
+        F = S * (u1 - u2 - gap) + C * (v1 - v2) if contact else 0.0
+        return [v1, v2, (-m1 * ag(tt) - k1 * u1 - c1 * v1 - F) / m1, (-m2 * ag(tt) - k2 * u2 - c2 * v2 + F) / m2]
+
+    def gap_event(tt, y, contact):
+        return y[0] - y[1] - gap
+    gap_event.terminal = True
+
+    y, t0, contact, peaks, times = np.zeros(4), 0.0, False, np.zeros(3), []
+    while t0 < t[-1]:
+        gap_event.direction = -1 if contact else 1
+        sol = solve_ivp(f, (t0, t[-1]), y, args=(contact,), method="DOP853", rtol=1e-11, atol=1e-13,
+                        events=gap_event, dense_output=True, max_step=dt)
+        ts = np.linspace(t0, sol.t[-1], max(2, int((sol.t[-1] - t0) / 1e-4)))
+        Y = sol.sol(ts)
+        peaks = np.maximum(peaks, [np.max(np.abs(Y[0])), np.max(np.abs(Y[1])), np.max(np.abs(Y[0] - Y[1]))])
+        if sol.status != 1:
+            break
+        t0, y = sol.t_events[0][0], sol.y_events[0][0]
+        times.append(t0)
+        contact = not contact
+    r = cm.simulate(acc, dt, Options(method="dopri5", rtol=1e-10, atol=1e-12))
+    ours = [r.peak(n)["absmax"] for n in ("u1", "u2", "distance")]
+    np.testing.assert_allclose(ours, peaks, rtol=2e-6)
+    got = [e[0] for e in r.event_log]
+    assert len(got) == len(times) and len(times) >= 4
+    np.testing.assert_allclose(got, times, atol=1e-7)
+
+
+@pytest.mark.parametrize("variant", ["N-L", "L-C1", "L-C2"])
+def test_energy_balance_reference_bridge(won, record, variant):
+    cm = won(variant)
+    rec = record(0.4, 3)
+    for opts, tol in ((Options(method="dopri5", rtol=1e-6), 1e-3), (Options(method="rk4", dt=1e-4), 1e-3)):
+        r = cm.simulate(rec.acc, rec.dt, opts)
+        e = r.energy()
+        assert e["input"] > 0 and e["dissipated"] > 0.5 * e["input"]
+        assert e["balance_error"] < tol, e
+        assert sum(r.events.get(f"joint.{j}.contact", 0) for j in ("A1-P1", "P1-P2", "P2-A2")) > 0
+
+
+def test_c_and_casadi_backends_give_the_same_peaks(won, record):
+    rec = record(0.5, 4)
+    rc = won("N-L", "c").simulate(rec.acc, rec.dt, Options(rtol=1e-8))
+    rk = won("N-L", "casadi").simulate(rec.acc, rec.dt, Options(rtol=1e-8))
+    for n in rc.output_names:
+        a, b = rc.peak(n)["absmax"], rk.peak(n)["absmax"]
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-12), n
+    assert rc.events == rk.events
+
+
+def test_numerical_failure_reports_time_and_state():
+    cm = compile_network(sdof(name="unstable"))
+    with pytest.raises(IntegrationError) as ei:
+        cm.simulate(np.ones(101), 0.01, Options(method="dopri5"), params={"k": -1e8, "c": 0.0})
+    err = ei.value
+    assert err.t is not None and 0.0 < err.t < 1.0 and "u" in err.state
+    assert "t = " in str(err) and "state" in str(err)
+    with pytest.raises(IntegrationError) as ei:
+        cm.simulate(np.ones(101), 0.01, Options(method="rk4", dt=1e-3), params={"k": -1e8, "c": 0.0})
+    assert ei.value.function == "rhs" and ei.value.t < 1.0
