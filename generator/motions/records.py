@@ -67,14 +67,15 @@ def _uniform(path: str, t: np.ndarray, lines: list[int]) -> float:
     if len(t) < 2:
         raise RecordError(f"{path}: fewer than two samples")
     d = np.diff(t)
-    dt = (t[-1] - t[0]) / (len(t) - 1)
+    dt = float(d[0])
     if not dt > 0:
         raise RecordError(f"{path}: line {lines[1]}: time must increase")
     bad = np.nonzero(np.abs(d - dt) > 1e-6 * dt + 1e-9)[0]
     if len(bad):
         i = int(bad[0]) + 1
-        raise RecordError(f"{path}: line {lines[i]}: non-uniform time step ({d[i - 1]!r} s, expected {dt!r} s)")
-    return float(dt)
+        raise RecordError(f"{path}: line {lines[i]}: non-uniform time step ({float(d[i - 1])!r} s, "
+                          f"expected {dt!r} s)")
+    return float((t[-1] - t[0]) / (len(t) - 1))
 
 
 def read_text(path: str | Path, columns: int | None = None) -> Record:

@@ -52,6 +52,8 @@ class SimqkeOptions:
     baseline: bool = True
     limiter: float = 8.0          # exponent of the soft peak limiter (0: off)
     control_points: int = 300     # log-spaced control periods over the band (+-10 %)
+    attempts: int = 4             # new phase draws (from the same seeded stream) when a record stays poor
+    retry_below: float = 0.93     # ... i.e. when its lowest ratio to the target stays below this
 
 
 def envelope(t: np.ndarray, o: SimqkeOptions) -> np.ndarray:
@@ -131,6 +133,24 @@ def generate(spec: Spectrum, seed: int, opts: SimqkeOptions | None = None, name:
     """One spectrum-compatible record scaled to the spectrum's PGA. Returns (record, info)."""
     o = opts or SimqkeOptions()
     rng = np.random.default_rng(seed)
+    best = None
+    for attempt in range(1, o.attempts + 1):
+        a, it, history, ok = _attempt(spec, o, rng)
+        score = history[-1] if history else (0.0, np.inf)
+        if best is None or min(score[0], 2) > min(best[3][0], 2):
+            best = (a, it, history, score, attempt)
+        if ok:
+            break
+    a, it, history, _, attempt = best
+    rec = Record(a, o.dt, 0.0, name or f"simqke-{seed}")
+    info = {"seed": int(seed), "iterations": it, "attempts": attempt, "pga": float(np.max(np.abs(a))), "spectrum": spec.name,
+            "spectrum_description": spec.description, "options": asdict(o),
+            "history_min_max_ratio": history}
+    return rec, info
+
+
+def _attempt(spec: Spectrum, o: SimqkeOptions, rng):
+    """One phase draw and its iterative correction; returns (acc, iterations, history, accepted)."""
     n = int(round(o.duration / o.dt)) + 1
     t = o.dt * np.arange(n)
     dw = 2 * np.pi / (o.duration * o.freq_density)
@@ -172,20 +192,16 @@ def generate(spec: Spectrum, seed: int, opts: SimqkeOptions | None = None, name:
         history.append((lo_r, hi_r))
         score = max(o.accept_min - lo_r, 0) * 4 + max(hi_r - o.accept_max, 0)
         if best is None or score < best[0]:
-            best = (score, a, it)
+            best = (score, a, it, (lo_r, hi_r))
         if lo_r >= o.accept_min and hi_r <= o.accept_max:
             break
         corr = np.exp(np.interp(logT_ctrl, np.log(Tc), np.log(ratio_c)))[::-1]
         amp = amp.copy()
         amp[ctrl] *= o.aim * corr
         a = synth(amp)
-    if best is not None:
-        a = best[1]
-    rec = Record(a, o.dt, 0.0, name or f"simqke-{seed}")
-    info = {"seed": int(seed), "iterations": it, "pga": float(np.max(np.abs(a))), "spectrum": spec.name,
-            "spectrum_description": spec.description, "options": asdict(o),
-            "history_min_max_ratio": history}
-    return rec, info
+    _, a, it, final = best
+    history.append(final)
+    return a, it, history, final[0] >= o.retry_below
 
 
 def suite(spec: Spectrum, seeds, opts: SimqkeOptions | None = None, prefix: str = "rec") -> list[tuple[Record, dict]]:

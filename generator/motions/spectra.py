@@ -147,8 +147,28 @@ def _kernel():
 
 
 def subdivisions(periods: np.ndarray, dt: float) -> np.ndarray:
-    """Sub-steps per sample so that every period has at least 10 steps."""
-    return np.maximum(1, np.ceil(10.0 * dt / np.asarray(periods))).astype(np.intc)
+    """Sub-steps per sample so that every period has at least 16 steps (the peak of |x| inside a
+    step is then refined with the quintic Hermite interpolant of x, x', x'')."""
+    return np.maximum(1, np.ceil(16.0 * dt / np.asarray(periods))).astype(np.intc)
+
+
+def _quintic_peak(h, x0, v0, a0, x1, v1, a1):
+    """Vectorised twin of quintic_peak() in bg_spectrum.c."""
+    s = v0 / (v0 - v1)
+    for _ in range(8):
+        s2, s3, s4 = s * s, s**3, s**4
+        d1 = (x0 * (-30 * s2 + 60 * s3 - 30 * s4) + h * v0 * (1 - 18 * s2 + 32 * s3 - 15 * s4)
+              + h * h * a0 * 0.5 * (2 * s - 9 * s2 + 12 * s3 - 5 * s4) + x1 * (30 * s2 - 60 * s3 + 30 * s4)
+              + h * v1 * (-12 * s2 + 28 * s3 - 15 * s4) + h * h * a1 * 0.5 * (3 * s2 - 8 * s3 + 5 * s4))
+        d2 = (x0 * (-60 * s + 180 * s2 - 120 * s3) + h * v0 * (-36 * s + 96 * s2 - 60 * s3)
+              + h * h * a0 * 0.5 * (2 - 18 * s + 36 * s2 - 20 * s3) + x1 * (60 * s - 180 * s2 + 120 * s3)
+              + h * v1 * (-24 * s + 84 * s2 - 60 * s3) + h * h * a1 * 0.5 * (6 * s - 24 * s2 + 20 * s3))
+        ds = np.where(d2 != 0, d1 / np.where(d2 != 0, d2, 1.0), 0.0)
+        s = np.clip(s - ds, 0.0, 1.0)
+    s2, s3, s4, s5 = s * s, s**3, s**4, s**5
+    return (x0 * (1 - 10 * s3 + 15 * s4 - 6 * s5) + h * v0 * (s - 6 * s3 + 8 * s4 - 3 * s5)
+            + h * h * a0 * 0.5 * (s2 - 3 * s3 + 3 * s4 - s5) + x1 * (10 * s3 - 15 * s4 + 6 * s5)
+            + h * v1 * (-4 * s3 + 7 * s4 - 3 * s5) + h * h * a1 * 0.5 * (s3 - 2 * s4 + s5))
 
 
 def _nj_numpy(a, dt, periods, zeta, sub):
@@ -173,7 +193,16 @@ def _nj_numpy(a, dt, periods, zeta, sub):
         x = np.zeros(len(T)); v = np.zeros(len(T))
         xm = np.zeros(len(T)); vm = np.zeros(len(T)); am = np.zeros(len(T))
         for i in range(len(af) - 1):
-            x, v = a11 * x + a12 * v + b11 * af[i] + b12 * af[i + 1], a21 * x + a22 * v + b21 * af[i] + b22 * af[i + 1]
+            xn = a11 * x + a12 * v + b11 * af[i] + b12 * af[i + 1]
+            vn = a21 * x + a22 * v + b21 * af[i] + b22 * af[i + 1]
+            cross = ((v > 0) & (vn <= 0)) | ((v < 0) & (vn >= 0))
+            if np.any(cross):
+                c = np.nonzero(cross)[0]
+                acc0 = -af[i] - 2 * zeta * w[c] * v[c] - w[c] ** 2 * x[c]
+                acc1 = -af[i + 1] - 2 * zeta * w[c] * vn[c] - w[c] ** 2 * xn[c]
+                xp = np.abs(_quintic_peak(h, x[c], v[c], acc0, xn[c], vn[c], acc1))
+                xm[c] = np.maximum(xm[c], xp)
+            x, v = xn, vn
             np.maximum(xm, np.abs(x), out=xm)
             np.maximum(vm, np.abs(v), out=vm)
             np.maximum(am, np.abs(2 * zeta * w * v + w**2 * x), out=am)

@@ -1,0 +1,131 @@
+"""Tables and figures (matplotlib, PNG). Every figure states its units; files are written
+atomically. matplotlib is an optional dependency (``pip install 'bridgegen[plots]'``)."""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _save(fig, path: Path) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png")
+    os.close(fd)
+    fig.savefig(tmp, dpi=110, bbox_inches="tight", metadata={"Software": None})
+    os.replace(tmp, path)
+    import matplotlib.pyplot as plt
+    plt.close(fig)
+
+
+def plot_compatibility(comp: dict, spec, path: Path) -> None:
+    """Target spectrum, each record's spectrum and the suite mean (m/s^2 vs s)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    T = np.array(comp["periods"])
+    for s in comp["spectra"]:
+        ax.plot(T, np.array(s) / 9.81, color="0.75", lw=0.7)
+    ax.plot(T, np.array(comp["mean"]) / 9.81, "b", lw=1.6, label="suite mean")
+    ax.plot(T, np.array(comp["target"]) / 9.81, "k--", lw=1.6, label="target")
+    ax.plot(T, 0.9 * np.array(comp["target"]) / 9.81, "k:", lw=1, label="0.90 x target")
+    ax.set_xscale("log")
+    ax.set_xlabel("period T (s)")
+    ax.set_ylabel("pseudo-spectral acceleration (g), 5 % damping")
+    ax.set_title(spec.description[:90], fontsize=8)
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    _save(fig, path)
+
+
+def plot_spectrum(T, psa, path: Path, title: str = "") -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(T, np.asarray(psa) / 9.81, "b")
+    ax.set_xscale("log")
+    ax.set_xlabel("period T (s)")
+    ax.set_ylabel("PSA (g)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    _save(fig, path)
+
+
+def plot_record(rec, spec, path: Path, damping: float = 0.05) -> None:
+    """An example record and its spectrum against the target (paper Fig. 7)."""
+    from .motions.spectra import default_periods, response_spectrum
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.8))
+    a1.plot(rec.time, rec.acc / 9.81, lw=0.6)
+    a1.set_xlabel("time (s)")
+    a1.set_ylabel("ground acceleration (g)")
+    a1.set_title(rec.name)
+    T = default_periods(80)
+    a2.plot(T, response_spectrum(rec.acc, rec.dt, T, damping)["psa"] / 9.81, label="record")
+    a2.plot(T, spec.sa(T) / 9.81, "k--", label="target")
+    a2.set_xscale("log")
+    a2.set_xlabel("period (s)")
+    a2.set_ylabel("PSA (g)")
+    a2.legend()
+    a2.grid(True, which="both", alpha=0.3)
+    _save(fig, path)
+
+
+def plot_abutment_curves(path: Path, x_mm=None) -> None:
+    """Abutment passive stiffness against displacement (paper Fig. 6), kN/m vs mm."""
+    from .elements import caltrans_abutment_stiffness, siddharthan_stiffness
+    plt = _plt()
+    x = np.linspace(0.0, 60.0, 601) if x_mm is None else np.asarray(x_mm)
+    k_nl = np.array([siddharthan_stiffness(v / 1000.0) for v in x])
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    ax.plot(x, k_nl / 1e3, label="nonlinear model (Siddharthan, N-L)")
+    ax.axhline(siddharthan_stiffness(0.001) / 1e3, color="g", ls="--", label="linear case 1 (K at 1 mm)")
+    ax.axhline(caltrans_abutment_stiffness(17.0, 6.5) / 1e3, color="r", ls=":", label="linear case 2 (Caltrans)")
+    ax.set_xlabel("abutment displacement (mm)")
+    ax.set_ylabel("passive stiffness (MN/m)")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    _save(fig, path)
+
+
+def plot_peaks_vs_pga(table: dict, outputs: list[str], path: Path, stat: str = "gumbel90", ylabel: str = "cm") -> None:
+    """Peak statistic per output against PGA, one line per model variant (paper Figs. 8, 13).
+
+    ``table[(variant, pga, output)] = {"mean": .., "gumbel90": ..}`` in m."""
+    plt = _plt()
+    variants = sorted({k[0] for k in table})
+    pgas = sorted({k[1] for k in table})
+    n = len(outputs)
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.4), squeeze=False)
+    for ax, o in zip(axes[0], outputs):
+        for v in variants:
+            ys = [table.get((v, g, o), {}).get(stat, np.nan) * 100 for g in pgas]
+            ax.plot(pgas, ys, "o-", label=v, ms=4)
+        ax.set_title(o, fontsize=9)
+        ax.set_xlabel("PGA (g)")
+        ax.grid(True, alpha=0.3)
+    axes[0][0].set_ylabel(f"{stat} peak ({ylabel})")
+    axes[0][-1].legend(fontsize=8)
+    _save(fig, path)
+
+
+def plot_histories(series: dict, path: Path, title: str = "", ylabel: str = "cm") -> None:
+    """Time histories, one line per label: series[label] = (t s, y m)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    for lab, (t, y) in series.items():
+        ax.plot(t, np.asarray(y) * 100, lw=0.8, label=lab)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(True, alpha=0.3)
+    _save(fig, path)

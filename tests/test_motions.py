@@ -1,0 +1,193 @@
+"""Ground motions: response spectra, design spectra, SIMQKE suites, record files."""
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import REPO, write
+from generator.errors import RecordError
+from generator.motions import records, simqke, spectra
+
+
+def test_nigam_jennings_against_tight_ode_integration():
+    from scipy.integrate import solve_ivp
+    rng = np.random.default_rng(5)
+    dt = 0.01
+    t = np.arange(0, 4 + dt / 2, dt)
+    acc = np.convolve(rng.normal(0, 1, len(t)), np.ones(5) / 5, mode="same") * 3.0
+    periods = np.geomspace(0.02, 5.0, 7)
+    rs = spectra.response_spectrum(acc, dt, periods, 0.05)
+    for k, T in enumerate(periods):
+        w = 2 * math.pi / T
+
+        def f(tt, y):
+            return [y[1], -np.interp(tt, t, acc) - 2 * 0.05 * w * y[1] - w * w * y[0]]
+        def turn(tt, y):
+            return y[1]
+        sol = solve_ivp(f, (0, t[-1]), [0, 0], method="DOP853", rtol=1e-12, atol=1e-14, events=turn,
+                        max_step=min(dt, T / 20))
+        sd = max(np.max(np.abs(sol.y_events[0][:, 0])), abs(sol.y[0, -1]))
+        assert rs["sd"][k] == pytest.approx(sd, rel=1e-6), T
+
+
+def test_nigam_jennings_is_exact_for_piecewise_linear_input_at_any_step():
+    rng = np.random.default_rng(2)
+    dt = 0.02
+    acc = rng.normal(0, 2, 400)
+    T = np.array([0.5, 1.0, 2.0])
+    coarse = spectra.response_spectrum(acc, dt, T)
+    # the same piecewise-linear signal sampled 4x finer: the recursion must give the same response
+    fine = np.interp(np.arange((len(acc) - 1) * 4 + 1) / 4, np.arange(len(acc)), acc)
+    f4 = spectra.response_spectrum(fine, dt / 4, T)
+    np.testing.assert_allclose(f4["sd"], coarse["sd"], rtol=1e-6)
+    # C kernel and NumPy fallback agree to round-off
+    npy = spectra.response_spectrum(acc, dt, T, backend="numpy")
+    np.testing.assert_allclose(npy["sd"], coarse["sd"], rtol=1e-10)
+
+
+def test_moct2005_ordinates():
+    g = 9.81
+    s = spectra.moct2005(0.3, "I")
+    # plateau 2.5 A, corner T_c = (0.48 S)^1.5 = 0.3326 s, ramp from A at T = 0 to 2.5 A at 0.2 T_c
+    Tc = 0.48**1.5
+    assert s.sa(0.0) == pytest.approx(0.3 * g)
+    assert s.sa(0.2 * Tc) == pytest.approx(0.75 * g, rel=1e-9)
+    assert s.sa(0.25) == pytest.approx(0.75 * g)
+    assert s.sa(1.0) == pytest.approx(1.2 * 0.3 * g)
+    assert s.sa(2.0) == pytest.approx(1.2 * 0.3 / 2 ** (2 / 3) * g)
+    assert s.sa(5.0) == pytest.approx(3 * 0.3 / 5 ** (4 / 3) * g)
+    s3 = spectra.moct2005(0.4, "III")   # soil III, A >= 0.3: cap 2.0 A
+    assert s3.sa(0.4) == pytest.approx(2.0 * 0.4 * g)
+    assert s3.sa(2.0) == pytest.approx(1.2 * 0.4 * 1.5 / 2 ** (2 / 3) * g)
+
+
+def test_eurocode8_and_asce7_ordinates():
+    g = 9.81
+    e = spectra.eurocode8(0.25, "C", 1)
+    S, TB, TC, TD = 1.15, 0.2, 0.6, 2.0
+    assert e.sa(0.0) == pytest.approx(0.25 * g * S)
+    assert e.sa(TB) == pytest.approx(2.5 * 0.25 * g * S)
+    assert e.sa(TC) == pytest.approx(2.5 * 0.25 * g * S)
+    assert e.sa(TD) == pytest.approx(2.5 * 0.25 * g * S * TC / TD)
+    assert e.sa(3.0) == pytest.approx(2.5 * 0.25 * g * S * TC * TD / 9.0)
+    e2 = spectra.eurocode8(0.25, "D", 2, damping=0.10)
+    eta = math.sqrt(10 / 15)
+    assert e2.sa(0.2) == pytest.approx(2.5 * 0.25 * g * 1.8 * eta)
+    a = spectra.asce7(1.0, 0.6, 8.0)
+    assert a.sa(0.0) == pytest.approx(0.4 * g)
+    assert a.sa(0.12) == pytest.approx(1.0 * g)      # T0 = 0.2 SD1/SDS
+    assert a.sa(0.6) == pytest.approx(1.0 * g)       # TS
+    assert a.sa(1.2) == pytest.approx(0.5 * g)
+    assert a.sa(10.0) == pytest.approx(0.6 * 8 / 100 * g)
+
+
+PGAS = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
+
+
+@pytest.mark.parametrize("pga", PGAS)
+def test_simqke_suite_is_compatible(pga):
+    spec = spectra.moct2005(pga, "I")
+    seeds = [int(1000 * pga) + i for i in range(10)]
+    suite = simqke.suite(spec, seeds)
+    recs = [r for r, _ in suite]
+    comp = simqke.compatibility(recs, spec, band=(0.05, 4.0))
+    for r, pr in zip(recs, comp["records"]):
+        assert pr["pga_ratio"] == pytest.approx(1.0, abs=1e-3)
+        assert pr["min_ratio"] >= 0.90, (r.name, pr["min_ratio"])
+        assert abs(pr["final_velocity"]) < 1e-6 * pr["peak_velocity"]
+        assert abs(pr["final_displacement"]) < 1e-6 * pr["peak_displacement"]
+    assert comp["suite_mean_min_ratio"] >= 1.0
+    assert comp["project_ok"] and comp["en1998"]["mean_pga_ok"]
+
+
+def test_simqke_is_reproducible_bit_for_bit():
+    spec = spectra.moct2005(0.3, "I")
+    a, _ = simqke.generate(spec, 42)
+    b, _ = simqke.generate(spec, 42)
+    c, _ = simqke.generate(spec, 43)
+    assert a.acc.tobytes() == b.acc.tobytes()
+    assert a.acc.tobytes() != c.acc.tobytes()
+
+
+@pytest.mark.parametrize("env", ["compound", "trapezoidal", "exponential"])
+def test_envelopes(env):
+    o = simqke.SimqkeOptions(envelope=env)
+    t = np.linspace(0, 20, 2001)
+    I = simqke.envelope(t, o)
+    assert I[0] == pytest.approx(0.0, abs=1e-12) and 0.99 < I.max() <= 1.0 + 1e-12
+    if env == "compound":
+        assert I[-1] == pytest.approx(0.05)
+
+
+def test_baseline_correction_is_exact():
+    rng = np.random.default_rng(0)
+    a = rng.normal(0, 1, 1001) + 0.3
+    b = simqke.baseline_correct(a, 0.01)
+    v, d, vm, dm = simqke.final_velocity_displacement(b, 0.01)
+    assert abs(v) < 1e-12 * vm and abs(d) < 1e-12 * dm
+
+
+def test_record_round_trips(tmp_path):
+    spec = spectra.moct2005(0.2, "I")
+    rec, _ = simqke.generate(spec, 3)
+    records.write_text(tmp_path / "r.txt", rec)
+    records.write_at2(tmp_path / "r.AT2", rec)
+    r1 = records.read_record(tmp_path / "r.txt")
+    r2 = records.read_record(tmp_path / "r.AT2")
+    assert r1.dt == pytest.approx(0.01) and r1.n == rec.n
+    np.testing.assert_allclose(r1.acc, rec.acc, rtol=1e-15)
+    np.testing.assert_allclose(r2.acc, rec.acc, rtol=1e-6, atol=1e-8)
+    assert r1.scaled_to_pga(0.4).pga == pytest.approx(0.4 * 9.81)
+    rs = r1.scaled_to_spectral(1.0, 3.0)
+    assert spectra.response_spectrum(rs.acc, rs.dt, np.array([1.0]))["psa"][0] == pytest.approx(3.0)
+
+
+@pytest.mark.parametrize("text,line,what", [
+    ("0 0.1\n0.01 0.2\n0.02 abc\n", 3, "expected numbers"),
+    ("# header\n0 0.1\n0.01 0.2 0.3\n", 3, "expected 2 columns"),
+    ("0 0.1\n0.01 0.2\n0.03 0.1\n", 3, "non-uniform time step"),
+])
+def test_malformed_text_records(tmp_path, text, line, what):
+    p = write(tmp_path, "bad.txt", text)
+    with pytest.raises(RecordError) as ei:
+        records.read_record(p)
+    msg = str(ei.value)
+    assert "bad.txt" in msg and f"line {line}" in msg and what in msg and "\n" not in msg
+
+
+def test_malformed_at2(tmp_path):
+    p = write(tmp_path, "bad.AT2", "a\nb\nc\nNPTS= 10, DT= 0.01\n0.1 0.2 x\n")
+    with pytest.raises(RecordError) as ei:
+        records.read_record(p)
+    assert "line 5" in str(ei.value)
+    p = write(tmp_path, "short.AT2", "a\nb\nc\nNPTS= 10, DT= 0.01\n0.1 0.2\n")
+    with pytest.raises(RecordError) as ei:
+        records.read_record(p)
+    assert "NPTS=10" in str(ei.value)
+
+
+def test_motions_cli_writes_records_summary_and_plot(tmp_path):
+    out = tmp_path / "m"
+    r = subprocess.run([sys.executable, "-m", "generator", "motions", "--spectrum", "moct2005", "--soil", "I",
+                        "--pga", "0.3", "--count", "3", "--seed", "1", "-o", str(out)], capture_output=True, text=True,
+                       cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    files = sorted(p.name for p in out.glob("*.txt"))
+    assert len(files) == 3
+    s = json.loads((out / "summary.json").read_text())
+    assert [rec["seed"] for rec in s["records"]] == [1, 2, 3]
+    for rec in s["records"]:
+        assert rec["compatibility"]["pga"] == pytest.approx(0.3 * 9.81, rel=1e-3)
+        assert rec["compatibility"]["min_ratio"] >= 0.9
+    assert (out / "spectra.png").stat().st_size > 1000
+    rr = records.read_record(out / files[0])
+    assert rr.pga == pytest.approx(0.3 * 9.81, rel=1e-6)
+    r = subprocess.run([sys.executable, "-m", "generator", "spectrum", str(out / files[0]), "--json"],
+                       capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0 and len(json.loads(r.stdout)["psa"]) == 50
+    r = subprocess.run([sys.executable, "-m", "generator", "spectrum", str(tmp_path / "missing.txt")],
+                       capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 2 and "missing.txt" in r.stderr and "Traceback" not in r.stderr
