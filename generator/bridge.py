@@ -121,6 +121,14 @@ class _Ctx:
                 self.default_cache[(law_name, "zeta")] = self.add_param(
                     f"{law_name}_zeta", z, "-", f"impact damping ratio giving e = {e!r} for the {opts['variant']} law")
             out["zeta"] = self.default_cache[(law_name, "zeta")]
+        if ltype in ("hertzdamp", "jankowski") and opts.get("damping") == "calibrated" and "xi" not in tbl:
+            from .elements import xi_from_restitution
+            e = self.value(out["e"])
+            if (law_name, "xi") not in self.default_cache:
+                self.default_cache[(law_name, "xi")] = self.add_param(
+                    f"{law_name}_xi", xi_from_restitution(round(e, 12), ltype), "-",
+                    f"damping constant giving e = {e!r} in one impact ({ltype}, calibrated)")
+            out["xi"] = self.default_cache[(law_name, "xi")]
         for spec in law.params:
             if spec.name in out or spec.optional:
                 continue

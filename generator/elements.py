@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Callable
 
 import sympy as sp
@@ -179,6 +180,43 @@ def zeta_from_restitution(e: float, variant: str = "keep") -> float:
     return 0.5 * (lo + hi)
 
 
+def impact_restitution(xi: float, law: str, h: float = 2e-4) -> float:
+    """Restitution of one impact of the dimensionless Hertz-type contact (m_eff = k = v0 = 1):
+    hertzdamp: s'' = -s^1.5 (1 + xi s'); jankowski: s'' = -s^1.5 - 2 xi s^0.25 s' while s' > 0."""
+    def acc(s, v):
+        sp_ = max(s, 0.0)
+        if law == "hertzdamp":
+            return -sp_**1.5 * (1 + xi * v)
+        return -sp_**1.5 - (2 * xi * sp_**0.25 * v if v > 0 else 0.0)
+    s, v = 0.0, 1.0
+    for _ in range(200000):
+        k1s, k1v = v, acc(s, v)
+        k2s, k2v = v + h / 2 * k1v, acc(s + h / 2 * k1s, v + h / 2 * k1v)
+        k3s, k3v = v + h / 2 * k2v, acc(s + h / 2 * k2s, v + h / 2 * k2v)
+        k4s, k4v = v + h * k3v, acc(s + h * k3s, v + h * k3v)
+        sn = s + h / 6 * (k1s + 2 * k2s + 2 * k3s + k4s)
+        vn = v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        if sn <= 0.0 and v < 0.0:
+            return -(v + (vn - v) * s / (s - sn))
+        s, v = sn, vn
+    raise RuntimeError("impact did not end")
+
+
+@lru_cache(maxsize=64)
+def xi_from_restitution(e: float, law: str) -> float:
+    """Damping constant of a Hertz-type contact law that gives restitution e in one impact."""
+    lo, hi = 0.0, 20.0
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        if impact_restitution(mid, law) > e:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-7:
+            break
+    return 0.5 * (lo + hi)
+
+
 def restitution_of_zeta_clip(z: float) -> float:
     """Single-impact restitution of the clipped Kelvin law (separation when S d + C d' = 0)."""
     b = math.sqrt(1 - z * z)
@@ -221,16 +259,26 @@ def _pounding(P, O):
     der["C"] = 2 * derived("zeta") * sp.sqrt(k * meff)
     C = derived("C")
     E_el = k * delta**2 / 2
-    if variant in ("keep", "clip"):
+    F = k * delta + C * DELTA_DOT
+    if variant == "keep":
         modes = ["open", "contact"]
-        force = [sp.Integer(0), k * delta + C * DELTA_DOT]
+        force = [sp.Integer(0), F]
         energy = [sp.Integer(0), E_el]
-        sep = delta if variant == "keep" else k * delta + C * DELTA_DOT
-        guards = [[Guard(-delta, "contact", 1), Guard(sep, "separation", 0)]]
+        guards = [[Guard(-delta, "contact", 1), Guard(delta, "separation", 0)]]
         init = pw((1, sp.Gt(delta, 0) | (sp.Eq(delta, 0) & sp.Gt(DELTA_DOT, 0))), (0, True))
+    elif variant == "clip":
+        # detached: still overlapping (delta > 0) but the clipped force is zero; contact again when
+        # S delta + C delta' rises to 0, open when delta falls to 0
+        modes = ["open", "contact", "detached"]
+        force = [sp.Integer(0), F, sp.Integer(0)]
+        energy = [sp.Integer(0), E_el, sp.Integer(0)]
+        guards = [[Guard(-delta, "contact", 1), Guard(F, "separation", 2), Guard(delta, "clear", 0)],
+                  [None, None, Guard(-F, "contact", 1)]]
+        init = pw((1, sp.Gt(delta, 0) & sp.Gt(F, 0)), (2, sp.Gt(delta, 0)),
+                  (1, sp.Eq(delta, 0) & sp.Gt(DELTA_DOT, 0)), (0, True))
     else:
         modes = ["open", "approach", "restitution"]
-        force = [sp.Integer(0), k * delta + C * DELTA_DOT, k * delta]
+        force = [sp.Integer(0), F, k * delta]
         energy = [sp.Integer(0), E_el, E_el]
         guards = [[Guard(-delta, "contact", 1), Guard(DELTA_DOT, "rebound", 2),
                    Guard(delta, "separation", 0)]]
@@ -252,16 +300,20 @@ def _hertz(P, O):
 
 
 @register("hertzdamp", [ParamSpec("kh", "kN/m^1.5", "Hertz stiffness"),
-                        ParamSpec("e", "-", "coefficient of restitution"), *_POUND_COMMON[:1]])
+                        ParamSpec("e", "-", "coefficient of restitution"), *_POUND_COMMON[:1],
+                        ParamSpec("xi", "-", "damping constant (calibrated from e by the builder)", optional=True)],
+          options=[("damping", ("calibrated", "ye"))])
 def _hertzdamp(P, O):
     """Hertzdamp (Muthukumar & DesRoches 2006) with Ye, Li & Zhu (2009) damping:
     F = k_h delta^n (1 + xi delta'/v0), xi = 8(1-e)/(5e); v0 (approach velocity at onset)
-    is an internal state written by the contact jump."""
+    is an internal state written by the contact jump. Ye's formula misses its target e by up
+    to 6 % (physics.md 3.4); option damping = "calibrated" (default) uses xi from a root find
+    on the single-impact problem instead (:func:`xi_from_restitution`)."""
     kh, gap, e = P["kh"], P["gap"], P["e"]
     delta = DELTA - gap
     dp = sp.Max(delta, 0)
     v0 = state("v0")
-    der = {"xi": 8 * (1 - e) / (5 * e)}
+    der = {"xi": P["xi"] if "xi" in P else 8 * (1 - e) / (5 * e)}
     f = kh * dp**sp.Rational(3, 2) * (1 + derived("xi") * DELTA_DOT / v0)
     return LawModel("hertzdamp", ["open", "contact"], [sp.Integer(0), f],
                     states=[("v0", "m/s", sp.Integer(1))], rates=[[0], [0]],
@@ -272,14 +324,16 @@ def _hertzdamp(P, O):
 
 
 @register("jankowski", [ParamSpec("beta", "kN/m^1.5", "stiffness"),
-                        ParamSpec("e", "-", "coefficient of restitution"), *_POUND_COMMON])
+                        ParamSpec("e", "-", "coefficient of restitution"), *_POUND_COMMON,
+                        ParamSpec("xi", "-", "damping ratio (calibrated from e by the builder)", optional=True)],
+          options=[("damping", ("calibrated", "jankowski2006"))])
 def _jankowski(P, O):
     """Nonlinear viscoelastic pounding (Jankowski 2005, xi from Jankowski 2006):
     F = beta delta^1.5 + c delta' while approaching, beta delta^1.5 while restituting."""
     b, gap, e, m1, m2 = P["beta"], P["gap"], P["e"], P["m1"], P["m2"]
     delta = DELTA - gap
     dp = sp.Max(delta, 0)
-    der = {"xi": 9 * sp.sqrt(5) / 2 * (1 - e**2) / (e * (e * (9 * sp.pi - 16) + 16)),
+    der = {"xi": P["xi"] if "xi" in P else 9 * sp.sqrt(5) / 2 * (1 - e**2) / (e * (e * (9 * sp.pi - 16) + 16)),
            "meff": m1 * m2 / (m1 + m2)}
     c = 2 * derived("xi") * sp.sqrt(b * sp.sqrt(dp) * derived("meff"))
     fel = b * dp**sp.Rational(3, 2)

@@ -1,0 +1,268 @@
+"""The element library: backbone curves, hysteresis loops, impacts, friction, helpers."""
+import math
+
+import numpy as np
+import pytest
+
+from generator.element_driver import drive
+from generator.elements import (aashto_seat_length, caltrans_abutment_stiffness, gazetas_footing,
+                                restitution_of_zeta_approach, restitution_of_zeta_clip, siddharthan_stiffness,
+                                zeta_from_restitution)
+from generator.model import compile_network
+from generator.runtime import Options
+from nets import two_bodies
+
+SID = dict(DL=7000.0, gamma=20.0, B=3.0, H=6.5, w=17.0, zeta=0.05, m=1500.0, ratio_active=0.1,
+           x_min=0.001, x_cr=1e3, exponent=0.96)
+
+
+def test_siddharthan_checks_of_the_paper():
+    assert siddharthan_stiffness(0.001) == pytest.approx(9.173e6, rel=2e-3)
+    assert siddharthan_stiffness(0.01362) == pytest.approx(7.475e5, rel=2e-3)
+    assert siddharthan_stiffness(0.0005) == siddharthan_stiffness(0.001)       # constant below 1 mm
+    assert caltrans_abutment_stiffness(17.0, 6.5) == pytest.approx(747500.0)
+
+
+def test_siddharthan_backbone_follows_the_table():
+    table = {1: (9.173e6, 9173), 2: (4.715e6, 9431), 5: (1.957e6, 9783), 10: (1.006e6, 10058),
+             13.6: (7.487e5, 10183), 20: (5.170e5, 10341), 50: (2.145e5, 10727), 100: (1.103e5, 11028)}
+    tr = drive("abutment_siddharthan", SID, [0.0, 0.1], steps=4000)
+    for xmm, (K, F) in table.items():
+        i = int(np.argmin(np.abs(tr.D - xmm / 1000)))
+        assert tr.D[i] == pytest.approx(xmm / 1000, abs=2e-5)
+        assert tr.F[i] / tr.D[i] == pytest.approx(K, rel=3e-3)
+        assert tr.F[i] == pytest.approx(F, rel=3e-3)
+    assert [e for _, e in tr.events] == ["load"]
+    assert tr.events[0][0] == pytest.approx(0.001, abs=1e-9)
+
+
+def test_siddharthan_unloading_is_origin_oriented_and_never_recovers():
+    path = [0.0, 0.020, 0.005, 0.020, 0.030, -0.010, 0.004]
+    tr = drive("abutment_siddharthan", SID, path, steps=800)
+    K = lambda x: siddharthan_stiffness(x)  # noqa: E731
+    # unloading 20 -> 5 mm and reloading to 20 mm: secant K(20 mm) through the origin
+    seg = (tr.D > 0.006) & (tr.D < 0.019) & (tr.states["xm"] < 0.0201) & (tr.states["xm"] > 0.0199)
+    assert seg.sum() > 100
+    np.testing.assert_allclose(tr.F[seg] / tr.D[seg], K(0.020), rtol=1e-9)
+    # beyond 20 mm: back on the envelope up to 30 mm
+    i = int(np.argmin(np.abs(tr.D - 0.025) + 10 * (tr.states["xm"] > 0.0301)))
+    assert tr.F[i] / tr.D[i] == pytest.approx(K(tr.D[i]), rel=1e-6)
+    seg = [slice(k * 800, (k + 1) * 800) for k in range(6)]
+    # active side after x_m = 30 mm: K_a = 0.1 K(30 mm) (one history over both sides)
+    D4, F4 = tr.D[seg[4]], tr.F[seg[4]]
+    act = (D4 < -0.001) & (D4 > -0.0099)
+    np.testing.assert_allclose(F4[act] / D4[act], 0.1 * K(0.030), rtol=1e-6)
+    # back to the passive side: the stiffness stays at K(30 mm)
+    D5, F5 = tr.D[seg[5]], tr.F[seg[5]]
+    pas = D5 > 0.0005
+    assert pas.sum() > 50
+    np.testing.assert_allclose(F5[pas] / D5[pas], K(0.030), rtol=1e-6)
+    assert np.all(np.diff(tr.states["xm"]) >= -1e-15)
+
+
+def test_bilinear_pier_loop():
+    k, Fy, alpha = 38000.0, 2000.0, 0.05
+    uy = Fy / k
+    um = 3 * uy
+    tr = drive("pier_bilinear", dict(k=k, Fy=Fy, alpha=alpha, c=0.0), [0, um, -um, um, -um], steps=1500)
+    first_yield = tr.events[0]
+    assert first_yield[1] == "yield_pos" and first_yield[0] == pytest.approx(uy, rel=1e-9)
+    i = int(np.argmin(np.abs(tr.D - um)))
+    assert tr.F[i] == pytest.approx(Fy + alpha * k * (um - uy), rel=1e-9)
+    post = (tr.D > 1.2 * uy) & (tr.D < 2.8 * uy) & (tr.mode == 1)
+    slope = np.polyfit(tr.D[post], tr.F[post], 1)[0]
+    assert slope == pytest.approx(alpha * k, rel=1e-9)
+    # one full cycle after the first loading (um -> -um -> um): enclosed area 4 (1 - a) Fy (um - uy)
+    a = int(np.argmin(np.abs(tr.D - um)))
+    n = len(tr.D)
+    cyc = slice(a, a + (n - a) * 2 // 3 + 1)
+    area = float(np.sum(0.5 * (tr.F[cyc][1:] + tr.F[cyc][:-1]) * np.diff(tr.D[cyc])))
+    assert area == pytest.approx(4 * (1 - alpha) * Fy * (um - uy), rel=2e-3)
+    assert np.max(np.abs(tr.states["z"])) == pytest.approx(uy, rel=1e-12)
+
+
+def test_bouc_wen_approaches_bilinear_with_large_n():
+    k, Fy, alpha = 38000.0, 2000.0, 0.05
+    uy, um = Fy / k, 3 * Fy / k
+    target = 4 * (1 - alpha) * Fy * (um - uy)
+    errs = []
+    for n in (2, 8, 25):
+        tr = drive("pier_boucwen", dict(k=k, Fy=Fy, alpha=alpha, n=float(n), c=0.0), [0, um, -um, um], steps=3000)
+        a = int(np.argmin(np.abs(tr.D - um)))
+        area = float(np.sum(0.5 * (tr.F[a:][1:] + tr.F[a:][:-1]) * np.diff(tr.D[a:])))
+        errs.append(abs(area - target) / target)
+    assert errs[0] > errs[1] > errs[2] and errs[2] < 0.02, errs
+
+
+def test_restrainer_slack_yield_and_fracture():
+    k, s0, Fy = 5.0e4, 0.02, 870.0
+    uy = Fy / k
+    tr = drive("restrainer", dict(k=k, slack=s0, Fy=Fy, alpha=0.0, du=0.2), [0.0, s0 + 3 * uy, 0.0, s0 + 4 * uy], steps=2000)
+    ev = [e for _, e in tr.events]
+    assert ev[:2] == ["taut", "yield"]
+    assert np.all(tr.F[tr.D < s0 - 1e-9] == 0)
+    assert tr.events[0][0] == pytest.approx(s0, abs=1e-12)
+    assert np.max(tr.F) == pytest.approx(Fy, rel=1e-9)
+    # after yielding by 2 u_y of plastic elongation the new slack is s0 + 2 u_y (end of the unloading
+    # segment); reloading is slack up to there, yields again at s0 + 3 u_y and ends at s = s0 + 3 u_y
+    assert tr.states["s"][2 * 2000] == pytest.approx(s0 + 2 * uy, rel=1e-9)
+    third = slice(2 * 2000, 3 * 2000)
+    Dt, Ft = tr.D[third], tr.F[third]
+    assert np.all(Ft[Dt < s0 + 2 * uy - 1e-9] == 0.0)
+    assert tr.states["s"][-1] == pytest.approx(s0 + 3 * uy, rel=1e-9)
+    tr2 = drive("restrainer", dict(k=k, slack=s0, Fy=Fy, alpha=0.0, du=s0 + uy * 0.5), [0.0, 0.1], steps=2000)
+    assert [e for _, e in tr2.events] == ["taut", "fracture"] and tr2.F[-1] == 0.0
+
+
+@pytest.mark.parametrize("variant", ["keep", "clip", "approach"])
+@pytest.mark.parametrize("e", [0.5, 0.65, 0.8])
+def test_single_impact_restitution_kelvin_family(variant, e):
+    m1, m2, S = 600.0, 400.0, 1.0e6
+    cm = compile_network(two_bodies(m1, m2, S, e, "pounding", variant, name=f"imp_{variant}"))
+    p = cm.params({"e": e} if variant == "keep" else {"contact_zeta": zeta_from_restitution(e, variant)})
+    x0 = cm.init_state(p)
+    x0[2], x0[3] = 1.0, 0.0         # u1' = 1, u2' = 0: approaching at 1 m/s
+    r = cm.simulate(np.zeros(3), 0.1, Options(rtol=1e-11, atol=1e-13), params=None, x0=x0) if False else \
+        _run(cm, p, x0)
+    v1, v2 = r.x_final[2], r.x_final[3]
+    assert -(v1 - v2) / 1.0 == pytest.approx(e, rel=1e-2 if variant != "keep" else 1e-6)
+    # momentum is conserved
+    assert m1 * v1 + m2 * v2 == pytest.approx(m1 * 1.0, rel=1e-9)
+    if variant == "keep":
+        meff = m1 * m2 / (m1 + m2)
+        w = math.sqrt(S / meff)
+        le = math.log(e)
+        z = -le / math.sqrt(math.pi**2 + le**2)
+        tc = r.event_log[1][0] - r.event_log[0][0] if r.event_log[0][2].endswith("contact") else r.event_log[0][0]
+        assert tc == pytest.approx(math.pi / (w * math.sqrt(1 - z * z)), rel=1e-8)
+
+
+def _run(cm, p, x0):
+    from generator.runtime import integrate
+    return integrate(cm, np.zeros(3), 0.1, p, Options(rtol=1e-11, atol=1e-13), x0=x0)
+
+
+@pytest.mark.parametrize("law", ["hertzdamp", "jankowski"])
+@pytest.mark.parametrize("e", [0.5, 0.65, 0.8])
+def test_single_impact_restitution_hertz_family(law, e):
+    m1, m2 = 600.0, 400.0
+    cm = compile_network(two_bodies(m1, m2, 2.75e6, e, law, name=f"imp_{law}_{int(e * 100)}"))
+    p = cm.params()
+    x0 = cm.init_state(p)
+    x0[2], x0[3] = 1.0, 0.0
+    if law == "hertzdamp":
+        x0[cm.state_names.index("joint.v0")] = 1.0
+    r = _run(cm, p, x0)
+    v1, v2 = r.x_final[2], r.x_final[3]
+    assert -(v1 - v2) == pytest.approx(e, rel=1e-2)
+
+
+def test_kelvin_restitution_closed_forms_invert():
+    for e in (0.5, 0.65, 0.8):
+        assert restitution_of_zeta_clip(zeta_from_restitution(e, "clip")) == pytest.approx(e, rel=1e-10)
+        assert restitution_of_zeta_approach(zeta_from_restitution(e, "approach")) == pytest.approx(e, rel=1e-10)
+    # physics.md 3.2: zeta for e = 0.65 is 0.1359 (keep), 0.1499 (clip), 0.3293 (approach-only)
+    assert zeta_from_restitution(0.65) == pytest.approx(0.13585, abs=1e-4)
+    assert zeta_from_restitution(0.65, "clip") == pytest.approx(0.1499, abs=2e-4)
+    assert zeta_from_restitution(0.65, "approach") == pytest.approx(0.3293, abs=2e-4)
+
+
+def _block(eps):
+    from generator import topology
+    d = {"model": {"name": f"block{int(round(-math.log10(eps)))}", "level": "network"},
+         "parameters": {"m": {"value": 100.0}, "mu": {"value": 0.1}, "N": {"value": 100.0 * 9.81},
+                        "eps": {"value": eps}},
+         "laws": {"slide": {"type": "friction", "mu": "mu", "N": "N", "eps": "eps"}},
+         "masses": [{"name": "u", "mass": "m"}],
+         "elements": [{"name": "bearing", "law": "slide", "deformation": "u"}]}
+    return compile_network(topology.load_dict(d))
+
+
+def _exact_block(t, acc, mu, g=9.81):
+    """Block on a moving base with exact Coulomb stick-slip (independent reference, SciPy events)."""
+    from scipy.integrate import solve_ivp
+    ab = lambda tt: np.interp(tt, t, acc)  # noqa: E731
+    t0, y, mode = 0.0, np.array([0.0, 0.0]), 0     # mode 0 stick, +1/-1 slip direction
+    T, Y = [0.0], [0.0]
+    while t0 < t[-1] - 1e-12:
+        if mode == 0:
+            ev = lambda tt, yy: mu * g - abs(ab(tt))  # noqa: E731
+            ev.terminal, ev.direction = True, -1
+            sol = solve_ivp(lambda tt, yy: [0.0, 0.0], (t0, t[-1]), y, events=ev, max_step=0.002, rtol=1e-10, atol=1e-12)
+            if sol.status == 1:
+                t0 = sol.t_events[0][0]
+                y = sol.y_events[0][0]
+                mode = -int(np.sign(ab(t0 + 1e-9)))
+        else:
+            s = mode
+            ev = lambda tt, yy: s * yy[1]  # noqa: E731
+            ev.terminal, ev.direction = True, -1
+            sol = solve_ivp(lambda tt, yy: [yy[1], -ab(tt) - s * mu * g], (t0 + 1e-12, t[-1]), y, events=ev,
+                            max_step=0.002, rtol=1e-10, atol=1e-12)
+            if sol.status == 1:
+                t0 = sol.t_events[0][0]
+                y = np.array([sol.y_events[0][0][0], 0.0])
+                mode = 0 if abs(ab(t0)) <= mu * g else -int(np.sign(ab(t0)))
+        T += list(sol.t[1:])
+        Y += list(sol.y[0][1:])
+        if sol.status != 1:
+            break
+    return np.array(T), np.array(Y)
+
+
+def test_friction_block_on_harmonic_base_converges_to_exact_stick_slip():
+    dt = 0.005
+    t = np.arange(0, 4 + dt / 2, dt)
+    acc = 2.0 * np.sin(2 * math.pi * 1.0 * t)          # base acceleration amplitude 2 m/s^2 > mu g
+    Te, Ye = _exact_block(t, acc, 0.1)
+    ref = np.interp(t, Te, Ye)
+    errs = []
+    for eps in (1e-2, 1e-3, 1e-4):
+        cm = _block(eps)
+        r = cm.simulate(acc, dt, Options(rtol=1e-9, atol=1e-11, out_dt=dt), sample=["u", "bearing.dissipated"])
+        u = r.series("u")
+        errs.append(np.max(np.abs(u - ref)) / np.max(np.abs(ref)))
+        # dissipated energy = friction force x slip (path length), within the band's share
+        slip = np.sum(np.abs(np.diff(u)))
+        assert r.series("bearing.dissipated")[-1] == pytest.approx(0.1 * 981.0 * slip, rel=max(20 * eps, 2e-3))
+    assert errs[0] > errs[1] > errs[2] and errs[2] < 5e-3, errs
+
+
+def test_bilinear_pier_in_the_bridge_stays_within_its_yield_surface(won, record):
+    rec = record(0.6, 5)
+    cm = won("N-L")
+    r = cm.simulate(rec.acc, rec.dt, Options(out_dt=0.002), sample=["pier.P1.force", "pier.P1.deformation"])
+    uy = 2000.0 / 38000.0
+    # the hysteretic state never leaves [-u_y, u_y]; the pier yields at 0.6 g
+    assert r.events.get("pier.P1.yield_pos", 0) + r.events.get("pier.P1.yield_neg", 0) > 0
+    zi = cm.state_names.index("pier_P1.z")
+    assert abs(r.x_final[zi]) <= uy * (1 + 1e-12)
+
+
+def test_gazetas_footing_values_of_physics_6_3():
+    G, nu = 171000.0, 0.33
+    s = gazetas_footing(6.0, 14.0, G, nu)
+    assert s["K_sway"] == pytest.approx(4.611e6, rel=1e-3)
+    assert s["K_rock"] == pytest.approx(5.216e7, rel=1e-3)
+    e2 = gazetas_footing(6.0, 14.0, G, nu, embed_depth=2.0, sidewall=2.0)
+    assert e2["K_sway"] == pytest.approx(7.286e6, rel=1e-3) and e2["K_rock"] == pytest.approx(1.151e8, rel=1e-3)
+    e1 = gazetas_footing(6.0, 14.0, G, nu, embed_depth=2.0, sidewall=1.0)
+    assert e1["K_sway"] == pytest.approx(7.057e6, rel=1e-3) and e1["K_rock"] == pytest.approx(7.956e7, rel=1e-3)
+
+
+def test_aashto_seat_length():
+    assert aashto_seat_length(35.0, 12.0) == pytest.approx(0.3399, abs=1e-4)
+    assert aashto_seat_length(35.0, 12.0, 30.0) == pytest.approx(0.3399 * 1.1125, abs=1e-4)
+
+
+@pytest.mark.parametrize("variant", ["N-L", "L-C1", "L-C2"])
+def test_reference_bridge_both_methods_agree_over_the_pga_range(won, record, variant):
+    cm = won(variant)
+    names = ["unit.A1", "unit.P1", "unit.P2", "unit.A2", "joint.A1-P1", "joint.P1-P2", "joint.P2-A2"]
+    for pga in (0.1, 0.3, 0.6):
+        rec = record(pga, 11)
+        ra = cm.simulate(rec.acc, rec.dt, Options(method="dopri5", rtol=1e-6))
+        rb = cm.simulate(rec.acc, rec.dt, Options(method="rk4", dt=2e-5))
+        for n in names:
+            assert ra.peak(n)["absmax"] == pytest.approx(rb.peak(n)["absmax"], rel=1e-2), (pga, n)
+        assert ra.energy()["balance_error"] < 1e-3 and rb.energy()["balance_error"] < 1e-3
