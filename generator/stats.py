@@ -1,0 +1,122 @@
+"""Extreme-value statistics of peak responses (physics.md section 8) and fragility fits.
+
+Gumbel type I (largest values) fitted by the method of moments (default), Gumbel's
+finite-sample method and maximum likelihood; the p-fractile (90 % by default) of each.
+Every result names the fit that produced it. With 10 samples the fits differ by more than
+many of the model differences of interest (K = 1.30 against 1.85 for moments against
+Gumbel's method): reports say so.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+EULER = 0.5772156649015329
+FITS = ("moments", "gumbel1958", "mle")
+
+
+def reduced_variate(p: float) -> float:
+    return -math.log(-math.log(p))
+
+
+def gumbel_moments(x) -> tuple[float, float]:
+    """(u, alpha) by the method of moments with the sample standard deviation (n - 1)."""
+    x = np.asarray(x, dtype=float)
+    s = float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
+    a = math.sqrt(6) * s / math.pi
+    return float(np.mean(x)) - EULER * a, a
+
+
+def gumbel_finite_sample(x) -> tuple[float, float]:
+    """(u, alpha) by Gumbel's (1958) method: reduced-variate mean and std of the plotting
+    positions i/(n+1) (y_n = 0.4952, sigma_n = 0.9496 for n = 10)."""
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    y = -np.log(-np.log(np.arange(1, n + 1) / (n + 1)))
+    yn, sn = float(np.mean(y)), float(np.std(y))
+    s = float(np.std(x, ddof=1)) if n > 1 else 0.0
+    a = s / sn if sn > 0 else 0.0
+    return float(np.mean(x)) - yn * a, a
+
+
+def gumbel_mle(x) -> tuple[float, float]:
+    """(u, alpha) by maximum likelihood: alpha = mean - sum x e^(-x/a) / sum e^(-x/a) (solved),
+    u = -a ln(mean e^(-x/a)); the data are shifted by min(x) inside the exponentials."""
+    x = np.asarray(x, dtype=float)
+    if len(x) < 2 or np.ptp(x) == 0:
+        return float(np.mean(x)), 0.0
+    m = float(np.min(x))
+    xs = x - m
+    mean = float(np.mean(x))
+
+    def f(a):
+        w = np.exp(-xs / a)
+        return a - (mean - float(np.sum(x * w) / np.sum(w)))
+
+    lo, hi = 1e-12 * max(1.0, np.ptp(x)), 10.0 * np.ptp(x) + 1e-300
+    a0 = gumbel_moments(x)[1] or np.ptp(x)
+    # bracket then bisection/secant: f is increasing in a
+    while f(hi) < 0:
+        hi *= 2
+    a = a0
+    for _ in range(200):
+        a = 0.5 * (lo + hi)
+        if f(a) > 0:
+            hi = a
+        else:
+            lo = a
+        if hi - lo < 1e-14 * hi:
+            break
+    w = np.exp(-xs / a)
+    u = m - a * math.log(float(np.mean(w)))
+    return u, a
+
+
+def gumbel_fractile(x, p: float = 0.9, fit: str = "moments") -> float:
+    u, a = {"moments": gumbel_moments, "gumbel1958": gumbel_finite_sample, "mle": gumbel_mle}[fit](x)
+    return u + reduced_variate(p) * a
+
+
+def summarize(x, p: float = 0.9) -> dict:
+    """Mean, standard deviation and the p-fractile of every Gumbel fit of a sample."""
+    x = np.asarray(x, dtype=float)
+    out = {"n": int(len(x)), "mean": float(np.mean(x)), "std": float(np.std(x, ddof=1)) if len(x) > 1 else 0.0,
+           "min": float(np.min(x)), "max": float(np.max(x)), "p": p}
+    for fit in FITS:
+        out[f"gumbel_{fit}"] = gumbel_fractile(x, p, fit)
+    return out
+
+
+def _phi(z):
+    return 0.5 * (1 + np.vectorize(math.erf)(np.asarray(z) / math.sqrt(2)))
+
+
+def lognormal_fragility(levels, n_exceed, n_total) -> dict:
+    """Maximum-likelihood lognormal fragility P(exceed | level) = Phi(ln(level/theta)/beta)
+    from exceedance counts per intensity level (deterministic grid search, then refinement)."""
+    x = np.asarray(levels, dtype=float)
+    k = np.asarray(n_exceed, dtype=float)
+    n = np.asarray(n_total, dtype=float)
+    if k.sum() == 0:
+        return {"theta": math.inf, "beta": None, "note": "no exceedance at any level"}
+    if (n - k).sum() == 0:
+        return {"theta": 0.0, "beta": None, "note": "exceeded at every level"}
+
+    def ll(lt, b):
+        pr = np.clip(_phi((np.log(x) - lt) / b), 1e-12, 1 - 1e-12)
+        return float(np.sum(k * np.log(pr) + (n - k) * np.log(1 - pr)))
+
+    lts = np.linspace(math.log(x.min()) - 2, math.log(x.max()) + 2, 81)
+    bs = np.linspace(0.05, 2.0, 40)
+    best = max((ll(a, b), a, b) for a in lts for b in bs)
+    _, a, b = best
+    da, db = lts[1] - lts[0], bs[1] - bs[0]
+    for _ in range(40):
+        cand = [(ll(a + i * da, max(0.01, b + j * db)), a + i * da, max(0.01, b + j * db))
+                for i in (-1, 0, 1) for j in (-1, 0, 1)]
+        nb = max(cand)
+        if nb[1:] == (a, b):
+            da, db = da / 2, db / 2
+        _, a, b = nb
+    return {"theta": math.exp(a), "beta": b, "loglik": ll(a, b)}

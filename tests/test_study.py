@@ -1,0 +1,178 @@
+"""Studies: statistics, resumable store, failures, process pool and Dask, the reproduction's conclusions."""
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from conftest import REPO, write
+from generator import stats, study
+
+STUDY = """
+[study]
+name = "small"
+topology = "{topo}"
+variants = ["N-L", "L-C2"]
+levels = [0.2, 0.5]
+outputs = ["unit.A1", "unit.P1", "joint.A1-P1"]
+
+[records]
+source = "{source}"
+{records}
+
+[integrator]
+method = "dopri5"
+rtol = 1e-6
+
+[[limits]]
+name = "gap"
+output = "joint.A1-P1"
+value = 0.05
+
+[[histories]]
+variant = "N-L"
+level = 0.5
+record = 1
+"""
+
+
+def small_study(tmp_path, count=3, source="simqke", records=None):
+    rec = records or f"count = {count}\nseed = 7\nduration = 10.0"
+    return write(tmp_path, "s.toml", STUDY.format(topo=str(REPO / "examples/won2008/bridge.toml"), source=source,
+                                                 records=rec))
+
+
+def test_gumbel_statistics_against_hand_values_and_scipy():
+    from scipy.stats import gumbel_r
+    x = np.array([3.1, 4.7, 2.2, 5.9, 3.8, 4.1, 6.3, 2.9, 3.5, 4.4])
+    m, s = x.mean(), x.std(ddof=1)
+    assert stats.gumbel_fractile(x, 0.9, "moments") == pytest.approx(m + 1.3046 * s, rel=1e-4)
+    assert stats.gumbel_fractile(x, 0.9, "gumbel1958") == pytest.approx(m + 1.8483 * s, rel=2e-4)
+    y = -np.log(-np.log(np.arange(1, 11) / 11))
+    assert y.mean() == pytest.approx(0.4952, abs=1e-4) and y.std() == pytest.approx(0.9496, abs=1e-4)
+    u, a = stats.gumbel_mle(x)
+    loc, scale = gumbel_r.fit(x)
+    assert u == pytest.approx(loc, rel=1e-6) and a == pytest.approx(scale, rel=1e-6)
+    big = x * 1e4 + 1e6       # shifted data: no overflow in the exponentials
+    u2, a2 = stats.gumbel_mle(big)
+    assert u2 == pytest.approx(loc * 1e4 + 1e6, rel=1e-9) and a2 == pytest.approx(scale * 1e4, rel=1e-6)
+    s_ = stats.summarize(x)
+    assert s_["gumbel_moments"] < s_["gumbel_gumbel1958"]
+
+
+def test_lognormal_fragility_recovers_known_curve():
+    levels = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    theta, beta, n = 0.35, 0.45, 100000
+    p = 0.5 * (1 + np.vectorize(math.erf)(np.log(levels / theta) / beta / math.sqrt(2)))
+    f = stats.lognormal_fragility(levels, np.round(p * n), [n] * len(levels))
+    assert f["theta"] == pytest.approx(theta, rel=1e-3) and f["beta"] == pytest.approx(beta, rel=1e-2)
+
+
+def _run_cli(args, **kw):
+    return subprocess.run([sys.executable, "-m", "generator", *args], capture_output=True, text=True, cwd=REPO, **kw)
+
+
+def test_study_killed_and_resumed_equals_an_uninterrupted_run(tmp_path):
+    s = small_study(tmp_path)
+    full = tmp_path / "full"
+    r = _run_cli(["study", str(s), "-o", str(full), "--workers", "1"])
+    assert r.returncode == 0, r.stderr
+    part = tmp_path / "part"
+    p = subprocess.Popen([sys.executable, "-m", "generator", "study", str(s), "-o", str(part), "--workers", "1"],
+                         cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if len(list((part / "store" / "results").glob("*.json"))) >= 4 if (part / "store" / "results").exists() else False:
+            break
+        time.sleep(0.02)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    n_before = len(list((part / "store" / "results").glob("*.json")))
+    assert 4 <= n_before < 12
+    r = _run_cli(["study", str(s), "-o", str(part), "--workers", "1", "--resume"])
+    assert r.returncode == 0, r.stderr
+    a = json.loads((full / "summary.json").read_text())["statistics"]
+    b = json.loads((part / "summary.json").read_text())["statistics"]
+    assert a == b
+    log = (part / "store" / "computed.log").read_text().split()
+    ids = log[0::2]
+    stored = {p.stem for p in (part / "store" / "results").glob("*.json")}
+    assert len(stored) == 12 and set(ids) == stored
+    # every finished task was computed once; at most the one in flight at the kill was redone
+    assert len(ids) - len(set(ids)) <= 1
+    assert (part / "tables" / "units.md").exists()
+    # a second resume computes nothing
+    r = _run_cli(["study", str(s), "-o", str(part), "--workers", "1", "--resume"])
+    assert (part / "store" / "computed.log").read_text().split()[0::2] == ids
+
+
+def test_failed_task_is_reported_and_the_rest_finishes(tmp_path):
+    recs = tmp_path / "recs"
+    recs.mkdir()
+    from generator.motions import simqke, spectra
+    from generator.motions.records import write_text
+    for i in range(2):
+        rec, _ = simqke.generate(spectra.moct2005(0.3), 50 + i, simqke.SimqkeOptions(duration=8.0))
+        write_text(recs / f"r{i}.txt", rec)
+    (recs / "r9.txt").write_text("0 0.0\n0.01 0.1\n0.02 oops\n")
+    s = small_study(tmp_path, source="folder", records='path = "recs"\npattern = "*.txt"')
+    out = tmp_path / "out"
+    r = _run_cli(["study", str(s), "-o", str(out), "--workers", "2"])
+    assert r.returncode == 1
+    summ = json.loads((out / "summary.json").read_text())
+    assert summ["n_results"] == 2 * 2 * 2 and summ["n_failed"] == 2 * 2
+    assert all("r9.txt" in f["record_file"] and "line 3" in f["error"] for f in summ["failed"])
+    assert "failed" in r.stdout
+
+
+def test_pool_and_dask_runs_equal_the_serial_run(tmp_path):
+    s = study.load_study(small_study(tmp_path, count=2))
+    a = study.run_study(s, tmp_path / "serial", workers=1, quiet=True)
+    shutil.copytree(tmp_path / "serial" / "records", tmp_path / "pool" / "records")
+    b = study.run_study(s, tmp_path / "pool", workers=2, quiet=True)
+    assert a["statistics"] == b["statistics"] and b["executor"] == "pool"
+    pytest.importorskip("distributed")
+    shutil.copytree(tmp_path / "serial" / "records", tmp_path / "dask" / "records")
+    c = study.run_study(s, tmp_path / "dask", workers=2, dask="local", quiet=True)
+    assert a["statistics"] == c["statistics"] and c["executor"] == "dask"
+    lim = a["limits"][0]
+    assert lim["limit"] == "gap" and len(lim["probability"]) == 2
+
+
+def test_study_validation_names_the_key(tmp_path):
+    s = write(tmp_path, "bad.toml", STUDY.format(topo=str(REPO / "examples/won2008/bridge.toml"), source="simqke",
+                                                 records="count = 2").replace('levels = [0.2, 0.5]', 'levels = [0.2, -1]'))
+    r = _run_cli(["study", str(s), "-o", str(tmp_path / "o")])
+    assert r.returncode == 2 and "study.levels" in r.stderr and "Traceback" not in r.stderr
+    s2 = write(tmp_path, "bad2.toml", STUDY.format(topo=str(REPO / "examples/won2008/bridge.toml"), source="simqke",
+                                                   records="count = 2").replace('"L-C2"]', '"L-C9"]'))
+    r = _run_cli(["study", str(s2), "-o", str(tmp_path / "o2")])
+    assert r.returncode == 2 and "study.variants" in r.stderr and "L-C9" in r.stderr
+
+
+def test_reduced_reproduction_conclusions(tmp_path):
+    """A reduced reference study (3 records, 0.1 and 0.5 g): the nonlinear abutment gives the
+    larger responses at 0.5 g (every unit, joint A1-P1); the comparison table is written.
+    The paper's 'most between the piers' does not hold in our model: it is reported in
+    comparison.md, not asserted here."""
+    spec = study.load_study(REPO / "examples/won2008/study.toml", {"count": 3})
+    spec.levels = [0.1, 0.5]
+    spec.histories = []
+    out = tmp_path / "rep"
+    summ = study.run_study(spec, out, workers=2, quiet=True)
+    cmp = study.compare_with_paper(summ, REPO / "examples/won2008/paper_tables.json")
+    study.write_comparison(cmp, out)
+    c = cmp["conclusions"]
+    larger = c["N-L larger than both linear models above 0.3 g (mean, every unit and joint)"]
+    assert all(larger[f"{u} 0.5g"] for u in ("unit.A1", "unit.P1", "unit.P2", "unit.A2", "joint.A1-P1"))
+    ratio = c["N-L / max(linear) mean ratio above 0.3 g"]
+    assert ratio["unit.A1"] > 1.5 and ratio["unit.A2"] > 1.5 and ratio["unit.P1"] > 1.1
+    rows = [r for r in cmp["rows"] if r["pga_g"] == 0.5 and r["ours_cm"] is not None]
+    assert len(rows) == 2 * 21
+    assert (out / "comparison.md").read_text().count("|") > 100
