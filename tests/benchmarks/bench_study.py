@@ -1,0 +1,52 @@
+"""Benchmark: the full reproduction (180 analyses, 60 records generated, 3 models built) with
+the adaptive method, with the paper's RK4 at dt = 2e-5 s, and the speed-up from 1 to 2 workers
+on the analyses alone. Fresh output folders, warm build cache.
+
+    python tests/benchmarks/bench_study.py [--skip-rk4]
+"""
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))
+
+
+def main():
+    from generator import study
+    tmp = Path(tempfile.mkdtemp(prefix="bgstudy-"))
+    rows = []
+    t0 = time.perf_counter()
+    s = study.reproduce(tmp / "dopri5", workers=2, quiet=True)
+    rows.append(("reproduce, DOPRI5 rtol 1e-6, 2 workers", time.perf_counter() - t0, s["timings"]))
+    spec = study.load_study(REPO / "examples/won2008/study.toml")
+    spec.histories = []
+    for w in (1, 2):
+        out = tmp / f"w{w}"
+        shutil.copytree(tmp / "dopri5" / "records", out / "records")
+        t0 = time.perf_counter()
+        r = study.run_study(spec, out, workers=w, quiet=True)
+        rows.append((f"180 analyses only, {w} worker(s)", time.perf_counter() - t0, r["timings"]))
+    if "--skip-rk4" not in sys.argv:
+        spec_rk = study.load_study(REPO / "examples/won2008/study.toml", {"method": "rk4"})
+        spec_rk.histories = []
+        out = tmp / "rk4"
+        shutil.copytree(tmp / "dopri5" / "records", out / "records")
+        t0 = time.perf_counter()
+        r = study.run_study(spec_rk, out, workers=2, quiet=True)
+        rows.append(("180 analyses, RK4 dt 2e-5 s, 2 workers", time.perf_counter() - t0, r["timings"]))
+        a = {(x["variant"], x["level"], x["output"]): x["mean"] for x in r["statistics"]}
+        b = {(x["variant"], x["level"], x["output"]): x["mean"] for x in s["statistics"]}
+        err = max(abs(b[k] / a[k] - 1) for k in a)
+    for name, wall, t in rows:
+        print(f"{name:<44}{wall:8.1f} s   " + ", ".join(f"{k} {v:.1f}" for k, v in t.items()))
+    print(f"speed-up 1 -> 2 workers (analyses): {rows[1][1] / rows[2][1]:.2f}x")
+    if "--skip-rk4" not in sys.argv:
+        print(f"largest relative difference of a mean peak, DOPRI5 vs RK4: {err:.2e}")
+    shutil.rmtree(tmp)
+
+
+if __name__ == "__main__":
+    main()
