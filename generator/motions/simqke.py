@@ -161,7 +161,23 @@ def _attempt(spec: Spectrum, o: SimqkeOptions, rng):
     G = psd_from_spectrum(w, sa_w, o.damping, s, o.peak_probability)
     amp = np.sqrt(2 * G * dw)
     phases = rng.uniform(0.0, 2 * np.pi, len(w))
-    basis = np.sin(np.outer(t, w) + phases[None, :])  # n x nw
+    k_idx = np.rint(w / dw).astype(int)
+    n_per = o.duration * o.freq_density / o.dt
+    use_fft = abs(n_per - round(n_per)) < 1e-9 and round(n_per) >= n
+    if use_fft:
+        # sum of sinusoids on the sampling grid by one inverse FFT (w_k = k dw, dw dt = 2 pi / n_per)
+        n_per = int(round(n_per))
+        rot = np.exp(1j * phases)
+
+        def stationary(am):
+            c = np.zeros(n_per, dtype=complex)
+            c[k_idx] = am * rot
+            return (np.fft.ifft(c)[:n] * n_per).imag
+    else:
+        basis = np.sin(np.outer(t, w) + phases[None, :])  # n x nw
+
+        def stationary(am):
+            return basis @ am
     env = envelope(t, o)
     lo, hi = o.band
     ctrl = (T_w >= lo * 0.9) & (T_w <= hi * 1.1)
@@ -169,7 +185,7 @@ def _attempt(spec: Spectrum, o: SimqkeOptions, rng):
     history = []
 
     def synth(am):
-        a = env * (basis @ am)
+        a = env * stationary(am)
         if o.limiter > 0:
             # soft peak limiter at the target PGA: lowers the crest factor so that the spectrum can
             # reach the target while the record keeps the target PGA (project choice, see module doc)
