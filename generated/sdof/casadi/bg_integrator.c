@@ -18,7 +18,9 @@ typedef struct {
     double *k[7];
     double *rr[5];
     double *g0, *g1, *ge, *gi, *gA, *gB;
-    double *y, *yprev, *Y;
+    double *y, *yprev, *ypp;
+    double tp, tpp;
+    long nhist;
     unsigned char *armed, *due, *loc_armed;
     double t, h;
     long next_out;
@@ -238,68 +240,69 @@ static void interp(W *w, double th, double *out)
 
 /* ---------------------------------------------------------------- outputs -------------- */
 
+/* One output sample (t, y) in time order: running max/min, and where the previous sample is a
+   local extremum of an output, the vertex of the parabola through the last three samples.
+   The three-sample history is cleared at events (outputs may jump with the mode). */
+static void peak_point(W *w, double t, const double *y)
+{
+    int i;
+    bg_result *r = w->r;
+    for (i = 0; i < w->ny; ++i) {
+        double v = y[i];
+        if (v > r->peak_max[i]) { r->peak_max[i] = v; r->t_max[i] = t; }
+        if (v < r->peak_min[i]) { r->peak_min[i] = v; r->t_min[i] = t; }
+        if (w->nhist >= 2) {
+            double y0 = w->ypp[i], y1 = w->yprev[i];
+            if ((y1 > y0 && y1 >= v) || (y1 < y0 && y1 <= v)) {
+                double h0 = w->tp - w->tpp, h1 = t - w->tp;
+                if (h0 > 0.0 && h1 > 0.0) {
+                    double d1 = (y1 - y0) / h0, d2 = (v - y1) / h1, aa = (d2 - d1) / (h0 + h1);
+                    double bb = (d1 * h1 + d2 * h0) / (h0 + h1);
+                    if (aa != 0.0) {
+                        double off = -bb / (2.0 * aa), val = y1 - bb * bb / (4.0 * aa);
+                        if (off > -h0 && off < h1) {
+                            if (val > r->peak_max[i]) { r->peak_max[i] = val; r->t_max[i] = w->tp + off; }
+                            if (val < r->peak_min[i]) { r->peak_min[i] = val; r->t_min[i] = w->tp + off; }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    memcpy(w->ypp, w->yprev, sizeof(double) * (size_t)w->ny);
+    memcpy(w->yprev, y, sizeof(double) * (size_t)w->ny);
+    w->tpp = w->tp;
+    w->tp = t;
+    w->nhist++;
+}
+
 static int peaks_at(W *w, double t, const double *x)
 {
-    int i, rc;
-    bg_result *r = w->r;
+    int rc;
     if (w->ny == 0) return 0;
     input_at(w, t);
     rc = w->m->outputs(t, x, w->d, w->p, w->u, w->y);
     if (rc < 0) return fail(w, BG_ERR_RHS, "outputs", t, x, "outputs function failed");
-    memcpy(w->yprev, w->y, sizeof(double) * (size_t)w->ny);
-    for (i = 0; i < w->ny; ++i) {
-        double v = w->y[i];
-        if (v > r->peak_max[i]) { r->peak_max[i] = v; r->t_max[i] = t; }
-        if (v < r->peak_min[i]) { r->peak_min[i] = v; r->t_min[i] = t; }
-    }
+    peak_point(w, t, w->y);
     return 0;
 }
 
-/* Peaks over the current step from its dense output: the outputs at the step start (yprev),
-   at the interior scan points and at the end; an interior extremum is refined by the vertex
-   of the parabola through it and its two neighbours. */
-static int peaks_dense(W *w)
+/* Peaks over the current step up to theta_end: its interior scan points and, when theta_end
+   is 1, its end, from the dense output. */
+static int peaks_dense(W *w, double th_end)
 {
-    int npts = w->nscan + 1, j, i, k, rc, ny = w->ny;
-    bg_result *r = w->r;
-    double dth = 1.0 / (double)npts;
-    if (ny == 0) return 0;
-    memcpy(w->Y, w->yprev, sizeof(double) * (size_t)ny);
+    int npts = w->nscan + 1, j, rc;
     for (j = 1; j <= npts; ++j) {
-        double th = (double)j * dth, tj = w->t + th * w->h;
-        const double *xs = w->x1;
-        if (j < npts) { interp(w, th, w->xi); xs = w->xi; }
-        input_at(w, tj);
-        rc = w->m->outputs(tj, xs, w->d, w->p, w->u, w->Y + (size_t)j * (size_t)ny);
-        if (rc < 0) return fail(w, BG_ERR_RHS, "outputs", tj, xs, "outputs function failed");
-    }
-    for (i = 0; i < ny; ++i) {
-        int kmax = 0, kmin = 0;
-        for (k = 1; k <= npts; ++k) {
-            double v = w->Y[(size_t)k * (size_t)ny + (size_t)i];
-            if (v > w->Y[(size_t)kmax * (size_t)ny + (size_t)i]) kmax = k;
-            if (v < w->Y[(size_t)kmin * (size_t)ny + (size_t)i]) kmin = k;
+        double th = (double)j / (double)npts;
+        if (th > th_end) break;
+        if (j < npts) {
+            interp(w, th, w->xi);
+            rc = peaks_at(w, w->t + th * w->h, w->xi);
+        } else {
+            rc = peaks_at(w, w->t + w->h, w->x1);
         }
-        for (j = 0; j < 2; ++j) {
-            int kk = j == 0 ? kmax : kmin;
-            double v = w->Y[(size_t)kk * (size_t)ny + (size_t)i], tv = w->t + (double)kk * dth * w->h;
-            if (kk > 0 && kk < npts) {
-                double a = w->Y[(size_t)(kk - 1) * (size_t)ny + (size_t)i];
-                double b = w->Y[(size_t)(kk + 1) * (size_t)ny + (size_t)i];
-                double den = a - 2.0 * v + b;
-                if (den != 0.0) {
-                    double off = 0.5 * (a - b) / den;
-                    if (off > -1.0 && off < 1.0) {
-                        v = v - 0.125 * (a - b) * (a - b) / den;
-                        tv += off * dth * w->h;
-                    }
-                }
-            }
-            if (j == 0 && v > r->peak_max[i]) { r->peak_max[i] = v; r->t_max[i] = tv; }
-            if (j == 1 && v < r->peak_min[i]) { r->peak_min[i] = v; r->t_min[i] = tv; }
-        }
+        if (rc) return rc;
     }
-    memcpy(w->yprev, w->Y + (size_t)npts * (size_t)ny, sizeof(double) * (size_t)ny);
     return 0;
 }
 
@@ -528,7 +531,7 @@ static void free_w(W *w)
     free(w->x); free(w->d); free(w->f0); free(w->x1); free(w->f1); free(w->xe); free(w->xi);
     free(w->tmp); free(w->dsave);
     { int i; for (i = 0; i < 7; ++i) free(w->k[i]); for (i = 0; i < 5; ++i) free(w->rr[i]); }
-    free(w->g0); free(w->g1); free(w->ge); free(w->gi); free(w->gA); free(w->gB); free(w->y); free(w->yprev); free(w->Y);
+    free(w->g0); free(w->g1); free(w->ge); free(w->gi); free(w->gA); free(w->gB); free(w->y); free(w->yprev); free(w->ypp);
     free(w->armed); free(w->due); free(w->loc_armed);
 }
 
@@ -564,10 +567,10 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     w.gA = zalloc((size_t)ng, sizeof(double)); w.gB = zalloc((size_t)ng, sizeof(double));
     w.y = zalloc((size_t)m->ny, sizeof(double));
     w.yprev = zalloc((size_t)m->ny, sizeof(double));
-    w.Y = zalloc((size_t)(m->ny * (w.nscan + 2)), sizeof(double));
+    w.ypp = zalloc((size_t)m->ny, sizeof(double));
     w.armed = zalloc((size_t)ng, 1); w.due = zalloc((size_t)ng, 1); w.loc_armed = zalloc((size_t)ng, 1);
     if (!w.u || !w.vcum || !w.dcum || !w.x || !w.d || !w.f0 || !w.x1 || !w.f1 || !w.xe || !w.xi || !w.tmp ||
-        !w.dsave || !w.k[6] || !w.rr[4] || !w.g0 || !w.g1 || !w.ge || !w.gi || !w.gA || !w.gB || !w.y || !w.yprev || !w.Y || !w.armed || !w.due ||
+        !w.dsave || !w.k[6] || !w.rr[4] || !w.g0 || !w.g1 || !w.ge || !w.gi || !w.gA || !w.gB || !w.y || !w.yprev || !w.ypp || !w.armed || !w.due ||
         !w.loc_armed) {
         free_w(&w);
         return fail(&w, BG_ERR_ALLOC, "bg_integrate", o->t0, NULL, "out of memory");
@@ -664,9 +667,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
         if (!ev) {
             int j;
             if ((rc = sample_outputs(&w, w.t + h, 1)) != 0) break;
-            if (w.nscan > 0) {
-                if ((rc = peaks_dense(&w)) != 0) break;
-            } else if ((rc = peaks_at(&w, w.t + h, w.x1)) != 0) break;
+            if ((rc = peaks_dense(&w, 1.0)) != 0) break;
             (void)j;
             w.t += h;
             { double *s = w.x; w.x = w.x1; w.x1 = s; s = w.f0; w.f0 = w.f1; w.f1 = s; s = w.g0; w.g0 = w.g1; w.g1 = s; }
@@ -693,13 +694,9 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
                 if (rc != 0) { rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, "right-hand side failed during event location"); break; }
                 if (!finite_vec(w.xe, nx)) { rc = fail(&w, BG_ERR_NONFINITE, "rhs", w.t, w.x, "non-finite state at an event"); break; }
                 if ((rc = sample_outputs(&w, w.t + tau, 1)) != 0) break;
-                for (j = 1; j <= w.nscan && o->method == BG_DOPRI5; ++j) {
-                    double thj = (double)j / (double)(w.nscan + 1);
-                    if (thj * h >= tau) break;
-                    interp(&w, thj, w.xi);
-                    if ((rc = peaks_at(&w, w.t + thj * h, w.xi)) != 0) break;
-                }
-                if (rc) break;
+                if ((rc = peaks_dense(&w, th * (1.0 - 1e-12))) != 0) break;
+                if ((rc = peaks_at(&w, w.t + tau, w.xe)) != 0) break;   /* the event state, old modes */
+                (void)j;
                 w.t += tau;
                 memcpy(w.x, w.xe, sizeof(double) * (size_t)nx);
                 r->steps++;
@@ -707,6 +704,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
                 memcpy(w.armed, w.loc_armed, (size_t)ng);
             }
             if ((rc = process_events(&w, kk, &cascade)) != 0) break;
+            w.nhist = 0;       /* outputs may jump with the mode: no parabola across the event */
             if ((rc = peaks_at(&w, w.t, w.x)) != 0) break;
             rc = eval_f(&w, w.t, w.x, w.f0);
             if (rc != 0 || !finite_vec(w.f0, nx)) {
