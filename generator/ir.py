@@ -360,8 +360,10 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
     outputs: list[Entry] = []
     for o in net.outputs:
         expr = sum((c * qsym(q) for q, c in o.combination), sp.Integer(0))
-        if sm.multi:
-            masses = {m.name: m for m in net.masses}
+        masses = {m.name: m for m in net.masses}
+        if sm.multi and sum((c * masses[q].iota for q, c in o.combination), sp.Integer(0)) == 0:
+            # a difference of positions (a joint's relative distance): of the absolute positions, so
+            # the support motions of the two sides enter; a single coordinate stays relative to its ground
             for q, c in o.combination:
                 m = masses[q]
                 if m.iota:

@@ -389,10 +389,11 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
             interp(w, thj, w->xi);
             eval_g(w, w->t + thj * w->h, w->xi, gcur);
         }
-        /* zero-start guards still <= 0 at the first scan point fire at the restart time */
+        /* zero-start guards that are negative at the first scan point fire at the restart time
+           (one that stays exactly 0, e.g. an element at rest on its switching surface, does not) */
         if (j == 1) {
             for (k = 0; k < ng; ++k) {
-                if (!w->loc_armed[k] && w->g0[k] <= 0.0 && gcur[k] <= 0.0) {
+                if (!w->loc_armed[k] && w->g0[k] <= 0.0 && gcur[k] < 0.0) {
                     *kk = k; *th = 0.0; *th_lo_out = 0.0;
                     return 1;
                 }

@@ -9,8 +9,8 @@
  *
  * Event semantics: a guard fires when it falls to <= 0 after having been > 0 since the last
  * restart ("armed"). A guard that is <= 0 at a restart (a root of its own jump, or a grazing
- * contact) is disarmed; if it is still <= 0 at the first scan point of the next step it
- * fires at the restart time itself.
+ * contact) is disarmed; if it is negative at the first scan point of the next step it fires
+ * at the restart time itself (one that stays exactly 0 does not fire).
  *
  * Units are those of the model (kN, m, s, t). Return codes follow SUNDIALS CVODE: model
  * functions return 0 (ok), > 0 (recoverable: the adaptive method retries a smaller step),

@@ -1,0 +1,112 @@
+"""CLI contracts: simulate --json keys, output files, multi-support input, generate phases."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import REPO, WON, write
+
+
+def run(args):
+    return subprocess.run([sys.executable, "-m", "generator", *args], capture_output=True, text=True, cwd=REPO)
+
+
+def test_simulate_json_contract_and_files(tmp_path, record):
+    from generator.motions.records import write_at2
+    rec = record(0.3, 21)
+    write_at2(tmp_path / "r.AT2", rec)
+    out = tmp_path / "o"
+    r = run(["simulate", str(WON), "--record", str(tmp_path / "r.AT2"), "--variant", "N-L", "--pga", "0.5",
+             "--method", "dopri5", "--rtol", "1e-6", "--set", "mu=0.04", "-o", str(out), "--json"])
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert set(d) >= {"peaks", "events", "energy", "stats"}
+    for n in ("unit.A1", "unit.P1", "unit.P2", "unit.A2", "joint.A1-P1", "joint.P1-P2", "joint.P2-A2"):
+        assert set(d["peaks"][n]) >= {"max", "min", "absmax", "t_absmax"}
+        assert d["peaks"][n]["absmax"] == max(abs(d["peaks"][n]["max"]), abs(d["peaks"][n]["min"]))
+    assert set(d["energy"]) == {"input", "kinetic", "strain", "dissipated", "balance_error"}
+    assert d["energy"]["balance_error"] < 1e-3
+    assert set(d["stats"]) >= {"steps", "rejected", "rhs_calls", "wall_s"}
+    assert any(k.startswith("joint.A1-P1.") for k in d["events"]) or any(k.startswith("joint.") for k in d["events"])
+    assert all(isinstance(v, int) and v > 0 for v in d["events"].values())
+    assert d["record"]["pga"] == pytest.approx(0.5 * 9.81, rel=1e-9)
+    # the same run from Python gives the same peaks
+    from generator.model import load_model
+    from generator.motions.records import read_record
+    from generator.runtime import Options
+    rr = read_record(tmp_path / "r.AT2").scaled_to_pga(0.5)
+    res = load_model(WON, "N-L").simulate(rr.acc, rr.dt, Options(rtol=1e-6), params={"mu": 0.04})
+    assert res.peak("unit.A1")["absmax"] == pytest.approx(d["peaks"]["unit.A1"]["absmax"], rel=1e-12)
+    js = json.loads((out / "result.json").read_text())
+    assert js["peaks"] == d["peaks"]
+    csv = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True)
+    assert len(csv) == rr.n and csv["t"][-1] == pytest.approx(rr.duration)
+    assert np.max(np.abs(csv["unitA1"])) <= d["peaks"]["unit.A1"]["absmax"] * (1 + 1e-12)
+    npz = np.load(out / "result.npz")
+    assert npz["y"].shape[0] == rr.n
+
+
+def test_simulate_rejects_bad_input_with_one_line(tmp_path):
+    p = write(tmp_path, "r.txt", "0 0\n0.01 1\n")
+    for args, key in ((["--set", "nope=1"], "unknown parameter 'nope'"), (["--set", "mu"], "NAME=VALUE"),
+                      (["--variant", "X"], "unknown variant")):
+        r = run(["simulate", str(WON), "--record", str(p), *args])
+        assert r.returncode == 2 and key in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    r = run(["simulate", str(WON), "--record", str(tmp_path / "missing.txt")])
+    assert r.returncode == 2 and "missing.txt" in r.stderr
+
+
+def test_generate_reports_phases_and_writes_a_model_folder(tmp_path):
+    r = run(["generate", str(REPO / "examples/two_span/bridge.toml"), "-o", str(tmp_path / "m"), "--backend", "both"])
+    assert r.returncode == 0, r.stderr
+    for ph in ("derive", "ir+cse", "render", "compile"):
+        assert ph in r.stdout
+    assert (tmp_path / "m" / "two_span.c").exists() and (tmp_path / "m" / "casadi" / "two_span_cg.c").exists()
+    meta = json.loads((tmp_path / "m" / "two_span.json").read_text())
+    assert len(meta["model_hash"]) == 64 and meta["dims"]["nx"] == len(meta["states"])
+    r = run(["generate", "--check", str(WON)])
+    assert r.returncode == 2
+
+
+def _multi(variant="L-C1"):
+    from generator import topology
+    data, _ = topology.read_toml(WON)
+    data["model"]["excitation"] = "multi"
+    return topology.load_dict(data, variant=variant)
+
+
+def test_multi_support_unit_relative_formulation():
+    from generator import mechanics
+    from generator.network import psym
+    import sympy as sp
+    sm = mechanics.derive(_multi())
+    assert sm.supports == ["A1", "P1", "P2", "A2"]
+    el = {e.name: e for e in sm.elements}
+    # elements joining two units carry the support-displacement difference (paper Eq. 1)
+    assert sp.simplify(el["joint_A1_P1"].ground - (sp.Symbol("u_g_A1", real=True) - sp.Symbol("u_g_P1", real=True))) == 0
+    assert sp.simplify(el["bearing_S1_P1"].ground - (sp.Symbol("u_g_A1", real=True) - sp.Symbol("u_g_P1", real=True))) == 0
+    assert el["pier_P1"].ground == 0 and el["footing_sway_P1"].ground == 0 and el["bearing_S2_P1"].ground == 0
+    # each mass is loaded by its own unit's ground acceleration
+    i = sm.coords.index("u_S2")
+    assert sm.load["P1"][i] == psym("m_span") and sm.load["A1"][i] == 0
+
+
+def test_multi_support_with_equal_motions_equals_uniform_and_differs_otherwise(record, won):
+    from generator.model import compile_network
+    from generator.runtime import Options
+    cm = compile_network(_multi())
+    rec = record(0.4, 22)
+    acc4 = np.repeat(rec.acc[:, None], 4, axis=1)
+    rm = cm.simulate(acc4, rec.dt, Options(rtol=1e-9))
+    ru = won("L-C1").simulate(rec.acc, rec.dt, Options(rtol=1e-9))
+    for n in ("unit.A1", "unit.P1", "joint.A1-P1", "joint.P2-A2"):
+        assert rm.peak(n)["absmax"] == pytest.approx(ru.peak(n)["absmax"], rel=1e-6), n
+    assert rm.energy()["balance_error"] < 1e-3
+    # a 0.2 s delay of the motion from A1 to A2 (travelling wave) changes the joint responses
+    lag = [0, 7, 13, 20]
+    accw = np.stack([np.concatenate([np.zeros(k), rec.acc[: len(rec.acc) - k]]) for k in lag], axis=1)
+    rw = cm.simulate(np.ascontiguousarray(accw), rec.dt, Options(rtol=1e-9))
+    assert abs(rw.peak("joint.A1-P1")["absmax"] / ru.peak("joint.A1-P1")["absmax"] - 1) > 0.01
+    assert rw.energy()["balance_error"] < 1e-3
