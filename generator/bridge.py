@@ -19,6 +19,7 @@ bearing, as in the paper (span 1 to A1, span 2 to P1, span 3 to P2).
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import sympy as sp
@@ -247,12 +248,13 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
     # --- spans and their bearings
     span_owner: dict[str, str] = {}
     span_q: dict[str, str] = {}
+    span_extra: dict[str, dict] = {}
     bearing_specs = []
     for i, s in enumerate(spans):
         key = f"spans[{i}]"
         if not isinstance(s, dict):
             raise src.error(key, "expected a table")
-        check_keys(src, s, {"name", "mass", "left", "right", "bearings", "seat", "doc"}, key,
+        check_keys(src, s, {"name", "mass", "left", "right", "bearings", "seat", "length", "doc"}, key,
                    required=("name", "mass", "left", "right", "bearings"))
         sname = check_ident(src, s["name"], f"{key}.name")
         if sname in unit_by_name or sname in span_q:
@@ -285,6 +287,15 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
         masses.append(Mass(q, ctx.mass_expr(s["mass"], f"{key}.mass"), "translation", sup(owner),
                            f"span {sname}", owner))
         bearing_specs.append((i, sname, ends, b))
+        seat = s.get("seat")
+        if seat is not None:
+            seats_ = seat if isinstance(seat, list) else [seat, seat]
+            if len(seats_) != 2:
+                raise src.error(f"{key}.seat", "expected a seat length (m) or [left, right]")
+            for j, sv in enumerate(seats_):
+                if ctx.value(ctx.binding(sv, f"{key}.seat", sname, "seat", "m")) <= 0:
+                    raise src.error(f"{key}.seat", "seat length must be positive")
+        span_extra[sname] = {"seat": seat, "length": s.get("length"), "key": key}
 
     mass_of = {m.name: m.value for m in masses}
 
@@ -332,14 +343,33 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
             outputs.append(OutputDef(f"unit.{uname}", ((span_q[own[0]], 1),) if own else ((cap, 1),), "m",
                                      f"displacement of unit {uname} relative to its ground"))
 
-    # --- bearings
+    # --- bearings (and the unseating check of the movable ones, physics.md 10.1)
+    from .elements import aashto_seat_length
+    seat_checks = []
     for i, sname, ends, b in bearing_specs:
         q = span_q[sname]
+        ex = span_extra[sname]
         for j, (un, bl) in enumerate(zip(ends, b)):
             supplied = {"N": sp.Rational(1, 2) * mass_of[q] * psym("g")}
             ltype, P, O = ctx.law(bl, f"spans[{i}].bearings[{j}]", supplied)
             elements.append(_element(f"bearing_{sname}_{un}", ltype, {q: 1, support_mass[un]: -1}, P, O,
                                      f"bearing.{sname}.{un}", "bearing"))
+            if ltype in FRICTION_LAWS:
+                chk = {"bearing": f"bearing.{sname}.{un}", "output": f"bearing.{sname}.{un}.deformation"}
+                if ex["seat"] is not None:
+                    sv = ex["seat"][j] if isinstance(ex["seat"], list) else ex["seat"]
+                    chk["seat"] = ctx.value(ctx.binding(sv, f"{ex['key']}.seat", sname, "seat", "m"))
+                if ex["length"] is not None:
+                    Ld = ctx.value(ctx.binding(ex["length"], f"{ex['key']}.length", sname, "length", "m"))
+                    piers = [unit_by_name[u] for u in ends if unit_by_name[u]["type"] == "pier"]
+                    hts = [ctx.value(ctx.binding(pu["height"], "height", pu["name"], "height", "m"))
+                           for pu in piers if "height" in pu]
+                    here = unit_by_name[un]
+                    Hc = (ctx.value(ctx.binding(here["height"], "height", un, "height", "m"))
+                          if here["type"] == "pier" and "height" in here else (sum(hts) / len(hts) if hts else 0.0))
+                    chk["aashto_N"] = aashto_seat_length(Ld, Hc)
+                    chk["aashto_required"] = 1.5 * chk["aashto_N"]
+                seat_checks.append(chk)
 
     # --- joints and restrainers
     def side_of(ref, key):
@@ -392,7 +422,9 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
     order = {u: i for i, u in enumerate(unit_by_name)}
     masses.sort(key=lambda m: (order[m.unit_name], 0 if m.name in span_q.values() else 1))
     supports = tuple(unit_by_name) if multi else ("ground",)
-    return _finish(ctx, name, masses, elements, outputs, data, variant, excitation, supports)
+    net = _finish(ctx, name, masses, elements, outputs, data, variant, excitation, supports)
+    import json as _json
+    return replace(net, meta=net.meta + (("seat_checks", _json.dumps(seat_checks)),))
 
 
 def build_network_level(data: dict, src: Source, name: str, variant: str | None) -> Network:

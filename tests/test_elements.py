@@ -266,3 +266,20 @@ def test_reference_bridge_both_methods_agree_over_the_pga_range(won, record, var
         for n in names:
             assert ra.peak(n)["absmax"] == pytest.approx(rb.peak(n)["absmax"], rel=1e-2), (pga, n)
         assert ra.energy()["balance_error"] < 1e-3 and rb.energy()["balance_error"] < 1e-3
+
+
+def test_unseating_check_reports_slip_against_seat_and_aashto(record):
+    from conftest import WON
+    from generator import topology
+    data, _ = topology.read_toml(WON)
+    data["spans"][0]["seat"] = [0.6, 0.02]      # a deliberately short seat on P1
+    cm = compile_network(topology.load_dict(data, variant="N-L"))
+    rec = record(0.5, 31)
+    r = cm.simulate(rec.acc, rec.dt, Options())
+    u = r.unseating()
+    assert set(u) == {"bearing.S1.P1", "bearing.S2.P2", "bearing.S3.A2"}
+    s1 = u["bearing.S1.P1"]
+    assert s1["peak_slip"] == r.peak("bearing.S1.P1.deformation")["absmax"] > 0.02
+    assert s1["seat"] == 0.02 and s1["unseated"] and s1["ratio"] > 1
+    assert s1["aashto_N"] == pytest.approx(aashto_seat_length(35.0, 12.0)) and "seat" not in u["bearing.S2.P2"]
+    assert r.summary()["unseating"] == u

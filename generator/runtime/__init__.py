@@ -140,10 +140,32 @@ class Result:
     def series(self, name: str) -> np.ndarray:
         return self.y[:, self.sampled.index(name)]
 
+    def unseating(self) -> dict:
+        """Peak slip of every movable bearing against its seat (when given) and the AASHTO LRFD
+        minimum seat N (150 % of N in seismic zones 2-4): a flag, not a collapse model."""
+        import json as _json
+        out = {}
+        for c in _json.loads(self.meta.get("seat_checks", "[]")):
+            if c["output"] not in self.output_names:
+                continue
+            slip = self.peak(c["output"])["absmax"]
+            e = {"peak_slip": slip}
+            if "seat" in c:
+                e.update(seat=c["seat"], ratio=slip / c["seat"], unseated=bool(slip >= c["seat"]))
+            if "aashto_N" in c:
+                e.update(aashto_N=c["aashto_N"], aashto_required=c["aashto_required"],
+                         exceeds_aashto_required=bool(slip >= c["aashto_required"]))
+            out[c["bearing"]] = e
+        return out
+
     def summary(self, names: list[str] | None = None) -> dict:
         names = names or self.output_names
-        return {"peaks": {n: self.peak(n) for n in names}, "events": dict(sorted(self.events.items())),
-                "energy": self.energy(), "stats": self.stats}
+        out = {"peaks": {n: self.peak(n) for n in names}, "events": dict(sorted(self.events.items())),
+               "energy": self.energy(), "stats": self.stats}
+        u = self.unseating()
+        if u:
+            out["unseating"] = u
+        return out
 
     def to_json(self, names: list[str] | None = None) -> str:
         return json.dumps(self.summary(names), indent=2)
@@ -255,4 +277,4 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     stats = {"steps": int(r.steps), "rejected": int(r.rejected), "rhs_calls": int(r.rhs_calls),
              "events": int(r.n_events), "wall_s": wall}
     return Result(cm.name, opts.method, names, pmax, pmin, tmax, tmin, events, log, stats, out_t[:nout].copy(),
-                  out_y[:nout, : len(sample)].copy(), sample, yf, xf, df[:nd].copy())
+                  out_y[:nout, : len(sample)].copy(), sample, yf, xf, df[:nd].copy(), dict(cm.ir.meta))
