@@ -100,18 +100,22 @@ def drive(law: str, params: dict[str, float], path, options: dict | None = None,
         for _ in range(steps):
             Ds.append(D); Fs.append(force[mode](D, V, *z)); Ms.append(mode); Zs.append(z.copy())
             zn = step(D, dD, V, z)
+            g0 = gvals(D, V, z)
             gn = gvals(D + dD, V, zn)
-            hit = [k for k in range(len(gn)) if armed[k] and gn[k] <= 0]
+            # armed guards falling to <= 0, and (as in the integrator) zero-start guards going negative
+            hit = [k for k in range(len(gn)) if (armed[k] and gn[k] <= 0) or (not armed[k] and g0[k] <= 0 and gn[k] < 0)]
             if hit:
                 lo, hi = 0.0, 1.0
                 k = hit[0]
-                for _ in range(60):
+                for _ in range(60 if armed[k] else 0):
                     mid = 0.5 * (lo + hi)
                     zm = step(D, mid * dD, V, z)
                     if gvals(D + mid * dD, V, zm)[k] <= 0:
                         hi = mid
                     else:
                         lo = mid
+                if not armed[k]:
+                    hi = 0.0
                 z = step(D, hi * dD, V, z)
                 Dm = D + hi * dD
                 gd = guards[k][mode][1]

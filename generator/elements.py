@@ -406,40 +406,52 @@ def _abutment_linear(P, O):
            ParamSpec("x_cr", "m", "critical displacement beyond which the stiffness stays constant (1e3: none)", 1e3),
            ParamSpec("exponent", "-", "Siddharthan exponent (K ~ x^-exponent)", 0.96),
            *_ABUT_COMMON],
-          options=[("active_damping", ("active", "passive"))])
+          options=[("active_damping", ("active", "passive")), ("history", ("common", "separate"))])
 def _abutment_siddharthan(P, O):
     """Siddharthan et al. (1997) secant stiffness as used by the paper (Eqs. 4-5):
     K(x_m) = w D_L E_L (x_m[mm]/H[m])^-0.96, E_L = gamma B^3/H^2, x_m = largest |x| reached
-    (never below x_min: constant stiffness below 1 mm; degradation irreversible; one history
-    over both sides). Secant, origin-oriented force R = K_side x + c_side x'. Active side:
-    K_a = ratio_active K_p. Damper: 5 % of critical on the current stiffness of the side.
+    (never below x_min: constant stiffness below 1 mm; degradation irreversible). Secant,
+    origin-oriented force R = K_side x + c_side x'. Active side: K_a = ratio_active K(x_m).
+    Damper: 5 % of critical on the current stiffness of the side.
+
+    Option ``history`` (physics.md 2.2, ambiguity (a)): ``common`` (default) -- one history
+    x_m = max |x| over both sides, so an excursion on the active side degrades the passive
+    stiffness too; ``separate`` -- x_m (passive) and x_ma (active) follow their own side.
 
     Modes: 0 inside-passive, 1 inside-active, 2 envelope-passive (x = x_m, loading),
-    3 envelope-active (x = -x_m, loading). x_m grows at |x'| on the envelope only.
-    The critical displacement is applied as K(min(x_m, x_cr)) (a kink, not an event).
+    3 envelope-active (x = -x_m or -x_ma, loading). The history grows at |x'| on the envelope
+    only. The critical displacement is applied as K(min(x_m, x_cr)) (a kink, not an event).
     """
     DL, gam, B, H, w = P["DL"], P["gamma"], P["B"], P["H"], P["w"]
     z, m, ra, xcr, nexp = P["zeta"], P["m"], P["ratio_active"], P["x_cr"], P["exponent"]
+    separate = O.get("history", "common") == "separate"
     xm = state("xm")
+    xa = state("xma") if separate else xm
     der = {"Kref": w * DL * gam * B**3 / H**2 * (1000 / H) ** (-nexp)}  # K at x_m = 1 m
     Kp = derived("Kref") * sp.Min(xm, xcr) ** (-nexp)
-    Ka = ra * Kp
+    Ka = ra * derived("Kref") * sp.Min(xa, xcr) ** (-nexp)
+    Kda = Ka if O.get("active_damping", "active") == "active" else derived("Kref") * sp.Min(xa, xcr) ** (-nexp)
     cp = 2 * z * sp.sqrt(Kp * m)
-    ca = 2 * z * sp.sqrt((Ka if O.get("active_damping", "active") == "active" else Kp) * m)
+    ca = 2 * z * sp.sqrt(Kda * m)
     fp = Kp * DELTA + cp * DELTA_DOT
     fa = Ka * DELTA + ca * DELTA_DOT
     ep, ea = Kp * DELTA**2 / 2, Ka * DELTA**2 / 2
+    act_reset = {"xma": -DELTA} if separate else {"xm": -DELTA}
     guards = [[Guard(DELTA, "active", 1), Guard(-DELTA, "passive", 0),
                Guard(DELTA_DOT, "unload", 0), Guard(-DELTA_DOT, "unload", 1)],
-              [Guard(xm - DELTA, "load", 2, {"xm": DELTA}), Guard(xm + DELTA, "load", 3, {"xm": -DELTA}),
+              [Guard(xm - DELTA, "load", 2, {"xm": DELTA}), Guard(xa + DELTA, "load", 3, act_reset),
                None, None]]
-    init = pw((2, sp.Ge(DELTA, xm) & sp.Gt(DELTA_DOT, 0)), (3, sp.Le(DELTA, -xm) & sp.Lt(DELTA_DOT, 0)),
+    init = pw((2, sp.Ge(DELTA, xm) & sp.Gt(DELTA_DOT, 0)), (3, sp.Le(DELTA, -xa) & sp.Lt(DELTA_DOT, 0)),
               (1, sp.Lt(DELTA, 0)), (0, True))
     k0 = derived("Kref") * P["x_min"] ** (-nexp)
+    states = [("xm", "m", P["x_min"])]
+    rates = [[0], [0], [DELTA_DOT], [-DELTA_DOT]]
+    if separate:
+        states.append(("xma", "m", P["x_min"]))
+        rates = [[0, 0], [0, 0], [DELTA_DOT, 0], [0, -DELTA_DOT]]
     return LawModel("abutment_siddharthan", ["inside_passive", "inside_active", "envelope_passive",
                                              "envelope_active"],
-                    [fp, fa, fp, fa], states=[("xm", "m", P["x_min"])],
-                    rates=[[0], [0], [DELTA_DOT], [-DELTA_DOT]],
+                    [fp, fa, fp, fa], states=states, rates=rates,
                     energy=[ep, ea, ep, ea], guards=guards, init_mode=init, derived=der,
                     k0=k0, c0=2 * z * sp.sqrt(k0 * m))
 

@@ -283,3 +283,19 @@ def test_unseating_check_reports_slip_against_seat_and_aashto(record):
     assert s1["seat"] == 0.02 and s1["unseated"] and s1["ratio"] > 1
     assert s1["aashto_N"] == pytest.approx(aashto_seat_length(35.0, 12.0)) and "seat" not in u["bearing.S2.P2"]
     assert r.summary()["unseating"] == u
+
+
+def test_siddharthan_separate_histories_keep_the_passive_stiffness_after_active_excursions():
+    path = [0.0, -0.020, 0.0, 0.005, 0.0]
+    common = drive("abutment_siddharthan", SID, path, steps=800)
+    sep = drive("abutment_siddharthan", SID, path, {"history": "separate"}, steps=800)
+    K = siddharthan_stiffness
+    last = slice(2 * 800, 3 * 800)   # 0 -> 5 mm after the -20 mm active excursion
+    m = common.D[last] > 0.0011
+    np.testing.assert_allclose(common.F[last][m] / common.D[last][m], K(0.020), rtol=1e-6)
+    # separate: the passive side still has its own history: K(1 mm) up to 1 mm, then the envelope
+    ms = sep.D[last] > 0.0011
+    np.testing.assert_allclose(sep.F[last][ms] / sep.D[last][ms], [K(x) for x in sep.D[last][ms]], rtol=1e-6)
+    act = slice(0, 800)
+    ma = sep.D[act] < -0.0011
+    np.testing.assert_allclose(sep.F[act][ma] / sep.D[act][ma], [0.1 * K(-x) for x in sep.D[act][ma]], rtol=1e-6)
