@@ -456,6 +456,42 @@ def _abutment_siddharthan(P, O):
                     k0=k0, c0=2 * z * sp.sqrt(k0 * m))
 
 
+@register("abutment_hyperbolic",
+          [ParamSpec("F_ult", "kN", "ultimate passive force of the whole abutment"),
+           ParamSpec("y_max", "m", "displacement (beyond the gap) at which F_ult is reached"),
+           ParamSpec("K50", "kN/m", "average stiffness up to F_ult / 2"),
+           ParamSpec("gap", "m", "initial gap between deck and backwall", 0.0),
+           ParamSpec("Kur", "kN/m", "unloading/reloading stiffness (0: the initial tangent)", 0.0),
+           ParamSpec("c", "kN s/m", "dashpot in contact", 0.0)])
+def _abutment_hyperbolic(P, O):
+    """Hyperbolic force-displacement backfill (Shamsabadi, Rollins & Kapuskar 2007; physics.md
+    2.4) with a gap, compression only, unloading and reloading on a line of slope Kur as in
+    the OpenSees HyperbolicGap model (Wilson & Elgamal): the zero-force point x0 (the gap) grows
+    with every new peak. Envelope F(y) = C y / (1 + D y), y = x - gap_0 beyond the initial gap,
+    C = 2 K50 - F_ult / y_max, D = 2 (K50 / F_ult - 1 / y_max).
+
+    Modes: 0 open (x < x0, no force), 1 envelope (loading past the largest x so far, x_max
+    grows at x'), 2 line (F = Kur (x - x0), unloading or reloading). States x0, x_max."""
+    Fu, ym, K50, g0, c = P["F_ult"], P["y_max"], P["K50"], P["gap"], P["c"]
+    der = {"C": 2 * K50 - Fu / ym, "D": 2 * (K50 / Fu - 1 / ym)}
+    C, D = derived("C"), derived("D")
+    der["Kur"] = sp.Piecewise((C, sp.Le(P["Kur"], 0)), (P["Kur"], True))
+    Kur = derived("Kur")
+    x0, xmx = state("x0"), state("xmax")
+    y = DELTA - g0
+    Fenv = C * y / (1 + D * y)
+    Fline = Kur * (DELTA - x0)
+    guards = [[Guard(x0 - DELTA, "contact", 2), Guard(DELTA_DOT, "unload", 2, {"x0": DELTA - Fenv / Kur}),
+               Guard(Fenv - Fline, "envelope", 1, {"xmax": DELTA})],
+              [None, None, Guard(DELTA - x0, "separation", 0)]]
+    init = pw((1, sp.Gt(DELTA, g0) & sp.Ge(DELTA, xmx) & sp.Gt(DELTA_DOT, 0)), (2, sp.Gt(DELTA, x0)), (0, True))
+    return LawModel("abutment_hyperbolic", ["open", "envelope", "line"],
+                    [sp.Integer(0), Fenv + c * DELTA_DOT, Fline + c * DELTA_DOT],
+                    states=[("x0", "m", g0), ("xmax", "m", g0)], rates=[[0, 0], [0, DELTA_DOT], [0, 0]],
+                    energy=[sp.Integer(0), Fenv**2 / (2 * Kur), Fline**2 / (2 * Kur)], guards=guards,
+                    init_mode=init, derived=der, k0=sp.Integer(0))
+
+
 def siddharthan_stiffness(x: float, DL=7000.0, gamma=20.0, B=3.0, H=6.5, w=17.0, x_min=0.001,
                           exponent=0.96) -> float:
     """Secant stiffness K_NL(x) in kN/m for a displacement x in m (numeric helper)."""

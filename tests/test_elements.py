@@ -299,3 +299,30 @@ def test_siddharthan_separate_histories_keep_the_passive_stiffness_after_active_
     act = slice(0, 800)
     ma = sep.D[act] < -0.0011
     np.testing.assert_allclose(sep.F[act][ma] / sep.D[act][ma], [0.1 * K(-x) for x in sep.D[act][ma]], rtol=1e-6)
+
+
+def test_hyperbolic_backfill_backbone_gap_and_unloading():
+    Fu, ym, K50, gap = 5000.0, 0.3, 60000.0, 0.02
+    prm = dict(F_ult=Fu, y_max=ym, K50=K50, gap=gap, Kur=0.0, c=0.0)
+    tr = drive("abutment_hyperbolic", prm, [0.0, gap + ym, gap + 0.1, gap + ym + 0.05], steps=3000)
+    C = 2 * K50 - Fu / ym
+    first = slice(0, 3000)
+    D1, F1 = tr.D[first], tr.F[first]
+    assert np.all(F1[D1 < gap - 1e-12] == 0.0)
+    i = int(np.argmin(np.abs(D1 - (gap + Fu / (2 * K50)))))
+    assert F1[i] == pytest.approx(Fu / 2, rel=2e-3)                       # F(F_ult / (2 K50)) = F_ult / 2
+    assert tr.F[2999] == pytest.approx(Fu, rel=2e-3)                      # F(y_max) = F_ult
+    # unloading on the initial tangent: the zero-force point grows to x_max - F_max / Kur
+    x0 = tr.states["x0"][3000 + 10]
+    assert x0 == pytest.approx(gap + ym - Fu / C, rel=1e-3)
+    seg = slice(3000, 6000)
+    D2, F2 = tr.D[seg], tr.F[seg]
+    pos = F2 > 0
+    np.testing.assert_allclose(np.diff(F2[pos]) / np.diff(D2[pos]), C, rtol=1e-6)
+    assert np.all(F2[D2 < x0 - 1e-9] == 0.0)
+    # reloading meets the envelope again at the old x_max and follows it beyond
+    ev = [e for _, e in tr.events]
+    assert ev[:3] == ["contact", "envelope", "unload"] and "envelope" in ev[3:]
+    xe = [d for d, e in tr.events if e == "envelope"][-1]
+    assert xe == pytest.approx(gap + ym, rel=1e-6)
+    assert tr.loop_area() > 0

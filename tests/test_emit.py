@@ -74,6 +74,8 @@ def _random_points(ir, n, rng):
                 x[i] = rng.uniform(-0.05, 0.05)
             elif e.name.endswith(".s"):
                 x[i] = rng.uniform(0.0, 0.05)
+            elif e.name.endswith(".x0") or e.name.endswith(".xmax"):
+                x[i] = rng.uniform(0.03, 0.2)
             elif e.name.endswith(".v0"):
                 x[i] = rng.uniform(0.1, 1.0)
             else:
@@ -98,7 +100,7 @@ def _close(a, b, what):
 
 
 @pytest.mark.parametrize("path,variant", [(WON, "N-L"), (WON, "L-C2"), (REPO / "examples/six_span/bridge.toml", None),
-                                          (NETS / "two_masses_gap.toml", None)])
+                                          (NETS / "two_masses_gap.toml", None), (NETS / "abutment_hfd.toml", None)])
 def test_c_casadi_and_python_agree(path, variant):
     from generator.ir import PythonModel
     from generator.model import load_model
