@@ -218,7 +218,7 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     o.t1 = t0 + duration
     o.h = opts.dt if opts.method == "rk4" else 0.0
     o.rtol, o.atol, o.hmax, o.hmin = opts.rtol, opts.atol, opts.hmax, opts.hmin
-    o.n_scan = opts.n_scan if opts.n_scan is not None else (0 if opts.method == "rk4" else 3)
+    o.n_scan = opts.n_scan if opts.n_scan is not None else (0 if opts.method == "rk4" else 2)
     o.max_cascade, o.max_steps = opts.max_cascade, opts.max_steps
     o.out_dt, o.event_tol = opts.out_dt, opts.event_tol
     inp = BGInput(n, dt_rec, t0, _dp(acc))
