@@ -431,11 +431,13 @@ def write_tables(spec: StudySpec, summary: dict, out: Path) -> None:
                         ("joints", [o for o in spec.outputs if o.startswith("joint.")])):
         if not outs:
             continue
-        md = [f"| PGA | statistic | " + " | ".join(f"{o} {v}" for o in outs for v in spec.variants) + " |",
+        def head(o, v):
+            return o if v is None else f"{o} {v}"
+        md = [f"| PGA | statistic | " + " | ".join(head(o, v) for o in outs for v in spec.variants) + " |",
               "|---|---|" + "---|" * (len(outs) * len(spec.variants))]
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["pga_g", "statistic"] + [f"{o} {v}" for o in outs for v in spec.variants])
+        w.writerow(["pga_g", "statistic"] + [head(o, v) for o in outs for v in spec.variants])
         for lev in spec.levels:
             for stat in ("mean", "gumbel90"):
                 vals = [cell.get((v, lev, o), {}).get(stat, math.nan) * 100 for o in outs for v in spec.variants]

@@ -21,6 +21,7 @@ typedef struct {
     double *y, *yprev, *ypp;
     double tp, tpp;
     long nhist;
+    long peak_stride, since_peak;
     unsigned char *armed, *due, *loc_armed;
     double t, h;
     long next_out;
@@ -38,7 +39,7 @@ void bg_default_options(bg_options *o)
     o->atol = 1e-8;
     o->hmax = 0.0;
     o->hmin = 1e-12;
-    o->n_scan = 3;
+    o->n_scan = 2;
     o->max_cascade = 64;
     o->max_steps = 0;
     o->out_dt = 0.0;
@@ -549,6 +550,9 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     w.m = m; w.o = o; w.in = in; w.p = p; w.r = r;
     w.nx = nx; w.nd = m->nd; w.ng = ng; w.ny = m->ny; w.nu = m->nu; w.nsup = m->nsup;
     w.nscan = o->n_scan < 0 ? 0 : o->n_scan;
+    /* RK4: sample peaks about every 1e-4 s (the parabola through the last three samples refines them) */
+    w.peak_stride = (o->method == BG_RK4 && o->h > 0.0) ? (long)floor(1e-4 / o->h + 0.5) : 1;
+    if (w.peak_stride < 1) w.peak_stride = 1;
     r->n_out = r->n_events = r->steps = r->rejected = r->rhs_calls = 0;
     r->status = 0; r->fail_t = 0.0; r->fail_fn[0] = '\0'; r->message[0] = '\0';
     if (o->method == BG_RK4 && !(o->h > 0.0)) return fail(&w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "RK4 needs h > 0");
@@ -668,7 +672,12 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
         if (!ev) {
             int j;
             if ((rc = sample_outputs(&w, w.t + h, 1)) != 0) break;
-            if ((rc = peaks_dense(&w, 1.0)) != 0) break;
+            if (o->method == BG_RK4 && w.nscan == 0 && ++w.since_peak < w.peak_stride && w.t + h < t1 - 1e-12 * h) {
+                /* RK4's steps are tiny: peaks are sampled every peak_stride steps (and at events) */
+            } else {
+                w.since_peak = 0;
+                if ((rc = peaks_dense(&w, 1.0)) != 0) break;
+            }
             (void)j;
             w.t += h;
             { double *s = w.x; w.x = w.x1; w.x1 = s; s = w.f0; w.f0 = w.f1; w.f1 = s; s = w.g0; w.g0 = w.g1; w.g1 = s; }

@@ -12,6 +12,10 @@
  * contact) is disarmed; if it is negative at the first scan point of the next step it fires
  * at the restart time itself (one that stays exactly 0 does not fire).
  *
+ * Peaks of every output are taken at the step ends and interior scan points (RK4: about every
+ * 1e-4 s, and at events), each interior extremum refined by the vertex of the parabola through
+ * the last three samples.
+ *
  * Units are those of the model (kN, m, s, t). Return codes follow SUNDIALS CVODE: model
  * functions return 0 (ok), > 0 (recoverable: the adaptive method retries a smaller step),
  * < 0 (fatal). bg_integrate returns BG_OK or one of the BG_ERR_* codes and fills
