@@ -106,15 +106,6 @@ class _Ctx:
                 out[spec.name] = self.binding(tbl[spec.name], k, law_name, spec.name, spec.unit)
             elif spec.name in supplied:
                 out[spec.name] = supplied[spec.name]
-        if ratio_damped and "c" not in tbl and "zeta" in tbl:
-            zeta = self.binding(tbl["zeta"], f"{lkey}.zeta", law_name, "zeta", "-")
-            if "mass" in tbl:
-                m = self.binding(tbl["mass"], f"{lkey}.mass", law_name, "mass", "t")
-            elif carried is not None:
-                m = carried
-            else:
-                raise src.error(f"{lkey}.mass", "damping given as a ratio needs the carried mass here")
-            out["c"] = 2 * zeta * sp.sqrt(out["k"] * m)
         if ltype == "pounding" and opts.get("variant") in ("clip", "approach") and "zeta" not in tbl:
             e = self.value(out.get("e", sp.Float(0.65)))
             z = zeta_from_restitution(e, opts["variant"])
@@ -130,8 +121,9 @@ class _Ctx:
                     f"{law_name}_xi", xi_from_restitution(round(e, 12), ltype), "-",
                     f"damping constant giving e = {e!r} in one impact ({ltype}, calibrated)")
             out["xi"] = self.default_cache[(law_name, "xi")]
+        ratio_c = ratio_damped and "c" not in tbl and "zeta" in tbl
         for spec in law.params:
-            if spec.name in out or spec.optional:
+            if spec.name in out or spec.optional or (ratio_c and spec.name == "c"):
                 continue
             if (law_name, spec.name) in self.default_cache:
                 out[spec.name] = self.default_cache[(law_name, spec.name)]
@@ -141,6 +133,23 @@ class _Ctx:
                                 f"of law type '{ltype}'")
             out[spec.name] = self.add_param(f"{law_name}_{spec.name}", spec.default, spec.unit, spec.doc)
             self.default_cache[(law_name, spec.name)] = out[spec.name]
+        if ratio_damped and "c" not in tbl and "zeta" in tbl:
+            zeta = self.binding(tbl["zeta"], f"{lkey}.zeta", law_name, "zeta", "-")
+            if "mass" in tbl:
+                m = self.binding(tbl["mass"], f"{lkey}.mass", law_name, "mass", "t")
+            elif carried is not None:
+                m = carried
+            else:
+                raise src.error(f"{lkey}.mass", "damping given as a ratio needs the carried mass here")
+            if "k" in out:
+                kk = out["k"]
+            else:   # a law that derives its stiffness (e.g. footing_soil): its initial stiffness
+                lm = law.build({**out, "c": sp.Integer(0)}, opts)
+                sub = {}
+                for dn, de in lm.derived.items():
+                    sub[sp.Symbol(f"c__{dn}", real=True)] = sp.sympify(de).xreplace(sub)
+                kk = sp.sympify(lm.k0).xreplace(sub)
+            out["c"] = 2 * zeta * sp.sqrt(kk * m)
         return ltype, out, opts
 
     def mass_expr(self, val: Any, key: str) -> sp.Expr:

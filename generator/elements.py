@@ -581,6 +581,60 @@ def _restrainer(P, O):
 # Helpers
 # ---------------------------------------------------------------------------------------
 
+@register("footing_soil",
+          [ParamSpec("L_long", "m", "footing dimension along the bridge"),
+           ParamSpec("B_trans", "m", "footing dimension across the bridge"),
+           ParamSpec("G", "kPa", "soil shear modulus (rho Vs^2)"),
+           ParamSpec("nu", "-", "soil Poisson's ratio"),
+           ParamSpec("D", "m", "embedment depth of the footing base (with embedded = yes)", 0.0),
+           ParamSpec("d", "m", "height of effective sidewall contact (with embedded = yes)", 0.0),
+           ParamSpec("c", "kN s/m (kN m s/rad)", "dashpot (or give zeta in the law table)", 0.0)],
+          options=[("component", ("sway", "rocking")), ("embedded", ("no", "yes"))])
+def _footing_soil(P, O):
+    """Footing spring from the soil and the footing geometry (Gazetas 1991 static impedances,
+    physics.md section 6): longitudinal sway or rocking of a rectangular footing, surface or
+    embedded, in parallel with a dashpot. The long side of the footing may lie across or along
+    the bridge; the formulas pick the matching Gazetas component."""
+    Ll, Bt, G, nu, D, dd, c = P["L_long"], P["B_trans"], P["G"], P["nu"], P["D"], P["d"], P["c"]
+    k = gazetas_symbolic(Ll, Bt, G, nu, D, dd, O.get("component", "sway"), O.get("embedded", "no") == "yes",
+                         O.get("long_side", "auto"))
+    return LawModel("footing_soil", ["elastic"], [derived("k") * DELTA + c * DELTA_DOT],
+                    energy=[derived("k") * DELTA**2 / 2], derived={"k": k}, k0=derived("k"), c0=c, linear=True)
+
+
+def gazetas_symbolic(Ll, Bt, G, nu, D, dd, component, embedded, long_side="auto"):
+    """Gazetas (1991) longitudinal sway (kN/m) or rocking (kN m/rad) stiffness as an expression.
+    ``Ll``, ``Bt``: footing size along / across the bridge; the long side is found from their
+    values when they are numbers, else taken across the bridge (as for the reference bridge)."""
+    across = True
+    try:
+        across = float(Bt) >= float(Ll)
+    except TypeError:
+        across = long_side != "longitudinal"
+    if across:   # the long side is transverse: longitudinal motion along the short side (K_y, K_rx)
+        L, B = Bt / 2, Ll / 2
+        chi = B / L
+        Ky = 2 * G * L / (2 - nu) * (2 + sp.Rational(5, 2) * chi ** sp.Float(0.85))
+        Ib = (2 * L) * (2 * B) ** 3 / 12
+        Kr = G / (1 - nu) * Ib ** sp.Float(0.75) * (L / B) ** sp.Float(0.25) * (sp.Float(2.4) + B / L / 2)
+        if embedded:
+            h, Aw = D - dd / 2, 2 * dd * (2 * L + 2 * B)
+            Ky = Ky * (1 + sp.Float(0.15) * sp.sqrt(D / B)) * (1 + sp.Float(0.52) * (h * Aw / (B * L**2)) ** sp.Float(0.4))
+            Kr = Kr * (1 + sp.Float(1.26) * (dd / B) * (1 + (dd / B) * (dd / D) ** sp.Float(-0.2) * sp.sqrt(B / L)))
+        return Ky if component == "sway" else Kr
+    L, B = Ll / 2, Bt / 2
+    chi = B / L
+    Ky = 2 * G * L / (2 - nu) * (2 + sp.Rational(5, 2) * chi ** sp.Float(0.85))
+    Kx = Ky - sp.Float(0.2) / (sp.Float(0.75) - nu) * G * L * (1 - B / L)
+    Ib = (2 * B) * (2 * L) ** 3 / 12
+    Kr = 3 * G / (1 - nu) * Ib ** sp.Float(0.75) * (L / B) ** sp.Float(0.15)
+    if embedded:
+        h, Aw = D - dd / 2, 2 * dd * (2 * L + 2 * B)
+        Kx = Kx * (1 + sp.Float(0.15) * sp.sqrt(D / B)) * (1 + sp.Float(0.52) * (h * Aw / (L * B**2)) ** sp.Float(0.4))
+        Kr = Kr * (1 + sp.Float(0.92) * (dd / L) ** sp.Float(0.6) * (sp.Float(1.5) + (dd / L) ** sp.Float(1.9) * (dd / D) ** sp.Float(-0.6)))
+    return Kx if component == "sway" else Kr
+
+
 def gazetas_footing(length_long: float, width_trans: float, G: float, nu: float,
                     embed_depth: float = 0.0, sidewall: float = 0.0) -> dict[str, float]:
     """Static impedances of a rectangular footing (Gazetas 1991, physics.md section 6).

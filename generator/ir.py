@@ -322,7 +322,9 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
             guards.append(GuardSlot(len(guards), ename, si, mode_index if mode_index is not None else -1, gcases))
         init_mode = localise(lm.init_mode) if mode_index is not None else None
         law_doc = lm.law
-        comment = f"{el.display}: {law_doc} on Delta = {sp.sstr(em.deformation())}"
+        rot = len(em.B) == 1 and net.mass(next(iter(em.B))).kind == "rotation"
+        units = "Delta rad, R kN m" if rot else "Delta m, R kN"
+        comment = f"{el.display}: {law_doc} on Delta = {sp.sstr(em.deformation())} [{units}]"
         blocks.append(Block(ename, el.display, lm.law, comment, D, V, gr, mode_index, cases,
                             sp.Symbol(f"R_{ename}", real=True), sp.Symbol(f"U_{ename}", real=True), init_mode))
         if diss_idx is not None:

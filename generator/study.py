@@ -239,11 +239,15 @@ class Progress:
         self.n += k
         if self.quiet:
             return
+        tty = sys.stderr.isatty()
+        if not tty and self.n < self.total and self.n % max(1, self.total // 10):
+            return          # a log file gets a line every 10 %, a terminal a live bar
         el = time.perf_counter() - self.t0
         rate = self.n / el if el > 0 else 0.0
         eta = (self.total - self.n) / rate if rate > 0 else 0.0
-        sys.stderr.write(f"\r{self.label}: {self.n}/{self.total} ({rate:.1f}/s, {eta:.0f} s left)   ")
-        if self.n >= self.total:
+        msg = f"{self.label}: {self.n}/{self.total} ({rate:.1f}/s, {eta:.0f} s left)"
+        sys.stderr.write(f"\r{msg}   " if tty else msg + "\n")
+        if tty and self.n >= self.total:
             sys.stderr.write("\n")
         sys.stderr.flush()
 

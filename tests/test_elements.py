@@ -326,3 +326,34 @@ def test_hyperbolic_backfill_backbone_gap_and_unloading():
     xe = [d for d, e in tr.events if e == "envelope"][-1]
     assert xe == pytest.approx(gap + ym, rel=1e-6)
     assert tr.loop_area() > 0
+
+
+def test_footing_from_soil_properties_matches_the_gazetas_helper():
+    """A footing given by soil and geometry (law footing_soil) in the reference bridge: the
+    derived stiffnesses equal the helper's (physics.md 6.3) and the periods barely move."""
+    from conftest import WON
+    from generator import mechanics, topology
+    data, _ = topology.read_toml(WON)
+    soil = {"L_long": 6.0, "B_trans": 14.0, "G": 171000.0, "nu": 0.33, "zeta": "zeta_str"}
+    data["laws"]["footing_sway"] = {"type": "footing_soil", "component": "sway", **soil}
+    data["laws"]["footing_rocking"] = {"type": "footing_soil", "component": "rocking", **soil}
+    sm = mechanics.derive(topology.load_dict(data, variant="L-C1"))
+    K = sm.numeric(sm.K0)
+    i, j = sm.coords.index("u_P1_ftg"), sm.coords.index("th_P1_ftg")
+    ref = gazetas_footing(6.0, 14.0, 171000.0, 0.33)
+    K2, L = 38000.0, 12.0
+    assert K[i, i] - K2 == pytest.approx(ref["K_sway"], rel=1e-12)
+    assert K[j, j] - K2 * L * L == pytest.approx(ref["K_rock"], rel=1e-12)
+    T_soil = sm.modal()[0]
+    T_ref = mechanics.derive(topology.load(WON, "L-C1")).modal()[0]
+    np.testing.assert_allclose(T_soil, T_ref, rtol=5e-3)
+    # embedded, through the same law
+    data["laws"]["footing_sway"].update(embedded="yes", D=2.0, d=2.0)
+    sm2 = mechanics.derive(topology.load_dict(data, variant="L-C1"))
+    emb = gazetas_footing(6.0, 14.0, 171000.0, 0.33, embed_depth=2.0, sidewall=2.0)
+    assert sm2.numeric(sm2.K0)[i, i] - K2 == pytest.approx(emb["K_sway"], rel=1e-12)
+    # and through the generated C
+    cm = compile_network(topology.load_dict(data, variant="L-C1"))
+    p = cm.params()
+    assert p[cm.ir.params.index(next(e for e in cm.ir.params if e.name == "footing_sway.k"))] == \
+        pytest.approx(emb["K_sway"], rel=1e-12)

@@ -155,8 +155,36 @@ def test_casadi_jacobians_match_finite_differences():
         np.testing.assert_allclose(Jx[:, j], fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
     Jp = np.array(J["dfdp"](t, x, d, p, u))
     assert Jp.shape == (len(x), len(p)) and np.isfinite(Jp).all()
-    f = ca.Function.load if hasattr(ca.Function, "load") else None
-    assert f is not None
+    # d rhs / d p against a finite difference in one parameter (the abutment damping ratio)
+    k = cm.param_names.index("zeta_A")
+    pu = np.array([e.default for e in cm.ir.params[: cm.ir.n_user_params]])
+    e = np.zeros_like(pu)
+    e[k] = 1e-6
+    fd = (cm.rhs(t, x, d, cm.params(dict(zip(cm.param_names, pu + e))), u)
+          - cm.rhs(t, x, d, cm.params(dict(zip(cm.param_names, pu - e))), u)) / 2e-6
+    # the user parameter enters through the derived constants: chain rule via the derived() function
+    from generator.emit_casadi import build_functions
+    fx = build_functions(cm.ir)
+    pp = ca.SX.sym("pp", len(p))
+    full = fx["derived"](pp)
+    dfdu = ca.Function("g", [pp], [ca.jacobian(fx["rhs"](t, x, d, full, u), pp)])
+    np.testing.assert_allclose(np.array(dfdu(p))[:, k], fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
+
+
+def test_casadi_functions_save_and_load(tmp_path):
+    import casadi as ca
+    from generator.emit_casadi import build_functions
+    from generator.model import load_model
+    cm = load_model(NETS / "two_masses_gap.toml")
+    fx = build_functions(cm.ir)
+    fx["rhs"].save(str(tmp_path / "rhs.casadi"))
+    g = ca.Function.load(str(tmp_path / "rhs.casadi"))
+    rng = np.random.default_rng(1)
+    x = rng.normal(0, 0.05, cm.dims["nx"])
+    p = cm.params()
+    for mode in (0.0, 1.0):
+        d = np.array([mode])
+        np.testing.assert_allclose(np.array(g(0.3, x, d, p, [1.5])).ravel(), cm.rhs(0.3, x, d, p, [1.5]), rtol=1e-13)
 
 
 def test_build_cache_hit_miss_and_concurrency(tmp_path, monkeypatch):

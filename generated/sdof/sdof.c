@@ -156,7 +156,7 @@ int sdof_rhs(double t, const double *x, const double *d, const double *p, const 
     int i;
     (void)t; (void)d; (void)u;
 
-    { /* support: kelvin on Delta = u */
+    { /* support: kelvin on Delta = u [Delta m, R kN] */
         const double D = x[X_u];  /* deformation */
         const double V = x[X_u_dot];  /* deformation rate */
         R_support = D*p[P_k] + V*p[P_spring_damper_c];
@@ -204,7 +204,7 @@ int sdof_outputs(double t, const double *x, const double *d, const double *p, co
     double U_support = 0.0;
     (void)t; (void)d; (void)u;
 
-    { /* support: kelvin on Delta = u */
+    { /* support: kelvin on Delta = u [Delta m, R kN] */
         const double D = x[X_u];  /* deformation */
         const double V = x[X_u_dot];  /* deformation rate */
         (void)V;

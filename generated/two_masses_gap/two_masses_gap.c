@@ -230,21 +230,21 @@ int two_masses_gap_rhs(double t, const double *x, const double *d, const double 
     int i;
     (void)t; (void)d; (void)u;
 
-    { /* spring1: kelvin on Delta = u1 */
+    { /* spring1: kelvin on Delta = u1 [Delta m, R kN] */
         const double D = x[X_u1];  /* deformation */
         const double V = x[X_u1_dot];  /* deformation rate */
         R_spring1 = D*p[P_k1] + V*p[P_left_support_c];
         xdot[X_spring1_dissipated] = (V*V)*p[P_left_support_c];
     }
 
-    { /* spring2: kelvin on Delta = u2 */
+    { /* spring2: kelvin on Delta = u2 [Delta m, R kN] */
         const double D = x[X_u2];  /* deformation */
         const double V = x[X_u2_dot];  /* deformation rate */
         R_spring2 = D*p[P_k2] + V*p[P_right_support_c];
         xdot[X_spring2_dissipated] = (V*V)*p[P_right_support_c];
     }
 
-    { /* joint.1-2: pounding on Delta = u1 - u2 */
+    { /* joint.1-2: pounding on Delta = u1 - u2 [Delta m, R kN] */
         const double D = x[X_u1] - x[X_u2];  /* deformation */
         const double V = x[X_u1_dot] - x[X_u2_dot];  /* deformation rate */
         switch ((int)d[D_joint]) {
@@ -335,7 +335,7 @@ int two_masses_gap_outputs(double t, const double *x, const double *d, const dou
     double U_joint = 0.0;
     (void)t; (void)d; (void)u;
 
-    { /* spring1: kelvin on Delta = u1 */
+    { /* spring1: kelvin on Delta = u1 [Delta m, R kN] */
         const double D = x[X_u1];  /* deformation */
         const double V = x[X_u1_dot];  /* deformation rate */
         (void)V;
@@ -346,7 +346,7 @@ int two_masses_gap_outputs(double t, const double *x, const double *d, const dou
         y[Y_spring1_dissipated] = x[X_spring1_dissipated];
     }
 
-    { /* spring2: kelvin on Delta = u2 */
+    { /* spring2: kelvin on Delta = u2 [Delta m, R kN] */
         const double D = x[X_u2];  /* deformation */
         const double V = x[X_u2_dot];  /* deformation rate */
         (void)V;
@@ -357,7 +357,7 @@ int two_masses_gap_outputs(double t, const double *x, const double *d, const dou
         y[Y_spring2_dissipated] = x[X_spring2_dissipated];
     }
 
-    { /* joint.1-2: pounding on Delta = u1 - u2 */
+    { /* joint.1-2: pounding on Delta = u1 - u2 [Delta m, R kN] */
         const double D = x[X_u1] - x[X_u2];  /* deformation */
         const double V = x[X_u1_dot] - x[X_u2_dot];  /* deformation rate */
         (void)V;

@@ -681,7 +681,7 @@ int won2008_L_C2_rhs(double t, const double *x, const double *d, const double *p
     int i;
     (void)t; (void)d; (void)u;
 
-    { /* backfill.A1: abutment_linear on Delta = -u_A1 */
+    { /* backfill.A1: abutment_linear on Delta = -u_A1 [Delta m, R kN] */
         const double D = -x[X_u_A1];  /* deformation */
         const double V = -x[X_u_A1_dot];  /* deformation rate */
         switch ((int)d[D_backfill_A1]) {
@@ -697,7 +697,7 @@ int won2008_L_C2_rhs(double t, const double *x, const double *d, const double *p
         }
     }
 
-    { /* pier.P1: pier_bilinear on Delta = -L_pier*th_P1_ftg + u_P1_cap - u_P1_ftg */
+    { /* pier.P1: pier_bilinear on Delta = -L_pier*th_P1_ftg + u_P1_cap - u_P1_ftg [Delta m, R kN] */
         const double D = -p[P_L_pier]*x[X_th_P1_ftg] + x[X_u_P1_cap] - x[X_u_P1_ftg];  /* deformation */
         const double V = -p[P_L_pier]*x[X_th_P1_ftg_dot] + x[X_u_P1_cap_dot] - x[X_u_P1_ftg_dot];  /* deformation rate */
         switch ((int)d[D_pier_P1]) {
@@ -724,21 +724,21 @@ int won2008_L_C2_rhs(double t, const double *x, const double *d, const double *p
         }
     }
 
-    { /* footing_sway.P1: kelvin on Delta = u_P1_ftg */
+    { /* footing_sway.P1: kelvin on Delta = u_P1_ftg [Delta m, R kN] */
         const double D = x[X_u_P1_ftg];  /* deformation */
         const double V = x[X_u_P1_ftg_dot];  /* deformation rate */
         R_footing_sway_P1 = D*p[P_K_sway] + V*p[P_footing_sway_c];
         xdot[X_footing_sway_P1_dissipated] = (V*V)*p[P_footing_sway_c];
     }
 
-    { /* footing_rocking.P1: kelvin on Delta = th_P1_ftg */
+    { /* footing_rocking.P1: kelvin on Delta = th_P1_ftg [Delta rad, R kN m] */
         const double D = x[X_th_P1_ftg];  /* deformation */
         const double V = x[X_th_P1_ftg_dot];  /* deformation rate */
         R_footing_rocking_P1 = D*p[P_K_rock] + V*p[P_footing_rocking_c];
         xdot[X_footing_rocking_P1_dissipated] = (V*V)*p[P_footing_rocking_c];
     }
 
-    { /* pier.P2: pier_bilinear on Delta = -L_pier*th_P2_ftg + u_P2_cap - u_P2_ftg */
+    { /* pier.P2: pier_bilinear on Delta = -L_pier*th_P2_ftg + u_P2_cap - u_P2_ftg [Delta m, R kN] */
         const double D = -p[P_L_pier]*x[X_th_P2_ftg] + x[X_u_P2_cap] - x[X_u_P2_ftg];  /* deformation */
         const double V = -p[P_L_pier]*x[X_th_P2_ftg_dot] + x[X_u_P2_cap_dot] - x[X_u_P2_ftg_dot];  /* deformation rate */
         switch ((int)d[D_pier_P2]) {
@@ -765,21 +765,21 @@ int won2008_L_C2_rhs(double t, const double *x, const double *d, const double *p
         }
     }
 
-    { /* footing_sway.P2: kelvin on Delta = u_P2_ftg */
+    { /* footing_sway.P2: kelvin on Delta = u_P2_ftg [Delta m, R kN] */
         const double D = x[X_u_P2_ftg];  /* deformation */
         const double V = x[X_u_P2_ftg_dot];  /* deformation rate */
         R_footing_sway_P2 = D*p[P_K_sway] + V*p[P_footing_sway_c];
         xdot[X_footing_sway_P2_dissipated] = (V*V)*p[P_footing_sway_c];
     }
 
-    { /* footing_rocking.P2: kelvin on Delta = th_P2_ftg */
+    { /* footing_rocking.P2: kelvin on Delta = th_P2_ftg [Delta rad, R kN m] */
         const double D = x[X_th_P2_ftg];  /* deformation */
         const double V = x[X_th_P2_ftg_dot];  /* deformation rate */
         R_footing_rocking_P2 = D*p[P_K_rock] + V*p[P_footing_rocking_c];
         xdot[X_footing_rocking_P2_dissipated] = (V*V)*p[P_footing_rocking_c];
     }
 
-    { /* backfill.A2: abutment_linear on Delta = u_A2 */
+    { /* backfill.A2: abutment_linear on Delta = u_A2 [Delta m, R kN] */
         const double D = x[X_u_A2];  /* deformation */
         const double V = x[X_u_A2_dot];  /* deformation rate */
         switch ((int)d[D_backfill_A2]) {
@@ -795,12 +795,12 @@ int won2008_L_C2_rhs(double t, const double *x, const double *d, const double *p
         }
     }
 
-    { /* bearing.S1.A1: spring on Delta = -u_A1 + u_S1 */
+    { /* bearing.S1.A1: spring on Delta = -u_A1 + u_S1 [Delta m, R kN] */
         const double D = -x[X_u_A1] + x[X_u_S1];  /* deformation */
         R_bearing_S1_A1 = D*p[P_K_fb];
     }
 
-    { /* bearing.S1.P1: friction on Delta = -u_P1_cap + u_S1 */
+    { /* bearing.S1.P1: friction on Delta = -u_P1_cap + u_S1 [Delta m, R kN] */
         const double V = -x[X_u_P1_cap_dot] + x[X_u_S1_dot];  /* deformation rate */
         switch ((int)d[D_bearing_S1_P1]) {
         case 0: { /* band */
@@ -819,12 +819,12 @@ int won2008_L_C2_rhs(double t, const double *x, const double *d, const double *p
         }
     }
 
-    { /* bearing.S2.P1: spring on Delta = -u_P1_cap + u_S2 */
+    { /* bearing.S2.P1: spring on Delta = -u_P1_cap + u_S2 [Delta m, R kN] */
         const double D = -x[X_u_P1_cap] + x[X_u_S2];  /* deformation */
         R_bearing_S2_P1 = D*p[P_K_fb];
     }
 
-    { /* bearing.S2.P2: friction on Delta = -u_P2_cap + u_S2 */
+    { /* bearing.S2.P2: friction on Delta = -u_P2_cap + u_S2 [Delta m, R kN] */
         const double V = -x[X_u_P2_cap_dot] + x[X_u_S2_dot];  /* deformation rate */
         switch ((int)d[D_bearing_S2_P2]) {
         case 0: { /* band */
@@ -843,12 +843,12 @@ int won2008_L_C2_rhs(double t, const double *x, const double *d, const double *p
         }
     }
 
-    { /* bearing.S3.P2: spring on Delta = -u_P2_cap + u_S3 */
+    { /* bearing.S3.P2: spring on Delta = -u_P2_cap + u_S3 [Delta m, R kN] */
         const double D = -x[X_u_P2_cap] + x[X_u_S3];  /* deformation */
         R_bearing_S3_P2 = D*p[P_K_fb];
     }
 
-    { /* bearing.S3.A2: friction on Delta = -u_A2 + u_S3 */
+    { /* bearing.S3.A2: friction on Delta = -u_A2 + u_S3 [Delta m, R kN] */
         const double V = -x[X_u_A2_dot] + x[X_u_S3_dot];  /* deformation rate */
         switch ((int)d[D_bearing_S3_A2]) {
         case 0: { /* band */
@@ -867,7 +867,7 @@ int won2008_L_C2_rhs(double t, const double *x, const double *d, const double *p
         }
     }
 
-    { /* joint.A1-P1: pounding on Delta = u_S1 - u_S2 */
+    { /* joint.A1-P1: pounding on Delta = u_S1 - u_S2 [Delta m, R kN] */
         const double D = x[X_u_S1] - x[X_u_S2];  /* deformation */
         const double V = x[X_u_S1_dot] - x[X_u_S2_dot];  /* deformation rate */
         switch ((int)d[D_joint_A1_P1]) {
@@ -883,7 +883,7 @@ int won2008_L_C2_rhs(double t, const double *x, const double *d, const double *p
         }
     }
 
-    { /* joint.P1-P2: pounding on Delta = u_S2 - u_S3 */
+    { /* joint.P1-P2: pounding on Delta = u_S2 - u_S3 [Delta m, R kN] */
         const double D = x[X_u_S2] - x[X_u_S3];  /* deformation */
         const double V = x[X_u_S2_dot] - x[X_u_S3_dot];  /* deformation rate */
         switch ((int)d[D_joint_P1_P2]) {
@@ -899,7 +899,7 @@ int won2008_L_C2_rhs(double t, const double *x, const double *d, const double *p
         }
     }
 
-    { /* joint.P2-A2: pounding on Delta = -u_A2 + u_S3 */
+    { /* joint.P2-A2: pounding on Delta = -u_A2 + u_S3 [Delta m, R kN] */
         const double D = -x[X_u_A2] + x[X_u_S3];  /* deformation */
         const double V = -x[X_u_A2_dot] + x[X_u_S3_dot];  /* deformation rate */
         switch ((int)d[D_joint_P2_A2]) {
@@ -1401,7 +1401,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     double U_joint_P2_A2 = 0.0;
     (void)t; (void)d; (void)u;
 
-    { /* backfill.A1: abutment_linear on Delta = -u_A1 */
+    { /* backfill.A1: abutment_linear on Delta = -u_A1 [Delta m, R kN] */
         const double D = -x[X_u_A1];  /* deformation */
         const double V = -x[X_u_A1_dot];  /* deformation rate */
         (void)V;
@@ -1422,7 +1422,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_backfill_A1_dissipated] = x[X_backfill_A1_dissipated];
     }
 
-    { /* pier.P1: pier_bilinear on Delta = -L_pier*th_P1_ftg + u_P1_cap - u_P1_ftg */
+    { /* pier.P1: pier_bilinear on Delta = -L_pier*th_P1_ftg + u_P1_cap - u_P1_ftg [Delta m, R kN] */
         const double D = -p[P_L_pier]*x[X_th_P1_ftg] + x[X_u_P1_cap] - x[X_u_P1_ftg];  /* deformation */
         const double V = -p[P_L_pier]*x[X_th_P1_ftg_dot] + x[X_u_P1_cap_dot] - x[X_u_P1_ftg_dot];  /* deformation rate */
         (void)V;
@@ -1452,7 +1452,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_pier_P1_dissipated] = x[X_pier_P1_dissipated];
     }
 
-    { /* footing_sway.P1: kelvin on Delta = u_P1_ftg */
+    { /* footing_sway.P1: kelvin on Delta = u_P1_ftg [Delta m, R kN] */
         const double D = x[X_u_P1_ftg];  /* deformation */
         const double V = x[X_u_P1_ftg_dot];  /* deformation rate */
         (void)V;
@@ -1463,7 +1463,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_footing_sway_P1_dissipated] = x[X_footing_sway_P1_dissipated];
     }
 
-    { /* footing_rocking.P1: kelvin on Delta = th_P1_ftg */
+    { /* footing_rocking.P1: kelvin on Delta = th_P1_ftg [Delta rad, R kN m] */
         const double D = x[X_th_P1_ftg];  /* deformation */
         const double V = x[X_th_P1_ftg_dot];  /* deformation rate */
         (void)V;
@@ -1474,7 +1474,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_footing_rocking_P1_dissipated] = x[X_footing_rocking_P1_dissipated];
     }
 
-    { /* pier.P2: pier_bilinear on Delta = -L_pier*th_P2_ftg + u_P2_cap - u_P2_ftg */
+    { /* pier.P2: pier_bilinear on Delta = -L_pier*th_P2_ftg + u_P2_cap - u_P2_ftg [Delta m, R kN] */
         const double D = -p[P_L_pier]*x[X_th_P2_ftg] + x[X_u_P2_cap] - x[X_u_P2_ftg];  /* deformation */
         const double V = -p[P_L_pier]*x[X_th_P2_ftg_dot] + x[X_u_P2_cap_dot] - x[X_u_P2_ftg_dot];  /* deformation rate */
         (void)V;
@@ -1504,7 +1504,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_pier_P2_dissipated] = x[X_pier_P2_dissipated];
     }
 
-    { /* footing_sway.P2: kelvin on Delta = u_P2_ftg */
+    { /* footing_sway.P2: kelvin on Delta = u_P2_ftg [Delta m, R kN] */
         const double D = x[X_u_P2_ftg];  /* deformation */
         const double V = x[X_u_P2_ftg_dot];  /* deformation rate */
         (void)V;
@@ -1515,7 +1515,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_footing_sway_P2_dissipated] = x[X_footing_sway_P2_dissipated];
     }
 
-    { /* footing_rocking.P2: kelvin on Delta = th_P2_ftg */
+    { /* footing_rocking.P2: kelvin on Delta = th_P2_ftg [Delta rad, R kN m] */
         const double D = x[X_th_P2_ftg];  /* deformation */
         const double V = x[X_th_P2_ftg_dot];  /* deformation rate */
         (void)V;
@@ -1526,7 +1526,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_footing_rocking_P2_dissipated] = x[X_footing_rocking_P2_dissipated];
     }
 
-    { /* backfill.A2: abutment_linear on Delta = u_A2 */
+    { /* backfill.A2: abutment_linear on Delta = u_A2 [Delta m, R kN] */
         const double D = x[X_u_A2];  /* deformation */
         const double V = x[X_u_A2_dot];  /* deformation rate */
         (void)V;
@@ -1547,7 +1547,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_backfill_A2_dissipated] = x[X_backfill_A2_dissipated];
     }
 
-    { /* bearing.S1.A1: spring on Delta = -u_A1 + u_S1 */
+    { /* bearing.S1.A1: spring on Delta = -u_A1 + u_S1 [Delta m, R kN] */
         const double D = -x[X_u_A1] + x[X_u_S1];  /* deformation */
         const double V = -x[X_u_A1_dot] + x[X_u_S1_dot];  /* deformation rate */
         (void)V;
@@ -1557,7 +1557,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_bearing_S1_A1_force] = R_bearing_S1_A1;
     }
 
-    { /* bearing.S1.P1: friction on Delta = -u_P1_cap + u_S1 */
+    { /* bearing.S1.P1: friction on Delta = -u_P1_cap + u_S1 [Delta m, R kN] */
         const double D = -x[X_u_P1_cap] + x[X_u_S1];  /* deformation */
         const double V = -x[X_u_P1_cap_dot] + x[X_u_S1_dot];  /* deformation rate */
         (void)V;
@@ -1581,7 +1581,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_bearing_S1_P1_dissipated] = x[X_bearing_S1_P1_dissipated];
     }
 
-    { /* bearing.S2.P1: spring on Delta = -u_P1_cap + u_S2 */
+    { /* bearing.S2.P1: spring on Delta = -u_P1_cap + u_S2 [Delta m, R kN] */
         const double D = -x[X_u_P1_cap] + x[X_u_S2];  /* deformation */
         const double V = -x[X_u_P1_cap_dot] + x[X_u_S2_dot];  /* deformation rate */
         (void)V;
@@ -1591,7 +1591,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_bearing_S2_P1_force] = R_bearing_S2_P1;
     }
 
-    { /* bearing.S2.P2: friction on Delta = -u_P2_cap + u_S2 */
+    { /* bearing.S2.P2: friction on Delta = -u_P2_cap + u_S2 [Delta m, R kN] */
         const double D = -x[X_u_P2_cap] + x[X_u_S2];  /* deformation */
         const double V = -x[X_u_P2_cap_dot] + x[X_u_S2_dot];  /* deformation rate */
         (void)V;
@@ -1615,7 +1615,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_bearing_S2_P2_dissipated] = x[X_bearing_S2_P2_dissipated];
     }
 
-    { /* bearing.S3.P2: spring on Delta = -u_P2_cap + u_S3 */
+    { /* bearing.S3.P2: spring on Delta = -u_P2_cap + u_S3 [Delta m, R kN] */
         const double D = -x[X_u_P2_cap] + x[X_u_S3];  /* deformation */
         const double V = -x[X_u_P2_cap_dot] + x[X_u_S3_dot];  /* deformation rate */
         (void)V;
@@ -1625,7 +1625,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_bearing_S3_P2_force] = R_bearing_S3_P2;
     }
 
-    { /* bearing.S3.A2: friction on Delta = -u_A2 + u_S3 */
+    { /* bearing.S3.A2: friction on Delta = -u_A2 + u_S3 [Delta m, R kN] */
         const double D = -x[X_u_A2] + x[X_u_S3];  /* deformation */
         const double V = -x[X_u_A2_dot] + x[X_u_S3_dot];  /* deformation rate */
         (void)V;
@@ -1649,7 +1649,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_bearing_S3_A2_dissipated] = x[X_bearing_S3_A2_dissipated];
     }
 
-    { /* joint.A1-P1: pounding on Delta = u_S1 - u_S2 */
+    { /* joint.A1-P1: pounding on Delta = u_S1 - u_S2 [Delta m, R kN] */
         const double D = x[X_u_S1] - x[X_u_S2];  /* deformation */
         const double V = x[X_u_S1_dot] - x[X_u_S2_dot];  /* deformation rate */
         (void)V;
@@ -1670,7 +1670,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_joint_A1_P1_dissipated] = x[X_joint_A1_P1_dissipated];
     }
 
-    { /* joint.P1-P2: pounding on Delta = u_S2 - u_S3 */
+    { /* joint.P1-P2: pounding on Delta = u_S2 - u_S3 [Delta m, R kN] */
         const double D = x[X_u_S2] - x[X_u_S3];  /* deformation */
         const double V = x[X_u_S2_dot] - x[X_u_S3_dot];  /* deformation rate */
         (void)V;
@@ -1691,7 +1691,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
         y[Y_joint_P1_P2_dissipated] = x[X_joint_P1_P2_dissipated];
     }
 
-    { /* joint.P2-A2: pounding on Delta = -u_A2 + u_S3 */
+    { /* joint.P2-A2: pounding on Delta = -u_A2 + u_S3 [Delta m, R kN] */
         const double D = -x[X_u_A2] + x[X_u_S3];  /* deformation */
         const double V = -x[X_u_A2_dot] + x[X_u_S3_dot];  /* deformation rate */
         (void)V;

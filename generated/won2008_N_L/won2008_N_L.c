@@ -694,7 +694,7 @@ int won2008_N_L_rhs(double t, const double *x, const double *d, const double *p,
     int i;
     (void)t; (void)d; (void)u;
 
-    { /* backfill.A1: abutment_siddharthan on Delta = -u_A1 */
+    { /* backfill.A1: abutment_siddharthan on Delta = -u_A1 [Delta m, R kN] */
         const double D = -x[X_u_A1];  /* deformation */
         const double V = -x[X_u_A1_dot];  /* deformation rate */
         switch ((int)d[D_backfill_A1]) {
@@ -733,7 +733,7 @@ int won2008_N_L_rhs(double t, const double *x, const double *d, const double *p,
         }
     }
 
-    { /* pier.P1: pier_bilinear on Delta = -L_pier*th_P1_ftg + u_P1_cap - u_P1_ftg */
+    { /* pier.P1: pier_bilinear on Delta = -L_pier*th_P1_ftg + u_P1_cap - u_P1_ftg [Delta m, R kN] */
         const double D = -p[P_L_pier]*x[X_th_P1_ftg] + x[X_u_P1_cap] - x[X_u_P1_ftg];  /* deformation */
         const double V = -p[P_L_pier]*x[X_th_P1_ftg_dot] + x[X_u_P1_cap_dot] - x[X_u_P1_ftg_dot];  /* deformation rate */
         switch ((int)d[D_pier_P1]) {
@@ -760,21 +760,21 @@ int won2008_N_L_rhs(double t, const double *x, const double *d, const double *p,
         }
     }
 
-    { /* footing_sway.P1: kelvin on Delta = u_P1_ftg */
+    { /* footing_sway.P1: kelvin on Delta = u_P1_ftg [Delta m, R kN] */
         const double D = x[X_u_P1_ftg];  /* deformation */
         const double V = x[X_u_P1_ftg_dot];  /* deformation rate */
         R_footing_sway_P1 = D*p[P_K_sway] + V*p[P_footing_sway_c];
         xdot[X_footing_sway_P1_dissipated] = (V*V)*p[P_footing_sway_c];
     }
 
-    { /* footing_rocking.P1: kelvin on Delta = th_P1_ftg */
+    { /* footing_rocking.P1: kelvin on Delta = th_P1_ftg [Delta rad, R kN m] */
         const double D = x[X_th_P1_ftg];  /* deformation */
         const double V = x[X_th_P1_ftg_dot];  /* deformation rate */
         R_footing_rocking_P1 = D*p[P_K_rock] + V*p[P_footing_rocking_c];
         xdot[X_footing_rocking_P1_dissipated] = (V*V)*p[P_footing_rocking_c];
     }
 
-    { /* pier.P2: pier_bilinear on Delta = -L_pier*th_P2_ftg + u_P2_cap - u_P2_ftg */
+    { /* pier.P2: pier_bilinear on Delta = -L_pier*th_P2_ftg + u_P2_cap - u_P2_ftg [Delta m, R kN] */
         const double D = -p[P_L_pier]*x[X_th_P2_ftg] + x[X_u_P2_cap] - x[X_u_P2_ftg];  /* deformation */
         const double V = -p[P_L_pier]*x[X_th_P2_ftg_dot] + x[X_u_P2_cap_dot] - x[X_u_P2_ftg_dot];  /* deformation rate */
         switch ((int)d[D_pier_P2]) {
@@ -801,21 +801,21 @@ int won2008_N_L_rhs(double t, const double *x, const double *d, const double *p,
         }
     }
 
-    { /* footing_sway.P2: kelvin on Delta = u_P2_ftg */
+    { /* footing_sway.P2: kelvin on Delta = u_P2_ftg [Delta m, R kN] */
         const double D = x[X_u_P2_ftg];  /* deformation */
         const double V = x[X_u_P2_ftg_dot];  /* deformation rate */
         R_footing_sway_P2 = D*p[P_K_sway] + V*p[P_footing_sway_c];
         xdot[X_footing_sway_P2_dissipated] = (V*V)*p[P_footing_sway_c];
     }
 
-    { /* footing_rocking.P2: kelvin on Delta = th_P2_ftg */
+    { /* footing_rocking.P2: kelvin on Delta = th_P2_ftg [Delta rad, R kN m] */
         const double D = x[X_th_P2_ftg];  /* deformation */
         const double V = x[X_th_P2_ftg_dot];  /* deformation rate */
         R_footing_rocking_P2 = D*p[P_K_rock] + V*p[P_footing_rocking_c];
         xdot[X_footing_rocking_P2_dissipated] = (V*V)*p[P_footing_rocking_c];
     }
 
-    { /* backfill.A2: abutment_siddharthan on Delta = u_A2 */
+    { /* backfill.A2: abutment_siddharthan on Delta = u_A2 [Delta m, R kN] */
         const double D = x[X_u_A2];  /* deformation */
         const double V = x[X_u_A2_dot];  /* deformation rate */
         switch ((int)d[D_backfill_A2]) {
@@ -854,12 +854,12 @@ int won2008_N_L_rhs(double t, const double *x, const double *d, const double *p,
         }
     }
 
-    { /* bearing.S1.A1: spring on Delta = -u_A1 + u_S1 */
+    { /* bearing.S1.A1: spring on Delta = -u_A1 + u_S1 [Delta m, R kN] */
         const double D = -x[X_u_A1] + x[X_u_S1];  /* deformation */
         R_bearing_S1_A1 = D*p[P_K_fb];
     }
 
-    { /* bearing.S1.P1: friction on Delta = -u_P1_cap + u_S1 */
+    { /* bearing.S1.P1: friction on Delta = -u_P1_cap + u_S1 [Delta m, R kN] */
         const double V = -x[X_u_P1_cap_dot] + x[X_u_S1_dot];  /* deformation rate */
         switch ((int)d[D_bearing_S1_P1]) {
         case 0: { /* band */
@@ -878,12 +878,12 @@ int won2008_N_L_rhs(double t, const double *x, const double *d, const double *p,
         }
     }
 
-    { /* bearing.S2.P1: spring on Delta = -u_P1_cap + u_S2 */
+    { /* bearing.S2.P1: spring on Delta = -u_P1_cap + u_S2 [Delta m, R kN] */
         const double D = -x[X_u_P1_cap] + x[X_u_S2];  /* deformation */
         R_bearing_S2_P1 = D*p[P_K_fb];
     }
 
-    { /* bearing.S2.P2: friction on Delta = -u_P2_cap + u_S2 */
+    { /* bearing.S2.P2: friction on Delta = -u_P2_cap + u_S2 [Delta m, R kN] */
         const double V = -x[X_u_P2_cap_dot] + x[X_u_S2_dot];  /* deformation rate */
         switch ((int)d[D_bearing_S2_P2]) {
         case 0: { /* band */
@@ -902,12 +902,12 @@ int won2008_N_L_rhs(double t, const double *x, const double *d, const double *p,
         }
     }
 
-    { /* bearing.S3.P2: spring on Delta = -u_P2_cap + u_S3 */
+    { /* bearing.S3.P2: spring on Delta = -u_P2_cap + u_S3 [Delta m, R kN] */
         const double D = -x[X_u_P2_cap] + x[X_u_S3];  /* deformation */
         R_bearing_S3_P2 = D*p[P_K_fb];
     }
 
-    { /* bearing.S3.A2: friction on Delta = -u_A2 + u_S3 */
+    { /* bearing.S3.A2: friction on Delta = -u_A2 + u_S3 [Delta m, R kN] */
         const double V = -x[X_u_A2_dot] + x[X_u_S3_dot];  /* deformation rate */
         switch ((int)d[D_bearing_S3_A2]) {
         case 0: { /* band */
@@ -926,7 +926,7 @@ int won2008_N_L_rhs(double t, const double *x, const double *d, const double *p,
         }
     }
 
-    { /* joint.A1-P1: pounding on Delta = u_S1 - u_S2 */
+    { /* joint.A1-P1: pounding on Delta = u_S1 - u_S2 [Delta m, R kN] */
         const double D = x[X_u_S1] - x[X_u_S2];  /* deformation */
         const double V = x[X_u_S1_dot] - x[X_u_S2_dot];  /* deformation rate */
         switch ((int)d[D_joint_A1_P1]) {
@@ -942,7 +942,7 @@ int won2008_N_L_rhs(double t, const double *x, const double *d, const double *p,
         }
     }
 
-    { /* joint.P1-P2: pounding on Delta = u_S2 - u_S3 */
+    { /* joint.P1-P2: pounding on Delta = u_S2 - u_S3 [Delta m, R kN] */
         const double D = x[X_u_S2] - x[X_u_S3];  /* deformation */
         const double V = x[X_u_S2_dot] - x[X_u_S3_dot];  /* deformation rate */
         switch ((int)d[D_joint_P1_P2]) {
@@ -958,7 +958,7 @@ int won2008_N_L_rhs(double t, const double *x, const double *d, const double *p,
         }
     }
 
-    { /* joint.P2-A2: pounding on Delta = -u_A2 + u_S3 */
+    { /* joint.P2-A2: pounding on Delta = -u_A2 + u_S3 [Delta m, R kN] */
         const double D = -x[X_u_A2] + x[X_u_S3];  /* deformation */
         const double V = -x[X_u_A2_dot] + x[X_u_S3_dot];  /* deformation rate */
         switch ((int)d[D_joint_P2_A2]) {
@@ -1544,7 +1544,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
     double U_joint_P2_A2 = 0.0;
     (void)t; (void)d; (void)u;
 
-    { /* backfill.A1: abutment_siddharthan on Delta = -u_A1 */
+    { /* backfill.A1: abutment_siddharthan on Delta = -u_A1 [Delta m, R kN] */
         const double D = -x[X_u_A1];  /* deformation */
         const double V = -x[X_u_A1_dot];  /* deformation rate */
         (void)V;
@@ -1576,7 +1576,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_backfill_A1_dissipated] = x[X_backfill_A1_dissipated];
     }
 
-    { /* pier.P1: pier_bilinear on Delta = -L_pier*th_P1_ftg + u_P1_cap - u_P1_ftg */
+    { /* pier.P1: pier_bilinear on Delta = -L_pier*th_P1_ftg + u_P1_cap - u_P1_ftg [Delta m, R kN] */
         const double D = -p[P_L_pier]*x[X_th_P1_ftg] + x[X_u_P1_cap] - x[X_u_P1_ftg];  /* deformation */
         const double V = -p[P_L_pier]*x[X_th_P1_ftg_dot] + x[X_u_P1_cap_dot] - x[X_u_P1_ftg_dot];  /* deformation rate */
         (void)V;
@@ -1606,7 +1606,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_pier_P1_dissipated] = x[X_pier_P1_dissipated];
     }
 
-    { /* footing_sway.P1: kelvin on Delta = u_P1_ftg */
+    { /* footing_sway.P1: kelvin on Delta = u_P1_ftg [Delta m, R kN] */
         const double D = x[X_u_P1_ftg];  /* deformation */
         const double V = x[X_u_P1_ftg_dot];  /* deformation rate */
         (void)V;
@@ -1617,7 +1617,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_footing_sway_P1_dissipated] = x[X_footing_sway_P1_dissipated];
     }
 
-    { /* footing_rocking.P1: kelvin on Delta = th_P1_ftg */
+    { /* footing_rocking.P1: kelvin on Delta = th_P1_ftg [Delta rad, R kN m] */
         const double D = x[X_th_P1_ftg];  /* deformation */
         const double V = x[X_th_P1_ftg_dot];  /* deformation rate */
         (void)V;
@@ -1628,7 +1628,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_footing_rocking_P1_dissipated] = x[X_footing_rocking_P1_dissipated];
     }
 
-    { /* pier.P2: pier_bilinear on Delta = -L_pier*th_P2_ftg + u_P2_cap - u_P2_ftg */
+    { /* pier.P2: pier_bilinear on Delta = -L_pier*th_P2_ftg + u_P2_cap - u_P2_ftg [Delta m, R kN] */
         const double D = -p[P_L_pier]*x[X_th_P2_ftg] + x[X_u_P2_cap] - x[X_u_P2_ftg];  /* deformation */
         const double V = -p[P_L_pier]*x[X_th_P2_ftg_dot] + x[X_u_P2_cap_dot] - x[X_u_P2_ftg_dot];  /* deformation rate */
         (void)V;
@@ -1658,7 +1658,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_pier_P2_dissipated] = x[X_pier_P2_dissipated];
     }
 
-    { /* footing_sway.P2: kelvin on Delta = u_P2_ftg */
+    { /* footing_sway.P2: kelvin on Delta = u_P2_ftg [Delta m, R kN] */
         const double D = x[X_u_P2_ftg];  /* deformation */
         const double V = x[X_u_P2_ftg_dot];  /* deformation rate */
         (void)V;
@@ -1669,7 +1669,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_footing_sway_P2_dissipated] = x[X_footing_sway_P2_dissipated];
     }
 
-    { /* footing_rocking.P2: kelvin on Delta = th_P2_ftg */
+    { /* footing_rocking.P2: kelvin on Delta = th_P2_ftg [Delta rad, R kN m] */
         const double D = x[X_th_P2_ftg];  /* deformation */
         const double V = x[X_th_P2_ftg_dot];  /* deformation rate */
         (void)V;
@@ -1680,7 +1680,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_footing_rocking_P2_dissipated] = x[X_footing_rocking_P2_dissipated];
     }
 
-    { /* backfill.A2: abutment_siddharthan on Delta = u_A2 */
+    { /* backfill.A2: abutment_siddharthan on Delta = u_A2 [Delta m, R kN] */
         const double D = x[X_u_A2];  /* deformation */
         const double V = x[X_u_A2_dot];  /* deformation rate */
         (void)V;
@@ -1712,7 +1712,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_backfill_A2_dissipated] = x[X_backfill_A2_dissipated];
     }
 
-    { /* bearing.S1.A1: spring on Delta = -u_A1 + u_S1 */
+    { /* bearing.S1.A1: spring on Delta = -u_A1 + u_S1 [Delta m, R kN] */
         const double D = -x[X_u_A1] + x[X_u_S1];  /* deformation */
         const double V = -x[X_u_A1_dot] + x[X_u_S1_dot];  /* deformation rate */
         (void)V;
@@ -1722,7 +1722,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_bearing_S1_A1_force] = R_bearing_S1_A1;
     }
 
-    { /* bearing.S1.P1: friction on Delta = -u_P1_cap + u_S1 */
+    { /* bearing.S1.P1: friction on Delta = -u_P1_cap + u_S1 [Delta m, R kN] */
         const double D = -x[X_u_P1_cap] + x[X_u_S1];  /* deformation */
         const double V = -x[X_u_P1_cap_dot] + x[X_u_S1_dot];  /* deformation rate */
         (void)V;
@@ -1746,7 +1746,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_bearing_S1_P1_dissipated] = x[X_bearing_S1_P1_dissipated];
     }
 
-    { /* bearing.S2.P1: spring on Delta = -u_P1_cap + u_S2 */
+    { /* bearing.S2.P1: spring on Delta = -u_P1_cap + u_S2 [Delta m, R kN] */
         const double D = -x[X_u_P1_cap] + x[X_u_S2];  /* deformation */
         const double V = -x[X_u_P1_cap_dot] + x[X_u_S2_dot];  /* deformation rate */
         (void)V;
@@ -1756,7 +1756,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_bearing_S2_P1_force] = R_bearing_S2_P1;
     }
 
-    { /* bearing.S2.P2: friction on Delta = -u_P2_cap + u_S2 */
+    { /* bearing.S2.P2: friction on Delta = -u_P2_cap + u_S2 [Delta m, R kN] */
         const double D = -x[X_u_P2_cap] + x[X_u_S2];  /* deformation */
         const double V = -x[X_u_P2_cap_dot] + x[X_u_S2_dot];  /* deformation rate */
         (void)V;
@@ -1780,7 +1780,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_bearing_S2_P2_dissipated] = x[X_bearing_S2_P2_dissipated];
     }
 
-    { /* bearing.S3.P2: spring on Delta = -u_P2_cap + u_S3 */
+    { /* bearing.S3.P2: spring on Delta = -u_P2_cap + u_S3 [Delta m, R kN] */
         const double D = -x[X_u_P2_cap] + x[X_u_S3];  /* deformation */
         const double V = -x[X_u_P2_cap_dot] + x[X_u_S3_dot];  /* deformation rate */
         (void)V;
@@ -1790,7 +1790,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_bearing_S3_P2_force] = R_bearing_S3_P2;
     }
 
-    { /* bearing.S3.A2: friction on Delta = -u_A2 + u_S3 */
+    { /* bearing.S3.A2: friction on Delta = -u_A2 + u_S3 [Delta m, R kN] */
         const double D = -x[X_u_A2] + x[X_u_S3];  /* deformation */
         const double V = -x[X_u_A2_dot] + x[X_u_S3_dot];  /* deformation rate */
         (void)V;
@@ -1814,7 +1814,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_bearing_S3_A2_dissipated] = x[X_bearing_S3_A2_dissipated];
     }
 
-    { /* joint.A1-P1: pounding on Delta = u_S1 - u_S2 */
+    { /* joint.A1-P1: pounding on Delta = u_S1 - u_S2 [Delta m, R kN] */
         const double D = x[X_u_S1] - x[X_u_S2];  /* deformation */
         const double V = x[X_u_S1_dot] - x[X_u_S2_dot];  /* deformation rate */
         (void)V;
@@ -1835,7 +1835,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_joint_A1_P1_dissipated] = x[X_joint_A1_P1_dissipated];
     }
 
-    { /* joint.P1-P2: pounding on Delta = u_S2 - u_S3 */
+    { /* joint.P1-P2: pounding on Delta = u_S2 - u_S3 [Delta m, R kN] */
         const double D = x[X_u_S2] - x[X_u_S3];  /* deformation */
         const double V = x[X_u_S2_dot] - x[X_u_S3_dot];  /* deformation rate */
         (void)V;
@@ -1856,7 +1856,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
         y[Y_joint_P1_P2_dissipated] = x[X_joint_P1_P2_dissipated];
     }
 
-    { /* joint.P2-A2: pounding on Delta = -u_A2 + u_S3 */
+    { /* joint.P2-A2: pounding on Delta = -u_A2 + u_S3 [Delta m, R kN] */
         const double D = -x[X_u_A2] + x[X_u_S3];  /* deformation */
         const double V = -x[X_u_A2_dot] + x[X_u_S3_dot];  /* deformation rate */
         (void)V;
