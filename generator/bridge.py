@@ -29,7 +29,7 @@ from .errors import TopologyError
 from .network import Element, Mass, Network, OutputDef, Param, is_identifier, psym, qsym
 from .topology import Source, check_ident, check_keys, parse_linear_expr, parse_params
 
-FRICTION_LAWS = {"friction"}
+FRICTION_LAWS = {"friction", "friction_exact"}
 UNIT_TYPES = {"abutment", "pier"}
 
 

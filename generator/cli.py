@@ -22,6 +22,7 @@ REFERENCE_LAYOUTS = [
     ("examples/won2008/bridge.toml", "L-C2"),
     ("examples/networks/sdof.toml", None),
     ("examples/networks/two_masses_gap.toml", None),
+    ("examples/networks/block_stickslip.toml", None),
 ]
 
 

@@ -29,6 +29,8 @@ import sympy as sp
 
 DELTA = sp.Symbol("Delta", real=True)
 DELTA_DOT = sp.Symbol("Delta_dot", real=True)
+# the force that keeps Delta'' = 0 with every other force present (constraint laws only)
+F_REQ = sp.Symbol("F_req", real=True)
 G_ACC = 9.81  # m/s^2
 
 
@@ -59,6 +61,7 @@ class Guard:
     event: str
     target: int
     resets: dict[str, sp.Expr] = field(default_factory=dict)
+    project: bool = False      # project the velocities so that Delta' = 0 (momentum-conserving)
 
 
 @dataclass
@@ -80,6 +83,7 @@ class LawModel:
     dissipative: bool = True        # track dissipated energy as a state
     force_unit: str = "kN"
     doc: str = ""
+    constraint: bool = False        # the force of some mode is F_REQ (computed after the other forces)
 
     def __post_init__(self) -> None:
         n = len(self.modes)
@@ -368,6 +372,30 @@ def _friction(P, O):
     init = pw((1, sp.Ge(DELTA_DOT, eps)), (2, sp.Le(DELTA_DOT, -eps)), (0, True))
     return LawModel("friction", ["band", "slip_pos", "slip_neg"], [c * DELTA_DOT, F, -F],
                     guards=guards, init_mode=init, derived=der)
+
+
+@register("friction_exact", [ParamSpec("mu", "-", "kinetic friction coefficient"),
+                             ParamSpec("N", "kN", "normal force (half the span weight)"),
+                             ParamSpec("mu_s", "-", "static friction coefficient (default: mu)", optional=True)])
+def _friction_exact(P, O):
+    """Exact event-driven Coulomb stick/slip (physics.md 4.3), no regularisation.
+
+    STICK: the force is the one that keeps the relative velocity at zero with every other force
+    present (F_req, solved in the generated right-hand side from the other forces; bearings that
+    share a mass are not supported yet); it slips when |F_req| reaches mu_s N, towards sgn F_req.
+    SLIP(s): F = s mu N; when the relative velocity falls to zero the bearing sticks (the
+    velocities are projected onto v = 0, conserving momentum); if |F_req| > mu_s N there, the
+    stick mode's guard is negative at once and the bearing slips back (reversal)."""
+    mu, N = P["mu"], P["N"]
+    mus = P.get("mu_s", mu)
+    der = {"Fs": mus * N, "Fk": mu * N}
+    Fs, Fk = derived("Fs"), derived("Fk")
+    guards = [[Guard(Fs - F_REQ, "slip_pos", 1), Guard(DELTA_DOT, "stick", 0, project=True),
+               Guard(-DELTA_DOT, "stick", 0, project=True)],
+              [Guard(Fs + F_REQ, "slip_neg", 2), None, None]]
+    init = pw((1, sp.Gt(DELTA_DOT, 0)), (2, sp.Lt(DELTA_DOT, 0)), (0, True))
+    return LawModel("friction_exact", ["stick", "slip_pos", "slip_neg"], [F_REQ, Fk, -Fk], guards=guards,
+                    init_mode=init, derived=der, constraint=True)
 
 
 # ---------------------------------------------------------------------------------------

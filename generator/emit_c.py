@@ -156,7 +156,7 @@ def context(ir: ModelIR) -> dict:
         if what == "out":
             pre = [f"        const double D = {c(b.D)};  /* deformation */",
                    f"        const double V = {c(b.V)};  /* deformation rate */",
-                   "        (void)V;"]
+                   "        (void)D; (void)V;"]
         mode = f"d[{ir.modes[b.mode_index].macro}]" if b.mode_index is not None else None
         return {"comment": b.comment, "pre": pre, "mode": mode, "cases": cases, "R": str(b.R), "U": str(b.U),
                 "name": b.name}
@@ -197,8 +197,11 @@ def context(ir: ModelIR) -> dict:
         blk["post"] = lines
     for blk in rhs_blocks:
         blk["post"] = []
+    force_blocks = [dict(blk, post=[]) for blk in out_blocks]
 
-    # guards
+    # guards (a constraint law's guards read the other elements' forces: compute them first)
+    rsyms = {b.R for b in ir.blocks}
+    guard_needs_forces = any(gc.expr.free_symbols & rsyms for g in ir.guards for gc in g.cases)
     guard_blocks = []
     for g in ir.guards:
         b = next(bb for bb in ir.blocks if bb.name == g.element)
@@ -261,6 +264,7 @@ def context(ir: ModelIR) -> dict:
         "rhs_blocks": rhs_blocks, "rhs_tail": rhs_tail, "accel": acc,
         "out_blocks": out_blocks, "out_named": out_named,
         "guard_blocks": guard_blocks, "jump_cases": jump_cases, "init_modes": init_modes,
+        "guard_needs_forces": guard_needs_forces, "force_blocks": force_blocks,
         "multi": ir.multi, "multi_flag": 1 if ir.multi else 0, "nsup": len(ir.supports),
         "n_named": sum(1 for o in ir.outputs if o.kind == "named"),
         "defaults": [repr(float(e.default)) for e in ir.params[:ir.n_user_params]],

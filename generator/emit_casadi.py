@@ -134,7 +134,7 @@ def build_functions(ir: ModelIR, prefix: str = "") -> dict[str, ca.Function]:
     blocks_env = {}
     for b in ir.blocks:
         D, V = base(b.D), base(b.V)
-        loc = Translator({**env, LOCAL_D: D, LOCAL_V: V})
+        loc = Translator({**env, **Rs, LOCAL_D: D, LOCAL_V: V})   # constraint laws read earlier forces
         dm = d[b.mode_index] if b.mode_index is not None else None
         def per_mode(getter):
             vals = [(cs.mode, loc(getter(cs))) for cs in b.cases]

@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
-from .elements import DELTA, DELTA_DOT, LAWS
+from .elements import DELTA, DELTA_DOT, F_REQ, LAWS
+from .errors import TopologyError
 from .mechanics import SymbolicModel, acc, vel
 from .network import psym, qsym
 
@@ -191,6 +192,52 @@ class ModelIR:
         return d
 
 
+def _constraint_forces(pairs, constraints, sm, coords, n, psub, gsub, inv_of):
+    """Replace F_REQ in every constraint block by the force that keeps its Delta'' at zero with
+    all the other forces present, and put the constraint blocks last (they read the others' R)."""
+    owners: dict[str, str] = {}
+    for name, em in constraints.items():
+        for q in em.B:
+            if q in owners:
+                raise TopologyError(f"elements '{owners[q]}' and '{name}' both use exact stick/slip friction on "
+                                    f"'{q}': coupled stick constraints are not supported yet (use 'friction')",
+                                    sm.network.name)
+            owners[q] = name
+    a_of_v = {}
+    for s in sm.supports:
+        a, v, _ = sm.ground[s]
+        a_of_v[v] = a
+    out_pairs = [p for p in pairs if p[0].name not in constraints] + [p for p in pairs if p[0].name in constraints]
+    for b, em in out_pairs:
+        if b.name not in constraints:
+            continue
+        num = sp.Integer(0)
+        Sw = sp.Integer(0)
+        for q, c in em.B.items():
+            k = coords.index(q)
+            c = c.xreplace(psub)
+            m = sm.network.masses[k]
+            a_k = sp.Integer(0)
+            for s in sm.supports:
+                if sm.load[s][k] != 0:
+                    a_k -= (sm.load[s][k] / m.value).xreplace(psub) * gsub[sm.ground[s][0]]
+            others = sp.Integer(0)
+            for b2, em2 in pairs:
+                if b2.name != b.name and q in em2.B:
+                    others += em2.B[q].xreplace(psub) * b2.R
+            num += c * (a_k - inv_of(k) * others)
+            Sw += c**2 * inv_of(k)
+        gacc = sp.sympify(em.ground_rate).xreplace(a_of_v).xreplace(gsub)
+        freq = (num + gacc) / Sw
+        for cs in b.cases:
+            cs.force = cs.force.xreplace({F_REQ: freq})
+            if cs.diss is not None:
+                cs.diss = cs.diss.xreplace({F_REQ: freq})
+            cs.energy = cs.energy.xreplace({F_REQ: freq})
+        b.freq = freq
+    return out_pairs
+
+
 def _no_heaviside(e: sp.Expr) -> sp.Expr:
     """Derivatives of Min/Max produce Heaviside; print it as a step (1 for a positive argument)."""
     return e.replace(sp.Heaviside, lambda *a: sp.Piecewise((1, sp.Gt(a[0], 0)), (0, True)))
@@ -260,6 +307,13 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
     blocks: list[Block] = []
     guards: list[GuardSlot] = []
     diss_states: list[tuple[int, int]] = []
+
+    def inv_of(i: int) -> sp.Expr:
+        m = net.masses[i]
+        return to_param(1 / m.value, f"inv_{m.value}" if m.value.is_Symbol else f"inv_mass_{m.name}",
+                        "1/t" if m.kind == "translation" else "1/(t m^2)")
+
+    constraints: dict[str, object] = {}
     for em in sm.elements:
         el = em.element
         ename = el.name
@@ -318,6 +372,12 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
                 for sn, rexpr in gd.resets.items():
                     xi = states.index(next(s for s in states if s.sym == st[sp.Symbol(f"z__{sn}", real=True)]))
                     resets.append((xi, localise(rexpr)))
+                if gd.project:
+                    # v <- v - M^-1 B^T (B M^-1 B^T)^-1 Delta': the smallest (momentum-conserving) change
+                    Sw = sum((c.xreplace(psub) ** 2 * inv_of(coords.index(q)) for q, c in em.B.items()), sp.Integer(0))
+                    for q, c in em.B.items():
+                        k = coords.index(q)
+                        resets.append((n + k, states[n + k].sym - inv_of(k) * c.xreplace(psub) * LOCAL_V / Sw))
                 gcases.append(GuardCase(mi, localise(gd.expr), gd.event, gd.target, resets))
             guards.append(GuardSlot(len(guards), ename, si, mode_index if mode_index is not None else -1, gcases))
         init_mode = localise(lm.init_mode) if mode_index is not None else None
@@ -329,6 +389,20 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
                             sp.Symbol(f"R_{ename}", real=True), sp.Symbol(f"U_{ename}", real=True), init_mode))
         if diss_idx is not None:
             diss_states.append((diss_idx, len(blocks) - 1))
+        if lm.constraint:
+            constraints[ename] = em
+    pairs = list(zip(blocks, sm.elements))
+    if constraints:
+        pairs = _constraint_forces(pairs, constraints, sm, coords, n, psub, gsub, inv_of)
+        freq_of = {b.name: b.freq for b, _ in pairs if b.name in constraints}
+        for g in guards:
+            if g.element in freq_of:
+                for gc in g.cases:
+                    gc.expr = gc.expr.xreplace({F_REQ: freq_of[g.element]})
+        order = {b.name: i for i, (b, _) in enumerate(pairs)}
+        by_name = {blocks[bi].name: si for si, bi in diss_states}
+        blocks = [b for b, _ in pairs]
+        diss_states = [(by_name[b.name], order[b.name]) for b in blocks if b.name in by_name]
     ein_idx = None
     if energy:
         ein_idx = len(states)
@@ -337,13 +411,12 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
     # inverse masses (derived once) and accelerations
     accel = []
     force_sum = [sp.Integer(0)] * n
-    for b, em in zip(blocks, sm.elements):
+    for b, em in pairs:
         for q, c in em.B.items():
             force_sum[coords.index(q)] += c.xreplace(psub) * b.R
     ein = sp.Integer(0)
     for i, m in enumerate(net.masses):
-        inv = to_param(1 / m.value, f"inv_{m.value}" if m.value.is_Symbol else f"inv_mass_{m.name}",
-                       "1/t" if m.kind == "translation" else "1/(t m^2)")
+        inv = inv_of(i)
         a = sp.Integer(0)
         for s in sm.supports:
             coeff = sm.load[s][i]
@@ -375,7 +448,7 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
     for i, m in enumerate(net.masses):
         mk("y", outputs, m.name, unit=states[i].unit, doc=f"{m.label}, relative displacement", kind="coordinate",
            expr=states[i].sym)
-    for b, em in zip(blocks, sm.elements):
+    for b, em in pairs:
         lm = em.law
         dunit = "rad" if any(net.mass(q).kind == "rotation" for q in em.B) and len(em.B) == 1 else "m"
         mk("y", outputs, f"{b.label}.deformation", unit=dunit, kind="deformation",
@@ -428,12 +501,14 @@ class PythonModel:
         arr = {"x": x, "d": d, "p": p, "u": u}
         return [arr[k][i] for k, i in self.syms.values()]
 
-    def _block(self, b, vals, d, what):
+    def _block(self, b, vals, d, what, env=None):
         D = self._f(b.D)(*vals)
         V = self._f(b.V)(*vals)
         m = int(d[b.mode_index]) if b.mode_index is not None else 0
         cs = next(c for c in b.cases if c.mode == m)
-        f = lambda e: self._f(e, (LOCAL_D, LOCAL_V))(*vals, D, V)  # noqa: E731
+        env = env or {}
+        rs = list(env)
+        f = lambda e: self._f(e, (LOCAL_D, LOCAL_V, *rs))(*vals, D, V, *[env[s] for s in rs])  # noqa: E731
         out = {"D": D, "V": V, "R": f(cs.force), "U": f(cs.energy), "rates": [(i, f(r)) for i, r in cs.rates],
                "diss": f(cs.diss) if cs.diss is not None else None}
         return out
@@ -444,7 +519,7 @@ class PythonModel:
         xdot = [0.0] * len(ir.states)
         Rv = {}
         for b in ir.blocks:
-            r = self._block(b, vals, d, "rhs")
+            r = self._block(b, vals, d, "rhs", Rv)
             Rv[b.R] = r["R"]
             for i, v in r["rates"]:
                 xdot[i] = v
@@ -466,7 +541,7 @@ class PythonModel:
         env = {}
         blk = {}
         for b in ir.blocks:
-            r = self._block(b, vals, d, "out")
+            r = self._block(b, vals, d, "out", {k: v for k, v in env.items() if k.name.startswith("R_")})
             env[b.R], env[b.U] = r["R"], r["U"]
             blk[b.label] = r
         extra = list(env)
@@ -480,6 +555,10 @@ class PythonModel:
 
     def guards(self, t, x, d, p, u):
         vals = self._vals(x, d, p, u)
+        Rv = {}
+        for b in self.ir.blocks:
+            Rv[b.R] = self._block(b, vals, d, "out", dict(Rv))["R"]
+        rs = list(Rv)
         out = []
         for g in self.ir.guards:
             b = next(bb for bb in self.ir.blocks if bb.name == g.element)
@@ -489,7 +568,7 @@ class PythonModel:
                 out.append(1.0)
                 continue
             D, V = self._f(b.D)(*vals), self._f(b.V)(*vals)
-            out.append(self._f(gc[0].expr, (LOCAL_D, LOCAL_V))(*vals, D, V))
+            out.append(self._f(gc[0].expr, (LOCAL_D, LOCAL_V, *rs))(*vals, D, V, *[Rv[s] for s in rs]))
         return out
 
     def jump(self, k, t, x, d, p, u):

@@ -357,3 +357,104 @@ def test_footing_from_soil_properties_matches_the_gazetas_helper():
     p = cm.params()
     assert p[cm.ir.params.index(next(e for e in cm.ir.params if e.name == "footing_sway.k"))] == \
         pytest.approx(emb["K_sway"], rel=1e-12)
+
+
+def _block_exact_law(mu=0.1):
+    from generator import topology
+    d = {"model": {"name": "block_exact", "level": "network"},
+         "parameters": {"m": {"value": 100.0}, "mu": {"value": mu}, "N": {"value": 100.0 * 9.81}},
+         "laws": {"slide": {"type": "friction_exact", "mu": "mu", "N": "N"}},
+         "masses": [{"name": "u", "mass": "m"}],
+         "elements": [{"name": "bearing", "law": "slide", "deformation": "u"}]}
+    return compile_network(topology.load_dict(d))
+
+
+@pytest.mark.parametrize("method", ["dopri5", "rk4"])
+def test_exact_stick_slip_matches_the_reference_and_dissipates_force_times_slip(method):
+    dt = 0.005
+    t = np.arange(0, 4 + dt / 2, dt)
+    acc = 2.0 * np.sin(2 * math.pi * 1.0 * t)
+    Te, Ye = _exact_block(t, acc, 0.1)
+    ref = np.interp(t, Te, Ye)
+    cm = _block_exact_law()
+    opts = Options(method=method, rtol=1e-10, atol=1e-12, dt=1e-4, out_dt=dt)
+    r = cm.simulate(acc, dt, opts, sample=["u", "bearing.dissipated", "bearing.force"])
+    u = r.series("u")
+    assert np.max(np.abs(u - ref)) / np.max(np.abs(ref)) < 1e-5
+    assert r.events["bearing.stick"] >= 3 and r.events["bearing.slip_pos"] >= 2
+    slip = np.sum(np.abs(np.diff(u)))
+    assert r.series("bearing.dissipated")[-1] == pytest.approx(0.1 * 981.0 * slip, rel=1e-4)
+    # while stuck the bearing carries exactly the inertia of the block (F = -m a_g), below mu N
+    F = r.series("bearing.force")
+    stuck = np.abs(F) < 0.1 * 981.0 * (1 - 1e-6)
+    np.testing.assert_allclose(F[stuck], -100.0 * acc[stuck], rtol=1e-6, atol=1e-6)
+    assert r.energy()["balance_error"] < 1e-6
+
+
+def test_exact_stick_slip_with_static_friction_and_a_coupled_block():
+    """Stick force solved with a spring-connected block present, against a SciPy reference."""
+    from scipy.integrate import solve_ivp
+    from conftest import NETS
+    from generator import topology
+    cm = compile_network(topology.load(NETS / "block_stickslip.toml"))
+    v = cm.defaults()
+    m1, m2, k2, c2, mu, mus, N = (v[k] for k in ("m1", "m2", "k2", "c2", "mu", "mus", "N"))
+    dt = 0.005
+    t = np.arange(0, 4 + dt / 2, dt)
+    acc = 2.0 * np.sin(2 * math.pi * t)
+    ab = lambda tt: np.interp(tt, t, acc)  # noqa: E731
+
+    def fspring(y):
+        return k2 * (y[1] - y[0]) + c2 * (y[3] - y[2])
+
+    def freq(tt, y):  # force keeping block 1 at rest relative to the base
+        return -m1 * ab(tt) + fspring(y)
+
+    def f(tt, y, mode):
+        Fs = fspring(y)
+        R = freq(tt, y) if mode == 0 else mode * mu * N
+        a1 = 0.0 if mode == 0 else (-m1 * ab(tt) + Fs - R) / m1
+        a2 = (-m2 * ab(tt) - Fs) / m2
+        return [y[2] if mode else 0.0, y[3], a1, a2]
+
+    y, t0, mode, T, Y = np.zeros(4), 0.0, 0, [0.0], [0.0]
+    while t0 < t[-1] - 1e-9:
+        if mode == 0:
+            ev = lambda tt, yy, md: mus * N - abs(freq(tt, yy))  # noqa: E731
+        else:
+            ev = lambda tt, yy, md: md * yy[2]  # noqa: E731
+        ev.terminal, ev.direction = True, -1
+        sol = solve_ivp(f, (t0, t[-1]), y, args=(mode,), events=ev, rtol=1e-12, atol=1e-14, max_step=dt / 10,
+                        method="DOP853")
+        T += list(sol.t[1:]); Y += list(sol.y[0][1:])
+        if sol.status != 1:
+            break
+        t0, y = sol.t_events[0][0], sol.y_events[0][0].copy()
+        if mode == 0:
+            mode = 1 if freq(t0, y) > 0 else -1
+        else:
+            y[2] = 0.0
+            mode = 0 if abs(freq(t0, y)) <= mus * N else -mode
+    ref = np.interp(t, T, Y)
+    r = cm.simulate(acc, dt, Options(rtol=1e-10, atol=1e-12, out_dt=dt), sample=["slip"])
+    assert np.max(np.abs(r.series("slip") - ref)) / np.max(np.abs(ref)) < 2e-6
+    assert r.energy()["balance_error"] < 1e-6
+    # a reversal without sticking shows as a stick and an immediate slip at one instant
+    times = [e[0] for e in r.event_log]
+    assert any(abs(a - b) < 1e-12 for a, b in zip(times, times[1:]))
+
+
+def test_coupled_exact_friction_is_refused_clearly():
+    from generator import topology
+    from generator.errors import TopologyError
+    from generator.ir import build
+    from generator.mechanics import derive
+    d = {"model": {"name": "two_exact", "level": "network"},
+         "parameters": {"m": {"value": 1.0}, "mu": {"value": 0.1}, "N": {"value": 1.0}},
+         "laws": {"slide": {"type": "friction_exact", "mu": "mu", "N": "N"}},
+         "masses": [{"name": "u1", "mass": "m"}, {"name": "u2", "mass": "m"}],
+         "elements": [{"name": "b1", "law": "slide", "deformation": "u1"},
+                      {"name": "b2", "law": "slide", "deformation": "u2 - u1"}]}
+    with pytest.raises(TopologyError) as ei:
+        build(derive(topology.load_dict(d)))
+    assert "coupled stick constraints" in str(ei.value)

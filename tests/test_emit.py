@@ -43,7 +43,7 @@ def test_generated_folder_is_in_sync():
 
 
 @pytest.mark.skipif(CC is None, reason="no C compiler")
-@pytest.mark.parametrize("model", ["won2008_N_L", "won2008_L_C1", "sdof", "two_masses_gap"])
+@pytest.mark.parametrize("model", ["won2008_N_L", "won2008_L_C1", "sdof", "two_masses_gap", "block_stickslip"])
 def test_generated_c_compiles_strictly(model, tmp_path):
     d = REPO / "generated" / model
     for f in [f"{model}.c", f"{model}_bind.c", "bg_integrator.c", f"main_{model}.c", f"casadi/{model}_casadi.c"]:
@@ -100,7 +100,8 @@ def _close(a, b, what):
 
 
 @pytest.mark.parametrize("path,variant", [(WON, "N-L"), (WON, "L-C2"), (REPO / "examples/six_span/bridge.toml", None),
-                                          (NETS / "two_masses_gap.toml", None), (NETS / "abutment_hfd.toml", None)])
+                                          (NETS / "two_masses_gap.toml", None), (NETS / "abutment_hfd.toml", None),
+                                          (NETS / "block_stickslip.toml", None)])
 def test_c_casadi_and_python_agree(path, variant):
     from generator.ir import PythonModel
     from generator.model import load_model

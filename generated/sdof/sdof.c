@@ -207,7 +207,7 @@ int sdof_outputs(double t, const double *x, const double *d, const double *p, co
     { /* support: kelvin on Delta = u [Delta m, R kN] */
         const double D = x[X_u];  /* deformation */
         const double V = x[X_u_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         R_support = D*p[P_k] + V*p[P_spring_damper_c];
         U_support = ((1.0/2.0))*(D*D)*p[P_k];
         y[Y_support_deformation] = D;

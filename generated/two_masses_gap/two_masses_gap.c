@@ -338,7 +338,7 @@ int two_masses_gap_outputs(double t, const double *x, const double *d, const dou
     { /* spring1: kelvin on Delta = u1 [Delta m, R kN] */
         const double D = x[X_u1];  /* deformation */
         const double V = x[X_u1_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         R_spring1 = D*p[P_k1] + V*p[P_left_support_c];
         U_spring1 = ((1.0/2.0))*(D*D)*p[P_k1];
         y[Y_spring1_deformation] = D;
@@ -349,7 +349,7 @@ int two_masses_gap_outputs(double t, const double *x, const double *d, const dou
     { /* spring2: kelvin on Delta = u2 [Delta m, R kN] */
         const double D = x[X_u2];  /* deformation */
         const double V = x[X_u2_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         R_spring2 = D*p[P_k2] + V*p[P_right_support_c];
         U_spring2 = ((1.0/2.0))*(D*D)*p[P_k2];
         y[Y_spring2_deformation] = D;
@@ -360,7 +360,7 @@ int two_masses_gap_outputs(double t, const double *x, const double *d, const dou
     { /* joint.1-2: pounding on Delta = u1 - u2 [Delta m, R kN] */
         const double D = x[X_u1] - x[X_u2];  /* deformation */
         const double V = x[X_u1_dot] - x[X_u2_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         switch ((int)d[D_joint]) {
         case 0: { /* open */
             R_joint = 0;

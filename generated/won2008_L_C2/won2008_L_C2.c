@@ -1404,7 +1404,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* backfill.A1: abutment_linear on Delta = -u_A1 [Delta m, R kN] */
         const double D = -x[X_u_A1];  /* deformation */
         const double V = -x[X_u_A1_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         switch ((int)d[D_backfill_A1]) {
         case 0: { /* passive */
             R_backfill_A1 = D*p[P_backfill_k] + V*p[P_backfill_cp];
@@ -1425,7 +1425,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* pier.P1: pier_bilinear on Delta = -L_pier*th_P1_ftg + u_P1_cap - u_P1_ftg [Delta m, R kN] */
         const double D = -p[P_L_pier]*x[X_th_P1_ftg] + x[X_u_P1_cap] - x[X_u_P1_ftg];  /* deformation */
         const double V = -p[P_L_pier]*x[X_th_P1_ftg_dot] + x[X_u_P1_cap_dot] - x[X_u_P1_ftg_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         switch ((int)d[D_pier_P1]) {
         case 0: { /* elastic */
             const double t0 = p[P_K_pier]*p[P_alpha_pier];
@@ -1455,7 +1455,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* footing_sway.P1: kelvin on Delta = u_P1_ftg [Delta m, R kN] */
         const double D = x[X_u_P1_ftg];  /* deformation */
         const double V = x[X_u_P1_ftg_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         R_footing_sway_P1 = D*p[P_K_sway] + V*p[P_footing_sway_c];
         U_footing_sway_P1 = ((1.0/2.0))*(D*D)*p[P_K_sway];
         y[Y_footing_sway_P1_deformation] = D;
@@ -1466,7 +1466,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* footing_rocking.P1: kelvin on Delta = th_P1_ftg [Delta rad, R kN m] */
         const double D = x[X_th_P1_ftg];  /* deformation */
         const double V = x[X_th_P1_ftg_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         R_footing_rocking_P1 = D*p[P_K_rock] + V*p[P_footing_rocking_c];
         U_footing_rocking_P1 = ((1.0/2.0))*(D*D)*p[P_K_rock];
         y[Y_footing_rocking_P1_deformation] = D;
@@ -1477,7 +1477,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* pier.P2: pier_bilinear on Delta = -L_pier*th_P2_ftg + u_P2_cap - u_P2_ftg [Delta m, R kN] */
         const double D = -p[P_L_pier]*x[X_th_P2_ftg] + x[X_u_P2_cap] - x[X_u_P2_ftg];  /* deformation */
         const double V = -p[P_L_pier]*x[X_th_P2_ftg_dot] + x[X_u_P2_cap_dot] - x[X_u_P2_ftg_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         switch ((int)d[D_pier_P2]) {
         case 0: { /* elastic */
             const double t0 = p[P_K_pier]*p[P_alpha_pier];
@@ -1507,7 +1507,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* footing_sway.P2: kelvin on Delta = u_P2_ftg [Delta m, R kN] */
         const double D = x[X_u_P2_ftg];  /* deformation */
         const double V = x[X_u_P2_ftg_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         R_footing_sway_P2 = D*p[P_K_sway] + V*p[P_footing_sway_c];
         U_footing_sway_P2 = ((1.0/2.0))*(D*D)*p[P_K_sway];
         y[Y_footing_sway_P2_deformation] = D;
@@ -1518,7 +1518,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* footing_rocking.P2: kelvin on Delta = th_P2_ftg [Delta rad, R kN m] */
         const double D = x[X_th_P2_ftg];  /* deformation */
         const double V = x[X_th_P2_ftg_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         R_footing_rocking_P2 = D*p[P_K_rock] + V*p[P_footing_rocking_c];
         U_footing_rocking_P2 = ((1.0/2.0))*(D*D)*p[P_K_rock];
         y[Y_footing_rocking_P2_deformation] = D;
@@ -1529,7 +1529,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* backfill.A2: abutment_linear on Delta = u_A2 [Delta m, R kN] */
         const double D = x[X_u_A2];  /* deformation */
         const double V = x[X_u_A2_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         switch ((int)d[D_backfill_A2]) {
         case 0: { /* passive */
             R_backfill_A2 = D*p[P_backfill_k] + V*p[P_backfill_cp];
@@ -1550,7 +1550,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* bearing.S1.A1: spring on Delta = -u_A1 + u_S1 [Delta m, R kN] */
         const double D = -x[X_u_A1] + x[X_u_S1];  /* deformation */
         const double V = -x[X_u_A1_dot] + x[X_u_S1_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         R_bearing_S1_A1 = D*p[P_K_fb];
         U_bearing_S1_A1 = ((1.0/2.0))*(D*D)*p[P_K_fb];
         y[Y_bearing_S1_A1_deformation] = D;
@@ -1560,7 +1560,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* bearing.S1.P1: friction on Delta = -u_P1_cap + u_S1 [Delta m, R kN] */
         const double D = -x[X_u_P1_cap] + x[X_u_S1];  /* deformation */
         const double V = -x[X_u_P1_cap_dot] + x[X_u_S1_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         switch ((int)d[D_bearing_S1_P1]) {
         case 0: { /* band */
             R_bearing_S1_P1 = V*p[P_movable_bearing_c];
@@ -1584,7 +1584,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* bearing.S2.P1: spring on Delta = -u_P1_cap + u_S2 [Delta m, R kN] */
         const double D = -x[X_u_P1_cap] + x[X_u_S2];  /* deformation */
         const double V = -x[X_u_P1_cap_dot] + x[X_u_S2_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         R_bearing_S2_P1 = D*p[P_K_fb];
         U_bearing_S2_P1 = ((1.0/2.0))*(D*D)*p[P_K_fb];
         y[Y_bearing_S2_P1_deformation] = D;
@@ -1594,7 +1594,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* bearing.S2.P2: friction on Delta = -u_P2_cap + u_S2 [Delta m, R kN] */
         const double D = -x[X_u_P2_cap] + x[X_u_S2];  /* deformation */
         const double V = -x[X_u_P2_cap_dot] + x[X_u_S2_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         switch ((int)d[D_bearing_S2_P2]) {
         case 0: { /* band */
             R_bearing_S2_P2 = V*p[P_movable_bearing_c];
@@ -1618,7 +1618,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* bearing.S3.P2: spring on Delta = -u_P2_cap + u_S3 [Delta m, R kN] */
         const double D = -x[X_u_P2_cap] + x[X_u_S3];  /* deformation */
         const double V = -x[X_u_P2_cap_dot] + x[X_u_S3_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         R_bearing_S3_P2 = D*p[P_K_fb];
         U_bearing_S3_P2 = ((1.0/2.0))*(D*D)*p[P_K_fb];
         y[Y_bearing_S3_P2_deformation] = D;
@@ -1628,7 +1628,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* bearing.S3.A2: friction on Delta = -u_A2 + u_S3 [Delta m, R kN] */
         const double D = -x[X_u_A2] + x[X_u_S3];  /* deformation */
         const double V = -x[X_u_A2_dot] + x[X_u_S3_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         switch ((int)d[D_bearing_S3_A2]) {
         case 0: { /* band */
             R_bearing_S3_A2 = V*p[P_movable_bearing_c];
@@ -1652,7 +1652,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* joint.A1-P1: pounding on Delta = u_S1 - u_S2 [Delta m, R kN] */
         const double D = x[X_u_S1] - x[X_u_S2];  /* deformation */
         const double V = x[X_u_S1_dot] - x[X_u_S2_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         switch ((int)d[D_joint_A1_P1]) {
         case 0: { /* open */
             R_joint_A1_P1 = 0;
@@ -1673,7 +1673,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* joint.P1-P2: pounding on Delta = u_S2 - u_S3 [Delta m, R kN] */
         const double D = x[X_u_S2] - x[X_u_S3];  /* deformation */
         const double V = x[X_u_S2_dot] - x[X_u_S3_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         switch ((int)d[D_joint_P1_P2]) {
         case 0: { /* open */
             R_joint_P1_P2 = 0;
@@ -1694,7 +1694,7 @@ int won2008_L_C2_outputs(double t, const double *x, const double *d, const doubl
     { /* joint.P2-A2: pounding on Delta = -u_A2 + u_S3 [Delta m, R kN] */
         const double D = -x[X_u_A2] + x[X_u_S3];  /* deformation */
         const double V = -x[X_u_A2_dot] + x[X_u_S3_dot];  /* deformation rate */
-        (void)V;
+        (void)D; (void)V;
         switch ((int)d[D_joint_P2_A2]) {
         case 0: { /* open */
             R_joint_P2_A2 = 0;

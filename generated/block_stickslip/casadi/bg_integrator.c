@@ -1,0 +1,736 @@
+/* bg_integrator.c - the shared event integrator of bridgegen (C99). See bg_integrator.h. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "bg_integrator.h"
+
+typedef struct {
+    const bg_model *m;
+    const bg_options *o;
+    const bg_input *in;
+    const double *p;
+    bg_result *r;
+    int nx, nd, ng, ny, nu, nsup, nscan;
+    double *u, *vcum, *dcum;
+    double *x, *d, *f0, *x1, *f1, *xe, *xi, *tmp, *dsave;
+    double *k[7];
+    double *rr[5];
+    double *g0, *g1, *ge, *gi, *gA, *gB;
+    double *y, *yprev, *ypp;
+    double tp, tpp;
+    long nhist;
+    long peak_stride, since_peak;
+    unsigned char *armed, *due, *loc_armed;
+    double t, h;
+    long next_out;
+} W;
+
+int bg_version(void) { return BG_INTEGRATOR_VERSION; }
+
+void bg_default_options(bg_options *o)
+{
+    o->method = BG_DOPRI5;
+    o->t0 = 0.0;
+    o->t1 = 0.0;
+    o->h = 0.0;
+    o->rtol = 1e-6;
+    o->atol = 1e-8;
+    o->hmax = 0.0;
+    o->hmin = 1e-12;
+    o->n_scan = 2;
+    o->max_cascade = 64;
+    o->max_steps = 0;
+    o->out_dt = 0.0;
+    o->event_tol = 1e-13;
+}
+
+/* ---------------------------------------------------------------- input ---------------- */
+
+static void input_at(W *w, double t)
+{
+    const bg_input *in = w->in;
+    int s;
+    for (s = 0; s < w->nsup; ++s) {
+        double a = 0.0, v = 0.0, dd = 0.0;
+        if (in->nsamp > 0 && in->acc) {
+            double sx = (t - in->t0) / in->dt;
+            if (sx >= 0.0) {
+                long i = (long)floor(sx);
+                long n = in->nsamp;
+                if (i >= n - 1) {
+                    double tau = t - (in->t0 + (double)(n - 1) * in->dt);
+                    a = (tau <= 0.0) ? in->acc[(n - 1) * w->nsup + s] : 0.0;
+                    v = w->vcum[(n - 1) * w->nsup + s];
+                    dd = w->dcum[(n - 1) * w->nsup + s] + v * tau;
+                } else {
+                    double tau = t - (in->t0 + (double)i * in->dt);
+                    double a0 = in->acc[i * w->nsup + s], a1 = in->acc[(i + 1) * w->nsup + s];
+                    double sl = (a1 - a0) / in->dt;
+                    double v0 = w->vcum[i * w->nsup + s], d0 = w->dcum[i * w->nsup + s];
+                    a = a0 + sl * tau;
+                    v = v0 + a0 * tau + 0.5 * sl * tau * tau;
+                    dd = d0 + v0 * tau + 0.5 * a0 * tau * tau + sl * tau * tau * tau / 6.0;
+                }
+            }
+        }
+        w->u[s] = a;
+        if (w->m->multi) {
+            w->u[w->nsup + s] = v;
+            w->u[2 * w->nsup + s] = dd;
+        }
+    }
+}
+
+static double next_stop(W *w, double t)
+{
+    const bg_input *in = w->in;
+    double sx, ts;
+    long i;
+    if (in->nsamp <= 1) return HUGE_VAL;
+    sx = (t - in->t0) / in->dt;
+    if (sx < 0.0) return in->t0;
+    i = (long)floor(sx + 1e-9) + 1;
+    if (i > in->nsamp - 1) return HUGE_VAL;
+    ts = in->t0 + (double)i * in->dt;
+    if (ts - t < 1e-12 * in->dt) ts += in->dt;
+    return ts;
+}
+
+/* ---------------------------------------------------------------- failures ------------- */
+
+static int fail(W *w, int code, const char *fn, double t, const double *x, const char *msg)
+{
+    bg_result *r = w->r;
+    r->status = code;
+    r->fail_t = t;
+    if (r->fail_x && x) memcpy(r->fail_x, x, sizeof(double) * (size_t)w->nx);
+    strncpy(r->fail_fn, fn, sizeof(r->fail_fn) - 1);
+    r->fail_fn[sizeof(r->fail_fn) - 1] = '\0';
+    snprintf(r->message, sizeof(r->message), "%s", msg);
+    return code;
+}
+
+static int finite_vec(const double *v, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i)
+        if (!isfinite(v[i])) return 0;
+    return 1;
+}
+
+static int eval_f(W *w, double t, const double *x, double *out)
+{
+    input_at(w, t);
+    w->r->rhs_calls++;
+    return w->m->rhs(t, x, w->d, w->p, w->u, out);
+}
+
+static int eval_g(W *w, double t, const double *x, double *g)
+{
+    if (w->ng == 0) return 0;
+    input_at(w, t);
+    return w->m->guards(t, x, w->d, w->p, w->u, g);
+}
+
+/* ---------------------------------------------------------------- steps ---------------- */
+
+static int rk4_step(W *w, double h, double *xout)
+{
+    int i, rc, n = w->nx;
+    double t = w->t;
+    double *k2 = w->k[1], *k3 = w->k[2], *k4 = w->k[3], *tmp = w->tmp;
+    const double *x = w->x, *k1 = w->f0;
+    for (i = 0; i < n; ++i) tmp[i] = x[i] + 0.5 * h * k1[i];
+    if ((rc = eval_f(w, t + 0.5 * h, tmp, k2)) != 0) return rc;
+    for (i = 0; i < n; ++i) tmp[i] = x[i] + 0.5 * h * k2[i];
+    if ((rc = eval_f(w, t + 0.5 * h, tmp, k3)) != 0) return rc;
+    for (i = 0; i < n; ++i) tmp[i] = x[i] + h * k3[i];
+    if ((rc = eval_f(w, t + h, tmp, k4)) != 0) return rc;
+    for (i = 0; i < n; ++i) xout[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+    return 0;
+}
+
+/* Dormand-Prince 5(4) coefficients (Hairer, Norsett & Wanner, DOPRI5). */
+static const double
+    c2 = 0.2, c3 = 0.3, c4 = 0.8, c5 = 8.0 / 9.0,
+    a21 = 0.2,
+    a31 = 3.0 / 40.0, a32 = 9.0 / 40.0,
+    a41 = 44.0 / 45.0, a42 = -56.0 / 15.0, a43 = 32.0 / 9.0,
+    a51 = 19372.0 / 6561.0, a52 = -25360.0 / 2187.0, a53 = 64448.0 / 6561.0, a54 = -212.0 / 729.0,
+    a61 = 9017.0 / 3168.0, a62 = -355.0 / 33.0, a63 = 46732.0 / 5247.0, a64 = 49.0 / 176.0,
+    a65 = -5103.0 / 18656.0,
+    a71 = 35.0 / 384.0, a73 = 500.0 / 1113.0, a74 = 125.0 / 192.0, a75 = -2187.0 / 6784.0,
+    a76 = 11.0 / 84.0,
+    e1 = 71.0 / 57600.0, e3 = -71.0 / 16695.0, e4 = 71.0 / 1920.0, e5 = -17253.0 / 339200.0,
+    e6 = 22.0 / 525.0, e7 = -1.0 / 40.0,
+    dd1 = -12715105075.0 / 11282082432.0, dd3 = 87487479700.0 / 32700410799.0,
+    dd4 = -10690763975.0 / 1880347072.0, dd5 = 701980252875.0 / 199316789632.0,
+    dd6 = -1453857185.0 / 822651844.0, dd7 = 69997945.0 / 29380423.0;
+
+/* One DOPRI5 step of size h from (w->t, w->x) with k1 = w->f0. Writes xout, the stages,
+   k7 = f(t+h, xout) into f7 and the error norm into *err (when err != NULL). */
+static int dopri5_step(W *w, double h, double *xout, double *f7, double *err)
+{
+    int i, rc, n = w->nx;
+    double t = w->t;
+    const double *x = w->x, *k1 = w->f0;
+    double *k2 = w->k[1], *k3 = w->k[2], *k4 = w->k[3], *k5 = w->k[4], *k6 = w->k[5], *tmp = w->tmp;
+    for (i = 0; i < n; ++i) tmp[i] = x[i] + h * a21 * k1[i];
+    if ((rc = eval_f(w, t + c2 * h, tmp, k2)) != 0) return rc;
+    for (i = 0; i < n; ++i) tmp[i] = x[i] + h * (a31 * k1[i] + a32 * k2[i]);
+    if ((rc = eval_f(w, t + c3 * h, tmp, k3)) != 0) return rc;
+    for (i = 0; i < n; ++i) tmp[i] = x[i] + h * (a41 * k1[i] + a42 * k2[i] + a43 * k3[i]);
+    if ((rc = eval_f(w, t + c4 * h, tmp, k4)) != 0) return rc;
+    for (i = 0; i < n; ++i) tmp[i] = x[i] + h * (a51 * k1[i] + a52 * k2[i] + a53 * k3[i] + a54 * k4[i]);
+    if ((rc = eval_f(w, t + c5 * h, tmp, k5)) != 0) return rc;
+    for (i = 0; i < n; ++i)
+        tmp[i] = x[i] + h * (a61 * k1[i] + a62 * k2[i] + a63 * k3[i] + a64 * k4[i] + a65 * k5[i]);
+    if ((rc = eval_f(w, t + h, tmp, k6)) != 0) return rc;
+    for (i = 0; i < n; ++i)
+        xout[i] = x[i] + h * (a71 * k1[i] + a73 * k3[i] + a74 * k4[i] + a75 * k5[i] + a76 * k6[i]);
+    if ((rc = eval_f(w, t + h, xout, f7)) != 0) return rc;
+    if (err) {
+        double s = 0.0;
+        const bg_options *o = w->o;
+        for (i = 0; i < n; ++i) {
+            double e = h * (e1 * k1[i] + e3 * k3[i] + e4 * k4[i] + e5 * k5[i] + e6 * k6[i] + e7 * f7[i]);
+            double sc = o->atol + o->rtol * fmax(fabs(x[i]), fabs(xout[i]));
+            s += (e / sc) * (e / sc);
+        }
+        *err = sqrt(s / (double)n);
+    }
+    return 0;
+}
+
+/* Dense output of the current step (w->t, w->h): state at t + theta h into out. */
+static void prepare_dense(W *w)
+{
+    int i, n = w->nx;
+    double h = w->h;
+    if (w->o->method != BG_DOPRI5) return;
+    for (i = 0; i < n; ++i) {
+        double r2 = w->x1[i] - w->x[i];
+        double r3 = h * w->f0[i] - r2;
+        w->rr[0][i] = w->x[i];
+        w->rr[1][i] = r2;
+        w->rr[2][i] = r3;
+        w->rr[3][i] = r2 - h * w->f1[i] - r3;
+        w->rr[4][i] = h * (dd1 * w->f0[i] + dd3 * w->k[2][i] + dd4 * w->k[3][i] + dd5 * w->k[4][i] +
+                           dd6 * w->k[5][i] + dd7 * w->f1[i]);
+    }
+}
+
+static void interp(W *w, double th, double *out)
+{
+    int i, n = w->nx;
+    if (th <= 0.0) { memcpy(out, w->x, sizeof(double) * (size_t)n); return; }
+    if (th >= 1.0) { memcpy(out, w->x1, sizeof(double) * (size_t)n); return; }
+    if (w->o->method == BG_DOPRI5) {
+        double s = 1.0 - th;
+        for (i = 0; i < n; ++i)
+            out[i] = w->rr[0][i] + th * (w->rr[1][i] + s * (w->rr[2][i] + th * (w->rr[3][i] + s * w->rr[4][i])));
+    } else {
+        double h = w->h, t2 = th * th, t3 = t2 * th;
+        double h00 = 2 * t3 - 3 * t2 + 1, h10 = t3 - 2 * t2 + th, h01 = -2 * t3 + 3 * t2, h11 = t3 - t2;
+        for (i = 0; i < n; ++i)
+            out[i] = h00 * w->x[i] + h10 * h * w->f0[i] + h01 * w->x1[i] + h11 * h * w->f1[i];
+    }
+}
+
+/* ---------------------------------------------------------------- outputs -------------- */
+
+/* One output sample (t, y) in time order: running max/min, and where the previous sample is a
+   local extremum of an output, the vertex of the parabola through the last three samples.
+   The three-sample history is cleared at events (outputs may jump with the mode). */
+static void peak_point(W *w, double t, const double *y)
+{
+    int i;
+    bg_result *r = w->r;
+    for (i = 0; i < w->ny; ++i) {
+        double v = y[i];
+        if (v > r->peak_max[i]) { r->peak_max[i] = v; r->t_max[i] = t; }
+        if (v < r->peak_min[i]) { r->peak_min[i] = v; r->t_min[i] = t; }
+        if (w->nhist >= 2) {
+            double y0 = w->ypp[i], y1 = w->yprev[i];
+            if ((y1 > y0 && y1 >= v) || (y1 < y0 && y1 <= v)) {
+                double h0 = w->tp - w->tpp, h1 = t - w->tp;
+                if (h0 > 0.0 && h1 > 0.0) {
+                    double d1 = (y1 - y0) / h0, d2 = (v - y1) / h1, aa = (d2 - d1) / (h0 + h1);
+                    double bb = (d1 * h1 + d2 * h0) / (h0 + h1);
+                    if (aa != 0.0) {
+                        double off = -bb / (2.0 * aa), val = y1 - bb * bb / (4.0 * aa);
+                        if (off > -h0 && off < h1) {
+                            if (val > r->peak_max[i]) { r->peak_max[i] = val; r->t_max[i] = w->tp + off; }
+                            if (val < r->peak_min[i]) { r->peak_min[i] = val; r->t_min[i] = w->tp + off; }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    memcpy(w->ypp, w->yprev, sizeof(double) * (size_t)w->ny);
+    memcpy(w->yprev, y, sizeof(double) * (size_t)w->ny);
+    w->tpp = w->tp;
+    w->tp = t;
+    w->nhist++;
+}
+
+static int peaks_at(W *w, double t, const double *x)
+{
+    int rc;
+    if (w->ny == 0) return 0;
+    input_at(w, t);
+    rc = w->m->outputs(t, x, w->d, w->p, w->u, w->y);
+    if (rc < 0) return fail(w, BG_ERR_RHS, "outputs", t, x, "outputs function failed");
+    peak_point(w, t, w->y);
+    return 0;
+}
+
+/* Peaks over the current step up to theta_end: its interior scan points and, when theta_end
+   is 1, its end, from the dense output. */
+static int peaks_dense(W *w, double th_end)
+{
+    int npts = w->nscan + 1, j, rc;
+    for (j = 1; j <= npts; ++j) {
+        double th = (double)j / (double)npts;
+        if (th > th_end) break;
+        if (j < npts) {
+            interp(w, th, w->xi);
+            rc = peaks_at(w, w->t + th * w->h, w->xi);
+        } else {
+            rc = peaks_at(w, w->t + w->h, w->x1);
+        }
+        if (rc) return rc;
+    }
+    return 0;
+}
+
+/* Sampled outputs at t0 + k out_dt in (w->t, t_end], from the current step's interpolant. */
+static int sample_outputs(W *w, double t_end, int use_interp)
+{
+    bg_result *r = w->r;
+    const bg_options *o = w->o;
+    int j, rc;
+    if (o->out_dt <= 0.0 || r->nsel <= 0) return 0;
+    for (;;) {
+        double ts = o->t0 + (double)w->next_out * o->out_dt;
+        const double *xs;
+        if (ts > t_end + 1e-9 * o->out_dt || ts > o->t1 + 1e-9 * o->out_dt) break;
+        if (w->next_out >= r->out_cap) { w->next_out++; continue; }
+        if (use_interp) {
+            interp(w, (ts - w->t) / w->h, w->xi);
+            xs = w->xi;
+        } else {
+            xs = w->x;
+        }
+        input_at(w, ts);
+        rc = w->m->outputs(ts, xs, w->d, w->p, w->u, w->y);
+        if (rc < 0) return fail(w, BG_ERR_RHS, "outputs", ts, xs, "outputs function failed");
+        r->out_t[w->next_out] = ts;
+        for (j = 0; j < r->nsel; ++j) r->out_y[w->next_out * r->nsel + j] = w->y[r->sel[j]];
+        w->next_out++;
+        r->n_out = w->next_out < r->out_cap ? w->next_out : r->out_cap;
+    }
+    return 0;
+}
+
+/* ---------------------------------------------------------------- events --------------- */
+
+static double guard_at(W *w, double th, int k)
+{
+    interp(w, th, w->xi);
+    eval_g(w, w->t + th * w->h, w->xi, w->gi);
+    return w->gi[k];
+}
+
+/* Illinois on phi(theta) = g_k(interp(theta)) with phi(a) > 0 >= phi(b); returns the
+   upper end (the first theta at which the guard is <= 0, to the tolerance). */
+static double illinois(W *w, int k, double a, double fa, double b, double fb)
+{
+    int it, side = 0;
+    double tol = w->o->event_tol / (w->h > 0 ? w->h : 1.0);
+    if (tol < 1e-15) tol = 1e-15;
+    for (it = 0; it < 100 && b - a > tol; ++it) {
+        double c = (a * fb - b * fa) / (fb - fa);
+        double fc;
+        if (!(c > a && c < b)) c = 0.5 * (a + b);
+        fc = guard_at(w, c, k);
+        if (fc <= 0.0) {
+            b = c; fb = fc;
+            if (side == -1) fa *= 0.5;
+            side = -1;
+        } else {
+            a = c; fa = fc;
+            if (side == 1) fb *= 0.5;
+            side = 1;
+        }
+    }
+    return b;
+}
+
+/* Scan the attempted step for the earliest guard event.
+   Returns 1 with *kk and *th (theta in [0, 1]) when an event occurs, else 0; loc_armed
+   receives the armed flags valid at the end of the step. */
+static int find_event(W *w, int *kk, double *th, double *th_lo_out)
+{
+    int j, k, ng = w->ng, npts = w->nscan + 1;
+    double th_prev = 0.0;
+    double *gprev = w->gA, *gcur = w->gB;
+    memcpy(w->loc_armed, w->armed, (size_t)ng);
+    if (ng == 0) return 0;
+    memcpy(gprev, w->g0, sizeof(double) * (size_t)ng);
+    for (j = 1; j <= npts; ++j) {
+        double thj = (double)j / (double)npts;
+        int found = 0;
+        if (j == npts) {
+            memcpy(gcur, w->g1, sizeof(double) * (size_t)ng);
+        } else {
+            interp(w, thj, w->xi);
+            eval_g(w, w->t + thj * w->h, w->xi, gcur);
+        }
+        /* zero-start guards that are negative at the first scan point fire at the restart time
+           (one that stays exactly 0, e.g. an element at rest on its switching surface, does not) */
+        if (j == 1) {
+            for (k = 0; k < ng; ++k) {
+                if (!w->loc_armed[k] && w->g0[k] <= 0.0 && gcur[k] < 0.0) {
+                    *kk = k; *th = 0.0; *th_lo_out = 0.0;
+                    return 1;
+                }
+            }
+        }
+        for (k = 0; k < ng; ++k)
+            if (w->loc_armed[k] && gcur[k] <= 0.0) found = 1;
+        if (found) {
+            /* locate every candidate in (th_prev, thj]; keep the earliest (lowest index on ties) */
+            double best = 2.0;
+            int bestk = -1;
+            for (k = 0; k < ng; ++k) {
+                double root, fa;
+                if (!(w->loc_armed[k] && gcur[k] <= 0.0)) continue;
+                fa = gprev[k] > 0.0 ? gprev[k] : 1e-300;
+                if (gcur[k] == 0.0 && thj == 1.0) root = 1.0;
+                else root = illinois(w, k, th_prev, fa, thj, gcur[k]);
+                if (root < best) { best = root; bestk = k; }
+            }
+            *kk = bestk;
+            *th = best;
+            *th_lo_out = th_prev;
+            return 1;
+        }
+        for (k = 0; k < ng; ++k)
+            if (gcur[k] > 0.0) w->loc_armed[k] = 1;
+        { double *s = gprev; gprev = gcur; gcur = s; }
+        th_prev = thj;
+    }
+    return 0;
+}
+
+static int step_to(W *w, double tau)
+{
+    if (w->o->method == BG_DOPRI5) return dopri5_step(w, tau, w->xe, w->k[6], NULL);
+    return rk4_step(w, tau, w->xe);
+}
+
+/* Step-map refinement: Newton on tau -> g_k(step(x, tau)), the derivative taken from the
+   interpolant. Leaves the state at t + tau in w->xe. */
+static int refine(W *w, int k, double th, double th_lo, double *tau_out)
+{
+    double h = w->h, tau = th * h, lo = th_lo * h;
+    int it, rc;
+    if ((rc = step_to(w, tau)) != 0) return rc;
+    for (it = 0; it < 4; ++it) {
+        double gk, dg, a, b, tnew;
+        eval_g(w, w->t + tau, w->xe, w->gi);
+        gk = w->gi[k];
+        if (gk == 0.0) break;
+        a = tau / h - 1e-6;
+        b = tau / h + 1e-6;
+        if (a < 0.0) a = 0.0;
+        if (b > 1.0) b = 1.0;
+        dg = (guard_at(w, b, k) - guard_at(w, a, k)) / ((b - a) * h);
+        if (!(fabs(dg) > 0.0)) break;
+        tnew = tau - gk / dg;
+        if (!(tnew > lo && tnew <= h)) break;
+        if (fabs(tnew - tau) <= w->o->event_tol) {
+            if (tnew != tau) {
+                tau = tnew;
+                if ((rc = step_to(w, tau)) != 0) return rc;
+            }
+            break;
+        }
+        tau = tnew;
+        if ((rc = step_to(w, tau)) != 0) return rc;
+    }
+    *tau_out = tau;
+    return 0;
+}
+
+static void log_event(W *w, int k, int mb, int ma)
+{
+    bg_result *r = w->r;
+    long n = r->n_events;
+    if (n < r->ev_cap) {
+        r->ev_t[n] = w->t;
+        r->ev_guard[n] = k;
+        r->ev_mode_before[n] = mb;
+        r->ev_mode_after[n] = ma;
+    }
+    if (r->ev_count && mb >= 0 && mb < BG_MAX_MODES) r->ev_count[k * BG_MAX_MODES + mb]++;
+    r->n_events = n + 1;
+}
+
+/* Apply the jump of guard k0 at (w->t, w->x) and every simultaneous or cascading event. */
+static int process_events(W *w, int k0, int *cascade)
+{
+    int k, ng = w->ng, rc;
+    const int *gm = w->m->guard_mode;
+    eval_g(w, w->t, w->x, w->ge);
+    for (k = 0; k < ng; ++k) w->due[k] = (unsigned char)(w->armed[k] && w->ge[k] <= 0.0);
+    w->due[k0] = 1;
+    for (;;) {
+        int kk = -1, mi, mb, ma;
+        for (k = 0; k < ng; ++k)
+            if (w->due[k]) { kk = k; break; }
+        if (kk < 0) break;
+        if (++(*cascade) > w->o->max_cascade) {
+            char msg[200];
+            snprintf(msg, sizeof msg, "event cascade: more than %d events at t = %.17g s (last guard %d)",
+                     w->o->max_cascade, w->t, kk);
+            return fail(w, BG_ERR_CASCADE, "jump", w->t, w->x, msg);
+        }
+        mi = gm[kk];
+        mb = mi >= 0 ? (int)w->d[mi] : -1;
+        input_at(w, w->t);
+        rc = w->m->jump(kk, w->t, w->x, w->d, w->p, w->u);
+        if (rc < 0) {
+            char msg[200];
+            snprintf(msg, sizeof msg, "jump of guard %d failed (code %d) at t = %.17g s", kk, rc, w->t);
+            return fail(w, BG_ERR_JUMP, "jump", w->t, w->x, msg);
+        }
+        ma = mi >= 0 ? (int)w->d[mi] : -1;
+        log_event(w, kk, mb, ma);
+        eval_g(w, w->t, w->x, w->ge);
+        for (k = 0; k < ng; ++k) {
+            if (gm[k] == mi) {
+                w->armed[k] = (unsigned char)(w->ge[k] > 0.0);
+                w->due[k] = 0;
+            } else {
+                w->due[k] = (unsigned char)(w->armed[k] && w->ge[k] <= 0.0);
+            }
+        }
+    }
+    memcpy(w->g0, w->ge, sizeof(double) * (size_t)ng);
+    return 0;
+}
+
+/* ---------------------------------------------------------------- driver --------------- */
+
+static void free_w(W *w)
+{
+    free(w->u); free(w->vcum); free(w->dcum);
+    free(w->x); free(w->d); free(w->f0); free(w->x1); free(w->f1); free(w->xe); free(w->xi);
+    free(w->tmp); free(w->dsave);
+    { int i; for (i = 0; i < 7; ++i) free(w->k[i]); for (i = 0; i < 5; ++i) free(w->rr[i]); }
+    free(w->g0); free(w->g1); free(w->ge); free(w->gi); free(w->gA); free(w->gB); free(w->y); free(w->yprev); free(w->ypp);
+    free(w->armed); free(w->due); free(w->loc_armed);
+}
+
+static void *zalloc(size_t n, size_t s) { return calloc(n > 0 ? n : 1, s); }
+
+int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, const double *p,
+                 const double *x0, const double *d0, bg_result *r)
+{
+    W w;
+    int i, rc, nx = m->nx, ng = m->ng, cascade = 0;
+    long ngrid = 0, nsamp = in->nsamp;
+    double hnat, t1 = o->t1;
+    memset(&w, 0, sizeof w);
+    w.m = m; w.o = o; w.in = in; w.p = p; w.r = r;
+    w.nx = nx; w.nd = m->nd; w.ng = ng; w.ny = m->ny; w.nu = m->nu; w.nsup = m->nsup;
+    w.nscan = o->n_scan < 0 ? 0 : o->n_scan;
+    /* RK4: sample peaks about every 1e-4 s (the parabola through the last three samples refines them) */
+    w.peak_stride = (o->method == BG_RK4 && o->h > 0.0) ? (long)floor(1e-4 / o->h + 0.5) : 1;
+    if (w.peak_stride < 1) w.peak_stride = 1;
+    r->n_out = r->n_events = r->steps = r->rejected = r->rhs_calls = 0;
+    r->status = 0; r->fail_t = 0.0; r->fail_fn[0] = '\0'; r->message[0] = '\0';
+    if (o->method == BG_RK4 && !(o->h > 0.0)) return fail(&w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "RK4 needs h > 0");
+    if (nsamp > 0 && !(in->dt > 0.0)) return fail(&w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "record dt must be > 0");
+    w.u = zalloc((size_t)(m->nu > 3 * m->nsup ? m->nu : 3 * m->nsup), sizeof(double));
+    w.vcum = zalloc((size_t)(nsamp * m->nsup), sizeof(double));
+    w.dcum = zalloc((size_t)(nsamp * m->nsup), sizeof(double));
+    w.x = zalloc((size_t)nx, sizeof(double)); w.d = zalloc((size_t)m->nd, sizeof(double));
+    w.f0 = zalloc((size_t)nx, sizeof(double)); w.x1 = zalloc((size_t)nx, sizeof(double));
+    w.f1 = zalloc((size_t)nx, sizeof(double)); w.xe = zalloc((size_t)nx, sizeof(double));
+    w.xi = zalloc((size_t)nx, sizeof(double)); w.tmp = zalloc((size_t)nx, sizeof(double));
+    w.dsave = zalloc((size_t)(ng > nx ? ng : nx), sizeof(double));
+    for (i = 0; i < 7; ++i) w.k[i] = zalloc((size_t)nx, sizeof(double));
+    for (i = 0; i < 5; ++i) w.rr[i] = zalloc((size_t)nx, sizeof(double));
+    w.g0 = zalloc((size_t)ng, sizeof(double)); w.g1 = zalloc((size_t)ng, sizeof(double));
+    w.ge = zalloc((size_t)ng, sizeof(double)); w.gi = zalloc((size_t)ng, sizeof(double));
+    w.gA = zalloc((size_t)ng, sizeof(double)); w.gB = zalloc((size_t)ng, sizeof(double));
+    w.y = zalloc((size_t)m->ny, sizeof(double));
+    w.yprev = zalloc((size_t)m->ny, sizeof(double));
+    w.ypp = zalloc((size_t)m->ny, sizeof(double));
+    w.armed = zalloc((size_t)ng, 1); w.due = zalloc((size_t)ng, 1); w.loc_armed = zalloc((size_t)ng, 1);
+    if (!w.u || !w.vcum || !w.dcum || !w.x || !w.d || !w.f0 || !w.x1 || !w.f1 || !w.xe || !w.xi || !w.tmp ||
+        !w.dsave || !w.k[6] || !w.rr[4] || !w.g0 || !w.g1 || !w.ge || !w.gi || !w.gA || !w.gB || !w.y || !w.yprev || !w.ypp || !w.armed || !w.due ||
+        !w.loc_armed) {
+        free_w(&w);
+        return fail(&w, BG_ERR_ALLOC, "bg_integrate", o->t0, NULL, "out of memory");
+    }
+    /* exact integrals of the piecewise-linear accelerations at the samples */
+    for (i = 0; i < m->nsup; ++i) {
+        long j;
+        for (j = 1; j < nsamp; ++j) {
+            double a0 = in->acc[(j - 1) * m->nsup + i], a1 = in->acc[j * m->nsup + i], dt = in->dt;
+            double v0 = w.vcum[(j - 1) * m->nsup + i];
+            w.vcum[j * m->nsup + i] = v0 + 0.5 * dt * (a0 + a1);
+            w.dcum[j * m->nsup + i] = w.dcum[(j - 1) * m->nsup + i] + v0 * dt + dt * dt * (2.0 * a0 + a1) / 6.0;
+        }
+    }
+    memcpy(w.x, x0, sizeof(double) * (size_t)nx);
+    w.t = o->t0;
+    if (d0) memcpy(w.d, d0, sizeof(double) * (size_t)m->nd);
+    else if (m->nd > 0) {
+        input_at(&w, w.t);
+        if (m->init_modes(w.t, w.x, w.d, p, w.u) < 0) {
+            rc = fail(&w, BG_ERR_RHS, "init_modes", w.t, w.x, "init_modes failed");
+            free_w(&w);
+            return rc;
+        }
+    }
+    for (i = 0; i < m->ny; ++i) { r->peak_max[i] = -HUGE_VAL; r->peak_min[i] = HUGE_VAL; r->t_max[i] = r->t_min[i] = w.t; }
+    if (r->ev_count) memset(r->ev_count, 0, sizeof(long) * (size_t)(ng * BG_MAX_MODES));
+    rc = eval_f(&w, w.t, w.x, w.f0);
+    if (rc != 0 || !finite_vec(w.f0, nx)) {
+        rc = fail(&w, rc < 0 ? BG_ERR_RHS : BG_ERR_NONFINITE, "rhs", w.t, w.x, "right-hand side failed at the initial state");
+        free_w(&w);
+        return rc;
+    }
+    eval_g(&w, w.t, w.x, w.g0);
+    for (i = 0; i < ng; ++i) w.armed[i] = (unsigned char)(w.g0[i] > 0.0);
+    if ((rc = peaks_at(&w, w.t, w.x)) != 0) { free_w(&w); return rc; }
+    w.h = 1.0;
+    if ((rc = sample_outputs(&w, w.t, 0)) != 0) { free_w(&w); return rc; }
+    hnat = o->method == BG_RK4 ? o->h : (o->h > 0.0 ? o->h : 1e-4);
+    if (o->hmax > 0.0 && hnat > o->hmax) hnat = o->hmax;
+
+    while (w.t < t1 - 1e-12 * (fabs(t1) + 1.0)) {
+        double h, err = 0.0, th = 0.0, th_lo = 0.0;
+        int clipped = 0, kk = -1, ev;
+        if (o->max_steps > 0 && r->steps >= o->max_steps) {
+            rc = fail(&w, BG_ERR_MAXSTEPS, "bg_integrate", w.t, w.x, "maximum number of steps reached");
+            break;
+        }
+        if (o->method == BG_RK4) {
+            double tg = o->t0 + (double)(ngrid + 1) * o->h;
+            if (tg > t1) tg = t1;
+            h = tg - w.t;
+            if (h <= 1e-9 * o->h) { ngrid++; continue; }
+        } else {
+            double stop = next_stop(&w, w.t);
+            h = hnat;
+            if (o->hmax > 0.0 && h > o->hmax) h = o->hmax;
+            if (w.t + h > stop) { h = stop - w.t; clipped = 1; }
+            if (w.t + h > t1) { h = t1 - w.t; clipped = 1; }
+        }
+        if (o->method == BG_RK4) {
+            rc = rk4_step(&w, h, w.x1);
+            if (rc == 0) rc = eval_f(&w, w.t + h, w.x1, w.f1);
+            if (rc != 0) {
+                rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, rc > 0 ? "right-hand side reported a recoverable error (non-finite value) at a fixed RK4 step"
+                                                               : "right-hand side failed");
+                break;
+            }
+            if (!finite_vec(w.x1, nx) || !finite_vec(w.f1, nx)) {
+                rc = fail(&w, BG_ERR_NONFINITE, "rhs", w.t, w.x, "non-finite state after an RK4 step");
+                break;
+            }
+        } else {
+            rc = dopri5_step(&w, h, w.x1, w.f1, &err);
+            if (rc < 0) { rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, "right-hand side failed"); break; }
+            if (rc > 0 || !finite_vec(w.x1, nx) || !(err <= 1.0)) {
+                r->rejected++;
+                if (rc > 0 || !isfinite(err)) hnat = 0.25 * h;
+                else hnat = h * fmax(0.2, 0.9 * pow(err, -0.2));
+                if (hnat < o->hmin) {
+                    char msg[200];
+                    snprintf(msg, sizeof msg, "step size collapsed to %.3g s at t = %.17g s", hnat, w.t);
+                    rc = fail(&w, rc > 0 || !isfinite(err) ? BG_ERR_NONFINITE : BG_ERR_STEPSIZE, "rhs", w.t, w.x, msg);
+                    break;
+                }
+                rc = 0;
+                continue;
+            }
+        }
+        w.h = h;
+        prepare_dense(&w);
+        eval_g(&w, w.t + h, w.x1, w.g1);
+        ev = find_event(&w, &kk, &th, &th_lo);
+        if (!ev) {
+            int j;
+            if ((rc = sample_outputs(&w, w.t + h, 1)) != 0) break;
+            if (o->method == BG_RK4 && w.nscan == 0 && ++w.since_peak < w.peak_stride && w.t + h < t1 - 1e-12 * h) {
+                /* RK4's steps are tiny: peaks are sampled every peak_stride steps (and at events) */
+            } else {
+                w.since_peak = 0;
+                if ((rc = peaks_dense(&w, 1.0)) != 0) break;
+            }
+            (void)j;
+            w.t += h;
+            { double *s = w.x; w.x = w.x1; w.x1 = s; s = w.f0; w.f0 = w.f1; w.f1 = s; s = w.g0; w.g0 = w.g1; w.g1 = s; }
+            memcpy(w.armed, w.loc_armed, (size_t)ng);
+            for (i = 0; i < ng; ++i) if (w.g0[i] > 0.0) w.armed[i] = 1;
+            r->steps++;
+            cascade = 0;
+            if (o->method == BG_RK4) ngrid++;
+            else {
+                double fac = err > 0.0 ? 0.9 * pow(err, -0.2) : 5.0;
+                if (fac > 5.0) fac = 5.0;
+                if (fac < 0.2) fac = 0.2;
+                if (clipped) { if (fac * h > hnat) hnat = fac * h; }
+                else hnat = fac * h;
+            }
+            continue;
+        }
+        /* an event inside the step: redo the step exactly to the event time */
+        {
+            double tau = 0.0;
+            int j;
+            if (th > 0.0) {
+                rc = refine(&w, kk, th, th_lo, &tau);
+                if (rc != 0) { rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, "right-hand side failed during event location"); break; }
+                if (!finite_vec(w.xe, nx)) { rc = fail(&w, BG_ERR_NONFINITE, "rhs", w.t, w.x, "non-finite state at an event"); break; }
+                if ((rc = sample_outputs(&w, w.t + tau, 1)) != 0) break;
+                if ((rc = peaks_dense(&w, th * (1.0 - 1e-12))) != 0) break;
+                if ((rc = peaks_at(&w, w.t + tau, w.xe)) != 0) break;   /* the event state, old modes */
+                (void)j;
+                w.t += tau;
+                memcpy(w.x, w.xe, sizeof(double) * (size_t)nx);
+                r->steps++;
+                cascade = 0;
+                memcpy(w.armed, w.loc_armed, (size_t)ng);
+            }
+            if ((rc = process_events(&w, kk, &cascade)) != 0) break;
+            w.nhist = 0;       /* outputs may jump with the mode: no parabola across the event */
+            if ((rc = peaks_at(&w, w.t, w.x)) != 0) break;
+            rc = eval_f(&w, w.t, w.x, w.f0);
+            if (rc != 0 || !finite_vec(w.f0, nx)) {
+                rc = fail(&w, rc < 0 ? BG_ERR_RHS : BG_ERR_NONFINITE, "rhs", w.t, w.x, "right-hand side failed after a jump");
+                break;
+            }
+            if (o->method == BG_RK4) {
+                double tg = o->t0 + (double)(ngrid + 1) * o->h;
+                if (tg - w.t <= 1e-9 * o->h) ngrid++;
+            }
+        }
+    }
+    r->t_final = w.t;
+    if (r->x_final) memcpy(r->x_final, w.x, sizeof(double) * (size_t)nx);
+    if (r->d_final && m->nd > 0) memcpy(r->d_final, w.d, sizeof(double) * (size_t)m->nd);
+    if (rc == 0) r->status = BG_OK;
+    free_w(&w);
+    return rc;
+}
