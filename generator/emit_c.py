@@ -167,7 +167,7 @@ def context(ir: ModelIR) -> dict:
     acc = []
     for i, e in ir.accel:
         st = ir.states[i]
-        acc.append(f"    /* {st.name}: {st.doc} [{st.unit}/s] */")
+        acc.append(f"    /* {st.name}: {st.doc}, its rate [{(st.unit + '/s').replace('/s/s', '/s^2')}] */")
         acc.append(f"    xdot[{st.macro}] = {c(e)};")
     if getattr(ir, "ein_index", None) is not None:
         acc.append("    /* relative input energy [kN m/s] */")

@@ -237,9 +237,9 @@ int block_stickslip_rhs(double t, const double *x, const double *d, const double
     /* kinematics */
     xdot[X_u1] = x[X_u1_dot];
     xdot[X_u2] = x[X_u2_dot];
-    /* u1_dot: velocity of u1 [m/s/s] */
+    /* u1_dot: velocity of u1, its rate [m/s^2] */
     xdot[X_u1_dot] = -p[P_inv_m1]*(R_bearing - R_spring) - u[U_a_g];
-    /* u2_dot: velocity of u2 [m/s/s] */
+    /* u2_dot: velocity of u2, its rate [m/s^2] */
     xdot[X_u2_dot] = -R_spring*p[P_inv_m2] - u[U_a_g];
     /* relative input energy [kN m/s] */
     xdot[X_energy_input] = -p[P_m1]*u[U_a_g]*x[X_u1_dot] - p[P_m2]*u[U_a_g]*x[X_u2_dot];

@@ -165,7 +165,7 @@ int sdof_rhs(double t, const double *x, const double *d, const double *p, const 
 
     /* kinematics */
     xdot[X_u] = x[X_u_dot];
-    /* u_dot: velocity of u [m/s/s] */
+    /* u_dot: velocity of u, its rate [m/s^2] */
     xdot[X_u_dot] = -R_support*p[P_inv_m] - u[U_a_g];
     /* relative input energy [kN m/s] */
     xdot[X_energy_input] = -p[P_m]*u[U_a_g]*x[X_u_dot];

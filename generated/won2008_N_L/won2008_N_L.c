@@ -986,27 +986,27 @@ int won2008_N_L_rhs(double t, const double *x, const double *d, const double *p,
     xdot[X_u_P2_ftg] = x[X_u_P2_ftg_dot];
     xdot[X_th_P2_ftg] = x[X_th_P2_ftg_dot];
     xdot[X_u_A2] = x[X_u_A2_dot];
-    /* u_S1_dot: velocity of u_S1 [m/s/s] */
+    /* u_S1_dot: velocity of u_S1, its rate [m/s^2] */
     xdot[X_u_S1_dot] = -p[P_inv_m_span]*(R_bearing_S1_A1 + R_bearing_S1_P1 + R_joint_A1_P1) - u[U_a_g];
-    /* u_A1_dot: velocity of u_A1 [m/s/s] */
+    /* u_A1_dot: velocity of u_A1, its rate [m/s^2] */
     xdot[X_u_A1_dot] = -p[P_inv_m_A]*(-R_backfill_A1 - R_bearing_S1_A1) - u[U_a_g];
-    /* u_S2_dot: velocity of u_S2 [m/s/s] */
+    /* u_S2_dot: velocity of u_S2, its rate [m/s^2] */
     xdot[X_u_S2_dot] = -p[P_inv_m_span]*(R_bearing_S2_P1 + R_bearing_S2_P2 - R_joint_A1_P1 + R_joint_P1_P2) - u[U_a_g];
-    /* u_P1_cap_dot: velocity of u_P1_cap [m/s/s] */
+    /* u_P1_cap_dot: velocity of u_P1_cap, its rate [m/s^2] */
     xdot[X_u_P1_cap_dot] = -p[P_inv_m_cap]*(-R_bearing_S1_P1 - R_bearing_S2_P1 + R_pier_P1) - u[U_a_g];
-    /* u_P1_ftg_dot: velocity of u_P1_ftg [m/s/s] */
+    /* u_P1_ftg_dot: velocity of u_P1_ftg, its rate [m/s^2] */
     xdot[X_u_P1_ftg_dot] = -p[P_inv_m_ftg]*(R_footing_sway_P1 - R_pier_P1) - u[U_a_g];
-    /* th_P1_ftg_dot: velocity of th_P1_ftg [rad/s/s] */
+    /* th_P1_ftg_dot: velocity of th_P1_ftg, its rate [rad/s^2] */
     xdot[X_th_P1_ftg_dot] = -p[P_inv_J_ftg]*(R_footing_rocking_P1 - R_pier_P1*p[P_L_pier]);
-    /* u_S3_dot: velocity of u_S3 [m/s/s] */
+    /* u_S3_dot: velocity of u_S3, its rate [m/s^2] */
     xdot[X_u_S3_dot] = -p[P_inv_m_span]*(R_bearing_S3_A2 + R_bearing_S3_P2 - R_joint_P1_P2 + R_joint_P2_A2) - u[U_a_g];
-    /* u_P2_cap_dot: velocity of u_P2_cap [m/s/s] */
+    /* u_P2_cap_dot: velocity of u_P2_cap, its rate [m/s^2] */
     xdot[X_u_P2_cap_dot] = -p[P_inv_m_cap]*(-R_bearing_S2_P2 - R_bearing_S3_P2 + R_pier_P2) - u[U_a_g];
-    /* u_P2_ftg_dot: velocity of u_P2_ftg [m/s/s] */
+    /* u_P2_ftg_dot: velocity of u_P2_ftg, its rate [m/s^2] */
     xdot[X_u_P2_ftg_dot] = -p[P_inv_m_ftg]*(R_footing_sway_P2 - R_pier_P2) - u[U_a_g];
-    /* th_P2_ftg_dot: velocity of th_P2_ftg [rad/s/s] */
+    /* th_P2_ftg_dot: velocity of th_P2_ftg, its rate [rad/s^2] */
     xdot[X_th_P2_ftg_dot] = -p[P_inv_J_ftg]*(R_footing_rocking_P2 - R_pier_P2*p[P_L_pier]);
-    /* u_A2_dot: velocity of u_A2 [m/s/s] */
+    /* u_A2_dot: velocity of u_A2, its rate [m/s^2] */
     xdot[X_u_A2_dot] = -p[P_inv_m_A]*(R_backfill_A2 - R_bearing_S3_A2 - R_joint_P2_A2) - u[U_a_g];
     /* relative input energy [kN m/s] */
     const double e0 = p[P_m_A]*u[U_a_g];
