@@ -182,6 +182,15 @@ def compile_network(net: Network, backend: str = "c", energy: bool = True) -> Co
     return cm
 
 
+def load_prebuilt(lib_path: str | Path, metadata: dict) -> CompiledModel:
+    """A built library and its metadata JSON (no derivation): how study workers load models."""
+    key = ("prebuilt", str(lib_path), metadata["model_hash"])
+    if key not in _MEMO:
+        lib = _build.load_library(Path(lib_path))
+        _MEMO[key] = CompiledModel(_ir.MetaIR(metadata), lib, Path(lib_path), "c", True, {})
+    return _MEMO[key]
+
+
 def load_model(path: str | Path, variant: str | None = None, backend: str = "c", energy: bool = True) -> CompiledModel:
     t0 = time.perf_counter()
     net = topology.load(path, variant)

@@ -48,6 +48,7 @@ class StudySpec:
     limits: list = field(default_factory=list)
     histories: list = field(default_factory=list)
     file: str = ""
+    models: dict = field(default_factory=dict)      # variant -> {"lib": path, "metadata": dict}, set by the runner
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -170,11 +171,17 @@ def folder_records(spec: StudySpec) -> list[str]:
 _MODELS: dict = {}
 
 
-def _model(topology: str, variant):
+def _model(topology: str, variant, models: dict | None = None):
+    """The compiled model of a variant, once per process: from the library the runner built
+    (no derivation in the worker) when it is reachable, else derived and built here."""
     key = (topology, variant)
     if key not in _MODELS:
-        from .model import load_model
-        _MODELS[key] = load_model(topology, variant)
+        from .model import load_model, load_prebuilt
+        pre = (models or {}).get(str(variant))
+        if pre and Path(pre["lib"]).exists() and Path(pre["metadata_file"]).exists():
+            _MODELS[key] = load_prebuilt(pre["lib"], json.loads(Path(pre["metadata_file"]).read_text()))
+        else:
+            _MODELS[key] = load_model(topology, variant)
     return _MODELS[key]
 
 
@@ -201,7 +208,7 @@ def run_task(spec_d: dict, out: str, variant, level_index: int, rec: int, record
         r = read_record(record_file)
         if spec.scaling == "pga":
             r = r.scaled_to_pga(level)
-        cm = _model(spec.topology, variant)
+        cm = _model(spec.topology, variant, spec.models)
         it = spec.integrator
         opts = Options(method=it.get("method", "dopri5"), rtol=float(it.get("rtol", 1e-6)),
                        atol=float(it.get("atol", 1e-8)), dt=float(it.get("dt", 2e-5)), hmax=float(it.get("hmax", 0.0)))
@@ -298,11 +305,22 @@ def run_study(spec: StudySpec, out: str | Path, workers: int | None = None, dask
         raise StudyError(f"{out}: a study store exists already; use --resume to continue it or choose another -o")
     for d in (results_dir, failed_dir, out / "records"):
         d.mkdir(parents=True, exist_ok=True)
-    write_atomic(store / "study.json", json.dumps(spec.to_dict(), indent=1) + "\n")
+    write_atomic(store / "study.json", json.dumps({k: v for k, v in spec.to_dict().items() if k != "models"},
+                                                  indent=1) + "\n")
     workers = workers or os.cpu_count() or 1
     run_id = f"{os.getpid()}-{time.time_ns()}"
+    # build every model once here; workers load the libraries without deriving
+    t0 = time.perf_counter()
+    from .model import load_model
+    for v in spec.variants:
+        cm = load_model(spec.topology, v)
+        mf = store / "models" / f"{cm.name}.json"
+        mf.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(mf, json.dumps(cm.ir.metadata()) + "\n")
+        spec.models[str(v)] = {"lib": str(cm.path), "metadata_file": str(mf)}
+    build_s = time.perf_counter() - t0
     spec_d = spec.to_dict()
-    timings = {}
+    timings = {"models_s": build_s}
     kind, ex = _executor(workers, dask)
     try:
         # records

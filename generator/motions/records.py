@@ -85,6 +85,41 @@ def read_text(path: str | Path, columns: int | None = None) -> Record:
         text = Path(path).read_text()
     except OSError as exc:
         raise RecordError(f"{path}: cannot read: {exc.strerror}") from None
+    fast = _read_text_fast(path, text, columns)
+    if fast is not None:
+        return fast
+    return _read_text_checked(path, text, columns)
+
+
+def _read_text_fast(path: str, text: str, columns: int | None) -> Record | None:
+    """NumPy parse of a well-formed file (the common case); None sends it to the checked parser,
+    which finds and reports the first bad line."""
+    import io
+    import warnings
+    names = []
+    for line in text.splitlines():
+        s = line.strip()
+        if s.startswith("#"):
+            parts = s[1:].split()
+            if parts and parts[0] == "t" and len(parts) > 2:
+                names = parts[1:]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            arr = np.loadtxt(io.StringIO(text), comments="#", ndmin=2)
+    except (ValueError, Warning):
+        return None
+    if arr.shape[0] < 2 or arr.shape[1] < 2 or (columns and arr.shape[1] != columns) or not np.all(np.isfinite(arr)):
+        return None
+    d = np.diff(arr[:, 0])
+    if not d[0] > 0 or np.any(np.abs(d - d[0]) > 1e-6 * d[0] + 1e-9):
+        return None
+    dt = float((arr[-1, 0] - arr[0, 0]) / (arr.shape[0] - 1))
+    acc = arr[:, 1] if arr.shape[1] == 2 else arr[:, 1:]
+    return Record(np.ascontiguousarray(acc), dt, float(arr[0, 0]), Path(path).stem, names)
+
+
+def _read_text_checked(path: str, text: str, columns: int | None) -> Record:
     rows, lines, names = [], [], []
     for ln, line in enumerate(text.splitlines(), 1):
         s = line.strip()
