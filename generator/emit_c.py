@@ -172,11 +172,6 @@ def context(ir: ModelIR) -> dict:
     if getattr(ir, "ein_index", None) is not None:
         acc.append("    /* relative input energy [kN m/s] */")
         acc.extend(cse_lines([(f"xdot[{ir.states[ir.ein_index].macro}]", ir.ein_rate)], "    ", "e"))
-    out_lines = []
-    for i, o in enumerate(ir.outputs):
-        expr = o.expr
-        if expr is None:
-            continue
     # outputs: element-local ones are written inside the blocks
     out_named = []
     elem_out = {b.name: [] for b in ir.blocks}

@@ -297,8 +297,7 @@ def _eom_equation(sm: SymbolicModel, j: int) -> sp.Eq:
     for s in sm.supports:
         a = sm.ground[s][0]
         rhs -= sm.load[s][j] * a
-    lhs = sp.expand(r + rhs) if False else r - (-rhs)
-    return sp.Eq(lhs, rhs, evaluate=False)
+    return sp.Eq(r + rhs, rhs, evaluate=False)
 
 
 def inspect_data(sm: SymbolicModel, overrides: dict[str, float] | None = None) -> dict:

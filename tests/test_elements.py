@@ -122,8 +122,7 @@ def test_single_impact_restitution_kelvin_family(variant, e):
     p = cm.params({"e": e} if variant == "keep" else {"contact_zeta": zeta_from_restitution(e, variant)})
     x0 = cm.init_state(p)
     x0[2], x0[3] = 1.0, 0.0         # u1' = 1, u2' = 0: approaching at 1 m/s
-    r = cm.simulate(np.zeros(3), 0.1, Options(rtol=1e-11, atol=1e-13), params=None, x0=x0) if False else \
-        _run(cm, p, x0)
+    r = _run(cm, p, x0)
     v1, v2 = r.x_final[2], r.x_final[3]
     assert -(v1 - v2) / 1.0 == pytest.approx(e, rel=1e-2 if variant != "keep" else 1e-6)
     # momentum is conserved
