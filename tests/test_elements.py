@@ -457,3 +457,22 @@ def test_coupled_exact_friction_is_refused_clearly():
     with pytest.raises(TopologyError) as ei:
         build(derive(topology.load_dict(d)))
     assert "coupled stick constraints" in str(ei.value)
+
+
+def test_six_span_with_restrainers_and_elastomeric_bearings(record):
+    """A layout other than the reference: restrainers yield and unload, both methods see the
+    same events, energy balances."""
+    from conftest import REPO
+    from generator.model import load_model
+    cm = load_model(REPO / "examples/six_span/bridge.toml")
+    rec = record(0.6, 5)
+    a = cm.simulate(rec.acc, rec.dt, Options(rtol=1e-7))
+    b = cm.simulate(rec.acc, rec.dt, Options(method="rk4", dt=1e-4))
+    assert a.events == b.events
+    assert a.events.get("restrainer.A1-P1.yield", 0) > 0 and a.events.get("restrainer.A1-P1.unload", 0) > 0
+    for r in (a, b):
+        assert r.energy()["balance_error"] < 1e-5
+        # a cable never pushes
+        assert r.peak("restrainer.A1-P1.force")["min"] >= -1e-9
+    for n in ("unit.P1", "unit.P3", "joint.P2-P3", "restrainer.A1-P1.force"):
+        assert a.peak(n)["absmax"] == pytest.approx(b.peak(n)["absmax"], rel=1e-3), n
