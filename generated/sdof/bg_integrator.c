@@ -52,6 +52,17 @@ static void input_at(W *w, double t)
 {
     const bg_input *in = w->in;
     int s;
+    if (!w->m->multi && w->nsup == 1) {
+        /* uniform excitation: only the acceleration, linear between samples */
+        double a = 0.0, sx = (t - in->t0) / in->dt;
+        if (in->nsamp > 0 && in->acc && sx >= 0.0) {
+            long i = (long)sx, n = in->nsamp;
+            if (i < n - 1) a = in->acc[i] + (in->acc[i + 1] - in->acc[i]) * (sx - (double)i);
+            else if (i == n - 1 && sx == (double)i) a = in->acc[i];
+        }
+        w->u[0] = a;
+        return;
+    }
     for (s = 0; s < w->nsup; ++s) {
         double a = 0.0, v = 0.0, dd = 0.0;
         if (in->nsamp > 0 && in->acc) {
@@ -644,7 +655,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
                                                                : "right-hand side failed");
                 break;
             }
-            if (!finite_vec(w.x1, nx) || !finite_vec(w.f1, nx)) {
+            if (!finite_vec(w.x1, nx)) {   /* a non-finite f1 was already reported by the rhs */
                 rc = fail(&w, BG_ERR_NONFINITE, "rhs", w.t, w.x, "non-finite state after an RK4 step");
                 break;
             }
