@@ -42,7 +42,6 @@ class _Ctx:
         self.laws: dict = data.get("laws", {})
         if not isinstance(self.laws, dict):
             raise src.error("laws", "expected a table of named law instances")
-        self.g_name = "g"
         self.default_cache: dict[tuple[str, str], sp.Expr] = {}
         if "g" not in self.params:
             g = float(data["model"].get("g", 9.81))

@@ -85,8 +85,8 @@ def _reference_files() -> dict[str, str]:
     return out
 
 
-def check_generated() -> tuple[bool, str]:
-    """Compare generated/ with what the generator produces now; (in sync, unified diff)."""
+def check_generated() -> tuple[bool, str, int]:
+    """Compare generated/ with what the generator produces now: (in sync, unified diff, file count)."""
     import difflib
     want = _reference_files()
     have = {}
@@ -102,7 +102,7 @@ def check_generated() -> tuple[bool, str]:
                                              f"generated/{rel} (generator now)", n=2))
             if rel not in want:
                 diff.append(f"generated/{rel}: not produced by the generator any more\n")
-    return not diff, "".join(diff)
+    return not diff, "".join(diff), len(want)
 
 
 def cmd_generate(a) -> int:
@@ -111,9 +111,9 @@ def cmd_generate(a) -> int:
         if a.topology:
             raise TopologyError("--check and --update take no topology argument", None, "generate")
         if a.check:
-            ok, diff = check_generated()
+            ok, diff, nfiles = check_generated()
             if ok:
-                print(f"generated/ is in sync ({len(_reference_files())} files)")
+                print(f"generated/ is in sync ({nfiles} files)")
                 return 0
             sys.stdout.write(diff)
             print("generated/ is out of date: run 'bridgegen generate --update'")

@@ -77,6 +77,18 @@ def drive(law: str, params: dict[str, float], path, options: dict | None = None,
         return np.array(out)
 
     Ds, Fs, Ms, Zs, evs = [], [], [], [], []
+
+    def jump(k, Dj, V, zz):
+        """Guard k of the current mode fired at Dj: resets, new mode, event record."""
+        nonlocal mode
+        gd = guards[k][mode][1]
+        zz = zz.copy()
+        for zi, f in resets.get((k, mode), {}).items():
+            zz[zi] = f(Dj, V, *zz)
+        evs.append((Dj, gd.event))
+        mode = gd.target
+        return zz
+
     D = D0
     for a, b in zip(path[:-1], path[1:]):
         if b == a:
@@ -89,12 +101,7 @@ def drive(law: str, params: dict[str, float], path, options: dict | None = None,
             due = [k for k in range(len(g)) if g[k] <= 0 and (armed[k] or g[k] < 0)]
             if not due:
                 break
-            k = due[0]
-            gd = guards[k][mode][1]
-            for zi, f in resets.get((k, mode), {}).items():
-                z[zi] = f(D, V, *z)
-            evs.append((D, gd.event))
-            mode = gd.target
+            z = jump(due[0], D, V, z)
             armed = gvals(D, V, z) > 0
         dD = (b - a) / steps
         for _ in range(steps):
@@ -116,13 +123,8 @@ def drive(law: str, params: dict[str, float], path, options: dict | None = None,
                         lo = mid
                 if not armed[k]:
                     hi = 0.0
-                z = step(D, hi * dD, V, z)
                 Dm = D + hi * dD
-                gd = guards[k][mode][1]
-                for zi, f in resets.get((k, mode), {}).items():
-                    z[zi] = f(Dm, V, *z)
-                evs.append((Dm, gd.event))
-                mode = gd.target
+                z = jump(k, Dm, V, step(D, hi * dD, V, z))
                 armed = gvals(Dm, V, z) > 0
                 z = step(Dm, (1 - hi) * dD, V, z)
             else:

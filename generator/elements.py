@@ -101,12 +101,6 @@ class Law:
     options: tuple[tuple[str, tuple[str, ...]], ...] = ()   # option name -> allowed values (first default)
     doc: str = ""
 
-    def option_default(self, key: str) -> str:
-        for k, vals in self.options:
-            if k == key:
-                return vals[0]
-        raise KeyError(key)
-
 
 LAWS: dict[str, Law] = {}
 
@@ -520,12 +514,23 @@ def _abutment_hyperbolic(P, O):
                     init_mode=init, derived=der, k0=sp.Integer(0))
 
 
+@lru_cache(maxsize=16)
+def _siddharthan_secant(DL, gamma, B, H, w, x_min, exponent):
+    """K(x_m) of the abutment_siddharthan law as a numeric function (the law is the one source)."""
+    P = {k: sp.Float(v) for k, v in dict(DL=DL, gamma=gamma, B=B, H=H, w=w, x_min=x_min, exponent=exponent,
+                                          zeta=0.05, m=1.0, ratio_active=0.1, x_cr=1e3).items()}
+    lm = LAWS["abutment_siddharthan"].build(P, {})
+    sub = {}
+    for name, ex in lm.derived.items():
+        sub[derived(name)] = sp.sympify(ex).xreplace(sub)
+    K = sp.diff(lm.force[0], DELTA).xreplace(sub)      # passive secant stiffness
+    return sp.lambdify(state("xm"), K, modules="math")
+
+
 def siddharthan_stiffness(x: float, DL=7000.0, gamma=20.0, B=3.0, H=6.5, w=17.0, x_min=0.001,
                           exponent=0.96) -> float:
-    """Secant stiffness K_NL(x) in kN/m for a displacement x in m (numeric helper)."""
-    EL = gamma * B**3 / H**2
-    xl = max(x, x_min) * 1000.0
-    return w * DL * EL * (xl / H) ** (-exponent)
+    """Secant stiffness K_NL(x) in kN/m for a displacement x in m (passive side, of the law)."""
+    return float(_siddharthan_secant(DL, gamma, B, H, w, x_min, exponent)(max(x, x_min)))
 
 
 def caltrans_abutment_stiffness(w: float, h: float, Ki: float = 11.5e3) -> float:
@@ -665,36 +670,19 @@ def gazetas_symbolic(Ll, Bt, G, nu, D, dd, component, embedded, long_side="auto"
 
 def gazetas_footing(length_long: float, width_trans: float, G: float, nu: float,
                     embed_depth: float = 0.0, sidewall: float = 0.0) -> dict[str, float]:
-    """Static impedances of a rectangular footing (Gazetas 1991, physics.md section 6).
+    """Static impedances of a rectangular footing (Gazetas 1991, physics.md section 6), as numbers.
 
     ``length_long``: footing dimension along the bridge (m); ``width_trans``: across (m);
     G: soil shear modulus (kPa); nu: Poisson's ratio; embed_depth D and sidewall contact
     height d (m) for the embedment factors. Returns the longitudinal sway stiffness
-    ``K_sway`` (kN/m) and the longitudinal rocking stiffness ``K_rock`` (kN m/rad).
+    ``K_sway`` (kN/m) and the longitudinal rocking stiffness ``K_rock`` (kN m/rad). The
+    formulas are those of :func:`gazetas_symbolic` (the ``footing_soil`` law) evaluated.
     """
-    a, b = max(length_long, width_trans) / 2, min(length_long, width_trans) / 2  # L >= B
-    chi = b / a
-    Ky = 2 * G * a / (2 - nu) * (2 + 2.5 * chi**0.85)
-    Kx = Ky - 0.2 / (0.75 - nu) * G * a * (1 - b / a)
-    Ibx = (2 * a) * (2 * b) ** 3 / 12
-    Iby = (2 * b) * (2 * a) ** 3 / 12
-    Krx = G / (1 - nu) * Ibx**0.75 * (a / b) ** 0.25 * (2.4 + 0.5 * b / a)
-    Kry = 3 * G / (1 - nu) * Iby**0.75 * (a / b) ** 0.15
-    long_is_short_side = length_long <= width_trans
-    sway, rock = (Ky, Krx) if long_is_short_side else (Kx, Kry)
-    D, d = embed_depth, sidewall
-    if D > 0:
-        h = D - d / 2
-        Aw = 2 * d * (2 * a + 2 * b)
-        if long_is_short_side:
-            sway *= (1 + 0.15 * math.sqrt(D / b)) * (1 + 0.52 * (h * Aw / (b * a * a)) ** 0.4)
-            if d > 0:
-                rock *= 1 + 1.26 * (d / b) * (1 + (d / b) * (d / D) ** -0.2 * math.sqrt(b / a))
-        else:
-            sway *= (1 + 0.15 * math.sqrt(D / b)) * (1 + 0.52 * (h * Aw / (a * b * b)) ** 0.4)
-            if d > 0:
-                rock *= 1 + 0.92 * (d / a) ** 0.6 * (1.5 + (d / a) ** 1.9 * (d / D) ** -0.6)
-    return {"K_sway": sway, "K_rock": rock}
+    args = [sp.Float(v) for v in (length_long, width_trans, G, nu, embed_depth, sidewall)]
+    emb = embed_depth > 0
+    sway = gazetas_symbolic(*args, "sway", emb)
+    rock = gazetas_symbolic(*args, "rocking", emb and sidewall > 0)
+    return {"K_sway": float(sway), "K_rock": float(rock)}
 
 
 def aashto_seat_length(L_deck: float, H_col: float, skew_deg: float = 0.0) -> float:

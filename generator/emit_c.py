@@ -145,18 +145,18 @@ def context(ir: ModelIR) -> dict:
                 assign.append((str(b.U), cs.energy))
             cases.append({"mode": cs.mode, "name": cs.name,
                           "lines": cse_lines(assign, "            " if b.mode_index is not None else "        ")})
-        all_exprs = [e for cs in b.cases for e in ([cs.force, cs.energy] + [r for _, r in cs.rates]
-                                                   + ([cs.diss] if cs.diss is not None else []))]
-        need_v = _uses(all_exprs, LOCAL_V) or what == "out"
-        pre = []
-        if _uses(all_exprs, LOCAL_D) or what == "out":
-            pre.append(f"        const double D = {c(b.D)};  /* deformation */")
-        if need_v:
-            pre.append(f"        const double V = {c(b.V)};  /* deformation rate */")
-        if what == "out":
+        if what == "out":   # outputs report D and V of every element
             pre = [f"        const double D = {c(b.D)};  /* deformation */",
                    f"        const double V = {c(b.V)};  /* deformation rate */",
                    "        (void)D; (void)V;"]
+        else:
+            used = [e for cs in b.cases for e in [cs.force] + [r for _, r in cs.rates]
+                    + ([cs.diss] if cs.diss is not None else [])]
+            pre = []
+            if _uses(used, LOCAL_D):
+                pre.append(f"        const double D = {c(b.D)};  /* deformation */")
+            if _uses(used, LOCAL_V):
+                pre.append(f"        const double V = {c(b.V)};  /* deformation rate */")
         mode = f"d[{ir.modes[b.mode_index].macro}]" if b.mode_index is not None else None
         return {"comment": b.comment, "pre": pre, "mode": mode, "cases": cases, "R": str(b.R), "U": str(b.U),
                 "name": b.name}

@@ -92,6 +92,7 @@ class Block:
     R: sp.Symbol
     U: sp.Symbol
     init_mode: sp.Expr | None
+    freq: sp.Expr | None = None       # constraint laws: the force that keeps Delta'' = 0
 
 
 @dataclass
@@ -501,7 +502,7 @@ class PythonModel:
         arr = {"x": x, "d": d, "p": p, "u": u}
         return [arr[k][i] for k, i in self.syms.values()]
 
-    def _block(self, b, vals, d, what, env=None):
+    def _block(self, b, vals, d, env=None):
         D = self._f(b.D)(*vals)
         V = self._f(b.V)(*vals)
         m = int(d[b.mode_index]) if b.mode_index is not None else 0
@@ -519,7 +520,7 @@ class PythonModel:
         xdot = [0.0] * len(ir.states)
         Rv = {}
         for b in ir.blocks:
-            r = self._block(b, vals, d, "rhs", Rv)
+            r = self._block(b, vals, d, Rv)
             Rv[b.R] = r["R"]
             for i, v in r["rates"]:
                 xdot[i] = v
@@ -541,7 +542,7 @@ class PythonModel:
         env = {}
         blk = {}
         for b in ir.blocks:
-            r = self._block(b, vals, d, "out", {k: v for k, v in env.items() if k.name.startswith("R_")})
+            r = self._block(b, vals, d, {k: v for k, v in env.items() if k.name.startswith("R_")})
             env[b.R], env[b.U] = r["R"], r["U"]
             blk[b.label] = r
         extra = list(env)
@@ -557,7 +558,7 @@ class PythonModel:
         vals = self._vals(x, d, p, u)
         Rv = {}
         for b in self.ir.blocks:
-            Rv[b.R] = self._block(b, vals, d, "out", dict(Rv))["R"]
+            Rv[b.R] = self._block(b, vals, d, dict(Rv))["R"]
         rs = list(Rv)
         out = []
         for g in self.ir.guards:

@@ -55,11 +55,10 @@ def gumbel_mle(x) -> tuple[float, float]:
         return a - (mean - float(np.sum(x * w) / np.sum(w)))
 
     lo, hi = 1e-12 * max(1.0, np.ptp(x)), 10.0 * np.ptp(x) + 1e-300
-    a0 = gumbel_moments(x)[1] or np.ptp(x)
-    # bracket then bisection/secant: f is increasing in a
+    # f is increasing in a: bracket, then bisect
     while f(hi) < 0:
         hi *= 2
-    a = a0
+    a = hi
     for _ in range(200):
         a = 0.5 * (lo + hi)
         if f(a) > 0:

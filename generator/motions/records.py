@@ -91,18 +91,23 @@ def read_text(path: str | Path, columns: int | None = None) -> Record:
     return _read_text_checked(path, text, columns)
 
 
-def _read_text_fast(path: str, text: str, columns: int | None) -> Record | None:
-    """NumPy parse of a well-formed file (the common case); None sends it to the checked parser,
-    which finds and reports the first bad line."""
-    import io
-    import warnings
-    names = []
+def _header_names(text: str) -> list[str]:
+    """Support names of a multi-column record, from a header line '# t A1 P1 ...'."""
     for line in text.splitlines():
         s = line.strip()
         if s.startswith("#"):
             parts = s[1:].split()
             if parts and parts[0] == "t" and len(parts) > 2:
-                names = parts[1:]
+                return parts[1:]
+    return []
+
+
+def _read_text_fast(path: str, text: str, columns: int | None) -> Record | None:
+    """NumPy parse of a well-formed file (the common case); None sends it to the checked parser,
+    which finds and reports the first bad line."""
+    import io
+    import warnings
+    names = _header_names(text)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
@@ -120,15 +125,10 @@ def _read_text_fast(path: str, text: str, columns: int | None) -> Record | None:
 
 
 def _read_text_checked(path: str, text: str, columns: int | None) -> Record:
-    rows, lines, names = [], [], []
+    rows, lines, names = [], [], _header_names(text)
     for ln, line in enumerate(text.splitlines(), 1):
         s = line.strip()
-        if not s:
-            continue
-        if s.startswith("#"):
-            parts = s[1:].split()
-            if parts and parts[0] == "t" and len(parts) > 2:
-                names = parts[1:]
+        if not s or s.startswith("#"):
             continue
         parts = re.split(r"[,\s]+", s)
         try:

@@ -14,7 +14,7 @@ typedef struct {
     bg_result *r;
     int nx, nd, ng, ny, nu, nsup, nscan;
     double *u, *vcum, *dcum;
-    double *x, *d, *f0, *x1, *f1, *xe, *xi, *tmp, *dsave;
+    double *x, *d, *f0, *x1, *f1, *xe, *xi, *tmp;
     double *k[7];
     double *rr[5];
     double *g0, *g1, *ge, *gi, *gA, *gB;
@@ -542,7 +542,7 @@ static void free_w(W *w)
 {
     free(w->u); free(w->vcum); free(w->dcum);
     free(w->x); free(w->d); free(w->f0); free(w->x1); free(w->f1); free(w->xe); free(w->xi);
-    free(w->tmp); free(w->dsave);
+    free(w->tmp);
     { int i; for (i = 0; i < 7; ++i) free(w->k[i]); for (i = 0; i < 5; ++i) free(w->rr[i]); }
     free(w->g0); free(w->g1); free(w->ge); free(w->gi); free(w->gA); free(w->gB); free(w->y); free(w->yprev); free(w->ypp);
     free(w->armed); free(w->due); free(w->loc_armed);
@@ -575,7 +575,6 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     w.f0 = zalloc((size_t)nx, sizeof(double)); w.x1 = zalloc((size_t)nx, sizeof(double));
     w.f1 = zalloc((size_t)nx, sizeof(double)); w.xe = zalloc((size_t)nx, sizeof(double));
     w.xi = zalloc((size_t)nx, sizeof(double)); w.tmp = zalloc((size_t)nx, sizeof(double));
-    w.dsave = zalloc((size_t)(ng > nx ? ng : nx), sizeof(double));
     for (i = 0; i < 7; ++i) w.k[i] = zalloc((size_t)nx, sizeof(double));
     for (i = 0; i < 5; ++i) w.rr[i] = zalloc((size_t)nx, sizeof(double));
     w.g0 = zalloc((size_t)ng, sizeof(double)); w.g1 = zalloc((size_t)ng, sizeof(double));
@@ -586,7 +585,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     w.ypp = zalloc((size_t)m->ny, sizeof(double));
     w.armed = zalloc((size_t)ng, 1); w.due = zalloc((size_t)ng, 1); w.loc_armed = zalloc((size_t)ng, 1);
     if (!w.u || !w.vcum || !w.dcum || !w.x || !w.d || !w.f0 || !w.x1 || !w.f1 || !w.xe || !w.xi || !w.tmp ||
-        !w.dsave || !w.k[6] || !w.rr[4] || !w.g0 || !w.g1 || !w.ge || !w.gi || !w.gA || !w.gB || !w.y || !w.yprev || !w.ypp || !w.armed || !w.due ||
+        !w.k[6] || !w.rr[4] || !w.g0 || !w.g1 || !w.ge || !w.gi || !w.gA || !w.gB || !w.y || !w.yprev || !w.ypp || !w.armed || !w.due ||
         !w.loc_armed) {
         free_w(&w);
         return fail(&w, BG_ERR_ALLOC, "bg_integrate", o->t0, NULL, "out of memory");
@@ -681,15 +680,12 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
         eval_g(&w, w.t + h, w.x1, w.g1);
         ev = find_event(&w, &kk, &th, &th_lo);
         if (!ev) {
-            int j;
             if ((rc = sample_outputs(&w, w.t + h, 1)) != 0) break;
-            if (o->method == BG_RK4 && w.nscan == 0 && ++w.since_peak < w.peak_stride && w.t + h < t1 - 1e-12 * h) {
-                /* RK4's steps are tiny: peaks are sampled every peak_stride steps (and at events) */
-            } else {
+            /* RK4's steps are tiny: its peaks are sampled every peak_stride steps (and at events) */
+            if (!(o->method == BG_RK4 && w.nscan == 0 && ++w.since_peak < w.peak_stride && w.t + h < t1 - 1e-12 * h)) {
                 w.since_peak = 0;
                 if ((rc = peaks_dense(&w, 1.0)) != 0) break;
             }
-            (void)j;
             w.t += h;
             { double *s = w.x; w.x = w.x1; w.x1 = s; s = w.f0; w.f0 = w.f1; w.f1 = s; s = w.g0; w.g0 = w.g1; w.g1 = s; }
             memcpy(w.armed, w.loc_armed, (size_t)ng);
@@ -709,7 +705,6 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
         /* an event inside the step: redo the step exactly to the event time */
         {
             double tau = 0.0;
-            int j;
             if (th > 0.0) {
                 rc = refine(&w, kk, th, th_lo, &tau);
                 if (rc != 0) { rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, "right-hand side failed during event location"); break; }
@@ -717,7 +712,6 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
                 if ((rc = sample_outputs(&w, w.t + tau, 1)) != 0) break;
                 if ((rc = peaks_dense(&w, th * (1.0 - 1e-12))) != 0) break;
                 if ((rc = peaks_at(&w, w.t + tau, w.xe)) != 0) break;   /* the event state, old modes */
-                (void)j;
                 w.t += tau;
                 memcpy(w.x, w.xe, sizeof(double) * (size_t)nx);
                 r->steps++;
