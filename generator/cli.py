@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import BridgegenError, TopologyError
+from .errors import BridgegenError, Interrupted, TopologyError
 
 REPO = Path(__file__).resolve().parent.parent
 GENERATED = REPO / "generated"
@@ -293,6 +293,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return int(args.fn(args) or 0)
+    except Interrupted as exc:
+        print(f"bridgegen {args.cmd}: {exc}", file=sys.stderr)
+        return 130
     except BridgegenError as exc:
         msg = str(exc).splitlines()
         print(f"bridgegen {args.cmd}: error: {msg[0] if msg else exc.__class__.__name__}", file=sys.stderr)

@@ -58,3 +58,16 @@ class IntegrationError(BridgegenError):
 
 class StudyError(BridgegenError):
     """A study could not be set up or run."""
+
+
+class Interrupted(BridgegenError):
+    """The user interrupted a run (SIGINT / Ctrl-C); the CLI prints one line and exits 130.
+
+    Carries the simulated time reached (s) when raised by an integration.
+    """
+
+    exit_code = 130
+
+    def __init__(self, message: str = "interrupted", t: float | None = None):
+        self.t = t
+        super().__init__(message)
