@@ -2,19 +2,32 @@
 
 A step never crosses into Python: :func:`integrate` hands the model's function table, the
 options, the record and the buffers to ``bg_integrate`` and reads the results back.
+
+Bounded runs. Every run has a step budget, a minimum step and optionally a wall-clock limit
+(see :class:`Options` and bg_integrator.h); hitting one raises
+:class:`~generator.errors.IntegrationError` with the time, the state, the stiffest state and
+a hint (:func:`diagnose`). Ctrl-C during a run (main thread) stops the C loop within one step
+and raises :class:`~generator.errors.Interrupted` carrying the time reached: ctypes releases
+the GIL, so a Python signal handler cannot run during the call; instead Python's C-level
+SIGINT handler writes to a wakeup socket (``signal.set_wakeup_fd``), and a watcher thread
+blocked on it calls ``bg_request_stop()``.
 """
 from __future__ import annotations
 
 import ctypes as C
 import csv
 import json
+import math
+import signal
+import socket
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import IntegrationError
+from ..errors import IntegrationError, Interrupted
 
 DP = C.POINTER(C.c_double)
 IP = C.POINTER(C.c_int)
@@ -22,8 +35,19 @@ LP = C.POINTER(C.c_long)
 MAX_MODES = 8
 METHODS = {"rk4": 0, "dopri5": 1}
 STATUS = {0: "ok", -1: "model function failed", -2: "non-finite state", -3: "step size collapsed",
-          -4: "event cascade", -5: "maximum number of steps", -6: "jump failed", -7: "out of memory",
-          -8: "bad arguments"}
+          -4: "event cascade", -5: "step budget exhausted", -6: "jump failed", -7: "out of memory",
+          -8: "bad arguments", -9: "interrupted", -10: "wall-clock limit"}
+BG_ERR_NONFINITE, BG_ERR_STEPSIZE, BG_ERR_MAXSTEPS, BG_ERR_INTERRUPTED, BG_ERR_WALLTIME = -2, -3, -5, -9, -10
+INTEGRATOR_VERSION = 2        # bg_integrator.h BG_INTEGRATOR_VERSION: the struct layouts below
+
+# Diagnosis of a stopped run (see diagnose()).
+FD_REL_STEP = 1e-6            # central-difference step of the Jacobian, relative to max(|x_j|, state scale)
+FD_MIN_STEP = 1e-9            # and never below this (state units)
+RK4_STABLE = 2.8              # |lambda| h of RK4's stability boundary (2.785 real axis, 2.828 imaginary)
+DOPRI5_STABLE = 3.3           # |lambda| h of DOPRI5's stability boundary (about 3.3 on both axes)
+GROWTH_REL = 1e-6             # Re(lambda) > GROWTH_REL * |lambda|max + GROWTH_ABS: a growing mode
+GROWTH_ABS = 1e-8             # 1/s
+GIB = 1024 ** 3
 
 
 class BGModel(C.Structure):
@@ -37,7 +61,8 @@ class BGOptions(C.Structure):
     _fields_ = [("method", C.c_int), ("t0", C.c_double), ("t1", C.c_double), ("h", C.c_double),
                 ("rtol", C.c_double), ("atol", C.c_double), ("hmax", C.c_double), ("hmin", C.c_double),
                 ("n_scan", C.c_int), ("max_cascade", C.c_int), ("max_steps", C.c_long),
-                ("out_dt", C.c_double), ("event_tol", C.c_double)]
+                ("out_dt", C.c_double), ("event_tol", C.c_double), ("max_wall", C.c_double),
+                ("h_floor", C.c_double)]
 
 
 class BGInput(C.Structure):
@@ -51,7 +76,8 @@ class BGResult(C.Structure):
                 ("ev_mode_after", IP), ("ev_count", LP), ("x_final", DP), ("d_final", DP), ("fail_x", DP),
                 ("n_out", C.c_long), ("n_events", C.c_long), ("steps", C.c_long), ("rejected", C.c_long),
                 ("rhs_calls", C.c_long), ("status", C.c_int), ("t_final", C.c_double), ("fail_t", C.c_double),
-                ("fail_fn", C.c_char * 32), ("message", C.c_char * 256)]
+                ("fail_fn", C.c_char * 32), ("message", C.c_char * 256), ("y_final", DP),
+                ("max_steps", C.c_long), ("h_last", C.c_double)]
 
 
 def _dp(a: np.ndarray):
@@ -64,13 +90,35 @@ def bind_integrator(lib: C.CDLL):
     f.restype = C.c_int
     lib.bg_default_options.argtypes = [C.POINTER(BGOptions)]
     lib.bg_default_options.restype = None
+    lib.bg_version.restype = C.c_int
+    if lib.bg_version() != INTEGRATOR_VERSION:
+        from ..errors import BuildError
+        raise BuildError(f"the library's integrator is version {lib.bg_version()}, the binding expects "
+                         f"{INTEGRATOR_VERSION}: regenerate and rebuild the model")
+    for fn in ("bg_request_stop", "bg_clear_stop"):
+        getattr(lib, fn).argtypes = []
+        getattr(lib, fn).restype = None
     return f
+
+
+def request_stop(lib: C.CDLL) -> None:
+    """Make the integration running in ``lib`` (any thread) stop at its next step with
+    :class:`~generator.errors.Interrupted`; the flag is cleared when the next run starts."""
+    lib.bg_request_stop()
 
 
 @dataclass
 class Options:
     """Integrator settings. ``method``: rk4 (fixed step ``dt``, s) or dopri5 (``rtol``,
-    ``atol``, ``hmax`` s); ``out_dt``: sampling interval of the recorded outputs (s)."""
+    ``atol``, ``hmax`` s); ``out_dt``: sampling interval of the recorded outputs (s).
+
+    Bounds: ``max_steps`` is the step budget (accepted + rejected steps; 0: the default,
+    ceil(duration / h_floor) + 1e5 for dopri5 with ``h_floor`` 0 meaning 1e-6 s, and
+    2 ceil(duration / dt) + 1e5 for rk4, capped at 1e9); ``hmin`` (s) the smallest step dopri5
+    may retry; ``max_wall`` a wall-clock limit (s, 0: none, checked every 256 steps);
+    ``max_output_bytes`` the largest buffer of sampled outputs (bytes, default 2 GiB);
+    ``handle_sigint``: Ctrl-C stops the run with Interrupted (main thread only).
+    """
 
     method: str = "dopri5"
     dt: float = 2e-5
@@ -85,6 +133,10 @@ class Options:
     event_tol: float = 1e-13
     duration: float | None = None
     event_cap: int = 100000
+    max_wall: float = 0.0
+    h_floor: float = 0.0
+    max_output_bytes: int = 2 * GIB
+    handle_sigint: bool = True
 
 
 @dataclass
@@ -191,12 +243,188 @@ class Result:
         os.replace(tmp, path)
 
 
+class _SigintWatch:
+    """While active (main thread only), SIGINT calls ``bg_request_stop()`` of ``lib`` at once.
+
+    Python's C-level handler writes the signal number to the wakeup socket as the signal
+    arrives; a watcher thread blocked on the other end requests the stop (the main thread is
+    inside the ctypes call, GIL released). The Python-level handler only records the signal
+    (it runs when the call has returned, or at once when the signal comes before it). A
+    previous handler set to SIG_IGN is honoured (no watch)."""
+
+    def __init__(self, lib, enabled: bool = True):
+        self.lib = lib
+        self.enabled = enabled and threading.current_thread() is threading.main_thread()
+        self.hit = False
+        self._old = None
+
+    def _handler(self, signum, frame):
+        self.hit = True
+        self.lib.bg_request_stop()
+
+    def _watch(self):
+        while True:
+            try:
+                data = self._rs.recv(64)
+            except OSError:
+                return
+            if not data:
+                return
+            if signal.SIGINT in data:
+                self.hit = True
+                self.lib.bg_request_stop()
+
+    def __enter__(self):
+        self.lib.bg_clear_stop()
+        if not self.enabled:
+            return self
+        old = signal.getsignal(signal.SIGINT)
+        if old is signal.SIG_IGN or old is None:
+            self.enabled = False
+            return self
+        self._rs, self._ws = socket.socketpair()
+        self._ws.setblocking(False)
+        self._old = signal.signal(signal.SIGINT, self._handler)
+        try:
+            self._old_fd = signal.set_wakeup_fd(self._ws.fileno(), warn_on_full_buffer=False)
+        except (ValueError, OSError):
+            self._old_fd = None
+        self._thread = threading.Thread(target=self._watch, name="bridgegen-sigint", daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        if not self.enabled:
+            return False
+        if self._old_fd is not None:
+            signal.set_wakeup_fd(self._old_fd)
+        signal.signal(signal.SIGINT, self._old)
+        try:
+            self._ws.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+        self._thread.join()
+        self._ws.close()
+        self._rs.close()
+        if self.hit and callable(self._old) and self._old is not signal.default_int_handler:
+            self._old(signal.SIGINT, None)      # chain a custom handler (e.g. a study runner's)
+        return False
+
+
+def _check_options(opts: "Options", duration: float) -> None:
+    def bad(key, what):
+        raise IntegrationError(f"integrator option '{key}' {what}")
+    if opts.method not in METHODS:
+        bad("method", f"is '{opts.method}' (rk4 or dopri5)")
+    if not (math.isfinite(duration) and duration >= 0):
+        bad("duration", f"must be finite and >= 0 s, got {duration!r}")
+    if opts.method == "rk4" and not (math.isfinite(opts.dt) and opts.dt > 0):
+        bad("dt", f"must be finite and > 0 s, got {opts.dt!r}")
+    if opts.method == "dopri5":
+        for k in ("rtol", "atol"):
+            v = getattr(opts, k)
+            if not (math.isfinite(v) and v > 0):
+                bad(k, f"must be finite and > 0, got {v!r}")
+    for k in ("out_dt", "hmax", "hmin", "max_wall", "h_floor"):
+        v = getattr(opts, k)
+        if not (math.isfinite(v) and v >= 0):
+            bad(k, f"must be finite and >= 0 s, got {v!r}")
+    if int(opts.max_steps) < 0:
+        bad("max_steps", f"must be >= 0 (0: the default budget), got {opts.max_steps!r}")
+    if int(opts.event_cap) < 0:
+        bad("event_cap", f"must be >= 0, got {opts.event_cap!r}")
+
+
+def _jacobian(cm, t, x, d, p, nu):
+    """Central-difference Jacobian d(xdot)/dx (1/s and the like) at (t, x) with the modes d
+    frozen and the input set to zero (the input enters the right-hand side additively)."""
+    nx = len(x)
+    u = np.zeros(max(nu, 1))
+    J = np.empty((nx, nx))
+    for j in range(nx):
+        h = max(FD_REL_STEP * abs(x[j]), FD_MIN_STEP)
+        xp, xm = x.copy(), x.copy()
+        xp[j] += h
+        xm[j] -= h
+        J[:, j] = (cm.rhs(t, xp, d, p, u) - cm.rhs(t, xm, d, p, u)) / (2 * h)
+    return J
+
+
+def diagnose(cm, p, opts: "Options", t: float, x, d, x0=None, d0=None) -> dict:
+    """Stiffness and growth of the linearised model where a run stopped.
+
+    The eigenvalues lambda (1/s) of the finite-difference Jacobian of the right-hand side at
+    the stopping state (modes frozen; the initial state when that one is not usable) give
+    ``omega_max`` = max |lambda| (rad/s) and ``growth`` = max Re(lambda) (1/s). The *stiffest
+    state* is the state with the largest component of the eigenvector of the eigenvalue of
+    largest modulus, velocity components divided by |lambda| so that a mode's displacement
+    and velocity weigh alike (``*_dot`` names are reported as their displacement); the
+    *growing state* likewise for the eigenvalue of largest real part. The ``hint`` compares
+    the step with the method's stable step (RK4: 2.8 / omega_max; DOPRI5: 3.3 / omega_max)
+    and flags a growing mode as suspected negative damping or divergence.
+    """
+    names = cm.state_names
+    nu = cm.dims["nu"]
+    out = {"omega_max": None, "growth": None, "stiffest": None, "growing": None, "hint": ""}
+    J = None
+    for xs, ds in ((x, d), (x0, d0)):
+        if xs is None or not np.all(np.isfinite(xs)):
+            continue
+        try:
+            Jc = _jacobian(cm, t, np.asarray(xs, dtype=float), np.asarray(ds if ds is not None else [], dtype=float),
+                           p, nu)
+        except (RuntimeError, FloatingPointError):
+            continue
+        if np.all(np.isfinite(Jc)):
+            J = Jc
+            break
+    if J is None or J.size == 0:
+        out["hint"] = "the state diverged (no usable linearisation)"
+        return out
+    lam, vec = np.linalg.eig(J)
+
+    def state_of(k):
+        v = np.abs(vec[:, k]).copy()
+        mag = abs(lam[k])
+        for i, n in enumerate(names):
+            if n.endswith("_dot") and mag > 0:
+                v[i] /= mag
+        i = int(np.argmax(v))
+        return names[i][: -len("_dot")] if names[i].endswith("_dot") else names[i]
+
+    kmax = int(np.argmax(np.abs(lam)))
+    kgrow = int(np.argmax(lam.real))
+    wmax, growth = float(abs(lam[kmax])), float(lam[kgrow].real)
+    out.update(omega_max=wmax, growth=growth, stiffest=state_of(kmax), growing=state_of(kgrow))
+    hints = []
+    if growth > GROWTH_REL * wmax + GROWTH_ABS:
+        hints.append(f"energy grows: suspected negative damping or divergence (a mode grows at "
+                     f"Re(lambda) = {growth:.4g} 1/s, mostly in {out['growing']})")
+    if wmax > 0:
+        if opts.method == "rk4":
+            hs = RK4_STABLE / wmax
+            if opts.dt > hs:
+                hints.insert(0, f"RK4 step {opts.dt:.3g} s larger than the stable step ~{RK4_STABLE}/omega_max = "
+                                f"{hs:.3g} s (omega_max = {wmax:.4g} rad/s in {out['stiffest']}): use --dt below "
+                                f"{hs / 2:.2g} s or dopri5")
+        else:
+            hs = DOPRI5_STABLE / wmax
+            hints.append(f"fastest time scale 1/omega_max = {1 / wmax:.3g} s in {out['stiffest']} (dopri5's "
+                         f"stable step ~{hs:.3g} s)")
+    out["hint"] = "; ".join(hints) if hints else "no unstable or stiff mode found at the stopping state"
+    return out
+
+
 def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, sample: list[str] | None = None,
               x0: np.ndarray | None = None, d0: np.ndarray | None = None, t0: float = 0.0) -> Result:
     """Run one analysis of a compiled model ``cm`` (see :class:`generator.model.CompiledModel`).
 
-    ``acc``: ground acceleration samples (m/s^2), shape (n,) or (n, n_supports); ``p``: full
-    parameter vector (derived constants filled in).
+    ``acc``: ground acceleration samples (m/s^2), shape (n,) or (n, n_supports); ``dt_rec``:
+    their interval (s); ``p``: full parameter vector (derived constants filled in); ``t0``:
+    time of the first sample (s). Raises IntegrationError when the run stops early (step
+    budget, step-size collapse, wall-clock limit, non-finite state: with time, state, the
+    stiffest state and a hint) or when the sampled outputs would need more than
+    ``opts.max_output_bytes``; Interrupted on Ctrl-C.
     """
     d = cm.dims
     acc = np.ascontiguousarray(acc, dtype=float)
@@ -209,32 +437,41 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
         raise IntegrationError(f"the record has {acc.shape[1]} columns but the model has {nsup} supports")
     n = acc.shape[0]
     duration = opts.duration if opts.duration is not None else (n - 1) * dt_rec
+    _check_options(opts, duration)
+    names = cm.output_names
+    sample = list(sample or [])
+    unknown = [s for s in sample if s not in names]
+    if unknown:
+        raise IntegrationError(f"{cm.name}: unknown output(s) to sample: {', '.join(unknown)}")
+    cap = int(duration / opts.out_dt) + 2 if opts.out_dt > 0 and sample else 0
+    need = cap * (len(sample) + 1) * 8
+    if need > opts.max_output_bytes:
+        raise IntegrationError(f"{cm.name}: the sampled outputs would need {need / GIB:.3g} GiB ({cap} samples x "
+                               f"{len(sample)} outputs + time x 8 bytes) > the limit of "
+                               f"{opts.max_output_bytes / GIB:.3g} GiB: raise out_dt ({opts.out_dt:g} s), sample "
+                               f"fewer outputs, or raise max_output_bytes")
     o = BGOptions()
     cm.lib.bg_default_options(C.byref(o))
-    if opts.method not in METHODS:
-        raise IntegrationError(f"unknown method '{opts.method}' (rk4 or dopri5)")
     o.method = METHODS[opts.method]
     o.t0 = t0
     o.t1 = t0 + duration
     o.h = opts.dt if opts.method == "rk4" else 0.0
     o.rtol, o.atol, o.hmax, o.hmin = opts.rtol, opts.atol, opts.hmax, opts.hmin
     o.n_scan = opts.n_scan if opts.n_scan is not None else (0 if opts.method == "rk4" else 2)
-    o.max_cascade, o.max_steps = opts.max_cascade, opts.max_steps
+    o.max_cascade, o.max_steps = opts.max_cascade, int(opts.max_steps)
     o.out_dt, o.event_tol = opts.out_dt, opts.event_tol
+    o.max_wall, o.h_floor = opts.max_wall, opts.h_floor
     inp = BGInput(n, dt_rec, t0, _dp(acc))
-    names = cm.output_names
-    sample = list(sample or [])
     sel = np.array([names.index(s) for s in sample] or [0], dtype=np.intc)
-    cap = int(duration / opts.out_dt) + 2 if opts.out_dt > 0 and sample else 0
     out_t = np.zeros(max(cap, 1))
     out_y = np.zeros((max(cap, 1), max(len(sample), 1)))
     ny, nx, nd, ng = d["ny"], d["nx"], d["nd"], d["ng"]
     pmax, pmin, tmax, tmin = (np.zeros(ny) for _ in range(4))
     ecap = opts.event_cap
-    ev_t = np.zeros(ecap)
-    ev_g, ev_mb, ev_ma = (np.zeros(ecap, dtype=np.intc) for _ in range(3))
+    ev_t = np.zeros(max(ecap, 1))
+    ev_g, ev_mb, ev_ma = (np.zeros(max(ecap, 1), dtype=np.intc) for _ in range(3))
     ev_count = np.zeros(max(ng, 1) * MAX_MODES, dtype=np.int_)
-    xf, df, fx = np.zeros(nx), np.zeros(max(nd, 1)), np.zeros(nx)
+    xf, df, fx, yf = np.zeros(nx), np.zeros(max(nd, 1)), np.zeros(nx), np.zeros(max(ny, 1))
     r = BGResult()
     r.nsel = len(sample)
     r.sel = sel.ctypes.data_as(IP)
@@ -245,19 +482,31 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     r.ev_t = _dp(ev_t)
     r.ev_guard, r.ev_mode_before, r.ev_mode_after = (a.ctypes.data_as(IP) for a in (ev_g, ev_mb, ev_ma))
     r.ev_count = ev_count.ctypes.data_as(LP)
-    r.x_final, r.d_final, r.fail_x = _dp(xf), _dp(df), _dp(fx)
+    r.x_final, r.d_final, r.fail_x, r.y_final = _dp(xf), _dp(df), _dp(fx), _dp(yf)
     x0 = cm.init_state(p) if x0 is None else np.ascontiguousarray(x0, dtype=float)
     p = np.ascontiguousarray(p, dtype=float)
-    d0p = _dp(np.ascontiguousarray(d0, dtype=float)) if d0 is not None else None
+    d0a = np.ascontiguousarray(d0, dtype=float) if d0 is not None else None
+    d0p = _dp(d0a) if d0a is not None else None
     t_start = time.perf_counter()
-    rc = cm.integrate_fn(cm.model_ptr, C.byref(o), C.byref(inp), _dp(p), _dp(x0), d0p, C.byref(r))
+    with _SigintWatch(cm.lib, opts.handle_sigint) as watch:
+        rc = cm.integrate_fn(cm.model_ptr, C.byref(o), C.byref(inp), _dp(p), _dp(x0), d0p, C.byref(r))
     wall = time.perf_counter() - t_start
+    if rc == BG_ERR_INTERRUPTED or (watch.hit and rc == 0):
+        t_int = r.fail_t if rc != 0 else r.t_final
+        raise Interrupted(f"interrupted at t = {t_int:.6g} s of {o.t1:.6g} s ({cm.name})", t=t_int)
     if rc != 0:
         msg = r.message.decode(errors="replace")
         state = {cm.state_names[i]: float(fx[i]) for i in range(nx)}
         worst = ", ".join(f"{k}={v:.6g}" for k, v in list(state.items())[: min(nx, 12)])
+        hint = ""
+        if rc in (BG_ERR_NONFINITE, BG_ERR_STEPSIZE, BG_ERR_MAXSTEPS, BG_ERR_WALLTIME):
+            dg = diagnose(cm, p, opts, float(r.fail_t), fx, df[:nd],
+                          x0, d0a if d0a is not None else cm.init_modes(t0, x0, p, np.zeros(max(d["nu"], 1))))
+            hint = f"; {dg['hint']}" + (f"; stiffest: {dg['stiffest']}" if dg["stiffest"] else "")
+        if rc == BG_ERR_MAXSTEPS and opts.max_steps == 0:
+            hint += " (the budget is the default: set max_steps to allow more)"
         raise IntegrationError(f"{cm.name}: integration stopped at t = {r.fail_t:.9g} s in "
-                               f"{r.fail_fn.decode()}: {msg} [{STATUS.get(rc, rc)}]; state: {worst}"
+                               f"{r.fail_fn.decode()}: {msg} [{STATUS.get(rc, rc)}]{hint}; state: {worst}"
                                + (" ..." if nx > 12 else ""), t=r.fail_t, state=state,
                                function=r.fail_fn.decode())
     evnames = cm.event_names
@@ -271,10 +520,8 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     nlog = min(int(r.n_events), ecap)
     log = [(float(ev_t[i]), int(ev_g[i]), evnames.get((int(ev_g[i]), int(ev_mb[i])), "?"), int(ev_mb[i]),
             int(ev_ma[i])) for i in range(nlog)]
-    u_end = np.zeros(d["nu"])
-    yf = cm.outputs(float(r.t_final), xf, df[:nd], p, u_end)
     nout = int(r.n_out)
     stats = {"steps": int(r.steps), "rejected": int(r.rejected), "rhs_calls": int(r.rhs_calls),
              "events": int(r.n_events), "wall_s": wall}
     return Result(cm.name, opts.method, names, pmax, pmin, tmax, tmin, events, log, stats, out_t[:nout].copy(),
-                  out_y[:nout, : len(sample)].copy(), sample, yf, xf, df[:nd].copy(), dict(cm.ir.meta))
+                  out_y[:nout, : len(sample)].copy(), sample, yf[:ny].copy(), xf, df[:nd].copy(), dict(cm.ir.meta))
