@@ -124,16 +124,17 @@ def test_single_impact_restitution_kelvin_family(variant, e):
     x0[2], x0[3] = 1.0, 0.0         # u1' = 1, u2' = 0: approaching at 1 m/s
     r = _run(cm, p, x0)
     v1, v2 = r.x_final[2], r.x_final[3]
-    assert -(v1 - v2) / 1.0 == pytest.approx(e, rel=1e-2 if variant != "keep" else 1e-6)
-    # momentum is conserved
-    assert m1 * v1 + m2 * v2 == pytest.approx(m1 * 1.0, rel=1e-9)
+    # measured |e_run / e - 1| <= 6.5e-12 (keep), 5.8e-12 (clip), 1.8e-11 (approach)
+    assert -(v1 - v2) / 1.0 == pytest.approx(e, rel=2e-10)
+    # momentum is conserved (measured 6.7e-16)
+    assert m1 * v1 + m2 * v2 == pytest.approx(m1 * 1.0, rel=1e-14)
     if variant == "keep":
         meff = m1 * m2 / (m1 + m2)
         w = math.sqrt(S / meff)
         le = math.log(e)
         z = -le / math.sqrt(math.pi**2 + le**2)
         tc = r.event_log[1][0] - r.event_log[0][0] if r.event_log[0][2].endswith("contact") else r.event_log[0][0]
-        assert tc == pytest.approx(math.pi / (w * math.sqrt(1 - z * z)), rel=1e-8)
+        assert tc == pytest.approx(math.pi / (w * math.sqrt(1 - z * z)), rel=5e-11)   # measured 3.2e-12
 
 
 def _run(cm, p, x0):
@@ -153,7 +154,11 @@ def test_single_impact_restitution_hertz_family(law, e):
         x0[cm.state_names.index("joint.v0")] = 1.0
     r = _run(cm, p, x0)
     v1, v2 = r.x_final[2], r.x_final[3]
-    assert -(v1 - v2) == pytest.approx(e, rel=1e-2)
+    # measured |e_run / e - 1|: hertzdamp <= 1.0e-8 (its damping is exact to that), jankowski <= 2.3e-6
+    # (its damping constant is Jankowski's fit of e)
+    assert -(v1 - v2) == pytest.approx(e, rel=1e-7 if law == "hertzdamp" else 3e-5)
+    assert m1 * v1 + m2 * v2 == pytest.approx(m1 * 1.0, rel=1e-14)   # measured 6.7e-16
+    assert [ev[2] for ev in r.event_log][:1] == ["joint.contact"]
 
 
 def test_kelvin_restitution_closed_forms_invert():
@@ -172,68 +177,130 @@ def _block(eps):
          "parameters": {"m": {"value": 100.0}, "mu": {"value": 0.1}, "N": {"value": 100.0 * 9.81},
                         "eps": {"value": eps}},
          "laws": {"slide": {"type": "friction", "mu": "mu", "N": "N", "eps": "eps"}},
-         "masses": [{"name": "u", "mass": "m"}],
-         "elements": [{"name": "bearing", "law": "slide", "deformation": "u"}]}
+         "masses": [{"name": "xb", "mass": "m"}],
+         "elements": [{"name": "bearing", "law": "slide", "deformation": "xb"}]}
     return compile_network(topology.load_dict(d))
 
 
 def _exact_block(t, acc, mu, g=9.81):
-    """Block on a moving base with exact Coulomb stick-slip (independent reference, SciPy events)."""
-    from scipy.integrate import solve_ivp
-    ab = lambda tt: np.interp(tt, t, acc)  # noqa: E731
-    t0, y, mode = 0.0, np.array([0.0, 0.0]), 0     # mode 0 stick, +1/-1 slip direction
-    T, Y = [0.0], [0.0]
-    while t0 < t[-1] - 1e-12:
-        if mode == 0:
-            ev = lambda tt, yy: mu * g - abs(ab(tt))  # noqa: E731
-            ev.terminal, ev.direction = True, -1
-            sol = solve_ivp(lambda tt, yy: [0.0, 0.0], (t0, t[-1]), y, events=ev, max_step=0.002, rtol=1e-10, atol=1e-12)
-            if sol.status == 1:
-                t0 = sol.t_events[0][0]
-                y = sol.y_events[0][0]
-                mode = -int(np.sign(ab(t0 + 1e-9)))
-        else:
-            s = mode
-            ev = lambda tt, yy: s * yy[1]  # noqa: E731
-            ev.terminal, ev.direction = True, -1
-            sol = solve_ivp(lambda tt, yy: [yy[1], -ab(tt) - s * mu * g], (t0 + 1e-12, t[-1]), y, events=ev,
-                            max_step=0.002, rtol=1e-10, atol=1e-12)
-            if sol.status == 1:
-                t0 = sol.t_events[0][0]
-                y = np.array([sol.y_events[0][0][0], 0.0])
-                mode = 0 if abs(ab(t0)) <= mu * g else -int(np.sign(ab(t0)))
-        T += list(sol.t[1:])
-        Y += list(sol.y[0][1:])
-        if sol.status != 1:
-            break
-    return np.array(T), np.array(Y)
+    """Block on a moving base with exact Coulomb stick-slip, in closed form (independent reference).
+
+    The base acceleration ``acc`` (m/s^2 at the times ``t``, s) is linear between samples, as the
+    integrator reads a record; so in slip the relative velocity is quadratic and the displacement
+    cubic in each sample interval, stick -> slip happens where |a| crosses mu g (a linear root) and
+    slip -> stick where v = 0 (a quadratic root). Returns the relative displacement u (m) at every t,
+    the events [(time s, mode after: 0 stick, +1/-1 slip direction)] and the total slip path (m)."""
+    n = len(t)
+    u = np.zeros(n)
+    x, v, mode = 0.0, 0.0, 0
+    events = []
+    path, x_start = 0.0, 0.0
+    for k in range(n - 1):
+        h = t[k + 1] - t[k]
+        c = (acc[k + 1] - acc[k]) / h          # slope of a in this interval
+        tau = 0.0
+        while tau < h:
+            a0 = acc[k] + c * tau
+            if mode == 0:
+                # first tau' in (tau, h] with |a| > mu g
+                if abs(a0) > mu * g:
+                    mode = -int(np.sign(a0)); events.append((t[k] + tau, mode)); x_start = x
+                    continue
+                cands = []
+                for target in (mu * g, -mu * g):
+                    if c != 0.0:
+                        s = (target - a0) / c
+                        if 0.0 < s <= h - tau:
+                            # crossing outward only
+                            if (target > 0 and c > 0) or (target < 0 and c < 0):
+                                cands.append(s)
+                if not cands:
+                    tau = h; break
+                s = min(cands)
+                tau += s
+                if tau >= h:   # crossing exactly at the sample: handled in the next interval
+                    tau = h; break
+                mode = -int(np.sign(c)); events.append((t[k] + tau, mode)); x_start = x
+            else:
+                sg = mode
+                b = a0 + sg * mu * g          # v' = -(b + c s)
+                # s*v(s') = sg*v - sg*b s' - sg*c s'^2/2 ; find smallest root in (0, h - tau]
+                A, B, Cc = -0.5 * sg * c, -sg * b, sg * v
+                roots = []
+                if abs(Cc) == 0.0:
+                    if A != 0.0:
+                        roots.append(-B / A)
+                elif A == 0.0:
+                    if B != 0.0:
+                        roots.append(-Cc / B)
+                else:
+                    disc = B * B - 4 * A * Cc
+                    if disc >= 0:
+                        q = -0.5 * (B + math.copysign(math.sqrt(disc), B))
+                        roots += [q / A] + ([Cc / q] if q != 0 else [])
+                rem = h - tau
+                roots = [r for r in roots if 1e-15 < r <= rem]
+                s = min(roots) if roots else rem
+                x += v * s - 0.5 * b * s * s - c * s ** 3 / 6.0
+                v = v - b * s - 0.5 * c * s * s
+                tau += s
+                if roots:
+                    v = 0.0
+                    a1 = acc[k] + c * min(tau, h)
+                    events.append((t[k] + tau, 0))
+                    path += abs(x - x_start)
+                    x_start = x
+                    if abs(a1) > mu * g:
+                        mode = -int(np.sign(a1)); events.append((t[k] + tau, mode))
+                    elif abs(a1) == mu * g and c * a1 > 0:
+                        mode = -int(np.sign(a1))
+                    else:
+                        mode = 0
+        u[k + 1] = x
+    if mode != 0:
+        path += abs(x - x_start)
+    return u, events, path
 
 
 def test_friction_block_on_harmonic_base_converges_to_exact_stick_slip():
+    """The regularised friction law (band eps, m) converges to exact stick-slip at first order in eps."""
     dt = 0.005
     t = np.arange(0, 4 + dt / 2, dt)
     acc = 2.0 * np.sin(2 * math.pi * 1.0 * t)          # base acceleration amplitude 2 m/s^2 > mu g
-    Te, Ye = _exact_block(t, acc, 0.1)
-    ref = np.interp(t, Te, Ye)
+    ref, _, _ = _exact_block(t, acc, 0.1)
     errs = []
+    # dissipated energy vs friction force x sampled slip path: measured -6.0e-4, -2.1e-5, 4.0e-6
+    diss_tol = {1e-2: 6e-3, 1e-3: 2e-4, 1e-4: 4e-5}
     for eps in (1e-2, 1e-3, 1e-4):
         cm = _block(eps)
-        r = cm.simulate(acc, dt, Options(rtol=1e-9, atol=1e-11, out_dt=dt), sample=["u", "bearing.dissipated"])
-        u = r.series("u")
+        r = cm.simulate(acc, dt, Options(rtol=1e-9, atol=1e-11, out_dt=dt), sample=["xb", "bearing.dissipated"])
+        u = r.series("xb")
         errs.append(np.max(np.abs(u - ref)) / np.max(np.abs(ref)))
-        # dissipated energy = friction force x slip (path length), within the band's share
         slip = np.sum(np.abs(np.diff(u)))
-        assert r.series("bearing.dissipated")[-1] == pytest.approx(0.1 * 981.0 * slip, rel=max(20 * eps, 2e-3))
-    assert errs[0] > errs[1] > errs[2] and errs[2] < 5e-3, errs
+        assert r.series("bearing.dissipated")[-1] == pytest.approx(0.1 * 981.0 * slip, rel=diss_tol[eps])
+    # measured errs 8.94e-2, 9.31e-3, 9.34e-4: each decade of eps gains a decade (log10 ratios 0.982, 0.998)
+    assert math.log10(errs[0] / errs[1]) == pytest.approx(1.0, abs=0.05), errs
+    assert math.log10(errs[1] / errs[2]) == pytest.approx(1.0, abs=0.05), errs
+    assert errs[2] / 1e-4 == pytest.approx(9.34, rel=0.05), errs     # error ~ 9.3 eps/m, measured 9.34
 
 
-def test_bilinear_pier_in_the_bridge_stays_within_its_yield_surface(won, record):
+def test_bilinear_pier_in_the_bridge_stays_within_its_yield_surface(record):
+    """Over the whole 0.6 g run (every 2 ms sample) the pier's hysteretic state z (m) stays in
+    [-u_y, u_y] and sits on the surface while yielding. With the pier dashpot removed z is read
+    from the sampled force and deformation: z = (F - alpha k D) / ((1 - alpha) k)."""
+    from conftest import WON
+    from generator import topology
+    data, _ = topology.read_toml(WON)
+    data["laws"]["pier"]["zeta"] = 0.0
+    cm = compile_network(topology.load_dict(data, variant="N-L"))
     rec = record(0.6, 5)
-    cm = won("N-L")
     r = cm.simulate(rec.acc, rec.dt, Options(out_dt=0.002), sample=["pier.P1.force", "pier.P1.deformation"])
-    uy = 2000.0 / 38000.0
-    # the hysteretic state never leaves [-u_y, u_y]; the pier yields at 0.6 g
-    assert r.events.get("pier.P1.yield_pos", 0) + r.events.get("pier.P1.yield_neg", 0) > 0
+    k, Fy, alpha = 38000.0, 2000.0, 0.05
+    uy = Fy / k
+    assert r.events.get("pier.P1.yield_pos", 0) > 0 and r.events.get("pier.P1.yield_neg", 0) > 0
+    z = (r.series("pier.P1.force") - alpha * k * r.series("pier.P1.deformation")) / ((1 - alpha) * k)
+    assert np.max(np.abs(z)) <= uy * (1 + 1e-12)                 # measured max |z| / u_y - 1 = 2.2e-16
+    assert np.sum(np.abs(z) >= uy * (1 - 1e-12)) > 1000          # measured 2907 of 10001 samples on the surface
     zi = cm.state_names.index("pier_P1.z")
     assert abs(r.x_final[zi]) <= uy * (1 + 1e-12)
 
@@ -262,9 +329,10 @@ def test_reference_bridge_both_methods_agree_over_the_pga_range(won, record, var
         rec = record(pga, 11)
         ra = cm.simulate(rec.acc, rec.dt, Options(method="dopri5", rtol=1e-6))
         rb = cm.simulate(rec.acc, rec.dt, Options(method="rk4", dt=2e-5))
-        for n in names:
-            assert ra.peak(n)["absmax"] == pytest.approx(rb.peak(n)["absmax"], rel=1e-2), (pga, n)
-        assert ra.energy()["balance_error"] < 1e-3 and rb.energy()["balance_error"] < 1e-3
+        for n in names:   # measured worst 1.0e-5 (N-L 0.1 g), 3.9e-6 (L-C1), 3.5e-6 (L-C2)
+            assert ra.peak(n)["absmax"] == pytest.approx(rb.peak(n)["absmax"], rel=1e-4), (pga, n)
+        # measured worst 2.7e-6 (dopri5 at rtol 1e-6), 1.3e-12 (rk4)
+        assert ra.energy()["balance_error"] < 3e-5 and rb.energy()["balance_error"] < 2e-11
 
 
 def test_unseating_check_reports_slip_against_seat_and_aashto(record):
@@ -363,8 +431,8 @@ def _block_exact_law(mu=0.1):
     d = {"model": {"name": "block_exact", "level": "network"},
          "parameters": {"m": {"value": 100.0}, "mu": {"value": mu}, "N": {"value": 100.0 * 9.81}},
          "laws": {"slide": {"type": "friction_exact", "mu": "mu", "N": "N"}},
-         "masses": [{"name": "u", "mass": "m"}],
-         "elements": [{"name": "bearing", "law": "slide", "deformation": "u"}]}
+         "masses": [{"name": "xb", "mass": "m"}],
+         "elements": [{"name": "bearing", "law": "slide", "deformation": "xb"}]}
     return compile_network(topology.load_dict(d))
 
 
@@ -373,21 +441,26 @@ def test_exact_stick_slip_matches_the_reference_and_dissipates_force_times_slip(
     dt = 0.005
     t = np.arange(0, 4 + dt / 2, dt)
     acc = 2.0 * np.sin(2 * math.pi * 1.0 * t)
-    Te, Ye = _exact_block(t, acc, 0.1)
-    ref = np.interp(t, Te, Ye)
+    ref, ref_events, ref_path = _exact_block(t, acc, 0.1)
     cm = _block_exact_law()
     opts = Options(method=method, rtol=1e-10, atol=1e-12, dt=1e-4, out_dt=dt)
-    r = cm.simulate(acc, dt, opts, sample=["u", "bearing.dissipated", "bearing.force"])
-    u = r.series("u")
-    assert np.max(np.abs(u - ref)) / np.max(np.abs(ref)) < 1e-5
-    assert r.events["bearing.stick"] >= 3 and r.events["bearing.slip_pos"] >= 2
-    slip = np.sum(np.abs(np.diff(u)))
-    assert r.series("bearing.dissipated")[-1] == pytest.approx(0.1 * 981.0 * slip, rel=1e-4)
+    r = cm.simulate(acc, dt, opts, sample=["xb", "bearing.dissipated", "bearing.force"])
+    u = r.series("xb")
+    # against the closed form: measured 1.0e-15 (dopri5), 8.4e-15 (rk4)
+    assert np.max(np.abs(u - ref)) / np.max(np.abs(ref)) < 1e-13
+    # the same 15 events in the same order at the same times (measured 4.4e-16 s)
+    name = {0: "bearing.stick", 1: "bearing.slip_pos", -1: "bearing.slip_neg"}
+    assert [e[2] for e in r.event_log] == [name[m] for _, m in ref_events]
+    assert len(ref_events) == 15
+    np.testing.assert_allclose([e[0] for e in r.event_log], [te for te, _ in ref_events], rtol=0, atol=1e-14)
+    # dissipated = mu N x exact slip path (measured 0 relative)
+    assert r.series("bearing.dissipated")[-1] == pytest.approx(0.1 * 981.0 * ref_path, rel=1e-13)
     # while stuck the bearing carries exactly the inertia of the block (F = -m a_g), below mu N
     F = r.series("bearing.force")
     stuck = np.abs(F) < 0.1 * 981.0 * (1 - 1e-6)
-    np.testing.assert_allclose(F[stuck], -100.0 * acc[stuck], rtol=1e-6, atol=1e-6)
-    assert r.energy()["balance_error"] < 1e-6
+    assert stuck.sum() == 17          # stuck only until the first slip at 0.0816 s (the reference)
+    np.testing.assert_allclose(F[stuck], -100.0 * acc[stuck], rtol=0, atol=2e-13)  # measured 1.4e-14 kN
+    assert r.energy()["balance_error"] < 2e-15                                        # measured 1.4e-16
 
 
 def test_exact_stick_slip_with_static_friction_and_a_coupled_block():
@@ -416,28 +489,35 @@ def test_exact_stick_slip_with_static_friction_and_a_coupled_block():
         a2 = (-m2 * ab(tt) - Fs) / m2
         return [y[2] if mode else 0.0, y[3], a1, a2]
 
-    y, t0, mode, T, Y = np.zeros(4), 0.0, 0, [0.0], [0.0]
-    while t0 < t[-1] - 1e-9:
-        if mode == 0:
-            ev = lambda tt, yy, md: mus * N - abs(freq(tt, yy))  # noqa: E731
-        else:
-            ev = lambda tt, yy, md: md * yy[2]  # noqa: E731
-        ev.terminal, ev.direction = True, -1
-        sol = solve_ivp(f, (t0, t[-1]), y, args=(mode,), events=ev, rtol=1e-12, atol=1e-14, max_step=dt / 10,
-                        method="DOP853")
-        T += list(sol.t[1:]); Y += list(sol.y[0][1:])
-        if sol.status != 1:
-            break
-        t0, y = sol.t_events[0][0], sol.y_events[0][0].copy()
-        if mode == 0:
-            mode = 1 if freq(t0, y) > 0 else -1
-        else:
-            y[2] = 0.0
-            mode = 0 if abs(freq(t0, y)) <= mus * N else -mode
-    ref = np.interp(t, T, Y)
-    r = cm.simulate(acc, dt, Options(rtol=1e-10, atol=1e-12, out_dt=dt), sample=["slip"])
-    assert np.max(np.abs(r.series("slip") - ref)) / np.max(np.abs(ref)) < 2e-6
-    assert r.energy()["balance_error"] < 1e-6
+    # the reference integrates one record interval at a time (the rhs is smooth inside each, its
+    # acceleration kinks at the samples), DOP853 at rtol 1e-13 with events located on its dense output
+    y, mode, ref = np.zeros(4), 0, np.zeros(len(t))
+    for k in range(len(t) - 1):
+        t0 = t[k]
+        while True:
+            if mode == 0:
+                ev = lambda tt, yy, md: mus * N - abs(freq(tt, yy))  # noqa: E731
+            else:
+                ev = lambda tt, yy, md: md * yy[2]  # noqa: E731
+            ev.terminal, ev.direction = True, -1
+            sol = solve_ivp(f, (t0, t[k + 1]), y, args=(mode,), events=ev, rtol=1e-13, atol=1e-15, method="DOP853")
+            if sol.status != 1:
+                y = sol.y[:, -1].copy()
+                break
+            t0, y = sol.t_events[0][0], sol.y_events[0][0].copy()
+            if mode == 0:
+                mode = 1 if freq(t0, y) > 0 else -1
+            else:
+                y[2] = 0.0
+                mode = 0 if abs(freq(t0, y)) <= mus * N else -mode
+        ref[k + 1] = y[0]
+    r = cm.simulate(acc, dt, Options(rtol=1e-12, atol=1e-14, out_dt=dt), sample=["slip"])
+    # measured 5.0e-13 (dopri5 at rtol 1e-12); the old 2 ms-grid reference itself was 3.6e-7 off
+    assert np.max(np.abs(r.series("slip") - ref)) / np.max(np.abs(ref)) < 5e-12
+    assert r.energy()["balance_error"] < 1e-11                  # measured 7.3e-13
+    rk = cm.simulate(acc, dt, Options(method="rk4", dt=1e-4, out_dt=dt), sample=["slip"])
+    assert np.max(np.abs(rk.series("slip") - ref)) / np.max(np.abs(ref)) < 1e-13   # measured 6.8e-15
+    assert rk.energy()["balance_error"] < 1e-14                 # measured 6.9e-16
     # a reversal without sticking shows as a stick and an immediate slip at one instant
     times = [e[0] for e in r.event_log]
     assert any(abs(a - b) < 1e-12 for a, b in zip(times, times[1:]))
@@ -470,9 +550,10 @@ def test_six_span_with_restrainers_and_elastomeric_bearings(record):
     b = cm.simulate(rec.acc, rec.dt, Options(method="rk4", dt=1e-4))
     assert a.events == b.events
     assert a.events.get("restrainer.A1-P1.yield", 0) > 0 and a.events.get("restrainer.A1-P1.unload", 0) > 0
+    assert a.energy()["balance_error"] < 2e-6          # measured 1.9e-7 (rtol 1e-7)
+    assert b.energy()["balance_error"] < 5e-10         # measured 4.2e-11
     for r in (a, b):
-        assert r.energy()["balance_error"] < 1e-5
-        # a cable never pushes
-        assert r.peak("restrainer.A1-P1.force")["min"] >= -1e-9
-    for n in ("unit.P1", "unit.P3", "joint.P2-P3", "restrainer.A1-P1.force"):
-        assert a.peak(n)["absmax"] == pytest.approx(b.peak(n)["absmax"], rel=1e-3), n
+        # a cable never pushes (measured min -1.7e-13 kN)
+        assert r.peak("restrainer.A1-P1.force")["min"] >= -2e-12
+    for n in ("unit.P1", "unit.P3", "joint.P2-P3", "restrainer.A1-P1.force"):   # measured <= 1.8e-6
+        assert a.peak(n)["absmax"] == pytest.approx(b.peak(n)["absmax"], rel=2e-5), n
