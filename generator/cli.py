@@ -270,11 +270,14 @@ def parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=cmd_spectrum)
 
     p = sub.add_parser("study", help="run a probabilistic study described in a TOML file")
-    p.add_argument("study")
+    p.add_argument("study", nargs="?")
     p.add_argument("-o", "--output")
     p.add_argument("--workers", type=int)
     p.add_argument("--dask", metavar="ADDRESS", help="tcp://host:port of a Dask scheduler, or 'local'")
     p.add_argument("--resume", action="store_true")
+    p.add_argument("--force", action="store_true", help="discard an existing store in -o and start fresh")
+    p.add_argument("--status", metavar="DIR", help="print what is done, missing, failed and stale in a study "
+                   "folder (exit 1 unless complete)")
     p.set_defaults(fn=cmd_study)
 
     p = sub.add_parser("reproduce", help="reproduce a reference study end to end (won2008)")
@@ -284,6 +287,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int)
     p.add_argument("--dask", metavar="ADDRESS")
     p.add_argument("--resume", action="store_true")
+    p.add_argument("--force", action="store_true", help="discard an existing store in -o and start fresh")
     p.add_argument("--method", choices=["rk4", "dopri5"], default="dopri5")
     p.set_defaults(fn=cmd_reproduce)
     return ap

@@ -1,11 +1,25 @@
 """Probabilistic studies: many records x intensity levels x model variants.
 
-Every (variant, level, record) analysis is one task. Results go to a store in the output
-folder, one JSON file per task, written atomically as each task finishes, so a study
-interrupted at any point resumes (``--resume``) without recomputing or losing a finished
-task; every computation is also appended to ``store/computed.log`` (one line per task run),
-which is how tests check that nothing was computed twice. A task that fails is written to
+Every (variant, level, record) analysis is one task, identified by a sha256 fingerprint of
+everything its result depends on: the model (hash of its equations and the full parameter
+vector), the record (sha256 of its samples, dt, t0, the scaling), the integrator options,
+the requested outputs and :data:`NUMBERS_VERSION`. The store in the output folder holds one
+JSON file per task under its fingerprint (``store/results/<fp>.json``, with a checksum),
+written atomically and durably by the parent as each task finishes; at most ``workers``
+tasks are handed out and not yet stored, so a kill loses at most those. ``--resume``
+reuses exactly the results whose fingerprint still matches and says what it recomputed and
+why ("10 kept, 2 recomputed (rtol changed)"); a store of a different study is refused
+without ``--resume`` (``--force`` starts fresh). One run per folder (``fcntl.flock`` on
+``.bridgegen-study.lock``, naming the PID). ``store/manifest.json`` holds the plan (fingerprint
+-> task) and what the study depends on; ``bridgegen study --status DIR`` reads it. Every
+computation is appended to ``store/computed.log`` (one line per task run), which is how
+tests check that nothing was computed twice. A task that fails is written to
 ``store/failed/`` with its inputs and error, and the others go on.
+
+Store layout (OUT/): ``store/{manifest.json, results/, failed/, corrupt/, histories/,
+models/<sha256 of metadata>.json, computed.log}``, ``records/L<i>_R<nn>_<recipe hash>.txt``
+(+ ``.sha256``), ``tables/``, ``figures/``, ``summary.json`` (with provenance: software,
+machine, wall time per phase, the fingerprints behind every table).
 
 Execution: serial, a local process pool (``--workers N``, default all cores) or a Dask
 cluster (``--dask tcp://host:port`` or ``--dask local``). Models are built once per worker
@@ -15,9 +29,15 @@ Units: peaks in m (tables in cm), PGA in g.
 """
 from __future__ import annotations
 
+import contextlib
+import errno
+import hashlib
 import json
 import math
 import os
+import platform
+import re
+import signal
 import sys
 import time
 import tomllib
@@ -26,8 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .emit_c import write_atomic
-from .errors import StudyError, TopologyError
+from .errors import Interrupted, StudyError, TopologyError
+from .io import clean_temp, write_atomic
 from .topology import Source, check_keys
 
 REPO = Path(__file__).resolve().parent.parent
@@ -70,6 +90,11 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     st = data["study"]
     check_keys(src, st, {"name", "topology", "variants", "levels", "scaling", "outputs", "doc"}, "study",
                required=("name", "topology", "levels", "outputs"))
+    _check_name(src, "study.name", st["name"])
+    for o in st["outputs"] if isinstance(st["outputs"], list) else []:
+        _check_name(src, "study.outputs", o)
+    for v in st.get("variants") or []:
+        _check_name(src, "study.variants", v)
     topo = (p.parent / st["topology"]).resolve()
     if not topo.exists():
         raise src.error("study.topology", f"topology file '{st['topology']}' not found")
@@ -86,6 +111,10 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
                               "envelope", "iterations"}, "records", required=("count",))
     elif source == "folder":
         check_keys(src, rec, {"source", "path", "pattern"}, "records", required=("path",))
+        pat = str(rec.get("pattern", "*"))
+        if "\0" in pat or pat.startswith(("/", "\\")) or ".." in re.split(r"[/\\]", pat):
+            raise src.error("records.pattern", f"pattern '{pat}' may not leave the record folder ('..' or an "
+                                               f"absolute path)")
         if not (p.parent / rec["path"]).is_dir():
             raise src.error("records.path", f"record folder '{rec['path']}' not found")
     else:
@@ -126,42 +155,188 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     return spec
 
 
+
+
+# ---------------------------------------------------------------------------------------
+# fingerprints, names, the store's files
+# ---------------------------------------------------------------------------------------
+
+NUMBERS_VERSION = 1
+"""Bumped whenever a change in bridgegen alters the numbers of a study (integrator, record
+generator, peak or energy evaluation): part of every fingerprint, so an old store is
+recomputed rather than silently reused."""
+
+STORE_FORMAT = 2
+LOCK_NAME = ".bridgegen-study.lock"
+WORKER_MARK = b"bgstudy-worker"      # /proc/<pid>/comm of a study pool worker (Linux)
+
+
+def _sha(data: bytes | str) -> str:
+    return hashlib.sha256(data.encode() if isinstance(data, str) else data).hexdigest()
+
+
+def _canon(obj) -> bytes:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()
+
+
+def fingerprint(parts: dict) -> str:
+    """sha256 of the canonical JSON of everything a result depends on."""
+    return _sha(_canon(parts))
+
+
+_UNSAFE = re.compile(r"[\x00-\x1f\x7f/\\]")
+
+
+def safe_component(name, what: str = "name") -> str:
+    """A name used as (part of) a file name: refused (StudyError) if it could leave its folder
+    or names nothing ('..', '/', a back slash, NUL or another control character, empty after
+    sanitising); returns the sanitised form (characters ``[A-Za-z0-9._-]``)."""
+    s = str(name)
+    if _UNSAFE.search(s) or s.strip() in (".", "..") or s.startswith("~"):
+        raise StudyError(f"{what} {s!r} cannot be used in a file name (no '/', '\\', '..', NUL or control "
+                         f"characters)")
+    clean = re.sub(r"[^A-Za-z0-9._-]+", "_", s).strip("._-")
+    if not clean:
+        raise StudyError(f"{what} {s!r} is empty once made a file name")
+    return clean
+
+
+def _check_name(src, key: str, name) -> None:
+    try:
+        safe_component(name, "name")
+    except StudyError as exc:
+        raise src.error(key, str(exc)) from None
+
+
+def _with_checksum(d: dict) -> dict:
+    d = {k: v for k, v in d.items() if k != "checksum"}
+    d["checksum"] = _sha(_canon(d))
+    return d
+
+
+def read_checked(path: Path, fp: str | None = None) -> tuple[dict | None, str]:
+    """(content, '') of a stored JSON whose checksum (and fingerprint) match, else (None, why)."""
+    try:
+        d = json.loads(path.read_bytes())
+    except OSError as exc:
+        return None, f"cannot read ({exc.strerror})"
+    except (ValueError, UnicodeDecodeError):
+        return None, "not valid JSON (truncated?)"
+    if not isinstance(d, dict) or "checksum" not in d:
+        return None, "no checksum"
+    if _sha(_canon({k: v for k, v in d.items() if k != "checksum"})) != d["checksum"]:
+        return None, "checksum mismatch"
+    if fp is not None and d.get("fingerprint") != fp:
+        return None, "fingerprint mismatch"
+    return d, ""
+
+
+def _write_json(path: Path, d: dict) -> None:
+    write_atomic(path, json.dumps(d, indent=1) + "\n")
+
+
+_FAIL_COUNT: dict = {}
+
+
+def _failpoint(phase: str) -> None:
+    """Test hook: with BRIDGEGEN_FAILPOINT="PHASE:N[:stop]" the runner SIGKILLs (or SIGSTOPs)
+    itself at the N-th event of PHASE: 'records' (a record finished, not yet counted),
+    'analyses' (a result received, not yet stored), 'aggregate' (before each table or
+    summary file is written). Lets tests interrupt a study at exact, seeded points."""
+    spec = os.environ.get("BRIDGEGEN_FAILPOINT")
+    if not spec:
+        return
+    parts = spec.split(":")
+    if parts[0] != phase:
+        return
+    _FAIL_COUNT[phase] = _FAIL_COUNT.get(phase, 0) + 1
+    if _FAIL_COUNT[phase] == int(parts[1]):
+        os.kill(os.getpid(), signal.SIGSTOP if parts[2:] == ["stop"] else signal.SIGKILL)
+
+
+def _put(path: Path, text: str) -> None:
+    """A table or summary file of the aggregation phase, atomically."""
+    _failpoint("aggregate")
+    write_atomic(path, text)
+
+
 # ---------------------------------------------------------------------------------------
 # records
 # ---------------------------------------------------------------------------------------
-
-def record_path(out: Path, level_index: int, i: int) -> Path:
-    return out / "records" / f"L{level_index}_R{i + 1:02d}.txt"
-
 
 def record_seed(spec: StudySpec, level_index: int, i: int) -> int:
     return int(spec.records.get("seed", 1)) + 1000 * level_index + i
 
 
-def make_record(spec_d: dict, out: str, level_index: int, i: int) -> str:
-    """Generate (or reuse) one record of the study; returns its path. Safe to run in a worker."""
+def record_recipe(spec: StudySpec, level_index: int, i: int) -> dict:
+    """Everything a generated record depends on (PGA in g, times in s)."""
+    r = spec.records
+    return {"numbers": NUMBERS_VERSION, "generator": "simqke", "spectrum": r.get("spectrum", "moct2005"),
+            "soil": r.get("soil", "I"), "damping": float(r.get("damping", 0.05)), "pga": spec.levels[level_index],
+            "seed": record_seed(spec, level_index, i), "duration": float(r.get("duration", 20.0)),
+            "dt": float(r.get("dt", 0.01)), "envelope": r.get("envelope", "compound"),
+            "iterations": int(r.get("iterations", 30)), "label": f"level {level_index}, record {i + 1}"}
+
+
+def record_path(out: Path, spec: StudySpec, level_index: int, i: int) -> Path:
+    """The file of a generated record: named by level, number and the hash of its recipe, so a
+    changed recipe never reuses an old file."""
+    key = fingerprint(record_recipe(spec, level_index, i))
+    return Path(out) / "records" / f"L{level_index}_R{i + 1:02d}_{key[:16]}.txt"
+
+
+def _sidecar(path: Path) -> Path:
+    return path.with_name(path.name + ".sha256")
+
+
+def record_ok(path: Path) -> bool:
+    """A generated record is complete: its checksum file matches its bytes."""
+    try:
+        return _sidecar(path).read_text().split()[0] == _sha(path.read_bytes())
+    except (OSError, IndexError):
+        return False
+
+
+def make_record(recipe: dict, path: str, title: str, run_id: str = "") -> str:
+    """Generate one record of the study into ``path`` (atomic, durable, with a checksum file);
+    returns the path. Safe to run in a worker."""
+    _check_parent()
     from .motions import simqke, spectra
     from .motions.records import write_text
-    spec = StudySpec(**spec_d)
-    path = record_path(Path(out), level_index, i)
-    if path.exists():
-        return str(path)
-    r = spec.records
-    pga = spec.levels[level_index]
-    target = spectra.target(r.get("spectrum", "moct2005"), pga, r.get("soil", "I"), r.get("damping", 0.05))
-    o = simqke.SimqkeOptions(duration=float(r.get("duration", 20.0)), dt=float(r.get("dt", 0.01)),
-                             damping=float(r.get("damping", 0.05)), envelope=r.get("envelope", "compound"),
-                             iterations=int(r.get("iterations", 30)))
-    rec, info = simqke.generate(target, record_seed(spec, level_index, i), o, path.stem)
-    write_text(path, rec, f"study {spec.name}, level {pga} g, record {i + 1}, seed {info['seed']}, "
-                          f"{info['iterations']} iterations")
-    return str(path)
+    p = Path(path)
+    target = spectra.target(recipe["spectrum"], recipe["pga"], recipe["soil"], recipe["damping"])
+    o = simqke.SimqkeOptions(duration=recipe["duration"], dt=recipe["dt"], damping=recipe["damping"],
+                             envelope=recipe["envelope"], iterations=recipe["iterations"])
+    rec, info = simqke.generate(target, recipe["seed"], o, p.stem)
+    write_text(p, rec, f"{title}, level {recipe['pga']} g, seed {info['seed']}, {info['iterations']} iterations")
+    data = p.read_bytes()
+    with open(p, "rb") as f:
+        os.fsync(f.fileno())
+    write_atomic(_sidecar(p), _sha(data) + "\n")
+    _log(p.parent.parent / "store", f"record {p.name} {run_id}")
+    return str(p)
 
 
 def folder_records(spec: StudySpec) -> list[str]:
-    folder = Path(spec.records["path"])
+    folder = Path(spec.records["path"]).resolve()
     pat = spec.records.get("pattern", "*")
-    return [str(p) for p in sorted(folder.glob(pat)) if p.is_file()]
+    files = []
+    for p in sorted(folder.glob(pat)):
+        if p.is_file() and p.resolve().is_relative_to(folder):
+            files.append(str(p))
+    return files
+
+
+def _log(store: Path, line: str) -> None:
+    """Append one line to store/computed.log (a single O_APPEND write: whole lines only)."""
+    try:
+        fd = os.open(str(store / "computed.log"), os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    except OSError:
+        return
+    try:
+        os.write(fd, (line + "\n").encode())
+    finally:
+        os.close(fd)
 
 
 # ---------------------------------------------------------------------------------------
@@ -169,19 +344,43 @@ def folder_records(spec: StudySpec) -> list[str]:
 # ---------------------------------------------------------------------------------------
 
 _MODELS: dict = {}
+_PARENT: int | None = None
 
 
-def _model(topology: str, variant, models: dict | None = None):
-    """The compiled model of a variant, once per process: from the library the runner built
-    (no derivation in the worker) when it is reachable, else derived and built here."""
-    key = (topology, variant)
+def _check_parent() -> None:
+    """A pool worker whose parent is gone exits at once (backs up PR_SET_PDEATHSIG)."""
+    if _PARENT is not None and os.getppid() != _PARENT:
+        os._exit(3)
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Pool worker set-up: die with the parent whatever killed it (Linux PR_SET_PDEATHSIG),
+    leave Ctrl-C to the parent, carry a marker name (``bgstudy-worker`` in /proc/PID/comm)."""
+    global _PARENT
+    _PARENT = parent_pid
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)        # PR_SET_PDEATHSIG
+            libc.prctl(15, ctypes.c_char_p(WORKER_MARK), 0, 0, 0)  # PR_SET_NAME
+        except (OSError, AttributeError):
+            pass
+    _check_parent()     # the parent may have died before the prctl
+
+
+def _model(minfo: dict):
+    """The compiled model of a task, once per process: from the library the runner built (no
+    derivation in the worker) when it is reachable, else derived and built here."""
+    key = (minfo["lib"], minfo["metadata_sha256"])
     if key not in _MODELS:
         from .model import load_model, load_prebuilt
-        pre = (models or {}).get(str(variant))
-        if pre and Path(pre["lib"]).exists() and Path(pre["metadata_file"]).exists():
-            _MODELS[key] = load_prebuilt(pre["lib"], json.loads(Path(pre["metadata_file"]).read_text()))
+        mf = Path(minfo["metadata_file"])
+        if Path(minfo["lib"]).exists() and mf.exists():
+            _MODELS[key] = load_prebuilt(minfo["lib"], json.loads(mf.read_text()))
         else:
-            _MODELS[key] = load_model(topology, variant)
+            _MODELS[key] = load_model(minfo["topology"], minfo["variant"])
     return _MODELS[key]
 
 
@@ -196,45 +395,43 @@ def wants_history(spec: StudySpec, variant, level: float, rec: int) -> bool:
     return False
 
 
-def run_task(spec_d: dict, out: str, variant, level_index: int, rec: int, record_file: str, run_id: str) -> dict:
-    """One analysis. Returns a dict (also written to the store by the caller)."""
+def run_task(t: dict, run_id: str = "") -> dict:
+    """One analysis, described entirely by ``t`` (see :func:`plan`); returns the result dict
+    (written to the store by the parent). Peaks in m; safe to run in a worker."""
+    _check_parent()
     from .motions.records import read_record
     from .runtime import Options
-    spec = StudySpec(**spec_d)
-    level = spec.levels[level_index]
-    tid = task_id(variant, level, rec)
+    tid, level = t["task"], t["level"]
+    head = {"task": tid, "fingerprint": t["fingerprint"], "variant": t["variant"], "level": level,
+            "record": t["rec"] + 1, "record_file": t["record_file"]}
     t0 = time.perf_counter()
     try:
-        r = read_record(record_file)
-        if spec.scaling == "pga":
+        r = read_record(t["record_file"])
+        if t["scaling"] == "pga":
             r = r.scaled_to_pga(level)
-        cm = _model(spec.topology, variant, spec.models)
-        it = spec.integrator
-        opts = Options(method=it.get("method", "dopri5"), rtol=float(it.get("rtol", 1e-6)),
-                       atol=float(it.get("atol", 1e-8)), dt=float(it.get("dt", 2e-5)), hmax=float(it.get("hmax", 0.0)))
-        hist = wants_history(spec, variant, level, rec)
+        cm = _model(t["model"])
+        it = t["integrator"]
+        opts = Options(method=it["method"], rtol=it["rtol"], atol=it["atol"], dt=it["dt"], hmax=it["hmax"])
+        hist = t["history"]
         if hist:
             opts.out_dt = r.dt
-        res = cm.simulate(r.acc, r.dt, opts, sample=spec.outputs if hist else None, t0=r.t0)
-        peaks = {o: res.peak(o) for o in spec.outputs}
-        out_d = {"task": tid, "variant": variant, "level": level, "record": rec + 1, "record_file": record_file,
-                 "peaks": peaks, "events": res.events, "energy": res.energy(), "stats": res.stats,
+        res = cm.simulate(r.acc, r.dt, opts, params=t["model"]["params"], sample=t["outputs"] if hist else None,
+                          t0=r.t0)
+        peaks = {o: res.peak(o) for o in t["outputs"]}
+        out_d = {**head, "peaks": peaks, "events": res.events, "energy": res.energy(), "stats": res.stats,
                  "wall_s": time.perf_counter() - t0}
         if hist:
-            hp = Path(out) / "store" / "histories" / f"{tid}.npz"
-            hp.parent.mkdir(parents=True, exist_ok=True)
-            import tempfile
-            fd, tmp = tempfile.mkstemp(dir=hp.parent, suffix=".npz")
-            os.close(fd)
-            np.savez(tmp, t=res.t, y=res.y, names=np.array(res.sampled))
-            os.replace(tmp, hp)
-            out_d["history"] = str(hp.relative_to(out))
+            import io
+            hp = Path(t["out"]) / "store" / "histories" / f"{t['fingerprint']}.npz"
+            buf = io.BytesIO()
+            np.savez(buf, t=res.t, y=res.y, names=np.array(res.sampled))
+            write_atomic(hp, buf.getvalue())
+            out_d["history"] = str(hp.relative_to(t["out"]))
+    except (Interrupted, KeyboardInterrupt):
+        raise
     except Exception as exc:  # noqa: BLE001 - a failed task is reported, the study goes on
-        return {"task": tid, "variant": variant, "level": level, "record": rec + 1, "record_file": record_file,
-                "error": f"{type(exc).__name__}: {exc}"}
-    log = Path(out) / "store" / "computed.log"
-    with open(log, "a") as f:
-        f.write(f"{tid} {run_id}\n")
+        return {**head, "error": f"{type(exc).__name__}: {exc}"}
+    _log(Path(t["out"]) / "store", f"{t['fingerprint']} {tid} {run_id}")
     return out_d
 
 
@@ -273,67 +470,362 @@ def _executor(workers: int, dask: str | None):
         return "serial", None
     from concurrent.futures import ProcessPoolExecutor
     import multiprocessing as mp
-    return "pool", ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+    return "pool", ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                       initializer=_worker_init, initargs=(os.getpid(),))
 
 
-def _map(kind, ex, fn, argsets, on_done):
-    """Run fn(*args) for every args; call on_done(result) as each finishes."""
+def _stop(kind, ex) -> None:
+    """Shut an executor down; on an interrupt or error the pool's workers are killed at once."""
+    if kind == "pool":
+        procs = list(getattr(ex, "_processes", {}).values())
+        ex.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            try:
+                p.kill()
+            except (OSError, ValueError, AttributeError):
+                pass
+        for p in procs:
+            try:
+                p.join(5)
+            except (OSError, ValueError, AssertionError, AttributeError):
+                pass
+    elif kind == "dask":
+        ex.close()
+
+
+def _map(kind, ex, fn, argsets, on_done, window: int):
+    """Run fn(*args) for every args; call on_done(result) in this process as each finishes.
+    At most ``window`` tasks are handed out and not yet stored: a finished task is stored
+    before the next one is handed out."""
     if kind == "serial":
         for a in argsets:
             on_done(fn(*a))
         return
+    it = iter(argsets)
     if kind == "pool":
-        from concurrent.futures import as_completed
-        futs = [ex.submit(fn, *a) for a in argsets]
-        for f in as_completed(futs):
-            on_done(f.result())
-        return
+        from concurrent.futures import FIRST_COMPLETED, wait
+        from concurrent.futures.process import BrokenProcessPool
+        pending = set()
+        while True:
+            while len(pending) < window:
+                a = next(it, None)
+                if a is None:
+                    break
+                pending.add(ex.submit(fn, *a))
+            if not pending:
+                return
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                try:
+                    res = f.result()
+                except BrokenProcessPool:
+                    raise StudyError("a worker process died (killed or out of memory); the finished tasks are "
+                                     "stored, --resume continues") from None
+                on_done(res)
     from dask.distributed import as_completed as das
-    futs = [ex.submit(fn, *a, pure=False) for a in argsets]
-    for f in das(futs):
+    first = [ex.submit(fn, *a, pure=False) for a in (next(it, None) for _ in range(window)) if a is not None]
+    ac = das(first)
+    for f in ac:
         on_done(f.result())
+        a = next(it, None)
+        if a is not None:
+            ac.add(ex.submit(fn, *a, pure=False))
 
 
-def run_study(spec: StudySpec, out: str | Path, workers: int | None = None, dask: str | None = None,
-              resume: bool = False, quiet: bool = False, max_tasks: int | None = None) -> dict:
-    """Run (or resume) a study and write its store, statistics and reports."""
-    out = Path(out)
-    store = out / "store"
-    results_dir = store / "results"
-    failed_dir = store / "failed"
-    if out.exists() and any(results_dir.glob("*.json")) and not resume:
-        raise StudyError(f"{out}: a study store exists already; use --resume to continue it or choose another -o")
-    for d in (results_dir, failed_dir, out / "records"):
-        d.mkdir(parents=True, exist_ok=True)
-    write_atomic(store / "study.json", json.dumps({k: v for k, v in spec.to_dict().items() if k != "models"},
-                                                  indent=1) + "\n")
-    workers = workers or os.cpu_count() or 1
-    run_id = f"{os.getpid()}-{time.time_ns()}"
-    # build every model once here; workers load the libraries without deriving
-    t0 = time.perf_counter()
+# ---------------------------------------------------------------------------------------
+# the lock, the plan, the manifest
+# ---------------------------------------------------------------------------------------
+
+_HELD: dict = {}      # lock path -> [fd, depth]: the lock is re-entrant within one process
+
+
+class FolderLock:
+    """Exclusive advisory lock (fcntl.flock) on OUT/.bridgegen-study.lock, holding the PID of
+    its owner; the kernel drops it when the process dies, so a killed run leaves no stale lock.
+    Re-entrant within a process (the reproduce driver holds it around run_study)."""
+
+    def __init__(self, out: Path):
+        self.path = Path(out).resolve() / LOCK_NAME
+        self.held = False
+
+    def acquire(self) -> "FolderLock":
+        import fcntl
+        key = str(self.path)
+        if key in _HELD:
+            _HELD[key][1] += 1
+            self.held = True
+            return self
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(key, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            pid = ""
+            for _ in range(50):        # the holder writes its PID right after locking
+                pid = os.pread(fd, 32, 0).decode(errors="replace").strip()
+                if pid:
+                    break
+                time.sleep(0.01)
+            os.close(fd)
+            raise StudyError(f"{self.path.parent}: another bridgegen study (PID {pid or 'unknown'}) is writing to "
+                             f"this folder; wait for it to finish or choose another -o") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        os.fsync(fd)
+        _HELD[key] = [fd, 1]
+        self.held = True
+        return self
+
+    def holder(self) -> int | None:
+        """PID of the process holding the lock, None if nobody does (does not take it)."""
+        import fcntl
+        if str(self.path) in _HELD:
+            return os.getpid()
+        try:
+            fd = os.open(str(self.path), os.O_RDONLY)
+        except OSError:
+            return None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            return None
+        except OSError:
+            txt = os.pread(fd, 32, 0).decode(errors="replace").strip()
+            return int(txt) if txt.isdigit() else -1
+        finally:
+            os.close(fd)
+
+    def release(self) -> None:
+        key = str(self.path)
+        if self.held and key in _HELD:
+            _HELD[key][1] -= 1
+            if _HELD[key][1] == 0:
+                os.close(_HELD.pop(key)[0])
+        self.held = False
+
+
+def _software() -> dict:
+    from importlib import metadata
+    from . import __version__
+    v = {"python": platform.python_version(), "bridgegen": __version__, "numbers_version": NUMBERS_VERSION}
+    for m in ("numpy", "sympy", "casadi"):
+        try:
+            v[m] = metadata.version(m)
+        except metadata.PackageNotFoundError:
+            v[m] = None
+    return v
+
+
+def _machine() -> dict:
+    return {"platform": platform.platform(), "machine": platform.machine(), "cpu_count": os.cpu_count(),
+            "node": platform.node()}
+
+
+def _file_sha(path) -> str | None:
+    try:
+        return _sha(Path(path).read_bytes())
+    except OSError:
+        return None
+
+
+def _integrator(spec: StudySpec) -> dict:
+    it = spec.integrator
+    return {"method": str(it.get("method", "dopri5")), "rtol": float(it.get("rtol", 1e-6)),
+            "atol": float(it.get("atol", 1e-8)), "dt": float(it.get("dt", 2e-5)), "hmax": float(it.get("hmax", 0.0))}
+
+
+def _build_models(spec: StudySpec, store: Path) -> dict:
+    """Build every variant once here (workers load the libraries without deriving); returns
+    variant -> model info with the model hash and the full parameter vector."""
     from .model import load_model
+    models = {}
     for v in spec.variants:
         cm = load_model(spec.topology, v)
-        mf = store / "models" / f"{cm.name}.json"
-        mf.parent.mkdir(parents=True, exist_ok=True)
-        write_atomic(mf, json.dumps(cm.ir.metadata()) + "\n")
-        spec.models[str(v)] = {"lib": str(cm.path), "metadata_file": str(mf)}
-    build_s = time.perf_counter() - t0
-    spec_d = spec.to_dict()
-    timings = {"models_s": build_s}
+        md_text = json.dumps(cm.ir.metadata()) + "\n"
+        md_sha = _sha(md_text)
+        mf = store / "models" / f"{md_sha}.json"      # by content hash, never by a sanitised name
+        if _file_sha(mf) != md_sha:
+            write_atomic(mf, md_text)
+        p = cm.params()
+        models[str(v)] = {"lib": str(cm.path), "metadata_file": str(mf), "metadata_sha256": md_sha,
+                          "model_hash": cm.ir.model_hash(), "params": cm.defaults(),
+                          "param_vector": [float(x) for x in p], "topology": spec.topology, "variant": v,
+                          "name": cm.name}
+    return models
+
+
+def _components(spec: StudySpec, models: dict) -> dict:
+    """What the study's results depend on, by heading, for naming what changed."""
+    recs = {k: v for k, v in spec.records.items()}
+    return {"numbers version": NUMBERS_VERSION, "variants": [str(v) for v in spec.variants], "levels": spec.levels,
+            "scaling": spec.scaling, "outputs": spec.outputs, "histories": spec.histories,
+            "integrator": _integrator(spec), "records": recs,
+            "models": {v: {"equations": m["model_hash"], "parameters": _sha(_canon(m["param_vector"]))}
+                       for v, m in models.items()}}
+
+
+def _what_changed(old: dict | None, new: dict) -> list[str]:
+    if not old:
+        return ["no manifest of the old store"]
+    why = []
+    for k in new:
+        a, b = old.get(k), new[k]
+        if a == b:
+            continue
+        if k in ("integrator", "records") and isinstance(a, dict):
+            for kk in sorted(set(a) | set(b)):
+                if a.get(kk) != b.get(kk):
+                    why.append(f"{kk} changed" if k == "integrator" else f"records.{kk} changed")
+        elif k == "models" and isinstance(a, dict):
+            for v in b:
+                if v in a:
+                    for part in ("equations", "parameters"):
+                        if a[v].get(part) != b[v].get(part):
+                            why.append(f"model {v} {part} changed")
+        else:
+            why.append(f"{k} changed")
+    return why
+
+
+def plan(spec: StudySpec, out: Path, models: dict, rec_files: dict, n_rec: int) -> list[dict]:
+    """Every analysis of the study, each with its fingerprint: the model (hash of the
+    equations and the full parameter vector), the record (sha256 of its samples, dt, t0, the
+    scaling), the integrator options, the outputs, the numbers version."""
+    from .motions.records import read_record
+    from .errors import RecordError
+    integ = _integrator(spec)
+    rec_part: dict = {}
+    for key, f in rec_files.items():
+        if f in rec_part:
+            continue
+        try:
+            r = read_record(f)
+            a = np.ascontiguousarray(r.acc, dtype="<f8")
+            rec_part[f] = {"samples_sha256": _sha(a.tobytes()), "shape": list(a.shape), "dt": r.dt, "t0": r.t0}
+        except RecordError:
+            rec_part[f] = {"unreadable_file_sha256": _file_sha(f)}    # the task fails and says why
+    tasks = []
+    for v in spec.variants:
+        m = models[str(v)]
+        for li, lev in enumerate(spec.levels):
+            for i in range(n_rec):
+                f = rec_files[(li, i)]
+                hist = wants_history(spec, v, lev, i)
+                parts = {"numbers": NUMBERS_VERSION, "task": {"variant": v, "level": lev, "record": i + 1},
+                         "model": {"hash": m["model_hash"], "params": m["param_vector"]},
+                         "record": rec_part[f], "scaling": {"mode": spec.scaling, "pga": lev if spec.scaling == "pga" else None},
+                         "integrator": integ, "outputs": list(spec.outputs), "history": hist}
+                tasks.append({"task": task_id(v, lev, i), "fingerprint": fingerprint(parts), "variant": v,
+                              "level": lev, "li": li, "rec": i, "record_file": f, "scaling": spec.scaling,
+                              "integrator": integ, "outputs": list(spec.outputs), "history": hist,
+                              "model": {k: m[k] for k in ("lib", "metadata_file", "metadata_sha256", "params",
+                                                          "topology", "variant")},
+                              "out": str(out)})
+    return tasks
+
+
+def _store_dirs(out: Path) -> dict:
+    store = out / "store"
+    return {"store": store, "results": store / "results", "failed": store / "failed",
+            "corrupt": store / "corrupt", "manifest": store / "manifest.json"}
+
+
+def _load_manifest(out: Path) -> dict | None:
+    d, _ = read_checked(_store_dirs(out)["manifest"])
+    return d
+
+
+def _has_store(out: Path) -> bool:
+    s = _store_dirs(out)
+    return s["manifest"].exists() or (s["results"].is_dir() and any(s["results"].glob("*.json")))
+
+
+def _fresh(out: Path) -> None:
+    """--force: remove what a study wrote in OUT (store, generated records, tables, figures,
+    summary, comparison); nothing else in the folder is touched."""
+    import shutil
+    for d in ("store", "records", "tables", "figures"):
+        if (out / d).is_dir() and not (out / d).is_symlink():
+            shutil.rmtree(out / d)
+    for f in ("summary.json", "comparison.csv", "comparison.md"):
+        if (out / f).is_file():
+            (out / f).unlink()
+
+
+def _enospc(exc: OSError) -> bool:
+    return exc.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC))
+
+
+# ---------------------------------------------------------------------------------------
+# the runner
+# ---------------------------------------------------------------------------------------
+
+def run_study(spec: StudySpec, out: str | Path, workers: int | None = None, dask: str | None = None,
+              resume: bool = False, quiet: bool = False, max_tasks: int | None = None,
+              force: bool = False) -> dict:
+    """Run (or resume) a study and write its store, statistics and reports.
+
+    Every analysis is stored under its fingerprint as soon as it finishes (atomic, fsynced);
+    ``resume`` (or the same study again) reuses exactly the stored results whose fingerprint
+    matches and recomputes the rest; a store of a different study is refused unless
+    ``resume`` or ``force`` (start fresh). One run at a time per folder (file lock)."""
+    out = Path(out)
+    lock = FolderLock(out).acquire()
+    try:
+        with _disk_full(out):
+            return _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force)
+    finally:
+        lock.release()
+
+
+def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force) -> dict:
+    S = _store_dirs(out)
+    t_all = time.perf_counter()
+    if force:
+        _fresh(out)
+    cleaned = sum(len(clean_temp(out / d)) for d in ("store", "records", "tables", "figures")) + \
+        len(clean_temp(out, recursive=False))
+    for d in (S["results"], S["failed"], out / "records"):
+        d.mkdir(parents=True, exist_ok=True)
+    workers = workers or os.cpu_count() or 1
+    run_id = f"{os.getpid()}-{time.time_ns()}"
+    timings = {}
+    t0 = time.perf_counter()
+    models = _build_models(spec, S["store"])
+    spec.models = {v: {"lib": m["lib"], "metadata_file": m["metadata_file"]} for v, m in models.items()}
+    timings["models_s"] = time.perf_counter() - t0
+    comps = _components(spec, models)
+    old = _load_manifest(out)
+    existed = _has_store(out)
+    if existed and not resume:
+        changed = _what_changed(old["components"] if old else None, comps)
+        if changed:
+            raise StudyError(f"{out}: holds the store of a different study ({', '.join(changed)}); use --resume to "
+                             f"keep the results that still match, --force to start fresh, or another -o")
     kind, ex = _executor(workers, dask)
+    window = 1 if kind == "serial" else workers
+    store_info: dict = {"cleaned_temp_files": cleaned}
+    tasks: list = []
     try:
         # records
         t0 = time.perf_counter()
-        n_rec = int(spec.records.get("count", 10)) if spec.records["source"] == "simqke" else None
         rec_files: dict[tuple[int, int], str] = {}
         if spec.records["source"] == "simqke":
+            n_rec = int(spec.records.get("count", 10))
             need = [(li, i) for li in range(len(spec.levels)) for i in range(n_rec)]
-            todo = [(spec_d, str(out), li, i) for li, i in need if not record_path(out, li, i).exists()]
-            pr = Progress(len(todo), "records", quiet)
-            _map(kind, ex, make_record, todo, lambda _: pr.step())
+            todo = []
             for li, i in need:
-                rec_files[(li, i)] = str(record_path(out, li, i))
+                p = record_path(out, spec, li, i)
+                rec_files[(li, i)] = str(p)
+                if not record_ok(p):
+                    todo.append((record_recipe(spec, li, i), str(p), f"study {spec.name}", run_id))
+            pr = Progress(len(todo), "records", quiet)
+
+            def rec_done(_):
+                _failpoint("records")
+                pr.step()
+            _map(kind, ex, make_record, todo, rec_done, window)
+            store_info["records_generated"] = len(todo)
         else:
             files = folder_records(spec)
             if not files:
@@ -343,62 +835,154 @@ def run_study(spec: StudySpec, out: str | Path, workers: int | None = None, dask
                 for i, f in enumerate(files):
                     rec_files[(li, i)] = f
         timings["records_s"] = time.perf_counter() - t0
+        # plan, manifest, what is kept
+        t0 = time.perf_counter()
+        tasks = plan(spec, out, models, rec_files, n_rec)
+        old_plan = set((old or {}).get("plan", {}))
+        kept, todo, corrupt = [], [], []
+        reasons: dict[str, int] = {}
+        for t in tasks:
+            fp = t["fingerprint"]
+            rp = S["results"] / f"{fp}.json"
+            if rp.exists():
+                d, why = read_checked(rp, fp)
+                if d is not None:
+                    kept.append(t)
+                    continue
+                corrupt.append(f"{rp.relative_to(out)}: {why}")
+                S["corrupt"].mkdir(parents=True, exist_ok=True)
+                os.replace(rp, S["corrupt"] / rp.name)
+                reasons["corrupt"] = reasons.get("corrupt", 0) + 1
+            elif (S["failed"] / f"{fp}.json").exists():
+                reasons["failed before"] = reasons.get("failed before", 0) + 1
+            elif fp in old_plan:
+                reasons["not finished"] = reasons.get("not finished", 0) + 1
+            else:
+                reasons["new"] = reasons.get("new", 0) + 1
+            todo.append(t)
+        changed = _what_changed(old["components"] if old else None, comps) if old else []
+        why = [f"{n} {k}" for k, n in reasons.items() if k != "new"]
+        if reasons.get("new"):
+            why.insert(0, ", ".join(changed) if changed and existed else f"{reasons['new']} new")
+        msg = f"{len(kept)} kept, {len(todo)} recomputed" + (f" ({'; '.join(why)})" if why else "")
+        store_info.update(kept=len(kept), recomputed=len(todo), reasons=reasons, changed=changed,
+                          corrupt=corrupt, message=msg)
+        manifest = {"format": STORE_FORMAT, "study": spec.name, "study_file": spec.file,
+                    "study_file_sha256": _file_sha(spec.file) if spec.file else None,
+                    "topology": spec.topology, "topology_sha256": _file_sha(spec.topology),
+                    "spec": {k: v for k, v in spec.to_dict().items() if k != "models"}, "components": comps,
+                    "plan": {t["fingerprint"]: t["task"] for t in tasks}, "software": _software(),
+                    "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        _write_json(S["manifest"], _with_checksum(manifest))
+        _write_json(S["store"] / "study.json", manifest["spec"])
+        if not quiet and (existed or corrupt):
+            for c in corrupt:
+                sys.stderr.write(f"corrupt result {c}: recomputed\n")
+            sys.stderr.write(f"store {out}: {msg}\n")
+        timings["plan_s"] = time.perf_counter() - t0
         # analyses
         t0 = time.perf_counter()
-        tasks = []
-        for v in spec.variants:
-            for li, lev in enumerate(spec.levels):
-                for i in range(n_rec):
-                    tid = task_id(v, lev, i)
-                    if (results_dir / f"{tid}.json").exists():
-                        continue
-                    tasks.append((spec_d, str(out), v, li, i, rec_files[(li, i)], run_id))
         if max_tasks is not None:
-            tasks = tasks[:max_tasks]
-        pr = Progress(len(tasks), "analyses", quiet)
+            todo = todo[:max_tasks]
+        pr = Progress(len(todo), "analyses", quiet)
         n_failed = 0
 
         def done(res):
             nonlocal n_failed
-            tid = res["task"]
+            _failpoint("analyses")
+            fp = res["fingerprint"]
             if "error" in res:
                 n_failed += 1
-                write_atomic(failed_dir / f"{tid}.json", json.dumps(res, indent=1) + "\n")
+                _write_json(S["failed"] / f"{fp}.json", _with_checksum(res))
                 if not quiet:
-                    sys.stderr.write(f"\ntask {tid} failed: {res['error']} (record {res['record_file']})\n")
+                    sys.stderr.write(f"\ntask {res['task']} failed: {res['error']} (record {res['record_file']})\n")
             else:
-                write_atomic(results_dir / f"{tid}.json", json.dumps(res, indent=1) + "\n")
-                fp = failed_dir / f"{tid}.json"
-                if fp.exists():
-                    fp.unlink()
+                _write_json(S["results"] / f"{fp}.json", _with_checksum(res))
+                fpth = S["failed"] / f"{fp}.json"
+                if fpth.exists():
+                    fpth.unlink()
             pr.step()
-        _map(kind, ex, run_task, tasks, done)
+        _map(kind, ex, run_task, [(t, run_id) for t in todo], done, window)
         timings["analyses_s"] = time.perf_counter() - t0
+    except (KeyboardInterrupt, Interrupted):
+        _stop(kind, ex)
+        kind = None
+        raise Interrupted(f"interrupted: {_count_done(out, tasks)} finished analyses are in the store {out}; "
+                          f"--resume continues") from None
+    except BaseException:
+        _stop(kind, ex)
+        kind = None
+        raise
     finally:
-        if kind == "pool":
-            ex.shutdown()
-        elif kind == "dask":
-            ex.close()
+        if kind is not None:
+            if kind == "pool":
+                ex.shutdown()
+            elif kind == "dask":
+                ex.close()
     t0 = time.perf_counter()
-    summary = aggregate(spec, out)
+    summary = aggregate(spec, out, tasks)
+    write_tables(spec, summary, out)
+    timings["aggregate_s"] = time.perf_counter() - t0
+    timings["total_s"] = time.perf_counter() - t_all
     summary["timings"] = timings
     summary["workers"] = workers if kind != "serial" else 1
     summary["executor"] = kind
-    write_atomic(out / "summary.json", json.dumps(summary, indent=1) + "\n")
-    write_tables(spec, summary, out)
-    timings["aggregate_s"] = time.perf_counter() - t0
+    summary["store"] = store_info
+    fps = summary.pop("_fingerprints")
+    tables = {"statistics": fps, "tables/statistics.csv": fps, "limits": fps}
+    for tname in ("units", "joints"):
+        if (out / "tables" / f"{tname}.csv").exists():
+            tables[f"tables/{tname}.csv"] = tables[f"tables/{tname}.md"] = fps
+    summary["provenance"] = {"software": _software(), "machine": _machine(), "timings": timings,
+                             "study_file_sha256": _file_sha(spec.file) if spec.file else None,
+                             "topology_sha256": _file_sha(spec.topology), "tables": tables,
+                             "models": {v: {"model_hash": m["model_hash"], "name": m["name"],
+                                            "metadata_sha256": m["metadata_sha256"]} for v, m in models.items()}}
+    _put(out / "summary.json", json.dumps(summary, indent=1) + "\n")
     return summary
 
 
-def load_results(out: Path) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted((Path(out) / "store" / "results").glob("*.json"))]
+def _count_done(out: Path, tasks: list) -> int:
+    S = _store_dirs(out)
+    return sum(1 for t in tasks if (S["results"] / f"{t['fingerprint']}.json").exists())
 
 
-def aggregate(spec: StudySpec, out: Path) -> dict:
-    """Statistics per (variant, level, output) over the records; limits and fragility."""
+def _plan_of(out: Path) -> dict:
+    """fingerprint -> task id of the last plan written to the store's manifest."""
+    m = _load_manifest(out)
+    return dict(m.get("plan", {})) if m else {}
+
+
+def load_results(out: Path, tasks: list | None = None) -> list[dict]:
+    """The valid stored results of the study's current plan, in task order (variant, level,
+    record); ``tasks`` defaults to the plan in the store's manifest."""
+    S = _store_dirs(Path(out))
+    fps = [t["fingerprint"] for t in tasks] if tasks is not None else list(_plan_of(out))
+    res = []
+    for fp in fps:
+        p = S["results"] / f"{fp}.json"
+        if p.exists():
+            d, _ = read_checked(p, fp)
+            if d is not None:
+                res.append(d)
+    return res
+
+
+def aggregate(spec: StudySpec, out: Path, tasks: list | None = None) -> dict:
+    """Statistics per (variant, level, output) over the records; limits and fragility.
+    Only the results of the current plan are used (peaks in m)."""
     from .stats import lognormal_fragility, summarize
-    res = load_results(out)
-    failed = [json.loads(p.read_text()) for p in sorted((Path(out) / "store" / "failed").glob("*.json"))]
+    out = Path(out)
+    res = load_results(out, tasks)
+    S = _store_dirs(out)
+    have = {r["fingerprint"] for r in res}
+    failed = []
+    for fp in ([t["fingerprint"] for t in tasks] if tasks is not None else list(_plan_of(out))):
+        p = S["failed"] / f"{fp}.json"
+        if fp not in have and p.exists():
+            d, _ = read_checked(p)
+            if d is not None:
+                failed.append(d)
     table = []
     groups: dict = {}
     for r in res:
@@ -431,7 +1015,48 @@ def aggregate(spec: StudySpec, out: Path) -> dict:
             "fit_note": "the 90 % value of each cell is the Gumbel type-I fit named in 'fit'; all three fits "
                         "(moments, gumbel1958, mle) are listed per cell. With 10 records the fits differ by more "
                         "than many model differences.",
-            "statistics": table, "limits": limits}
+            "statistics": table, "limits": limits, "_fingerprints": [r["fingerprint"] for r in res]}
+
+
+def status(out: str | Path) -> tuple[str, bool]:
+    """(report, complete) of the store in OUT: done, missing, failed, corrupt and stale results
+    against the plan in its manifest, whether a run holds the folder, whether the study or
+    topology file changed since."""
+    out = Path(out)
+    S = _store_dirs(out)
+    m = _load_manifest(out)
+    if m is None:
+        if not S["manifest"].exists():
+            raise StudyError(f"{out}: no study store here (no store/manifest.json)")
+        raise StudyError(f"{S['manifest']}: the manifest is corrupt ({read_checked(S['manifest'])[1]})")
+    plan_ = m["plan"]
+    done, failed, missing, corrupt = [], [], [], []
+    for fp, tid in plan_.items():
+        rp = S["results"] / f"{fp}.json"
+        if rp.exists():
+            d, why = read_checked(rp, fp)
+            (done if d is not None else corrupt).append((tid, why))
+        elif (S["failed"] / f"{fp}.json").exists():
+            d, _ = read_checked(S["failed"] / f"{fp}.json")
+            failed.append((tid, (d or {}).get("error", "?")))
+        else:
+            missing.append((tid, ""))
+    stale = [p for p in S["results"].glob("*.json") if p.stem not in plan_] if S["results"].is_dir() else []
+    lines = [f"study {m['study']} in {out}: {len(plan_)} analyses planned (manifest written {m.get('written', '?')})",
+             f"  done {len(done)}, missing {len(missing)}, failed {len(failed)}, corrupt {len(corrupt)}, "
+             f"stale {len(stale)} (stored results of an earlier version of the study, not used)"]
+    pid = FolderLock(out).holder()
+    lines.append(f"  running now: PID {pid}" if pid else "  no run in progress")
+    for key, what in (("study_file", "study file"), ("topology", "topology file")):
+        f = m.get(key)
+        if f and _file_sha(f) != m.get(f"{key}_sha256"):
+            lines.append(f"  the {what} {f} changed since the last run: --resume recomputes what it changes")
+    for label, items in (("missing", missing), ("failed", failed), ("corrupt", corrupt)):
+        for tid, why in items[:20]:
+            lines.append(f"  {label}: {tid}" + (f": {why}" if why else ""))
+        if len(items) > 20:
+            lines.append(f"  ... and {len(items) - 20} more {label}")
+    return "\n".join(lines), not (missing or failed or corrupt)
 
 
 def write_tables(spec: StudySpec, summary: dict, out: Path) -> None:
@@ -447,7 +1072,7 @@ def write_tables(spec: StudySpec, summary: dict, out: Path) -> None:
     w.writerow(cols)
     for s in summary["statistics"]:
         w.writerow([s[c] if not isinstance(s[c], float) else f"{s[c]:.6g}" for c in cols])
-    write_atomic(tdir / "statistics.csv", buf.getvalue())
+    _put(tdir / "statistics.csv", buf.getvalue())
     cell = {(s["variant"], s["level"], s["output"]): s for s in summary["statistics"]}
     for tname, outs in (("units", [o for o in spec.outputs if o.startswith("unit.")]),
                         ("joints", [o for o in spec.outputs if o.startswith("joint.")])):
@@ -466,8 +1091,8 @@ def write_tables(spec: StudySpec, summary: dict, out: Path) -> None:
                 label = stat if stat == "mean" else f"gumbel90 ({spec.fit})"
                 md.append(f"| {lev:g} g | {label} | " + " | ".join(f"{x:.2f}" for x in vals) + " |")
                 w.writerow([lev, stat] + [f"{x:.4f}" for x in vals])
-        write_atomic(tdir / f"{tname}.csv", buf.getvalue())
-        write_atomic(tdir / f"{tname}.md", f"Peak {tname} (cm)\n\n" + "\n".join(md) + "\n")
+        _put(tdir / f"{tname}.csv", buf.getvalue())
+        _put(tdir / f"{tname}.md", f"Peak {tname} (cm)\n\n" + "\n".join(md) + "\n")
 
 
 def figures(spec: StudySpec, summary: dict, out: Path) -> list[str]:
@@ -484,6 +1109,7 @@ def figures(spec: StudySpec, summary: dict, out: Path) -> list[str]:
     if joints:
         report.plot_peaks_vs_pga(cell, joints, fdir / "peaks_joints.png")
         made.append("peaks_joints.png")
+    by_task = {tid: fp for fp, tid in _plan_of(out).items()}
     for h in spec.histories:
         lev, rec = float(h["level"]), int(h["record"]) - 1
         for o in spec.outputs:
@@ -491,13 +1117,14 @@ def figures(spec: StudySpec, summary: dict, out: Path) -> list[str]:
             for v in spec.variants:
                 if h.get("variant", "*") not in ("*", v):
                     continue
-                p = out / "store" / "histories" / f"{task_id(v, lev, rec)}.npz"
-                if p.exists():
+                fp = by_task.get(task_id(v, lev, rec))
+                p = out / "store" / "histories" / f"{fp}.npz"
+                if fp and p.exists():
                     d = np.load(p)
                     names = list(d["names"])
                     series[str(v)] = (d["t"], d["y"][:, names.index(o)])
             if series:
-                fn = f"history_{o.replace('.', '_')}_{lev:g}g_R{rec + 1:02d}.png"
+                fn = f"history_{safe_component(o, 'output').replace('.', '_')}_{lev:g}g_R{rec + 1:02d}.png"
                 report.plot_histories(series, fdir / fn, f"{o}, PGA {lev:g} g, record {rec + 1}",
                                       "relative distance (cm)" if o.startswith("joint") else "displacement (cm)")
                 made.append(fn)
@@ -588,33 +1215,54 @@ def write_comparison(cmp: dict, out: Path) -> None:
     write_atomic(out / "comparison.md", "\n".join(md) + "\n")
 
 
+
+
+@contextlib.contextmanager
+def _disk_full(out: Path):
+    """A full disk (or quota) while writing: one line (StudyError), the store stays consistent."""
+    try:
+        yield
+    except OSError as exc:
+        if _enospc(exc):
+            raise StudyError(f"{exc.filename or out}: no space left on device; every task stored so far is "
+                             f"complete, free some space and run again with --resume") from None
+        raise
+
+
 def reproduce(out: str | Path, quick: bool = False, workers: int | None = None, dask: str | None = None,
-              resume: bool = False, method: str = "dopri5", quiet: bool = False) -> dict:
+              resume: bool = False, method: str = "dopri5", quiet: bool = False, force: bool = False) -> dict:
     t0 = time.perf_counter()
     ov = {"method": method}
     if quick:
         ov["count"] = 3
     spec = load_study(REPO / "examples" / "won2008" / "study.toml", ov)
     out = Path(out)
-    summary = run_study(spec, out, workers, dask, resume, quiet)
-    cmp = compare_with_paper(summary, REPO / "examples" / "won2008" / "paper_tables.json")
-    write_comparison(cmp, out)
-    made = []
+    lock = FolderLock(out).acquire()       # held over the study, the comparison and the figures
     try:
-        from . import report
-        from .motions import spectra
-        from .motions.records import read_record
-        made = figures(spec, summary, out)
-        report.plot_abutment_curves(out / "figures" / "fig06_abutment_stiffness.png")
-        r = read_record(record_path(out, 2, 0))
-        report.plot_record(r, spectra.moct2005(spec.levels[2], "I"), out / "figures" / "fig07_record_spectrum.png")
-        made += ["fig06_abutment_stiffness.png", "fig07_record_spectrum.png"]
-    except ImportError:
-        pass
-    summary["comparison_conclusions"] = cmp["conclusions"]
-    summary["figures"] = made
-    summary["timings"]["total_s"] = time.perf_counter() - t0
-    write_atomic(out / "summary.json", json.dumps(summary, indent=1) + "\n")
+        summary = run_study(spec, out, workers, dask, resume, quiet, force=force)
+        t1 = time.perf_counter()
+        clean_temp(out / "figures")
+        cmp = compare_with_paper(summary, REPO / "examples" / "won2008" / "paper_tables.json")
+        write_comparison(cmp, out)
+        made = []
+        try:
+            from . import report
+            from .motions import spectra
+            from .motions.records import read_record
+            made = figures(spec, summary, out)
+            report.plot_abutment_curves(out / "figures" / "fig06_abutment_stiffness.png")
+            r = read_record(record_path(out, spec, 2, 0))
+            report.plot_record(r, spectra.moct2005(spec.levels[2], "I"), out / "figures" / "fig07_record_spectrum.png")
+            made += ["fig06_abutment_stiffness.png", "fig07_record_spectrum.png"]
+        except ImportError:
+            pass
+        summary["comparison_conclusions"] = cmp["conclusions"]
+        summary["figures"] = made
+        summary["timings"]["comparison_figures_s"] = time.perf_counter() - t1
+        summary["timings"]["total_s"] = time.perf_counter() - t0
+        _write_json(out / "summary.json", summary)
+    finally:
+        lock.release()
     return summary
 
 
@@ -623,26 +1271,42 @@ def _print_summary(summary: dict, out: Path) -> None:
     print(f"{summary['study']}: {summary['n_results']} analyses, {summary['n_failed']} failed, "
           f"executor {summary.get('executor')} ({summary.get('workers')} workers); "
           + ", ".join(f"{k} {v:.1f} s" for k, v in t.items()))
+    st = summary.get("store", {})
+    if st.get("message"):
+        print(f"store: {st['message']}")
     for f in summary.get("failed", []):
         print(f"  failed: {f['task']}: {f['error']}")
     print(f"results in {out}/ (summary.json, tables/, figures/)")
 
 
 def run_study_cli(a) -> int:
+    if getattr(a, "status", None):
+        text, complete = status(a.status)
+        print(text)
+        return 0 if complete else 1
+    if not a.study:
+        raise StudyError("missing STUDY (the study TOML file), or --status DIR")
     spec = load_study(a.study)
-    out = Path(a.output or f"out_{spec.name}")
-    summary = run_study(spec, out, a.workers, a.dask, a.resume)
+    out = Path(a.output or f"out_{safe_component(spec.name, 'study name')}")
+    lock = FolderLock(out).acquire()
     try:
-        summary["figures"] = figures(spec, summary, out)
-    except ImportError:
-        pass
+        with _disk_full(out):
+            summary = run_study(spec, out, a.workers, a.dask, a.resume, force=getattr(a, "force", False))
+            clean_temp(out / "figures")
+            try:
+                summary["figures"] = figures(spec, summary, out)
+            except ImportError:
+                pass
+    finally:
+        lock.release()
     _print_summary(summary, out)
     return 0 if summary["n_failed"] == 0 else 1
 
 
 def run_reproduce_cli(a) -> int:
     out = Path(a.output or "out_won2008")
-    summary = reproduce(out, a.quick, a.workers, a.dask, a.resume, a.method)
+    with _disk_full(out):
+        summary = reproduce(out, a.quick, a.workers, a.dask, a.resume, a.method, force=getattr(a, "force", False))
     _print_summary(summary, out)
     c = summary.get("comparison_conclusions", {})
     if c:

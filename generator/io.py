@@ -1,0 +1,70 @@
+"""Atomic, durable file writes.
+
+``write_atomic(path, data)`` writes ``data`` (bytes, or text written as UTF-8 with ``\\n``
+line ends) to a temporary file in the same folder (``.<name>.<random>.tmp``), flushes and
+fsyncs it, renames it over ``path`` and, with ``durable=True``, fsyncs the folder so that the
+rename itself survives a crash. A reader sees the old file or the new one, never a part.
+Temporary files left by a killed process match :data:`TEMP_GLOB` and are removed by
+:func:`clean_temp` (call it only while holding the folder's lock).
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+TEMP_GLOB = ".*.tmp"
+
+
+def fsync_dir(folder: str | Path) -> None:
+    """fsync a folder (makes renames and creations in it durable); a no-op where unsupported."""
+    try:
+        fd = os.open(str(folder), os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def write_atomic(path: str | Path, data: bytes | str, durable: bool = True) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if isinstance(data, str):
+        data = data.encode("utf-8")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            if durable:
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    if durable:
+        fsync_dir(path.parent)
+
+
+def clean_temp(folder: str | Path, recursive: bool = True) -> list[Path]:
+    """Remove temporary files of :func:`write_atomic` (and ``tempfile.mkstemp(suffix='.tmp')``
+    style leftovers named ``.*.tmp``) under ``folder``; returns what was removed."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    removed = []
+    for p in (folder.rglob(TEMP_GLOB) if recursive else folder.glob(TEMP_GLOB)):
+        if p.is_file() and not p.is_symlink():
+            try:
+                p.unlink()
+                removed.append(p)
+            except OSError:
+                pass
+    return removed
