@@ -27,9 +27,9 @@ def test_simulate_json_contract_and_files(tmp_path, record):
         assert set(d["peaks"][n]) >= {"max", "min", "absmax", "t_absmax"}
         assert d["peaks"][n]["absmax"] == max(abs(d["peaks"][n]["max"]), abs(d["peaks"][n]["min"]))
     assert set(d["energy"]) == {"input", "kinetic", "strain", "dissipated", "balance_error"}
-    assert d["energy"]["balance_error"] < 1e-3
+    assert d["energy"]["balance_error"] < 1e-5          # measured 7.0e-7 (rtol 1e-6)
     assert set(d["stats"]) >= {"steps", "rejected", "rhs_calls", "wall_s"}
-    assert any(k.startswith("joint.A1-P1.") for k in d["events"]) or any(k.startswith("joint.") for k in d["events"])
+    assert d["events"]["joint.A1-P1.contact"] == d["events"]["joint.A1-P1.separation"] > 0   # measured 20
     assert all(isinstance(v, int) and v > 0 for v in d["events"].values())
     assert d["record"]["pga"] == pytest.approx(0.5 * 9.81, rel=1e-9)
     # the same run from Python gives the same peaks
@@ -38,7 +38,12 @@ def test_simulate_json_contract_and_files(tmp_path, record):
     from generator.runtime import Options
     rr = read_record(tmp_path / "r.AT2").scaled_to_pga(0.5)
     res = load_model(WON, "N-L").simulate(rr.acc, rr.dt, Options(rtol=1e-6), params={"mu": 0.04})
-    assert res.peak("unit.A1")["absmax"] == pytest.approx(d["peaks"]["unit.A1"]["absmax"], rel=1e-12)
+    for n, pk in d["peaks"].items():     # measured identical (JSON keeps every digit)
+        assert res.peak(n)["absmax"] == pytest.approx(pk["absmax"], rel=1e-12), n
+    assert res.events == d["events"]
+    # --set mu=0.04 reached the model: the default mu = 0.05 moves unit.A1 by 4.9 %
+    res0 = load_model(WON, "N-L").simulate(rr.acc, rr.dt, Options(rtol=1e-6))
+    assert abs(res0.peak("unit.A1")["absmax"] / d["peaks"]["unit.A1"]["absmax"] - 1) > 0.01
     js = json.loads((out / "result.json").read_text())
     assert js["peaks"] == d["peaks"]
     csv = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True)
@@ -55,7 +60,7 @@ def test_simulate_rejects_bad_input_with_one_line(tmp_path):
         r = run(["simulate", str(WON), "--record", str(p), *args])
         assert r.returncode == 2 and key in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     r = run(["simulate", str(WON), "--record", str(tmp_path / "missing.txt")])
-    assert r.returncode == 2 and "missing.txt" in r.stderr
+    assert r.returncode == 2 and "missing.txt" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
 def test_generate_reports_phases_and_writes_a_model_folder(tmp_path):
@@ -101,12 +106,13 @@ def test_multi_support_with_equal_motions_equals_uniform_and_differs_otherwise(r
     acc4 = np.repeat(rec.acc[:, None], 4, axis=1)
     rm = cm.simulate(acc4, rec.dt, Options(rtol=1e-9))
     ru = won("L-C1").simulate(rec.acc, rec.dt, Options(rtol=1e-9))
-    for n in ("unit.A1", "unit.P1", "joint.A1-P1", "joint.P2-A2"):
-        assert rm.peak(n)["absmax"] == pytest.approx(ru.peak(n)["absmax"], rel=1e-6), n
-    assert rm.energy()["balance_error"] < 1e-3
+    for n in ("unit.A1", "unit.P1", "joint.A1-P1", "joint.P2-A2"):     # measured <= 3.9e-14
+        assert rm.peak(n)["absmax"] == pytest.approx(ru.peak(n)["absmax"], rel=5e-13), n
+    assert rm.events == ru.events
+    assert rm.energy()["balance_error"] < 4e-6          # measured 4.1e-7 (rtol 1e-9)
     # a 0.2 s delay of the motion from A1 to A2 (travelling wave) changes the joint responses
     lag = [0, 7, 13, 20]
     accw = np.stack([np.concatenate([np.zeros(k), rec.acc[: len(rec.acc) - k]]) for k in lag], axis=1)
     rw = cm.simulate(np.ascontiguousarray(accw), rec.dt, Options(rtol=1e-9))
-    assert abs(rw.peak("joint.A1-P1")["absmax"] / ru.peak("joint.A1-P1")["absmax"] - 1) > 0.01
-    assert rw.energy()["balance_error"] < 1e-3
+    assert abs(rw.peak("joint.A1-P1")["absmax"] / ru.peak("joint.A1-P1")["absmax"] - 1) > 0.05   # measured 0.29
+    assert rw.energy()["balance_error"] < 3e-6          # measured 3.1e-7
