@@ -26,7 +26,8 @@ import sympy as sp
 
 from .elements import LAWS, zeta_from_restitution
 from .errors import TopologyError
-from .network import Element, Mass, Network, OutputDef, Param, is_identifier, psym, qsym
+from .network import Element, Mass, Network, OutputDef, Param, psym, qsym
+from .expr import ExprError, c_fragment, parse_float
 from .topology import Source, check_ident, check_keys, parse_linear_expr, parse_params
 
 FRICTION_LAWS = {"friction", "friction_exact"}
@@ -42,10 +43,31 @@ class _Ctx:
         self.laws: dict = data.get("laws", {})
         if not isinstance(self.laws, dict):
             raise src.error("laws", "expected a table of named law instances")
+        for ln in self.laws:
+            check_ident(src, ln, f"laws.{ln}")
         self.default_cache: dict[tuple[str, str], sp.Expr] = {}
+        self.claimed: dict[str, str] = {}      # generated coordinate/element name -> the key it came from
         if "g" not in self.params:
-            g = float(data["model"].get("g", 9.81))
+            try:
+                g = parse_float(data["model"].get("g", 9.81))
+            except ExprError as exc:
+                raise src.error("model.g", str(exc)) from None
+            if not g > 0:
+                raise src.error("model.g", f"the acceleration of gravity must be positive, got {g!r}")
             self.params["g"] = Param("g", g, "m/s^2", "acceleration of gravity")
+
+    def claim(self, name: str, key: str, coordinate: bool = True) -> str:
+        """Reserve a generated coordinate (and its velocity ``<name>_dot``) or element name.
+
+        Two keys that generate the same C identifier are refused, naming both, instead of
+        silently sharing one state."""
+        for n in ((name, f"{name}_dot") if coordinate else (name,)):
+            c = c_fragment(n)
+            if c in self.claimed:
+                raise self.src.error(key, f"generates the name '{n}', which {self.claimed[c]} generates too; "
+                                     "rename one")
+            self.claimed[c] = key
+        return name
 
     def syms(self) -> dict[str, sp.Symbol]:
         return {n: psym(n) for n in self.params}
@@ -165,7 +187,9 @@ class _Ctx:
         return e
 
 
-def _element(name, law, deformation, params, opts, label, group, support=None) -> Element:
+def _element(name, law, deformation, params, opts, label, group, support=None, ctx=None, key="") -> Element:
+    if ctx is not None:
+        ctx.claim(name, key, coordinate=False)
     dterms = tuple((q, sp.sympify(c)) for q, c in deformation.items() if c != 0)
     opts = dict(opts)
     law_name = opts.pop("__law_name__", "")
@@ -234,12 +258,12 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
             raise src.error(f"{key}.name", f"duplicate unit name '{uname}'")
         unit_by_name[uname] = {"index": i, **u}
         if utype == "abutment":
-            q = f"u_{uname}"
+            q = ctx.claim(f"u_{uname}", f"{key}.name")
             masses.append(Mass(q, ctx.mass_expr(u["mass"], f"{key}.mass"), "translation", sup(uname),
                                f"abutment-backfill {uname}", uname))
             support_mass[uname] = q
         else:
-            q = f"u_{uname}_cap"
+            q = ctx.claim(f"u_{uname}_cap", f"{key}.name")
             masses.append(Mass(q, ctx.mass_expr(u["cap_mass"], f"{key}.cap_mass"), "translation", sup(uname),
                                f"pier cap {uname}", uname))
             support_mass[uname] = q
@@ -248,6 +272,8 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
                 fk = f"{key}.footing"
                 check_keys(src, ftg, {"mass", "inertia", "sway", "rocking"}, fk,
                            required=("mass", "inertia", "sway", "rocking"))
+                ctx.claim(f"u_{uname}_ftg", f"{key}.name")
+                ctx.claim(f"th_{uname}_ftg", f"{key}.name")
                 masses.append(Mass(f"u_{uname}_ftg", ctx.mass_expr(ftg["mass"], f"{fk}.mass"), "translation",
                                    sup(uname), f"footing {uname} (sway)", uname))
                 masses.append(Mass(f"th_{uname}_ftg", ctx.mass_expr(ftg["inertia"], f"{fk}.inertia"), "rotation",
@@ -290,7 +316,7 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
                             "it would be unsupported in the linearised model; make one end fixed or elastomeric")
         owner = ends[fixed[0]]
         span_owner[sname] = owner
-        q = f"u_{sname}"
+        q = ctx.claim(f"u_{sname}", f"{key}.name")
         span_q[sname] = q
         masses.append(Mass(q, ctx.mass_expr(s["mass"], f"{key}.mass"), "translation", sup(owner),
                            f"span {sname}", owner))
@@ -321,7 +347,7 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
             q = f"u_{uname}"
             ltype, P, O = ctx.law(u["backfill"], f"{key}.backfill", {"m": mass_of[q]})
             elements.append(_element(f"backfill_{uname}", ltype, {q: n}, P, O, f"backfill.{uname}", "abutment",
-                                     sup(uname)))
+                                     sup(uname), ctx, f"{key}.name"))
             outputs.append(OutputDef(f"unit.{uname}", ((span_q[[s for s, o in span_owner.items() if o == uname][0]], 1),)
                                      if owned else ((q, 1),), "m", f"displacement of unit {uname} relative to its ground"))
         else:
@@ -339,13 +365,16 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
                 deform = {cap: 1, uf: -1, th: -L}
                 ltype, P, O = ctx.law(ftg["sway"], f"{key}.footing.sway", {}, carried + mass_of[uf])
                 footing_elements.append(_element(f"footing_sway_{uname}", ltype, {uf: 1}, P, O,
-                                                 f"footing_sway.{uname}", "footing", sup(uname)))
+                                                 f"footing_sway.{uname}", "footing", sup(uname), ctx,
+                                                 f"{key}.name"))
                 ltype, P, O = ctx.law(ftg["rocking"], f"{key}.footing.rocking", {},
                                       mass_of[th] + carried * L**2)
                 footing_elements.append(_element(f"footing_rocking_{uname}", ltype, {th: 1}, P, O,
-                                                 f"footing_rocking.{uname}", "footing", sup(uname)))
+                                                 f"footing_rocking.{uname}", "footing", sup(uname),
+                                                 ctx, f"{key}.name"))
             ltype, P, O = ctx.law(u["pier"], f"{key}.pier", {}, carried)
-            elements.append(_element(f"pier_{uname}", ltype, deform, P, O, f"pier.{uname}", "pier", sup(uname)))
+            elements.append(_element(f"pier_{uname}", ltype, deform, P, O, f"pier.{uname}", "pier", sup(uname), ctx,
+                                     f"{key}.name"))
             elements.extend(footing_elements)
             own = [s for s, o in span_owner.items() if o == uname]
             outputs.append(OutputDef(f"unit.{uname}", ((span_q[own[0]], 1),) if own else ((cap, 1),), "m",
@@ -361,7 +390,7 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
             supplied = {"N": sp.Rational(1, 2) * mass_of[q] * psym("g")}
             ltype, P, O = ctx.law(bl, f"spans[{i}].bearings[{j}]", supplied)
             elements.append(_element(f"bearing_{sname}_{un}", ltype, {q: 1, support_mass[un]: -1}, P, O,
-                                     f"bearing.{sname}.{un}", "bearing"))
+                                     f"bearing.{sname}.{un}", "bearing", None, ctx, f"spans[{i}].bearings[{j}]"))
             if ltype in FRICTION_LAWS:
                 chk = {"bearing": f"bearing.{sname}.{un}", "output": f"bearing.{sname}.{un}.deformation"}
                 if ex["seat"] is not None:
@@ -421,7 +450,7 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
                 group = "restrainer"
             if any(e.name == nm for e in elements):
                 raise src.error(key, f"a second {kind[:-1]} between '{bt[0]}' and '{bt[1]}'")
-            elements.append(_element(nm, ltype, deform, P, O, lab, group))
+            elements.append(_element(nm, ltype, deform, P, O, lab, group, None, ctx, key))
             if kind == "joints":
                 outputs.append(OutputDef(lab, ((ql, 1), (qr, -1)), "m",
                                          f"relative distance {ul}-{ur}, positive when approaching"))
@@ -433,6 +462,24 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
     net = _finish(ctx, name, masses, elements, outputs, data, variant, excitation, supports)
     import json as _json
     return replace(net, meta=net.meta + (("seat_checks", _json.dumps(seat_checks)),))
+
+
+def _linear_in(src: Source, key: str, text: Any, ctx: _Ctx, coords: dict[str, sp.Symbol]) -> dict[str, sp.Expr]:
+    """coordinate -> coefficient of a linear, offset-free combination of the coordinates."""
+    expr = parse_linear_expr(src, text, key, {**ctx.syms(), **coords})
+    out = {}
+    for q, s in coords.items():
+        c = sp.diff(expr, s)
+        if c.free_symbols & set(coords.values()):
+            raise src.error(key, f"'{text}' is not linear in the coordinates")
+        if c != 0:
+            out[q] = c
+    rest = sp.expand(expr - sum((c * coords[q] for q, c in out.items()), sp.Integer(0)))
+    if rest != 0:
+        raise src.error(key, f"'{text}' has a constant term ({rest}); put offsets such as gaps into the law parameters")
+    if not out:
+        raise src.error(key, f"'{text}' involves no coordinate")
+    return out
 
 
 def build_network_level(data: dict, src: Source, name: str, variant: str | None) -> Network:
@@ -452,6 +499,10 @@ def build_network_level(data: dict, src: Source, name: str, variant: str | None)
         q = check_ident(src, m["name"], f"{key}.name")
         if q in ctx.params or any(x.name == q for x in masses):
             raise src.error(f"{key}.name", f"name '{q}' is already used")
+        ctx.claim(q, f"{key}.name")
+        for tk in ("doc",):
+            if not isinstance(m.get(tk, ""), str):
+                raise src.error(f"{key}.{tk}", "expected a string")
         kind = m.get("kind", "translation")
         if kind not in ("translation", "rotation"):
             raise src.error(f"{key}.kind", f"'{kind}' is not 'translation' or 'rotation'")
@@ -468,20 +519,8 @@ def build_network_level(data: dict, src: Source, name: str, variant: str | None)
         en = check_ident(src, e["name"], f"{key}.name")
         if any(x.name == en for x in elements):
             raise src.error(f"{key}.name", f"duplicate element name '{en}'")
-        expr = parse_linear_expr(src, e["deformation"], f"{key}.deformation", {**ctx.syms(), **coords})
-        deform = {}
-        for q, s in coords.items():
-            c = sp.diff(expr, s)
-            if c.free_symbols & set(coords.values()):
-                raise src.error(f"{key}.deformation", f"'{e['deformation']}' is not linear in the coordinates")
-            if c != 0:
-                deform[q] = c
-        rest = sp.expand(expr - sum((c * coords[q] for q, c in deform.items()), sp.Integer(0)))
-        if rest != 0:
-            raise src.error(f"{key}.deformation", f"'{e['deformation']}' has a constant term ({rest}); "
-                            "put offsets such as gaps into the law parameters")
-        if not deform:
-            raise src.error(f"{key}.deformation", "deformation involves no coordinate")
+        label = check_ident(src, e.get("label", en), f"{key}.label", "output")
+        deform = _linear_in(src, f"{key}.deformation", e["deformation"], ctx, coords)
         supplied = {}
         qs = list(deform)
         if len(qs) >= 1:
@@ -495,14 +534,19 @@ def build_network_level(data: dict, src: Source, name: str, variant: str | None)
         support = e.get("support")
         if support is not None:
             check_ident(src, support, f"{key}.support")
-        elements.append(_element(en, ltype, deform, P, O, str(e.get("label", en)), "element",
-                                 support if excitation == "multi" else None))
+        elements.append(_element(en, ltype, deform, P, O, label, "element",
+                                 support if excitation == "multi" else None, ctx, f"{key}.name"))
     outputs = []
     for i, o in enumerate(data.get("outputs", [])):
         key = f"outputs[{i}]"
         check_keys(src, o, {"name", "expr", "unit", "doc"}, key, required=("name", "expr"))
-        expr = parse_linear_expr(src, o["expr"], f"{key}.expr", {**ctx.syms(), **coords})
-        comb = tuple((q, sp.diff(expr, s)) for q, s in coords.items() if sp.diff(expr, s) != 0)
-        outputs.append(OutputDef(str(o["name"]), comb, str(o.get("unit", "m")), str(o.get("doc", ""))))
+        oname = check_ident(src, o["name"], f"{key}.name", "output")
+        if any(x.name == oname for x in outputs):
+            raise src.error(f"{key}.name", f"duplicate output name '{oname}'")
+        for tk in ("unit", "doc"):
+            if not isinstance(o.get(tk, ""), str):
+                raise src.error(f"{key}.{tk}", "expected a string")
+        comb = tuple(_linear_in(src, f"{key}.expr", o["expr"], ctx, coords).items())
+        outputs.append(OutputDef(oname, comb, o.get("unit", "m"), o.get("doc", "")))
     supports = tuple(sorted({m.support for m in masses})) if excitation == "multi" else ("ground",)
     return _finish(ctx, name, masses, elements, outputs, data, variant, excitation, supports)

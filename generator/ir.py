@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import re
 from dataclasses import dataclass, field
 
 import sympy as sp
 
 from .elements import DELTA, DELTA_DOT, F_REQ, LAWS
 from .errors import TopologyError
+from .expr import c_fragment
 from .mechanics import SymbolicModel, acc, vel
 from .network import psym, qsym
 
@@ -29,9 +29,7 @@ LOCAL_D = sp.Symbol("D", real=True)
 LOCAL_V = sp.Symbol("V", real=True)
 
 
-def cname(s: str) -> str:
-    """A C identifier fragment from a display name."""
-    return re.sub(r"[^A-Za-z0-9_]", "_", s)
+cname = c_fragment     # a C identifier fragment from a display name
 
 
 @dataclass
@@ -250,9 +248,25 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
     n = sm.n
     coords = sm.coords
 
+    macros: dict[str, Entry] = {}
+
     def mk(space: str, lst: list[Entry], name: str, **kw) -> Entry:
-        macro = f"{space.upper()}_{cname(name)}"
+        """A new index-table entry. Its C macro is unique: derived constants live in their own
+        space (``PD_``, so that they never meet a user parameter ``P_``) and are numbered on a
+        clash among themselves; any other clash (two names that sanitise alike) is refused."""
+        derived_slot = kw.get("kind") == "derived"
+        macro = f"{'PD' if derived_slot else space.upper()}_{cname(name)}"
+        if derived_slot:
+            base, i = macro, 2
+            while macro in macros:
+                macro, i = f"{base}_{i}", i + 1
+        elif macro in macros:
+            other = macros[macro]
+            raise TopologyError(f"'{other.name}' ({other.doc or other.kind}) and '{name}' "
+                                f"({kw.get('doc') or kw.get('kind', space)}) would both be the C identifier "
+                                f"{macro}; rename one", getattr(net, "source", "") or net.name)
         e = Entry(name=name, macro=macro, sym=sp.Symbol(f"{space}[{macro}]", real=True), **kw)
+        macros[macro] = e
         lst.append(e)
         return e
 

@@ -10,26 +10,9 @@ Units: kN, m, s, t (tonne = kN s^2/m), rad.
 """
 from __future__ import annotations
 
-import keyword
-import re
 from dataclasses import dataclass, field
 
 import sympy as sp
-
-IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-C_KEYWORDS = {
-    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else",
-    "enum", "extern", "float", "for", "goto", "if", "inline", "int", "long", "register",
-    "restrict", "return", "short", "signed", "sizeof", "static", "struct", "switch",
-    "typedef", "union", "unsigned", "void", "volatile", "while", "t", "x", "d", "p", "u",
-    "g", "y", "xdot",
-}
-
-
-def is_identifier(name: str) -> bool:
-    """True when ``name`` can be a coordinate, parameter or element name."""
-    return bool(IDENT.match(name)) and not keyword.iskeyword(name)
-
 
 def psym(name: str) -> sp.Symbol:
     """The sympy symbol of a network parameter."""
@@ -132,6 +115,7 @@ class Network:
     supports: tuple[str, ...] = ("ground",)
     title: str = ""
     meta: tuple[tuple[str, str], ...] = field(default=())
+    source: str = field(default="", compare=False)    # the file it was read from (error messages only)
 
     def param_values(self) -> dict[str, float]:
         return {p.name: p.value for p in self.params}

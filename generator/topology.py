@@ -18,6 +18,7 @@ can be found) and what is wrong; unknown keys are errors, so typos never pass si
 from __future__ import annotations
 
 import copy
+import math
 import re
 import tomllib
 from dataclasses import dataclass
@@ -28,11 +29,8 @@ import sympy as sp
 
 from .elements import LAWS
 from .errors import TopologyError
-from .network import Network, Param, is_identifier, psym
-
-_EXPR_OK = re.compile(r"^[A-Za-z0-9_+\-*/(). eE]*$")
-_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
-_VARIANT_OK = re.compile(r"^[A-Za-z0-9_\-]+$")
+from .expr import ExprError, c_fragment, name_problem, parse_expr
+from .network import Network, Param, psym
 
 MODEL_KEYS = {"name", "title", "level", "excitation", "default_variant", "g", "description"}
 PARAM_KEYS = {"value", "unit", "doc"}
@@ -104,35 +102,20 @@ def _closest(word: str, options: set[str]) -> str | None:
     return m[0] if m else None
 
 
-def check_ident(src: Source, name: Any, key: str) -> str:
-    if not isinstance(name, str) or not is_identifier(name):
-        raise src.error(key, f"'{name}' is not a valid identifier (letters, digits, _; not starting with a digit)")
+def check_ident(src: Source, name: Any, key: str, kind: str = "name") -> str:
+    """``name`` when it follows the identifier rule of :mod:`generator.expr`, else a TopologyError."""
+    why = name_problem(name, kind)
+    if why:
+        raise src.error(key, why)
     return name
 
 
 def parse_linear_expr(src: Source, text: Any, key: str, allowed: dict[str, sp.Symbol]) -> sp.Expr:
-    """Parse an arithmetic expression of known names safely (no eval of arbitrary code)."""
-    if isinstance(text, bool):
-        raise src.error(key, "expected a number or an expression, got a boolean")
-    if isinstance(text, (int, float)):
-        return sp.Float(repr(float(text))) if isinstance(text, float) else sp.Integer(text)
-    if not isinstance(text, str) or not text.strip():
-        raise src.error(key, "expected a number or an expression string")
-    if not _EXPR_OK.match(text):
-        raise src.error(key, f"expression '{text}' contains characters other than names, numbers and + - * / ( )")
-    for tok in _TOKEN.findall(text):
-        if tok in ("e", "E") or re.fullmatch(r"[eE]\d*", tok):
-            if tok not in allowed:
-                continue
-        if tok not in allowed:
-            raise src.error(key, f"unknown name '{tok}' in '{text}'")
+    """A number or an expression of the ``allowed`` names, parsed as data (:func:`generator.expr.parse_expr`)."""
     try:
-        from sympy.parsing.sympy_parser import parse_expr
-        expr = parse_expr(text, local_dict=dict(allowed), global_dict={"Integer": sp.Integer,
-                          "Float": sp.Float, "Rational": sp.Rational, "Symbol": sp.Symbol}, evaluate=True)
-    except Exception as exc:  # noqa: BLE001 - parser errors vary by sympy version
-        raise src.error(key, f"cannot parse expression '{text}': {exc.__class__.__name__}") from None
-    return sp.sympify(expr)
+        return parse_expr(text, allowed)
+    except ExprError as exc:
+        raise src.error(key, str(exc)) from None
 
 
 def read_toml(path: str | Path) -> tuple[dict, Source]:
@@ -166,15 +149,26 @@ def apply_variant(data: dict, src: Source, variant: str | None) -> tuple[dict, s
             variant = next(iter(variants))
     if variant is None:
         return data, None
+    seen: dict[str, str] = {}
+    for vn in variants:
+        why = name_problem(vn, "variant")
+        if why:
+            raise src.error(f"variants.{vn}", why)
+        frag = c_fragment(vn)
+        if frag in seen:
+            raise src.error(f"variants.{vn}", f"variants '{seen[frag]}' and '{vn}' would both become the model "
+                            f"name suffix '_{frag}'; rename one")
+        seen[frag] = vn
     if variant not in variants:
         raise src.error("variants", f"unknown variant '{variant}'; defined: {', '.join(variants) or 'none'}")
-    if not _VARIANT_OK.match(variant):
-        raise src.error(f"variants.{variant}", "variant names use letters, digits, '_' and '-'")
     v = variants[variant]
     check_keys(src, v, {"parameters", "laws", "doc"}, f"variants.{variant}")
     out = copy.deepcopy({k: val for k, val in data.items() if k != "variants"})
     params = out.setdefault("parameters", {})
-    for name, val in v.get("parameters", {}).items():
+    vparams = v.get("parameters", {})
+    if not isinstance(vparams, dict):
+        raise src.error(f"variants.{variant}.parameters", "expected a table of parameter overrides")
+    for name, val in vparams.items():
         key = f"variants.{variant}.parameters.{name}"
         if name not in params:
             raise src.error(key, f"overrides parameter '{name}', which [parameters] does not define")
@@ -184,7 +178,13 @@ def apply_variant(data: dict, src: Source, variant: str | None) -> tuple[dict, s
         else:
             params[name] = {**params[name], "value": val}
     laws = out.setdefault("laws", {})
-    for name, law in v.get("laws", {}).items():
+    vlaws = v.get("laws", {})
+    if not isinstance(vlaws, dict):
+        raise src.error(f"variants.{variant}.laws", "expected a table of law instances")
+    for name, law in vlaws.items():
+        if name not in laws:
+            raise src.error(f"variants.{variant}.laws.{name}",
+                            f"replaces law '{name}', which [laws] does not define; defined: {', '.join(laws) or 'none'}")
         laws[name] = law
     return out, variant
 
@@ -203,7 +203,12 @@ def parse_params(src: Source, data: dict) -> dict[str, Param]:
         val = spec["value"]
         if isinstance(val, bool) or not isinstance(val, (int, float)):
             raise src.error(f"{key}.value", "expected a number")
-        out[name] = Param(name, float(val), str(spec.get("unit", "")), str(spec.get("doc", "")))
+        if not math.isfinite(float(val)):
+            raise src.error(f"{key}.value", f"expected a finite number, got {val!r}")
+        for tk in ("unit", "doc"):
+            if not isinstance(spec.get(tk, ""), str):
+                raise src.error(f"{key}.{tk}", "expected a string")
+        out[name] = Param(name, float(val), spec.get("unit", ""), spec.get("doc", ""))
     return out
 
 
@@ -212,9 +217,12 @@ def model_name(data: dict, src: Source, variant: str | None) -> str:
     if model is None:
         raise src.error("model", "missing [model] table")
     check_keys(src, model, MODEL_KEYS, "model", required=("name",))
-    name = check_ident(src, model["name"], "model.name")
+    name = check_ident(src, model["name"], "model.name", "model")
+    for tk in ("title", "description", "default_variant"):
+        if tk in model and not isinstance(model[tk], str):
+            raise src.error(f"model.{tk}", "expected a string")
     if variant:
-        name = f"{name}_{re.sub(r'[^A-Za-z0-9_]', '_', variant)}"
+        name = f"{name}_{c_fragment(variant)}"
     return name
 
 
@@ -228,12 +236,13 @@ def load_dict(data: dict, file: str = "<python>", variant: str | None = None, te
     merged, used = apply_variant(data, src, variant)
     name = model_name(merged, src, used)
     level = merged["model"].get("level", "bridge")
+    from dataclasses import replace
     if level == "bridge":
         from .bridge import build_bridge
-        return build_bridge(merged, src, name, used)
+        return replace(build_bridge(merged, src, name, used), source=file)
     if level == "network":
         from .bridge import build_network_level
-        return build_network_level(merged, src, name, used)
+        return replace(build_network_level(merged, src, name, used), source=file)
     raise src.error("model.level", f"unknown level '{level}'; use 'bridge' or 'network'")
 
 

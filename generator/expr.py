@@ -1,0 +1,269 @@
+"""The one expression language of bridgegen input files, and the one identifier rule.
+
+Every string in a topology or study file that becomes a number or a sympy expression (law
+bindings, masses, gaps, heights, network-level deformations and outputs, variant overrides)
+goes through :func:`parse_expr`. It parses the text with :func:`ast.parse` (a parser: nothing
+is evaluated) and builds the sympy expression itself from a small grammar:
+
+* numbers (``2``, ``0.5``, ``1e3``; no booleans, complex numbers, strings or underscores),
+* declared names (parameters, coordinates: the caller passes them) and the constant ``pi``,
+* ``+ - * / **``, unary ``+ -`` and parentheses,
+* calls of ``sqrt exp log sin cos tan tanh abs min max`` with positional arguments.
+
+Everything else (attributes, subscripts, keywords, lambdas, comprehensions, comparisons,
+strings, dunder names, calls of other names) is refused with an :class:`ExprError` naming
+the construct. Numbers must be finite doubles and an integer power of constants may not
+explode (``9**9**9`` is refused before sympy would compute it). ``sympify``, ``parse_expr``
+of sympy, ``eval`` and ``exec`` are never applied to user text (a test greps the package).
+
+Identifiers (:func:`check_name`): one rule for every user name (units, spans, laws,
+parameters, masses, elements, outputs, variants, studies, models): ASCII letters, digits
+and ``_``, starting with a letter, at most :data:`MAX_NAME` characters, no ``__`` (the
+separator bridgegen uses in the names it generates), not a C or Python keyword, not ``pi``.
+A model name may not take the integrator's prefix ``bg_`` (or ``casadi_``, ``main_``).
+Variant names may also contain ``-``; output and element-label names may be dotted.
+Names that would become the same C identifier after sanitising are refused where they are
+made (:func:`c_fragment`).
+"""
+from __future__ import annotations
+
+import ast
+import keyword
+import math
+import re
+
+import sympy as sp
+
+MAX_NAME = 64
+MAX_EXPR = 2000              # characters of one expression
+MAX_DEPTH = 60               # nesting of the syntax tree
+MAX_POW_DIGITS = 300         # an integer power of constants may not exceed ~1e300
+
+C_KEYWORDS = frozenset({
+    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else",
+    "enum", "extern", "float", "for", "goto", "if", "inline", "int", "long", "register",
+    "restrict", "return", "short", "signed", "sizeof", "static", "struct", "switch",
+    "typedef", "union", "unsigned", "void", "volatile", "while", "_Bool", "_Complex",
+    "_Imaginary", "bool", "true", "false", "NULL", "NAN", "INFINITY",
+})
+# user names reach the C only behind a prefix (X_, P_, Y_, R_, ...); the model name is itself
+# the prefix of every model symbol and file, so it may not take the integrator's or CasADi's
+RESERVED = frozenset({"pi"})                     # the expression constant
+RESERVED_MODEL = frozenset({"bg", "main", "casadi"})
+RESERVED_MODEL_PREFIXES = ("bg_", "casadi_", "main_")
+
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+_DOTTED = re.compile(r"^[A-Za-z][A-Za-z0-9_\-]*(\.[A-Za-z0-9][A-Za-z0-9_\-]*)*$")
+_VARIANT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")
+
+FUNCTIONS = {
+    "sqrt": (sp.sqrt, 1), "exp": (sp.exp, 1), "log": (sp.log, 1), "sin": (sp.sin, 1),
+    "cos": (sp.cos, 1), "tan": (sp.tan, 1), "tanh": (sp.tanh, 1), "abs": (sp.Abs, 1),
+    "min": (sp.Min, None), "max": (sp.Max, None),
+}
+CONSTANTS = {"pi": sp.pi}
+
+
+class ExprError(ValueError):
+    """An expression or name is not in the language; the message says why (no file/key:
+    the caller adds them)."""
+
+
+def name_problem(name: object, kind: str = "name") -> str | None:
+    """Why ``name`` is not a valid user identifier of the given kind, or None.
+
+    ``kind``: ``"name"`` (the general rule), ``"model"`` (also not the integrator's or
+    CasADi's prefixes), ``"variant"`` (may contain ``-`` and start with a digit),
+    ``"output"`` (names joined by ``.``, parts may contain ``-``: ``joint.A1-P1``).
+    """
+    if not isinstance(name, str):
+        return f"expected a name (string), got {type(name).__name__}"
+    if not name:
+        return "empty name"
+    if len(name) > MAX_NAME:
+        return f"name longer than {MAX_NAME} characters"
+    pat = {"name": _NAME, "model": _NAME, "variant": _VARIANT, "output": _DOTTED}[kind]
+    if not pat.match(name):
+        shown = name.encode("unicode_escape").decode("ascii")
+        if kind == "variant":
+            return f"'{shown}' is not a valid variant name (ASCII letters, digits, '_' and '-')"
+        if kind == "output":
+            return f"'{shown}' is not a valid output name (ASCII letters, digits, '_' and '-', parts joined by '.')"
+        return f"'{shown}' is not a valid identifier (ASCII letters, digits and '_', starting with a letter)"
+    if "__" in name:
+        return f"'{name}' contains '__', which bridgegen reserves for the names it generates"
+    parts = name.split(".") if kind == "output" else [name]
+    for part in parts:
+        if part in C_KEYWORDS or keyword.iskeyword(part):
+            return f"'{name}' is a C or Python keyword"
+        if kind in ("name", "model") and part in RESERVED:
+            return f"'{name}' is reserved (the constant pi of expressions)"
+        if kind == "model" and (part in RESERVED_MODEL or part.startswith(RESERVED_MODEL_PREFIXES)):
+            return f"'{name}' is reserved: the model name prefixes every generated symbol and file"
+    return None
+
+
+def check_name(name: object, kind: str = "name") -> str:
+    """``name`` if valid, else :class:`ExprError`."""
+    why = name_problem(name, kind)
+    if why:
+        raise ExprError(why)
+    return name  # type: ignore[return-value]
+
+
+def c_fragment(name: str) -> str:
+    """The C identifier fragment of a display name (``joint.A1-P1`` -> ``joint_A1_P1``)."""
+    return re.sub(r"[^A-Za-z0-9_]", "_", name)
+
+
+def parse_float(text: object) -> float:
+    """A finite float from a number or a plain decimal string (CLI options, ``--set``).
+
+    Refuses booleans, ``nan``, ``inf``, hexadecimal, underscores and anything that is not a
+    plain decimal number.
+    """
+    if isinstance(text, bool):
+        raise ExprError("expected a number, got a boolean")
+    if isinstance(text, (int, float)):
+        v = float(text)
+    elif isinstance(text, str) and re.fullmatch(r"\s*[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?\s*", text):
+        v = float(text)
+    else:
+        raise ExprError(f"'{text}' is not a number")
+    if not math.isfinite(v):
+        raise ExprError(f"'{text}' is not a finite number")
+    return v
+
+
+def _number(node: ast.Constant, text: str) -> sp.Expr:
+    v = node.value
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ExprError(f"{type(v).__name__} literal {v!r} is not a number")
+    seg = ast.get_source_segment(text, node) or repr(v)
+    if "_" in seg or seg.lower().startswith(("0x", "0o", "0b")):
+        raise ExprError(f"number '{seg}': write plain decimal numbers")
+    if isinstance(v, int):
+        if abs(v) > 10**MAX_POW_DIGITS:
+            raise ExprError(f"number '{seg[:20]}...' is too large")
+        return sp.Integer(v)
+    if not math.isfinite(v):
+        raise ExprError(f"number '{seg}' is not a finite double")
+    return sp.Float(seg)    # from the text, as sympy's own parser did: same digits, same code
+
+
+def _pow(base: sp.Expr, exp: sp.Expr) -> sp.Expr:
+    if base.is_Number and exp.is_Number:
+        b = abs(float(base)) if base != 0 else 0.0
+        e = float(exp)
+        if b > 1 and e * math.log10(b) > MAX_POW_DIGITS:
+            raise ExprError("power of constants too large")
+        if 0 < b < 1 and e * math.log10(b) < -MAX_POW_DIGITS:
+            raise ExprError("power of constants too small")
+        if b == 0 and e < 0:
+            raise ExprError("division by zero (0 to a negative power)")
+    elif exp.is_Number and abs(float(exp)) > 1000:
+        raise ExprError("exponent larger than 1000")
+    return base ** exp
+
+
+class _Builder:
+    def __init__(self, text: str, names: dict[str, sp.Expr]):
+        self.text = text
+        self.names = names
+
+    def build(self, node: ast.AST, depth: int = 0) -> sp.Expr:
+        if depth > MAX_DEPTH:
+            raise ExprError(f"expression nested deeper than {MAX_DEPTH} levels")
+        if isinstance(node, ast.Expression):
+            return self.build(node.body, depth + 1)
+        if isinstance(node, ast.Constant):
+            return _number(node, self.text)
+        if isinstance(node, ast.Name):
+            n = node.id
+            if n.startswith("__") or "__" in n:
+                raise ExprError(f"name '{n}' is not allowed")
+            if n in self.names:
+                return self.names[n]
+            if n in CONSTANTS:
+                return CONSTANTS[n]
+            if n in FUNCTIONS:
+                raise ExprError(f"function '{n}' used without a call")
+            known = ", ".join(sorted(self.names)[:30])
+            raise ExprError(f"unknown name '{n}'" + (f"; known: {known}" if known else ""))
+        if isinstance(node, ast.UnaryOp):
+            a = self.build(node.operand, depth + 1)
+            if isinstance(node.op, ast.USub):
+                return -a
+            if isinstance(node.op, ast.UAdd):
+                return a
+            raise ExprError(f"operator '{type(node.op).__name__}' is not allowed")
+        if isinstance(node, ast.BinOp):
+            a = self.build(node.left, depth + 1)
+            b = self.build(node.right, depth + 1)
+            op = node.op
+            if isinstance(op, ast.Add):
+                return a + b
+            if isinstance(op, ast.Sub):
+                return a - b
+            if isinstance(op, ast.Mult):
+                return a * b
+            if isinstance(op, ast.Div):
+                if b == 0:
+                    raise ExprError("division by zero")
+                return a / b
+            if isinstance(op, ast.Pow):
+                return _pow(a, b)
+            raise ExprError(f"operator '{type(op).__name__}' is not allowed (use + - * / **)")
+        if isinstance(node, ast.Call):
+            f = node.func
+            if not isinstance(f, ast.Name) or f.id not in FUNCTIONS:
+                what = f.id if isinstance(f, ast.Name) else type(f).__name__
+                raise ExprError(f"call of '{what}' is not allowed; functions: {', '.join(sorted(FUNCTIONS))}")
+            if node.keywords:
+                raise ExprError(f"keyword arguments are not allowed in '{f.id}(...)'")
+            if any(isinstance(a, ast.Starred) for a in node.args):
+                raise ExprError(f"starred arguments are not allowed in '{f.id}(...)'")
+            fn, arity = FUNCTIONS[f.id]
+            if (arity is not None and len(node.args) != arity) or (arity is None and not node.args):
+                raise ExprError(f"'{f.id}' takes {arity or 'one or more'} argument(s), got {len(node.args)}")
+            args = [self.build(a, depth + 1) for a in node.args]
+            return fn(*args)
+        raise ExprError(f"'{type(node).__name__}' is not allowed in an expression "
+                        "(numbers, names, + - * / **, parentheses and whitelisted functions only)")
+
+
+def parse_expr(text: object, names: dict[str, sp.Expr]) -> sp.Expr:
+    """A sympy expression from a number or an expression string over ``names``.
+
+    ``names`` maps every name the expression may use to its sympy object. Raises
+    :class:`ExprError` for anything outside the language (see the module docstring).
+    """
+    if isinstance(text, bool):
+        raise ExprError("expected a number or an expression, got a boolean")
+    if isinstance(text, int):
+        if abs(text) > 10**MAX_POW_DIGITS:
+            raise ExprError("number too large")
+        return sp.Integer(text)
+    if isinstance(text, float):
+        if not math.isfinite(text):
+            raise ExprError(f"{text!r} is not a finite number")
+        return sp.Float(repr(text))
+    if not isinstance(text, str) or not text.strip():
+        raise ExprError("expected a number or an expression string")
+    if len(text) > MAX_EXPR:
+        raise ExprError(f"expression longer than {MAX_EXPR} characters")
+    if any(ord(ch) < 32 and ch not in " \t" for ch in text) or not text.isascii():
+        raise ExprError("expression contains control or non-ASCII characters")
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except (SyntaxError, ValueError, RecursionError, MemoryError) as exc:
+        raise ExprError(f"cannot parse '{text}': {exc.__class__.__name__}") from None
+    try:
+        out = _Builder(text.strip(), names).build(tree)
+    except RecursionError:
+        raise ExprError("expression nested too deeply") from None
+    if out.is_Number and not out.is_finite:
+        raise ExprError(f"'{text}' is not finite")
+    if out.has(sp.zoo, sp.nan, sp.oo, -sp.oo, sp.I):
+        raise ExprError(f"'{text}' is not a finite real expression")
+    return out
