@@ -14,6 +14,7 @@ import jinja2
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
+from . import escape
 from .ir import ABI_VERSION, LOCAL_D, LOCAL_V, ModelIR
 
 TEMPLATE_DIR = Path(__file__).resolve().parent.parent / "templates"
@@ -267,9 +268,11 @@ def context(ir: ModelIR) -> dict:
 
 
 def environment() -> jinja2.Environment:
-    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)), undefined=jinja2.StrictUndefined,
-                              trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True,
-                              autoescape=False)
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)), undefined=jinja2.StrictUndefined,
+                             trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True,
+                             autoescape=False)
+    env.filters.update(escape.FILTERS)    # free text reaches the C only through these
+    return env
 
 
 def render_files(ir: ModelIR) -> dict[str, str]:

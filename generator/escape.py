@@ -1,0 +1,65 @@
+"""Escaping of free text by the context it is written into: one helper per context.
+
+Titles, docs, units and names of a topology file may come from someone else; wherever such
+a string reaches a generated file it passes through the helper of that file's context, so
+that it can never end a comment, a string literal or a line early (no injected code). The
+templates apply them as jinja2 filters (``{{ title | c_comment }}``). Output is ASCII and
+deterministic.
+"""
+from __future__ import annotations
+
+import json
+
+
+def _one_line(text: object) -> str:
+    """Control characters (newlines, tabs, NUL, DEL) become spaces."""
+    s = str(text)
+    return "".join(" " if (ord(ch) < 32 or ord(ch) == 127 or ch in "\u2028\u2029\x85") else ch for ch in s)
+
+
+def c_comment(text: object) -> str:
+    """Text for the inside of a C ``/* ... */`` comment, on one line.
+
+    ``*/`` and ``/*`` are broken apart, ``??`` (a C99 trigraph start) and a trailing
+    backslash are defused, non-ASCII characters are written as ``\\u`` escapes."""
+    s = _one_line(text)
+    s = s.encode("ascii", "backslashreplace").decode("ascii")
+    s = s.replace("*/", "* /").replace("/*", "/ *").replace("??", "? ?")
+    return s.replace("\\", "\\\\") if s.endswith("\\") else s
+
+
+def c_string(text: object) -> str:
+    """Text for the inside of a C string literal ``"..."``.
+
+    Backslash, quote and ``?`` (trigraphs) are escaped; every byte outside printable ASCII
+    (control characters, UTF-8 bytes) becomes a three-digit octal escape, which, unlike
+    ``\\x``, cannot swallow the characters after it."""
+    out = []
+    for b in str(text).encode("utf-8"):
+        ch = chr(b)
+        if ch in '\\"?':
+            out.append("\\" + ch)
+        elif 32 <= b < 127:
+            out.append(ch)
+        else:
+            out.append(f"\\{b:03o}")
+    return "".join(out)
+
+
+def hash_comment(text: object) -> str:
+    """Text for a ``#`` line comment (CMake, shell, record headers): one line, ASCII."""
+    return _one_line(text).encode("ascii", "backslashreplace").decode("ascii")
+
+
+def md_cell(text: object) -> str:
+    """Text for a Markdown table cell: one line, ``|`` escaped, no HTML."""
+    s = _one_line(text).replace("\\", "\\\\").replace("|", "\\|")
+    return s.replace("<", "&lt;").replace(">", "&gt;")
+
+
+def json_text(obj: object) -> str:
+    """JSON (the standard library escapes every string)."""
+    return json.dumps(obj, ensure_ascii=True)
+
+
+FILTERS = {"c_comment": c_comment, "c_string": c_string, "hash_comment": hash_comment, "md_cell": md_cell}
