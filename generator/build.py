@@ -5,17 +5,29 @@ platform. A build happens in a temporary folder inside the cache and is renamed 
 so concurrent processes never see a half-written library; the loser of a race uses the
 winner's library. A failed compile raises :class:`BuildError` with the compiler's message
 and keeps its folder. The cache lives in ``$BRIDGEGEN_CACHE`` or ``~/.cache/bridgegen``.
+
+The cache is per user and cannot be planted: its folders are created 0700 whatever the
+umask, and a cache folder that others can write to, or that another user owns, is refused.
+Every build writes ``manifest.json`` beside its library (sha256 of the library bytes and of
+each generated source, the compiler, the flags, the key). Before ``dlopen`` the library is
+checked: a regular file (no symlink) owned by the current user, not writable by others, in
+a folder of the same kind, whose sha256 matches its manifest. Anything else is refused with
+a message saying why (delete the folder to rebuild). The model hash is checked again after
+loading (:class:`generator.model.CompiledModel`).
 """
 from __future__ import annotations
 
 import ctypes
 import hashlib
+import json
 import os
 import platform
 import shutil
+import stat
 import subprocess
 import sys
 import tempfile
+import time
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -26,11 +38,65 @@ FLAGS = ("-O2", "-std=c99", "-fPIC", "-shared", "-fno-fast-math")
 LIBEXT = ".dylib" if sys.platform == "darwin" else ".so"
 
 
+CACHE_LAYOUT = "2"          # part of every key: entries of older layouts (no manifest) are never used
+MANIFEST = "manifest.json"
+STALE_BUILD_S = 24 * 3600   # temporary build folders of killed runs older than this are removed
+
+
+def _private_problem(p: Path, want_dir: bool) -> str | None:
+    """Why ``p`` is not a private file/folder of the current user, or None."""
+    try:
+        st = os.lstat(p)
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror})"
+    if stat.S_ISLNK(st.st_mode):
+        return "is a symbolic link"
+    if want_dir and not stat.S_ISDIR(st.st_mode):
+        return "is not a folder"
+    if not want_dir and not stat.S_ISREG(st.st_mode):
+        return "is not a regular file"
+    if hasattr(os, "getuid") and st.st_uid != os.getuid():
+        return f"is owned by another user (uid {st.st_uid})"
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        return f"is writable by others (mode {stat.S_IMODE(st.st_mode):o})"
+    return None
+
+
 def cache_root() -> Path:
+    """The per-user build cache (created 0700); refused when others could write to it."""
     env = os.environ.get("BRIDGEGEN_CACHE")
     root = Path(env) if env else Path.home() / ".cache" / "bridgegen"
-    root.mkdir(parents=True, exist_ok=True)
-    return root
+    if not root.exists():
+        root.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.mkdir(root, 0o700)
+        except FileExistsError:
+            pass
+        os.chmod(root, 0o700)
+    real = root.resolve()
+    why = _private_problem(real, want_dir=True)
+    if why:
+        raise BuildError(f"build cache {real} {why}: bridgegen only loads libraries from a folder that only you can "
+                         "write (chmod 700 it, or set BRIDGEGEN_CACHE to another folder)")
+    return real
+
+
+def _sha256_file(p: Path) -> str:
+    h = hashlib.sha256()
+    with open(p, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _clean_stale_builds(root: Path) -> None:
+    now = time.time()
+    for d in root.glob(".build-*"):
+        try:
+            if now - os.lstat(d).st_mtime > STALE_BUILD_S and _private_problem(d, True) is None:
+                shutil.rmtree(d, ignore_errors=True)
+        except OSError:
+            pass
 
 
 def find_compiler() -> str:
@@ -57,6 +123,7 @@ def cache_key(files: dict[str, str], sources: list[str], cc: str, flags=FLAGS) -
     h.update(compiler_identity(cc).encode())
     h.update(" ".join(flags).encode())
     h.update(f"{platform.system()}-{platform.machine()}-{sys.implementation.cache_tag}".encode())
+    h.update(f"layout {CACHE_LAYOUT}".encode())
     return h.hexdigest()
 
 
@@ -70,15 +137,16 @@ class BuildResult:
 
 def build_library(name: str, files: dict[str, str], sources: list[str], flags=FLAGS) -> BuildResult:
     """Compile ``sources`` (relative names in ``files``) into a cached shared library."""
-    import time
     t0 = time.perf_counter()
     cc = find_compiler()
     key = cache_key(files, sources, cc, flags)
-    final = cache_root() / f"{name}-{key[:20]}"
+    root = cache_root()
+    final = root / f"{name}-{key[:20]}"
     lib = final / f"lib{name}{LIBEXT}"
-    if lib.exists():
+    if os.path.lexists(lib):
         return BuildResult(lib, key, True, time.perf_counter() - t0)
-    tmp = Path(tempfile.mkdtemp(prefix=f".build-{name}-", dir=cache_root()))
+    _clean_stale_builds(root)
+    tmp = Path(tempfile.mkdtemp(prefix=f".build-{name}-", dir=root))     # 0700
     for rel, text in files.items():
         p = tmp / rel
         p.parent.mkdir(parents=True, exist_ok=True)
@@ -91,6 +159,15 @@ def build_library(name: str, files: dict[str, str], sources: list[str], flags=FL
     if proc.returncode != 0:
         msg = (proc.stderr or proc.stdout).strip()
         raise BuildError(f"compiling {name} failed (build folder kept at {tmp}):\n{msg}", str(tmp), msg)
+    libtmp = tmp / f"lib{name}{LIBEXT}"
+    os.chmod(libtmp, 0o700)
+    manifest = {"library": libtmp.name, "sha256": _sha256_file(libtmp), "key": key,
+                "sources": {rel: hashlib.sha256(files[rel].encode()).hexdigest() for rel in sorted(files)},
+                "compiler": compiler_identity(cc), "cc": cc, "flags": list(flags)}
+    with open(tmp / MANIFEST, "w", encoding="utf-8") as f:
+        json.dump(manifest, f, indent=1, sort_keys=True)
+        f.flush()
+        os.fsync(f.fileno())
     try:
         os.rename(tmp, final)
     except OSError:
@@ -101,7 +178,32 @@ def build_library(name: str, files: dict[str, str], sources: list[str], flags=FL
     return BuildResult(lib, key, False, time.perf_counter() - t0)
 
 
+def verify_library(path: Path) -> None:
+    """Refuse a library that bridgegen did not build (see the module docstring)."""
+    path = Path(path)
+    folder = path.parent
+    for p, is_dir in ((folder, True), (path, False), (folder / MANIFEST, False)):
+        why = _private_problem(p, is_dir)
+        if why:
+            raise BuildError(f"refusing to load {path}: {p} {why} (delete {folder} to rebuild)")
+    try:
+        manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
+        want = manifest["sha256"]
+        named = manifest["library"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise BuildError(f"refusing to load {path}: its manifest is missing or unreadable "
+                         f"(delete {folder} to rebuild)") from None
+    if named != path.name:
+        raise BuildError(f"refusing to load {path}: the manifest describes {named!r}")
+    got = _sha256_file(path)
+    if got != want:
+        raise BuildError(f"refusing to load {path}: its sha256 {got[:16]}... differs from the manifest's "
+                         f"{str(want)[:16]}... (modified after the build; delete {folder} to rebuild)")
+
+
 def load_library(path: Path) -> ctypes.CDLL:
+    """Verify (:func:`verify_library`) and ``dlopen`` a library of the cache."""
+    verify_library(path)
     try:
         return ctypes.CDLL(str(path))
     except OSError as exc:
