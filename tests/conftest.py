@@ -11,6 +11,17 @@ WON = REPO / "examples" / "won2008" / "bridge.toml"
 NETS = REPO / "examples" / "networks"
 
 
+def pytest_addoption(parser):
+    parser.addoption("--update-golden", action="store_true", default=False,
+                     help="rewrite tests/golden/*.json from the current code instead of comparing with them")
+
+
+@pytest.fixture(scope="session")
+def update_golden(request):
+    """True when pytest runs with --update-golden (the golden files are rewritten, not compared)."""
+    return bool(request.config.getoption("--update-golden"))
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _cache(tmp_path_factory):
     if not os.environ.get("BRIDGEGEN_CACHE"):
