@@ -51,3 +51,268 @@ def test_final_outputs_of_a_travelling_wave_run_use_the_input_at_the_final_time(
     # the support motion matters here: with the input set to zero the joint reads 6.18e-3 m, not 5.05e-3 m
     y0 = multi.outputs(rec.duration, r.x_final, r.d_final, multi.params(), np.zeros(len(u)))
     assert abs(y0[multi.output_names.index("joint.A1-P1")] - r.final("joint.A1-P1")) > 1e-4
+
+
+# ---------------------------------------------------------------- bounded runs -----------------
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from conftest import REPO
+from generator.errors import IntegrationError, Interrupted
+
+HANG_TIMEOUT = 180          # s: a subprocess that has not ended by then hangs (the runs take < 2 s)
+
+_ISOLATED = r"""
+import json, math, sys
+sys.path.insert(0, {tests!r})
+import numpy as np
+from nets import sdof
+from generator.model import compile_network
+from generator.runtime import Options, integrate, diagnose
+from generator.errors import BridgegenError
+acc = np.sin(np.arange(0, 10.001, 0.01))
+{body}
+try:
+    r = integrate(cm, acc, 0.01, p, opts)
+    print(json.dumps({{"ok": True, "steps": r.stats["steps"]}}))
+except BridgegenError as e:
+    print(json.dumps({{"ok": False, "type": type(e).__name__, "t": getattr(e, "t", None), "msg": str(e),
+                      "state": getattr(e, "state", None)}}))
+"""
+
+
+def run_isolated(body):
+    """Run an integration in a fresh interpreter (so that a hang cannot take pytest with it)."""
+    code = _ISOLATED.format(tests=str(REPO / "tests"), body=body)
+    pr = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO,
+                        timeout=HANG_TIMEOUT)
+    assert pr.returncode == 0, pr.stderr
+    return json.loads(pr.stdout.strip().splitlines()[-1])
+
+
+def test_rk4_at_too_large_a_step_stops_at_the_first_non_finite_state_with_the_stable_step():
+    # a stiff oscillator, T = 1 ms: omega = 6283.19 rad/s, RK4 stable for h < 2.8 / omega = 4.46e-4 s
+    d = run_isolated("cm = compile_network(sdof(T=1e-3, name='stiff')); p = cm.params(); "
+                     "opts = Options(method='rk4', dt=1e-3)")
+    assert d["type"] == "IntegrationError", d
+    assert "non-finite" in d["msg"] and "RK4 step 0.001 s larger than the stable step ~2.8/omega_max = 0.000446 s" \
+        in d["msg"] and "omega_max = 6283 rad/s in u" in d["msg"], d["msg"]
+    assert 0 < d["t"] < 10 and len(d["msg"].splitlines()) == 1
+    assert all(math.isfinite(v) for v in d["state"].values()) and abs(d["state"]["u"]) > 1e100
+
+
+@pytest.fixture(scope="module")
+def stiff():
+    from generator.model import compile_network
+    from nets import sdof
+    return compile_network(sdof(T=1e-3, name="stiff"))
+
+
+@pytest.fixture(scope="module")
+def osc():
+    from generator.model import compile_network
+    from nets import sdof
+    return compile_network(sdof())
+
+
+ACC = np.sin(np.arange(0, 10.001, 0.01))     # m/s^2 every 0.01 s, 10 s
+
+
+def test_the_blow_up_is_reported_at_the_last_finite_state(stiff):
+    from generator.runtime import integrate
+    p = stiff.params()
+    with pytest.raises(IntegrationError) as ei:
+        integrate(stiff, ACC, 0.01, p, Options(method="rk4", dt=1e-3))
+    e = ei.value
+    # integrating exactly to the reported time reproduces the reported state bit for bit: the
+    # run stopped at the step that produced the first non-finite value
+    r = integrate(stiff, ACC, 0.01, p, Options(method="rk4", dt=1e-3, duration=e.t))
+    assert np.array_equal(r.x_final, np.array(list(e.state.values())))
+    assert abs(r.x_final[0]) > 1e100
+
+
+def test_diagnosis_finds_the_frequency_and_the_growth_rate(stiff, osc):
+    from generator.runtime import diagnose
+    p = stiff.params()
+    x = stiff.init_state(p)
+    dg = diagnose(stiff, p, Options(method="rk4", dt=1e-3), 0.0, x, np.zeros(0))
+    # |lambda| = omega = 2 pi / T for any damping; measured relative error 2.2e-16 (1 ulp), the
+    # tolerance 1e-14 leaves room for another LAPACK's eigenvalue routine
+    assert dg["omega_max"] == pytest.approx(2 * math.pi / 1e-3, rel=1e-14) and dg["stiffest"] == "u"
+    # zeta = -20: lambda = omega (20 +- sqrt(399)), the growing root 39.975 omega = 251.17 1/s
+    pn = osc.params()
+    pn[osc.param_names.index("c")] = -20 * 2 * math.sqrt(pn[0] * pn[1])
+    dg = diagnose(osc, pn, Options(method="rk4", dt=1e-3), 0.0, osc.init_state(pn), np.zeros(0))
+    w = 2 * math.pi
+    # measured relative error 0 (central differences are exact for a linear rhs up to rounding)
+    assert dg["growth"] == pytest.approx(w * (20 + math.sqrt(399)), rel=1e-14)
+    assert "energy grows: suspected negative damping" in dg["hint"]
+
+
+NEG_DAMP = ("cm = compile_network(sdof()); p = cm.params(); "
+            "p[cm.param_names.index('c')] = -20 * 2 * math.sqrt(p[0] * p[1]); ")
+
+
+@pytest.mark.parametrize("method", ["rk4", "dopri5"])
+def test_negative_damping_stops_with_the_growth_hint(method):
+    # a parameter vector passed straight to integrate() bypasses any check of parameter domains;
+    # dopri5 used to reject steps forever here (a non-finite state with a finite error norm grew the step)
+    opts = "Options(method='rk4', dt=1e-3)" if method == "rk4" else "Options(method='dopri5')"
+    d = run_isolated(NEG_DAMP + f"opts = {opts}")
+    assert d["type"] == "IntegrationError", d
+    assert "energy grows: suspected negative damping or divergence" in d["msg"] and "mostly in u" in d["msg"]
+    # the state grows as exp(251.17 t) from ~1e-3 m: it overflows doubles (1.8e308) near t = 1.43 s
+    assert 1.0 < d["t"] < 2.0, d
+    if method == "dopri5":
+        assert "step size collapsed" in d["msg"]
+
+
+def test_negative_damping_through_the_api_is_refused_or_stopped():
+    from generator.errors import BridgegenError
+    from generator.model import load_model
+    cm = load_model(REPO / "examples" / "networks" / "sdof.toml")
+    with pytest.raises(BridgegenError) as ei:
+        cm.simulate(ACC, 0.01, Options(method="dopri5"), params={"zeta": -20.0})
+    msg = str(ei.value)
+    # either a domain check refuses zeta < 0 (naming it), or the run stops with the growth hint
+    assert "zeta" in msg or "suspected negative damping" in msg, msg
+
+
+def test_step_budget_stops_with_the_time_and_the_state(osc):
+    from generator.runtime import integrate
+    p = osc.params()
+    with pytest.raises(IntegrationError) as ei:
+        integrate(osc, ACC, 0.01, p, Options(method="rk4", dt=1e-3, max_steps=50))
+    e = ei.value
+    assert "step budget of 50 steps exhausted at t = 0.05 s" in str(e)
+    assert e.t == pytest.approx(0.05, abs=1e-12)
+    r = integrate(osc, ACC, 0.01, p, Options(method="rk4", dt=1e-3, duration=0.05))
+    assert np.array_equal(r.x_final, np.array(list(e.state.values())))
+    with pytest.raises(IntegrationError, match=r"step budget of 20 steps exhausted at t = [0-9.]+ s \(20 accepted"):
+        integrate(osc, ACC, 0.01, p, Options(method="dopri5", max_steps=20))
+
+
+def test_default_step_budget_follows_the_duration(osc):
+    from generator.runtime import integrate
+    p = osc.params()
+    r = integrate(osc, ACC, 0.01, p, Options(method="rk4", dt=1e-3))
+    assert r.stats["step_budget"] == 2 * 10000 + 100000
+    r = integrate(osc, ACC, 0.01, p, Options(method="dopri5"))
+    assert r.stats["step_budget"] == math.ceil(10 / 1e-6) + 100000
+    r = integrate(osc, ACC, 0.01, p, Options(method="dopri5", h_floor=1e-3))
+    assert r.stats["step_budget"] == 10000 + 100000
+    with pytest.raises(IntegrationError, match="max_steps"):
+        integrate(osc, ACC, 0.01, p, Options(max_steps=-1))
+
+
+def test_dopri5_step_collapse_below_hmin_stops_with_the_stable_step(stiff):
+    from generator.runtime import integrate
+    # the explicit method needs steps below ~3.3 / omega = 5.25e-4 s; hmin = 1e-3 s forbids them
+    with pytest.raises(IntegrationError) as ei:
+        integrate(stiff, ACC, 0.01, stiff.params(), Options(method="dopri5", hmin=1e-3))
+    msg = str(ei.value)
+    assert "step size collapsed" in msg and "[step size collapsed]" in msg and "minimum 0.001 s" in msg, msg
+    assert "dopri5's stable step ~0.000525 s" in msg and 0 <= ei.value.t < 10
+
+
+def test_wall_clock_limit_stops_a_long_run(osc):
+    from generator.runtime import integrate
+    # 1e8 RK4 steps (about 10 s of computing); the limit stops it after 0.05 s
+    with pytest.raises(IntegrationError) as ei:
+        integrate(osc, ACC, 0.01, osc.params(), Options(method="rk4", dt=1e-7, max_wall=0.05))
+    msg = str(ei.value)
+    assert "wall-clock limit of 0.05 s exceeded" in msg and "takes 100000000 grid steps" in msg, msg
+    assert 0 < ei.value.t < 10
+
+
+def test_sampled_output_memory_is_estimated_and_refused(osc):
+    from generator.runtime import integrate
+    p = osc.params()
+    need = (int(10 / 1e-9) + 2) * 2 * 8
+    with pytest.raises(IntegrationError) as ei:
+        integrate(osc, ACC, 0.01, p, Options(out_dt=1e-9), sample=["disp"])
+    assert f"{need / 1024 ** 3:.3g} GiB" in str(ei.value) and "limit of 2 GiB" in str(ei.value)
+    # the limit is an option: a buffer of 1002 samples x (time + 1 output) x 8 bytes = 16032 bytes
+    with pytest.raises(IntegrationError, match="limit of"):
+        integrate(osc, ACC, 0.01, p, Options(out_dt=0.01, max_output_bytes=16031), sample=["disp"])
+    r = integrate(osc, ACC, 0.01, p, Options(out_dt=0.01, max_output_bytes=16032), sample=["disp"])
+    assert len(r.t) == 1001
+
+
+def _when_running(action):
+    """Call ``action`` from a thread as soon as an integration is inside its SIGINT watch."""
+    from generator import runtime
+
+    def go():
+        while not (runtime._WATCHER is not None and runtime._WATCHER.active):
+            time.sleep(0.005)
+        time.sleep(0.05)
+        action()
+    th = threading.Thread(target=go, daemon=True)
+    th.start()
+    return th
+
+
+def test_sigint_stops_a_run_in_process_and_restores_the_handler(osc):
+    from generator.runtime import integrate
+    p = osc.params()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    th = _when_running(lambda: os.kill(os.getpid(), signal.SIGINT))
+    with pytest.raises(Interrupted) as ei:   # 1e8 steps, about 10 s of computing
+        integrate(osc, ACC, 0.01, p, Options(method="rk4", dt=1e-7))
+    th.join()
+    assert 0 < ei.value.t < 10 and f"interrupted at t = {ei.value.t:.6g} s of 10 s" in str(ei.value)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    r = integrate(osc, ACC, 0.01, p, Options(method="rk4", dt=1e-3))     # the stop flag was cleared
+    assert r.stats["steps"] == 10000
+
+
+def test_request_stop_from_another_thread(osc):
+    from generator.runtime import integrate, request_stop
+    th = _when_running(lambda: request_stop(osc.lib))
+    with pytest.raises(Interrupted) as ei:
+        integrate(osc, ACC, 0.01, osc.params(), Options(method="rk4", dt=1e-7))
+    th.join()
+    assert 0 < ei.value.t < 10
+
+
+def test_ctrl_c_stops_simulate_with_one_line_and_exit_130(tmp_path, osc):
+    from generator.model import load_model
+    sdof_toml = REPO / "examples" / "networks" / "sdof.toml"
+    load_model(sdof_toml)                      # built and cached before the subprocess needs it
+    t = np.arange(0, 100.0 + 1e-9, 0.01)
+    rec = tmp_path / "long.txt"
+    rec.write_text("".join(f"{a:.2f} {b:.6e}\n" for a, b in zip(t, np.sin(2 * np.pi * 1.3 * t))))
+    # 5e8 RK4 steps: about a minute of computing
+    pr = subprocess.Popen([sys.executable, "-m", "generator", "simulate", str(sdof_toml), "--record", str(rec),
+                           "--method", "rk4", "--dt", "2e-7"], cwd=REPO, stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True)
+    cache = os.environ["BRIDGEGEN_CACHE"]
+
+    def loaded():
+        try:
+            with open(f"/proc/{pr.pid}/maps") as f:
+                return any(cache in ln and ".so" in ln for ln in f)
+        except OSError:
+            return False
+    deadline = time.monotonic() + HANG_TIMEOUT
+    while not loaded() and pr.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    time.sleep(0.5)                            # the model is loaded: the integration runs
+    sent = time.monotonic()
+    pr.send_signal(signal.SIGINT)
+    out, err = pr.communicate(timeout=HANG_TIMEOUT)
+    waited = time.monotonic() - sent
+    assert pr.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("bridgegen simulate: interrupted at t = "), err
+    assert float(lines[0].split("t = ")[1].split()[0]) < 100 and out == ""
+    # measured 0.11-0.13 s from the signal to the exit; generous, the run itself would take a minute
+    assert waited < 5, waited

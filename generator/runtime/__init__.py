@@ -18,6 +18,7 @@ import ctypes as C
 import csv
 import json
 import math
+import os
 import signal
 import socket
 import threading
@@ -243,14 +244,46 @@ class Result:
         os.replace(tmp, path)
 
 
+class _Watcher:
+    """One daemon thread per process, blocked on the read end of a socket pair whose write end
+    is Python's signal wakeup fd while a run is active; on a SIGINT byte it stops every active
+    run. Created on first use, again after a fork (the thread does not survive it)."""
+
+    def __init__(self):
+        self.rs, self.ws = socket.socketpair()
+        self.ws.setblocking(False)
+        self.pid = os.getpid()
+        self.active: list[_SigintWatch] = []
+        self.lock = threading.Lock()
+        threading.Thread(target=self._run, name="bridgegen-sigint", daemon=True).start()
+
+    def _run(self):
+        while True:
+            try:
+                data = self.rs.recv(64)
+            except OSError:
+                return
+            if not data:
+                return
+            if signal.SIGINT in data:
+                with self.lock:
+                    for w in self.active:
+                        w.hit = True
+                        w.lib.bg_request_stop()
+
+
+_WATCHER: _Watcher | None = None
+
+
 class _SigintWatch:
     """While active (main thread only), SIGINT calls ``bg_request_stop()`` of ``lib`` at once.
 
     Python's C-level handler writes the signal number to the wakeup socket as the signal
-    arrives; a watcher thread blocked on the other end requests the stop (the main thread is
-    inside the ctypes call, GIL released). The Python-level handler only records the signal
+    arrives; the watcher thread blocked on the other end requests the stop (the main thread
+    is inside the ctypes call, GIL released). The Python-level handler only records the signal
     (it runs when the call has returned, or at once when the signal comes before it). A
-    previous handler set to SIG_IGN is honoured (no watch)."""
+    previous handler set to SIG_IGN is honoured (no watch); a custom previous handler is
+    called after the run when SIGINT came during it."""
 
     def __init__(self, lib, enabled: bool = True):
         self.lib = lib
@@ -262,19 +295,8 @@ class _SigintWatch:
         self.hit = True
         self.lib.bg_request_stop()
 
-    def _watch(self):
-        while True:
-            try:
-                data = self._rs.recv(64)
-            except OSError:
-                return
-            if not data:
-                return
-            if signal.SIGINT in data:
-                self.hit = True
-                self.lib.bg_request_stop()
-
     def __enter__(self):
+        global _WATCHER
         self.lib.bg_clear_stop()
         if not self.enabled:
             return self
@@ -282,30 +304,26 @@ class _SigintWatch:
         if old is signal.SIG_IGN or old is None:
             self.enabled = False
             return self
-        self._rs, self._ws = socket.socketpair()
-        self._ws.setblocking(False)
+        if _WATCHER is None or _WATCHER.pid != os.getpid():
+            _WATCHER = _Watcher()
+        self._w = _WATCHER
         self._old = signal.signal(signal.SIGINT, self._handler)
         try:
-            self._old_fd = signal.set_wakeup_fd(self._ws.fileno(), warn_on_full_buffer=False)
+            self._old_fd = signal.set_wakeup_fd(self._w.ws.fileno(), warn_on_full_buffer=False)
         except (ValueError, OSError):
             self._old_fd = None
-        self._thread = threading.Thread(target=self._watch, name="bridgegen-sigint", daemon=True)
-        self._thread.start()
+        with self._w.lock:
+            self._w.active.append(self)
         return self
 
     def __exit__(self, *exc):
         if not self.enabled:
             return False
+        with self._w.lock:
+            self._w.active.remove(self)
         if self._old_fd is not None:
             signal.set_wakeup_fd(self._old_fd)
         signal.signal(signal.SIGINT, self._old)
-        try:
-            self._ws.shutdown(socket.SHUT_RDWR)
-        except OSError:
-            pass
-        self._thread.join()
-        self._ws.close()
-        self._rs.close()
         if self.hit and callable(self._old) and self._old is not signal.default_int_handler:
             self._old(signal.SIGINT, None)      # chain a custom handler (e.g. a study runner's)
         return False
@@ -335,35 +353,39 @@ def _check_options(opts: "Options", duration: float) -> None:
         bad("event_cap", f"must be >= 0, got {opts.event_cap!r}")
 
 
-def _jacobian(cm, t, x, d, p, nu):
-    """Central-difference Jacobian d(xdot)/dx (1/s and the like) at (t, x) with the modes d
-    frozen and the input set to zero (the input enters the right-hand side additively)."""
-    nx = len(x)
+def _jacobian(cm, t, x, d, p, nu, idx):
+    """Central-difference Jacobian d(xdot_i)/dx_j, i and j in ``idx`` (1/s and the like), at
+    (t, x) with the modes d frozen and the input set to zero (it enters additively)."""
     u = np.zeros(max(nu, 1))
-    J = np.empty((nx, nx))
-    for j in range(nx):
+    J = np.empty((len(idx), len(idx)))
+    for c, j in enumerate(idx):
         h = max(FD_REL_STEP * abs(x[j]), FD_MIN_STEP)
         xp, xm = x.copy(), x.copy()
         xp[j] += h
         xm[j] -= h
-        J[:, j] = (cm.rhs(t, xp, d, p, u) - cm.rhs(t, xm, d, p, u)) / (2 * h)
+        J[:, c] = ((cm.rhs(t, xp, d, p, u) - cm.rhs(t, xm, d, p, u)) / (2 * h))[idx]
     return J
 
 
 def diagnose(cm, p, opts: "Options", t: float, x, d, x0=None, d0=None) -> dict:
     """Stiffness and growth of the linearised model where a run stopped.
 
-    The eigenvalues lambda (1/s) of the finite-difference Jacobian of the right-hand side at
-    the stopping state (modes frozen; the initial state when that one is not usable) give
-    ``omega_max`` = max |lambda| (rad/s) and ``growth`` = max Re(lambda) (1/s). The *stiffest
-    state* is the state with the largest component of the eigenvector of the eigenvalue of
-    largest modulus, velocity components divided by |lambda| so that a mode's displacement
-    and velocity weigh alike (``*_dot`` names are reported as their displacement); the
-    *growing state* likewise for the eigenvalue of largest real part. The ``hint`` compares
+    The eigenvalues lambda (1/s) of the finite-difference Jacobian of the right-hand side of
+    the dynamic states (coordinates, velocities, internal variables; not the energy
+    quadratures, which feed back into nothing) at the stopping state (modes frozen; the
+    initial state when that one is not usable) give ``omega_max`` = max |lambda| (rad/s) and
+    ``growth`` = max Re(lambda) (1/s). The *stiffest state* is the state with the largest
+    component of the eigenvector of the eigenvalue of largest modulus, velocity components
+    divided by |lambda| so that a mode's displacement and velocity weigh alike (a velocity is
+    reported as its coordinate); the *growing state* likewise for the eigenvalue of largest
+    real part. The ``hint`` compares
     the step with the method's stable step (RK4: 2.8 / omega_max; DOPRI5: 3.3 / omega_max)
     and flags a growing mode as suspected negative damping or divergence.
     """
-    names = cm.state_names
+    kinds = [e.kind for e in cm.ir.states]
+    idx = [i for i, k in enumerate(kinds) if k != "energy"]
+    names = [cm.state_names[i] for i in idx]
+    coord = {cm.state_names[i]: cm.state_names[i - kinds.count("q")] for i in idx if kinds[i] == "v"}
     nu = cm.dims["nu"]
     out = {"omega_max": None, "growth": None, "stiffest": None, "growing": None, "hint": ""}
     J = None
@@ -372,13 +394,13 @@ def diagnose(cm, p, opts: "Options", t: float, x, d, x0=None, d0=None) -> dict:
             continue
         try:
             Jc = _jacobian(cm, t, np.asarray(xs, dtype=float), np.asarray(ds if ds is not None else [], dtype=float),
-                           p, nu)
+                           p, nu, idx)
         except (RuntimeError, FloatingPointError):
             continue
         if np.all(np.isfinite(Jc)):
             J = Jc
             break
-    if J is None or J.size == 0:
+    if J is None or J.size == 0 or not np.all(np.isfinite(J)):
         out["hint"] = "the state diverged (no usable linearisation)"
         return out
     lam, vec = np.linalg.eig(J)
@@ -387,10 +409,10 @@ def diagnose(cm, p, opts: "Options", t: float, x, d, x0=None, d0=None) -> dict:
         v = np.abs(vec[:, k]).copy()
         mag = abs(lam[k])
         for i, n in enumerate(names):
-            if n.endswith("_dot") and mag > 0:
+            if n in coord and mag > 0:
                 v[i] /= mag
         i = int(np.argmax(v))
-        return names[i][: -len("_dot")] if names[i].endswith("_dot") else names[i]
+        return coord.get(names[i], names[i])
 
     kmax = int(np.argmax(np.abs(lam)))
     kgrow = int(np.argmax(lam.real))
@@ -503,6 +525,8 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
             dg = diagnose(cm, p, opts, float(r.fail_t), fx, df[:nd],
                           x0, d0a if d0a is not None else cm.init_modes(t0, x0, p, np.zeros(max(d["nu"], 1))))
             hint = f"; {dg['hint']}" + (f"; stiffest: {dg['stiffest']}" if dg["stiffest"] else "")
+        if rc in (BG_ERR_MAXSTEPS, BG_ERR_WALLTIME) and opts.method == "rk4":
+            hint += f"; rk4 at dt = {opts.dt:.3g} s takes {math.ceil(duration / opts.dt)} grid steps for {duration:.6g} s"
         if rc == BG_ERR_MAXSTEPS and opts.max_steps == 0:
             hint += " (the budget is the default: set max_steps to allow more)"
         raise IntegrationError(f"{cm.name}: integration stopped at t = {r.fail_t:.9g} s in "
@@ -522,6 +546,6 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
             int(ev_ma[i])) for i in range(nlog)]
     nout = int(r.n_out)
     stats = {"steps": int(r.steps), "rejected": int(r.rejected), "rhs_calls": int(r.rhs_calls),
-             "events": int(r.n_events), "wall_s": wall}
+             "events": int(r.n_events), "wall_s": wall, "step_budget": int(r.max_steps)}
     return Result(cm.name, opts.method, names, pmax, pmin, tmax, tmin, events, log, stats, out_t[:nout].copy(),
                   out_y[:nout, : len(sample)].copy(), sample, yf[:ny].copy(), xf, df[:nd].copy(), dict(cm.ir.meta))

@@ -725,8 +725,10 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
             rc = rk4_step(&w, h, w.x1);
             if (rc == 0) rc = eval_f(&w, w.t + h, w.x1, w.f1);
             if (rc != 0) {
-                rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, rc > 0 ? "right-hand side reported a recoverable error (non-finite value) at a fixed RK4 step"
-                                                               : "right-hand side failed");
+                /* a recoverable code at a fixed step is a non-finite value: the state blew up */
+                rc = fail(&w, rc > 0 ? BG_ERR_NONFINITE : BG_ERR_RHS, "rhs", w.t, w.x,
+                          rc > 0 ? "right-hand side reported a non-finite value at a fixed RK4 step"
+                                 : "right-hand side failed");
                 break;
             }
             if (!finite_vec(w.x1, nx)) {   /* a non-finite f1 was already reported by the rhs */
@@ -734,17 +736,21 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
                 break;
             }
         } else {
+            int nonfinite;
             rc = dopri5_step(&w, h, w.x1, w.f1, &err);
             if (rc < 0) { rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, "right-hand side failed"); break; }
-            if (rc > 0 || !finite_vec(w.x1, nx) || !(err <= 1.0)) {
+            /* a non-finite stage, state or error estimate: shrink by a fixed factor (a non-finite
+               state can come with a finite, even small, error norm, which must not grow the step) */
+            nonfinite = rc > 0 || !isfinite(err) || !finite_vec(w.x1, nx);
+            if (nonfinite || !(err <= 1.0)) {
                 r->rejected++;
-                if (rc > 0 || !isfinite(err)) hnat = BG_FAC_NONFINITE * h;
+                if (nonfinite) hnat = BG_FAC_NONFINITE * h;
                 else hnat = h * fmax(BG_FAC_MIN, BG_SAFETY * pow(err, -0.2));
                 if (hnat < o->hmin || hnat < BG_HMIN_ULPS * DBL_EPSILON * fabs(w.t)) {
                     char msg[200];
                     snprintf(msg, sizeof msg, "step size collapsed to %.3g s (minimum %.3g s) at t = %.17g s", hnat,
                              fmax(o->hmin, BG_HMIN_ULPS * DBL_EPSILON * fabs(w.t)), w.t);
-                    rc = fail(&w, rc > 0 || !isfinite(err) ? BG_ERR_NONFINITE : BG_ERR_STEPSIZE, "rhs", w.t, w.x, msg);
+                    rc = fail(&w, nonfinite ? BG_ERR_NONFINITE : BG_ERR_STEPSIZE, "rhs", w.t, w.x, msg);
                     break;
                 }
                 rc = 0;
