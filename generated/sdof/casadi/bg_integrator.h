@@ -20,6 +20,20 @@
  * functions return 0 (ok), > 0 (recoverable: the adaptive method retries a smaller step),
  * < 0 (fatal). bg_integrate returns BG_OK or one of the BG_ERR_* codes and fills
  * bg_result.status, .fail_t, .fail_x, .fail_fn and .message on failure.
+ *
+ * Bounded runs: every integration has a step budget (attempted steps, accepted + rejected):
+ * bg_options.max_steps when > 0, else ceil((t1 - t0) / h_floor) + BG_STEP_BUDGET_MARGIN
+ * for DOPRI5 (h_floor 0: BG_H_FLOOR) and BG_RK4_BUDGET_FACTOR * ceil((t1 - t0) / h) +
+ * BG_STEP_BUDGET_MARGIN for RK4 (room for one event step per grid step), never more than
+ * BG_MAX_STEPS_CAP. DOPRI5 stops when the step it would retry falls below
+ * max(hmin, BG_HMIN_ULPS * DBL_EPSILON * |t|) (BG_ERR_STEPSIZE). With max_wall > 0 a
+ * monotonic clock is read every BG_WALL_CHECK_STEPS loop iterations and the run stops past
+ * max_wall seconds (BG_ERR_WALLTIME). bg_request_stop() (async-signal-safe: it only sets a
+ * volatile sig_atomic_t) makes the running bg_integrate, in any thread of the process, return
+ * BG_ERR_INTERRUPTED at its next step; the flag stays set (and later calls return at once)
+ * until bg_clear_stop(). A caller that wants Ctrl-C to stop a run calls bg_clear_stop(),
+ * then arranges for SIGINT to call bg_request_stop() while bg_integrate runs. Every stop
+ * fills fail_t (s) and fail_x with the last accepted time and state.
  */
 #ifndef BG_INTEGRATOR_H
 #define BG_INTEGRATOR_H
@@ -28,8 +42,17 @@
 extern "C" {
 #endif
 
-#define BG_INTEGRATOR_VERSION 1
+#define BG_INTEGRATOR_VERSION 2
 #define BG_MAX_MODES 8
+
+/* bounds of a run (see the header comment) */
+#define BG_H_FLOOR 1e-6                 /* s: floor on the mean DOPRI5 step behind the default budget
+                                           (1/20 of the reference RK4 step 2e-5 s) */
+#define BG_RK4_BUDGET_FACTOR 2.0        /* RK4 budget per grid step (one event step each) */
+#define BG_STEP_BUDGET_MARGIN 100000.0  /* steps added to every default budget */
+#define BG_MAX_STEPS_CAP 1e9            /* the default budget never exceeds this many steps */
+#define BG_HMIN_ULPS 8.0                /* relative floor of the DOPRI5 step, in units of eps |t| */
+#define BG_WALL_CHECK_STEPS 256         /* loop iterations between two reads of the clock */
 
 typedef int (*bg_rhs_fn)(double t, const double *x, const double *d, const double *p, const double *u,
                          double *xdot);
@@ -63,7 +86,9 @@ enum {
     BG_ERR_MAXSTEPS = -5,   /* max_steps exceeded */
     BG_ERR_JUMP = -6,       /* a jump function failed */
     BG_ERR_ALLOC = -7,      /* out of memory */
-    BG_ERR_ARGS = -8        /* inconsistent arguments */
+    BG_ERR_ARGS = -8,       /* inconsistent arguments */
+    BG_ERR_INTERRUPTED = -9,/* bg_request_stop() was called */
+    BG_ERR_WALLTIME = -10   /* the wall-clock limit max_wall was exceeded */
 };
 
 typedef struct bg_options {
@@ -74,9 +99,11 @@ typedef struct bg_options {
     double hmax, hmin;   /* DOPRI5 step bounds (s); hmax 0: none */
     int n_scan;          /* interior scan points per step (guards and peaks) */
     int max_cascade;     /* events allowed at one instant */
-    long max_steps;      /* 0: unlimited */
+    long max_steps;      /* step budget (attempted steps); 0: the default budget; < 0: refused */
     double out_dt;       /* interval of sampled outputs (s); 0: none */
     double event_tol;    /* time tolerance of event location (s) */
+    double max_wall;     /* wall-clock limit (s); 0: none */
+    double h_floor;      /* floor on the mean DOPRI5 step behind the default budget (s); 0: BG_H_FLOOR */
 } bg_options;
 
 typedef struct bg_input {
@@ -101,12 +128,19 @@ typedef struct bg_result {
     double t_final, fail_t;
     char fail_fn[32];
     char message[256];
+    /* appended in version 2 */
+    double *y_final;                     /* ny (caller's buffer, may be NULL): outputs at t_final with
+                                            the input at t_final */
+    long max_steps;                      /* the step budget the run had */
+    double h_last;                       /* the last step size attempted (s) */
 } bg_result;
 
 void bg_default_options(bg_options *o);
 int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, const double *p,
                  const double *x0, const double *d0, bg_result *r);
 int bg_version(void);
+void bg_request_stop(void);
+void bg_clear_stop(void);
 
 #ifdef __cplusplus
 }

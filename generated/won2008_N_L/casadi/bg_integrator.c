@@ -1,8 +1,14 @@
 /* bg_integrator.c - the shared event integrator of bridgegen (C99). See bg_integrator.h. */
+#if !defined(_POSIX_C_SOURCE) && !defined(_WIN32)
+#define _POSIX_C_SOURCE 199309L   /* clock_gettime(CLOCK_MONOTONIC) */
+#endif
+#include <float.h>
 #include <math.h>
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "bg_integrator.h"
 
@@ -29,6 +35,44 @@ typedef struct {
 
 int bg_version(void) { return BG_INTEGRATOR_VERSION; }
 
+/* DOPRI5 step-size control (Hairer, Norsett & Wanner) */
+#define BG_SAFETY 0.9            /* safety factor on the optimal step */
+#define BG_FAC_MIN 0.2           /* smallest step ratio after an accepted or rejected step */
+#define BG_FAC_MAX 5.0           /* largest step ratio after an accepted step */
+#define BG_FAC_NONFINITE 0.25    /* step ratio after a non-finite stage */
+#define BG_H0 1e-4               /* s: first DOPRI5 step when none is given */
+
+/* Stop request (Ctrl-C): set by bg_request_stop(), polled once per step. */
+static volatile sig_atomic_t bg_stop_flag = 0;
+
+void bg_request_stop(void) { bg_stop_flag = 1; }
+void bg_clear_stop(void) { bg_stop_flag = 0; }
+
+/* A monotonic clock (s); 0 where none is available (the wall-clock limit then never fires). */
+static double wall_now(void)
+{
+#if defined(CLOCK_MONOTONIC)
+    struct timespec ts;
+    if (clock_gettime(CLOCK_MONOTONIC, &ts) == 0) return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+    return 0.0;
+#else
+    return (double)clock() / (double)CLOCKS_PER_SEC;
+#endif
+}
+
+/* The step budget of a run (attempted steps); see bg_integrator.h. */
+static long step_budget(const bg_options *o)
+{
+    double span = o->t1 - o->t0, n;
+    if (o->max_steps > 0) return o->max_steps;
+    if (!(span > 0.0)) span = 0.0;
+    if (o->method == BG_RK4) n = BG_RK4_BUDGET_FACTOR * ceil(span / o->h);
+    else n = ceil(span / (o->h_floor > 0.0 ? o->h_floor : BG_H_FLOOR));
+    n += BG_STEP_BUDGET_MARGIN;
+    if (!(n < BG_MAX_STEPS_CAP)) n = BG_MAX_STEPS_CAP;
+    return (long)n;
+}
+
 void bg_default_options(bg_options *o)
 {
     o->method = BG_DOPRI5;
@@ -44,6 +88,8 @@ void bg_default_options(bg_options *o)
     o->max_steps = 0;
     o->out_dt = 0.0;
     o->event_tol = 1e-13;
+    o->max_wall = 0.0;
+    o->h_floor = 0.0;
 }
 
 /* ---------------------------------------------------------------- input ---------------- */
@@ -329,7 +375,7 @@ static int sample_outputs(W *w, double t_end, int use_interp)
         double ts = o->t0 + (double)w->next_out * o->out_dt;
         const double *xs;
         if (ts > t_end + 1e-9 * o->out_dt || ts > o->t1 + 1e-9 * o->out_dt) break;
-        if (w->next_out >= r->out_cap) { w->next_out++; continue; }
+        if (w->next_out >= r->out_cap) break;   /* full: later samples cannot be stored either */
         if (use_interp) {
             interp(w, (ts - w->t) / w->h, w->xi);
             xs = w->xi;
@@ -555,8 +601,8 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
 {
     W w;
     int i, rc, nx = m->nx, ng = m->ng, cascade = 0;
-    long ngrid = 0, nsamp = in->nsamp;
-    double hnat, t1 = o->t1;
+    long ngrid = 0, nsamp = in->nsamp, budget, since_wall = 0;
+    double hnat, t1 = o->t1, wall0 = 0.0;
     memset(&w, 0, sizeof w);
     w.m = m; w.o = o; w.in = in; w.p = p; w.r = r;
     w.nx = nx; w.nd = m->nd; w.ng = ng; w.ny = m->ny; w.nu = m->nu; w.nsup = m->nsup;
@@ -566,7 +612,14 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     if (w.peak_stride < 1) w.peak_stride = 1;
     r->n_out = r->n_events = r->steps = r->rejected = r->rhs_calls = 0;
     r->status = 0; r->fail_t = 0.0; r->fail_fn[0] = '\0'; r->message[0] = '\0';
-    if (o->method == BG_RK4 && !(o->h > 0.0)) return fail(&w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "RK4 needs h > 0");
+    r->max_steps = 0; r->h_last = 0.0;
+    if (o->method == BG_RK4 && !(o->h > 0.0 && isfinite(o->h))) return fail(&w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "RK4 needs a finite h > 0");
+    if (!(isfinite(o->t0) && isfinite(o->t1))) return fail(&w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "t0 and t1 must be finite");
+    if (o->max_steps < 0) return fail(&w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "max_steps must be >= 0 (0: the default budget)");
+    if (!(o->max_wall >= 0.0)) return fail(&w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "max_wall must be >= 0 s (0: none)");
+    budget = step_budget(o);
+    r->max_steps = budget;
+    if (o->max_wall > 0.0) wall0 = wall_now();
     if (nsamp > 0 && !(in->dt > 0.0)) return fail(&w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "record dt must be > 0");
     w.u = zalloc((size_t)(m->nu > 3 * m->nsup ? m->nu : 3 * m->nsup), sizeof(double));
     w.vcum = zalloc((size_t)(nsamp * m->nsup), sizeof(double));
@@ -624,15 +677,36 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     if ((rc = peaks_at(&w, w.t, w.x)) != 0) { free_w(&w); return rc; }
     w.h = 1.0;
     if ((rc = sample_outputs(&w, w.t, 0)) != 0) { free_w(&w); return rc; }
-    hnat = o->method == BG_RK4 ? o->h : (o->h > 0.0 ? o->h : 1e-4);
+    hnat = o->method == BG_RK4 ? o->h : (o->h > 0.0 ? o->h : BG_H0);
     if (o->hmax > 0.0 && hnat > o->hmax) hnat = o->hmax;
 
     while (w.t < t1 - 1e-12 * (fabs(t1) + 1.0)) {
         double h, err = 0.0, th = 0.0, th_lo = 0.0;
         int clipped = 0, kk = -1, ev;
-        if (o->max_steps > 0 && r->steps >= o->max_steps) {
-            rc = fail(&w, BG_ERR_MAXSTEPS, "bg_integrate", w.t, w.x, "maximum number of steps reached");
+        if (bg_stop_flag) {
+            char msg[200];
+            snprintf(msg, sizeof msg, "interrupted at t = %.9g s after %ld steps", w.t, r->steps);
+            rc = fail(&w, BG_ERR_INTERRUPTED, "bg_integrate", w.t, w.x, msg);
             break;
+        }
+        if (r->steps + r->rejected >= budget) {
+            char msg[200];
+            snprintf(msg, sizeof msg, "step budget of %ld steps exhausted at t = %.9g s (%ld accepted, %ld rejected; "
+                     "mean step %.3g s)", budget, w.t, r->steps, r->rejected,
+                     r->steps > 0 ? (w.t - o->t0) / (double)r->steps : 0.0);
+            rc = fail(&w, BG_ERR_MAXSTEPS, "bg_integrate", w.t, w.x, msg);
+            break;
+        }
+        if (o->max_wall > 0.0 && ++since_wall >= BG_WALL_CHECK_STEPS) {
+            double el = wall_now() - wall0;
+            since_wall = 0;
+            if (el > o->max_wall) {
+                char msg[200];
+                snprintf(msg, sizeof msg, "wall-clock limit of %.3g s exceeded at t = %.9g s (%.3g s elapsed, %ld steps)",
+                         o->max_wall, w.t, el, r->steps);
+                rc = fail(&w, BG_ERR_WALLTIME, "bg_integrate", w.t, w.x, msg);
+                break;
+            }
         }
         if (o->method == BG_RK4) {
             double tg = o->t0 + (double)(ngrid + 1) * o->h;
@@ -646,12 +720,15 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
             if (w.t + h > stop) { h = stop - w.t; clipped = 1; }
             if (w.t + h > t1) { h = t1 - w.t; clipped = 1; }
         }
+        r->h_last = h;
         if (o->method == BG_RK4) {
             rc = rk4_step(&w, h, w.x1);
             if (rc == 0) rc = eval_f(&w, w.t + h, w.x1, w.f1);
             if (rc != 0) {
-                rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, rc > 0 ? "right-hand side reported a recoverable error (non-finite value) at a fixed RK4 step"
-                                                               : "right-hand side failed");
+                /* a recoverable code at a fixed step is a non-finite value: the state blew up */
+                rc = fail(&w, rc > 0 ? BG_ERR_NONFINITE : BG_ERR_RHS, "rhs", w.t, w.x,
+                          rc > 0 ? "right-hand side reported a non-finite value at a fixed RK4 step"
+                                 : "right-hand side failed");
                 break;
             }
             if (!finite_vec(w.x1, nx)) {   /* a non-finite f1 was already reported by the rhs */
@@ -659,16 +736,21 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
                 break;
             }
         } else {
+            int nonfinite;
             rc = dopri5_step(&w, h, w.x1, w.f1, &err);
             if (rc < 0) { rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, "right-hand side failed"); break; }
-            if (rc > 0 || !finite_vec(w.x1, nx) || !(err <= 1.0)) {
+            /* a non-finite stage, state or error estimate: shrink by a fixed factor (a non-finite
+               state can come with a finite, even small, error norm, which must not grow the step) */
+            nonfinite = rc > 0 || !isfinite(err) || !finite_vec(w.x1, nx);
+            if (nonfinite || !(err <= 1.0)) {
                 r->rejected++;
-                if (rc > 0 || !isfinite(err)) hnat = 0.25 * h;
-                else hnat = h * fmax(0.2, 0.9 * pow(err, -0.2));
-                if (hnat < o->hmin) {
+                if (nonfinite) hnat = BG_FAC_NONFINITE * h;
+                else hnat = h * fmax(BG_FAC_MIN, BG_SAFETY * pow(err, -0.2));
+                if (hnat < o->hmin || hnat < BG_HMIN_ULPS * DBL_EPSILON * fabs(w.t)) {
                     char msg[200];
-                    snprintf(msg, sizeof msg, "step size collapsed to %.3g s at t = %.17g s", hnat, w.t);
-                    rc = fail(&w, rc > 0 || !isfinite(err) ? BG_ERR_NONFINITE : BG_ERR_STEPSIZE, "rhs", w.t, w.x, msg);
+                    snprintf(msg, sizeof msg, "step size collapsed to %.3g s (minimum %.3g s) at t = %.17g s", hnat,
+                             fmax(o->hmin, BG_HMIN_ULPS * DBL_EPSILON * fabs(w.t)), w.t);
+                    rc = fail(&w, nonfinite ? BG_ERR_NONFINITE : BG_ERR_STEPSIZE, "rhs", w.t, w.x, msg);
                     break;
                 }
                 rc = 0;
@@ -694,9 +776,9 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
             cascade = 0;
             if (o->method == BG_RK4) ngrid++;
             else {
-                double fac = err > 0.0 ? 0.9 * pow(err, -0.2) : 5.0;
-                if (fac > 5.0) fac = 5.0;
-                if (fac < 0.2) fac = 0.2;
+                double fac = err > 0.0 ? BG_SAFETY * pow(err, -0.2) : BG_FAC_MAX;
+                if (fac > BG_FAC_MAX) fac = BG_FAC_MAX;
+                if (fac < BG_FAC_MIN) fac = BG_FAC_MIN;
                 if (clipped) { if (fac * h > hnat) hnat = fac * h; }
                 else hnat = fac * h;
             }
@@ -735,6 +817,13 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     r->t_final = w.t;
     if (r->x_final) memcpy(r->x_final, w.x, sizeof(double) * (size_t)nx);
     if (r->d_final && m->nd > 0) memcpy(r->d_final, w.d, sizeof(double) * (size_t)m->nd);
+    if (r->y_final && m->ny > 0) {
+        /* the outputs at the final state with the input at the final time (support motions of a
+           multi-support run included); a failure here is reported only on an otherwise good run */
+        input_at(&w, w.t);
+        if (m->outputs(w.t, w.x, w.d, p, w.u, r->y_final) < 0 && rc == 0)
+            rc = fail(&w, BG_ERR_RHS, "outputs", w.t, w.x, "outputs function failed at the final state");
+    }
     if (rc == 0) r->status = BG_OK;
     free_w(&w);
     return rc;
