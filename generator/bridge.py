@@ -27,7 +27,7 @@ import sympy as sp
 from .elements import LAWS, zeta_from_restitution
 from .errors import TopologyError
 from .network import Element, Mass, Network, OutputDef, Param, psym, qsym
-from .expr import ExprError, c_fragment, parse_float
+from .expr import ExprError, c_fragment, parse_float, as_expr
 from .topology import Source, check_ident, check_keys, parse_linear_expr, parse_params
 
 FRICTION_LAWS = {"friction", "friction_exact"}
@@ -168,8 +168,8 @@ class _Ctx:
                 lm = law.build({**out, "c": sp.Integer(0)}, opts)
                 sub = {}
                 for dn, de in lm.derived.items():
-                    sub[sp.Symbol(f"c__{dn}", real=True)] = sp.sympify(de).xreplace(sub)
-                kk = sp.sympify(lm.k0).xreplace(sub)
+                    sub[sp.Symbol(f"c__{dn}", real=True)] = as_expr(de).xreplace(sub)
+                kk = as_expr(lm.k0).xreplace(sub)
             out["c"] = 2 * zeta * sp.sqrt(kk * m)
         return ltype, out, opts
 
@@ -190,7 +190,7 @@ class _Ctx:
 def _element(name, law, deformation, params, opts, label, group, support=None, ctx=None, key="") -> Element:
     if ctx is not None:
         ctx.claim(name, key, coordinate=False)
-    dterms = tuple((q, sp.sympify(c)) for q, c in deformation.items() if c != 0)
+    dterms = tuple((q, as_expr(c)) for q, c in deformation.items() if c != 0)
     opts = dict(opts)
     law_name = opts.pop("__law_name__", "")
     return Element(name=name, law=law, deformation=dterms, params=tuple(params.items()),

@@ -164,7 +164,9 @@ def build_library(name: str, files: dict[str, str], sources: list[str], flags=FL
     manifest = {"library": libtmp.name, "sha256": _sha256_file(libtmp), "key": key,
                 "sources": {rel: hashlib.sha256(files[rel].encode()).hexdigest() for rel in sorted(files)},
                 "compiler": compiler_identity(cc), "cc": cc, "flags": list(flags)}
-    with open(tmp / MANIFEST, "w", encoding="utf-8") as f:
+    fd = os.open(tmp / MANIFEST, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    os.fchmod(fd, 0o600)          # whatever the umask
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
         json.dump(manifest, f, indent=1, sort_keys=True)
         f.flush()
         os.fsync(f.fileno())

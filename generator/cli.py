@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 from pathlib import Path
 
 from .errors import BridgegenError, Interrupted, TopologyError
+from .expr import ExprError, name_problem, parse_float
 
 REPO = Path(__file__).resolve().parent.parent
 GENERATED = REPO / "generated"
@@ -27,16 +29,57 @@ REFERENCE_LAYOUTS = [
 
 
 def _sets(items: list[str] | None) -> dict[str, float]:
+    """``--set NAME=VALUE`` pairs: NAME a parameter name, VALUE a finite decimal number (never evaluated)."""
     out = {}
     for it in items or []:
         if "=" not in it:
             raise TopologyError(f"'{it}' is not NAME=VALUE", None, "--set")
-        k, v = it.split("=", 1)
+        k, v = (s.strip() for s in it.split("=", 1))
+        why = name_problem(k)
+        if why:
+            raise TopologyError(why, None, f"--set {k}")
+        if k in out:
+            raise TopologyError(f"'{k}' is set twice", None, f"--set {k}")
         try:
-            out[k.strip()] = float(v)
-        except ValueError:
-            raise TopologyError(f"value of '{k}' is not a number: '{v}'", None, "--set") from None
+            out[k] = parse_float(v)
+        except ExprError as exc:
+            raise TopologyError(str(exc), None, f"--set {k}") from None
     return out
+
+
+def _number(kind: str):
+    """An argparse type: a finite decimal number, ``kind`` 'any', 'positive' or 'nonneg'."""
+    def conv(text: str) -> float:
+        try:
+            v = parse_float(text)
+        except ExprError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        if kind == "positive" and not v > 0:
+            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+        if kind == "nonneg" and v < 0:
+            raise argparse.ArgumentTypeError(f"must not be negative, got {text}")
+        return v
+    conv.__name__ = f"{kind} number"
+    return conv
+
+
+def _count(minimum: int):
+    def conv(text: str) -> int:
+        if not re.fullmatch(r"\s*[+-]?\d+\s*", text):
+            raise argparse.ArgumentTypeError(f"'{text}' is not a whole number")
+        v = int(text)
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {v}")
+        return v
+    conv.__name__ = "whole number"
+    return conv
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2, no usage dump)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog.split()[0]} --help)\n")
 
 
 # ---------------------------------------------------------------------------------------
@@ -148,6 +191,7 @@ def cmd_simulate(a) -> int:
     from .model import load_model
     from .motions.records import read_record
     from .runtime import Options
+    sets = _sets(a.set)          # checked before anything is read or built
     rec = read_record(a.record)
     if a.pga is not None:
         rec = rec.scaled_to_pga(a.pga)
@@ -155,7 +199,7 @@ def cmd_simulate(a) -> int:
     opts = Options(method=a.method, dt=a.dt, rtol=a.rtol, atol=a.atol, out_dt=a.out_dt or rec.dt)
     named = [n for n, e in zip(cm.output_names, cm.ir.outputs) if e.kind == "named"]
     sample = named + [n for n in cm.output_names if n.startswith("energy.")]
-    res = cm.simulate(rec.acc, rec.dt, opts, params=_sets(a.set), sample=sample, t0=rec.t0)
+    res = cm.simulate(rec.acc, rec.dt, opts, params=sets, sample=sample, t0=rec.t0)
     summary = res.summary()
     summary["model"] = cm.name
     summary["record"] = {"file": str(a.record), "dt": rec.dt, "duration": rec.duration, "pga": rec.pga}
@@ -207,9 +251,9 @@ def cmd_reproduce(a) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="bridgegen", description="Symbolic-to-code model generator for the seismic "
+    ap = _Parser(prog="bridgegen", description="Symbolic-to-code model generator for the seismic "
                                  "analysis of multi-span bridges (units: kN, m, s, t).")
-    sub = ap.add_subparsers(dest="cmd", required=True)
+    sub = ap.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
 
     p = sub.add_parser("inspect", help="print coordinates, matrices, equations of motion and periods")
     p.add_argument("topology")
@@ -232,12 +276,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("topology")
     p.add_argument("--record", required=True, help="two-column text (t s, a m/s^2) or PEER .AT2 (g)")
     p.add_argument("--variant")
-    p.add_argument("--pga", type=float, help="scale the record to this PGA (g)")
+    p.add_argument("--pga", type=_number("positive"), help="scale the record to this PGA (g)")
     p.add_argument("--method", choices=["rk4", "dopri5"], default="dopri5")
-    p.add_argument("--dt", type=float, default=2e-5, help="RK4 step (s)")
-    p.add_argument("--rtol", type=float, default=1e-6)
-    p.add_argument("--atol", type=float, default=1e-8)
-    p.add_argument("--out-dt", type=float, default=0.0, help="output sampling interval (s); default: record dt")
+    p.add_argument("--dt", type=_number("positive"), default=2e-5, help="RK4 step (s)")
+    p.add_argument("--rtol", type=_number("positive"), default=1e-6, help="DOPRI5 relative tolerance")
+    p.add_argument("--atol", type=_number("positive"), default=1e-8, help="DOPRI5 absolute tolerance (state units)")
+    p.add_argument("--out-dt", type=_number("nonneg"), default=0.0, help="output sampling interval (s); default: record dt")
     p.add_argument("--backend", choices=["c", "casadi"], default="c")
     p.add_argument("--set", action="append", metavar="NAME=VALUE")
     p.add_argument("-o", "--output")
@@ -247,24 +291,24 @@ def parser() -> argparse.ArgumentParser:
     p = sub.add_parser("motions", help="generate spectrum-compatible artificial records (SIMQKE type)")
     p.add_argument("--spectrum", default="moct2005", choices=["moct2005", "ec8-1", "ec8-2", "asce7"])
     p.add_argument("--soil", default="I")
-    p.add_argument("--pga", type=float, required=True, help="g")
-    p.add_argument("--count", type=int, default=10)
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--duration", type=float, default=20.0)
-    p.add_argument("--dt", type=float, default=0.01)
-    p.add_argument("--damping", type=float, default=0.05)
+    p.add_argument("--pga", type=_number("positive"), required=True, help="peak ground acceleration (g)")
+    p.add_argument("--count", type=_count(1), default=10, help="number of records")
+    p.add_argument("--seed", type=_count(0), default=1, help="random seed")
+    p.add_argument("--duration", type=_number("positive"), default=20.0, help="record duration (s)")
+    p.add_argument("--dt", type=_number("positive"), default=0.01, help="record time step (s)")
+    p.add_argument("--damping", type=_number("positive"), default=0.05, help="damping ratio of the target spectrum")
     p.add_argument("--envelope", default="compound", choices=["compound", "trapezoidal", "exponential"])
-    p.add_argument("--iterations", type=int, default=30)
+    p.add_argument("--iterations", type=_count(1), default=30, help="SIMQKE correction iterations")
     p.add_argument("--no-plot", action="store_true")
     p.add_argument("-o", "--output", required=True)
     p.set_defaults(fn=cmd_motions)
 
     p = sub.add_parser("spectrum", help="response spectrum of a record")
     p.add_argument("record")
-    p.add_argument("--damping", type=float, default=0.05)
-    p.add_argument("--periods", type=int, default=50)
-    p.add_argument("--tmin", type=float, default=0.02)
-    p.add_argument("--tmax", type=float, default=5.0)
+    p.add_argument("--damping", type=_number("positive"), default=0.05, help="damping ratio")
+    p.add_argument("--periods", type=_count(2), default=50, help="number of periods")
+    p.add_argument("--tmin", type=_number("positive"), default=0.02, help="shortest period (s)")
+    p.add_argument("--tmax", type=_number("positive"), default=5.0, help="longest period (s)")
     p.add_argument("--plot", metavar="PNG")
     p.add_argument("--json", action="store_true")
     p.set_defaults(fn=cmd_spectrum)
@@ -272,7 +316,7 @@ def parser() -> argparse.ArgumentParser:
     p = sub.add_parser("study", help="run a probabilistic study described in a TOML file")
     p.add_argument("study", nargs="?")
     p.add_argument("-o", "--output")
-    p.add_argument("--workers", type=int)
+    p.add_argument("--workers", type=_count(1), help="worker processes (default: the CPU count)")
     p.add_argument("--dask", metavar="ADDRESS", help="tcp://host:port of a Dask scheduler, or 'local'")
     p.add_argument("--resume", action="store_true")
     p.add_argument("--force", action="store_true", help="discard an existing store in -o and start fresh")
@@ -284,7 +328,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("case", choices=["won2008"])
     p.add_argument("-o", "--output")
     p.add_argument("--quick", action="store_true", help="3 records per PGA level instead of 10")
-    p.add_argument("--workers", type=int)
+    p.add_argument("--workers", type=_count(1), help="worker processes (default: the CPU count)")
     p.add_argument("--dask", metavar="ADDRESS")
     p.add_argument("--resume", action="store_true")
     p.add_argument("--force", action="store_true", help="discard an existing store in -o and start fresh")

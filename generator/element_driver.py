@@ -36,17 +36,17 @@ def drive(law: str, params: dict[str, float], path, options: dict | None = None,
     lm = LAWS[law].build({k: sp.Float(v) for k, v in params.items()}, options or {})
     sub = {}
     for name, e in lm.derived.items():
-        sub[sp.Symbol(f"c__{name}", real=True)] = sp.sympify(e).xreplace(sub)
+        sub[sp.Symbol(f"c__{name}", real=True)] = as_expr(e).xreplace(sub)
     zs = [sp.Symbol(f"z__{n}", real=True) for n, _, _ in lm.states]
     args = [DELTA, DELTA_DOT, *zs]
 
     def lam(e):
-        return sp.lambdify(args, sp.sympify(e).xreplace(sub), modules="math")
+        return sp.lambdify(args, as_expr(e).xreplace(sub), modules="math")
 
     force = [lam(f) for f in lm.force]
     rates = [[lam(r) for r in lm.rates[m]] for m in range(len(lm.modes))]
     guards = [[(lam(g.expr), g) if g is not None else None for g in slot] for slot in lm.guards]
-    z = np.array([float(sp.sympify(i).xreplace(sub)) for _, _, i in lm.states])
+    z = np.array([float(as_expr(i).xreplace(sub)) for _, _, i in lm.states])
     resets = {}
     for si, slot in enumerate(lm.guards):
         for mi, g in enumerate(slot):

@@ -27,6 +27,8 @@ from typing import Callable
 
 import sympy as sp
 
+from .expr import as_expr
+
 DELTA = sp.Symbol("Delta", real=True)
 DELTA_DOT = sp.Symbol("Delta_dot", real=True)
 # the force that keeps Delta'' = 0 with every other force present (constraint laws only)
@@ -522,7 +524,7 @@ def _siddharthan_secant(DL, gamma, B, H, w, x_min, exponent):
     lm = LAWS["abutment_siddharthan"].build(P, {})
     sub = {}
     for name, ex in lm.derived.items():
-        sub[derived(name)] = sp.sympify(ex).xreplace(sub)
+        sub[derived(name)] = as_expr(ex).xreplace(sub)
     K = sp.diff(lm.force[0], DELTA).xreplace(sub)      # passive secant stiffness
     return sp.lambdify(state("xm"), K, modules="math")
 

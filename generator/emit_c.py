@@ -14,6 +14,7 @@ import jinja2
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
+from .expr import as_expr
 from . import escape
 from .ir import ABI_VERSION, LOCAL_D, LOCAL_V, ModelIR
 
@@ -100,14 +101,14 @@ PRINTER = BGPrinter({"strict": False})
 
 
 def c(expr: sp.Expr) -> str:
-    return PRINTER.doprint(sp.sympify(expr))
+    return PRINTER.doprint(as_expr(expr))
 
 
 def cse_lines(assign: list[tuple[str, sp.Expr]], indent: str, prefix: str = "t") -> list[str]:
     """C statements for ``target = expr`` assignments after common-subexpression elimination."""
     if not assign:
         return []
-    exprs = [sp.sympify(e) for _, e in assign]
+    exprs = [as_expr(e) for _, e in assign]
     repl, red = sp.cse(exprs, symbols=sp.numbered_symbols(prefix), optimizations=None, order="canonical")
     lines = [f"{indent}const double {sym} = {c(val)};" for sym, val in repl]
     for (target, _), e in zip(assign, red):
@@ -116,7 +117,7 @@ def cse_lines(assign: list[tuple[str, sp.Expr]], indent: str, prefix: str = "t")
 
 
 def _uses(exprs, sym) -> bool:
-    return any(sym in sp.sympify(e).free_symbols for e in exprs)
+    return any(sym in as_expr(e).free_symbols for e in exprs)
 
 
 def context(ir: ModelIR) -> dict:

@@ -12,6 +12,8 @@ from __future__ import annotations
 import casadi as ca
 import sympy as sp
 
+from .expr import as_expr
+
 from .ir import LOCAL_D, LOCAL_V, ModelIR
 
 
@@ -23,7 +25,7 @@ class Translator:
         self.memo: dict = {}
 
     def __call__(self, e):
-        e = sp.sympify(e)
+        e = as_expr(e)
         key = e
         if key in self.memo:
             return self.memo[key]

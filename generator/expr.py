@@ -267,3 +267,19 @@ def parse_expr(text: object, names: dict[str, sp.Expr]) -> sp.Expr:
     if out.has(sp.zoo, sp.nan, sp.oo, -sp.oo, sp.I):
         raise ExprError(f"'{text}' is not a finite real expression")
     return out
+
+
+def as_expr(obj: object) -> sp.Expr:
+    """A sympy object from an internal value (a sympy expression, an int or a float).
+
+    The package's stand-in for ``sympify``, which would parse (eval) a string: a string
+    here is a programming error, never user text."""
+    if isinstance(obj, sp.Basic):
+        return obj
+    if isinstance(obj, bool):
+        raise TypeError("as_expr: a boolean is not an expression")
+    if isinstance(obj, int):
+        return sp.Integer(obj)
+    if isinstance(obj, float):
+        return sp.Float(obj)
+    raise TypeError(f"as_expr: {type(obj).__name__} is not an expression (strings go through parse_expr)")

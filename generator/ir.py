@@ -20,7 +20,7 @@ import sympy as sp
 
 from .elements import DELTA, DELTA_DOT, F_REQ, LAWS
 from .errors import TopologyError
-from .expr import c_fragment
+from .expr import c_fragment, as_expr
 from .mechanics import SymbolicModel, acc, vel
 from .network import psym, qsym
 
@@ -226,7 +226,7 @@ def _constraint_forces(pairs, constraints, sm, coords, n, psub, gsub, inv_of):
                     others += em2.B[q].xreplace(psub) * b2.R
             num += c * (a_k - inv_of(k) * others)
             Sw += c**2 * inv_of(k)
-        gacc = sp.sympify(em.ground_rate).xreplace(a_of_v).xreplace(gsub)
+        gacc = as_expr(em.ground_rate).xreplace(a_of_v).xreplace(gsub)
         freq = (num + gacc) / Sw
         for cs in b.cases:
             cs.force = cs.force.xreplace({F_REQ: freq})
@@ -303,7 +303,7 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
 
         Derived slots are named after the law instance (``pier.c``) when that name is free,
         else after the element (``pier_P1.c``)."""
-        e = sp.sympify(expr).xreplace(psub)
+        e = as_expr(expr).xreplace(psub)
         if e.is_Number or e.is_Symbol:
             return e
         key = sp.srepr(e)
@@ -312,7 +312,7 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
                 name = alt
             used_names.add(name)
             ent = mk("p", params, name, unit=unit, kind="derived", expr=e,
-                     doc=f"derived: {sp.sstr(sp.sympify(expr))}")
+                     doc=f"derived: {sp.sstr(as_expr(expr))}")
             derived_cache[key] = ent.sym
         return derived_cache[key]
 
@@ -337,14 +337,14 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
         lm = LAWS[el.law].build(P, dict(el.options))   # the law again, now in IR symbols
         loc: dict[sp.Symbol, sp.Expr] = {}
         for dname, dexpr in lm.derived.items():
-            loc[sp.Symbol(f"c__{dname}", real=True)] = to_param(sp.sympify(dexpr).xreplace(loc), f"{ename}.{dname}",
+            loc[sp.Symbol(f"c__{dname}", real=True)] = to_param(as_expr(dexpr).xreplace(loc), f"{ename}.{dname}",
                                                                  alt=f"{lname}.{dname}")
         st = {}
         for sname, sunit, sinit in lm.states:
             ent = mk("x", states, f"{ename}.{sname}", unit=sunit, kind="internal",
                      doc=f"{lm.law} state {sname} of {el.display}")
             st[sp.Symbol(f"z__{sname}", real=True)] = ent.sym
-            ent.expr = sp.sympify(sinit)
+            ent.expr = as_expr(sinit)
         mode_index = None
         if len(lm.modes) > 1:
             me = mk("d", modes, ename, kind="mode", doc=",".join(lm.modes))
@@ -354,7 +354,7 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
         gr = em.ground_rate.xreplace(gsub)
 
         def localise(e: sp.Expr) -> sp.Expr:
-            return sp.sympify(e).xreplace(loc).xreplace(st).xreplace({DELTA: LOCAL_D, DELTA_DOT: LOCAL_V})
+            return as_expr(e).xreplace(loc).xreplace(st).xreplace({DELTA: LOCAL_D, DELTA_DOT: LOCAL_V})
 
         diss_idx = None
         if lm.dissipative and energy:
@@ -438,7 +438,7 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
             if coeff != 0:
                 a -= (coeff / m.value) * gsub[sm.ground[s][0]]
                 ein -= coeff.xreplace(psub) * gsub[sm.ground[s][0]] * states[n + i].sym
-        accel.append((n + i, sp.sympify(a).xreplace(psub) - inv * force_sum[i]))
+        accel.append((n + i, as_expr(a).xreplace(psub) - inv * force_sum[i]))
     for b in blocks:
         if b.ground_rate != 0:
             ein += b.R * b.ground_rate

@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import sympy as sp
 
+from .expr import as_expr
+
 from .elements import DELTA, DELTA_DOT, LAWS, LawModel
 from .errors import TopologyError
 from .network import Element, Network, psym, qsym
@@ -187,12 +189,12 @@ def instantiate(el: Element) -> LawModel:
     # the symbolic layer works with the derived constants written out
     sub: dict[sp.Symbol, sp.Expr] = {}
     for name, expr in lm.derived.items():
-        sub[sp.Symbol(f"c__{name}", real=True)] = sp.sympify(expr).xreplace(sub)
+        sub[sp.Symbol(f"c__{name}", real=True)] = as_expr(expr).xreplace(sub)
     if sub:
-        lm.k0 = sp.sympify(lm.k0).xreplace(sub)
-        lm.c0 = sp.sympify(lm.c0).xreplace(sub)
-        lm.energy = [sp.sympify(e).xreplace(sub) for e in lm.energy]
-        lm.force = [sp.sympify(f).xreplace(sub) for f in lm.force]
+        lm.k0 = as_expr(lm.k0).xreplace(sub)
+        lm.c0 = as_expr(lm.c0).xreplace(sub)
+        lm.energy = [as_expr(e).xreplace(sub) for e in lm.energy]
+        lm.force = [as_expr(f).xreplace(sub) for f in lm.force]
     return lm
 
 
@@ -226,7 +228,7 @@ def derive(net: Network) -> SymbolicModel:
         for q, _ in el.deformation:
             if q not in index:
                 raise TopologyError(f"element '{el.display}' uses unknown coordinate '{q}'", net.name)
-        B = {q: sp.sympify(c) for q, c in el.deformation}
+        B = {q: as_expr(c) for q, c in el.deformation}
         lm = instantiate(el)
         g, gr = _ground_terms(el, B, net, multi, gsyms)
         em = ElementModel(el, lm, B, g, gr, sp.Symbol(f"R_{el.name}", real=True))

@@ -16,6 +16,7 @@ import numpy as np
 from . import build as _build
 from . import emit_c, ir as _ir, mechanics, topology
 from .errors import BuildError, TopologyError
+from .expr import ExprError, parse_float
 from .network import Network
 from .runtime import BGModel, Options, Result, bind_integrator, integrate
 
@@ -98,8 +99,16 @@ class CompiledModel:
         for k, v in (overrides or {}).items():
             if k not in names:
                 raise TopologyError(f"unknown parameter '{k}'; parameters: {', '.join(names)}", self.name, "--set")
-            p[names.index(k)] = float(v)
+            try:
+                p[names.index(k)] = parse_float(v)
+            except ExprError as exc:
+                raise TopologyError(str(exc), self.name, f"--set {k}") from None
         getattr(self.lib, f"{self.ir.prefix}_derived_params")(_dp(p))
+        bad = [i for i in range(n, len(p)) if not np.isfinite(p[i])]
+        if bad:
+            e = self.ir.params[bad[0]]
+            raise TopologyError(f"derived constant '{e.name}' is {p[bad[0]]!r} with these parameters "
+                                f"({e.doc})", self.name, "--set")
         return p
 
     def init_state(self, p: np.ndarray) -> np.ndarray:
