@@ -131,6 +131,9 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     limits = data.get("limits", [])
     for i, lim in enumerate(limits):
         check_keys(src, lim, {"name", "output", "value"}, f"limits[{i}]", required=("name", "output", "value"))
+        if lim["output"] not in st["outputs"]:
+            raise src.error(f"limits[{i}].output", f"'{lim['output']}' is not one of the study's outputs "
+                                                  f"({', '.join(map(str, st['outputs']))})")
     hist = data.get("histories", [])
     for i, h in enumerate(hist):
         check_keys(src, h, {"variant", "level", "record"}, f"histories[{i}]", required=("level", "record"))

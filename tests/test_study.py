@@ -100,16 +100,21 @@ def test_study_killed_and_resumed_equals_an_uninterrupted_run(tmp_path):
     a = json.loads((full / "summary.json").read_text())["statistics"]
     b = json.loads((part / "summary.json").read_text())["statistics"]
     assert a == b
-    log = (part / "store" / "computed.log").read_text().split()
-    ids = log[0::2]
+    def computed():      # fingerprints of the analyses run, one line each ("record ..." lines: records made)
+        return [ln.split()[0] for ln in (part / "store" / "computed.log").read_text().splitlines()
+                if not ln.startswith("record ")]
+    ids = computed()
     stored = {p.stem for p in (part / "store" / "results").glob("*.json")}
     assert len(stored) == 12 and set(ids) == stored
     # every finished task was computed once; at most the one in flight at the kill was redone
     assert len(ids) - len(set(ids)) <= 1
-    assert (part / "tables" / "units.md").exists()
+    assert f"store: {n_before} kept, {12 - n_before} recomputed" in r.stdout
+    assert (part / "tables" / "units.md").read_bytes() == (full / "tables" / "units.md").read_bytes()
     # a second resume computes nothing
     r = _run_cli(["study", str(s), "-o", str(part), "--workers", "1", "--resume"])
-    assert (part / "store" / "computed.log").read_text().split()[0::2] == ids
+    assert r.returncode == 0, r.stderr
+    assert "store: 12 kept, 0 recomputed" in r.stdout
+    assert computed() == ids
 
 
 def test_failed_task_is_reported_and_the_rest_finishes(tmp_path):

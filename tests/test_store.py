@@ -1,0 +1,401 @@
+"""The study store is an honest record: fingerprinted tasks, nothing lost, nothing mixed, one writer.
+
+A tiny study (won2008 bridge, variants N-L and L-C2, 2 PGA levels x 3 four-second records
+= 12 analyses) is run once uninterrupted; every other run is compared with it byte for byte.
+Kills are SIGKILLs at seeded points of each phase (the BRIDGEGEN_FAILPOINT hook of
+generator.study: records, analyses, aggregation), in a forked child so the models need not
+be derived again; the resumed run happens here.
+"""
+import errno
+import json
+import multiprocessing as mp
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO
+from generator import study
+from generator.errors import Interrupted, StudyError, TopologyError
+
+STUDY = """
+[study]
+name = "tiny"
+topology = "bridge.toml"
+variants = ["N-L", "L-C2"]
+levels = [0.2, 0.5]
+outputs = ["unit.A1", "unit.P1", "joint.A1-P1"]
+
+[records]
+source = "simqke"
+count = {count}
+seed = 7
+duration = 4.0
+
+[integrator]
+method = "dopri5"
+rtol = {rtol}
+
+[[limits]]
+name = "gap"
+output = "joint.A1-P1"
+value = 0.05
+
+[[histories]]
+variant = "N-L"
+level = 0.5
+record = 1
+"""
+N_TASKS = 12
+TABLES = ("statistics.csv", "units.csv", "units.md", "joints.csv", "joints.md")
+
+
+def write_study(folder: Path, count=3, rtol="1e-6", edit=None) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    topo = (REPO / "examples/won2008/bridge.toml").read_text()
+    if edit:
+        assert edit[0] in topo
+        topo = topo.replace(*edit)
+    (folder / "bridge.toml").write_text(topo)
+    p = folder / "study.toml"
+    p.write_text(STUDY.format(count=count, rtol=rtol))
+    return p
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    """The uninterrupted run: (study file, output folder, {table: bytes}, summary)."""
+    d = tmp_path_factory.mktemp("base")
+    s = write_study(d / "spec")
+    out = d / "out"
+    summ = study.run_study(study.load_study(s), out, workers=2, quiet=True)
+    assert summ["n_results"] == N_TASKS and summ["n_failed"] == 0
+    return s, out, tables(out), summ
+
+
+def tables(out: Path) -> dict:
+    return {t: (out / "tables" / t).read_bytes() for t in TABLES}
+
+
+def computed(out: Path) -> tuple[list[str], list[str]]:
+    """(analysis fingerprints, record file names) in store/computed.log, one entry per computation."""
+    fps, recs = [], []
+    for line in (out / "store" / "computed.log").read_text().splitlines():
+        w = line.split()
+        if w[0] == "record":
+            recs.append(w[1])
+        else:
+            fps.append(w[0])
+    return fps, recs
+
+
+def dups(xs) -> int:
+    return len(xs) - len(set(xs))
+
+
+def _child(spec_file, out, failpoint, workers):
+    os.environ["BRIDGEGEN_FAILPOINT"] = failpoint
+    try:
+        study.run_study(study.load_study(spec_file), out, workers=workers, quiet=True)
+    finally:
+        os._exit(0)     # never return into pytest; reaching here means the failpoint was not hit
+
+
+def killed_run(spec_file, out, failpoint, workers):
+    p = mp.get_context("fork").Process(target=_child, args=(str(spec_file), str(out), failpoint, workers))
+    p.start()
+    p.join(300)
+    assert p.exitcode == -signal.SIGKILL, f"failpoint {failpoint} not reached (exit {p.exitcode})"
+
+
+def assert_same_as_base(base, out, summ):
+    assert tables(out) == base[2]
+    assert summ["statistics"] == base[3]["statistics"] and summ["limits"] == base[3]["limits"]
+
+
+# seeded kill points: (phase, workers, seed); the events per phase are 6 records, 12 analyses
+# and 6 files of the aggregation (5 tables and summary.json)
+KILLS = [("records", 2, 1), ("records", 1, 2), ("analyses", 2, 3), ("analyses", 2, 4), ("analyses", 1, 5),
+         ("aggregate", 2, 6), ("aggregate", 1, 7)]
+EVENTS = {"records": 6, "analyses": N_TASKS, "aggregate": 6}
+
+
+@pytest.mark.parametrize("phase,workers,seed", KILLS)
+def test_sigkill_then_resume_equals_the_uninterrupted_run(base, tmp_path, phase, workers, seed):
+    n = random.Random(seed).randint(1, EVENTS[phase])
+    out = tmp_path / "out"
+    if phase != "records":
+        shutil.copytree(base[1] / "records", out / "records")
+    killed_run(base[0], out, f"{phase}:{n}", workers)
+    stored = len(list((out / "store" / "results").glob("*.json"))) if (out / "store" / "results").exists() else 0
+    if phase == "analyses":
+        assert stored == n - 1          # the result in hand at the kill is lost, nothing else
+    summ = study.run_study(study.load_study(base[0]), out, workers=workers, resume=True, quiet=True)
+    assert_same_as_base(base, out, summ)
+    st = summ["store"]
+    assert st["kept"] == stored and st["kept"] + st["recomputed"] == N_TASKS
+    fps, recs = computed(out)
+    assert sorted(set(fps)) == sorted(json.loads((out / "store" / "manifest.json").read_text())["plan"])
+    # computed twice: at most the tasks in flight at the kill (one per worker)
+    assert dups(fps) <= workers and dups(recs) <= workers
+    if phase == "aggregate":
+        assert st["recomputed"] == 0 and dups(fps) == 0
+    if phase == "analyses" and workers == 1:
+        assert dups(fps) == 1           # serial: exactly the task whose result was in hand
+    # and a further run computes nothing
+    again = study.run_study(study.load_study(base[0]), out, workers=1, resume=True, quiet=True)
+    assert again["store"]["recomputed"] == 0 and computed(out)[0] == fps
+
+
+EDITS = [
+    # (what, study kwargs, topology edit, tasks expected recomputed, words in the message)
+    ("rtol", {"rtol": "1e-7"}, None, lambda t: True, "rtol changed"),
+    ("topology parameter", {}, ("Ki_caltrans  = { value = 11500.0", "Ki_caltrans  = { value = 12000.0"),
+     lambda t: True, "model L-C2 parameters changed"),
+    ("one variant's law", {}, ('k = "Ki_caltrans*w_abut*H_abut/1.7"', 'k = "Ki_caltrans*w_abut*H_abut/1.8"'),
+     lambda t: t.startswith("L-C2"), "model L-C2"),
+    ("record count", {"count": 4}, None, lambda t: t.endswith("R04"), "records.count changed"),
+]
+
+
+@pytest.mark.parametrize("what,kw,edit,changed,words", EDITS, ids=[e[0] for e in EDITS])
+def test_resume_after_an_edit_recomputes_exactly_the_changed_tasks(base, tmp_path, what, kw, edit, changed, words):
+    out = tmp_path / "out"
+    shutil.copytree(base[1], out)
+    before = set(computed(out)[0])
+    s = write_study(tmp_path / "spec", edit=edit, **kw)
+    with pytest.raises(StudyError, match="different study.*" + words.split()[0]):
+        study.run_study(study.load_study(s), out, workers=1, quiet=True)          # without --resume
+    summ = study.run_study(study.load_study(s), out, workers=1, resume=True, quiet=True)
+    plan = json.loads((out / "store" / "manifest.json").read_text())["plan"]
+    want = {fp for fp, tid in plan.items() if changed(tid)}
+    new = [f for f in computed(out)[0] if f not in before]
+    assert set(new) == want and len(new) == len(want) > 0
+    assert summ["store"]["recomputed"] == len(want) and summ["store"]["kept"] == len(plan) - len(want)
+    assert words in summ["store"]["message"], summ["store"]["message"]
+    assert summ["n_results"] == len(plan)
+    if what == "record count":
+        assert len(plan) == 16 and summ["store"]["message"].startswith("12 kept, 4 recomputed")
+
+
+def test_outputs_edit_recomputes_every_task_and_the_stale_are_not_used(base, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(base[1], out)
+    s = write_study(tmp_path / "spec")
+    s.write_text(s.read_text().replace('outputs = ["unit.A1", "unit.P1", "joint.A1-P1"]',
+                                       'outputs = ["unit.A1", "joint.A1-P1"]'))
+    summ = study.run_study(study.load_study(s), out, workers=1, resume=True, quiet=True)
+    assert summ["store"]["message"] == "0 kept, 12 recomputed (outputs changed)"
+    # the same peaks as the base run for the outputs kept (the outputs do not change the dynamics)
+    cell = {(r["variant"], r["level"], r["output"]): r["mean"] for r in base[3]["statistics"]}
+    assert all(r["mean"] == cell[(r["variant"], r["level"], r["output"])] for r in summ["statistics"])
+    assert {r["output"] for r in summ["statistics"]} == {"unit.A1", "joint.A1-P1"}
+    assert summ["limits"] == base[3]["limits"]
+    text, complete = study.status(out)
+    assert complete and "done 12, missing 0, failed 0, corrupt 0, stale 12" in text
+
+
+def test_corrupt_and_truncated_results_are_detected_and_recomputed(base, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(base[1], out)
+    res = sorted((out / "store" / "results").glob("*.json"))
+    a, b = res[0], res[5]
+    a.write_bytes(a.read_bytes()[: len(a.read_bytes()) // 2])            # truncated
+    d = json.loads(b.read_text())
+    o = next(iter(d["peaks"]))
+    d["peaks"][o]["absmax"] *= 1.5                                       # valid JSON, wrong number
+    b.write_text(json.dumps(d))
+    # temporary files of a killed run
+    stale = [out / "store" / "results" / ".x.json.abc123.tmp", out / "records" / ".L0_R01_x.txt.q.tmp",
+             out / "tables" / ".units.md.zz.tmp"]
+    for p in stale:
+        p.write_text("partial")
+    text, complete = study.status(out)
+    assert not complete and "corrupt 2" in text
+    summ = study.run_study(study.load_study(base[0]), out, workers=1, resume=True, quiet=True)
+    assert_same_as_base(base, out, summ)
+    st = summ["store"]
+    assert st["recomputed"] == 2 and st["kept"] == 10 and st["reasons"] == {"corrupt": 2}
+    assert sorted(c.split(":")[1].strip() for c in st["corrupt"]) == ["checksum mismatch", "not valid JSON (truncated?)"]
+    assert st["cleaned_temp_files"] == 3 and not any(p.exists() for p in stale)
+    assert sorted(p.name for p in (out / "store" / "corrupt").iterdir()) == sorted([a.name, b.name])
+
+
+def test_disk_full_is_one_line_and_the_store_stays_consistent(base, tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    shutil.copytree(base[1] / "records", out / "records")
+    real = study.write_atomic
+    calls = {"n": 0}
+
+    def full(path, data, durable=True):
+        if Path(path).parent.name == "results":
+            calls["n"] += 1
+            if calls["n"] == 5:
+                raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        return real(path, data, durable)
+    monkeypatch.setattr(study, "write_atomic", full)
+    with pytest.raises(StudyError) as e:
+        study.run_study(study.load_study(base[0]), out, workers=1, quiet=True)
+    msg = str(e.value)
+    assert "no space left on device" in msg and "\n" not in msg and "--resume" in msg
+    assert len(list((out / "store" / "results").glob("*.json"))) == 4
+    assert not list(out.rglob("*.tmp"))
+    monkeypatch.setattr(study, "write_atomic", real)
+    summ = study.run_study(study.load_study(base[0]), out, workers=1, resume=True, quiet=True)
+    assert summ["store"]["kept"] == 4 and summ["store"]["recomputed"] == 8
+    assert_same_as_base(base, out, summ)
+
+
+def test_a_store_of_another_study_is_refused_and_force_starts_fresh(base, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(base[1], out)
+    s = write_study(tmp_path / "spec", rtol="1e-5")
+    with pytest.raises(StudyError, match=r"holds the store of a different study \(rtol changed\).*--force"):
+        study.run_study(study.load_study(s), out, workers=1, quiet=True)
+    (out / "mine.txt").write_text("not the study's")
+    summ = study.run_study(study.load_study(s), out, workers=1, force=True, quiet=True)
+    assert summ["store"]["kept"] == 0 and summ["store"]["recomputed"] == N_TASKS
+    assert len(list((out / "store" / "results").glob("*.json"))) == N_TASKS        # the old ones are gone
+    assert (out / "mine.txt").read_text() == "not the study's"
+    # the same study again, without --resume: nothing to recompute, nothing refused
+    again = study.run_study(study.load_study(s), out, workers=1, quiet=True)
+    assert again["store"]["message"] == "12 kept, 0 recomputed"
+
+
+def test_models_and_records_are_named_by_hash_and_provenance_is_recorded(base):
+    out = base[1]
+    import hashlib
+    models = list((out / "store" / "models").glob("*.json"))
+    assert len(models) == 2
+    assert all(hashlib.sha256(p.read_bytes()).hexdigest() == p.stem for p in models)
+    summ = json.loads((out / "summary.json").read_text())
+    prov = summ["provenance"]
+    plan = json.loads((out / "store" / "manifest.json").read_text())["plan"]
+    assert sorted(prov["tables"]["tables/units.md"]) == sorted(plan)
+    assert set(prov["software"]) >= {"python", "numpy", "sympy", "casadi", "bridgegen"}
+    assert prov["machine"]["cpu_count"] == os.cpu_count()
+    assert set(prov["timings"]) >= {"models_s", "records_s", "analyses_s", "aggregate_s"}
+    # each stored result carries its fingerprint and a checksum that verifies
+    for fp in plan:
+        d, why = study.read_checked(out / "store" / "results" / f"{fp}.json", fp)
+        assert d is not None, why
+    assert all(study.record_ok(p) for p in (out / "records").glob("*.txt"))
+
+
+@pytest.mark.parametrize("field,value,key", [
+    ("name", '"../../evil"', "study.name"), ("name", '"a/b"', "study.name"), ("name", '"\\u0000x"', "study.name"),
+    ("name", '"..."', "study.name"), ("name", '"x\\ny"', "study.name"),
+    ("outputs", '["unit.A1", "joint.A1-P1", "../x"]', "study.outputs"),
+    ("outputs", '["unit.A1"]', "limits[0].output")])
+def test_names_that_could_leave_the_output_folder_are_refused(tmp_path, field, value, key):
+    s = write_study(tmp_path)
+    txt = s.read_text()
+    txt = txt.replace('name = "tiny"', f"name = {value}") if field == "name" else \
+        txt.replace('outputs = ["unit.A1", "unit.P1", "joint.A1-P1"]', f"outputs = {value}")
+    s.write_text(txt)
+    with pytest.raises(TopologyError) as e:
+        study.load_study(s)
+    assert key in str(e.value) and "\n" not in str(e.value) and str(s) in str(e.value)
+
+
+def test_record_pattern_cannot_leave_the_record_folder(tmp_path):
+    (tmp_path / "recs").mkdir()
+    s = write_study(tmp_path)
+    s.write_text(s.read_text().replace('source = "simqke"\ncount = 3\nseed = 7\nduration = 4.0',
+                                       'source = "folder"\npath = "recs"\npattern = "../*.toml"'))
+    with pytest.raises(TopologyError, match="records.pattern"):
+        study.load_study(s)
+    with pytest.raises(StudyError, match="cannot be used in a file name"):
+        study.safe_component("..")
+
+
+def _proc(pid):
+    """(state, ppid, comm) of a process, None if it is gone."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        comm = Path(f"/proc/{pid}/comm").read_text().strip()
+    except OSError:
+        return None
+    rest = stat[stat.rindex(")") + 2:].split()
+    return rest[0], int(rest[1]), comm
+
+
+def _wait(cond, what, limit=120.0):
+    t_end = time.monotonic() + limit
+    while not cond():
+        assert time.monotonic() < t_end, f"gave up waiting for {what}"
+        time.sleep(0.05)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and PR_SET_PDEATHSIG are Linux")
+def test_second_run_refused_naming_the_pid_and_no_orphans_after_sigkill(base, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(base[1] / "records", out / "records")
+    env = {**os.environ, "BRIDGEGEN_FAILPOINT": "analyses:3:stop"}
+    p = subprocess.Popen([sys.executable, "-m", "generator", "study", str(base[0]), "-o", str(out), "--workers", "2"],
+                         cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _wait(lambda: (_proc(p.pid) or ("?",))[0] == "T", "the study to stop at its failpoint")
+        # a second run into the same folder: one line naming the running process
+        r = subprocess.run([sys.executable, "-m", "generator", "study", str(base[0]), "-o", str(out), "--resume"],
+                           cwd=REPO, capture_output=True, text=True)
+        assert r.returncode == 2 and f"(PID {p.pid})" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+        with pytest.raises(StudyError, match=f"PID {p.pid}"):
+            study.run_study(study.load_study(base[0]), out, workers=1, resume=True, quiet=True)
+        text, _ = study.status(out)
+        assert f"running now: PID {p.pid}" in text
+        children = [int(d.name) for d in Path("/proc").iterdir() if d.name.isdigit()
+                    and (_proc(d.name) or (0, 0))[1] == p.pid]
+        workers = [c for c in children if (_proc(c) or ("", 0, ""))[2] == study.WORKER_MARK.decode()]
+        assert len(workers) == 2
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait()
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    # every child of the killed run ends (a zombie waiting for init to reap it counts as ended)
+    _wait(lambda: all((_proc(c) or ("Z",))[0] in ("Z", "X") for c in children), "the workers to die")
+    text, complete = study.status(out)
+    assert not complete and "no run in progress" in text and "done 2, missing 10" in text
+    summ = study.run_study(study.load_study(base[0]), out, workers=2, resume=True, quiet=True)
+    assert_same_as_base(base, out, summ)
+    assert summ["store"]["message"].startswith("2 kept, 10 recomputed (10 not finished)")
+
+
+def test_ctrl_c_stops_cleanly_keeping_what_finished(base, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(base[1] / "records", out / "records")
+    env = {**os.environ, "BRIDGEGEN_FAILPOINT": "analyses:4:stop"}
+    p = subprocess.Popen([sys.executable, "-m", "generator", "study", str(base[0]), "-o", str(out), "--workers", "2"],
+                         cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait(lambda: (_proc(p.pid) or ("?",))[0] == "T", "the study to stop at its failpoint")
+    os.kill(p.pid, signal.SIGINT)
+    os.kill(p.pid, signal.SIGCONT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    last = err.strip().splitlines()[-1]
+    assert last == f"bridgegen study: interrupted: 3 finished analyses are in the store {out}; --resume continues"
+    assert "Traceback" not in err
+    assert len(list((out / "store" / "results").glob("*.json"))) == 3
+
+
+def test_keyboard_interrupt_in_process_raises_interrupted(base, tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    shutil.copytree(base[1] / "records", out / "records")
+    real, n = study.run_task, {"k": 0}
+
+    def task(t, run_id=""):
+        n["k"] += 1
+        if n["k"] == 3:
+            raise KeyboardInterrupt
+        return real(t, run_id)
+    monkeypatch.setattr(study, "run_task", task)
+    with pytest.raises(Interrupted, match="2 finished analyses"):
+        study.run_study(study.load_study(base[0]), out, workers=1, quiet=True)
