@@ -316,3 +316,22 @@ def test_ctrl_c_stops_simulate_with_one_line_and_exit_130(tmp_path, osc):
     assert float(lines[0].split("t = ")[1].split()[0]) < 100 and out == ""
     # measured 0.11-0.13 s from the signal to the exit; generous, the run itself would take a minute
     assert waited < 5, waited
+
+
+def test_non_finite_parameters_inputs_and_initial_states_are_refused_before_the_run(osc):
+    from generator.runtime import integrate
+    p = osc.params()
+    pn = p.copy()
+    pn[osc.param_names.index("k")] = float("nan")
+    with pytest.raises(IntegrationError, match="non-finite parameter.*: k$"):
+        integrate(osc, ACC, 0.01, pn, Options())
+    acc = ACC.copy()
+    acc[250] = float("inf")
+    with pytest.raises(IntegrationError, match=r"sample 250 \(t = 2.5 s\)"):
+        integrate(osc, acc, 0.01, p, Options())
+    with pytest.raises(IntegrationError, match="initial state"):
+        integrate(osc, ACC, 0.01, p, Options(), x0=np.array([np.nan, 0, 0, 0]))
+    with pytest.raises(IntegrationError, match="event log of 1000000000000 entries"):
+        integrate(osc, ACC, 0.01, p, Options(event_cap=10 ** 12))
+    with pytest.raises(IntegrationError, match="'dt' must be finite and > 0 s"):
+        integrate(osc, ACC, 0.01, p, Options(method="rk4", dt=0.0))

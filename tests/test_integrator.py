@@ -261,12 +261,18 @@ def test_c_and_casadi_backends_give_the_same_peaks(won, record):
 
 
 def test_numerical_failure_reports_time_and_state():
+    from generator.runtime import integrate
     cm = compile_network(sdof(name="unstable"))
+    # k < 0 is refused by the parameter-domain checks of simulate(); a parameter vector handed
+    # to integrate() directly reaches the integrator: u grows as exp(sqrt(1e8 / 100) t) = exp(1000 t)
+    p = cm.params()
+    p[cm.param_names.index("k")], p[cm.param_names.index("c")] = -1e8, 0.0
     with pytest.raises(IntegrationError) as ei:
-        cm.simulate(np.ones(101), 0.01, Options(method="dopri5"), params={"k": -1e8, "c": 0.0})
+        integrate(cm, np.ones(101), 0.01, p, Options(method="dopri5"))
     err = ei.value
     assert err.t is not None and 0.0 < err.t < 1.0 and "u" in err.state
     assert "t = " in str(err) and "state" in str(err)
+    assert "suspected negative damping or divergence (a mode grows at Re(lambda) = 1000 1/s, mostly in u)" in str(err)
     with pytest.raises(IntegrationError) as ei:
-        cm.simulate(np.ones(101), 0.01, Options(method="rk4", dt=1e-3), params={"k": -1e8, "c": 0.0})
-    assert ei.value.function == "rhs" and ei.value.t < 1.0
+        integrate(cm, np.ones(101), 0.01, p, Options(method="rk4", dt=1e-3))
+    assert ei.value.function == "rhs" and ei.value.t < 1.0 and "non-finite" in str(ei.value)

@@ -49,6 +49,8 @@ DOPRI5_STABLE = 3.3           # |lambda| h of DOPRI5's stability boundary (about
 GROWTH_REL = 1e-6             # Re(lambda) > GROWTH_REL * |lambda|max + GROWTH_ABS: a growing mode
 GROWTH_ABS = 1e-8             # 1/s
 GIB = 1024 ** 3
+EVENT_BYTES = 8 + 3 * 4       # one event-log entry: time, guard, modes before and after
+EVENT_CAP_MAX = 10 ** 8       # entries (1.1 GiB); the counts by event are exact beyond the log
 
 
 class BGModel(C.Structure):
@@ -452,6 +454,8 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     acc = np.ascontiguousarray(acc, dtype=float)
     if acc.ndim == 1:
         acc = acc[:, None]
+    if acc.ndim != 2 or acc.shape[0] < 1:
+        raise IntegrationError(f"{cm.name}: the record must be samples x supports, got shape {acc.shape}")
     nsup = cm.model_struct.nsup
     if acc.shape[1] == 1 and nsup > 1:
         acc = np.ascontiguousarray(np.repeat(acc, nsup, axis=1))
@@ -472,6 +476,19 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
                                f"{len(sample)} outputs + time x 8 bytes) > the limit of "
                                f"{opts.max_output_bytes / GIB:.3g} GiB: raise out_dt ({opts.out_dt:g} s), sample "
                                f"fewer outputs, or raise max_output_bytes")
+    if int(opts.event_cap) > EVENT_CAP_MAX:
+        raise IntegrationError(f"{cm.name}: an event log of {opts.event_cap} entries would need "
+                               f"{opts.event_cap * EVENT_BYTES / GIB:.3g} GiB: event_cap is at most {EVENT_CAP_MAX:.0e}")
+    p = np.ascontiguousarray(p, dtype=float)
+    if p.shape != (len(cm.ir.params),):
+        raise IntegrationError(f"{cm.name}: the parameter vector must have {len(cm.ir.params)} entries, got "
+                               f"shape {p.shape}")
+    bad = [cm.ir.params[i].name for i in np.flatnonzero(~np.isfinite(p)) if i < len(cm.ir.params)]
+    if bad:
+        raise IntegrationError(f"{cm.name}: non-finite parameter(s) (derived constants included): {', '.join(bad)}")
+    if not np.all(np.isfinite(acc)):
+        i = int(np.flatnonzero(~np.all(np.isfinite(acc), axis=1))[0])
+        raise IntegrationError(f"{cm.name}: non-finite ground acceleration in sample {i} (t = {t0 + i * dt_rec:.6g} s)")
     o = BGOptions()
     cm.lib.bg_default_options(C.byref(o))
     o.method = METHODS[opts.method]
@@ -506,7 +523,8 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     r.ev_count = ev_count.ctypes.data_as(LP)
     r.x_final, r.d_final, r.fail_x, r.y_final = _dp(xf), _dp(df), _dp(fx), _dp(yf)
     x0 = cm.init_state(p) if x0 is None else np.ascontiguousarray(x0, dtype=float)
-    p = np.ascontiguousarray(p, dtype=float)
+    if x0.shape != (nx,) or not np.all(np.isfinite(x0)):
+        raise IntegrationError(f"{cm.name}: the initial state must be {nx} finite values")
     d0a = np.ascontiguousarray(d0, dtype=float) if d0 is not None else None
     d0p = _dp(d0a) if d0a is not None else None
     t_start = time.perf_counter()
