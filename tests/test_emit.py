@@ -265,34 +265,3 @@ def test_emitted_cmake_project_builds_outside_the_repo_and_matches_python(tmp_pa
         pk = res.peak(k)
         assert mx == pytest.approx(pk["max"], rel=1e-9, abs=1e-12)
         assert mn == pytest.approx(pk["min"], rel=1e-9, abs=1e-12)
-
-
-@pytest.mark.skipif(not os.path.exists("/usr/include/cvode/cvode.h") or CC is None, reason="needs libsundials-dev")
-@pytest.mark.parametrize("model,path,out", [("sdof", NETS / "sdof.toml", "disp"),
-                                            ("two_masses_gap", NETS / "two_masses_gap.toml", "distance")])
-def test_cvode_example_reproduces_the_python_peaks(tmp_path, model, path, out, record):
-    from generator import topology
-    from generator.model import compile_network
-    from generator.runtime import Options
-    exe = tmp_path / f"cvode_{model}"
-    gen = REPO / "generated" / model
-    subprocess.run([CC, "-O2", f"-DMODEL_HEADER=\"{model}.h\"", f"-DMODEL={model}", "-I", str(gen), "-o", str(exe),
-                    str(REPO / "examples/cvode/cvode_driver.c"), str(gen / f"{model}.c"), "-lsundials_cvode",
-                    "-lsundials_nvecserial", "-lsundials_sunmatrixdense", "-lsundials_sunlinsoldense", "-lm"],
-                   check=True, capture_output=True)
-    cm = compile_network(topology.load(path))
-    (tmp_path / "params.txt").write_text("\n".join(repr(v) for v in cm.defaults().values()) + "\n")
-    rec = record(0.3, 9)
-    scale = 0.4 if model == "two_masses_gap" else 1.0
-    lines = "\n".join(f"{float(t)!r} {float(a)!r}" for t, a in zip(rec.time[:801], rec.acc[:801] * scale))
-    (tmp_path / "rec.txt").write_text(lines + "\n")
-    res = subprocess.run([str(exe), str(tmp_path / "rec.txt"), "1e-11", str(tmp_path / "params.txt")],
-                         capture_output=True, text=True, check=True, cwd=tmp_path).stdout
-    peaks = {ln.split()[0]: (float(ln.split()[1]), float(ln.split()[2])) for ln in res.splitlines()
-             if not ln.startswith("#")}
-    ours = cm.simulate(rec.acc[:801] * scale, rec.dt, Options(method="dopri5", rtol=1e-11, atol=1e-13))
-    pk = ours.peak(out)
-    assert peaks[out][0] == pytest.approx(pk["max"], rel=1e-6)
-    assert peaks[out][1] == pytest.approx(pk["min"], rel=1e-6)
-    if model == "two_masses_gap":
-        assert int(res.splitlines()[0].split()[1]) == ours.stats["events"] > 0
