@@ -25,7 +25,6 @@ from typing import Any
 import sympy as sp
 
 from .elements import LAWS, zeta_from_restitution
-from .errors import TopologyError
 from .network import Element, Mass, Network, OutputDef, Param, psym, qsym
 from .expr import ExprError, c_fragment, parse_float, as_expr
 from .topology import Source, check_ident, check_keys, parse_linear_expr, parse_params
@@ -129,7 +128,10 @@ class _Ctx:
                 out[spec.name] = supplied[spec.name]
         if ltype == "pounding" and opts.get("variant") in ("clip", "approach") and "zeta" not in tbl:
             e = self.value(out.get("e", sp.Float(0.65)))
-            z = zeta_from_restitution(e, opts["variant"])
+            try:
+                z = zeta_from_restitution(e, opts["variant"])
+            except ValueError as exc:
+                raise src.error(f"{lkey}.e", str(exc)) from None
             if (law_name, "zeta") not in self.default_cache:
                 self.default_cache[(law_name, "zeta")] = self.add_param(
                     f"{law_name}_zeta", z, "-", f"impact damping ratio giving e = {e!r} for the {opts['variant']} law")
@@ -137,9 +139,13 @@ class _Ctx:
         if ltype in ("hertzdamp", "jankowski") and opts.get("damping") == "calibrated" and "xi" not in tbl:
             from .elements import xi_from_restitution
             e = self.value(out["e"])
+            try:
+                xi = xi_from_restitution(round(e, 12), ltype)
+            except ValueError as exc:
+                raise src.error(f"{lkey}.e", str(exc)) from None
             if (law_name, "xi") not in self.default_cache:
                 self.default_cache[(law_name, "xi")] = self.add_param(
-                    f"{law_name}_xi", xi_from_restitution(round(e, 12), ltype), "-",
+                    f"{law_name}_xi", xi, "-",
                     f"damping constant giving e = {e!r} in one impact ({ltype}, calibrated)")
             out["xi"] = self.default_cache[(law_name, "xi")]
         ratio_c = ratio_damped and "c" not in tbl and "zeta" in tbl
@@ -170,8 +176,37 @@ class _Ctx:
                 for dn, de in lm.derived.items():
                     sub[sp.Symbol(f"c__{dn}", real=True)] = as_expr(de).xreplace(sub)
                 kk = as_expr(lm.k0).xreplace(sub)
+            z = self.value(zeta)
+            if not 0 <= z < 1:
+                raise self.src.error(self.param_key(tbl["zeta"], f"{lkey}.zeta"),
+                                     f"damping ratio zeta = {z!r} must be in [0, 1)")
             out["c"] = 2 * zeta * sp.sqrt(kk * m)
+        self.check_domains(law, out, tbl, lkey)
         return ltype, out, opts
+
+    def param_key(self, binding: Any, key: str) -> str:
+        """The key to blame for a bad value: the parameter a binding names, else the binding."""
+        if isinstance(binding, str) and binding.strip() in self.params:
+            return f"parameters.{binding.strip()}.value"
+        return key
+
+    def check_domains(self, law, out: dict[str, sp.Expr], tbl: dict, lkey: str) -> None:
+        """Every bound parameter of a law inside its declared domain (elements.DOMAINS)."""
+        from .elements import domain_problem
+        for spec in law.params:
+            if spec.name not in out:
+                continue
+            try:
+                v = self.value(out[spec.name])
+            except (TypeError, ValueError):
+                v = float("nan")
+            why = domain_problem(v, spec.domain)
+            if why:
+                where = self.param_key(tbl.get(spec.name), f"{lkey}.{spec.name}") if spec.name in tbl else lkey
+                raise self.src.error(where, f"{spec.name} ({spec.doc}, {spec.unit}) of law '{lkey[5:]}' {why}")
+        if law.name == "friction_exact" and "mu_s" in out and self.value(out["mu_s"]) < self.value(out["mu"]):
+            raise self.src.error(f"{lkey}.mu_s", f"static friction mu_s = {self.value(out['mu_s'])!r} must not be "
+                                 f"below the kinetic mu = {self.value(out['mu'])!r}")
 
     def mass_expr(self, val: Any, key: str) -> sp.Expr:
         if isinstance(val, (int, float)) and not isinstance(val, bool):

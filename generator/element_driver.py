@@ -16,6 +16,7 @@ import numpy as np
 import sympy as sp
 
 from .elements import DELTA, DELTA_DOT, LAWS
+from .expr import as_expr
 
 
 @dataclass

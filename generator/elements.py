@@ -53,6 +53,37 @@ class ParamSpec:
     doc: str
     default: float | None = None   # None: required (unless optional)
     optional: bool = False         # may be left out entirely (the law does without it)
+    domain: str = "finite"         # see DOMAIN_TEXT; set per law in DOMAINS
+
+
+# Parameter domains, declared once per law (issue 11): checked when a topology is loaded and
+# again on every run-time parameter vector (after --set / API overrides). NaN and inf are
+# refused everywhere. Keys: law -> parameter -> domain; laws not listed take GENERIC_DOMAINS.
+DOMAIN_TEXT = {">0": "> 0", ">=0": ">= 0", "(0,1]": "in (0, 1]", "[0,1)": "in [0, 1)", "[0,1]": "in [0, 1]",
+               "(0,1)": "in (0, 1)", "[0,0.5)": "in [0, 0.5)", "finite": "finite"}
+GENERIC_DOMAINS = {"k": ">0", "c": ">=0", "gap": ">=0", "m": ">0", "m1": ">0", "m2": ">0", "N": ">0",
+                   "zeta": "[0,1)", "e": "(0,1]", "xi": ">=0", "Fy": ">0", "alpha": "[0,1)", "kh": ">0",
+                   "beta": ">0", "mu": ">=0", "mu_s": ">=0", "eps": ">0"}
+DOMAINS = {
+    "spring": {"k": ">=0"}, "dashpot": {"c": ">=0"}, "kelvin": {"k": ">=0", "c": ">=0"},
+    "abutment_linear": {"k": ">0", "ratio_active": "[0,1]"},
+    "abutment_siddharthan": {"DL": ">0", "gamma": ">0", "B": ">0", "H": ">0", "w": ">0", "x_min": ">0",
+                             "x_cr": ">0", "exponent": "[0,1]", "ratio_active": "[0,1]"},
+    "abutment_hyperbolic": {"F_ult": ">0", "y_max": ">0", "K50": ">0", "Kur": ">=0"},
+    "pier_boucwen": {"n": ">0"},
+    "restrainer": {"slack": ">=0", "du": ">0", "alpha": "[0,1)"},
+    "footing_soil": {"L_long": ">0", "B_trans": ">0", "G": ">0", "nu": "[0,0.5)", "D": ">=0", "d": ">=0"},
+}
+
+
+def domain_problem(value: float, domain: str) -> str | None:
+    """Why ``value`` is outside ``domain`` (a key of DOMAIN_TEXT), or None."""
+    if not math.isfinite(value):
+        return f"is {value!r}; it must be a finite number"
+    ok = {">0": value > 0, ">=0": value >= 0, "(0,1]": 0 < value <= 1, "[0,1)": 0 <= value < 1,
+          "[0,1]": 0 <= value <= 1, "(0,1)": 0 < value < 1, "[0,0.5)": 0 <= value < 0.5,
+          "finite": True}[domain]
+    return None if ok else f"is {value!r}; it must be {DOMAIN_TEXT[domain]}"
 
 
 @dataclass
@@ -108,6 +139,10 @@ LAWS: dict[str, Law] = {}
 
 
 def register(name, params, options=(), doc=""):
+    from dataclasses import replace
+    table = DOMAINS.get(name, {})
+    params = [replace(p, domain=table.get(p.name, GENERIC_DOMAINS.get(p.name, p.domain))) for p in params]
+
     def deco(fn):
         LAWS[name] = Law(name, tuple(params), fn, tuple(options), doc or (fn.__doc__ or "").strip())
         return fn
@@ -164,13 +199,18 @@ def zeta_from_restitution(e: float, variant: str = "keep") -> float:
     when F = 0) and ``approach`` (damper active only while approaching) are inverted
     from their closed-form single-impact restitution by bisection.
     """
-    if not 0.0 < e < 1.0:
-        raise ValueError("restitution coefficient must lie in (0, 1)")
+    if not 0.0 < e <= 1.0:
+        raise ValueError(f"restitution coefficient e = {e!r} must lie in (0, 1]")
+    if e == 1.0:
+        return 0.0                     # a perfectly elastic impact: no damping
     if variant == "keep":
         le = math.log(e)
         return -le / math.sqrt(math.pi**2 + le**2)
     f = restitution_of_zeta_clip if variant == "clip" else restitution_of_zeta_approach
-    lo, hi = 1e-12, 0.999999
+    lo, hi = 1e-12, ZETA_MAX
+    if e < f(hi):
+        raise ValueError(f"e = {e!r} cannot be reached by the '{variant}' Kelvin law: its restitution is at least "
+                         f"{f(hi):.4f} (at zeta -> 1); use variant 'keep' or a larger e")
     for _ in range(200):
         mid = 0.5 * (lo + hi)
         if f(mid) > e:
@@ -178,6 +218,10 @@ def zeta_from_restitution(e: float, variant: str = "keep") -> float:
         else:
             hi = mid
     return 0.5 * (lo + hi)
+
+
+ZETA_MAX = 0.999999     # the largest impact damping ratio the clip/approach calibration tries
+XI_MAX = 20.0           # the largest Hertz-type damping constant the calibration tries
 
 
 def impact_restitution(xi: float, law: str, h: float = 2e-4) -> float:
@@ -205,7 +249,15 @@ def impact_restitution(xi: float, law: str, h: float = 2e-4) -> float:
 @lru_cache(maxsize=64)
 def xi_from_restitution(e: float, law: str) -> float:
     """Damping constant of a Hertz-type contact law that gives restitution e in one impact."""
-    lo, hi = 0.0, 20.0
+    if not 0.0 < e <= 1.0:
+        raise ValueError(f"restitution coefficient e = {e!r} must lie in (0, 1]")
+    if e == 1.0:
+        return 0.0
+    e_min = impact_restitution(XI_MAX, law)
+    if e < e_min:
+        raise ValueError(f"e = {e!r} cannot be reached by the {law} law: its restitution is at least {e_min:.4f} "
+                         f"(at xi = {XI_MAX:g})")
+    lo, hi = 0.0, XI_MAX
     for _ in range(50):
         mid = 0.5 * (lo + hi)
         if impact_restitution(mid, law) > e:

@@ -283,3 +283,54 @@ def as_expr(obj: object) -> sp.Expr:
     if isinstance(obj, float):
         return sp.Float(obj)
     raise TypeError(f"as_expr: {type(obj).__name__} is not an expression (strings go through parse_expr)")
+
+
+_NUMERIC_FUNCS = {"sqrt": math.sqrt, "exp": math.exp, "log": math.log, "sin": math.sin, "cos": math.cos,
+                  "tan": math.tan, "tanh": math.tanh, "abs": abs, "Abs": abs, "min": min, "max": max,
+                  "Min": min, "Max": max}
+
+
+def evaluate(text: str, values: dict[str, float]) -> float:
+    """The float value of an expression of the language (and of ``sympy.sstr`` output of one)
+    over ``values``, without sympy and without eval: the run-time parameter checks of a
+    cached model. Domain errors (sqrt of a negative, division by zero) give NaN."""
+    tree = ast.parse(text, mode="eval")
+
+    def ev(node: ast.AST) -> float:
+        if isinstance(node, ast.Expression):
+            return ev(node.body)
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
+            return float(node.value)
+        if isinstance(node, ast.Name):
+            if node.id in values:
+                return float(values[node.id])
+            if node.id == "pi":
+                return math.pi
+            raise ExprError(f"unknown name '{node.id}'")
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+            v = ev(node.operand)
+            return -v if isinstance(node.op, ast.USub) else v
+        if isinstance(node, ast.BinOp):
+            a, b = ev(node.left), ev(node.right)
+            try:
+                if isinstance(node.op, ast.Add):
+                    return a + b
+                if isinstance(node.op, ast.Sub):
+                    return a - b
+                if isinstance(node.op, ast.Mult):
+                    return a * b
+                if isinstance(node.op, ast.Div):
+                    return a / b
+                if isinstance(node.op, ast.Pow):
+                    r = a ** b
+                    return r if isinstance(r, float) else float("nan")
+            except (ZeroDivisionError, OverflowError):
+                return float("nan")
+        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in _NUMERIC_FUNCS
+                and not node.keywords):
+            try:
+                return float(_NUMERIC_FUNCS[node.func.id](*[ev(a) for a in node.args]))
+            except (ValueError, OverflowError):
+                return float("nan")
+        raise ExprError(f"'{type(node).__name__}' is not allowed in an expression")
+    return ev(tree)

@@ -242,6 +242,29 @@ def _no_heaviside(e: sp.Expr) -> sp.Expr:
     return e.replace(sp.Heaviside, lambda *a: sp.Piecewise((1, sp.Gt(a[0], 0)), (0, True)))
 
 
+def param_checks(net) -> list[dict]:
+    """The domain of every law parameter and mass that depends on user parameters, as data
+    (expression text over user parameter names, the domain key of elements.DOMAINS), so a
+    compiled model re-checks them on every run-time parameter vector without sympy."""
+    out, seen = [], set()
+    for m in net.masses:
+        if m.value.free_symbols:
+            out.append({"what": f"mass of {m.name}", "expr": sp.sstr(m.value), "domain": ">0"})
+    for el in net.elements:
+        specs = {p.name: p for p in LAWS[el.law].params}
+        for k, v in el.params:
+            spec = specs.get(k)
+            if spec is None or not v.free_symbols or spec.domain == "finite":
+                continue
+            key = (el.law_name or el.name, k, sp.sstr(v))
+            if key in seen:
+                continue
+            seen.add(key)
+            out.append({"what": f"{k} ({spec.doc}) of law '{el.law_name or el.law}' ({el.display})",
+                        "expr": sp.sstr(v), "domain": spec.domain})
+    return out
+
+
 def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
     """Build the IR of a derived model. ``energy=False`` leaves out the energy states."""
     net = sm.network
@@ -484,10 +507,12 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
         mk("y", outputs, "energy.kinetic", unit="kN m", kind="energy", doc="relative kinetic energy", expr=kin)
         mk("y", outputs, "energy.strain", unit="kN m", kind="energy", doc="stored strain energy", expr=strain)
         mk("y", outputs, "energy.dissipated", unit="kN m", kind="energy", doc="dissipated energy", expr=diss)
+    meta = {k: v for k, v in net.meta}
+    meta["param_checks"] = param_checks(net)
     ir = ModelIR(name=net.name, title=net.title, states=states, modes=modes, params=params, n_user_params=n_user,
                  inputs=inputs, guards=guards, outputs=outputs, blocks=blocks, accel=accel, qdot=qdot,
                  ein_rate=ein, init_state=init_state, multi=sm.multi, supports=list(sm.supports), n_coords=n,
-                 meta={k: v for k, v in net.meta})
+                 meta=meta)
     ir.diss_states = diss_states
     ir.ein_index = ein_idx
     return ir

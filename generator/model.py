@@ -7,6 +7,7 @@ Each phase (derive, ir + CSE, render, compile) reports its time in ``model.timin
 from __future__ import annotations
 
 import ctypes as C
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,7 +17,7 @@ import numpy as np
 from . import build as _build
 from . import emit_c, ir as _ir, mechanics, topology
 from .errors import BuildError, TopologyError
-from .expr import ExprError, parse_float
+from .expr import ExprError, evaluate, parse_float
 from .network import Network
 from .runtime import BGModel, Options, Result, bind_integrator, integrate
 
@@ -103,6 +104,8 @@ class CompiledModel:
                 p[names.index(k)] = parse_float(v)
             except ExprError as exc:
                 raise TopologyError(str(exc), self.name, f"--set {k}") from None
+        if overrides:
+            self.check_params(p[:n])
         getattr(self.lib, f"{self.ir.prefix}_derived_params")(_dp(p))
         bad = [i for i in range(n, len(p)) if not np.isfinite(p[i])]
         if bad:
@@ -110,6 +113,22 @@ class CompiledModel:
             raise TopologyError(f"derived constant '{e.name}' is {p[bad[0]]!r} with these parameters "
                                 f"({e.doc})", self.name, "--set")
         return p
+
+    def check_params(self, p_user) -> None:
+        """Every law parameter and mass inside its declared domain for these user parameter
+        values (the checks of the topology load, replayed on the run-time vector)."""
+        from .elements import domain_problem
+        vals = dict(zip(self.param_names, (float(v) for v in p_user)))
+        for name, v in vals.items():
+            if not np.isfinite(v):
+                raise TopologyError(f"parameter '{name}' is {v!r}; it must be finite", self.name, f"--set {name}")
+        for chk in self.ir.meta.get("param_checks", []):
+            v = evaluate(chk["expr"], vals)
+            why = domain_problem(v, chk["domain"])
+            if why:
+                names = [n for n in vals if re.search(rf"\b{re.escape(n)}\b", chk["expr"])]
+                raise TopologyError(f"{chk['what']} = {chk['expr']} {why}", self.name,
+                                    "--set " + ",".join(names) if names else "--set")
 
     def init_state(self, p: np.ndarray) -> np.ndarray:
         x = np.zeros(self.dims["nx"])

@@ -27,10 +27,9 @@ from typing import Any
 
 import sympy as sp
 
-from .elements import LAWS
 from .errors import TopologyError
 from .expr import ExprError, c_fragment, name_problem, parse_expr
-from .network import Network, Param, psym
+from .network import Network, Param
 
 MODEL_KEYS = {"name", "title", "level", "excitation", "default_variant", "g", "description"}
 PARAM_KEYS = {"value", "unit", "doc"}
