@@ -1,9 +1,43 @@
 """bridgegen: a symbolic-to-code model generator for the seismic analysis of multi-span bridges.
 
-Pipeline: topology (TOML or Python) -> :mod:`generator.bridge` network -> Lagrange's
-equations with sympy (:mod:`generator.mechanics`) -> IR (:mod:`generator.ir`) -> C through
-jinja2 (:mod:`generator.emit_c`) or CasADi (:mod:`generator.emit_casadi`) -> cached build
-(:mod:`generator.build`) -> shared C event integrator (:mod:`generator.runtime`).
+Pipeline: topology (TOML or Python) -> :mod:`bridgegen.bridge` network -> Lagrange's
+equations with sympy (:mod:`bridgegen.mechanics`) -> IR (:mod:`bridgegen.ir`) -> C through
+jinja2 (:mod:`bridgegen.emit_c`) or CasADi (:mod:`bridgegen.emit_casadi`) -> cached build
+(:mod:`bridgegen.build`) -> shared C event integrator (:mod:`bridgegen.runtime`).
 Units: kN, m, s, t (tonne), rad.
+
+Public API (imported on first use, so ``import bridgegen`` stays light)::
+
+    import bridgegen
+    model = bridgegen.load("bridge.toml", variant="N-L")      # derive, emit, build (cached), open
+    rec = bridgegen.read_record("rec.AT2")                     # accelerations in m/s^2
+    res = model.simulate(rec.acc, rec.dt)                      # a Result: peaks, events, energy
 """
 __version__ = "0.1.0"
+
+__all__ = ["load", "load_dict", "read_record", "Options", "Result", "BridgegenError", "__version__"]
+
+
+def load(path, variant=None, backend="c", energy=True):
+    """Load a topology file (TOML) and return its compiled model (:class:`bridgegen.model.CompiledModel`).
+
+    ``variant`` selects a ``[variants.NAME]`` table; ``backend`` is ``"c"`` or ``"casadi"``;
+    ``energy`` adds the energy-balance states (kN m)."""
+    from .model import load_model
+    return load_model(path, variant, backend, energy)
+
+
+def __getattr__(name):
+    if name == "load_dict":
+        from .topology import load_dict
+        return load_dict
+    if name == "read_record":
+        from .motions.records import read_record
+        return read_record
+    if name in ("Options", "Result"):
+        from . import runtime
+        return getattr(runtime, name)
+    if name == "BridgegenError":
+        from .errors import BridgegenError
+        return BridgegenError
+    raise AttributeError(f"module 'bridgegen' has no attribute {name!r}")

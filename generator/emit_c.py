@@ -15,11 +15,11 @@ import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
 from .expr import as_expr
-from . import escape
+from . import escape, resources
 from .ir import ABI_VERSION, LOCAL_D, LOCAL_V, ModelIR
 
-TEMPLATE_DIR = Path(__file__).resolve().parent.parent / "templates"
-RUNTIME_DIR = Path(__file__).resolve().parent / "runtime"
+TEMPLATE_DIR = resources.template_dir()
+RUNTIME_DIR = resources.runtime_dir()
 
 
 class BGPrinter(C99CodePrinter):
