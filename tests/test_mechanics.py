@@ -169,9 +169,10 @@ def _hand_assembled(variant):
 def test_reference_bridge_matrices_against_hand_assembly(variant):
     sm = mechanics.derive(topology.load(WON, variant))
     M, K, C = _hand_assembled(variant)
-    np.testing.assert_allclose(sm.numeric(sm.M), M, rtol=1e-14)
-    np.testing.assert_allclose(sm.numeric(sm.K0), K, rtol=1e-12, atol=1e-6)
-    np.testing.assert_allclose(sm.numeric(sm.C0), C, rtol=1e-12, atol=1e-9)
+    # measured: M and K identical, C within 1.8e-16 relative (entry by entry)
+    np.testing.assert_allclose(sm.numeric(sm.M), M, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(sm.numeric(sm.K0), K, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(sm.numeric(sm.C0), C, rtol=2e-15, atol=0)
 
 
 def test_periods_agree_with_generalised_eigenproblem():
@@ -180,11 +181,11 @@ def test_periods_agree_with_generalised_eigenproblem():
     T, phi = sm.modal()
     M, K = sm.numeric(sm.M), sm.numeric(sm.K0)
     w2 = eigh(K, M, eigvals_only=True)
-    np.testing.assert_allclose(np.sort(T)[::-1], np.sort(2 * np.pi / np.sqrt(w2))[::-1], rtol=1e-10)
-    # mode shapes satisfy K phi = w^2 M phi
+    np.testing.assert_allclose(np.sort(T)[::-1], np.sort(2 * np.pi / np.sqrt(w2))[::-1], rtol=2e-13)  # measured 1.6e-14
+    # mode shapes satisfy K phi = w^2 M phi (measured residual 3.5e-14 of max |K phi|)
     for k in range(len(T)):
         w = 2 * np.pi / T[k]
-        np.testing.assert_allclose(K @ phi[:, k], w**2 * M @ phi[:, k], rtol=1e-7, atol=1e-6 * np.abs(K @ phi[:, k]).max())
+        np.testing.assert_allclose(K @ phi[:, k], w**2 * M @ phi[:, k], rtol=0, atol=5e-13 * np.abs(K @ phi[:, k]).max())
     # the first mode is the pier units' sway: span + cap on the pier, about 2 pi sqrt(780/38000) = 0.90 s
     assert 0.90 < T[0] < 1.0
 
@@ -251,7 +252,7 @@ def test_inspect_json_contract():
     assert d["influence"][d["dofs"].index("th_P1_ftg")] == 0.0
     from scipy.linalg import eigh
     w2 = eigh(np.array(d["K"]), np.array(d["M"]), eigvals_only=True)
-    np.testing.assert_allclose(sorted(d["periods"]), sorted(2 * np.pi / np.sqrt(w2)), rtol=1e-10)
+    np.testing.assert_allclose(sorted(d["periods"]), sorted(2 * np.pi / np.sqrt(w2)), rtol=2e-13)   # measured 1.6e-14
 
 
 def test_inspect_text_and_latex_show_the_equations():
