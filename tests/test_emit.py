@@ -153,7 +153,8 @@ def test_casadi_jacobians_match_finite_differences():
         e = np.zeros_like(x)
         e[j] = h
         fd = (cm.rhs(t, x + e, d, p, u) - cm.rhs(t, x - e, d, p, u)) / (2 * h)
-        np.testing.assert_allclose(Jx[:, j], fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
+        # measured worst 1.2e-10 of max |fd| (central differences at h = 1e-6: their round-off)
+        np.testing.assert_allclose(Jx[:, j], fd, rtol=0, atol=2e-9 * np.abs(fd).max())
     Jp = np.array(J["dfdp"](t, x, d, p, u))
     assert Jp.shape == (len(x), len(p)) and np.isfinite(Jp).all()
     # d rhs / d p against a finite difference in one parameter (the abutment damping ratio)
@@ -169,7 +170,7 @@ def test_casadi_jacobians_match_finite_differences():
     pp = ca.SX.sym("pp", len(p))
     full = fx["derived"](pp)
     dfdu = ca.Function("g", [pp], [ca.jacobian(fx["rhs"](t, x, d, full, u), pp)])
-    np.testing.assert_allclose(np.array(dfdu(p))[:, k], fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
+    np.testing.assert_allclose(np.array(dfdu(p))[:, k], fd, rtol=0, atol=3e-11 * np.abs(fd).max())  # measured 2.8e-12
 
 
 def test_casadi_functions_save_and_load(tmp_path):
@@ -261,7 +262,7 @@ def test_emitted_cmake_project_builds_outside_the_repo_and_matches_python(tmp_pa
     rr = read_text(tmp_path / "rec.txt")
     res = load_model(WON, "L-C1").simulate(rr.acc, rr.dt, Options(method="dopri5"))
     assert set(peaks) == {"unit.A1", "unit.P1", "unit.P2", "unit.A2", "joint.A1-P1", "joint.P1-P2", "joint.P2-A2"}
-    for k, (mx, mn) in peaks.items():
+    for k, (mx, mn) in peaks.items():   # measured <= 2.4e-13 (the driver prints 13 digits)
         pk = res.peak(k)
-        assert mx == pytest.approx(pk["max"], rel=1e-9, abs=1e-12)
-        assert mn == pytest.approx(pk["min"], rel=1e-9, abs=1e-12)
+        assert mx == pytest.approx(pk["max"], rel=3e-12, abs=1e-15)
+        assert mn == pytest.approx(pk["min"], rel=3e-12, abs=1e-15)
