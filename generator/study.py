@@ -637,20 +637,25 @@ def _integrator(spec: StudySpec) -> dict:
             "atol": float(it.get("atol", 1e-8)), "dt": float(it.get("dt", 2e-5)), "hmax": float(it.get("hmax", 0.0))}
 
 
+_BUILT: dict = {}
+
+
 def _build_models(spec: StudySpec, store: Path) -> dict:
     """Build every variant once here (workers load the libraries without deriving); returns
     variant -> model info with the model hash and the full parameter vector."""
     from .model import load_model
     models = {}
+    topo_sha = _file_sha(spec.topology)
     for v in spec.variants:
-        cm = load_model(spec.topology, v)
+        key = (topo_sha, str(v))        # a topology is one file: same bytes, same model (once per process)
+        cm = _BUILT.get(key)
+        if cm is None or not Path(cm.path).exists():
+            cm = _BUILT[key] = load_model(spec.topology, v)
         md_text = json.dumps(cm.ir.metadata()) + "\n"
         md_sha = _sha(md_text)
         mf = store / "models" / f"{md_sha}.json"      # by content hash, never by a sanitised name
-        if _file_sha(mf) != md_sha:
-            write_atomic(mf, md_text)
         p = cm.params()
-        models[str(v)] = {"lib": str(cm.path), "metadata_file": str(mf), "metadata_sha256": md_sha,
+        models[str(v)] = {"lib": str(cm.path), "metadata_file": str(mf), "metadata_sha256": md_sha, "_text": md_text,
                           "model_hash": cm.ir.model_hash(), "params": cm.defaults(),
                           "param_vector": [float(x) for x in p], "topology": spec.topology, "variant": v,
                           "name": cm.name}
@@ -788,8 +793,6 @@ def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force) -> di
         _fresh(out)
     cleaned = sum(len(clean_temp(out / d)) for d in ("store", "records", "tables", "figures")) + \
         len(clean_temp(out, recursive=False))
-    for d in (S["results"], S["failed"], out / "records"):
-        d.mkdir(parents=True, exist_ok=True)
     workers = workers or os.cpu_count() or 1
     run_id = f"{os.getpid()}-{time.time_ns()}"
     timings = {}
@@ -805,6 +808,13 @@ def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force) -> di
         if changed:
             raise StudyError(f"{out}: holds the store of a different study ({', '.join(changed)}); use --resume to "
                              f"keep the results that still match, --force to start fresh, or another -o")
+    for d in (S["results"], S["failed"], out / "records"):
+        d.mkdir(parents=True, exist_ok=True)
+    for m in models.values():
+        mf = Path(m["metadata_file"])
+        if _file_sha(mf) != m["metadata_sha256"]:
+            write_atomic(mf, m["_text"])
+        del m["_text"]
     kind, ex = _executor(workers, dask)
     window = 1 if kind == "serial" else workers
     store_info: dict = {"cleaned_temp_files": cleaned}

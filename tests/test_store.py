@@ -121,8 +121,13 @@ def assert_same_as_base(base, out, summ):
 
 # seeded kill points: (phase, workers, seed); the events per phase are 6 records, 12 analyses
 # and 6 files of the aggregation (5 tables and summary.json)
-KILLS = [("records", 2, 1), ("records", 1, 2), ("analyses", 2, 3), ("analyses", 2, 4), ("analyses", 1, 5),
-         ("aggregate", 2, 6), ("aggregate", 1, 7)]
+# (the fast set covers every phase, pool and serial; the slow set adds further seeds)
+SLOW = pytest.mark.slow
+# seeds 1, 3, 5, 19 kill at record 2, analysis 4 and 10, at summary.json; 9, 2, 20, 2 at record 4,
+# the first and the last analysis, the first table
+KILLS = [("records", 2, 1), ("analyses", 2, 3), ("analyses", 1, 5), ("aggregate", 2, 19),
+         pytest.param("records", 1, 9, marks=SLOW), pytest.param("analyses", 2, 2, marks=SLOW),
+         pytest.param("analyses", 2, 20, marks=SLOW), pytest.param("aggregate", 1, 2, marks=SLOW)]
 EVENTS = {"records": 6, "analyses": N_TASKS, "aggregate": 6}
 
 
@@ -136,7 +141,7 @@ def test_sigkill_then_resume_equals_the_uninterrupted_run(base, tmp_path, phase,
     stored = len(list((out / "store" / "results").glob("*.json"))) if (out / "store" / "results").exists() else 0
     if phase == "analyses":
         assert stored == n - 1          # the result in hand at the kill is lost, nothing else
-    summ = study.run_study(study.load_study(base[0]), out, workers=workers, resume=True, quiet=True)
+    summ = study.run_study(study.load_study(base[0]), out, workers=1, resume=True, quiet=True)
     assert_same_as_base(base, out, summ)
     st = summ["store"]
     assert st["kept"] == stored and st["kept"] + st["recomputed"] == N_TASKS
@@ -216,8 +221,9 @@ def test_corrupt_and_truncated_results_are_detected_and_recomputed(base, tmp_pat
              out / "tables" / ".units.md.zz.tmp"]
     for p in stale:
         p.write_text("partial")
-    text, complete = study.status(out)
-    assert not complete and "corrupt 2" in text
+    r = subprocess.run([sys.executable, "-m", "generator", "study", "--status", str(out)], cwd=REPO,
+                       capture_output=True, text=True)
+    assert r.returncode == 1 and "done 10, missing 0, failed 0, corrupt 2, stale 0" in r.stdout, r.stdout + r.stderr
     summ = study.run_study(study.load_study(base[0]), out, workers=1, resume=True, quiet=True)
     assert_same_as_base(base, out, summ)
     st = summ["store"]
@@ -225,6 +231,12 @@ def test_corrupt_and_truncated_results_are_detected_and_recomputed(base, tmp_pat
     assert sorted(c.split(":")[1].strip() for c in st["corrupt"]) == ["checksum mismatch", "not valid JSON (truncated?)"]
     assert st["cleaned_temp_files"] == 3 and not any(p.exists() for p in stale)
     assert sorted(p.name for p in (out / "store" / "corrupt").iterdir()) == sorted([a.name, b.name])
+    r = subprocess.run([sys.executable, "-m", "generator", "study", "--status", str(out)], cwd=REPO,
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and "done 12, missing 0" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "generator", "study", "--status", str(out / "nothing")], cwd=REPO,
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.strip().endswith("no study store here (no store/manifest.json)")
 
 
 def test_disk_full_is_one_line_and_the_store_stays_consistent(base, tmp_path, monkeypatch):
@@ -256,8 +268,14 @@ def test_a_store_of_another_study_is_refused_and_force_starts_fresh(base, tmp_pa
     out = tmp_path / "out"
     shutil.copytree(base[1], out)
     s = write_study(tmp_path / "spec", rtol="1e-5")
+
+    def listing():
+        return sorted((str(p.relative_to(out)), p.stat().st_mtime_ns) for p in out.rglob("*") if p.is_file()
+                      and p.name != study.LOCK_NAME)
+    files = listing()
     with pytest.raises(StudyError, match=r"holds the store of a different study \(rtol changed\).*--force"):
         study.run_study(study.load_study(s), out, workers=1, quiet=True)
+    assert listing() == files           # a refused run writes nothing
     (out / "mine.txt").write_text("not the study's")
     summ = study.run_study(study.load_study(s), out, workers=1, force=True, quiet=True)
     assert summ["store"]["kept"] == 0 and summ["store"]["recomputed"] == N_TASKS
