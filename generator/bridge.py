@@ -29,7 +29,8 @@ from .network import Element, Mass, Network, OutputDef, Param, psym, qsym
 from .expr import ExprError, c_fragment, parse_float, as_expr
 from .topology import Source, check_ident, check_keys, parse_linear_expr, parse_params
 
-FRICTION_LAWS = {"friction", "friction_exact"}
+FRICTION_LAWS = {"friction", "friction_exact", "free"}   # movable bearings: they do not own a span
+NONE_LAW = "none"          # a joint or restrainer law type meaning "no element here" (e.g. a variant removes it)
 UNIT_TYPES = {"abutment", "pier"}
 
 
@@ -87,7 +88,8 @@ class _Ctx:
             return self.add_param(f"{law_name}_{pname}", float(val), unit, f"{pname} of law {law_name}")
         return parse_linear_expr(self.src, val, key, self.syms())
 
-    def law(self, law_name: Any, key: str, supplied: dict[str, sp.Expr], carried: sp.Expr | None = None):
+    def law(self, law_name: Any, key: str, supplied: dict[str, sp.Expr], carried: sp.Expr | None = None,
+            allow_none: bool = False):
         """Resolve a named law instance -> (law type, {param: expr}, options).
 
         ``supplied`` holds values the builder derives (masses, normal force); ``carried`` is
@@ -102,8 +104,14 @@ class _Ctx:
         if not isinstance(tbl, dict) or "type" not in tbl:
             raise src.error(f"{lkey}.type", "missing required key")
         ltype = tbl["type"]
+        if ltype == NONE_LAW:
+            check_keys(src, tbl, {"type", "doc"}, lkey)
+            if not allow_none:
+                raise src.error(key, f"law '{law_name}' is of type 'none', which only joints and restrainers may "
+                                "use (a bearing without force is type 'free')")
+            return NONE_LAW, {}, {}
         if ltype not in LAWS:
-            raise src.error(f"{lkey}.type", f"unknown law type '{ltype}'; known: {', '.join(sorted(LAWS))}")
+            raise src.error(f"{lkey}.type", f"unknown law type '{ltype}'; known: {', '.join(sorted(LAWS))}, none")
         law = LAWS[ltype]
         pnames = {p.name for p in law.params}
         onames = {k for k, _ in law.options}
@@ -283,7 +291,7 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
         if utype not in UNIT_TYPES:
             raise src.error(f"{key}.type", f"unknown unit type '{utype}'; use one of: {', '.join(sorted(UNIT_TYPES))}")
         if utype == "abutment":
-            check_keys(src, u, {"name", "type", "mass", "backfill", "side", "doc"}, key,
+            check_keys(src, u, {"name", "type", "mass", "backfill", "foundation", "side", "doc"}, key,
                        required=("name", "mass", "backfill"))
         else:
             check_keys(src, u, {"name", "type", "cap_mass", "pier", "height", "footing", "doc"}, key,
@@ -383,6 +391,10 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
             ltype, P, O = ctx.law(u["backfill"], f"{key}.backfill", {"m": mass_of[q]})
             elements.append(_element(f"backfill_{uname}", ltype, {q: n}, P, O, f"backfill.{uname}", "abutment",
                                      sup(uname), ctx, f"{key}.name"))
+            if "foundation" in u:      # piles or footing of the abutment, in parallel with the backfill
+                ltype, P, O = ctx.law(u["foundation"], f"{key}.foundation", {"m": mass_of[q]}, mass_of[q])
+                elements.append(_element(f"foundation_{uname}", ltype, {q: n}, P, O, f"foundation.{uname}",
+                                         "abutment", sup(uname), ctx, f"{key}.foundation"))
             outputs.append(OutputDef(f"unit.{uname}", ((span_q[[s for s, o in span_owner.items() if o == uname][0]], 1),)
                                      if owned else ((q, 1),), "m", f"displacement of unit {uname} relative to its ground"))
         else:
@@ -451,6 +463,7 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
             return support_mass[ref], ref
         raise src.error(key, f"'{ref}' is neither a span nor an abutment unit")
 
+    pair_names: set[str] = set()
     for kind in ("joints", "restrainers"):
         lst = data.get(kind, [])
         if not isinstance(lst, list):
@@ -474,18 +487,23 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
                         raise src.error(f"parameters.{gname}.value" if gname else f"{key}.gap",
                                         f"gap must not be negative, got {ctx.value(gexpr)!r}")
                     supplied["gap"] = gexpr
-                ltype, P, O = ctx.law(jt["law"], f"{key}.law", supplied)
+                ltype, P, O = ctx.law(jt["law"], f"{key}.law", supplied, allow_none=True)
+                if "gap" in jt and ltype != NONE_LAW and "gap" not in {p.name for p in LAWS[ltype].params}:
+                    raise src.error(f"{key}.gap", f"law type '{ltype}' of '{jt['law']}' does not use a gap; "
+                                    "remove the key or use a pounding law")
                 if "gap" in P and ctx.value(P["gap"]) < 0:
                     raise src.error(f"{key}.gap", "gap must not be negative")
                 nm, lab, deform = f"joint_{ul}_{ur}", f"joint.{ul}-{ur}", {ql: 1, qr: -1}
                 group = "joint"
             else:
-                ltype, P, O = ctx.law(jt["law"], f"{key}.law", supplied)
+                ltype, P, O = ctx.law(jt["law"], f"{key}.law", supplied, allow_none=True)
                 nm, lab, deform = f"restrainer_{ul}_{ur}", f"restrainer.{ul}-{ur}", {ql: -1, qr: 1}
                 group = "restrainer"
-            if any(e.name == nm for e in elements):
+            if nm in pair_names:
                 raise src.error(key, f"a second {kind[:-1]} between '{bt[0]}' and '{bt[1]}'")
-            elements.append(_element(nm, ltype, deform, P, O, lab, group, None, ctx, key))
+            pair_names.add(nm)
+            if ltype != NONE_LAW:
+                elements.append(_element(nm, ltype, deform, P, O, lab, group, None, ctx, key))
             if kind == "joints":
                 outputs.append(OutputDef(lab, ((ql, 1), (qr, -1)), "m",
                                          f"relative distance {ul}-{ur}, positive when approaching"))

@@ -165,6 +165,13 @@ def _spring(P, O):
                     linear=True, dissipative=False)
 
 
+@register("free", [])
+def _free(P, O):
+    """No force at all: a free connection (a bearing that slides without friction, a joint
+    that is only watched). Its deformation is still an output (e.g. for the seat check)."""
+    return LawModel("free", ["free"], [sp.Integer(0)], energy=[sp.Integer(0)], linear=True, dissipative=False)
+
+
 @register("dashpot", [ParamSpec("c", "kN s/m", "damping coefficient")])
 def _dashpot(P, O):
     """Linear dashpot R = c dDelta/dt."""

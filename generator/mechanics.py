@@ -118,6 +118,34 @@ class SymbolicModel:
             out[i, j] = float(v) if v.is_Number else float(v.xreplace(vals))
         return out
 
+    def check_supported(self) -> None:
+        """Refuse a layout with a mass that nothing holds (a zero-frequency mode of the
+        linearised model in which a stuck exact-friction interface counts as rigid): such a
+        model would run and drift, giving plausible-looking nonsense. Every command derives
+        through here, so simulate refuses what inspect refuses."""
+        Kn = self.numeric(self.K0)
+        m = np.diag(self.numeric(self.M))
+        if self.n == 0 or np.any(~np.isfinite(m)) or np.any(m <= 0):
+            return          # the builder reports bad masses with their keys
+        index = {q: i for i, q in enumerate(self.coords)}
+        big = 1e3 * max(1.0, float(np.max(np.abs(Kn))) if Kn.size else 1.0)
+        for em in self.elements:
+            if em.law.constraint:
+                vals = self.values()
+                for qa, ca in em.B.items():
+                    for qb, cb in em.B.items():
+                        Kn[index[qa], index[qb]] += big * float(ca.xreplace(vals)) * float(cb.xreplace(vals))
+        s = 1.0 / np.sqrt(m)
+        w2, V = np.linalg.eigh(Kn * s[:, None] * s[None, :])
+        if w2.size and np.min(w2) <= 1e-9 * max(1.0, float(np.max(np.abs(w2)))):
+            k = int(np.argmin(w2))
+            q = self.coords[int(np.argmax(np.abs(V[:, k])))]
+            mass = self.network.mass(q)
+            raise TopologyError(f"mass '{q}' ({mass.label or 'mass'}) is not supported: no element with stiffness "
+                                "holds it (the linearised model has a zero-frequency mode); add a spring, bearing "
+                                "or footing, or a free law only where another element holds the mass",
+                                self.network.source or self.network.name)
+
     def modal(self, overrides: dict[str, float] | None = None):
         """Natural periods (s, descending) and mode shapes (columns, max |.| = 1) of the
         linearised model (abutments passive and undegraded, gaps open, bearings free,
@@ -285,8 +313,10 @@ def derive(net: Network) -> SymbolicModel:
                     if em.law.c0 != 0:
                         C0[index[qa], index[qb]] += em.law.c0 * ca * cb
     t2 = time.perf_counter()
-    return SymbolicModel(net, coords, emodels, T, V, D, eom, M, K, C, K0, C0, Bm, load, supports, gsyms,
-                         {"lagrange_s": t1 - t0, "extract_s": t2 - t1})
+    sm = SymbolicModel(net, coords, emodels, T, V, D, eom, M, K, C, K0, C0, Bm, load, supports, gsyms,
+                       {"lagrange_s": t1 - t0, "extract_s": t2 - t1})
+    sm.check_supported()
+    return sm
 
 
 # ---------------------------------------------------------------------------------------

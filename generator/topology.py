@@ -188,6 +188,22 @@ def apply_variant(data: dict, src: Source, variant: str | None) -> tuple[dict, s
     return out, variant
 
 
+# units of other systems: bridgegen computes in kN, m, s, t and never converts a parameter
+FOREIGN_UNITS = {"kg": "t", "N": "kN", "MN": "kN", "mm": "m", "cm": "m", "km": "m", "lb": "kN", "lbf": "kN",
+                 "kip": "kN", "kips": "kN", "ft": "m", "in": "m", "inch": "m", "ms": "s", "min": "s", "h": "s",
+                 "Pa": "kPa (kN/m^2)", "MPa": "kPa (kN/m^2)", "GPa": "kPa (kN/m^2)", "psi": "kPa", "ksi": "kPa",
+                 "deg": "rad", "degree": "rad", "degrees": "rad", "g/cm": "t/m^3"}
+
+
+def unit_problem(unit: str) -> str | None:
+    """Why a parameter's unit string is not of bridgegen's system (kN, m, s, t, rad), or None."""
+    for tok in re.findall(r"[A-Za-z]+", unit):
+        if tok in FOREIGN_UNITS:
+            return (f"unit '{unit}' uses '{tok}': bridgegen computes in kN, m, s, t and rad and converts nothing; "
+                    f"give the value in {FOREIGN_UNITS[tok]}")
+    return None
+
+
 def parse_params(src: Source, data: dict) -> dict[str, Param]:
     raw = data.get("parameters", {})
     if not isinstance(raw, dict):
@@ -207,6 +223,9 @@ def parse_params(src: Source, data: dict) -> dict[str, Param]:
         for tk in ("unit", "doc"):
             if not isinstance(spec.get(tk, ""), str):
                 raise src.error(f"{key}.{tk}", "expected a string")
+        why = unit_problem(spec.get("unit", ""))
+        if why:
+            raise src.error(f"{key}.unit", why)
         out[name] = Param(name, float(val), spec.get("unit", ""), spec.get("doc", ""))
     return out
 
