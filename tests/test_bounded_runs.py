@@ -335,3 +335,15 @@ def test_non_finite_parameters_inputs_and_initial_states_are_refused_before_the_
         integrate(osc, ACC, 0.01, p, Options(event_cap=10 ** 12))
     with pytest.raises(IntegrationError, match="'dt' must be finite and > 0 s"):
         integrate(osc, ACC, 0.01, p, Options(method="rk4", dt=0.0))
+
+
+def test_a_stiff_model_under_dopri5_stops_at_the_default_budget():
+    # T = 1 us: omega = 6.28e6 rad/s, stable dopri5 step ~3.3 / omega = 5.25e-7 s, below the 1e-6 s
+    # floor of the default budget: 2 s need ~5e6 steps, the budget is 2e6 + 1e5
+    d = run_isolated("cm = compile_network(sdof(T=1e-6, name='verystiff')); p = cm.params(); opts = Options(); "
+                     "acc = acc[:201]")
+    assert d["type"] == "IntegrationError", d
+    assert "step budget of 2100000 steps exhausted" in d["msg"] and "(the budget is the default" in d["msg"]
+    assert "stiff model: dopri5's stable step ~3.3/omega_max = 5.25e-07 s (omega_max = 6.283e+06 rad/s in u)" \
+        in d["msg"], d["msg"]
+    assert 0 < d["t"] < 2

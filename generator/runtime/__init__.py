@@ -38,7 +38,8 @@ METHODS = {"rk4": 0, "dopri5": 1}
 STATUS = {0: "ok", -1: "model function failed", -2: "non-finite state", -3: "step size collapsed",
           -4: "event cascade", -5: "step budget exhausted", -6: "jump failed", -7: "out of memory",
           -8: "bad arguments", -9: "interrupted", -10: "wall-clock limit"}
-BG_ERR_NONFINITE, BG_ERR_STEPSIZE, BG_ERR_MAXSTEPS, BG_ERR_INTERRUPTED, BG_ERR_WALLTIME = -2, -3, -5, -9, -10
+BG_ERR_NONFINITE, BG_ERR_STEPSIZE, BG_ERR_CASCADE, BG_ERR_MAXSTEPS = -2, -3, -4, -5
+BG_ERR_INTERRUPTED, BG_ERR_WALLTIME = -9, -10
 INTEGRATOR_VERSION = 2        # bg_integrator.h BG_INTEGRATOR_VERSION: the struct layouts below
 
 # Diagnosis of a stopped run (see diagnose()).
@@ -46,9 +47,11 @@ FD_REL_STEP = 1e-6            # central-difference step of the Jacobian, relativ
 FD_MIN_STEP = 1e-9            # and never below this (state units)
 RK4_STABLE = 2.8              # |lambda| h of RK4's stability boundary (2.785 real axis, 2.828 imaginary)
 DOPRI5_STABLE = 3.3           # |lambda| h of DOPRI5's stability boundary (about 3.3 on both axes)
-GROWTH_REL = 1e-6             # Re(lambda) > GROWTH_REL * |lambda|max + GROWTH_ABS: a growing mode
-GROWTH_ABS = 1e-8             # 1/s
+GROWTH_REL = 1e-3             # a growing mode: Re(lambda) > GROWTH_REL * |lambda|max (hysteretic and
+GROWTH_EFOLDS = 1.0           # friction states linearise to slightly positive roots) and it grows by more
+                              # than GROWTH_EFOLDS e-folds over the run (Re(lambda) * duration)
 GIB = 1024 ** 3
+H_FLOOR = 1e-6                # s: bg_integrator.h BG_H_FLOOR (the default floor behind the step budget)
 EVENT_BYTES = 8 + 3 * 4       # one event-log entry: time, guard, modes before and after
 EVENT_CAP_MAX = 10 ** 8       # entries (1.1 GiB); the counts by event are exact beyond the log
 
@@ -369,18 +372,20 @@ def _jacobian(cm, t, x, d, p, nu, idx):
     return J
 
 
-def diagnose(cm, p, opts: "Options", t: float, x, d, x0=None, d0=None) -> dict:
+def diagnose(cm, p, opts: "Options", t: float, x, d, x0=None, d0=None, duration: float | None = None) -> dict:
     """Stiffness and growth of the linearised model where a run stopped.
 
     The eigenvalues lambda (1/s) of the finite-difference Jacobian of the right-hand side of
     the dynamic states (coordinates, velocities, internal variables; not the energy
-    quadratures, which feed back into nothing) at the stopping state (modes frozen; the
-    initial state when that one is not usable) give ``omega_max`` = max |lambda| (rad/s) and
-    ``growth`` = max Re(lambda) (1/s). The *stiffest state* is the state with the largest
+    quadratures, which feed back into nothing), modes frozen, give ``omega_max`` = max
+    |lambda| (rad/s) over the stopping and the initial state (a hysteretic element is
+    stiffest at rest) and ``growth`` = max Re(lambda) (1/s) at the stopping state (at the
+    initial one when the stopping state is not usable). The *stiffest state* is the state with the largest
     component of the eigenvector of the eigenvalue of largest modulus, velocity components
     divided by |lambda| so that a mode's displacement and velocity weigh alike (a velocity is
     reported as its coordinate); the *growing state* likewise for the eigenvalue of largest
-    real part. The ``hint`` compares
+    real part (growing: Re(lambda) > GROWTH_REL |lambda|max and, with ``duration`` (s),
+    Re(lambda) duration > GROWTH_EFOLDS). The ``hint`` compares
     the step with the method's stable step (RK4: 2.8 / omega_max; DOPRI5: 3.3 / omega_max)
     and flags a growing mode as suspected negative damping or divergence.
     """
@@ -389,25 +394,23 @@ def diagnose(cm, p, opts: "Options", t: float, x, d, x0=None, d0=None) -> dict:
     names = [cm.state_names[i] for i in idx]
     coord = {cm.state_names[i]: cm.state_names[i - kinds.count("q")] for i in idx if kinds[i] == "v"}
     nu = cm.dims["nu"]
-    out = {"omega_max": None, "growth": None, "stiffest": None, "growing": None, "hint": ""}
-    J = None
+    out = {"omega_max": None, "growth": None, "stiffest": None, "growing": None, "hint": "", "problem": False}
+    eigs = []                       # (lambda, eigenvectors) at the stopping state, then the initial one
     for xs, ds in ((x, d), (x0, d0)):
         if xs is None or not np.all(np.isfinite(xs)):
             continue
         try:
-            Jc = _jacobian(cm, t, np.asarray(xs, dtype=float), np.asarray(ds if ds is not None else [], dtype=float),
-                           p, nu, idx)
+            J = _jacobian(cm, t, np.asarray(xs, dtype=float), np.asarray(ds if ds is not None else [], dtype=float),
+                          p, nu, idx)
         except (RuntimeError, FloatingPointError):
             continue
-        if np.all(np.isfinite(Jc)):
-            J = Jc
-            break
-    if J is None or J.size == 0 or not np.all(np.isfinite(J)):
+        if J.size and np.all(np.isfinite(J)):
+            eigs.append(np.linalg.eig(J))
+    if not eigs:
         out["hint"] = "the state diverged (no usable linearisation)"
         return out
-    lam, vec = np.linalg.eig(J)
 
-    def state_of(k):
+    def state_of(lam, vec, k):
         v = np.abs(vec[:, k]).copy()
         mag = abs(lam[k])
         for i, n in enumerate(names):
@@ -416,12 +419,16 @@ def diagnose(cm, p, opts: "Options", t: float, x, d, x0=None, d0=None) -> dict:
         i = int(np.argmax(v))
         return coord.get(names[i], names[i])
 
-    kmax = int(np.argmax(np.abs(lam)))
+    # growth where the run stopped (the first usable state); stiffness the largest of both states
+    lam, vec = eigs[0]
     kgrow = int(np.argmax(lam.real))
-    wmax, growth = float(abs(lam[kmax])), float(lam[kgrow].real)
-    out.update(omega_max=wmax, growth=growth, stiffest=state_of(kmax), growing=state_of(kgrow))
+    growth, growing = float(lam[kgrow].real), state_of(lam, vec, kgrow)
+    lam, vec = max(eigs, key=lambda e: float(np.max(np.abs(e[0]))))
+    kmax = int(np.argmax(np.abs(lam)))
+    wmax = float(abs(lam[kmax]))
+    out.update(omega_max=wmax, growth=growth, stiffest=state_of(lam, vec, kmax), growing=growing)
     hints = []
-    if growth > GROWTH_REL * wmax + GROWTH_ABS:
+    if growth > GROWTH_REL * wmax and (duration is None or growth * duration > GROWTH_EFOLDS):
         hints.append(f"energy grows: suspected negative damping or divergence (a mode grows at "
                      f"Re(lambda) = {growth:.4g} 1/s, mostly in {out['growing']})")
     if wmax > 0:
@@ -433,8 +440,15 @@ def diagnose(cm, p, opts: "Options", t: float, x, d, x0=None, d0=None) -> dict:
                                 f"{hs / 2:.2g} s or dopri5")
         else:
             hs = DOPRI5_STABLE / wmax
-            hints.append(f"fastest time scale 1/omega_max = {1 / wmax:.3g} s in {out['stiffest']} (dopri5's "
-                         f"stable step ~{hs:.3g} s)")
+            hf = opts.h_floor or H_FLOOR
+            if hs < hf:
+                hints.append(f"stiff model: dopri5's stable step ~{DOPRI5_STABLE}/omega_max = {hs:.3g} s "
+                             f"(omega_max = {wmax:.4g} rad/s in {out['stiffest']}) is below the step floor "
+                             f"{hf:.3g} s of the step budget")
+            else:
+                hints.append(f"fastest time scale 1/omega_max = {1 / wmax:.3g} s in {out['stiffest']} (dopri5's "
+                             f"stable step ~{hs:.3g} s)")
+    out["problem"] = any(not h.startswith("fastest") for h in hints)
     out["hint"] = "; ".join(hints) if hints else "no unstable or stiff mode found at the stopping state"
     return out
 
@@ -539,10 +553,12 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
         state = {cm.state_names[i]: float(fx[i]) for i in range(nx)}
         worst = ", ".join(f"{k}={v:.6g}" for k, v in list(state.items())[: min(nx, 12)])
         hint = ""
-        if rc in (BG_ERR_NONFINITE, BG_ERR_STEPSIZE, BG_ERR_MAXSTEPS, BG_ERR_WALLTIME):
+        if rc in (BG_ERR_NONFINITE, BG_ERR_STEPSIZE, BG_ERR_MAXSTEPS, BG_ERR_WALLTIME, BG_ERR_CASCADE):
             dg = diagnose(cm, p, opts, float(r.fail_t), fx, df[:nd],
-                          x0, d0a if d0a is not None else cm.init_modes(t0, x0, p, np.zeros(max(d["nu"], 1))))
-            hint = f"; {dg['hint']}" + (f"; stiffest: {dg['stiffest']}" if dg["stiffest"] else "")
+                          x0, d0a if d0a is not None else cm.init_modes(t0, x0, p, np.zeros(max(d["nu"], 1))),
+                          duration=duration)
+            if rc != BG_ERR_CASCADE or dg["problem"]:
+                hint = f"; {dg['hint']}" + (f"; stiffest: {dg['stiffest']}" if dg["stiffest"] else "")
         if rc in (BG_ERR_MAXSTEPS, BG_ERR_WALLTIME) and opts.method == "rk4":
             hint += f"; rk4 at dt = {opts.dt:.3g} s takes {math.ceil(duration / opts.dt)} grid steps for {duration:.6g} s"
         if rc == BG_ERR_MAXSTEPS and opts.max_steps == 0:
