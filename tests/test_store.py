@@ -121,13 +121,10 @@ def assert_same_as_base(base, out, summ):
 
 # seeded kill points: (phase, workers, seed); the events per phase are 6 records, 12 analyses
 # and 6 files of the aggregation (5 tables and summary.json)
-# (the fast set covers every phase, pool and serial; the slow set adds further seeds)
-SLOW = pytest.mark.slow
 # seeds 1, 3, 5, 19 kill at record 2, analysis 4 and 10, at summary.json; 9, 2, 20, 2 at record 4,
 # the first and the last analysis, the first table
 KILLS = [("records", 2, 1), ("analyses", 2, 3), ("analyses", 1, 5), ("aggregate", 2, 19),
-         pytest.param("records", 1, 9, marks=SLOW), pytest.param("analyses", 2, 2, marks=SLOW),
-         pytest.param("analyses", 2, 20, marks=SLOW), pytest.param("aggregate", 1, 2, marks=SLOW)]
+         ("records", 1, 9), ("analyses", 2, 2), ("analyses", 2, 20), ("aggregate", 1, 2)]
 EVENTS = {"records": 6, "analyses": N_TASKS, "aggregate": 6}
 
 
