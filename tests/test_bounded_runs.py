@@ -251,7 +251,10 @@ def _when_running(action):
     from generator import runtime
 
     def go():
+        deadline = time.monotonic() + HANG_TIMEOUT
         while not (runtime._WATCHER is not None and runtime._WATCHER.active):
+            if time.monotonic() > deadline:
+                return                       # never entered: the run completes and the test fails
             time.sleep(0.005)
         time.sleep(0.05)
         action()
@@ -283,6 +286,7 @@ def test_request_stop_from_another_thread(osc):
     assert 0 < ei.value.t < 10
 
 
+@pytest.mark.skipif(not os.path.exists("/proc/self/maps"), reason="readiness is read from /proc/<pid>/maps")
 def test_ctrl_c_stops_simulate_with_one_line_and_exit_130(tmp_path, osc):
     from generator.model import load_model
     sdof_toml = REPO / "examples" / "networks" / "sdof.toml"
