@@ -1090,7 +1090,11 @@ def write_tables(spec: StudySpec, summary: dict, out: Path) -> None:
     for tname, outs in (("units", [o for o in spec.outputs if o.startswith("unit.")]),
                         ("joints", [o for o in spec.outputs if o.startswith("joint.")])):
         if not outs:
+            for ext in ("csv", "md"):       # a table of an earlier version of the study must not stay
+                if (tdir / f"{tname}.{ext}").is_file():
+                    (tdir / f"{tname}.{ext}").unlink()
             continue
+
         def head(o, v):
             return o if v is None else f"{o} {v}"
         md = [f"| PGA | statistic | " + " | ".join(head(o, v) for o in outs for v in spec.variants) + " |",
@@ -1141,6 +1145,13 @@ def figures(spec: StudySpec, summary: dict, out: Path) -> list[str]:
                 report.plot_histories(series, fdir / fn, f"{o}, PGA {lev:g} g, record {rec + 1}",
                                       "relative distance (cm)" if o.startswith("joint") else "displacement (cm)")
                 made.append(fn)
+    for p in fdir.glob("history_*.png"):      # histories of an earlier version of the study
+        if p.name not in made:
+            p.unlink()
+    if not joints and (fdir / "peaks_joints.png").is_file():
+        (fdir / "peaks_joints.png").unlink()
+    if not units and (fdir / "peaks_units.png").is_file():
+        (fdir / "peaks_units.png").unlink()
     return made
 
 

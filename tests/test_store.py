@@ -198,9 +198,13 @@ def test_outputs_edit_recomputes_every_task_and_the_stale_are_not_used(base, tmp
     cell = {(r["variant"], r["level"], r["output"]): r["mean"] for r in base[3]["statistics"]}
     assert all(r["mean"] == cell[(r["variant"], r["level"], r["output"])] for r in summ["statistics"])
     assert {r["output"] for r in summ["statistics"]} == {"unit.A1", "joint.A1-P1"}
+    s.write_text(s.read_text().replace('outputs = ["unit.A1", "joint.A1-P1"]', 'outputs = ["joint.A1-P1"]'))
+    summ = study.run_study(study.load_study(s), out, workers=1, resume=True, quiet=True)
+    assert not (out / "tables" / "units.md").exists()      # no table of the earlier study stays behind
+    assert (out / "tables" / "joints.md").read_bytes() == base[2]["joints.md"]
     assert summ["limits"] == base[3]["limits"]
     text, complete = study.status(out)
-    assert complete and "done 12, missing 0, failed 0, corrupt 0, stale 12" in text
+    assert complete and "done 12, missing 0, failed 0, corrupt 0, stale 24" in text     # two earlier versions
 
 
 def test_corrupt_and_truncated_results_are_detected_and_recomputed(base, tmp_path):
