@@ -351,3 +351,10 @@ def test_a_stiff_model_under_dopri5_stops_at_the_default_budget():
     assert "stiff model: dopri5's stable step ~3.3/omega_max = 5.25e-07 s (omega_max = 6.283e+06 rad/s in u)" \
         in d["msg"], d["msg"]
     assert 0 < d["t"] < 2
+
+
+def test_an_rk4_run_beyond_the_largest_budget_is_refused_before_it_starts(osc):
+    from generator.runtime import integrate
+    # 10 s at 1e-9 s: 1e10 steps > 1e9
+    with pytest.raises(IntegrationError, match=r"rk4 at dt = 1e-09 s needs 1e\+10 steps for 10 s"):
+        integrate(osc, ACC, 0.01, osc.params(), Options(method="rk4", dt=1e-9))

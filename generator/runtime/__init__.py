@@ -52,6 +52,7 @@ GROWTH_EFOLDS = 1.0           # friction states linearise to slightly positive r
                               # than GROWTH_EFOLDS e-folds over the run (Re(lambda) * duration)
 GIB = 1024 ** 3
 H_FLOOR = 1e-6                # s: bg_integrator.h BG_H_FLOOR (the default floor behind the step budget)
+MAX_STEPS_CAP = 10 ** 9       # bg_integrator.h BG_MAX_STEPS_CAP (the largest default budget)
 EVENT_BYTES = 8 + 3 * 4       # one event-log entry: time, guard, modes before and after
 EVENT_CAP_MAX = 10 ** 8       # entries (1.1 GiB); the counts by event are exact beyond the log
 
@@ -478,6 +479,10 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     n = acc.shape[0]
     duration = opts.duration if opts.duration is not None else (n - 1) * dt_rec
     _check_options(opts, duration)
+    if opts.method == "rk4" and opts.max_steps == 0 and duration / opts.dt > MAX_STEPS_CAP:
+        raise IntegrationError(f"{cm.name}: rk4 at dt = {opts.dt:g} s needs {duration / opts.dt:.3g} steps for "
+                               f"{duration:g} s, more than the largest default budget ({MAX_STEPS_CAP:.0e}): use a "
+                               f"larger dt or dopri5, or set max_steps")
     names = cm.output_names
     sample = list(sample or [])
     unknown = [s for s in sample if s not in names]
