@@ -48,6 +48,30 @@ def test_nigam_jennings_is_exact_for_piecewise_linear_input_at_any_step():
     np.testing.assert_allclose(npy["sd"], coarse["sd"], rtol=1e-10)
 
 
+def test_spectrum_kernel_paths_give_the_same_bits():
+    # the portable C loop and the AVX2 loop (where the CPU has it) do the same IEEE operations in
+    # the same order, and skipping a refinement that cannot beat the running maximum changes
+    # nothing: the results must agree to the last bit, with and without sv / sa_abs
+    rng = np.random.default_rng(11)
+    dt = 0.01
+    n = 1500
+    acc = np.convolve(rng.normal(0, 2, n), np.ones(3) / 3, mode="same") * np.linspace(0, 1, n) ** 2
+    T = np.geomspace(0.01, 5.0, 137)   # 1 to 16 sub-steps, groups that do not fill the lanes
+    for zeta in (0.0, 0.05, 0.2):
+        port = spectra.response_spectrum(acc, dt, T, zeta, backend="c-portable")
+        fast = spectra.response_spectrum(acc, dt, T, zeta, backend="c")
+        sd = spectra.response_spectrum(acc, dt, T, zeta, backend="c", sd_only=True)
+        for k in ("sd", "sv", "psa", "sa_abs"):
+            assert port[k].tobytes() == fast[k].tobytes(), (zeta, k)
+        assert sd["sd"].tobytes() == port["sd"].tobytes() and set(sd) == {"sd", "psa"}
+    # against the independent NumPy loop, which refines every crossing (measured 2.2e-14 relative)
+    short, Ts = acc[:400], T[T >= 0.02]
+    port = spectra.response_spectrum(short, dt, Ts, 0.05, backend="c")
+    npy = spectra.response_spectrum(short, dt, Ts, 0.05, backend="numpy")
+    for k in ("sd", "sv", "sa_abs"):
+        np.testing.assert_allclose(port[k], npy[k], rtol=2e-13)
+
+
 def test_moct2005_ordinates():
     g = 9.81
     s = spectra.moct2005(0.3, "I")
