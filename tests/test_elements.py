@@ -12,6 +12,17 @@ from generator.model import compile_network
 from generator.runtime import Options
 from nets import two_bodies
 
+@pytest.fixture
+def unheld_masses(monkeypatch):
+    """Lets these tests derive models whose masses no stiffness holds: two free bodies that meet
+    once (the impact laws in isolation) and a block on a regularised friction bearing (a sliding
+    block: its drift is the physics). derive() refuses such layouts for every command
+    (SymbolicModel.check_supported, since 9bad8ae) because under ground motion they usually mean
+    a missing element; here the laws are checked against closed forms, so the check is skipped."""
+    from generator.mechanics import SymbolicModel
+    monkeypatch.setattr(SymbolicModel, "check_supported", lambda self: None)
+
+
 SID = dict(DL=7000.0, gamma=20.0, B=3.0, H=6.5, w=17.0, zeta=0.05, m=1500.0, ratio_active=0.1,
            x_min=0.001, x_cr=1e3, exponent=0.96)
 
@@ -116,7 +127,7 @@ def test_restrainer_slack_yield_and_fracture():
 
 @pytest.mark.parametrize("variant", ["keep", "clip", "approach"])
 @pytest.mark.parametrize("e", [0.5, 0.65, 0.8])
-def test_single_impact_restitution_kelvin_family(variant, e):
+def test_single_impact_restitution_kelvin_family(variant, e, unheld_masses):
     m1, m2, S = 600.0, 400.0, 1.0e6
     cm = compile_network(two_bodies(m1, m2, S, e, "pounding", variant, name=f"imp_{variant}"))
     p = cm.params({"e": e} if variant == "keep" else {"contact_zeta": zeta_from_restitution(e, variant)})
@@ -144,7 +155,7 @@ def _run(cm, p, x0):
 
 @pytest.mark.parametrize("law", ["hertzdamp", "jankowski"])
 @pytest.mark.parametrize("e", [0.5, 0.65, 0.8])
-def test_single_impact_restitution_hertz_family(law, e):
+def test_single_impact_restitution_hertz_family(law, e, unheld_masses):
     m1, m2 = 600.0, 400.0
     cm = compile_network(two_bodies(m1, m2, 2.75e6, e, law, name=f"imp_{law}_{int(e * 100)}"))
     p = cm.params()
@@ -262,7 +273,7 @@ def _exact_block(t, acc, mu, g=9.81):
     return u, events, path
 
 
-def test_friction_block_on_harmonic_base_converges_to_exact_stick_slip():
+def test_friction_block_on_harmonic_base_converges_to_exact_stick_slip(unheld_masses):
     """The regularised friction law (band eps, m) converges to exact stick-slip at first order in eps."""
     dt = 0.005
     t = np.arange(0, 4 + dt / 2, dt)
