@@ -493,7 +493,15 @@ def _stop(kind, ex) -> None:
             except (OSError, ValueError, AssertionError, AttributeError):
                 pass
     elif kind == "dask":
-        ex.close()
+        _close_dask(ex)
+
+
+def _close_dask(client) -> None:
+    """Close a Dask client and the local cluster it started, if any (a remote one stays up)."""
+    cluster = getattr(client, "cluster", None)
+    client.close()
+    if cluster is not None:
+        cluster.close()
 
 
 def _map(kind, ex, fn, argsets, on_done, window: int):
@@ -931,7 +939,7 @@ def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force) -> di
             if kind == "pool":
                 ex.shutdown()
             elif kind == "dask":
-                ex.close()
+                _close_dask(ex)
     t0 = time.perf_counter()
     summary = aggregate(spec, out, tasks)
     write_tables(spec, summary, out)
