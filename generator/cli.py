@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
 import time
@@ -86,10 +87,17 @@ class _Parser(argparse.ArgumentParser):
 
 def cmd_inspect(a) -> int:
     from . import mechanics, topology
+    sets = _sets(a.set)
     net = topology.load(a.topology, a.variant)
+    names = [p.name for p in net.params]
+    for k in sets:
+        if k not in names:
+            raise TopologyError(f"unknown parameter '{k}'; parameters: {', '.join(names)}", a.topology, f"--set {k}")
+    if sets and a.format != "json":
+        raise TopologyError("--set applies to the numbers of --format json only", a.topology, "--set")
     sm = mechanics.derive(net)
     if a.format == "json":
-        sys.stdout.write(mechanics.inspect_json(sm, _sets(a.set)))
+        sys.stdout.write(mechanics.inspect_json(sm, sets))
     elif a.format == "latex":
         sys.stdout.write(mechanics.inspect_latex(sm))
     else:
@@ -196,7 +204,8 @@ def cmd_simulate(a) -> int:
     if a.pga is not None:
         rec = rec.scaled_to_pga(a.pga)
     cm = load_model(a.topology, a.variant, a.backend)
-    opts = Options(method=a.method, dt=a.dt, rtol=a.rtol, atol=a.atol, out_dt=a.out_dt or rec.dt)
+    opts = Options(method=a.method, dt=a.dt, rtol=a.rtol, atol=a.atol, out_dt=a.out_dt or rec.dt,
+                   max_steps=a.max_steps, max_wall=a.max_wall, max_output_bytes=int(a.max_output_gib * 2**30))
     named = [n for n, e in zip(cm.output_names, cm.ir.outputs) if e.kind == "named"]
     sample = named + [n for n in cm.output_names if n.startswith("energy.")]
     res = cm.simulate(rec.acc, rec.dt, opts, params=sets, sample=sample, t0=rec.t0)
@@ -283,9 +292,15 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--atol", type=_number("positive"), default=1e-8, help="DOPRI5 absolute tolerance (state units)")
     p.add_argument("--out-dt", type=_number("nonneg"), default=0.0, help="output sampling interval (s); default: record dt")
     p.add_argument("--backend", choices=["c", "casadi"], default="c")
-    p.add_argument("--set", action="append", metavar="NAME=VALUE")
-    p.add_argument("-o", "--output")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="a run-time parameter (never recompiles)")
+    p.add_argument("--max-steps", type=_count(0), default=0, metavar="N",
+                   help="step budget (accepted + rejected steps; 0: from the duration, see README)")
+    p.add_argument("--max-wall", type=_number("nonneg"), default=0.0, metavar="SECONDS",
+                   help="wall-clock limit of the integration (0: none)")
+    p.add_argument("--max-output-gib", type=_number("positive"), default=2.0, metavar="GIB",
+                   help="largest buffer of sampled outputs (GiB); a larger run is refused before it starts")
+    p.add_argument("-o", "--output", help="folder for result.json, timeseries.csv, result.npz")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(fn=cmd_simulate)
 
     p = sub.add_parser("motions", help="generate spectrum-compatible artificial records (SIMQKE type)")
@@ -338,7 +353,12 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    """Run one command; every failure ends in one line on stderr and an exit code:
+    2 bad input (file, key, problem), 130 interrupted, 141 closed pipe, 3 internal error."""
+    try:
+        args = parser().parse_args(argv)
+    except SystemExit as exc:        # --help, --version, or a one-line usage error (exit 2)
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     try:
         return int(args.fn(args) or 0)
     except Interrupted as exc:
@@ -351,8 +371,25 @@ def main(argv: list[str] | None = None) -> int:
             print("\n".join(msg[1:]), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("bridgegen: interrupted", file=sys.stderr)
+        print(f"bridgegen {args.cmd}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader went away (| head): no traceback, no second error while flushing
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return 141
+    except OSError as exc:      # disk full, permissions, a file where a folder is wanted, ...
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"bridgegen {args.cmd}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - the last line of defence: one line, not a traceback
+        if os.environ.get("BRIDGEGEN_DEBUG"):
+            raise
+        print(f"bridgegen {args.cmd}: internal error ({exc.__class__.__name__}: {exc}); please report it "
+              "(BRIDGEGEN_DEBUG=1 shows the traceback)", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

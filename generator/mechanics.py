@@ -123,6 +123,8 @@ class SymbolicModel:
         linearised model in which a stuck exact-friction interface counts as rigid): such a
         model would run and drift, giving plausible-looking nonsense. Every command derives
         through here, so simulate refuses what inspect refuses."""
+        if self.network.free_masses:
+            return          # declared in the file: free bodies (impact tests, a block thrown at a wall)
         Kn = self.numeric(self.K0)
         m = np.diag(self.numeric(self.M))
         if self.n == 0 or np.any(~np.isfinite(m)) or np.any(m <= 0):
@@ -143,7 +145,7 @@ class SymbolicModel:
             mass = self.network.mass(q)
             raise TopologyError(f"mass '{q}' ({mass.label or 'mass'}) is not supported: no element with stiffness "
                                 "holds it (the linearised model has a zero-frequency mode); add a spring, bearing "
-                                "or footing, or a free law only where another element holds the mass",
+                                "or footing (or declare [model] free_masses = true for free bodies)",
                                 self.network.source or self.network.name)
 
     def modal(self, overrides: dict[str, float] | None = None):

@@ -116,6 +116,7 @@ class Network:
     title: str = ""
     meta: tuple[tuple[str, str], ...] = field(default=())
     source: str = field(default="", compare=False)    # the file it was read from (error messages only)
+    free_masses: bool = field(default=False, compare=False)  # [model] free_masses: unheld masses intended
 
     def param_values(self) -> dict[str, float]:
         return {p.name: p.value for p in self.params}

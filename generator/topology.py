@@ -31,7 +31,7 @@ from .errors import TopologyError
 from .expr import ExprError, c_fragment, name_problem, parse_expr
 from .network import Network, Param
 
-MODEL_KEYS = {"name", "title", "level", "excitation", "default_variant", "g", "description"}
+MODEL_KEYS = {"name", "title", "level", "excitation", "default_variant", "g", "description", "free_masses"}
 PARAM_KEYS = {"value", "unit", "doc"}
 
 
@@ -255,12 +255,17 @@ def load_dict(data: dict, file: str = "<python>", variant: str | None = None, te
     name = model_name(merged, src, used)
     level = merged["model"].get("level", "bridge")
     from dataclasses import replace
+    free = merged["model"].get("free_masses", False)
+    if not isinstance(free, bool):
+        raise src.error("model.free_masses", "expected true or false")
+    if free and level != "network":
+        raise src.error("model.free_masses", "only network-level files may have masses that nothing holds")
     if level == "bridge":
         from .bridge import build_bridge
         return replace(build_bridge(merged, src, name, used), source=file)
     if level == "network":
         from .bridge import build_network_level
-        return replace(build_network_level(merged, src, name, used), source=file)
+        return replace(build_network_level(merged, src, name, used), source=file, free_masses=free)
     raise src.error("model.level", f"unknown level '{level}'; use 'bridge' or 'network'")
 
 

@@ -36,7 +36,7 @@ def wall(m=600.0, S=1.0e6, e=0.65, gap=0.1, variant="keep", law="pounding", n=1,
         lawdef.pop("m2")
     masses = [{"name": f"u{i + 1}", "mass": "m"} for i in range(n)]
     elements = [{"name": f"wall{i + 1}", "law": "contact", "deformation": f"u{i + 1}"} for i in range(n)]
-    d = {"model": {"name": name, "level": "network"},
+    d = {"model": {"name": name, "level": "network", "free_masses": True},
          "parameters": {k: {"value": v} for k, v in params.items()},
          "laws": {"contact": lawdef}, "masses": masses, "elements": elements}
     return topology.load_dict(d)
@@ -52,7 +52,7 @@ def two_bodies(m1=600.0, m2=400.0, S=1.0e6, e=0.65, law="pounding", variant="kee
         lawdef.update(kh="S", e="e")
     elif law == "jankowski":
         lawdef.update(beta="S", e="e")
-    d = {"model": {"name": name, "level": "network"},
+    d = {"model": {"name": name, "level": "network", "free_masses": True},
          "parameters": {k: {"value": v} for k, v in params.items()},
          "laws": {"contact": lawdef},
          "masses": [{"name": "u1", "mass": "m1"}, {"name": "u2", "mass": "m2"}],

@@ -11,6 +11,7 @@
  */
 #include <math.h>
 #include <stdio.h>
+#include <signal.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -30,6 +31,13 @@ static const double defaults[BLOCK_STICKSLIP_NP_USER] = {
     981.0,
     9.81,
 };
+
+/* Ctrl-C: the integrator stops at its next step (bg_request_stop is async-signal-safe) */
+static void on_sigint(int sig)
+{
+    (void)sig;
+    bg_request_stop();
+}
 
 static int read_record(const char *path, double **acc, long *n, double *dt, double *t0)
 {
@@ -73,7 +81,7 @@ static int read_record(const char *path, double **acc, long *n, double *dt, doub
 int main(int argc, char **argv)
 {
     const bg_model *m = block_stickslip_bg_model();
-    double p[BLOCK_STICKSLIP_NP], x0[BLOCK_STICKSLIP_NX];
+    double p[BLOCK_STICKSLIP_NP] = {0.0}, x0[BLOCK_STICKSLIP_NX] = {0.0};   /* zero-filled: no slot is ever read uninitialised */
     double ymax[BLOCK_STICKSLIP_NY], ymin[BLOCK_STICKSLIP_NY], tmax[BLOCK_STICKSLIP_NY], tmin[BLOCK_STICKSLIP_NY];
     double xf[BLOCK_STICKSLIP_NX], fx[BLOCK_STICKSLIP_NX];
     double *rec = NULL, *acc = NULL, dt, t0, amax = 0.0, scale = 1.0;
@@ -116,7 +124,12 @@ int main(int argc, char **argv)
     r.peak_max = ymax; r.peak_min = ymin; r.t_max = tmax; r.t_min = tmin;
     r.x_final = xf; r.fail_x = fx;
 
+    signal(SIGINT, on_sigint);
     rc = bg_integrate(m, &o, &in, p, x0, NULL, &r);
+    if (rc == BG_ERR_INTERRUPTED) {
+        fprintf(stderr, "interrupted at t = %.6g s\n", r.fail_t);
+        return 130;
+    }
     if (rc != BG_OK) {
         fprintf(stderr, "integration failed (%d) in %s at t = %.17g s: %s\n", rc, r.fail_fn, r.fail_t, r.message);
         for (k = 0; k < BLOCK_STICKSLIP_NX; ++k)

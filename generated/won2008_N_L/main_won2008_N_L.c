@@ -11,6 +11,7 @@
  */
 #include <math.h>
 #include <stdio.h>
+#include <signal.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -54,6 +55,13 @@ static const double defaults[WON2008_N_L_NP_USER] = {
     0.96,
 };
 
+/* Ctrl-C: the integrator stops at its next step (bg_request_stop is async-signal-safe) */
+static void on_sigint(int sig)
+{
+    (void)sig;
+    bg_request_stop();
+}
+
 static int read_record(const char *path, double **acc, long *n, double *dt, double *t0)
 {
     FILE *f = fopen(path, "r");
@@ -96,7 +104,7 @@ static int read_record(const char *path, double **acc, long *n, double *dt, doub
 int main(int argc, char **argv)
 {
     const bg_model *m = won2008_N_L_bg_model();
-    double p[WON2008_N_L_NP], x0[WON2008_N_L_NX];
+    double p[WON2008_N_L_NP] = {0.0}, x0[WON2008_N_L_NX] = {0.0};   /* zero-filled: no slot is ever read uninitialised */
     double ymax[WON2008_N_L_NY], ymin[WON2008_N_L_NY], tmax[WON2008_N_L_NY], tmin[WON2008_N_L_NY];
     double xf[WON2008_N_L_NX], fx[WON2008_N_L_NX];
     double *rec = NULL, *acc = NULL, dt, t0, amax = 0.0, scale = 1.0;
@@ -139,7 +147,12 @@ int main(int argc, char **argv)
     r.peak_max = ymax; r.peak_min = ymin; r.t_max = tmax; r.t_min = tmin;
     r.x_final = xf; r.fail_x = fx;
 
+    signal(SIGINT, on_sigint);
     rc = bg_integrate(m, &o, &in, p, x0, NULL, &r);
+    if (rc == BG_ERR_INTERRUPTED) {
+        fprintf(stderr, "interrupted at t = %.6g s\n", r.fail_t);
+        return 130;
+    }
     if (rc != BG_OK) {
         fprintf(stderr, "integration failed (%d) in %s at t = %.17g s: %s\n", rc, r.fail_fn, r.fail_t, r.message);
         for (k = 0; k < WON2008_N_L_NX; ++k)

@@ -1,0 +1,268 @@
+"""Bad inputs, table-driven (issue 11): each row is an input a careless or new user could
+give, the exit code bridgegen must return and a fragment the one-line message must name
+(the key, the file or the offending value). No row may end in a traceback, and nothing may
+be written where a refused command was told to write.
+"""
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from generator.cli import main
+
+REPO = Path(__file__).resolve().parent.parent
+TWO_SPAN = REPO / "examples" / "two_span" / "bridge.toml"
+SDOF = REPO / "examples" / "networks" / "sdof.toml"
+SDOF_TEXT = SDOF.read_text()
+TWO_TEXT = TWO_SPAN.read_text()
+
+
+def _toml(obj) -> str:
+    """A tiny TOML writer for the dicts of these rows (tables, arrays of tables, scalars)."""
+    def val(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, float):
+            return "nan" if math.isnan(v) else ("inf" if v == math.inf else ("-inf" if v == -math.inf else repr(v)))
+        if isinstance(v, int):
+            return str(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(val(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{" + ", ".join(f'"{k}" = {val(x)}' for k, x in v.items()) + "}"
+        raise TypeError(v)
+
+    lines = []
+
+    def table(prefix, d):
+        scalars = {k: v for k, v in d.items() if not (isinstance(v, dict) and not _inline(v))
+                   and not (isinstance(v, list) and v and all(isinstance(x, dict) for x in v))}
+        if prefix:
+            lines.append(f"[{prefix}]")
+        for k, v in scalars.items():
+            lines.append(f'"{k}" = {val(v)}')
+        for k, v in d.items():
+            if k in scalars:
+                continue
+            key = f'{prefix}."{k}"' if prefix else f'"{k}"'
+            if isinstance(v, dict):
+                table(key, v)
+            else:
+                for item in v:
+                    lines.append(f"[[{key}]]")
+                    for ik, iv in item.items():
+                        lines.append(f'"{ik}" = {val(iv)}')
+    table("", obj)
+    return "\n".join(lines) + "\n"
+
+
+def _inline(d: dict) -> bool:
+    return all(not isinstance(v, (dict, list)) or (isinstance(v, list) and not any(isinstance(x, dict) for x in v))
+               for v in d.values()) and set(d) <= {"value", "unit", "doc"}
+
+
+def two(edit):
+    d = tomllib.loads(TWO_TEXT)
+    edit(d)
+    return _toml(d)
+
+
+def net(edit):
+    d = tomllib.loads(SDOF_TEXT)
+    edit(d)
+    return _toml(d)
+
+
+def pier_index(d):
+    return next(i for i, u in enumerate(d["units"]) if u["type"] == "pier")
+
+
+def setp(name, value, field="value"):
+    def f(d):
+        d["parameters"][name][field] = value
+    return f
+
+
+# (id, topology text or None for the default two-span file, extra CLI args, fragment the message names)
+TOPO_ROWS = [
+    ("mu-negative", two(setp("mu", -0.05)), [], "parameters.mu.value"),
+    ("e-above-one", two(setp("e_imp", 1.5)), [], "parameters.e_imp.value"),
+    ("gap-nan", two(setp("gap", float("nan"))), [], "parameters.gap.value"),
+    ("gap-negative", two(setp("gap", -0.01)), [], "gap"),
+    ("span-mass-zero", two(setp("m_span", 0.0)), [], "parameters.m_span.value"),
+    ("span-mass-inf", two(setp("m_span", float("inf"))), [], "parameters.m_span.value"),
+    ("alpha-above-one", two(setp("alpha_pier", 1.2)), [], "parameters.alpha_pier.value"),
+    ("zeta-ratio-1.5", two(setp("zeta_str", 1.5)), [], "parameters.zeta_str.value"),
+    ("pier-k-zero", two(setp("K_pier", 0.0)), [], "parameters.K_pier.value"),
+    ("yield-negative", two(setp("Fy_pier", -5.0)), [], "parameters.Fy_pier.value"),
+    ("unit-kg", two(setp("m_span", "kg", "unit")), [], "parameters.m_span.unit"),
+    ("unit-mm", two(setp("gap", "mm", "unit")), [], "parameters.gap.unit"),
+    ("unit-not-string", two(setp("gap", 5, "unit")), [], "parameters.gap.unit"),
+    ("value-string", two(setp("mu", "0.05")), [], "parameters.mu.value"),
+    ("law-unknown-type", two(lambda d: d["laws"]["pier"].update(type="pier_trilinear")), [], "laws.pier.type"),
+    ("law-unknown-key", two(lambda d: d["laws"]["pier"].update(kk=1.0)), [], "laws.pier.kk"),
+    ("law-binding-bool", two(lambda d: d["laws"]["pier"].update(k=True)), [], "laws.pier.k"),
+    ("law-binding-unknown-name", two(lambda d: d["laws"]["pier"].update(k="K_pir")), [], "laws.pier.k"),
+    ("law-binding-payload", two(lambda d: d["laws"]["pier"].update(k="K_pier.__class__")), [], "laws.pier.k"),
+    ("law-binding-division-by-zero", two(lambda d: d["laws"]["pier"].update(k="K_pier/0")), [], "laws.pier.k"),
+    ("unit-unknown-key", two(lambda d: d["units"][0].update(colour="red")), [], "units[0].colour"),
+    ("unit-unknown-type", two(lambda d: d["units"][0].update(type="tower")), [], "units[0].type"),
+    ("unit-bad-identifier", two(lambda d: d["units"][0].update(name="1A")), [], "units[0].name"),
+    ("unit-name-dunder", two(lambda d: d["units"][0].update(name="A__1")), [], "units[0].name"),
+    ("unit-duplicate", two(lambda d: d["units"][1].update(name=d["units"][0]["name"])), [], "units[1].name"),
+    ("abutment-bad-side", two(lambda d: d["units"][0].update(side="up")), [], "units[0].side"),
+    ("pier-no-height", two(lambda d: d["units"][pier_index(d)].pop("height")), [], "height"),
+    ("span-unknown-unit", two(lambda d: d["spans"][0].update(left="Q9")), [], "spans[0].left"),
+    ("span-same-unit-twice", two(lambda d: d["spans"][0].update(right=d["spans"][0]["left"])), [], "spans[0].right"),
+    ("span-bearings-not-pair", two(lambda d: d["spans"][0].update(bearings=["fixed_bearing"])), [], "spans[0].bearings"),
+    ("span-both-friction", two(lambda d: d["spans"][0].update(bearings=["movable_bearing", "movable_bearing"])), [],
+     "spans[0].bearings"),
+    ("span-bearing-unknown-law", two(lambda d: d["spans"][0]["bearings"].__setitem__(0, "nope")), [],
+     "spans[0].bearings[0]"),
+    ("span-seat-negative", two(lambda d: d["spans"][0].update(seat=-0.3)), [], "spans[0].seat"),
+    ("span-named-like-a-cap", two(lambda d: d["spans"][0].update(name=d["units"][pier_index(d)]["name"] + "_cap")), [],
+     "spans[0].name"),
+    ("joint-gap-unused-by-law", two(lambda d: (d["laws"].update(stiff={"type": "spring", "k": 1.0}),
+                                                d["joints"][0].update(law="stiff", gap=0.05))), [], "joints[0].gap"),
+    ("joint-between-unknown", two(lambda d: d["joints"][0].update(between=["A1", "XX"])), [], "joints[0].between[1]"),
+    ("joint-duplicate", two(lambda d: d["joints"].append(dict(d["joints"][0]))), [], "joints["),
+    ("none-law-on-a-bearing", two(lambda d: (d["laws"].update(nothing={"type": "none"}),
+                                             d["spans"][0]["bearings"].__setitem__(0, "nothing"))), [],
+     "spans[0].bearings[0]"),
+    ("clip-pounding-unreachable-e", two(lambda d: (d["laws"]["pounding"].update(variant="approach"),
+                                                    d["parameters"]["e_imp"].update(value=0.05))), [],
+     "laws.pounding.e"),
+    ("model-level-unknown", two(lambda d: d["model"].update(level="deck")), [], "model.level"),
+    ("model-excitation-unknown", two(lambda d: d["model"].update(excitation="vertical")), [], "model.excitation"),
+    ("model-name-reserved", two(lambda d: d["model"].update(name="bg_model")), [], "model.name"),
+    ("model-title-not-string", two(lambda d: d["model"].update(title=3)), [], "model.title"),
+    ("variant-unknown-parameter", two(lambda d: d.update(variants={"v": {"parameters": {"nope": 1.0}}})),
+     ["--variant", "v"], "variants.v.parameters.nope"),
+    ("variant-unknown-law", two(lambda d: d.update(variants={"v": {"laws": {"nope": {"type": "spring", "k": 1}}}})),
+     ["--variant", "v"], "variants.v.laws.nope"),
+    ("variants-collide", two(lambda d: d.update(variants={"a-b": {}, "a_b": {}})), [], "variants.a_b"),
+    ("variant-selected-unknown", None, ["--variant", "nope"], "variants"),
+    ("toml-syntax", "[model\nname = 1\n", [], "TOML syntax error"),
+    ("unknown-top-level-key", two(lambda d: d.update(decks=[{"a": 1}])), [], "decks"),
+    ("net-nonlinear-deformation", net(lambda d: d["elements"][0].update(deformation="u*u")), [],
+     "elements[0].deformation"),
+    ("net-constant-term", net(lambda d: d["elements"][0].update(deformation="u + 1")), [], "elements[0].deformation"),
+    ("net-output-constant", net(lambda d: d["outputs"][0].update(expr="u + 1")), [], "outputs[0].expr"),
+    ("net-output-duplicate", net(lambda d: d["outputs"].append(dict(d["outputs"][0]))), [], "outputs[1].name"),
+    ("net-label-hostile", net(lambda d: d["elements"][0].update(label="a */ b")), [], "elements[0].label"),
+    ("net-unsupported-mass", net(lambda d: (d["laws"].update(visc={"type": "dashpot", "c": 10.0}),
+                                            d["elements"][0].update(law="visc"))), [], "not supported"),
+    ("net-mass-kind", net(lambda d: d["masses"][0].update(kind="spin")), [], "masses[0].kind"),
+    ("net-mass-negative-number", net(lambda d: d["masses"][0].update(mass=-3.0)), [], "masses[0].mass"),
+]
+
+RUNS = [  # (id, CLI args after 'simulate TOPO --record REC', fragment)
+    ("set-unknown", ["--set", "nope=1"], "unknown parameter"),
+    ("set-nan", ["--set", "mu=nan"], "--set mu"),
+    ("set-inf", ["--set", "mu=1e999"], "--set mu"),
+    ("set-no-equals", ["--set", "mu"], "--set"),
+    ("set-twice", ["--set", "mu=0.1", "--set", "mu=0.2"], "--set mu"),
+    ("set-out-of-domain", ["--set", "mu=-0.1"], "--set mu"),
+    ("set-mass-negative", ["--set", "m_span=-600"], "--set m_span"),
+    ("rtol-zero", ["--rtol", "0"], "--rtol"),
+    ("atol-negative", ["--atol=-1e-8"], "--atol"),
+    ("dt-negative", ["--dt=-2e-5"], "--dt"),
+    ("pga-zero", ["--pga", "0"], "--pga"),
+    ("out-dt-nan", ["--out-dt", "nan"], "--out-dt"),
+    ("method-unknown", ["--method", "euler"], "--method"),
+    ("backend-unknown", ["--backend", "fortran"], "--backend"),
+]
+
+
+@pytest.fixture(scope="module")
+def record(tmp_path_factory):
+    p = tmp_path_factory.mktemp("rec") / "r.txt"
+    p.write_text("".join(f"{0.01 * i:.2f} {math.sin(0.3 * i):.6f}\n" for i in range(200)))
+    return p
+
+
+def _run(argv, capsys):
+    rc = main([str(a) for a in argv])
+    err = capsys.readouterr().err.strip()
+    return rc, err
+
+
+def _one_line_error(rc, err, fragment):
+    assert rc == 2, (rc, err)
+    assert err and len(err.splitlines()) == 1, err
+    assert "Traceback" not in err
+    assert fragment in err, err
+
+
+@pytest.mark.parametrize("row", TOPO_ROWS, ids=[r[0] for r in TOPO_ROWS])
+def test_bad_topology_is_one_line_exit_2(row, tmp_path, record, capsys):
+    _, text, extra, fragment = row
+    topo = tmp_path / "bad.toml"
+    topo.write_text(text if text is not None else TWO_TEXT)
+    out = tmp_path / "out"
+    rc, err = _run(["simulate", topo, "--record", record, "-o", out, *extra], capsys)
+    _one_line_error(rc, err, fragment)
+    if "TOML" not in fragment:
+        assert "bad.toml" in err or "not supported" in err, err
+    assert not out.exists(), "a refused run wrote its output folder"
+
+
+@pytest.mark.parametrize("row", RUNS, ids=[r[0] for r in RUNS])
+def test_bad_run_options_are_one_line_exit_2(row, tmp_path, record, capsys):
+    _, extra, fragment = row
+    out = tmp_path / "out"
+    rc, err = _run(["simulate", TWO_SPAN, "--record", record, "-o", out, *extra], capsys)
+    _one_line_error(rc, err, fragment)
+    assert not out.exists()
+
+
+FILE_ROWS = [  # (id, argv builder(tmp, record), fragment)
+    ("topology-missing", lambda t, r: ["simulate", t / "missing.toml", "--record", r], "missing.toml"),
+    ("record-missing", lambda t, r: ["simulate", SDOF, "--record", t / "none.txt"], "none.txt"),
+    ("record-not-numbers", lambda t, r: ["simulate", SDOF, "--record", _w(t / "x.txt", "0 0\nabc def\n")], "x.txt"),
+    ("record-time-backwards", lambda t, r: ["simulate", SDOF, "--record",
+                                            _w(t / "b.txt", "0 0\n0.02 1\n0.01 0\n0.03 1\n")], "b.txt"),
+    ("record-nan", lambda t, r: ["simulate", SDOF, "--record", _w(t / "n.txt", "0 0\n0.01 nan\n0.02 0\n")], "n.txt"),
+    ("output-is-a-file", lambda t, r: ["simulate", SDOF, "--record", r, "-o", _w(t / "f", "")], "f"),
+    ("motions-count-zero", lambda t, r: ["motions", "--pga", "0.3", "--count", "0", "-o", t / "m"], "--count"),
+    ("motions-pga-negative", lambda t, r: ["motions", "--pga", "-0.3", "-o", t / "m"], "--pga"),
+    ("motions-spectrum-unknown", lambda t, r: ["motions", "--pga", "0.3", "--spectrum", "nz", "-o", t / "m"],
+     "--spectrum"),
+    ("spectrum-periods-one", lambda t, r: ["spectrum", r, "--periods", "1"], "--periods"),
+    ("spectrum-tmin-zero", lambda t, r: ["spectrum", r, "--tmin", "0"], "--tmin"),
+    ("study-missing", lambda t, r: ["study", t / "nope.toml", "-o", t / "s"], "nope.toml"),
+    ("study-workers-zero", lambda t, r: ["study", t / "nope.toml", "--workers", "0"], "--workers"),
+    ("inspect-set-payload", lambda t, r: ["inspect", SDOF, "--set", "k=().__class__"], "--set k"),
+]
+
+
+def _w(p: Path, text: str) -> Path:
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("row", FILE_ROWS, ids=[r[0] for r in FILE_ROWS])
+def test_bad_files_and_commands_are_one_line_exit_2(row, tmp_path, record, capsys):
+    _, build, fragment = row
+    rc, err = _run(build(tmp_path, record), capsys)
+    _one_line_error(rc, err, fragment)
+
+
+def test_the_table_is_large_enough():
+    assert len(TOPO_ROWS) + len(RUNS) + len(FILE_ROWS) >= 60
+
+
+def test_a_valid_run_of_the_same_files_passes(tmp_path, record, capsys):
+    """The rows fail for their edit, not for the base files."""
+    rc, err = _run(["simulate", TWO_SPAN, "--record", record, "--json"], capsys)
+    assert rc == 0, err
+    topo = tmp_path / "ok.toml"
+    topo.write_text(two(lambda d: None))
+    rc, err = _run(["simulate", topo, "--record", record], capsys)
+    assert rc == 0, err
