@@ -183,11 +183,11 @@ def test_malformed_text_records(tmp_path, text, line, what):
 
 
 def test_malformed_at2(tmp_path):
-    p = write(tmp_path, "bad.AT2", "a\nb\nc\nNPTS= 10, DT= 0.01\n0.1 0.2 x\n")
+    p = write(tmp_path, "bad.AT2", "a\nb\nIN UNITS OF G\nNPTS= 10, DT= 0.01\n0.1 0.2 x\n")
     with pytest.raises(RecordError) as ei:
         records.read_record(p)
     assert "line 5" in str(ei.value)
-    p = write(tmp_path, "short.AT2", "a\nb\nc\nNPTS= 10, DT= 0.01\n0.1 0.2\n")
+    p = write(tmp_path, "short.AT2", "a\nb\nIN UNITS OF G\nNPTS= 10, DT= 0.01\n0.1 0.2\n")
     with pytest.raises(RecordError) as ei:
         records.read_record(p)
     assert "NPTS=10" in str(ei.value)

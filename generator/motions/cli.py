@@ -58,7 +58,7 @@ def run_spectrum(a) -> int:
         print(f"# {a.record}: PGA {rec.pga:.4g} m/s^2, damping {a.damping}")
         print(f"{'T (s)':>10}{'PSA (m/s^2)':>14}{'PSA (g)':>10}{'Sd (m)':>12}{'Sv (m/s)':>12}")
         for i, t in enumerate(T):
-            print(f"{t:10.4f}{rs['psa'][i]:14.5g}{rs['psa'][i] / 9.81:10.4f}{rs['sd'][i]:12.5g}{rs['sv'][i]:12.5g}")
+            print(f"{t:10.4f}{rs['psa'][i]:14.5g}{rs['psa'][i] / spectra.G:10.4f}{rs['sd'][i]:12.5g}{rs['sv'][i]:12.5g}")
     if a.plot:
         from ..report import plot_spectrum
         plot_spectrum(T, rs["psa"], Path(a.plot), str(a.record))

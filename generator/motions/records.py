@@ -1,15 +1,19 @@
 """Ground-motion record files.
 
 * two-column text: time (s), acceleration (m/s^2); ``#`` comments; uniform sampling
-* PEER NGA ``.AT2``: four header lines (the fourth gives ``NPTS`` and ``DT``), then
-  accelerations in g, any number per line
+* PEER NGA ``.AT2``: four header lines (the third names the units, ``... IN UNITS OF G``, or
+  CM/S^2, M/S^2, IN/S^2 in the spellings PEER uses; the fourth gives ``NPTS`` and ``DT``),
+  then NPTS accelerations, any number per line
 * multi-column text for multi-support input: time, then one acceleration column (m/s^2)
   per support, with an optional header line ``# t A1 P1 P2 A2`` naming the supports
 
-Errors name the file and the line and say what was expected (:class:`RecordError`).
+Files are parsed as data. Every problem is a :class:`RecordError` with one line: the file,
+the line and what is wrong (bad bytes, a missing header line, NPTS that disagree with the
+data, a time column that repeats, goes back or is not uniform, non-finite values).
 """
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,18 +23,27 @@ import numpy as np
 from ..errors import RecordError
 
 G = 9.81
+"""m/s^2: the project's g for quantities given in g (a PGA, the design spectra; physics.md)."""
+
+G_STANDARD = 9.80665
+"""m/s^2: standard gravity (exact, CGPM 1901), the unit 'g' of record files (PEER AT2)."""
+
+# acceleration units of AT2 files, in m/s^2 per unit
+_AT2_UNITS = {"g": G_STANDARD, "cm": 0.01, "m": 1.0, "in": 0.0254}
+_UNIT_RE = re.compile(r"^(cm|m|in)/(s|sec)(\^?2|\*\*2|²|/(s|sec))$|^(g|gal)$")
 
 
 @dataclass
 class Record:
     """A uniformly sampled ground-acceleration record: ``acc`` (m/s^2), shape (n,) or
-    (n, supports); ``dt`` (s); ``t0`` (s)."""
+    (n, supports); ``dt`` (s); ``t0`` (s); ``path``: the file it came from, if any."""
 
     acc: np.ndarray
     dt: float
     t0: float = 0.0
     name: str = ""
     supports: list[str] = field(default_factory=list)
+    path: str = ""
 
     @property
     def n(self) -> int:
@@ -48,28 +61,76 @@ class Record:
     def pga(self) -> float:
         return float(np.max(np.abs(self.acc)))
 
+    def _where(self) -> str:
+        return self.path or self.name or "record"
+
+    def _scaled(self, s: float) -> "Record":
+        return Record(self.acc * s, self.dt, self.t0, self.name, list(self.supports), self.path)
+
     def scaled_to_pga(self, pga_g: float) -> "Record":
-        """Scale to a peak ground acceleration given in g."""
-        if not pga_g > 0:
-            raise RecordError(f"{self.name}: PGA must be positive, got {pga_g}")
-        s = pga_g * G / self.pga
-        return Record(self.acc * s, self.dt, self.t0, self.name, list(self.supports))
+        """Scale to a peak ground acceleration given in g (``G`` = 9.81 m/s^2)."""
+        if not (isinstance(pga_g, (int, float)) and math.isfinite(pga_g) and pga_g > 0):
+            raise RecordError(f"{self._where()}: target PGA must be a positive number of g, got {pga_g!r}")
+        peak = self.pga
+        if not peak > 0:
+            raise RecordError(f"{self._where()}: every sample is zero: the record cannot be scaled to a PGA")
+        return self._scaled(pga_g * G / peak)
 
     def scaled_to_spectral(self, period: float, sa_target: float, damping: float = 0.05) -> "Record":
         """Scale so that the pseudo-spectral acceleration at ``period`` (s) equals ``sa_target`` (m/s^2)."""
         from .spectra import response_spectrum
+        for what, v in (("period", period), ("target spectral acceleration", sa_target)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise RecordError(f"{self._where()}: {what} must be a positive number, got {v!r}")
         acc = self.acc if self.acc.ndim == 1 else self.acc[:, 0]
         sa = response_spectrum(acc, self.dt, np.array([period]), damping)["psa"][0]
-        return Record(self.acc * (sa_target / sa), self.dt, self.t0, self.name, list(self.supports))
+        if not sa > 0:
+            raise RecordError(f"{self._where()}: the spectral acceleration at {period} s is zero: "
+                              f"the record cannot be scaled to it")
+        return self._scaled(sa_target / sa)
+
+
+def _excerpt(s: str, n: int = 40) -> str:
+    """Up to n characters of s for a message, control characters shown as '?'."""
+    return "".join(c if c.isprintable() else "?" for c in s[:n])
+
+
+def _read_lines(path: str) -> list[str]:
+    """The file's lines (split at \\n only, \\r stripped), decoded as UTF-8."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise RecordError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        raise RecordError(f"{path}: line {line}: not UTF-8 text (byte 0x{data[exc.start]:02x}); "
+                          f"a record file is text") from None
+    if text.startswith("\ufeff"):
+        text = text[1:]
+    lines = text.split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()   # the newline that ends the last line does not start another
+    return [ln[:-1] if ln.endswith("\r") else ln for ln in lines]
 
 
 def _uniform(path: str, t: np.ndarray, lines: list[int]) -> float:
+    """Sampling step (s) of a time column that must increase in equal steps."""
     if len(t) < 2:
-        raise RecordError(f"{path}: fewer than two samples")
+        raise RecordError(f"{path}: line {lines[-1] if lines else 1}: a record needs at least two samples, "
+                          f"the file has {len(t)}")
     d = np.diff(t)
+    dup = np.nonzero(d == 0)[0]
+    back = np.nonzero(d < 0)[0]
+    if len(dup) and (not len(back) or dup[0] < back[0]):
+        i = int(dup[0]) + 1
+        raise RecordError(f"{path}: line {lines[i]}: duplicate time {t[i]!r} s (also on line {lines[i - 1]})")
+    if len(back):
+        i = int(back[0]) + 1
+        raise RecordError(f"{path}: line {lines[i]}: time goes back ({t[i]!r} s after {t[i - 1]!r} s); "
+                          f"times must increase")
     dt = float(d[0])
-    if not dt > 0:
-        raise RecordError(f"{path}: line {lines[1]}: time must increase")
     bad = np.nonzero(np.abs(d - dt) > 1e-6 * dt + 1e-9)[0]
     if len(bad):
         i = int(bad[0]) + 1
@@ -79,21 +140,19 @@ def _uniform(path: str, t: np.ndarray, lines: list[int]) -> float:
 
 
 def read_text(path: str | Path, columns: int | None = None) -> Record:
-    """Two-column (or multi-column) text record."""
+    """Two-column (or multi-column) text record: time (s), acceleration (m/s^2) per column."""
     path = str(path)
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise RecordError(f"{path}: cannot read: {exc.strerror}") from None
+    lines = _read_lines(path)
+    text = "\n".join(lines)
     fast = _read_text_fast(path, text, columns)
     if fast is not None:
         return fast
-    return _read_text_checked(path, text, columns)
+    return _read_text_checked(path, lines, columns)
 
 
-def _header_names(text: str) -> list[str]:
+def _header_names(lines) -> list[str]:
     """Support names of a multi-column record, from a header line '# t A1 P1 ...'."""
-    for line in text.splitlines():
+    for line in lines:
         s = line.strip()
         if s.startswith("#"):
             parts = s[1:].split()
@@ -107,7 +166,9 @@ def _read_text_fast(path: str, text: str, columns: int | None) -> Record | None:
     which finds and reports the first bad line."""
     import io
     import warnings
-    names = _header_names(text)
+    if any(c in text for c in "\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"):
+        return None   # line separators that NumPy and an editor count differently
+    names = _header_names(text.split("\n"))
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
@@ -121,12 +182,12 @@ def _read_text_fast(path: str, text: str, columns: int | None) -> Record | None:
         return None
     dt = float((arr[-1, 0] - arr[0, 0]) / (arr.shape[0] - 1))
     acc = arr[:, 1] if arr.shape[1] == 2 else arr[:, 1:]
-    return Record(np.ascontiguousarray(acc), dt, float(arr[0, 0]), Path(path).stem, names)
+    return Record(np.ascontiguousarray(acc), dt, float(arr[0, 0]), Path(path).stem, names, path)
 
 
-def _read_text_checked(path: str, text: str, columns: int | None) -> Record:
-    rows, lines, names = [], [], _header_names(text)
-    for ln, line in enumerate(text.splitlines(), 1):
+def _read_text_checked(path: str, text_lines: list[str], columns: int | None) -> Record:
+    rows, lines, names = [], [], _header_names(text_lines)
+    for ln, line in enumerate(text_lines, 1):
         s = line.strip()
         if not s or s.startswith("#"):
             continue
@@ -134,55 +195,105 @@ def _read_text_checked(path: str, text: str, columns: int | None) -> Record:
         try:
             vals = [float(v) for v in parts if v]
         except ValueError:
-            raise RecordError(f"{path}: line {ln}: expected numbers (time s, acceleration m/s^2), got '{s[:40]}'") from None
+            raise RecordError(f"{path}: line {ln}: expected numbers (time s, acceleration m/s^2), "
+                              f"got '{_excerpt(s)}'") from None
         want = columns or (len(rows[0]) if rows else len(vals))
         if len(vals) != want or len(vals) < 2:
             raise RecordError(f"{path}: line {ln}: expected {max(want, 2)} columns (time s, acceleration m/s^2"
                               f"{' per support' if want > 2 else ''}), got {len(vals)}")
-        if not all(np.isfinite(vals)):
-            raise RecordError(f"{path}: line {ln}: non-finite value")
+        bad = [p for p, v in zip([p for p in parts if p], vals) if not math.isfinite(v)]
+        if bad:
+            raise RecordError(f"{path}: line {ln}: non-finite value '{_excerpt(bad[0], 20)}'")
         rows.append(vals)
         lines.append(ln)
     if not rows:
-        raise RecordError(f"{path}: no data lines")
+        raise RecordError(f"{path}: line {len(text_lines)}: no data lines (time s, acceleration m/s^2)")
     arr = np.array(rows)
     dt = _uniform(path, arr[:, 0], lines)
     acc = arr[:, 1] if arr.shape[1] == 2 else arr[:, 1:]
-    return Record(np.ascontiguousarray(acc), dt, float(arr[0, 0]), Path(path).stem, names)
+    return Record(np.ascontiguousarray(acc), dt, float(arr[0, 0]), Path(path).stem, names, path)
+
+
+def at2_unit(path: str, line: str, ln: int = 3) -> float:
+    """m/s^2 per unit of the AT2 units line ``... IN UNITS OF <unit>`` (line ``ln`` of ``path``)."""
+    m = re.search(r"UNITS\s+OF\s+(\S+)", line, re.I)
+    if not m:
+        raise RecordError(f"{path}: line {ln}: expected the units line ('ACCELERATION TIME SERIES IN UNITS "
+                          f"OF G', or CM/S^2, M/S^2, IN/S^2), got '{_excerpt(line.strip())}'")
+    raw = m.group(1).rstrip(".,;")
+    u = _UNIT_RE.match(raw.lower())
+    if not u:
+        raise RecordError(f"{path}: line {ln}: '{_excerpt(raw, 20)}' is not an acceleration unit "
+                          f"(G, CM/S^2, M/S^2, IN/S^2)")
+    if u.group(5):
+        return G_STANDARD if u.group(5) == "g" else 0.01   # gal = cm/s^2
+    return _AT2_UNITS[u.group(1)]
+
+
+def _at2_npts_dt(path: str, hdr: str) -> tuple[int, float]:
+    m_n = re.search(r"NPTS\s*=\s*([^\s,]+)", hdr, re.I)
+    m_dt = re.search(r"\bDT\s*=\s*([^\s,]+)", hdr, re.I)
+    if m_n and m_dt:
+        sn, sdt = m_n.group(1), m_dt.group(1)
+    else:
+        m = re.match(r"\s*(\S+)[\s,]+(\S+)\s+NPTS", hdr, re.I)     # older PEER: '3930  0.0100  NPTS, DT'
+        if not m:
+            raise RecordError(f"{path}: line 4: expected 'NPTS= n, DT= dt SEC' (or 'n dt NPTS, DT'), "
+                              f"got '{_excerpt(hdr.strip())}'")
+        sn, sdt = m.group(1).rstrip(","), m.group(2).rstrip(",")
+    if not re.fullmatch(r"\+?\d+", sn):
+        raise RecordError(f"{path}: line 4: NPTS must be a whole number, got '{_excerpt(sn, 20)}'")
+    npts = int(sn)
+    if npts < 2:
+        raise RecordError(f"{path}: line 4: NPTS={npts}: a record needs at least two samples")
+    try:
+        dt = float(sdt)
+    except ValueError:
+        raise RecordError(f"{path}: line 4: DT must be a number of seconds, got '{_excerpt(sdt, 20)}'") from None
+    if not (math.isfinite(dt) and dt > 0):
+        raise RecordError(f"{path}: line 4: DT must be a positive number of seconds, got {sdt}")
+    return npts, dt
 
 
 def read_at2(path: str | Path) -> Record:
-    """PEER NGA .AT2 record (accelerations in g, converted to m/s^2)."""
+    """PEER NGA .AT2 record, converted from the units its third line names to m/s^2
+    (g = 9.80665 m/s^2, standard gravity)."""
     path = str(path)
+    lines = _read_lines(path)
+    while lines and not lines[-1].strip():
+        lines.pop()
+    if len(lines) < 4:
+        raise RecordError(f"{path}: line {len(lines) + 1}: an AT2 file has four header lines (title, event, "
+                          f"units, 'NPTS= n, DT= dt SEC'); the file ends after {len(lines)}")
+    unit = at2_unit(path, lines[2])
+    npts, dt = _at2_npts_dt(path, lines[3])
+    body = lines[4:]
     try:
-        lines = Path(path).read_text().splitlines()
-    except OSError as exc:
-        raise RecordError(f"{path}: cannot read: {exc.strerror}") from None
-    if len(lines) < 5:
-        raise RecordError(f"{path}: line {len(lines) + 1}: an AT2 file has four header lines and then data")
-    hdr = lines[3]
-    m_n = re.search(r"NPTS\s*=\s*(\d+)", hdr, re.I)
-    m_dt = re.search(r"DT\s*=\s*([0-9.eE+-]+)", hdr, re.I)
-    if not (m_n and m_dt):
-        nums = re.findall(r"[0-9.eE+-]+", hdr)
-        if len(nums) >= 2:
-            npts, dt = int(float(nums[0])), float(nums[1])
-        else:
-            raise RecordError(f"{path}: line 4: expected 'NPTS= n, DT= dt' in the header")
-    else:
-        npts, dt = int(m_n.group(1)), float(m_dt.group(1))
-    if not dt > 0:
-        raise RecordError(f"{path}: line 4: DT must be positive")
-    vals = []
-    for ln, line in enumerate(lines[4:], 5):
+        vals = np.array(" ".join(body).split(), dtype=float)
+    except ValueError:
+        vals = None
+    if vals is None or len(vals) != npts or not np.all(np.isfinite(vals)):
+        _at2_report(path, body, npts)
+    return Record(vals * unit, dt, 0.0, Path(path).stem, [], path)
+
+
+def _at2_report(path: str, body: list[str], npts: int) -> None:
+    """Find and report the first problem in the data lines of an AT2 file (always raises)."""
+    count = 0
+    for ln, line in enumerate(body, 5):
         for tok in line.split():
             try:
-                vals.append(float(tok))
+                v = float(tok)
             except ValueError:
-                raise RecordError(f"{path}: line {ln}: expected accelerations in g, got '{tok[:20]}'") from None
-    if len(vals) < npts:
-        raise RecordError(f"{path}: line {len(lines)}: header says NPTS={npts} but the file has {len(vals)} values")
-    return Record(np.array(vals[:npts]) * G, dt, 0.0, Path(path).stem)
+                raise RecordError(f"{path}: line {ln}: expected a number (acceleration), "
+                                  f"got '{_excerpt(tok, 20)}'") from None
+            if not math.isfinite(v):
+                raise RecordError(f"{path}: line {ln}: non-finite value '{_excerpt(tok, 20)}'")
+            count += 1
+            if count > npts:
+                raise RecordError(f"{path}: line {ln}: more values than NPTS={npts} (line 4) in the data")
+    last = 4 + len(body)
+    raise RecordError(f"{path}: line {last}: the data end after {count} values but line 4 says NPTS={npts}")
 
 
 def read_record(path: str | Path) -> Record:
@@ -213,8 +324,9 @@ def write_text(path: str | Path, rec: Record, header: str = "") -> None:
 
 
 def write_at2(path: str | Path, rec: Record, title: str = "bridgegen record") -> None:
+    """PEER NGA .AT2 (first support only), in units of g = 9.80665 m/s^2, atomically."""
     from ..emit_c import write_atomic
-    acc = (rec.acc if rec.acc.ndim == 1 else rec.acc[:, 0]) / G
+    acc = (rec.acc if rec.acc.ndim == 1 else rec.acc[:, 0]) / G_STANDARD
     lines = ["PEER NGA STRONG MOTION DATABASE RECORD (written by bridgegen)", title,
              "ACCELERATION TIME SERIES IN UNITS OF G", f"NPTS= {rec.n}, DT= {rec.dt:.6f} SEC"]
     for i in range(0, len(acc), 5):
