@@ -74,6 +74,20 @@ class StudySpec:
         return dict(self.__dict__)
 
 
+def _check_number(src, key: str, v, kind: str) -> None:
+    """A study number: 'count' (integer >= 1), 'int', 'pos' (finite > 0), 'nonneg' (finite >= 0);
+    None (absent: the default) passes."""
+    if v is None:
+        return
+    if kind in ("count", "int"):
+        if isinstance(v, bool) or not isinstance(v, int) or (kind == "count" and v < 1):
+            raise src.error(key, f"expected {'a positive ' if kind == 'count' else 'an '}integer, got {v!r}")
+        return
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or \
+            (v <= 0 if kind == "pos" else v < 0):
+        raise src.error(key, f"expected a finite {'positive' if kind == 'pos' else 'non-negative'} number, got {v!r}")
+
+
 def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     p = Path(path)
     try:
@@ -109,6 +123,9 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     if source == "simqke":
         check_keys(src, rec, {"source", "spectrum", "soil", "count", "seed", "duration", "dt", "damping",
                               "envelope", "iterations"}, "records", required=("count",))
+        for k, kind in (("count", "count"), ("seed", "int"), ("iterations", "count"), ("duration", "pos"),
+                        ("dt", "pos"), ("damping", "pos")):
+            _check_number(src, f"records.{k}", rec.get(k), kind)
     elif source == "folder":
         check_keys(src, rec, {"source", "path", "pattern"}, "records", required=("path",))
         pat = str(rec.get("pattern", "*"))
@@ -123,6 +140,9 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     check_keys(src, integ, {"method", "rtol", "atol", "dt", "hmax"}, "integrator")
     if integ.get("method", "dopri5") not in ("rk4", "dopri5"):
         raise src.error("integrator.method", f"'{integ.get('method')}' is not 'rk4' or 'dopri5'")
+    for k in ("rtol", "atol", "dt"):
+        _check_number(src, f"integrator.{k}", integ.get(k), "pos")
+    _check_number(src, "integrator.hmax", integ.get("hmax"), "nonneg")
     stt = data.get("statistics", {})
     check_keys(src, stt, {"fit", "probability"}, "statistics")
     from .stats import FITS
@@ -566,8 +586,11 @@ class FolderLock:
             _HELD[key][1] += 1
             self.held = True
             return self
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(key, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(key, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+        except OSError as exc:
+            raise StudyError(f"{self.path.parent}: cannot use as the study's output folder ({exc.strerror})") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -628,8 +651,7 @@ def _software() -> dict:
 
 
 def _machine() -> dict:
-    return {"platform": platform.platform(), "machine": platform.machine(), "cpu_count": os.cpu_count(),
-            "node": platform.node()}
+    return {"platform": platform.platform(), "machine": platform.machine(), "cpu_count": os.cpu_count()}
 
 
 def _file_sha(path) -> str | None:

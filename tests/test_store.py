@@ -418,3 +418,20 @@ def test_keyboard_interrupt_in_process_raises_interrupted(base, tmp_path, monkey
     monkeypatch.setattr(study, "run_task", task)
     with pytest.raises(Interrupted, match="2 finished analyses"):
         study.run_study(study.load_study(base[0]), out, workers=1, quiet=True)
+
+
+@pytest.mark.parametrize("old,new,key", [
+    ("count = 3", 'count = "3"', "records.count"), ("count = 3", "count = 0", "records.count"),
+    ("duration = 4.0", "duration = -4.0", "records.duration"), ("rtol = 1e-6", "rtol = nan", "integrator.rtol"),
+    ("seed = 7", "seed = 7.5", "records.seed")])
+def test_bad_study_numbers_are_refused_naming_the_key(tmp_path, old, new, key):
+    s = write_study(tmp_path)
+    s.write_text(s.read_text().replace(old, new))
+    with pytest.raises(TopologyError, match=key.replace(".", r"\.")):
+        study.load_study(s)
+
+
+def test_an_output_folder_that_is_a_file_is_one_line(base, tmp_path):
+    (tmp_path / "f").write_text("")
+    with pytest.raises(StudyError, match="cannot use as the study's output folder"):
+        study.run_study(study.load_study(base[0]), tmp_path / "f", workers=1, quiet=True)
