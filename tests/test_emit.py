@@ -111,8 +111,10 @@ def test_c_casadi_and_python_agree(path, variant):
     py = PythonModel(ir)
     rng = np.random.default_rng(7)
     defaults = np.array([e.default for e in ir.params[: ir.n_user_params]])
+    # parameters in (0, 1] (ratios, exponents, restitution) are only scaled down: their domains end at 1
+    unit = (defaults > 0) & (defaults <= 1)
     for t, x, d, scale, u in _random_points(ir, 14, rng):
-        pu = defaults * scale
+        pu = defaults * np.where(unit, np.minimum(scale, 1.0), scale)
         over = dict(zip(cc.param_names, pu))
         pc, pk = cc.params(over), ck.params(over)
         _close(pc, pk, "derived parameters C/CasADi")
