@@ -34,6 +34,7 @@ bit for bit from its seed. Units: s, m/s^2, rad/s.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -110,31 +111,42 @@ def psd_from_spectrum(w: np.ndarray, sa: np.ndarray, zeta: float, s: float, p: f
     dw = w[1] - w[0]
     zs = zeta / (1 - np.exp(-2 * zeta * w * s))
     r = peak_factor(w, s, zs, p)
-    G = np.zeros_like(w)
-    acc = 0.0
-    for k in range(len(w)):
-        val = ((sa[k] / r[k]) ** 2 - acc) / (w[k] * (np.pi / (4 * zs[k]) - 1))
-        G[k] = max(val, 0.0)
+    num = ((sa / r) ** 2).tolist()
+    den = (w * (np.pi / (4 * zs) - 1)).tolist()
+    G = [0.0] * len(w)
+    acc, dw = 0.0, float(dw)
+    for k in range(len(w)):   # the running integral makes this a recursion (Python floats: 10x numpy scalars)
+        G[k] = max((num[k] - acc) / den[k], 0.0)
         acc += G[k] * dw
-    return G
+    return np.array(G)
 
 
 def baseline_correct(a: np.ndarray, dt: float) -> np.ndarray:
     """Subtract c0 + c1 t so that the piecewise-linear record ends at zero velocity and
     displacement (exact for the discrete integrals)."""
-    n = len(a)
-    t = dt * np.arange(n)
-
-    def VD(x):
-        v = np.concatenate([[0.0], np.cumsum(0.5 * dt * (x[:-1] + x[1:]))])
-        d = np.sum(v[:-1] * dt + dt * dt * (2 * x[:-1] + x[1:]) / 6.0)
-        return v[-1], d
-
-    V, D = VD(a)
-    V1, D1 = VD(np.ones(n))
-    Vt, Dt = VD(t)
-    c0, c1 = np.linalg.solve(np.array([[V1, Vt], [D1, Dt]]), np.array([V, D]))
+    t, M = _baseline_basis(len(a), float(dt))
+    V, D = _final_vd(a, dt)
+    c0, c1 = np.linalg.solve(M, np.array([V, D]))
     return a - c0 - c1 * t
+
+
+def _final_vd(x: np.ndarray, dt: float) -> tuple[float, float]:
+    """Final velocity (m/s) and displacement (m) of the piecewise-linear record x (m/s^2)."""
+    v = np.concatenate([[0.0], np.cumsum(0.5 * dt * (x[:-1] + x[1:]))])
+    d = np.sum(v[:-1] * dt + dt * dt * (2 * x[:-1] + x[1:]) / 6.0)
+    return v[-1], d
+
+
+@lru_cache(maxsize=8)
+def _baseline_basis(n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Times t (s) and the 2x2 matrix of final (v, d) of the records 1 and t, for baseline_correct."""
+    t = dt * np.arange(n)
+    t.setflags(write=False)
+    V1, D1 = _final_vd(np.ones(n), dt)
+    Vt, Dt = _final_vd(t, dt)
+    M = np.array([[V1, Vt], [D1, Dt]])
+    M.setflags(write=False)
+    return t, M
 
 
 def final_velocity_displacement(a: np.ndarray, dt: float) -> tuple[float, float, float, float]:
