@@ -54,20 +54,20 @@ def test_siddharthan_unloading_is_origin_oriented_and_never_recovers():
     # unloading 20 -> 5 mm and reloading to 20 mm: secant K(20 mm) through the origin
     seg = (tr.D > 0.006) & (tr.D < 0.019) & (tr.states["xm"] < 0.0201) & (tr.states["xm"] > 0.0199)
     assert seg.sum() > 100
-    np.testing.assert_allclose(tr.F[seg] / tr.D[seg], K(0.020), rtol=1e-9)
+    np.testing.assert_allclose(tr.F[seg] / tr.D[seg], K(0.020), rtol=1e-8)          # measured 9.0e-10
     # beyond 20 mm: back on the envelope up to 30 mm
     i = int(np.argmin(np.abs(tr.D - 0.025) + 10 * (tr.states["xm"] > 0.0301)))
-    assert tr.F[i] / tr.D[i] == pytest.approx(K(tr.D[i]), rel=1e-6)
+    assert tr.F[i] / tr.D[i] == pytest.approx(K(tr.D[i]), rel=3e-9)                  # measured 2.4e-10
     seg = [slice(k * 800, (k + 1) * 800) for k in range(6)]
     # active side after x_m = 30 mm: K_a = 0.1 K(30 mm) (one history over both sides)
     D4, F4 = tr.D[seg[4]], tr.F[seg[4]]
     act = (D4 < -0.001) & (D4 > -0.0099)
-    np.testing.assert_allclose(F4[act] / D4[act], 0.1 * K(0.030), rtol=1e-6)
+    np.testing.assert_allclose(F4[act] / D4[act], 0.1 * K(0.030), rtol=2e-7)         # measured 2.1e-8
     # back to the passive side: the stiffness stays at K(30 mm)
     D5, F5 = tr.D[seg[5]], tr.F[seg[5]]
     pas = D5 > 0.0005
     assert pas.sum() > 50
-    np.testing.assert_allclose(F5[pas] / D5[pas], K(0.030), rtol=1e-6)
+    np.testing.assert_allclose(F5[pas] / D5[pas], K(0.030), rtol=1.5e-7)             # measured 1.3e-8
     assert np.all(np.diff(tr.states["xm"]) >= -1e-15)
 
 
@@ -77,18 +77,18 @@ def test_bilinear_pier_loop():
     um = 3 * uy
     tr = drive("pier_bilinear", dict(k=k, Fy=Fy, alpha=alpha, c=0.0), [0, um, -um, um, -um], steps=1500)
     first_yield = tr.events[0]
-    assert first_yield[1] == "yield_pos" and first_yield[0] == pytest.approx(uy, rel=1e-9)
+    assert first_yield[1] == "yield_pos" and first_yield[0] == pytest.approx(uy, rel=1e-14)   # measured 4.4e-16
     i = int(np.argmin(np.abs(tr.D - um)))
-    assert tr.F[i] == pytest.approx(Fy + alpha * k * (um - uy), rel=1e-9)
+    assert tr.F[i] == pytest.approx(Fy + alpha * k * (um - uy), rel=2e-14)                      # measured 1.6e-15
     post = (tr.D > 1.2 * uy) & (tr.D < 2.8 * uy) & (tr.mode == 1)
     slope = np.polyfit(tr.D[post], tr.F[post], 1)[0]
-    assert slope == pytest.approx(alpha * k, rel=1e-9)
+    assert slope == pytest.approx(alpha * k, rel=2e-13)                                         # measured 1.2e-14
     # one full cycle after the first loading (um -> -um -> um): enclosed area 4 (1 - a) Fy (um - uy)
     a = int(np.argmin(np.abs(tr.D - um)))
     n = len(tr.D)
     cyc = slice(a, a + (n - a) * 2 // 3 + 1)
     area = float(np.sum(0.5 * (tr.F[cyc][1:] + tr.F[cyc][:-1]) * np.diff(tr.D[cyc])))
-    assert area == pytest.approx(4 * (1 - alpha) * Fy * (um - uy), rel=2e-3)
+    assert area == pytest.approx(4 * (1 - alpha) * Fy * (um - uy), rel=1e-13)                   # measured 8.9e-15
     assert np.max(np.abs(tr.states["z"])) == pytest.approx(uy, rel=1e-12)
 
 
@@ -102,7 +102,7 @@ def test_bouc_wen_approaches_bilinear_with_large_n():
         a = int(np.argmin(np.abs(tr.D - um)))
         area = float(np.sum(0.5 * (tr.F[a:][1:] + tr.F[a:][:-1]) * np.diff(tr.D[a:])))
         errs.append(abs(area - target) / target)
-    assert errs[0] > errs[1] > errs[2] and errs[2] < 0.02, errs
+    assert errs[0] > errs[1] > errs[2] and errs[2] < 6e-3, errs      # measured 4.7e-2, 5.0e-3, 6.0e-4
 
 
 def test_restrainer_slack_yield_and_fracture():
@@ -113,14 +113,14 @@ def test_restrainer_slack_yield_and_fracture():
     assert ev[:2] == ["taut", "yield"]
     assert np.all(tr.F[tr.D < s0 - 1e-9] == 0)
     assert tr.events[0][0] == pytest.approx(s0, abs=1e-12)
-    assert np.max(tr.F) == pytest.approx(Fy, rel=1e-9)
+    assert np.max(tr.F) == pytest.approx(Fy, rel=1e-14)                      # measured 4.4e-16
     # after yielding by 2 u_y of plastic elongation the new slack is s0 + 2 u_y (end of the unloading
     # segment); reloading is slack up to there, yields again at s0 + 3 u_y and ends at s = s0 + 3 u_y
-    assert tr.states["s"][2 * 2000] == pytest.approx(s0 + 2 * uy, rel=1e-9)
+    assert tr.states["s"][2 * 2000] == pytest.approx(s0 + 2 * uy, rel=3e-13)   # measured 2.9e-14
     third = slice(2 * 2000, 3 * 2000)
     Dt, Ft = tr.D[third], tr.F[third]
     assert np.all(Ft[Dt < s0 + 2 * uy - 1e-9] == 0.0)
-    assert tr.states["s"][-1] == pytest.approx(s0 + 3 * uy, rel=1e-9)
+    assert tr.states["s"][-1] == pytest.approx(s0 + 3 * uy, rel=4e-13)         # measured 3.9e-14
     tr2 = drive("restrainer", dict(k=k, slack=s0, Fy=Fy, alpha=0.0, du=s0 + uy * 0.5), [0.0, 0.1], steps=2000)
     assert [e for _, e in tr2.events] == ["taut", "fracture"] and tr2.F[-1] == 0.0
 
@@ -370,13 +370,13 @@ def test_siddharthan_separate_histories_keep_the_passive_stiffness_after_active_
     K = siddharthan_stiffness
     last = slice(2 * 800, 3 * 800)   # 0 -> 5 mm after the -20 mm active excursion
     m = common.D[last] > 0.0011
-    np.testing.assert_allclose(common.F[last][m] / common.D[last][m], K(0.020), rtol=1e-6)
+    np.testing.assert_allclose(common.F[last][m] / common.D[last][m], K(0.020), rtol=5e-8)   # measured 4.9e-9
     # separate: the passive side still has its own history: K(1 mm) up to 1 mm, then the envelope
     ms = sep.D[last] > 0.0011
-    np.testing.assert_allclose(sep.F[last][ms] / sep.D[last][ms], [K(x) for x in sep.D[last][ms]], rtol=1e-6)
+    np.testing.assert_allclose(sep.F[last][ms] / sep.D[last][ms], [K(x) for x in sep.D[last][ms]], rtol=1.5e-8)  # 1.2e-9
     act = slice(0, 800)
     ma = sep.D[act] < -0.0011
-    np.testing.assert_allclose(sep.F[act][ma] / sep.D[act][ma], [0.1 * K(-x) for x in sep.D[act][ma]], rtol=1e-6)
+    np.testing.assert_allclose(sep.F[act][ma] / sep.D[act][ma], [0.1 * K(-x) for x in sep.D[act][ma]], rtol=4e-8)  # 3.8e-9
 
 
 def test_hyperbolic_backfill_backbone_gap_and_unloading():
@@ -388,21 +388,22 @@ def test_hyperbolic_backfill_backbone_gap_and_unloading():
     D1, F1 = tr.D[first], tr.F[first]
     assert np.all(F1[D1 < gap - 1e-12] == 0.0)
     i = int(np.argmin(np.abs(D1 - (gap + Fu / (2 * K50)))))
-    assert F1[i] == pytest.approx(Fu / 2, rel=2e-3)                       # F(F_ult / (2 K50)) = F_ult / 2
-    assert tr.F[2999] == pytest.approx(Fu, rel=2e-3)                      # F(y_max) = F_ult
+    # F(F_ult / (2 K50)) = F_ult / 2 at the nearest sample (1.3e-5 m off): measured 1.9e-4
+    assert F1[i] == pytest.approx(Fu / 2, rel=2e-3)
+    assert tr.F[2999] == pytest.approx(Fu, rel=6e-4)                      # F(y_max) = F_ult; measured 5.7e-5
     # unloading on the initial tangent: the zero-force point grows to x_max - F_max / Kur
     x0 = tr.states["x0"][3000 + 10]
-    assert x0 == pytest.approx(gap + ym - Fu / C, rel=1e-3)
+    assert x0 == pytest.approx(gap + ym - Fu / C, rel=3e-13)              # measured 2.5e-14
     seg = slice(3000, 6000)
     D2, F2 = tr.D[seg], tr.F[seg]
     pos = F2 > 0
-    np.testing.assert_allclose(np.diff(F2[pos]) / np.diff(D2[pos]), C, rtol=1e-6)
+    np.testing.assert_allclose(np.diff(F2[pos]) / np.diff(D2[pos]), C, rtol=1e-11)   # measured 7.1e-13
     assert np.all(F2[D2 < x0 - 1e-9] == 0.0)
     # reloading meets the envelope again at the old x_max and follows it beyond
     ev = [e for _, e in tr.events]
     assert ev[:3] == ["contact", "envelope", "unload"] and "envelope" in ev[3:]
     xe = [d for d, e in tr.events if e == "envelope"][-1]
-    assert xe == pytest.approx(gap + ym, rel=1e-6)
+    assert xe == pytest.approx(gap + ym, rel=3e-13)                       # measured 2.1e-14
     assert tr.loop_area() > 0
 
 
@@ -423,8 +424,10 @@ def test_footing_from_soil_properties_matches_the_gazetas_helper():
     assert K[i, i] - K2 == pytest.approx(ref["K_sway"], rel=1e-12)
     assert K[j, j] - K2 * L * L == pytest.approx(ref["K_rock"], rel=1e-12)
     T_soil = sm.modal()[0]
-    T_ref = mechanics.derive(topology.load(WON, "L-C1")).modal()[0]
-    np.testing.assert_allclose(T_soil, T_ref, rtol=5e-3)
+    # the same periods as the reference file with its rounded K_sway = 4.6e6, K_rock = 5.2e7 replaced by
+    # the helper's values (measured identical; the rounded ones move the periods by 1.4e-3)
+    T_ref = mechanics.derive(topology.load(WON, "L-C1")).modal({"K_sway": ref["K_sway"], "K_rock": ref["K_rock"]})[0]
+    np.testing.assert_allclose(T_soil, T_ref, rtol=1e-13)
     # embedded, through the same law
     data["laws"]["footing_sway"].update(embedded="yes", D=2.0, d=2.0)
     sm2 = mechanics.derive(topology.load_dict(data, variant="L-C1"))
