@@ -47,10 +47,10 @@ from pathlib import Path
 import numpy as np
 
 from .errors import Interrupted, StudyError, TopologyError
+from .resources import reference_example
 from .io import clean_temp, write_atomic
 from .topology import Source, check_keys
 
-REPO = Path(__file__).resolve().parent.parent
 
 
 @dataclass
@@ -1289,14 +1289,14 @@ def reproduce(out: str | Path, quick: bool = False, workers: int | None = None, 
     ov = {"method": method}
     if quick:
         ov["count"] = 3
-    spec = load_study(REPO / "examples" / "won2008" / "study.toml", ov)
+    spec = load_study(reference_example("won2008") / "study.toml", ov)
     out = Path(out)
     lock = FolderLock(out).acquire()       # held over the study, the comparison and the figures
     try:
         summary = run_study(spec, out, workers, dask, resume, quiet, force=force)
         t1 = time.perf_counter()
         clean_temp(out / "figures")
-        cmp = compare_with_paper(summary, REPO / "examples" / "won2008" / "paper_tables.json")
+        cmp = compare_with_paper(summary, reference_example("won2008") / "paper_tables.json")
         write_comparison(cmp, out)
         made = []
         try:
