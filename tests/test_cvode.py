@@ -145,6 +145,10 @@ def test_bad_input_is_one_line_with_exit_code_2(built, tmp_path):
              ([str(rec), str(d / "abutment_hfd.json"), "K50=abc"], "not a finite number"),
              ([str(tmp_path / "missing.txt"), str(d / "abutment_hfd.json")], "missing.txt"),
              ([str(rec), str(tmp_path / "none.json")], "none.json")]
+    multi = tmp_path / "multi.json"     # the right model hash, another excitation
+    multi.write_text((d / "abutment_hfd.json").read_text().replace('"excitation": "uniform"', '"excitation": "multi"'))
+    assert multi.read_text() != (d / "abutment_hfd.json").read_text()
+    cases.append(([str(rec), str(multi)], "excitation"))
     bad = tmp_path / "bad.json"
     bad.write_text('{"model_hash": "x", "params": [ {"name": "m_deck", ')
     cases.append(([str(rec), str(bad)], "bad.json"))

@@ -27,6 +27,7 @@
  *   make MODEL=won2008_N_L                  (or GEN=path/to/model/folder MODEL=name)
  *   ./cvode_won2008_N_L record.txt ../../generated/won2008_N_L/won2008_N_L.json [--rtol R] [mu=0.04 ...]
  *
+ * Uniform excitation only (one ground acceleration; multi-support models are refused).
  * record.txt: two columns, time (s) and ground acceleration (m/s^2), equally spaced.
  * Prints "# roots N", "# event GUARD MODE_BEFORE COUNT" for every (guard, mode) that fired,
  * then "name max min final" for every output. Units: those of the model (kN, m, s, t).
@@ -195,7 +196,7 @@ static void js_skip(js_t *j, int depth)
 
 typedef struct { char name[128]; double value; int has_value, user, slot; } jparam_t;
 
-static int read_meta(const char *path, char *hash, size_t hcap, jparam_t **out, int *nout)
+static int read_meta(const char *path, char *hash, size_t hcap, char *exc, size_t ecap, jparam_t **out, int *nout)
 {
     FILE *f = fopen(path, "rb");
     long len;
@@ -213,6 +214,7 @@ static int read_meta(const char *path, char *hash, size_t hcap, jparam_t **out, 
     buf[len] = '\0';
     j.s = buf; j.i = 0; j.n = (size_t)len; j.bad = 0;
     hash[0] = '\0';
+    exc[0] = '\0';
     js_ws(&j);
     if (j.i >= j.n || buf[j.i] != '{') { free(buf); return 1; }
     j.i++;
@@ -225,6 +227,7 @@ static int read_meta(const char *path, char *hash, size_t hcap, jparam_t **out, 
         j.i++;
         js_ws(&j);
         if (!strcmp(key, "model_hash")) js_string(&j, hash, hcap);
+        else if (!strcmp(key, "excitation")) js_string(&j, exc, ecap);
         else if (!strcmp(key, "params") && j.i < j.n && buf[j.i] == '[') {
             seen_params = 1;
             j.i++;
@@ -380,7 +383,7 @@ int main(int argc, char **argv)
     int i, rc, nj = 0, a;
     double rtol = 1e-10, t = 0.0;
     const char *rec, *meta;
-    char hash[128];
+    char hash[128], excitation[32];
     jparam_t *jp = NULL;
     SUNContext sun;
     N_Vector y;
@@ -396,11 +399,14 @@ int main(int argc, char **argv)
     rec = argv[1];
     meta = argv[2];
     F(dims)(&r.nx, &r.nd, &r.np, &r.nu, &r.ng, &r.ny);
-    if (r.nu > 16) return die(argv[0], "more than 16 inputs: multi-support models are not driven by this example");
+    if (r.nu > 16) return die(argv[0], "more than 16 inputs: not a uniform-excitation model");
     if (read_record(rec, &r.c.acc, &r.c.n, &r.c.dt))
         return die(rec, "cannot read a record of two columns (time s, acceleration m/s^2) with at least two rows");
-    if (read_meta(meta, hash, sizeof hash, &jp, &nj)) return die(meta, "cannot read the model metadata (JSON with params and model_hash)");
+    if (read_meta(meta, hash, sizeof hash, excitation, sizeof excitation, &jp, &nj))
+        return die(meta, "cannot read the model metadata (JSON with params and model_hash)");
     if (strcmp(hash, F(model_hash)()) != 0) return die(meta, "key 'model_hash': metadata of another model than the compiled one");
+    if (strcmp(excitation, "uniform") != 0)
+        return die(meta, "key 'excitation': only uniform excitation is driven by this example (one ground acceleration)");
     r.c.p = calloc((size_t)r.np + 1, sizeof(double));
     r.c.d = calloc((size_t)r.nd + 1, sizeof(double));
     {   /* every user parameter of the metadata is a parameter of the compiled model, with a default */
