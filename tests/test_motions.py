@@ -136,6 +136,19 @@ def test_simqke_is_reproducible_bit_for_bit():
     assert a.acc.tobytes() != c.acc.tobytes()
 
 
+def test_simqke_level_update_needs_fewer_spectra_than_the_ratio_update():
+    # issue 15: the shape + level update reaches the same acceptance rules with about half the
+    # response spectra (measured over seeds 20-29: 128 vs 263); the ratio update is kept to
+    # reproduce older records, and an unknown update is refused
+    spec = spectra.moct2005(0.3, "I")
+    n = {u: [simqke.generate(spec, s, simqke.SimqkeOptions(update=u))[1]["spectra"] for s in range(20, 30)]
+         for u in ("level", "ratio")}
+    assert sum(n["level"]) < 0.7 * sum(n["ratio"]), n
+    assert max(n["level"]) <= 30, n    # no record needed a second attempt
+    with pytest.raises(ValueError, match="unknown SIMQKE update 'fast'"):
+        simqke.generate(spec, 1, simqke.SimqkeOptions(update="fast"))
+
+
 @pytest.mark.parametrize("env", ["compound", "trapezoidal", "exponential"])
 def test_envelopes(env):
     o = simqke.SimqkeOptions(envelope=env)
