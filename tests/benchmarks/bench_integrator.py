@@ -1,19 +1,147 @@
-"""Benchmark: the shared C integrator against scipy.integrate.solve_ivp (RK45, NumPy
-right-hand side) on the same model, record and tolerance; and the adaptive method's accuracy
-against the paper's RK4 on the reference bridge. Prints medians and ratios.
+"""Benchmark: bridgegen's shared integrator against hand-written integrators of the same bridge
+(issue 15 item 6), and against scipy.integrate.solve_ivp on the two-oscillator pounding model.
 
-    python tests/benchmarks/bench_integrator.py
+In one run, on the reference bridge (N-L), the same 20 s records at 0.4 g, the same tolerances:
+
+* bridgegen DOPRI5 with events (``Model.simulate(..., outputs=<the study's 7 unit/joint
+  outputs>)``, and the default run with every output) against ``hw_dopri5``
+  (handwritten_dopri5.c: Dormand-Prince 5(4) with the same step control, guards at the step
+  end, Illinois on the dense output, one redo step, Hermite peaks) at rtol 1e-6 and 1e-8;
+* bridgegen RK4 at dt = 2e-5 s against ``hw_rk4`` (the same loop at a fixed step).
+
+It prints medians (wall time of the Python call, and the C time alone for bridgegen), ratios,
+the event counts of both and the peak differences against a tight solution (bridgegen DOPRI5
+at rtol 1e-10). Targets (issue 15): DOPRI5 with events <= 1.5x, RK4 <= 1.5x the hand-written.
+
+    python tests/benchmarks/bench_integrator.py [--quick]
 """
+import ctypes as C
 import math
+import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[2]
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[1]
 sys.path.insert(0, str(REPO))
+
+OUTPUTS = ["unit.A1", "unit.P1", "unit.P2", "unit.A2", "joint.A1-P1", "joint.P1-P2", "joint.P2-A2"]
+SEEDS = (1, 2, 3)
+PGA = 0.4
+
+
+class HwResult(C.Structure):
+    _fields_ = [("absmax", C.c_double * 7), ("events", C.c_long), ("steps", C.c_long), ("rejected", C.c_long),
+                ("rhs_calls", C.c_long), ("t_final", C.c_double), ("status", C.c_int)]
+
+
+def build_handwritten(td: Path) -> C.CDLL:
+    """The hand-written integrators, compiled with the flags of bridgegen's own builds."""
+    from generator.build import FLAGS
+    gen = REPO / "generated" / "won2008_N_L"
+    lib = td / "libhw.so"
+    cc = os.environ.get("CC", "cc")
+    subprocess.run([cc, *FLAGS, "-I", str(gen), "-o", str(lib), str(HERE / "handwritten_dopri5.c"),
+                    str(HERE / "handwritten_won2008.c"), str(gen / "won2008_N_L.c"), "-lm"], check=True)
+    hw = C.CDLL(str(lib))
+    DP = C.POINTER(C.c_double)
+    hw.hw_dopri5.argtypes = [DP, C.c_long, C.c_double, C.c_double, C.c_double, DP, C.POINTER(HwResult)]
+    hw.hw_rk4.argtypes = [DP, C.c_long, C.c_double, C.c_double, DP, C.POINTER(HwResult)]
+    hw.hw_dopri5.restype = hw.hw_rk4.restype = C.c_int
+    return hw
+
+
+def timed(fn, n):
+    ts, out = [], None
+    for _ in range(n):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts), out
+
+
+def bg_run(cm, rec, opts, outputs):
+    if outputs is None:
+        return cm.simulate(rec.acc, rec.dt, opts)
+    try:
+        return cm.simulate(rec.acc, rec.dt, opts, outputs=outputs)
+    except TypeError:          # a bridgegen without the outputs option (the "before" table)
+        return cm.simulate(rec.acc, rec.dt, opts)
+
+
+def reference_bridge(quick: bool):
+    from generator.model import load_model
+    from generator.motions import simqke, spectra
+    from generator.runtime import Options
+    cm = load_model(REPO / "examples/won2008/bridge.toml", "N-L")
+    p = cm.params()
+    DP = C.POINTER(C.c_double)
+    seeds = SEEDS[:1] if quick else SEEDS
+    recs = [simqke.generate(spectra.moct2005(PGA, "I"), s)[0] for s in seeds]
+    reps = 3 if quick else 7
+    rows = []
+    with tempfile.TemporaryDirectory() as td:
+        hw = build_handwritten(Path(td))
+        for rtol in (1e-6, 1e-8):
+            atol = rtol * 1e-2
+            acc_t = {"hw": [], "bg7": [], "bg7_c": [], "bgall": [], "bgall_c": []}
+            err = {"hw": 0.0, "bg7": 0.0, "bgall": 0.0}
+            ev = []
+            for rec in recs:
+                a = np.ascontiguousarray(rec.acc, dtype=float)
+                ref = cm.simulate(rec.acc, rec.dt, Options(method="dopri5", rtol=1e-10, atol=1e-12))
+                refpk = np.array([ref.peak(o)["absmax"] for o in OUTPUTS])
+                hr = HwResult()
+                th, rc = timed(lambda: hw.hw_dopri5(a.ctypes.data_as(DP), len(a), rec.dt, rtol, atol,
+                                                    p.ctypes.data_as(DP), C.byref(hr)), reps)
+                assert rc == 0, rc
+                acc_t["hw"].append(th)
+                err["hw"] = max(err["hw"], float(np.max(np.abs(np.array(hr.absmax[:]) / refpk - 1))))
+                opts = Options(method="dopri5", rtol=rtol, atol=atol)
+                for key, outs in (("bg7", OUTPUTS), ("bgall", None)):
+                    tb, r = timed(lambda: bg_run(cm, rec, opts, outs), reps)
+                    acc_t[key].append(tb)
+                    cs = [bg_run(cm, rec, opts, outs).stats["wall_s"] for _ in range(reps)]
+                    acc_t[key + "_c"].append(statistics.median(cs))
+                    pk = np.array([r.peak(o)["absmax"] for o in OUTPUTS])
+                    err[key] = max(err[key], float(np.max(np.abs(pk / refpk - 1))))
+                    if key == "bg7":
+                        ev.append((r.stats["events"], hr.events, r.stats["steps"], hr.steps))
+            rows.append((rtol, {k: statistics.median(v) for k, v in acc_t.items()}, err, ev))
+        # RK4 at the paper's step
+        rec = recs[0]
+        a = np.ascontiguousarray(rec.acc, dtype=float)
+        hr = HwResult()
+        nrk = 1 if quick else 3
+        t_hw_rk, _ = timed(lambda: hw.hw_rk4(a.ctypes.data_as(DP), len(a), rec.dt, 2e-5, p.ctypes.data_as(DP),
+                                             C.byref(hr)), nrk)
+        o_rk = Options(method="rk4", dt=2e-5)
+        t_bg_rk, rr = timed(lambda: bg_run(cm, rec, o_rk, OUTPUTS), nrk)
+        rk_events = (rr.stats["events"], hr.events)
+        rk_diff = float(np.max(np.abs(np.array([rr.peak(o)["absmax"] for o in OUTPUTS]) / np.array(hr.absmax[:]) - 1)))
+
+    print(f"reference bridge N-L, {len(recs)} SIMQKE record(s) of 20 s at {PGA} g, atol = rtol/100, medians, "
+          f"{reps} runs each")
+    print(f"{'run':<46}{'rtol':>7}{'wall (ms)':>11}{'C (ms)':>9}{'ratio':>8}{'max |peak err|':>16}")
+    for rtol, t, err, ev in rows:
+        print(f"{'hand-written DOPRI5 + events (7 outputs)':<46}{rtol:7.0e}{t['hw'] * 1e3:11.2f}{'':>9}{1.0:8.2f}"
+              f"{err['hw']:16.2e}")
+        print(f"{'bridgegen DOPRI5, outputs = the study 7':<46}{rtol:7.0e}{t['bg7'] * 1e3:11.2f}"
+              f"{t['bg7_c'] * 1e3:9.2f}{t['bg7'] / t['hw']:8.2f}{err['bg7']:16.2e}")
+        print(f"{'bridgegen DOPRI5, default (every output)':<46}{rtol:7.0e}{t['bgall'] * 1e3:11.2f}"
+              f"{t['bgall_c'] * 1e3:9.2f}{t['bgall'] / t['hw']:8.2f}{err['bgall']:16.2e}")
+        print("   events bridgegen/hand-written, steps: " + ", ".join(f"{a}/{b} ({c}/{d})" for a, b, c, d in ev))
+    print(f"{'hand-written RK4 dt=2e-5 s (7 outputs)':<46}{'':>7}{t_hw_rk * 1e3:11.1f}{'':>9}{1.0:8.2f}")
+    print(f"{'bridgegen RK4 dt=2e-5 s, outputs = the study 7':<46}{'':>7}{t_bg_rk * 1e3:11.1f}"
+          f"{rr.stats['wall_s'] * 1e3:9.1f}{t_bg_rk / t_hw_rk:8.2f}")
+    print(f"   events bridgegen/hand-written: {rk_events[0]}/{rk_events[1]}; peaks differ by at most {rk_diff:.1e}")
+    print("peak err: max over the 7 outputs and the records of |absmax / absmax(rtol 1e-10) - 1|")
 
 
 def two_masses_numpy(cm, acc, dt, rtol):
@@ -23,7 +151,7 @@ def two_masses_numpy(cm, acc, dt, rtol):
     m1, m2, k1, k2, z, gap, S, e = (v[k] for k in ("m1", "m2", "k1", "k2", "zeta", "gap", "S", "e"))
     c1, c2 = 2 * z * math.sqrt(k1 * m1), 2 * z * math.sqrt(k2 * m2)
     le = math.log(e)
-    C = 2 * (-le / math.sqrt(math.pi**2 + le**2)) * math.sqrt(S * m1 * m2 / (m1 + m2))
+    Cc = 2 * (-le / math.sqrt(math.pi**2 + le**2)) * math.sqrt(S * m1 * m2 / (m1 + m2))
     t = dt * np.arange(len(acc))
     M = np.array([m1, m2])
     K = np.array([[k1, 0], [0, k2]])
@@ -31,7 +159,7 @@ def two_masses_numpy(cm, acc, dt, rtol):
 
     def f(tt, y, contact):
         q, qd = y[:2], y[2:]
-        F = S * (q[0] - q[1] - gap) + C * (qd[0] - qd[1]) if contact else 0.0
+        F = S * (q[0] - q[1] - gap) + Cc * (qd[0] - qd[1]) if contact else 0.0
         fe = -M * np.interp(tt, t, acc) - K @ q - Cm @ qd + np.array([-F, F])
         return np.concatenate([qd, fe / M])
 
@@ -49,44 +177,28 @@ def two_masses_numpy(cm, acc, dt, rtol):
     return calls
 
 
-def timeit(fn, n):
-    ts = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
-
-
-def main():
+def two_oscillators():
     from generator import topology
-    from generator.model import compile_network, load_model
+    from generator.model import compile_network
     from generator.motions import simqke, spectra
     from generator.runtime import Options
     rec, _ = simqke.generate(spectra.moct2005(0.4, "I"), 3)
     cm = compile_network(topology.load(REPO / "examples/networks/two_masses_gap.toml"))
     acc = rec.acc * 0.5
     rtol = 1e-6
-    t_ivp = timeit(lambda: two_masses_numpy(cm, acc, rec.dt, rtol), 3)
-    t_bg = timeit(lambda: cm.simulate(acc, rec.dt, Options(method="dopri5", rtol=rtol, atol=rtol * 1e-2)), 9)
-    r = cm.simulate(acc, rec.dt, Options(method="dopri5", rtol=rtol, atol=rtol * 1e-2))
+    t_ivp, _ = timed(lambda: two_masses_numpy(cm, acc, rec.dt, rtol), 3)
+    t_bg, r = timed(lambda: cm.simulate(acc, rec.dt, Options(method="dopri5", rtol=rtol, atol=rtol * 1e-2)), 9)
     print(f"two oscillators with a pounding gap, 20 s record, rtol {rtol:g}: {r.stats['events']} events")
-    print(f"{'integrator':<44}{'median wall (ms)':>18}")
-    print(f"{'scipy solve_ivp RK45 + NumPy rhs + events':<44}{t_ivp * 1e3:18.1f}")
-    print(f"{'bridgegen DOPRI5 (C, generated model)':<44}{t_bg * 1e3:18.2f}")
-    print(f"speed-up: {t_ivp / t_bg:.0f}x")
-    print()
-    names = ["unit.A1", "unit.P1", "unit.P2", "unit.A2", "joint.A1-P1", "joint.P1-P2", "joint.P2-A2"]
-    print("reference bridge, 20 s record at 0.4 g: DOPRI5 peaks against RK4 at dt = 2e-5 s")
-    print(f"{'variant':<8}{'rtol':>8}{'wall (ms)':>11}{'RK4 wall (s)':>14}{'max |peak err|':>16}")
-    for variant in ("N-L", "L-C1", "L-C2"):
-        m = load_model(REPO / "examples/won2008/bridge.toml", variant)
-        ref = m.simulate(rec.acc, rec.dt, Options(method="rk4", dt=2e-5))
-        for tol in (1e-6, 1e-7, 1e-8):
-            res = m.simulate(rec.acc, rec.dt, Options(method="dopri5", rtol=tol))
-            err = max(abs(res.peak(n)["absmax"] / ref.peak(n)["absmax"] - 1) for n in names)
-            w = timeit(lambda: m.simulate(rec.acc, rec.dt, Options(method="dopri5", rtol=tol)), 5)
-            print(f"{variant:<8}{tol:8.0e}{w * 1e3:11.1f}{ref.stats['wall_s']:14.3f}{err:16.2e}")
+    print(f"{'scipy solve_ivp RK45 + NumPy rhs + events':<46}{t_ivp * 1e3:11.1f} ms")
+    print(f"{'bridgegen DOPRI5 (C, generated model)':<46}{t_bg * 1e3:11.2f} ms   speed-up {t_ivp / t_bg:.0f}x")
+
+
+def main():
+    quick = "--quick" in sys.argv
+    reference_bridge(quick)
+    if not quick:
+        print()
+        two_oscillators()
 
 
 if __name__ == "__main__":
