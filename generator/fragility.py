@@ -521,6 +521,13 @@ def iman_conover(x: np.ndarray, target: np.ndarray, rng) -> np.ndarray:
     n, k = x.shape
     if k < 2 or np.allclose(target, np.eye(k)):
         return x
+    sub = [j for j in range(k) if np.any(np.abs(np.delete(target[j], j)) > 0)]
+    if len(sub) < k:        # only the correlated columns are rearranged (the others stay independent)
+        out = x.copy()
+        out[:, sub] = iman_conover(x[:, sub], target[np.ix_(sub, sub)], rng)
+        return out
+    if n <= k + 1:
+        raise StudyError(f"{n} samples are too few to impose a {k} x {k} rank correlation (need more than {k + 1})")
     s = van_der_waerden(n)
     S = np.column_stack([rng.permutation(s) for _ in range(k)])
     E = np.corrcoef(S, rowvar=False)

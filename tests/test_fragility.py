@@ -1,0 +1,355 @@
+"""Fragility of a bridge class (generator/fragility.py, issue 17).
+
+Sampling (LHS strata, marginals, Iman-Conover rank correlations), the PSDM regression against
+a synthetic data set with known coefficients, the series system against the closed form for
+independent components, a class whose samples are all identical against the same bridge
+written by hand and run directly, resume and Dask/pool against serial, one model build per
+layout, bad class files as one line.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from generator import fragility as F
+from generator.errors import StudyError, TopologyError
+
+REPO = Path(__file__).resolve().parent.parent
+EXAMPLE = REPO / "examples" / "class_msss" / "class.toml"
+
+
+def example_data() -> dict:
+    return tomllib.loads(EXAMPLE.read_text())
+
+
+@pytest.fixture(scope="module")
+def recs(tmp_path_factory):
+    """Two short SIMQKE records (8 s, dt 0.01 s) at 0.3 g and 0.5 g as text files."""
+    from generator.motions import simqke, spectra
+    from generator.motions.records import write_text
+    d = tmp_path_factory.mktemp("recs")
+    for i, pga in enumerate((0.3, 0.5)):
+        rec, _ = simqke.generate(spectra.target("asce7", pga), 40 + i, simqke.SimqkeOptions(duration=8.0, dt=0.01))
+        write_text(d / f"r{i}.txt", rec, f"test record {pga} g")
+    return d
+
+
+def small_class(tmp_path, recs, spans=(2, 2), dists=True, lawsets=("steel",), count=40, chunk=10) -> F.FragilityClass:
+    d = example_data()
+    d["layout"]["spans"] = list(spans)
+    d["layout"]["span_weights"] = [1.0] * (spans[1] - spans[0] + 1)
+    d["lawsets"] = {k: v for k, v in d["lawsets"].items() if k in lawsets}
+    for c in d["components"].values():
+        for ls in list(c.get("lawsets", {})):
+            if ls not in lawsets:
+                del c["lawsets"][ls]
+    if not dists:
+        d.pop("distributions")
+        d.pop("correlations")
+    d["records"] = {"source": "files", "path": str(recs), "pattern": "*.txt", "factors": [1.0, 2.0]}
+    d["analysis"] = {"count": count, "quick": count, "seed": 3, "chunk": chunk}
+    d["statistics"] = {"bootstrap": 20, "mc": 4000, "im_range": [0.05, 3.0]}
+    return F.load_class(tmp_path / "class.toml", d)
+
+
+# --------------------------------------------------------------------------- sampling
+
+def test_lhs_one_point_per_stratum_and_marginals():
+    rng = np.random.default_rng(5)
+    n = 2000
+    U = F.lhs_uniform(n, 3, rng)
+    for j in range(3):       # exactly one point in each of the n strata: the Latin property
+        assert sorted(np.floor(U[:, j] * n).astype(int)) == list(range(n))
+    ln = F.Dist("x", "lognormal", 0.04, 0.5)
+    x = ln.ppf(U[:, 0])
+    # LHS median of a lognormal: the stratum holding 0.5 pins it; measured rel. error 4.0e-5
+    assert abs(np.median(x) / 0.04 - 1) < 4e-4
+    assert abs(np.std(np.log(x)) / 0.5 - 1) < 1e-2          # measured 1.0e-3
+    tn = F.Dist("z", "normal", 0.045, 0.0125, (0.02, 0.07))
+    z = tn.ppf(U[:, 1])
+    assert z.min() >= 0.02 and z.max() <= 0.07
+    # truncated normal mean, closed form: mu + s (phi(a) - phi(b)) / (Phi(b) - Phi(a)); symmetric here -> 0.045
+    from statistics import NormalDist
+    nd = NormalDist()
+    a, b = (0.02 - 0.045) / 0.0125, (0.07 - 0.045) / 0.0125
+    phi = lambda t: math.exp(-t * t / 2) / math.sqrt(2 * math.pi)
+    var = 0.0125**2 * (1 + (a * phi(a) - b * phi(b)) / (nd.cdf(b) - nd.cdf(a)))
+    assert abs(np.mean(z) - 0.045) < 1e-6                  # measured 6e-8
+    assert abs(np.var(z) / var - 1) < 4e-4                 # measured 4.1e-5
+    un = F.Dist("u", "uniform", 660.0, 2070.0)
+    w = un.ppf(U[:, 2])
+    assert abs(np.mean(w) - 1365.0) < 0.07                 # measured 0.0074
+
+
+def test_iman_conover_rank_correlation_keeps_marginals():
+    rng = np.random.default_rng(9)
+    n = 2000
+    X = np.column_stack([F.Dist("a", "lognormal", 6e4, 0.2).ppf(F.lhs_uniform(n, 1, rng)[:, 0]),
+                         F.Dist("b", "uniform", 0.0, 1.0).ppf(F.lhs_uniform(n, 1, rng)[:, 0]),
+                         F.Dist("c", "normal", 1.0, 0.1).ppf(F.lhs_uniform(n, 1, rng)[:, 0])])
+    T = np.array([[1.0, 0.5, -0.3], [0.5, 1.0, 0.0], [-0.3, 0.0, 1.0]])
+    Y = F.iman_conover(X, T, rng)
+    for j in range(3):
+        assert np.array_equal(np.sort(X[:, j]), np.sort(Y[:, j]))     # the same values: marginals exact
+    R = F.rank_corr(Y)
+    assert np.max(np.abs(R - T)) < 0.15        # measured 0.015 (the method's sampling error ~ 1/sqrt(n))
+    assert np.max(np.abs(F.rank_corr(X) - np.eye(3))) < 0.15    # before: independent (measured 0.015)
+
+
+def test_class_samples_follow_the_file(tmp_path, recs):
+    fc = small_class(tmp_path, recs, spans=(2, 3), count=400)
+    S = F.sample_class(fc, 400)
+    names = S["names"]
+    i, j = names.index("K_bent"), names.index("Fy_bent")
+    # measured 0.033 at n = 400 (sampling noise ~ 1/sqrt(n) = 0.05); 4.5x, so that 0.5 is still told from 0
+    assert abs(F.rank_corr(S["params"][:, [i, j]])[0, 1] - 0.5) < 0.15
+    assert set(S["spans"]) == {2, 3} and abs(np.mean(S["spans"] == 2) - 0.5) < 0.01   # strata: exactly 200 each
+    rec = F.pair_records(S["u_record"], 4)
+    counts = np.bincount(rec, minlength=4)
+    assert counts.min() >= 99 and counts.max() <= 101      # Latin pairing: n / n_rec each, +-1
+
+
+# --------------------------------------------------------------------------- statistics
+
+def test_psdm_regression_recovers_known_coefficients():
+    rng = np.random.default_rng(11)
+    n = 4000
+    im = np.exp(rng.uniform(math.log(0.05), math.log(1.5), n))
+    a, b, beta = -3.2, 0.85, 0.4
+    d = np.exp(a + b * np.log(im) + beta * rng.standard_normal(n))
+    p = F.fit_psdm(im, d)
+    assert abs(p.b - b) < 4 * p.se_b and abs(p.a - a) < 4 * p.se_a     # measured 0.81 and 0.02 standard errors
+    assert abs(p.beta / beta - 1) < 0.1                                # measured 0.013
+    # standard error of the slope, closed form beta / sqrt(Sxx)
+    assert p.se_b == pytest.approx(p.beta / math.sqrt(np.sum((np.log(im) - np.log(im).mean()) ** 2)), rel=1e-12)
+    exact = F.fit_psdm(im, np.exp(a + b * np.log(im)))                  # noise-free data: the line itself
+    assert exact.a == pytest.approx(a, abs=1e-10) and exact.b == pytest.approx(b, abs=1e-10)
+    lo, hi = p.band(np.array([0.3]), 0.9)
+    assert lo[0] < math.exp(a + b * math.log(0.3)) < hi[0]
+
+
+def test_component_fragility_closed_form():
+    p = F.PSDM(a=-3.0, b=0.8, beta=0.4, n=100, xbar=0.0, sxx=1.0, se_a=0.0, se_b=0.0)
+    med, beta = F.component_fragility(p, 0.02, 0.3)
+    # median demand equals the capacity median at the median IM: exp(a) med^b = 0.02
+    assert math.exp(-3.0) * med**0.8 == pytest.approx(0.02, rel=1e-12)
+    assert beta == pytest.approx(0.5 / 0.8, rel=1e-12)
+
+
+def test_system_of_independent_components_against_closed_form():
+    ps = [F.PSDM(-3.0, 0.8, 0.4, 100, 0, 1, 0, 0), F.PSDM(-2.0, 1.1, 0.5, 100, 0, 1, 0, 0),
+          F.PSDM(0.5, 1.0, 0.3, 100, 0, 1, 0, 0)]
+    caps = [(0.02, 0.3), (0.05, 0.6), (1.4, 0.5)]
+    ims = np.geomspace(0.05, 2.0, 12)
+    P = F.system_curve(ps, caps, np.eye(3), ims, 200000, np.random.default_rng(2))
+    Pi = [F.ncdf(np.log(ims / m) / s) for m, s in (F.component_fragility(p, *c) for p, c in zip(ps, caps))]
+    closed = 1 - np.prod([1 - x for x in Pi], axis=0)
+    assert np.max(np.abs(P - closed)) < 0.02       # measured 0.0023 (MC std <= 0.0011 at 2e5 samples)
+    # fully correlated demands, deterministic capacities, equal slopes and dispersions: P_sys = max_i P_i
+    ps2 = [F.PSDM(-3.0, 1.0, 0.4, 100, 0, 1, 0, 0), F.PSDM(-2.5, 1.0, 0.4, 100, 0, 1, 0, 0)]
+    caps2 = [(0.02, 0.0), (0.05, 0.0)]
+    P2 = F.system_curve(ps2, caps2, np.ones((2, 2)), ims, 200000, np.random.default_rng(3))
+    Pmax = np.max([F.ncdf(np.log(ims / m) / s) for m, s in (F.component_fragility(p, *c)
+                                                             for p, c in zip(ps2, caps2))], axis=0)
+    assert np.max(np.abs(P2 - Pmax)) < 0.02        # measured 0.0017
+    assert np.max(np.abs(P2 - (1 - np.prod([1 - F.ncdf(np.log(ims / m) / s) for m, s in
+                  (F.component_fragility(p, *c) for p, c in zip(ps2, caps2))], axis=0)))) > 0.05   # measured 0.088
+
+
+def test_lognormal_fit_of_a_lognormal_curve():
+    ims = np.geomspace(0.02, 3, 60)
+    P = F.ncdf(np.log(ims / 0.31) / 0.55)
+    med, beta = F.fit_lognormal_curve(ims, P)
+    assert med == pytest.approx(0.31, rel=1e-12) and beta == pytest.approx(0.55, rel=1e-12)    # measured 2e-16
+
+
+# --------------------------------------------------------------------------- runner
+
+HAND_TWO_SPAN = {
+    "units": [{"name": "A1", "type": "abutment", "side": "left", "mass": "m_A", "backfill": "backfill"},
+              {"name": "P1", "type": "pier", "cap_mass": "m_cap", "pier": "bent", "height": "H_col",
+               "footing": "fixed"},
+              {"name": "A2", "type": "abutment", "side": "right", "mass": "m_A", "backfill": "backfill"}],
+    "spans": [{"name": "S1", "mass": "m_deck*L_span", "left": "A1", "right": "P1",
+               "bearings": ["steel_fixed", "steel_rocker"]},
+              {"name": "S2", "mass": "m_deck*L_span", "left": "P1", "right": "A2",
+               "bearings": ["steel_fixed", "steel_rocker"]}],
+    "joints": [{"between": ["A1", "S1"], "gap": "gap_abut", "law": "pounding"},
+               {"between": ["S1", "S2"], "gap": "gap_deck", "law": "pounding"},
+               {"between": ["S2", "A2"], "gap": "gap_abut", "law": "pounding"}],
+}
+
+
+def test_identical_samples_reproduce_the_bridge_run_directly(tmp_path, recs):
+    """No distributions, two spans, steel: every analysis is the hand-written two-span bridge of
+    the same parameters under its record; the demands equal those computed here from a direct
+    simulate of that bridge."""
+    from generator.model import compile_network
+    from generator.motions.records import read_record
+    from generator.runtime import Options
+    from generator.topology import load_dict
+    fc = small_class(tmp_path, recs, dists=False, count=8, chunk=4)
+    s = F.run_class(fc, tmp_path / "out", 8, workers=1, quiet=True, statistics=False)
+    assert s["n_builds"] == 1 and s["failed"] == 0
+    P = F.plan(fc, 8, tmp_path / "out")
+    res = F.load_results(tmp_path / "out", P)
+    d = example_data()
+    bridge = {"model": {"name": "hand_two_span", "level": "bridge"}, "parameters": d["parameters"],
+              "laws": d["laws"], **HAND_TWO_SPAN}
+    cm = compile_network(load_dict(bridge), energy=False)
+    pv = {k: v["value"] for k, v in d["parameters"].items()}
+    joints = [n for n in cm.output_names if n.startswith("joint.") and n.count(".") == 1]
+    assert len(joints) == 3, joints          # A1|S1, S1|S2, S2|A2 (named after the units that own the sides)
+    seen = set()
+    for r, a in zip(res, P["analyses"]):
+        rec = read_record(a["record_file"])
+        out = cm.simulate(rec.acc * a["factor"], rec.dt, Options(rtol=1e-6))
+        pk = {n: out.peak(n) for n in cm.output_names}
+        dy = pv["Fy_bent"] / pv["K_bent"]
+        want = {"columns": pk["pier.P1.deformation"]["absmax"] / dy,
+                "fixed_bearings": max(pk["bearing.S1.A1.deformation"]["absmax"], pk["bearing.S2.P1.deformation"]["absmax"]),
+                "expansion_bearings": max(pk["bearing.S1.P1.deformation"]["absmax"],
+                                          pk["bearing.S2.A2.deformation"]["absmax"]),
+                "abutment_passive": max(pk["backfill.A1.deformation"]["max"], pk["backfill.A2.deformation"]["max"], 0),
+                "abutment_active": max(-pk["backfill.A1.deformation"]["min"], -pk["backfill.A2.deformation"]["min"], 0),
+                "unseating": max(-pk[j]["min"] for j in joints)}
+        for k, v in want.items():
+            assert r["demands"][k] == pytest.approx(v, rel=1e-12, abs=1e-300), k    # measured: 0 (equal bits)
+        assert r["ims"]["PGA"] == pytest.approx(rec.pga * a["factor"] / 9.81, rel=1e-12)
+        seen.add((a["record_file"], a["factor"]))
+    assert len(seen) >= 3                # the pairing used several records and factors
+
+
+def test_sa_t1_uses_each_samples_own_period(tmp_path, recs):
+    import scipy.linalg
+    from generator.motions.records import read_record
+    from generator.motions.spectra import response_spectrum
+    fc = small_class(tmp_path, recs, spans=(2, 3), count=6, chunk=6)
+    P = F.plan(fc, 6, tmp_path / "out")
+    res = F.run_chunk(P["chunks"][0])["results"]
+    periods = set()
+    for a, r in zip(P["analyses"], res):
+        sm = P["models"][a["layout"]]["_cm"].symbolic
+        w2 = scipy.linalg.eigh(sm.numeric(sm.K0, a["overrides"]), sm.numeric(sm.M, a["overrides"]), eigvals_only=True)
+        T1 = 2 * math.pi / math.sqrt(w2.min())
+        assert a["T1"] == pytest.approx(T1, rel=1e-14)      # measured 9e-16 (SciPy's generalised eigh)
+        rec = read_record(a["record_file"])
+        sa = response_spectrum(rec.acc * a["factor"], rec.dt, np.array([T1]))["psa"][0] / 9.81
+        assert r["ims"]["Sa(T1)"] == pytest.approx(sa, rel=1e-13)      # measured 1.2e-14
+        periods.add(round(T1, 6))
+    assert len(periods) == 6            # sampled parameters: every bridge its own period
+
+
+def test_one_build_per_layout_parameters_at_run_time(tmp_path, recs):
+    fc = small_class(tmp_path, recs, spans=(2, 3), lawsets=("steel", "elastomeric"), count=20, chunk=20)
+    P = F.plan(fc, 20, tmp_path / "out")
+    layouts = {(a["spans"], a["lawset"]) for a in P["analyses"]}
+    assert P["n_builds"] == len(layouts) == 4 and len(P["models"]) == 4
+    assert len({json.dumps(a["overrides"], sort_keys=True) for a in P["analyses"]}) == 20
+
+
+def _results(out, fc, n):
+    return [{k: r[k] for k in ("i", "fingerprint", "demands", "ims")} for r in F.load_results(out, F.plan(fc, n, out))]
+
+
+def test_resume_equals_an_uninterrupted_run(tmp_path, recs):
+    fc = small_class(tmp_path, recs, spans=(2, 3), count=40, chunk=10)
+    full = tmp_path / "full"
+    F.run_class(fc, full, 40, workers=1, quiet=True, statistics=False)
+    part = tmp_path / "part"
+    s1 = F.run_class(fc, part, 40, workers=1, quiet=True, statistics=False, max_chunks=2)   # "interrupted"
+    assert s1["stored"] == 20
+    with pytest.raises(StudyError, match="already holds a fragility store"):
+        F.run_class(fc, part, 40, workers=1, quiet=True, statistics=False)
+    chunks = sorted((part / "store" / "chunks").glob("*.json"))
+    chunks[0].write_text(chunks[0].read_text()[:100])          # a torn file is recomputed, not trusted
+    s2 = F.run_class(fc, part, 40, workers=1, quiet=True, statistics=False, resume=True)
+    assert s2["chunks_kept"] == 1 and s2["new_analyses"] == 30
+    assert _results(part, fc, 40) == _results(full, fc, 40)
+    log = (part / "store" / "computed.log").read_text().split("\n")
+    fps = [ln.split()[0] for ln in log if ln.strip() and not ln.startswith("record")]
+    assert len(fps) == 5 and len(set(fps)) == 4                 # 4 chunks; only the torn one ran twice
+
+
+def test_dask_and_pool_equal_serial(tmp_path, recs):
+    pytest.importorskip("dask.distributed")
+    fc = small_class(tmp_path, recs, spans=(2, 3), count=24, chunk=6)
+    F.run_class(fc, tmp_path / "serial", 24, workers=1, quiet=True, statistics=False)
+    F.run_class(fc, tmp_path / "dask", 24, dask="local-threads", quiet=True, statistics=False)
+    F.run_class(fc, tmp_path / "pool", 24, workers=2, quiet=True, statistics=False)
+    ref = _results(tmp_path / "serial", fc, 24)
+    assert len(ref) == 24
+    assert _results(tmp_path / "dask", fc, 24) == ref
+    assert _results(tmp_path / "pool", fc, 24) == ref
+
+
+def test_statistics_and_reports_of_a_small_class(tmp_path, recs):
+    fc = small_class(tmp_path, recs, spans=(2, 3), count=60, chunk=20)
+    s = F.run_class(fc, tmp_path / "out", 60, workers=1, quiet=True)
+    g = s["groups"]["steel"]
+    for st, v in g["system"].items():
+        comps = [c[st]["median"] for c in g["component"].values() if st in c]
+        # series system: P_sys >= max_i P_i at every IM, so its median is at most the smallest component median
+        assert v["median"] <= min(comps) * 1.02, st
+        assert v["band"][0] <= v["median"] * 1.05 and v["band"][1] >= v["median"] * 0.95
+    meds = [g["system"][st]["median"] for st in fc.states]
+    assert meds == sorted(meds)         # slight < moderate < extensive < complete
+    for f in ("fragility.csv", "fragility.md", "psdm.csv", "convergence.csv", "residual_correlation_steel.csv"):
+        assert (tmp_path / "out" / "tables" / f).stat().st_size > 100
+    rows = (tmp_path / "out" / "tables" / "fragility.csv").read_text().splitlines()
+    assert len(rows) == 1 + sum(len(c) for c in g["component"].values()) + len(g["system"])
+
+
+@pytest.mark.slow
+def test_example_quick_run(tmp_path):
+    """The example's --quick run end to end (200 analyses, 8 layouts; ~25 s on two cores)."""
+    fc = F.load_class(EXAMPLE)
+    s = F.run_class(fc, tmp_path / "q", fc.quick_count, workers=2, quiet=True)
+    assert s["n_builds"] == 8 and s["failed"] == 0
+    assert set(s["groups"]) == {"steel", "elastomeric"}
+
+
+# --------------------------------------------------------------------------- bad input
+
+@pytest.mark.parametrize("edit, key, words", [
+    (lambda d: d["distributions"]["G_pad"].update(type="beta"), "distributions.G_pad.type", "unknown distribution"),
+    (lambda d: d["distributions"].update(nope={"type": "uniform", "low": 0, "high": 1}), "distributions.nope",
+     "does not define"),
+    (lambda d: d["distributions"]["H_col"].update(high=1.0), "distributions.H_col.high", "below low"),
+    (lambda d: d["correlations"].update(matrix=[[1.0, 1.2], [1.2, 1.0]]), "correlations.matrix", "symmetric"),
+    (lambda d: d["layout"].update(spans=[1, 4]), "layout.spans", "2 <= min"),
+    (lambda d: d["components"]["columns"].update(demand="curvature"), "components.columns.demand", "unknown demand"),
+    (lambda d: d["intensity"].update(measures=["PGA", "SA(1.0)"]), "intensity.measures", "unknown intensity"),
+    (lambda d: d["lawsets"]["steel"].update(fixed="nope"), "lawsets.steel.fixed", "unknown law instance"),
+    (lambda d: d["components"]["columns"].update(lawsets={"concrete": {}}), "components.columns.lawsets.concrete",
+     "unknown law set"),
+])
+def test_bad_class_is_one_line_naming_key_and_line(tmp_path, edit, key, words):
+    d = example_data()
+    edit(d)
+    with pytest.raises(TopologyError) as ei:
+        F.load_class(EXAMPLE, d, EXAMPLE.read_text())
+    msg = str(ei.value)
+    assert "\n" not in msg and str(EXAMPLE) in msg and key in msg and words in msg, msg
+
+
+def test_bad_class_file_exit_code_2(tmp_path, capsys):
+    bad = tmp_path / "c.toml"
+    bad.write_text(EXAMPLE.read_text().replace('type = "lognormal"\nmedian = 0.04', 'type = "weibull"\nmedian = 0.04'))
+    assert F.main([str(bad), "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "distributions.mu_rocker.type (line" in err and "weibull" in err, err
+    assert not (tmp_path / "o").exists()          # nothing written
+
+
+def test_params_never_evaluated(tmp_path):
+    d = example_data()
+    d["laws"]["steel_fixed"]["k"] = "__import__('os').system('echo hi')"
+    with pytest.raises(TopologyError):
+        F.load_class(EXAMPLE, d, EXAMPLE.read_text())
