@@ -106,25 +106,19 @@ def cmd_inspect(a) -> int:
 
 
 def generate_files(topology_path: str, variant: str | None, backend: str) -> tuple[str, dict[str, str], dict]:
-    """(model name, {relative path: text}, phase timings) of one layout."""
-    from . import emit_c, ir, mechanics, topology
-    tm = {}
+    """(model name, {relative path: text}, phase timings) of one layout, through the pipeline."""
+    from . import pipeline
+    tm: dict = {}
     t0 = time.perf_counter()
-    net = topology.load(topology_path, variant)
-    sm = mechanics.derive(net)
-    tm["derive"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    model = ir.build(sm)
-    tm["ir+cse"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    net = pipeline.load(topology_path, variant)
+    tm["load_s"] = time.perf_counter() - t0
+    _, model = pipeline.lower(net, True, tm)
     files: dict[str, str] = {}
     if backend in ("c", "both"):
-        files.update(emit_c.render_files(model))
+        files.update(pipeline.emit(model, "c", tm)[0])
     if backend in ("casadi", "both"):
-        from . import emit_casadi
-        cf, _ = emit_casadi.render_files(model)
+        cf, _ = pipeline.emit(model, "casadi", tm)
         files.update({f"casadi/{k}": v for k, v in cf.items()})
-    tm["render"] = time.perf_counter() - t0
     return model.name, files, tm
 
 
@@ -161,6 +155,10 @@ def cmd_generate(a) -> int:
     if a.check or a.update:
         if a.topology:
             raise TopologyError("--check and --update take no topology argument", None, "generate")
+        from .resources import checkout
+        if checkout() is None:
+            raise TopologyError("--check and --update work in a source checkout (generated/ is not installed "
+                                "with the package)", None, "generate")
         if a.check:
             ok, diff, nfiles = check_generated()
             if ok:
@@ -191,7 +189,9 @@ def cmd_generate(a) -> int:
         tm["compile"] = time.perf_counter() - t0
         tm["cache"] = "hit" if res.hit else "miss"
     print(f"wrote {len(files)} files to {out}/")
-    print("phases: " + ", ".join(f"{k} {v:.3f} s" if isinstance(v, float) else f"{k} {v}" for k, v in tm.items()))
+    shown = {"load_s": "load", "derive_s": "derive", "ir_s": "ir+cse", "render_s": "render"}
+    print("phases: " + ", ".join(f"{shown.get(k, k)} {v:.3f} s" if isinstance(v, float) else f"{k} {v}"
+                                 for k, v in tm.items()))
     return 0
 
 

@@ -32,7 +32,10 @@ import keyword
 import math
 import re
 
-import sympy as sp
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:     # sympy is imported on first use: a cached model opens without it
+    import sympy as sp
 
 MAX_NAME = 64
 MAX_EXPR = 2000              # characters of one expression
@@ -56,12 +59,13 @@ _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _DOTTED = re.compile(r"^[A-Za-z][A-Za-z0-9_\-]*(\.[A-Za-z0-9][A-Za-z0-9_\-]*)*$")
 _VARIANT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")
 
+# the whitelisted functions: name -> (sympy attribute, arity; None: one or more)
 FUNCTIONS = {
-    "sqrt": (sp.sqrt, 1), "exp": (sp.exp, 1), "log": (sp.log, 1), "sin": (sp.sin, 1),
-    "cos": (sp.cos, 1), "tan": (sp.tan, 1), "tanh": (sp.tanh, 1), "abs": (sp.Abs, 1),
-    "min": (sp.Min, None), "max": (sp.Max, None),
+    "sqrt": ("sqrt", 1), "exp": ("exp", 1), "log": ("log", 1), "sin": ("sin", 1),
+    "cos": ("cos", 1), "tan": ("tan", 1), "tanh": ("tanh", 1), "abs": ("Abs", 1),
+    "min": ("Min", None), "max": ("Max", None),
 }
-CONSTANTS = {"pi": sp.pi}
+CONSTANTS = {"pi": "pi"}
 
 
 class ExprError(ValueError):
@@ -136,6 +140,7 @@ def parse_float(text: object) -> float:
 
 
 def _number(node: ast.Constant, text: str) -> sp.Expr:
+    import sympy as sp
     v = node.value
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ExprError(f"{type(v).__name__} literal {v!r} is not a number")
@@ -172,6 +177,7 @@ class _Builder:
         self.names = names
 
     def build(self, node: ast.AST, depth: int = 0) -> sp.Expr:
+        import sympy as sp
         if depth > MAX_DEPTH:
             raise ExprError(f"expression nested deeper than {MAX_DEPTH} levels")
         if isinstance(node, ast.Expression):
@@ -185,7 +191,7 @@ class _Builder:
             if n in self.names:
                 return self.names[n]
             if n in CONSTANTS:
-                return CONSTANTS[n]
+                return getattr(sp, CONSTANTS[n])
             if n in FUNCTIONS:
                 raise ExprError(f"function '{n}' used without a call")
             known = ", ".join(sorted(self.names)[:30])
@@ -223,7 +229,8 @@ class _Builder:
                 raise ExprError(f"keyword arguments are not allowed in '{f.id}(...)'")
             if any(isinstance(a, ast.Starred) for a in node.args):
                 raise ExprError(f"starred arguments are not allowed in '{f.id}(...)'")
-            fn, arity = FUNCTIONS[f.id]
+            fname, arity = FUNCTIONS[f.id]
+            fn = getattr(sp, fname)
             if (arity is not None and len(node.args) != arity) or (arity is None and not node.args):
                 raise ExprError(f"'{f.id}' takes {arity or 'one or more'} argument(s), got {len(node.args)}")
             args = [self.build(a, depth + 1) for a in node.args]
@@ -238,6 +245,7 @@ def parse_expr(text: object, names: dict[str, sp.Expr]) -> sp.Expr:
     ``names`` maps every name the expression may use to its sympy object. Raises
     :class:`ExprError` for anything outside the language (see the module docstring).
     """
+    import sympy as sp
     if isinstance(text, bool):
         raise ExprError("expected a number or an expression, got a boolean")
     if isinstance(text, int):
@@ -274,6 +282,7 @@ def as_expr(obj: object) -> sp.Expr:
 
     The package's stand-in for ``sympify``, which would parse (eval) a string: a string
     here is a programming error, never user text."""
+    import sympy as sp
     if isinstance(obj, sp.Basic):
         return obj
     if isinstance(obj, bool):
@@ -334,3 +343,19 @@ def evaluate(text: str, values: dict[str, float]) -> float:
                 return float("nan")
         raise ExprError(f"'{type(node).__name__}' is not allowed in an expression")
     return ev(tree)
+
+
+# Parameter domains (their per-law declaration is elements.DOMAINS); light, so that a cached
+# model checks its run-time parameters without sympy.
+DOMAIN_TEXT = {">0": "> 0", ">=0": ">= 0", "(0,1]": "in (0, 1]", "[0,1)": "in [0, 1)", "[0,1]": "in [0, 1]",
+               "(0,1)": "in (0, 1)", "[0,0.5)": "in [0, 0.5)", "finite": "finite"}
+
+
+def domain_problem(value: float, domain: str) -> str | None:
+    """Why ``value`` is outside ``domain`` (a key of DOMAIN_TEXT), or None."""
+    if not math.isfinite(value):
+        return f"is {value!r}; it must be a finite number"
+    ok = {">0": value > 0, ">=0": value >= 0, "(0,1]": 0 < value <= 1, "[0,1)": 0 <= value < 1,
+          "[0,1]": 0 <= value <= 1, "(0,1)": 0 < value < 1, "[0,0.5)": 0 <= value < 0.5,
+          "finite": True}[domain]
+    return None if ok else f"is {value!r}; it must be {DOMAIN_TEXT[domain]}"

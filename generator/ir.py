@@ -21,10 +21,10 @@ import sympy as sp
 from .elements import DELTA, DELTA_DOT, F_REQ, LAWS
 from .errors import TopologyError
 from .expr import c_fragment, as_expr
-from .mechanics import SymbolicModel, acc, vel
+from .mechanics import SymbolicModel, vel
+from .meta import ABI_VERSION, MetaIR  # noqa: F401 (the run-time view lives in meta, without sympy)
 from .network import psym, qsym
 
-ABI_VERSION = 1
 LOCAL_D = sp.Symbol("D", real=True)
 LOCAL_V = sp.Symbol("V", real=True)
 
@@ -633,40 +633,3 @@ class PythonModel:
                                                                 [0.0] * len(self.ir.modes), p,
                                                                 [0.0] * len(self.ir.inputs)))
         return p
-
-
-class MetaIR:
-    """What a compiled model needs at run time (names, units, defaults, dimensions, events,
-    hash), rebuilt from its metadata JSON: a worker can load a built library without
-    re-deriving the model."""
-
-    def __init__(self, md: dict):
-        def E(d):
-            return Entry(name=d["name"], unit=d.get("unit", ""), kind=d.get("kind", ""), default=d.get("default"),
-                         doc=d.get("doc", ""))
-        self.md = md
-        self.name = md["name"]
-        self.title = md.get("title", "")
-        self.n_user_params = md["n_user_params"]
-        self.meta = md.get("meta", {})
-        self.states = [E(e) for e in md["states"]]
-        self.modes = [E(e) for e in md["modes"]]
-        self.params = [E(e) for e in md["params"]]
-        self.inputs = [E(e) for e in md["inputs"]]
-        self.outputs = [E(e) for e in md["outputs"]]
-        labels = {e["name"]: e["label"] for e in md["elements"]}
-        self._events = {(g["index"], c["mode"]): f"{labels[g['element']]}.{c['event']}"
-                        for g in md["guards"] for c in g["cases"]}
-
-    @property
-    def prefix(self) -> str:
-        return self.name
-
-    def dims(self) -> dict:
-        return dict(self.md["dims"])
-
-    def model_hash(self) -> str:
-        return self.md["model_hash"]
-
-    def event_names(self) -> dict:
-        return dict(self._events)

@@ -1,25 +1,30 @@
-"""The pipeline: topology -> derivation -> IR -> emitted code -> cached library -> model.
+"""A compiled model: the library of a bridge and what is needed to run it.
 
-``load_model("bridge.toml", variant="N-L")`` returns a :class:`CompiledModel` whose
-parameters can be changed at run time without regenerating or recompiling anything.
-Each phase (derive, ir + CSE, render, compile) reports its time in ``model.timings``.
+``load_model("bridge.toml", variant="N-L")`` (the pipeline, :mod:`generator.pipeline`)
+returns a :class:`CompiledModel` whose parameters can be changed at run time without
+regenerating or recompiling anything. Each phase reports its time in ``model.timings``.
+This module does not import sympy: a cached model opens without it.
 """
 from __future__ import annotations
 
 import ctypes as C
 import re
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from . import build as _build
-from . import emit_c, ir as _ir, mechanics, topology
+from typing import TYPE_CHECKING
+
 from .errors import BuildError, TopologyError
 from .expr import ExprError, evaluate, parse_float
-from .network import Network
+from .meta import ABI_VERSION
 from .runtime import BGModel, Options, Result, bind_integrator, integrate
+
+if TYPE_CHECKING:
+    from .ir import ModelIR
+    from .mechanics import SymbolicModel
+    from .meta import MetaIR
 
 DP = C.POINTER(C.c_double)
 
@@ -30,13 +35,13 @@ def _dp(a):
 
 @dataclass
 class CompiledModel:
-    ir: _ir.ModelIR
+    ir: ModelIR | MetaIR
     lib: C.CDLL
     path: Path
     backend: str
     build_hit: bool
     timings: dict = field(default_factory=dict)
-    symbolic: mechanics.SymbolicModel | None = None
+    symbolic: SymbolicModel | None = None
 
     def __post_init__(self):
         P = self.ir.prefix
@@ -44,8 +49,8 @@ class CompiledModel:
         getattr(lib, f"{P}_abi_version").restype = C.c_int
         getattr(lib, f"{P}_model_hash").restype = C.c_char_p
         abi = getattr(lib, f"{P}_abi_version")()
-        if abi != _ir.ABI_VERSION:
-            raise BuildError(f"{self.path}: ABI version {abi}, expected {_ir.ABI_VERSION}")
+        if abi != ABI_VERSION:
+            raise BuildError(f"{self.path}: ABI version {abi}, expected {ABI_VERSION}")
         h = getattr(lib, f"{P}_model_hash")().decode()
         if h != self.ir.model_hash():
             raise BuildError(f"{self.path}: model hash {h[:12]} does not match the IR ({self.ir.model_hash()[:12]})")
@@ -117,7 +122,7 @@ class CompiledModel:
     def check_params(self, p_user) -> None:
         """Every law parameter and mass inside its declared domain for these user parameter
         values (the checks of the topology load, replayed on the run-time vector)."""
-        from .elements import domain_problem
+        from .expr import domain_problem
         vals = dict(zip(self.param_names, (float(v) for v in p_user)))
         for name, v in vals.items():
             if not np.isfinite(v):
@@ -176,53 +181,21 @@ class CompiledModel:
         return integrate(self, np.asarray(acc, dtype=float), dt_rec, p, options or Options(), sample, **kw)
 
 
-_MEMO: dict[tuple, CompiledModel] = {}
-
-
-def compile_network(net: Network, backend: str = "c", energy: bool = True) -> CompiledModel:
-    """Derive, emit, build (cached) and load a network."""
-    timings = {}
-    t0 = time.perf_counter()
-    sm = mechanics.derive(net)
-    timings["derive_s"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    model_ir = _ir.build(sm, energy=energy)
-    timings["ir_s"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    if backend == "c":
-        files = emit_c.render_files(model_ir)
-        P = model_ir.prefix
-        sources = [f"{P}.c", f"{P}_bind.c", "bg_integrator.c"]
-    elif backend == "casadi":
-        from . import emit_casadi
-        files, sources = emit_casadi.render_files(model_ir)
-    else:
-        raise TopologyError(f"unknown backend '{backend}' (c or casadi)", net.name, "--backend")
-    timings["render_s"] = time.perf_counter() - t0
-    key = (backend, model_ir.prefix, _build.cache_key(files, sources, _build.find_compiler()))
-    if key in _MEMO:
-        return _MEMO[key]
-    res = _build.build_library(model_ir.prefix + ("" if backend == "c" else "_casadi"), files, sources)
-    timings["compile_s"] = res.seconds
-    lib = _build.load_library(res.path)
-    cm = CompiledModel(model_ir, lib, res.path, backend, res.hit, timings, sm)
-    _MEMO[key] = cm
-    return cm
+def compile_network(net, backend: str = "c", energy: bool = True) -> CompiledModel:
+    """Derive, emit, build (cached) and open a network (:func:`generator.pipeline.compile_network`)."""
+    from . import pipeline
+    return pipeline.compile_network(net, backend, energy)
 
 
 def load_prebuilt(lib_path: str | Path, metadata: dict) -> CompiledModel:
     """A built library and its metadata JSON (no derivation): how study workers load models."""
-    key = ("prebuilt", str(lib_path), metadata["model_hash"])
-    if key not in _MEMO:
-        lib = _build.load_library(Path(lib_path))
-        _MEMO[key] = CompiledModel(_ir.MetaIR(metadata), lib, Path(lib_path), "c", True, {})
-    return _MEMO[key]
+    from . import pipeline
+    return pipeline.open_prebuilt(lib_path, metadata)
 
 
-def load_model(path: str | Path, variant: str | None = None, backend: str = "c", energy: bool = True) -> CompiledModel:
-    t0 = time.perf_counter()
-    net = topology.load(path, variant)
-    t_load = time.perf_counter() - t0
-    cm = compile_network(net, backend, energy)
-    cm.timings.setdefault("load_s", t_load)
-    return cm
+def load_model(path: str | Path, variant: str | None = None, backend: str = "c", energy: bool = True,
+               cached: bool = True) -> CompiledModel:
+    """The model of a topology file, from the input-keyed cache when possible
+    (:func:`generator.pipeline.load_model`)."""
+    from . import pipeline
+    return pipeline.load_model(path, variant, backend, energy, cached)

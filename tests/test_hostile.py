@@ -296,7 +296,7 @@ def test_user_parameter_beside_a_derived_constant_of_the_same_c_name_both_reach_
 def test_every_default_parameter_of_the_hyperbolic_backfill_reaches_the_model():
     """The clash of issue 13.4: the builder's '<law>_Kur' (user default) beside the derived '<law>.Kur'."""
     from generator.model import load_model
-    cm = load_model(HFD)
+    cm = load_model(HFD, cached=False)       # the full IR: its C macros
     user = cm.param_names
     kur = [n for n in user if n.endswith("_Kur")]
     assert kur, user
@@ -308,7 +308,7 @@ def _plant_setup(tmp_path, monkeypatch):
     from generator.model import compile_network
     cache = tmp_path / "cache"
     monkeypatch.setenv("BRIDGEGEN_CACHE", str(cache))
-    from generator import model as _m
+    from generator import pipeline as _m
     monkeypatch.setattr(_m, "_MEMO", {})
     cm = compile_network(topology.load_dict(sdof(), "p.toml"))
     return cm.path
@@ -360,7 +360,7 @@ def test_cache_folders_are_private_whatever_the_umask(tmp_path, monkeypatch):
     from generator.model import compile_network
     cache = tmp_path / "c2"
     monkeypatch.setenv("BRIDGEGEN_CACHE", str(cache))
-    from generator import model as _m
+    from generator import pipeline as _m
     monkeypatch.setattr(_m, "_MEMO", {})
     old = os.umask(0)
     try:
