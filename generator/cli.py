@@ -213,7 +213,7 @@ def cmd_simulate(a) -> int:
     summary["model"] = cm.name
     summary["record"] = {"file": str(a.record), "dt": rec.dt, "duration": rec.duration, "pga": rec.pga}
     if a.output:
-        from .emit_c import write_atomic
+        from .io import write_atomic
         out = Path(a.output)
         out.mkdir(parents=True, exist_ok=True)
         write_atomic(out / "result.json", json.dumps(summary, indent=2) + "\n")

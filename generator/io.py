@@ -16,6 +16,16 @@ from pathlib import Path
 TEMP_GLOB = ".*.tmp"
 
 
+def _umask() -> int:
+    old = os.umask(0o022)
+    os.umask(old)
+    return old
+
+
+# result files get the user's normal permissions (0644 under the usual umask), not mkstemp's 0600
+FILE_MODE = 0o666 & ~_umask()
+
+
 def fsync_dir(folder: str | Path) -> None:
     """fsync a folder (makes renames and creations in it durable); a no-op where unsupported."""
     try:
@@ -30,13 +40,16 @@ def fsync_dir(folder: str | Path) -> None:
         os.close(fd)
 
 
-def write_atomic(path: str | Path, data: bytes | str, durable: bool = True) -> None:
+def write_atomic(path: str | Path, data: bytes | str, durable: bool = True, mode: int | None = None) -> None:
+    """Write ``data`` to ``path`` atomically (see the module docstring); the file gets ``mode``
+    (default: the user's normal permissions, 0666 less the umask)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if isinstance(data, str):
         data = data.encode("utf-8")
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, FILE_MODE if mode is None else mode)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()

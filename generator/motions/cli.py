@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..emit_c import write_atomic
+from ..io import write_atomic
 from . import simqke, spectra
 from .records import read_record, write_text
 

@@ -308,7 +308,7 @@ def read_record(path: str | Path) -> Record:
 
 def write_text(path: str | Path, rec: Record, header: str = "") -> None:
     """Two-column (or multi-column) text, atomically."""
-    from ..emit_c import write_atomic
+    from ..io import write_atomic
     t = rec.time
     acc = rec.acc if rec.acc.ndim == 2 else rec.acc[:, None]
     out = []
@@ -325,7 +325,7 @@ def write_text(path: str | Path, rec: Record, header: str = "") -> None:
 
 def write_at2(path: str | Path, rec: Record, title: str = "bridgegen record") -> None:
     """PEER NGA .AT2 (first support only), in units of g = 9.80665 m/s^2, atomically."""
-    from ..emit_c import write_atomic
+    from ..io import write_atomic
     acc = (rec.acc if rec.acc.ndim == 1 else rec.acc[:, 0]) / G_STANDARD
     lines = ["PEER NGA STRONG MOTION DATABASE RECORD (written by bridgegen)", title,
              "ACCELERATION TIME SERIES IN UNITS OF G", f"NPTS= {rec.n}, DT= {rec.dt:.6f} SEC"]
