@@ -6,8 +6,6 @@ per block), floats printed with ``repr``, no dates, paths or versions.
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import jinja2
@@ -118,6 +116,41 @@ def cse_lines(assign: list[tuple[str, sp.Expr]], indent: str, prefix: str = "t")
 
 def _uses(exprs, sym) -> bool:
     return any(sym in as_expr(e).free_symbols for e in exprs)
+
+
+def linear_in_states(ir: ModelIR, expr) -> bool:
+    """True when ``expr`` is affine in the states x with coefficients of the parameters only
+    (no time, mode or input): its rate is then the same combination of the state rates, which
+    the integrator uses to locate the output's extrema by a cubic Hermite at the step ends."""
+    if expr is None:
+        return False
+    expr = sp.sympify(expr)
+    tab = ir.symbol_table()
+    xs = set()
+    for s in expr.free_symbols:
+        kind = tab.get(s, (None, 0))[0]
+        if kind == "x":
+            xs.add(s)
+        elif kind != "p":
+            return False
+    if expr.has(sp.Piecewise, sp.Abs, sp.sign, sp.Max, sp.Min, sp.Heaviside):
+        return False
+    return all(not (sp.diff(expr, s).free_symbols & xs) for s in xs)
+
+
+def output_linear_flags(ir: ModelIR) -> list[int]:
+    """1 for every output affine in x (named combinations, coordinates, element deformations
+    that are), else 0 (forces, energies). Element deformations are judged on the block's D."""
+    blocks = {f"{b.label}.deformation": b for b in ir.blocks}
+    flags = []
+    for o in ir.outputs:
+        if o.kind in ("named", "coordinate"):
+            flags.append(int(linear_in_states(ir, o.expr)))
+        elif o.kind == "deformation" and o.name in blocks:
+            flags.append(int(linear_in_states(ir, blocks[o.name].D)))
+        else:
+            flags.append(0)
+    return flags
 
 
 def context(ir: ModelIR) -> dict:
@@ -265,6 +298,8 @@ def context(ir: ModelIR) -> dict:
         "multi": ir.multi, "multi_flag": 1 if ir.multi else 0, "nsup": len(ir.supports),
         "n_named": sum(1 for o in ir.outputs if o.kind == "named"),
         "defaults": [repr(float(e.default)) for e in ir.params[:ir.n_user_params]],
+        "y_linear": output_linear_flags(ir),
+        "x_energy": [1 if e.kind == "energy" else 0 for e in ir.states],
     }
 
 
@@ -296,16 +331,9 @@ def render_files(ir: ModelIR) -> dict[str, str]:
 
 
 def write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Atomic write of a generated file (:func:`generator.io.write_atomic`, not fsynced)."""
+    from .io import write_atomic as _w
+    _w(path, text, durable=False)
 
 
 def write_folder(files: dict[str, str], out: Path) -> list[Path]:

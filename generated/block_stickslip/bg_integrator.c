@@ -12,6 +12,14 @@
 
 #include "bg_integrator.h"
 
+/* GCC's -O2 vectorises only loops of a known trip count: let it vectorise the stage loops
+   (element-wise, so the results are bit for bit those of the scalar loops) */
+#if defined(__GNUC__) && !defined(__clang__) && !defined(__INTEL_COMPILER)
+#define BG_VEC __attribute__((optimize("tree-loop-vectorize", "vect-cost-model=cheap")))
+#else
+#define BG_VEC
+#endif
+
 typedef struct {
     const bg_model *m;
     const bg_options *o;
@@ -31,6 +39,17 @@ typedef struct {
     unsigned char *armed, *due, *loc_armed;
     double t, h;
     long next_out;
+    /* peaks: tracked outputs split into linear (Hermite at step ends) and the others (sampled) */
+    int nlin, nnl;
+    int *pk_lin, *pk_nl;              /* output indices */
+    int nlz, *lin_col, *lin_idx;      /* the nonzero coefficients C of the linear ones: state, output */
+    double *lin_c, *lin_c0;           /* coefficients (output unit per state unit) and offsets */
+    double *ly, *lyd, *ly1, *lyd1;    /* linear outputs and rates at the step start and end */
+    /* error norm: weight 1 or 0 per state (energy states excluded), number of weighted states */
+    double *ew;
+    int nctrl, nint;                  /* weighted states; states integrated (see rk4_step) */
+    int dense_ready;                  /* the dense-output coefficients of the current step are set */
+    double seg_lo, seg_hi, seg_a0, seg_sl;  /* record interval [lo, hi) of the last input_at (s, m/s^2, m/s^3) */
 } W;
 
 int bg_version(void) { return BG_INTEGRATOR_VERSION; }
@@ -90,6 +109,7 @@ void bg_default_options(bg_options *o)
     o->event_tol = 1e-13;
     o->max_wall = 0.0;
     o->h_floor = 0.0;
+    o->energy_err = 1;
 }
 
 /* ---------------------------------------------------------------- input ---------------- */
@@ -99,12 +119,25 @@ static void input_at(W *w, double t)
     const bg_input *in = w->in;
     int s;
     if (!w->m->multi && w->nsup == 1) {
-        /* uniform excitation: only the acceleration, linear between samples */
-        double a = 0.0, sx = (t - in->t0) / in->dt;
+        /* uniform excitation: only the acceleration, linear between samples. The sample interval
+           of the last call is kept (DOPRI5 steps stop at the samples, so a whole step reads one). */
+        double a = 0.0, sx;
+        if (t >= w->seg_lo && t < w->seg_hi) {
+            w->u[0] = w->seg_a0 + w->seg_sl * (t - w->seg_lo);
+            return;
+        }
+        sx = (t - in->t0) / in->dt;
         if (in->nsamp > 0 && in->acc && sx >= 0.0) {
             long i = (long)sx, n = in->nsamp;
-            if (i < n - 1) a = in->acc[i] + (in->acc[i + 1] - in->acc[i]) * (sx - (double)i);
-            else if (i == n - 1 && sx == (double)i) a = in->acc[i];
+            if (i < n - 1) {
+                a = in->acc[i] + (in->acc[i + 1] - in->acc[i]) * (sx - (double)i);
+                w->seg_lo = in->t0 + (double)i * in->dt;
+                w->seg_hi = in->t0 + (double)(i + 1) * in->dt;
+                w->seg_a0 = in->acc[i];
+                w->seg_sl = (in->acc[i + 1] - in->acc[i]) / in->dt;
+                /* the cached form must agree with the formula above on the interval's ends */
+                if (!(t >= w->seg_lo && t < w->seg_hi)) w->seg_lo = w->seg_hi = 0.0;
+            } else if (i == n - 1 && sx == (double)i) a = in->acc[i];
         }
         w->u[0] = a;
         return;
@@ -169,12 +202,14 @@ static int fail(W *w, int code, const char *fn, double t, const double *x, const
     return code;
 }
 
-static int finite_vec(const double *v, int n)
+/* 1 when every v[i] is finite: v[i] * 0 is 0 for a finite value and NaN otherwise (no branch
+   per element, no overflow) */
+BG_VEC static int finite_vec(const double *restrict v, int n)
 {
     int i;
-    for (i = 0; i < n; ++i)
-        if (!isfinite(v[i])) return 0;
-    return 1;
+    double s = 0.0;
+    for (i = 0; i < n; ++i) s += v[i] * 0.0;
+    return s == 0.0;
 }
 
 static int eval_f(W *w, double t, const double *x, double *out)
@@ -193,12 +228,23 @@ static int eval_g(W *w, double t, const double *x, double *g)
 
 /* ---------------------------------------------------------------- steps ---------------- */
 
-static int rk4_step(W *w, double h, double *xout)
+/* The stage loops run over the first w->nint states: all of them, or, when the energy states
+   are not tracked, up to the last state that is not an energy quadrature (the trailing energy
+   states then stay at their initial values). Pointers are restrict: the buffers never overlap. */
+#define BG_R double *restrict
+#define BG_CR const double *restrict
+
+BG_VEC static int rk4_step(W *w, double h, double *xout_)
 {
-    int i, rc, n = w->nx;
+    int i, rc, n = w->nint;
     double t = w->t;
-    double *k2 = w->k[1], *k3 = w->k[2], *k4 = w->k[3], *tmp = w->tmp;
-    const double *x = w->x, *k1 = w->f0;
+    BG_R k2 = w->k[1];
+    BG_R k3 = w->k[2];
+    BG_R k4 = w->k[3];
+    BG_R tmp = w->tmp;
+    BG_R xout = xout_;
+    BG_CR x = w->x;
+    BG_CR k1 = w->f0;
     for (i = 0; i < n; ++i) tmp[i] = x[i] + 0.5 * h * k1[i];
     if ((rc = eval_f(w, t + 0.5 * h, tmp, k2)) != 0) return rc;
     for (i = 0; i < n; ++i) tmp[i] = x[i] + 0.5 * h * k2[i];
@@ -228,12 +274,21 @@ static const double
 
 /* One DOPRI5 step of size h from (w->t, w->x) with k1 = w->f0. Writes xout, the stages,
    k7 = f(t+h, xout) into f7 and the error norm into *err (when err != NULL). */
-static int dopri5_step(W *w, double h, double *xout, double *f7, double *err)
+BG_VEC static int dopri5_step(W *w, double h, double *xout_, double *f7_, double *err)
 {
-    int i, rc, n = w->nx;
+    int i, rc, n = w->nint;
     double t = w->t;
-    const double *x = w->x, *k1 = w->f0;
-    double *k2 = w->k[1], *k3 = w->k[2], *k4 = w->k[3], *k5 = w->k[4], *k6 = w->k[5], *tmp = w->tmp;
+    BG_CR x = w->x;
+    BG_CR k1 = w->f0;
+    BG_R k2 = w->k[1];
+    BG_R k3 = w->k[2];
+    BG_R k4 = w->k[3];
+    BG_R k5 = w->k[4];
+    BG_R k6 = w->k[5];
+    BG_R tmp = w->tmp;
+    BG_R xout = xout_;
+    BG_R f7 = f7_;
+    BG_CR ew = w->ew;
     for (i = 0; i < n; ++i) tmp[i] = x[i] + h * a21 * k1[i];
     if ((rc = eval_f(w, t + c2 * h, tmp, k2)) != 0) return rc;
     for (i = 0; i < n; ++i) tmp[i] = x[i] + h * (a31 * k1[i] + a32 * k2[i]);
@@ -254,45 +309,65 @@ static int dopri5_step(W *w, double h, double *xout, double *f7, double *err)
         for (i = 0; i < n; ++i) {
             double e = h * (e1 * k1[i] + e3 * k3[i] + e4 * k4[i] + e5 * k5[i] + e6 * k6[i] + e7 * f7[i]);
             double sc = o->atol + o->rtol * fmax(fabs(x[i]), fabs(xout[i]));
-            s += (e / sc) * (e / sc);
+            s += ew[i] * (e / sc) * (e / sc);
         }
-        *err = sqrt(s / (double)n);
+        *err = sqrt(s / (double)w->nctrl);
     }
     return 0;
 }
 
 /* Dense output of the current step (w->t, w->h): state at t + theta h into out. */
-static void prepare_dense(W *w)
+BG_VEC static void prepare_dense(W *w)
 {
-    int i, n = w->nx;
+    int i, n = w->nint;
     double h = w->h;
+    BG_CR x = w->x;
+    BG_CR x1 = w->x1;
+    BG_CR f0 = w->f0;
+    BG_CR f1 = w->f1;
+    BG_CR k3 = w->k[2];
+    BG_CR k4 = w->k[3];
+    BG_CR k5 = w->k[4];
+    BG_CR k6 = w->k[5];
+    BG_R r1 = w->rr[1];
+    BG_R r2_ = w->rr[2];
+    BG_R r3_ = w->rr[3];
+    BG_R r4 = w->rr[4];
+    w->dense_ready = 1;
     if (w->o->method != BG_DOPRI5) return;
     for (i = 0; i < n; ++i) {
-        double r2 = w->x1[i] - w->x[i];
-        double r3 = h * w->f0[i] - r2;
-        w->rr[0][i] = w->x[i];
-        w->rr[1][i] = r2;
-        w->rr[2][i] = r3;
-        w->rr[3][i] = r2 - h * w->f1[i] - r3;
-        w->rr[4][i] = h * (dd1 * w->f0[i] + dd3 * w->k[2][i] + dd4 * w->k[3][i] + dd5 * w->k[4][i] +
-                           dd6 * w->k[5][i] + dd7 * w->f1[i]);
+        double r2 = x1[i] - x[i];
+        double r3 = h * f0[i] - r2;
+        r1[i] = r2;
+        r2_[i] = r3;
+        r3_[i] = r2 - h * f1[i] - r3;
+        r4[i] = h * (dd1 * f0[i] + dd3 * k3[i] + dd4 * k4[i] + dd5 * k5[i] + dd6 * k6[i] + dd7 * f1[i]);
     }
 }
 
-static void interp(W *w, double th, double *out)
+BG_VEC static void interp(W *w, double th, double *out_)
 {
-    int i, n = w->nx;
-    if (th <= 0.0) { memcpy(out, w->x, sizeof(double) * (size_t)n); return; }
-    if (th >= 1.0) { memcpy(out, w->x1, sizeof(double) * (size_t)n); return; }
+    int i, n = w->nint;
+    BG_R out = out_;
+    BG_CR x = w->x;
+    if (th <= 0.0) { memcpy(out, w->x, sizeof(double) * (size_t)w->nx); return; }
+    if (th >= 1.0) { memcpy(out, w->x1, sizeof(double) * (size_t)w->nx); return; }
+    if (!w->dense_ready) prepare_dense(w);
+    if (n < w->nx) memcpy(out + n, x + n, sizeof(double) * (size_t)(w->nx - n));
     if (w->o->method == BG_DOPRI5) {
         double s = 1.0 - th;
-        for (i = 0; i < n; ++i)
-            out[i] = w->rr[0][i] + th * (w->rr[1][i] + s * (w->rr[2][i] + th * (w->rr[3][i] + s * w->rr[4][i])));
+        BG_CR r1 = w->rr[1];
+        BG_CR r2 = w->rr[2];
+        BG_CR r3 = w->rr[3];
+        BG_CR r4 = w->rr[4];
+        for (i = 0; i < n; ++i) out[i] = x[i] + th * (r1[i] + s * (r2[i] + th * (r3[i] + s * r4[i])));
     } else {
         double h = w->h, t2 = th * th, t3 = t2 * th;
         double h00 = 2 * t3 - 3 * t2 + 1, h10 = t3 - 2 * t2 + th, h01 = -2 * t3 + 3 * t2, h11 = t3 - t2;
-        for (i = 0; i < n; ++i)
-            out[i] = h00 * w->x[i] + h10 * h * w->f0[i] + h01 * w->x1[i] + h11 * h * w->f1[i];
+        BG_CR x1 = w->x1;
+        BG_CR f0 = w->f0;
+        BG_CR f1 = w->f1;
+        for (i = 0; i < n; ++i) out[i] = h00 * x[i] + h10 * h * f0[i] + h01 * x1[i] + h11 * h * f1[i];
     }
 }
 
@@ -303,9 +378,10 @@ static void interp(W *w, double th, double *out)
    The three-sample history is cleared at events (outputs may jump with the mode). */
 static void peak_point(W *w, double t, const double *y)
 {
-    int i;
+    int j;
     bg_result *r = w->r;
-    for (i = 0; i < w->ny; ++i) {
+    for (j = 0; j < w->nnl; ++j) {
+        int i = w->pk_nl[j];
         double v = y[i];
         if (v > r->peak_max[i]) { r->peak_max[i] = v; r->t_max[i] = t; }
         if (v < r->peak_min[i]) { r->peak_min[i] = v; r->t_min[i] = t; }
@@ -337,7 +413,7 @@ static void peak_point(W *w, double t, const double *y)
 static int peaks_at(W *w, double t, const double *x)
 {
     int rc;
-    if (w->ny == 0) return 0;
+    if (w->nnl == 0) return 0;
     input_at(w, t);
     rc = w->m->outputs(t, x, w->d, w->p, w->u, w->y);
     if (rc < 0) return fail(w, BG_ERR_RHS, "outputs", t, x, "outputs function failed");
@@ -350,6 +426,7 @@ static int peaks_at(W *w, double t, const double *x)
 static int peaks_dense(W *w, double th_end)
 {
     int npts = w->nscan + 1, j, rc;
+    if (w->nnl == 0) return 0;
     for (j = 1; j <= npts; ++j) {
         double th = (double)j / (double)npts;
         if (th > th_end) break;
@@ -361,6 +438,132 @@ static int peaks_dense(W *w, double th_end)
         }
         if (rc) return rc;
     }
+    return 0;
+}
+
+/* Linear outputs y = c0 + C x and their rates C xdot (the tracked linear ones). */
+static void lin_eval(const W *w, const double *x, const double *xdot, double *y, double *yd)
+{
+    int j, k;
+    for (j = 0; j < w->nlin; ++j) { y[j] = w->lin_c0[j]; yd[j] = 0.0; }
+    for (k = 0; k < w->nlz; ++k) {
+        y[w->lin_idx[k]] += w->lin_c[k] * x[w->lin_col[k]];
+        yd[w->lin_idx[k]] += w->lin_c[k] * xdot[w->lin_col[k]];
+    }
+}
+
+static void peak_value(bg_result *r, int i, double t, double v)
+{
+    if (v > r->peak_max[i]) { r->peak_max[i] = v; r->t_max[i] = t; }
+    if (v < r->peak_min[i]) { r->peak_min[i] = v; r->t_min[i] = t; }
+}
+
+/* The linear outputs at a (re)start (t, x, xdot): the start of the next step's Hermite. */
+static void lin_restart(W *w, double t, const double *x, const double *xdot)
+{
+    int j;
+    if (w->nlin == 0) return;
+    lin_eval(w, x, xdot, w->ly, w->lyd);
+    for (j = 0; j < w->nlin; ++j) peak_value(w->r, w->pk_lin[j], t, w->ly[j]);
+}
+
+/* Extrema of the linear outputs over [t, t + h]: the cubic Hermite on (y, dy/dt) at both ends
+   (the step-end values at (x1, f1)); its derivative is a quadratic in theta, solved in closed form. */
+static void lin_step(W *w, double t, double h, const double *x1, const double *f1)
+{
+    int j, q;
+    bg_result *r = w->r;
+    if (w->nlin == 0) return;
+    lin_eval(w, x1, f1, w->ly1, w->lyd1);
+    for (j = 0; j < w->nlin; ++j) {
+        int i = w->pk_lin[j];
+        double y0 = w->ly[j], y1 = w->ly1[j], m0 = h * w->lyd[j], m1 = h * w->lyd1[j];
+        /* p'(theta) = a theta^2 + b theta + c */
+        double a = 6.0 * (y0 - y1) + 3.0 * (m0 + m1), b = 6.0 * (y1 - y0) - 4.0 * m0 - 2.0 * m1, c = m0;
+        double th[2], e1v = a + b + c;
+        int nr = 0;
+        peak_value(r, i, t + h, y1);
+        /* p' changes sign inside (0, 1) only if it differs in sign at the ends, or the vertex of
+           the parabola lies inside with the other sign: most steps end here */
+        if (c * e1v > 0.0) {
+            double v;
+            if (a == 0.0) continue;
+            v = -b / (2.0 * a);
+            if (!(v > 0.0 && v < 1.0) || !(c * (c - b * b / (4.0 * a)) < 0.0)) continue;
+        }
+        if (a == 0.0) {
+            if (b != 0.0) th[nr++] = -c / b;
+        } else {
+            double disc = b * b - 4.0 * a * c;
+            if (disc >= 0.0) {
+                /* the numerically stable pair of roots */
+                double sq = sqrt(disc), qq = -0.5 * (b + (b >= 0.0 ? sq : -sq));
+                if (qq != 0.0) { th[nr++] = qq / a; th[nr++] = c / qq; }
+                else th[nr++] = 0.0;
+            }
+        }
+        for (q = 0; q < nr; ++q) {
+            double s = th[q], s2, s3, v;
+            if (!(s > 0.0 && s < 1.0)) continue;
+            s2 = s * s; s3 = s2 * s;
+            v = (2.0 * s3 - 3.0 * s2 + 1.0) * y0 + (s3 - 2.0 * s2 + s) * m0 + (3.0 * s2 - 2.0 * s3) * y1 + (s3 - s2) * m1;
+            peak_value(r, i, t + s * h, v);
+        }
+    }
+    { double *sw = w->ly; w->ly = w->ly1; w->ly1 = sw; sw = w->lyd; w->lyd = w->lyd1; w->lyd1 = sw; }
+}
+
+/* Split the tracked outputs into linear and other ones and read the coefficients of the linear
+   ones: y(0) and y(e_i) - y(0) with the modes and input of the start (exact for an affine y). */
+static int peaks_setup(W *w)
+{
+    const bg_model *m = w->m;
+    bg_result *r = w->r;
+    int i, j, ny = w->ny, nx = w->nx, nsel = r->peak_sel ? r->npeak : ny, nz = 0, cap = 0;
+    double *y0, *xp;
+    for (i = 0; i < ny; ++i) {
+        r->peak_max[i] = r->peak_min[i] = r->t_max[i] = r->t_min[i] = r->peak_sel ? NAN : 0.0;
+    }
+    for (j = 0; j < nsel; ++j) {
+        int k = r->peak_sel ? r->peak_sel[j] : j;
+        if (k < 0 || k >= ny) return fail(w, BG_ERR_ARGS, "bg_integrate", w->t, w->x, "peak_sel: output index out of range");
+        if (r->peak_max[k] == -HUGE_VAL) continue;     /* listed twice */
+        r->peak_max[k] = -HUGE_VAL; r->peak_min[k] = HUGE_VAL; r->t_max[k] = r->t_min[k] = w->t;
+        if (m->y_linear && m->y_linear[k]) w->pk_lin[w->nlin++] = k;
+        else w->pk_nl[w->nnl++] = k;
+    }
+    if (w->nlin == 0) return 0;
+    y0 = w->yprev; xp = w->tmp;
+    memset(xp, 0, sizeof(double) * (size_t)nx);
+    input_at(w, w->t);
+    if (m->outputs(w->t, xp, w->d, w->p, w->u, y0) < 0) return fail(w, BG_ERR_RHS, "outputs", w->t, xp, "outputs function failed");
+    for (j = 0; j < w->nlin; ++j) w->lin_c0[j] = y0[w->pk_lin[j]];
+    for (i = 0; i < nx; ++i) {
+        xp[i] = 1.0;
+        if (m->outputs(w->t, xp, w->d, w->p, w->u, w->y) < 0) return fail(w, BG_ERR_RHS, "outputs", w->t, xp, "outputs function failed");
+        xp[i] = 0.0;
+        for (j = 0; j < w->nlin; ++j) {
+            double cij = w->y[w->pk_lin[j]] - w->lin_c0[j];
+            if (cij == 0.0) continue;
+            if (nz == cap) {
+                int *ni, *nj;
+                double *nc;
+                cap = cap ? 2 * cap : 64;
+                ni = realloc(w->lin_idx, sizeof(int) * (size_t)cap);
+                if (ni) w->lin_idx = ni;
+                nj = realloc(w->lin_col, sizeof(int) * (size_t)cap);
+                if (nj) w->lin_col = nj;
+                nc = realloc(w->lin_c, sizeof(double) * (size_t)cap);
+                if (nc) w->lin_c = nc;
+                if (!ni || !nj || !nc) return fail(w, BG_ERR_ALLOC, "bg_integrate", w->t, NULL, "out of memory");
+            }
+            w->lin_idx[nz] = j;
+            w->lin_col[nz] = i;
+            w->lin_c[nz] = cij;
+            nz++;
+        }
+    }
+    w->nlz = nz;
     return 0;
 }
 
@@ -592,6 +795,8 @@ static void free_w(W *w)
     { int i; for (i = 0; i < 7; ++i) free(w->k[i]); for (i = 0; i < 5; ++i) free(w->rr[i]); }
     free(w->g0); free(w->g1); free(w->ge); free(w->gi); free(w->gA); free(w->gB); free(w->y); free(w->yprev); free(w->ypp);
     free(w->armed); free(w->due); free(w->loc_armed);
+    free(w->pk_lin); free(w->pk_nl); free(w->lin_col); free(w->lin_idx); free(w->lin_c); free(w->lin_c0);
+    free(w->ly); free(w->lyd); free(w->ly1); free(w->lyd1); free(w->ew);
 }
 
 static void *zalloc(size_t n, size_t s) { return calloc(n > 0 ? n : 1, s); }
@@ -607,8 +812,9 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     w.m = m; w.o = o; w.in = in; w.p = p; w.r = r;
     w.nx = nx; w.nd = m->nd; w.ng = ng; w.ny = m->ny; w.nu = m->nu; w.nsup = m->nsup;
     w.nscan = o->n_scan < 0 ? 0 : o->n_scan;
-    /* RK4: sample peaks about every 1e-4 s (the parabola through the last three samples refines them) */
-    w.peak_stride = (o->method == BG_RK4 && o->h > 0.0) ? (long)floor(1e-4 / o->h + 0.5) : 1;
+    /* RK4: sample the peaks of nonlinear outputs about every BG_RK4_PEAK_DT s (the parabola
+       through the last three samples refines them) */
+    w.peak_stride = (o->method == BG_RK4 && o->h > 0.0) ? (long)floor(BG_RK4_PEAK_DT / o->h + 0.5) : 1;
     if (w.peak_stride < 1) w.peak_stride = 1;
     r->n_out = r->n_events = r->steps = r->rejected = r->rhs_calls = 0;
     r->status = 0; r->fail_t = 0.0; r->fail_fn[0] = '\0'; r->message[0] = '\0';
@@ -637,6 +843,24 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     w.yprev = zalloc((size_t)m->ny, sizeof(double));
     w.ypp = zalloc((size_t)m->ny, sizeof(double));
     w.armed = zalloc((size_t)ng, 1); w.due = zalloc((size_t)ng, 1); w.loc_armed = zalloc((size_t)ng, 1);
+    w.pk_lin = zalloc((size_t)m->ny, sizeof(int)); w.pk_nl = zalloc((size_t)m->ny, sizeof(int));
+    w.lin_c0 = zalloc((size_t)m->ny, sizeof(double));
+    w.ly = zalloc((size_t)m->ny, sizeof(double)); w.lyd = zalloc((size_t)m->ny, sizeof(double));
+    w.ly1 = zalloc((size_t)m->ny, sizeof(double)); w.lyd1 = zalloc((size_t)m->ny, sizeof(double));
+    w.ew = zalloc((size_t)nx, sizeof(double));
+    if (!w.pk_lin || !w.pk_nl || !w.lin_c0 || !w.ly || !w.lyd || !w.ly1 || !w.lyd1 || !w.ew) {
+        free_w(&w);
+        return fail(&w, BG_ERR_ALLOC, "bg_integrate", o->t0, NULL, "out of memory");
+    }
+    /* the error norm's states: all, or all but the energy quadratures */
+    for (i = 0; i < nx; ++i) {
+        w.ew[i] = (o->energy_err == 0 && m->x_energy && m->x_energy[i]) ? 0.0 : 1.0;
+        if (w.ew[i] > 0.0) w.nctrl++;
+    }
+    if (w.nctrl == 0) { for (i = 0; i < nx; ++i) w.ew[i] = 1.0; w.nctrl = nx; }
+    w.nint = nx;
+    if (o->energy_err == 0 && m->x_energy)
+        while (w.nint > 1 && m->x_energy[w.nint - 1]) w.nint--;
     if (!w.u || !w.vcum || !w.dcum || !w.x || !w.d || !w.f0 || !w.x1 || !w.f1 || !w.xe || !w.xi || !w.tmp ||
         !w.k[6] || !w.rr[4] || !w.g0 || !w.g1 || !w.ge || !w.gi || !w.gA || !w.gB || !w.y || !w.yprev || !w.ypp || !w.armed || !w.due ||
         !w.loc_armed) {
@@ -654,6 +878,8 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
         }
     }
     memcpy(w.x, x0, sizeof(double) * (size_t)nx);
+    memcpy(w.x1, x0, sizeof(double) * (size_t)nx);   /* the states past nint keep these values */
+    memcpy(w.xe, x0, sizeof(double) * (size_t)nx);
     w.t = o->t0;
     if (d0) memcpy(w.d, d0, sizeof(double) * (size_t)m->nd);
     else if (m->nd > 0) {
@@ -664,7 +890,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
             return rc;
         }
     }
-    for (i = 0; i < m->ny; ++i) { r->peak_max[i] = -HUGE_VAL; r->peak_min[i] = HUGE_VAL; r->t_max[i] = r->t_min[i] = w.t; }
+    if ((rc = peaks_setup(&w)) != 0) { free_w(&w); return rc; }
     if (r->ev_count) memset(r->ev_count, 0, sizeof(long) * (size_t)(ng * BG_MAX_MODES));
     rc = eval_f(&w, w.t, w.x, w.f0);
     if (rc != 0 || !finite_vec(w.f0, nx)) {
@@ -674,6 +900,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     }
     eval_g(&w, w.t, w.x, w.g0);
     for (i = 0; i < ng; ++i) w.armed[i] = (unsigned char)(w.g0[i] > 0.0);
+    lin_restart(&w, w.t, w.x, w.f0);
     if ((rc = peaks_at(&w, w.t, w.x)) != 0) { free_w(&w); return rc; }
     w.h = 1.0;
     if ((rc = sample_outputs(&w, w.t, 0)) != 0) { free_w(&w); return rc; }
@@ -731,8 +958,13 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
                                  : "right-hand side failed");
                 break;
             }
-            if (!finite_vec(w.x1, nx)) {   /* a non-finite f1 was already reported by the rhs */
+            if (!finite_vec(w.x1, nx)) {
                 rc = fail(&w, BG_ERR_NONFINITE, "rhs", w.t, w.x, "non-finite state after an RK4 step");
+                break;
+            }
+            if (!finite_vec(w.f1, nx)) {
+                rc = fail(&w, BG_ERR_NONFINITE, "rhs", w.t, w.x,
+                          "right-hand side reported a non-finite value at a fixed RK4 step");
                 break;
             }
         } else {
@@ -741,7 +973,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
             if (rc < 0) { rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, "right-hand side failed"); break; }
             /* a non-finite stage, state or error estimate: shrink by a fixed factor (a non-finite
                state can come with a finite, even small, error norm, which must not grow the step) */
-            nonfinite = rc > 0 || !isfinite(err) || !finite_vec(w.x1, nx);
+            nonfinite = rc > 0 || !isfinite(err) || !finite_vec(w.x1, nx) || !finite_vec(w.f1, nx);
             if (nonfinite || !(err <= 1.0)) {
                 r->rejected++;
                 if (nonfinite) hnat = BG_FAC_NONFINITE * h;
@@ -758,13 +990,15 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
             }
         }
         w.h = h;
-        prepare_dense(&w);
+        w.dense_ready = 0;      /* the dense output is prepared on first use */
         eval_g(&w, w.t + h, w.x1, w.g1);
         ev = find_event(&w, &kk, &th, &th_lo);
         if (!ev) {
             if ((rc = sample_outputs(&w, w.t + h, 1)) != 0) break;
             /* RK4's steps are tiny: its peaks are sampled every peak_stride steps (and at events) */
-            if (!(o->method == BG_RK4 && w.nscan == 0 && ++w.since_peak < w.peak_stride && w.t + h < t1 - 1e-12 * h)) {
+            lin_step(&w, w.t, h, w.x1, w.f1);
+            if (w.nnl > 0 &&
+                !(o->method == BG_RK4 && w.nscan == 0 && ++w.since_peak < w.peak_stride && w.t + h < t1 - 1e-12 * h)) {
                 w.since_peak = 0;
                 if ((rc = peaks_dense(&w, 1.0)) != 0) break;
             }
@@ -787,6 +1021,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
         /* an event inside the step: redo the step exactly to the event time */
         {
             double tau = 0.0;
+            if (!w.dense_ready) prepare_dense(&w);     /* before refine() overwrites the stages */
             if (th > 0.0) {
                 rc = refine(&w, kk, th, th_lo, &tau);
                 if (rc != 0) { rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, "right-hand side failed during event location"); break; }
@@ -794,6 +1029,14 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
                 if ((rc = sample_outputs(&w, w.t + tau, 1)) != 0) break;
                 if ((rc = peaks_dense(&w, th * (1.0 - 1e-12))) != 0) break;
                 if ((rc = peaks_at(&w, w.t + tau, w.xe)) != 0) break;   /* the event state, old modes */
+                if (w.nlin > 0) {
+                    /* the rate at the event state, old modes: DOPRI5's last stage of the redo step */
+                    if (o->method != BG_DOPRI5 && (rc = eval_f(&w, w.t + tau, w.xe, w.k[6])) != 0) {
+                        rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, "right-hand side failed during event location");
+                        break;
+                    }
+                    lin_step(&w, w.t, tau, w.xe, w.k[6]);
+                }
                 w.t += tau;
                 memcpy(w.x, w.xe, sizeof(double) * (size_t)nx);
                 r->steps++;
@@ -808,6 +1051,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
                 rc = fail(&w, rc < 0 ? BG_ERR_RHS : BG_ERR_NONFINITE, "rhs", w.t, w.x, "right-hand side failed after a jump");
                 break;
             }
+            lin_restart(&w, w.t, w.x, w.f0);
             if (o->method == BG_RK4) {
                 double tg = o->t0 + (double)(ngrid + 1) * o->h;
                 if (tg - w.t <= 1e-9 * o->h) ngrid++;

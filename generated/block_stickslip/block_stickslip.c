@@ -199,12 +199,14 @@ int block_stickslip_init_state(const double *p, double *x)
 }
 
 /* Right-hand side x' = f(t, x, d, p, u). Element forces R (kN or kN m) by mode, then
-   M q'' = -M iota a_g - B^T R with M diagonal. */
-int block_stickslip_rhs(double t, const double *x, const double *d, const double *p, const double *u, double *xdot)
+   M q'' = -M iota a_g - B^T R with M diagonal. xdot must not overlap the inputs. The result is
+   not checked for finiteness here: the integrator checks each step's new state and derivative
+   (a caller that needs the check tests xdot itself). */
+int block_stickslip_rhs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
+        const double *restrict u, double *restrict xdot)
 {
     double R_spring = 0.0;
     double R_bearing = 0.0;
-    int i;
     (void)t; (void)d; (void)u;
 
     { /* spring: kelvin on Delta = -u1 + u2 [Delta m, R kN] */
@@ -243,13 +245,12 @@ int block_stickslip_rhs(double t, const double *x, const double *d, const double
     xdot[X_u2_dot] = -R_spring*p[PD_inv_m2] - u[U_a_g];
     /* relative input energy [kN m/s] */
     xdot[X_energy_input] = -p[P_m1]*u[U_a_g]*x[X_u1_dot] - p[P_m2]*u[U_a_g]*x[X_u2_dot];
-    for (i = 0; i < BLOCK_STICKSLIP_NX; ++i)
-        if (!isfinite(xdot[i])) return 1;
     return 0;
 }
 
 /* Guards of the current modes: an event fires when one falls to <= 0; inactive slots are 1. */
-int block_stickslip_guards(double t, const double *x, const double *d, const double *p, const double *u, double *g)
+int block_stickslip_guards(double t, const double *restrict x, const double *restrict d, const double *restrict p,
+        const double *restrict u, double *restrict g)
 {
     double R_spring = 0.0;
     double R_bearing = 0.0;
@@ -362,7 +363,8 @@ int block_stickslip_init_modes(double t, const double *x, double *d, const doubl
 }
 
 /* Outputs: named responses, coordinates, element deformations and forces, energies. */
-int block_stickslip_outputs(double t, const double *x, const double *d, const double *p, const double *u, double *y)
+int block_stickslip_outputs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
+        const double *restrict u, double *restrict y)
 {
     double R_spring = 0.0;
     double R_bearing = 0.0;

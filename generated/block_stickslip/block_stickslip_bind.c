@@ -8,6 +8,34 @@ static const int block_stickslip_guard_modes[] = {
     0,
     -1};
 
+/* outputs affine in x with coefficients independent of t, d and u (peaks by Hermite at step ends) */
+static const unsigned char block_stickslip_y_linear[] = {
+    1,
+    1,
+    1,
+    1,
+    0,
+    0,
+    1,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0};
+
+/* energy quadrature states (outside the error norm unless asked) */
+static const unsigned char block_stickslip_x_energy[] = {
+    0,
+    0,
+    0,
+    0,
+    1,
+    1,
+    1,
+    0};
+
 const bg_model *block_stickslip_bg_model(void);
 
 const bg_model *block_stickslip_bg_model(void)
@@ -16,6 +44,7 @@ const bg_model *block_stickslip_bg_model(void)
         BLOCK_STICKSLIP_NX, BLOCK_STICKSLIP_ND, BLOCK_STICKSLIP_NP, BLOCK_STICKSLIP_NU, BLOCK_STICKSLIP_NG, BLOCK_STICKSLIP_NY,
         1, 0,
         block_stickslip_guard_modes,
-        block_stickslip_rhs, block_stickslip_guards, block_stickslip_jump, block_stickslip_init_modes, block_stickslip_outputs};
+        block_stickslip_rhs, block_stickslip_guards, block_stickslip_jump, block_stickslip_init_modes, block_stickslip_outputs,
+        block_stickslip_y_linear, block_stickslip_x_energy};
     return &m;
 }

@@ -149,11 +149,13 @@ int sdof_init_state(const double *p, double *x)
 }
 
 /* Right-hand side x' = f(t, x, d, p, u). Element forces R (kN or kN m) by mode, then
-   M q'' = -M iota a_g - B^T R with M diagonal. */
-int sdof_rhs(double t, const double *x, const double *d, const double *p, const double *u, double *xdot)
+   M q'' = -M iota a_g - B^T R with M diagonal. xdot must not overlap the inputs. The result is
+   not checked for finiteness here: the integrator checks each step's new state and derivative
+   (a caller that needs the check tests xdot itself). */
+int sdof_rhs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
+        const double *restrict u, double *restrict xdot)
 {
     double R_support = 0.0;
-    int i;
     (void)t; (void)d; (void)u;
 
     { /* support: kelvin on Delta = u [Delta m, R kN] */
@@ -169,13 +171,12 @@ int sdof_rhs(double t, const double *x, const double *d, const double *p, const 
     xdot[X_u_dot] = -R_support*p[PD_inv_m] - u[U_a_g];
     /* relative input energy [kN m/s] */
     xdot[X_energy_input] = -p[P_m]*u[U_a_g]*x[X_u_dot];
-    for (i = 0; i < SDOF_NX; ++i)
-        if (!isfinite(xdot[i])) return 1;
     return 0;
 }
 
 /* Guards of the current modes: an event fires when one falls to <= 0; inactive slots are 1. */
-int sdof_guards(double t, const double *x, const double *d, const double *p, const double *u, double *g)
+int sdof_guards(double t, const double *restrict x, const double *restrict d, const double *restrict p,
+        const double *restrict u, double *restrict g)
 {
     (void)t; (void)x; (void)d; (void)p; (void)u; (void)g;
     return 0;
@@ -198,7 +199,8 @@ int sdof_init_modes(double t, const double *x, double *d, const double *p, const
 }
 
 /* Outputs: named responses, coordinates, element deformations and forces, energies. */
-int sdof_outputs(double t, const double *x, const double *d, const double *p, const double *u, double *y)
+int sdof_outputs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
+        const double *restrict u, double *restrict y)
 {
     double R_support = 0.0;
     double U_support = 0.0;

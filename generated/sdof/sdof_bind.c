@@ -6,6 +6,27 @@
 static const int sdof_guard_modes[] = {
     -1};
 
+/* outputs affine in x with coefficients independent of t, d and u (peaks by Hermite at step ends) */
+static const unsigned char sdof_y_linear[] = {
+    1,
+    1,
+    1,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0};
+
+/* energy quadrature states (outside the error norm unless asked) */
+static const unsigned char sdof_x_energy[] = {
+    0,
+    0,
+    1,
+    1,
+    0};
+
 const bg_model *sdof_bg_model(void);
 
 const bg_model *sdof_bg_model(void)
@@ -14,6 +35,7 @@ const bg_model *sdof_bg_model(void)
         SDOF_NX, SDOF_ND, SDOF_NP, SDOF_NU, SDOF_NG, SDOF_NY,
         1, 0,
         sdof_guard_modes,
-        sdof_rhs, sdof_guards, sdof_jump, sdof_init_modes, sdof_outputs};
+        sdof_rhs, sdof_guards, sdof_jump, sdof_init_modes, sdof_outputs,
+        sdof_y_linear, sdof_x_energy};
     return &m;
 }

@@ -221,13 +221,15 @@ int two_masses_gap_init_state(const double *p, double *x)
 }
 
 /* Right-hand side x' = f(t, x, d, p, u). Element forces R (kN or kN m) by mode, then
-   M q'' = -M iota a_g - B^T R with M diagonal. */
-int two_masses_gap_rhs(double t, const double *x, const double *d, const double *p, const double *u, double *xdot)
+   M q'' = -M iota a_g - B^T R with M diagonal. xdot must not overlap the inputs. The result is
+   not checked for finiteness here: the integrator checks each step's new state and derivative
+   (a caller that needs the check tests xdot itself). */
+int two_masses_gap_rhs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
+        const double *restrict u, double *restrict xdot)
 {
     double R_spring1 = 0.0;
     double R_spring2 = 0.0;
     double R_joint = 0.0;
-    int i;
     (void)t; (void)d; (void)u;
 
     { /* spring1: kelvin on Delta = u1 [Delta m, R kN] */
@@ -269,13 +271,12 @@ int two_masses_gap_rhs(double t, const double *x, const double *d, const double 
     xdot[X_u2_dot] = -p[PD_inv_m2]*(-R_joint + R_spring2) - u[U_a_g];
     /* relative input energy [kN m/s] */
     xdot[X_energy_input] = -p[P_m1]*u[U_a_g]*x[X_u1_dot] - p[P_m2]*u[U_a_g]*x[X_u2_dot];
-    for (i = 0; i < TWO_MASSES_GAP_NX; ++i)
-        if (!isfinite(xdot[i])) return 1;
     return 0;
 }
 
 /* Guards of the current modes: an event fires when one falls to <= 0; inactive slots are 1. */
-int two_masses_gap_guards(double t, const double *x, const double *d, const double *p, const double *u, double *g)
+int two_masses_gap_guards(double t, const double *restrict x, const double *restrict d, const double *restrict p,
+        const double *restrict u, double *restrict g)
 {
     (void)t; (void)x; (void)d; (void)p; (void)u; (void)g;
     { /* guard 0: joint.1-2 slot 0 */
@@ -325,7 +326,8 @@ int two_masses_gap_init_modes(double t, const double *x, double *d, const double
 }
 
 /* Outputs: named responses, coordinates, element deformations and forces, energies. */
-int two_masses_gap_outputs(double t, const double *x, const double *d, const double *p, const double *u, double *y)
+int two_masses_gap_outputs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
+        const double *restrict u, double *restrict y)
 {
     double R_spring1 = 0.0;
     double R_spring2 = 0.0;

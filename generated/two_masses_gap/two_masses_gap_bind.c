@@ -7,6 +7,38 @@ static const int two_masses_gap_guard_modes[] = {
     0,
     -1};
 
+/* outputs affine in x with coefficients independent of t, d and u (peaks by Hermite at step ends) */
+static const unsigned char two_masses_gap_y_linear[] = {
+    1,
+    1,
+    1,
+    1,
+    0,
+    0,
+    1,
+    0,
+    0,
+    1,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0};
+
+/* energy quadrature states (outside the error norm unless asked) */
+static const unsigned char two_masses_gap_x_energy[] = {
+    0,
+    0,
+    0,
+    0,
+    1,
+    1,
+    1,
+    1,
+    0};
+
 const bg_model *two_masses_gap_bg_model(void);
 
 const bg_model *two_masses_gap_bg_model(void)
@@ -15,6 +47,7 @@ const bg_model *two_masses_gap_bg_model(void)
         TWO_MASSES_GAP_NX, TWO_MASSES_GAP_ND, TWO_MASSES_GAP_NP, TWO_MASSES_GAP_NU, TWO_MASSES_GAP_NG, TWO_MASSES_GAP_NY,
         1, 0,
         two_masses_gap_guard_modes,
-        two_masses_gap_rhs, two_masses_gap_guards, two_masses_gap_jump, two_masses_gap_init_modes, two_masses_gap_outputs};
+        two_masses_gap_rhs, two_masses_gap_guards, two_masses_gap_jump, two_masses_gap_init_modes, two_masses_gap_outputs,
+        two_masses_gap_y_linear, two_masses_gap_x_energy};
     return &m;
 }

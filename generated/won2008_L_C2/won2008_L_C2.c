@@ -658,8 +658,11 @@ int won2008_L_C2_init_state(const double *p, double *x)
 }
 
 /* Right-hand side x' = f(t, x, d, p, u). Element forces R (kN or kN m) by mode, then
-   M q'' = -M iota a_g - B^T R with M diagonal. */
-int won2008_L_C2_rhs(double t, const double *x, const double *d, const double *p, const double *u, double *xdot)
+   M q'' = -M iota a_g - B^T R with M diagonal. xdot must not overlap the inputs. The result is
+   not checked for finiteness here: the integrator checks each step's new state and derivative
+   (a caller that needs the check tests xdot itself). */
+int won2008_L_C2_rhs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
+        const double *restrict u, double *restrict xdot)
 {
     double R_backfill_A1 = 0.0;
     double R_pier_P1 = 0.0;
@@ -678,7 +681,6 @@ int won2008_L_C2_rhs(double t, const double *x, const double *d, const double *p
     double R_joint_A1_P1 = 0.0;
     double R_joint_P1_P2 = 0.0;
     double R_joint_P2_A2 = 0.0;
-    int i;
     (void)t; (void)d; (void)u;
 
     { /* backfill.A1: abutment_linear on Delta = -u_A1 [Delta m, R kN] */
@@ -955,13 +957,12 @@ int won2008_L_C2_rhs(double t, const double *x, const double *d, const double *p
     const double e2 = p[P_m_ftg]*u[U_a_g];
     const double e3 = p[P_m_span]*u[U_a_g];
     xdot[X_energy_input] = -e0*x[X_u_A1_dot] - e0*x[X_u_A2_dot] - e1*x[X_u_P1_cap_dot] - e1*x[X_u_P2_cap_dot] - e2*x[X_u_P1_ftg_dot] - e2*x[X_u_P2_ftg_dot] - e3*x[X_u_S1_dot] - e3*x[X_u_S2_dot] - e3*x[X_u_S3_dot];
-    for (i = 0; i < WON2008_L_C2_NX; ++i)
-        if (!isfinite(xdot[i])) return 1;
     return 0;
 }
 
 /* Guards of the current modes: an event fires when one falls to <= 0; inactive slots are 1. */
-int won2008_L_C2_guards(double t, const double *x, const double *d, const double *p, const double *u, double *g)
+int won2008_L_C2_guards(double t, const double *restrict x, const double *restrict d, const double *restrict p,
+        const double *restrict u, double *restrict g)
 {
     (void)t; (void)x; (void)d; (void)p; (void)u; (void)g;
     { /* guard 0: backfill.A1 slot 0 */
@@ -1363,7 +1364,8 @@ int won2008_L_C2_init_modes(double t, const double *x, double *d, const double *
 }
 
 /* Outputs: named responses, coordinates, element deformations and forces, energies. */
-int won2008_L_C2_outputs(double t, const double *x, const double *d, const double *p, const double *u, double *y)
+int won2008_L_C2_outputs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
+        const double *restrict u, double *restrict y)
 {
     double R_backfill_A1 = 0.0;
     double R_pier_P1 = 0.0;

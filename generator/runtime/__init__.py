@@ -23,6 +23,7 @@ import signal
 import socket
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,7 +41,7 @@ STATUS = {0: "ok", -1: "model function failed", -2: "non-finite state", -3: "ste
           -8: "bad arguments", -9: "interrupted", -10: "wall-clock limit"}
 BG_ERR_NONFINITE, BG_ERR_STEPSIZE, BG_ERR_CASCADE, BG_ERR_MAXSTEPS = -2, -3, -4, -5
 BG_ERR_INTERRUPTED, BG_ERR_WALLTIME = -9, -10
-INTEGRATOR_VERSION = 2        # bg_integrator.h BG_INTEGRATOR_VERSION: the struct layouts below
+INTEGRATOR_VERSION = 3        # bg_integrator.h BG_INTEGRATOR_VERSION: the struct layouts below
 
 # Diagnosis of a stopped run (see diagnose()).
 FD_REL_STEP = 1e-6            # central-difference step of the Jacobian, relative to max(|x_j|, state scale)
@@ -61,7 +62,8 @@ class BGModel(C.Structure):
     _fields_ = [("nx", C.c_int), ("nd", C.c_int), ("np", C.c_int), ("nu", C.c_int), ("ng", C.c_int),
                 ("ny", C.c_int), ("nsup", C.c_int), ("multi", C.c_int), ("guard_mode", IP),
                 ("rhs", C.c_void_p), ("guards", C.c_void_p), ("jump", C.c_void_p),
-                ("init_modes", C.c_void_p), ("outputs", C.c_void_p)]
+                ("init_modes", C.c_void_p), ("outputs", C.c_void_p),
+                ("y_linear", C.POINTER(C.c_ubyte)), ("x_energy", C.POINTER(C.c_ubyte))]
 
 
 class BGOptions(C.Structure):
@@ -69,7 +71,7 @@ class BGOptions(C.Structure):
                 ("rtol", C.c_double), ("atol", C.c_double), ("hmax", C.c_double), ("hmin", C.c_double),
                 ("n_scan", C.c_int), ("max_cascade", C.c_int), ("max_steps", C.c_long),
                 ("out_dt", C.c_double), ("event_tol", C.c_double), ("max_wall", C.c_double),
-                ("h_floor", C.c_double)]
+                ("h_floor", C.c_double), ("energy_err", C.c_int)]
 
 
 class BGInput(C.Structure):
@@ -84,7 +86,7 @@ class BGResult(C.Structure):
                 ("n_out", C.c_long), ("n_events", C.c_long), ("steps", C.c_long), ("rejected", C.c_long),
                 ("rhs_calls", C.c_long), ("status", C.c_int), ("t_final", C.c_double), ("fail_t", C.c_double),
                 ("fail_fn", C.c_char * 32), ("message", C.c_char * 256), ("y_final", DP),
-                ("max_steps", C.c_long), ("h_last", C.c_double)]
+                ("max_steps", C.c_long), ("h_last", C.c_double), ("npeak", C.c_int), ("peak_sel", IP)]
 
 
 def _dp(a: np.ndarray):
@@ -167,12 +169,22 @@ class Result:
     x_final: np.ndarray
     d_final: np.ndarray
     meta: dict = field(default_factory=dict)
+    requested: list[str] | None = None     # the outputs whose peaks were tracked (None: every output)
+    energy_tracked: bool = True            # the energy states steered the step (see integrate())
 
     def index(self, name: str) -> int:
         return self.output_names.index(name)
 
+    @property
+    def peak_names(self) -> list[str]:
+        """The outputs with peaks: the requested ones, else every output."""
+        return list(self.requested) if self.requested is not None else list(self.output_names)
+
     def peak(self, name: str) -> dict:
         i = self.index(name)
+        if self.requested is not None and name not in self.requested:
+            raise IntegrationError(f"{self.model}: the peak of '{name}' was not tracked in this run (outputs "
+                                   f"requested: {', '.join(self.requested)})")
         mx, mn = float(self.peak_max[i]), float(self.peak_min[i])
         if abs(mx) >= abs(mn):
             am, ta = abs(mx), float(self.t_max[i])
@@ -183,13 +195,15 @@ class Result:
 
     @property
     def peaks(self) -> dict[str, dict]:
-        return {n: self.peak(n) for n in self.output_names}
+        return {n: self.peak(n) for n in self.peak_names}
 
     def final(self, name: str) -> float:
         return float(self.final_outputs[self.index(name)])
 
     def energy(self) -> dict:
-        if "energy.input" not in self.output_names:
+        """The energy balance at the end of the run (kN m), {} when the model has no energy states
+        or the run did not track them (outputs requested without energy.* and energy not asked)."""
+        if "energy.input" not in self.output_names or not self.energy_tracked:
             return {}
         e = {k: self.final(f"energy.{k}") for k in ("input", "kinetic", "strain", "dissipated")}
         inp = e["input"]
@@ -205,7 +219,7 @@ class Result:
         import json as _json
         out = {}
         for c in _json.loads(self.meta.get("seat_checks", "[]")):
-            if c["output"] not in self.output_names:
+            if c["output"] not in self.peak_names:
                 continue
             slip = self.peak(c["output"])["absmax"]
             e = {"peak_slip": slip}
@@ -218,7 +232,7 @@ class Result:
         return out
 
     def summary(self, names: list[str] | None = None) -> dict:
-        names = names or self.output_names
+        names = names or self.peak_names
         out = {"peaks": {n: self.peak(n) for n in names}, "events": dict(sorted(self.events.items())),
                "energy": self.energy(), "stats": self.stats}
         u = self.unseating()
@@ -248,6 +262,40 @@ class Result:
         np.savez(tmp, t=self.t, y=self.y, sampled=np.array(self.sampled), outputs=np.array(self.output_names),
                  peak_max=self.peak_max, peak_min=self.peak_min, t_max=self.t_max, t_min=self.t_min)
         os.replace(tmp, path)
+
+
+class _EventLog(Sequence):
+    """The event log of a run, (time s, guard, event name, mode before, mode after) per event,
+    kept as the C arrays and turned into tuples only when read (building the list of a few
+    hundred tuples cost ~0.7 ms per run, more than a third of a short analysis)."""
+
+    def __init__(self, t, g, mb, ma, names: dict):
+        self._a = (t, g, mb, ma)
+        self._names = names
+        self._list = None
+
+    def _build(self):
+        if self._list is None:
+            t, g, mb, ma = self._a
+            nm = self._names
+            self._list = [(float(a), int(b), nm.get((int(b), int(c)), "?"), int(c), int(d))
+                          for a, b, c, d in zip(t.tolist(), g.tolist(), mb.tolist(), ma.tolist())]
+        return self._list
+
+    def __len__(self):
+        return len(self._a[0])
+
+    def __getitem__(self, i):
+        return self._build()[i]
+
+    def __iter__(self):
+        return iter(self._build())
+
+    def __eq__(self, other):
+        return list(self) == list(other)
+
+    def __repr__(self):
+        return repr(self._build())
 
 
 class _Watcher:
@@ -455,12 +503,22 @@ def diagnose(cm, p, opts: "Options", t: float, x, d, x0=None, d0=None, duration:
 
 
 def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, sample: list[str] | None = None,
-              x0: np.ndarray | None = None, d0: np.ndarray | None = None, t0: float = 0.0) -> Result:
+              x0: np.ndarray | None = None, d0: np.ndarray | None = None, t0: float = 0.0,
+              outputs: list[str] | None = None, energy: bool | None = None) -> Result:
     """Run one analysis of a compiled model ``cm`` (see :class:`generator.model.CompiledModel`).
 
     ``acc``: ground acceleration samples (m/s^2), shape (n,) or (n, n_supports); ``dt_rec``:
     their interval (s); ``p``: full parameter vector (derived constants filled in); ``t0``:
-    time of the first sample (s). Raises IntegrationError when the run stops early (step
+    time of the first sample (s).
+
+    ``outputs``: the outputs whose peaks are tracked (None: every output, the default run);
+    the run pays only for these (a linear output costs a few multiplications per step, a
+    nonlinear one an evaluation of the outputs at every scan point). ``energy``: whether the
+    energy states steer the DOPRI5 step and the energy balance is reported (None: when
+    ``outputs`` is None or names an ``energy.*`` or ``*.dissipated`` output). Without it the
+    energy states are still integrated but uncontrolled, and ``Result.energy()`` is {}.
+
+    Raises IntegrationError when the run stops early (step
     budget, step-size collapse, wall-clock limit, non-finite state: with time, state, the
     stiffest state and a hint) or when the sampled outputs would need more than
     ``opts.max_output_bytes``; Interrupted on Ctrl-C.
@@ -488,6 +546,17 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     unknown = [s for s in sample if s not in names]
     if unknown:
         raise IntegrationError(f"{cm.name}: unknown output(s) to sample: {', '.join(unknown)}")
+    if outputs is not None:
+        if isinstance(outputs, str):
+            outputs = [outputs]
+        outputs = list(dict.fromkeys(outputs))
+        unknown = [s for s in outputs if s not in names]
+        if unknown:
+            raise IntegrationError(f"{cm.name}: unknown output(s): {', '.join(unknown)}")
+        if not outputs:
+            raise IntegrationError(f"{cm.name}: outputs is empty (None tracks every output)")
+    if energy is None:
+        energy = outputs is None or any(o.startswith("energy.") or o.endswith(".dissipated") for o in outputs)
     cap = int(duration / opts.out_dt) + 2 if opts.out_dt > 0 and sample else 0
     need = cap * (len(sample) + 1) * 8
     if need > opts.max_output_bytes:
@@ -519,6 +588,7 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     o.max_cascade, o.max_steps = opts.max_cascade, int(opts.max_steps)
     o.out_dt, o.event_tol = opts.out_dt, opts.event_tol
     o.max_wall, o.h_floor = opts.max_wall, opts.h_floor
+    o.energy_err = 1 if energy else 0
     inp = BGInput(n, dt_rec, t0, _dp(acc))
     sel = np.array([names.index(s) for s in sample] or [0], dtype=np.intc)
     out_t = np.zeros(max(cap, 1))
@@ -541,6 +611,11 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     r.ev_guard, r.ev_mode_before, r.ev_mode_after = (a.ctypes.data_as(IP) for a in (ev_g, ev_mb, ev_ma))
     r.ev_count = ev_count.ctypes.data_as(LP)
     r.x_final, r.d_final, r.fail_x, r.y_final = _dp(xf), _dp(df), _dp(fx), _dp(yf)
+    if outputs is not None:
+        pk_sel = np.array([names.index(s) for s in outputs], dtype=np.intc)
+        r.npeak, r.peak_sel = len(pk_sel), pk_sel.ctypes.data_as(IP)
+    else:
+        r.npeak, r.peak_sel = 0, None
     x0 = cm.init_state(p) if x0 is None else np.ascontiguousarray(x0, dtype=float)
     if x0.shape != (nx,) or not np.all(np.isfinite(x0)):
         raise IntegrationError(f"{cm.name}: the initial state must be {nx} finite values")
@@ -581,10 +656,10 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
                 nm = evnames.get((k, mb), f"guard{k}.mode{mb}")
                 events[nm] = events.get(nm, 0) + cnt
     nlog = min(int(r.n_events), ecap)
-    log = [(float(ev_t[i]), int(ev_g[i]), evnames.get((int(ev_g[i]), int(ev_mb[i])), "?"), int(ev_mb[i]),
-            int(ev_ma[i])) for i in range(nlog)]
+    log = _EventLog(ev_t[:nlog], ev_g[:nlog], ev_mb[:nlog], ev_ma[:nlog], evnames)
     nout = int(r.n_out)
     stats = {"steps": int(r.steps), "rejected": int(r.rejected), "rhs_calls": int(r.rhs_calls),
              "events": int(r.n_events), "wall_s": wall, "step_budget": int(r.max_steps)}
     return Result(cm.name, opts.method, names, pmax, pmin, tmax, tmin, events, log, stats, out_t[:nout].copy(),
-                  out_y[:nout, : len(sample)].copy(), sample, yf[:ny].copy(), xf, df[:nd].copy(), dict(cm.ir.meta))
+                  out_y[:nout, : len(sample)].copy(), sample, yf[:ny].copy(), xf, df[:nd].copy(), dict(cm.ir.meta),
+                  requested=outputs, energy_tracked=bool(energy))

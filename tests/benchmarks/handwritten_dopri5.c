@@ -96,7 +96,12 @@ static void hermite_peaks(double *am, const double *y0, const double *d0, const 
         double b = -6 * y0[i] - 4 * m0 + 6 * y1[i] - 2 * m1, cc = m0, th[2], disc;
         int nr = 0;
         if (fabs(y1[i]) > am[i]) am[i] = fabs(y1[i]);
-        if (d0[i] * d1[i] > 0.0 && a * cc >= 0.0) continue;     /* no extremum inside */
+        if (cc * (a + b + cc) > 0.0) {                         /* same sign at the ends: an extremum */
+            double v;                                           /* inside only past the vertex */
+            if (a == 0.0) continue;
+            v = -b / (2 * a);
+            if (!(v > 0.0 && v < 1.0) || !(cc * (cc - b * b / (4 * a)) < 0.0)) continue;
+        }
         if (a == 0.0) { if (b != 0.0) th[nr++] = -cc / b; }
         else {
             disc = b * b - 4 * a * cc;

@@ -238,12 +238,10 @@ int two_masses_gap_rhs(double t, const double *x, const double *d, const double 
 {
     const casadi_real *arg[5];
     casadi_real *res[1];
-    int i;
     arg[0] = &t; arg[1] = x; arg[2] = d; arg[3] = p; arg[4] = u;
     res[0] = xdot;
+    /* as the C backend: no finiteness check here, the integrator checks each step */
     if (call_rhs(arg, res)) return -1;
-    for (i = 0; i < TWO_MASSES_GAP_NX; ++i)
-        if (!isfinite(xdot[i])) return 1;
     return 0;
 }
 

@@ -619,12 +619,10 @@ int won2008_L_C2_rhs(double t, const double *x, const double *d, const double *p
 {
     const casadi_real *arg[5];
     casadi_real *res[1];
-    int i;
     arg[0] = &t; arg[1] = x; arg[2] = d; arg[3] = p; arg[4] = u;
     res[0] = xdot;
+    /* as the C backend: no finiteness check here, the integrator checks each step */
     if (call_rhs(arg, res)) return -1;
-    for (i = 0; i < WON2008_L_C2_NX; ++i)
-        if (!isfinite(xdot[i])) return 1;
     return 0;
 }
 

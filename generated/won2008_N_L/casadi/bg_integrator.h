@@ -12,9 +12,23 @@
  * contact) is disarmed; if it is negative at the first scan point of the next step it fires
  * at the restart time itself (one that stays exactly 0 does not fire).
  *
- * Peaks of every output are taken at the step ends and interior scan points (RK4: about every
- * 1e-4 s, and at events), each interior extremum refined by the vertex of the parabola through
- * the last three samples.
+ * Peaks: of every output, or of the outputs listed in bg_result.peak_sel. An output flagged
+ * linear by the model (bg_model.y_linear: affine in x, coefficients independent of t, d and u)
+ * has its rate dy/dt = C xdot from the step-end derivatives the method has anyway: its extrema
+ * are located by a cubic Hermite on (y, dy/dt) across every accepted step (and the part of a
+ * step up to an event), no output evaluation inside a step. The coefficients C are read once per
+ * run by probing the outputs function at x = 0 and at the unit vectors. Any other output (forces
+ * of nonlinear laws, energies) is sampled at the step ends and interior scan points (RK4: about
+ * every BG_RK4_PEAK_DT s, and at events), each interior extremum refined by the vertex of the
+ * parabola through the last three samples.
+ *
+ * Energy states (bg_model.x_energy: quadratures that feed back into nothing) enter the DOPRI5
+ * error norm only when bg_options.energy_err is 1 (the default); with 0 they are integrated but
+ * do not steer the step (the norm is the RMS over the other states).
+ *
+ * Non-finite values: the model's rhs does not check its result; the integrator checks the new
+ * state and its derivative once per step (DOPRI5: a non-finite stage, state or error norm
+ * rejects the step with the factor BG_FAC_NONFINITE; RK4: stops with BG_ERR_NONFINITE).
  *
  * Units are those of the model (kN, m, s, t). Return codes follow SUNDIALS CVODE: model
  * functions return 0 (ok), > 0 (recoverable: the adaptive method retries a smaller step),
@@ -42,7 +56,7 @@
 extern "C" {
 #endif
 
-#define BG_INTEGRATOR_VERSION 2
+#define BG_INTEGRATOR_VERSION 3
 #define BG_MAX_MODES 8
 
 /* bounds of a run (see the header comment) */
@@ -53,6 +67,7 @@ extern "C" {
 #define BG_MAX_STEPS_CAP 1e9            /* the default budget never exceeds this many steps */
 #define BG_HMIN_ULPS 8.0                /* relative floor of the DOPRI5 step, in units of eps |t| */
 #define BG_WALL_CHECK_STEPS 256         /* loop iterations between two reads of the clock */
+#define BG_RK4_PEAK_DT 1e-4             /* s: RK4 samples the peaks of nonlinear outputs about this often */
 
 typedef int (*bg_rhs_fn)(double t, const double *x, const double *d, const double *p, const double *u,
                          double *xdot);
@@ -73,6 +88,9 @@ typedef struct bg_model {
     bg_jump_fn jump;
     bg_init_modes_fn init_modes;
     bg_outputs_fn outputs;
+    /* appended in version 3 (NULL: none) */
+    const unsigned char *y_linear;   /* ny flags: output affine in x, coefficients independent of t, d, u */
+    const unsigned char *x_energy;   /* nx flags: energy quadrature states (feed back into nothing) */
 } bg_model;
 
 enum { BG_RK4 = 0, BG_DOPRI5 = 1 };
@@ -104,6 +122,8 @@ typedef struct bg_options {
     double event_tol;    /* time tolerance of event location (s) */
     double max_wall;     /* wall-clock limit (s); 0: none */
     double h_floor;      /* floor on the mean DOPRI5 step behind the default budget (s); 0: BG_H_FLOOR */
+    /* appended in version 3 */
+    int energy_err;      /* 1 (default): energy states enter the DOPRI5 error norm; 0: they do not */
 } bg_options;
 
 typedef struct bg_input {
@@ -133,6 +153,9 @@ typedef struct bg_result {
                                             the input at t_final */
     long max_steps;                      /* the step budget the run had */
     double h_last;                       /* the last step size attempted (s) */
+    /* appended in version 3 */
+    int npeak; const int *peak_sel;      /* outputs whose peaks are tracked; peak_sel NULL: all ny (the
+                                            peak arrays stay ny long; entries not tracked are NaN) */
 } bg_result;
 
 void bg_default_options(bg_options *o);
