@@ -1065,6 +1065,12 @@ def system_curve(psdms: list, caps: list, corr: np.ndarray, ims: np.ndarray, n_m
     zc = rng.standard_normal((n_mc, m))
     a = np.array([p.a for p in psdms]); b = np.array([p.b for p in psdms]); bd = np.array([p.beta for p in psdms])
     lc = np.log([c[0] for c in caps]) + np.array([c[1] for c in caps]) * zc        # n_mc x m
+    if np.all(b > 0):
+        # every demand grows with the IM: sample i fails from ln IM = min_j (lc - a - bd z)_j / b_j on,
+        # so P(IM) is the empirical CDF of that threshold (the same numbers as the loop below, at once)
+        x_star = np.min((lc - a - bd * z) / b, axis=1)
+        xs = np.sort(x_star)
+        return np.searchsorted(xs, np.log(np.asarray(ims, float)), side="left") / n_mc
     out = np.empty(len(ims))
     for k, im in enumerate(ims):
         ld = a + b * math.log(im) + bd * z

@@ -151,6 +151,13 @@ def test_system_of_independent_components_against_closed_form():
     Pi = [F.ncdf(np.log(ims / m) / s) for m, s in (F.component_fragility(p, *c) for p, c in zip(ps, caps))]
     closed = 1 - np.prod([1 - x for x in Pi], axis=0)
     assert np.max(np.abs(P - closed)) < 0.02       # measured 0.0023 (MC std <= 0.0011 at 2e5 samples)
+    # a demand that falls with the IM takes the general (loop) path of system_curve: same closed form
+    ps3 = ps[:2] + [F.PSDM(-4.0, -0.5, 0.3, 100, 0, 1, 0, 0)]
+    caps3 = caps[:2] + [(0.01, 0.4)]
+    P3 = F.system_curve(ps3, caps3, np.eye(3), ims, 200000, np.random.default_rng(4))
+    Pi3 = [F.ncdf((p.a + p.b * np.log(ims) - math.log(c[0])) / math.hypot(p.beta, c[1])) for p, c in zip(ps3, caps3)]
+    assert np.max(np.abs(Pi3[0] - Pi[0])) < 1e-12           # the closed form of an increasing demand, both ways
+    assert np.max(np.abs(P3 - (1 - np.prod([1 - x for x in Pi3], axis=0)))) < 0.003    # measured 0.00026
     # fully correlated demands, deterministic capacities, equal slopes and dispersions: P_sys = max_i P_i
     ps2 = [F.PSDM(-3.0, 1.0, 0.4, 100, 0, 1, 0, 0), F.PSDM(-2.5, 1.0, 0.4, 100, 0, 1, 0, 0)]
     caps2 = [(0.02, 0.0), (0.05, 0.0)]
