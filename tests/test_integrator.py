@@ -276,3 +276,98 @@ def test_numerical_failure_reports_time_and_state():
     with pytest.raises(IntegrationError) as ei:
         integrate(cm, np.ones(101), 0.01, p, Options(method="rk4", dt=1e-3))
     assert ei.value.function == "rhs" and ei.value.t < 1.0 and "non-finite" in str(ei.value)
+
+
+# --- peaks of the requested outputs (issue 15) -------------------------------------------------
+
+STUDY_OUTPUTS = ["unit.A1", "unit.P1", "unit.P2", "unit.A2", "joint.A1-P1", "joint.P1-P2", "joint.P2-A2"]
+
+
+def exact_free_extrema(u0=0.05, v0=0.3, w=2 * math.pi, z=0.05, T=3.0):
+    """Largest maximum and smallest minimum (m) of the damped free response over [0, T] and
+    their times (s): the roots of its closed-form derivative, by Brent's method."""
+    from scipy.optimize import brentq
+    wd = w * math.sqrt(1 - z * z)
+    a, b = u0, (v0 + z * w * u0) / wd
+
+    def du(t):   # d/dt of exp(-z w t) (a cos(wd t) + b sin(wd t))
+        return math.exp(-z * w * t) * ((b * wd - z * w * a) * math.cos(wd * t) - (a * wd + z * w * b) * math.sin(wd * t))
+    ts = np.linspace(0.0, T, 3001)
+    roots = [brentq(du, p, q, xtol=1e-15) for p, q in zip(ts[:-1], ts[1:]) if du(p) * du(q) < 0]
+    vals = [float(free_response(np.array([t]), u0, v0, w, z)[0]) for t in roots]
+    i, j = int(np.argmax(vals)), int(np.argmin(vals))
+    return vals[i], roots[i], vals[j], roots[j]
+
+
+@pytest.mark.parametrize("opts,tol_y,tol_t", [
+    # measured: max/min 2.7e-8 / 2.6e-8 of u0, times 2.4e-7 / 2.7e-7 s
+    (Options(method="dopri5", rtol=1e-8, atol=1e-10), 3e-7, 3e-6),
+    # measured: max/min 1.7e-12 / 8.1e-12 of u0, times 2.8e-10 / 2.6e-10 s
+    (Options(method="rk4", dt=1e-3), 1e-10, 3e-9)])
+def test_linear_output_peaks_by_hermite_match_the_closed_form_extrema(osc, opts, tol_y, tol_t):
+    """A linear output's extrema come from the cubic Hermite on (y, dy/dt) across each step; in
+    free vibration they equal the closed-form extrema to the method's own error."""
+    ymax, tmax, ymin, tmin = exact_free_extrema()
+    p = osc.params()
+    x0 = osc.init_state(p)
+    x0[0], x0[1] = 0.05, 0.3
+    r = osc.simulate(np.zeros(7), 0.5, opts, x0=x0, outputs=["disp"])
+    pk = r.peak("disp")
+    assert abs(pk["max"] - ymax) / 0.05 < tol_y and abs(pk["min"] - ymin) / 0.05 < tol_y, (pk, ymax, ymin)
+    assert abs(pk["t_max"] - tmax) < tol_t and abs(pk["t_min"] - tmin) < tol_t, (pk, tmax, tmin)
+
+
+def test_outputs_and_linearity_flags_of_the_bind_table(osc):
+    from generator import emit_c, ir, mechanics
+    flags = emit_c.output_linear_flags(ir.build(mechanics.derive(sdof())))
+    # named output, coordinate and a deformation are affine in x; the force and energies are not
+    # treated as such (forces come from mode blocks, energies are quadratic or quadratures)
+    assert dict(zip(osc.output_names, flags)) == {
+        "disp": 1, "u": 1, "support.deformation": 1, "support.force": 0, "support.dissipated": 0,
+        "energy.input": 0, "energy.kinetic": 0, "energy.strain": 0, "energy.dissipated": 0}
+    assert [osc.model_struct.y_linear[i] for i in range(len(flags))] == flags
+    kinds = [e.kind for e in osc.ir.states]
+    assert [osc.model_struct.x_energy[i] for i in range(len(kinds))] == [int(k == "energy") for k in kinds]
+
+
+def test_only_the_requested_peaks_are_reported(osc):
+    acc = np.sin(np.arange(0.0, 5.0001, 0.01))
+    r = osc.simulate(acc, 0.01, Options(), outputs=["disp", "support.force"])
+    assert list(r.peaks) == ["disp", "support.force"]
+    with pytest.raises(IntegrationError, match="the peak of 'u' was not tracked in this run"):
+        r.peak("u")
+    assert r.energy() == {}                      # not asked: the energy states did not steer the step
+    re_ = osc.simulate(acc, 0.01, Options(), outputs=["disp", "energy.input"])
+    assert re_.energy()["balance_error"] < 1.5e-9  # asked through an energy output (measured 1.5e-10)
+    with pytest.raises(IntegrationError, match="unknown output.*: nope"):
+        osc.simulate(acc, 0.01, Options(), outputs=["disp", "nope"])
+    with pytest.raises(IntegrationError, match="outputs is empty"):
+        osc.simulate(acc, 0.01, Options(), outputs=[])
+
+
+def test_requested_peaks_equal_the_default_run_bit_for_bit(won, record):
+    """With the energy states steering the step as in the default run, choosing the outputs
+    changes no arithmetic: the requested peaks, linear or not, are those of the default run."""
+    rec = record(0.4, 2)
+    cm = won("N-L")
+    names = STUDY_OUTPUTS + ["pier.P1.force", "backfill.A1.force"]
+    full = cm.simulate(rec.acc, rec.dt, Options(rtol=1e-6))
+    part = cm.simulate(rec.acc, rec.dt, Options(rtol=1e-6), outputs=names, energy=True)
+    assert part.stats["steps"] == full.stats["steps"] and part.events == full.events
+    for n in names:
+        assert part.peak(n) == full.peak(n), n
+    assert part.energy() == full.energy()
+
+
+def test_study_outputs_without_energy_stay_at_the_tolerance(won, record):
+    """The study's run (7 outputs, no energy states in the error norm) takes other steps than
+    the default run; its peaks stay within the tolerance's order of a tight solution. (Event
+    counts may differ from the tight run's by a grazing pair: 769 vs 771 at rtol 1e-8.)"""
+    rec = record(0.4, 2)
+    cm = won("N-L")
+    ref = cm.simulate(rec.acc, rec.dt, Options(rtol=1e-10, atol=1e-12), outputs=STUDY_OUTPUTS)
+    for rtol, tol in ((1e-6, 5e-6), (1e-8, 7e-7)):   # measured 4.7e-7 and 6.6e-8
+        r = cm.simulate(rec.acc, rec.dt, Options(rtol=rtol, atol=rtol * 1e-2), outputs=STUDY_OUTPUTS)
+        err = max(abs(r.peak(n)["absmax"] / ref.peak(n)["absmax"] - 1) for n in STUDY_OUTPUTS)
+        assert err < tol, (rtol, err)
+        assert r.energy() == {}
