@@ -207,17 +207,30 @@ def cmd_simulate(a) -> int:
     opts = Options(method=a.method, dt=a.dt, rtol=a.rtol, atol=a.atol, out_dt=a.out_dt or rec.dt,
                    max_steps=a.max_steps, max_wall=a.max_wall, max_output_bytes=int(a.max_output_gib * 2**30))
     named = [n for n, e in zip(cm.output_names, cm.ir.outputs) if e.kind == "named"]
-    sample = named + [n for n in cm.output_names if n.startswith("energy.")]
+    if a.sample:
+        sample = [s.strip() for s in a.sample.split(",") if s.strip()]
+        unknown = [s for s in sample if s not in cm.output_names]
+        if unknown:
+            raise TopologyError(f"unknown output '{unknown[0]}'; outputs: {', '.join(cm.output_names)}",
+                                a.topology, "--sample")
+    else:
+        sample = named + [n for n in cm.output_names if n.startswith("energy.")]
+    if a.output:
+        out = Path(a.output)
+        if out.exists() and not out.is_dir():
+            raise TopologyError("exists and is not a folder", str(out), "-o")
     res = cm.simulate(rec.acc, rec.dt, opts, params=sets, sample=sample, t0=rec.t0)
     summary = res.summary()
     summary["model"] = cm.name
     summary["record"] = {"file": str(a.record), "dt": rec.dt, "duration": rec.duration, "pga": rec.pga}
+    if a.verbose:
+        print("phases: " + ", ".join(f"{k[:-2] if k.endswith('_s') else k} {v:.3f} s"
+                                     for k, v in cm.timings.items() if isinstance(v, float)), file=sys.stderr)
     if a.output:
         from .io import write_atomic
-        out = Path(a.output)
         out.mkdir(parents=True, exist_ok=True)
         write_atomic(out / "result.json", json.dumps(summary, indent=2) + "\n")
-        res.to_csv(out / "timeseries.csv")
+        _write_series_csv(out / "timeseries.csv", res, cm)
         res.to_npz(out / "result.npz")
     if a.json:
         print(json.dumps(summary, indent=2))
@@ -237,6 +250,20 @@ def cmd_simulate(a) -> int:
     if a.output:
         print(f"wrote {a.output}/result.json, timeseries.csv, result.npz")
     return 0
+
+
+def _write_series_csv(path: Path, res, cm) -> None:
+    """The sampled time histories, one column per output, units in the header: ``t [s],unit.A1 [m],...``."""
+    import io as _io
+    import csv
+    from .io import write_atomic
+    units = {e.name: e.unit for e in cm.ir.outputs}
+    buf = _io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["t [s]"] + [f"{n} [{units.get(n, '')}]" for n in res.sampled])
+    for i in range(len(res.t)):
+        w.writerow([repr(float(res.t[i]))] + [repr(float(v)) for v in res.y[i]])
+    write_atomic(path, buf.getvalue())
 
 
 def cmd_motions(a) -> int:
@@ -262,7 +289,17 @@ def cmd_reproduce(a) -> int:
 def parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="bridgegen", description="Symbolic-to-code model generator for the seismic "
                                  "analysis of multi-span bridges (units: kN, m, s, t).")
+    from . import __version__
+    ap.add_argument("--version", action="version", version=f"bridgegen {__version__}")
     sub = ap.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    common.add_argument("-v", "--verbose", action="store_true", help="phase timings and more detail on stderr")
+    _add = sub.add_parser
+
+    def add_parser(name, **kw):
+        return _add(name, parents=[common], **kw)
+    sub.add_parser = add_parser
 
     p = sub.add_parser("inspect", help="print coordinates, matrices, equations of motion and periods")
     p.add_argument("topology")
@@ -299,6 +336,9 @@ def parser() -> argparse.ArgumentParser:
                    help="wall-clock limit of the integration (0: none)")
     p.add_argument("--max-output-gib", type=_number("positive"), default=2.0, metavar="GIB",
                    help="largest buffer of sampled outputs (GiB); a larger run is refused before it starts")
+    p.add_argument("--sample", metavar="NAME,...", help="outputs whose time histories timeseries.csv holds "
+                   "(e.g. pier.P1.deformation,pier.P1.force for a hysteresis loop; default: the named outputs "
+                   "and the energies)")
     p.add_argument("-o", "--output", help="folder for result.json, timeseries.csv, result.npz")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(fn=cmd_simulate)
@@ -348,6 +388,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true")
     p.add_argument("--force", action="store_true", help="discard an existing store in -o and start fresh")
     p.add_argument("--method", choices=["rk4", "dopri5"], default="dopri5")
+    p.add_argument("--reading", help="reading of what the paper leaves unstated (examples/won2008/readings.toml; "
+                   "default: the best-supported one, docs/reproduction.md; 'literal': the parameter file as written)")
     p.set_defaults(fn=cmd_reproduce)
     return ap
 

@@ -47,8 +47,8 @@ def test_simulate_json_contract_and_files(tmp_path, record):
     js = json.loads((out / "result.json").read_text())
     assert js["peaks"] == d["peaks"]
     csv = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True)
-    assert len(csv) == rr.n and csv["t"][-1] == pytest.approx(rr.duration)
-    assert np.max(np.abs(csv["unitA1"])) <= d["peaks"]["unit.A1"]["absmax"] * (1 + 1e-12)
+    assert len(csv) == rr.n and csv["t_s"][-1] == pytest.approx(rr.duration)        # header "t [s]"
+    assert np.max(np.abs(csv["unitA1_m"])) <= d["peaks"]["unit.A1"]["absmax"] * (1 + 1e-12)   # "unit.A1 [m]"
     npz = np.load(out / "result.npz")
     assert npz["y"].shape[0] == rr.n
 

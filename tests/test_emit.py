@@ -105,8 +105,8 @@ def _close(a, b, what):
 def test_c_casadi_and_python_agree(path, variant):
     from generator.ir import PythonModel
     from generator.model import load_model
-    cc = load_model(path, variant, "c")
-    ck = load_model(path, variant, "casadi")
+    cc = load_model(path, variant, "c", cached=False)      # the full IR, not the cached view
+    ck = load_model(path, variant, "casadi", cached=False)
     ir = cc.ir
     py = PythonModel(ir)
     rng = np.random.default_rng(7)

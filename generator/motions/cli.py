@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,8 +20,11 @@ def run_motions(a) -> int:
     out.mkdir(parents=True, exist_ok=True)
     seeds = [a.seed + i for i in range(a.count)]
     recs, infos = [], []
+    quiet = getattr(a, "quiet", False)
     for i, sd in enumerate(seeds):
         rec, info = simqke.generate(spec, sd, o, f"{a.spectrum}_pga{a.pga:g}_{i + 1:02d}")
+        if not quiet:
+            print(f"records: {i + 1}/{a.count}", file=sys.stderr, flush=True)
         fn = out / f"{rec.name}.txt"
         write_text(fn, rec, f"SIMQKE-type record, seed {sd}, target {spec.description}")
         info["file"] = fn.name
