@@ -174,11 +174,90 @@ class CompiledModel:
         return d[: self.dims["nd"]]
 
     # --- analyses ------------------------------------------------------------------
-    def simulate(self, acc, dt_rec: float, options: Options | None = None, params: dict | None = None,
-                 sample: list[str] | None = None, **kw) -> Result:
-        """Integrate under a ground-motion record ``acc`` (m/s^2, sampled every ``dt_rec`` s)."""
+    def simulate(self, record, dt_rec: float | None = None, options: Options | None = None,
+                 params: dict | None = None, sample: list[str] | None = None, *, pga: float | None = None,
+                 method: str | None = None, rtol: float | None = None, dt: float | None = None, **kw) -> Result:
+        """Integrate under a ground-motion record.
+
+        ``record``: accelerations (m/s^2, one column per support for multi-support models)
+        sampled every ``dt_rec`` s, or a :class:`generator.motions.records.Record`, or the path
+        of a record file (two-column text or PEER AT2). ``pga`` (g) scales it first.
+        ``options`` (:class:`Options`) or the shortcuts ``method`` (``"dopri5"``/``"rk4"``),
+        ``rtol``, ``dt`` (RK4 step, s). ``params``: run-time parameter overrides by name
+        (checked against their domains). ``sample``: outputs whose time histories to keep
+        (default: none). Returns a :class:`Result` (peaks, events, energy balance in kN m)."""
+        from dataclasses import replace
+        if isinstance(record, (str, Path)):
+            from .motions.records import read_record
+            record = read_record(record)
+        if hasattr(record, "acc") and hasattr(record, "dt"):
+            if pga is not None:
+                record = record.scaled_to_pga(pga)
+            kw.setdefault("t0", getattr(record, "t0", 0.0))
+            acc, dt_rec = record.acc, record.dt
+        else:
+            if dt_rec is None:
+                raise TypeError("simulate(acc, dt_rec): the record's sampling interval dt_rec (s) is required")
+            acc = record
+            if pga is not None:
+                from .motions.records import Record
+                acc = Record(np.asarray(acc, dtype=float), float(dt_rec)).scaled_to_pga(pga).acc
+        opts = options or Options()
+        short = {k: v for k, v in (("method", method), ("rtol", rtol), ("dt", dt)) if v is not None}
+        if short:
+            opts = replace(opts, **short)
+        if sample is not None:
+            unknown = [n for n in sample if n not in self.output_names]
+            if unknown:
+                raise TopologyError(f"unknown output '{unknown[0]}'; outputs: {', '.join(self.output_names)}",
+                                    self.name, "sample")
         p = self.params(params)
-        return integrate(self, np.asarray(acc, dtype=float), dt_rec, p, options or Options(), sample, **kw)
+        return integrate(self, np.asarray(acc, dtype=float), dt_rec, p, opts, sample, **kw)
+
+    def run_many(self, records, params: dict | list[dict] | None = None, outputs: list[str] | None = None,
+                 options: Options | None = None, workers: int = 1, pga: float | None = None) -> np.ndarray:
+        """Peaks of many records (and parameter sets) as a NumPy structured array.
+
+        ``records``: paths, Records or (acc, dt) pairs; ``params``: one override dict for all,
+        or one per record. Columns: ``record`` (name or index), then ``<output>`` = the peak
+        |value| of each output in ``outputs`` (default: the named outputs, e.g. unit.A1, m).
+        ``workers > 1`` runs in a process pool (each worker reopens this model from the
+        cache). ``.to_pandas()``: ``pandas.DataFrame(result)``."""
+        names = list(outputs) if outputs is not None else [e.name for e in self.ir.outputs if e.kind == "named"]
+        unknown = [n for n in names if n not in self.output_names]
+        if unknown:
+            raise TopologyError(f"unknown output '{unknown[0]}'; outputs: {', '.join(self.output_names)}",
+                                self.name, "outputs")
+        recs = list(records)
+        plist = params if isinstance(params, list) else [params] * len(recs)
+        if len(plist) != len(recs):
+            raise ValueError(f"run_many: {len(plist)} parameter sets for {len(recs)} records")
+        jobs = [(self, r, p, names, options, pga) for r, p in zip(recs, plist)]
+        if workers > 1 and len(jobs) > 1:
+            from concurrent.futures import ProcessPoolExecutor
+            with ProcessPoolExecutor(max_workers=workers) as ex:
+                rows = list(ex.map(_run_one, jobs))
+        else:
+            rows = [_run_one(j) for j in jobs]
+        dtype = [("record", "U128")] + [(n, "f8") for n in names]
+        return np.array([tuple(r) for r in rows], dtype=dtype)
+
+    def __reduce__(self):
+        """Pickled as (library, metadata): a worker reopens the built model from the cache."""
+        md = self.ir.metadata() if hasattr(self.ir, "metadata") else None
+        return (load_prebuilt, (str(self.path), md))
+
+
+def _run_one(job) -> list:
+    model, rec, params, names, options, pga = job
+    if isinstance(rec, tuple):
+        acc, dt = rec
+        label = "array"
+        res = model.simulate(acc, dt, options, params=params, pga=pga)
+    else:
+        label = str(getattr(rec, "name", rec))
+        res = model.simulate(rec, None, options, params=params, pga=pga)
+    return [label] + [res.peak(n)["absmax"] for n in names]
 
 
 def compile_network(net, backend: str = "c", energy: bool = True) -> CompiledModel:
