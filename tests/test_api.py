@@ -1,0 +1,105 @@
+"""The public API and the input-keyed model cache (issue 14).
+
+``import bridgegen`` is light; a cached model opens without sympy in a fresh process; the
+cache key follows the file's bytes (an edit is a miss, a corrupt entry is rebuilt); the
+cached view gives the same numbers as the freshly derived model; run_many in a pool equals
+the serial run; a model survives pickling.
+"""
+from __future__ import annotations
+
+import json
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+SDOF = REPO / "examples" / "networks" / "sdof.toml"
+WON = REPO / "examples" / "won2008" / "bridge.toml"
+
+T = np.arange(0.0, 8.0, 0.01)
+ACC = 3.0 * np.sin(2 * np.pi * 1.1 * T) * np.exp(-0.3 * T)      # m/s^2
+
+
+def _py(code: str, env_cache: Path) -> str:
+    import os
+    env = {**os.environ, "BRIDGEGEN_CACHE": str(env_cache)}
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip()
+
+
+def test_a_cached_model_opens_without_sympy_and_gives_the_derived_numbers(tmp_path):
+    cache = tmp_path / "cache"
+    code = ("import sys, json; import generator as b; m = b.load({p!r}); import numpy as np; "
+            "t = np.arange(0, 8, 0.01); a = 3.0*np.sin(2*np.pi*1.1*t)*np.exp(-0.3*t); r = m.simulate(a, 0.01); "
+            "print(json.dumps([('sympy' in sys.modules), type(m.ir).__name__, r.peak('unit.A1')['absmax'], "
+            "r.events]))").format(p=str(WON))
+    first = json.loads(_py(code, cache))
+    second = json.loads(_py(code, cache))
+    assert first[0] is True and first[1] == "ModelIR"          # a miss derives
+    assert second[0] is False and second[1] == "MetaIR"        # a hit opens without sympy
+    assert second[2] == first[2] and second[3] == first[3]     # bit for bit the same run
+    assert len(list((cache / "models").glob("*.json"))) == 1
+
+
+def test_import_bridgegen_is_light(tmp_path):
+    out = _py("import sys; import generator; print('sympy' in sys.modules, 'casadi' in sys.modules)", tmp_path)
+    assert out == "False False"
+
+
+def test_the_cache_key_follows_the_file_bytes_and_a_corrupt_entry_is_rebuilt(tmp_path, monkeypatch):
+    from generator import pipeline
+    monkeypatch.setenv("BRIDGEGEN_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(pipeline, "_MEMO", {})
+    topo = tmp_path / "m.toml"
+    topo.write_text(SDOF.read_text())
+    a = pipeline.load_model(topo)
+    monkeypatch.setattr(pipeline, "_MEMO", {})
+    b = pipeline.load_model(topo)
+    assert type(b.ir).__name__ == "MetaIR" and "cache_hit_s" in b.timings
+    topo.write_text(SDOF.read_text().replace("value = 0.05", "value = 0.07"))   # zeta 5 % -> 7 %
+    monkeypatch.setattr(pipeline, "_MEMO", {})
+    c = pipeline.load_model(topo)
+    assert type(c.ir).__name__ == "ModelIR"                                     # a miss
+    assert c.defaults()["zeta"] == 0.07 and a.defaults()["zeta"] == 0.05
+    entries = list((tmp_path / "cache" / "models").glob("*.json"))
+    assert len(entries) == 2
+    for e in entries:
+        e.write_text("{ truncated")
+    monkeypatch.setattr(pipeline, "_MEMO", {})
+    d = pipeline.load_model(topo)                                               # rebuilt, not a traceback
+    assert d.defaults()["zeta"] == 0.07
+    assert json.loads(max(entries, key=lambda p: p.stat().st_mtime).read_text())["key"]
+
+
+def test_simulate_accepts_a_path_and_scales_to_a_pga(tmp_path):
+    from generator.model import load_model
+    from generator.motions.records import read_record
+    rec = tmp_path / "r.txt"
+    rec.write_text("".join(f"{t:.2f} {a:.9e}\n" for t, a in zip(T, ACC)))
+    m = load_model(SDOF)
+    by_path = m.simulate(rec, pga=0.25)
+    r = read_record(rec).scaled_to_pga(0.25)
+    by_array = m.simulate(r.acc, r.dt)
+    assert by_path.peak("disp") == by_array.peak("disp")
+    with pytest.raises(Exception, match="unknown output 'nope'; outputs: disp"):
+        m.simulate(ACC, 0.01, sample=["nope"])
+
+
+def test_run_many_pool_equals_serial_and_a_model_pickles():
+    from generator.model import load_model
+    m = load_model(WON)
+    recs = [(ACC * s, 0.01) for s in (0.5, 1.0, 1.5)]
+    serial = m.run_many(recs, params=[{"mu": 0.03}, {"mu": 0.05}, {"mu": 0.07}])
+    pooled = m.run_many(recs, params=[{"mu": 0.03}, {"mu": 0.05}, {"mu": 0.07}], workers=2)
+    assert serial.dtype.names[0] == "record" and "unit.A1" in serial.dtype.names
+    for n in serial.dtype.names[1:]:
+        assert np.array_equal(serial[n], pooled[n]), n
+    direct = m.simulate(recs[1][0], 0.01, params={"mu": 0.05}).peak("joint.A1-P1")["absmax"]
+    assert serial["joint.A1-P1"][1] == direct
+    m2 = pickle.loads(pickle.dumps(m))
+    assert m2.simulate(ACC, 0.01).peak("unit.P1") == m.simulate(ACC, 0.01).peak("unit.P1")
