@@ -99,7 +99,7 @@ def cmd_inspect(a) -> int:
     if a.format == "json":
         sys.stdout.write(mechanics.inspect_json(sm, sets))
     elif a.format == "latex":
-        sys.stdout.write(mechanics.inspect_latex(sm))
+        sys.stdout.write(mechanics.inspect_latex(sm, standalone=a.standalone))
     else:
         sys.stdout.write(mechanics.inspect_text(sm))
     return 0
@@ -304,8 +304,10 @@ def parser() -> argparse.ArgumentParser:
     p = sub.add_parser("inspect", help="print coordinates, matrices, equations of motion and periods")
     p.add_argument("topology")
     p.add_argument("--variant")
-    p.add_argument("--format", choices=["text", "latex", "json"], default="text")
-    p.add_argument("--set", action="append", metavar="NAME=VALUE")
+    p.add_argument("--format", choices=["text", "latex", "json"], default="text",
+                   help="text (readable), latex (the equations and matrices), json (numbers for other tools)")
+    p.add_argument("--standalone", action="store_true", help="with --format latex: a compilable document")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="parameter values for --format json")
     p.set_defaults(fn=cmd_inspect)
 
     p = sub.add_parser("generate", help="emit C (and CasADi) code of a layout; --check/--update generated/")

@@ -19,6 +19,7 @@ then carry the support-displacement difference in their deformation.
 from __future__ import annotations
 
 import json
+import re
 import math
 from dataclasses import dataclass, field
 
@@ -385,9 +386,9 @@ def inspect_text(sm: SymbolicModel) -> str:
         for k, v in em.element.params:
             out.append(f"      {k} = {v}")
     out.append("")
-    out.append("equations of motion (Lagrange):")
+    out.append("equations of motion (Lagrange; rotations as θ, rad):")
     for j in range(sm.n):
-        out.append(f"  [{sm.coords[j]}]  {sp.sstr(_eom_equation(sm, j))}")
+        out.append(f"  [{_readable(sm, sm.coords[j])}]  {_readable(sm, sp.sstr(_eom_equation(sm, j)))}")
     names = sm.coords
     out += ["", "M (t, t m^2):", _fmt_matrix(sm.numeric(sm.M), names)]
     out += ["", "K linearised (kN/m, kN/rad, kN m/rad):", _fmt_matrix(sm.numeric(sm.K0), names)]
@@ -402,18 +403,43 @@ def inspect_text(sm: SymbolicModel) -> str:
     return "\n".join(out) + "\n"
 
 
+def _readable(sm: SymbolicModel, text: str) -> str:
+    """Text with rotation coordinates written as θ (``th_P1_ftg`` -> ``θ_P1_ftg``, ``theta4`` -> ``θ4``),
+    their rates included (``θ_P1_ftg_dot``)."""
+    for m in sm.network.masses:
+        if m.kind != "rotation":
+            continue
+        q = m.name
+        shown = "θ" + q[2:] if q.startswith("th_") else ("θ" + q[5:] if q.startswith("theta") else "θ_" + q)
+        text = re.sub(rf"\b{re.escape(q)}(?=(_dot|_ddot)?\b)", shown, text)
+    return text
+
+
 def _latex_names(sm: SymbolicModel) -> dict:
     names = {}
+    rot = {m.name for m in sm.network.masses if m.kind == "rotation"}
     for q in sm.coords:
         base, _, sub = q.partition("_")
         sub = sub.replace("_", r"\,")
+        if q in rot and base in ("th", "theta"):
+            base = r"\theta"
         names[qsym(q)] = f"{base}_{{{sub}}}" if sub else base
         names[vel(q)] = rf"\dot{{{base}}}_{{{sub}}}" if sub else rf"\dot{{{base}}}"
         names[acc(q)] = rf"\ddot{{{base}}}_{{{sub}}}" if sub else rf"\ddot{{{base}}}"
     return names
 
 
-def inspect_latex(sm: SymbolicModel) -> str:
+def inspect_latex(sm: SymbolicModel, standalone: bool = False) -> str:
+    """The equations of motion and M, K, C, B in LaTeX; ``standalone``: a compilable document."""
+    body = _latex_body(sm)
+    if not standalone:
+        return body
+    return ("\\documentclass{article}\n\\usepackage{amsmath}\n\\usepackage[margin=1.5cm,landscape]{geometry}\n"
+            "\\allowdisplaybreaks\n\\begin{document}\n\\section*{Equations of motion of "
+            + sm.network.name.replace("_", "\\_") + "}\n" + body + "\\end{document}\n")
+
+
+def _latex_body(sm: SymbolicModel) -> str:
     out = ["% equations of motion of " + sm.network.name, r"\begin{align}"]
     lines = []
     names = _latex_names(sm)
