@@ -37,7 +37,7 @@ def won():
     def get(variant="N-L", backend="c", energy=True):
         key = (variant, backend, energy)
         if key not in cache:
-            cache[key] = load_model(WON, variant, backend, energy)
+            cache[key] = load_model(WON, variant, backend, energy, cached=False)   # the full IR
         return cache[key]
     return get
 

@@ -144,7 +144,7 @@ def test_casadi_jacobians_match_finite_differences():
     import casadi as ca
     from generator.emit_casadi import jacobians
     from generator.model import load_model
-    cm = load_model(WON, "L-C1", "c")
+    cm = load_model(WON, "L-C1", "c", cached=False)     # jacobians need the full IR
     J = jacobians(cm.ir)
     rng = np.random.default_rng(3)
     t, x, d, scale, u = _random_points(cm.ir, 1, rng)[0]
@@ -179,7 +179,7 @@ def test_casadi_functions_save_and_load(tmp_path):
     import casadi as ca
     from generator.emit_casadi import build_functions
     from generator.model import load_model
-    cm = load_model(NETS / "two_masses_gap.toml")
+    cm = load_model(NETS / "two_masses_gap.toml", cached=False)
     fx = build_functions(cm.ir)
     fx["rhs"].save(str(tmp_path / "rhs.casadi"))
     g = ca.Function.load(str(tmp_path / "rhs.casadi"))
