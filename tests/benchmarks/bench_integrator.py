@@ -6,10 +6,12 @@ In one run, on the reference bridge (N-L), the same 20 s records at 0.4 g, the s
 * bridgegen DOPRI5 with events (``Model.simulate(..., outputs=<the study's 7 unit/joint
   outputs>)``, and the default run with every output) against ``hw_dopri5``
   (handwritten_dopri5.c: Dormand-Prince 5(4) with the same step control, guards at the step
-  end, Illinois on the dense output, one redo step, Hermite peaks) at rtol 1e-6 and 1e-8;
+  end and at 2 interior points as bridgegen, Illinois on the dense output, one redo step,
+  Hermite peaks; also shown with guards at the step ends only) at rtol 1e-6 and 1e-8;
 * bridgegen RK4 at dt = 2e-5 s against ``hw_rk4`` (the same loop at a fixed step).
 
-It prints medians (wall time of the Python call, and the C time alone for bridgegen), ratios,
+It prints medians (CPU time of the whole Python call, and the wall time of the C loop alone for
+bridgegen), ratios,
 the event counts of both and the peak differences against a tight solution (bridgegen DOPRI5
 at rtol 1e-10). Targets (issue 15): DOPRI5 with events <= 1.5x, RK4 <= 1.5x the hand-written.
 
@@ -34,6 +36,7 @@ sys.path.insert(0, str(REPO))
 OUTPUTS = ["unit.A1", "unit.P1", "unit.P2", "unit.A2", "joint.A1-P1", "joint.P1-P2", "joint.P2-A2"]
 SEEDS = (1, 2, 3)
 PGA = 0.4
+N_SCAN = 2          # interior guard scan points per step: bridgegen's default for dopri5
 
 
 class HwResult(C.Structure):
@@ -51,18 +54,20 @@ def build_handwritten(td: Path) -> C.CDLL:
                     str(HERE / "handwritten_won2008.c"), str(gen / "won2008_N_L.c"), "-lm"], check=True)
     hw = C.CDLL(str(lib))
     DP = C.POINTER(C.c_double)
-    hw.hw_dopri5.argtypes = [DP, C.c_long, C.c_double, C.c_double, C.c_double, DP, C.POINTER(HwResult)]
+    hw.hw_dopri5.argtypes = [DP, C.c_long, C.c_double, C.c_double, C.c_double, DP, C.c_int, C.POINTER(HwResult)]
     hw.hw_rk4.argtypes = [DP, C.c_long, C.c_double, C.c_double, DP, C.POINTER(HwResult)]
     hw.hw_dopri5.restype = hw.hw_rk4.restype = C.c_int
     return hw
 
 
 def timed(fn, n):
+    """Median CPU time of the calling thread (s) over n calls, and the last result: CPU time, not
+    wall time, so that other processes on the machine perturb the ratios less."""
     ts, out = [], None
     for _ in range(n):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         out = fn()
-        ts.append(time.perf_counter() - t0)
+        ts.append(time.thread_time() - t0)
     return statistics.median(ts), out
 
 
@@ -90,19 +95,20 @@ def reference_bridge(quick: bool):
         hw = build_handwritten(Path(td))
         for rtol in (1e-6, 1e-8):
             atol = rtol * 1e-2
-            acc_t = {"hw": [], "bg7": [], "bg7_c": [], "bgall": [], "bgall_c": []}
-            err = {"hw": 0.0, "bg7": 0.0, "bgall": 0.0}
+            acc_t = {"hw": [], "hw0": [], "bg7": [], "bg7_c": [], "bgall": [], "bgall_c": []}
+            err = {"hw": 0.0, "hw0": 0.0, "bg7": 0.0, "bgall": 0.0}
             ev = []
             for rec in recs:
                 a = np.ascontiguousarray(rec.acc, dtype=float)
                 ref = cm.simulate(rec.acc, rec.dt, Options(method="dopri5", rtol=1e-10, atol=1e-12))
                 refpk = np.array([ref.peak(o)["absmax"] for o in OUTPUTS])
-                hr = HwResult()
-                th, rc = timed(lambda: hw.hw_dopri5(a.ctypes.data_as(DP), len(a), rec.dt, rtol, atol,
-                                                    p.ctypes.data_as(DP), C.byref(hr)), reps)
-                assert rc == 0, rc
-                acc_t["hw"].append(th)
-                err["hw"] = max(err["hw"], float(np.max(np.abs(np.array(hr.absmax[:]) / refpk - 1))))
+                for key, nscan in (("hw0", 0), ("hw", N_SCAN)):
+                    hr = HwResult()
+                    th, rc = timed(lambda: hw.hw_dopri5(a.ctypes.data_as(DP), len(a), rec.dt, rtol, atol,
+                                                        p.ctypes.data_as(DP), nscan, C.byref(hr)), reps)
+                    assert rc == 0, rc
+                    acc_t[key].append(th)
+                    err[key] = max(err[key], float(np.max(np.abs(np.array(hr.absmax[:]) / refpk - 1))))
                 opts = Options(method="dopri5", rtol=rtol, atol=atol)
                 for key, outs in (("bg7", OUTPUTS), ("bgall", None)):
                     tb, r = timed(lambda: bg_run(cm, rec, opts, outs), reps)
@@ -128,9 +134,11 @@ def reference_bridge(quick: bool):
 
     print(f"reference bridge N-L, {len(recs)} SIMQKE record(s) of 20 s at {PGA} g, atol = rtol/100, medians, "
           f"{reps} runs each")
-    print(f"{'run':<46}{'rtol':>7}{'wall (ms)':>11}{'C (ms)':>9}{'ratio':>8}{'max |peak err|':>16}")
+    print(f"{'run':<46}{'rtol':>7}{'CPU (ms)':>11}{'C wall':>9}{'ratio':>8}{'max |peak err|':>16}")
     for rtol, t, err, ev in rows:
-        print(f"{'hand-written DOPRI5 + events (7 outputs)':<46}{rtol:7.0e}{t['hw'] * 1e3:11.2f}{'':>9}{1.0:8.2f}"
+        print(f"{'hand-written DOPRI5, guards at step ends only':<46}{rtol:7.0e}{t['hw0'] * 1e3:11.2f}{'':>9}"
+              f"{t['hw0'] / t['hw']:8.2f}{err['hw0']:16.2e}")
+        print(f"{'hand-written DOPRI5 + events (baseline)':<46}{rtol:7.0e}{t['hw'] * 1e3:11.2f}{'':>9}{1.0:8.2f}"
               f"{err['hw']:16.2e}")
         print(f"{'bridgegen DOPRI5, outputs = the study 7':<46}{rtol:7.0e}{t['bg7'] * 1e3:11.2f}"
               f"{t['bg7_c'] * 1e3:9.2f}{t['bg7'] / t['hw']:8.2f}{err['bg7']:16.2e}")
@@ -142,6 +150,8 @@ def reference_bridge(quick: bool):
           f"{rr.stats['wall_s'] * 1e3:9.1f}{t_bg_rk / t_hw_rk:8.2f}")
     print(f"   events bridgegen/hand-written: {rk_events[0]}/{rk_events[1]}; peaks differ by at most {rk_diff:.1e}")
     print("peak err: max over the 7 outputs and the records of |absmax / absmax(rtol 1e-10) - 1|")
+    print(f"baseline: the hand-written DOPRI5 with bridgegen's event semantics ({N_SCAN} interior guard scan points "
+          "per step); 'step ends only' misses a guard that changes sign twice inside a step")
 
 
 def two_masses_numpy(cm, acc, dt, rtol):

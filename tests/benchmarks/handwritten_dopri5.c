@@ -3,8 +3,11 @@
  *
  *   hw_dopri5  Dormand-Prince 5(4), the same step control as bg_integrator.c (safety 0.9, step
  *              ratio in [0.2, 5], RMS error norm over the dynamic states, steps stop at the record
- *              samples), guards checked at the step end, a crossing located by Illinois on the
- *              dense output, one redo step to the event time, the jump, a restart.
+ *              samples), guards checked at the step end and at nscan interior points of the
+ *              dense output (the event semantics of bg_integrator.c: a crossing and re-crossing
+ *              inside a step is caught; nscan 0 checks the step end only), a crossing located
+ *              by Illinois on the dense output, one redo step to the event time (no Newton on
+ *              the step map), the jump, a restart.
  *   hw_rk4     classical RK4 at a fixed step with the same event handling (cubic Hermite
  *              interpolant for the location).
  *
@@ -15,6 +18,9 @@
  * Units: kN, m, s, t. */
 #include <math.h>
 #include <string.h>
+#ifdef HW_LOG
+#include <stdio.h>
+#endif
 
 #include "won2008_N_L.h"
 
@@ -36,7 +42,8 @@ typedef struct {
     int status;
 } hw_result;
 
-int hw_dopri5(const double *acc, long n, double dt_rec, double rtol, double atol, const double *p, hw_result *r);
+int hw_dopri5(const double *acc, long n, double dt_rec, double rtol, double atol, const double *p, int nscan,
+              hw_result *r);
 int hw_rk4(const double *acc, long n, double dt_rec, double h, const double *p, hw_result *r);
 
 static const int dyn[] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21,
@@ -196,10 +203,10 @@ static void dense_at(const dense *D, double th, double *out)
     }
 }
 
-/* Illinois on the guard k over the interpolant; phi(0) > 0 >= phi(1). Returns theta. */
-static double locate(ctx *c, const dense *D, double t, int k, double fa, double fb)
+/* Illinois on the guard k over the interpolant; phi(a) > 0 >= phi(b). Returns theta. */
+static double locate(ctx *c, const dense *D, double t, int k, double a, double fa, double b, double fb)
 {
-    double a = 0.0, b = 1.0, xs[NX], gv[NG], tol = 1e-13 / D->h;
+    double xs[NX], gv[NG], tol = 1e-13 / D->h;
     int it, side = 0;
     for (it = 0; it < 60 && b - a > tol; ++it) {
         double m = (a * fb - b * fa) / (fb - fa), fm;
@@ -214,14 +221,14 @@ static double locate(ctx *c, const dense *D, double t, int k, double fa, double 
 }
 
 static int run(int dopri, const double *acc, long n, double dt_rec, double h0, double rtol, double atol,
-               const double *p, hw_result *r)
+               const double *p, int nscan, hw_result *r)
 {
     static double x[NX], x1[NX], f0[NX], f1[NX], xe[NX], fe[NX];
     static stages S;
     static dense D;
     double g0[NG], g1[NG], y0[NPK], d0[NPK], y1[NPK], d1[NPK], t = 0.0, t1 = (double)(n - 1) * dt_rec, h = h0;
     double hn = h0;    /* DOPRI5: the natural step (before clipping at the record samples) */
-    unsigned char armed[NG];
+    unsigned char armed[NG], arm[NG];
     ctx c;
     int k, i;
     long grid = 0;
@@ -269,20 +276,41 @@ static int run(int dopri, const double *acc, long n, double dt_rec, double h0, d
         }
         if (!isfinite(x1[0])) { r->status = -2; break; }
         g(&c, t + h, x1, g1);
-        for (k = 0; k < NG; ++k)
-            if (g1[k] <= 0.0 && (armed[k] || (g0[k] <= 0.0 && g1[k] < 0.0))) break;
-        if (k < NG) {
-            /* the earliest crossing; a disarmed guard that went negative fires at the restart */
-            D.h = h; D.x0 = x; D.x1 = x1; D.f0 = f0; D.f1 = f1;
-            dense_prepare(&D, &S);
-            for (k = 0; k < NG; ++k) {
-                double tk;
-                if (!(g1[k] <= 0.0)) continue;
-                if (armed[k]) tk = locate(&c, &D, t, k, g0[k] > 0.0 ? g0[k] : 1e-300, g1[k]);
-                else if (g0[k] <= 0.0 && g1[k] < 0.0) tk = 0.0;
-                else continue;
-                if (tk < th) { th = tk; kk = k; }
+        /* guards at nscan interior points of the interpolant and at the step end: the earliest
+           crossing of an armed guard; a disarmed one that went negative at the first point fires
+           at the restart; a guard that is positive at a point is armed from there on */
+        {
+            double gp[NG], gj[NG], xs[NX], thp = 0.0;
+            int j, prepared = 0;
+            memcpy(gp, g0, sizeof gp);
+            memcpy(arm, armed, sizeof arm);
+            for (j = 1; j <= nscan + 1 && kk < 0; ++j) {
+                double thj = (double)j / (double)(nscan + 1);
+                if (j <= nscan) {
+                    if (!prepared) { D.h = h; D.x0 = x; D.x1 = x1; D.f0 = f0; D.f1 = f1; dense_prepare(&D, &S); prepared = 1; }
+                    dense_at(&D, thj, xs);
+                    g(&c, t + thj * h, xs, gj);
+                } else memcpy(gj, g1, sizeof gj);
+                if (j == 1)
+                    for (k = 0; k < NG; ++k)
+                        if (!arm[k] && g0[k] <= 0.0 && gj[k] < 0.0) { th = 0.0; kk = k; break; }
+                if (kk >= 0) break;
+                for (k = 0; k < NG; ++k) {
+                    double tk;
+                    if (!(arm[k] && gj[k] <= 0.0)) continue;
+                    if (!prepared) { D.h = h; D.x0 = x; D.x1 = x1; D.f0 = f0; D.f1 = f1; dense_prepare(&D, &S); prepared = 1; }
+                    tk = (gj[k] == 0.0 && j == nscan + 1) ? 1.0
+                         : locate(&c, &D, t, k, thp, gp[k] > 0.0 ? gp[k] : 1e-300, thj, gj[k]);
+                    if (tk < th) { th = tk; kk = k; }
+                }
+                if (kk >= 0) break;
+                for (k = 0; k < NG; ++k) if (gj[k] > 0.0) arm[k] = 1;
+                memcpy(gp, gj, sizeof gp);
+                thp = thj;
             }
+        }
+        if (kk >= 0) {
+            memcpy(armed, arm, sizeof arm);
             if (th > 0.0) {
                 double tau = th * h;
                 if (dopri) dp_step(&c, t, x, f0, tau, &S, xe, fe);
@@ -307,6 +335,9 @@ static int run(int dopri, const double *acc, long n, double dt_rec, double h0, d
                     if (++cascade > MAX_CASCADE) { r->status = -4; r->t_final = t; return -4; }
                     { double u = ag_at(&c, t); won2008_N_L_jump(due, t, x, c.d, p, &u); }
                     r->events++;
+#ifdef HW_LOG
+                    fprintf(stderr, "%.12f %d\n", t, due);
+#endif
                     g(&c, t, x, g0);
                     mi = won2008_N_L_guard_mode(due);
                     for (k = 0; k < NG; ++k) {
@@ -325,7 +356,7 @@ static int run(int dopri, const double *acc, long n, double dt_rec, double h0, d
         memcpy(y0, y1, sizeof y0); memcpy(d0, d1, sizeof d0);
         t += h;
         memcpy(x, x1, sizeof x); memcpy(f0, f1, sizeof f0); memcpy(g0, g1, sizeof g0);
-        for (k = 0; k < NG; ++k) if (g0[k] > 0.0) armed[k] = 1;
+        memcpy(armed, arm, sizeof arm);
         r->steps++;
         if (dopri) {
             double fac = fmin(5.0, fmax(0.2, err > 0.0 ? 0.9 * pow(err, -0.2) : 5.0));
@@ -339,12 +370,13 @@ static int run(int dopri, const double *acc, long n, double dt_rec, double h0, d
     return r->status;
 }
 
-int hw_dopri5(const double *acc, long n, double dt_rec, double rtol, double atol, const double *p, hw_result *r)
+int hw_dopri5(const double *acc, long n, double dt_rec, double rtol, double atol, const double *p, int nscan,
+              hw_result *r)
 {
-    return run(1, acc, n, dt_rec, 1e-4, rtol, atol, p, r);
+    return run(1, acc, n, dt_rec, 1e-4, rtol, atol, p, nscan, r);
 }
 
 int hw_rk4(const double *acc, long n, double dt_rec, double h, const double *p, hw_result *r)
 {
-    return run(0, acc, n, dt_rec, h, 0.0, 0.0, p, r);
+    return run(0, acc, n, dt_rec, h, 0.0, 0.0, p, 0, r);
 }
