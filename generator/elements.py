@@ -27,7 +27,7 @@ from typing import Callable
 
 import sympy as sp
 
-from .expr import as_expr
+from .expr import DOMAIN_TEXT, as_expr, domain_problem  # noqa: F401 (re-exported)
 
 DELTA = sp.Symbol("Delta", real=True)
 DELTA_DOT = sp.Symbol("Delta_dot", real=True)
@@ -59,8 +59,6 @@ class ParamSpec:
 # Parameter domains, declared once per law (issue 11): checked when a topology is loaded and
 # again on every run-time parameter vector (after --set / API overrides). NaN and inf are
 # refused everywhere. Keys: law -> parameter -> domain; laws not listed take GENERIC_DOMAINS.
-DOMAIN_TEXT = {">0": "> 0", ">=0": ">= 0", "(0,1]": "in (0, 1]", "[0,1)": "in [0, 1)", "[0,1]": "in [0, 1]",
-               "(0,1)": "in (0, 1)", "[0,0.5)": "in [0, 0.5)", "finite": "finite"}
 GENERIC_DOMAINS = {"k": ">0", "c": ">=0", "gap": ">=0", "m": ">0", "m1": ">0", "m2": ">0", "N": ">0",
                    "zeta": "[0,1)", "e": "(0,1]", "xi": ">=0", "Fy": ">0", "alpha": "[0,1)", "kh": ">0",
                    "beta": ">0", "mu": ">=0", "mu_s": ">=0", "eps": ">0"}
@@ -74,16 +72,6 @@ DOMAINS = {
     "restrainer": {"slack": ">=0", "du": ">0", "alpha": "[0,1)"},
     "footing_soil": {"L_long": ">0", "B_trans": ">0", "G": ">0", "nu": "[0,0.5)", "D": ">=0", "d": ">=0"},
 }
-
-
-def domain_problem(value: float, domain: str) -> str | None:
-    """Why ``value`` is outside ``domain`` (a key of DOMAIN_TEXT), or None."""
-    if not math.isfinite(value):
-        return f"is {value!r}; it must be a finite number"
-    ok = {">0": value > 0, ">=0": value >= 0, "(0,1]": 0 < value <= 1, "[0,1)": 0 <= value < 1,
-          "[0,1]": 0 <= value <= 1, "(0,1)": 0 < value < 1, "[0,0.5)": 0 <= value < 0.5,
-          "finite": True}[domain]
-    return None if ok else f"is {value!r}; it must be {DOMAIN_TEXT[domain]}"
 
 
 @dataclass
@@ -463,12 +451,17 @@ _ABUT_COMMON = [ParamSpec("zeta", "-", "damping ratio of the abutment damper", 0
 
 
 @register("abutment_linear", [ParamSpec("k", "kN/m", "passive stiffness"), *_ABUT_COMMON],
-          options=[("active_damping", ("active", "passive"))])
+          options=[("active_damping", ("active", "passive")), ("active", ("ratio", "scaled"))])
 def _abutment_linear(P, O):
     """Linear abutment (paper L-C1 / L-C2): passive k, active ratio*k, 5 % damper on the
-    side's stiffness. Modes: passive (x >= 0), active (x < 0)."""
+    side's stiffness. Modes: passive (x >= 0), active (x < 0).
+
+    Option ``active`` (readings of the paper's "active stiffness ten times smaller", see
+    docs/reproduction.md): ``ratio`` (default) K_a = ratio_active k; ``scaled`` -- the active
+    force is the passive one scaled by the ratio and mobilised at the displacement scaled by
+    the ratio, F_a(x) = r F_p(x / r), which for a linear spring is K_a = k (symmetric)."""
     k, z, m, ra = P["k"], P["zeta"], P["m"], P["ratio_active"]
-    ka = ra * k
+    ka = k if O.get("active", "ratio") == "scaled" else ra * k
     der = {"cp": 2 * z * sp.sqrt(k * m),
            "ca": 2 * z * sp.sqrt((ka if O.get("active_damping", "active") == "active" else k) * m)}
     return LawModel("abutment_linear", ["passive", "active"],
@@ -489,7 +482,8 @@ def _abutment_linear(P, O):
            ParamSpec("x_cr", "m", "critical displacement beyond which the stiffness stays constant (1e3: none)", 1e3),
            ParamSpec("exponent", "-", "Siddharthan exponent (K ~ x^-exponent)", 0.96),
            *_ABUT_COMMON],
-          options=[("active_damping", ("active", "passive")), ("history", ("common", "separate"))])
+          options=[("active_damping", ("active", "passive")), ("history", ("common", "separate")),
+                   ("active", ("ratio", "scaled", "elastic")), ("damping", ("current", "initial"))])
 def _abutment_siddharthan(P, O):
     """Siddharthan et al. (1997) secant stiffness as used by the paper (Eqs. 4-5):
     K(x_m) = w D_L E_L (x_m[mm]/H[m])^-0.96, E_L = gamma B^3/H^2, x_m = largest |x| reached
@@ -501,20 +495,49 @@ def _abutment_siddharthan(P, O):
     x_m = max |x| over both sides, so an excursion on the active side degrades the passive
     stiffness too; ``separate`` -- x_m (passive) and x_ma (active) follow their own side.
 
+    Option ``active`` (readings of "the active stiffness ten times smaller than the passive",
+    paper section 3, after Clough and Duncan 1991; docs/reproduction.md): ``ratio`` (default)
+    K_a = ratio_active K(x_a) as above; ``scaled`` -- active mobilisation at the displacement
+    scaled by the ratio: F_a(x) = r F_p(x / r), i.e. K_a = K(x_ma / r) with its own active
+    history x_ma starting at r x_min (the initial stiffness of both sides is K(x_min), the
+    active plateau r times the passive one, reached at r times the displacement); implies
+    separate histories; ``elastic`` -- no active softening: K_a = ratio_active K(x_min) at all
+    times, and active excursions do not degrade the passive side (implies separate histories).
+    Option ``damping``: ``current`` (default) the damper is 5 % of critical on the current
+    stiffness of the side; ``initial`` on the initial stiffness K(x_min) of the side (a
+    constant, Rayleigh-like damper; with ``active_damping = "active"`` the active damper uses
+    ratio_active K(x_min), or K(x_min) under ``scaled``).
+
     Modes: 0 inside-passive, 1 inside-active, 2 envelope-passive (x = x_m, loading),
     3 envelope-active (x = -x_m or -x_ma, loading). The history grows at |x'| on the envelope
     only. The critical displacement is applied as K(min(x_m, x_cr)) (a kink, not an event).
     """
     DL, gam, B, H, w = P["DL"], P["gamma"], P["B"], P["H"], P["w"]
     z, m, ra, xcr, nexp = P["zeta"], P["m"], P["ratio_active"], P["x_cr"], P["exponent"]
-    separate = O.get("history", "common") == "separate"
+    active = O.get("active", "ratio")
+    separate = O.get("history", "common") == "separate" or active != "ratio"
     xm = state("xm")
     xa = state("xma") if separate else xm
     der = {"Kref": w * DL * gam * B**3 / H**2 * (1000 / H) ** (-nexp)}  # K at x_m = 1 m
     Kp = derived("Kref") * sp.Min(xm, xcr) ** (-nexp)
-    Ka = ra * derived("Kref") * sp.Min(xa, xcr) ** (-nexp)
-    Kda = Ka if O.get("active_damping", "active") == "active" else derived("Kref") * sp.Min(xa, xcr) ** (-nexp)
-    cp = 2 * z * sp.sqrt(Kp * m)
+    K0 = derived("Kref") * P["x_min"] ** (-nexp)
+    if active == "scaled":
+        Ka = derived("Kref") * sp.Min(xa / ra, xcr) ** (-nexp)
+        Ka0 = K0
+    elif active == "elastic":
+        Ka = ra * K0
+        Ka0 = Ka
+    else:
+        Ka = ra * derived("Kref") * sp.Min(xa, xcr) ** (-nexp)
+        Ka0 = ra * K0
+    if O.get("damping", "current") == "initial":
+        Kdp = K0
+        Kda = Ka0 if O.get("active_damping", "active") == "active" else K0
+    else:
+        Kdp = Kp
+        Kda = Ka if O.get("active_damping", "active") == "active" or active == "scaled" else \
+            derived("Kref") * sp.Min(xa, xcr) ** (-nexp)
+    cp = 2 * z * sp.sqrt(Kdp * m)
     ca = 2 * z * sp.sqrt(Kda * m)
     fp = Kp * DELTA + cp * DELTA_DOT
     fa = Ka * DELTA + ca * DELTA_DOT
@@ -530,7 +553,7 @@ def _abutment_siddharthan(P, O):
     states = [("xm", "m", P["x_min"])]
     rates = [[0], [0], [DELTA_DOT], [-DELTA_DOT]]
     if separate:
-        states.append(("xma", "m", P["x_min"]))
+        states.append(("xma", "m", P["x_min"] * ra if active == "scaled" else P["x_min"]))
         rates = [[0, 0], [0, 0], [DELTA_DOT, 0], [0, -DELTA_DOT]]
     return LawModel("abutment_siddharthan", ["inside_passive", "inside_active", "envelope_passive",
                                              "envelope_active"],

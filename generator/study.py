@@ -47,7 +47,6 @@ from pathlib import Path
 import numpy as np
 
 from .errors import Interrupted, StudyError, TopologyError
-from .resources import reference_example
 from .io import clean_temp, write_atomic
 from .topology import Source, check_keys
 
@@ -68,6 +67,7 @@ class StudySpec:
     limits: list = field(default_factory=list)
     histories: list = field(default_factory=list)
     file: str = ""
+    params: dict = field(default_factory=dict)      # run-time parameter overrides {name: value}, every variant
     models: dict = field(default_factory=dict)      # variant -> {"lib": path, "metadata": dict}, set by the runner
 
     def to_dict(self) -> dict:
@@ -676,6 +676,7 @@ def _build_models(spec: StudySpec, store: Path) -> dict:
     from .model import load_model
     models = {}
     topo_sha = _file_sha(spec.topology)
+    known: set = set()
     for v in spec.variants:
         key = (topo_sha, str(v))        # a topology is one file: same bytes, same model (once per process)
         cm = _BUILT.get(key)
@@ -684,11 +685,17 @@ def _build_models(spec: StudySpec, store: Path) -> dict:
         md_text = json.dumps(cm.ir.metadata()) + "\n"
         md_sha = _sha(md_text)
         mf = store / "models" / f"{md_sha}.json"      # by content hash, never by a sanitised name
-        p = cm.params()
+        over = {k: float(x) for k, x in (spec.params or {}).items() if k in cm.param_names}
+        p = cm.params(over)       # checks the overrides against the declared domains
         models[str(v)] = {"lib": str(cm.path), "metadata_file": str(mf), "metadata_sha256": md_sha, "_text": md_text,
-                          "model_hash": cm.ir.model_hash(), "params": cm.defaults(),
+                          "model_hash": cm.ir.model_hash(), "params": {**cm.defaults(), **over},
                           "param_vector": [float(x) for x in p], "topology": spec.topology, "variant": v,
                           "name": cm.name}
+        known |= set(cm.param_names)
+    unknown = sorted(set(spec.params or {}) - known)
+    if unknown:
+        raise StudyError(f"{spec.topology}: no parameter named {', '.join(map(repr, unknown))} in any variant "
+                         f"(parameters: {', '.join(sorted(known))})")
     return models
 
 
@@ -1185,92 +1192,6 @@ def figures(spec: StudySpec, summary: dict, out: Path) -> list[str]:
     return made
 
 
-# ---------------------------------------------------------------------------------------
-# the reference reproduction
-# ---------------------------------------------------------------------------------------
-
-def compare_with_paper(summary: dict, paper_file: Path) -> dict:
-    paper = json.loads(Path(paper_file).read_text())
-    cell = {(s["variant"], round(s["level"], 6), s["output"]): s for s in summary["statistics"]}
-    rows = []
-    for r in paper["rows"]:
-        s = cell.get((r["variant"], round(r["pga_g"], 6), r["output"]))
-        ours = s[r["statistic"]] * 100 if s else None
-        rows.append({**r, "ours_cm": ours, "ratio": (ours / r["value_cm"]) if ours is not None and r["value_cm"] else None})
-    # the paper's qualitative conclusions
-    def mean(v, lev, o):
-        s = cell.get((v, round(lev, 6), o))
-        return s["mean"] if s else None
-    checks = {}
-    high = [lev for lev in (0.4, 0.5, 0.6) if mean("N-L", lev, "unit.A1") is not None]
-    if high:
-        checks["N-L larger than both linear models above 0.3 g (mean, every unit and joint)"] = {
-            f"{o} {lev:g}g": bool(mean("N-L", lev, o) > max(mean("L-C1", lev, o), mean("L-C2", lev, o)))
-            for lev in high for o in ("unit.A1", "unit.P1", "unit.P2", "unit.A2", "joint.A1-P1", "joint.P1-P2",
-                                      "joint.P2-A2")}
-        ratios = {o: float(np.mean([mean("N-L", lev, o) / max(mean("L-C1", lev, o), mean("L-C2", lev, o))
-                                    for lev in high])) for o in ("unit.A1", "unit.P1", "unit.P2", "unit.A2",
-                                                                  "joint.A1-P1", "joint.P1-P2", "joint.P2-A2")}
-        checks["N-L / max(linear) mean ratio above 0.3 g"] = ratios
-        units = {o: ratios[o] for o in ("unit.P1", "unit.P2", "unit.A2")}
-        checks["largest effect at A1 among units"] = bool(ratios["unit.A1"] >= max(units.values()))
-        checks["largest effect between the piers among joints"] = bool(
-            ratios["joint.P1-P2"] >= max(ratios["joint.A1-P1"], ratios["joint.P2-A2"]))
-        low = [lev for lev in (0.1, 0.2) if mean("N-L", lev, "unit.P1") is not None]
-        also = {}
-        also["similar pier-unit responses below 0.3 g (N-L within 10 % of L-C1)"] = {
-            f"{o} {lev:g}g": bool(abs(mean("N-L", lev, o) / mean("L-C1", lev, o) - 1) < 0.1)
-            for lev in low for o in ("unit.P1", "unit.P2")}
-        flat = []
-        for k, v in list(checks.items()):
-            if isinstance(v, dict) and all(isinstance(b, bool) for b in v.values()):
-                flat.append(all(v.values()))
-            elif isinstance(v, bool):
-                flat.append(v)
-        checks["all hold"] = bool(all(flat))
-        checks["additional (not part of 'all hold')"] = also
-    return {"rows": rows, "conclusions": checks, "source": paper["source"]}
-
-
-def write_comparison(cmp: dict, out: Path) -> None:
-    import csv
-    import io
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["table", "pga_g", "statistic", "output", "variant", "paper_cm", "ours_cm", "ratio"])
-    for r in cmp["rows"]:
-        w.writerow([r["table"], r["pga_g"], r["statistic"], r["output"], r["variant"], r["value_cm"],
-                    "" if r["ours_cm"] is None else f"{r['ours_cm']:.3f}", "" if r["ratio"] is None else f"{r['ratio']:.3f}"])
-    write_atomic(out / "comparison.csv", buf.getvalue())
-    md = ["# Comparison with Won et al. (2008), Tables 2 and 3", "",
-          "Each cell: ours / paper (cm), and the ratio. Our bridge uses the documented parameter estimates of",
-          "won2008-parameters.md where the paper is silent, and our own artificial records, so agreement is",
-          "expected in trends and magnitudes, not digit for digit.", ""]
-    for t in (2, 3):
-        rows = [r for r in cmp["rows"] if r["table"] == t]
-        outs = sorted({r["output"] for r in rows}, key=lambda o: [r["output"] for r in rows].index(o))
-        md.append(f"## Table {t}")
-        md.append("| PGA | stat | " + " | ".join(f"{o} {v}" for o in outs for v in ("L-C1", "L-C2", "N-L")) + " |")
-        md.append("|---|---|" + "---|" * (3 * len(outs)))
-        for lev in sorted({r["pga_g"] for r in rows}):
-            for stat in ("mean", "gumbel90"):
-                cells = []
-                for o in outs:
-                    for v in ("L-C1", "L-C2", "N-L"):
-                        r = next(x for x in rows if x["pga_g"] == lev and x["statistic"] == stat and x["output"] == o
-                                 and x["variant"] == v)
-                        cells.append("-" if r["ours_cm"] is None else f"{r['ours_cm']:.2f} / {r['value_cm']:.2f} ({r['ratio']:.2f})")
-                md.append(f"| {lev:g} | {stat} | " + " | ".join(cells) + " |")
-        md.append("")
-    md.append("## The paper's conclusions")
-    md.append("```")
-    md.append(json.dumps(cmp["conclusions"], indent=1))
-    md.append("```")
-    write_atomic(out / "comparison.md", "\n".join(md) + "\n")
-
-
-
-
 @contextlib.contextmanager
 def _disk_full(out: Path):
     """A full disk (or quota) while writing: one line (StudyError), the store stays consistent."""
@@ -1281,43 +1202,6 @@ def _disk_full(out: Path):
             raise StudyError(f"{exc.filename or out}: no space left on device; every task stored so far is "
                              f"complete, free some space and run again with --resume") from None
         raise
-
-
-def reproduce(out: str | Path, quick: bool = False, workers: int | None = None, dask: str | None = None,
-              resume: bool = False, method: str = "dopri5", quiet: bool = False, force: bool = False) -> dict:
-    t0 = time.perf_counter()
-    ov = {"method": method}
-    if quick:
-        ov["count"] = 3
-    spec = load_study(reference_example("won2008") / "study.toml", ov)
-    out = Path(out)
-    lock = FolderLock(out).acquire()       # held over the study, the comparison and the figures
-    try:
-        summary = run_study(spec, out, workers, dask, resume, quiet, force=force)
-        t1 = time.perf_counter()
-        clean_temp(out / "figures")
-        cmp = compare_with_paper(summary, reference_example("won2008") / "paper_tables.json")
-        write_comparison(cmp, out)
-        made = []
-        try:
-            from . import report
-            from .motions import spectra
-            from .motions.records import read_record
-            made = figures(spec, summary, out)
-            report.plot_abutment_curves(out / "figures" / "fig06_abutment_stiffness.png")
-            r = read_record(record_path(out, spec, 2, 0))
-            report.plot_record(r, spectra.moct2005(spec.levels[2], "I"), out / "figures" / "fig07_record_spectrum.png")
-            made += ["fig06_abutment_stiffness.png", "fig07_record_spectrum.png"]
-        except ImportError:
-            pass
-        summary["comparison_conclusions"] = cmp["conclusions"]
-        summary["figures"] = made
-        summary["timings"]["comparison_figures_s"] = time.perf_counter() - t1
-        summary["timings"]["total_s"] = time.perf_counter() - t0
-        _write_json(out / "summary.json", summary)
-    finally:
-        lock.release()
-    return summary
 
 
 def _print_summary(summary: dict, out: Path) -> None:
@@ -1358,11 +1242,130 @@ def run_study_cli(a) -> int:
 
 
 def run_reproduce_cli(a) -> int:
-    out = Path(a.output or "out_won2008")
-    with _disk_full(out):
-        summary = reproduce(out, a.quick, a.workers, a.dask, a.resume, a.method, force=getattr(a, "force", False))
-    _print_summary(summary, out)
-    c = summary.get("comparison_conclusions", {})
-    if c:
-        print(f"paper's qualitative conclusions hold: {c.get('all hold')} (details in {out}/comparison.md)")
-    return 0
+    """Forwarder kept until generator/cli.py imports run_reproduce_cli from the reproduction
+    module itself (the study runner holds no paper)."""
+    from importlib import import_module
+    return import_module(".won2008", __package__).run_reproduce_cli(a)
+
+
+# ---------------------------------------------------------------------------------------
+# derived topologies: a study's model with edited law options, law types or new laws
+# ---------------------------------------------------------------------------------------
+
+_BARE = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _tkey(k) -> str:
+    return k if _BARE.match(str(k)) else json.dumps(str(k))
+
+
+def _tval(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise StudyError(f"value {v!r} cannot be written to a topology")
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)        # a TOML basic string (JSON escapes are TOML escapes)
+    if isinstance(v, list):
+        return "[" + ", ".join(_tval(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_tkey(k)} = {_tval(x)}" for k, x in v.items()) + " }"
+    raise StudyError(f"value {v!r} cannot be written to a topology")
+
+
+def toml_dumps(data: dict) -> str:
+    """TOML text of a topology's data (tables one level deep, arrays of tables, inline tables
+    below): what tomllib reads back is ``data`` exactly."""
+    lines = []
+    for k, v in data.items():
+        if not isinstance(v, (dict, list)) or (isinstance(v, list) and not all(isinstance(x, dict) for x in v)) \
+                or (isinstance(v, list) and not v):
+            lines.append(f"{_tkey(k)} = {_tval(v)}")
+    for k, v in data.items():
+        if isinstance(v, dict):
+            subs = {kk: vv for kk, vv in v.items()}
+            lines.append(f"\n[{_tkey(k)}]")
+            for kk, vv in subs.items():
+                lines.append(f"{_tkey(kk)} = {_tval(vv)}")
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            for x in v:
+                lines.append(f"\n[[{_tkey(k)}]]")
+                for kk, vv in x.items():
+                    lines.append(f"{_tkey(kk)} = {_tval(vv)}")
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def _law_has(ltype: str, key: str, value=None) -> bool:
+    """The law type has a parameter ``key``, or an option ``key`` that allows ``value``."""
+    from .elements import LAWS
+    law = LAWS.get(ltype)
+    if law is None:
+        return False
+    if key in {p.name for p in law.params}:
+        return True
+    opts = dict(law.options)
+    return key in opts and (value is None or value in opts[key])
+
+
+def edit_topology_data(data: dict, edits: dict) -> dict:
+    """A copy of a topology's data with ``edits`` applied: ``{"laws.NAME.KEY": value}`` sets a
+    law option or parameter binding of law instance NAME, in [laws] and in every variant that
+    replaces NAME with a law that has KEY (a variant's law without KEY keeps its own reading);
+    ``{"laws.NAME": {table}}`` defines or replaces a whole law instance (not in variants that
+    replace it); ``{"units.UNIT.KEY": value}`` sets a key of the unit named UNIT (e.g. an
+    abutment's ``foundation``). Raises StudyError naming the edit that does not apply."""
+    import copy
+    d = copy.deepcopy(data)
+    for path, value in edits.items():
+        parts = str(path).split(".")
+        if parts[0] == "laws" and len(parts) == 2:
+            d.setdefault("laws", {})[parts[1]] = copy.deepcopy(value)
+        elif parts[0] == "laws" and len(parts) == 3:
+            name, key = parts[1], parts[2]
+            law = d.get("laws", {}).get(name)
+            if not isinstance(law, dict):
+                raise StudyError(f"edit {path}: the topology defines no law '{name}' "
+                                 f"({', '.join(d.get('laws', {}))})")
+            hit = 0
+            if _law_has(law.get("type", ""), key, value):
+                law[key] = value
+                hit += 1
+            for vd in (d.get("variants") or {}).values():
+                vl = (vd.get("laws") or {}).get(name) if isinstance(vd, dict) else None
+                if isinstance(vl, dict) and _law_has(vl.get("type", ""), key, value):
+                    vl[key] = value
+                    hit += 1
+            if not hit:
+                raise StudyError(f"edit {path}: no law '{name}' (in [laws] or a variant) has a key '{key}' "
+                                 f"accepting {value!r}")
+        elif parts[0] == "units" and len(parts) == 3:
+            u = next((u for u in d.get("units", []) if isinstance(u, dict) and u.get("name") == parts[1]), None)
+            if u is None:
+                raise StudyError(f"edit {path}: the topology has no unit '{parts[1]}'")
+            u[parts[2]] = value
+        elif parts[0] == "parameters" and len(parts) == 2:
+            d.setdefault("parameters", {})[parts[1]] = copy.deepcopy(value)
+        else:
+            raise StudyError(f"edit {path}: expected laws.NAME, laws.NAME.KEY, units.UNIT.KEY or parameters.NAME")
+    return d
+
+
+def derived_topology(base: str | Path, edits: dict, folder: str | Path) -> str:
+    """Write the topology ``base`` with ``edits`` (see :func:`edit_topology_data`) to
+    ``folder/<name>_<hash>.toml`` (atomic; named by its content, so the same edits reuse the
+    same file and the same compiled model); returns its path. No edits: ``base`` itself."""
+    if not edits:
+        return str(base)
+    from . import topology
+    data, _ = topology.read_toml(base)
+    text = f"# {Path(base).name} with {json.dumps(edits, sort_keys=True)}\n" + toml_dumps(edit_topology_data(data, edits))
+    if tomllib.loads(text) != edit_topology_data(data, edits):
+        raise StudyError(f"edits {edits} of {base} do not round-trip through TOML")
+    p = Path(folder) / f"{Path(base).stem}_{_sha(text)[:12]}.toml"
+    if not p.exists() or p.read_text() != text:
+        write_atomic(p, text)
+    return str(p)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from conftest import REPO, write
-from generator import stats, study
+from generator import stats, study, won2008
 
 STUDY = """
 [study]
@@ -171,8 +171,8 @@ def test_reduced_reproduction_conclusions(tmp_path):
     spec.histories = []
     out = tmp_path / "rep"
     summ = study.run_study(spec, out, workers=2, quiet=True)
-    cmp = study.compare_with_paper(summ, REPO / "examples/won2008/paper_tables.json")
-    study.write_comparison(cmp, out)
+    cmp = won2008.compare_with_paper(summ, REPO / "examples/won2008/paper_tables.json")
+    won2008.write_comparison(cmp, out)
     c = cmp["conclusions"]
     larger = c["N-L larger than both linear models above 0.3 g (mean, every unit and joint)"]
     assert all(larger[f"{u} 0.5g"] for u in ("unit.A1", "unit.P1", "unit.P2", "unit.A2", "joint.A1-P1"))

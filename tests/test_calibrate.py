@@ -1,0 +1,88 @@
+"""Calibration: known parameters recovered from a synthetic 'paper' that bridgegen itself
+produced (with noise), and the validation split (a fitted cell never scores the fit)."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from conftest import NETS, write
+from generator import calibrate as CA
+from generator import study
+from generator.errors import StudyError
+
+K0 = 3947.8417604357433    # kN/m (T = 1 s with m = 100 t)
+
+STUDY = """
+[study]
+name = "sdof_cal"
+topology = "{topo}"
+levels = [0.1, 0.2, 0.4]
+outputs = ["disp"]
+
+[records]
+source = "simqke"
+count = 3
+seed = 11
+duration = 6.0
+dt = 0.01
+
+[integrator]
+method = "dopri5"
+rtol = 1e-7
+"""
+
+
+def _synthetic_paper(tmp_path, k_true, noise, seed=4):
+    """Table 2 = the means, Table 3 = the Gumbel 90 % values of a bridgegen run at k_true,
+    each multiplied by exp(N(0, noise))."""
+    s = write(tmp_path, "cal.toml", STUDY.format(topo=str(NETS / "sdof.toml")))
+    spec = study.load_study(s)
+    spec.params = {"k": k_true}
+    summ = study.run_study(spec, tmp_path / "truth", workers=1, quiet=True)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for st in summ["statistics"]:
+        for table, stat in ((2, "mean"), (3, "gumbel90")):
+            rows.append({"table": table, "pga_g": st["level"], "statistic": stat, "output": "disp",
+                         "variant": "None", "value_cm": st[stat] * 100 * math.exp(noise * rng.standard_normal())})
+    pf = write(tmp_path, "paper.json", json.dumps({"source": "synthetic", "rows": rows}))
+    return s, pf
+
+
+def test_recovers_a_known_stiffness_with_noise(tmp_path):
+    """k_true = 1.7 K0, 3 % noise on the cells: the fit of the means alone, started at the
+    centre of [K0/3, 3 K0], recovers k within 15 % (measured 1.5 %), the bootstrap interval
+    contains it, and the held-out Gumbel rows agree within +-30 %."""
+    k_true = 1.7 * K0
+    s, pf = _synthetic_paper(tmp_path, k_true, 0.03)
+    rep = CA.calibrate(s, [("k", K0 / 3, 3 * K0)], pf, tmp_path / "cal", fit_sel=[{"table": 2, "statistic": "mean"}],
+                       val_sel=[{"table": 3}], workers=1, iters=30, bootstrap=100)
+    k = rep["unknowns"]["k"]
+    assert k["value"] == pytest.approx(k_true, rel=0.15)       # measured 1.5 % (SciPy), 0.5 % (built-in)
+    lo, _, hi = k["bootstrap_5_50_95"]
+    assert lo <= k_true * 1.02 and hi >= k_true * 0.98
+    assert rep["fit"]["cells"] == 3 and rep["validation"]["cells"] == 3
+    assert rep["validation"]["fraction_within_30pct"] == 1.0
+    roles = {(r["table"], r["pga_g"], r["statistic"]): r["role"] for r in rep["residuals"]}
+    assert sorted(roles.values()) == ["fit"] * 3 + ["validation"] * 3
+    assert (tmp_path / "cal" / "calibration.md").is_file()
+
+
+def test_validation_never_scores_a_fitted_cell(tmp_path):
+    rows = [{"table": t, "pga_g": 0.1, "statistic": s, "output": "disp", "variant": "None", "value_cm": 1.0}
+            for t in (2, 3) for s in ("mean", "gumbel90")]
+    fit, val = CA.split_rows(rows, [{"table": 2, "statistic": "mean"}], [{"table": 3}, {"statistic": "gumbel90"}])
+    assert len(fit) == 1 and len(val) == 3
+    assert not {CA._key(r) for r in fit} & {CA._key(r) for r in val}
+    with pytest.raises(StudyError, match="shares 1 cells with the fitted set"):
+        CA.split_rows(rows, [{"table": 2}], [{"statistic": "mean"}])
+    with pytest.raises(StudyError, match="no published cell matches"):
+        CA.split_rows(rows, [{"table": 4}], [{"table": 3}])
+
+
+def test_refusals():
+    for bad in ("k", "k=1", "k=2:1", "k=0:1", "k=1:inf", "k=a:b"):
+        with pytest.raises(StudyError, match="--fit"):
+            CA.parse_fit(bad)
+    assert CA.parse_fit("K_pier=20000:60000") == ("K_pier", 20000.0, 60000.0)

@@ -1,0 +1,108 @@
+"""Sensitivity of a study: the linear SDOF's peak displacement against the closed form (the
+response spectrum of the same records), the designs, the store reuse and the refusals."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from conftest import NETS, write
+from generator import sensitivity as SE
+from generator import study
+from generator.errors import StudyError
+
+K0 = 3947.8417604357433    # kN/m, T = 1 s with m = 100 t (examples/networks/sdof.toml)
+
+SDOF_STUDY = """
+[study]
+name = "sdof_sens"
+topology = "{topo}"
+levels = [0.3]
+outputs = ["disp"]
+
+[records]
+source = "simqke"
+count = 2
+seed = 5
+duration = 6.0
+dt = 0.01
+
+[integrator]
+method = "dopri5"
+rtol = 1e-8
+atol = 1e-10
+"""
+
+
+def _study(tmp_path):
+    return write(tmp_path, "sdof_study.toml", SDOF_STUDY.format(topo=str(NETS / "sdof.toml")))
+
+
+def _sd_mean(out, spec, T):
+    """Closed form: mean over the study's records of the spectral displacement S_d(T, 5 %) (m)."""
+    from generator.motions import spectra
+    from generator.motions.records import read_record
+    sd = []
+    for i in range(int(spec.records["count"])):
+        r = read_record(study.record_path(out, spec, 0, i)).scaled_to_pga(spec.levels[0])
+        sd.append(spectra.response_spectrum(r.acc, r.dt, [T], 0.05)["sd"][0])
+    return float(np.mean(sd))
+
+
+def test_sdof_oat_and_factorial_against_the_spectrum(tmp_path):
+    """One at a time: k x 0.5 and x 2, m x 2: the cell ratio to the baseline equals the ratio of
+    the spectral displacements at T = 2 pi sqrt(m/k) (the damper is 5 % of critical at any m,
+    k). Factorial: m x 2 with k x 2 keeps T, so the cell stays (ratio 1). The elasticity is the
+    secant d ln S_d / d ln k."""
+    s = _study(tmp_path)
+    out = tmp_path / "sens"
+    rep = SE.run_sensitivity(s, [f"k={K0 / 2!r},{K0 * 2!r}", "m=200.0"], out, "oat", workers=1)
+    spec = study.load_study(s)
+    runs = out / "runs"
+    sd1 = _sd_mean(runs, spec, 1.0)
+    cell = "None|0.3|disp"
+    assert rep["baseline"]["cells"][cell] == pytest.approx(sd1, rel=3e-7)     # measured 3.0e-8
+    fk = rep["factors"]["k"]["per_value"]
+    for v, T in ((K0 / 2, math.sqrt(2)), (K0 * 2, math.sqrt(0.5))):
+        want = _sd_mean(runs, spec, T) / sd1
+        got = fk[str(v)]["ratio"][cell]
+        assert got == pytest.approx(want, rel=3e-7)                              # measured 2.5e-8
+        assert fk[str(v)]["elasticity"][cell] == pytest.approx(math.log(want) / math.log(v / K0), rel=5e-7)  # 5.4e-8
+    fm = rep["factors"]["m"]["per_value"]["200.0"]["ratio"][cell]
+    assert fm == pytest.approx(_sd_mean(runs, spec, math.sqrt(2)) / sd1, rel=3e-7)       # measured 2.1e-8
+    # every setting and report file written; a rerun computes nothing
+    for f in ("sensitivity.json", "sensitivity.md", "tornado.csv", "elasticities.csv"):
+        assert (out / f).is_file()
+    n_log = len((runs / "store" / "computed.log").read_text().splitlines())
+    rep2 = SE.run_sensitivity(s, [f"k={K0 * 2!r}", "m=200.0"], out, "factorial", workers=1)
+    log = (runs / "store" / "computed.log").read_text().splitlines()
+    assert len(log) == n_log + 2          # only the new combination (m 200, k 2 K0): 2 records
+    both = json.loads((out / "settings" / "003.json").read_text())
+    assert both["setting"] == {"k": K0 * 2, "m": 200.0}
+    assert both["cells"][cell] == pytest.approx(sd1, rel=3e-7)                    # same period (3e-8)
+
+
+def test_lhs_design_is_stratified():
+    """A Latin hypercube: each of n strata of every numeric range holds exactly one point
+    (log-uniform strata for a positive range)."""
+    f1, f2 = SE.parse_vary("a=1.0,100.0"), SE.parse_vary("b=-1.0,1.0")
+    f1.baseline, f2.baseline = 10.0, 0.0
+    pts = SE.design([f1, f2], "lhs", samples=10, seed=3)[1:]
+    a = sorted(math.log10(p["a"]) / 2 for p in pts)
+    b = sorted((p["b"] + 1) / 2 for p in pts)
+    for xs in (a, b):
+        assert [int(x * 10) for x in xs] == list(range(10))
+
+
+def test_refusals(tmp_path):
+    with pytest.raises(StudyError, match="expected NAME=v1,v2"):
+        SE.parse_vary("K_pier")
+    with pytest.raises(StudyError, match="finite numbers"):
+        SE.parse_vary("K_pier=1,abc")
+    with pytest.raises(StudyError, match="is repeated"):
+        SE.parse_vary("K_pier=1,1")
+    s = _study(tmp_path)
+    with pytest.raises(StudyError, match="no parameter named 'nope'"):
+        SE.run_sensitivity(s, ["nope=1.0"], tmp_path / "o", workers=1)
+    with pytest.raises(StudyError, match="no law 'spring_damper' .* has a key 'history'"):
+        SE.run_sensitivity(s, ["laws.spring_damper.history=separate"], tmp_path / "o2", workers=1)
