@@ -1346,8 +1346,11 @@ def add_cli(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--dask", default=None, metavar="ADDR", help="a Dask scheduler address, or 'local'")
     p.add_argument("--resume", action="store_true", help="continue the store in DIR")
     p.add_argument("--analyses", type=int, default=None, help="number of analyses (overrides the class)")
-    p.add_argument("--quiet", action="store_true")
-    p.set_defaults(func=run_cli)
+    try:
+        p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    except argparse.ArgumentError:
+        pass            # bridgegen's common parent parser already gives -q/--quiet
+    p.set_defaults(fn=run_cli, func=run_cli)
     return p
 
 
@@ -1360,7 +1363,7 @@ def run_cli(a) -> int:
     n = a.analyses or (fc.quick_count if a.quick else fc.count)
     if a.quick:
         fc.stats["bootstrap"] = min(fc.stats["bootstrap"], 50)
-    s = run_class(fc, a.out, n, a.workers, a.dask, a.resume, a.quiet)
+    s = run_class(fc, a.out, n, a.workers, a.dask, a.resume, getattr(a, "quiet", False))
     if "groups" in s:
         print(f"{fc.name}: {s['analyses']} analyses ({s['new_analyses']} run now, {s['failed']} failed), "
               f"{s['n_builds']} model builds" + (f", {s['per_analysis_ms']:.1f} ms per analysis in a worker, "

@@ -41,6 +41,8 @@ def main():
     t1 = time.perf_counter()
     P = F.plan(fc, a.analyses, tmp / "out")
     res = F.load_results(tmp / "out", P)
+    t_replan = time.perf_counter() - t1
+    t1 = time.perf_counter()
     As = [F.analyse(fc, res, g) for g in F.groups_of(fc)]
     F.report(fc, As, tmp / "out", s)
     t_stats = time.perf_counter() - t1
@@ -55,8 +57,9 @@ def main():
         ("analyses per second", f"{n / s['run_s']:.1f}"),
         ("per-analysis cost in a worker (ms)", f"{s['per_analysis_ms']:.1f}"),
         ("failed analyses", f"{s['failed']}"),
-        ("statistics + report, incl. bootstrap (s)", f"{t_stats:.1f}"),
-        ("total wall (s)", f"{wall + t_stats:.1f}"),
+        ("statistics + report, incl. 200 bootstraps per group (s)", f"{t_stats:.1f}"),
+        ("re-plan from the store (samples, T1, cache-hit builds) (s)", f"{t_replan:.1f}"),
+        ("total wall: run_class + statistics (s)", f"{wall + t_stats:.1f}"),
         ("10,000 analyses, run phase (s)", f"{per * 10000:.0f}" + ("" if n >= 10000 else " (extrapolated)")),
         ("10,000 analyses, total (s)", f"{s['plan_s'] + per * 10000 + t_stats * 10000 / n:.0f}"
          + ("" if n >= 10000 else " (extrapolated; statistics scaled linearly, an upper bound)")),
