@@ -153,6 +153,19 @@ def output_linear_flags(ir: ModelIR) -> list[int]:
     return flags
 
 
+def guard_linear_flags(ir: ModelIR) -> list[int]:
+    """1 for every guard slot whose expression in every mode is affine in x with coefficients of
+    the parameters only (the element's D and V substituted), else 0 (e.g. a guard on the stuck
+    force of a constraint law, which reads the other elements' forces)."""
+    blocks = {b.name: b for b in ir.blocks}
+    flags = []
+    for g in ir.guards:
+        b = blocks[g.element]
+        flags.append(int(all(linear_in_states(ir, sp.sympify(gc.expr).xreplace({LOCAL_D: b.D, LOCAL_V: b.V}))
+                             for gc in g.cases)))
+    return flags
+
+
 def context(ir: ModelIR) -> dict:
     """The flat template context of one model."""
     P = ir.prefix
@@ -300,6 +313,7 @@ def context(ir: ModelIR) -> dict:
         "defaults": [repr(float(e.default)) for e in ir.params[:ir.n_user_params]],
         "y_linear": output_linear_flags(ir),
         "x_energy": [1 if e.kind == "energy" else 0 for e in ir.states],
+        "g_linear": guard_linear_flags(ir),
     }
 
 

@@ -371,3 +371,40 @@ def test_study_outputs_without_energy_stay_at_the_tolerance(won, record):
         err = max(abs(r.peak(n)["absmax"] / ref.peak(n)["absmax"] - 1) for n in STUDY_OUTPUTS)
         assert err < tol, (rtol, err)
         assert r.energy() == {}
+
+
+def test_closed_form_guard_scans_match_the_general_path(won, record):
+    """Every guard of the reference bridge is affine in x in each mode: the interior scans and
+    the event location evaluate the guards as quartics on the interpolant. With the flags
+    removed from the bind table the integrator rebuilds the state and calls the guards: the
+    same events, peaks within 4.2e-10 and event times within 7.2e-9 s (measured; the two paths
+    round differently, Newton on the step map then ends at a slightly different step)."""
+    import ctypes as C
+    from generator.runtime import BGModel
+    cm = won("N-L")
+    ng = cm.dims["ng"]
+    assert [cm.model_struct.g_linear[i] for i in range(ng)] == [1] * ng
+    rec = record(0.4, 1)
+    a = cm.simulate(rec.acc, rec.dt, Options(rtol=1e-6))
+    orig = cm.model_ptr
+    general = BGModel.from_buffer_copy(cm.model_struct)
+    general.g_linear = None
+    try:
+        cm.model_ptr = C.pointer(general)
+        b = cm.simulate(rec.acc, rec.dt, Options(rtol=1e-6))
+    finally:
+        cm.model_ptr = orig
+    assert a.events == b.events
+    for n in a.output_names:
+        assert a.peak(n)["absmax"] == pytest.approx(b.peak(n)["absmax"], rel=4e-9, abs=1e-15), n
+    ta, tb = (np.array([e[0] for e in r.event_log]) for r in (a, b))
+    assert np.max(np.abs(ta - tb)) < 1e-7
+
+
+def test_guards_on_forces_are_not_flagged_linear():
+    from generator import topology
+    from generator.model import compile_network as cn
+    from conftest import REPO
+    cm = cn(topology.load(REPO / "examples/networks/block_stickslip.toml"))
+    # friction_exact's guards read the stuck force solved from the other forces: general path
+    assert [cm.model_struct.g_linear[i] for i in range(cm.dims["ng"])] == [0] * cm.dims["ng"]

@@ -36,6 +36,12 @@ static const unsigned char block_stickslip_x_energy[] = {
     1,
     0};
 
+/* guards affine in x in each mode (interior scans in closed form) */
+static const unsigned char block_stickslip_g_linear[] = {
+    0,
+    0,
+    0};
+
 const bg_model *block_stickslip_bg_model(void);
 
 const bg_model *block_stickslip_bg_model(void)
@@ -45,6 +51,6 @@ const bg_model *block_stickslip_bg_model(void)
         1, 0,
         block_stickslip_guard_modes,
         block_stickslip_rhs, block_stickslip_guards, block_stickslip_jump, block_stickslip_init_modes, block_stickslip_outputs,
-        block_stickslip_y_linear, block_stickslip_x_energy};
+        block_stickslip_y_linear, block_stickslip_x_energy, block_stickslip_g_linear};
     return &m;
 }

@@ -50,6 +50,18 @@ typedef struct {
     int nctrl, nint;                  /* weighted states; states integrated (see rk4_step) */
     int dense_ready;                  /* the dense-output coefficients of the current step are set */
     double seg_lo, seg_hi, seg_a0, seg_sl;  /* record interval [lo, hi) of the last input_at (s, m/s^2, m/s^3) */
+    /* guards affine in x (every guard flagged by the model): g_k = c0 + C_k x in the current mode,
+       the rows cached per (guard, mode value) in a pool; on the step's interpolant each guard is
+       a quartic in theta (monomial coefficients gp[5 k .. 5 k + 4]) */
+    int gfast;                        /* every guard is linear: interior scans in closed form */
+    int *gl_off, *gl_cnt;             /* ng * BG_MAX_MODES: pool offset and length of a row (-1: none) */
+    double *gl_c0;                    /* ng * BG_MAX_MODES offsets */
+    int gl_nz, gl_cap, *gl_idx;       /* the pool: state index and coefficient */
+    double *gl_c;
+    int *gl_row;                      /* ng: the row of each guard in the current step (index into gl_off) */
+    double *gp;                       /* 5 ng polynomial coefficients of the current step */
+    int gp_ready;                     /* the polynomials of the current step: 1 set, 0 not yet, -1 failed */
+    int gl_valid;                     /* gl_row holds the rows of the current modes */
 } W;
 
 int bg_version(void) { return BG_INTEGRATOR_VERSION; }
@@ -598,8 +610,130 @@ static int sample_outputs(W *w, double t_end, int use_interp)
 
 /* ---------------------------------------------------------------- events --------------- */
 
+/* Read the rows of every guard in the current modes: g(0) and g(e_i) - g(0) (exact for an
+   affine guard), cached per (guard, mode value). Returns 0, or -1 when a mode value is outside
+   the cache (the step then takes the general path). */
+static int gl_rows(W *w)
+{
+    int k, i, ng = w->ng, nx = w->nx, need = 0, rc = 0;
+    const int *gm = w->m->guard_mode;
+    double *xp, *g0, *g, *G;
+    for (k = 0; k < ng; ++k) {
+        int mv = gm[k] >= 0 ? (int)w->d[gm[k]] : 0;
+        if (mv < 0 || mv >= BG_MAX_MODES || (gm[k] >= 0 && (double)mv != w->d[gm[k]])) return -1;
+        w->gl_row[k] = k * BG_MAX_MODES + mv;
+        if (w->gl_off[w->gl_row[k]] < 0) need = 1;
+    }
+    if (!need) return 0;
+    /* scratch: the probe state, g(0), g(e_i) and the dense ng x nx coefficients */
+    xp = calloc((size_t)(nx + 2 * ng) + (size_t)ng * (size_t)nx, sizeof(double));
+    if (!xp) return -1;
+    g0 = xp + nx; g = g0 + ng; G = g + ng;
+    input_at(w, w->t);
+    if (w->m->guards(w->t, xp, w->d, w->p, w->u, g0) != 0) rc = -1;
+    for (i = 0; i < nx && rc == 0; ++i) {
+        xp[i] = 1.0;
+        if (w->m->guards(w->t, xp, w->d, w->p, w->u, g) != 0) rc = -1;
+        xp[i] = 0.0;
+        for (k = 0; k < ng; ++k) G[(size_t)k * (size_t)nx + (size_t)i] = g[k] - g0[k];
+    }
+    for (k = 0; k < ng && rc == 0; ++k) {
+        int r = w->gl_row[k], n = 0;
+        if (w->gl_off[r] >= 0) continue;
+        for (i = 0; i < nx; ++i) n += G[(size_t)k * (size_t)nx + (size_t)i] != 0.0;
+        if (w->gl_nz + n > w->gl_cap) {
+            int cap = 2 * (w->gl_nz + n) + 16, *ni;
+            double *nc;
+            ni = realloc(w->gl_idx, sizeof(int) * (size_t)cap);
+            if (ni) w->gl_idx = ni;
+            nc = realloc(w->gl_c, sizeof(double) * (size_t)cap);
+            if (nc) w->gl_c = nc;
+            if (!ni || !nc) { rc = -1; break; }
+            w->gl_cap = cap;
+        }
+        w->gl_off[r] = w->gl_nz;
+        w->gl_cnt[r] = n;
+        w->gl_c0[r] = g0[k];
+        for (i = 0; i < nx; ++i) {
+            double cki = G[(size_t)k * (size_t)nx + (size_t)i];
+            if (cki == 0.0) continue;
+            w->gl_idx[w->gl_nz] = i;
+            w->gl_c[w->gl_nz] = cki;
+            w->gl_nz++;
+        }
+    }
+    free(xp);
+    return rc;
+}
+
+/* The guards on the current step's interpolant as quartics in theta, from the stages:
+   DOPRI5: x + th (r1 + s (r2 + th (r3 + s r4))), s = 1 - th; RK4: the cubic Hermite. */
+static int gpoly_prepare(W *w)
+{
+    int k, ng = w->ng, dopri = w->o->method == BG_DOPRI5;
+    double h = w->h;
+    BG_CR x = w->x;
+    BG_CR x1 = w->x1;
+    BG_CR f0 = w->f0;
+    BG_CR f1 = w->f1;
+    BG_CR k3 = w->k[2];
+    BG_CR k4 = w->k[3];
+    BG_CR k5 = w->k[4];
+    BG_CR k6 = w->k[5];
+    const int *restrict gidx = w->gl_idx;
+    BG_CR gc = w->gl_c;
+    BG_R gp = w->gp;
+    /* the rows change only with the modes: read again after events (w->gl_valid cleared) */
+    if (!w->gl_valid) {
+        if (gl_rows(w) != 0) { w->gp_ready = -1; return -1; }
+        w->gl_valid = 1;
+        gidx = w->gl_idx;
+        gc = w->gl_c;
+    }
+    for (k = 0; k < ng; ++k) {
+        int r = w->gl_row[k], q, o = w->gl_off[r], n = w->gl_cnt[r];
+        double X0 = 0.0, X1 = 0.0, F0 = 0.0, F1 = 0.0, *c = gp + 5 * k;
+        for (q = o; q < o + n; ++q) {
+            int i = gidx[q];
+            double a = gc[q];
+            X0 += a * x[i]; X1 += a * x1[i]; F0 += a * f0[i]; F1 += a * f1[i];
+        }
+        if (dopri) {
+            double K3 = 0.0, K4 = 0.0, K5 = 0.0, K6 = 0.0, r1, r2, r3, r4;
+            for (q = o; q < o + n; ++q) {
+                int i = gidx[q];
+                double a = gc[q];
+                K3 += a * k3[i]; K4 += a * k4[i]; K5 += a * k5[i]; K6 += a * k6[i];
+            }
+            r1 = X1 - X0;
+            r2 = h * F0 - r1;
+            r3 = r1 - h * F1 - r2;
+            r4 = h * (dd1 * F0 + dd3 * K3 + dd4 * K4 + dd5 * K5 + dd6 * K6 + dd7 * F1);
+            c[0] = w->gl_c0[r] + X0;
+            c[1] = r1 + r2;
+            c[2] = -r2 + r3 + r4;
+            c[3] = -r3 - 2.0 * r4;
+            c[4] = r4;
+        } else {
+            c[0] = w->gl_c0[r] + X0;
+            c[1] = h * F0;
+            c[2] = -3.0 * X0 - 2.0 * h * F0 + 3.0 * X1 - h * F1;
+            c[3] = 2.0 * X0 + h * F0 - 2.0 * X1 + h * F1;
+            c[4] = 0.0;
+        }
+    }
+    w->gp_ready = 1;
+    return 0;
+}
+
+/* Guard k at theta of the current step: the quartic when every guard is linear, else the guards
+   evaluated on the interpolated state. */
 static double guard_at(W *w, double th, int k)
 {
+    if (w->gfast && (w->gp_ready == 1 || (w->gp_ready == 0 && gpoly_prepare(w) == 0))) {
+        const double *c = w->gp + 5 * k;
+        return c[0] + th * (c[1] + th * (c[2] + th * (c[3] + th * c[4])));
+    }
     interp(w, th, w->xi);
     eval_g(w, w->t + th * w->h, w->xi, w->gi);
     return w->gi[k];
@@ -647,8 +781,15 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
         if (j == npts) {
             memcpy(gcur, w->g1, sizeof(double) * (size_t)ng);
         } else {
-            interp(w, thj, w->xi);
-            eval_g(w, w->t + thj * w->h, w->xi, gcur);
+            if (w->gfast && (w->gp_ready == 1 || (w->gp_ready == 0 && gpoly_prepare(w) == 0))) {
+                for (k = 0; k < ng; ++k) {
+                    const double *c = w->gp + 5 * k;
+                    gcur[k] = c[0] + thj * (c[1] + thj * (c[2] + thj * (c[3] + thj * c[4])));
+                }
+            } else {
+                interp(w, thj, w->xi);
+                eval_g(w, w->t + thj * w->h, w->xi, gcur);
+            }
         }
         /* zero-start guards that are negative at the first scan point fire at the restart time
            (one that stays exactly 0, e.g. an element at rest on its switching surface, does not) */
@@ -770,6 +911,7 @@ static int process_events(W *w, int k0, int *cascade)
             return fail(w, BG_ERR_JUMP, "jump", w->t, w->x, msg);
         }
         ma = mi >= 0 ? (int)w->d[mi] : -1;
+        w->gl_valid = 0;       /* the guard rows follow the modes */
         log_event(w, kk, mb, ma);
         eval_g(w, w->t, w->x, w->ge);
         for (k = 0; k < ng; ++k) {
@@ -797,6 +939,7 @@ static void free_w(W *w)
     free(w->armed); free(w->due); free(w->loc_armed);
     free(w->pk_lin); free(w->pk_nl); free(w->lin_col); free(w->lin_idx); free(w->lin_c); free(w->lin_c0);
     free(w->ly); free(w->lyd); free(w->ly1); free(w->lyd1); free(w->ew);
+    free(w->gl_off); free(w->gl_cnt); free(w->gl_c0); free(w->gl_idx); free(w->gl_c); free(w->gl_row); free(w->gp);
 }
 
 static void *zalloc(size_t n, size_t s) { return calloc(n > 0 ? n : 1, s); }
@@ -848,6 +991,20 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     w.ly = zalloc((size_t)m->ny, sizeof(double)); w.lyd = zalloc((size_t)m->ny, sizeof(double));
     w.ly1 = zalloc((size_t)m->ny, sizeof(double)); w.lyd1 = zalloc((size_t)m->ny, sizeof(double));
     w.ew = zalloc((size_t)nx, sizeof(double));
+    w.gfast = ng > 0 && m->g_linear != NULL;
+    for (i = 0; i < ng && w.gfast; ++i) if (!m->g_linear[i]) w.gfast = 0;
+    if (w.gfast) {
+        w.gl_off = zalloc((size_t)(ng * BG_MAX_MODES), sizeof(int));
+        w.gl_cnt = zalloc((size_t)(ng * BG_MAX_MODES), sizeof(int));
+        w.gl_c0 = zalloc((size_t)(ng * BG_MAX_MODES), sizeof(double));
+        w.gl_row = zalloc((size_t)ng, sizeof(int));
+        w.gp = zalloc((size_t)(5 * ng), sizeof(double));
+        if (!w.gl_off || !w.gl_cnt || !w.gl_c0 || !w.gl_row || !w.gp) {
+            free_w(&w);
+            return fail(&w, BG_ERR_ALLOC, "bg_integrate", o->t0, NULL, "out of memory");
+        }
+        for (i = 0; i < ng * BG_MAX_MODES; ++i) w.gl_off[i] = -1;
+    }
     if (!w.pk_lin || !w.pk_nl || !w.lin_c0 || !w.ly || !w.lyd || !w.ly1 || !w.lyd1 || !w.ew) {
         free_w(&w);
         return fail(&w, BG_ERR_ALLOC, "bg_integrate", o->t0, NULL, "out of memory");
@@ -990,7 +1147,8 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
             }
         }
         w.h = h;
-        w.dense_ready = 0;      /* the dense output is prepared on first use */
+        w.dense_ready = 0;      /* the dense output and the guard polynomials are prepared on first use */
+        w.gp_ready = 0;
         eval_g(&w, w.t + h, w.x1, w.g1);
         ev = find_event(&w, &kk, &th, &th_lo);
         if (!ev) {
@@ -1022,6 +1180,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
         {
             double tau = 0.0;
             if (!w.dense_ready) prepare_dense(&w);     /* before refine() overwrites the stages */
+            if (w.gfast && w.gp_ready == 0) gpoly_prepare(&w);
             if (th > 0.0) {
                 rc = refine(&w, kk, th, th_lo, &tau);
                 if (rc != 0) { rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, "right-hand side failed during event location"); break; }

@@ -138,6 +138,25 @@ static const unsigned char won2008_L_C1_x_energy[] = {
     1,
     0};
 
+/* guards affine in x in each mode (interior scans in closed form) */
+static const unsigned char won2008_L_C1_g_linear[] = {
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    0};
+
 const bg_model *won2008_L_C1_bg_model(void);
 
 const bg_model *won2008_L_C1_bg_model(void)
@@ -147,6 +166,6 @@ const bg_model *won2008_L_C1_bg_model(void)
         1, 0,
         won2008_L_C1_guard_modes,
         won2008_L_C1_rhs, won2008_L_C1_guards, won2008_L_C1_jump, won2008_L_C1_init_modes, won2008_L_C1_outputs,
-        won2008_L_C1_y_linear, won2008_L_C1_x_energy};
+        won2008_L_C1_y_linear, won2008_L_C1_x_energy, won2008_L_C1_g_linear};
     return &m;
 }

@@ -142,6 +142,27 @@ static const unsigned char won2008_N_L_x_energy[] = {
     1,
     0};
 
+/* guards affine in x in each mode (interior scans in closed form) */
+static const unsigned char won2008_N_L_g_linear[] = {
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    0};
+
 const bg_model *won2008_N_L_bg_model(void);
 
 const bg_model *won2008_N_L_bg_model(void)
@@ -151,6 +172,6 @@ const bg_model *won2008_N_L_bg_model(void)
         1, 0,
         won2008_N_L_guard_modes,
         won2008_N_L_rhs, won2008_N_L_guards, won2008_N_L_jump, won2008_N_L_init_modes, won2008_N_L_outputs,
-        won2008_N_L_y_linear, won2008_N_L_x_energy};
+        won2008_N_L_y_linear, won2008_N_L_x_energy, won2008_N_L_g_linear};
     return &m;
 }

@@ -63,7 +63,8 @@ class BGModel(C.Structure):
                 ("ny", C.c_int), ("nsup", C.c_int), ("multi", C.c_int), ("guard_mode", IP),
                 ("rhs", C.c_void_p), ("guards", C.c_void_p), ("jump", C.c_void_p),
                 ("init_modes", C.c_void_p), ("outputs", C.c_void_p),
-                ("y_linear", C.POINTER(C.c_ubyte)), ("x_energy", C.POINTER(C.c_ubyte))]
+                ("y_linear", C.POINTER(C.c_ubyte)), ("x_energy", C.POINTER(C.c_ubyte)),
+                ("g_linear", C.POINTER(C.c_ubyte))]
 
 
 class BGOptions(C.Structure):

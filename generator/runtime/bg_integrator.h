@@ -22,6 +22,13 @@
  * every BG_RK4_PEAK_DT s, and at events), each interior extremum refined by the vertex of the
  * parabola through the last three samples.
  *
+ * Interior guard scans: when every guard is flagged linear (bg_model.g_linear: affine in x in
+ * each mode, coefficients independent of t, u and the other modes), each guard's row C_k in the
+ * current mode is read once per (guard, mode value) by probing the guards function, and on each
+ * step the guards are quartics in theta whose coefficients are C_k times the dense-output
+ * coefficients: the interior scan points and the Illinois iterations evaluate these scalars
+ * instead of rebuilding the state and calling the guards.
+ *
  * Energy states (bg_model.x_energy: quadratures that feed back into nothing) enter the DOPRI5
  * error norm only when bg_options.energy_err is 1 (the default); with 0 they are integrated but
  * do not steer the step (the norm is the RMS over the other states).
@@ -91,6 +98,7 @@ typedef struct bg_model {
     /* appended in version 3 (NULL: none) */
     const unsigned char *y_linear;   /* ny flags: output affine in x, coefficients independent of t, d, u */
     const unsigned char *x_energy;   /* nx flags: energy quadrature states (feed back into nothing) */
+    const unsigned char *g_linear;   /* ng flags: guard affine in x in each mode, coefficients of p only */
 } bg_model;
 
 enum { BG_RK4 = 0, BG_DOPRI5 = 1 };

@@ -27,6 +27,10 @@ static const unsigned char sdof_x_energy[] = {
     1,
     0};
 
+/* guards affine in x in each mode (interior scans in closed form) */
+static const unsigned char sdof_g_linear[] = {
+    0};
+
 const bg_model *sdof_bg_model(void);
 
 const bg_model *sdof_bg_model(void)
@@ -36,6 +40,6 @@ const bg_model *sdof_bg_model(void)
         1, 0,
         sdof_guard_modes,
         sdof_rhs, sdof_guards, sdof_jump, sdof_init_modes, sdof_outputs,
-        sdof_y_linear, sdof_x_energy};
+        sdof_y_linear, sdof_x_energy, sdof_g_linear};
     return &m;
 }

@@ -39,6 +39,11 @@ static const unsigned char two_masses_gap_x_energy[] = {
     1,
     0};
 
+/* guards affine in x in each mode (interior scans in closed form) */
+static const unsigned char two_masses_gap_g_linear[] = {
+    1,
+    0};
+
 const bg_model *two_masses_gap_bg_model(void);
 
 const bg_model *two_masses_gap_bg_model(void)
@@ -48,6 +53,6 @@ const bg_model *two_masses_gap_bg_model(void)
         1, 0,
         two_masses_gap_guard_modes,
         two_masses_gap_rhs, two_masses_gap_guards, two_masses_gap_jump, two_masses_gap_init_modes, two_masses_gap_outputs,
-        two_masses_gap_y_linear, two_masses_gap_x_energy};
+        two_masses_gap_y_linear, two_masses_gap_x_energy, two_masses_gap_g_linear};
     return &m;
 }

@@ -138,6 +138,25 @@ static const unsigned char won2008_L_C2_x_energy[] = {
     1,
     0};
 
+/* guards affine in x in each mode (interior scans in closed form) */
+static const unsigned char won2008_L_C2_g_linear[] = {
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    1,
+    0};
+
 const bg_model *won2008_L_C2_bg_model(void);
 
 const bg_model *won2008_L_C2_bg_model(void)
@@ -147,6 +166,6 @@ const bg_model *won2008_L_C2_bg_model(void)
         1, 0,
         won2008_L_C2_guard_modes,
         won2008_L_C2_rhs, won2008_L_C2_guards, won2008_L_C2_jump, won2008_L_C2_init_modes, won2008_L_C2_outputs,
-        won2008_L_C2_y_linear, won2008_L_C2_x_energy};
+        won2008_L_C2_y_linear, won2008_L_C2_x_energy, won2008_L_C2_g_linear};
     return &m;
 }
