@@ -73,6 +73,20 @@ int bg_version(void) { return BG_INTEGRATOR_VERSION; }
 #define BG_FAC_NONFINITE 0.25    /* step ratio after a non-finite stage */
 #define BG_H0 1e-4               /* s: first DOPRI5 step when none is given */
 
+/* tolerances of the time bookkeeping and of event location (all relative unless stated) */
+#define BG_T_END_REL 1e-12       /* the run ends within this of t1 (relative to |t1| + 1 s) */
+#define BG_STOP_SNAP 1e-9        /* a time within this many sample intervals of a record sample is on it */
+#define BG_STOP_MIN 1e-12        /* a record sample closer than this many intervals is skipped */
+#define BG_OUT_SNAP 1e-9         /* an output sample within this many out_dt of a step end belongs to it */
+#define BG_RK4_GRID_SNAP 1e-9    /* an RK4 grid point within this many steps is reached */
+#define BG_RK4_END_REL 1e-12     /* RK4: a step ending within this many steps of t1 is the last */
+#define BG_EVENT_PEAK_REL 1e-12  /* peaks before an event are sampled up to theta (1 - this) */
+#define BG_ILLINOIS_MAXIT 100    /* Illinois iterations on the interpolant */
+#define BG_ILLINOIS_TOL_MIN 1e-15/* smallest theta tolerance of Illinois */
+#define BG_NEWTON_MAXIT 4        /* Newton iterations on the step map */
+#define BG_NEWTON_FD 1e-6        /* theta half-width of the guard rate's central difference */
+#define BG_TINY_POSITIVE 1e-300  /* stands in for a guard value of exactly 0 at the left end */
+
 /* Stop request (Ctrl-C): set by bg_request_stop(), polled once per step. */
 static volatile sig_atomic_t bg_stop_flag = 0;
 
@@ -193,10 +207,10 @@ static double next_stop(W *w, double t)
     if (in->nsamp <= 1) return HUGE_VAL;
     sx = (t - in->t0) / in->dt;
     if (sx < 0.0) return in->t0;
-    i = (long)floor(sx + 1e-9) + 1;
+    i = (long)floor(sx + BG_STOP_SNAP) + 1;
     if (i > in->nsamp - 1) return HUGE_VAL;
     ts = in->t0 + (double)i * in->dt;
-    if (ts - t < 1e-12 * in->dt) ts += in->dt;
+    if (ts - t < BG_STOP_MIN * in->dt) ts += in->dt;
     return ts;
 }
 
@@ -589,7 +603,7 @@ static int sample_outputs(W *w, double t_end, int use_interp)
     for (;;) {
         double ts = o->t0 + (double)w->next_out * o->out_dt;
         const double *xs;
-        if (ts > t_end + 1e-9 * o->out_dt || ts > o->t1 + 1e-9 * o->out_dt) break;
+        if (ts > t_end + BG_OUT_SNAP * o->out_dt || ts > o->t1 + BG_OUT_SNAP * o->out_dt) break;
         if (w->next_out >= r->out_cap) break;   /* full: later samples cannot be stored either */
         if (use_interp) {
             interp(w, (ts - w->t) / w->h, w->xi);
@@ -745,8 +759,8 @@ static double illinois(W *w, int k, double a, double fa, double b, double fb)
 {
     int it, side = 0;
     double tol = w->o->event_tol / (w->h > 0 ? w->h : 1.0);
-    if (tol < 1e-15) tol = 1e-15;
-    for (it = 0; it < 100 && b - a > tol; ++it) {
+    if (tol < BG_ILLINOIS_TOL_MIN) tol = BG_ILLINOIS_TOL_MIN;
+    for (it = 0; it < BG_ILLINOIS_MAXIT && b - a > tol; ++it) {
         double c = (a * fb - b * fa) / (fb - fa);
         double fc;
         if (!(c > a && c < b)) c = 0.5 * (a + b);
@@ -810,7 +824,7 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
             for (k = 0; k < ng; ++k) {
                 double root, fa;
                 if (!(w->loc_armed[k] && gcur[k] <= 0.0)) continue;
-                fa = gprev[k] > 0.0 ? gprev[k] : 1e-300;
+                fa = gprev[k] > 0.0 ? gprev[k] : BG_TINY_POSITIVE;
                 if (gcur[k] == 0.0 && thj == 1.0) root = 1.0;
                 else root = illinois(w, k, th_prev, fa, thj, gcur[k]);
                 if (root < best) { best = root; bestk = k; }
@@ -841,13 +855,13 @@ static int refine(W *w, int k, double th, double th_lo, double *tau_out)
     double h = w->h, tau = th * h, lo = th_lo * h;
     int it, rc;
     if ((rc = step_to(w, tau)) != 0) return rc;
-    for (it = 0; it < 4; ++it) {
+    for (it = 0; it < BG_NEWTON_MAXIT; ++it) {
         double gk, dg, a, b, tnew;
         eval_g(w, w->t + tau, w->xe, w->gi);
         gk = w->gi[k];
         if (gk == 0.0) break;
-        a = tau / h - 1e-6;
-        b = tau / h + 1e-6;
+        a = tau / h - BG_NEWTON_FD;
+        b = tau / h + BG_NEWTON_FD;
         if (a < 0.0) a = 0.0;
         if (b > 1.0) b = 1.0;
         dg = (guard_at(w, b, k) - guard_at(w, a, k)) / ((b - a) * h);
@@ -1064,7 +1078,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     hnat = o->method == BG_RK4 ? o->h : (o->h > 0.0 ? o->h : BG_H0);
     if (o->hmax > 0.0 && hnat > o->hmax) hnat = o->hmax;
 
-    while (w.t < t1 - 1e-12 * (fabs(t1) + 1.0)) {
+    while (w.t < t1 - BG_T_END_REL * (fabs(t1) + 1.0)) {
         double h, err = 0.0, th = 0.0, th_lo = 0.0;
         int clipped = 0, kk = -1, ev;
         if (bg_stop_flag) {
@@ -1096,7 +1110,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
             double tg = o->t0 + (double)(ngrid + 1) * o->h;
             if (tg > t1) tg = t1;
             h = tg - w.t;
-            if (h <= 1e-9 * o->h) { ngrid++; continue; }
+            if (h <= BG_RK4_GRID_SNAP * o->h) { ngrid++; continue; }
         } else {
             double stop = next_stop(&w, w.t);
             h = hnat;
@@ -1156,7 +1170,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
             /* RK4's steps are tiny: its peaks are sampled every peak_stride steps (and at events) */
             lin_step(&w, w.t, h, w.x1, w.f1);
             if (w.nnl > 0 &&
-                !(o->method == BG_RK4 && w.nscan == 0 && ++w.since_peak < w.peak_stride && w.t + h < t1 - 1e-12 * h)) {
+                !(o->method == BG_RK4 && w.nscan == 0 && ++w.since_peak < w.peak_stride && w.t + h < t1 - BG_RK4_END_REL * h)) {
                 w.since_peak = 0;
                 if ((rc = peaks_dense(&w, 1.0)) != 0) break;
             }
@@ -1186,7 +1200,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
                 if (rc != 0) { rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, "right-hand side failed during event location"); break; }
                 if (!finite_vec(w.xe, nx)) { rc = fail(&w, BG_ERR_NONFINITE, "rhs", w.t, w.x, "non-finite state at an event"); break; }
                 if ((rc = sample_outputs(&w, w.t + tau, 1)) != 0) break;
-                if ((rc = peaks_dense(&w, th * (1.0 - 1e-12))) != 0) break;
+                if ((rc = peaks_dense(&w, th * (1.0 - BG_EVENT_PEAK_REL))) != 0) break;
                 if ((rc = peaks_at(&w, w.t + tau, w.xe)) != 0) break;   /* the event state, old modes */
                 if (w.nlin > 0) {
                     /* the rate at the event state, old modes: DOPRI5's last stage of the redo step */
@@ -1213,7 +1227,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
             lin_restart(&w, w.t, w.x, w.f0);
             if (o->method == BG_RK4) {
                 double tg = o->t0 + (double)(ngrid + 1) * o->h;
-                if (tg - w.t <= 1e-9 * o->h) ngrid++;
+                if (tg - w.t <= BG_RK4_GRID_SNAP * o->h) ngrid++;
             }
         }
     }
