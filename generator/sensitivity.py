@@ -89,7 +89,7 @@ def parse_vary(text: str) -> Factor:
         bad = [v for v in values if not isinstance(v, (int, float)) or not math.isfinite(v)]
         if bad:
             raise StudyError(f"--vary {text!r}: parameter values must be finite numbers ({bad[0]!r})")
-    numeric = all(isinstance(v, (int, float)) for v in values)
+    numeric = name != "records.seed" and all(isinstance(v, (int, float)) for v in values)   # a seed has no scale
     return Factor(name, kind, values, numeric=numeric)
 
 
@@ -198,8 +198,8 @@ def _label(setting: dict) -> str:
 
 
 def _cells_of(summary: dict) -> dict:
-    """'variant|level|output' -> mean over records (m)."""
-    return {f"{s['variant']}|{s['level']:g}|{s['output']}": s["mean"] for s in summary["statistics"]}
+    """'VARIANT LEVELg OUTPUT' -> mean over records (m)."""
+    return {f"{s['variant']} {s['level']:g}g {s['output']}": s["mean"] for s in summary["statistics"]}
 
 
 def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", workers: int | None = None,

@@ -134,7 +134,7 @@ def scores(rows: list[dict], band: float = BAND) -> dict:
     and statistic, and per unit group (means), with the counts."""
     def frac(sel):
         sel = [r for r in sel if r["ratio"] is not None]
-        k = sum(1 for r in sel if abs(r["ratio"] - 1) <= band)
+        k = sum(1 for r in sel if abs(r["ratio"] - 1) <= band + 1e-12)     # 0.7 and 1.3 are within
         return {"within": k, "cells": len(sel), "fraction": (k / len(sel)) if sel else math.nan}
     out = {}
     for t in (2, 3):

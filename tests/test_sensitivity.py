@@ -60,7 +60,7 @@ def test_sdof_oat_and_factorial_against_the_spectrum(tmp_path):
     spec = study.load_study(s)
     runs = out / "runs"
     sd1 = _sd_mean(runs, spec, 1.0)
-    cell = "None|0.3|disp"
+    cell = "None 0.3g disp"
     assert rep["baseline"]["cells"][cell] == pytest.approx(sd1, rel=3e-7)     # measured 3.0e-8
     fk = rep["factors"]["k"]["per_value"]
     for v, T in ((K0 / 2, math.sqrt(2)), (K0 * 2, math.sqrt(0.5))):

@@ -13,6 +13,7 @@ import pytest
 
 from conftest import REPO, write
 from generator import stats, study, won2008
+from generator.errors import StudyError
 
 STUDY = """
 [study]
@@ -181,3 +182,38 @@ def test_reduced_reproduction_conclusions(tmp_path):
     rows = [r for r in cmp["rows"] if r["pga_g"] == 0.5 and r["ours_cm"] is not None]
     assert len(rows) == 2 * 21
     assert (out / "comparison.md").read_text().count("|") > 100
+
+
+def test_derived_topology_round_trip_and_edits(tmp_path):
+    """A topology written back from its data reads back identical; a law option edit reaches
+    [laws] and every variant law that has the option with that value (abutment_linear has no
+    'elastic' reading, so L-C1/L-C2 keep theirs); an edit no law accepts is one line."""
+    import tomllib
+    from generator import topology
+    data, _ = topology.read_toml(REPO / "examples/won2008/bridge.toml")
+    assert tomllib.loads(study.toml_dumps(data)) == data
+    d = study.edit_topology_data(data, {"laws.backfill.active": "elastic"})
+    assert d["laws"]["backfill"]["active"] == "elastic"
+    assert "active" not in d["variants"]["L-C1"]["laws"]["backfill"]
+    d = study.edit_topology_data(data, {"laws.backfill.active": "scaled"})
+    assert d["variants"]["L-C2"]["laws"]["backfill"]["active"] == "scaled"
+    assert "active" not in data["laws"]["backfill"]          # the original is not touched
+    with pytest.raises(StudyError, match="no law 'backfill' .* has a key 'active' accepting 'nope'"):
+        study.edit_topology_data(data, {"laws.backfill.active": "nope"})
+    with pytest.raises(StudyError, match="no unit 'A9'"):
+        study.edit_topology_data(data, {"units.A9.foundation": "x"})
+    p1 = study.derived_topology(REPO / "examples/won2008/bridge.toml", {"laws.backfill.history": "separate"}, tmp_path)
+    p2 = study.derived_topology(REPO / "examples/won2008/bridge.toml", {"laws.backfill.history": "separate"}, tmp_path)
+    assert p1 == p2 and len(list(tmp_path.glob("*.toml"))) == 1      # named by content
+
+
+def test_readings_and_scores():
+    """The readings file: 'literal' changes nothing, exactly one default; the +-30 % score
+    counts a cell at ratio 0.7 or 1.3 as within and 0.69 as not."""
+    rs = won2008.readings()
+    assert rs["literal"]["params"] == {} and rs["literal"]["edits"] == {}
+    assert sum(r["default"] for r in rs.values()) == 1
+    rows = [{"table": 2, "statistic": "mean", "output": "unit.A1", "ratio": x} for x in (0.7, 1.3, 0.69, 1.0)]
+    s = won2008.scores(rows)
+    assert s["table 2 mean"] == {"within": 3, "cells": 4, "fraction": 0.75}
+    assert s["abutment units (mean)"]["within"] == 3
