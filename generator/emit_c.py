@@ -118,18 +118,20 @@ def _uses(exprs, sym) -> bool:
     return any(sym in as_expr(e).free_symbols for e in exprs)
 
 
-def linear_in_states(ir: ModelIR, expr) -> bool:
+def linear_in_states(ir: ModelIR, expr, support_displacements: bool = False) -> bool:
     """True when ``expr`` is affine in the states x with coefficients of the parameters only
     (no time, mode or input): its rate is then the same combination of the state rates, which
-    the integrator uses to locate the output's extrema by a cubic Hermite at the step ends."""
+    the integrator uses to locate the output's extrema by a cubic Hermite at the step ends.
+    With ``support_displacements`` the ground displacements of a multi-support model count as
+    states too (their rates, the ground velocities, are inputs)."""
     if expr is None:
         return False
     expr = sp.sympify(expr)
     tab = ir.symbol_table()
     xs = set()
     for s in expr.free_symbols:
-        kind = tab.get(s, (None, 0))[0]
-        if kind == "x":
+        kind, idx = tab.get(s, (None, 0))
+        if kind == "x" or (kind == "u" and support_displacements and ir.inputs[idx].kind == "displacement"):
             xs.add(s)
         elif kind != "p":
             return False
@@ -140,14 +142,20 @@ def linear_in_states(ir: ModelIR, expr) -> bool:
 
 def output_linear_flags(ir: ModelIR) -> list[int]:
     """1 for every output affine in x (named combinations, coordinates, element deformations
-    that are), else 0 (forces, energies). Element deformations are judged on the block's D."""
+    that are), 2 for one affine in x and the ground displacements of a multi-support model (a
+    joint distance, an element joining two units), else 0 (forces, energies). Element
+    deformations are judged on the block's D."""
     blocks = {f"{b.label}.deformation": b for b in ir.blocks}
     flags = []
     for o in ir.outputs:
-        if o.kind in ("named", "coordinate"):
-            flags.append(int(linear_in_states(ir, o.expr)))
-        elif o.kind == "deformation" and o.name in blocks:
-            flags.append(int(linear_in_states(ir, blocks[o.name].D)))
+        e = o.expr if o.kind in ("named", "coordinate") else (
+            blocks[o.name].D if o.kind == "deformation" and o.name in blocks else None)
+        if e is None:
+            flags.append(0)
+        elif linear_in_states(ir, e):
+            flags.append(1)
+        elif ir.multi and linear_in_states(ir, e, support_displacements=True):
+            flags.append(2)
         else:
             flags.append(0)
     return flags

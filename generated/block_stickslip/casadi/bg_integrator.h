@@ -96,7 +96,8 @@ typedef struct bg_model {
     bg_init_modes_fn init_modes;
     bg_outputs_fn outputs;
     /* appended in version 3 (NULL: none) */
-    const unsigned char *y_linear;   /* ny flags: output affine in x, coefficients independent of t, d, u */
+    const unsigned char *y_linear;   /* ny flags: 1 output affine in x, coefficients independent of t, d, u;
+                                        2 (multi-support) affine in x and the support displacements */
     const unsigned char *x_energy;   /* nx flags: energy quadrature states (feed back into nothing) */
     const unsigned char *g_linear;   /* ng flags: guard affine in x in each mode, coefficients of p only */
 } bg_model;

@@ -43,6 +43,8 @@ typedef struct {
     int nlin, nnl;
     int *pk_lin, *pk_nl;              /* output indices */
     int nlz, *lin_col, *lin_idx;      /* the nonzero coefficients C of the linear ones: state, output */
+    int nluz, *lin_usup, *lin_uidx;   /* support-displacement coefficients (flag 2): support, output */
+    double *lin_uc;
     double *lin_c, *lin_c0;           /* coefficients (output unit per state unit) and offsets */
     double *ly, *lyd, *ly1, *lyd1;    /* linear outputs and rates at the step start and end */
     /* error norm: weight 1 or 0 per state (energy states excluded), number of weighted states */
@@ -476,6 +478,12 @@ static void lin_eval(const W *w, const double *x, const double *xdot, double *y,
         y[w->lin_idx[k]] += w->lin_c[k] * x[w->lin_col[k]];
         yd[w->lin_idx[k]] += w->lin_c[k] * xdot[w->lin_col[k]];
     }
+    /* support displacements u[2 nsup + s] (w->u set by the caller); their rates are the support
+       velocities u[nsup + s] */
+    for (k = 0; k < w->nluz; ++k) {
+        y[w->lin_uidx[k]] += w->lin_uc[k] * w->u[2 * w->nsup + w->lin_usup[k]];
+        yd[w->lin_uidx[k]] += w->lin_uc[k] * w->u[w->nsup + w->lin_usup[k]];
+    }
 }
 
 static void peak_value(bg_result *r, int i, double t, double v)
@@ -489,6 +497,7 @@ static void lin_restart(W *w, double t, const double *x, const double *xdot)
 {
     int j;
     if (w->nlin == 0) return;
+    if (w->nluz > 0) input_at(w, t);
     lin_eval(w, x, xdot, w->ly, w->lyd);
     for (j = 0; j < w->nlin; ++j) peak_value(w->r, w->pk_lin[j], t, w->ly[j]);
 }
@@ -500,6 +509,7 @@ static void lin_step(W *w, double t, double h, const double *x1, const double *f
     int j, q;
     bg_result *r = w->r;
     if (w->nlin == 0) return;
+    if (w->nluz > 0) input_at(w, t + h);
     lin_eval(w, x1, f1, w->ly1, w->lyd1);
     for (j = 0; j < w->nlin; ++j) {
         int i = w->pk_lin[j];
@@ -555,13 +565,15 @@ static int peaks_setup(W *w)
         if (k < 0 || k >= ny) return fail(w, BG_ERR_ARGS, "bg_integrate", w->t, w->x, "peak_sel: output index out of range");
         if (r->peak_max[k] == -HUGE_VAL) continue;     /* listed twice */
         r->peak_max[k] = -HUGE_VAL; r->peak_min[k] = HUGE_VAL; r->t_max[k] = r->t_min[k] = w->t;
-        if (m->y_linear && m->y_linear[k]) w->pk_lin[w->nlin++] = k;
+        if (m->y_linear && (m->y_linear[k] == 1 || (m->y_linear[k] == 2 && m->multi))) w->pk_lin[w->nlin++] = k;
         else w->pk_nl[w->nnl++] = k;
     }
     if (w->nlin == 0) return 0;
     y0 = w->yprev; xp = w->tmp;
     memset(xp, 0, sizeof(double) * (size_t)nx);
-    input_at(w, w->t);
+    /* probed at u = 0: the support displacements of flag-2 outputs are read below */
+    memset(w->u, 0, sizeof(double) * (size_t)(m->nu > 3 * m->nsup ? m->nu : 3 * m->nsup));
+    w->seg_lo = w->seg_hi = 0.0;
     if (m->outputs(w->t, xp, w->d, w->p, w->u, y0) < 0) return fail(w, BG_ERR_RHS, "outputs", w->t, xp, "outputs function failed");
     for (j = 0; j < w->nlin; ++j) w->lin_c0[j] = y0[w->pk_lin[j]];
     for (i = 0; i < nx; ++i) {
@@ -590,6 +602,34 @@ static int peaks_setup(W *w)
         }
     }
     w->nlz = nz;
+    if (m->multi) {
+        int s, cu = 0;
+        for (s = 0; s < w->nsup; ++s) {
+            w->u[2 * w->nsup + s] = 1.0;
+            if (m->outputs(w->t, xp, w->d, w->p, w->u, w->y) < 0) return fail(w, BG_ERR_RHS, "outputs", w->t, xp, "outputs function failed");
+            w->u[2 * w->nsup + s] = 0.0;
+            for (j = 0; j < w->nlin; ++j) {
+                double cij = w->y[w->pk_lin[j]] - w->lin_c0[j];
+                if (cij == 0.0) continue;
+                if (w->nluz == cu) {
+                    int *ni, *nj;
+                    double *nc;
+                    cu = cu ? 2 * cu : 16;
+                    ni = realloc(w->lin_uidx, sizeof(int) * (size_t)cu);
+                    if (ni) w->lin_uidx = ni;
+                    nj = realloc(w->lin_usup, sizeof(int) * (size_t)cu);
+                    if (nj) w->lin_usup = nj;
+                    nc = realloc(w->lin_uc, sizeof(double) * (size_t)cu);
+                    if (nc) w->lin_uc = nc;
+                    if (!ni || !nj || !nc) return fail(w, BG_ERR_ALLOC, "bg_integrate", w->t, NULL, "out of memory");
+                }
+                w->lin_uidx[w->nluz] = j;
+                w->lin_usup[w->nluz] = s;
+                w->lin_uc[w->nluz] = cij;
+                w->nluz++;
+            }
+        }
+    }
     return 0;
 }
 
@@ -951,7 +991,7 @@ static void free_w(W *w)
     { int i; for (i = 0; i < 7; ++i) free(w->k[i]); for (i = 0; i < 5; ++i) free(w->rr[i]); }
     free(w->g0); free(w->g1); free(w->ge); free(w->gi); free(w->gA); free(w->gB); free(w->y); free(w->yprev); free(w->ypp);
     free(w->armed); free(w->due); free(w->loc_armed);
-    free(w->pk_lin); free(w->pk_nl); free(w->lin_col); free(w->lin_idx); free(w->lin_c); free(w->lin_c0);
+    free(w->pk_lin); free(w->pk_nl); free(w->lin_col); free(w->lin_usup); free(w->lin_uidx); free(w->lin_uc); free(w->lin_idx); free(w->lin_c); free(w->lin_c0);
     free(w->ly); free(w->lyd); free(w->ly1); free(w->lyd1); free(w->ew);
     free(w->gl_off); free(w->gl_cnt); free(w->gl_c0); free(w->gl_idx); free(w->gl_c); free(w->gl_row); free(w->gp);
 }
