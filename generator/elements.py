@@ -315,10 +315,14 @@ def _pounding(P, O):
         init = pw((1, sp.Gt(delta, 0) | (sp.Eq(delta, 0) & sp.Gt(DELTA_DOT, 0))), (0, True))
     elif variant == "clip":
         # detached: still overlapping (delta > 0) but the clipped force is zero; contact again when
-        # S delta + C delta' rises to 0, open when delta falls to 0
+        # S delta + C delta' rises to 0, open when delta falls to 0. The contact spring keeps its
+        # energy S delta^2 / 2 while detached and, doing no work on the bodies, loses it as the
+        # overlap closes (dissipation rate -S delta delta' >= 0): the stored energy is continuous
+        # at every switch and the energy balance closes (with 0 here it lost S delta^2/2 at each
+        # separation: a balance error of 3e-3 of the input on a two-span bridge)
         modes = ["open", "contact", "detached"]
         force = [sp.Integer(0), F, sp.Integer(0)]
-        energy = [sp.Integer(0), E_el, sp.Integer(0)]
+        energy = [sp.Integer(0), E_el, E_el]
         guards = [[Guard(-delta, "contact", 1), Guard(F, "separation", 2), Guard(delta, "clear", 0)],
                   [None, None, Guard(-F, "contact", 1)]]
         init = pw((1, sp.Gt(delta, 0) & sp.Gt(F, 0)), (2, sp.Gt(delta, 0)),

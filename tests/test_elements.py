@@ -139,6 +139,12 @@ def test_single_impact_restitution_kelvin_family(variant, e, unheld_masses):
     assert -(v1 - v2) / 1.0 == pytest.approx(e, rel=2e-10)
     # momentum is conserved (measured 6.7e-16)
     assert m1 * v1 + m2 * v2 == pytest.approx(m1 * 1.0, rel=1e-14)
+    # the contact dissipates exactly the kinetic energy lost, 1/2 m_eff v^2 (1 - e^2) (kN m), and
+    # stores nothing once the bodies are apart (clip lost its spring energy at separation before)
+    meff = m1 * m2 / (m1 + m2)
+    en = r.energy()
+    assert en["dissipated"] == pytest.approx(0.5 * meff * (1 - e * e), rel=1e-10)   # measured <= 9.6e-12
+    assert abs(en["strain"]) < 1e-12 * meff
     if variant == "keep":
         meff = m1 * m2 / (m1 + m2)
         w = math.sqrt(S / meff)
