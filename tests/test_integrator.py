@@ -337,6 +337,9 @@ def test_only_the_requested_peaks_are_reported(osc):
     with pytest.raises(IntegrationError, match="the peak of 'u' was not tracked in this run"):
         r.peak("u")
     assert r.energy() == {}                      # not asked: the energy states did not steer the step
+    kinds = [e.kind for e in osc.ir.states]
+    assert all(np.isnan(v) == (k == "energy") for v, k in zip(r.x_final, kinds)), r.x_final
+    assert np.isnan(r.final("energy.input")) and np.isfinite(r.final("disp"))
     re_ = osc.simulate(acc, 0.01, Options(), outputs=["disp", "energy.input"])
     assert re_.energy()["balance_error"] < 1.5e-9  # asked through an energy output (measured 1.5e-10)
     with pytest.raises(IntegrationError, match="unknown output.*: nope"):

@@ -516,8 +516,9 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     the run pays only for these (a linear output costs a few multiplications per step, a
     nonlinear one an evaluation of the outputs at every scan point). ``energy``: whether the
     energy states steer the DOPRI5 step and the energy balance is reported (None: when
-    ``outputs`` is None or names an ``energy.*`` or ``*.dissipated`` output). Without it the
-    energy states are still integrated but uncontrolled, and ``Result.energy()`` is {}.
+    ``outputs`` is None or ``outputs`` or ``sample`` name an ``energy.*`` or ``*.dissipated``
+    output). Without it the energy states are not controlled (those after the last other state
+    not even integrated): ``Result.energy()`` is {} and their final values are NaN.
 
     Raises IntegrationError when the run stops early (step
     budget, step-size collapse, wall-clock limit, non-finite state: with time, state, the
@@ -557,7 +558,8 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
         if not outputs:
             raise IntegrationError(f"{cm.name}: outputs is empty (None tracks every output)")
     if energy is None:
-        energy = outputs is None or any(o.startswith("energy.") or o.endswith(".dissipated") for o in outputs)
+        energy = outputs is None or any(o.startswith("energy.") or o.endswith(".dissipated")
+                                        for o in list(outputs) + sample)
     cap = int(duration / opts.out_dt) + 2 if opts.out_dt > 0 and sample else 0
     need = cap * (len(sample) + 1) * 8
     if need > opts.max_output_bytes:
@@ -659,6 +661,12 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     nlog = min(int(r.n_events), ecap)
     log = _EventLog(ev_t[:nlog], ev_g[:nlog], ev_mb[:nlog], ev_ma[:nlog], evnames)
     nout = int(r.n_out)
+    if not energy:
+        # the energy states did not steer the step (the trailing ones were not even integrated):
+        # their final values and the energy outputs at the end are not results of this run
+        kinds = [e.kind for e in cm.ir.states]
+        xf[[i for i, k in enumerate(kinds) if k == "energy"]] = np.nan
+        yf[[i for i, e in enumerate(cm.ir.outputs) if e.kind == "energy"]] = np.nan
     stats = {"steps": int(r.steps), "rejected": int(r.rejected), "rhs_calls": int(r.rhs_calls),
              "events": int(r.n_events), "wall_s": wall, "step_budget": int(r.max_steps)}
     return Result(cm.name, opts.method, names, pmax, pmin, tmax, tmin, events, log, stats, out_t[:nout].copy(),
