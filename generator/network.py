@@ -12,15 +12,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import sympy as sp
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:       # sympy is imported where a symbol is made, not to read a file
+    import sympy as sp
 
 def psym(name: str) -> sp.Symbol:
     """The sympy symbol of a network parameter."""
+    import sympy as sp
     return sp.Symbol(name, real=True)
 
 
 def qsym(name: str) -> sp.Symbol:
     """The sympy symbol of a generalised coordinate."""
+    import sympy as sp
     return sp.Symbol(name, real=True)
 
 

@@ -23,9 +23,10 @@ import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import sympy as sp
+if TYPE_CHECKING:
+    import sympy as sp
 
 from .errors import TopologyError
 from .expr import ExprError, c_fragment, name_problem, parse_expr
