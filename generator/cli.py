@@ -215,11 +215,23 @@ def cmd_simulate(a) -> int:
                                 a.topology, "--sample")
     else:
         sample = named + [n for n in cm.output_names if n.startswith("energy.")]
+    kw = {}
+    if a.outputs:
+        outs = [s.strip() for s in a.outputs.split(",") if s.strip()]
+        unknown = [s for s in outs if s not in cm.output_names]
+        if unknown:
+            raise TopologyError(f"unknown output '{unknown[0]}'; outputs: {', '.join(cm.output_names)}",
+                                a.topology, "--outputs")
+        kw["outputs"] = outs
+        if not a.sample:
+            sample = [s for s in sample if s in outs]
+    if a.energy:
+        kw["energy"] = True
     if a.output:
         out = Path(a.output)
         if out.exists() and not out.is_dir():
             raise TopologyError("exists and is not a folder", str(out), "-o")
-    res = cm.simulate(rec.acc, rec.dt, opts, params=sets, sample=sample, t0=rec.t0)
+    res = cm.simulate(rec.acc, rec.dt, opts, params=sets, sample=sample, t0=rec.t0, **kw)
     summary = res.summary()
     summary["model"] = cm.name
     summary["record"] = {"file": str(a.record), "dt": rec.dt, "duration": rec.duration, "pga": rec.pga}
@@ -238,7 +250,7 @@ def cmd_simulate(a) -> int:
     print(f"{cm.name}: {a.method}, {res.stats['steps']} steps ({res.stats['rejected']} rejected), "
           f"{res.stats['rhs_calls']} rhs calls, {res.stats['events']} events, {res.stats['wall_s'] * 1e3:.1f} ms")
     print(f"{'output':<24}{'max':>12}{'min':>12}{'|max|':>12}{'t(|max|) s':>12}")
-    for n in named:
+    for n in (named if not a.outputs else [n for n in kw["outputs"]]):
         pk = res.peak(n)
         print(f"{n:<24}{pk['max']:12.5g}{pk['min']:12.5g}{pk['absmax']:12.5g}{pk['t_absmax']:12.4f}")
     e = res.energy()
@@ -338,6 +350,10 @@ def parser() -> argparse.ArgumentParser:
                    help="wall-clock limit of the integration (0: none)")
     p.add_argument("--max-output-gib", type=_number("positive"), default=2.0, metavar="GIB",
                    help="largest buffer of sampled outputs (GiB); a larger run is refused before it starts")
+    p.add_argument("--outputs", metavar="NAME,...", help="track the peaks of these outputs only (faster; the "
+                   "energy balance then only with --energy); default: every output")
+    p.add_argument("--energy", action="store_true", help="track the energy balance (the default when --outputs "
+                   "is not given)")
     p.add_argument("--sample", metavar="NAME,...", help="outputs whose time histories timeseries.csv holds "
                    "(e.g. pier.P1.deformation,pier.P1.force for a hysteresis loop; default: the named outputs "
                    "and the energies)")

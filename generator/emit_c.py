@@ -126,7 +126,7 @@ def linear_in_states(ir: ModelIR, expr, support_displacements: bool = False) -> 
     states too (their rates, the ground velocities, are inputs)."""
     if expr is None:
         return False
-    expr = sp.sympify(expr)
+    expr = as_expr(expr)
     tab = ir.symbol_table()
     xs = set()
     for s in expr.free_symbols:
@@ -169,7 +169,7 @@ def guard_linear_flags(ir: ModelIR) -> list[int]:
     flags = []
     for g in ir.guards:
         b = blocks[g.element]
-        flags.append(int(all(linear_in_states(ir, sp.sympify(gc.expr).xreplace({LOCAL_D: b.D, LOCAL_V: b.V}))
+        flags.append(int(all(linear_in_states(ir, as_expr(gc.expr).xreplace({LOCAL_D: b.D, LOCAL_V: b.V}))
                              for gc in g.cases)))
     return flags
 
