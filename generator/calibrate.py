@@ -109,11 +109,13 @@ class Evaluator:
         self.n = 0
         self.log: list = []
 
-    def results(self, params: dict) -> tuple[list, dict]:
+    def results(self, params: dict, strict: bool = True) -> tuple[list, dict]:
+        """Stored results at ``params``; a failed analysis is refused (StudyError) when
+        ``strict``, else the point is returned with ``summary["n_failed"] > 0``."""
         spec = copy.deepcopy(self.base)
         spec.params = {**spec.params, **params}
         summ = S.run_study(spec, self.out / "runs", self.workers, resume=True, quiet=True)
-        if summ["n_failed"]:
+        if summ["n_failed"] and strict:
             raise StudyError(f"{summ['n_failed']} analyses failed at {params} (see {self.out}/runs/store/failed)")
         self.n += 1
         return S.load_results(self.out / "runs"), summ
@@ -199,7 +201,11 @@ def calibrate(study_path, unknowns: list, paper_file, out, fit_sel: list | None 
         def J(u):
             key = tuple(np.round(np.clip(u, 0, 1), 12))
             if key not in cache:
-                res, _ = ev.results(theta(u))
+                res, summ = ev.results(theta(u), strict=False)
+                if summ["n_failed"]:        # a point where an analysis fails is not a candidate
+                    cache[key] = 1e6
+                    trace.append({"params": theta(u), "objective": None, "failed": summ["n_failed"]})
+                    return cache[key]
                 ours = _cell_values(res, fit_rows, base.probability, base.fit)
                 r = np.log(np.maximum(ours, 1e-12)) - target
                 cache[key] = float(np.sum(r**2))
@@ -261,6 +267,7 @@ def calibrate(study_path, unknowns: list, paper_file, out, fit_sel: list | None 
         sv = np.linalg.svd(jac0, compute_uv=False)
         report = {
             "study": base.name, "unknowns": ident, "optimizer": used, "evaluations": len(trace),
+            "failed_points": [t["params"] for t in trace if t.get("failed")],
             "objective": jbest, "fit": {"select": fit_sel or FIT_DEFAULT, **_scores(fit_rows, fit_ours)},
             "validation": {"select": val_sel or VALIDATE_DEFAULT, **_scores(val_rows, val_ours)},
             "validation_by_set": {json.dumps(s): _scores([r for r in val_rows if _match(r, [s])],
