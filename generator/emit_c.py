@@ -118,7 +118,7 @@ def _uses(exprs, sym) -> bool:
     return any(sym in as_expr(e).free_symbols for e in exprs)
 
 
-def linear_in_states(ir: ModelIR, expr, support_displacements: bool = False) -> bool:
+def linear_in_states(ir: ModelIR, expr, support_displacements: bool = False, tab: dict | None = None) -> bool:
     """True when ``expr`` is affine in the states x with coefficients of the parameters only
     (no time, mode or input): its rate is then the same combination of the state rates, which
     the integrator uses to locate the output's extrema by a cubic Hermite at the step ends.
@@ -127,7 +127,7 @@ def linear_in_states(ir: ModelIR, expr, support_displacements: bool = False) -> 
     if expr is None:
         return False
     expr = as_expr(expr)
-    tab = ir.symbol_table()
+    tab = ir.symbol_table() if tab is None else tab
     xs = set()
     for s in expr.free_symbols:
         kind, idx = tab.get(s, (None, 0))
@@ -146,15 +146,16 @@ def output_linear_flags(ir: ModelIR) -> list[int]:
     joint distance, an element joining two units), else 0 (forces, energies). Element
     deformations are judged on the block's D."""
     blocks = {f"{b.label}.deformation": b for b in ir.blocks}
+    tab = ir.symbol_table()
     flags = []
     for o in ir.outputs:
         e = o.expr if o.kind in ("named", "coordinate") else (
             blocks[o.name].D if o.kind == "deformation" and o.name in blocks else None)
         if e is None:
             flags.append(0)
-        elif linear_in_states(ir, e):
+        elif linear_in_states(ir, e, tab=tab):
             flags.append(1)
-        elif ir.multi and linear_in_states(ir, e, support_displacements=True):
+        elif ir.multi and linear_in_states(ir, e, support_displacements=True, tab=tab):
             flags.append(2)
         else:
             flags.append(0)
@@ -166,10 +167,11 @@ def guard_linear_flags(ir: ModelIR) -> list[int]:
     the parameters only (the element's D and V substituted), else 0 (e.g. a guard on the stuck
     force of a constraint law, which reads the other elements' forces)."""
     blocks = {b.name: b for b in ir.blocks}
+    tab = ir.symbol_table()
     flags = []
     for g in ir.guards:
         b = blocks[g.element]
-        flags.append(int(all(linear_in_states(ir, as_expr(gc.expr).xreplace({LOCAL_D: b.D, LOCAL_V: b.V}))
+        flags.append(int(all(linear_in_states(ir, as_expr(gc.expr).xreplace({LOCAL_D: b.D, LOCAL_V: b.V}), tab=tab)
                              for gc in g.cases)))
     return flags
 

@@ -144,7 +144,18 @@ class ModelIR:
         return out
 
     # --- serialisation -------------------------------------------------------------
+    def _sstr(self, e) -> str:
+        """sympy's string of an expression, memoised: the JSON is built for the hash and for the
+        metadata, and printing large sums is the cost of a 200-span model."""
+        memo = self.__dict__.setdefault("_sstr_memo", {})
+        out = memo.get(e)
+        if out is None:
+            out = memo[e] = sp.sstr(e)
+        return out
+
     def to_json_dict(self, with_defaults: bool = True) -> dict:
+        sstr = self._sstr
+
         def ent(e: Entry):
             d = {"name": e.name, "unit": e.unit, "kind": e.kind}
             if e.doc:
@@ -152,7 +163,7 @@ class ModelIR:
             if with_defaults and e.default is not None:
                 d["default"] = e.default
             if e.expr is not None:
-                d["expr"] = sp.sstr(e.expr)
+                d["expr"] = sstr(e.expr)
             return d
         return {
             "abi_version": ABI_VERSION,
@@ -168,15 +179,15 @@ class ModelIR:
             "inputs": [ent(e) for e in self.inputs],
             "guards": [{"index": g.index, "element": g.element, "slot": g.slot, "mode_index": g.mode_index,
                         "cases": [{"mode": c.mode, "event": c.event, "target": c.target,
-                                   "expr": sp.sstr(c.expr)} for c in g.cases]} for g in self.guards],
+                                   "expr": sstr(c.expr)} for c in g.cases]} for g in self.guards],
             "outputs": [ent(e) for e in self.outputs],
             "elements": [{"name": b.name, "label": b.label, "law": b.law,
-                          "deformation": sp.sstr(b.D), "mode_index": b.mode_index,
-                          "modes": [{"mode": c.mode, "name": c.name, "force": sp.sstr(c.force),
-                                     "rates": [[i, sp.sstr(r)] for i, r in c.rates],
-                                     "energy": sp.sstr(c.energy)} for c in b.cases]} for b in self.blocks],
-            "accelerations": [[i, sp.sstr(e)] for i, e in self.accel],
-            "input_energy_rate": sp.sstr(self.ein_rate),
+                          "deformation": sstr(b.D), "mode_index": b.mode_index,
+                          "modes": [{"mode": c.mode, "name": c.name, "force": sstr(c.force),
+                                     "rates": [[i, sstr(r)] for i, r in c.rates],
+                                     "energy": sstr(c.energy)} for c in b.cases]} for b in self.blocks],
+            "accelerations": [[i, sstr(e)] for i, e in self.accel],
+            "input_energy_rate": sstr(self.ein_rate),
         }
 
     def model_hash(self) -> str:
@@ -272,6 +283,7 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
     coords = sm.coords
 
     macros: dict[str, Entry] = {}
+    state_index: dict = {}          # x symbol -> its index in the state table
 
     def mk(space: str, lst: list[Entry], name: str, **kw) -> Entry:
         """A new index-table entry. Its C macro is unique: derived constants live in their own
@@ -290,6 +302,8 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
                                 f"{macro}; rename one", getattr(net, "source", "") or net.name)
         e = Entry(name=name, macro=macro, sym=sp.Symbol(f"{space}[{macro}]", real=True), **kw)
         macros[macro] = e
+        if space == "x":
+            state_index[e.sym] = len(lst)
         lst.append(e)
         return e
 
@@ -388,7 +402,7 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
         cases = []
         for mi, mname in enumerate(lm.modes):
             f = localise(lm.force[mi])
-            rates = [(states.index(next(s for s in states if s.sym == st[sp.Symbol(f"z__{sn}", real=True)])),
+            rates = [(state_index[st[sp.Symbol(f"z__{sn}", real=True)]],
                       localise(lm.rates[mi][si])) for si, (sn, _, _) in enumerate(lm.states)]
             U = localise(lm.energy[mi])
             diss = None
@@ -408,7 +422,7 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
                     continue
                 resets = []
                 for sn, rexpr in gd.resets.items():
-                    xi = states.index(next(s for s in states if s.sym == st[sp.Symbol(f"z__{sn}", real=True)]))
+                    xi = state_index[st[sp.Symbol(f"z__{sn}", real=True)]]
                     resets.append((xi, localise(rexpr)))
                 if gd.project:
                     # v <- v - M^-1 B^T (B M^-1 B^T)^-1 Delta': the smallest (momentum-conserving) change
@@ -448,11 +462,15 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
         states[-1].expr = sp.Integer(0)
     # inverse masses (derived once) and accelerations
     accel = []
-    force_sum = [sp.Integer(0)] * n
+    # sums are collected as term lists and added once (an Add grown term by term is re-sorted
+    # every time: quadratic in the number of elements)
+    coord_index = {q: i for i, q in enumerate(coords)}
+    force_terms: list[list] = [[] for _ in range(n)]
     for b, em in pairs:
         for q, c in em.B.items():
-            force_sum[coords.index(q)] += c.xreplace(psub) * b.R
-    ein = sp.Integer(0)
+            force_terms[coord_index[q]].append(c.xreplace(psub) * b.R)
+    force_sum = [sp.Add(*t) if t else sp.Integer(0) for t in force_terms]
+    ein_terms = []
     for i, m in enumerate(net.masses):
         inv = inv_of(i)
         a = sp.Integer(0)
@@ -460,20 +478,22 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
             coeff = sm.load[s][i]
             if coeff != 0:
                 a -= (coeff / m.value) * gsub[sm.ground[s][0]]
-                ein -= coeff.xreplace(psub) * gsub[sm.ground[s][0]] * states[n + i].sym
+                ein_terms.append(-coeff.xreplace(psub) * gsub[sm.ground[s][0]] * states[n + i].sym)
         accel.append((n + i, as_expr(a).xreplace(psub) - inv * force_sum[i]))
     for b in blocks:
         if b.ground_rate != 0:
-            ein += b.R * b.ground_rate
+            ein_terms.append(b.R * b.ground_rate)
+    ein = sp.Add(*ein_terms) if ein_terms else sp.Integer(0)
     qdot = [(i, n + i) for i in range(n)]
     init_state = [e.expr.xreplace(psub) if e.expr is not None else sp.Integer(0) for e in states]
     for e in states:
         e.expr = None
     # outputs
     outputs: list[Entry] = []
+    masses = {m.name: m for m in net.masses}
+    diss_of = {id(blocks[bi]): si for si, bi in diss_states}
     for o in net.outputs:
         expr = sum((c * qsym(q) for q, c in o.combination), sp.Integer(0))
-        masses = {m.name: m for m in net.masses}
         if sm.multi and sum((c * masses[q].iota for q, c in o.combination), sp.Integer(0)) == 0:
             # a difference of positions (a joint's relative distance): of the absolute positions, so
             # the support motions of the two sides enter; a single coordinate stays relative to its ground
@@ -488,20 +508,19 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
            expr=states[i].sym)
     for b, em in pairs:
         lm = em.law
-        dunit = "rad" if any(net.mass(q).kind == "rotation" for q in em.B) and len(em.B) == 1 else "m"
+        dunit = "rad" if any(masses[q].kind == "rotation" for q in em.B) and len(em.B) == 1 else "m"
         mk("y", outputs, f"{b.label}.deformation", unit=dunit, kind="deformation",
            doc=f"deformation of {b.label}", expr=LOCAL_D)
         mk("y", outputs, f"{b.label}.force", unit=lm.force_unit if dunit == "m" else "kN m", kind="force",
            doc=f"force of {b.label}", expr=b.R)
         if energy and lm.dissipative:
-            idx = next(si for si, bi in diss_states if blocks[bi] is b)
+            idx = diss_of[id(b)]
             mk("y", outputs, f"{b.label}.dissipated", unit="kN m", kind="energy",
                doc=f"energy dissipated by {b.label}", expr=states[idx].sym)
     if energy:
-        kin = sum((m.value.xreplace(psub) * states[n + i].sym**2 / 2 for i, m in enumerate(net.masses)),
-                  sp.Integer(0))
-        strain = sum((b.U for b in blocks), sp.Integer(0))
-        diss = sum((states[si].sym for si, _ in diss_states), sp.Integer(0))
+        kin = sp.Add(*[m.value.xreplace(psub) * states[n + i].sym**2 / 2 for i, m in enumerate(net.masses)])
+        strain = sp.Add(*[b.U for b in blocks])
+        diss = sp.Add(*[states[si].sym for si, _ in diss_states])
         mk("y", outputs, "energy.input", unit="kN m", kind="energy", doc="relative input energy",
            expr=states[ein_idx].sym)
         mk("y", outputs, "energy.kinetic", unit="kN m", kind="energy", doc="relative kinetic energy", expr=kin)

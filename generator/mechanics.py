@@ -195,20 +195,12 @@ def _ground_terms(el: Element, B: dict[str, sp.Expr], net: Network, multi: bool,
     return sp.expand(disp), sp.expand(rate)
 
 
-def _time_derivative(expr: sp.Expr, coords: list[str], gsyms) -> sp.Expr:
-    out = sp.Integer(0)
-    fs = expr.free_symbols
-    for q in coords:
-        if qsym(q) in fs:
-            out += sp.diff(expr, qsym(q)) * vel(q)
-        if vel(q) in fs:
-            out += sp.diff(expr, vel(q)) * acc(q)
-    for a, v, u in gsyms.values():
-        if v in fs:
-            out += sp.diff(expr, v) * a
-        if u in fs:
-            out += sp.diff(expr, u) * v
-    return out
+def _time_derivative(expr: sp.Expr, chain: dict) -> sp.Expr:
+    """d/dt of an expression of the coordinates, velocities and ground motions; ``chain`` maps
+    each such symbol to its time derivative (only the symbols in ``expr`` are visited, so the
+    cost does not grow with the number of coordinates)."""
+    terms = [sp.diff(expr, s) * chain[s] for s in expr.free_symbols if s in chain]
+    return sp.Add(*terms) if terms else sp.Integer(0)
 
 
 def instantiate(el: Element) -> LawModel:
@@ -240,18 +232,29 @@ def derive(net: Network) -> SymbolicModel:
     gsyms = {s: ground_symbols(s, multi) for s in supports}
     n = len(coords)
 
-    # kinetic energy and its Lagrange terms, mass by mass
-    T = sp.Integer(0)
+    # the chain rule of d/dt: q -> q', q' -> q'', u_g -> v_g, v_g -> a_g
+    Q_SYM = {q: qsym(q) for q in coords}
+    V_SYM = {q: vel(q) for q in coords}
+    A_SYM = {q: acc(q) for q in coords}
+    chain = {Q_SYM[q]: V_SYM[q] for q in coords}
+    chain.update({V_SYM[q]: A_SYM[q] for q in coords})
+    for a, v, u in gsyms.values():
+        chain[v] = a
+        chain[u] = v
+
+    # kinetic energy and its Lagrange terms, mass by mass (sums collected, then added once:
+    # growing an Add term by term re-sorts it every time, quadratic in the span count)
+    T_terms = []
     lag_T = [sp.Integer(0)] * n
     for i, m in enumerate(net.masses):
         a, v, _ = gsyms[m.support]
-        Ti = m.value * (vel(m.name) + m.iota * v) ** 2 / 2
-        T += Ti
-        lag_T[i] = _time_derivative(sp.diff(Ti, vel(m.name)), coords, gsyms) - sp.diff(Ti, qsym(m.name))
+        Ti = m.value * (V_SYM[m.name] + m.iota * v) ** 2 / 2
+        T_terms.append(Ti)
+        lag_T[i] = _time_derivative(sp.diff(Ti, V_SYM[m.name]), chain) - sp.diff(Ti, Q_SYM[m.name])
+    T = sp.Add(*T_terms)
 
     emodels: list[ElementModel] = []
-    V = sp.Integer(0)
-    D = sp.Integer(0)
+    V_terms, D_terms = [], []
     lag_V = [sp.Integer(0)] * n
     lag_D = [sp.Integer(0)] * n
     Q = [sp.Integer(0)] * n
@@ -269,14 +272,16 @@ def derive(net: Network) -> SymbolicModel:
             rate = em.deformation_rate()
             Ue = lm.energy[0].subs(DELTA, delta)
             De = lm.c0 * rate**2 / 2
-            V += Ue
-            D += De
+            V_terms.append(Ue)
+            D_terms.append(De)
             for q in B:
-                lag_V[index[q]] += sp.factor_terms(sp.diff(Ue, qsym(q)))
-                lag_D[index[q]] += sp.factor_terms(sp.diff(De, vel(q)))
+                lag_V[index[q]] += sp.factor_terms(sp.diff(Ue, Q_SYM[q]))
+                lag_D[index[q]] += sp.factor_terms(sp.diff(De, V_SYM[q]))
         else:
             for q, c in B.items():
                 Q[index[q]] += -em.R * c
+    V = sp.Add(*V_terms) if V_terms else sp.Integer(0)
+    D = sp.Add(*D_terms) if D_terms else sp.Integer(0)
     eom = [lag_T[j] + lag_V[j] + lag_D[j] - Q[j] for j in range(n)]
     t1 = time.perf_counter()
 
@@ -285,16 +290,17 @@ def derive(net: Network) -> SymbolicModel:
     K = sp.zeros(n, n)
     C = sp.zeros(n, n)
     load = {s: sp.zeros(n, 1) for s in supports}
+    role = {}
+    for q in coords:
+        role[A_SYM[q]] = (M, index[q])
+        role[Q_SYM[q]] = (K, index[q])
+        role[V_SYM[q]] = (C, index[q])
     for i, r in enumerate(eom):
         fs = r.free_symbols
-        for q in coords:
-            j = index[q]
-            if acc(q) in fs:
-                M[i, j] = sp.expand(sp.diff(r, acc(q)))
-            if qsym(q) in fs:
-                K[i, j] = sp.expand(sp.diff(r, qsym(q)))
-            if vel(q) in fs:
-                C[i, j] = sp.expand(sp.diff(r, vel(q)))
+        for sym in fs:          # only the symbols of this row: linear in the number of elements
+            if sym in role:
+                mat, j = role[sym]
+                mat[i, j] = sp.expand(sp.diff(r, sym))
         for s in supports:
             a = gsyms[s][0]
             if a in fs:
