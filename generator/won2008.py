@@ -221,9 +221,11 @@ def reproduce(out: str | Path, quick: bool = False, workers: int | None = None, 
               reading: str | None = None) -> dict:
     t0 = time.perf_counter()
     out = Path(out)
+    rs = readings()
+    if reading is not None and reading not in rs:      # before anything is written
+        raise StudyError(f"--reading: '{reading}' is not one of {', '.join(rs)} (examples/won2008/readings.toml)")
     lock = S.FolderLock(out).acquire()       # held over the study, the comparison and the figures
     try:
-        rs = readings()
         spec, name = reference_spec(out, reading, quick, method, rs)
         summary = S.run_study(spec, out, workers, dask, resume, quiet, force=force)
         t1 = time.perf_counter()
