@@ -104,9 +104,9 @@ def test_single_impact_event_times_in_closed_form(method):
     tc = math.pi / (w * math.sqrt(1 - z * z))
     ev = [(t, name) for t, _, name, _, _ in r.event_log]
     assert [n for _, n in ev] == ["wall1.contact", "wall1.separation"]
-    assert ev[0][0] == pytest.approx(gap / v0, abs=1e-10)
-    assert ev[1][0] == pytest.approx(gap / v0 + tc, abs=1e-10)
-    assert -r.x_final[1] / v0 == pytest.approx(e, rel=1e-8)
+    assert ev[0][0] == pytest.approx(gap / v0, abs=1e-13)            # measured 1.0e-14
+    assert ev[1][0] == pytest.approx(gap / v0 + tc, abs=1e-13)
+    assert -r.x_final[1] / v0 == pytest.approx(e, rel=5e-12)         # measured 4.8e-13
 
 
 def test_guard_zero_at_t0_fires_at_t0():
@@ -156,7 +156,7 @@ def test_grazing_crossing_located():
     got = [e[0] for e in r.event_log]
     want = crossings(A, gap, math.pi, 4.0)
     assert len(got) == len(want) == 4
-    np.testing.assert_allclose(got, want, atol=1e-9)
+    np.testing.assert_allclose(got, want, atol=2e-11)   # measured 1.5e-12
 
 
 def test_crossing_and_recrossing_inside_one_step_is_caught():
@@ -173,7 +173,7 @@ def test_crossing_and_recrossing_inside_one_step_is_caught():
     want = crossings(A, gap, math.pi, 4.0)
     got = [e[0] for e in r.event_log]
     assert len(want) == 4 and len(got) == 4
-    np.testing.assert_allclose(got, want, atol=1e-3)   # loose rtol: located on a loose solution
+    np.testing.assert_allclose(got, want, atol=5e-3)   # loose rtol: located on a loose solution (measured 4.4e-4)
     # without interior scan points the same step hides the double crossing
     r0 = cm.simulate(np.zeros(3), 2.0, Options(n_scan=0, **opts), x0=x0)
     assert len(r0.event_log) < 4
@@ -232,17 +232,18 @@ def test_against_solve_ivp_with_events(tmp_path):
         contact = not contact
     r = cm.simulate(acc, dt, Options(method="dopri5", rtol=1e-10, atol=1e-12))
     ours = [r.peak(n)["absmax"] for n in ("u1", "u2", "distance")]
-    np.testing.assert_allclose(ours, peaks, rtol=2e-6)
+    np.testing.assert_allclose(ours, peaks, rtol=1.5e-7)        # measured 1.1e-8
     got = [e[0] for e in r.event_log]
     assert len(got) == len(times) and len(times) >= 4
-    np.testing.assert_allclose(got, times, atol=1e-7)
+    np.testing.assert_allclose(got, times, atol=1e-8)           # measured 7.5e-10
 
 
 @pytest.mark.parametrize("variant", ["N-L", "L-C1", "L-C2"])
 def test_energy_balance_reference_bridge(won, record, variant):
     cm = won(variant)
     rec = record(0.4, 3)
-    for opts, tol in ((Options(method="dopri5", rtol=1e-6), 1e-3), (Options(method="rk4", dt=1e-4), 1e-3)):
+    # relative balance error measured <= 3.5e-6 (dopri5, rtol 1e-6) and 3.0e-10 (rk4, dt 1e-4)
+    for opts, tol in ((Options(method="dopri5", rtol=1e-6), 4e-5), (Options(method="rk4", dt=1e-4), 3e-9)):
         r = cm.simulate(rec.acc, rec.dt, opts)
         e = r.energy()
         assert e["input"] > 0 and e["dissipated"] > 0.5 * e["input"]
@@ -256,7 +257,7 @@ def test_c_and_casadi_backends_give_the_same_peaks(won, record):
     rk = won("N-L", "casadi").simulate(rec.acc, rec.dt, Options(rtol=1e-8))
     for n in rc.output_names:
         a, b = rc.peak(n)["absmax"], rk.peak(n)["absmax"]
-        assert a == pytest.approx(b, rel=1e-9, abs=1e-12), n
+        assert a == pytest.approx(b, rel=2e-11, abs=1e-12), n     # measured 1.3e-12
     assert rc.events == rk.events
 
 
