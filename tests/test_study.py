@@ -217,3 +217,42 @@ def test_readings_and_scores():
     s = won2008.scores(rows)
     assert s["table 2 mean"] == {"within": 3, "cells": 4, "fraction": 0.75}
     assert s["abutment units (mean)"]["within"] == 3
+
+
+def _abut(opts, **over):
+    """The abutment_siddharthan law of the reference bridge with options: (forces per mode,
+    states) as numeric functions of (x, x', x_m, x_ma) with the derived constants substituted."""
+    import sympy as sp
+    from generator.elements import DELTA, DELTA_DOT, LAWS, derived, state
+    vals = dict(DL=7000.0, gamma=20.0, B=3.0, H=6.5, w=17.0, x_min=0.001, x_cr=1e3, exponent=0.96, zeta=0.05,
+                m=1500.0, ratio_active=0.1, **over)
+    lm = LAWS["abutment_siddharthan"].build({k: sp.Float(v) for k, v in vals.items()}, opts)
+    sub = {derived(k): v for k, v in lm.derived.items()}
+    args = (DELTA, DELTA_DOT, state("xm"), state("xma"))
+    return [sp.lambdify(args, f.xreplace(sub)) for f in lm.force], {n: float(v) for n, _, v in lm.states}
+
+
+def test_active_side_readings_of_the_abutment_law():
+    """The readings of the active side, against hand values of the Siddharthan law
+    K(x) = 9.173e6 (x / 1 mm)^-0.96 kN/m (physics.md 2.1): literal K_a = K(x_m)/10 on the one
+    history; 'scaled' K_a = K(x_ma / 0.1) on its own history starting at 0.1 mm (same initial
+    stiffness both ways); 'elastic' K_a = K(1 mm)/10 whatever the history; damping 'initial'
+    c = 2 zeta sqrt(K(1 mm) m) after degradation. Defaults give the literal law."""
+    def K(x):      # Eqs. 4-5 of the paper, x in m (x_L in mm, H in m inside the ratio), kN/m
+        return 17.0 * 7000.0 * 20.0 * 3.0**3 / 6.5**2 * (x * 1000.0 / 6.5) ** -0.96
+    REL = 4e-14          # measured at most 3.6e-15 (rounding of the powers)
+    lit, st = _abut({})
+    assert set(st) == {"xm"}
+    assert lit[1](-0.004, 0.0, 0.02, 0.0) == pytest.approx(-0.004 * K(0.02) / 10, rel=REL)
+    sc, st = _abut({"active": "scaled"})
+    assert st == {"xm": 0.001, "xma": pytest.approx(1e-4, rel=1e-12)}
+    assert sc[1](-1e-4, 0.0, 0.001, 1e-4) == pytest.approx(-1e-4 * K(0.001), rel=REL)
+    assert sc[1](-0.002, 0.0, 0.001, 0.002) == pytest.approx(-0.002 * K(0.02), rel=REL)
+    assert sc[0](0.002, 0.0, 0.03, 0.002) == pytest.approx(0.002 * K(0.03), rel=REL)     # passive: own history
+    el, st = _abut({"active": "elastic"})
+    assert set(st) == {"xm", "xma"}
+    assert el[3](-0.05, 0.0, 0.05, 0.05) == pytest.approx(-0.05 * K(0.001) / 10, rel=REL)
+    dmp, _ = _abut({"damping": "initial"})
+    c0 = 2 * 0.05 * math.sqrt(K(0.001) * 1500.0)
+    assert dmp[0](0.0, 1.0, 0.05, 0.0) == pytest.approx(c0, rel=REL)
+    assert lit[0](0.0, 1.0, 0.05, 0.0) == pytest.approx(2 * 0.05 * math.sqrt(K(0.05) * 1500.0), rel=REL)
