@@ -188,8 +188,20 @@ def calibrate(study_path, unknowns: list, paper_file, out, fit_sel: list | None 
             raise StudyError("--fit: a parameter is named twice")
         lo = np.log([u[1] for u in unk])
         hi = np.log([u[2] for u in unk])
-        paper = json.loads(Path(paper_file).read_text())
-        fit_rows, val_rows = split_rows(paper["rows"], fit_sel or FIT_DEFAULT, val_sel or VALIDATE_DEFAULT)
+        try:
+            paper = json.loads(Path(paper_file).read_text())
+            rows = paper["rows"]
+            for i, r in enumerate(rows):
+                for k in ("table", "pga_g", "statistic", "output", "variant", "value_cm"):
+                    if k not in r:
+                        raise KeyError(f"rows[{i}].{k}")
+                if not (isinstance(r["value_cm"], (int, float)) and math.isfinite(r["value_cm"]) and r["value_cm"] > 0):
+                    raise ValueError(f"rows[{i}].value_cm: {r['value_cm']!r} is not a positive number")
+        except OSError as exc:
+            raise StudyError(f"{paper_file}: cannot read the published rows ({exc.strerror})") from None
+        except (ValueError, KeyError, TypeError) as exc:
+            raise StudyError(f"{paper_file}: not a table of published rows ({exc})") from None
+        fit_rows, val_rows = split_rows(rows, fit_sel or FIT_DEFAULT, val_sel or VALIDATE_DEFAULT)
         target = np.log([r["value_cm"] for r in fit_rows])
         ev = Evaluator(base, out, workers)
         cache: dict = {}
@@ -334,9 +346,19 @@ def add_cli(subparsers) -> None:
     p.set_defaults(fn=run_cli)
 
 
+def _won2008_conclusions(summary: dict) -> dict:
+    from . import won2008
+    return won2008.conclusion_flags(won2008.conclusions(summary))
+
+
 def run_cli(a) -> int:
+    if a.workers is not None and a.workers < 1:
+        raise StudyError(f"--workers: expected a positive integer, got {a.workers}")
+    if a.iterations < 2 or a.bootstrap < 1:
+        raise StudyError("--iterations must be >= 2 and --bootstrap >= 1")
     base = S.load_study(a.study)
-    paper, concl = a.paper, None
+    paper = a.paper
+    concl = None
     if base.name == "won2008":
         from . import won2008
         paper = paper or str(won2008.example_dir() / "paper_tables.json")
@@ -345,9 +367,9 @@ def run_cli(a) -> int:
             if a.reading not in rs:
                 raise StudyError(f"--reading: '{a.reading}' is not one of {', '.join(rs)}")
             won2008.apply_reading(base, rs[a.reading], Path(a.output) / "topologies")
-
-        def concl(summ):
-            return won2008.conclusion_flags(won2008.conclusions(summ))
+        concl = _won2008_conclusions
+    elif a.reading:
+        raise StudyError(f"--reading: readings belong to the won2008 reproduction, not to study '{base.name}'")
     if not paper:
         raise StudyError("--paper: the published rows to fit are needed for a study other than won2008")
     rep = calibrate(a.study, a.fit, paper, a.output, workers=a.workers, iters=a.iterations, bootstrap=a.bootstrap,

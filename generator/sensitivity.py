@@ -33,10 +33,9 @@ import copy
 import csv
 import io
 import itertools
-import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +43,9 @@ import numpy as np
 from .errors import StudyError
 from .io import write_atomic
 from . import study as S
+
+
+MAX_SETTINGS = 500      # a design larger than this is refused (each setting is a whole study)
 
 
 @dataclass
@@ -230,6 +232,9 @@ def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", wo
         for f in fs:
             f.baseline = _baseline(base, f, defaults)
         settings = design(fs, design_kind, samples, seed)
+        if len(settings) > MAX_SETTINGS:
+            raise StudyError(f"--design {design_kind}: {len(settings)} settings (more than {MAX_SETTINGS}); use fewer "
+                             f"values, oat, or lhs with --samples")
         fmap = {f.name: f for f in fs}
         results = []
         runs = out / "runs"
@@ -473,6 +478,10 @@ def add_cli(subparsers) -> None:
 
 
 def run_cli(a) -> int:
+    if a.workers is not None and a.workers < 1:
+        raise StudyError(f"--workers: expected a positive integer, got {a.workers}")
+    if a.samples < 2:
+        raise StudyError(f"--samples: a Latin hypercube needs at least 2 points, got {a.samples}")
     rep = run_sensitivity(a.study, a.vary, a.output, a.design, a.workers, a.samples, a.seed,
                           None if a.no_paper else "auto", quiet=False, reading=a.reading)
     print(f"{rep['n_settings']} settings in {rep['wall_s']:.0f} s; report in {a.output}/sensitivity.md "

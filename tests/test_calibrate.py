@@ -86,3 +86,13 @@ def test_refusals():
         with pytest.raises(StudyError, match="--fit"):
             CA.parse_fit(bad)
     assert CA.parse_fit("K_pier=20000:60000") == ("K_pier", 20000.0, 60000.0)
+
+
+def test_bad_published_rows_are_one_line(tmp_path):
+    s = write(tmp_path, "cal.toml", STUDY.format(topo=str(NETS / "sdof.toml")))
+    bad = write(tmp_path, "bad.json", json.dumps({"rows": [{"table": 2, "pga_g": 0.1, "statistic": "mean",
+                                                            "output": "disp", "variant": "None", "value_cm": -1}]}))
+    with pytest.raises(StudyError, match=r"bad.json: not a table of published rows \(rows\[0\].value_cm: -1"):
+        CA.calibrate(s, ["k=1000:9000"], bad, tmp_path / "o", workers=1)
+    with pytest.raises(StudyError, match="cannot read the published rows"):
+        CA.calibrate(s, ["k=1000:9000"], tmp_path / "missing.json", tmp_path / "o", workers=1)
