@@ -179,13 +179,13 @@ def calibrate(study_path, unknowns: list, paper_file, out, fit_sel: list | None 
     conclusions for the reference study). Returns the report (also OUT/calibration.json)."""
     t0 = time.perf_counter()
     out = Path(out)
-    lock = S.FolderLock(out).acquire()
+    base = base_spec if base_spec is not None else S.load_study(study_path)
+    unk = [parse_fit(u) if isinstance(u, str) else tuple(u) for u in unknowns]
+    names = [u[0] for u in unk]
+    if len(set(names)) != len(names):
+        raise StudyError("--fit: a parameter is named twice")
+    lock = None
     try:
-        base = base_spec if base_spec is not None else S.load_study(study_path)
-        unk = [parse_fit(u) if isinstance(u, str) else tuple(u) for u in unknowns]
-        names = [u[0] for u in unk]
-        if len(set(names)) != len(names):
-            raise StudyError("--fit: a parameter is named twice")
         lo = np.log([u[1] for u in unk])
         hi = np.log([u[2] for u in unk])
         try:
@@ -202,6 +202,7 @@ def calibrate(study_path, unknowns: list, paper_file, out, fit_sel: list | None 
         except (ValueError, KeyError, TypeError) as exc:
             raise StudyError(f"{paper_file}: not a table of published rows ({exc})") from None
         fit_rows, val_rows = split_rows(rows, fit_sel or FIT_DEFAULT, val_sel or VALIDATE_DEFAULT)
+        lock = S.FolderLock(out).acquire()      # the inputs are good: from here on OUT is written
         target = np.log([r["value_cm"] for r in fit_rows])
         ev = Evaluator(base, out, workers)
         cache: dict = {}
@@ -298,7 +299,8 @@ def calibrate(study_path, unknowns: list, paper_file, out, fit_sel: list | None 
         S._write_json(out / "calibration.json", report)
         write_report(report, out)
     finally:
-        lock.release()
+        if lock is not None:
+            lock.release()
     return report
 
 
@@ -356,6 +358,8 @@ def run_cli(a) -> int:
         raise StudyError(f"--workers: expected a positive integer, got {a.workers}")
     if a.iterations < 2 or a.bootstrap < 1:
         raise StudyError("--iterations must be >= 2 and --bootstrap >= 1")
+    for f in a.fit:
+        parse_fit(f)
     base = S.load_study(a.study)
     paper = a.paper
     concl = None

@@ -214,20 +214,31 @@ def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", wo
     won2008, None never. ``reading``: a won2008 reading applied to the base study first."""
     t0 = time.perf_counter()
     out = Path(out)
+    # everything that can be checked without writing is checked before the folder is made
+    base = base_spec if base_spec is not None else S.load_study(study_path)
+    if paper == "auto":
+        paper = "won2008" if base.name == "won2008" else None
+    rs = None
+    if reading is not None:
+        from . import won2008
+        rs = won2008.readings()
+        if reading not in rs:
+            raise StudyError(f"--reading: '{reading}' is not one of {', '.join(rs)}")
+    fs = [parse_vary(f) if isinstance(f, str) else f for f in factors]
+    if len({f.name for f in fs}) != len(fs):
+        raise StudyError("--vary: a factor is named twice")
+    from . import topology
+    tparams = set((topology.read_toml(base.topology)[0].get("parameters") or {}))
+    if rs is not None:
+        tparams |= {k.split(".", 1)[1] for k in rs[reading]["edits"] if k.startswith("parameters.")}
+    for f in fs:
+        if f.kind == "param" and f.name not in tparams:
+            raise StudyError(f"--vary {f.name}: no parameter named '{f.name}' in {base.topology} "
+                             f"(parameters: {', '.join(sorted(tparams))})")
     lock = S.FolderLock(out).acquire()
     try:
-        base = base_spec if base_spec is not None else S.load_study(study_path)
-        if paper == "auto":
-            paper = "won2008" if base.name == "won2008" else None
-        if reading is not None:
-            from . import won2008
-            rs = won2008.readings()
-            if reading not in rs:
-                raise StudyError(f"--reading: '{reading}' is not one of {', '.join(rs)}")
+        if rs is not None:
             won2008.apply_reading(base, rs[reading], out / "topologies")
-        fs = [parse_vary(f) if isinstance(f, str) else f for f in factors]
-        if len({f.name for f in fs}) != len(fs):
-            raise StudyError("--vary: a factor is named twice")
         defaults = _defaults(base, fs)
         for f in fs:
             f.baseline = _baseline(base, f, defaults)
@@ -483,7 +494,7 @@ def run_cli(a) -> int:
     if a.samples < 2:
         raise StudyError(f"--samples: a Latin hypercube needs at least 2 points, got {a.samples}")
     rep = run_sensitivity(a.study, a.vary, a.output, a.design, a.workers, a.samples, a.seed,
-                          None if a.no_paper else "auto", quiet=False, reading=a.reading)
+                          None if a.no_paper else "auto", quiet=getattr(a, "quiet", False), reading=a.reading)
     print(f"{rep['n_settings']} settings in {rep['wall_s']:.0f} s; report in {a.output}/sensitivity.md "
           f"(tornado.csv, elasticities.csv, figures/tornado.png)")
     for name, f in sorted(rep["factors"].items(), key=lambda kv: -kv[1].get("span", 0)):
