@@ -35,6 +35,17 @@ from pathlib import Path
 from .errors import BuildError
 
 FLAGS = ("-O2", "-std=c99", "-fPIC", "-shared", "-fno-fast-math")
+# gcc's -O2 grows superlinearly on the giant functions of very large models (200 spans: 37.5 s
+# at -O2 against 13.6 s at -O1, for a run-time cost measured in tests/benchmarks); sources
+# larger than this are compiled at -O1
+LARGE_SOURCE_BYTES = 2 * 1024 * 1024
+FLAGS_LARGE = ("-O1",) + FLAGS[1:]
+
+
+def flags_for(files: dict[str, str], sources: list[str]) -> tuple[str, ...]:
+    """The compiler flags of a build: -O2, or -O1 for sources over LARGE_SOURCE_BYTES."""
+    size = sum(len(files[s]) for s in sources if s in files)
+    return FLAGS_LARGE if size > LARGE_SOURCE_BYTES else FLAGS
 LIBEXT = ".dylib" if sys.platform == "darwin" else ".so"
 
 
@@ -115,7 +126,8 @@ def compiler_identity(cc: str) -> str:
     return (out.stdout or out.stderr).splitlines()[0] if (out.stdout or out.stderr) else cc
 
 
-def cache_key(files: dict[str, str], sources: list[str], cc: str, flags=FLAGS) -> str:
+def cache_key(files: dict[str, str], sources: list[str], cc: str, flags=None) -> str:
+    flags = flags_for(files, sources) if flags is None else flags
     h = hashlib.sha256()
     for rel in sorted(files):
         h.update(rel.encode() + b"\0" + files[rel].encode() + b"\0")
@@ -135,9 +147,11 @@ class BuildResult:
     seconds: float
 
 
-def build_library(name: str, files: dict[str, str], sources: list[str], flags=FLAGS) -> BuildResult:
-    """Compile ``sources`` (relative names in ``files``) into a cached shared library."""
+def build_library(name: str, files: dict[str, str], sources: list[str], flags=None) -> BuildResult:
+    """Compile ``sources`` (relative names in ``files``) into a cached shared library
+    (flags: :func:`flags_for` unless given)."""
     t0 = time.perf_counter()
+    flags = flags_for(files, sources) if flags is None else tuple(flags)
     cc = find_compiler()
     key = cache_key(files, sources, cc, flags)
     root = cache_root()

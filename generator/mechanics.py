@@ -305,10 +305,8 @@ def derive(net: Network) -> SymbolicModel:
             a = gsyms[s][0]
             if a in fs:
                 load[s][i] = sp.expand(sp.diff(r, a))
-    for i in range(n):
-        for j in range(n):
-            if i != j and M[i, j] != 0:
-                raise TopologyError("the mass matrix is not diagonal: only lumped masses are supported", net.name)
+    if any(i != j for (i, j) in M.todok()):       # the nonzero entries only, not n^2 reads
+        raise TopologyError("the mass matrix is not diagonal: only lumped masses are supported", net.name)
     Bm = sp.zeros(len(emodels), n)
     K0, C0 = K.copy(), C.copy()
     for e, em in enumerate(emodels):
