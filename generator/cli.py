@@ -340,7 +340,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=["rk4", "dopri5"], default="dopri5")
     p.add_argument("--dt", type=_number("positive"), default=2e-5, help="RK4 step (s)")
     p.add_argument("--rtol", type=_number("positive"), default=1e-6, help="DOPRI5 relative tolerance")
-    p.add_argument("--atol", type=_number("positive"), default=1e-8, help="DOPRI5 absolute tolerance (state units)")
+    p.add_argument("--atol", type=_number("positive"), default=None,
+                   help="DOPRI5 absolute tolerance (state units; default 1e-2 x rtol, i.e. 1e-8 at rtol 1e-6)")
     p.add_argument("--out-dt", type=_number("nonneg"), default=0.0, help="output sampling interval (s); default: record dt")
     p.add_argument("--backend", choices=["c", "casadi"], default="c")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="a run-time parameter (never recompiles)")

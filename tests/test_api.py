@@ -103,3 +103,18 @@ def test_run_many_pool_equals_serial_and_a_model_pickles():
     assert serial["joint.A1-P1"][1] == direct
     m2 = pickle.loads(pickle.dumps(m))
     assert m2.simulate(ACC, 0.01).peak("unit.P1") == m.simulate(ACC, 0.01).peak("unit.P1")
+
+
+def test_rtol_alone_gives_a_consistent_atol():
+    """atol defaults to 1e-2 rtol (m): bit-identical to the old default at rtol 1e-6, and a
+    tighter rtol alone converges (with a fixed atol 1e-8 it stalled at the atol's level)."""
+    from generator.model import load_model
+    from generator.runtime import Options
+    m = load_model(WON)
+    assert m.simulate(ACC, 0.01, Options(rtol=1e-6)).peak("unit.A1") == \
+        m.simulate(ACC, 0.01, Options(rtol=1e-6, atol=1e-8)).peak("unit.A1")
+    ref = m.simulate(ACC, 0.01, Options(rtol=1e-12, atol=1e-14)).peak("unit.P1")["absmax"]
+    err_alone = abs(m.simulate(ACC, 0.01, Options(rtol=1e-10)).peak("unit.P1")["absmax"] / ref - 1)
+    err_fixed = abs(m.simulate(ACC, 0.01, Options(rtol=1e-10, atol=1e-8)).peak("unit.P1")["absmax"] / ref - 1)
+    assert err_alone < 5e-10, err_alone          # measured 3.5e-11
+    assert err_fixed > 30 * err_alone            # measured 1.5e-8: the fixed atol dominated

@@ -117,6 +117,16 @@ def request_stop(lib: C.CDLL) -> None:
     lib.bg_request_stop()
 
 
+ATOL_PER_RTOL = 1e-2    # m (and rad, m/s, ...): atol = 1e-2 rtol, a 1 cm scale for every state
+
+
+def resolved_atol(opts) -> float:
+    """The absolute tolerance of a run: ``opts.atol`` when given, else ATOL_PER_RTOL * rtol, so
+    that ``--rtol`` alone tightens both (the states that the error norm weighs -- displacements
+    in m, rotations in rad, velocities, element states -- are all O(1e-2..1) in a bridge)."""
+    return float(opts.atol) if opts.atol is not None else ATOL_PER_RTOL * float(opts.rtol)
+
+
 @dataclass
 class Options:
     """Integrator settings. ``method``: rk4 (fixed step ``dt``, s) or dopri5 (``rtol``,
@@ -133,7 +143,7 @@ class Options:
     method: str = "dopri5"
     dt: float = 2e-5
     rtol: float = 1e-6
-    atol: float = 1e-8
+    atol: float | None = None      # None: ATOL_PER_RTOL * rtol (1e-8 at the default rtol 1e-6)
     hmax: float = 0.0
     hmin: float = 1e-12
     n_scan: int | None = None
@@ -396,6 +406,8 @@ def _check_options(opts: "Options", duration: float) -> None:
     if opts.method == "dopri5":
         for k in ("rtol", "atol"):
             v = getattr(opts, k)
+            if k == "atol" and v is None:
+                continue
             if not (math.isfinite(v) and v > 0):
                 bad(k, f"must be finite and > 0, got {v!r}")
     for k in ("out_dt", "hmax", "hmin", "max_wall", "h_floor"):
@@ -586,7 +598,7 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     o.t0 = t0
     o.t1 = t0 + duration
     o.h = opts.dt if opts.method == "rk4" else 0.0
-    o.rtol, o.atol, o.hmax, o.hmin = opts.rtol, opts.atol, opts.hmax, opts.hmin
+    o.rtol, o.atol, o.hmax, o.hmin = opts.rtol, resolved_atol(opts), opts.hmax, opts.hmin
     o.n_scan = opts.n_scan if opts.n_scan is not None else (0 if opts.method == "rk4" else 2)
     o.max_cascade, o.max_steps = opts.max_cascade, int(opts.max_steps)
     o.out_dt, o.event_tol = opts.out_dt, opts.event_tol
