@@ -410,7 +410,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--reading", help="reading of what the paper leaves unstated (examples/won2008/readings.toml; "
                    "default: the best-supported one, docs/reproduction.md; 'literal': the parameter file as written)")
     p.set_defaults(fn=cmd_reproduce)
-    from .fragility import add_cli as _add_fragility
+    from .fragility_cli import add_cli as _add_fragility
     _add_fragility(sub)
     return ap
 

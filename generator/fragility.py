@@ -1337,21 +1337,9 @@ def figures(fc: FragilityClass, A: dict, out: Path) -> list[str]:
 # ---------------------------------------------------------------------------------------
 
 def add_cli(subparsers) -> argparse.ArgumentParser:
-    """``bridgegen fragility CLASS.toml -o DIR [--quick] [--workers N] [--dask ADDR] [--resume] [--analyses N]``."""
-    p = subparsers.add_parser("fragility", help="fragility curves of a bridge class (generated bridges x records)")
-    p.add_argument("klass", metavar="CLASS.toml", help="class description")
-    p.add_argument("-o", "--out", required=True, help="output folder (store, tables, figures)")
-    p.add_argument("--quick", action="store_true", help="the class's quick analysis count ([analysis] quick)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
-    p.add_argument("--dask", default=None, metavar="ADDR", help="a Dask scheduler address, or 'local'")
-    p.add_argument("--resume", action="store_true", help="continue the store in DIR")
-    p.add_argument("--analyses", type=int, default=None, help="number of analyses (overrides the class)")
-    try:
-        p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
-    except argparse.ArgumentError:
-        pass            # bridgegen's common parent parser already gives -q/--quiet
-    p.set_defaults(fn=run_cli, func=run_cli)
-    return p
+    """``bridgegen fragility ...`` (the arguments live in :mod:`generator.fragility_cli`)."""
+    from .fragility_cli import add_cli as _add
+    return _add(subparsers)
 
 
 def run_cli(a) -> int:
