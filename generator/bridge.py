@@ -24,8 +24,9 @@ from typing import Any
 
 import sympy as sp
 
-from .elements import LAWS, zeta_from_restitution
+from .elements import LAWS, derived_values, zeta_from_restitution
 from .network import Element, Mass, Network, OutputDef, Param, psym, qsym
+from .constants import G
 from .expr import ExprError, c_fragment, parse_float, as_expr
 from .topology import Source, check_ident, check_keys, parse_linear_expr, parse_params
 
@@ -49,7 +50,7 @@ class _Ctx:
         self.claimed: dict[str, str] = {}      # generated coordinate/element name -> the key it came from
         if "g" not in self.params:
             try:
-                g = parse_float(data["model"].get("g", 9.81))
+                g = parse_float(data["model"].get("g", G))
             except ExprError as exc:
                 raise src.error("model.g", str(exc)) from None
             if not g > 0:
@@ -180,10 +181,7 @@ class _Ctx:
                 kk = out["k"]
             else:   # a law that derives its stiffness (e.g. footing_soil): its initial stiffness
                 lm = law.build({**out, "c": sp.Integer(0)}, opts)
-                sub = {}
-                for dn, de in lm.derived.items():
-                    sub[sp.Symbol(f"c__{dn}", real=True)] = as_expr(de).xreplace(sub)
-                kk = as_expr(lm.k0).xreplace(sub)
+                kk = as_expr(lm.k0).xreplace(derived_values(lm))
             z = self.value(zeta)
             if not 0 <= z < 1:
                 raise self.src.error(self.param_key(tbl["zeta"], f"{lkey}.zeta"),

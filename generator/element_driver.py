@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from .elements import DELTA, DELTA_DOT, LAWS
+from .elements import DELTA, DELTA_DOT, LAWS, derived_values
 from .expr import as_expr
 
 
@@ -35,9 +35,7 @@ class Trace:
 def drive(law: str, params: dict[str, float], path, options: dict | None = None, steps: int = 400,
           rate: float = 1e-9) -> Trace:
     lm = LAWS[law].build({k: sp.Float(v) for k, v in params.items()}, options or {})
-    sub = {}
-    for name, e in lm.derived.items():
-        sub[sp.Symbol(f"c__{name}", real=True)] = as_expr(e).xreplace(sub)
+    sub = derived_values(lm)
     zs = [sp.Symbol(f"z__{n}", real=True) for n, _, _ in lm.states]
     args = [DELTA, DELTA_DOT, *zs]
 

@@ -33,7 +33,6 @@ DELTA = sp.Symbol("Delta", real=True)
 DELTA_DOT = sp.Symbol("Delta_dot", real=True)
 # the force that keeps Delta'' = 0 with every other force present (constraint laws only)
 F_REQ = sp.Symbol("F_req", real=True)
-G_ACC = 9.81  # m/s^2
 
 
 def state(name: str) -> sp.Symbol:
@@ -44,6 +43,16 @@ def state(name: str) -> sp.Symbol:
 def derived(name: str) -> sp.Symbol:
     """Law-local symbol of a derived constant (computed once from the parameters)."""
     return sp.Symbol(f"c__{name}", real=True)
+
+
+def derived_values(lm) -> dict:
+    """{derived symbol: its expression in the law's parameters} of a built law, each derived
+    constant written out in terms of the ones declared before it (the one substitution that
+    the symbolic layer, the builder and the element driver share)."""
+    sub: dict = {}
+    for name, expr in lm.derived.items():
+        sub[derived(name)] = as_expr(expr).xreplace(sub)
+    return sub
 
 
 @dataclass(frozen=True)

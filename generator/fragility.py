@@ -52,7 +52,7 @@ from .io import clean_temp, write_atomic
 from .topology import Source, check_ident, check_keys, read_toml
 
 NUMBERS_VERSION = 1
-G = 9.81                    # m/s^2 per g, as Record.scaled_to_pga
+from .constants import G  # noqa: E402 (m/s^2 per g, as Record.scaled_to_pga)
 DEFAULT_STATES = ["slight", "moderate", "extensive", "complete"]
 DEMANDS = {
     "pier_ductility": ("pier", "-", "peak pier deformation / yield displacement Fy/k (largest pier)"),

@@ -28,7 +28,7 @@ import sympy as sp
 
 from .expr import as_expr
 
-from .elements import DELTA, DELTA_DOT, LAWS, LawModel
+from .elements import DELTA, DELTA_DOT, LAWS, LawModel, derived_values
 from .errors import TopologyError
 from .network import Element, Network, psym, qsym
 
@@ -210,9 +210,7 @@ def instantiate(el: Element) -> LawModel:
     except KeyError as exc:
         raise TopologyError(f"element '{el.display}': law '{el.law}' misses parameter {exc}") from None
     # the symbolic layer works with the derived constants written out
-    sub: dict[sp.Symbol, sp.Expr] = {}
-    for name, expr in lm.derived.items():
-        sub[sp.Symbol(f"c__{name}", real=True)] = as_expr(expr).xreplace(sub)
+    sub = derived_values(lm)
     if sub:
         lm.k0 = as_expr(lm.k0).xreplace(sub)
         lm.c0 = as_expr(lm.c0).xreplace(sub)

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .constants import G
+
 
 def _plt():
     import matplotlib
@@ -33,10 +35,10 @@ def plot_compatibility(comp: dict, spec, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(7, 4.5))
     T = np.array(comp["periods"])
     for s in comp["spectra"]:
-        ax.plot(T, np.array(s) / 9.81, color="0.75", lw=0.7)
-    ax.plot(T, np.array(comp["mean"]) / 9.81, "b", lw=1.6, label="suite mean")
-    ax.plot(T, np.array(comp["target"]) / 9.81, "k--", lw=1.6, label="target")
-    ax.plot(T, 0.9 * np.array(comp["target"]) / 9.81, "k:", lw=1, label="0.90 x target")
+        ax.plot(T, np.array(s) / G, color="0.75", lw=0.7)
+    ax.plot(T, np.array(comp["mean"]) / G, "b", lw=1.6, label="suite mean")
+    ax.plot(T, np.array(comp["target"]) / G, "k--", lw=1.6, label="target")
+    ax.plot(T, 0.9 * np.array(comp["target"]) / G, "k:", lw=1, label="0.90 x target")
     ax.set_xscale("log")
     ax.set_xlabel("period T (s)")
     ax.set_ylabel("pseudo-spectral acceleration (g), 5 % damping")
@@ -49,7 +51,7 @@ def plot_compatibility(comp: dict, spec, path: Path) -> None:
 def plot_spectrum(T, psa, path: Path, title: str = "") -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(T, np.asarray(psa) / 9.81, "b")
+    ax.plot(T, np.asarray(psa) / G, "b")
     ax.set_xscale("log")
     ax.set_xlabel("period T (s)")
     ax.set_ylabel("PSA (g)")
@@ -63,13 +65,13 @@ def plot_record(rec, spec, path: Path, damping: float = 0.05) -> None:
     from .motions.spectra import default_periods, response_spectrum
     plt = _plt()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.8))
-    a1.plot(rec.time, rec.acc / 9.81, lw=0.6)
+    a1.plot(rec.time, rec.acc / G, lw=0.6)
     a1.set_xlabel("time (s)")
     a1.set_ylabel("ground acceleration (g)")
     a1.set_title(rec.name)
     T = default_periods(80)
-    a2.plot(T, response_spectrum(rec.acc, rec.dt, T, damping)["psa"] / 9.81, label="record")
-    a2.plot(T, spec.sa(T) / 9.81, "k--", label="target")
+    a2.plot(T, response_spectrum(rec.acc, rec.dt, T, damping)["psa"] / G, label="record")
+    a2.plot(T, spec.sa(T) / G, "k--", label="target")
     a2.set_xscale("log")
     a2.set_xlabel("period (s)")
     a2.set_ylabel("PSA (g)")

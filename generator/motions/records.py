@@ -22,10 +22,10 @@ import numpy as np
 
 from ..errors import RecordError
 
-G = 9.81
+from ..constants import G, G_STANDARD  # noqa: E402 (m/s^2: "in g" / AT2 standard gravity)
 """m/s^2: the project's g for quantities given in g (a PGA, the design spectra; physics.md)."""
 
-G_STANDARD = 9.80665
+# G_STANDARD: see generator/constants.py
 """m/s^2: standard gravity (exact, CGPM 1901), the unit 'g' of record files (PEER AT2)."""
 
 # acceleration units of AT2 files, in m/s^2 per unit

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-G = 9.81
+from ..constants import G  # noqa: E402 (m/s^2)
 MOCT_SITE = {"I": 1.0, "II": 1.2, "III": 1.5, "IV": 2.0}
 EC8 = {
     1: {"A": (1.00, 0.15, 0.40, 2.0), "B": (1.20, 0.15, 0.50, 2.0), "C": (1.15, 0.20, 0.60, 2.0),
