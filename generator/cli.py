@@ -1,6 +1,7 @@
 """The ``bridgegen`` command.
 
-Subcommands: inspect, generate, simulate, motions, spectrum, study, reproduce. Every user
+Subcommands: inspect, generate, simulate, motions, spectrum, study, reproduce, fragility,
+sensitivity, calibrate. Every user
 error is caught once here and printed as one line (exit code 2), with no traceback.
 """
 from __future__ import annotations
@@ -294,11 +295,18 @@ def cmd_study(a) -> int:
 
 
 def cmd_reproduce(a) -> int:
-    from .study import run_reproduce_cli
+    from .won2008 import run_reproduce_cli
     return run_reproduce_cli(a)
 
 
-def parser() -> argparse.ArgumentParser:
+# subcommands whose modules are heavier to import: their full parsers are built only when the
+# command line asks for them (or for help), so that a cached simulate stays light
+HEAVY = {"sensitivity": ("sensitivity", "effect of parameters, law options, law replacements and record seeds on a "
+                         "study's tables"),
+         "calibrate": ("calibrate", "fit bounded unknowns to published tables, validate on the cells not fitted")}
+
+
+def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     ap = _Parser(prog="bridgegen", description="Symbolic-to-code model generator for the seismic "
                                  "analysis of multi-span bridges (units: kN, m, s, t).")
     from . import __version__
@@ -412,6 +420,13 @@ def parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=cmd_reproduce)
     from .fragility_cli import add_cli as _add_fragility
     _add_fragility(sub)
+    first = next((x for x in (sys.argv[1:] if argv is None else argv) if not x.startswith("-")), None)
+    for name, (module, help_) in HEAVY.items():
+        if first == name:
+            import importlib
+            importlib.import_module(f".{module}", __package__).add_cli(sub)
+        else:
+            sub.add_parser(name, help=help_)
     return ap
 
 
@@ -419,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run one command; every failure ends in one line on stderr and an exit code:
     2 bad input (file, key, problem), 130 interrupted, 141 closed pipe, 3 internal error."""
     try:
-        args = parser().parse_args(argv)
+        args = parser(argv).parse_args(argv)
     except SystemExit as exc:        # --help, --version, or a one-line usage error (exit 2)
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     try:

@@ -184,7 +184,7 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
 # fingerprints, names, the store's files
 # ---------------------------------------------------------------------------------------
 
-NUMBERS_VERSION = 1
+NUMBERS_VERSION = 2      # 2: SIMQKE's faster iteration (other records), peaks of the outputs only
 """Bumped whenever a change in bridgegen alters the numbers of a study (integrator, record
 generator, peak or energy evaluation): part of every fingerprint, so an old store is
 recomputed rather than silently reused."""
@@ -438,8 +438,10 @@ def run_task(t: dict, run_id: str = "") -> dict:
         hist = t["history"]
         if hist:
             opts.out_dt = r.dt
+        # only the study's outputs are tracked and no energy states (issue 15: pay for what is asked;
+        # the energy balance is a check mode of simulate --energy)
         res = cm.simulate(r.acc, r.dt, opts, params=t["model"]["params"], sample=t["outputs"] if hist else None,
-                          t0=r.t0)
+                          t0=r.t0, outputs=list(t["outputs"]), energy=False)
         peaks = {o: res.peak(o) for o in t["outputs"]}
         out_d = {**head, "peaks": peaks, "events": res.events, "energy": res.energy(), "stats": res.stats,
                  "wall_s": time.perf_counter() - t0}
