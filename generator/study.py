@@ -1243,13 +1243,6 @@ def run_study_cli(a) -> int:
     return 0 if summary["n_failed"] == 0 else 1
 
 
-def run_reproduce_cli(a) -> int:
-    """Forwarder kept until generator/cli.py imports run_reproduce_cli from the reproduction
-    module itself (the study runner holds no paper)."""
-    from importlib import import_module
-    return import_module(".won2008", __package__).run_reproduce_cli(a)
-
-
 # ---------------------------------------------------------------------------------------
 # derived topologies: a study's model with edited law options, law types or new laws
 # ---------------------------------------------------------------------------------------

@@ -15,11 +15,11 @@ sys.path.insert(0, str(REPO))
 
 
 def main():
-    from generator import study
+    from generator import study, won2008
     tmp = Path(tempfile.mkdtemp(prefix="bgstudy-"))
     rows = []
     t0 = time.perf_counter()
-    s = study.reproduce(tmp / "dopri5", workers=2, quiet=True)
+    s = won2008.reproduce(tmp / "dopri5", workers=2, quiet=True)
     rows.append(("reproduce, DOPRI5 rtol 1e-6, 2 workers", time.perf_counter() - t0, s["timings"]))
     spec = study.load_study(REPO / "examples/won2008/study.toml")
     spec.histories = []
