@@ -145,12 +145,11 @@ def output_linear_flags(ir: ModelIR) -> list[int]:
     that are), 2 for one affine in x and the ground displacements of a multi-support model (a
     joint distance, an element joining two units), else 0 (forces, energies). Element
     deformations are judged on the block's D."""
-    blocks = {f"{b.label}.deformation": b for b in ir.blocks}
     tab = ir.symbol_table()
     flags = []
     for o in ir.outputs:
         e = o.expr if o.kind in ("named", "coordinate") else (
-            blocks[o.name].D if o.kind == "deformation" and o.name in blocks else None)
+            ir.blocks[o.block].D if o.kind == "deformation" and o.block is not None else None)
         if e is None:
             flags.append(0)
         elif linear_in_states(ir, e, tab=tab):
@@ -232,22 +231,18 @@ def context(ir: ModelIR) -> dict:
         acc.extend(cse_lines([(f"xdot[{ir.states[ir.ein_index].macro}]", ir.ein_rate)], "    ", "e"))
     # outputs: element-local ones are written inside the blocks
     out_named = []
-    elem_out = {b.name: [] for b in ir.blocks}
+    elem_out: dict[int, list[str]] = {i: [] for i in range(len(ir.blocks))}
     for o in ir.outputs:
-        if o.kind in ("deformation", "force") or (o.kind == "energy" and o.name.endswith(".dissipated")
-                                                   and not o.name.startswith("energy.")):
-            continue
-        out_named.append(f"    y[{o.macro}] = {c(o.expr)};")
-    for b, blk in zip(ir.blocks, out_blocks):
-        lines = []
-        for o in ir.outputs:
-            if o.name == f"{b.label}.deformation":
-                lines.append(f"        y[{o.macro}] = D;")
-            elif o.name == f"{b.label}.force":
-                lines.append(f"        y[{o.macro}] = {b.R};")
-            elif o.name == f"{b.label}.dissipated":
-                lines.append(f"        y[{o.macro}] = {c(o.expr)};")
-        blk["post"] = lines
+        if o.block is None:
+            out_named.append(f"    y[{o.macro}] = {c(o.expr)};")
+        elif o.kind == "deformation":
+            elem_out[o.block].append(f"        y[{o.macro}] = D;")
+        elif o.kind == "force":
+            elem_out[o.block].append(f"        y[{o.macro}] = {ir.blocks[o.block].R};")
+        else:                    # the element's dissipated energy
+            elem_out[o.block].append(f"        y[{o.macro}] = {c(o.expr)};")
+    for i, blk in enumerate(out_blocks):
+        blk["post"] = elem_out[i]
     for blk in rhs_blocks:
         blk["post"] = []
     force_blocks = [dict(blk, post=[]) for blk in out_blocks]
@@ -257,7 +252,7 @@ def context(ir: ModelIR) -> dict:
     guard_needs_forces = any(gc.expr.free_symbols & rsyms for g in ir.guards for gc in g.cases)
     guard_blocks = []
     for g in ir.guards:
-        b = next(bb for bb in ir.blocks if bb.name == g.element)
+        b = ir.blocks[g.block]
         exprs = [gc.expr for gc in g.cases]
         pre = []
         if _uses(exprs, LOCAL_D):
@@ -272,7 +267,7 @@ def context(ir: ModelIR) -> dict:
                              "cases": cases})
     jump_cases = []
     for g in ir.guards:
-        b = next(bb for bb in ir.blocks if bb.name == g.element)
+        b = ir.blocks[g.block]
         cases = []
         for gc in g.cases:
             lines = []

@@ -168,8 +168,7 @@ def build_functions(ir: ModelIR, prefix: str = "") -> dict[str, ca.Function]:
     y = []
     for o in ir.outputs:
         if o.kind in ("deformation",):
-            b = next(bb for bb in ir.blocks if f"{bb.label}.deformation" == o.name)
-            y.append(blocks_env[b.name][0])
+            y.append(blocks_env[ir.blocks[o.block].name][0])
         else:
             y.append(full(o.expr))
     fx["outputs"] = ca.Function(f"{P}outputs", args, [ca.vertcat(*y) if y else ca.SX(0, 1)], names, ["y"])
@@ -177,7 +176,7 @@ def build_functions(ir: ModelIR, prefix: str = "") -> dict[str, ca.Function]:
     g = []
     jumps = []
     for gs in ir.guards:
-        b = next(bb for bb in ir.blocks if bb.name == gs.element)
+        b = ir.blocks[gs.block]
         D, V, loc = blocks_env[b.name]
         dm = d[gs.mode_index]
         pairs = [(gc.mode, loc(gc.expr)) for gc in gs.cases]

@@ -42,6 +42,7 @@ class Entry:
     macro: str = ""
     expr: sp.Expr | None = None        # derived parameters: expression of earlier parameters
     sym: sp.Symbol | None = None
+    block: int | None = None           # element outputs: the index of their block in ModelIR.blocks
 
 
 @dataclass
@@ -72,6 +73,7 @@ class GuardSlot:
     slot: int
     mode_index: int
     cases: list[GuardCase]
+    block: int = -1                    # the index of its element's block in ModelIR.blocks
 
 
 @dataclass
@@ -506,17 +508,17 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
     for i, m in enumerate(net.masses):
         mk("y", outputs, m.name, unit=states[i].unit, doc=f"{m.label}, relative displacement", kind="coordinate",
            expr=states[i].sym)
-    for b, em in pairs:
+    for bi, (b, em) in enumerate(pairs):
         lm = em.law
         dunit = "rad" if any(masses[q].kind == "rotation" for q in em.B) and len(em.B) == 1 else "m"
         mk("y", outputs, f"{b.label}.deformation", unit=dunit, kind="deformation",
-           doc=f"deformation of {b.label}", expr=LOCAL_D)
+           doc=f"deformation of {b.label}", expr=LOCAL_D, block=bi)
         mk("y", outputs, f"{b.label}.force", unit=lm.force_unit if dunit == "m" else "kN m", kind="force",
-           doc=f"force of {b.label}", expr=b.R)
+           doc=f"force of {b.label}", expr=b.R, block=bi)
         if energy and lm.dissipative:
             idx = diss_of[id(b)]
             mk("y", outputs, f"{b.label}.dissipated", unit="kN m", kind="energy",
-               doc=f"energy dissipated by {b.label}", expr=states[idx].sym)
+               doc=f"energy dissipated by {b.label}", expr=states[idx].sym, block=bi)
     if energy:
         kin = sp.Add(*[m.value.xreplace(psub) * states[n + i].sym**2 / 2 for i, m in enumerate(net.masses)])
         strain = sp.Add(*[b.U for b in blocks])
@@ -526,6 +528,9 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
         mk("y", outputs, "energy.kinetic", unit="kN m", kind="energy", doc="relative kinetic energy", expr=kin)
         mk("y", outputs, "energy.strain", unit="kN m", kind="energy", doc="stored strain energy", expr=strain)
         mk("y", outputs, "energy.dissipated", unit="kN m", kind="energy", doc="dissipated energy", expr=diss)
+    block_index = {b.name: i for i, b in enumerate(blocks)}
+    for g in guards:
+        g.block = block_index[g.element]
     meta = {k: v for k, v in net.meta}
     meta["param_checks"] = param_checks(net)
     ir = ModelIR(name=net.name, title=net.title, states=states, modes=modes, params=params, n_user_params=n_user,
@@ -607,7 +612,7 @@ class PythonModel:
         y = []
         for o in ir.outputs:
             if o.kind == "deformation":
-                y.append(blk[o.name[: -len(".deformation")]]["D"])
+                y.append(blk[self.ir.blocks[o.block].label]["D"])
             else:
                 y.append(self._f(o.expr, extra)(*vals, *[env[s] for s in extra]))
         return y
@@ -620,7 +625,7 @@ class PythonModel:
         rs = list(Rv)
         out = []
         for g in self.ir.guards:
-            b = next(bb for bb in self.ir.blocks if bb.name == g.element)
+            b = self.ir.blocks[g.block]
             m = int(d[g.mode_index])
             gc = [c for c in g.cases if c.mode == m]
             if not gc:
@@ -632,7 +637,7 @@ class PythonModel:
 
     def jump(self, k, t, x, d, p, u):
         g = self.ir.guards[k]
-        b = next(bb for bb in self.ir.blocks if bb.name == g.element)
+        b = self.ir.blocks[g.block]
         vals = self._vals(x, d, p, u)
         m = int(d[g.mode_index])
         gc = [c for c in g.cases if c.mode == m]
