@@ -511,8 +511,7 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
     masses.sort(key=lambda m: (order[m.unit_name], 0 if m.name in span_q.values() else 1))
     supports = tuple(unit_by_name) if multi else ("ground",)
     net = _finish(ctx, name, masses, elements, outputs, data, variant, excitation, supports)
-    import json as _json
-    return replace(net, meta=net.meta + (("seat_checks", _json.dumps(seat_checks)),))
+    return replace(net, seat_checks=tuple(seat_checks))
 
 
 def _linear_in(src: Source, key: str, text: Any, ctx: _Ctx, coords: dict[str, sp.Symbol]) -> dict[str, sp.Expr]:

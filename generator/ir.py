@@ -532,6 +532,8 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
     for g in guards:
         g.block = block_index[g.element]
     meta = {k: v for k, v in net.meta}
+    if net.seat_checks:
+        meta["seat_checks"] = [dict(c) for c in net.seat_checks]
     meta["param_checks"] = param_checks(net)
     ir = ModelIR(name=net.name, title=net.title, states=states, modes=modes, params=params, n_user_params=n_user,
                  inputs=inputs, guards=guards, outputs=outputs, blocks=blocks, accel=accel, qdot=qdot,

@@ -122,6 +122,7 @@ class Network:
     meta: tuple[tuple[str, str], ...] = field(default=())
     source: str = field(default="", compare=False)    # the file it was read from (error messages only)
     free_masses: bool = field(default=False, compare=False)  # [model] free_masses: unheld masses intended
+    seat_checks: tuple = field(default=(), compare=False)    # movable bearings vs their seats (dicts, m)
 
     def param_values(self) -> dict[str, float]:
         return {p.name: p.value for p in self.params}

@@ -229,7 +229,10 @@ class Result:
         minimum seat N (150 % of N in seismic zones 2-4): a flag, not a collapse model."""
         import json as _json
         out = {}
-        for c in _json.loads(self.meta.get("seat_checks", "[]")):
+        checks = self.meta.get("seat_checks", [])
+        if isinstance(checks, str):          # metadata written before the checks were structured
+            checks = _json.loads(checks)
+        for c in checks:
             if c["output"] not in self.peak_names:
                 continue
             slip = self.peak(c["output"])["absmax"]
