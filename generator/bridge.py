@@ -28,7 +28,7 @@ from .elements import LAWS, derived_values, zeta_from_restitution
 from .network import Element, Mass, Network, OutputDef, Param, psym, qsym
 from .constants import G
 from .expr import ExprError, c_fragment, parse_float, as_expr
-from .topology import Source, check_ident, check_keys, parse_linear_expr, parse_params
+from .source import Source, check_ident, check_keys, parse_linear_expr, parse_params
 
 FRICTION_LAWS = {"friction", "friction_exact", "free"}   # movable bearings: they do not own a span
 NONE_LAW = "none"          # a joint or restrainer law type meaning "no element here" (e.g. a variant removes it)

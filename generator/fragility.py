@@ -49,7 +49,7 @@ import numpy as np
 from .errors import Interrupted, StudyError, TopologyError
 from .expr import ExprError, parse_float
 from .io import clean_temp, write_atomic
-from .topology import Source, check_ident, check_keys, read_toml
+from .source import Source, check_ident, check_keys, read_toml
 
 NUMBERS_VERSION = 1
 from .constants import G  # noqa: E402 (m/s^2 per g, as Record.scaled_to_pga)

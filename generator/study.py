@@ -48,7 +48,7 @@ import numpy as np
 
 from .errors import Interrupted, StudyError, TopologyError
 from .io import clean_temp, write_atomic
-from .topology import Source, check_keys
+from .source import Source, check_keys
 
 
 
