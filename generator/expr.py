@@ -51,7 +51,10 @@ C_KEYWORDS = frozenset({
 })
 # user names reach the C only behind a prefix (X_, P_, Y_, R_, ...); the model name is itself
 # the prefix of every model symbol and file, so it may not take the integrator's or CasADi's
-RESERVED = frozenset({"pi"})                     # the expression constant
+# the expression constant, the ground-motion symbols and the law-local symbols of the symbolic
+# layer (a parameter or mass named like one of them would silently become it)
+RESERVED = frozenset({"pi", "a_g", "v_g", "u_g", "Delta", "Delta_dot", "F_req"})
+RESERVED_PREFIXES = ("a_g_", "v_g_", "u_g_")     # the ground motions of multi-support models
 RESERVED_MODEL = frozenset({"bg", "main", "casadi"})
 RESERVED_MODEL_PREFIXES = ("bg_", "casadi_", "main_")
 
@@ -100,8 +103,9 @@ def name_problem(name: object, kind: str = "name") -> str | None:
     for part in parts:
         if part in C_KEYWORDS or keyword.iskeyword(part):
             return f"'{name}' is a C or Python keyword"
-        if kind in ("name", "model") and part in RESERVED:
-            return f"'{name}' is reserved (the constant pi of expressions)"
+        if kind in ("name", "model") and (part in RESERVED or part.startswith(RESERVED_PREFIXES)):
+            return (f"'{name}' is reserved: bridgegen's own symbols (pi, the ground motions a_g, v_g, u_g, "
+                    "the law-local Delta, Delta_dot, F_req) cannot be user names")
         if kind == "model" and (part in RESERVED_MODEL or part.startswith(RESERVED_MODEL_PREFIXES)):
             return f"'{name}' is reserved: the model name prefixes every generated symbol and file"
     return None

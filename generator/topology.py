@@ -108,8 +108,36 @@ def load_dict(data: dict, file: str = "<python>", variant: str | None = None, te
                            "restrainers", "masses", "elements", "outputs", "supports"}, "")
     merged, used = apply_variant(data, src, variant)
     name = model_name(merged, src, used)
-    level = merged["model"].get("level", "bridge")
+    net = _build(merged, src, name, used, file)
+    _check_symbol_clashes(net, merged, src)
+    return net
+
+
+def _check_symbol_clashes(net: Network, data: dict, src: Source) -> None:
+    """A parameter or mass whose name is a symbol bridgegen generates (a velocity ``<q>_dot``,
+    an acceleration ``<q>_ddot``, an element force ``R_<e>`` or energy ``U_<e>``) would silently
+    become that symbol in the equations: refused, naming the key."""
+    generated = {}
+    for m in net.masses:
+        generated[f"{m.name}_dot"] = f"the velocity of mass '{m.name}'"
+        generated[f"{m.name}_ddot"] = f"the acceleration of mass '{m.name}'"
+    for e in net.elements:
+        generated[f"R_{e.name}"] = f"the force of element '{e.display}'"
+        generated[f"U_{e.name}"] = f"the stored energy of element '{e.display}'"
+    declared = set((data.get("parameters") or {}))
+    for p in net.params:
+        if p.name in generated:
+            key = f"parameters.{p.name}" if p.name in declared else f"parameters ({p.name}, made from a law default)"
+            raise src.error(key, f"'{p.name}' is {generated[p.name]}, a symbol bridgegen generates; rename it")
+    for i, m in enumerate(data.get("masses") or []):
+        if isinstance(m, dict) and m.get("name") in generated:
+            raise src.error(f"masses[{i}].name", f"'{m['name']}' is {generated[m['name']]}, a symbol bridgegen "
+                            "generates; rename it")
+
+
+def _build(merged: dict, src: Source, name: str, used: str | None, file: str) -> Network:
     from dataclasses import replace
+    level = merged["model"].get("level", "bridge")
     free = merged["model"].get("free_masses", False)
     if not isinstance(free, bool):
         raise src.error("model.free_masses", "expected true or false")

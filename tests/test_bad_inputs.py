@@ -159,6 +159,15 @@ TOPO_ROWS = [
     ("net-unsupported-mass", net(lambda d: (d["laws"].update(visc={"type": "dashpot", "c": 10.0}),
                                             d["elements"][0].update(law="visc"))), [], "not supported"),
     ("net-mass-kind", net(lambda d: d["masses"][0].update(kind="spin")), [], "masses[0].kind"),
+    # names that are bridgegen's own symbols (found by the red team: a mass named a_g changed the EOM)
+    ("net-mass-named-a_g", net(lambda d: (d["masses"][0].update(name="a_g"), d["elements"][0].update(deformation="a_g"),
+                                          d["outputs"][0].update(expr="a_g"))), [], "masses[0].name"),
+    ("net-param-named-like-a-velocity", net(lambda d: d["parameters"].update(u_dot={"value": 1.0})), [],
+     "parameters.u_dot"),
+    ("net-param-named-like-a-force", net(lambda d: d["parameters"].update(R_support={"value": 1.0})), [],
+     "parameters.R_support"),
+    ("net-param-named-Delta", net(lambda d: d["parameters"].update(Delta={"value": 1.0})), [], "parameters.Delta"),
+    ("net-element-named-a_g", net(lambda d: d["elements"][0].update(name="a_g")), [], "elements[0].name"),
     ("net-mass-negative-number", net(lambda d: d["masses"][0].update(mass=-3.0)), [], "masses[0].mass"),
 ]
 

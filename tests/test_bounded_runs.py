@@ -97,10 +97,21 @@ def run_isolated(body):
     return json.loads(pr.stdout.strip().splitlines()[-1])
 
 
-def test_rk4_at_too_large_a_step_stops_at_the_first_non_finite_state_with_the_stable_step():
+def test_rk4_at_too_large_a_step_is_refused_before_it_runs():
     # a stiff oscillator, T = 1 ms: omega = 6283.19 rad/s, RK4 stable for h < 2.8 / omega = 4.46e-4 s
     d = run_isolated("cm = compile_network(sdof(T=1e-3, name='stiff')); p = cm.params(); "
                      "opts = Options(method='rk4', dt=1e-3)")
+    assert d["type"] == "IntegrationError", d
+    assert "larger than the stable step ~2.8/omega_max = 0.000446 s of the model at rest" in d["msg"], d["msg"]
+    assert "omega_max = 6283 rad/s in u" in d["msg"] and len(d["msg"].splitlines()) == 1
+    d = run_isolated("cm = compile_network(sdof(name='soft')); p = cm.params(); opts = Options(method='rk4', dt=0.02)")
+    assert d["type"] == "IntegrationError" and "larger than the record's sampling interval 0.01 s" in d["msg"], d
+
+
+def test_rk4_at_too_large_a_step_stops_at_the_first_non_finite_state_with_the_stable_step():
+    # the same model with the pre-check off (a model stable at rest can still be too stiff in contact)
+    d = run_isolated("cm = compile_network(sdof(T=1e-3, name='stiff')); p = cm.params(); "
+                     "opts = Options(method='rk4', dt=1e-3, rk4_precheck=False)")
     assert d["type"] == "IntegrationError", d
     assert "non-finite" in d["msg"] and "RK4 step 0.001 s larger than the stable step ~2.8/omega_max = 0.000446 s" \
         in d["msg"] and "omega_max = 6283 rad/s in u" in d["msg"], d["msg"]
@@ -129,11 +140,11 @@ def test_the_blow_up_is_reported_at_the_last_finite_state(stiff):
     from generator.runtime import integrate
     p = stiff.params()
     with pytest.raises(IntegrationError) as ei:
-        integrate(stiff, ACC, 0.01, p, Options(method="rk4", dt=1e-3))
+        integrate(stiff, ACC, 0.01, p, Options(method="rk4", dt=1e-3, rk4_precheck=False))
     e = ei.value
     # integrating exactly to the reported time reproduces the reported state bit for bit: the
     # run stopped at the step that produced the first non-finite value
-    r = integrate(stiff, ACC, 0.01, p, Options(method="rk4", dt=1e-3, duration=e.t))
+    r = integrate(stiff, ACC, 0.01, p, Options(method="rk4", dt=1e-3, duration=e.t, rk4_precheck=False))
     assert np.array_equal(r.x_final, np.array(list(e.state.values())))
     assert abs(r.x_final[0]) > 1e100
 

@@ -157,6 +157,7 @@ class Options:
     h_floor: float = 0.0
     max_output_bytes: int = 2 * GIB
     handle_sigint: bool = True
+    rk4_precheck: bool = True      # refuse an RK4 step above the record interval or the stable step at rest
 
 
 @dataclass
@@ -518,6 +519,29 @@ def diagnose(cm, p, opts: "Options", t: float, x, d, x0=None, d0=None, duration:
     return out
 
 
+def _check_rk4_step(cm, p, opts, t0, x0, d0a, dt_rec) -> None:
+    """Refuse an RK4 step that cannot give a meaningful answer before running: one longer than
+    the record's sampling interval (the ground motion between samples would be skipped) or
+    than the stable step RK4_STABLE / omega_max of the model at rest (the run would diverge or,
+    worse, stay bounded and wrong: dt = 0.3 s on a 1 s oscillator gave 0.04 m for 0.09 m)."""
+    if opts.dt > dt_rec * (1 + 1e-9):
+        raise IntegrationError(f"{cm.name}: the RK4 step dt = {opts.dt:g} s is larger than the record's sampling "
+                               f"interval {dt_rec:g} s: the ground motion between samples would be skipped; use "
+                               f"dt <= {dt_rec:g} s (the paper: 2e-5 s) or dopri5")
+    nu = max(cm.dims["nu"], 1)
+    d_init = d0a if d0a is not None else cm.init_modes(t0, x0, p, np.zeros(nu))
+    try:
+        dg = diagnose(cm, p, opts, t0, x0, d_init)
+    except Exception:       # noqa: BLE001 - a diagnosis that fails must not block a run
+        return
+    w = dg.get("omega_max")
+    if w and opts.dt * w > RK4_STABLE:
+        raise IntegrationError(f"{cm.name}: the RK4 step dt = {opts.dt:g} s is larger than the stable step "
+                               f"~{RK4_STABLE}/omega_max = {RK4_STABLE / w:.3g} s of the model at rest (omega_max = "
+                               f"{w:.4g} rad/s in {dg.get('stiffest')}): use dt below {RK4_STABLE / w / 2:.2g} s "
+                               "or dopri5")
+
+
 def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, sample: list[str] | None = None,
               x0: np.ndarray | None = None, d0: np.ndarray | None = None, t0: float = 0.0,
               outputs: list[str] | None = None, energy: bool | None = None) -> Result:
@@ -639,6 +663,8 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
         raise IntegrationError(f"{cm.name}: the initial state must be {nx} finite values")
     d0a = np.ascontiguousarray(d0, dtype=float) if d0 is not None else None
     d0p = _dp(d0a) if d0a is not None else None
+    if opts.method == "rk4" and opts.rk4_precheck:
+        _check_rk4_step(cm, p, opts, t0, x0, d0a, dt_rec)
     t_start = time.perf_counter()
     with _SigintWatch(cm.lib, opts.handle_sigint) as watch:
         rc = cm.integrate_fn(cm.model_ptr, C.byref(o), C.byref(inp), _dp(p), _dp(x0), d0p, C.byref(r))
