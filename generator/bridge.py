@@ -280,7 +280,6 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
         return unit if multi else "ground"
 
     # --- units: masses first (elements that depend on carried mass come after the spans)
-    abut_idx = [i for i, u in enumerate(units) if isinstance(u, dict) and u.get("type") == "abutment"]
     for i, u in enumerate(units):
         key = f"units[{i}]"
         if not isinstance(u, dict):
@@ -343,6 +342,10 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
             ends.append(un)
         if ends[0] == ends[1]:
             raise src.error(f"{key}.right", f"span '{sname}' rests twice on unit '{ends[0]}'")
+        il, ir_ = unit_by_name[ends[0]]["index"], unit_by_name[ends[1]]["index"]
+        if ir_ != il + 1:
+            raise src.error(f"{key}.right", f"span '{sname}' rests on '{ends[0]}' and '{ends[1]}', which are not "
+                            "neighbours in [[units]] (units are listed along the bridge, left to right)")
         b = s["bearings"]
         if not (isinstance(b, list) and len(b) == 2):
             raise src.error(f"{key}.bearings", "expected [left bearing law, right bearing law]")
@@ -380,10 +383,17 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
         owned = [mass_of[span_q[s]] for s, o in span_owner.items() if o == uname]
         if u["type"] == "abutment":
             side = u.get("side")
+            where = "left" if u["index"] == 0 else ("right" if u["index"] == len(units) - 1 else None)
+            if where is None:
+                raise src.error(f"{key}.type", f"abutment '{uname}' is not at an end of the bridge (units are "
+                                "listed left to right; abutments come first and last)")
             if side is None:
-                side = "left" if u["index"] == abut_idx[0] else "right"
+                side = where
             if side not in ("left", "right"):
                 raise src.error(f"{key}.side", f"'{side}' is not 'left' or 'right'")
+            if side != where:
+                raise src.error(f"{key}.side", f"abutment '{uname}' is the {where} end of the bridge, not '{side}' "
+                                "(the side sets which way the backfill is pushed)")
             n = -1 if side == "left" else 1
             q = f"u_{uname}"
             ltype, P, O = ctx.law(u["backfill"], f"{key}.backfill", {"m": mass_of[q]})
@@ -406,6 +416,9 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
                 if "height" not in u:
                     raise src.error(f"{key}.height", "a pier on a footing needs the lever arm 'height' (m)")
                 L = ctx.binding(u["height"], f"{key}.height", uname, "height", "m")
+                if not ctx.value(L) > 0:
+                    raise src.error(ctx.param_key(u["height"], f"{key}.height"),
+                                    f"pier height must be positive, got {ctx.value(L)!r} m")
                 uf, th = f"u_{uname}_ftg", f"th_{uname}_ftg"
                 deform = {cap: 1, uf: -1, th: -L}
                 ltype, P, O = ctx.law(ftg["sway"], f"{key}.footing.sway", {}, carried + mass_of[uf])
@@ -453,7 +466,20 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
                     chk["aashto_required"] = 1.5 * chk["aashto_N"]
                 seat_checks.append(chk)
 
+    carried = {un for ends in (sp_[2] for sp_ in bearing_specs) for un in ends}
+    for un, u in unit_by_name.items():
+        if un not in carried:
+            raise src.error(f"units[{u['index']}].name", f"unit '{un}' carries no span: every unit holds a span end")
+    span_ends = {sn: ends for _, sn, ends, _ in bearing_specs}
+
     # --- joints and restrainers
+    def adjacent(a, b) -> bool:
+        """Neighbours along the bridge: consecutive spans on one unit, or a span and the abutment it rests on."""
+        if a in span_ends and b in span_ends:
+            return span_ends[a][1] == span_ends[b][0] or span_ends[b][1] == span_ends[a][0]
+        span, abut = (a, b) if a in span_ends else (b, a)
+        return span in span_ends and abut in span_ends[span]
+
     def side_of(ref, key):
         if ref in span_q:
             return span_q[ref], span_owner[ref]
@@ -474,6 +500,11 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
             if not (isinstance(bt, list) and len(bt) == 2):
                 raise src.error(f"{key}.between", "expected [left, right]")
             (ql, ul), (qr, ur) = side_of(bt[0], f"{key}.between[0]"), side_of(bt[1], f"{key}.between[1]")
+            if bt[0] == bt[1]:
+                raise src.error(f"{key}.between", f"'{bt[0]}' twice: a {kind[:-1]} joins two sides")
+            if not adjacent(bt[0], bt[1]):
+                raise src.error(f"{key}.between", f"'{bt[0]}' and '{bt[1]}' are not neighbours along the bridge "
+                                "(a joint is between consecutive spans or a span and the abutment it rests on)")
             if ul == ur:   # two spans of one unit: name the joint after the spans
                 ul, ur = bt[0], bt[1]
             supplied = {"m1": mass_of[ql], "m2": mass_of[qr]}

@@ -65,13 +65,23 @@ def _number(kind: str):
     return conv
 
 
-def _count(minimum: int):
+def _ratio(text: str) -> float:
+    """An argparse type: a damping ratio, 0 < value < 1."""
+    v = _number("positive")(text)
+    if not v < 1:
+        raise argparse.ArgumentTypeError(f"a damping ratio must be below 1, got {text}")
+    return v
+
+
+def _count(minimum: int, maximum: int | None = None):
     def conv(text: str) -> int:
         if not re.fullmatch(r"\s*[+-]?\d+\s*", text):
             raise argparse.ArgumentTypeError(f"'{text}' is not a whole number")
         v = int(text)
         if v < minimum:
             raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {v}")
+        if maximum is not None and v > maximum:
+            raise argparse.ArgumentTypeError(f"must be at most {maximum}, got {v}")
         return v
     conv.__name__ = "whole number"
     return conv
@@ -279,12 +289,32 @@ def _write_series_csv(path: Path, res, cm) -> None:
     write_atomic(path, buf.getvalue())
 
 
+MAX_RECORD_SAMPLES = 10_000_000     # 80 MB of samples per record
+
+
 def cmd_motions(a) -> int:
+    n = a.duration / a.dt
+    if not 100 <= n <= MAX_RECORD_SAMPLES:
+        raise TopologyError(f"duration {a.duration:g} s / dt {a.dt:g} s = {n:.3g} samples; a record needs 100 to "
+                            f"{MAX_RECORD_SAMPLES:.0e}", None, "--duration/--dt")
+    if a.dt > 0.02:
+        raise TopologyError(f"{a.dt:g} s is too coarse for a spectrum-compatible record (the target spectrum starts "
+                            "at 0.05 s periods): use at most 0.02 s", None, "--dt")
+    from .motions import spectra
+    try:
+        spectra.target(a.spectrum, a.pga, a.soil, a.damping)
+    except ValueError as exc:
+        raise TopologyError(str(exc), None, "--soil") from None
     from .motions.cli import run_motions
     return run_motions(a)
 
 
 def cmd_spectrum(a) -> int:
+    if not a.tmin < a.tmax:
+        raise TopologyError(f"--tmin {a.tmin:g} s must be below --tmax {a.tmax:g} s", None, "--tmin")
+    if a.plot and Path(a.plot).suffix.lower() != ".png":
+        raise TopologyError(f"'{a.plot}' is not a .png file name (refusing to overwrite it with a figure)", None,
+                            "--plot")
     from .motions.cli import run_spectrum
     return run_spectrum(a)
 
@@ -372,13 +402,13 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
     p = sub.add_parser("motions", help="generate spectrum-compatible artificial records (SIMQKE type)")
     p.add_argument("--spectrum", default="moct2005", choices=["moct2005", "ec8-1", "ec8-2", "asce7"])
-    p.add_argument("--soil", default="I")
+    p.add_argument("--soil", default="I", help="site class of the spectrum (MOCT 2005: I-IV; EC8: A-E; ASCE 7: A-E)")
     p.add_argument("--pga", type=_number("positive"), required=True, help="peak ground acceleration (g)")
-    p.add_argument("--count", type=_count(1), default=10, help="number of records")
+    p.add_argument("--count", type=_count(1, 10000), default=10, help="number of records (at most 10000)")
     p.add_argument("--seed", type=_count(0), default=1, help="random seed")
     p.add_argument("--duration", type=_number("positive"), default=20.0, help="record duration (s)")
     p.add_argument("--dt", type=_number("positive"), default=0.01, help="record time step (s)")
-    p.add_argument("--damping", type=_number("positive"), default=0.05, help="damping ratio of the target spectrum")
+    p.add_argument("--damping", type=_ratio, default=0.05, help="damping ratio of the target spectrum (0-1)")
     p.add_argument("--envelope", default="compound", choices=["compound", "trapezoidal", "exponential"])
     p.add_argument("--iterations", type=_count(1), default=30, help="SIMQKE correction iterations")
     p.add_argument("--no-plot", action="store_true")
@@ -387,8 +417,8 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
     p = sub.add_parser("spectrum", help="response spectrum of a record")
     p.add_argument("record")
-    p.add_argument("--damping", type=_number("positive"), default=0.05, help="damping ratio")
-    p.add_argument("--periods", type=_count(2), default=50, help="number of periods")
+    p.add_argument("--damping", type=_ratio, default=0.05, help="damping ratio (0-1)")
+    p.add_argument("--periods", type=_count(2, 10000), default=50, help="number of periods (at most 10000)")
     p.add_argument("--tmin", type=_number("positive"), default=0.02, help="shortest period (s)")
     p.add_argument("--tmax", type=_number("positive"), default=5.0, help="longest period (s)")
     p.add_argument("--plot", metavar="PNG")

@@ -128,6 +128,13 @@ TOPO_ROWS = [
     ("span-seat-negative", two(lambda d: d["spans"][0].update(seat=-0.3)), [], "spans[0].seat"),
     ("span-named-like-a-cap", two(lambda d: d["spans"][0].update(name=d["units"][pier_index(d)]["name"] + "_cap")), [],
      "spans[0].name"),
+    # layouts the red team got accepted: non-neighbours, a joint with itself, swapped sides, idle units
+    ("span-skips-a-unit", two(lambda d: d["spans"][0].update(right=d["units"][-1]["name"])), [], "spans[0].right"),
+    ("joint-with-itself", two(lambda d: d["joints"][0].update(between=["S1", "S1"])), [], "joints[0].between"),
+    ("joint-between-non-neighbours", two(lambda d: d["joints"][0].update(between=["A1", d["spans"][-1]["name"]])),
+     [], "joints[0].between"),
+    ("abutment-wrong-side", two(lambda d: d["units"][-1].update(side="left")), [], "side"),
+    ("pier-height-zero", two(lambda d: d["units"][pier_index(d)].update(height=0.0)), [], "height"),
     ("joint-gap-unused-by-law", two(lambda d: (d["laws"].update(stiff={"type": "spring", "k": 1.0}),
                                                 d["joints"][0].update(law="stiff", gap=0.05))), [], "joints[0].gap"),
     ("joint-between-unknown", two(lambda d: d["joints"][0].update(between=["A1", "XX"])), [], "joints[0].between[1]"),

@@ -23,6 +23,10 @@ def run_motions(a) -> int:
     quiet = getattr(a, "quiet", False)
     for i, sd in enumerate(seeds):
         rec, info = simqke.generate(spec, sd, o, f"{a.spectrum}_pga{a.pga:g}_{i + 1:02d}")
+        if not np.all(np.isfinite(rec.acc)):
+            from ..errors import RecordError
+            raise RecordError(f"SIMQKE produced non-finite accelerations for seed {sd} (spectrum {spec.name}, "
+                              f"damping {a.damping:g}); nothing written for it")
         if not quiet:
             print(f"records: {i + 1}/{a.count}", file=sys.stderr, flush=True)
         fn = out / f"{rec.name}.txt"
