@@ -19,6 +19,7 @@ bearing, as in the paper (span 1 to A1, span 2 to P1, span 3 to P2).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any
 
@@ -74,7 +75,13 @@ class _Ctx:
         return {n: psym(n) for n in self.params}
 
     def value(self, expr: sp.Expr) -> float:
-        return float(expr.subs({psym(n): p.value for n, p in self.params.items()}))
+        """The number an expression of the parameters gives (NaN where it has none, e.g. an
+        overflow: the domain checks then refuse it with its key)."""
+        try:
+            v = complex(expr.subs({psym(n): p.value for n, p in self.params.items()}).evalf())
+        except (TypeError, ValueError, OverflowError, ZeroDivisionError, RecursionError):
+            return float("nan")
+        return v.real if v.imag == 0 and math.isfinite(v.real) else float("nan")
 
     def add_param(self, name: str, value: float, unit: str, doc: str) -> sp.Symbol:
         base, i = name, 2

@@ -161,6 +161,7 @@ def _number(node: ast.Constant, text: str) -> sp.Expr:
 
 
 def _pow(base: sp.Expr, exp: sp.Expr) -> sp.Expr:
+    import sympy as sp
     if base.is_Number and exp.is_Number:
         b = abs(float(base)) if base != 0 else 0.0
         e = float(exp)
@@ -172,6 +173,9 @@ def _pow(base: sp.Expr, exp: sp.Expr) -> sp.Expr:
             raise ExprError("division by zero (0 to a negative power)")
     elif exp.is_Number and abs(float(exp)) > 1000:
         raise ExprError("exponent larger than 1000")
+    elif not exp.is_Number and any(not p.exp.is_Number for p in (base.atoms(sp.Pow) | exp.atoms(sp.Pow))):
+        # k**k**k**k: towers of symbolic powers make sympy's simplification run for ever
+        raise ExprError("powers with symbolic exponents may not be nested")
     return base ** exp
 
 

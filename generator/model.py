@@ -102,6 +102,9 @@ class CompiledModel:
         names = self.param_names
         for i, e in enumerate(self.ir.params[:n]):
             p[i] = e.default
+        if overrides is not None and not isinstance(overrides, dict):
+            raise TopologyError(f"params must be a dict of name -> value, got {type(overrides).__name__}",
+                                self.name, "params")
         for k, v in (overrides or {}).items():
             if k not in names:
                 raise TopologyError(f"unknown parameter '{k}'; parameters: {', '.join(names)}", self.name, "--set")

@@ -111,12 +111,18 @@ def read_toml(path: str | Path) -> tuple[dict, Source]:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise TopologyError("file not found", str(path)) from None
+    except IsADirectoryError:
+        raise TopologyError("is a folder, not a TOML file", str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise TopologyError(f"not UTF-8 text (byte {exc.start}): is this a TOML file?", str(path)) from None
     except OSError as exc:
         raise TopologyError(f"cannot read file: {exc.strerror}", str(path)) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise TopologyError(f"TOML syntax error: {exc}", str(path)) from None
+    except RecursionError:
+        raise TopologyError("TOML nested too deeply", str(path)) from None
     return data, Source(str(path), text)
 
 

@@ -75,6 +75,8 @@ def payloads(sentinel: Path) -> list[str]:
         "sqrt",
         "_k",
         "k\n__import__('os')",
+        "k**k**k**k**k",          # a tower of symbolic powers: sympy never returned (red team)
+        "exp(exp(exp(k)))",       # overflows sympy's evalf (red team: exit 3)
     ]
 
 
