@@ -115,7 +115,9 @@ def plot_peaks_vs_pga(table: dict, outputs: list[str], path: Path, stat: str = "
         ax.set_xlabel("PGA (g)")
         ax.grid(True, alpha=0.3)
     axes[0][0].set_ylabel(f"{stat} peak ({ylabel})")
-    axes[0][-1].legend(fontsize=8)
+    labelled = [ax for ax in axes[0] if ax.get_legend_handles_labels()[0]]
+    if labelled:                     # a legend only where there are labelled lines (no warning)
+        labelled[-1].legend(fontsize=8)
     _save(fig, path)
 
 

@@ -74,6 +74,10 @@ class StudySpec:
         return dict(self.__dict__)
 
 
+MAX_LEVEL = 5.0          # g: no study level above this is an earthquake
+MAX_RECORDS = 100_000    # records per level
+
+
 def _check_number(src, key: str, v, kind: str) -> None:
     """A study number: 'count' (integer >= 1), 'int', 'pos' (finite > 0), 'nonneg' (finite >= 0);
     None (absent: the default) passes."""
@@ -113,8 +117,11 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     if not topo.exists():
         raise src.error("study.topology", f"topology file '{st['topology']}' not found")
     levels = st["levels"]
-    if not (isinstance(levels, list) and levels and all(isinstance(v, (int, float)) and v > 0 for v in levels)):
-        raise src.error("study.levels", "expected a non-empty list of positive PGA values (g)")
+    if not (isinstance(levels, list) and levels and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                        and math.isfinite(v) and 0 < v <= MAX_LEVEL for v in levels)):
+        raise src.error("study.levels", f"expected a non-empty list of PGA values (g) in (0, {MAX_LEVEL:g}]")
+    if len(set(levels)) != len(levels):
+        raise src.error("study.levels", "a level is listed twice")
     scaling = st.get("scaling", "pga")
     if scaling not in ("pga", "none"):
         raise src.error("study.scaling", f"'{scaling}' is not 'pga' or 'none'")
@@ -126,6 +133,12 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
         for k, kind in (("count", "count"), ("seed", "int"), ("iterations", "count"), ("duration", "pos"),
                         ("dt", "pos"), ("damping", "pos")):
             _check_number(src, f"records.{k}", rec.get(k), kind)
+        if rec.get("seed") is not None and rec["seed"] < 0:
+            raise src.error("records.seed", f"a seed is a non-negative integer, got {rec['seed']}")
+        if rec["count"] > MAX_RECORDS:
+            raise src.error("records.count", f"at most {MAX_RECORDS} records per level, got {rec['count']}")
+        if rec.get("damping") is not None and not rec["damping"] < 1:
+            raise src.error("records.damping", f"a damping ratio is below 1, got {rec['damping']}")
     elif source == "folder":
         check_keys(src, rec, {"source", "path", "pattern"}, "records", required=("path",))
         pat = str(rec.get("pattern", "*"))
@@ -145,6 +158,9 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     _check_number(src, "integrator.hmax", integ.get("hmax"), "nonneg")
     stt = data.get("statistics", {})
     check_keys(src, stt, {"fit", "probability"}, "statistics")
+    _check_number(src, "statistics.probability", stt.get("probability"), "pos")
+    if stt.get("probability") is not None and not stt["probability"] < 1:
+        raise src.error("statistics.probability", f"a non-exceedance probability is below 1, got {stt['probability']}")
     from .stats import FITS
     if stt.get("fit", "moments") not in FITS:
         raise src.error("statistics.fit", f"'{stt.get('fit')}' is not one of {', '.join(FITS)}")
@@ -157,6 +173,11 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     hist = data.get("histories", [])
     for i, h in enumerate(hist):
         check_keys(src, h, {"variant", "level", "record"}, f"histories[{i}]", required=("level", "record"))
+        if h["level"] not in levels:
+            raise src.error(f"histories[{i}].level", f"{h['level']!r} is not one of the study's levels {levels}")
+        n_rec = rec.get("count") if source == "simqke" else None
+        if not (isinstance(h["record"], int) and h["record"] >= 1 and (n_rec is None or h["record"] <= n_rec)):
+            raise src.error(f"histories[{i}].record", f"{h['record']!r} is not a record number (1 to {n_rec})")
     from . import topology
     tdata, _ = topology.read_toml(topo)
     known = topology.variants_of(tdata)
@@ -694,6 +715,11 @@ def _build_models(spec: StudySpec, store: Path) -> dict:
                           "param_vector": [float(x) for x in p], "topology": spec.topology, "variant": v,
                           "name": cm.name}
         known |= set(cm.param_names)
+        missing = [o for o in spec.outputs if o not in cm.output_names]
+        if missing:          # before any analysis runs (they would all fail)
+            raise StudyError(f"{spec.file}: study.outputs: '{missing[0]}' is not an output of {cm.name}; outputs: "
+                             f"{', '.join(n for n, e in zip(cm.output_names, cm.ir.outputs) if e.kind == 'named')}, "
+                             "the coordinates and <element>.deformation/.force")
     unknown = sorted(set(spec.params or {}) - known)
     if unknown:
         raise StudyError(f"{spec.topology}: no parameter named {', '.join(map(repr, unknown))} in any variant "
@@ -842,6 +868,9 @@ def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force) -> di
     comps = _components(spec, models)
     old = _load_manifest(out)
     existed = _has_store(out)
+    if existed and old and old.get("study") not in (None, spec.name):
+        raise StudyError(f"{out}: holds the store of study '{old.get('study')}', not '{spec.name}': --resume "
+                         "never mixes two studies; use --force to start fresh, or another -o")
     if existed and not resume:
         changed = _what_changed(old["components"] if old else None, comps)
         if changed:
@@ -1231,7 +1260,8 @@ def run_study_cli(a) -> int:
     lock = FolderLock(out).acquire()
     try:
         with _disk_full(out):
-            summary = run_study(spec, out, a.workers, a.dask, a.resume, force=getattr(a, "force", False))
+            summary = run_study(spec, out, a.workers, a.dask, a.resume, force=getattr(a, "force", False),
+                                quiet=getattr(a, "quiet", False))
             clean_temp(out / "figures")
             try:
                 summary["figures"] = figures(spec, summary, out)

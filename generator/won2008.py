@@ -260,7 +260,7 @@ def run_reproduce_cli(a) -> int:
     out = Path(a.output or "out_won2008")
     with S._disk_full(out):
         summary = reproduce(out, a.quick, a.workers, a.dask, a.resume, a.method, force=getattr(a, "force", False),
-                            reading=getattr(a, "reading", None))
+                            reading=getattr(a, "reading", None), quiet=getattr(a, "quiet", False))
     S._print_summary(summary, out)
     r = summary.get("reading", {})
     print(f"reading: {r.get('name')}" + (" (the best-supported reading, docs/reproduction.md; --reading literal "
