@@ -282,3 +282,37 @@ def test_a_valid_run_of_the_same_files_passes(tmp_path, record, capsys):
     topo.write_text(two(lambda d: None))
     rc, err = _run(["simulate", topo, "--record", record], capsys)
     assert rc == 0, err
+
+
+STUDY = (REPO / "examples" / "two_span" / "study.toml").read_text().replace(
+    'topology = "bridge.toml"', f'topology = "{(REPO / "examples" / "two_span" / "bridge.toml").as_posix()}"')
+STUDY_ROWS = [  # (id, edit of the study text, fragment) -- found by the red team (exit 3 or silently accepted)
+    ("seed-negative", lambda s: re.sub(r"(?m)^seed = .*$", "seed = -3", s), "records.seed"),
+    ("probability-above-one", lambda s: s.replace("[statistics]", "[statistics]\nprobability = 1.5"),
+     "statistics.probability"),
+    ("level-huge", lambda s: re.sub(r"(?m)^levels = .*$", "levels = [1e308]", s), "study.levels"),
+    ("count-huge", lambda s: re.sub(r"(?m)^count = .*$", "count = 100000000", s), "records.count"),
+    ("unknown-output", lambda s: re.sub(r"(?m)^outputs = \[", 'outputs = ["nope", ', s), "nope"),
+]
+
+
+@pytest.mark.parametrize("row", STUDY_ROWS, ids=[r[0] for r in STUDY_ROWS])
+def test_bad_study_files_are_one_line_exit_2(row, tmp_path, capsys):
+    _, edit, fragment = row
+    text = edit(STUDY)
+    assert text != STUDY
+    f = tmp_path / "s.toml"
+    f.write_text(text)
+    rc, err = _run(["study", f, "-o", tmp_path / "out", "-q"], capsys)
+    _one_line_error(rc, err, fragment)
+
+
+def test_a_store_never_resumes_another_study(tmp_path, capsys):
+    a = tmp_path / "a.toml"
+    a.write_text(re.sub(r"(?m)^count = .*$", "count = 1", STUDY))
+    rc, err = _run(["study", a, "-o", tmp_path / "out", "-q", "--workers", "1"], capsys)
+    assert rc == 0, err
+    b = tmp_path / "b.toml"
+    b.write_text(re.sub(r'(?m)^name = "two_span"$', 'name = "another"', a.read_text()))
+    rc, err = _run(["study", b, "-o", tmp_path / "out", "-q", "--resume"], capsys)
+    _one_line_error(rc, err, "holds the store of study 'two_span', not 'another'")
