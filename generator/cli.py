@@ -65,6 +65,14 @@ def _number(kind: str):
     return conv
 
 
+def _fraction(text: str) -> float:
+    """An argparse type: a relative tolerance, 0 < value < 1."""
+    v = _number("positive")(text)
+    if not v < 1:
+        raise argparse.ArgumentTypeError(f"a relative tolerance must be below 1, got {text}")
+    return v
+
+
 def _ratio(text: str) -> float:
     """An argparse type: a damping ratio, 0 < value < 1."""
     v = _number("positive")(text)
@@ -377,7 +385,7 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--pga", type=_number("positive"), help="scale the record to this PGA (g)")
     p.add_argument("--method", choices=["rk4", "dopri5"], default="dopri5")
     p.add_argument("--dt", type=_number("positive"), default=2e-5, help="RK4 step (s)")
-    p.add_argument("--rtol", type=_number("positive"), default=1e-6, help="DOPRI5 relative tolerance")
+    p.add_argument("--rtol", type=_fraction, default=1e-6, help="DOPRI5 relative tolerance (0-1)")
     p.add_argument("--atol", type=_number("positive"), default=None,
                    help="DOPRI5 absolute tolerance (state units; default 1e-2 x rtol, i.e. 1e-8 at rtol 1e-6)")
     p.add_argument("--out-dt", type=_number("nonneg"), default=0.0, help="output sampling interval (s); default: record dt")
@@ -467,6 +475,12 @@ def main(argv: list[str] | None = None) -> int:
         args = parser(argv).parse_args(argv)
     except SystemExit as exc:        # --help, --version, or a one-line usage error (exit 2)
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    for attr in ("output", "out"):
+        v = getattr(args, attr, None)
+        if isinstance(v, str) and v and Path(v).resolve() == Path(Path(v).resolve().anchor):
+            print(f"bridgegen {args.cmd}: error: -o {v}: refusing to write into the root of the file system",
+                  file=sys.stderr)
+            return 2
     try:
         return int(args.fn(args) or 0)
     except Interrupted as exc:

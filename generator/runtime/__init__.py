@@ -576,6 +576,13 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     if acc.shape[1] != nsup:
         raise IntegrationError(f"the record has {acc.shape[1]} columns but the model has {nsup} supports")
     n = acc.shape[0]
+    if isinstance(dt_rec, bool) or not isinstance(dt_rec, (int, float, np.floating)) or not (
+            math.isfinite(float(dt_rec)) and dt_rec > 0):
+        raise IntegrationError(f"{cm.name}: the record's sampling interval must be a finite number > 0 s, "
+                               f"got {dt_rec!r}")
+    dt_rec = float(dt_rec)
+    if n < 2 and opts.duration is None:
+        raise IntegrationError(f"{cm.name}: a record needs at least 2 samples, got {n}")
     duration = opts.duration if opts.duration is not None else (n - 1) * dt_rec
     _check_options(opts, duration)
     if opts.method == "rk4" and opts.max_steps == 0 and duration / opts.dt > MAX_STEPS_CAP:
