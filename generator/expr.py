@@ -39,7 +39,8 @@ if TYPE_CHECKING:     # sympy is imported on first use: a cached model opens wit
 
 MAX_NAME = 64
 MAX_EXPR = 2000              # characters of one expression
-MAX_DEPTH = 60               # nesting of the syntax tree
+MAX_DEPTH = 60               # nesting of the syntax tree (a flat sum counts as one level)
+MAX_TERMS = 10000            # terms of one flat sum
 MAX_POW_DIGITS = 300         # an integer power of constants may not exceed ~1e300
 
 C_KEYWORDS = frozenset({
@@ -211,6 +212,20 @@ class _Builder:
             if isinstance(node.op, ast.UAdd):
                 return a
             raise ExprError(f"operator '{type(node.op).__name__}' is not allowed")
+        if isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Sub)):
+            # a flat sum a + b - c + ... parses left-deep: walk its spine iteratively, so that a long
+            # sum is not mistaken for deep nesting
+            terms = []
+            while isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Sub)):
+                terms.append((node.op, node.right))
+                node = node.left
+                if len(terms) > MAX_TERMS:
+                    raise ExprError(f"sum of more than {MAX_TERMS} terms")
+            out = self.build(node, depth + 1)
+            for op, right in reversed(terms):
+                b = self.build(right, depth + 1)
+                out = out + b if isinstance(op, ast.Add) else out - b
+            return out
         if isinstance(node, ast.BinOp):
             a = self.build(node.left, depth + 1)
             b = self.build(node.right, depth + 1)

@@ -125,10 +125,10 @@ def _uniform(path: str, t: np.ndarray, lines: list[int]) -> float:
     back = np.nonzero(d < 0)[0]
     if len(dup) and (not len(back) or dup[0] < back[0]):
         i = int(dup[0]) + 1
-        raise RecordError(f"{path}: line {lines[i]}: duplicate time {t[i]!r} s (also on line {lines[i - 1]})")
+        raise RecordError(f"{path}: line {lines[i]}: duplicate time {float(t[i])!r} s (also on line {lines[i - 1]})")
     if len(back):
         i = int(back[0]) + 1
-        raise RecordError(f"{path}: line {lines[i]}: time goes back ({t[i]!r} s after {t[i - 1]!r} s); "
+        raise RecordError(f"{path}: line {lines[i]}: time goes back ({float(t[i])!r} s after {float(t[i - 1])!r} s); "
                           f"times must increase")
     dt = float(d[0])
     bad = np.nonzero(np.abs(d - dt) > 1e-6 * dt + 1e-9)[0]
