@@ -337,6 +337,10 @@ def cmd_reproduce(a) -> int:
     return run_reproduce_cli(a)
 
 
+# commands whose output folder, when they created it, is removed again if they fail with a
+# BridgegenError (studies, reproduce and fragility keep their resumable stores instead)
+NOTHING_HALF_WRITTEN = {"simulate", "generate", "motions", "sensitivity", "calibrate"}
+
 # subcommands whose modules are heavier to import: their full parsers are built only when the
 # command line asks for them (or for help), so that a cached simulate stays light
 HEAVY = {"sensitivity": ("sensitivity", "effect of parameters, law options, law replacements and record seeds on a "
@@ -475,18 +479,24 @@ def main(argv: list[str] | None = None) -> int:
         args = parser(argv).parse_args(argv)
     except SystemExit as exc:        # --help, --version, or a one-line usage error (exit 2)
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    fresh_out = None
     for attr in ("output", "out"):
         v = getattr(args, attr, None)
         if isinstance(v, str) and v and Path(v).resolve() == Path(Path(v).resolve().anchor):
             print(f"bridgegen {args.cmd}: error: -o {v}: refusing to write into the root of the file system",
                   file=sys.stderr)
             return 2
+        if isinstance(v, str) and v and not os.path.lexists(v) and args.cmd in NOTHING_HALF_WRITTEN:
+            fresh_out = Path(v)
     try:
         return int(args.fn(args) or 0)
     except Interrupted as exc:
         print(f"bridgegen {args.cmd}: {exc}", file=sys.stderr)
         return 130
     except BridgegenError as exc:
+        if fresh_out is not None and fresh_out.is_dir() and not fresh_out.is_symlink():
+            import shutil        # a refused command leaves nothing behind in the folder it created
+            shutil.rmtree(fresh_out, ignore_errors=True)
         msg = str(exc).splitlines()
         print(f"bridgegen {args.cmd}: error: {msg[0] if msg else exc.__class__.__name__}", file=sys.stderr)
         if len(msg) > 1 and getattr(exc, "compiler_output", ""):

@@ -316,3 +316,13 @@ def test_a_store_never_resumes_another_study(tmp_path, capsys):
     b.write_text(re.sub(r'(?m)^name = "two_span"$', 'name = "another"', a.read_text()))
     rc, err = _run(["study", b, "-o", tmp_path / "out", "-q", "--resume"], capsys)
     _one_line_error(rc, err, "holds the store of study 'two_span', not 'another'")
+
+
+def test_a_refused_sensitivity_leaves_no_folder_behind(tmp_path, capsys):
+    """Found by the red team: a value refused by the domain checks after the settings were written
+    left settings/ and runs/ behind. A refused command removes the folder it created."""
+    out = tmp_path / "se"
+    rc, err = _run(["sensitivity", str(REPO / "examples" / "two_span" / "study.toml"), "--vary", "mu=-1,0.1",
+                    "-o", out, "-q"], capsys)
+    _one_line_error(rc, err, "--set mu")
+    assert not out.exists()
