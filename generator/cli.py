@@ -226,21 +226,21 @@ def cmd_simulate(a) -> int:
     opts = Options(method=a.method, dt=a.dt, rtol=a.rtol, atol=a.atol, out_dt=a.out_dt or rec.dt,
                    max_steps=a.max_steps, max_wall=a.max_wall, max_output_bytes=int(a.max_output_gib * 2**30))
     named = [n for n, e in zip(cm.output_names, cm.ir.outputs) if e.kind == "named"]
+
+    def output_list(text: str, option: str) -> list[str]:
+        names = [s.strip() for s in text.split(",") if s.strip()]
+        unknown = [s for s in names if s not in cm.output_names]
+        if unknown or not names:
+            raise TopologyError(f"unknown output '{unknown[0] if unknown else text}'; outputs: "
+                                f"{', '.join(cm.output_names)}", a.topology, option)
+        return names
     if a.sample:
-        sample = [s.strip() for s in a.sample.split(",") if s.strip()]
-        unknown = [s for s in sample if s not in cm.output_names]
-        if unknown:
-            raise TopologyError(f"unknown output '{unknown[0]}'; outputs: {', '.join(cm.output_names)}",
-                                a.topology, "--sample")
+        sample = output_list(a.sample, "--sample")
     else:
         sample = named + [n for n in cm.output_names if n.startswith("energy.")]
     kw = {}
-    if a.outputs:
-        outs = [s.strip() for s in a.outputs.split(",") if s.strip()]
-        unknown = [s for s in outs if s not in cm.output_names]
-        if unknown:
-            raise TopologyError(f"unknown output '{unknown[0]}'; outputs: {', '.join(cm.output_names)}",
-                                a.topology, "--outputs")
+    if a.outputs is not None:
+        outs = output_list(a.outputs, "--outputs")
         kw["outputs"] = outs
         if not a.sample:
             sample = [s for s in sample if s in outs]
@@ -269,7 +269,7 @@ def cmd_simulate(a) -> int:
     print(f"{cm.name}: {a.method}, {res.stats['steps']} steps ({res.stats['rejected']} rejected), "
           f"{res.stats['rhs_calls']} rhs calls, {res.stats['events']} events, {res.stats['wall_s'] * 1e3:.1f} ms")
     print(f"{'output':<24}{'max':>12}{'min':>12}{'|max|':>12}{'t(|max|) s':>12}")
-    for n in (named if not a.outputs else [n for n in kw["outputs"]]):
+    for n in (named if a.outputs is None else kw["outputs"]):
         pk = res.peak(n)
         print(f"{n:<24}{pk['max']:12.5g}{pk['min']:12.5g}{pk['absmax']:12.5g}{pk['t_absmax']:12.4f}")
     e = res.energy()

@@ -46,9 +46,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import Interrupted, StudyError, TopologyError
+from .errors import Interrupted, StudyError
 from .io import clean_temp, write_atomic
-from .source import Source, check_keys
+from .source import check_keys, read_toml
 
 
 
@@ -94,15 +94,7 @@ def _check_number(src, key: str, v, kind: str) -> None:
 
 def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise TopologyError(f"cannot read study file: {exc.strerror}", str(path)) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise TopologyError(f"TOML syntax error: {exc}", str(path)) from None
-    src = Source(str(path), text)
+    data, src = read_toml(p)
     check_keys(src, data, {"study", "records", "integrator", "statistics", "limits", "histories"}, "",
                required=("study", "records"))
     st = data["study"]

@@ -19,7 +19,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from layouts import layout
-from test_emit import _close, _random_points
+from test_emit import backends_agree
 
 BEARINGS = st.sampled_from(["FM", "MF", "FF", "EE", "FE"])
 
@@ -60,39 +60,12 @@ def bridges(draw, max_spans=8):
 
 def _check(d):
     from generator import topology
-    from generator.ir import PythonModel
     from generator.model import compile_network
     from generator.runtime import Options
     net = topology.load_dict(d, "random.toml")
     cc = compile_network(net, "c")
     ck = compile_network(net, "casadi")
-    ir = cc.ir
-    py = PythonModel(ir)
-    rng = np.random.default_rng(11)
-    defaults = np.array([e.default for e in ir.params[: ir.n_user_params]])
-    unit = (defaults > 0) & (defaults <= 1)
-    for t, x, dd, scale, u in _random_points(ir, 6, rng):
-        pu = defaults * np.where(unit, np.minimum(scale, 1.0), scale)
-        over = dict(zip(cc.param_names, pu))
-        pc, pk = cc.params(over), ck.params(over)
-        _close(pc, pk, "derived C/CasADi")
-        _close(pc, py.derived(pu), "derived C/Python")
-        _close(cc.rhs(t, x, dd, pc, u), ck.rhs(t, x, dd, pc, u), "rhs C/CasADi")
-        _close(cc.rhs(t, x, dd, pc, u), py.rhs(t, x, dd, pc, u), "rhs C/Python")
-        _close(cc.guards(t, x, dd, pc, u), ck.guards(t, x, dd, pc, u), "guards C/CasADi")
-        _close(cc.guards(t, x, dd, pc, u), py.guards(t, x, dd, pc, u), "guards C/Python")
-        _close(cc.outputs(t, x, dd, pc, u), ck.outputs(t, x, dd, pc, u), "outputs C/CasADi")
-        _close(cc.outputs(t, x, dd, pc, u), py.outputs(t, x, dd, pc, u), "outputs C/Python")
-        _close(cc.init_modes(t, x, pc, u), ck.init_modes(t, x, pc, u), "init_modes")
-        for g in ir.guards:
-            okc, xc, dc = cc.jump(g.index, t, x, dd, pc, u)
-            okk, xk, dk = ck.jump(g.index, t, x, dd, pc, u)
-            okp, xp, dp = py.jump(g.index, t, x, dd, pc, u)
-            assert okc == okk == okp
-            if okc == 0:
-                _close(xc, xk, "jump C/CasADi")
-                _close(xc, xp, "jump C/Python")
-                assert list(dc) == list(dk) == list(dp[: len(dc)])
+    backends_agree(cc, ck, 6, 11)
     t = np.arange(0.0, 4.0, 0.01)
     acc = 0.5 * 9.81 * np.sin(2 * np.pi * 1.3 * t) * np.sin(np.pi * t / 4.0) ** 2     # m/s^2
     a = cc.simulate(acc, 0.01, Options(rtol=1e-8))

@@ -1,6 +1,4 @@
 """Emission: determinism, strict compilation, three backends agreeing, builds and caching, generated/."""
-import hashlib
-import json
 import os
 import shutil
 import subprocess
@@ -99,21 +97,17 @@ def _close(a, b, what):
     assert not len(bad), f"{what}: {len(bad)} entries differ, first {bad[0]}: {a[bad[0]]!r} vs {b[bad[0]]!r}"
 
 
-@pytest.mark.parametrize("path,variant", [(WON, "N-L"), (WON, "L-C2"), (REPO / "examples/six_span/bridge.toml", None),
-                                          (NETS / "two_masses_gap.toml", None), (NETS / "abutment_hfd.toml", None),
-                                          (NETS / "block_stickslip.toml", None)])
-def test_c_casadi_and_python_agree(path, variant):
+def backends_agree(cc, ck, n_points: int, seed: int) -> None:
+    """C, CasADi and the lambdified IR agree on every function and jump at random states and
+    parameter points covering every mode (shared with tests/test_differential.py)."""
     from generator.ir import PythonModel
-    from generator.model import load_model
-    cc = load_model(path, variant, "c", cached=False)      # the full IR, not the cached view
-    ck = load_model(path, variant, "casadi", cached=False)
     ir = cc.ir
     py = PythonModel(ir)
-    rng = np.random.default_rng(7)
+    rng = np.random.default_rng(seed)
     defaults = np.array([e.default for e in ir.params[: ir.n_user_params]])
     # parameters in (0, 1] (ratios, exponents, restitution) are only scaled down: their domains end at 1
     unit = (defaults > 0) & (defaults <= 1)
-    for t, x, d, scale, u in _random_points(ir, 14, rng):
+    for t, x, d, scale, u in _random_points(ir, n_points, rng):
         pu = defaults * np.where(unit, np.minimum(scale, 1.0), scale)
         over = dict(zip(cc.param_names, pu))
         pc, pk = cc.params(over), ck.params(over)
@@ -138,6 +132,16 @@ def test_c_casadi_and_python_agree(path, variant):
                 _close(xc, xk, "jump x C/CasADi")
                 _close(xc, xp, "jump x C/Python")
                 assert list(dc) == list(dk) == list(dp[: len(dc)])
+
+
+@pytest.mark.parametrize("path,variant", [(WON, "N-L"), (WON, "L-C2"), (REPO / "examples/six_span/bridge.toml", None),
+                                          (NETS / "two_masses_gap.toml", None), (NETS / "abutment_hfd.toml", None),
+                                          (NETS / "block_stickslip.toml", None)])
+def test_c_casadi_and_python_agree(path, variant):
+    from generator.model import load_model
+    cc = load_model(path, variant, "c", cached=False)      # the full IR, not the cached view
+    ck = load_model(path, variant, "casadi", cached=False)
+    backends_agree(cc, ck, 14, 7)
 
 
 def test_casadi_jacobians_match_finite_differences():
