@@ -43,6 +43,7 @@ class _Ctx:
         self.src = src
         self.params: dict[str, Param] = parse_params(src, data)
         self.laws: dict = data.get("laws", {})
+        self.law_keys: dict = data.get("_law_keys", {})       # laws a variant replaced: their own table
         if not isinstance(self.laws, dict):
             raise src.error("laws", "expected a table of named law instances")
         for ln in self.laws:
@@ -108,7 +109,7 @@ class _Ctx:
             raise src.error(key, f"unknown law instance '{law_name}'; [laws] defines: "
                             f"{', '.join(self.laws) or 'none'}")
         tbl = self.laws[law_name]
-        lkey = f"laws.{law_name}"
+        lkey = self.law_keys.get(law_name, f"laws.{law_name}")
         if not isinstance(tbl, dict) or "type" not in tbl:
             raise src.error(f"{lkey}.type", "missing required key")
         ltype = tbl["type"]
@@ -216,7 +217,7 @@ class _Ctx:
             why = domain_problem(v, spec.domain)
             if why:
                 where = self.param_key(tbl.get(spec.name), f"{lkey}.{spec.name}") if spec.name in tbl else lkey
-                raise self.src.error(where, f"{spec.name} ({spec.doc}, {spec.unit}) of law '{lkey[5:]}' {why}")
+                raise self.src.error(where, f"{spec.name} ({spec.doc}, {spec.unit}) of law '{lkey.rsplit('.', 1)[-1]}' {why}")
         if law.name == "friction_exact" and "mu_s" in out and self.value(out["mu_s"]) < self.value(out["mu"]):
             raise self.src.error(f"{lkey}.mu_s", f"static friction mu_s = {self.value(out['mu_s'])!r} must not be "
                                  f"below the kinetic mu = {self.value(out['mu'])!r}")
@@ -363,7 +364,7 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
             btypes.append(ctx.laws[bl].get("type"))
         fixed = [j for j in (0, 1) if btypes[j] not in FRICTION_LAWS]
         if not fixed:
-            raise src.error(f"{key}.bearings", f"span '{sname}' has friction bearings at both ends: "
+            raise src.error(f"{key}.bearings", f"span '{sname}' has movable (friction or free) bearings at both ends: "
                             "it would be unsupported in the linearised model; make one end fixed or elastomeric")
         owner = ends[fixed[0]]
         span_owner[sname] = owner

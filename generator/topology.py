@@ -82,6 +82,7 @@ def apply_variant(data: dict, src: Source, variant: str | None) -> tuple[dict, s
             raise src.error(f"variants.{variant}.laws.{name}",
                             f"replaces law '{name}', which [laws] does not define; defined: {', '.join(laws) or 'none'}")
         laws[name] = law
+        out.setdefault("_law_keys", {})[name] = f"variants.{variant}.laws.{name}"    # errors name the variant's table
     return out, variant
 
 

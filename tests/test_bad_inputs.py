@@ -153,6 +153,8 @@ TOPO_ROWS = [
      ["--variant", "v"], "variants.v.parameters.nope"),
     ("variant-unknown-law", two(lambda d: d.update(variants={"v": {"laws": {"nope": {"type": "spring", "k": 1}}}})),
      ["--variant", "v"], "variants.v.laws.nope"),
+    ("variant-law-error-names-the-variant", two(lambda d: d.update(variants={"v": {"laws": {"backfill": {
+        "type": "abutment_linear", "k": -5.0}}}})), ["--variant", "v"], "variants.v.laws.backfill.k"),
     ("variants-collide", two(lambda d: d.update(variants={"a-b": {}, "a_b": {}})), [], "variants.a_b"),
     ("variant-selected-unknown", None, ["--variant", "nope"], "variants"),
     ("toml-syntax", "[model\nname = 1\n", [], "TOML syntax error"),

@@ -78,7 +78,7 @@ def test_span_on_missing_unit(tmp_path):
 def test_unsupported_span(tmp_path):
     txt = BASE.replace('bearings = ["fixed_bearing", "movable_bearing"]\n\n[[spans]]\nname = "S3"',
                        'bearings = ["movable_bearing", "movable_bearing"]\n\n[[spans]]\nname = "S3"')
-    expect_error(tmp_path, txt, "spans[1].bearings", "friction bearings at both ends")
+    expect_error(tmp_path, txt, "spans[1].bearings", "movable \\(friction or free\\) bearings at both ends")
 
 
 def test_zero_mass(tmp_path):
