@@ -206,7 +206,7 @@ class _Ctx:
 
     def check_domains(self, law, out: dict[str, sp.Expr], tbl: dict, lkey: str) -> None:
         """Every bound parameter of a law inside its declared domain (elements.DOMAINS)."""
-        from .elements import domain_problem
+        from .expr import domain_problem
         for spec in law.params:
             if spec.name not in out:
                 continue

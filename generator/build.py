@@ -198,6 +198,9 @@ def verify_library(path: Path) -> None:
     """Refuse a library that bridgegen did not build (see the module docstring)."""
     path = Path(path)
     folder = path.parent
+    root = cache_root()
+    if root not in (folder.resolve() / path.name).parents:     # the folder resolved, the file itself not
+        raise BuildError(f"refusing to load {path}: it is not in the build cache {root}")
     for p, is_dir in ((folder, True), (path, False), (folder / MANIFEST, False)):
         why = _private_problem(p, is_dir)
         if why:

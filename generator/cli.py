@@ -65,20 +65,19 @@ def _number(kind: str):
     return conv
 
 
-def _fraction(text: str) -> float:
-    """An argparse type: a relative tolerance, 0 < value < 1."""
-    v = _number("positive")(text)
-    if not v < 1:
-        raise argparse.ArgumentTypeError(f"a relative tolerance must be below 1, got {text}")
-    return v
+def _below_one(what: str):
+    """An argparse type: a number in (0, 1), e.g. a damping ratio or a relative tolerance."""
+    def conv(text: str) -> float:
+        v = _number("positive")(text)
+        if not v < 1:
+            raise argparse.ArgumentTypeError(f"{what} must be below 1, got {text}")
+        return v
+    conv.__name__ = what
+    return conv
 
 
-def _ratio(text: str) -> float:
-    """An argparse type: a damping ratio, 0 < value < 1."""
-    v = _number("positive")(text)
-    if not v < 1:
-        raise argparse.ArgumentTypeError(f"a damping ratio must be below 1, got {text}")
-    return v
+_fraction = _below_one("a relative tolerance")
+_ratio = _below_one("a damping ratio")
 
 
 def _count(minimum: int, maximum: int | None = None):

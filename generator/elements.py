@@ -27,7 +27,7 @@ from typing import Callable
 
 import sympy as sp
 
-from .expr import DOMAIN_TEXT, as_expr, domain_problem  # noqa: F401 (re-exported)
+from .expr import as_expr
 
 DELTA = sp.Symbol("Delta", real=True)
 DELTA_DOT = sp.Symbol("Delta_dot", real=True)

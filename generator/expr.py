@@ -63,11 +63,12 @@ _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _DOTTED = re.compile(r"^[A-Za-z][A-Za-z0-9_\-]*(\.[A-Za-z0-9][A-Za-z0-9_\-]*)*$")
 _VARIANT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")
 
-# the whitelisted functions: name -> (sympy attribute, arity; None: one or more)
+# the whitelisted functions: name -> (sympy attribute, arity (None: one or more), the float
+# function of the same name for evaluate()); one table for both evaluators
 FUNCTIONS = {
-    "sqrt": ("sqrt", 1), "exp": ("exp", 1), "log": ("log", 1), "sin": ("sin", 1),
-    "cos": ("cos", 1), "tan": ("tan", 1), "tanh": ("tanh", 1), "abs": ("Abs", 1),
-    "min": ("Min", None), "max": ("Max", None),
+    "sqrt": ("sqrt", 1, math.sqrt), "exp": ("exp", 1, math.exp), "log": ("log", 1, math.log),
+    "sin": ("sin", 1, math.sin), "cos": ("cos", 1, math.cos), "tan": ("tan", 1, math.tan),
+    "tanh": ("tanh", 1, math.tanh), "abs": ("Abs", 1, abs), "min": ("Min", None, min), "max": ("Max", None, max),
 }
 CONSTANTS = {"pi": "pi"}
 
@@ -252,7 +253,7 @@ class _Builder:
                 raise ExprError(f"keyword arguments are not allowed in '{f.id}(...)'")
             if any(isinstance(a, ast.Starred) for a in node.args):
                 raise ExprError(f"starred arguments are not allowed in '{f.id}(...)'")
-            fname, arity = FUNCTIONS[f.id]
+            fname, arity, _ = FUNCTIONS[f.id]
             fn = getattr(sp, fname)
             if (arity is not None and len(node.args) != arity) or (arity is None and not node.args):
                 raise ExprError(f"'{f.id}' takes {arity or 'one or more'} argument(s), got {len(node.args)}")
@@ -317,9 +318,8 @@ def as_expr(obj: object) -> sp.Expr:
     raise TypeError(f"as_expr: {type(obj).__name__} is not an expression (strings go through parse_expr)")
 
 
-_NUMERIC_FUNCS = {"sqrt": math.sqrt, "exp": math.exp, "log": math.log, "sin": math.sin, "cos": math.cos,
-                  "tan": math.tan, "tanh": math.tanh, "abs": abs, "Abs": abs, "min": min, "max": max,
-                  "Min": min, "Max": max}
+# the float functions of the language, by their names and by the names sympy prints them with
+_NUMERIC_FUNCS = {**{n: f for n, (_, _, f) in FUNCTIONS.items()}, **{sym: f for _, (sym, _, f) in FUNCTIONS.items()}}
 
 
 def evaluate(text: str, values: dict[str, float]) -> float:

@@ -37,17 +37,15 @@ import json
 import math
 import os
 import re
-import signal
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from statistics import NormalDist
 
 import numpy as np
 
 from .errors import Interrupted, StudyError, TopologyError
-from .expr import ExprError, parse_float
 from .io import clean_temp, write_atomic
 from .source import Source, check_ident, check_keys, read_toml
 
@@ -614,7 +612,8 @@ def record_list(fc: FragilityClass, out: Path, workers: int = 1, quiet: bool = T
         if workers > 1:
             from concurrent.futures import ProcessPoolExecutor
             import multiprocessing as mp
-            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init) as ex:
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=study.worker_init,
+                                     initargs=(os.getpid(),)) as ex:
                 for _ in ex.map(study.make_record, *zip(*jobs)):
                     prog.step()
         else:
@@ -647,16 +646,6 @@ def record_measures(acc: np.ndarray, dt: float, measures, damping: float) -> dic
 
 _MODELS: dict = {}
 _RECORDS: dict = {}
-
-
-def _worker_init() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-            ctypes.CDLL(None).prctl(1, int(signal.SIGKILL), 0, 0, 0)      # die with the parent
-        except (OSError, AttributeError):
-            pass
 
 
 def _load_model(m: dict):
@@ -788,7 +777,6 @@ _BUILT: dict = {}
 def build_layouts(fc: FragilityClass, needed, store: Path) -> dict:
     """Compile each needed layout once (build cache); returns layout key -> model info."""
     from .model import compile_network
-    from .ir import MetaIR  # noqa: F401 - the metadata is what workers load
     models = {}
     for n, ls in needed:
         key = f"{n}:{ls}"
@@ -855,34 +843,6 @@ def _checked(d: dict) -> dict:
     return d
 
 
-def _executor(workers: int, dask: str | None):
-    if dask:
-        from dask.distributed import Client, LocalCluster
-        if dask == "local":
-            return "dask", Client(LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
-                                               dashboard_address=None))
-        if dask == "local-threads":
-            return "dask", Client(LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
-                                               dashboard_address=None))
-        return "dask", Client(dask)
-    if workers <= 1:
-        return "serial", None
-    from concurrent.futures import ProcessPoolExecutor
-    import multiprocessing as mp
-    return "pool", ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                       initializer=_worker_init)
-
-
-def _close(kind, ex) -> None:
-    if kind == "pool":
-        ex.shutdown(wait=True, cancel_futures=True)
-    elif kind == "dask":
-        cluster = getattr(ex, "cluster", None)
-        ex.close()
-        if cluster is not None:
-            cluster.close()
-
-
 def run_class(fc: FragilityClass, out: str | Path, n: int | None = None, workers: int | None = None,
               dask: str | None = None, resume: bool = False, quiet: bool = False, max_chunks: int | None = None,
               statistics: bool = True) -> dict:
@@ -925,7 +885,7 @@ def run_class(fc: FragilityClass, out: str | Path, n: int | None = None, workers
             sys.stderr.write(f"resume: {kept} chunks kept, {len(todo)} to run\n")
         prog = study.Progress(n_todo, "analyses", quiet)
         t0 = time.perf_counter()
-        kind, ex = _executor(workers, dask)
+        kind, ex = study.executor(workers, dask)
 
         busy = [0.0]
 
@@ -960,7 +920,7 @@ def run_class(fc: FragilityClass, out: str | Path, n: int | None = None, workers
                 for f in as_completed(futs):
                     done(f.result())
         finally:
-            _close(kind, ex)
+            study.stop_executor(kind, ex)
         from .io import fsync_dir
         fsync_dir(cdir)
         t_run = time.perf_counter() - t0

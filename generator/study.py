@@ -497,9 +497,9 @@ class Progress:
 def _executor(workers: int, dask: str | None):
     if dask:
         from dask.distributed import Client, LocalCluster
-        if dask == "local":
-            cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+        if dask in ("local", "local-threads"):   # local-threads: one in-process worker (tests)
+            cluster = LocalCluster(n_workers=max(1, workers) if dask == "local" else 1, threads_per_worker=1,
+                                   processes=dask == "local", dashboard_address=None)
             client = Client(cluster)
         else:
             client = Client(dask)
@@ -537,6 +537,10 @@ def _close_dask(client) -> None:
     client.close()
     if cluster is not None:
         cluster.close()
+
+
+# the executor pieces other runners share (generator.fragility)
+worker_init, executor, stop_executor = _worker_init, _executor, _stop
 
 
 def _map(kind, ex, fn, argsets, on_done, window: int):

@@ -23,8 +23,7 @@ from pathlib import Path
 from .errors import TopologyError
 from .expr import c_fragment, name_problem
 from .network import Network
-from .source import (PARAM_KEYS, Source, check_ident, check_keys, parse_linear_expr,  # noqa: F401 (re-exported)
-                     parse_params, read_toml, unit_problem)
+from .source import PARAM_KEYS, Source, check_ident, check_keys, read_toml
 
 MODEL_KEYS = {"name", "title", "level", "excitation", "default_variant", "g", "description", "free_masses"}
 

@@ -382,3 +382,17 @@ def test_no_eval_of_user_text_anywhere_in_the_package():
             if pat.search(code) or "sympy.parsing" in code or "sp.S(" in code:
                 hits.append(f"{f.relative_to(REPO)}:{i}: {line.strip()}")
     assert not hits, "\n".join(hits)
+
+
+def test_cache_refuses_a_library_outside_the_cache(tmp_path, monkeypatch):
+    """A model-cache entry or a study's metadata could name any path: only the cache's own
+    libraries are loaded."""
+    import shutil
+    from generator import build
+    lib = _plant_setup(tmp_path, monkeypatch)
+    elsewhere = tmp_path / "elsewhere"
+    shutil.copytree(lib.parent, elsewhere)
+    os.chmod(elsewhere, 0o700)
+    build.verify_library(lib)
+    with pytest.raises(BuildError, match="not in the build cache"):
+        build.load_library(elsewhere / lib.name)
