@@ -18,10 +18,10 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
-from .elements import DELTA, DELTA_DOT, F_REQ, LAWS
+from .elements import DELTA, DELTA_DOT, F_REQ, LAWS, derived
 from .errors import TopologyError
 from .expr import c_fragment, as_expr
-from .mechanics import SymbolicModel, vel
+from .mechanics import SymbolicModel, placeholder, vel
 from .meta import ABI_VERSION, MetaIR  # noqa: F401 (the run-time view lives in meta, without sympy)
 from .network import psym, qsym
 
@@ -372,18 +372,20 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
         el = em.element
         ename = el.name
         lname = el.law_name or ename
-        P = {k: to_param(v, f"{ename}.{k}", alt=f"{lname}.{k}") for k, v in el.params}
-        lm = LAWS[el.law].build(P, dict(el.options))   # the law again, now in IR symbols
-        loc: dict[sp.Symbol, sp.Expr] = {}
+        lm = em.law            # built once, by mechanics; bound here to the parameter slots
+        loc: dict[sp.Symbol, sp.Expr] = dict(psub)
+        for k, v in el.params:          # compound parameters: a derived slot each (in their order)
+            ph = placeholder(k)
+            if ph in em.binding:
+                loc[ph] = to_param(em.binding[ph], f"{ename}.{k}", alt=f"{lname}.{k}")
         for dname, dexpr in lm.derived.items():
-            loc[sp.Symbol(f"c__{dname}", real=True)] = to_param(as_expr(dexpr).xreplace(loc), f"{ename}.{dname}",
-                                                                 alt=f"{lname}.{dname}")
+            loc[derived(dname)] = to_param(as_expr(dexpr).xreplace(loc), f"{ename}.{dname}", alt=f"{lname}.{dname}")
         st = {}
         for sname, sunit, sinit in lm.states:
             ent = mk("x", states, f"{ename}.{sname}", unit=sunit, kind="internal",
                      doc=f"{lm.law} state {sname} of {el.display}")
             st[sp.Symbol(f"z__{sname}", real=True)] = ent.sym
-            ent.expr = as_expr(sinit)
+            ent.expr = as_expr(sinit).xreplace(loc)
         mode_index = None
         if len(lm.modes) > 1:
             me = mk("d", modes, ename, kind="mode", doc=",".join(lm.modes))

@@ -50,7 +50,14 @@ def ground_symbols(support: str, multi: bool) -> tuple[sp.Symbol, sp.Symbol, sp.
 
 @dataclass
 class ElementModel:
-    """An element with its resolved law and kinematics."""
+    """An element with its law and kinematics.
+
+    The law is built once (:func:`instantiate`), in law-local symbols: each parameter that is a
+    number or a plain network parameter enters as itself, each compound parameter expression as
+    a placeholder ``b__<param>`` bound in ``binding``, each derived constant as ``c__<name>``.
+    This layer writes both out (:meth:`written_out`); the IR binds the same law to its parameter
+    slots instead (:func:`generator.ir.build`).
+    """
 
     element: Element
     law: LawModel
@@ -58,10 +65,31 @@ class ElementModel:
     ground: sp.Expr                    # support-displacement part of Delta (0 for uniform input)
     ground_rate: sp.Expr               # its rate
     R: sp.Symbol                       # the element's resisting force (symbol in the EOM)
+    binding: dict = field(default_factory=dict)    # placeholder b__<param> -> its network expression
 
     @property
     def name(self) -> str:
         return self.element.name
+
+    def written_out(self, expr) -> sp.Expr:
+        """A law expression in network symbols: derived constants and placeholders written out."""
+        sub = self.__dict__.get("_derived_sub")
+        if sub is None:
+            sub = self.__dict__["_derived_sub"] = derived_values(self.law)
+        e = as_expr(expr)
+        if sub:
+            e = e.xreplace(sub)
+        return e.xreplace(self.binding) if self.binding else e
+
+    @property
+    def k0(self) -> sp.Expr:
+        """Initial (linearised) stiffness, kN/m or kN m/rad, in network symbols."""
+        return self.written_out(self.law.k0)
+
+    @property
+    def c0(self) -> sp.Expr:
+        """Initial (linearised) damping, kN s/m or kN m s/rad, in network symbols."""
+        return self.written_out(self.law.c0)
 
     def deformation(self) -> sp.Expr:
         return sum((c * qsym(q) for q, c in self.B.items()), sp.Integer(0)) + self.ground
@@ -203,20 +231,31 @@ def _time_derivative(expr: sp.Expr, chain: dict) -> sp.Expr:
     return sp.Add(*terms) if terms else sp.Integer(0)
 
 
-def instantiate(el: Element) -> LawModel:
+def placeholder(param: str) -> sp.Symbol:
+    """Law-local symbol standing for a compound parameter expression (see :class:`ElementModel`)."""
+    return sp.Symbol(f"b__{param}", real=True)
+
+
+def instantiate(el: Element) -> tuple[LawModel, dict]:
+    """Build an element's law, the one time it is built: (law model, placeholder binding).
+
+    Numbers and plain parameters are passed as themselves (a law may look at a number, e.g.
+    the Gazetas formulas at which side of a footing is longer), compound expressions as
+    placeholders, so the symbolic layer and the IR read the same law expressions."""
     law = LAWS[el.law]
+    P, binding = {}, {}
+    for k, v in el.params:
+        v = as_expr(v)
+        if v.is_Number or v.is_Symbol:
+            P[k] = v
+        else:
+            P[k] = placeholder(k)
+            binding[P[k]] = v
     try:
-        lm = law.build(dict(el.params), dict(el.options))
+        lm = law.build(P, dict(el.options))
     except KeyError as exc:
         raise TopologyError(f"element '{el.display}': law '{el.law}' misses parameter {exc}") from None
-    # the symbolic layer works with the derived constants written out
-    sub = derived_values(lm)
-    if sub:
-        lm.k0 = as_expr(lm.k0).xreplace(sub)
-        lm.c0 = as_expr(lm.c0).xreplace(sub)
-        lm.energy = [as_expr(e).xreplace(sub) for e in lm.energy]
-        lm.force = [as_expr(f).xreplace(sub) for f in lm.force]
-    return lm
+    return lm, binding
 
 
 def derive(net: Network) -> SymbolicModel:
@@ -261,15 +300,15 @@ def derive(net: Network) -> SymbolicModel:
             if q not in index:
                 raise TopologyError(f"element '{el.display}' uses unknown coordinate '{q}'", net.name)
         B = {q: as_expr(c) for q, c in el.deformation}
-        lm = instantiate(el)
+        lm, binding = instantiate(el)
         g, gr = _ground_terms(el, B, net, multi, gsyms)
-        em = ElementModel(el, lm, B, g, gr, sp.Symbol(f"R_{el.name}", real=True))
+        em = ElementModel(el, lm, B, g, gr, sp.Symbol(f"R_{el.name}", real=True), binding)
         emodels.append(em)
         if lm.linear:
             delta = em.deformation()
             rate = em.deformation_rate()
-            Ue = lm.energy[0].subs(DELTA, delta)
-            De = lm.c0 * rate**2 / 2
+            Ue = em.written_out(lm.energy[0]).subs(DELTA, delta)
+            De = em.c0 * rate**2 / 2
             V_terms.append(Ue)
             D_terms.append(De)
             for q in B:
@@ -311,12 +350,13 @@ def derive(net: Network) -> SymbolicModel:
         for q, c in em.B.items():
             Bm[e, index[q]] = c
         if not em.law.linear:
+            k0, c0 = em.k0, em.c0
             for qa, ca in em.B.items():
                 for qb, cb in em.B.items():
-                    if em.law.k0 != 0:
-                        K0[index[qa], index[qb]] += em.law.k0 * ca * cb
-                    if em.law.c0 != 0:
-                        C0[index[qa], index[qb]] += em.law.c0 * ca * cb
+                    if k0 != 0:
+                        K0[index[qa], index[qb]] += k0 * ca * cb
+                    if c0 != 0:
+                        C0[index[qa], index[qb]] += c0 * ca * cb
     t2 = time.perf_counter()
     sm = SymbolicModel(net, coords, emodels, T, V, D, eom, M, K, C, K0, C0, Bm, load, supports, gsyms,
                        {"lagrange_s": t1 - t0, "extract_s": t2 - t1})
