@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
-from .elements import DELTA, DELTA_DOT, F_REQ, LAWS, derived
+from .elements import DELTA, DELTA_DOT, F_REQ, LAWS, derived, state
 from .errors import TopologyError
 from .expr import c_fragment, as_expr
 from .mechanics import SymbolicModel, placeholder, vel
@@ -279,15 +279,60 @@ def param_checks(net) -> list[dict]:
 
 
 def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
-    """Build the IR of a derived model. ``energy=False`` leaves out the energy states."""
-    net = sm.network
-    n = sm.n
-    coords = sm.coords
+    """Build the IR of a derived model. ``energy=False`` leaves out the energy states.
 
-    macros: dict[str, Entry] = {}
-    state_index: dict = {}          # x symbol -> its index in the state table
+    The steps, in the order that fixes every index (and so the generated code):
+    coordinate states, user parameters, ground inputs, element blocks (each binds its law to
+    parameter slots, adds its internal, mode and dissipated-energy entries, its cases and
+    guards), constraint forces, the input-energy state, accelerations, initial state, outputs,
+    links of guards to blocks (:class:`_Lowering`)."""
+    lw = _Lowering(sm, energy)
+    lw.coordinate_states()
+    lw.user_params()
+    lw.ground_inputs()
+    for em in sm.elements:
+        lw.element_block(em)
+    lw.constraint_forces()
+    lw.input_energy_state()
+    lw.accelerations()
+    lw.initial_state()
+    lw.outputs()
+    lw.link_guards()
+    return lw.finish()
 
-    def mk(space: str, lst: list[Entry], name: str, **kw) -> Entry:
+
+class _Lowering:
+    """The state of one IR build; each method is one named step of :func:`build`."""
+
+    def __init__(self, sm: SymbolicModel, energy: bool):
+        self.sm, self.net, self.energy = sm, sm.network, energy
+        self.n, self.coords = sm.n, sm.coords
+        self.coord_index = {q: i for i, q in enumerate(self.coords)}
+        self.macros: dict[str, Entry] = {}
+        self.state_index: dict = {}          # x symbol -> its index in the state table
+        self.states: list[Entry] = []
+        self.params: list[Entry] = []
+        self.inputs: list[Entry] = []
+        self.modes: list[Entry] = []
+        self.outputs_: list[Entry] = []
+        self.blocks: list[Block] = []
+        self.guards: list[GuardSlot] = []
+        self.diss_states: list[tuple[int, int]] = []    # (x index, block index)
+        self.constraints: dict[str, object] = {}        # element name -> its ElementModel (exact friction)
+        self.pairs: list = []                           # (block, element model), in block order
+        self.psub: dict = {}                            # network parameter symbol -> p slot
+        self.gsub: dict = {}                            # ground-motion symbol -> u slot
+        self.xsub: dict = {}                            # coordinate / velocity symbol -> x slot
+        self.derived_cache: dict[str, sp.Symbol] = {}
+        self.used_names: set[str] = {p.name for p in self.net.params}
+        self.n_user = 0
+        self.ein_idx: int | None = None
+        self.accel: list[tuple[int, sp.Expr]] = []
+        self.ein = sp.Integer(0)
+        self.init_state: list[sp.Expr] = []
+
+    # --- tables -----------------------------------------------------------------------
+    def mk(self, space: str, lst: list[Entry], name: str, **kw) -> Entry:
         """A new index-table entry. Its C macro is unique: derived constants live in their own
         space (``PD_``, so that they never meet a user parameter ``P_``) and are numbered on a
         clash among themselves; any other clash (two names that sanitise alike) is refused."""
@@ -295,255 +340,279 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
         macro = f"{'PD' if derived_slot else space.upper()}_{cname(name)}"
         if derived_slot:
             base, i = macro, 2
-            while macro in macros:
+            while macro in self.macros:
                 macro, i = f"{base}_{i}", i + 1
-        elif macro in macros:
-            other = macros[macro]
+        elif macro in self.macros:
+            other = self.macros[macro]
             raise TopologyError(f"'{other.name}' ({other.doc or other.kind}) and '{name}' "
                                 f"({kw.get('doc') or kw.get('kind', space)}) would both be the C identifier "
-                                f"{macro}; rename one", getattr(net, "source", "") or net.name)
+                                f"{macro}; rename one", getattr(self.net, "source", "") or self.net.name)
         e = Entry(name=name, macro=macro, sym=sp.Symbol(f"{space}[{macro}]", real=True), **kw)
-        macros[macro] = e
+        self.macros[macro] = e
         if space == "x":
-            state_index[e.sym] = len(lst)
+            self.state_index[e.sym] = len(lst)
         lst.append(e)
         return e
 
-    states: list[Entry] = []
-    for m in net.masses:
-        mk("x", states, m.name, unit="rad" if m.kind == "rotation" else "m", kind="q", doc=m.label)
-    for m in net.masses:
-        mk("x", states, f"{m.name}_dot", unit="rad/s" if m.kind == "rotation" else "m/s", kind="v",
-           doc=f"velocity of {m.name}")
-    params: list[Entry] = []
-    for p in net.params:
-        mk("p", params, p.name, unit=p.unit, doc=p.doc, default=p.value, kind="user")
-    n_user = len(params)
-    psub = {psym(p.name): params[i].sym for i, p in enumerate(net.params)}
-    inputs: list[Entry] = []
-    gsub = {}
-    for s in sm.supports:
-        a, v, u = sm.ground[s]
-        gsub[a] = mk("u", inputs, str(a), unit="m/s^2", kind="acceleration",
-                     doc=f"ground acceleration ({s})").sym
-    if sm.multi:
-        for s in sm.supports:
-            gsub[sm.ground[s][1]] = mk("u", inputs, str(sm.ground[s][1]), unit="m/s", kind="velocity",
-                                       doc=f"ground velocity ({s})").sym
-        for s in sm.supports:
-            gsub[sm.ground[s][2]] = mk("u", inputs, str(sm.ground[s][2]), unit="m", kind="displacement",
-                                       doc=f"ground displacement ({s})").sym
-
-    derived_cache: dict[str, sp.Symbol] = {}
-    used_names: set[str] = {p.name for p in net.params}
-
-    def to_param(expr: sp.Expr, name: str, unit: str = "", alt: str | None = None) -> sp.Expr:
-        """Parameter expression -> a p symbol (plain parameter) or a derived slot.
+    def to_param(self, expr: sp.Expr, name: str, unit: str = "", alt: str | None = None) -> sp.Expr:
+        """Parameter expression -> a p symbol (plain parameter), a number, or a derived slot.
 
         Derived slots are named after the law instance (``pier.c``) when that name is free,
-        else after the element (``pier_P1.c``)."""
-        e = as_expr(expr).xreplace(psub)
+        else after the element (``pier_P1.c``); equal expressions share one slot."""
+        e = as_expr(expr).xreplace(self.psub)
         if e.is_Number or e.is_Symbol:
             return e
         key = sp.srepr(e)
-        if key not in derived_cache:
-            if alt and alt not in used_names:
+        if key not in self.derived_cache:
+            if alt and alt not in self.used_names:
                 name = alt
-            used_names.add(name)
-            ent = mk("p", params, name, unit=unit, kind="derived", expr=e,
-                     doc=f"derived: {sp.sstr(as_expr(expr))}")
-            derived_cache[key] = ent.sym
-        return derived_cache[key]
+            self.used_names.add(name)
+            ent = self.mk("p", self.params, name, unit=unit, kind="derived", expr=e,
+                          doc=f"derived: {sp.sstr(as_expr(expr))}")
+            self.derived_cache[key] = ent.sym
+        return self.derived_cache[key]
 
-    xsub = {qsym(q): states[i].sym for i, q in enumerate(coords)}
-    xsub.update({vel(q): states[n + i].sym for i, q in enumerate(coords)})
-    modes: list[Entry] = []
-    blocks: list[Block] = []
-    guards: list[GuardSlot] = []
-    diss_states: list[tuple[int, int]] = []
+    def inv_of(self, i: int) -> sp.Expr:
+        """1 / mass of coordinate i, as a derived slot (1/t or 1/(t m^2))."""
+        m = self.net.masses[i]
+        return self.to_param(1 / m.value, f"inv_{m.value}" if m.value.is_Symbol else f"inv_mass_{m.name}",
+                             "1/t" if m.kind == "translation" else "1/(t m^2)")
 
-    def inv_of(i: int) -> sp.Expr:
-        m = net.masses[i]
-        return to_param(1 / m.value, f"inv_{m.value}" if m.value.is_Symbol else f"inv_mass_{m.name}",
-                        "1/t" if m.kind == "translation" else "1/(t m^2)")
+    # --- the steps ----------------------------------------------------------------------
+    def coordinate_states(self) -> None:
+        """x = [q (m or rad), q' (m/s or rad/s), ...]."""
+        for m in self.net.masses:
+            self.mk("x", self.states, m.name, unit="rad" if m.kind == "rotation" else "m", kind="q", doc=m.label)
+        for m in self.net.masses:
+            self.mk("x", self.states, f"{m.name}_dot", unit="rad/s" if m.kind == "rotation" else "m/s",
+                    kind="v", doc=f"velocity of {m.name}")
+        n = self.n
+        self.xsub = {qsym(q): self.states[i].sym for i, q in enumerate(self.coords)}
+        self.xsub.update({vel(q): self.states[n + i].sym for i, q in enumerate(self.coords)})
 
-    constraints: dict[str, object] = {}
-    for em in sm.elements:
+    def user_params(self) -> None:
+        for p in self.net.params:
+            self.mk("p", self.params, p.name, unit=p.unit, doc=p.doc, default=p.value, kind="user")
+        self.n_user = len(self.params)
+        self.psub = {psym(p.name): self.params[i].sym for i, p in enumerate(self.net.params)}
+
+    def ground_inputs(self) -> None:
+        """u = [a_g] (uniform) or [a_s..., v_s..., u_s...] (multi-support)."""
+        sm = self.sm
+        for s in sm.supports:
+            a = sm.ground[s][0]
+            self.gsub[a] = self.mk("u", self.inputs, str(a), unit="m/s^2", kind="acceleration",
+                                   doc=f"ground acceleration ({s})").sym
+        if sm.multi:
+            for k, unit, kind in ((1, "m/s", "velocity"), (2, "m", "displacement")):
+                for s in sm.supports:
+                    sym = sm.ground[s][k]
+                    self.gsub[sym] = self.mk("u", self.inputs, str(sym), unit=unit, kind=kind,
+                                             doc=f"ground {kind} ({s})").sym
+
+    def element_block(self, em) -> None:
+        """One element: its law bound to the parameter slots, its table entries, its block."""
         el = em.element
         ename = el.name
         lname = el.law_name or ename
         lm = em.law            # built once, by mechanics; bound here to the parameter slots
-        loc: dict[sp.Symbol, sp.Expr] = dict(psub)
-        for k, v in el.params:          # compound parameters: a derived slot each (in their order)
+        loc: dict[sp.Symbol, sp.Expr] = dict(self.psub)
+        for k, _ in el.params:          # compound parameters: a derived slot each (in their order)
             ph = placeholder(k)
             if ph in em.binding:
-                loc[ph] = to_param(em.binding[ph], f"{ename}.{k}", alt=f"{lname}.{k}")
+                loc[ph] = self.to_param(em.binding[ph], f"{ename}.{k}", alt=f"{lname}.{k}")
         for dname, dexpr in lm.derived.items():
-            loc[derived(dname)] = to_param(as_expr(dexpr).xreplace(loc), f"{ename}.{dname}", alt=f"{lname}.{dname}")
+            loc[derived(dname)] = self.to_param(as_expr(dexpr).xreplace(loc), f"{ename}.{dname}",
+                                                alt=f"{lname}.{dname}")
         st = {}
         for sname, sunit, sinit in lm.states:
-            ent = mk("x", states, f"{ename}.{sname}", unit=sunit, kind="internal",
-                     doc=f"{lm.law} state {sname} of {el.display}")
-            st[sp.Symbol(f"z__{sname}", real=True)] = ent.sym
+            ent = self.mk("x", self.states, f"{ename}.{sname}", unit=sunit, kind="internal",
+                          doc=f"{lm.law} state {sname} of {el.display}")
+            st[state(sname)] = ent.sym
             ent.expr = as_expr(sinit).xreplace(loc)
         mode_index = None
         if len(lm.modes) > 1:
-            me = mk("d", modes, ename, kind="mode", doc=",".join(lm.modes))
-            mode_index = len(modes) - 1
-        D = em.deformation().xreplace(xsub).xreplace(gsub).xreplace(psub)
-        V = em.deformation_rate().xreplace(xsub).xreplace(gsub).xreplace(psub)
-        gr = em.ground_rate.xreplace(gsub)
+            self.mk("d", self.modes, ename, kind="mode", doc=",".join(lm.modes))
+            mode_index = len(self.modes) - 1
+        D = em.deformation().xreplace(self.xsub).xreplace(self.gsub).xreplace(self.psub)
+        V = em.deformation_rate().xreplace(self.xsub).xreplace(self.gsub).xreplace(self.psub)
+        gr = em.ground_rate.xreplace(self.gsub)
 
         def localise(e: sp.Expr) -> sp.Expr:
             return as_expr(e).xreplace(loc).xreplace(st).xreplace({DELTA: LOCAL_D, DELTA_DOT: LOCAL_V})
 
         diss_idx = None
-        if lm.dissipative and energy:
-            diss_idx = len(states)
-            mk("x", states, f"{ename}.dissipated", unit="kN m", kind="energy",
-               doc=f"energy dissipated by {el.display}")
-            states[-1].expr = sp.Integer(0)
+        if lm.dissipative and self.energy:
+            diss_idx = len(self.states)
+            self.mk("x", self.states, f"{ename}.dissipated", unit="kN m", kind="energy",
+                    doc=f"energy dissipated by {el.display}")
+            self.states[-1].expr = sp.Integer(0)
+        cases = self._cases(lm, st, localise, diss_idx is not None)
+        self._guards(em, lm, st, localise, mode_index)
+        init_mode = localise(lm.init_mode) if mode_index is not None else None
+        rot = len(em.B) == 1 and self.net.mass(next(iter(em.B))).kind == "rotation"
+        units = "Delta rad, R kN m" if rot else "Delta m, R kN"
+        comment = f"{el.display}: {lm.law} on Delta = {sp.sstr(em.deformation())} [{units}]"
+        self.blocks.append(Block(ename, el.display, lm.law, comment, D, V, gr, mode_index, cases,
+                                 sp.Symbol(f"R_{ename}", real=True), sp.Symbol(f"U_{ename}", real=True), init_mode))
+        self.pairs.append((self.blocks[-1], em))
+        if diss_idx is not None:
+            self.diss_states.append((diss_idx, len(self.blocks) - 1))
+        if lm.constraint:
+            self.constraints[ename] = em
+
+    def _cases(self, lm, st, localise, with_diss: bool) -> list[Case]:
+        """Force, state rates, stored energy and (with the energy states) dissipation rate of each mode."""
         cases = []
         for mi, mname in enumerate(lm.modes):
             f = localise(lm.force[mi])
-            rates = [(state_index[st[sp.Symbol(f"z__{sn}", real=True)]],
-                      localise(lm.rates[mi][si])) for si, (sn, _, _) in enumerate(lm.states)]
+            rates = [(self.state_index[st[state(sn)]], localise(lm.rates[mi][si]))
+                     for si, (sn, _, _) in enumerate(lm.states)]
             U = localise(lm.energy[mi])
             diss = None
-            if diss_idx is not None:
+            if with_diss:
                 # dissipation rate = R V - dU/dt, dU/dt = dU/dD V + sum dU/dz z'
                 dU = sp.diff(U, LOCAL_D) * LOCAL_V
                 for (xi, r) in rates:
-                    dU += sp.diff(U, states[xi].sym) * r
+                    dU += sp.diff(U, self.states[xi].sym) * r
                 diss = f * LOCAL_V - dU
                 diss = sp.expand(diss) if diss.count_ops() < 40 else diss
                 diss = _no_heaviside(diss)
             cases.append(Case(mi, mname, f, rates, diss, U))
+        return cases
+
+    def _guards(self, em, lm, st, localise, mode_index) -> None:
+        """The element's guard slots: per mode its guard, event, target mode and resets."""
+        n = self.n
         for si, slot in enumerate(lm.guards):
             gcases = []
             for mi, gd in enumerate(slot):
                 if gd is None:
                     continue
-                resets = []
-                for sn, rexpr in gd.resets.items():
-                    xi = state_index[st[sp.Symbol(f"z__{sn}", real=True)]]
-                    resets.append((xi, localise(rexpr)))
+                resets = [(self.state_index[st[state(sn)]], localise(rexpr)) for sn, rexpr in gd.resets.items()]
                 if gd.project:
                     # v <- v - M^-1 B^T (B M^-1 B^T)^-1 Delta': the smallest (momentum-conserving) change
-                    Sw = sum((c.xreplace(psub) ** 2 * inv_of(coords.index(q)) for q, c in em.B.items()), sp.Integer(0))
+                    Sw = sum((c.xreplace(self.psub) ** 2 * self.inv_of(self.coord_index[q]) for q, c in em.B.items()),
+                             sp.Integer(0))
                     for q, c in em.B.items():
-                        k = coords.index(q)
-                        resets.append((n + k, states[n + k].sym - inv_of(k) * c.xreplace(psub) * LOCAL_V / Sw))
+                        k = self.coord_index[q]
+                        resets.append((n + k, self.states[n + k].sym
+                                       - self.inv_of(k) * c.xreplace(self.psub) * LOCAL_V / Sw))
                 gcases.append(GuardCase(mi, localise(gd.expr), gd.event, gd.target, resets))
-            guards.append(GuardSlot(len(guards), ename, si, mode_index if mode_index is not None else -1, gcases))
-        init_mode = localise(lm.init_mode) if mode_index is not None else None
-        law_doc = lm.law
-        rot = len(em.B) == 1 and net.mass(next(iter(em.B))).kind == "rotation"
-        units = "Delta rad, R kN m" if rot else "Delta m, R kN"
-        comment = f"{el.display}: {law_doc} on Delta = {sp.sstr(em.deformation())} [{units}]"
-        blocks.append(Block(ename, el.display, lm.law, comment, D, V, gr, mode_index, cases,
-                            sp.Symbol(f"R_{ename}", real=True), sp.Symbol(f"U_{ename}", real=True), init_mode))
-        if diss_idx is not None:
-            diss_states.append((diss_idx, len(blocks) - 1))
-        if lm.constraint:
-            constraints[ename] = em
-    pairs = list(zip(blocks, sm.elements))
-    if constraints:
-        pairs = _constraint_forces(pairs, constraints, sm, coords, n, psub, gsub, inv_of)
-        freq_of = {b.name: b.freq for b, _ in pairs if b.name in constraints}
-        for g in guards:
+            self.guards.append(GuardSlot(len(self.guards), em.name, si,
+                                         mode_index if mode_index is not None else -1, gcases))
+
+    def constraint_forces(self) -> None:
+        """Exact-friction blocks: F_REQ written out, the blocks moved last (see _constraint_forces)."""
+        if not self.constraints:
+            return
+        self.pairs = _constraint_forces(self.pairs, self.constraints, self.sm, self.coords, self.n, self.psub,
+                                        self.gsub, self.inv_of)
+        freq_of = {b.name: b.freq for b, _ in self.pairs if b.name in self.constraints}
+        for g in self.guards:
             if g.element in freq_of:
                 for gc in g.cases:
                     gc.expr = gc.expr.xreplace({F_REQ: freq_of[g.element]})
-        order = {b.name: i for i, (b, _) in enumerate(pairs)}
-        by_name = {blocks[bi].name: si for si, bi in diss_states}
-        blocks = [b for b, _ in pairs]
-        diss_states = [(by_name[b.name], order[b.name]) for b in blocks if b.name in by_name]
-    ein_idx = None
-    if energy:
-        ein_idx = len(states)
-        mk("x", states, "energy.input", unit="kN m", kind="energy", doc="relative input energy")
-        states[-1].expr = sp.Integer(0)
-    # inverse masses (derived once) and accelerations
-    accel = []
-    # sums are collected as term lists and added once (an Add grown term by term is re-sorted
-    # every time: quadratic in the number of elements)
-    coord_index = {q: i for i, q in enumerate(coords)}
-    force_terms: list[list] = [[] for _ in range(n)]
-    for b, em in pairs:
-        for q, c in em.B.items():
-            force_terms[coord_index[q]].append(c.xreplace(psub) * b.R)
-    force_sum = [sp.Add(*t) if t else sp.Integer(0) for t in force_terms]
-    ein_terms = []
-    for i, m in enumerate(net.masses):
-        inv = inv_of(i)
-        a = sp.Integer(0)
-        for s in sm.supports:
-            coeff = sm.load[s][i]
-            if coeff != 0:
-                a -= (coeff / m.value) * gsub[sm.ground[s][0]]
-                ein_terms.append(-coeff.xreplace(psub) * gsub[sm.ground[s][0]] * states[n + i].sym)
-        accel.append((n + i, as_expr(a).xreplace(psub) - inv * force_sum[i]))
-    for b in blocks:
-        if b.ground_rate != 0:
-            ein_terms.append(b.R * b.ground_rate)
-    ein = sp.Add(*ein_terms) if ein_terms else sp.Integer(0)
-    qdot = [(i, n + i) for i in range(n)]
-    init_state = [e.expr.xreplace(psub) if e.expr is not None else sp.Integer(0) for e in states]
-    for e in states:
-        e.expr = None
-    # outputs
-    outputs: list[Entry] = []
-    masses = {m.name: m for m in net.masses}
-    diss_of = {id(blocks[bi]): si for si, bi in diss_states}
-    for o in net.outputs:
-        expr = sum((c * qsym(q) for q, c in o.combination), sp.Integer(0))
-        if sm.multi and sum((c * masses[q].iota for q, c in o.combination), sp.Integer(0)) == 0:
-            # a difference of positions (a joint's relative distance): of the absolute positions, so
-            # the support motions of the two sides enter; a single coordinate stays relative to its ground
-            for q, c in o.combination:
-                m = masses[q]
-                if m.iota:
-                    expr += c * sm.ground[m.support][2]
-        mk("y", outputs, o.name, unit=o.unit, doc=o.doc, kind="named",
-           expr=expr.xreplace(xsub).xreplace(gsub).xreplace(psub))
-    for i, m in enumerate(net.masses):
-        mk("y", outputs, m.name, unit=states[i].unit, doc=f"{m.label}, relative displacement", kind="coordinate",
-           expr=states[i].sym)
-    for bi, (b, em) in enumerate(pairs):
-        lm = em.law
-        dunit = "rad" if any(masses[q].kind == "rotation" for q in em.B) and len(em.B) == 1 else "m"
-        mk("y", outputs, f"{b.label}.deformation", unit=dunit, kind="deformation",
-           doc=f"deformation of {b.label}", expr=LOCAL_D, block=bi)
-        mk("y", outputs, f"{b.label}.force", unit=lm.force_unit if dunit == "m" else "kN m", kind="force",
-           doc=f"force of {b.label}", expr=b.R, block=bi)
-        if energy and lm.dissipative:
-            idx = diss_of[id(b)]
-            mk("y", outputs, f"{b.label}.dissipated", unit="kN m", kind="energy",
-               doc=f"energy dissipated by {b.label}", expr=states[idx].sym, block=bi)
-    if energy:
-        kin = sp.Add(*[m.value.xreplace(psub) * states[n + i].sym**2 / 2 for i, m in enumerate(net.masses)])
-        strain = sp.Add(*[b.U for b in blocks])
-        diss = sp.Add(*[states[si].sym for si, _ in diss_states])
-        mk("y", outputs, "energy.input", unit="kN m", kind="energy", doc="relative input energy",
-           expr=states[ein_idx].sym)
-        mk("y", outputs, "energy.kinetic", unit="kN m", kind="energy", doc="relative kinetic energy", expr=kin)
-        mk("y", outputs, "energy.strain", unit="kN m", kind="energy", doc="stored strain energy", expr=strain)
-        mk("y", outputs, "energy.dissipated", unit="kN m", kind="energy", doc="dissipated energy", expr=diss)
-    block_index = {b.name: i for i, b in enumerate(blocks)}
-    for g in guards:
-        g.block = block_index[g.element]
-    meta = {k: v for k, v in net.meta}
-    if net.seat_checks:
-        meta["seat_checks"] = [dict(c) for c in net.seat_checks]
-    meta["param_checks"] = param_checks(net)
-    ir = ModelIR(name=net.name, title=net.title, states=states, modes=modes, params=params, n_user_params=n_user,
-                 inputs=inputs, guards=guards, outputs=outputs, blocks=blocks, accel=accel, qdot=qdot,
-                 ein_rate=ein, init_state=init_state, multi=sm.multi, supports=list(sm.supports), n_coords=n,
-                 meta=meta)
-    ir.diss_states = diss_states
-    ir.ein_index = ein_idx
-    return ir
+        order = {b.name: i for i, (b, _) in enumerate(self.pairs)}
+        by_name = {self.blocks[bi].name: si for si, bi in self.diss_states}
+        self.blocks = [b for b, _ in self.pairs]
+        self.diss_states = [(by_name[b.name], order[b.name]) for b in self.blocks if b.name in by_name]
+
+    def input_energy_state(self) -> None:
+        if self.energy:
+            self.ein_idx = len(self.states)
+            self.mk("x", self.states, "energy.input", unit="kN m", kind="energy", doc="relative input energy")
+            self.states[-1].expr = sp.Integer(0)
+
+    def accelerations(self) -> None:
+        """q'' = -M^-1 (B^T R + M iota a_g) per coordinate, and the input-energy rate."""
+        sm, n, psub, gsub = self.sm, self.n, self.psub, self.gsub
+        # sums are collected as term lists and added once (an Add grown term by term is re-sorted
+        # every time: quadratic in the number of elements)
+        force_terms: list[list] = [[] for _ in range(n)]
+        for b, em in self.pairs:
+            for q, c in em.B.items():
+                force_terms[self.coord_index[q]].append(c.xreplace(psub) * b.R)
+        force_sum = [sp.Add(*t) if t else sp.Integer(0) for t in force_terms]
+        ein_terms = []
+        for i, m in enumerate(self.net.masses):
+            inv = self.inv_of(i)
+            a = sp.Integer(0)
+            for s in sm.supports:
+                coeff = sm.load[s][i]
+                if coeff != 0:
+                    a -= (coeff / m.value) * gsub[sm.ground[s][0]]
+                    ein_terms.append(-coeff.xreplace(psub) * gsub[sm.ground[s][0]] * self.states[n + i].sym)
+            self.accel.append((n + i, as_expr(a).xreplace(psub) - inv * force_sum[i]))
+        for b in self.blocks:
+            if b.ground_rate != 0:
+                ein_terms.append(b.R * b.ground_rate)
+        self.ein = sp.Add(*ein_terms) if ein_terms else sp.Integer(0)
+
+    def initial_state(self) -> None:
+        self.init_state = [e.expr.xreplace(self.psub) if e.expr is not None else sp.Integer(0) for e in self.states]
+        for e in self.states:
+            e.expr = None
+
+    def outputs(self) -> None:
+        """Named outputs, coordinates, element deformations/forces/dissipation, energies."""
+        sm, n, net, out, mk = self.sm, self.n, self.net, self.outputs_, self.mk
+        states = self.states
+        masses = {m.name: m for m in net.masses}
+        for o in net.outputs:
+            expr = sum((c * qsym(q) for q, c in o.combination), sp.Integer(0))
+            if sm.multi and sum((c * masses[q].iota for q, c in o.combination), sp.Integer(0)) == 0:
+                # a difference of positions (a joint's relative distance): of the absolute positions, so
+                # the support motions of the two sides enter; a single coordinate stays relative to its ground
+                for q, c in o.combination:
+                    m = masses[q]
+                    if m.iota:
+                        expr += c * sm.ground[m.support][2]
+            mk("y", out, o.name, unit=o.unit, doc=o.doc, kind="named",
+               expr=expr.xreplace(self.xsub).xreplace(self.gsub).xreplace(self.psub))
+        for i, m in enumerate(net.masses):
+            mk("y", out, m.name, unit=states[i].unit, doc=f"{m.label}, relative displacement", kind="coordinate",
+               expr=states[i].sym)
+        diss_of = {bi: si for si, bi in self.diss_states}
+        for bi, (b, em) in enumerate(self.pairs):
+            lm = em.law
+            dunit = "rad" if any(masses[q].kind == "rotation" for q in em.B) and len(em.B) == 1 else "m"
+            mk("y", out, f"{b.label}.deformation", unit=dunit, kind="deformation",
+               doc=f"deformation of {b.label}", expr=LOCAL_D, block=bi)
+            mk("y", out, f"{b.label}.force", unit=lm.force_unit if dunit == "m" else "kN m", kind="force",
+               doc=f"force of {b.label}", expr=b.R, block=bi)
+            if self.energy and lm.dissipative:
+                mk("y", out, f"{b.label}.dissipated", unit="kN m", kind="energy",
+                   doc=f"energy dissipated by {b.label}", expr=states[diss_of[bi]].sym, block=bi)
+        if self.energy:
+            kin = sp.Add(*[m.value.xreplace(self.psub) * states[n + i].sym**2 / 2 for i, m in enumerate(net.masses)])
+            strain = sp.Add(*[b.U for b in self.blocks])
+            diss = sp.Add(*[states[si].sym for si, _ in self.diss_states])
+            mk("y", out, "energy.input", unit="kN m", kind="energy", doc="relative input energy",
+               expr=states[self.ein_idx].sym)
+            mk("y", out, "energy.kinetic", unit="kN m", kind="energy", doc="relative kinetic energy", expr=kin)
+            mk("y", out, "energy.strain", unit="kN m", kind="energy", doc="stored strain energy", expr=strain)
+            mk("y", out, "energy.dissipated", unit="kN m", kind="energy", doc="dissipated energy", expr=diss)
+
+    def link_guards(self) -> None:
+        block_index = {b.name: i for i, b in enumerate(self.blocks)}
+        for g in self.guards:
+            g.block = block_index[g.element]
+
+    def finish(self) -> ModelIR:
+        net, sm = self.net, self.sm
+        meta = {k: v for k, v in net.meta}
+        if net.seat_checks:
+            meta["seat_checks"] = [dict(c) for c in net.seat_checks]
+        meta["param_checks"] = param_checks(net)
+        ir = ModelIR(name=net.name, title=net.title, states=self.states, modes=self.modes, params=self.params,
+                     n_user_params=self.n_user, inputs=self.inputs, guards=self.guards, outputs=self.outputs_,
+                     blocks=self.blocks, accel=self.accel, qdot=[(i, self.n + i) for i in range(self.n)],
+                     ein_rate=self.ein, init_state=self.init_state, multi=sm.multi, supports=list(sm.supports),
+                     n_coords=self.n, meta=meta)
+        ir.diss_states = self.diss_states
+        ir.ein_index = self.ein_idx
+        return ir
 
 
 class PythonModel:
