@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from . import defaults
 from .errors import BridgegenError, Interrupted, TopologyError
 from .expr import ExprError, name_problem, parse_float
 
@@ -386,11 +387,14 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--record", required=True, help="two-column text (t s, a m/s^2) or PEER .AT2 (g)")
     p.add_argument("--variant")
     p.add_argument("--pga", type=_number("positive"), help="scale the record to this PGA (g)")
-    p.add_argument("--method", choices=["rk4", "dopri5"], default="dopri5")
-    p.add_argument("--dt", type=_number("positive"), default=2e-5, help="RK4 step (s)")
-    p.add_argument("--rtol", type=_fraction, default=1e-6, help="DOPRI5 relative tolerance (0-1)")
+    p.add_argument("--method", choices=["rk4", "dopri5"], default=defaults.METHOD)
+    p.add_argument("--dt", type=_number("positive"), default=defaults.RK4_DT,
+                   help=f"RK4 step (s; default {defaults.RK4_DT:g})")
+    p.add_argument("--rtol", type=_fraction, default=defaults.RTOL,
+                   help=f"DOPRI5 relative tolerance (0-1; default {defaults.RTOL:g})")
     p.add_argument("--atol", type=_number("positive"), default=None,
-                   help="DOPRI5 absolute tolerance (state units; default 1e-2 x rtol, i.e. 1e-8 at rtol 1e-6)")
+                   help=f"DOPRI5 absolute tolerance (state units; default {defaults.ATOL_PER_RTOL:g} x rtol, i.e. "
+                        f"{defaults.atol_for(defaults.RTOL):g} at rtol {defaults.RTOL:g})")
     p.add_argument("--out-dt", type=_number("nonneg"), default=0.0, help="output sampling interval (s); default: record dt")
     p.add_argument("--backend", choices=["c", "casadi"], default="c")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="a run-time parameter (never recompiles)")

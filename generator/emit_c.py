@@ -13,7 +13,7 @@ import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
 from .expr import as_expr
-from . import escape, resources
+from . import constants, escape, resources
 from .ir import ABI_VERSION, LOCAL_D, LOCAL_V, ModelIR
 
 TEMPLATE_DIR = resources.template_dir()
@@ -340,7 +340,7 @@ def render_files(ir: ModelIR) -> dict[str, str]:
         f"{P}.h": env.get_template("model.h.j2").render(**ctx),
         f"{P}.c": env.get_template("model.c.j2").render(**ctx),
         f"{P}_bind.c": env.get_template("bind.c.j2").render(**ctx),
-        f"main_{P}.c": env.get_template("main.c.j2").render(**ctx),
+        f"main_{P}.c": env.get_template("main.c.j2").render(**ctx, g=repr(constants.G)),
         "CMakeLists.txt": env.get_template("CMakeLists.txt.j2").render(**ctx),
         f"{P}.json": json.dumps(ir.metadata(), indent=1, sort_keys=False) + "\n",
         "bg_integrator.h": (RUNTIME_DIR / "bg_integrator.h").read_text(),

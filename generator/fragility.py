@@ -45,6 +45,7 @@ from statistics import NormalDist
 
 import numpy as np
 
+from .defaults import integrator_settings
 from .errors import Interrupted, StudyError, TopologyError
 from .io import clean_temp, write_atomic
 from .source import Source, check_ident, check_keys, read_toml
@@ -419,9 +420,10 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
     check_keys(src, it, {"method", "rtol", "atol", "dt"}, "integrator")
     if it.get("method", "dopri5") not in ("dopri5", "rk4"):
         raise src.error("integrator.method", f"unknown method {it.get('method')!r}; dopri5 or rk4")
-    integ = {"method": it.get("method", "dopri5"), "rtol": _num(src, "integrator.rtol", it.get("rtol", 1e-6), "pos"),
-             "atol": _num(src, "integrator.atol", it.get("atol", 1e-8), "pos"),
-             "dt": _num(src, "integrator.dt", it.get("dt", 2e-5), "pos")}
+    for k in ("rtol", "atol", "dt"):
+        if k in it:
+            _num(src, f"integrator.{k}", it[k], "pos")
+    integ = {k: v for k, v in integrator_settings(it).items() if k != "hmax"}
     st = data.get("statistics", {})
     check_keys(src, st, {"bootstrap", "mc", "confidence", "im_range", "seed"}, "statistics")
     stats = {"bootstrap": _int(src, "statistics.bootstrap", st.get("bootstrap", 200), 0),

@@ -681,9 +681,8 @@ def _file_sha(path) -> str | None:
 
 
 def _integrator(spec: StudySpec) -> dict:
-    it = spec.integrator
-    return {"method": str(it.get("method", "dopri5")), "rtol": float(it.get("rtol", 1e-6)),
-            "atol": float(it.get("atol", 1e-8)), "dt": float(it.get("dt", 2e-5)), "hmax": float(it.get("hmax", 0.0))}
+    from .defaults import integrator_settings
+    return integrator_settings(spec.integrator)
 
 
 _BUILT: dict = {}

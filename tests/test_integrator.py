@@ -412,3 +412,23 @@ def test_guards_on_forces_are_not_flagged_linear():
     cm = cn(topology.load(REPO / "examples/networks/block_stickslip.toml"))
     # friction_exact's guards read the stuck force solved from the other forces: general path
     assert [cm.model_struct.g_linear[i] for i in range(cm.dims["ng"])] == [0] * cm.dims["ng"]
+
+
+def test_integrator_defaults_have_one_home(osc):
+    """bg_default_options() of a compiled library, the Python Options and the CLI's --dt/--rtol
+    defaults are the same numbers: the header's BG_DEFAULT_* table (read by generator.defaults).
+    A literal default written into the C or the Python again would show up here."""
+    import ctypes as C
+    from generator import defaults
+    from generator.cli import parser
+    from generator.runtime import BGOptions, resolved_atol
+    o = BGOptions()
+    osc.lib.bg_default_options(C.byref(o))
+    py = Options()
+    assert (o.method, o.rtol, o.atol, o.hmin, o.n_scan, o.max_cascade, o.event_tol) == \
+        (1, py.rtol, resolved_atol(py), py.hmin, defaults.N_SCAN, py.max_cascade, py.event_tol)
+    assert (o.max_steps, o.hmax, o.out_dt, o.max_wall, o.h_floor, o.energy_err) == \
+        (py.max_steps, py.hmax, py.out_dt, py.max_wall, py.h_floor, 1)
+    assert (py.rtol, py.dt, resolved_atol(py)) == (1e-6, 2e-5, 1e-8)      # the documented values
+    a = parser().parse_args(["simulate", "x.toml", "--record", "r.txt"])
+    assert (a.method, a.dt, a.rtol, a.atol) == (py.method, py.dt, py.rtol, None)

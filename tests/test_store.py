@@ -274,7 +274,7 @@ def test_a_store_of_another_study_is_refused_and_force_starts_fresh(base, tmp_pa
         return sorted((str(p.relative_to(out)), p.stat().st_mtime_ns) for p in out.rglob("*") if p.is_file()
                       and p.name != study.LOCK_NAME)
     files = listing()
-    with pytest.raises(StudyError, match=r"holds the store of a different study \(rtol changed\).*--force"):
+    with pytest.raises(StudyError, match=r"holds the store of a different study \(atol changed, rtol changed\).*--force"):
         study.run_study(study.load_study(s), out, workers=1, quiet=True)
     assert listing() == files           # a refused run writes nothing
     (out / "mine.txt").write_text("not the study's")

@@ -66,6 +66,18 @@ extern "C" {
 #define BG_INTEGRATOR_VERSION 3
 #define BG_MAX_MODES 8
 
+/* The integrator's defaults: this table is their one home. bg_default_options() sets them,
+ * the generated main.c uses them, and the Python binding (generator/runtime/__init__.py) reads
+ * these numeric BG_ lines from this file for its Options, so a change here changes every
+ * caller. */
+#define BG_DEFAULT_RTOL 1e-6            /* DOPRI5 relative tolerance */
+#define BG_DEFAULT_ATOL_PER_RTOL 1e-2   /* atol = this x rtol (m, rad, m/s...: a 1 cm scale) */
+#define BG_DEFAULT_RK4_DT 2e-5          /* s: the RK4 step (the reference paper's) */
+#define BG_DEFAULT_HMIN 1e-12           /* s: the smallest step DOPRI5 may retry */
+#define BG_DEFAULT_N_SCAN 2             /* interior scan points per DOPRI5 step (RK4: 0) */
+#define BG_DEFAULT_MAX_CASCADE 64       /* events allowed at one instant */
+#define BG_DEFAULT_EVENT_TOL 1e-13      /* s: time tolerance of event location */
+
 /* bounds of a run (see the header comment) */
 #define BG_H_FLOOR 1e-6                 /* s: floor on the mean DOPRI5 step behind the default budget
                                            (1/20 of the reference RK4 step 2e-5 s) */
@@ -167,6 +179,8 @@ typedef struct bg_result {
                                             peak arrays stay ny long; entries not tracked are NaN) */
 } bg_result;
 
+/* Every option at its default (BG_DEFAULT_*; t0 = t1 = 0, h 0, no out_dt, no wall limit, the
+   default step budget, energy_err 1, method DOPRI5: set t0, t1 and, for RK4, h). */
 void bg_default_options(bg_options *o);
 int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, const double *p,
                  const double *x0, const double *d0, bg_result *r);

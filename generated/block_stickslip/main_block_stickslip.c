@@ -20,6 +20,8 @@
 
 const bg_model *block_stickslip_bg_model(void);
 
+#define G_MS2 9.81   /* m/s^2: the g of "PGA in g" (generator/constants.py G) */
+
 /* default values of the user parameters (from the topology file) */
 static const double defaults[BLOCK_STICKSLIP_NP_USER] = {
     100.0,
@@ -97,7 +99,7 @@ int main(int argc, char **argv)
     }
     if (read_record(argv[1], &rec, &n, &dt, &t0)) return 2;
     for (i = 0; i < n; ++i) if (fabs(rec[i]) > amax) amax = fabs(rec[i]);
-    if (argc > 2 && atof(argv[2]) > 0.0 && amax > 0.0) scale = atof(argv[2]) * 9.81 / amax;
+    if (argc > 2 && atof(argv[2]) > 0.0 && amax > 0.0) scale = atof(argv[2]) * G_MS2 / amax;
     acc = malloc(sizeof(double) * (size_t)(n * nsup));
     if (!acc) return 1;
     for (i = 0; i < n; ++i)
@@ -113,11 +115,12 @@ int main(int argc, char **argv)
     o.method = BG_DOPRI5;
     if (argc > 3 && strcmp(argv[3], "rk4") == 0) {
         o.method = BG_RK4;
-        o.h = 2e-5;
+        o.h = BG_DEFAULT_RK4_DT;
         o.n_scan = 0;
         if (argc > 4) o.h = atof(argv[4]);
     } else if (argc > 4) {
         o.rtol = atof(argv[4]);
+        o.atol = BG_DEFAULT_ATOL_PER_RTOL * o.rtol;   /* as the Python binding: rtol alone sets both */
     }
     in.nsamp = n; in.dt = dt; in.t0 = t0; in.acc = acc;
     memset(&r, 0, sizeof r);

@@ -29,19 +29,20 @@ from pathlib import Path
 
 import numpy as np
 
+from ..defaults import ATOL_PER_RTOL, HEADER, atol_for  # noqa: F401 (ATOL_PER_RTOL: re-exported)
 from ..errors import IntegrationError, Interrupted
 
 DP = C.POINTER(C.c_double)
 IP = C.POINTER(C.c_int)
 LP = C.POINTER(C.c_long)
-MAX_MODES = 8
+MAX_MODES = HEADER["BG_MAX_MODES"]
 METHODS = {"rk4": 0, "dopri5": 1}
 STATUS = {0: "ok", -1: "model function failed", -2: "non-finite state", -3: "step size collapsed",
           -4: "event cascade", -5: "step budget exhausted", -6: "jump failed", -7: "out of memory",
           -8: "bad arguments", -9: "interrupted", -10: "wall-clock limit"}
 BG_ERR_NONFINITE, BG_ERR_STEPSIZE, BG_ERR_CASCADE, BG_ERR_MAXSTEPS = -2, -3, -4, -5
 BG_ERR_INTERRUPTED, BG_ERR_WALLTIME = -9, -10
-INTEGRATOR_VERSION = 3        # bg_integrator.h BG_INTEGRATOR_VERSION: the struct layouts below
+INTEGRATOR_VERSION = HEADER["BG_INTEGRATOR_VERSION"]   # the struct layouts below are of this version
 
 # Diagnosis of a stopped run (see diagnose()).
 FD_REL_STEP = 1e-6            # central-difference step of the Jacobian, relative to max(|x_j|, state scale)
@@ -52,8 +53,8 @@ GROWTH_REL = 1e-3             # a growing mode: Re(lambda) > GROWTH_REL * |lambd
 GROWTH_EFOLDS = 1.0           # friction states linearise to slightly positive roots) and it grows by more
                               # than GROWTH_EFOLDS e-folds over the run (Re(lambda) * duration)
 GIB = 1024 ** 3
-H_FLOOR = 1e-6                # s: bg_integrator.h BG_H_FLOOR (the default floor behind the step budget)
-MAX_STEPS_CAP = 10 ** 9       # bg_integrator.h BG_MAX_STEPS_CAP (the largest default budget)
+H_FLOOR = HEADER["BG_H_FLOOR"]                  # s: the default floor behind the step budget
+MAX_STEPS_CAP = int(HEADER["BG_MAX_STEPS_CAP"])  # the largest default budget (steps)
 EVENT_BYTES = 8 + 3 * 4       # one event-log entry: time, guard, modes before and after
 EVENT_CAP_MAX = 10 ** 8       # entries (1.1 GiB); the counts by event are exact beyond the log
 
@@ -117,14 +118,13 @@ def request_stop(lib: C.CDLL) -> None:
     lib.bg_request_stop()
 
 
-ATOL_PER_RTOL = 1e-2    # m (and rad, m/s, ...): atol = 1e-2 rtol, a 1 cm scale for every state
 
 
 def resolved_atol(opts) -> float:
     """The absolute tolerance of a run: ``opts.atol`` when given, else ATOL_PER_RTOL * rtol, so
     that ``--rtol`` alone tightens both (the states that the error norm weighs -- displacements
     in m, rotations in rad, velocities, element states -- are all O(1e-2..1) in a bridge)."""
-    return float(opts.atol) if opts.atol is not None else ATOL_PER_RTOL * float(opts.rtol)
+    return atol_for(opts.rtol, opts.atol)
 
 
 @dataclass
@@ -141,16 +141,16 @@ class Options:
     """
 
     method: str = "dopri5"
-    dt: float = 2e-5
-    rtol: float = 1e-6
+    dt: float = HEADER["BG_DEFAULT_RK4_DT"]
+    rtol: float = HEADER["BG_DEFAULT_RTOL"]
     atol: float | None = None      # None: ATOL_PER_RTOL * rtol (1e-8 at the default rtol 1e-6)
     hmax: float = 0.0
-    hmin: float = 1e-12
-    n_scan: int | None = None
-    max_cascade: int = 64
+    hmin: float = HEADER["BG_DEFAULT_HMIN"]
+    n_scan: int | None = None      # None: BG_DEFAULT_N_SCAN for dopri5, 0 for rk4
+    max_cascade: int = HEADER["BG_DEFAULT_MAX_CASCADE"]
     max_steps: int = 0
     out_dt: float = 0.0
-    event_tol: float = 1e-13
+    event_tol: float = HEADER["BG_DEFAULT_EVENT_TOL"]
     duration: float | None = None
     event_cap: int = 100000
     max_wall: float = 0.0
@@ -633,7 +633,7 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     o.t1 = t0 + duration
     o.h = opts.dt if opts.method == "rk4" else 0.0
     o.rtol, o.atol, o.hmax, o.hmin = opts.rtol, resolved_atol(opts), opts.hmax, opts.hmin
-    o.n_scan = opts.n_scan if opts.n_scan is not None else (0 if opts.method == "rk4" else 2)
+    o.n_scan = opts.n_scan if opts.n_scan is not None else (0 if opts.method == "rk4" else HEADER["BG_DEFAULT_N_SCAN"])
     o.max_cascade, o.max_steps = opts.max_cascade, int(opts.max_steps)
     o.out_dt, o.event_tol = opts.out_dt, opts.event_tol
     o.max_wall, o.h_floor = opts.max_wall, opts.h_floor
