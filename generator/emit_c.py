@@ -196,8 +196,7 @@ def context(ir: ModelIR) -> dict:
             if what == "rhs":
                 assign += [(f"xdot[{ir.states[i].macro}]", r) for i, r in cs.rates]
                 if cs.diss is not None:
-                    di = next(si for si, bi in ir.diss_states if ir.blocks[bi] is b)
-                    assign.append((f"xdot[{ir.states[di].macro}]", cs.diss))
+                    assign.append((f"xdot[{ir.states[b.diss_state].macro}]", cs.diss))
             else:
                 assign.append((str(b.U), cs.energy))
             cases.append({"mode": cs.mode, "name": cs.name,

@@ -145,9 +145,8 @@ def build_functions(ir: ModelIR, prefix: str = "") -> dict[str, ca.Function]:
         Us[b.U] = per_mode(lambda cs: cs.energy)
         for k, (xi, _) in enumerate(b.cases[0].rates):
             xdot[xi] = per_mode(lambda cs, k=k: cs.rates[k][1])
-        di = [si for si, bi in getattr(ir, "diss_states", []) if ir.blocks[bi] is b]
-        if di:
-            xdot[di[0]] = per_mode(lambda cs: cs.diss)
+        if b.diss_state is not None:
+            xdot[b.diss_state] = per_mode(lambda cs: cs.diss)
         blocks_env[b.name] = (D, V, loc)
     full = Translator({**env, **Rs, **Us})
     for i, j in ir.qdot:

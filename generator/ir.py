@@ -93,6 +93,7 @@ class Block:
     U: sp.Symbol
     init_mode: sp.Expr | None
     freq: sp.Expr | None = None       # constraint laws: the force that keeps Delta'' = 0
+    diss_state: int | None = None     # x index of its dissipated energy (None: not tracked)
 
 
 @dataclass
@@ -220,13 +221,14 @@ def _constraint_forces(pairs, constraints, sm, coords, n, psub, gsub, inv_of):
         a, v, _ = sm.ground[s]
         a_of_v[v] = a
     out_pairs = [p for p in pairs if p[0].name not in constraints] + [p for p in pairs if p[0].name in constraints]
+    coord_index = {q: i for i, q in enumerate(coords)}
     for b, em in out_pairs:
         if b.name not in constraints:
             continue
         num = sp.Integer(0)
         Sw = sp.Integer(0)
         for q, c in em.B.items():
-            k = coords.index(q)
+            k = coord_index[q]
             c = c.xreplace(psub)
             m = sm.network.masses[k]
             a_k = sp.Integer(0)
@@ -454,7 +456,8 @@ class _Lowering:
         units = "Delta rad, R kN m" if rot else "Delta m, R kN"
         comment = f"{el.display}: {lm.law} on Delta = {sp.sstr(em.deformation())} [{units}]"
         self.blocks.append(Block(ename, el.display, lm.law, comment, D, V, gr, mode_index, cases,
-                                 sp.Symbol(f"R_{ename}", real=True), sp.Symbol(f"U_{ename}", real=True), init_mode))
+                                 sp.Symbol(f"R_{ename}", real=True), sp.Symbol(f"U_{ename}", real=True), init_mode,
+                                 diss_state=diss_idx))
         self.pairs.append((self.blocks[-1], em))
         if diss_idx is not None:
             self.diss_states.append((diss_idx, len(self.blocks) - 1))
@@ -514,9 +517,8 @@ class _Lowering:
                 for gc in g.cases:
                     gc.expr = gc.expr.xreplace({F_REQ: freq_of[g.element]})
         order = {b.name: i for i, (b, _) in enumerate(self.pairs)}
-        by_name = {self.blocks[bi].name: si for si, bi in self.diss_states}
         self.blocks = [b for b, _ in self.pairs]
-        self.diss_states = [(by_name[b.name], order[b.name]) for b in self.blocks if b.name in by_name]
+        self.diss_states = [(b.diss_state, order[b.name]) for b in self.blocks if b.diss_state is not None]
 
     def input_energy_state(self) -> None:
         if self.energy:
@@ -573,7 +575,6 @@ class _Lowering:
         for i, m in enumerate(net.masses):
             mk("y", out, m.name, unit=states[i].unit, doc=f"{m.label}, relative displacement", kind="coordinate",
                expr=states[i].sym)
-        diss_of = {bi: si for si, bi in self.diss_states}
         for bi, (b, em) in enumerate(self.pairs):
             lm = em.law
             dunit = "rad" if any(masses[q].kind == "rotation" for q in em.B) and len(em.B) == 1 else "m"
@@ -583,7 +584,7 @@ class _Lowering:
                doc=f"force of {b.label}", expr=b.R, block=bi)
             if self.energy and lm.dissipative:
                 mk("y", out, f"{b.label}.dissipated", unit="kN m", kind="energy",
-                   doc=f"energy dissipated by {b.label}", expr=states[diss_of[bi]].sym, block=bi)
+                   doc=f"energy dissipated by {b.label}", expr=states[b.diss_state].sym, block=bi)
         if self.energy:
             kin = sp.Add(*[m.value.xreplace(self.psub) * states[n + i].sym**2 / 2 for i, m in enumerate(net.masses)])
             strain = sp.Add(*[b.U for b in self.blocks])
@@ -660,9 +661,8 @@ class PythonModel:
             Rv[b.R] = r["R"]
             for i, v in r["rates"]:
                 xdot[i] = v
-            di = [si for si, bi in ir.diss_states if ir.blocks[bi] is b]
-            if di:
-                xdot[di[0]] = r["diss"]
+            if b.diss_state is not None:
+                xdot[b.diss_state] = r["diss"]
         for i, j in ir.qdot:
             xdot[i] = x[j]
         rs = list(Rv)
