@@ -186,10 +186,21 @@ class CompiledModel:
         sampled every ``dt_rec`` s, or a :class:`generator.motions.records.Record`, or the path
         of a record file (two-column text or PEER AT2). ``pga`` (g) scales it first.
         ``options`` (:class:`Options`) or the shortcuts ``method`` (``"dopri5"``/``"rk4"``),
-        ``rtol``, ``dt`` (RK4 step, s). ``params``: run-time parameter overrides by name
+        ``rtol``, ``dt`` (RK4 step, s), and any other :class:`Options` field as a keyword
+        (``atol``, ``max_steps``, ``max_wall`` s, ``out_dt`` s, ...); ``outputs`` (names whose
+        peaks to track), ``energy``, ``t0``, ``x0``, ``d0`` as in
+        :func:`generator.runtime.integrate`. ``params``: run-time parameter overrides by name
         (checked against their domains). ``sample``: outputs whose time histories to keep
         (default: none). Returns a :class:`Result` (peaks, events, energy balance in kN m)."""
-        from dataclasses import replace
+        from dataclasses import fields, replace
+        run_keys = ("outputs", "energy", "t0", "x0", "d0")
+        opt_keys = {f.name for f in fields(Options)}
+        unknown = sorted(k for k in kw if k not in run_keys and k not in opt_keys)
+        if unknown:
+            raise TypeError(f"simulate() got unknown keyword(s) {', '.join(unknown)}; keywords: pga, method, rtol, "
+                            f"dt, params, sample, options, {', '.join(run_keys)} and the Options fields "
+                            f"{', '.join(sorted(opt_keys - {'method', 'rtol', 'dt'}))}")
+        opt_kw = {k: kw.pop(k) for k in list(kw) if k in opt_keys}
         if isinstance(record, (str, Path)):
             from .motions.records import read_record
             record = read_record(record)
@@ -207,6 +218,7 @@ class CompiledModel:
                 acc = Record(np.asarray(acc, dtype=float), float(dt_rec)).scaled_to_pga(pga).acc
         opts = options or Options()
         short = {k: v for k, v in (("method", method), ("rtol", rtol), ("dt", dt)) if v is not None}
+        short.update(opt_kw)
         if short:
             opts = replace(opts, **short)
         if sample is not None:

@@ -118,3 +118,19 @@ def test_rtol_alone_gives_a_consistent_atol():
     err_fixed = abs(m.simulate(ACC, 0.01, Options(rtol=1e-10, atol=1e-8)).peak("unit.P1")["absmax"] / ref - 1)
     assert err_alone < 5e-10, err_alone          # measured 3.5e-11
     assert err_fixed > 30 * err_alone            # measured 1.5e-8: the fixed atol dominated
+
+
+def test_simulate_takes_option_fields_as_keywords_and_names_an_unknown_one():
+    """``simulate(..., max_steps=50, atol=...)`` is ``Options(max_steps=50, atol=...)``; a
+    misspelt keyword is refused with the valid ones listed (it used to reach integrate() and
+    end in Python's bare 'unexpected keyword argument')."""
+    from generator.errors import IntegrationError
+    from generator.model import load_model
+    from generator.runtime import Options
+    m = load_model(SDOF)
+    assert m.simulate(ACC, 0.01, atol=1e-10).peak("disp") == m.simulate(ACC, 0.01, Options(atol=1e-10)).peak("disp")
+    assert m.simulate(ACC, 0.01, atol=1e-10).peak("disp") != m.simulate(ACC, 0.01).peak("disp")
+    with pytest.raises(IntegrationError, match="step budget of 50 steps exhausted"):
+        m.simulate(ACC, 0.01, max_steps=50)
+    with pytest.raises(TypeError, match=r"unknown keyword\(s\) rtoll; keywords: pga, method, rtol.*max_steps"):
+        m.simulate(ACC, 0.01, rtoll=1e-8)
