@@ -77,6 +77,16 @@ def _below_one(what: str):
     return conv
 
 
+def _pga(text: str) -> float:
+    """An argparse type: a target PGA in g, in (0, constants.MAX_PGA]."""
+    from .constants import G, MAX_PGA
+    v = _number("positive")(text)
+    if v > MAX_PGA:
+        raise argparse.ArgumentTypeError(f"{text} g is above any earthquake (at most {MAX_PGA:g} g): the PGA is in g "
+                                         f"(a value in m/s^2 is {v / G:.3g} g, in gal {v / (100 * G):.3g} g)")
+    return v
+
+
 _fraction = _below_one("a relative tolerance")
 _ratio = _below_one("a damping ratio")
 
@@ -386,7 +396,7 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("topology")
     p.add_argument("--record", required=True, help="two-column text (t s, a m/s^2) or PEER .AT2 (g)")
     p.add_argument("--variant")
-    p.add_argument("--pga", type=_number("positive"), help="scale the record to this PGA (g)")
+    p.add_argument("--pga", type=_pga, help="scale the record to this PGA (g)")
     p.add_argument("--method", choices=["rk4", "dopri5"], default=defaults.METHOD)
     p.add_argument("--dt", type=_number("positive"), default=defaults.RK4_DT,
                    help=f"RK4 step (s; default {defaults.RK4_DT:g})")
@@ -418,7 +428,7 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p = sub.add_parser("motions", help="generate spectrum-compatible artificial records (SIMQKE type)")
     p.add_argument("--spectrum", default="moct2005", choices=["moct2005", "ec8-1", "ec8-2", "asce7"])
     p.add_argument("--soil", default="I", help="site class of the spectrum (MOCT 2005: I-IV; EC8: A-E; ASCE 7: A-E)")
-    p.add_argument("--pga", type=_number("positive"), required=True, help="peak ground acceleration (g)")
+    p.add_argument("--pga", type=_pga, required=True, help="peak ground acceleration (g)")
     p.add_argument("--count", type=_count(1, 10000), default=10, help="number of records (at most 10000)")
     p.add_argument("--seed", type=_count(0), default=1, help="random seed")
     p.add_argument("--duration", type=_number("positive"), default=20.0, help="record duration (s)")

@@ -6,4 +6,6 @@ of physics.md and of the reference paper. ``G_STANDARD`` is the standard gravity
 PEER NGA AT2 files give their accelerations (9.80665 m/s^2 exactly).
 """
 G = 9.81              # m/s^2
+MAX_PGA = 5.0         # g: no target PGA above this is an earthquake (the largest recorded are about 3-4 g);
+                      # a larger one is taken for a unit slip (m/s^2 or gal given as g) and refused
 G_STANDARD = 9.80665  # m/s^2

@@ -46,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .constants import MAX_PGA
 from .errors import Interrupted, StudyError
 from .io import clean_temp, write_atomic
 from .source import check_keys, read_toml
@@ -74,7 +75,7 @@ class StudySpec:
         return dict(self.__dict__)
 
 
-MAX_LEVEL = 5.0          # g: no study level above this is an earthquake
+MAX_LEVEL = MAX_PGA      # g: no study level above this is an earthquake (constants.MAX_PGA)
 MAX_RECORDS = 100_000    # records per level
 
 

@@ -192,6 +192,7 @@ RUNS = [  # (id, CLI args after 'simulate TOPO --record REC', fragment)
     ("atol-negative", ["--atol=-1e-8"], "--atol"),
     ("dt-negative", ["--dt=-2e-5"], "--dt"),
     ("pga-zero", ["--pga", "0"], "--pga"),
+    ("pga-in-gal-or-ms2", ["--pga", "50"], "--pga: 50 g is above any earthquake"),
     ("out-dt-nan", ["--out-dt", "nan"], "--out-dt"),
     ("method-unknown", ["--method", "euler"], "--method"),
     ("backend-unknown", ["--backend", "fortran"], "--backend"),

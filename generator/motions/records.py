@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import RecordError
 
-from ..constants import G, G_STANDARD  # noqa: E402 (m/s^2: "in g" / AT2 standard gravity)
+from ..constants import G, G_STANDARD, MAX_PGA  # noqa: E402 (m/s^2: "in g" / AT2 standard gravity)
 """m/s^2: the project's g for quantities given in g (a PGA, the design spectra; physics.md)."""
 
 # G_STANDARD: see generator/constants.py
@@ -71,6 +71,9 @@ class Record:
         """Scale to a peak ground acceleration given in g (``G`` = 9.81 m/s^2)."""
         if not (isinstance(pga_g, (int, float)) and math.isfinite(pga_g) and pga_g > 0):
             raise RecordError(f"{self._where()}: target PGA must be a positive number of g, got {pga_g!r}")
+        if pga_g > MAX_PGA:
+            raise RecordError(f"{self._where()}: target PGA {pga_g!r} g is above any earthquake (at most {MAX_PGA:g} g): "
+                              f"the PGA is in g (a value in m/s^2 is {pga_g / G:.3g} g)")
         peak = self.pga
         if not peak > 0:
             raise RecordError(f"{self._where()}: every sample is zero: the record cannot be scaled to a PGA")
