@@ -1,7 +1,8 @@
 """examples/cvode: the generated C driven by SUNDIALS CVODE agrees with the native integrator.
 
 The driver is built with its Makefile against freshly generated model folders (the reference
-bridge N-L, the hyperbolic-backfill network, two small networks) and run on the closed-form
+bridge N-L, the hyperbolic-backfill network, two small networks, and random 1-6 span layouts
+drawn by the differential test's strategy) and run on the closed-form
 record of the golden test (8 s, 0.45 g); its peaks, event counts and final energies are compared
 with the native DOPRI5 run at rtol 1e-10. Its parameters come from the emitted <model>.json.
 Skipped where SUNDIALS (libsundials-dev: /usr/include/cvode/cvode.h), make or a C compiler is absent.
@@ -12,8 +13,10 @@ import subprocess
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
 
 from conftest import NETS, REPO, WON
+from test_differential import bridges
 from test_golden import golden_record
 
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -156,3 +159,70 @@ def test_bad_input_is_one_line_with_exit_code_2(built, tmp_path):
         r = subprocess.run([str(exe), *args], capture_output=True, text=True)
         assert r.returncode == 2 and key in r.stderr and len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
         assert r.stdout == ""
+
+
+# --- random layouts (the differential test's strategy) ------------------------------------------
+def _cvode_on_layout(d, root):
+    """Generate the C of a random layout, build the CVODE driver on it, run both integrators on
+    the golden record: (native result, CVODE events, CVODE peaks, compiled model)."""
+    from generator import pipeline, topology
+    from generator.model import compile_network
+    from generator.runtime import Options
+    net = topology.load_dict(d, "random.toml")
+    _, model_ir = pipeline.lower(net)
+    files, _ = pipeline.emit(model_ir, "c")
+    name = model_ir.prefix
+    folder = root / name
+    folder.mkdir(parents=True, exist_ok=True)
+    for k, v in files.items():
+        (folder / k).write_text(v)
+    exe = root / f"cvode_{name}"
+    r = subprocess.run(["make", "-s", "-B", "-C", str(REPO / "examples/cvode"), f"MODEL={name}", f"GEN={folder}",
+                        f"OUT={exe}", f"CC={CC}", "CFLAGS=-O2 -std=c99 -Wall -Wextra -Werror"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    acc, dt = golden_record()
+    rec = root / "rec.txt"
+    if not rec.exists():
+        rec.write_text("".join(f"{float(i * dt)!r} {float(a)!r}\n" for i, a in enumerate(acc)))
+    run = subprocess.run([str(exe), str(rec), str(folder / f"{name}.json"), "--rtol", repr(RTOL)],
+                         capture_output=True, text=True, cwd=folder)
+    assert run.returncode == 0 and run.stderr == "", run.stderr
+    cm = compile_network(net)
+    events, roots, peaks = _parse(cm, run.stdout)
+    nat = cm.simulate(acc, dt, Options(method="dopri5", rtol=RTOL, atol=1e-12))
+    return nat, events, roots, peaks, cm
+
+
+# measured on 34 random 1-6 span layouts (30-677 events each, event counts always identical):
+# typical worst peak difference 1e-7..1e-6 of the output's peak; the worst 6.5e-5 (a unit
+# displacement of a 6-span layout with 'approach' pounding, 618 events) and 1.7e-5 (a friction
+# bearing's slip, which accumulates); CVODE BDF and DOPRI5 both at rtol 1e-10
+RANDOM_TOL = 7e-4
+
+
+def _check_layout(d, root):
+    nat, events, roots, peaks, cm = _cvode_on_layout(d, root)
+    assert events == nat.events and roots == sum(nat.events.values())
+    assert set(peaks) == set(cm.output_names)
+    for o in cm.ir.outputs:
+        tol = RANDOM_TOL
+        pk = nat.peak(o.name)
+        scale = max(abs(pk["max"]), abs(pk["min"]))
+        assert peaks[o.name][0] == pytest.approx(pk["max"], rel=tol, abs=tol * scale), o.name
+        assert peaks[o.name][1] == pytest.approx(pk["min"], rel=tol, abs=tol * scale), o.name
+
+
+@settings(max_examples=2, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.function_scoped_fixture])
+@given(d=bridges(max_spans=3))
+def test_cvode_agrees_on_random_layouts(d, tmp_path):
+    _check_layout(d, tmp_path)
+
+
+@pytest.mark.slow
+@settings(max_examples=12, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.function_scoped_fixture])
+@given(d=bridges(max_spans=6))
+def test_cvode_agrees_on_many_random_layouts(d, tmp_path):
+    _check_layout(d, tmp_path)
