@@ -488,6 +488,15 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
         span, abut = (a, b) if a in span_ends else (b, a)
         return span in span_ends and abut in span_ends[span]
 
+    def left_of(a, b) -> bool:
+        """a lies left of its neighbour b (the order of [[units]]: spans run from their left unit to
+        their right unit)."""
+        if a in span_ends and b in span_ends:
+            return span_ends[a][1] == span_ends[b][0]
+        if a in span_ends:
+            return span_ends[a][1] == b
+        return span_ends[b][0] == a
+
     def side_of(ref, key):
         if ref in span_q:
             return span_q[ref], span_owner[ref]
@@ -513,6 +522,12 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
             if not adjacent(bt[0], bt[1]):
                 raise src.error(f"{key}.between", f"'{bt[0]}' and '{bt[1]}' are not neighbours along the bridge "
                                 "(a joint is between consecutive spans or a span and the abutment it rests on)")
+            if not left_of(bt[0], bt[1]):
+                # the order fixes the sign of the deformation (a joint's distance is positive when the
+                # sides approach, a restrainer's opening when they part): reversed, the pounding or the
+                # cable would act on the wrong side, silently
+                raise src.error(f"{key}.between", f"'{bt[0]}' lies right of '{bt[1]}': write between = "
+                                f"[\"{bt[1]}\", \"{bt[0]}\"] (left first, in the order of [[units]])")
             if ul == ur:   # two spans of one unit: name the joint after the spans
                 ul, ur = bt[0], bt[1]
             supplied = {"m1": mass_of[ql], "m2": mass_of[qr]}

@@ -131,6 +131,12 @@ TOPO_ROWS = [
     # layouts the red team got accepted: non-neighbours, a joint with itself, swapped sides, idle units
     ("span-skips-a-unit", two(lambda d: d["spans"][0].update(right=d["units"][-1]["name"])), [], "spans[0].right"),
     ("joint-with-itself", two(lambda d: d["joints"][0].update(between=["S1", "S1"])), [], "joints[0].between"),
+    # a reversed pair moved the pounding to the other side and flipped the joint output's sign
+    ("joint-right-to-left", two(lambda d: d["joints"][0].update(between=["S1", "A1"])), [],
+     "joints[0].between (line 96)': 'S1' lies right of 'A1'"),
+    ("restrainer-right-to-left", two(lambda d: d.setdefault("restrainers", []).append(
+        {"between": ["S2", "S1"], "law": "cable"}) or d["laws"].update(
+        cable={"type": "restrainer", "k": 1e5, "slack": 0.02, "Fy": 500.0})), [], "restrainers[0].between"),
     ("joint-between-non-neighbours", two(lambda d: d["joints"][0].update(between=["A1", d["spans"][-1]["name"]])),
      [], "joints[0].between"),
     ("abutment-wrong-side", two(lambda d: d["units"][-1].update(side="left")), [], "side"),
