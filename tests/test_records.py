@@ -150,3 +150,74 @@ def test_at2_g_is_standard_gravity(tmp_path):
     rec = records.Record(A.copy(), 0.01)
     records.write_at2(tmp_path / "w.AT2", rec)
     np.testing.assert_allclose(records.read_record(tmp_path / "w.AT2").acc, A, rtol=1e-7, atol=0)
+
+
+# --- multi-support records are matched to the model's supports by the names in their header ---
+def _multi(tmp_path, name, header, cols):
+    t = 0.01 * np.arange(len(cols[0]))
+    body = "".join(" ".join(repr(float(x)) for x in (ti, *row)) + "\n" for ti, row in zip(t, zip(*cols)))
+    return _write(tmp_path, name, (f"# t {header}\n" if header else "") + body)
+
+
+def test_named_supports_are_matched_by_name_not_position(tmp_path):
+    a, b = [0.0, 1.0, 2.0, 3.0], [0.0, -10.0, -20.0, -30.0]
+    r = records.read_record(_multi(tmp_path, "ba.txt", "B A", [b, a])).for_supports(["A", "B"])
+    assert r.supports == ["A", "B"]
+    np.testing.assert_array_equal(r.acc[:, 0], a)      # column A of the model is the file's column A
+    np.testing.assert_array_equal(r.acc[:, 1], b)
+    same = records.read_record(_multi(tmp_path, "ab.txt", "A B", [a, b])).for_supports(["A", "B"])
+    np.testing.assert_array_equal(same.acc, r.acc)
+    plain = records.read_record(_multi(tmp_path, "nohdr.txt", "", [b, a]))     # no names: by position
+    assert plain.for_supports(["A", "B"]) is plain
+
+
+@pytest.mark.parametrize("header,ncol,names,words", [
+    ("B C", 2, ["A", "B"], "names 'C', not a support of the model and lacks 'A'"),
+    ("A B", 2, ["A", "B", "C"], "lacks 'C'"),
+    ("A A", 2, ["A", "B"], "names support 'A' twice"),
+    ("A B C", 2, ["A", "B", "C"], "names 3 supports but the file has 2 acceleration columns"),
+    ("", 2, ["A", "B", "C"], "has 2 acceleration columns but the model has 3 supports (A, B, C)"),
+])
+def test_support_names_that_do_not_fit_the_model_are_refused_naming_the_file(tmp_path, header, ncol, names, words):
+    cols = [[0.0, 1.0, 2.0]] * ncol
+    p = _multi(tmp_path, "m.txt", header, cols)
+    rec = records.read_record(p)
+    with pytest.raises(RecordError) as e:
+        rec.for_supports(names)
+    assert str(p) in str(e.value) and words in str(e.value) and "\n" not in str(e.value)
+
+
+# --- AT2 DT units ---
+@pytest.mark.parametrize("line,dt", [("NPTS= 4, DT= 0.0100 SEC", 0.01), ("NPTS= 4, DT= 0.0100 s", 0.01),
+                                     ("NPTS= 4, DT= 0.0100", 0.01), ("DT= .0200 SEC, NPTS= 4", 0.02),
+                                     ("NPTS= 4, DT= 0.0100sec", None)])
+def test_at2_dt_in_seconds_is_read(tmp_path, line, dt):
+    p = _write(tmp_path, "ok.AT2", at2(npts_dt=line))
+    if dt is None:      # the unit glued to the number is not a number of seconds
+        with pytest.raises(RecordError, match="DT must be a number of seconds"):
+            records.read_record(p)
+    else:
+        assert records.read_record(p).dt == dt
+
+
+@pytest.mark.parametrize("unit", ["MSEC", "ms", "MIN"])
+def test_at2_dt_in_another_unit_is_refused_naming_the_file(tmp_path, unit):
+    p = _write(tmp_path, "ms.AT2", at2(npts_dt=f"NPTS= 4, DT= 10 {unit}"))
+    with pytest.raises(RecordError) as e:
+        records.read_record(p)
+    assert f"{p}: line 4: DT is in '{unit}', not seconds" in str(e.value)
+
+
+# --- written records read back with the same dt, for any dt ---
+@pytest.mark.parametrize("dt", [0.0001234, 1 / 3, 0.1 + 0.2, 0.005, 2.5e-5, 0.0123456789])
+def test_written_records_round_trip_their_dt(tmp_path, dt):
+    acc = np.sin(np.arange(20001) * 0.37)
+    rec = records.Record(acc, dt, t0=0.7)
+    records.write_text(tmp_path / "r.txt", rec)
+    records.write_at2(tmp_path / "r.AT2", rec)
+    rt, ra = records.read_record(tmp_path / "r.txt"), records.read_record(tmp_path / "r.AT2")
+    assert ra.dt == dt                        # DT written with repr: exact
+    # text: dt = (t_last - t0)/(n - 1) of times written exactly: measured error 0 for all six dt
+    # (one rounding of the division may give 1 ulp, 2.2e-16)
+    assert rt.dt == pytest.approx(dt, rel=2e-15, abs=0) and rt.t0 == 0.7 and rt.n == rec.n
+    np.testing.assert_array_equal(rt.acc, acc)

@@ -2,10 +2,13 @@
 
 * two-column text: time (s), acceleration (m/s^2); ``#`` comments; uniform sampling
 * PEER NGA ``.AT2``: four header lines (the third names the units, ``... IN UNITS OF G``, or
-  CM/S^2, M/S^2, IN/S^2 in the spellings PEER uses; the fourth gives ``NPTS`` and ``DT``),
+  CM/S^2, M/S^2, IN/S^2 in the spellings PEER uses; the fourth gives ``NPTS`` and ``DT``,
+  DT in seconds: ``SEC``, ``S`` or no unit, any other unit such as ``MSEC`` is refused),
   then NPTS accelerations, any number per line
 * multi-column text for multi-support input: time, then one acceleration column (m/s^2)
-  per support, with an optional header line ``# t A1 P1 P2 A2`` naming the supports
+  per support, with an optional header line ``# t A1 P1 P2 A2`` naming the supports; a
+  record with such a header is matched to a model's supports by name
+  (:meth:`Record.for_supports`), one without by position
 
 Files are parsed as data. Every problem is a :class:`RecordError` with one line: the file,
 the line and what is wrong (bad bytes, a missing header line, NPTS that disagree with the
@@ -91,6 +94,47 @@ class Record:
             raise RecordError(f"{self._where()}: the spectral acceleration at {period} s is zero: "
                               f"the record cannot be scaled to it")
         return self._scaled(sa_target / sa)
+
+    def for_supports(self, names: list[str]) -> "Record":
+        """The record with one acceleration column (m/s^2) per support of a multi-support model,
+        in the model's order ``names``.
+
+        The rule: a record whose header names its supports (``# t B A``) is matched **by name**:
+        its columns are reordered to ``names``; a header that names a support the model does not
+        have, lacks one it has, names one twice, or names a different number of supports than the
+        file has acceleration columns is refused (:class:`RecordError` naming the file). A record
+        without names is matched by position and returned unchanged, after checking that it has
+        ``len(names)`` acceleration columns."""
+        names = [str(n) for n in names]
+        where = self._where()
+        ncol = 1 if self.acc.ndim == 1 else self.acc.shape[1]
+        have = ", ".join(names)
+        if not self.supports:
+            if ncol != len(names):
+                raise RecordError(f"{where}: the record has {ncol} acceleration column{'s' if ncol != 1 else ''} but "
+                                  f"the model has {len(names)} support{'s' if len(names) != 1 else ''} ({have})")
+            return self
+        sup = list(self.supports)
+        dup = next((s for i, s in enumerate(sup) if s in sup[:i]), None)
+        if dup is not None:
+            raise RecordError(f"{where}: the header '# t {' '.join(sup)}' names support '{dup}' twice")
+        if len(sup) != ncol:
+            raise RecordError(f"{where}: the header '# t {' '.join(sup)}' names {len(sup)} supports but the file has "
+                              f"{ncol} acceleration column{'s' if ncol != 1 else ''}")
+        extra = [s for s in sup if s not in names]
+        missing = [s for s in names if s not in sup]
+        if extra or missing:
+            what = []
+            if extra:
+                what.append(f"names {', '.join(repr(s) for s in extra)}, not a support of the model")
+            if missing:
+                what.append(f"lacks {', '.join(repr(s) for s in missing)}")
+            raise RecordError(f"{where}: the header '# t {' '.join(sup)}' {' and '.join(what)} (the model's supports: "
+                              f"{have})")
+        if sup == names:
+            return self
+        acc = self.acc[:, [sup.index(s) for s in names]]
+        return Record(np.ascontiguousarray(acc), self.dt, self.t0, self.name, names, self.path)
 
 
 def _excerpt(s: str, n: int = 40) -> str:
@@ -235,9 +279,13 @@ def at2_unit(path: str, line: str, ln: int = 3) -> float:
 
 def _at2_npts_dt(path: str, hdr: str) -> tuple[int, float]:
     m_n = re.search(r"NPTS\s*=\s*([^\s,]+)", hdr, re.I)
-    m_dt = re.search(r"\bDT\s*=\s*([^\s,]+)", hdr, re.I)
+    m_dt = re.search(r"\bDT\s*=\s*([^\s,]+)[ \t]*([^\s,]*)", hdr, re.I)
     if m_n and m_dt:
         sn, sdt = m_n.group(1), m_dt.group(1)
+        unit = m_dt.group(2)
+        if unit and "=" not in unit and unit.upper() not in ("SEC", "S"):
+            raise RecordError(f"{path}: line 4: DT is in '{_excerpt(unit, 20)}', not seconds: write DT in SEC "
+                              f"(e.g. 'DT= 0.01 SEC')")
     else:
         m = re.match(r"\s*(\S+)[\s,]+(\S+)\s+NPTS", hdr, re.I)     # older PEER: '3930  0.0100  NPTS, DT'
         if not m:
@@ -310,7 +358,8 @@ def read_record(path: str | Path) -> Record:
 
 
 def write_text(path: str | Path, rec: Record, header: str = "") -> None:
-    """Two-column (or multi-column) text, atomically."""
+    """Two-column (or multi-column) text, atomically: times (s) and accelerations (m/s^2) in
+    shortest round-trip form (``repr``), so reading the file back gives the same dt for any dt."""
     from ..io import write_atomic
     t = rec.time
     acc = rec.acc if rec.acc.ndim == 2 else rec.acc[:, None]
@@ -322,16 +371,17 @@ def write_text(path: str | Path, rec: Record, header: str = "") -> None:
     else:
         out.append("# time (s)  acceleration (m/s^2)")
     for i in range(rec.n):
-        out.append(" ".join([f"{t[i]:.6f}"] + [repr(float(v)) for v in acc[i]]))
+        out.append(" ".join([repr(float(t[i]))] + [repr(float(v)) for v in acc[i]]))
     write_atomic(Path(path), "\n".join(out) + "\n")
 
 
 def write_at2(path: str | Path, rec: Record, title: str = "bridgegen record") -> None:
-    """PEER NGA .AT2 (first support only), in units of g = 9.80665 m/s^2, atomically."""
+    """PEER NGA .AT2 (first support only), in units of g = 9.80665 m/s^2, atomically; DT (s)
+    in shortest round-trip form (``repr``)."""
     from ..io import write_atomic
     acc = (rec.acc if rec.acc.ndim == 1 else rec.acc[:, 0]) / G_STANDARD
     lines = ["PEER NGA STRONG MOTION DATABASE RECORD (written by bridgegen)", title,
-             "ACCELERATION TIME SERIES IN UNITS OF G", f"NPTS= {rec.n}, DT= {rec.dt:.6f} SEC"]
+             "ACCELERATION TIME SERIES IN UNITS OF G", f"NPTS= {rec.n}, DT= {float(rec.dt)!r} SEC"]
     for i in range(0, len(acc), 5):
         lines.append("  ".join(f"{v: .7E}" for v in acc[i:i + 5]))
     write_atomic(Path(path), "\n".join(lines) + "\n")
