@@ -228,3 +228,16 @@ def test_motions_cli_writes_records_summary_and_plot(tmp_path):
     r = subprocess.run([sys.executable, "-m", "generator", "spectrum", str(tmp_path / "missing.txt")],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 2 and "missing.txt" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_motions_cli_record_with_an_awkward_dt_reads_back(tmp_path):
+    """'--dt 0.0001234' used to write times with ':.6f' (0.000123, 0.000247, ...), a record
+    bridgegen then refused as non-uniform; times are now written in repr form."""
+    out = tmp_path / "m"
+    r = subprocess.run([sys.executable, "-m", "generator", "motions", "--spectrum", "moct2005", "--pga", "0.3",
+                        "--count", "1", "--seed", "1", "--dt", "0.0001234", "--duration", "2", "--no-plot",
+                        "--quiet", "-o", str(out)], capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    rec = records.read_record(next(out.glob("*.txt")))
+    assert rec.dt == pytest.approx(0.0001234, rel=2e-15, abs=0)     # measured: exactly 0.0001234
+    assert rec.pga == pytest.approx(0.3 * 9.81, rel=1e-6)
