@@ -432,3 +432,53 @@ def test_integrator_defaults_have_one_home(osc):
     assert (py.rtol, py.dt, resolved_atol(py)) == (1e-6, 2e-5, 1e-8)      # the documented values
     a = parser().parse_args(["simulate", "x.toml", "--record", "r.txt"])
     assert (a.method, a.dt, a.rtol, a.atol) == (py.method, py.dt, py.rtol, None)
+
+
+def test_an_event_cascade_names_the_element_events_not_stiffness():
+    """More than max_cascade events at one instant: the message names the element events (here
+    two walls struck at the same instant, max_cascade 1) and reports no linearisation."""
+    cm = compile_network(wall(n=2, gap=0.1))
+    p = cm.params()
+    x0 = cm.init_state(p)
+    x0[2], x0[3] = 1.0, 1.0
+    with pytest.raises(IntegrationError) as ei:
+        cm.simulate(np.zeros(3), 0.2, Options(rtol=1e-12, max_cascade=1), x0=x0)
+    msg = str(ei.value)
+    assert "event cascade" in msg and "stopped before the event wall2.contact" in msg, msg
+    assert "events at this instant: wall1.contact x1;" in msg, msg
+    assert "omega_max" not in msg and "stiffest" not in msg, msg
+
+
+WON_TOML = __import__("pathlib").Path(__file__).resolve().parent.parent / "examples" / "won2008" / "bridge.toml"
+WON_OUTS = ["unit.A1", "unit.P1", "unit.P2", "unit.A2", "joint.A1-P1", "joint.P1-P2", "joint.P2-A2"]
+
+
+def _won_study_record(tmp_path, level, number):
+    """Record `number` (0-based) of level index `level` of the won2008 study (its SIMQKE recipe)."""
+    from generator import study
+    spec = study.load_study(WON_TOML.parent / "study.toml")
+    path = tmp_path / f"L{level}_R{number + 1:02d}.txt"
+    study.make_record(study.record_recipe(spec, level, number), path, "won2008")
+    return path, spec.levels[level]
+
+
+@pytest.mark.parametrize("variant,level,number,params,name,tol", [
+    # a bearing's relative velocity grazes -eps at t = 18.7739 s: band and slip_neg fired in turn at
+    # one instant (375,200 events, no progress) until the 20 M step budget; measured max 2.4e-5
+    ("L-C2", 5, 0, dict(K_pier=12348.154423049775, m_A=1633.2365108766053, K_fb=10597704.00133286), None, 2.5e-4),
+    # a 0.21 ms slip excursion dropped at a grazing: unit.P2 was 10.678 cm for 10.478 (+1.9 %);
+    # measured 2.8e-5
+    ("L-C1", 4, 1, dict(K_pier=11400.0, K_fb=9753445.99, S_imp=8705664.55), "unit.P2", 3e-4),
+])
+def test_a_friction_band_edge_grazing_matches_the_converged_run(tmp_path, variant, level, number, params, name, tol):
+    import generator as bg
+    rec, pga = _won_study_record(tmp_path, level, number)
+    m = bg.load(WON_TOML, variant=variant)
+    P = dict(ratio_active=1.0, **params)
+    kw = dict(pga=pga, params=P, outputs=WON_OUTS, energy=False, max_steps=500_000)
+    r = m.simulate(rec, **kw)
+    ref = m.simulate(rec, rtol=1e-9, **kw)         # rtol 1e-10 differs from it by < 1e-8 (measured)
+    names = [name] if name else WON_OUTS
+    got = np.array([r.peak(n)["absmax"] for n in names])
+    want = np.array([ref.peak(n)["absmax"] for n in names])
+    np.testing.assert_allclose(got, want, rtol=tol)

@@ -37,6 +37,8 @@ typedef struct {
     long nhist;
     long peak_stride, since_peak;
     unsigned char *armed, *due, *loc_armed;
+    unsigned char *zs;                /* ng: a zero-start guard armed by the grazing probe of find_event */
+    double *zs_a, *zs_ga, *zs_b, *zs_gb;  /* ng each: its bracket (theta) and the guard there */
     double t, h;
     long next_out;
     /* peaks: tracked outputs split into linear (Hermite at step ends) and the others (sampled) */
@@ -88,6 +90,7 @@ int bg_version(void) { return BG_INTEGRATOR_VERSION; }
 #define BG_NEWTON_MAXIT 4        /* Newton iterations on the step map */
 #define BG_NEWTON_FD 1e-6        /* theta half-width of the guard rate's central difference */
 #define BG_TINY_POSITIVE 1e-300  /* stands in for a guard value of exactly 0 at the left end */
+#define BG_GRAZE_PROBES 40       /* probes th1 2^-i, i = 1..this, of a zero-start guard (find_event) */
 
 /* Stop request (Ctrl-C): set by bg_request_stop(), polled once per step. */
 static volatile sig_atomic_t bg_stop_flag = 0;
@@ -818,6 +821,33 @@ static double illinois(W *w, int k, double a, double fa, double b, double fb)
     return b;
 }
 
+/* A guard k that is <= 0 at the restart (disarmed) and negative at the first scan point th1:
+   does it first rise into the new mode (a grazing of its switching surface)? The restart state
+   lies on the surface to rounding, so the guard's sign just after the restart decides: rising
+   (rate > 0 at theta = 0) and positive at one of the probes th1 2^-i (i = 1..BG_GRAZE_PROBES),
+   it is armed and its crossing is bracketed by the largest positive probe and the next probe
+   above it (th1 at most); returns 1 and the bracket. Otherwise (falling, or staying <= 0 at
+   every probe: the guard really is negative after the restart, e.g. a gap that has just closed)
+   returns 0 and the guard fires at the restart. Without this the two sides of a surface whose
+   guards are each other's negatives (a friction band's edge |v| = eps) fire in turn at one
+   instant, each restart state on the wrong side by a rounding unit: time never advances. */
+static int graze_probe(W *w, int k, double th1, double g1, double *a, double *ga, double *b, double *gb)
+{
+    int i;
+    double rate, hi = th1, ghi = g1;
+    if (w->gfast && (w->gp_ready == 1 || (w->gp_ready == 0 && gpoly_prepare(w) == 0)))
+        rate = w->gp[5 * k + 1];              /* d g / d theta at 0 of the quartic */
+    else
+        rate = guard_at(w, BG_NEWTON_FD * th1, k) - w->g0[k];
+    if (!(rate > 0.0)) return 0;
+    for (i = 1; i <= BG_GRAZE_PROBES; ++i) {
+        double th = th1 * ldexp(1.0, -i), g = guard_at(w, th, k);
+        if (g > 0.0) { *a = th; *ga = g; *b = hi; *gb = ghi; return 1; }
+        hi = th; ghi = g;
+    }
+    return 0;
+}
+
 /* Scan the attempted step for the earliest guard event.
    Returns 1 with *kk and *th (theta in [0, 1]) when an event occurs, else 0; loc_armed
    receives the armed flags valid at the end of the step. */
@@ -828,6 +858,7 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
     double *gprev = w->gA, *gcur = w->gB;
     memcpy(w->loc_armed, w->armed, (size_t)ng);
     if (ng == 0) return 0;
+    memset(w->zs, 0, (size_t)ng);
     memcpy(gprev, w->g0, sizeof(double) * (size_t)ng);
     for (j = 1; j <= npts; ++j) {
         double thj = (double)j / (double)npts;
@@ -846,10 +877,17 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
             }
         }
         /* zero-start guards that are negative at the first scan point fire at the restart time
-           (one that stays exactly 0, e.g. an element at rest on its switching surface, does not) */
+           unless they first rise into the new mode (graze_probe: armed, located below); one that
+           stays exactly 0, e.g. an element at rest on its switching surface, does not fire */
         if (j == 1) {
             for (k = 0; k < ng; ++k) {
                 if (!w->loc_armed[k] && w->g0[k] <= 0.0 && gcur[k] < 0.0) {
+                    /* gprev is w->gA: guard_at does not touch it */
+                    if (graze_probe(w, k, thj, gcur[k], &w->zs_a[k], &w->zs_ga[k], &w->zs_b[k], &w->zs_gb[k])) {
+                        w->zs[k] = 1;
+                        w->loc_armed[k] = 1;
+                        continue;
+                    }
                     *kk = k; *th = 0.0; *th_lo_out = 0.0;
                     return 1;
                 }
@@ -859,19 +897,23 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
             if (w->loc_armed[k] && gcur[k] <= 0.0) found = 1;
         if (found) {
             /* locate every candidate in (th_prev, thj]; keep the earliest (lowest index on ties) */
-            double best = 2.0;
+            double best = 2.0, best_lo = th_prev;
             int bestk = -1;
             for (k = 0; k < ng; ++k) {
-                double root, fa;
+                double root, fa, lo = th_prev;
                 if (!(w->loc_armed[k] && gcur[k] <= 0.0)) continue;
                 fa = gprev[k] > 0.0 ? gprev[k] : BG_TINY_POSITIVE;
-                if (gcur[k] == 0.0 && thj == 1.0) root = 1.0;
+                if (j == 1 && w->zs[k]) {
+                    lo = w->zs_a[k];
+                    root = illinois(w, k, lo, w->zs_ga[k], w->zs_b[k], w->zs_gb[k]);
+                }
+                else if (gcur[k] == 0.0 && thj == 1.0) root = 1.0;
                 else root = illinois(w, k, th_prev, fa, thj, gcur[k]);
-                if (root < best) { best = root; bestk = k; }
+                if (root < best) { best = root; bestk = k; best_lo = lo; }
             }
             *kk = bestk;
             *th = best;
-            *th_lo_out = th_prev;
+            *th_lo_out = best_lo;
             return 1;
         }
         for (k = 0; k < ng; ++k)
@@ -951,8 +993,8 @@ static int process_events(W *w, int k0, int *cascade)
         if (kk < 0) break;
         if (++(*cascade) > w->o->max_cascade) {
             char msg[200];
-            snprintf(msg, sizeof msg, "event cascade: more than %d events at t = %.17g s (last guard %d)",
-                     w->o->max_cascade, w->t, kk);
+            snprintf(msg, sizeof msg, "event cascade: more than %d events at t = %.17g s (last guard %d in mode %d)",
+                     w->o->max_cascade, w->t, kk, gm[kk] >= 0 ? (int)w->d[gm[kk]] : -1);
             return fail(w, BG_ERR_CASCADE, "jump", w->t, w->x, msg);
         }
         mi = gm[kk];
@@ -991,6 +1033,7 @@ static void free_w(W *w)
     { int i; for (i = 0; i < 7; ++i) free(w->k[i]); for (i = 0; i < 5; ++i) free(w->rr[i]); }
     free(w->g0); free(w->g1); free(w->ge); free(w->gi); free(w->gA); free(w->gB); free(w->y); free(w->yprev); free(w->ypp);
     free(w->armed); free(w->due); free(w->loc_armed);
+    free(w->zs); free(w->zs_a); free(w->zs_ga); free(w->zs_b); free(w->zs_gb);
     free(w->pk_lin); free(w->pk_nl); free(w->lin_col); free(w->lin_usup); free(w->lin_uidx); free(w->lin_uc); free(w->lin_idx); free(w->lin_c); free(w->lin_c0);
     free(w->ly); free(w->lyd); free(w->ly1); free(w->lyd1); free(w->ew);
     free(w->gl_off); free(w->gl_cnt); free(w->gl_c0); free(w->gl_idx); free(w->gl_c); free(w->gl_row); free(w->gp);
@@ -1040,6 +1083,9 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     w.yprev = zalloc((size_t)m->ny, sizeof(double));
     w.ypp = zalloc((size_t)m->ny, sizeof(double));
     w.armed = zalloc((size_t)ng, 1); w.due = zalloc((size_t)ng, 1); w.loc_armed = zalloc((size_t)ng, 1);
+    w.zs = zalloc((size_t)ng, 1);
+    w.zs_a = zalloc((size_t)ng, sizeof(double)); w.zs_ga = zalloc((size_t)ng, sizeof(double));
+    w.zs_b = zalloc((size_t)ng, sizeof(double)); w.zs_gb = zalloc((size_t)ng, sizeof(double));
     w.pk_lin = zalloc((size_t)m->ny, sizeof(int)); w.pk_nl = zalloc((size_t)m->ny, sizeof(int));
     w.lin_c0 = zalloc((size_t)m->ny, sizeof(double));
     w.ly = zalloc((size_t)m->ny, sizeof(double)); w.lyd = zalloc((size_t)m->ny, sizeof(double));
@@ -1074,7 +1120,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
         while (w.nint > 1 && m->x_energy[w.nint - 1]) w.nint--;
     if (!w.u || !w.vcum || !w.dcum || !w.x || !w.d || !w.f0 || !w.x1 || !w.f1 || !w.xe || !w.xi || !w.tmp ||
         !w.k[6] || !w.rr[4] || !w.g0 || !w.g1 || !w.ge || !w.gi || !w.gA || !w.gB || !w.y || !w.yprev || !w.ypp || !w.armed || !w.due ||
-        !w.loc_armed) {
+        !w.loc_armed || !w.zs || !w.zs_a || !w.zs_ga || !w.zs_b || !w.zs_gb) {
         free_w(&w);
         return fail(&w, BG_ERR_ALLOC, "bg_integrate", o->t0, NULL, "out of memory");
     }
@@ -1250,10 +1296,13 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
                     }
                     lin_step(&w, w.t, tau, w.xe, w.k[6]);
                 }
+                /* an event step too short to advance t (tau below half an ulp of t) belongs to the
+                   same instant: the cascade count goes on, so modes that switch back and forth
+                   without time advancing stop after max_cascade events, not the step budget */
+                if (w.t + tau != w.t) cascade = 0;
                 w.t += tau;
                 memcpy(w.x, w.xe, sizeof(double) * (size_t)nx);
                 r->steps++;
-                cascade = 0;
                 memcpy(w.armed, w.loc_armed, (size_t)ng);
             }
             if ((rc = process_events(&w, kk, &cascade)) != 0) break;

@@ -19,6 +19,7 @@ import csv
 import json
 import math
 import os
+import re
 import signal
 import socket
 import threading
@@ -542,6 +543,33 @@ def _check_rk4_step(cm, p, opts, t0, x0, d0a, dt_rec) -> None:
                                "or dopri5")
 
 
+def _cascade_hint(cm, msg: str, t_fail: float, ev_t: np.ndarray, ev_g: np.ndarray, ev_mb: np.ndarray) -> str:
+    """The element events behind an event cascade (more than max_cascade events at one instant
+    ``t_fail``, s): the event it stopped before (from the C message's 'last guard K in mode M')
+    and the events logged at that instant (``ev_t``, s; guards ``ev_g``, modes before ``ev_mb``),
+    most frequent first. A cascade is a property of the
+    model's switching logic at one state (modes that switch back and forth without time
+    advancing), not of its stiffness: no linearisation is reported."""
+    names = cm.event_names
+    mt = re.search(r"last guard (\d+) in mode (-?\d+)", msg)
+    parts = []
+    if mt:
+        k, mb = int(mt.group(1)), int(mt.group(2))
+        parts.append(f"stopped before the event {names.get((k, mb), f'guard{k}.mode{mb}')}")
+    at = np.nonzero(ev_t == t_fail)[0]
+    if at.size:
+        cnt: dict[str, int] = {}
+        for i in at:
+            k, mb = int(ev_g[i]), int(ev_mb[i])
+            nm = names.get((k, mb), f"guard{k}.mode{mb}")
+            cnt[nm] = cnt.get(nm, 0) + 1
+        parts.append("events at this instant: " + ", ".join(f"{n} x{c}" for n, c in
+                                                              sorted(cnt.items(), key=lambda kv: -kv[1])))
+    parts.append("more events at one instant than max_cascade allows (e.g. an element's modes switching back "
+                 "and forth without time advancing): the switching logic of these elements, not stiffness")
+    return "; " + "; ".join(parts)
+
+
 def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, sample: list[str] | None = None,
               x0: np.ndarray | None = None, d0: np.ndarray | None = None, t0: float = 0.0,
               outputs: list[str] | None = None, energy: bool | None = None) -> Result:
@@ -684,12 +712,13 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
         state = {cm.state_names[i]: float(fx[i]) for i in range(nx)}
         worst = ", ".join(f"{k}={v:.6g}" for k, v in list(state.items())[: min(nx, 12)])
         hint = ""
-        if rc in (BG_ERR_NONFINITE, BG_ERR_STEPSIZE, BG_ERR_MAXSTEPS, BG_ERR_WALLTIME, BG_ERR_CASCADE):
+        if rc in (BG_ERR_NONFINITE, BG_ERR_STEPSIZE, BG_ERR_MAXSTEPS, BG_ERR_WALLTIME):
             dg = diagnose(cm, p, opts, float(r.fail_t), fx, df[:nd],
                           x0, d0a if d0a is not None else cm.init_modes(t0, x0, p, np.zeros(max(d["nu"], 1))),
                           duration=duration)
-            if rc != BG_ERR_CASCADE or dg["problem"]:
-                hint = f"; {dg['hint']}" + (f"; stiffest: {dg['stiffest']}" if dg["stiffest"] else "")
+            hint = f"; {dg['hint']}" + (f"; stiffest: {dg['stiffest']}" if dg["stiffest"] else "")
+        elif rc == BG_ERR_CASCADE:
+            hint = _cascade_hint(cm, msg, float(r.fail_t), ev_t[: min(int(r.n_events), ecap)], ev_g, ev_mb)
         if rc in (BG_ERR_MAXSTEPS, BG_ERR_WALLTIME) and opts.method == "rk4":
             hint += f"; rk4 at dt = {opts.dt:.3g} s takes {math.ceil(duration / opts.dt)} grid steps for {duration:.6g} s"
         if rc == BG_ERR_MAXSTEPS and opts.max_steps == 0:
