@@ -49,6 +49,9 @@ class _Ctx:
         for ln in self.laws:
             check_ident(src, ln, f"laws.{ln}")
         self.default_cache: dict[tuple[str, str], sp.Expr] = {}
+        self.geom_cache: dict[tuple, sp.Expr] = {}
+        self.run_checks: list[dict] = []       # see Network.run_checks
+        self.frozen: dict[str, str] = {}       # see Network.frozen
         self.claimed: dict[str, str] = {}      # generated coordinate/element name -> the key it came from
         if "g" not in self.params:
             try:
@@ -97,6 +100,25 @@ class _Ctx:
             return self.add_param(f"{law_name}_{pname}", float(val), unit, f"{pname} of law {law_name}")
         return parse_linear_expr(self.src, val, key, self.syms())
 
+    def geometry(self, val: Any, key: str, owner: str, pname: str) -> sp.Expr:
+        """A length (m) of the layout bound once per (owner, name, value): a literal becomes one
+        parameter however often it is read (a pier height serves the footing lever arm and the
+        seat check)."""
+        ck = (owner, pname, repr(val))
+        if ck not in self.geom_cache:
+            self.geom_cache[ck] = self.binding(val, key, owner, pname, "m")
+        return self.geom_cache[ck]
+
+    def run_check(self, what: str, expr: sp.Expr, domain: str) -> None:
+        """Replay a load-time check on every run-time parameter vector (when it depends on any)."""
+        if as_expr(expr).free_symbols:
+            self.run_checks.append({"what": what, "expr": sp.sstr(expr), "domain": domain})
+
+    def freeze(self, expr: sp.Expr, why: str) -> None:
+        """The parameters of ``expr`` are consumed when the file is loaded (``why``)."""
+        for s in sorted(as_expr(expr).free_symbols, key=str):
+            self.frozen.setdefault(str(s), why)
+
     def law(self, law_name: Any, key: str, supplied: dict[str, sp.Expr], carried: sp.Expr | None = None,
             allow_none: bool = False):
         """Resolve a named law instance -> (law type, {param: expr}, options).
@@ -143,6 +165,19 @@ class _Ctx:
                 out[spec.name] = self.binding(tbl[spec.name], k, law_name, spec.name, spec.unit)
             elif spec.name in supplied:
                 out[spec.name] = supplied[spec.name]
+        if ltype == "footing_soil":
+            # the Gazetas formulas differ with the longer side: fixed here from the values (the
+            # compiled model refuses a run-time parameter set that flips it, see ir.param_checks)
+            across = self.value(out["B_trans"]) >= self.value(out["L_long"])
+            opts["long_side"] = "across" if across else "longitudinal"
+            if across:
+                self.run_check(f"B_trans - L_long of footing law '{law_name}' (its long side lies across the bridge, "
+                               "fixed when the file was read: edit the file to turn the footing)",
+                               out["B_trans"] - out["L_long"], ">=0")
+            else:
+                self.run_check(f"L_long - B_trans of footing law '{law_name}' (its long side lies along the bridge, "
+                               "fixed when the file was read: edit the file to turn the footing)",
+                               out["L_long"] - out["B_trans"], ">0")
         if ltype == "pounding" and opts.get("variant") in ("clip", "approach") and "zeta" not in tbl:
             e = self.value(out.get("e", sp.Float(0.65)))
             try:
@@ -153,6 +188,8 @@ class _Ctx:
                 self.default_cache[(law_name, "zeta")] = self.add_param(
                     f"{law_name}_zeta", z, "-", f"impact damping ratio giving e = {e!r} for the {opts['variant']} law")
             out["zeta"] = self.default_cache[(law_name, "zeta")]
+            self.freeze(out.get("e", sp.Integer(0)), f"the {opts['variant']} pounding law '{law_name}' turns e into its "
+                        f"damping ratio when the file is read: edit e in the file, or override {law_name}_zeta")
         if ltype in ("hertzdamp", "jankowski") and opts.get("damping") == "calibrated" and "xi" not in tbl:
             from .elements import xi_from_restitution
             e = self.value(out["e"])
@@ -165,6 +202,8 @@ class _Ctx:
                     f"{law_name}_xi", xi, "-",
                     f"damping constant giving e = {e!r} in one impact ({ltype}, calibrated)")
             out["xi"] = self.default_cache[(law_name, "xi")]
+            self.freeze(out["e"], f"the {ltype} law '{law_name}' calibrates its damping from e when the file is read: "
+                        f"edit e in the file, or override {law_name}_xi")
         ratio_c = ratio_damped and "c" not in tbl and "zeta" in tbl
         for spec in law.params:
             if spec.name in out or spec.optional or (ratio_c and spec.name == "c"):
@@ -218,9 +257,12 @@ class _Ctx:
             if why:
                 where = self.param_key(tbl.get(spec.name), f"{lkey}.{spec.name}") if spec.name in tbl else lkey
                 raise self.src.error(where, f"{spec.name} ({spec.doc}, {spec.unit}) of law '{lkey.rsplit('.', 1)[-1]}' {why}")
-        if law.name == "friction_exact" and "mu_s" in out and self.value(out["mu_s"]) < self.value(out["mu"]):
-            raise self.src.error(f"{lkey}.mu_s", f"static friction mu_s = {self.value(out['mu_s'])!r} must not be "
-                                 f"below the kinetic mu = {self.value(out['mu'])!r}")
+        if law.name == "friction_exact" and "mu_s" in out:
+            if self.value(out["mu_s"]) < self.value(out["mu"]):
+                raise self.src.error(f"{lkey}.mu_s", f"static friction mu_s = {self.value(out['mu_s'])!r} must not be "
+                                     f"below the kinetic mu = {self.value(out['mu'])!r}")
+            self.run_check(f"mu_s - mu of law '{lkey.rsplit('.', 1)[-1]}' (static friction must not be below the "
+                           "kinetic)", out["mu_s"] - out["mu"], ">=0")
 
     def mass_expr(self, val: Any, key: str) -> sp.Expr:
         if isinstance(val, (int, float)) and not isinstance(val, bool):
@@ -253,7 +295,8 @@ def _finish(ctx: _Ctx, name: str, masses, elements, outputs, data, variant, exci
     return Network(name=name, masses=tuple(masses), elements=tuple(elements),
                    params=tuple(ctx.params.values()), outputs=tuple(outputs),
                    excitation=excitation, supports=tuple(supports),
-                   title=str(model.get("title", "")), meta=meta)
+                   title=str(model.get("title", "")), meta=meta, run_checks=tuple(ctx.run_checks),
+                   frozen=tuple(sorted(ctx.frozen.items())))
 
 
 def _excitation(src: Source, model: dict) -> str:
@@ -379,8 +422,10 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
             if len(seats_) != 2:
                 raise src.error(f"{key}.seat", "expected a seat length (m) or [left, right]")
             for j, sv in enumerate(seats_):
-                if ctx.value(ctx.binding(sv, f"{key}.seat", sname, "seat", "m")) <= 0:
+                se = ctx.geometry(sv, f"{key}.seat", sname, "seat")
+                if ctx.value(se) <= 0:
                     raise src.error(f"{key}.seat", "seat length must be positive")
+                ctx.run_check(f"seat length of span {sname} (m)", se, ">0")
         span_extra[sname] = {"seat": seat, "length": s.get("length"), "key": key}
 
     mass_of = {m.name: m.value for m in masses}
@@ -423,10 +468,11 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
             else:
                 if "height" not in u:
                     raise src.error(f"{key}.height", "a pier on a footing needs the lever arm 'height' (m)")
-                L = ctx.binding(u["height"], f"{key}.height", uname, "height", "m")
+                L = ctx.geometry(u["height"], f"{key}.height", uname, "height")
                 if not ctx.value(L) > 0:
                     raise src.error(ctx.param_key(u["height"], f"{key}.height"),
                                     f"pier height must be positive, got {ctx.value(L)!r} m")
+                ctx.run_check(f"height of pier {uname} (the footing rotation's lever arm, m)", L, ">0")
                 uf, th = f"u_{uname}_ftg", f"th_{uname}_ftg"
                 deform = {cap: 1, uf: -1, th: -L}
                 ltype, P, O = ctx.law(ftg["sway"], f"{key}.footing.sway", {}, carried + mass_of[uf])
@@ -459,18 +505,24 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
                                      f"bearing.{sname}.{un}", "bearing", None, ctx, f"spans[{i}].bearings[{j}]"))
             if ltype in FRICTION_LAWS:
                 chk = {"bearing": f"bearing.{sname}.{un}", "output": f"bearing.{sname}.{un}.deformation"}
+                # the seat, span length and pier heights as expressions of the parameters (the run
+                # evaluates them with its own parameter values: a --set of a seat or a height reaches
+                # the check) and as the numbers of the file
                 if ex["seat"] is not None:
                     sv = ex["seat"][j] if isinstance(ex["seat"], list) else ex["seat"]
-                    chk["seat"] = ctx.value(ctx.binding(sv, f"{ex['key']}.seat", sname, "seat", "m"))
+                    se = ctx.geometry(sv, f"{ex['key']}.seat", sname, "seat")
+                    chk["seat"], chk["seat_expr"] = ctx.value(se), sp.sstr(se)
                 if ex["length"] is not None:
-                    Ld = ctx.value(ctx.binding(ex["length"], f"{ex['key']}.length", sname, "length", "m"))
+                    Ld = ctx.geometry(ex["length"], f"{ex['key']}.length", sname, "length")
                     piers = [unit_by_name[u] for u in ends if unit_by_name[u]["type"] == "pier"]
-                    hts = [ctx.value(ctx.binding(pu["height"], "height", pu["name"], "height", "m"))
+                    hts = [ctx.geometry(pu["height"], f"units[{pu['index']}].height", pu["name"], "height")
                            for pu in piers if "height" in pu]
                     here = unit_by_name[un]
-                    Hc = (ctx.value(ctx.binding(here["height"], "height", un, "height", "m"))
-                          if here["type"] == "pier" and "height" in here else (sum(hts) / len(hts) if hts else 0.0))
-                    chk["aashto_N"] = aashto_seat_length(Ld, Hc)
+                    Hc = (ctx.geometry(here["height"], f"units[{here['index']}].height", un, "height")
+                          if here["type"] == "pier" and "height" in here
+                          else (sp.Add(*hts) / len(hts) if hts else sp.Integer(0)))
+                    N = as_expr(aashto_seat_length(Ld, Hc))
+                    chk["aashto_N"], chk["aashto_expr"] = ctx.value(N), sp.sstr(N)
                     chk["aashto_required"] = 1.5 * chk["aashto_N"]
                 seat_checks.append(chk)
 

@@ -734,13 +734,18 @@ def _footing_soil(P, O):
 
 def gazetas_symbolic(Ll, Bt, G, nu, D, dd, component, embedded, long_side="auto"):
     """Gazetas (1991) longitudinal sway (kN/m) or rocking (kN m/rad) stiffness as an expression.
-    ``Ll``, ``Bt``: footing size along / across the bridge; the long side is found from their
-    values when they are numbers, else taken across the bridge (as for the reference bridge)."""
-    across = True
-    try:
-        across = float(Bt) >= float(Ll)
-    except TypeError:
-        across = long_side != "longitudinal"
+    ``Ll``, ``Bt``: footing size along / across the bridge (m). The formulas differ with the side
+    that is longer: ``long_side`` "across" or "longitudinal" (the bridge builder sets it from the
+    parameter values at load, and the compiled model refuses a run-time value that flips it);
+    "auto" decides from the values when they are numbers."""
+    if long_side in ("across", "longitudinal"):
+        across = long_side == "across"
+    else:
+        try:
+            across = float(Bt) >= float(Ll)
+        except TypeError:
+            raise ValueError("footing_soil: the orientation of a footing given by parameters must be "
+                             "resolved (long_side 'across' or 'longitudinal')") from None
     if across:   # the long side is transverse: longitudinal motion along the short side (K_y, K_rx)
         L, B = Bt / 2, Ll / 2
         chi = B / L

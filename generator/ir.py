@@ -277,6 +277,12 @@ def param_checks(net) -> list[dict]:
             seen.add(key)
             out.append({"what": f"{k} ({spec.doc}) of law '{el.law_name or el.law}' ({el.display})",
                         "expr": sp.sstr(v), "domain": spec.domain})
+    seen_rc = set()
+    for c in getattr(net, "run_checks", ()):
+        k = (c["expr"], c["domain"])
+        if k not in seen_rc:
+            seen_rc.add(k)
+            out.append(dict(c))
     return out
 
 
@@ -606,6 +612,8 @@ class _Lowering:
         if net.seat_checks:
             meta["seat_checks"] = [dict(c) for c in net.seat_checks]
         meta["param_checks"] = param_checks(net)
+        if getattr(net, "frozen", ()):
+            meta["frozen_params"] = {k: why for k, why in net.frozen}
         ir = ModelIR(name=net.name, title=net.title, states=self.states, modes=self.modes, params=self.params,
                      n_user_params=self.n_user, inputs=self.inputs, guards=self.guards, outputs=self.outputs_,
                      blocks=self.blocks, accel=self.accel, qdot=[(i, self.n + i) for i in range(self.n)],

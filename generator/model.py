@@ -105,6 +105,7 @@ class CompiledModel:
         if overrides is not None and not isinstance(overrides, dict):
             raise TopologyError(f"params must be a dict of name -> value, got {type(overrides).__name__}",
                                 self.name, "params")
+        frozen = self.ir.meta.get("frozen_params", {})
         for k, v in (overrides or {}).items():
             if k not in names:
                 raise TopologyError(f"unknown parameter '{k}'; parameters: {', '.join(names)}", self.name, "--set")
@@ -112,6 +113,9 @@ class CompiledModel:
                 p[names.index(k)] = parse_float(v)
             except ExprError as exc:
                 raise TopologyError(str(exc), self.name, f"--set {k}") from None
+            if k in frozen and p[names.index(k)] != self.ir.params[names.index(k)].default:
+                raise TopologyError(f"parameter '{k}' is read only when the file is loaded ({frozen[k]}); "
+                                    "a run-time value would change nothing", self.name, f"--set {k}")
         if overrides:
             self.check_params(p[:n])
         getattr(self.lib, f"{self.ir.prefix}_derived_params")(_dp(p))
@@ -227,7 +231,25 @@ class CompiledModel:
                 raise TopologyError(f"unknown output '{unknown[0]}'; outputs: {', '.join(self.output_names)}",
                                     self.name, "sample")
         p = self.params(params)
-        return integrate(self, np.asarray(acc, dtype=float), dt_rec, p, opts, sample, **kw)
+        res = integrate(self, np.asarray(acc, dtype=float), dt_rec, p, opts, sample, **kw)
+        if params and res.meta.get("seat_checks"):
+            res.meta = {**res.meta, "seat_checks": self._seat_checks_at(res.meta["seat_checks"], p)}
+        return res
+
+    def _seat_checks_at(self, checks: list, p) -> list:
+        """The seat checks with their seat (m) and AASHTO N (m) evaluated at this run's parameters
+        (a --set of a seat, a span length or a pier height reaches the unseating report)."""
+        vals = dict(zip(self.param_names, (float(v) for v in p[: self.ir.n_user_params])))
+        out = []
+        for c in checks:
+            c = dict(c)
+            if "seat_expr" in c:
+                c["seat"] = evaluate(c["seat_expr"], vals)
+            if "aashto_expr" in c:
+                c["aashto_N"] = evaluate(c["aashto_expr"], vals)
+                c["aashto_required"] = 1.5 * c["aashto_N"]
+            out.append(c)
+        return out
 
     def run_many(self, records, params: dict | list[dict] | None = None, outputs: list[str] | None = None,
                  options: Options | None = None, workers: int = 1, pga: float | None = None) -> np.ndarray:

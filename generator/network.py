@@ -123,6 +123,12 @@ class Network:
     source: str = field(default="", compare=False)    # the file it was read from (error messages only)
     free_masses: bool = field(default=False, compare=False)  # [model] free_masses: unheld masses intended
     seat_checks: tuple = field(default=(), compare=False)    # movable bearings vs their seats (dicts, m)
+    # run-time checks the builder adds beyond the law domains (dicts: what, expr over parameter
+    # names, domain key of generator.expr.DOMAIN_TEXT), e.g. a pier height > 0, mu_s - mu >= 0
+    run_checks: tuple = field(default=(), compare=False)
+    # parameters read only when the file is loaded ((name, why) pairs): a run-time override of
+    # one would change nothing, so the compiled model refuses it
+    frozen: tuple = field(default=(), compare=False)
 
     def param_values(self) -> dict[str, float]:
         return {p.name: p.value for p in self.params}

@@ -1,0 +1,111 @@
+"""What the file fixes at load time stays true at run time (red-team findings, this session).
+
+A run-time parameter (``--set``, ``params=``) used to bypass checks and decisions made when
+the file was read: a seat or pier height changed the model but not the unseating report, a
+footing's orientation picked the wrong Gazetas formula, an impact law calibrated from e at
+load ignored a later e, a zero pier height or mu < mu_s ran. Each is now either re-evaluated
+with the run's parameters or refused with the key named.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+
+TWO = (REPO / "examples" / "two_span" / "bridge.toml").read_text()
+T = np.arange(0.0, 6.0, 0.01)
+ACC = 4.0 * np.sin(2 * np.pi * 1.1 * T) * np.exp(-0.4 * T)          # m/s^2
+
+
+def _two(tmp_path, name, edit):
+    text = edit(TWO.replace('name = "two_span"', f'name = "{name}"'))
+    assert text != TWO
+    p = tmp_path / f"{name}.toml"
+    p.write_text(text)
+    return p
+
+
+def _seats(text, seat="seat_len", length="L_span", s2_seat="0.5"):
+    text = text.replace('[laws.fixed_bearing]', 'seat_len = { value = 0.40, unit = "m" }\n\n[laws.fixed_bearing]', 1)
+    lines, out, span = text.splitlines(), [], 0
+    for ln in lines:
+        out.append(ln)
+        if ln.strip() == "[[spans]]":
+            span += 1
+            out.append(f"seat = {seat}" if span == 1 else f"seat = {s2_seat}")
+            out.append(f"length = {length}" if span == 1 else "length = 35.0")
+    return "\n".join(out) + "\n"
+
+
+def test_a_run_time_seat_or_height_reaches_the_unseating_report(tmp_path):
+    from generator.model import load_model
+    m = load_model(_two(tmp_path, "seats", lambda t: _seats(t, '"seat_len"', '"L_span"')))
+    edited = load_model(_two(tmp_path, "seats_edited", lambda t: _seats(t, '"seat_len"', '"L_span"').replace(
+        "seat_len = { value = 0.40", "seat_len = { value = 0.05").replace("L_pier       = { value = 12.0",
+                                                                         "L_pier       = { value = 30.0")))
+    by_set = m.simulate(ACC, 0.01, params={"seat_len": 0.05, "L_pier": 30.0}).unseating()
+    by_file = edited.simulate(ACC, 0.01).unseating()
+    assert set(by_set) == set(by_file) == {"bearing.S1.A1", "bearing.S2.A2"}
+    for b in by_set:
+        for k in ("seat", "aashto_N", "aashto_required", "peak_slip", "unseated"):
+            assert by_set[b][k] == pytest.approx(by_file[b][k], rel=1e-12), (b, k)
+    assert by_set["bearing.S1.A1"]["seat"] == 0.05
+    # AASHTO N = 0.2 + 0.0017 L + 0.0067 H (m), H the pier height beside the abutment's span
+    assert by_set["bearing.S1.A1"]["aashto_N"] == pytest.approx(0.2 + 0.0017 * 35 + 0.0067 * 30, rel=1e-12)
+    # a literal seat is one parameter (it was three, two of them changing nothing)
+    assert [n for n in m.param_names if n.startswith("S2_seat")] == ["S2_seat"]
+
+
+def test_a_footing_long_along_the_bridge_uses_its_own_gazetas_formula_and_keeps_it(tmp_path):
+    from generator import mechanics, topology
+    from generator.elements import gazetas_footing
+    from generator.errors import TopologyError
+    from generator.model import load_model
+
+    def soil(text):
+        for comp in ("sway", "rocking"):
+            old = text[text.index(f"[laws.footing_{comp}]"):]
+            old = old[: old.index("\n\n")]
+            text = text.replace(old, f'[laws.footing_{comp}]\ntype = "footing_soil"\ncomponent = "{comp}"\n'
+                                     'L_long = 14.0\nB_trans = 6.0\nG = 1.0e5\nnu = 0.3\nzeta = "zeta_str"')
+        return text
+    p = _two(tmp_path, "soil", soil)
+    sm = mechanics.derive(topology.load(p))
+    k = {dict(em.element.options)["component"]: float(em.k0.xreplace(sm.values()))
+         for em in sm.elements if em.element.law == "footing_soil"}
+    ref = gazetas_footing(14.0, 6.0, 1.0e5, 0.3)
+    # the numeric Gazetas functions and the law agree (rocking was 9.29e7 for 1.097e8 before: 15 % soft)
+    assert k["sway"] == pytest.approx(ref["K_sway"], rel=1e-12)
+    assert k["rocking"] == pytest.approx(ref["K_rock"], rel=1e-12)
+    with pytest.raises(TopologyError, match=r"L_long - B_trans of footing law 'footing_rocking'.* must be > 0"):
+        load_model(p).simulate(ACC, 0.01, params={"footing_rocking_B_trans": 20.0})
+
+
+def test_parameters_consumed_at_load_are_refused_at_run_time(tmp_path):
+    from generator.errors import TopologyError
+    from generator.model import load_model
+    p = _two(tmp_path, "clip", lambda t: t.replace('[laws.pounding]\ntype = "pounding"',
+                                                   '[laws.pounding]\ntype = "pounding"\nvariant = "clip"'))
+    m = load_model(p)
+    e = m.ir.params[m.param_names.index("e_imp")].default
+    m.simulate(ACC, 0.01, params={"e_imp": e})                # its own value: nothing changes, allowed
+    with pytest.raises(TopologyError, match=r"'e_imp' is read only when the file is loaded \(the clip pounding law"):
+        m.simulate(ACC, 0.01, params={"e_imp": 0.9})
+    m.simulate(ACC, 0.01, params={"pounding_zeta": 0.2})      # the damping ratio itself is a run-time value
+    keep = load_model(REPO / "examples" / "two_span" / "bridge.toml")
+    a = keep.simulate(ACC, 0.01, params={"e_imp": 0.3}).peak("joint.A1-P1")["absmax"]
+    b = keep.simulate(ACC, 0.01, params={"e_imp": 0.9}).peak("joint.A1-P1")["absmax"]
+    assert a != b                                             # 'keep' is symbolic in e: overrides work
+
+
+def test_load_time_geometry_and_friction_checks_hold_at_run_time():
+    from generator.errors import TopologyError
+    from generator.model import load_model
+    m = load_model(REPO / "examples" / "two_span" / "bridge.toml")
+    with pytest.raises(TopologyError, match=r"height of pier P1 .* = L_pier is 0.0; it must be > 0"):
+        m.simulate(ACC, 0.01, params={"L_pier": 0.0})
+    s = load_model(REPO / "examples" / "networks" / "block_stickslip.toml")
+    mu_s = s.ir.params[s.param_names.index("mus")].default
+    with pytest.raises(TopologyError, match=r"mu_s - mu of law 'slide' .* must be >= 0"):
+        s.simulate(ACC, 0.01, params={"mu": mu_s + 0.1})
