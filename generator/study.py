@@ -21,6 +21,15 @@ models/<sha256 of metadata>.json, computed.log}``, ``records/L<i>_R<nn>_<recipe 
 (+ ``.sha256``), ``tables/``, ``figures/``, ``summary.json`` (with provenance: software,
 machine, wall time per phase, the fingerprints behind every table).
 
+Records: every record of the plan is read and checked before any analysis runs (a folder
+source before anything is written): a file that is not a record, whose columns do not fit a
+variant's supports (multi-support records are matched to the model's supports by the names of
+their ``# t A B`` header, :meth:`~generator.motions.records.Record.for_supports`, else by
+position) or, with ``scaling = "pga"``, that is all zero, is bad input (RecordError naming the
+file, exit 2), not a failed analysis. A folder source without ``records.pattern`` takes the
+``*.txt`` and ``*.AT2``/``*.at2`` files only. ``scaling = "none"`` runs the records as they are
+and allows one level (a label, said so in the tables and summary.json).
+
 Execution: serial, a local process pool (``--workers N``, default all cores) or a Dask
 cluster (``--dask tcp://host:port`` or ``--dask local``). Models are built once per worker
 process from the build cache, never per task.
@@ -102,8 +111,13 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     check_keys(src, st, {"name", "topology", "variants", "levels", "scaling", "outputs", "doc"}, "study",
                required=("name", "topology", "levels", "outputs"))
     _check_name(src, "study.name", st["name"])
-    for o in st["outputs"] if isinstance(st["outputs"], list) else []:
+    if not (isinstance(st["outputs"], list) and st["outputs"] and all(isinstance(o, str) for o in st["outputs"])):
+        raise src.error("study.outputs", f"expected a non-empty list of output names, got {st['outputs']!r}")
+    for o in st["outputs"]:
         _check_name(src, "study.outputs", o)
+    dup = next((o for i, o in enumerate(st["outputs"]) if o in st["outputs"][:i]), None)
+    if dup is not None:
+        raise src.error("study.outputs", f"'{dup}' is listed twice (each output is one column of the tables)")
     for v in st.get("variants") or []:
         _check_name(src, "study.variants", v)
     topo = (p.parent / st["topology"]).resolve()
@@ -118,6 +132,10 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     scaling = st.get("scaling", "pga")
     if scaling not in ("pga", "none"):
         raise src.error("study.scaling", f"'{scaling}' is not 'pga' or 'none'")
+    if scaling == "none" and len(levels) > 1:
+        raise src.error("study.scaling", f"'none' runs the records as they are, so the {len(levels)} study.levels "
+                                         f"would all be the same analyses: give one level (a label) or scaling = "
+                                         f"'pga'")
     rec = data["records"]
     source = rec.get("source")
     if source == "simqke":
@@ -134,7 +152,7 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
             raise src.error("records.damping", f"a damping ratio is below 1, got {rec['damping']}")
     elif source == "folder":
         check_keys(src, rec, {"source", "path", "pattern"}, "records", required=("path",))
-        pat = str(rec.get("pattern", "*"))
+        pat = str(rec.get("pattern", "*.txt"))
         if "\0" in pat or pat.startswith(("/", "\\")) or ".." in re.split(r"[/\\]", pat):
             raise src.error("records.pattern", f"pattern '{pat}' may not leave the record folder ('..' or an "
                                                f"absolute path)")
@@ -354,14 +372,51 @@ def make_record(recipe: dict, path: str, title: str, run_id: str = "") -> str:
     return str(p)
 
 
+RECORD_SUFFIXES = (".txt", ".at2")
+"""The files a folder-source study takes without a ``records.pattern``: text and PEER AT2
+records (any case), not the checksums (``*.sha256``), READMEs or plots beside them."""
+
+
 def folder_records(spec: StudySpec) -> list[str]:
+    """The record files of a folder-source study, sorted: those matching ``records.pattern``,
+    or without one every ``*.txt``, ``*.AT2`` / ``*.at2`` file (:data:`RECORD_SUFFIXES`)."""
     folder = Path(spec.records["path"]).resolve()
-    pat = spec.records.get("pattern", "*")
+    pat = spec.records.get("pattern")
     files = []
-    for p in sorted(folder.glob(pat)):
+    for p in sorted(folder.glob(pat or "*")):
+        if pat is None and p.suffix.lower() not in RECORD_SUFFIXES:
+            continue
         if p.is_file() and p.resolve().is_relative_to(folder):
             files.append(str(p))
     return files
+
+
+def check_records(spec: StudySpec, files, models: dict) -> dict:
+    """Read and validate every record file of the plan before any analysis runs: the file is a
+    record, it has one acceleration column per support of every variant's model (a header
+    naming the supports must name the model's, :meth:`Record.for_supports`) and, with
+    ``scaling = "pga"``, it can be scaled (not all zero). Raises RecordError naming the file;
+    returns file -> the record's fingerprint part (sha256 of its samples (m/s^2), shape, dt and
+    t0 (s))."""
+    from .motions.records import read_record
+    from .errors import RecordError
+    part: dict = {}
+    for f in files:
+        if f in part:
+            continue
+        r = read_record(f)
+        for m in models.values():
+            sup = m.get("supports")
+            if sup:
+                r.for_supports(sup)
+            elif r.acc.ndim != 1:
+                raise RecordError(f"{f}: the record has {r.acc.shape[1]} acceleration columns but the model "
+                                  f"{m.get('name', '')} has one support (uniform excitation)")
+        if spec.scaling == "pga" and not r.pga > 0:
+            raise RecordError(f"{f}: every sample is zero: the record cannot be scaled to the study's PGA levels")
+        a = np.ascontiguousarray(r.acc, dtype="<f8")
+        part[f] = {"samples_sha256": _sha(a.tobytes()), "shape": list(a.shape), "dt": r.dt, "t0": r.t0}
+    return part
 
 
 def _log(store: Path, line: str) -> None:
@@ -444,6 +499,8 @@ def run_task(t: dict, run_id: str = "") -> dict:
     t0 = time.perf_counter()
     try:
         r = read_record(t["record_file"])
+        if t["model"].get("supports"):
+            r = r.for_supports(t["model"]["supports"])     # columns by the header's support names
         if t["scaling"] == "pga":
             r = r.scaled_to_pga(level)
         cm = _model(t["model"])
@@ -709,7 +766,7 @@ def _build_models(spec: StudySpec, store: Path) -> dict:
         models[str(v)] = {"lib": str(cm.path), "metadata_file": str(mf), "metadata_sha256": md_sha, "_text": md_text,
                           "model_hash": cm.ir.model_hash(), "params": {**cm.defaults(), **over},
                           "param_vector": [float(x) for x in p], "topology": spec.topology, "variant": v,
-                          "name": cm.name}
+                          "name": cm.name, "supports": list(cm.ir.supports) if cm.ir.multi else None}
         known |= set(cm.param_names)
         missing = [o for o in spec.outputs if o not in cm.output_names]
         if missing:          # before any analysis runs (they would all fail)
@@ -750,29 +807,20 @@ def _what_changed(old: dict | None, new: dict) -> list[str]:
                 if v in a:
                     for part in ("equations", "parameters"):
                         if a[v].get(part) != b[v].get(part):
-                            why.append(f"model {v} {part} changed")
+                            why.append(f"model {'(default variant)' if v == 'None' else v} {part} changed")
         else:
             why.append(f"{k} changed")
     return why
 
 
-def plan(spec: StudySpec, out: Path, models: dict, rec_files: dict, n_rec: int) -> list[dict]:
+def plan(spec: StudySpec, out: Path, models: dict, rec_files: dict, n_rec: int,
+         rec_part: dict | None = None) -> list[dict]:
     """Every analysis of the study, each with its fingerprint: the model (hash of the
     equations and the full parameter vector), the record (sha256 of its samples, dt, t0, the
     scaling), the integrator options, the outputs, the numbers version."""
-    from .motions.records import read_record
-    from .errors import RecordError
     integ = _integrator(spec)
-    rec_part: dict = {}
-    for key, f in rec_files.items():
-        if f in rec_part:
-            continue
-        try:
-            r = read_record(f)
-            a = np.ascontiguousarray(r.acc, dtype="<f8")
-            rec_part[f] = {"samples_sha256": _sha(a.tobytes()), "shape": list(a.shape), "dt": r.dt, "t0": r.t0}
-        except RecordError:
-            rec_part[f] = {"unreadable_file_sha256": _file_sha(f)}    # the task fails and says why
+    if rec_part is None or not set(rec_files.values()) <= set(rec_part):
+        rec_part = check_records(spec, rec_files.values(), models)     # a bad record stops the study here
     tasks = []
     for v in spec.variants:
         m = models[str(v)]
@@ -788,7 +836,7 @@ def plan(spec: StudySpec, out: Path, models: dict, rec_files: dict, n_rec: int) 
                               "level": lev, "li": li, "rec": i, "record_file": f, "scaling": spec.scaling,
                               "integrator": integ, "outputs": list(spec.outputs), "history": hist,
                               "model": {k: m[k] for k in ("lib", "metadata_file", "metadata_sha256", "params",
-                                                          "topology", "variant")},
+                                                          "topology", "variant", "supports")},
                               "out": str(out)})
     return tasks
 
@@ -861,6 +909,17 @@ def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force) -> di
     models = _build_models(spec, S["store"])
     spec.models = {v: {"lib": m["lib"], "metadata_file": m["metadata_file"]} for v, m in models.items()}
     timings["models_s"] = time.perf_counter() - t0
+    rec_part = None
+    if spec.records["source"] == "folder":
+        # every record is read and checked before anything is written or run: a file that is not a
+        # record (or does not fit a variant's supports) is bad input, not a failed analysis
+        t0 = time.perf_counter()
+        files = folder_records(spec)
+        if not files:
+            raise StudyError(f"{spec.records['path']}: no record files (pattern "
+                             f"'{spec.records.get('pattern', '*.txt, *.AT2, *.at2')}')")
+        rec_part = check_records(spec, files, models)
+        timings["check_records_s"] = time.perf_counter() - t0
     comps = _components(spec, models)
     old = _load_manifest(out)
     existed = _has_store(out)
@@ -904,9 +963,7 @@ def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force) -> di
             _map(kind, ex, make_record, todo, rec_done, window)
             store_info["records_generated"] = len(todo)
         else:
-            files = folder_records(spec)
-            if not files:
-                raise StudyError(f"{spec.records['path']}: no record files")
+            files = list(rec_part)
             n_rec = len(files)
             for li in range(len(spec.levels)):
                 for i, f in enumerate(files):
@@ -914,7 +971,7 @@ def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force) -> di
         timings["records_s"] = time.perf_counter() - t0
         # plan, manifest, what is kept
         t0 = time.perf_counter()
-        tasks = plan(spec, out, models, rec_files, n_rec)
+        tasks = plan(spec, out, models, rec_files, n_rec, rec_part)
         old_plan = set((old or {}).get("plan", {}))
         kept, todo, corrupt = [], [], []
         reasons: dict[str, int] = {}
@@ -1045,6 +1102,10 @@ def load_results(out: Path, tasks: list | None = None) -> list[dict]:
     return res
 
 
+UNSCALED_NOTE = ("scaling 'none': the records are run as they are, each at its own PGA; the level is a label, "
+                 "not a PGA the records were scaled to")
+
+
 def aggregate(spec: StudySpec, out: Path, tasks: list | None = None) -> dict:
     """Statistics per (variant, level, output) over the records; limits and fragility.
     Only the results of the current plan are used (peaks in m)."""
@@ -1088,7 +1149,8 @@ def aggregate(spec: StudySpec, out: Path, tasks: list | None = None) -> dict:
                                "fragility_lognormal": lognormal_fragility(lv, k, n)})
     return {"study": spec.name, "n_results": len(res), "n_failed": len(failed),
             "failed": [{"task": f["task"], "record_file": f["record_file"], "error": f["error"]} for f in failed],
-            "fit": spec.fit, "probability": spec.probability,
+            "fit": spec.fit, "probability": spec.probability, "scaling": spec.scaling,
+            **({"level_note": UNSCALED_NOTE} if spec.scaling == "none" else {}),
             "fit_note": "the 90 % value of each cell is the Gumbel type-I fit named in 'fit'; all three fits "
                         "(moments, gumbel1958, mle) are listed per cell. With 10 records the fits differ by more "
                         "than many model differences.",
@@ -1170,10 +1232,12 @@ def write_tables(spec: StudySpec, summary: dict, out: Path) -> None:
             for stat in ("mean", "gumbel90"):
                 vals = [cell.get((v, lev, o), {}).get(stat, math.nan) * 100 for o in outs for v in spec.variants]
                 label = stat if stat == "mean" else f"gumbel90 ({spec.fit})"
-                md.append(f"| {lev:g} g | {label} | " + " | ".join(f"{x:.2f}" for x in vals) + " |")
+                lev_s = f"{lev:g} g" if spec.scaling == "pga" else f"{lev:g} (unscaled)"
+                md.append(f"| {lev_s} | {label} | " + " | ".join(f"{x:.2f}" for x in vals) + " |")
                 w.writerow([lev, stat] + [f"{x:.4f}" for x in vals])
         _put(tdir / f"{tname}.csv", buf.getvalue())
-        _put(tdir / f"{tname}.md", f"Peak {tname} (cm)\n\n" + "\n".join(md) + "\n")
+        note = f"\n\n{UNSCALED_NOTE}." if spec.scaling == "none" else ""
+        _put(tdir / f"{tname}.md", f"Peak {tname} (cm){note}\n\n" + "\n".join(md) + "\n")
 
 
 def figures(spec: StudySpec, summary: dict, out: Path) -> list[str]:
@@ -1241,6 +1305,8 @@ def _print_summary(summary: dict, out: Path) -> None:
         print(f"store: {st['message']}")
     for f in summary.get("failed", []):
         print(f"  failed: {f['task']}: {f['error']}")
+    if summary.get("level_note"):
+        print(f"note: {summary['level_note']}")
     print(f"results in {out}/ (summary.json, tables/, figures/)")
 
 

@@ -435,3 +435,23 @@ def test_an_output_folder_that_is_a_file_is_one_line(base, tmp_path):
     (tmp_path / "f").write_text("")
     with pytest.raises(StudyError, match="cannot use as the study's output folder"):
         study.run_study(study.load_study(base[0]), tmp_path / "f", workers=1, quiet=True)
+
+
+@pytest.mark.parametrize("old,new,key,words", [
+    ('outputs = ["unit.A1", "unit.P1", "joint.A1-P1"]', 'outputs = ["unit.A1", "unit.P1", "unit.A1"]',
+     "study.outputs", "'unit.A1' is listed twice"),
+    ('outputs = ["unit.A1", "unit.P1", "joint.A1-P1"]', 'outputs = "unit.A1"', "study.outputs",
+     "expected a non-empty list of output names"),
+    ("levels = [0.2, 0.5]", 'levels = [0.2, 0.5]\nscaling = "none"', "study.scaling",
+     "the 2 study.levels would all be the same analyses"),
+])
+def test_study_that_would_report_the_same_analyses_twice_is_refused(tmp_path, old, new, key, words):
+    s = write_study(tmp_path)
+    s.write_text(s.read_text().replace(old, new))
+    with pytest.raises(TopologyError) as e:
+        study.load_study(s)
+    msg = str(e.value)
+    assert str(s) in msg and f"key '{key} (line " in msg and words in msg and "\n" not in msg
+    s.write_text(s.read_text().replace("levels = [0.2, 0.5]", "levels = [0.5]"))
+    if "none" in new:
+        assert study.load_study(s).scaling == "none"      # one level (a label) is fine

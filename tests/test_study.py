@@ -13,7 +13,7 @@ import pytest
 
 from conftest import REPO, write
 from generator import stats, study, won2008
-from generator.errors import StudyError
+from generator.errors import RecordError, StudyError
 
 STUDY = """
 [study]
@@ -118,23 +118,185 @@ def test_study_killed_and_resumed_equals_an_uninterrupted_run(tmp_path):
     assert computed() == ids
 
 
-def test_failed_task_is_reported_and_the_rest_finishes(tmp_path):
+def _folder_of_records(tmp_path, n=2, duration=8.0):
     recs = tmp_path / "recs"
     recs.mkdir()
     from generator.motions import simqke, spectra
     from generator.motions.records import write_text
-    for i in range(2):
-        rec, _ = simqke.generate(spectra.moct2005(0.3), 50 + i, simqke.SimqkeOptions(duration=8.0))
+    for i in range(n):
+        rec, _ = simqke.generate(spectra.moct2005(0.3), 50 + i, simqke.SimqkeOptions(duration=duration))
         write_text(recs / f"r{i}.txt", rec)
+    return recs
+
+
+def test_a_bad_record_in_the_folder_stops_the_study_before_any_analysis(tmp_path):
+    recs = _folder_of_records(tmp_path)
     (recs / "r9.txt").write_text("0 0.0\n0.01 0.1\n0.02 oops\n")
     s = small_study(tmp_path, source="folder", records='path = "recs"\npattern = "*.txt"')
     out = tmp_path / "out"
     r = _run_cli(["study", str(s), "-o", str(out), "--workers", "2"])
-    assert r.returncode == 1
-    summ = json.loads((out / "summary.json").read_text())
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert f"{recs / 'r9.txt'}: line 3: expected numbers" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (out / "store").exists() and not (out / "summary.json").exists()    # nothing run, nothing written
+
+
+def test_without_a_pattern_only_record_files_are_taken(tmp_path):
+    recs = _folder_of_records(tmp_path, duration=4.0)
+    (recs / "r0.txt.sha256").write_text("0" * 64 + "\n")
+    (recs / "README.md").write_text("# records of the study\n")
+    (recs / "r2.AT2").write_text("PEER\nev\nACCELERATION TIME SERIES IN UNITS OF G\nNPTS= 3, DT= 0.01 SEC\n"
+                                 "0.0 0.1 -0.05\n")
+    spec = study.load_study(small_study(tmp_path, source="folder", records='path = "recs"'))
+    assert [os.path.basename(f) for f in study.folder_records(spec)] == ["r0.txt", "r1.txt", "r2.AT2"]
+    spec.records["pattern"] = "*"        # a pattern taking the other files: refused before any analysis
+    with pytest.raises(RecordError) as e:
+        study.run_study(spec, tmp_path / "out", workers=1, quiet=True)
+    assert "README.md" in str(e.value) and not (tmp_path / "out" / "store").exists()
+
+
+def test_failed_task_is_reported_and_the_rest_finishes(tmp_path, monkeypatch):
+    recs = _folder_of_records(tmp_path)
+    from generator.motions import simqke, spectra
+    from generator.motions.records import write_text
+    rec, _ = simqke.generate(spectra.moct2005(0.3), 59, simqke.SimqkeOptions(duration=5.0))
+    write_text(recs / "r9.txt", rec)          # a good record whose analyses fail (below)
+    from generator.errors import IntegrationError
+    real = study._model
+
+    class Failing:
+        def __init__(self, cm):
+            self.cm = cm
+
+        def simulate(self, acc, *a, **kw):
+            if len(acc) == rec.n:
+                raise IntegrationError("step size collapsed at t = 1.25 s (test)")
+            return self.cm.simulate(acc, *a, **kw)
+    monkeypatch.setattr(study, "_model", lambda minfo: Failing(real(minfo)))
+    s = small_study(tmp_path, source="folder", records='path = "recs"\npattern = "*.txt"')
+    out = tmp_path / "out"
+    summ = study.run_study(study.load_study(s), out, workers=1, quiet=True)
     assert summ["n_results"] == 2 * 2 * 2 and summ["n_failed"] == 2 * 2
-    assert all("r9.txt" in f["record_file"] and "line 3" in f["error"] for f in summ["failed"])
-    assert "failed" in r.stdout
+    assert all("r9.txt" in f["record_file"] and "IntegrationError: step size collapsed" in f["error"]
+               for f in summ["failed"])
+    assert len(list((out / "store" / "failed").glob("*.json"))) == 4
+
+
+MULTI = """
+[model]
+name = "multi2"
+title = "two sdofs on two supports"
+level = "network"
+excitation = "multi"
+
+[parameters]
+m = {{ value = 100.0, unit = "t" }}
+k1 = {{ value = {k1}, unit = "kN/m" }}
+k2 = {{ value = 3947.8417604357433, unit = "kN/m" }}
+zeta = {{ value = 0.05, unit = "-" }}
+
+[laws.s1]
+type = "kelvin"
+k = "k1"
+zeta = "zeta"
+
+[laws.s2]
+type = "kelvin"
+k = "k2"
+zeta = "zeta"
+
+[[masses]]
+name = "uB"
+mass = "m"
+support = "B"
+
+[[masses]]
+name = "uA"
+mass = "m"
+support = "A"
+
+[[elements]]
+name = "eB"
+law = "s1"
+deformation = "uB"
+
+[[elements]]
+name = "eA"
+law = "s2"
+deformation = "uA"
+"""
+
+MULTI_STUDY = """
+[study]
+name = "multi"
+topology = "multi.toml"
+levels = [{level}]
+scaling = "{scaling}"
+outputs = ["uA", "uB"]
+
+[records]
+source = "folder"
+path = "recs"
+
+[integrator]
+method = "dopri5"
+rtol = 1e-8
+"""
+
+
+def _multi_study(tmp_path, headers, k1="3947.8417604357433", scaling="none", level="1.0"):
+    """Two equal 1 Hz oscillators, uA on support A and uB on support B; each record's B column
+    is 10 x its A column (a 1 Hz sine burst), its columns in the order of its header."""
+    write(tmp_path, "multi.toml", MULTI.format(k1=k1))
+    recs = tmp_path / "recs"
+    recs.mkdir(exist_ok=True)
+    t = 0.01 * np.arange(501)
+    a = {"A": 0.1 * np.sin(2 * np.pi * t) * (t < 3), "B": 1.0 * np.sin(2 * np.pi * t) * (t < 3), "C": 0 * t}
+    for i, h in enumerate(headers):
+        names = h.split()
+        rows = [" ".join([repr(float(ti))] + [repr(float(a[n][j])) for n in names]) for j, ti in enumerate(t)]
+        (recs / f"r{i}.txt").write_text(f"# t {h}\n" + "\n".join(rows) + "\n")
+    return write(tmp_path, "study.toml", MULTI_STUDY.format(level=level, scaling=scaling))
+
+
+def test_multi_support_records_meet_the_model_by_support_name(tmp_path):
+    s = _multi_study(tmp_path, ["A B", "B A"])
+    summ = study.run_study(study.load_study(s), tmp_path / "out", workers=1, quiet=True)
+    res = {r["record"]: r["peaks"] for r in study.load_results(tmp_path / "out")}
+    assert summ["n_failed"] == 0 and len(res) == 2
+    # the same motions, columns in the other order: the same peaks (by position, "B A" swapped them)
+    assert res[1] == res[2]
+    # uB's support moves 10 x uA's, the oscillators are equal and linear: peak uB = 10 x peak uA
+    # (the same steps for both: measured ratio 10 within 2.2e-16 relative; by position it was 0.1)
+    assert res[1]["uB"]["absmax"] == pytest.approx(10 * res[1]["uA"]["absmax"], rel=2e-15)
+    assert summ["scaling"] == "none" and "each at its own PGA" in summ["level_note"]
+
+
+def test_unscaled_tables_say_the_level_is_a_label(tmp_path):
+    spec = study.load_study(small_study(tmp_path, count=2))
+    spec.scaling, spec.levels, spec.variants, spec.outputs = "none", [1.0], [None], ["unit.A1"]
+    cell = {c: 0.0 for c in ("n", "std", "min", "max", "gumbel_moments", "gumbel_gumbel1958", "gumbel_mle")}
+    summary = {"statistics": [{**cell, "variant": None, "level": 1.0, "output": "unit.A1", "mean": 0.0123,
+                               "fit": "moments", "gumbel90": 0.02}]}
+    study.write_tables(spec, summary, tmp_path / "o")
+    md = (tmp_path / "o" / "tables" / "units.md").read_text()
+    assert study.UNSCALED_NOTE in md and "| 1 (unscaled) | mean | 1.23 |" in md
+
+
+def test_multi_support_record_naming_a_support_the_model_lacks_is_refused(tmp_path):
+    s = _multi_study(tmp_path, ["A B", "A C"])
+    r = _run_cli(["study", str(s), "-o", str(tmp_path / "out")])
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert f"{tmp_path / 'recs' / 'r1.txt'}: the header '# t A C' names 'C', not a support of the model and lacks " \
+           f"'B'" in r.stderr
+    assert not (tmp_path / "out" / "store").exists()
+
+
+def test_resume_names_the_default_variant(tmp_path):
+    s = _multi_study(tmp_path, ["A B"])
+    study.run_study(study.load_study(s), tmp_path / "out", workers=1, quiet=True)
+    _multi_study(tmp_path, ["A B"], k1="4000.0")
+    summ = study.run_study(study.load_study(s), tmp_path / "out", workers=1, resume=True, quiet=True)
+    assert summ["store"]["message"] == "0 kept, 1 recomputed (model (default variant) parameters changed)"
 
 
 def test_pool_and_dask_runs_equal_the_serial_run(tmp_path):
