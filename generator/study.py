@@ -768,6 +768,11 @@ def _build_models(spec: StudySpec, store: Path) -> dict:
                           "param_vector": [float(x) for x in p], "topology": spec.topology, "variant": v,
                           "name": cm.name, "supports": list(cm.ir.supports) if cm.ir.multi else None}
         known |= set(cm.param_names)
+        if spec.records.get("source") == "simqke" and cm.ir.multi and len(cm.ir.supports) > 1:
+            raise StudyError(f"{spec.file}: records.source: SIMQKE generates one ground acceleration per record but "
+                             f"{cm.name} has {len(cm.ir.supports)} supports ({', '.join(cm.ir.supports)}): use a "
+                             f"folder of records with one column per support (header '# t "
+                             f"{' '.join(cm.ir.supports)}')")
         missing = [o for o in spec.outputs if o not in cm.output_names]
         if missing:          # before any analysis runs (they would all fail)
             raise StudyError(f"{spec.file}: study.outputs: '{missing[0]}' is not an output of {cm.name}; outputs: "

@@ -291,6 +291,16 @@ def test_multi_support_record_naming_a_support_the_model_lacks_is_refused(tmp_pa
     assert not (tmp_path / "out" / "store").exists()
 
 
+def test_generated_one_support_records_for_a_multi_support_model_are_refused(tmp_path):
+    s = _multi_study(tmp_path, [])
+    s.write_text(s.read_text().replace('source = "folder"\npath = "recs"', 'source = "simqke"\ncount = 2'))
+    with pytest.raises(StudyError) as e:
+        study.run_study(study.load_study(s), tmp_path / "out", workers=1, quiet=True)
+    assert str(e.value).startswith(f"{s}: records.source: SIMQKE generates one ground acceleration per record "
+                                   f"but multi2 has 2 supports (A, B)")
+    assert not (tmp_path / "out" / "store").exists()
+
+
 def test_resume_names_the_default_variant(tmp_path):
     s = _multi_study(tmp_path, ["A B"])
     study.run_study(study.load_study(s), tmp_path / "out", workers=1, quiet=True)

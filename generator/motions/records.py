@@ -39,7 +39,9 @@ _UNIT_RE = re.compile(r"^(cm|m|in)/(s|sec)(\^?2|\*\*2|²|/(s|sec))$|^(g|gal)$")
 @dataclass
 class Record:
     """A uniformly sampled ground-acceleration record: ``acc`` (m/s^2), shape (n,) or
-    (n, supports); ``dt`` (s); ``t0`` (s); ``path``: the file it came from, if any."""
+    (n, supports); ``dt`` (s); ``t0`` (s); ``supports``: the support names of a multi-column
+    file's ``# t A B`` header (empty without one; see :meth:`for_supports`); ``path``: the
+    file it came from, if any."""
 
     acc: np.ndarray
     dt: float
