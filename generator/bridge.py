@@ -584,6 +584,12 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
                 ul, ur = bt[0], bt[1]
             supplied = {"m1": mass_of[ql], "m2": mass_of[qr]}
             if kind == "joints":
+                ltbl = ctx.laws.get(jt["law"]) if isinstance(jt["law"], str) else None
+                if "gap" in jt and isinstance(ltbl, dict) and "gap" in ltbl:
+                    # the law table's gap won and the joint's own was dropped without a word
+                    lk = ctx.law_keys.get(jt["law"], f"laws.{jt['law']}")
+                    raise src.error(f"{key}.gap", f"the joint gives a gap and its law '{jt['law']}' binds one too "
+                                    f"({lk}.gap): give the gap in one place")
                 if "gap" in jt:
                     gexpr = ctx.binding(jt["gap"], f"{key}.gap", f"joint_{ul}_{ur}", "gap", "m")
                     if ctx.value(gexpr) < 0:

@@ -225,6 +225,10 @@ class CompiledModel:
         short.update(opt_kw)
         if short:
             opts = replace(opts, **short)
+        if isinstance(sample, str):
+            raise TypeError(f"sample must be a list of output names, got the string {sample!r} (write [{sample!r}])")
+        if sample and not opts.out_dt > 0:
+            opts = replace(opts, out_dt=float(dt_rec))   # histories at the record's own interval (s), as the CLI
         if sample is not None:
             unknown = [n for n in sample if n not in self.output_names]
             if unknown:

@@ -136,3 +136,18 @@ def test_simulate_takes_option_fields_as_keywords_and_names_an_unknown_one():
         m.simulate(ACC, 0.01, max_steps=50)
     with pytest.raises(TypeError, match=r"unknown keyword\(s\) rtoll; keywords: pga, method, rtol.*max_steps"):
         m.simulate(ACC, 0.01, rtoll=1e-8)
+
+
+def test_sample_without_out_dt_records_at_the_record_interval():
+    """docs/api.md's hysteresis example: ``sample=[...]`` alone gave empty series (out_dt 0); it
+    now samples at the record's interval, as the CLI does, identical to an explicit out_dt."""
+    from generator.model import load_model
+    m = load_model(SDOF)
+    a = m.simulate(ACC, 0.01, sample=["disp"])
+    b = m.simulate(ACC, 0.01, sample=["disp"], out_dt=0.01)
+    assert a.series("disp").shape == (len(ACC),)
+    assert np.array_equal(a.series("disp"), b.series("disp")) and np.array_equal(a.t, b.t)
+    # the sampled maximum sits below the located peak by the sampling: measured 4.6e-4 relative
+    assert np.max(np.abs(a.series("disp"))) == pytest.approx(a.peak("disp")["absmax"], rel=5e-3)
+    with pytest.raises(TypeError, match=r"sample must be a list of output names, got the string 'disp'"):
+        m.simulate(ACC, 0.01, sample="disp")

@@ -134,6 +134,8 @@ TOPO_ROWS = [
     # a reversed pair moved the pounding to the other side and flipped the joint output's sign
     ("joint-right-to-left", two(lambda d: d["joints"][0].update(between=["S1", "A1"])), [],
      "joints[0].between (line 96)': 'S1' lies right of 'A1'"),
+    ("joint-gap-given-twice", two(lambda d: d["joints"][0].update(gap=0.5) or d["laws"]["pounding"].update(gap="gap")),
+     [], "joints[0].gap (line 98)': the joint gives a gap and its law 'pounding' binds one too"),
     ("restrainer-right-to-left", two(lambda d: d.setdefault("restrainers", []).append(
         {"between": ["S2", "S1"], "law": "cable"}) or d["laws"].update(
         cable={"type": "restrainer", "k": 1e5, "slack": 0.02, "Fy": 500.0})), [], "restrainers[0].between"),
