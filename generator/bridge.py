@@ -165,6 +165,17 @@ class _Ctx:
                 out[spec.name] = self.binding(tbl[spec.name], k, law_name, spec.name, spec.unit)
             elif spec.name in supplied:
                 out[spec.name] = supplied[spec.name]
+        if ltype == "footing_soil" and opts.get("embedded") == "yes":
+            # Gazetas' embedment factors need a depth and a sidewall contact within it (0 <= d <= D)
+            Dv, dv = self.value(out["D"]), self.value(out["d"])
+            if not Dv > 0:
+                raise src.error(f"{lkey}.D", f"an embedded footing needs its embedment depth D > 0 (m), got {Dv!r}")
+            if not 0 <= dv <= Dv:
+                raise src.error(f"{lkey}.d", f"the sidewall contact height d = {dv!r} m must lie within the "
+                                f"embedment depth D = {Dv!r} m")
+            self.run_check(f"D - d of footing law '{law_name}' (the sidewall contact lies within the embedment)",
+                           out["D"] - out["d"], ">=0")
+            self.run_check(f"embedment depth D of footing law '{law_name}' (m)", out["D"], ">0")
         if ltype == "footing_soil":
             # the Gazetas formulas differ with the longer side: fixed here from the values (the
             # compiled model refuses a run-time parameter set that flips it, see ir.param_checks)

@@ -755,7 +755,9 @@ def gazetas_symbolic(Ll, Bt, G, nu, D, dd, component, embedded, long_side="auto"
         if embedded:
             h, Aw = D - dd / 2, 2 * dd * (2 * L + 2 * B)
             Ky = Ky * (1 + sp.Float(0.15) * sp.sqrt(D / B)) * (1 + sp.Float(0.52) * (h * Aw / (B * L**2)) ** sp.Float(0.4))
-            Kr = Kr * (1 + sp.Float(1.26) * (dd / B) * (1 + (dd / B) * (dd / D) ** sp.Float(-0.2) * sp.sqrt(B / L)))
+            # (d/B) (d/D)^-0.2 written as d^0.8 D^0.2 / B: finite (0) without sidewall contact, d = 0
+            Kr = Kr * (1 + sp.Float(1.26) * (dd / B) * (1 + dd ** sp.Float(0.8) * D ** sp.Float(0.2) / B
+                                                       * sp.sqrt(B / L)))
         return Ky if component == "sway" else Kr
     L, B = Ll / 2, Bt / 2
     chi = B / L
@@ -766,7 +768,9 @@ def gazetas_symbolic(Ll, Bt, G, nu, D, dd, component, embedded, long_side="auto"
     if embedded:
         h, Aw = D - dd / 2, 2 * dd * (2 * L + 2 * B)
         Kx = Kx * (1 + sp.Float(0.15) * sp.sqrt(D / B)) * (1 + sp.Float(0.52) * (h * Aw / (L * B**2)) ** sp.Float(0.4))
-        Kr = Kr * (1 + sp.Float(0.92) * (dd / L) ** sp.Float(0.6) * (sp.Float(1.5) + (dd / L) ** sp.Float(1.9) * (dd / D) ** sp.Float(-0.6)))
+        # (d/L)^1.9 (d/D)^-0.6 written as d^1.3 D^0.6 / L^1.9: finite (0) at d = 0
+        Kr = Kr * (1 + sp.Float(0.92) * (dd / L) ** sp.Float(0.6) * (sp.Float(1.5) + dd ** sp.Float(1.3) * D ** sp.Float(0.6)
+                                                                     / L ** sp.Float(1.9)))
     return Kx if component == "sway" else Kr
 
 

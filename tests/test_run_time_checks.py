@@ -109,3 +109,36 @@ def test_load_time_geometry_and_friction_checks_hold_at_run_time():
     mu_s = s.ir.params[s.param_names.index("mus")].default
     with pytest.raises(TopologyError, match=r"mu_s - mu of law 'slide' .* must be >= 0"):
         s.simulate(ACC, 0.01, params={"mu": mu_s + 0.1})
+
+
+def test_embedded_footing_without_sidewall_contact_is_finite_and_bad_depths_are_refused(tmp_path):
+    """Gazetas' embedded rocking factor with d = 0 (no sidewall contact) is 1, not 0^-0.2 (the
+    model crashed with 'Eigenvalues did not converge'); D = 0 and d > D are refused."""
+    import math
+    from generator import mechanics, topology
+    from generator.errors import TopologyError
+    from generator.elements import gazetas_footing
+
+    def direct(Ll, Bt, G, nu, D, d):     # Gazetas (1991) written out, long side across the bridge
+        L, B = Bt / 2, Ll / 2
+        Kr = G / (1 - nu) * ((2 * L) * (2 * B) ** 3 / 12) ** 0.75 * (L / B) ** 0.25 * (2.4 + B / L / 2)
+        return Kr * (1 + 1.26 * (d / B) * (1 + (d / B) * (d / D) ** -0.2 * math.sqrt(B / L)))
+    for D, d in ((2.0, 2.0), (2.0, 1.0), (3.0, 0.5)):
+        assert gazetas_footing(6.0, 14.0, 1e5, 0.3, D, d)["K_rock"] == pytest.approx(direct(6, 14, 1e5, 0.3, D, d),
+                                                                                      rel=1e-12)
+
+    def soil(D, d):
+        def edit(text):
+            old = text[text.index("[laws.footing_rocking]"):]
+            old = old[: old.index("\n\n")]
+            return text.replace(old, '[laws.footing_rocking]\ntype = "footing_soil"\ncomponent = "rocking"\n'
+                                     f'embedded = "yes"\nL_long = 6.0\nB_trans = 14.0\nG = 1.0e5\nnu = 0.3\n'
+                                     f'D = {D}\nd = {d}\nzeta = "zeta_str"')
+        return edit
+    sm = mechanics.derive(topology.load(_two(tmp_path, "emb0", soil(2.0, 0.0))))
+    k = [float(em.k0.xreplace(sm.values())) for em in sm.elements if em.element.law == "footing_soil"]
+    assert k == [pytest.approx(gazetas_footing(6.0, 14.0, 1e5, 0.3)["K_rock"], rel=1e-12)]     # the surface value
+    with pytest.raises(TopologyError, match=r"laws.footing_rocking.D.*embedment depth D > 0"):
+        topology.load(_two(tmp_path, "embD0", soil(0.0, 0.0)))
+    with pytest.raises(TopologyError, match=r"laws.footing_rocking.d.*must lie within the embedment depth"):
+        topology.load(_two(tmp_path, "embd3", soil(2.0, 3.0)))
