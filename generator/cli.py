@@ -233,6 +233,8 @@ def cmd_simulate(a) -> int:
     if a.pga is not None:
         rec = rec.scaled_to_pga(a.pga)
     cm = load_model(a.topology, a.variant, a.backend)
+    if cm.ir.multi:
+        rec = rec.for_supports(list(cm.ir.supports))     # columns by the header's support names
     opts = Options(method=a.method, dt=a.dt, rtol=a.rtol, atol=a.atol, out_dt=a.out_dt or rec.dt,
                    max_steps=a.max_steps, max_wall=a.max_wall, max_output_bytes=int(a.max_output_gib * 2**30))
     named = [n for n, e in zip(cm.output_names, cm.ir.outputs) if e.kind == "named"]

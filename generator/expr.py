@@ -132,9 +132,10 @@ def parse_float(text: object) -> float:
     Refuses booleans, ``nan``, ``inf``, hexadecimal, underscores and anything that is not a
     plain decimal number.
     """
-    if isinstance(text, bool):
+    import numbers
+    if isinstance(text, bool) or type(text).__name__ == "bool_":
         raise ExprError("expected a number, got a boolean")
-    if isinstance(text, (int, float)):
+    if isinstance(text, numbers.Real):           # int, float and NumPy scalars (np.float32, np.int64)
         v = float(text)
     elif isinstance(text, str) and re.fullmatch(r"\s*[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?\s*", text):
         v = float(text)

@@ -8,6 +8,7 @@ This module does not import sympy: a cached model opens without it.
 from __future__ import annotations
 
 import ctypes as C
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -209,6 +210,8 @@ class CompiledModel:
             from .motions.records import read_record
             record = read_record(record)
         if hasattr(record, "acc") and hasattr(record, "dt"):
+            if self.ir.multi and hasattr(record, "for_supports"):
+                record = record.for_supports(list(self.ir.supports))   # columns by the header's names
             if pga is not None:
                 record = record.scaled_to_pga(pga)
             kw.setdefault("t0", getattr(record, "t0", 0.0))
@@ -220,11 +223,18 @@ class CompiledModel:
             if pga is not None:
                 from .motions.records import Record
                 acc = Record(np.asarray(acc, dtype=float), float(dt_rec)).scaled_to_pga(pga).acc
+        if options is not None and not isinstance(options, Options):
+            raise TypeError(f"options must be a bridgegen.Options, got {type(options).__name__} (keywords such as "
+                            "rtol=... or max_steps=... may be given to simulate directly)")
+        if dt_rec is not None and hasattr(record, "acc") and hasattr(record, "dt") and float(dt_rec) != record.dt:
+            raise TypeError(f"simulate: dt_rec = {dt_rec!r} s given with a record whose interval is {record.dt!r} s "
+                            "(a record file or Record carries its own interval: leave dt_rec out)")
         opts = options or Options()
         short = {k: v for k, v in (("method", method), ("rtol", rtol), ("dt", dt)) if v is not None}
         short.update(opt_kw)
         if short:
             opts = replace(opts, **short)
+        _check_options(opts)
         if isinstance(sample, str):
             raise TypeError(f"sample must be a list of output names, got the string {sample!r} (write [{sample!r}])")
         if sample and not opts.out_dt > 0:
@@ -270,7 +280,7 @@ class CompiledModel:
             raise TopologyError(f"unknown output '{unknown[0]}'; outputs: {', '.join(self.output_names)}",
                                 self.name, "outputs")
         recs = list(records)
-        plist = params if isinstance(params, list) else [params] * len(recs)
+        plist = list(params) if isinstance(params, (list, tuple)) else [params] * len(recs)
         if len(plist) != len(recs):
             raise ValueError(f"run_many: {len(plist)} parameter sets for {len(recs)} records")
         jobs = [(self, r, p, names, options, pga) for r, p in zip(recs, plist)]
@@ -287,6 +297,25 @@ class CompiledModel:
         """Pickled as (library, metadata): a worker reopens the built model from the cache."""
         md = self.ir.metadata() if hasattr(self.ir, "metadata") else None
         return (load_prebuilt, (str(self.path), md))
+
+
+def _check_options(opts: Options) -> None:
+    """The integrator settings the CLI refuses, refused in the API too (one message, the field named)."""
+    from .errors import IntegrationError
+    if opts.method not in ("rk4", "dopri5"):
+        raise IntegrationError(f"method must be 'rk4' or 'dopri5', got {opts.method!r}")
+    checks = [("rtol", opts.rtol, lambda v: 0 < v < 1, "in (0, 1)"), ("dt", opts.dt, lambda v: v > 0, "positive (s)"),
+              ("hmax", opts.hmax, lambda v: v >= 0, "0 (none) or positive (s)"),
+              ("out_dt", opts.out_dt, lambda v: v >= 0, "0 (none) or positive (s)")]
+    if opts.atol is not None:
+        checks.append(("atol", opts.atol, lambda v: v > 0, "positive"))
+    for name, v, ok, want in checks:
+        try:
+            good = not isinstance(v, bool) and math.isfinite(float(v)) and ok(float(v))
+        except (TypeError, ValueError):
+            good = False
+        if not good:
+            raise IntegrationError(f"{name} must be {want}, got {v!r}")
 
 
 def _run_one(job) -> list:

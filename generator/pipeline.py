@@ -151,6 +151,10 @@ def load_model(path: str | Path, variant: str | None = None, backend: str = "c",
     else through every phase (see the module docstring). ``cached=False`` always derives
     (the returned model then carries its full IR and symbolic model)."""
     t0 = time.perf_counter()
+    if variant is not None and not isinstance(variant, str):
+        raise TopologyError(f"variant must be a name (string) or None, got {variant!r}", str(path), "variant")
+    if backend not in ("c", "casadi"):
+        raise TopologyError(f"unknown backend {backend!r} (c or casadi)", str(path), "backend")
     try:
         text = Path(path).read_bytes()
     except FileNotFoundError:

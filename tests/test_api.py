@@ -151,3 +151,60 @@ def test_sample_without_out_dt_records_at_the_record_interval():
     assert np.max(np.abs(a.series("disp"))) == pytest.approx(a.peak("disp")["absmax"], rel=5e-3)
     with pytest.raises(TypeError, match=r"sample must be a list of output names, got the string 'disp'"):
         m.simulate(ACC, 0.01, sample="disp")
+
+
+def test_api_refuses_what_the_cli_refuses_and_orders_support_columns_by_name(tmp_path):
+    """Red-team findings on the API: bad option values ran (rtol 2), a dict for options, a
+    non-string variant and a string for sample failed with bare Python errors, NumPy scalars
+    were refused as parameters; a multi-support record's columns were matched by position
+    whatever its header named."""
+    import generator as bg
+    from generator.errors import IntegrationError, TopologyError
+    from generator.model import load_model
+    m = load_model(SDOF)
+    with pytest.raises(IntegrationError, match=r"rtol must be in \(0, 1\), got 2"):
+        m.simulate(ACC, 0.01, rtol=2)
+    with pytest.raises(TypeError, match="options must be a bridgegen.Options, got dict"):
+        m.simulate(ACC, 0.01, {"rtol": 1e-8})
+    with pytest.raises(TopologyError, match="variant must be a name"):
+        bg.load(SDOF, variant=3)
+    assert m.simulate(ACC, 0.01, params={"k": np.float32(200.0)}).peak("disp") == \
+        m.simulate(ACC, 0.01, params={"k": 200.0}).peak("disp")
+    topo = tmp_path / "two_supports.toml"
+    topo.write_text("""[model]
+name = "two_supports"
+level = "network"
+excitation = "multi"
+[parameters]
+m = { value = 100.0, unit = "t" }
+k = { value = 3947.8417604357433, unit = "kN/m" }
+[laws.s]
+type = "kelvin"
+k = "k"
+zeta = 0.05
+[[masses]]
+name = "uB"
+mass = "m"
+support = "B"
+[[masses]]
+name = "uA"
+mass = "m"
+support = "A"
+[[elements]]
+name = "eB"
+law = "s"
+deformation = "uB"
+[[elements]]
+name = "eA"
+law = "s"
+deformation = "uA"
+""")
+    two = load_model(topo)
+    rows = [(float(t), float(a), float(10 * a)) for t, a in zip(T, ACC)]
+    ab, ba = tmp_path / "ab.txt", tmp_path / "ba.txt"
+    ab.write_text("# t A B\n" + "".join(f"{t!r} {a!r} {b!r}\n" for t, a, b in rows))
+    ba.write_text("# t B A\n" + "".join(f"{t!r} {b!r} {a!r}\n" for t, a, b in rows))
+    r1, r2 = two.simulate(ab), two.simulate(ba)
+    assert r1.peak("uA") == r2.peak("uA") and r1.peak("uB") == r2.peak("uB")
+    # the two oscillators are equal and linear: B's motion is 10 x A's (by position it was 0.1)
+    assert r1.peak("uB")["absmax"] / r1.peak("uA")["absmax"] == pytest.approx(10.0, rel=1e-9)
