@@ -348,8 +348,13 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
         if "/" in pat or ".." in pat:
             raise src.error("records.pattern", "a file pattern inside records.path (no '/' or '..')")
         files = [str(p) for p in sorted(folder.glob(pat)) if p.is_file() and p.resolve().is_relative_to(folder)]
+        if "pattern" not in rec:        # without a pattern: record files only (not checksums, READMEs)
+            files = [f for f in files if Path(f).suffix in (".txt", ".AT2", ".at2")]
         if not files:
-            raise src.error("records.pattern", f"no file matches '{pat}' in '{folder}'")
+            raise src.error("records.pattern", f"no record file matches '{pat}' in '{folder}'")
+        from .motions.records import read_record
+        for f in files:                 # every record read before any analysis: a bad one exits 2 naming it
+            read_record(f)
         fac = rec.get("factors", [1.0])
         if not isinstance(fac, list) or not fac:
             raise src.error("records.factors", "expected a list of scale factors")

@@ -360,3 +360,23 @@ def test_params_never_evaluated(tmp_path):
     d["laws"]["steel_fixed"]["k"] = "__import__('os').system('echo hi')"
     with pytest.raises(TopologyError):
         F.load_class(EXAMPLE, d, EXAMPLE.read_text())
+
+
+def test_a_files_source_takes_record_files_only_and_reads_them_before_running(tmp_path):
+    """Without a pattern the folder's checksums and READMEs were analyses (red team, as in the
+    study runner); a broken record now stops the load naming it, before any analysis."""
+    from generator.errors import BridgegenError
+    recs = tmp_path / "recs"
+    recs.mkdir()
+    t = np.arange(0.0, 2.0, 0.01)
+    for i in range(2):
+        (recs / f"r{i}.txt").write_text("".join(f"{float(x)!r} {float(np.sin(3 * x + i))!r}\n" for x in t))
+    (recs / "r0.txt.sha256").write_text("0" * 64 + "\n")
+    (recs / "README.md").write_text("records\n")
+    d = example_data()
+    d["records"] = {"source": "files", "path": str(recs), "factors": [1.0]}
+    cls = F.load_class(tmp_path / "class.toml", d)
+    assert [Path(f).name for f in cls.records["files"]] == ["r0.txt", "r1.txt"]
+    (recs / "r1.txt").write_text("0.0 1.0\n0.01 oops\n")
+    with pytest.raises(BridgegenError, match=r"r1.txt: line 2"):
+        F.load_class(tmp_path / "class.toml", d)
