@@ -43,7 +43,8 @@ def test_dopri5_order_5_at_fixed_steps(osc):
     w, z = 2 * math.pi, 0.05
     errs = []
     for h in (0.02, 0.01, 0.005):
-        r = run_free(osc, Options(method="dopri5", rtol=1e3, atol=1e3, hmax=h, out_dt=0.5))
+        # atol 1e3 m: the error test never rejects and every step is hmax (rtol must be in (0, 1))
+        r = run_free(osc, Options(method="dopri5", rtol=0.5, atol=1e3, hmax=h, out_dt=0.5))
         errs.append(abs(r.x_final[0] - free_response(np.array([3.0]), 0.05, 0.3, w, z)[0]))
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all(np.abs(orders - 5) < 0.3), orders

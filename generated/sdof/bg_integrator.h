@@ -10,7 +10,11 @@
  * Event semantics: a guard fires when it falls to <= 0 after having been > 0 since the last
  * restart ("armed"). A guard that is <= 0 at a restart (a root of its own jump, or a grazing
  * contact) is disarmed; if it is negative at the first scan point of the next step it fires
- * at the restart time itself (one that stays exactly 0 does not fire).
+ * at the restart time itself (one that stays exactly 0 does not fire), unless it first rises
+ * into the new mode: rate > 0 at the restart and positive at one of the probes th1 2^-i
+ * (i = 1..BG_GRAZE_PROBES, th1 the first scan point), a grazing of its switching surface; it
+ * is then armed and its crossing located in the step. Events at one instant, including event
+ * steps too short to advance t (below half an ulp of t), count towards max_cascade.
  *
  * Peaks: of every output, or of the outputs listed in bg_result.peak_sel. An output flagged
  * linear by the model (bg_model.y_linear: affine in x, coefficients independent of t, d and u)
