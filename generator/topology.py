@@ -77,9 +77,23 @@ def apply_variant(data: dict, src: Source, variant: str | None) -> tuple[dict, s
     if not isinstance(vlaws, dict):
         raise src.error(f"variants.{variant}.laws", "expected a table of law instances")
     for name, law in vlaws.items():
+        vkey = f"variants.{variant}.laws.{name}"
         if name not in laws:
-            raise src.error(f"variants.{variant}.laws.{name}",
-                            f"replaces law '{name}', which [laws] does not define; defined: {', '.join(laws) or 'none'}")
+            raise src.error(vkey, f"replaces law '{name}', which [laws] does not define; defined: {', '.join(laws) or 'none'}")
+        base = laws[name]
+        if isinstance(law, dict) and isinstance(base, dict):
+            if "type" not in law:
+                # no type: override only the keys given (a partial override of the base law)
+                law = {**base, **law}
+            elif law.get("type") == base.get("type"):
+                # the same type restated: a key of the base left out would fall back to the law's default
+                # (a pier's damping silently 0), so it must be repeated or the override made partial
+                dropped = sorted(k for k in base if k not in law and k != "doc")
+                if dropped:
+                    raise src.error(vkey, f"restates law '{name}' (type '{law['type']}') without "
+                                    f"{', '.join(dropped)}, which [laws.{name}] binds: repeat "
+                                    f"{'them' if len(dropped) > 1 else 'it'}, or leave out 'type' to override only "
+                                    "the keys given")
         laws[name] = law
         out.setdefault("_law_keys", {})[name] = f"variants.{variant}.laws.{name}"    # errors name the variant's table
     return out, variant

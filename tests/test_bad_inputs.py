@@ -162,7 +162,11 @@ TOPO_ROWS = [
     ("variant-unknown-law", two(lambda d: d.update(variants={"v": {"laws": {"nope": {"type": "spring", "k": 1}}}})),
      ["--variant", "v"], "variants.v.laws.nope"),
     ("variant-law-error-names-the-variant", two(lambda d: d.update(variants={"v": {"laws": {"backfill": {
-        "type": "abutment_linear", "k": -5.0}}}})), ["--variant", "v"], "variants.v.laws.backfill.k"),
+        "k": -5.0}}}})), ["--variant", "v"], "variants.v.laws.backfill.k"),
+    # restating a law's type without a key the base binds fell back to the law's default (a damper of 0)
+    ("variant-restates-a-law-without-its-keys", two(lambda d: d.update(variants={"v": {"laws": {"pier": {
+        "type": "pier_bilinear", "k": "K_pier", "Fy": "Fy_pier", "alpha": "alpha_pier"}}}})), ["--variant", "v"],
+     "variants.v.laws.pier (line 110)': restates law 'pier' (type 'pier_bilinear') without zeta"),
     ("variants-collide", two(lambda d: d.update(variants={"a-b": {}, "a_b": {}})), [], "variants.a_b"),
     ("variant-selected-unknown", None, ["--variant", "nope"], "variants"),
     ("toml-syntax", "[model\nname = 1\n", [], "TOML syntax error"),

@@ -8,6 +8,8 @@ with the run's parameters or refused with the key named.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -142,3 +144,18 @@ def test_embedded_footing_without_sidewall_contact_is_finite_and_bad_depths_are_
         topology.load(_two(tmp_path, "embD0", soil(0.0, 0.0)))
     with pytest.raises(TopologyError, match=r"laws.footing_rocking.d.*must lie within the embedment depth"):
         topology.load(_two(tmp_path, "embd3", soil(2.0, 3.0)))
+
+
+def test_a_variant_law_without_type_overrides_only_the_keys_it_gives(tmp_path):
+    """[variants.V.laws.pier] without 'type' is a partial override: the pier's stiffness doubles
+    and its damping ratio stays (a restated type without 'zeta' is refused, test_bad_inputs)."""
+    from generator import mechanics, topology
+    p = _two(tmp_path, "partial", lambda t: t + '\n[variants.stiff.laws.pier]\nk = "2*K_pier"\n')
+    base = mechanics.derive(topology.load(REPO / "examples" / "two_span" / "bridge.toml"))
+    stiff = mechanics.derive(topology.load(p, "stiff"))
+    pier = lambda sm: next(em for em in sm.elements if em.element.law == "pier_bilinear")   # noqa: E731
+    kb, ks = (float(pier(sm).k0.xreplace(sm.values())) for sm in (base, stiff))
+    cb, cs = (float(pier(sm).c0.xreplace(sm.values())) for sm in (base, stiff))
+    assert ks == 2 * kb
+    # c = 2 zeta sqrt(k m): doubling k multiplies the dashpot by sqrt(2), the ratio is kept
+    assert cb > 0 and cs == pytest.approx(math.sqrt(2) * cb, rel=1e-14)
