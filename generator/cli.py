@@ -509,11 +509,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bridgegen {args.cmd}: {exc}", file=sys.stderr)
         return 130
     except BridgegenError as exc:
+        kept = ""
         if fresh_out is not None and fresh_out.is_dir() and not fresh_out.is_symlink():
-            import shutil        # a refused command leaves nothing behind in the folder it created
-            shutil.rmtree(fresh_out, ignore_errors=True)
+            if not isinstance(exc, TopologyError) and any(fresh_out.glob("**/store/results/*.json")):
+                # not bad input but a failure after analyses were computed (calibrate, sensitivity):
+                # their store is resumable work, and its failed/ folder is what the message points at
+                kept = f" (the analyses computed so far are kept in {fresh_out}: the same command resumes them)"
+            else:
+                import shutil        # a refused command leaves nothing behind in the folder it created
+                shutil.rmtree(fresh_out, ignore_errors=True)
         msg = str(exc).splitlines()
-        print(f"bridgegen {args.cmd}: error: {msg[0] if msg else exc.__class__.__name__}", file=sys.stderr)
+        print(f"bridgegen {args.cmd}: error: {msg[0] if msg else exc.__class__.__name__}{kept}", file=sys.stderr)
         if len(msg) > 1 and getattr(exc, "compiler_output", ""):
             print("\n".join(msg[1:]), file=sys.stderr)
         return 2

@@ -341,3 +341,23 @@ def test_a_refused_sensitivity_leaves_no_folder_behind(tmp_path, capsys):
                     "-o", out, "-q"], capsys)
     _one_line_error(rc, err, "--set mu")
     assert not out.exists()
+
+
+def test_a_calibration_failing_after_analyses_keeps_its_store(tmp_path, capsys, monkeypatch):
+    """Found this session: a calibration whose analysis failed at its best point deleted the folder
+    it had created, store and failed/ included (4 minutes of analyses, and the folder the message
+    points at). Refused before anything ran, the folder goes; failing after analyses, it stays."""
+    from generator import calibrate
+    from generator.errors import StudyError
+    out = tmp_path / "cal"
+
+    def fails_after_work(a):
+        res = Path(a.output) / "runs" / "store" / "results"
+        res.mkdir(parents=True)
+        (res / "abc.json").write_text("{}\n")
+        raise StudyError("an analysis failed (see runs/store/failed)")
+    monkeypatch.setattr(calibrate, "run_cli", fails_after_work)
+    rc, err = _run(["calibrate", str(REPO / "examples" / "two_span" / "study.toml"), "--fit", "mu=0.01:0.1",
+                    "-o", out, "-q"], capsys)
+    _one_line_error(rc, err, "an analysis failed (see runs/store/failed) (the analyses computed so far are kept in")
+    assert (out / "runs" / "store" / "results" / "abc.json").exists()
