@@ -185,7 +185,7 @@ def _cvode_on_layout(d, root):
     rec = root / "rec.txt"
     if not rec.exists():
         rec.write_text("".join(f"{float(i * dt)!r} {float(a)!r}\n" for i, a in enumerate(acc)))
-    run = subprocess.run([str(exe), str(rec), str(folder / f"{name}.json"), "--rtol", repr(RTOL)],
+    run = subprocess.run([str(exe), str(rec), str(folder / f"{name}.json"), "--rtol", repr(CVODE_RANDOM_RTOL)],
                          capture_output=True, text=True, cwd=folder)
     assert run.returncode == 0 and run.stderr == "", run.stderr
     cm = compile_network(net)
@@ -199,6 +199,11 @@ def _cvode_on_layout(d, root):
 # displacement of a 6-span layout with 'approach' pounding, 618 events) and 1.7e-5 (a friction
 # bearing's slip, which accumulates); CVODE BDF and DOPRI5 both at rtol 1e-10
 RANDOM_TOL = 7e-4
+# CVODE at 1e-11 on random layouts: at 1e-10 its root finding logged a zero-length
+# unload/envelope/unload excursion of a hyperbolic backfill at a turning point
+# (rnd4_hyperbolic_keep, 5 events for the native 4; the native count is 4 at every rtol
+# 1e-8..1e-12, CVODE's is 4 from 1e-11 on)
+CVODE_RANDOM_RTOL = 1e-11
 
 
 def _check_layout(d, root):
