@@ -107,8 +107,10 @@ def backends_agree(cc, ck, n_points: int, seed: int) -> None:
     defaults = np.array([e.default for e in ir.params[: ir.n_user_params]])
     # parameters in (0, 1] (ratios, exponents, restitution) are only scaled down: their domains end at 1
     unit = (defaults > 0) & (defaults <= 1)
+    # parameters read only at load (e of a clip/approach impact law) keep their values: the model refuses others
+    fixed = np.array([e.name in cc.ir.meta.get("frozen_params", {}) for e in ir.params[: ir.n_user_params]])
     for t, x, d, scale, u in _random_points(ir, n_points, rng):
-        pu = defaults * np.where(unit, np.minimum(scale, 1.0), scale)
+        pu = np.where(fixed, defaults, defaults * np.where(unit, np.minimum(scale, 1.0), scale))
         over = dict(zip(cc.param_names, pu))
         pc, pk = cc.params(over), ck.params(over)
         _close(pc, pk, "derived parameters C/CasADi")
