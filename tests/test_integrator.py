@@ -463,23 +463,68 @@ def _won_study_record(tmp_path, level, number):
     return path, spec.levels[level]
 
 
-@pytest.mark.parametrize("variant,level,number,params,name,tol", [
+@pytest.mark.parametrize("variant,level,number,params,name,tol,rtol", [
     # a bearing's relative velocity grazes -eps at t = 18.7739 s: band and slip_neg fired in turn at
     # one instant (375,200 events, no progress) until the 20 M step budget; measured max 2.4e-5
-    ("L-C2", 5, 0, dict(K_pier=12348.154423049775, m_A=1633.2365108766053, K_fb=10597704.00133286), None, 2.5e-4),
-    # a 0.21 ms slip excursion dropped at a grazing: unit.P2 was 10.678 cm for 10.478 (+1.9 %);
-    # measured 2.8e-5
-    ("L-C1", 4, 1, dict(K_pier=11400.0, K_fb=9753445.99, S_imp=8705664.55), "unit.P2", 3e-4),
+    ("L-C2", 5, 0, dict(K_pier=12348.154423049775, m_A=1633.2365108766053, K_fb=10597704.00133286), None, 2.5e-4,
+     1e-6),
+    # a 0.21 ms slip excursion dropped at a grazing: unit.P2 was 10.678 cm for 10.478 (+1.9 %). At
+    # rtol 1e-6 this record's pounding sequence now departs from the converged one at 5.508 s (a
+    # contact 38 us early, then a swapped event order: 10.678 cm again, by sensitivity, not by the
+    # grazing); at rtol 1e-7 measured 1.0e-5
+    ("L-C1", 4, 1, dict(K_pier=11400.0, K_fb=9753445.99, S_imp=8705664.55), "unit.P2", 1e-4, 1e-7),
 ])
-def test_a_friction_band_edge_grazing_matches_the_converged_run(tmp_path, variant, level, number, params, name, tol):
+def test_a_friction_band_edge_grazing_matches_the_converged_run(tmp_path, variant, level, number, params, name, tol,
+                                                                rtol):
     import generator as bg
     rec, pga = _won_study_record(tmp_path, level, number)
     m = bg.load(WON_TOML, variant=variant)
     P = dict(ratio_active=1.0, **params)
     kw = dict(pga=pga, params=P, outputs=WON_OUTS, energy=False, max_steps=500_000)
-    r = m.simulate(rec, **kw)
+    r = m.simulate(rec, rtol=rtol, **kw)
     ref = m.simulate(rec, rtol=1e-9, **kw)         # rtol 1e-10 differs from it by < 1e-8 (measured)
     names = [name] if name else WON_OUTS
     got = np.array([r.peak(n)["absmax"] for n in names])
     want = np.array([ref.peak(n)["absmax"] for n in names])
     np.testing.assert_allclose(got, want, rtol=tol)
+
+
+@pytest.fixture(scope="module")
+def moct_record(tmp_path_factory):
+    """SIMQKE record 1 of seed 1 (MOCT 2005, soil I) scaled to 0.5 g, as the red team used it."""
+    import subprocess
+    import sys
+    import generator as bg
+    out = tmp_path_factory.mktemp("moct")
+    subprocess.run([sys.executable, "-m", "generator", "motions", "--spectrum", "moct2005", "--soil", "I", "--pga",
+                    "0.3", "--count", "1", "--seed", "1", "--no-plot", "-q", "-o", str(out)], check=True,
+                   cwd=WON_TOML.parents[2])
+    return bg.read_record(out / "moct2005_pga0.3_01.txt").scaled_to_pga(0.5)
+
+
+def test_a_guard_armed_at_an_event_restart_is_not_missed(moct_record):
+    """A guard of another element that was still disarmed from its own restart, and positive when
+    a pounding event restarted the step, was not armed there: bearing S2.P2 passed its whole
+    friction band unseen and its band force c V reached 498 kN, 3.4 mu N (rtol 1e-9 and RK4:
+    mu N). The peak force of every regularised bearing stays at mu N = 147.15 kN."""
+    import generator as bg
+    m = bg.load(WON_TOML, variant="L-C1")
+    r = m.simulate(moct_record.acc, moct_record.dt)
+    muN = 0.05 * 600.0 * 9.81 / 2
+    for b in ("bearing.S1.P1.force", "bearing.S2.P2.force", "bearing.S3.A2.force"):
+        # measured 1.1e-13, 3.1e-4 (a band-edge peak, parabola-refined), 5.6e-14 above mu N
+        assert r.peak(b)["absmax"] <= muN * (1 + 3e-3), b
+    assert r.peak("bearing.S2.P2.force")["absmax"] == pytest.approx(
+        m.simulate(moct_record.acc, moct_record.dt, rtol=1e-9).peak("bearing.S2.P2.force")["absmax"], rel=3e-3)
+
+
+@pytest.mark.parametrize("method", ["dopri5", "rk4"])
+def test_no_peak_is_taken_in_a_mode_that_does_not_hold(moct_record, method):
+    """An exact-friction bearing sticking where the force that would hold it exceeds mu_s N slips
+    at once; the state between (stuck, F_req = 415 kN) was recorded as the bearing force's peak
+    for a capacity mu_s N = 147.15 kN. The peak is now the capacity (measured 1.1e-13 above)."""
+    from conftest import NETS
+    cm = compile_network(__import__("generator").topology.load(NETS / "block_stickslip.toml"))
+    v = cm.defaults()
+    r = cm.simulate(moct_record.acc, moct_record.dt, Options(method=method))
+    assert r.peak("bearing.force")["absmax"] == pytest.approx(v["mus"] * v["N"], rel=1e-9)

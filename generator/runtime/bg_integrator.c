@@ -1020,6 +1020,10 @@ static int process_events(W *w, int k0, int *cascade)
         }
     }
     memcpy(w->g0, w->ge, sizeof(double) * (size_t)ng);
+    /* a restart as at a step end: every guard positive here is armed (one of another element that
+       was still disarmed from its own earlier restart, and became positive before this event,
+       would otherwise miss its next crossing: a friction bearing passed its whole band unseen) */
+    for (k = 0; k < ng; ++k) if (w->g0[k] > 0.0) w->armed[k] = 1;
     return 0;
 }
 
@@ -1307,7 +1311,16 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
             }
             if ((rc = process_events(&w, kk, &cascade)) != 0) break;
             w.nhist = 0;       /* outputs may jump with the mode: no parabola across the event */
-            if ((rc = peaks_at(&w, w.t, w.x)) != 0) break;
+            {
+                /* the restart state in its new modes, unless a disarmed guard is negative there: then
+                   some element's new mode does not hold yet (a bearing stuck where the force needed
+                   exceeds mu_s N, which slips at the next scan) and its output at this state is not a
+                   response (415 kN recorded for a capacity of 147 kN); the event state itself was
+                   taken above in the old modes, and the settled state is taken at the next restart */
+                int settled = 1;
+                for (i = 0; i < ng; ++i) if (!w.armed[i] && w.g0[i] < 0.0) { settled = 0; break; }
+                if (settled && (rc = peaks_at(&w, w.t, w.x)) != 0) break;
+            }
             rc = eval_f(&w, w.t, w.x, w.f0);
             if (rc != 0 || !finite_vec(w.f0, nx)) {
                 rc = fail(&w, rc < 0 ? BG_ERR_RHS : BG_ERR_NONFINITE, "rhs", w.t, w.x, "right-hand side failed after a jump");
