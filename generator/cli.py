@@ -269,14 +269,15 @@ def cmd_simulate(a) -> int:
     if a.verbose:
         print("phases: " + ", ".join(f"{k[:-2] if k.endswith('_s') else k} {v:.3f} s"
                                      for k, v in cm.timings.items() if isinstance(v, float)), file=sys.stderr)
+    from .io import json_text
     if a.output:
         from .io import write_atomic
         out.mkdir(parents=True, exist_ok=True)
-        write_atomic(out / "result.json", json.dumps(summary, indent=2) + "\n")
+        write_atomic(out / "result.json", json_text(summary, indent=2))
         _write_series_csv(out / "timeseries.csv", res, cm)
         res.to_npz(out / "result.npz")
     if a.json:
-        print(json.dumps(summary, indent=2))
+        print(json_text(summary, indent=2), end="")
         return 0
     print(f"{cm.name}: {a.method}, {res.stats['steps']} steps ({res.stats['rejected']} rejected), "
           f"{res.stats['rhs_calls']} rhs calls, {res.stats['events']} events, {res.stats['wall_s'] * 1e3:.1f} ms")

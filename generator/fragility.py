@@ -47,7 +47,7 @@ import numpy as np
 
 from .defaults import integrator_settings
 from .errors import Interrupted, StudyError, TopologyError
-from .io import clean_temp, write_atomic
+from .io import clean_temp, json_text, write_atomic
 from .source import Source, check_ident, check_keys, read_toml
 
 NUMBERS_VERSION = 1
@@ -941,7 +941,7 @@ def run_class(fc: FragilityClass, out: str | Path, n: int | None = None, workers
         if statistics and len(results) == n:
             As = [analyse(fc, results, g) for g in groups_of(fc)]
             summary.update(report(fc, As, out, summary))
-        write_atomic(out / "summary.json", json.dumps(summary, indent=1, default=float) + "\n")
+        write_atomic(out / "summary.json", json_text(summary, indent=1, default=float))
         return summary
     finally:
         lock.release()

@@ -81,3 +81,26 @@ def clean_temp(folder: str | Path, recursive: bool = True) -> list[Path]:
             except OSError:
                 pass
     return removed
+
+
+def json_safe(obj):
+    """``obj`` with every non-finite float (NaN, +-inf) replaced by None: strict JSON (Python's
+    ``Infinity``/``NaN`` tokens are refused by other readers, e.g. JavaScript's JSON.parse).
+    A statistic without a value (a lognormal fit with no exceedance, an output not tracked) is
+    null in the file."""
+    import math
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if hasattr(obj, "item") and hasattr(obj, "dtype"):      # NumPy scalars
+        return json_safe(obj.item())
+    return obj
+
+
+def json_text(obj, **kw) -> str:
+    """Strict JSON text of ``obj`` (see :func:`json_safe`), with a final newline."""
+    import json
+    return json.dumps(json_safe(obj), allow_nan=False, **kw) + "\n"

@@ -57,7 +57,7 @@ import numpy as np
 
 from .constants import MAX_PGA
 from .errors import Interrupted, StudyError
-from .io import clean_temp, write_atomic
+from .io import clean_temp, json_text, write_atomic
 from .source import check_keys, read_toml
 
 
@@ -287,7 +287,7 @@ def read_checked(path: Path, fp: str | None = None) -> tuple[dict | None, str]:
 
 
 def _write_json(path: Path, d: dict) -> None:
-    write_atomic(path, json.dumps(d, indent=1) + "\n")
+    write_atomic(path, json_text(d, indent=1))
 
 
 _FAIL_COUNT: dict = {}
@@ -1077,7 +1077,7 @@ def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force) -> di
                              "topology_sha256": _file_sha(spec.topology), "tables": tables,
                              "models": {v: {"model_hash": m["model_hash"], "name": m["name"],
                                             "metadata_sha256": m["metadata_sha256"]} for v, m in models.items()}}
-    _put(out / "summary.json", json.dumps(summary, indent=1) + "\n")
+    _put(out / "summary.json", json_text(summary, indent=1))
     return summary
 
 

@@ -98,8 +98,12 @@ def test_study_killed_and_resumed_equals_an_uninterrupted_run(tmp_path):
     assert 4 <= n_before < 12
     r = _run_cli(["study", str(s), "-o", str(part), "--workers", "1", "--resume"])
     assert r.returncode == 0, r.stderr
-    a = json.loads((full / "summary.json").read_text())["statistics"]
-    b = json.loads((part / "summary.json").read_text())["statistics"]
+    def strict(text):          # strict JSON: no Infinity/NaN tokens (a lognormal fit without exceedances wrote them)
+        def refuse(tok):
+            raise ValueError(f"non-standard JSON token {tok}")
+        return json.loads(text, parse_constant=refuse)
+    a = strict((full / "summary.json").read_text())["statistics"]
+    b = strict((part / "summary.json").read_text())["statistics"]
     assert a == b
     def computed():      # fingerprints of the analyses run, one line each ("record ..." lines: records made)
         return [ln.split()[0] for ln in (part / "store" / "computed.log").read_text().splitlines()
