@@ -121,8 +121,11 @@ class Evaluator:
         return S.load_results(self.out / "runs"), summ
 
 
-def _nelder_mead(f, x0: np.ndarray, iters: int = 60, tol: float = 1e-4, step: float = 0.15) -> tuple[np.ndarray, float]:
-    """Bounded Nelder-Mead on [0, 1]^n (points clipped into the cube), deterministic."""
+def _nelder_mead(f, x0: np.ndarray, iters: int = 60, tol: float = 1e-4, step: float = 0.15
+                 ) -> tuple[np.ndarray, float, bool]:
+    """Bounded Nelder-Mead on [0, 1]^n (points clipped into the cube), deterministic; returns
+    (best point, its value, whether the simplex met its tolerance within ``iters`` iterations)."""
+    converged = False
     n = len(x0)
     pts = [np.clip(x0, 0, 1)]
     for i in range(n):
@@ -135,6 +138,7 @@ def _nelder_mead(f, x0: np.ndarray, iters: int = 60, tol: float = 1e-4, step: fl
         pts = [pts[i] for i in order]
         vals = [vals[i] for i in order]
         if abs(vals[-1] - vals[0]) < tol * (1 + abs(vals[0])):
+            converged = True
             break
         c = np.mean(pts[:-1], axis=0)
         xr = np.clip(c + (c - pts[-1]), 0, 1)
@@ -155,7 +159,7 @@ def _nelder_mead(f, x0: np.ndarray, iters: int = 60, tol: float = 1e-4, step: fl
                     pts[i] = pts[0] + 0.5 * (pts[i] - pts[0])
                     vals[i] = f(pts[i])
     i = int(np.argmin(vals))
-    return pts[i], vals[i]
+    return pts[i], vals[i], converged
 
 
 def _scores(rows: list[dict], ours: np.ndarray, band: float = 0.30) -> dict:
@@ -241,9 +245,11 @@ def calibrate(study_path, unknowns: list, paper_file, out, fit_sel: list | None 
             r = minimize(J, u0, method="Nelder-Mead", bounds=[(0, 1)] * len(u0),
                          options={"maxfev": iters, "xatol": 1e-3, "fatol": 1e-4, "initial_simplex": np.array(simplex)})
             ubest, jbest = np.clip(r.x, 0, 1), float(r.fun)
+            converged, opt_msg = bool(r.success), str(r.message)
         else:
             used = "built-in Nelder-Mead"
-            ubest, jbest = _nelder_mead(J, u0, iters=iters)
+            ubest, jbest, converged = _nelder_mead(J, u0, iters=iters)
+            opt_msg = "simplex within tolerance" if converged else f"stopped at the iteration limit ({iters})"
         best = theta(ubest)
         res, summ = ev.results(best)
         fit_ours = _cell_values(res, fit_rows, base.probability, base.fit)
@@ -278,8 +284,14 @@ def calibrate(study_path, unknowns: list, paper_file, out, fit_sel: list | None 
         jac0 = np.column_stack([(np.log(np.maximum(_cell_values(jr, fit_rows, base.probability, base.fit), 1e-12))
                                  - np.log(np.maximum(fit_ours, 1e-12))) / h for jr in jac_res])
         sv = np.linalg.svd(jac0, compute_uv=False)
+        for n, u in ident.items():
+            b = u["bootstrap_5_50_95"]
+            # the linearised bootstrap steps from the optimum: a value outside its own band says the
+            # optimum is not a minimum of the linearised problem (typically: not converged)
+            u["outside_bootstrap_band"] = bool(not b[0] <= u["value"] <= b[2])
         report = {
             "study": base.name, "unknowns": ident, "optimizer": used, "evaluations": len(trace),
+            "converged": converged, "optimizer_message": opt_msg,
             "failed_points": [t["params"] for t in trace if t.get("failed")],
             "objective": jbest, "fit": {"select": fit_sel or FIT_DEFAULT, **_scores(fit_rows, fit_ours)},
             "validation": {"select": val_sel or VALIDATE_DEFAULT, **_scores(val_rows, val_ours)},
@@ -304,10 +316,27 @@ def calibrate(study_path, unknowns: list, paper_file, out, fit_sel: list | None 
     return report
 
 
+def _convergence_line(rep: dict) -> str:
+    """One line on whether the optimum and its bootstrap band can be trusted."""
+    parts = []
+    if not rep.get("converged", True):
+        parts.append(f"NOT CONVERGED: {rep.get('optimizer_message', '')} (raise --iterations)")
+    else:
+        parts.append(f"converged: {rep.get('optimizer_message', '')}")
+    outside = [n for n, u in rep["unknowns"].items() if u.get("outside_bootstrap_band")]
+    if outside:
+        parts.append(f"identified value outside its own bootstrap band: {', '.join(outside)} (not a minimum "
+                     "of the linearised problem)")
+    if rep.get("bootstrap", 200) < 20:
+        parts.append(f"only {rep['bootstrap']} bootstrap resamples: the 5-95 % band is rough (200 is the default)")
+    return "; ".join(parts)
+
+
 def write_report(rep: dict, out: Path) -> None:
     md = [f"# Calibration of study {rep['study']} ({rep['optimizer']}, {rep['evaluations']} evaluations, "
-          f"{rep['wall_s']:.0f} s)", "", "| unknown | identified | bounds | bootstrap 5-50-95 % | at a bound |",
-          "|---|---|---|---|---|"]
+          f"{rep['wall_s']:.0f} s)", ""]
+    md += [_convergence_line(rep), ""]
+    md += ["| unknown | identified | bounds | bootstrap 5-50-95 % | at a bound |", "|---|---|---|---|---|"]
     for n, u in rep["unknowns"].items():
         b = u["bootstrap_5_50_95"]
         md.append(f"| {n} | {u['value']:.4g} | {u['bounds'][0]:.4g} - {u['bounds'][1]:.4g} | "
@@ -383,5 +412,6 @@ def run_cli(a) -> int:
         print(f"{n} = {u['value']:.4g} (bootstrap 5-95 %: {b[0]:.4g} - {b[2]:.4g})" + (" AT A BOUND" if u["at_bound"] else ""))
     print(f"fitted cells within +-30 %: {rep['fit']['fraction_within_30pct']:.0%} of {rep['fit']['cells']}; "
           f"validation: {rep['validation']['fraction_within_30pct']:.0%} of {rep['validation']['cells']}")
+    print(_convergence_line(rep))
     print(f"report in {a.output}/calibration.md")
     return 0

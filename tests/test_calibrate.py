@@ -96,3 +96,21 @@ def test_bad_published_rows_are_one_line(tmp_path):
         CA.calibrate(s, ["k=1000:9000"], bad, tmp_path / "o", workers=1)
     with pytest.raises(StudyError, match="cannot read the published rows"):
         CA.calibrate(s, ["k=1000:9000"], tmp_path / "missing.json", tmp_path / "o", workers=1)
+
+
+@pytest.mark.parametrize("optimizer", ["scipy", "builtin"])
+def test_an_optimizer_stopped_by_its_budget_says_so(tmp_path, optimizer):
+    """Found by the second red team: a calibration that ran out of evaluations reported its
+    point as identified (and once outside its own bootstrap band) without a word. Three
+    evaluations cannot converge from the centre of [K0/3, 3 K0] to 1.7 K0; thirty can."""
+    k_true = 1.7 * K0
+    s, pf = _synthetic_paper(tmp_path, k_true, 0.0)
+    kw = dict(fit_sel=[{"table": 2, "statistic": "mean"}], val_sel=[{"table": 3}], workers=1, bootstrap=5,
+              optimizer=optimizer)
+    short = CA.calibrate(s, [("k", K0 / 3, 3 * K0)], pf, tmp_path / "short", iters=3, **kw)
+    assert short["converged"] is False
+    assert "NOT CONVERGED" in (tmp_path / "short" / "calibration.md").read_text()
+    assert "only 5 bootstrap resamples" in CA._convergence_line(short)
+    full = CA.calibrate(s, [("k", K0 / 3, 3 * K0)], pf, tmp_path / "full", iters=30, **kw)
+    # measured 2.0e-4 (SciPy), 5.0e-3 (built-in, its simplex tolerance)
+    assert full["converged"] is True and full["unknowns"]["k"]["value"] == pytest.approx(k_true, rel=0.05)
