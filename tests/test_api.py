@@ -88,6 +88,8 @@ def test_simulate_accepts_a_path_and_scales_to_a_pga(tmp_path):
     assert by_path.peak("disp") == by_array.peak("disp")
     with pytest.raises(Exception, match="unknown output 'nope'; outputs: disp"):
         m.simulate(ACC, 0.01, sample=["nope"])
+    with pytest.raises(Exception, match="unknown output 'nope'; outputs: disp"):
+        by_path.peak("nope")                # was a bare "ValueError: 'nope' is not in list"
     with pytest.raises(Exception, match=r"target PGA 50 g is above any earthquake \(at most 5 g\)"):
         m.simulate(rec, pga=50)         # 50 gal or m/s^2 given as g
 

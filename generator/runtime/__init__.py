@@ -186,7 +186,13 @@ class Result:
     energy_tracked: bool = True            # the energy states steered the step (see integrate())
 
     def index(self, name: str) -> int:
-        return self.output_names.index(name)
+        """The position of output ``name``; an unknown name is refused listing the outputs."""
+        try:
+            return self.output_names.index(name)
+        except ValueError:
+            from ..errors import TopologyError
+            raise TopologyError(f"unknown output '{name}'; outputs: {', '.join(self.output_names)}", self.model,
+                                "output") from None
 
     @property
     def peak_names(self) -> list[str]:
