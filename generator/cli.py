@@ -91,6 +91,15 @@ _fraction = _below_one("a relative tolerance")
 _ratio = _below_one("a damping ratio")
 
 
+def _target_damping(text: str) -> float:
+    """The damping ratio of a target design spectrum: (0, 0.5] (design spectra are not defined
+    beyond; at 0.99 SIMQKE divided by zero and printed NumPy warnings before its refusal)."""
+    v = _ratio(text)
+    if v > 0.5:
+        raise argparse.ArgumentTypeError(f"a target spectrum's damping ratio must be at most 0.5, got {text}")
+    return v
+
+
 def _count(minimum: int, maximum: int | None = None):
     def conv(text: str) -> int:
         if not re.fullmatch(r"\s*[+-]?\d+\s*", text):
@@ -436,7 +445,8 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_count(0), default=1, help="random seed")
     p.add_argument("--duration", type=_number("positive"), default=20.0, help="record duration (s)")
     p.add_argument("--dt", type=_number("positive"), default=0.01, help="record time step (s)")
-    p.add_argument("--damping", type=_ratio, default=0.05, help="damping ratio of the target spectrum (0-1)")
+    p.add_argument("--damping", type=_target_damping, default=0.05,
+                   help="damping ratio of the target spectrum (0-0.5)")
     p.add_argument("--envelope", default="compound", choices=["compound", "trapezoidal", "exponential"])
     p.add_argument("--iterations", type=_count(1), default=30, help="SIMQKE correction iterations")
     p.add_argument("--no-plot", action="store_true")

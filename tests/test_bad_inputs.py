@@ -262,6 +262,8 @@ FILE_ROWS = [  # (id, argv builder(tmp, record), fragment)
     ("record-nan", lambda t, r: ["simulate", SDOF, "--record", _w(t / "n.txt", "0 0\n0.01 nan\n0.02 0\n")], "n.txt"),
     ("output-is-a-file", lambda t, r: ["simulate", SDOF, "--record", r, "-o", _w(t / "f", "")], "f"),
     ("motions-count-zero", lambda t, r: ["motions", "--pga", "0.3", "--count", "0", "-o", t / "m"], "--count"),
+    ("motions-damping-beyond-a-spectrum", lambda t, r: ["motions", "--pga", "0.3", "--damping", "0.99", "-o", t / "m"],
+     "--damping: a target spectrum's damping ratio must be at most 0.5"),
     ("motions-pga-negative", lambda t, r: ["motions", "--pga", "-0.3", "-o", t / "m"], "--pga"),
     ("motions-spectrum-unknown", lambda t, r: ["motions", "--pga", "0.3", "--spectrum", "nz", "-o", t / "m"],
      "--spectrum"),
