@@ -271,6 +271,10 @@ def cmd_simulate(a) -> int:
         out = Path(a.output)
         if out.exists() and not out.is_dir():
             raise TopologyError("exists and is not a folder", str(out), "-o")
+    idle = [k for k in (sets or {}) if k in cm.ir.meta.get("unused_params", [])]
+    if idle and not a.quiet:
+        print(f"bridgegen simulate: note: {', '.join(idle)} not used by model {cm.name} (a run-time value changes "
+              "nothing)", file=sys.stderr)
     res = cm.simulate(rec.acc, rec.dt, opts, params=sets, sample=sample, t0=rec.t0, **kw)
     summary = res.summary()
     summary["model"] = cm.name

@@ -606,6 +606,40 @@ class _Lowering:
         for g in self.guards:
             g.block = block_index[g.element]
 
+    def unused_user_params(self, meta: dict) -> list[str]:
+        """User parameters that no expression of the model reads (a run-time value of one changes
+        nothing: the CLI says so). The checks' expression texts count as reads (a seat)."""
+        import re
+        used: set = set()
+
+        def add(e):
+            if e is not None and hasattr(e, "free_symbols"):
+                used.update(e.free_symbols)
+        for e in self.params[self.n_user:]:
+            add(e.expr)
+        for b in self.blocks:
+            for e in (b.D, b.V, b.ground_rate, b.init_mode, b.freq):
+                add(e)
+            for c in b.cases:
+                for e in (c.force, c.diss, c.energy, *(r for _, r in c.rates)):
+                    add(e)
+        for g in self.guards:
+            for c in g.cases:
+                add(c.expr)
+                for _, r in c.resets:
+                    add(r)
+        for _, e in self.accel:
+            add(e)
+        add(self.ein)
+        for e in self.init_state:
+            add(e)
+        for o in self.outputs_:
+            add(o.expr)
+        texts = [c.get("expr", "") for c in meta.get("param_checks", [])]
+        texts += [c.get(k, "") for c in meta.get("seat_checks", []) for k in ("seat_expr", "aashto_expr")]
+        named = set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", " ".join(texts)))
+        return [e.name for e in self.params[: self.n_user] if e.sym not in used and e.name not in named]
+
     def finish(self) -> ModelIR:
         net, sm = self.net, self.sm
         meta = {k: v for k, v in net.meta}
@@ -614,6 +648,9 @@ class _Lowering:
         meta["param_checks"] = param_checks(net)
         if getattr(net, "frozen", ()):
             meta["frozen_params"] = {k: why for k, why in net.frozen}
+        unused = self.unused_user_params(meta)
+        if unused:
+            meta["unused_params"] = unused
         ir = ModelIR(name=net.name, title=net.title, states=self.states, modes=self.modes, params=self.params,
                      n_user_params=self.n_user, inputs=self.inputs, guards=self.guards, outputs=self.outputs_,
                      blocks=self.blocks, accel=self.accel, qdot=[(i, self.n + i) for i in range(self.n)],

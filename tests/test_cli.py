@@ -116,3 +116,17 @@ def test_multi_support_with_equal_motions_equals_uniform_and_differs_otherwise(r
     rw = cm.simulate(np.ascontiguousarray(accw), rec.dt, Options(rtol=1e-9))
     assert abs(rw.peak("joint.A1-P1")["absmax"] / ru.peak("joint.A1-P1")["absmax"] - 1) > 0.05   # measured 0.29
     assert rw.energy()["balance_error"] < 3e-6          # measured 3.1e-7
+
+
+def test_simulate_notes_a_set_that_no_expression_reads(tmp_path, record):
+    """--set of a parameter the chosen variant never reads (Ki_caltrans outside L-C2) runs and
+    says so on stderr; the numbers equal the run without it."""
+    from generator.motions.records import write_text
+    rec = record(0.3, 21)
+    write_text(tmp_path / "r.txt", rec)
+    base = run(["simulate", str(WON), "--record", str(tmp_path / "r.txt"), "--variant", "L-C1", "--json"])
+    r = run(["simulate", str(WON), "--record", str(tmp_path / "r.txt"), "--variant", "L-C1", "--json",
+             "--set", "Ki_caltrans=2e4", "--set", "mu=0.05"])
+    assert r.returncode == 0 and base.returncode == 0, r.stderr
+    assert "note: Ki_caltrans not used by model won2008_L_C1" in r.stderr and "mu" not in r.stderr.split("note:")[1]
+    assert json.loads(r.stdout)["peaks"] == json.loads(base.stdout)["peaks"]

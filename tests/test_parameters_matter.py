@@ -87,3 +87,25 @@ def test_every_user_parameter_changes_the_response_or_is_declared_inert(layout):
         f"parameters without effect: {sorted(set(unchanged) - set(inert))}; "
         f"declared inert but effective: {sorted(set(inert) - set(unchanged))}")
     assert len(changed) >= 3
+
+
+# inert by construction (no expression of the model reads them): the IR's static list must be
+# exactly these; the rest of INERT is inert only for this run (a cut-off never reached) or read
+# only by the seat check
+STATIC = {("won2008/bridge.toml", "N-L"): {"Ki_caltrans"}, ("won2008/bridge.toml", "L-C1"): {"Ki_caltrans"},
+          ("won2008/bridge.toml", "L-C2"): {"gamma_fill", "B_sid", "DL"},
+          ("two_span/bridge.toml", None): {"L_span", "gamma_fill", "B_sid", "DL"},
+          ("six_span/bridge.toml", None): {"L_span", "Ki_caltrans"}, ("networks/sdof.toml", None): {"g"},
+          ("networks/two_masses_gap.toml", None): {"g"}, ("networks/block_stickslip.toml", None): {"g"},
+          ("networks/abutment_hfd.toml", None): {"g"}}
+
+
+@pytest.mark.parametrize("path,variant", LAYOUTS, ids=[f"{p}:{v}" for p, v in LAYOUTS])
+def test_the_models_list_of_unused_parameters_is_right(path, variant):
+    """The metadata's ``unused_params`` (what `simulate --set` notes as changing nothing) is the
+    statically unread part of the inert list above: two_span's L_span has no seat check to feed
+    (won2008's has), and no parameter that moves a peak is in it."""
+    cm = load_model(EX / path, variant)
+    unused = set(cm.ir.meta.get("unused_params", []))
+    assert unused == STATIC[(path, variant)]
+    assert unused <= set(INERT[(path, variant)])
