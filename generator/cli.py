@@ -7,7 +7,6 @@ error is caught once here and printed as one line (exit code 2), with no traceba
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import re
 import sys

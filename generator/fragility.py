@@ -735,7 +735,6 @@ def run_chunk(chunk: dict) -> dict:
 def _demand_plan(fc: FragilityClass, cm, n_spans: int, lawset: str) -> list:
     """Which outputs each component demand reads in this layout."""
     names = set(cm.output_names)
-    L = fc.lawsets[lawset]
     pat = fc.pattern.split("-")
     plan = []
     for c in fc.components:

@@ -22,7 +22,7 @@ from .elements import DELTA, DELTA_DOT, F_REQ, LAWS, derived, state
 from .errors import TopologyError
 from .expr import c_fragment, as_expr
 from .mechanics import SymbolicModel, placeholder, vel
-from .meta import ABI_VERSION, MetaIR  # noqa: F401 (the run-time view lives in meta, without sympy)
+from .meta import ABI_VERSION
 from .network import psym, qsym
 
 LOCAL_D = sp.Symbol("D", real=True)

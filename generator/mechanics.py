@@ -28,7 +28,7 @@ import sympy as sp
 
 from .expr import as_expr
 
-from .elements import DELTA, DELTA_DOT, LAWS, LawModel, derived_values
+from .elements import DELTA, LAWS, LawModel, derived_values
 from .errors import TopologyError
 from .network import Element, Network, psym, qsym
 

@@ -1228,7 +1228,7 @@ def write_tables(spec: StudySpec, summary: dict, out: Path) -> None:
 
         def head(o, v):
             return o if v is None else f"{o} {v}"
-        md = [f"| PGA | statistic | " + " | ".join(head(o, v) for o in outs for v in spec.variants) + " |",
+        md = ["| PGA | statistic | " + " | ".join(head(o, v) for o in outs for v in spec.variants) + " |",
               "|---|---|" + "---|" * (len(outs) * len(spec.variants))]
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")

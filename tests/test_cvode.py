@@ -11,7 +11,6 @@ import os
 import shutil
 import subprocess
 
-import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 

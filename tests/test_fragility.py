@@ -8,7 +8,6 @@ layout, bad class files as one line.
 """
 from __future__ import annotations
 
-import copy
 import json
 import math
 import tomllib

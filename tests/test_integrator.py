@@ -8,7 +8,7 @@ from scipy.linalg import expm
 from generator.errors import IntegrationError
 from generator.model import compile_network
 from generator.runtime import Options
-from nets import sdof, two_bodies, wall
+from nets import sdof, wall
 
 
 def free_response(t, u0, v0, w, z):

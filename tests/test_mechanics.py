@@ -10,7 +10,7 @@ from hypothesis import given, settings, strategies as st
 
 from conftest import NETS, REPO, WON, write
 from generator import mechanics, topology
-from generator.network import psym, qsym
+from generator.network import psym
 
 P1_UNIT = """
 [model]
@@ -114,7 +114,6 @@ def test_p1_unit_against_sympy_lagranges_method(tmp_path):
     D = (C2 * (qd[1] - qd[2] - L * qd[3]) ** 2 + C3 * qd[2] ** 2 + C4 * qd[3] ** 2) / 2
     from sympy.physics.vector import ReferenceFrame
     N = ReferenceFrame("N")
-    forces = [(N, sp.S(0))]
     lm = LagrangesMethod(T - V, q, forcelist=None, frame=N)
     eqs = lm.form_lagranges_equations()
     eqs = [eqs[i] + sp.diff(D, qd[i]) for i in range(4)]

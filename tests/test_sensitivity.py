@@ -74,7 +74,7 @@ def test_sdof_oat_and_factorial_against_the_spectrum(tmp_path):
     for f in ("sensitivity.json", "sensitivity.md", "tornado.csv", "elasticities.csv"):
         assert (out / f).is_file()
     n_log = len((runs / "store" / "computed.log").read_text().splitlines())
-    rep2 = SE.run_sensitivity(s, [f"k={K0 * 2!r}", "m=200.0"], out, "factorial", workers=1)
+    SE.run_sensitivity(s, [f"k={K0 * 2!r}", "m=200.0"], out, "factorial", workers=1)
     log = (runs / "store" / "computed.log").read_text().splitlines()
     assert len(log) == n_log + 2          # only the new combination (m 200, k 2 K0): 2 records
     both = json.loads((out / "settings" / "003.json").read_text())

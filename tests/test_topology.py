@@ -49,7 +49,6 @@ def test_variants_select_the_abutment_law():
     vals = lc1.param_values()
     b1 = next(e for e in lc1.elements if e.name == "backfill_A1")
     b2 = next(e for e in lc2.elements if e.name == "backfill_A1")
-    import sympy as sp
     from generator.network import psym
     k1 = float(b1.param("k").subs({psym(k): v for k, v in vals.items()}))
     k2 = float(b2.param("k").subs({psym(k): v for k, v in lc2.param_values().items()}))

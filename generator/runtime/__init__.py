@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..defaults import ATOL_PER_RTOL, HEADER, atol_for  # noqa: F401 (ATOL_PER_RTOL: re-exported)
+from ..defaults import HEADER, atol_for
 from ..errors import IntegrationError, Interrupted
 
 DP = C.POINTER(C.c_double)
