@@ -86,11 +86,12 @@ def test_simulate_accepts_a_path_and_scales_to_a_pga(tmp_path):
     r = read_record(rec).scaled_to_pga(0.25)
     by_array = m.simulate(r.acc, r.dt)
     assert by_path.peak("disp") == by_array.peak("disp")
-    with pytest.raises(Exception, match="unknown output 'nope'; outputs: disp"):
+    from generator.errors import RecordError, TopologyError
+    with pytest.raises(TopologyError, match="unknown output 'nope'; outputs: disp"):
         m.simulate(ACC, 0.01, sample=["nope"])
-    with pytest.raises(Exception, match="unknown output 'nope'; outputs: disp"):
+    with pytest.raises(TopologyError, match="unknown output 'nope'; outputs: disp"):
         by_path.peak("nope")                # was a bare "ValueError: 'nope' is not in list"
-    with pytest.raises(Exception, match=r"target PGA 50 g is above any earthquake \(at most 5 g\)"):
+    with pytest.raises(RecordError, match=r"target PGA 50 g is above any earthquake \(at most 5 g\)"):
         m.simulate(rec, pga=50)         # 50 gal or m/s^2 given as g
 
 
@@ -209,4 +210,4 @@ deformation = "uA"
     r1, r2 = two.simulate(ab), two.simulate(ba)
     assert r1.peak("uA") == r2.peak("uA") and r1.peak("uB") == r2.peak("uB")
     # the two oscillators are equal and linear: B's motion is 10 x A's (by position it was 0.1)
-    assert r1.peak("uB")["absmax"] / r1.peak("uA")["absmax"] == pytest.approx(10.0, rel=1e-9)
+    assert r1.peak("uB")["absmax"] / r1.peak("uA")["absmax"] == pytest.approx(10.0, rel=2e-15)   # measured 2.2e-16

@@ -357,7 +357,7 @@ def test_bad_class_file_exit_code_2(tmp_path, capsys):
 def test_params_never_evaluated(tmp_path):
     d = example_data()
     d["laws"]["steel_fixed"]["k"] = "__import__('os').system('echo hi')"
-    with pytest.raises(TopologyError):
+    with pytest.raises(TopologyError, match="is not allowed"):
         F.load_class(EXAMPLE, d, EXAMPLE.read_text())
 
 

@@ -514,6 +514,7 @@ def test_a_guard_armed_at_an_event_restart_is_not_missed(moct_record):
     for b in ("bearing.S1.P1.force", "bearing.S2.P2.force", "bearing.S3.A2.force"):
         # measured 1.1e-13, 3.1e-4 (a band-edge peak, parabola-refined), 5.6e-14 above mu N
         assert r.peak(b)["absmax"] <= muN * (1 + 3e-3), b
+    # against rtol 1e-9: measured 3.1e-4
     assert r.peak("bearing.S2.P2.force")["absmax"] == pytest.approx(
         m.simulate(moct_record.acc, moct_record.dt, rtol=1e-9).peak("bearing.S2.P2.force")["absmax"], rel=3e-3)
 

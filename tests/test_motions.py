@@ -57,6 +57,8 @@ def test_spectrum_kernel_paths_give_the_same_bits():
     n = 1500
     acc = np.convolve(rng.normal(0, 2, n), np.ones(3) / 3, mode="same") * np.linspace(0, 1, n) ** 2
     T = np.geomspace(0.01, 5.0, 137)   # 1 to 16 sub-steps, groups that do not fill the lanes
+    if not spectra.simd_available():
+        pytest.skip("no AVX2 on this CPU: 'c' is the portable loop, the bit-identity would compare it with itself")
     for zeta in (0.0, 0.05, 0.2):
         port = spectra.response_spectrum(acc, dt, T, zeta, backend="c-portable")
         fast = spectra.response_spectrum(acc, dt, T, zeta, backend="c")

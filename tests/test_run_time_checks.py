@@ -77,6 +77,12 @@ def test_a_footing_long_along_the_bridge_uses_its_own_gazetas_formula_and_keeps_
     k = {dict(em.element.options)["component"]: float(em.k0.xreplace(sm.values()))
          for em in sm.elements if em.element.law == "footing_soil"}
     ref = gazetas_footing(14.0, 6.0, 1.0e5, 0.3)
+    # Gazetas (1991), written out for motion along the long side 2L = 14 m (2B = 6 m): K_x and K_ry
+    G, nu, L, B = 1.0e5, 0.3, 7.0, 3.0
+    Ky = 2 * G * L / (2 - nu) * (2 + 2.5 * (B / L) ** 0.85)
+    Kx = Ky - 0.2 / (0.75 - nu) * G * L * (1 - B / L)
+    Kry = 3 * G / (1 - nu) * ((2 * B) * (2 * L) ** 3 / 12) ** 0.75 * (L / B) ** 0.15
+    assert k["sway"] == pytest.approx(Kx, rel=1e-12) and k["rocking"] == pytest.approx(Kry, rel=1e-12)
     # the numeric Gazetas functions and the law agree (rocking was 9.29e7 for 1.097e8 before: 15 % soft)
     assert k["sway"] == pytest.approx(ref["K_sway"], rel=1e-12)
     assert k["rocking"] == pytest.approx(ref["K_rock"], rel=1e-12)

@@ -74,10 +74,7 @@ def timed(fn, n):
 def bg_run(cm, rec, opts, outputs):
     if outputs is None:
         return cm.simulate(rec.acc, rec.dt, opts)
-    try:
-        return cm.simulate(rec.acc, rec.dt, opts, outputs=outputs)
-    except TypeError:          # a bridgegen without the outputs option (the "before" table)
-        return cm.simulate(rec.acc, rec.dt, opts)
+    return cm.simulate(rec.acc, rec.dt, opts, outputs=outputs)
 
 
 def reference_bridge(quick: bool):
