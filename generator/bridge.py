@@ -504,6 +504,7 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
                                      f"displacement of unit {uname} relative to its ground"))
 
     # --- bearings (and the unseating check of the movable ones, physics.md 10.1)
+    from .constants import AASHTO_SEISMIC_FACTOR
     from .elements import aashto_seat_length
     seat_checks = []
     for i, sname, ends, b in bearing_specs:
@@ -534,7 +535,7 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
                           else (sp.Add(*hts) / len(hts) if hts else sp.Integer(0)))
                     N = as_expr(aashto_seat_length(Ld, Hc))
                     chk["aashto_N"], chk["aashto_expr"] = ctx.value(N), sp.sstr(N)
-                    chk["aashto_required"] = 1.5 * chk["aashto_N"]
+                    chk["aashto_required"] = AASHTO_SEISMIC_FACTOR * chk["aashto_N"]
                 seat_checks.append(chk)
 
     carried = {un for ends in (sp_[2] for sp_ in bearing_specs) for un in ends}

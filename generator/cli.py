@@ -485,7 +485,7 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--dask", metavar="ADDRESS")
     p.add_argument("--resume", action="store_true")
     p.add_argument("--force", action="store_true", help="discard an existing store in -o and start fresh")
-    p.add_argument("--method", choices=["rk4", "dopri5"], default="dopri5")
+    p.add_argument("--method", choices=["rk4", "dopri5"], default=defaults.METHOD)
     p.add_argument("--reading", help="reading of what the paper leaves unstated (examples/won2008/readings.toml; "
                    "default: the best-supported one, docs/reproduction.md; 'literal': the parameter file as written)")
     p.set_defaults(fn=cmd_reproduce)

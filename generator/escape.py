@@ -8,7 +8,6 @@ deterministic.
 """
 from __future__ import annotations
 
-import json
 
 
 def _one_line(text: object) -> str:
@@ -55,11 +54,6 @@ def md_cell(text: object) -> str:
     """Text for a Markdown table cell: one line, ``|`` escaped, no HTML."""
     s = _one_line(text).replace("\\", "\\\\").replace("|", "\\|")
     return s.replace("<", "&lt;").replace(">", "&gt;")
-
-
-def json_text(obj: object) -> str:
-    """JSON (the standard library escapes every string)."""
-    return json.dumps(obj, ensure_ascii=True)
 
 
 FILTERS = {"c_comment": c_comment, "c_string": c_string, "hash_comment": hash_comment, "md_cell": md_cell}

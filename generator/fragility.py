@@ -428,6 +428,8 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
     for k in ("rtol", "atol", "dt"):
         if k in it:
             _num(src, f"integrator.{k}", it[k], "pos")
+    if "rtol" in it and not it["rtol"] < 1:
+        raise src.error("integrator.rtol", f"a relative tolerance must be below 1, got {it['rtol']!r}")
     integ = {k: v for k, v in integrator_settings(it).items() if k != "hmax"}
     st = data.get("statistics", {})
     check_keys(src, st, {"bootstrap", "mc", "confidence", "im_range", "seed"}, "statistics")

@@ -8,7 +8,6 @@ This module does not import sympy: a cached model opens without it.
 from __future__ import annotations
 
 import ctypes as C
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +19,7 @@ from typing import TYPE_CHECKING
 from .errors import BuildError, TopologyError
 from .expr import ExprError, evaluate, parse_float
 from .meta import ABI_VERSION
-from .runtime import BGModel, Options, Result, bind_integrator, integrate
+from .runtime import BGModel, Options, Result, bind_integrator, check_options, integrate
 
 if TYPE_CHECKING:
     from .ir import ModelIR
@@ -210,6 +209,9 @@ class CompiledModel:
             from .motions.records import read_record
             record = read_record(record)
         if hasattr(record, "acc") and hasattr(record, "dt"):
+            if dt_rec is not None and float(dt_rec) != record.dt:
+                raise TypeError(f"simulate: dt_rec = {dt_rec!r} s given with a record whose interval is {record.dt!r} "
+                                "s (a record file or Record carries its own interval: leave dt_rec out)")
             if self.ir.multi and hasattr(record, "for_supports"):
                 record = record.for_supports(list(self.ir.supports))   # columns by the header's names
             if pga is not None:
@@ -226,15 +228,12 @@ class CompiledModel:
         if options is not None and not isinstance(options, Options):
             raise TypeError(f"options must be a bridgegen.Options, got {type(options).__name__} (keywords such as "
                             "rtol=... or max_steps=... may be given to simulate directly)")
-        if dt_rec is not None and hasattr(record, "acc") and hasattr(record, "dt") and float(dt_rec) != record.dt:
-            raise TypeError(f"simulate: dt_rec = {dt_rec!r} s given with a record whose interval is {record.dt!r} s "
-                            "(a record file or Record carries its own interval: leave dt_rec out)")
         opts = options or Options()
         short = {k: v for k, v in (("method", method), ("rtol", rtol), ("dt", dt)) if v is not None}
         short.update(opt_kw)
         if short:
             opts = replace(opts, **short)
-        _check_options(opts)
+        check_options(opts)
         if isinstance(sample, str):
             raise TypeError(f"sample must be a list of output names, got the string {sample!r} (write [{sample!r}])")
         if sample and not opts.out_dt > 0:
@@ -253,6 +252,7 @@ class CompiledModel:
     def _seat_checks_at(self, checks: list, p) -> list:
         """The seat checks with their seat (m) and AASHTO N (m) evaluated at this run's parameters
         (a --set of a seat, a span length or a pier height reaches the unseating report)."""
+        from .constants import AASHTO_SEISMIC_FACTOR
         vals = dict(zip(self.param_names, (float(v) for v in p[: self.ir.n_user_params])))
         out = []
         for c in checks:
@@ -261,7 +261,7 @@ class CompiledModel:
                 c["seat"] = evaluate(c["seat_expr"], vals)
             if "aashto_expr" in c:
                 c["aashto_N"] = evaluate(c["aashto_expr"], vals)
-                c["aashto_required"] = 1.5 * c["aashto_N"]
+                c["aashto_required"] = AASHTO_SEISMIC_FACTOR * c["aashto_N"]
             out.append(c)
         return out
 
@@ -295,27 +295,7 @@ class CompiledModel:
 
     def __reduce__(self):
         """Pickled as (library, metadata): a worker reopens the built model from the cache."""
-        md = self.ir.metadata() if hasattr(self.ir, "metadata") else None
-        return (load_prebuilt, (str(self.path), md))
-
-
-def _check_options(opts: Options) -> None:
-    """The integrator settings the CLI refuses, refused in the API too (one message, the field named)."""
-    from .errors import IntegrationError
-    if opts.method not in ("rk4", "dopri5"):
-        raise IntegrationError(f"method must be 'rk4' or 'dopri5', got {opts.method!r}")
-    checks = [("rtol", opts.rtol, lambda v: 0 < v < 1, "in (0, 1)"), ("dt", opts.dt, lambda v: v > 0, "positive (s)"),
-              ("hmax", opts.hmax, lambda v: v >= 0, "0 (none) or positive (s)"),
-              ("out_dt", opts.out_dt, lambda v: v >= 0, "0 (none) or positive (s)")]
-    if opts.atol is not None:
-        checks.append(("atol", opts.atol, lambda v: v > 0, "positive"))
-    for name, v, ok, want in checks:
-        try:
-            good = not isinstance(v, bool) and math.isfinite(float(v)) and ok(float(v))
-        except (TypeError, ValueError):
-            good = False
-        if not good:
-            raise IntegrationError(f"{name} must be {want}, got {v!r}")
+        return (load_prebuilt, (str(self.path), self.ir.metadata(), self.backend))
 
 
 def _run_one(job) -> list:
@@ -336,10 +316,10 @@ def compile_network(net, backend: str = "c", energy: bool = True) -> CompiledMod
     return pipeline.compile_network(net, backend, energy)
 
 
-def load_prebuilt(lib_path: str | Path, metadata: dict) -> CompiledModel:
+def load_prebuilt(lib_path: str | Path, metadata: dict, backend: str = "c") -> CompiledModel:
     """A built library and its metadata JSON (no derivation): how study workers load models."""
     from . import pipeline
-    return pipeline.open_prebuilt(lib_path, metadata)
+    return pipeline.open_prebuilt(lib_path, metadata, backend)
 
 
 def load_model(path: str | Path, variant: str | None = None, backend: str = "c", energy: bool = True,

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 from functools import lru_cache
 from pathlib import Path
@@ -140,8 +139,7 @@ def open_prebuilt(lib_path: str | Path, metadata: dict, backend: str = "c"):
 
 def _entry_path(key: str) -> Path:
     d = _build.cache_root() / "models"
-    if not d.exists():
-        os.mkdir(d, 0o700)
+    d.mkdir(mode=0o700, exist_ok=True)      # two commands may start on a fresh cache at once
     return d / f"{key}.json"
 
 

@@ -166,6 +166,8 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
         raise src.error("integrator.method", f"'{integ.get('method')}' is not 'rk4' or 'dopri5'")
     for k in ("rtol", "atol", "dt"):
         _check_number(src, f"integrator.{k}", integ.get(k), "pos")
+    if integ.get("rtol") is not None and not integ["rtol"] < 1:
+        raise src.error("integrator.rtol", f"a relative tolerance must be below 1, got {integ['rtol']!r}")
     _check_number(src, "integrator.hmax", integ.get("hmax"), "nonneg")
     stt = data.get("statistics", {})
     check_keys(src, stt, {"fit", "probability"}, "statistics")

@@ -91,6 +91,8 @@ def test_simulate_accepts_a_path_and_scales_to_a_pga(tmp_path):
         m.simulate(ACC, 0.01, sample=["nope"])
     with pytest.raises(TopologyError, match="unknown output 'nope'; outputs: disp"):
         by_path.peak("nope")                # was a bare "ValueError: 'nope' is not in list"
+    with pytest.raises(TypeError, match=r"dt_rec = 0.5 s given with a record whose interval is 0.01 s"):
+        m.simulate(rec, 0.5)            # the review found this refusal unreachable: it ran at 0.01 s
     with pytest.raises(RecordError, match=r"target PGA 50 g is above any earthquake \(at most 5 g\)"):
         m.simulate(rec, pga=50)         # 50 gal or m/s^2 given as g
 

@@ -204,6 +204,8 @@ RUNS = [  # (id, CLI args after 'simulate TOPO --record REC', fragment)
     ("atol-negative", ["--atol=-1e-8"], "--atol"),
     ("dt-negative", ["--dt=-2e-5"], "--dt"),
     ("pga-zero", ["--pga", "0"], "--pga"),
+    # ctypes wraps it: 2^64 + 5 became a budget of 5 steps
+    ("max-steps-beyond-a-c-long", ["--max-steps", "18446744073709551621"], "integrator option 'max_steps' must be"),
     ("pga-in-gal-or-ms2", ["--pga", "50"], "--pga: 50 g is above any earthquake"),
     ("out-dt-nan", ["--out-dt", "nan"], "--out-dt"),
     ("method-unknown", ["--method", "euler"], "--method"),

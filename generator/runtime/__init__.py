@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import defaults
 from ..defaults import HEADER, atol_for
 from ..errors import IntegrationError, Interrupted
 
@@ -141,17 +142,17 @@ class Options:
     ``handle_sigint``: Ctrl-C stops the run with Interrupted (main thread only).
     """
 
-    method: str = "dopri5"
-    dt: float = HEADER["BG_DEFAULT_RK4_DT"]
-    rtol: float = HEADER["BG_DEFAULT_RTOL"]
+    method: str = defaults.METHOD
+    dt: float = defaults.RK4_DT
+    rtol: float = defaults.RTOL
     atol: float | None = None      # None: ATOL_PER_RTOL * rtol (1e-8 at the default rtol 1e-6)
     hmax: float = 0.0
-    hmin: float = HEADER["BG_DEFAULT_HMIN"]
+    hmin: float = defaults.HMIN
     n_scan: int | None = None      # None: BG_DEFAULT_N_SCAN for dopri5, 0 for rk4
-    max_cascade: int = HEADER["BG_DEFAULT_MAX_CASCADE"]
+    max_cascade: int = defaults.MAX_CASCADE
     max_steps: int = 0
     out_dt: float = 0.0
-    event_tol: float = HEADER["BG_DEFAULT_EVENT_TOL"]
+    event_tol: float = defaults.EVENT_TOL
     duration: float | None = None
     event_cap: int = 100000
     max_wall: float = 0.0
@@ -266,7 +267,7 @@ class Result:
         return json.dumps(self.summary(names), indent=2)
 
     def to_csv(self, path: str | Path) -> None:
-        from ..emit_c import write_atomic
+        from ..io import write_atomic
         import io
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
@@ -276,14 +277,13 @@ class Result:
         write_atomic(Path(path), buf.getvalue())
 
     def to_npz(self, path: str | Path) -> None:
-        import os
-        import tempfile
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
-        os.close(fd)
-        np.savez(tmp, t=self.t, y=self.y, sampled=np.array(self.sampled), outputs=np.array(self.output_names),
+        """The sampled series and the peaks as a NumPy .npz, written atomically (io.write_atomic)."""
+        import io
+        from ..io import write_atomic
+        buf = io.BytesIO()
+        np.savez(buf, t=self.t, y=self.y, sampled=np.array(self.sampled), outputs=np.array(self.output_names),
                  peak_max=self.peak_max, peak_min=self.peak_min, t_max=self.t_max, t_min=self.t_min)
-        os.replace(tmp, path)
+        write_atomic(Path(path), buf.getvalue())
 
 
 class _EventLog(Sequence):
@@ -405,30 +405,40 @@ class _SigintWatch:
         return False
 
 
-def _check_options(opts: "Options", duration: float) -> None:
+def check_options(opts: "Options", duration: float = 0.0) -> None:
+    """Every integrator setting in its range, one line naming the field otherwise (the one rule
+    the API and the CLI share). Integers are bounded by their C types, which would wrap a larger
+    value silently (2^64 + 5 steps became a budget of 5); booleans are not numbers."""
     def bad(key, what):
         raise IntegrationError(f"integrator option '{key}' {what}")
+
+    def number(v):
+        return not isinstance(v, bool) and isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v)
     if opts.method not in METHODS:
         bad("method", f"is '{opts.method}' (rk4 or dopri5)")
-    if not (math.isfinite(duration) and duration >= 0):
+    if not (number(duration) and duration >= 0):
         bad("duration", f"must be finite and >= 0 s, got {duration!r}")
-    if opts.method == "rk4" and not (math.isfinite(opts.dt) and opts.dt > 0):
+    if not (number(opts.dt) and opts.dt > 0):
         bad("dt", f"must be finite and > 0 s, got {opts.dt!r}")
-    if opts.method == "dopri5":
-        for k in ("rtol", "atol"):
-            v = getattr(opts, k)
-            if k == "atol" and v is None:
-                continue
-            if not (math.isfinite(v) and v > 0):
-                bad(k, f"must be finite and > 0, got {v!r}")
-    for k in ("out_dt", "hmax", "hmin", "max_wall", "h_floor"):
+    for k in ("rtol", "atol"):
         v = getattr(opts, k)
-        if not (math.isfinite(v) and v >= 0):
+        if k == "atol" and v is None:
+            continue
+        if not (number(v) and v > 0):
+            bad(k, f"must be finite and > 0, got {v!r}")
+    if not opts.rtol < 1:
+        raise IntegrationError(f"rtol must be in (0, 1), got {opts.rtol!r}")
+    for k in ("out_dt", "hmax", "hmin", "max_wall", "h_floor", "event_tol"):
+        v = getattr(opts, k)
+        if not (number(v) and v >= 0):
             bad(k, f"must be finite and >= 0 s, got {v!r}")
-    if int(opts.max_steps) < 0:
-        bad("max_steps", f"must be >= 0 (0: the default budget), got {opts.max_steps!r}")
-    if int(opts.event_cap) < 0:
-        bad("event_cap", f"must be >= 0, got {opts.event_cap!r}")
+    for k, hi in (("max_steps", 2**63 - 1), ("event_cap", 2**63 - 1), ("max_cascade", 2**31 - 1),
+                  ("n_scan", 2**31 - 1)):
+        v = getattr(opts, k)
+        if k == "n_scan" and v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 <= v <= hi:
+            bad(k, f"must be an integer in [0, {hi}] (0: the default), got {v!r}")
 
 
 def _jacobian(cm, t, x, d, p, nu, idx):
@@ -618,7 +628,7 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     if n < 2 and opts.duration is None:
         raise IntegrationError(f"{cm.name}: a record needs at least 2 samples, got {n}")
     duration = opts.duration if opts.duration is not None else (n - 1) * dt_rec
-    _check_options(opts, duration)
+    check_options(opts, duration)
     if opts.method == "rk4" and opts.max_steps == 0 and duration / opts.dt > MAX_STEPS_CAP:
         raise IntegrationError(f"{cm.name}: rk4 at dt = {opts.dt:g} s needs {duration / opts.dt:.3g} steps for "
                                f"{duration:g} s, more than the largest default budget ({MAX_STEPS_CAP:.0e}): use a "
@@ -667,7 +677,7 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     o.t1 = t0 + duration
     o.h = opts.dt if opts.method == "rk4" else 0.0
     o.rtol, o.atol, o.hmax, o.hmin = opts.rtol, resolved_atol(opts), opts.hmax, opts.hmin
-    o.n_scan = opts.n_scan if opts.n_scan is not None else (0 if opts.method == "rk4" else HEADER["BG_DEFAULT_N_SCAN"])
+    o.n_scan = opts.n_scan if opts.n_scan is not None else (0 if opts.method == "rk4" else defaults.N_SCAN)
     o.max_cascade, o.max_steps = opts.max_cascade, int(opts.max_steps)
     o.out_dt, o.event_tol = opts.out_dt, opts.event_tol
     o.max_wall, o.h_floor = opts.max_wall, opts.h_floor
