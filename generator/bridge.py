@@ -165,6 +165,19 @@ class _Ctx:
                 out[spec.name] = self.binding(tbl[spec.name], k, law_name, spec.name, spec.unit)
             elif spec.name in supplied:
                 out[spec.name] = supplied[spec.name]
+        # the law's defaults first: the checks and calibrations below read every parameter
+        ratio_c = ratio_damped and "c" not in tbl and "zeta" in tbl
+        for spec in law.params:
+            if spec.name in out or spec.optional or (ratio_c and spec.name == "c"):
+                continue
+            if (law_name, spec.name) in self.default_cache:
+                out[spec.name] = self.default_cache[(law_name, spec.name)]
+                continue
+            if spec.default is None:
+                raise src.error(f"{lkey}.{spec.name}", f"missing parameter '{spec.name}' ({spec.doc}, {spec.unit}) "
+                                f"of law type '{ltype}'")
+            out[spec.name] = self.add_param(f"{law_name}_{spec.name}", spec.default, spec.unit, spec.doc)
+            self.default_cache[(law_name, spec.name)] = out[spec.name]
         if ltype == "footing_soil" and opts.get("embedded") == "yes":
             # Gazetas' embedment factors need a depth and a sidewall contact within it (0 <= d <= D)
             Dv, dv = self.value(out["D"]), self.value(out["d"])
@@ -190,7 +203,7 @@ class _Ctx:
                                "fixed when the file was read: edit the file to turn the footing)",
                                out["L_long"] - out["B_trans"], ">0")
         if ltype == "pounding" and opts.get("variant") in ("clip", "approach") and "zeta" not in tbl:
-            e = self.value(out.get("e", sp.Float(0.65)))
+            e = self.value(out["e"])
             try:
                 z = zeta_from_restitution(e, opts["variant"])
             except ValueError as exc:
@@ -199,7 +212,7 @@ class _Ctx:
                 self.default_cache[(law_name, "zeta")] = self.add_param(
                     f"{law_name}_zeta", z, "-", f"impact damping ratio giving e = {e!r} for the {opts['variant']} law")
             out["zeta"] = self.default_cache[(law_name, "zeta")]
-            self.freeze(out.get("e", sp.Integer(0)), f"the {opts['variant']} pounding law '{law_name}' turns e into its "
+            self.freeze(out["e"], f"the {opts['variant']} pounding law '{law_name}' turns e into its "
                         f"damping ratio when the file is read: edit e in the file, or override {law_name}_zeta")
         if ltype in ("hertzdamp", "jankowski") and opts.get("damping") == "calibrated" and "xi" not in tbl:
             from .elements import xi_from_restitution
@@ -215,18 +228,6 @@ class _Ctx:
             out["xi"] = self.default_cache[(law_name, "xi")]
             self.freeze(out["e"], f"the {ltype} law '{law_name}' calibrates its damping from e when the file is read: "
                         f"edit e in the file, or override {law_name}_xi")
-        ratio_c = ratio_damped and "c" not in tbl and "zeta" in tbl
-        for spec in law.params:
-            if spec.name in out or spec.optional or (ratio_c and spec.name == "c"):
-                continue
-            if (law_name, spec.name) in self.default_cache:
-                out[spec.name] = self.default_cache[(law_name, spec.name)]
-                continue
-            if spec.default is None:
-                raise src.error(f"{lkey}.{spec.name}", f"missing parameter '{spec.name}' ({spec.doc}, {spec.unit}) "
-                                f"of law type '{ltype}'")
-            out[spec.name] = self.add_param(f"{law_name}_{spec.name}", spec.default, spec.unit, spec.doc)
-            self.default_cache[(law_name, spec.name)] = out[spec.name]
         if ratio_damped and "c" not in tbl and "zeta" in tbl:
             zeta = self.binding(tbl["zeta"], f"{lkey}.zeta", law_name, "zeta", "-")
             if "mass" in tbl:
@@ -434,7 +435,7 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
                 raise src.error(f"{key}.seat", "expected a seat length (m) or [left, right]")
             for j, sv in enumerate(seats_):
                 se = ctx.geometry(sv, f"{key}.seat", sname, "seat")
-                if ctx.value(se) <= 0:
+                if not ctx.value(se) > 0:           # NaN too (an expression without a real value)
                     raise src.error(f"{key}.seat", "seat length must be positive")
                 ctx.run_check(f"seat length of span {sname} (m)", se, ">0")
         span_extra[sname] = {"seat": seat, "length": s.get("length"), "key": key}

@@ -165,11 +165,10 @@ def guard_linear_flags(ir: ModelIR) -> list[int]:
     """1 for every guard slot whose expression in every mode is affine in x with coefficients of
     the parameters only (the element's D and V substituted), else 0 (e.g. a guard on the stuck
     force of a constraint law, which reads the other elements' forces)."""
-    blocks = {b.name: b for b in ir.blocks}
     tab = ir.symbol_table()
     flags = []
     for g in ir.guards:
-        b = blocks[g.element]
+        b = ir.blocks[g.block]
         flags.append(int(all(linear_in_states(ir, as_expr(gc.expr).xreplace({LOCAL_D: b.D, LOCAL_V: b.V}), tab=tab)
                              for gc in g.cases)))
     return flags

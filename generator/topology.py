@@ -139,7 +139,12 @@ def _check_symbol_clashes(net: Network, data: dict, src: Source) -> None:
         generated[f"R_{e.name}"] = f"the force of element '{e.display}'"
         generated[f"U_{e.name}"] = f"the stored energy of element '{e.display}'"
     declared = set((data.get("parameters") or {}))
+    coords = {m.name: m.label or m.name for m in net.masses}
     for p in net.params:
+        if p.name in coords:        # a bridge's generated coordinate (u_A1, th_P1_ftg) is the same symbol
+            key = f"parameters.{p.name}" if p.name in declared else f"parameters ({p.name}, made from a law default)"
+            raise src.error(key, f"'{p.name}' is the coordinate of {coords[p.name]}, a symbol bridgegen generates; "
+                            "rename it")
         if p.name in generated:
             key = f"parameters.{p.name}" if p.name in declared else f"parameters ({p.name}, made from a law default)"
             raise src.error(key, f"'{p.name}' is {generated[p.name]}, a symbol bridgegen generates; rename it")

@@ -134,6 +134,18 @@ TOPO_ROWS = [
     # a reversed pair moved the pounding to the other side and flipped the joint output's sign
     ("joint-right-to-left", two(lambda d: d["joints"][0].update(between=["S1", "A1"])), [],
      "joints[0].between (line 96)': 'S1' lies right of 'A1'"),
+    # review: a parameter named like a generated coordinate became that coordinate; a footing law
+    # without B_trans and an embedded one without D raised a bare KeyError; a seat of no real value passed
+    ("param-named-like-a-coordinate", two(lambda d: d["parameters"].update(u_A1={"value": 1.0, "unit": "m"})), [],
+     "'u_A1' is the coordinate of"),
+    ("footing-soil-missing-B_trans", two(lambda d: d["laws"].update(footing_sway={
+        "type": "footing_soil", "L_long": 6.0, "G": 1e5, "nu": 0.3, "zeta": "zeta_str"})), [],
+     "missing parameter 'B_trans'"),
+    ("footing-soil-embedded-without-D", two(lambda d: d["laws"].update(footing_sway={
+        "type": "footing_soil", "L_long": 6.0, "B_trans": 14.0, "embedded": "yes", "G": 1e5, "nu": 0.3,
+        "zeta": "zeta_str"})), [], "an embedded footing needs its embedment depth D > 0"),
+    ("seat-of-no-real-value", two(lambda d: d["spans"][0].update(seat="sqrt(L_span - 100)")), [],
+     "seat length must be positive"),
     ("joint-gap-given-twice", two(lambda d: d["joints"][0].update(gap=0.5) or d["laws"]["pounding"].update(gap="gap")),
      [], "joints[0].gap (line 98)': the joint gives a gap and its law 'pounding' binds one too"),
     ("restrainer-right-to-left", two(lambda d: d.setdefault("restrainers", []).append(

@@ -165,3 +165,17 @@ def test_a_variant_law_without_type_overrides_only_the_keys_it_gives(tmp_path):
     assert ks == 2 * kb
     # c = 2 zeta sqrt(k m): doubling k multiplies the dashpot by sqrt(2), the ratio is kept
     assert cb > 0 and cs == pytest.approx(math.sqrt(2) * cb, rel=1e-14)
+
+
+def test_a_clip_law_with_its_default_e_freezes_that_default(tmp_path):
+    """Review: with no e in the table the freeze ran before the law's default was bound, so
+    --set pounding_e=0.9 was accepted and changed nothing while e_imp was refused."""
+    from generator.errors import TopologyError
+    from generator.model import load_model
+    p = _two(tmp_path, "clip_default", lambda t: t.replace('[laws.pounding]\ntype = "pounding"',
+                                                           '[laws.pounding]\ntype = "pounding"\nvariant = "clip"')
+             .replace('e = "e_imp"\n', ''))
+    m = load_model(p)
+    assert "pounding_e" in m.param_names and "e_imp" not in m.ir.meta.get("frozen_params", {})
+    with pytest.raises(TopologyError, match=r"'pounding_e' is read only when the file is loaded"):
+        m.simulate(ACC, 0.01, params={"pounding_e": 0.9})
