@@ -201,6 +201,13 @@ def calibrate(study_path, unknowns: list, paper_file, out, fit_sel: list | None 
                         raise KeyError(f"rows[{i}].{k}")
                 if not (isinstance(r["value_cm"], (int, float)) and math.isfinite(r["value_cm"]) and r["value_cm"] > 0):
                     raise ValueError(f"rows[{i}].value_cm: {r['value_cm']!r} is not a positive number")
+                # the key fields must be plain scalars: a list 'table' or a text 'pga_g' raised a bare
+                # TypeError/ValueError in the row keys after this check
+                if isinstance(r["pga_g"], bool) or not isinstance(r["pga_g"], (int, float)):
+                    raise ValueError(f"rows[{i}].pga_g: {r['pga_g']!r} is not a number (g)")
+                for k in ("table", "statistic", "output", "variant"):
+                    if not isinstance(r[k], (int, str)) or isinstance(r[k], bool):
+                        raise ValueError(f"rows[{i}].{k}: {r[k]!r} is not a name or a table number")
         except OSError as exc:
             raise StudyError(f"{paper_file}: cannot read the published rows ({exc.strerror})") from None
         except (ValueError, KeyError, TypeError) as exc:

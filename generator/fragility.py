@@ -327,11 +327,16 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
     if srcname == "simqke":
         check_keys(src, rec, {"source", "spectrum", "soil", "levels", "count", "seed", "duration", "dt", "damping",
                               "doc"}, "records", required=("levels",))
-        if rec.get("spectrum", "moct2005") not in ("moct2005", "ec8-1", "ec8-2", "asce7"):
-            raise src.error("records.spectrum", f"unknown spectrum {rec.get('spectrum')!r}; moct2005, ec8-1, ec8-2, asce7")
+        from .motions.spectra import target_problem
+        from .constants import MAX_PGA
+        why = target_problem(rec.get("spectrum", "moct2005"), rec.get("soil", "I"))
+        if why:
+            raise src.error("records", why)
         lv = rec["levels"]
         if not (isinstance(lv, list) and lv):
             raise src.error("records.levels", "expected a list of PGA levels (g)")
+        if any(isinstance(x, (int, float)) and not isinstance(x, bool) and x > MAX_PGA for x in lv):
+            raise src.error("records.levels", f"a PGA level above {MAX_PGA:g} g is not an earthquake")
         records = {"source": "simqke", "spectrum": rec.get("spectrum", "moct2005"), "soil": _str(src, "records.soil", rec.get("soil", "I")),
                    "levels": [_num(src, "records.levels", x, "pos") for x in lv],
                    "count": _int(src, "records.count", rec.get("count", 5)),
@@ -349,12 +354,15 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
             raise src.error("records.pattern", "a file pattern inside records.path (no '/' or '..')")
         files = [str(p) for p in sorted(folder.glob(pat)) if p.is_file() and p.resolve().is_relative_to(folder)]
         if "pattern" not in rec:        # without a pattern: record files only (not checksums, READMEs)
-            files = [f for f in files if Path(f).suffix in (".txt", ".AT2", ".at2")]
+            from .study import RECORD_SUFFIXES
+            files = [f for f in files if Path(f).suffix.lower() in RECORD_SUFFIXES]
         if not files:
             raise src.error("records.pattern", f"no record file matches '{pat}' in '{folder}'")
         from .motions.records import read_record
         for f in files:                 # every record read before any analysis: a bad one exits 2 naming it
-            read_record(f)
+            if read_record(f).acc.ndim != 1:
+                raise src.error("records.path", f"{f}: a multi-support record (several acceleration columns); "
+                                "a class study applies one motion to every support")
         fac = rec.get("factors", [1.0])
         if not isinstance(fac, list) or not fac:
             raise src.error("records.factors", "expected a list of scale factors")

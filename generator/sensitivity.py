@@ -153,6 +153,9 @@ def setting_spec(base: S.StudySpec, setting: dict, factors: dict, folder: Path) 
             spec.params = {**spec.params, name: float(v)}
         elif f.kind == "records":
             spec.records[name.split(".", 1)[1]] = v
+            if spec.records.get("source") == "simqke":     # the study file's own rules, on the varied table
+                from .source import Source
+                S.check_simqke_records(Source(f"--vary {name}={v!r}"), spec.records)
         else:
             if data is None:
                 data, _ = topology.read_toml(base.topology)

@@ -102,6 +102,27 @@ def _check_number(src, key: str, v, kind: str) -> None:
         raise src.error(key, f"expected a finite {'positive' if kind == 'pos' else 'non-negative'} number, got {v!r}")
 
 
+def check_simqke_records(src, rec: dict) -> None:
+    """The rules of a ``source = "simqke"`` records table (keys, counts, seeds, durations, the
+    spectrum, soil and envelope names): for study files and for a sensitivity's ``--vary
+    records.KEY`` values alike (those went into the study unchecked)."""
+    check_keys(src, rec, {"source", "spectrum", "soil", "count", "seed", "duration", "dt", "damping",
+                          "envelope", "iterations"}, "records", required=("count",))
+    for k, kind in (("count", "count"), ("seed", "int"), ("iterations", "count"), ("duration", "pos"),
+                    ("dt", "pos"), ("damping", "pos")):
+        _check_number(src, f"records.{k}", rec.get(k), kind)
+    if rec.get("seed") is not None and rec["seed"] < 0:
+        raise src.error("records.seed", f"a seed is a non-negative integer, got {rec['seed']}")
+    if rec["count"] > MAX_RECORDS:
+        raise src.error("records.count", f"at most {MAX_RECORDS} records per level, got {rec['count']}")
+    if rec.get("damping") is not None and not rec["damping"] < 1:
+        raise src.error("records.damping", f"a damping ratio is below 1, got {rec['damping']}")
+    from .motions.spectra import target_problem
+    why = target_problem(rec.get("spectrum", "moct2005"), rec.get("soil", "I"), rec.get("envelope", "compound"))
+    if why:          # else a worker raised it, with a traceback, after the plan was made
+        raise src.error("records", why)
+
+
 def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     p = Path(path)
     data, src = read_toml(p)
@@ -139,17 +160,7 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     rec = data["records"]
     source = rec.get("source")
     if source == "simqke":
-        check_keys(src, rec, {"source", "spectrum", "soil", "count", "seed", "duration", "dt", "damping",
-                              "envelope", "iterations"}, "records", required=("count",))
-        for k, kind in (("count", "count"), ("seed", "int"), ("iterations", "count"), ("duration", "pos"),
-                        ("dt", "pos"), ("damping", "pos")):
-            _check_number(src, f"records.{k}", rec.get(k), kind)
-        if rec.get("seed") is not None and rec["seed"] < 0:
-            raise src.error("records.seed", f"a seed is a non-negative integer, got {rec['seed']}")
-        if rec["count"] > MAX_RECORDS:
-            raise src.error("records.count", f"at most {MAX_RECORDS} records per level, got {rec['count']}")
-        if rec.get("damping") is not None and not rec["damping"] < 1:
-            raise src.error("records.damping", f"a damping ratio is below 1, got {rec['damping']}")
+        check_simqke_records(src, rec)
     elif source == "folder":
         check_keys(src, rec, {"source", "path", "pattern"}, "records", required=("path",))
         pat = str(rec.get("pattern", "*.txt"))

@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import math
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -39,14 +38,24 @@ def example_dir() -> Path:
 def readings(path: Path | None = None) -> dict:
     """name -> {"doc", "params", "edits"} of the readings file; the first one marked
     ``default = true`` is the default of ``reproduce``."""
+    from .source import check_keys, read_toml
     p = Path(path) if path else example_dir() / "readings.toml"
-    try:
-        data = tomllib.loads(p.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise StudyError(f"{p}: cannot read the readings ({exc})") from None
+    data, src = read_toml(p)
+    check_keys(src, data, {"readings"}, "")
     out = {}
     for name, r in (data.get("readings") or {}).items():
-        out[name] = {"doc": str(r.get("doc", "")), "params": dict(r.get("params") or {}),
+        key = f"readings.{name}"
+        if not isinstance(r, dict):
+            raise src.error(key, "expected a table")
+        # a misspelt key (parms) made that reading run as the literal one without a word
+        check_keys(src, r, {"doc", "params", "edits", "default"}, key)
+        params = r.get("params") or {}
+        if not isinstance(params, dict):
+            raise src.error(f"{key}.params", "expected a table of parameter values")
+        for k, v in params.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise src.error(f"{key}.params.{k}", f"expected a finite number, got {v!r}")
+        out[name] = {"doc": str(r.get("doc", "")), "params": dict(params),
                      "edits": dict(r.get("edits") or {}), "default": bool(r.get("default", False))}
     return out
 

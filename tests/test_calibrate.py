@@ -96,6 +96,13 @@ def test_bad_published_rows_are_one_line(tmp_path):
         CA.calibrate(s, ["k=1000:9000"], bad, tmp_path / "o", workers=1)
     with pytest.raises(StudyError, match="cannot read the published rows"):
         CA.calibrate(s, ["k=1000:9000"], tmp_path / "missing.json", tmp_path / "o", workers=1)
+    # review: a text PGA or a list table passed this check and raised a bare ValueError/TypeError later
+    for field, value in (("pga_g", "x"), ("table", [2])):
+        row = {"table": 2, "pga_g": 0.1, "statistic": "mean", "output": "disp", "variant": "None", "value_cm": 1.0,
+               field: value}
+        bad = write(tmp_path, f"bad_{field}.json", json.dumps({"rows": [row]}))
+        with pytest.raises(StudyError, match=rf"not a table of published rows \(rows\[0\]\.{field}"):
+            CA.calibrate(s, ["k=1000:9000"], bad, tmp_path / "o", workers=1)
 
 
 @pytest.mark.parametrize("optimizer", ["scipy", "builtin"])

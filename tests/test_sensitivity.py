@@ -106,3 +106,7 @@ def test_refusals(tmp_path):
         SE.run_sensitivity(s, ["nope=1.0"], tmp_path / "o", workers=1)
     with pytest.raises(StudyError, match="no law 'spring_damper' .* has a key 'history'"):
         SE.run_sensitivity(s, ["laws.spring_damper.history=separate"], tmp_path / "o2", workers=1)
+    # review: varied records values skipped the study file's rules (a count of -3 reached the runner)
+    from generator.errors import BridgegenError
+    with pytest.raises(BridgegenError, match=r"--vary records.count=-3.*records.count.*positive integer"):
+        SE.run_sensitivity(s, ["records.count=-3,2"], tmp_path / "o3", workers=1)

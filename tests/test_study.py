@@ -2,6 +2,7 @@
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -432,3 +433,27 @@ def test_active_side_readings_of_the_abutment_law():
     c0 = 2 * 0.05 * math.sqrt(K(0.001) * 1500.0)
     assert dmp[0](0.0, 1.0, 0.05, 0.0) == pytest.approx(c0, rel=REL)
     assert lit[0](0.0, 1.0, 0.05, 0.0) == pytest.approx(2 * 0.05 * math.sqrt(K(0.05) * 1500.0), rel=REL)
+
+
+@pytest.mark.parametrize("records,words", [
+    ('count = 2\nspectrum = "ec8-1"\nsoil = "Z"', "ground type 'Z' is not one of A, B, C, D, E"),
+    ('count = 2\nsoil = "V"', "soil type 'V' is not one of I, II, III, IV"),
+    ('count = 2\nenvelope = "bogus"', "envelope 'bogus' is not one of compound"),
+    ('count = 2\nspectrum = "nz"', "unknown spectrum 'nz'")])
+def test_simqke_names_are_checked_when_the_study_is_loaded(tmp_path, records, words):
+    """Review: a bad spectrum, soil or envelope name loaded and then raised in a worker (a
+    traceback), and with ec8 an unknown ground silently became A."""
+    from generator.errors import TopologyError
+    with pytest.raises(TopologyError, match=re.escape(words)):
+        study.load_study(small_study(tmp_path, records=records))
+
+
+def test_a_misspelt_key_of_a_reading_is_refused(tmp_path):
+    """Review: 'parms' in a reading was ignored, so that reading ran as the literal one."""
+    from generator.errors import TopologyError
+    p = write(tmp_path, "readings.toml", '[readings.mine]\ndoc = "x"\nparms = { K_pier = 1.0 }\n')
+    with pytest.raises(TopologyError, match=r"readings.mine.*unknown key"):
+        won2008.readings(p)
+    p2 = write(tmp_path, "r2.toml", '[readings.mine]\nparams = { K_pier = "stiff" }\n')
+    with pytest.raises(TopologyError, match=r"readings.mine.params.K_pier.*expected a finite number"):
+        won2008.readings(p2)

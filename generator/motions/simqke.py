@@ -42,6 +42,9 @@ from .records import Record
 from .spectra import Spectrum, response_spectrum
 
 
+ENVELOPES = ("compound", "trapezoidal", "exponential", "none")   # the envelope shapes of envelope()
+
+
 @dataclass(frozen=True)
 class SimqkeOptions:
     duration: float = 20.0        # s
@@ -88,7 +91,7 @@ def envelope(t: np.ndarray, o: SimqkeOptions) -> np.ndarray:
         c = -np.log(o.end_level) / (T - o.t_level)
         return np.where(t < o.t_rise, (t / o.t_rise) ** 2,
                         np.where(t <= o.t_level, 1.0, np.exp(-c * (t - o.t_level))))
-    raise ValueError(f"unknown envelope '{o.envelope}' (compound, trapezoidal, exponential, none)")
+    raise ValueError(f"unknown envelope '{o.envelope}' ({', '.join(ENVELOPES)})")
 
 
 def strong_motion_duration(o: SimqkeOptions) -> float:

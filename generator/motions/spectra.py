@@ -115,12 +115,29 @@ def table(periods, sa_g) -> Spectrum:
     return Spectrum("table", float(S[0]), f, f"user table of {len(Tp)} points")
 
 
+def target_problem(spec, soil, envelope="compound") -> str | None:
+    """Why a SIMQKE recipe's spectrum, soil or envelope name is not one bridgegen knows, or None
+    (checked when a study or class file is loaded, not in a worker after records were planned)."""
+    from .simqke import ENVELOPES
+    if not isinstance(spec, str) or not isinstance(soil, str):
+        return "spectrum and soil are names (strings)"
+    if envelope not in ENVELOPES:
+        return f"envelope {envelope!r} is not one of {', '.join(ENVELOPES)}"
+    try:
+        target(spec, 0.1, soil)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
 def target(spec: str, pga_g: float, soil: str = "I", damping: float = 0.05) -> Spectrum:
     """A target spectrum by name: moct2005, ec8-1, ec8-2, asce7 (S_DS = 2.5 PGA, S_D1 = PGA)."""
     if spec == "moct2005":
         return moct2005(pga_g, soil, damping)
     if spec in ("ec8-1", "ec8-2", "ec8"):
-        g = soil if soil in "ABCDE" else "A"
+        if soil not in ("A", "B", "C", "D", "E", "I"):
+            raise ValueError(f"ground type '{soil}' is not one of A, B, C, D, E (Eurocode 8)")
+        g = "A" if soil == "I" else soil      # "I", the records' default soil, is rock: ground A
         return eurocode8(pga_g / EC8[2 if spec == "ec8-2" else 1][g][0], g, 2 if spec == "ec8-2" else 1, damping)
     if spec == "asce7":
         return asce7(2.5 * pga_g, pga_g)
