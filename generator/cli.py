@@ -286,7 +286,7 @@ def cmd_simulate(a) -> int:
         from .io import write_atomic
         out.mkdir(parents=True, exist_ok=True)
         write_atomic(out / "result.json", json_text(summary, indent=2))
-        _write_series_csv(out / "timeseries.csv", res, cm)
+        res.to_csv(out / "timeseries.csv", {e.name: e.unit for e in cm.ir.outputs})
         res.to_npz(out / "result.npz")
     if a.json:
         print(json_text(summary, indent=2), end="")
@@ -306,20 +306,6 @@ def cmd_simulate(a) -> int:
     if a.output:
         print(f"wrote {a.output}/result.json, timeseries.csv, result.npz")
     return 0
-
-
-def _write_series_csv(path: Path, res, cm) -> None:
-    """The sampled time histories, one column per output, units in the header: ``t [s],unit.A1 [m],...``."""
-    import io as _io
-    import csv
-    from .io import write_atomic
-    units = {e.name: e.unit for e in cm.ir.outputs}
-    buf = _io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["t [s]"] + [f"{n} [{units.get(n, '')}]" for n in res.sampled])
-    for i in range(len(res.t)):
-        w.writerow([repr(float(res.t[i]))] + [repr(float(v)) for v in res.y[i]])
-    write_atomic(path, buf.getvalue())
 
 
 MAX_RECORD_SAMPLES = 10_000_000     # 80 MB of samples per record

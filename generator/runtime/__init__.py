@@ -266,12 +266,17 @@ class Result:
     def to_json(self, names: list[str] | None = None) -> str:
         return json.dumps(self.summary(names), indent=2)
 
-    def to_csv(self, path: str | Path) -> None:
-        from ..io import write_atomic
+    def to_csv(self, path: str | Path, units: dict[str, str] | None = None) -> None:
+        """The sampled time histories, one column per output, written atomically; with ``units``
+        (output name -> unit) the header carries them: ``t [s],unit.A1 [m],...``."""
         import io
+        from ..io import write_atomic
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["t"] + self.sampled)
+        if units is None:
+            w.writerow(["t"] + self.sampled)
+        else:
+            w.writerow(["t [s]"] + [f"{n} [{units.get(n, '')}]" for n in self.sampled])
         for i in range(len(self.t)):
             w.writerow([repr(float(self.t[i]))] + [repr(float(v)) for v in self.y[i]])
         write_atomic(Path(path), buf.getvalue())
