@@ -308,17 +308,11 @@ def cmd_simulate(a) -> int:
     return 0
 
 
-MAX_RECORD_SAMPLES = 10_000_000     # 80 MB of samples per record
-
-
 def cmd_motions(a) -> int:
-    n = a.duration / a.dt
-    if not 100 <= n <= MAX_RECORD_SAMPLES:
-        raise TopologyError(f"duration {a.duration:g} s / dt {a.dt:g} s = {n:.3g} samples; a record needs 100 to "
-                            f"{MAX_RECORD_SAMPLES:.0e}", None, "--duration/--dt")
-    if a.dt > 0.02:
-        raise TopologyError(f"{a.dt:g} s is too coarse for a spectrum-compatible record (the target spectrum starts "
-                            "at 0.05 s periods): use at most 0.02 s", None, "--dt")
+    from .motions.simqke import check_options       # the same rules as study, class and sensitivity files
+    why = check_options(a.duration, a.dt)
+    if why:
+        raise TopologyError(why, None, "--dt" if why.startswith("dt ") else "--duration/--dt")
     from .motions import spectra
     try:
         spectra.target(a.spectrum, a.pga, a.soil, a.damping)

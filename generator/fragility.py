@@ -344,6 +344,10 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
                    "duration": _num(src, "records.duration", rec.get("duration", 20.0), "pos"),
                    "dt": _num(src, "records.dt", rec.get("dt", 0.01), "pos"),
                    "damping": _num(src, "records.damping", rec.get("damping", 0.05), "prob")}
+        from .motions.simqke import check_options      # the rules of `bridgegen motions` (issue 21)
+        why = check_options(records["duration"], records["dt"])
+        if why:
+            raise src.error("records.dt" if why.startswith("dt ") else "records.duration", why)
     elif srcname == "files":
         check_keys(src, rec, {"source", "path", "pattern", "factors", "doc"}, "records", required=("path",))
         folder = (Path(file).parent / _str(src, "records.path", rec["path"])).resolve()
@@ -408,6 +412,14 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
                     check_keys(src, v, {"median", "beta"}, f"{k}.{s}", required=("median", "beta"))
                     caps[s] = (_num(src, f"{k}.{s}.median", v["median"], "pos"),
                                _num(src, f"{k}.{s}.beta", v["beta"], "nonneg"))
+            # a heavier damage state needs a larger demand (issue 21: slight 0.454 g above moderate
+            # 0.227 g was written as it came): the medians rise strictly in damage_states.names order
+            given = [s for s in states if s in caps]
+            for lo_s, hi_s in zip(given, given[1:]):
+                if not caps[hi_s][0] > caps[lo_s][0]:
+                    raise src.error(f"{k}.{hi_s}.median",
+                                    f"capacity {caps[hi_s][0]:g} is not above the {lo_s} median {caps[lo_s][0]:g}: "
+                                    f"the medians must increase with the damage state ({' < '.join(given)})")
             return caps
 
         caps = {"*": caps_of(c, key)}
@@ -1034,24 +1046,9 @@ def component_fragility(p: PSDM, cap_median: float, cap_beta: float) -> tuple[fl
 def system_curve(psdms: list, caps: list, corr: np.ndarray, ims: np.ndarray, n_mc: int, rng) -> np.ndarray:
     """P(any component's demand exceeds its capacity | IM) at each ``ims`` by Monte Carlo:
     joint lognormal demands with the residual correlation ``corr``, independent lognormal
-    capacities; common random numbers across the IM grid."""
-    m = len(psdms)
-    Lc = np.linalg.cholesky(corr + 1e-12 * np.eye(m))
-    z = rng.standard_normal((n_mc, m)) @ Lc.T
-    zc = rng.standard_normal((n_mc, m))
-    a = np.array([p.a for p in psdms]); b = np.array([p.b for p in psdms]); bd = np.array([p.beta for p in psdms])
-    lc = np.log([c[0] for c in caps]) + np.array([c[1] for c in caps]) * zc        # n_mc x m
-    if np.all(b > 0):
-        # every demand grows with the IM: sample i fails from ln IM = min_j (lc - a - bd z)_j / b_j on,
-        # so P(IM) is the empirical CDF of that threshold (the same numbers as the loop below, at once)
-        x_star = np.min((lc - a - bd * z) / b, axis=1)
-        xs = np.sort(x_star)
-        return np.searchsorted(xs, np.log(np.asarray(ims, float)), side="left") / n_mc
-    out = np.empty(len(ims))
-    for k, im in enumerate(ims):
-        ld = a + b * math.log(im) + bd * z
-        out[k] = float(np.mean(np.any(ld > lc, axis=1)))
-    return out
+    capacities ``caps`` [(median, beta)]; common random numbers across the IM grid. One damage
+    state of :func:`system_curves`."""
+    return system_curves(psdms, [{"s": c} for c in caps], ["s"], corr, ims, n_mc, rng)["s"]
 
 
 def fit_lognormal_curve(ims, P) -> tuple[float, float]:
@@ -1067,10 +1064,6 @@ def fit_lognormal_curve(ims, P) -> tuple[float, float]:
     return math.exp(-icpt / slope), 1.0 / slope
 
 
-def _state_components(fc: FragilityClass, state: str, group: str | None) -> list[int]:
-    return [j for j, c in enumerate(fc.components) if state in c.capacities_for(group)]
-
-
 def _fit_all(fc, im, D):
     ps = [fit_psdm(im, D[:, j]) for j in range(D.shape[1])]
     R = np.column_stack([residuals(p, im, D[:, j]) for j, p in enumerate(ps)])
@@ -1078,16 +1071,62 @@ def _fit_all(fc, im, D):
     return ps, np.atleast_2d(C)
 
 
-def _system_medians(fc, ps, C, grid, n_mc, rng, group) -> dict:
-    out = {}
-    for s in fc.states:
-        idx = _state_components(fc, s, group)
-        if not idx:
+def system_curves(psdms: list, caps: list, states: list, corr: np.ndarray, ims: np.ndarray, n_mc: int,
+                  rng) -> dict:
+    """P(system in damage state s or worse | IM) for every state s at once, by Monte Carlo:
+    joint lognormal demands (residual correlation ``corr``) and one standard normal capacity
+    quantile per component shared by its states (C_s = median_s exp(beta_s z_c)).
+
+    Component j is in state s or worse when its demand exceeds the capacity of *some* state
+    s' >= s it defines, i.e. the smallest of those capacities: a component with only a
+    ``complete`` state (unseating) counts for every lighter state (states that no component
+    defines are not reported), and a sample can never be in
+    a heavier state without the lighter ones. The system is in state s or worse when any
+    component is. With the same draws for every state the curves are nested at every IM
+    (P_slight >= P_moderate >= ...), so the lognormal medians fitted to them increase with the
+    state except where a curve is far from lognormal (the fit is a regression on probit
+    scale); :func:`analyse` checks the fitted medians and says so when they do not.
+
+    Before issue 21 each state was its own series system of the components defining it,
+    drawn with its own random numbers, so nothing kept the states in order."""
+    m = len(psdms)
+    Lc = np.linalg.cholesky(corr + 1e-12 * np.eye(m))
+    z = rng.standard_normal((n_mc, m)) @ Lc.T
+    zc = rng.standard_normal((n_mc, m))
+    a = np.array([p.a for p in psdms]); b = np.array([p.b for p in psdms]); bd = np.array([p.beta for p in psdms])
+    lcs = {s: np.array([math.log(c[s][0]) if s in c else math.inf for c in caps])[None, :]
+           + np.array([c[s][1] if s in c else 0.0 for c in caps])[None, :] * zc for s in states}
+    out, eff = {}, np.full((n_mc, m), math.inf)
+    lims = np.log(np.asarray(ims, float))
+    for s in reversed(states):              # the smallest capacity of the states s' >= s, per sample
+        eff = np.minimum(eff, lcs[s])
+        use = np.isfinite(eff[0])           # components with some state >= s
+        if not any(s in c for c in caps):   # a state no component defines is not reported
             continue
-        P = system_curve([ps[j] for j in idx], [fc.components[j].capacities_for(group)[s] for j in idx],
-                         C[np.ix_(idx, idx)], grid, n_mc, rng)
-        out[s] = (fit_lognormal_curve(grid, P), P)
-    return out
+        if np.all(b[use] > 0):
+            x_star = np.min((eff[:, use] - a[use] - bd[use] * z[:, use]) / b[use], axis=1)
+            out[s] = np.searchsorted(np.sort(x_star), lims, side="left") / n_mc
+        else:
+            out[s] = np.array([float(np.mean(np.any((a + b * li + bd * z)[:, use] > eff[:, use], axis=1)))
+                               for li in lims])
+    return {s: out[s] for s in states if s in out}
+
+
+def _system_medians(fc, ps, C, grid, n_mc, rng, group) -> dict:
+    caps = [c.capacities_for(group) for c in fc.components]
+    curves = system_curves(ps, caps, fc.states, C, grid, n_mc, rng)
+    return {s: (fit_lognormal_curve(grid, P), P) for s, P in curves.items()}
+
+
+def order_problem(system: dict, states: list) -> str:
+    """'' when the fitted system medians increase with the damage state, else a sentence."""
+    meds = [(s, system[s][0]) for s in states if s in system and math.isfinite(system[s][0])]
+    bad = [f"{s1} {m1:.3g} >= {s2} {m2:.3g}" for (s1, m1), (s2, m2) in zip(meds, meds[1:]) if not m2 > m1]
+    if not bad:
+        return ""
+    return ("the fitted system medians do not increase with the damage state (" + "; ".join(bad) + "): the "
+            "Monte Carlo curves are nested, so a lognormal fit far from its curve made the order; read the "
+            "curves in the figure, not the medians")
 
 
 def groups_of(fc: FragilityClass) -> list:
@@ -1148,6 +1187,7 @@ def analyse(fc: FragilityClass, results: list[dict], group: str | None = None, i
     return {"group": group, "im": im_name, "names": names, "D": D, "IMS": IMS, "psdm": ps, "psdm_all": psdm_all,
             "corr": C, "component": comp, "system": {s: sysm[s][0] for s in sysm},
             "system_curve": {s: sysm[s][1] for s in sysm}, "grid": grid, "bands": bands, "convergence": conv,
+            "order": order_problem({s: sysm[s][0] for s in sysm}, fc.states),
             "n": nb, "failed": sum(1 for r in results if "error" in r and (group is None or r["lawset"] == group)),
             "floored": floored, "layouts": sorted({(r["spans"], r["lawset"]) for r in ok})}
 

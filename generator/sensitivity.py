@@ -238,6 +238,11 @@ def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", wo
         if f.kind == "param" and f.name not in tparams:
             raise StudyError(f"--vary {f.name}: no parameter named '{f.name}' in {base.topology} "
                              f"(parameters: {', '.join(sorted(tparams))})")
+        if f.kind == "records" and base.records.get("source") == "simqke":   # before the folder is made
+            from .source import Source
+            for v in f.values:
+                S.check_simqke_records(Source(f"--vary {f.name}={v!r}"),
+                                       {**base.records, f.name.split(".", 1)[1]: v})
     lock = S.FolderLock(out).acquire()
     try:
         if rs is not None:

@@ -117,6 +117,10 @@ def check_simqke_records(src, rec: dict) -> None:
         raise src.error("records.count", f"at most {MAX_RECORDS} records per level, got {rec['count']}")
     if rec.get("damping") is not None and not rec["damping"] < 1:
         raise src.error("records.damping", f"a damping ratio is below 1, got {rec['damping']}")
+    from .motions.simqke import check_options      # the rules of `bridgegen motions` (issue 21)
+    why = check_options(rec.get("duration", 20.0), rec.get("dt", 0.01))
+    if why:
+        raise src.error("records.dt" if why.startswith("dt ") else "records.duration", why)
     from .motions.spectra import target_problem
     why = target_problem(rec.get("spectrum", "moct2005"), rec.get("soil", "I"), rec.get("envelope", "compound"))
     if why:          # else a worker raised it, with a traceback, after the plan was made

@@ -324,6 +324,9 @@ STUDY_ROWS = [  # (id, edit of the study text, fragment) -- found by the red tea
     ("level-huge", lambda s: re.sub(r"(?m)^levels = .*$", "levels = [1e308]", s), "study.levels"),
     ("count-huge", lambda s: re.sub(r"(?m)^count = .*$", "count = 100000000", s), "records.count"),
     ("unknown-output", lambda s: re.sub(r"(?m)^outputs = \[", 'outputs = ["nope", ', s), "nope"),
+    # issue 21 item 14: the rules of `bridgegen motions` (simqke.check_options) for study files too
+    ("simqke-duration-huge", lambda s: re.sub(r"(?m)^duration = .*$", "duration = 1e6", s), "records.duration"),
+    ("simqke-dt-coarse", lambda s: re.sub(r"(?m)^dt = 0.01$", "dt = 0.5", s), "records.dt"),
 ]
 
 

@@ -168,6 +168,33 @@ def test_system_of_independent_components_against_closed_form():
                   (F.component_fragility(p, *c) for p, c in zip(ps2, caps2))], axis=0)))) > 0.05   # measured 0.088
 
 
+def test_system_states_are_nested_and_their_medians_rise():
+    """Issue 21: each state was its own series system (own components, own random numbers), so a
+    component with only a 'complete' state (B, median IM 0.369 g) put the class's complete median
+    below its slight one (A: 0.32 g). Now a component in a heavier state is in the lighter ones
+    too: closed form for independent demands and exact capacities, curves nested at every IM."""
+    from types import SimpleNamespace
+    pa, pb = F.PSDM(-3.0, 0.8, 0.4, 100, 0, 1, 0, 0), F.PSDM(-2.0, 1.0, 0.3, 100, 0, 1, 0, 0)
+    comps = [F.Component("A", "pier_ductility", {"*": {"slight": (0.02, 0.0), "moderate": (0.05, 0.0)}}, {"*": ""}),
+             F.Component("B", "joint_opening", {"*": {"complete": (0.05, 0.0)}}, {"*": ""})]
+    fc = SimpleNamespace(components=comps, states=list(F.DEFAULT_STATES))
+    grid = np.geomspace(0.02, 3.0, 60)
+    out = F._system_medians(fc, [pa, pb], np.eye(2), grid, 200000, np.random.default_rng(5), None)
+    cdf = lambda p, c: F.ncdf((p.a + p.b * np.log(grid) - math.log(c)) / p.beta)
+    Pas, Pam, Pbc = cdf(pa, 0.02), cdf(pa, 0.05), cdf(pb, 0.05)
+    closed = {"slight": 1 - (1 - Pas) * (1 - Pbc), "moderate": 1 - (1 - Pam) * (1 - Pbc), "complete": Pbc}
+    assert set(out) == {"slight", "moderate", "complete"}          # no component defines 'extensive' or above it
+    for s, P in closed.items():
+        assert np.max(np.abs(out[s][1] - P)) < 0.015, s            # measured 0.0018, 0.0008, 0.0013
+    assert np.all(out["slight"][1] >= out["moderate"][1]) and np.all(out["moderate"][1] >= out["complete"][1])
+    meds = [out[s][0][0] for s in ("slight", "moderate", "complete")]
+    assert meds[0] < meds[1] < meds[2], meds                       # measured 0.260, 0.365, 0.369
+    assert meds[2] == pytest.approx(0.05 * math.e**2, rel=1e-3)    # B alone: measured 4.4e-5 off
+    assert F.order_problem({s: out[s][0] for s in out}, fc.states) == ""
+    assert "slight 0.454 >= moderate 0.227" in F.order_problem({"slight": (0.454, 0.5), "moderate": (0.227, 0.5)},
+                                                                  fc.states)
+
+
 def test_lognormal_fit_of_a_lognormal_curve():
     ims = np.geomspace(0.02, 3, 60)
     P = F.ncdf(np.log(ims / 0.31) / 0.55)
@@ -335,6 +362,16 @@ def test_example_quick_run(tmp_path):
     (lambda d: d["lawsets"]["steel"].update(fixed="nope"), "lawsets.steel.fixed", "unknown law instance"),
     (lambda d: d["components"]["columns"].update(lawsets={"concrete": {}}), "components.columns.lawsets.concrete",
      "unknown law set"),
+    # issue 21 item 14: the SIMQKE rules of `bridgegen motions` (simqke.check_options) for class files
+    (lambda d: d["records"].update(duration=1e6), "records.duration", "a record needs 100 to"),
+    (lambda d: d["records"].update(dt=0.5), "records.dt", "too coarse"),
+    # issue 21: capacities out of damage-state order (slight above moderate) were run and written
+    (lambda d: d["components"]["columns"]["slight"].update(median=2.0), "components.columns.moderate.median",
+     "not above the slight median 2"),
+    (lambda d: d["components"]["abutment_active"]["extensive"].update(median=0.0379),
+     "components.abutment_active.extensive.median", "must increase with the damage state"),
+    (lambda d: d["components"]["fixed_bearings"]["lawsets"]["elastomeric"]["complete"].update(median=0.1),
+     "components.fixed_bearings.lawsets.elastomeric.complete.median", "not above the extensive median"),
 ])
 def test_bad_class_is_one_line_naming_key_and_line(tmp_path, edit, key, words):
     d = example_data()

@@ -110,3 +110,10 @@ def test_refusals(tmp_path):
     from generator.errors import BridgegenError
     with pytest.raises(BridgegenError, match=r"--vary records.count=-3.*records.count.*positive integer"):
         SE.run_sensitivity(s, ["records.count=-3,2"], tmp_path / "o3", workers=1)
+    # issue 21: the SIMQKE length rules of `bridgegen motions` (simqke.check_options) for varied values too
+    # (duration = 1e6 grew until the kernel killed it; dt = 0.5 raised an IndexError in a worker)
+    with pytest.raises(BridgegenError, match=r"records.dt.*too coarse"):
+        SE.run_sensitivity(s, ["records.dt=0.5"], tmp_path / "o5", workers=1)
+    with pytest.raises(BridgegenError, match=r"--vary records.duration=1000000.0.*records.duration.*1e\+08 samples"):
+        SE.run_sensitivity(s, ["records.duration=1e6"], tmp_path / "o4", workers=1)
+    assert not (tmp_path / "o4").exists() and not (tmp_path / "o5").exists()

@@ -75,6 +75,34 @@ class SimqkeOptions:
     retry_below: float = 0.93     # ... i.e. when its lowest ratio to the target stays below this
 
 
+MAX_RECORD_SAMPLES = 10_000_000     # 80 MB of samples per record (and per SIMQKE working array)
+MIN_RECORD_SAMPLES = 100            # fewer cannot hold a spectrum-compatible motion
+MAX_SIMQKE_DT = 0.02                # s: the target spectra start at 0.05 s periods (2.5 samples a period)
+
+
+def check_options(duration, dt) -> str | None:
+    """The one set of rules for the length and step of a SIMQKE record, for ``bridgegen
+    motions``, study files, class files and a sensitivity's ``--vary records.duration`` /
+    ``records.dt`` alike. Returns why the pair is refused (the caller names its file, key or
+    argument), or None. Before issue 21 only ``motions`` had them: ``duration = 1e6`` in a
+    study grew until the kernel killed it and ``dt = 0.5`` raised an IndexError in a worker.
+
+    - both positive finite numbers;
+    - ``dt`` at most 0.02 s (the target spectra are matched from 0.05 s periods up);
+    - ``duration / dt`` between 100 and 10^7 samples (80 MB a record)."""
+    for key, v in (("duration", duration), ("dt", dt)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or not v > 0:
+            return f"{key}: expected a positive number of seconds, got {v!r}"
+    if dt > MAX_SIMQKE_DT:
+        return (f"dt {dt:g} s is too coarse for a spectrum-compatible record (the target spectrum starts at "
+                f"0.05 s periods): use at most {MAX_SIMQKE_DT:g} s")
+    n = duration / dt
+    if not MIN_RECORD_SAMPLES <= n <= MAX_RECORD_SAMPLES:
+        return (f"duration {duration:g} s / dt {dt:g} s = {n:.3g} samples; a record needs {MIN_RECORD_SAMPLES} to "
+                f"{MAX_RECORD_SAMPLES:.0e}")
+    return None
+
+
 def envelope(t: np.ndarray, o: SimqkeOptions) -> np.ndarray:
     T = o.duration
     if o.envelope == "none":
