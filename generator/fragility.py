@@ -1213,15 +1213,76 @@ def _md(rows: list[list]) -> str:
             + "".join("| " + " | ".join(cell(v) for v in r) + " |\n" for r in body))
 
 
+def im_unit(name: str) -> str:
+    """The unit of an intensity measure of :func:`parse_measure`: PGV m/s, PGA and Sa g."""
+    return "m/s" if name == "PGV" else "g"
+
+
 def _gname(A) -> str:
     return A["group"] or "class"
+
+
+CHOI_2004_SLIGHT_PGA = (0.19, 0.24)     # g: Choi, DesRoches & Nielson (2004), abstract, slight, CSUS types
+
+
+def capacity_status(source: str) -> str:
+    """'recalled', 'assumed' or 'cited' from a capacity table's ``source`` text (the class
+    files mark values quoted from memory "(as recalled)" and the author's own "estimate")."""
+    t = source.lower()
+    if "as recalled" in t:
+        return "recalled"
+    if not t.strip() or "estimate" in t or "assumed" in t:
+        return "assumed"
+    return "cited"
+
+
+def caveats(fc: FragilityClass, As: list) -> list[str]:
+    """The caveats of docs/fragility.md, with this run's numbers, for fragility.md (issue 21:
+    the generated report carried none of them): how each capacity table is sourced, the slight
+    median against Choi et al. (2004), the records, the model and the state order."""
+    md = ["\n## Caveats: read before using these numbers\n\n"]
+    rows, count = [], {"cited": 0, "recalled": 0, "assumed": 0}
+    for c in fc.components:
+        for ls in c.caps:
+            if not c.caps[ls]:
+                continue
+            src_ = c.sources.get(ls, c.sources["*"])
+            st_ = capacity_status(src_)
+            count[st_] += 1
+            rows.append([c.name, "every law set" if ls == "*" else ls, st_, src_ or "(no source given)"])
+    n = sum(count.values())
+    md += [f"**Capacities.** Of the {n} capacity tables, {count['recalled']} are quoted from the cited papers "
+           f"from memory (\"as recalled\", not checked against the paper), {count['assumed']} assumed "
+           f"(estimates or no source) and {count['cited']} cited without either mark. Check the recalled "
+           f"ones against the paper before citing these curves.\n\n",
+           _md([["component", "law set", "capacity", "source"]] + rows), "\n"]
+    if fc.primary == "PGA":
+        lo, hi = CHOI_2004_SLIGHT_PGA
+        for A in As:
+            if "slight" in A["system"] and math.isfinite(A["system"]["slight"][0]):
+                m = A["system"]["slight"][0]
+                md.append(f"**Against the published class fragilities ({_gname(A)}).** The slight-damage system "
+                          f"median is {m:.3g} g PGA, {m / hi:.2f}-{m / lo:.2f} x the {lo:g}-{hi:g} g that Choi, "
+                          f"DesRoches & Nielson (2004, abstract) give for the CSUS bridge types. HAZUS (HWB12) is "
+                          f"not compared here: its values were not at hand.\n\n")
+    rs = fc.records
+    what = (f"SIMQKE records fitted to the {rs['spectrum']} spectrum at chosen PGA levels" if rs["source"] == "simqke"
+            else f"{len(rs['files'])} record files")
+    md.append(f"**Records and model.** {what}; the published studies used other motions (Choi et al.: synthetic "
+              f"Memphis-area records), whose spectral shape changes the demand per g. The model's stiffnesses and "
+              f"strengths not cited in the class file are estimates (see docs/fragility.md). These curves show the "
+              f"method on an illustrative class; they are not a re-derivation of published curves.\n")
+    for A in As:
+        if A.get("order"):
+            md.append(f"\n**State order ({_gname(A)}).** {A['order']}.\n")
+    return md
 
 
 def report(fc: FragilityClass, As: list, out: Path, run: dict) -> dict:
     """Tables (CSV + Markdown: fragility, psdm, convergence, residual_correlation_<group>) and
     figures (PNG, when matplotlib is importable) into OUT; returns the summary part."""
     tdir = out / "tables"
-    u = {"PGA": "g", "PGV": "m/s"}.get(fc.primary, "g")
+    u = im_unit(fc.primary)
     conf = int(round(100 * fc.stats["confidence"]))
     frag = [["group", "component", "damage state", f"median {fc.primary} ({u})", "beta", f"{conf} % band low",
              f"{conf} % band high", "capacity median", "capacity beta", "capacity source"]]
@@ -1272,6 +1333,7 @@ def report(fc: FragilityClass, As: list, out: Path, run: dict) -> dict:
                f"\n### {g}: convergence of the system medians\n\n",
                _md([["analyses"] + list(A["system"])] + [[c["n"]] + [c[s] for s in A["system"]]
                                                           for c in A["convergence"]])]
+    md += caveats(fc, As)
     md += ["\n## PSDMs (ln D = a + b ln IM, dispersion beta_D|IM)\n\n", _md(psdm)]
     for nm, rows in (("fragility", frag), ("psdm", psdm), ("convergence", conv)):
         write_atomic(tdir / f"{nm}.csv", _csv(rows))
@@ -1294,6 +1356,7 @@ def figures(fc: FragilityClass, A: dict, out: Path) -> list[str]:
     made = []
     grid = A["grid"]
     gn = _gname(A)
+    iu = im_unit(A["im"])      # every IM axis with its unit (issue 21: the PGA axes had none)
 
     def save(fig, name):
         import io
@@ -1312,7 +1375,7 @@ def figures(fc: FragilityClass, A: dict, out: Path) -> list[str]:
                 if math.isfinite(med) and beta > 0:
                     ax.plot(grid, ncdf(np.log(grid / med) / beta), lw=1, label=c.name)
         ax.plot(grid, A["system_curve"][s], "k", lw=2, label="system (MC)")
-        ax.set_xscale("log"); ax.set_title(f"{gn}: {s}"); ax.set_xlabel(f"{A['im']}"); ax.grid(alpha=.3)
+        ax.set_xscale("log"); ax.set_title(f"{gn}: {s}"); ax.set_xlabel(f"{A['im']} ({iu})"); ax.grid(alpha=.3)
     axs[0][0].set_ylabel("P(state reached or exceeded)")
     axs[0][0].legend(fontsize=6)
     fig.tight_layout()
@@ -1331,7 +1394,7 @@ def figures(fc: FragilityClass, A: dict, out: Path) -> list[str]:
         ax.plot(x, p.median(x), "r")
         ax.fill_between(x, lo, hi, color="r", alpha=.3)
         ax.set_title(f"{c.name}: b = {p.b:.2f}, beta = {p.beta:.2f}", fontsize=8)
-        ax.set_xlabel(A["im"]); ax.set_ylabel(f"{c.demand} ({c.unit})", fontsize=8)
+        ax.set_xlabel(f"{A['im']} ({iu})"); ax.set_ylabel(f"{c.demand} ({c.unit})", fontsize=8)
     for j in range(m, rows * cols):
         axs[j // cols][j % cols].axis("off")
     fig.tight_layout()
@@ -1341,7 +1404,7 @@ def figures(fc: FragilityClass, A: dict, out: Path) -> list[str]:
         ns = [c["n"] for c in A["convergence"]]
         for s in states:
             ax.semilogx(ns, [c[s] for c in A["convergence"]], "o-", label=s)
-        ax.set_xlabel("analyses"); ax.set_ylabel(f"system median {A['im']}"); ax.set_title(gn)
+        ax.set_xlabel("analyses"); ax.set_ylabel(f"system median {A['im']} ({iu})"); ax.set_title(gn)
         ax.legend(fontsize=7); ax.grid(alpha=.3)
         fig.tight_layout()
         save(fig, f"convergence_{gn}.png")
@@ -1374,7 +1437,7 @@ def run_cli(a) -> int:
                                                   f"{s['analyses_per_s']:.0f} analyses/s" if s.get("per_analysis_ms") else ""))
         for g, G_ in s["groups"].items():
             for st, v in G_["system"].items():
-                print(f"  {g:12s} {st:10s} median {s['im']} {v['median']:.3f} "
+                print(f"  {g:12s} {st:10s} median {s['im']} {v['median']:.3f} {im_unit(s['im'])} "
                       f"(band {v['band'][0]:.3f}-{v['band'][1]:.3f}), beta {v['beta']:.2f}")
         print(f"report: {Path(a.out) / 'fragility.md'}, tables: {Path(a.out) / 'tables'}")
     return 0

@@ -337,6 +337,29 @@ def test_statistics_and_reports_of_a_small_class(tmp_path, recs):
         assert (tmp_path / "out" / "tables" / f).stat().st_size > 100
     rows = (tmp_path / "out" / "tables" / "fragility.csv").read_text().splitlines()
     assert len(rows) == 1 + sum(len(c) for c in g["component"].values()) + len(g["system"])
+    # issue 21: the report carries the caveats of docs/fragility.md, with this run's numbers
+    md = (tmp_path / "out" / "fragility.md").read_text()
+    assert "## Caveats" in md
+    tables = sum(1 for c in fc.components for ls in c.caps if c.caps[ls])
+    recalled = sum(1 for c in fc.components for ls in c.caps if c.caps[ls] and "as recalled" in c.sources[ls])
+    assert recalled >= 5 and f"Of the {tables} capacity tables, {recalled} are quoted" in md
+    m = g["system"]["slight"]["median"]
+    assert f"median is {m:.3g} g PGA, {m / 0.24:.2f}-{m / 0.19:.2f} x the 0.19-0.24 g" in md
+    assert "(as recalled)" in md and "| unseating | every law set | assumed |" in md
+
+
+def test_figure_axes_name_the_intensity_unit(tmp_path, recs, monkeypatch):
+    """Issue 21: the fragility figures' PGA axes had no unit."""
+    pytest.importorskip("matplotlib")
+    import matplotlib.axes
+    labels = []
+    orig = matplotlib.axes.Axes.set_xlabel
+    monkeypatch.setattr(matplotlib.axes.Axes, "set_xlabel", lambda self, t, *a, **k: (labels.append(t),
+                                                                                      orig(self, t, *a, **k))[1])
+    fc = small_class(tmp_path, recs, spans=(2, 2), count=20, chunk=20)
+    F.run_class(fc, tmp_path / "out", 20, workers=1, quiet=True)
+    pga = [t for t in labels if t.startswith("PGA")]
+    assert pga and all(t == "PGA (g)" for t in pga), labels
 
 
 @pytest.mark.slow
