@@ -2,13 +2,12 @@
 atomically. matplotlib is an optional dependency (``pip install 'bridgegen[plots]'``)."""
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .constants import G
+from .io import write_atomic
 
 
 def _plt():
@@ -19,14 +18,23 @@ def _plt():
 
 
 def _save(fig, path: Path) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=110, bbox_inches="tight", metadata={"Software": None})
-    os.replace(tmp, path)
+    """Render to memory, then :func:`io.write_atomic`: the only temporary is write_atomic's
+    ``.<name>.*.tmp``, which the next run's ``clean_temp(figures/)`` removes (issue 21: a kill
+    while drawing left mkstemp's ``tmpXXXX.png`` in figures/ for good, even after --resume)."""
+    import io as _io
     import matplotlib.pyplot as plt
-    plt.close(fig)
+    buf = _io.BytesIO()
+    try:
+        fig.savefig(buf, format="png", dpi=110, bbox_inches="tight", metadata={"Software": None})
+    finally:
+        plt.close(fig)
+    write_atomic(path, buf.getvalue())
+
+
+def text(s) -> str:
+    """A user string (record, output, variant name) as literal figure text: '$' escaped, so
+    matplotlib's mathtext does not parse it (issue 21: a record named 'a$b' raised in a title)."""
+    return str(s).replace("$", r"\$")
 
 
 def plot_compatibility(comp: dict, spec, path: Path) -> None:
@@ -42,7 +50,7 @@ def plot_compatibility(comp: dict, spec, path: Path) -> None:
     ax.set_xscale("log")
     ax.set_xlabel("period T (s)")
     ax.set_ylabel("pseudo-spectral acceleration (g), 5 % damping")
-    ax.set_title(spec.description[:90], fontsize=8)
+    ax.set_title(text(spec.description[:90]), fontsize=8)
     ax.legend()
     ax.grid(True, which="both", alpha=0.3)
     _save(fig, path)
@@ -55,7 +63,7 @@ def plot_spectrum(T, psa, path: Path, title: str = "") -> None:
     ax.set_xscale("log")
     ax.set_xlabel("period T (s)")
     ax.set_ylabel("PSA (g)")
-    ax.set_title(title, fontsize=9)
+    ax.set_title(text(title), fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     _save(fig, path)
 
@@ -68,7 +76,7 @@ def plot_record(rec, spec, path: Path, damping: float = 0.05) -> None:
     a1.plot(rec.time, rec.acc / G, lw=0.6)
     a1.set_xlabel("time (s)")
     a1.set_ylabel("ground acceleration (g)")
-    a1.set_title(rec.name)
+    a1.set_title(text(rec.name))
     T = default_periods(80)
     a2.plot(T, response_spectrum(rec.acc, rec.dt, T, damping)["psa"] / G, label="record")
     a2.plot(T, spec.sa(T) / G, "k--", label="target")
@@ -110,8 +118,8 @@ def plot_peaks_vs_pga(table: dict, outputs: list[str], path: Path, stat: str = "
     for ax, o in zip(axes[0], outputs):
         for v in variants:
             ys = [table.get((v, g, o), {}).get(stat, np.nan) * 100 for g in pgas]
-            ax.plot(pgas, ys, "o-", label=v, ms=4)
-        ax.set_title(o, fontsize=9)
+            ax.plot(pgas, ys, "o-", label=text(v), ms=4)
+        ax.set_title(text(o), fontsize=9)
         ax.set_xlabel("PGA (g)")
         ax.grid(True, alpha=0.3)
     axes[0][0].set_ylabel(f"{stat} peak ({ylabel})")
@@ -126,10 +134,10 @@ def plot_histories(series: dict, path: Path, title: str = "", ylabel: str = "cm"
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8, 3.2))
     for lab, (t, y) in series.items():
-        ax.plot(t, np.asarray(y) * 100, lw=0.8, label=lab)
+        ax.plot(t, np.asarray(y) * 100, lw=0.8, label=text(lab))
     ax.set_xlabel("time (s)")
     ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=9)
+    ax.set_title(text(title), fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(True, alpha=0.3)
     _save(fig, path)

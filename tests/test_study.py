@@ -457,3 +457,36 @@ def test_a_misspelt_key_of_a_reading_is_refused(tmp_path):
     p2 = write(tmp_path, "r2.toml", '[readings.mine]\nparams = { K_pier = "stiff" }\n')
     with pytest.raises(TopologyError, match=r"readings.mine.params.K_pier.*expected a finite number"):
         won2008.readings(p2)
+
+
+# --------------------------------------------------------------------------- issue 21: figures
+
+def test_a_kill_while_drawing_leaves_only_a_temporary_the_next_run_removes(tmp_path):
+    """A figure was saved through mkstemp's ``tmpXXXX.png`` in figures/: killed between savefig
+    and the rename, that file stayed for good (clean_temp looks for ``.*.tmp``). Now every figure
+    goes through io.write_atomic: the kill leaves ``.<name>.*.tmp``, removed by clean_temp."""
+    pytest.importorskip("matplotlib")
+    figs = tmp_path / "figures"
+    code = ("import os, signal, numpy as np\n"
+            "import generator.io as gio\n"
+            "gio.os.replace = lambda a, b: os.kill(os.getpid(), signal.SIGKILL)\n"
+            "from generator import report\n"
+            f"report.plot_spectrum(np.array([0.1, 1.0]), np.array([1.0, 2.0]), {str(figs / 'sp.png')!r}, 't')\n")
+    p = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True)
+    assert p.returncode == -signal.SIGKILL, p.stderr
+    left = sorted(x.name for x in figs.iterdir())
+    assert len(left) == 1 and not (figs / "sp.png").exists(), left
+    from generator.io import clean_temp
+    assert [x.name for x in clean_temp(figs)] == left and not any(figs.iterdir())
+
+
+def test_a_dollar_in_a_record_or_output_name_is_literal_figure_text(tmp_path):
+    """matplotlib parsed '$...$' in a title or label as mathtext: a record named 'a$\\b$' made
+    savefig raise; now user strings are escaped and drawn as written."""
+    pytest.importorskip("matplotlib")
+    from generator import report
+    assert report.text("rec$1$x") == r"rec\$1\$x"
+    t = np.linspace(0.0, 1.0, 11)
+    report.plot_histories({"n$\\q$": (t, t)}, tmp_path / "h.png", title="unit.A1, record a$\\b$", ylabel="cm")
+    report.plot_peaks_vs_pga({("v$\\x$", 0.2, "o"): {"gumbel90": 0.1}}, ["o"], tmp_path / "p.png")
+    assert (tmp_path / "h.png").stat().st_size > 1000 and (tmp_path / "p.png").stat().st_size > 1000
