@@ -12,7 +12,7 @@ import jinja2
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
-from .expr import as_expr
+from .expr import ExprError, as_expr, number_double
 from . import constants, escape, resources
 from .ir import ABI_VERSION, LOCAL_D, LOCAL_V, ModelIR
 
@@ -20,21 +20,36 @@ TEMPLATE_DIR = resources.template_dir()
 RUNTIME_DIR = resources.runtime_dir()
 
 
+def double_literal(v: float) -> str:
+    """The C99 double literal of a finite double: Python's repr (the shortest decimal that
+    reads back as the same double; C compilers round decimal literals correctly), with '.0'
+    added to an integral one so that it is never an int literal."""
+    r = repr(float(v))
+    return r if ("." in r or "e" in r) else r + ".0"
+
+
 class BGPrinter(C99CodePrinter):
-    """C99 printer: small integer powers as products, fmin/fmax, literal floats by repr."""
+    """C99 printer: small integer powers as products, fmin/fmax.
 
-    def _print_Float(self, expr):
-        r = repr(float(expr))
-        return r if ("." in r or "e" in r or "n" in r) else r + ".0"
+    Every numeric constant (Integer, Rational, Float, pi, E and the other number symbols)
+    is printed as one exact double literal, its correctly rounded double
+    (:func:`generator.expr.number_double`): never an int literal (a C int literal of 2^64 or
+    more is truncated: ``u*2**64`` printed as 18446744073709551616 gave 0), never a macro
+    that C99 does not define (``M_E``). A constant without a finite double of the normal
+    range raises :class:`generator.expr.ExprError`."""
 
-    def _print_Integer(self, expr):
-        return f"{int(expr)}"
+    def _print_Number(self, expr):
+        return double_literal(number_double(expr))
 
-    def _print_Rational(self, expr):
-        return f"({float(expr.p)!r}/{float(expr.q)!r})"
+    _print_Float = _print_Integer = _print_Rational = _print_Number
+    _print_Zero = _print_One = _print_NegativeOne = _print_Half = _print_Number
+    _print_NumberSymbol = _print_Pi = _print_Exp1 = _print_Number
+    _print_GoldenRatio = _print_EulerGamma = _print_Catalan = _print_TribonacciConstant = _print_Number
 
-    def _print_Pi(self, expr):
-        return "3.141592653589793"
+    def _print_Infinity(self, expr):
+        raise ExprError("an infinite constant reached the generated code")
+
+    _print_NegativeInfinity = _print_ComplexInfinity = _print_NaN = _print_Infinity
 
     def _print_Pow(self, expr):
         b, e = expr.base, expr.exp
@@ -98,8 +113,23 @@ class BGPrinter(C99CodePrinter):
 PRINTER = BGPrinter({"strict": False})
 
 
-def c(expr: sp.Expr) -> str:
-    return PRINTER.doprint(as_expr(expr))
+def c(expr: sp.Expr, where: str | None = None) -> str:
+    """The C of one expression; ``where`` (the C target it is assigned to) is named when a
+    constant of it has no double (:class:`ExprError`)."""
+    try:
+        return PRINTER.doprint(as_expr(expr))
+    except ExprError as exc:
+        if where is None:
+            raise
+        raise ExprError(f"{where}: {exc}") from None
+
+
+def constant_error(ir: ModelIR, exc: ExprError):
+    """The one-line refusal of a model whose derived expressions combine to a constant the
+    C cannot hold (the expressions of the file are checked where they are read)."""
+    from .errors import TopologyError
+    return TopologyError(f"the derived equations need a constant outside the range of a double ({exc}); "
+                         "rescale the model's units or parameters", f"model '{ir.name}'")
 
 
 def cse_lines(assign: list[tuple[str, sp.Expr]], indent: str, prefix: str = "t") -> list[str]:
@@ -108,9 +138,10 @@ def cse_lines(assign: list[tuple[str, sp.Expr]], indent: str, prefix: str = "t")
         return []
     exprs = [as_expr(e) for _, e in assign]
     repl, red = sp.cse(exprs, symbols=sp.numbered_symbols(prefix), optimizations=None, order="canonical")
-    lines = [f"{indent}const double {sym} = {c(val)};" for sym, val in repl]
+    where = ", ".join(t for t, _ in assign)
+    lines = [f"{indent}const double {sym} = {c(val, where)};" for sym, val in repl]
     for (target, _), e in zip(assign, red):
-        lines.append(f"{indent}{target} = {c(e)};")
+        lines.append(f"{indent}{target} = {c(e, target)};")
     return lines
 
 
@@ -184,8 +215,8 @@ def context(ir: ModelIR) -> dict:
         return [{"index": i, "macro": e.macro, "name": e.name, "unit": e.unit, "doc": e.doc, "kind": e.kind}
                 for i, e in enumerate(lst)]
 
-    derived = [f"    p[{e.macro}] = {c(e.expr)};" for e in ir.params[ir.n_user_params:]]
-    init_state = [f"    x[{ir.states[i].macro}] = {c(v)};" for i, v in enumerate(ir.init_state)]
+    derived = [f"    p[{e.macro}] = {c(e.expr, e.macro)};" for e in ir.params[ir.n_user_params:]]
+    init_state = [f"    x[{ir.states[i].macro}] = {c(v, ir.states[i].macro)};" for i, v in enumerate(ir.init_state)]
 
     def block_ctx(b, what: str):
         """what: 'rhs' (forces, state rates, dissipation) or 'out' (forces and energies)."""
@@ -223,7 +254,7 @@ def context(ir: ModelIR) -> dict:
     for i, e in ir.accel:
         st = ir.states[i]
         acc.append(f"    /* {st.name}: {st.doc}, its rate [{(st.unit + '/s').replace('/s/s', '/s^2')}] */")
-        acc.append(f"    xdot[{st.macro}] = {c(e)};")
+        acc.append(f"    xdot[{st.macro}] = {c(e, st.macro)};")
     if getattr(ir, "ein_index", None) is not None:
         acc.append("    /* relative input energy [kN m/s] */")
         acc.extend(cse_lines([(f"xdot[{ir.states[ir.ein_index].macro}]", ir.ein_rate)], "    ", "e"))
@@ -232,7 +263,7 @@ def context(ir: ModelIR) -> dict:
     elem_out: dict[int, list[str]] = {i: [] for i in range(len(ir.blocks))}
     for o in ir.outputs:
         if o.block is None:
-            out_named.append(f"    y[{o.macro}] = {c(o.expr)};")
+            out_named.append(f"    y[{o.macro}] = {c(o.expr, o.macro)};")
         elif o.kind == "deformation":
             elem_out[o.block].append(f"        y[{o.macro}] = D;")
         elif o.kind == "force":
@@ -332,7 +363,10 @@ def render_files(ir: ModelIR) -> dict[str, str]:
     """Relative path -> file text of the C model folder."""
     import json
     env = environment()
-    ctx = context(ir)
+    try:
+        ctx = context(ir)
+    except ExprError as exc:
+        raise constant_error(ir, exc) from None
     P = ir.prefix
     files = {
         f"{P}.h": env.get_template("model.h.j2").render(**ctx),

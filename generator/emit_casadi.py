@@ -12,7 +12,7 @@ from __future__ import annotations
 import casadi as ca
 import sympy as sp
 
-from .expr import as_expr
+from .expr import as_expr, number_double
 
 from .ir import LOCAL_D, LOCAL_V, ModelIR
 
@@ -42,10 +42,10 @@ class Translator:
             return ca.SX(1)
         if e is sp.false or e == sp.false:
             return ca.SX(0)
-        if e.is_Number:
-            return ca.SX(float(e))
-        if e is sp.pi:
-            return ca.SX(float(sp.pi))
+        if e.is_Number or isinstance(e, sp.NumberSymbol):
+            # the same correctly rounded double as the C emitter (pi, E included; a constant
+            # without a finite double is refused there and here alike)
+            return ca.SX(number_double(e))
         a = [self(x) for x in e.args] if not isinstance(e, sp.Piecewise) else None
         if isinstance(e, sp.Add):
             out = a[0]
@@ -69,8 +69,8 @@ class Translator:
                     out = out * a[0]
                 return out
             return a[0] ** a[1]
-        funcs = {sp.exp: ca.exp, sp.log: ca.log, sp.sin: ca.sin, sp.cos: ca.cos, sp.Abs: ca.fabs,
-                 sp.sign: ca.sign}
+        funcs = {sp.exp: ca.exp, sp.log: ca.log, sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan,
+                 sp.tanh: ca.tanh, sp.Abs: ca.fabs, sp.sign: ca.sign}
         for f, g in funcs.items():
             if isinstance(e, f):
                 return g(a[0])
@@ -234,8 +234,13 @@ def render_files(ir: ModelIR) -> tuple[dict[str, str], list[str]]:
     """Files of the CasADi backend: header (same ABI), CasADi C, adapter, bind, integrator."""
     from .emit_c import RUNTIME_DIR, context, environment
     import json
+    from .expr import ExprError
+    from .emit_c import constant_error
     P = ir.prefix
-    fx = build_functions(ir, prefix=f"{P}_cg_")
+    try:
+        fx = build_functions(ir, prefix=f"{P}_cg_")
+    except ExprError as exc:
+        raise constant_error(ir, exc) from None
     cg = ca.CodeGenerator(f"{P}_cg.c", {"with_header": False, "casadi_int": "long long int",
                                          "casadi_real": "double"})
     keys = ["derived", "init_state", "rhs", "guards", "init_modes", "outputs"] + \

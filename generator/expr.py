@@ -13,8 +13,12 @@ is evaluated) and builds the sympy expression itself from a small grammar:
 Everything else (attributes, subscripts, keywords, lambdas, comprehensions, comparisons,
 strings, dunder names, calls of other names) is refused with an :class:`ExprError` naming
 the construct. Numbers must be finite doubles and an integer power of constants may not
-explode (``9**9**9`` is refused before sympy would compute it). ``sympify``, ``parse_expr``
-of sympy, ``eval`` and ``exec`` are never applied to user text (a test greps the package).
+explode (``9**9**9`` is refused before sympy would compute it). Every constant of the built
+expression is then evaluated as the generated code evaluates it, in doubles
+(:func:`check_constants`): one that overflows a double (``k*10**300*10**300``,
+``k*exp(800)``), is not finite or real, or lies below the smallest normal double is refused,
+whatever the operators that made it. ``sympify``, ``parse_expr`` of sympy, ``eval`` and
+``exec`` are never applied to user text (a test greps the package).
 
 Identifiers (:func:`check_name`): one rule for every user name (units, spans, laws,
 parameters, masses, elements, outputs, variants, studies, models): ASCII letters, digits
@@ -31,6 +35,7 @@ import ast
 import keyword
 import math
 import re
+import sys
 
 from typing import TYPE_CHECKING
 
@@ -41,7 +46,8 @@ MAX_NAME = 64
 MAX_EXPR = 2000              # characters of one expression
 MAX_DEPTH = 60               # nesting of the syntax tree (a flat sum counts as one level)
 MAX_TERMS = 10000            # terms of one flat sum
-MAX_POW_DIGITS = 300         # an integer power of constants may not exceed ~1e300
+MAX_POW_DIGITS = 1000        # a power of constants is not computed beyond ~1e1000 (sympy would take for ever
+                             # on 9**9**9); the value itself is bounded by check_constants (a double's range)
 
 C_KEYWORDS = frozenset({
     "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else",
@@ -163,17 +169,140 @@ def _number(node: ast.Constant, text: str) -> sp.Expr:
     return sp.Float(seg)    # from the text, as sympy's own parser did: same digits, same code
 
 
+def _log10_abs(n: sp.Expr) -> float:
+    """log10 |n| of a nonzero sympy number of any size (Python's math.log10 takes big ints)."""
+    if n.is_Rational:
+        return math.log10(abs(int(n.p))) - math.log10(int(n.q))
+    import mpmath
+    return float(mpmath.log10(abs(mpmath.mpf(n._mpf_))))
+
+
+DBL_MAX = sys.float_info.max     # the largest finite double, ~1.8e308
+DBL_MIN = sys.float_info.min     # the smallest normal double, ~2.2e-308
+
+
+def number_double(n: sp.Expr) -> float:
+    """The correctly rounded double of a sympy number or number symbol (``pi``, ``E``), or
+    :class:`ExprError` when it has none that keeps its value: above :data:`DBL_MAX`, not
+    finite, not real, or nonzero and below :data:`DBL_MIN` (it would lose its digits or
+    become 0). The one conversion of the emitters: a constant reaches the C and CasADi only
+    as this double."""
+    try:
+        if n.is_Integer:
+            v = float(int(n))                     # Python rounds a big int correctly
+        elif n.is_Rational:
+            v = int(n.p) / int(n.q)               # true division of ints: correctly rounded
+        elif n.is_Float:
+            if not n.is_finite:
+                raise ExprError(f"constant {n} is not finite")
+            import mpmath
+            v = float(mpmath.mpf(n._mpf_))        # 53-bit rounding; inf above the range
+        elif n.is_number and n.is_real and n.is_finite:
+            v = float(n)                          # pi, E and the other number symbols
+        else:
+            raise ExprError(f"constant {_short(n)} is not a finite real number")
+    except OverflowError:
+        v = math.inf
+    return _checked(v, n, nonzero=n != 0)
+
+
+def _short(e) -> str:
+    """A constant for a one-line message (a 600-digit integer shown as 1.0e+600)."""
+    if getattr(e, "is_Number", False) and not (e.is_Integer and abs(e) < 10**15):
+        try:
+            import mpmath
+            import sympy as sp
+            return mpmath.nstr(mpmath.mpf(sp.Float(e, 17)._mpf_), 6)
+        except (TypeError, ValueError, AttributeError):
+            pass
+    t = str(e)
+    return t if len(t) <= 40 else t[:18] + "..." + t[-18:] + f" ({len(t)} characters)"
+
+
+def _checked(v: float, what, nonzero: bool = False) -> float:
+    """``v`` when it is a finite double of the normal range (or 0 of a value that may be 0:
+    ``nonzero`` says it may not)."""
+    if math.isnan(v):
+        raise ExprError(f"constant {_short(what)} is not a real number")
+    if math.isinf(v):
+        raise ExprError(f"constant {_short(what)} overflows a double (largest {DBL_MAX:.4g})")
+    if (v != 0 and abs(v) < DBL_MIN) or (v == 0 and nonzero):
+        raise ExprError(f"constant {_short(what)} underflows a double (smallest normal {DBL_MIN:.4g})")
+    return v
+
+
+_CONST_FUNCS = {"exp": math.exp, "log": math.log, "sin": math.sin, "cos": math.cos, "tan": math.tan,
+                "tanh": math.tanh, "Abs": abs, "sign": lambda a: float((a > 0) - (a < 0))}
+
+
+def constant_value(e: sp.Expr) -> float:
+    """The double a constant expression (no free symbols) takes in the generated code, each
+    operation done in doubles as the C does, or :class:`ExprError` when a constant or an
+    intermediate result overflows, is not real or underflows (see :func:`number_double`)."""
+    import sympy as sp
+    if e.is_Number or isinstance(e, sp.NumberSymbol):
+        return number_double(e)
+    args = [constant_value(a) for a in e.args]
+    try:
+        if isinstance(e, sp.Add):
+            v = math.fsum(args) if len(args) > 2 else sum(args)
+        elif isinstance(e, sp.Mul):
+            v = 1.0
+            for a in args:
+                v *= a
+        elif isinstance(e, sp.Pow):
+            v = math.pow(args[0], args[1])
+        elif isinstance(e, (sp.Min, sp.Max)):
+            v = (min if isinstance(e, sp.Min) else max)(args)
+        elif type(e).__name__ in _CONST_FUNCS:
+            v = float(_CONST_FUNCS[type(e).__name__](*args))
+        else:
+            v = float(e.evalf(20))
+    except OverflowError:
+        v = math.inf
+    except (ValueError, TypeError, ZeroDivisionError):
+        v = math.nan
+    # a product, power or exponential of nonzero doubles that comes out 0 has underflowed
+    return _checked(v, e, nonzero=isinstance(e, (sp.Mul, sp.Pow, sp.exp)) and all(a != 0 for a in args))
+
+
+def check_constants(e: sp.Expr) -> None:
+    """Refuse (:class:`ExprError`) an expression with a constant the generated code cannot
+    hold: every constant subexpression, and the constant factors (terms) of every product
+    (sum) taken together, are evaluated in doubles by :func:`constant_value`. The bound is on
+    the value, so a product of powers (``10**200*10**200``) and a constant function
+    (``exp(800)``) are judged like a single literal."""
+    import sympy as sp
+    if isinstance(e, (sp.logic.boolalg.BooleanAtom,)):
+        return
+    if not e.free_symbols:
+        if isinstance(e, sp.Expr):
+            constant_value(e)
+        return
+    if isinstance(e, (sp.Add, sp.Mul)):
+        const = [a for a in e.args if not a.free_symbols]
+        if len(const) > 1:
+            constant_value(e.func(*const, evaluate=False))
+    for a in e.args:
+        check_constants(a)
+
+
 def _pow(base: sp.Expr, exp: sp.Expr) -> sp.Expr:
     import sympy as sp
     if base.is_Number and exp.is_Number:
-        b = abs(float(base)) if base != 0 else 0.0
-        e = float(exp)
-        if b > 1 and e * math.log10(b) > MAX_POW_DIGITS:
-            raise ExprError("power of constants too large")
-        if 0 < b < 1 and e * math.log10(b) < -MAX_POW_DIGITS:
-            raise ExprError("power of constants too small")
-        if b == 0 and e < 0:
-            raise ExprError("division by zero (0 to a negative power)")
+        try:
+            e = float(exp)
+        except OverflowError:
+            raise ExprError("exponent of a power of constants too large") from None
+        if base == 0:
+            if e < 0:
+                raise ExprError("division by zero (0 to a negative power)")
+        else:
+            lg = _log10_abs(base)        # exact for any size (float(base) would overflow first)
+            if lg > 0 and e * lg > MAX_POW_DIGITS:
+                raise ExprError("power of constants too large")
+            if lg < 0 and e * lg < -MAX_POW_DIGITS:
+                raise ExprError("power of constants too small")
     elif exp.is_Number and abs(float(exp)) > 1000:
         raise ExprError("exponent larger than 1000")
     elif not exp.is_Number and any(not p.exp.is_Number for p in (base.atoms(sp.Pow) | exp.atoms(sp.Pow))):
@@ -276,11 +405,15 @@ def parse_expr(text: object, names: dict[str, sp.Expr]) -> sp.Expr:
     if isinstance(text, int):
         if abs(text) > 10**MAX_POW_DIGITS:
             raise ExprError("number too large")
-        return sp.Integer(text)
+        out = sp.Integer(text)
+        number_double(out)
+        return out
     if isinstance(text, float):
         if not math.isfinite(text):
             raise ExprError(f"{text!r} is not a finite number")
-        return sp.Float(repr(text))
+        out = sp.Float(repr(text))
+        number_double(out)
+        return out
     if not isinstance(text, str) or not text.strip():
         raise ExprError("expected a number or an expression string")
     if len(text) > MAX_EXPR:
@@ -299,6 +432,7 @@ def parse_expr(text: object, names: dict[str, sp.Expr]) -> sp.Expr:
         raise ExprError(f"'{text}' is not finite")
     if out.has(sp.zoo, sp.nan, sp.oo, -sp.oo, sp.I):
         raise ExprError(f"'{text}' is not a finite real expression")
+    check_constants(out)
     return out
 
 

@@ -202,6 +202,13 @@ TOPO_ROWS = [
     ("net-param-named-Delta", net(lambda d: d["parameters"].update(Delta={"value": 1.0})), [], "parameters.Delta"),
     ("net-element-named-a_g", net(lambda d: d["elements"][0].update(name="a_g")), [], "elements[0].name"),
     ("net-mass-negative-number", net(lambda d: d["masses"][0].update(mass=-3.0)), [], "masses[0].mass"),
+    # issue 21 item 2: constants are bounded by their value, not operator by operator
+    ("net-output-constant-product-overflows", net(lambda d: d["outputs"][0].update(expr="u*10**300*10**300")), [],
+     "outputs[0].expr"),
+    ("net-mass-constant-underflows", net(lambda d: d["masses"][0].update(mass="m*10**-200*10**-200")), [],
+     "masses[0].mass"),
+    ("net-law-constant-exp-overflows", net(lambda d: d["laws"]["spring_damper"].update(k="k*exp(400)*exp(400)")), [],
+     "laws.spring_damper.k"),
 ]
 
 RUNS = [  # (id, CLI args after 'simulate TOPO --record REC', fragment)

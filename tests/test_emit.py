@@ -274,3 +274,110 @@ def test_emitted_cmake_project_builds_outside_the_repo_and_matches_python(tmp_pa
         pk = res.peak(k)
         assert mx == pytest.approx(pk["max"], rel=3e-12, abs=1e-15)
         assert mn == pytest.approx(pk["min"], rel=3e-12, abs=1e-15)
+
+
+# --- issue 21 item 2: every constant reaches the generated code as its exact double ---------------
+_K0, _M0, _Z0 = 3947.8417604357433, 100.0, 0.05          # examples/networks/sdof.toml
+
+
+def _sdof_variant(tmp_path, name, k_value, k_expr, outputs=()):
+    text = (NETS / "sdof.toml").read_text()
+    text = text.replace('name = "sdof"', f'name = "{name}"')
+    text = text.replace("k    = { value = 3947.8417604357433", f"k    = {{ value = {k_value!r}")
+    text = text.replace('k = "k"', f'k = "{k_expr}"')
+    assert name in text and repr(k_value) in text and k_expr in text
+    for n, e in outputs:
+        text += f'\n[[outputs]]\nname = "{n}"\nexpr = "{e}"\n'
+    p = tmp_path / f"{name}.toml"
+    p.write_text(text)
+    return p
+
+
+def _step_peak():
+    """min u(t) of m u'' + c u' + k u = -m a0 from rest (a constant record a0 = 1 m/s^2): the
+    closed-form first overshoot -(a0/wn^2)(1 + exp(-zeta pi / sqrt(1 - zeta^2)))."""
+    import math
+    wn2 = _K0 / _M0
+    return -(1.0 / wn2) * (1.0 + math.exp(-_Z0 * math.pi / math.sqrt(1.0 - _Z0 * _Z0)))
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler")
+def test_integer_and_symbolic_constants_are_exact_doubles_in_c_and_casadi(tmp_path):
+    """k*10**20 (10^20 > 2^64 was printed as a C int literal and truncated: 12.9x softer),
+    an output u*2**64 (was always 0) and k*exp(1) (M_E is not C99: did not compile) give the
+    closed-form step response, the same as k*1e20, in C and CasADi."""
+    import math
+    from generator.model import load_model
+    from generator.runtime import Options
+    acc, dt, opts = np.full(301, 1.0), 0.01, Options(method="dopri5", rtol=1e-10)
+    exact = _step_peak()                      # -0.0469742204865 m
+    pow_model = _sdof_variant(tmp_path, "c_pow", _K0 * 1e-20, "k*10**20", [("big", "u*2**64"), ("ue", "u*exp(1)")])
+    runs = {
+        "k*10**20 (C)": load_model(pow_model, backend="c", cached=False),
+        "k*10**20 (CasADi)": load_model(pow_model, backend="casadi", cached=False),
+        "k*1e20": load_model(_sdof_variant(tmp_path, "c_ref", _K0 * 1e-20, "k*1e20"), cached=False),
+        "k*exp(1)": load_model(_sdof_variant(tmp_path, "c_exp", _K0 / 2.718281828459045, "k*exp(1)"), cached=False),
+    }
+    peaks = {}
+    for what, m in runs.items():
+        r = m.simulate(acc, dt, opts)
+        peaks[what] = r.peak("disp")["min"]
+        assert peaks[what] == pytest.approx(exact, rel=2e-9), what        # measured 1.8e-10
+        if "10**20" in what:
+            # a linear output scaled by an exact double: the same peak times 2^64 and e, to rounding
+            assert r.peak("big")["min"] == pytest.approx(2.0**64 * peaks[what], rel=1e-15)    # measured 0
+            assert r.peak("ue")["min"] == pytest.approx(math.e * peaks[what], rel=1e-15)      # measured 0
+            assert abs(r.peak("big")["min"]) > 8e17
+    assert peaks["k*10**20 (C)"] == peaks["k*10**20 (CasADi)"] == peaks["k*1e20"]
+
+
+def test_constants_print_as_double_literals_never_int_literals_or_macros():
+    import sympy as sp
+    from generator.emit_c import c
+    k = sp.Symbol("k")
+    assert c(k * sp.Integer(2) ** 64) == "1.8446744073709552e+19*k"
+    assert c(k * sp.Integer(10) ** 20) == "1e+20*k"
+    assert c(sp.E * k) == "2.718281828459045*k"
+    assert c(sp.GoldenRatio * k) == "1.618033988749895*k"
+    assert c(k - 1) == "k - 1.0"
+    # a rational of big terms: its correctly rounded double, not p.0/q.0 of two rounded terms
+    r = sp.Rational(2**80 + 1, 3**50)
+    assert float(c(r).strip("()")) == (2**80 + 1) / 3**50
+
+
+@pytest.mark.parametrize("expr,why", [
+    ("k*10**300*10**300", "overflows a double"),       # each power passes a per-** guard; the product does not
+    ("k*exp(400)*exp(400)", "overflows a double"),
+    ("k*1.5**2000", "overflows a double"),
+    ("k*10**-200*10**-200", "underflows a double"),
+    ("k*exp(-800)", "underflows a double"),
+    ("k*(-2)**(1/3)", "not a real number"),
+])
+def test_constants_are_bounded_by_their_value_naming_file_and_key(expr, why):
+    from generator import topology
+    from generator.errors import TopologyError
+    import tomllib
+    d = tomllib.loads((NETS / "sdof.toml").read_text())
+    d["laws"]["spring_damper"]["k"] = expr
+    with pytest.raises(TopologyError) as ei:
+        topology.load_dict(d, "consts.toml")
+    msg = str(ei.value)
+    assert "consts.toml" in msg and "laws.spring_damper.k" in msg and why in msg and "\n" not in msg, msg
+
+
+def test_a_derived_constant_outside_a_double_is_refused_at_emission():
+    """A constant the derivation could make out of range (the file's own are refused where
+    they are read): a one-line TopologyError naming the model and the C target, not 'inf'
+    or a truncated literal in the code. Injected into the IR: a file cannot reach it today
+    (the mechanics' eigenvalue check refuses a stiffness of 1e200 on a mass of 1e-200 first)."""
+    import dataclasses
+    import sympy as sp
+    from generator import pipeline
+    from generator.errors import TopologyError
+    _, ir = pipeline.lower(pipeline.load(NETS / "sdof.toml"))
+    ir.outputs[0] = dataclasses.replace(ir.outputs[0], expr=ir.outputs[0].expr * sp.Integer(10) ** 400)
+    for backend in ("c", "casadi"):
+        with pytest.raises(TopologyError) as ei:
+            pipeline.emit(ir, backend)
+        msg = str(ei.value)
+        assert "model 'sdof'" in msg and "1.0e+400 overflows a double" in msg and "\n" not in msg, msg

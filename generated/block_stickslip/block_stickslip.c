@@ -187,13 +187,13 @@ int block_stickslip_derived_params(double *p)
 /* Initial state: at rest, element states at their initial values. */
 int block_stickslip_init_state(const double *p, double *x)
 {
-    x[X_u1] = 0;
-    x[X_u2] = 0;
-    x[X_u1_dot] = 0;
-    x[X_u2_dot] = 0;
-    x[X_bearing_dissipated] = 0;
-    x[X_spring_dissipated] = 0;
-    x[X_energy_input] = 0;
+    x[X_u1] = 0.0;
+    x[X_u2] = 0.0;
+    x[X_u1_dot] = 0.0;
+    x[X_u2_dot] = 0.0;
+    x[X_bearing_dissipated] = 0.0;
+    x[X_spring_dissipated] = 0.0;
+    x[X_energy_input] = 0.0;
     (void)p;
     return 0;
 }
@@ -262,7 +262,7 @@ int block_stickslip_guards(double t, const double *restrict x, const double *res
         const double V = -x[X_u1_dot] + x[X_u2_dot];  /* deformation rate */
         (void)D; (void)V;
         R_spring = D*p[P_k2] + V*p[P_c2];
-        U_spring = ((1.0/2.0))*(D*D)*p[P_k2];
+        U_spring = (0.5)*(D*D)*p[P_k2];
     }
 
     { /* bearing: friction_exact on Delta = u1 [Delta m, R kN] */
@@ -272,15 +272,15 @@ int block_stickslip_guards(double t, const double *restrict x, const double *res
         switch ((int)d[D_bearing]) {
         case 0: { /* stick */
             R_bearing = (R_spring*p[PD_inv_m1] - u[U_a_g])/p[PD_inv_m1];
-            U_bearing = 0;
+            U_bearing = 0.0;
         } break;
         case 1: { /* slip_pos */
             R_bearing = p[PD_slide_Fk];
-            U_bearing = 0;
+            U_bearing = 0.0;
         } break;
         case 2: { /* slip_neg */
             R_bearing = -p[PD_slide_Fk];
-            U_bearing = 0;
+            U_bearing = 0.0;
         } break;
         default: return -1;
         }
@@ -357,7 +357,7 @@ int block_stickslip_init_modes(double t, const double *x, double *d, const doubl
     (void)t; (void)x; (void)d; (void)p; (void)u;
     { /* bearing */
         const double V = x[X_u1_dot];
-        d[D_bearing] = ((V > 0) ? (1) : (((V < 0) ? (2) : (0))));
+        d[D_bearing] = ((V > 0.0) ? (1.0) : (((V < 0.0) ? (2.0) : (0.0))));
     }
     return 0;
 }
@@ -377,7 +377,7 @@ int block_stickslip_outputs(double t, const double *restrict x, const double *re
         const double V = -x[X_u1_dot] + x[X_u2_dot];  /* deformation rate */
         (void)D; (void)V;
         R_spring = D*p[P_k2] + V*p[P_c2];
-        U_spring = ((1.0/2.0))*(D*D)*p[P_k2];
+        U_spring = (0.5)*(D*D)*p[P_k2];
         y[Y_spring_deformation] = D;
         y[Y_spring_force] = R_spring;
         y[Y_spring_dissipated] = x[X_spring_dissipated];
@@ -390,15 +390,15 @@ int block_stickslip_outputs(double t, const double *restrict x, const double *re
         switch ((int)d[D_bearing]) {
         case 0: { /* stick */
             R_bearing = (R_spring*p[PD_inv_m1] - u[U_a_g])/p[PD_inv_m1];
-            U_bearing = 0;
+            U_bearing = 0.0;
         } break;
         case 1: { /* slip_pos */
             R_bearing = p[PD_slide_Fk];
-            U_bearing = 0;
+            U_bearing = 0.0;
         } break;
         case 2: { /* slip_neg */
             R_bearing = -p[PD_slide_Fk];
-            U_bearing = 0;
+            U_bearing = 0.0;
         } break;
         default: return -1;
         }
@@ -410,7 +410,7 @@ int block_stickslip_outputs(double t, const double *restrict x, const double *re
     y[Y_u1] = x[X_u1];
     y[Y_u2] = x[X_u2];
     y[Y_energy_input] = x[X_energy_input];
-    y[Y_energy_kinetic] = ((1.0/2.0))*p[P_m1]*(x[X_u1_dot]*x[X_u1_dot]) + ((1.0/2.0))*p[P_m2]*(x[X_u2_dot]*x[X_u2_dot]);
+    y[Y_energy_kinetic] = (0.5)*p[P_m1]*(x[X_u1_dot]*x[X_u1_dot]) + (0.5)*p[P_m2]*(x[X_u2_dot]*x[X_u2_dot]);
     y[Y_energy_strain] = U_bearing + U_spring;
     y[Y_energy_dissipated] = x[X_bearing_dissipated] + x[X_spring_dissipated];
     (void)U_spring;

@@ -131,7 +131,7 @@ int sdof_guard_mode(int k) { return (k >= 0 && k < SDOF_NG) ? guard_mode[k] : -1
 /* Derived constants, computed once from the user parameters. */
 int sdof_derived_params(double *p)
 {
-    p[PD_spring_damper_c] = 2*p[P_zeta]*sqrt(p[P_k]*p[P_m]);
+    p[PD_spring_damper_c] = 2.0*p[P_zeta]*sqrt(p[P_k]*p[P_m]);
     p[PD_inv_m] = (1.0/p[P_m]);
     (void)p;
     return 0;
@@ -140,10 +140,10 @@ int sdof_derived_params(double *p)
 /* Initial state: at rest, element states at their initial values. */
 int sdof_init_state(const double *p, double *x)
 {
-    x[X_u] = 0;
-    x[X_u_dot] = 0;
-    x[X_support_dissipated] = 0;
-    x[X_energy_input] = 0;
+    x[X_u] = 0.0;
+    x[X_u_dot] = 0.0;
+    x[X_support_dissipated] = 0.0;
+    x[X_energy_input] = 0.0;
     (void)p;
     return 0;
 }
@@ -211,7 +211,7 @@ int sdof_outputs(double t, const double *restrict x, const double *restrict d, c
         const double V = x[X_u_dot];  /* deformation rate */
         (void)D; (void)V;
         R_support = D*p[P_k] + V*p[PD_spring_damper_c];
-        U_support = ((1.0/2.0))*(D*D)*p[P_k];
+        U_support = (0.5)*(D*D)*p[P_k];
         y[Y_support_deformation] = D;
         y[Y_support_force] = R_support;
         y[Y_support_dissipated] = x[X_support_dissipated];
@@ -219,7 +219,7 @@ int sdof_outputs(double t, const double *restrict x, const double *restrict d, c
     y[Y_disp] = x[X_u];
     y[Y_u] = x[X_u];
     y[Y_energy_input] = x[X_energy_input];
-    y[Y_energy_kinetic] = ((1.0/2.0))*p[P_m]*(x[X_u_dot]*x[X_u_dot]);
+    y[Y_energy_kinetic] = (0.5)*p[P_m]*(x[X_u_dot]*x[X_u_dot]);
     y[Y_energy_strain] = U_support;
     y[Y_energy_dissipated] = x[X_support_dissipated];
     (void)U_support;

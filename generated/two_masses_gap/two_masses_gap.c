@@ -195,10 +195,10 @@ int two_masses_gap_guard_mode(int k) { return (k >= 0 && k < TWO_MASSES_GAP_NG) 
 /* Derived constants, computed once from the user parameters. */
 int two_masses_gap_derived_params(double *p)
 {
-    p[PD_left_support_c] = 2*p[P_zeta]*sqrt(p[P_k1]*p[P_m1]);
-    p[PD_right_support_c] = 2*p[P_zeta]*sqrt(p[P_k2]*p[P_m2]);
+    p[PD_left_support_c] = 2.0*p[P_zeta]*sqrt(p[P_k1]*p[P_m1]);
+    p[PD_right_support_c] = 2.0*p[P_zeta]*sqrt(p[P_k2]*p[P_m2]);
     p[PD_impact_zeta] = -log(p[P_e])/sqrt((log(p[P_e])*log(p[P_e])) + (3.141592653589793*3.141592653589793));
-    p[PD_impact_C] = 2*p[PD_impact_zeta]*sqrt(p[P_S]*p[P_m1]*p[P_m2]/(p[P_m1] + p[P_m2]));
+    p[PD_impact_C] = 2.0*p[PD_impact_zeta]*sqrt(p[P_S]*p[P_m1]*p[P_m2]/(p[P_m1] + p[P_m2]));
     p[PD_inv_m1] = (1.0/p[P_m1]);
     p[PD_inv_m2] = (1.0/p[P_m2]);
     (void)p;
@@ -208,14 +208,14 @@ int two_masses_gap_derived_params(double *p)
 /* Initial state: at rest, element states at their initial values. */
 int two_masses_gap_init_state(const double *p, double *x)
 {
-    x[X_u1] = 0;
-    x[X_u2] = 0;
-    x[X_u1_dot] = 0;
-    x[X_u2_dot] = 0;
-    x[X_spring1_dissipated] = 0;
-    x[X_spring2_dissipated] = 0;
-    x[X_joint_dissipated] = 0;
-    x[X_energy_input] = 0;
+    x[X_u1] = 0.0;
+    x[X_u2] = 0.0;
+    x[X_u1_dot] = 0.0;
+    x[X_u2_dot] = 0.0;
+    x[X_spring1_dissipated] = 0.0;
+    x[X_spring2_dissipated] = 0.0;
+    x[X_joint_dissipated] = 0.0;
+    x[X_energy_input] = 0.0;
     (void)p;
     return 0;
 }
@@ -251,8 +251,8 @@ int two_masses_gap_rhs(double t, const double *restrict x, const double *restric
         const double V = x[X_u1_dot] - x[X_u2_dot];  /* deformation rate */
         switch ((int)d[D_joint]) {
         case 0: { /* open */
-            R_joint = 0;
-            xdot[X_joint_dissipated] = 0;
+            R_joint = 0.0;
+            xdot[X_joint_dissipated] = 0.0;
         } break;
         case 1: { /* contact */
             R_joint = V*p[PD_impact_C] + p[P_S]*(D - p[P_gap]);
@@ -320,7 +320,7 @@ int two_masses_gap_init_modes(double t, const double *x, double *d, const double
     { /* joint.1-2 */
         const double D = x[X_u1] - x[X_u2];
         const double V = x[X_u1_dot] - x[X_u2_dot];
-        d[D_joint] = (((D - p[P_gap] > 0) || ((V > 0) && (D - p[P_gap] == 0))) ? (1) : (0));
+        d[D_joint] = (((D - p[P_gap] > 0.0) || ((V > 0.0) && (D - p[P_gap] == 0.0))) ? (1.0) : (0.0));
     }
     return 0;
 }
@@ -342,7 +342,7 @@ int two_masses_gap_outputs(double t, const double *restrict x, const double *res
         const double V = x[X_u1_dot];  /* deformation rate */
         (void)D; (void)V;
         R_spring1 = D*p[P_k1] + V*p[PD_left_support_c];
-        U_spring1 = ((1.0/2.0))*(D*D)*p[P_k1];
+        U_spring1 = (0.5)*(D*D)*p[P_k1];
         y[Y_spring1_deformation] = D;
         y[Y_spring1_force] = R_spring1;
         y[Y_spring1_dissipated] = x[X_spring1_dissipated];
@@ -353,7 +353,7 @@ int two_masses_gap_outputs(double t, const double *restrict x, const double *res
         const double V = x[X_u2_dot];  /* deformation rate */
         (void)D; (void)V;
         R_spring2 = D*p[P_k2] + V*p[PD_right_support_c];
-        U_spring2 = ((1.0/2.0))*(D*D)*p[P_k2];
+        U_spring2 = (0.5)*(D*D)*p[P_k2];
         y[Y_spring2_deformation] = D;
         y[Y_spring2_force] = R_spring2;
         y[Y_spring2_dissipated] = x[X_spring2_dissipated];
@@ -365,13 +365,13 @@ int two_masses_gap_outputs(double t, const double *restrict x, const double *res
         (void)D; (void)V;
         switch ((int)d[D_joint]) {
         case 0: { /* open */
-            R_joint = 0;
-            U_joint = 0;
+            R_joint = 0.0;
+            U_joint = 0.0;
         } break;
         case 1: { /* contact */
             const double t0 = D - p[P_gap];
             R_joint = V*p[PD_impact_C] + p[P_S]*t0;
-            U_joint = ((1.0/2.0))*p[P_S]*(t0*t0);
+            U_joint = (0.5)*p[P_S]*(t0*t0);
         } break;
         default: return -1;
         }
@@ -383,7 +383,7 @@ int two_masses_gap_outputs(double t, const double *restrict x, const double *res
     y[Y_u1] = x[X_u1];
     y[Y_u2] = x[X_u2];
     y[Y_energy_input] = x[X_energy_input];
-    y[Y_energy_kinetic] = ((1.0/2.0))*p[P_m1]*(x[X_u1_dot]*x[X_u1_dot]) + ((1.0/2.0))*p[P_m2]*(x[X_u2_dot]*x[X_u2_dot]);
+    y[Y_energy_kinetic] = (0.5)*p[P_m1]*(x[X_u1_dot]*x[X_u1_dot]) + (0.5)*p[P_m2]*(x[X_u2_dot]*x[X_u2_dot]);
     y[Y_energy_strain] = U_joint + U_spring1 + U_spring2;
     y[Y_energy_dissipated] = x[X_joint_dissipated] + x[X_spring1_dissipated] + x[X_spring2_dissipated];
     (void)U_spring1;

@@ -602,17 +602,17 @@ int won2008_N_L_guard_mode(int k) { return (k >= 0 && k < WON2008_N_L_NG) ? guar
 /* Derived constants, computed once from the user parameters. */
 int won2008_N_L_derived_params(double *p)
 {
-    p[PD_backfill_Kref] = (p[P_B_sid]*p[P_B_sid]*p[P_B_sid])*p[P_DL]*p[P_gamma_fill]*p[P_w_abut]*pow(1000/p[P_H_abut], -p[P_backfill_exponent])/(p[P_H_abut]*p[P_H_abut]);
-    p[PD_pier_c] = 2*p[P_zeta_str]*sqrt(p[P_K_pier]*(p[P_m_cap] + p[P_m_span]));
+    p[PD_backfill_Kref] = (p[P_B_sid]*p[P_B_sid]*p[P_B_sid])*p[P_DL]*p[P_gamma_fill]*p[P_w_abut]*pow(1000.0/p[P_H_abut], -p[P_backfill_exponent])/(p[P_H_abut]*p[P_H_abut]);
+    p[PD_pier_c] = 2.0*p[P_zeta_str]*sqrt(p[P_K_pier]*(p[P_m_cap] + p[P_m_span]));
     p[PD_pier_uy] = p[P_Fy_pier]/p[P_K_pier];
-    p[PD_footing_sway_c] = 2*p[P_zeta_str]*sqrt(p[P_K_sway]*(p[P_m_cap] + p[P_m_ftg] + p[P_m_span]));
-    p[PD_footing_rocking_c] = 2*p[P_zeta_str]*sqrt(p[P_K_rock]*(p[P_J_ftg] + (p[P_L_pier]*p[P_L_pier])*(p[P_m_cap] + p[P_m_span])));
-    p[PD_movable_bearing_N] = ((1.0/2.0))*p[P_g]*p[P_m_span];
+    p[PD_footing_sway_c] = 2.0*p[P_zeta_str]*sqrt(p[P_K_sway]*(p[P_m_cap] + p[P_m_ftg] + p[P_m_span]));
+    p[PD_footing_rocking_c] = 2.0*p[P_zeta_str]*sqrt(p[P_K_rock]*(p[P_J_ftg] + (p[P_L_pier]*p[P_L_pier])*(p[P_m_cap] + p[P_m_span])));
+    p[PD_movable_bearing_N] = (0.5)*p[P_g]*p[P_m_span];
     p[PD_movable_bearing_F] = p[PD_movable_bearing_N]*p[P_mu];
     p[PD_movable_bearing_c] = p[PD_movable_bearing_N]*p[P_mu]/p[P_eps_fric];
     p[PD_pounding_zeta] = -log(p[P_e_imp])/sqrt((log(p[P_e_imp])*log(p[P_e_imp])) + (3.141592653589793*3.141592653589793));
-    p[PD_pounding_C] = sqrt(2)*p[PD_pounding_zeta]*sqrt(p[P_S_imp]*p[P_m_span]);
-    p[PD_joint_P2_A2_C] = 2*p[PD_pounding_zeta]*sqrt(p[P_S_imp]*p[P_m_A]*p[P_m_span]/(p[P_m_A] + p[P_m_span]));
+    p[PD_pounding_C] = sqrt(2.0)*p[PD_pounding_zeta]*sqrt(p[P_S_imp]*p[P_m_span]);
+    p[PD_joint_P2_A2_C] = 2.0*p[PD_pounding_zeta]*sqrt(p[P_S_imp]*p[P_m_A]*p[P_m_span]/(p[P_m_A] + p[P_m_span]));
     p[PD_inv_m_span] = (1.0/p[P_m_span]);
     p[PD_inv_m_A] = (1.0/p[P_m_A]);
     p[PD_inv_m_cap] = (1.0/p[P_m_cap]);
@@ -625,47 +625,47 @@ int won2008_N_L_derived_params(double *p)
 /* Initial state: at rest, element states at their initial values. */
 int won2008_N_L_init_state(const double *p, double *x)
 {
-    x[X_u_S1] = 0;
-    x[X_u_A1] = 0;
-    x[X_u_S2] = 0;
-    x[X_u_P1_cap] = 0;
-    x[X_u_P1_ftg] = 0;
-    x[X_th_P1_ftg] = 0;
-    x[X_u_S3] = 0;
-    x[X_u_P2_cap] = 0;
-    x[X_u_P2_ftg] = 0;
-    x[X_th_P2_ftg] = 0;
-    x[X_u_A2] = 0;
-    x[X_u_S1_dot] = 0;
-    x[X_u_A1_dot] = 0;
-    x[X_u_S2_dot] = 0;
-    x[X_u_P1_cap_dot] = 0;
-    x[X_u_P1_ftg_dot] = 0;
-    x[X_th_P1_ftg_dot] = 0;
-    x[X_u_S3_dot] = 0;
-    x[X_u_P2_cap_dot] = 0;
-    x[X_u_P2_ftg_dot] = 0;
-    x[X_th_P2_ftg_dot] = 0;
-    x[X_u_A2_dot] = 0;
+    x[X_u_S1] = 0.0;
+    x[X_u_A1] = 0.0;
+    x[X_u_S2] = 0.0;
+    x[X_u_P1_cap] = 0.0;
+    x[X_u_P1_ftg] = 0.0;
+    x[X_th_P1_ftg] = 0.0;
+    x[X_u_S3] = 0.0;
+    x[X_u_P2_cap] = 0.0;
+    x[X_u_P2_ftg] = 0.0;
+    x[X_th_P2_ftg] = 0.0;
+    x[X_u_A2] = 0.0;
+    x[X_u_S1_dot] = 0.0;
+    x[X_u_A1_dot] = 0.0;
+    x[X_u_S2_dot] = 0.0;
+    x[X_u_P1_cap_dot] = 0.0;
+    x[X_u_P1_ftg_dot] = 0.0;
+    x[X_th_P1_ftg_dot] = 0.0;
+    x[X_u_S3_dot] = 0.0;
+    x[X_u_P2_cap_dot] = 0.0;
+    x[X_u_P2_ftg_dot] = 0.0;
+    x[X_th_P2_ftg_dot] = 0.0;
+    x[X_u_A2_dot] = 0.0;
     x[X_backfill_A1_xm] = p[P_backfill_x_min];
-    x[X_backfill_A1_dissipated] = 0;
-    x[X_pier_P1_z] = 0;
-    x[X_pier_P1_dissipated] = 0;
-    x[X_footing_sway_P1_dissipated] = 0;
-    x[X_footing_rocking_P1_dissipated] = 0;
-    x[X_pier_P2_z] = 0;
-    x[X_pier_P2_dissipated] = 0;
-    x[X_footing_sway_P2_dissipated] = 0;
-    x[X_footing_rocking_P2_dissipated] = 0;
+    x[X_backfill_A1_dissipated] = 0.0;
+    x[X_pier_P1_z] = 0.0;
+    x[X_pier_P1_dissipated] = 0.0;
+    x[X_footing_sway_P1_dissipated] = 0.0;
+    x[X_footing_rocking_P1_dissipated] = 0.0;
+    x[X_pier_P2_z] = 0.0;
+    x[X_pier_P2_dissipated] = 0.0;
+    x[X_footing_sway_P2_dissipated] = 0.0;
+    x[X_footing_rocking_P2_dissipated] = 0.0;
     x[X_backfill_A2_xm] = p[P_backfill_x_min];
-    x[X_backfill_A2_dissipated] = 0;
-    x[X_bearing_S1_P1_dissipated] = 0;
-    x[X_bearing_S2_P2_dissipated] = 0;
-    x[X_bearing_S3_A2_dissipated] = 0;
-    x[X_joint_A1_P1_dissipated] = 0;
-    x[X_joint_P1_P2_dissipated] = 0;
-    x[X_joint_P2_A2_dissipated] = 0;
-    x[X_energy_input] = 0;
+    x[X_backfill_A2_dissipated] = 0.0;
+    x[X_bearing_S1_P1_dissipated] = 0.0;
+    x[X_bearing_S2_P2_dissipated] = 0.0;
+    x[X_bearing_S3_A2_dissipated] = 0.0;
+    x[X_joint_A1_P1_dissipated] = 0.0;
+    x[X_joint_P1_P2_dissipated] = 0.0;
+    x[X_joint_P2_A2_dissipated] = 0.0;
+    x[X_energy_input] = 0.0;
     (void)p;
     return 0;
 }
@@ -702,34 +702,34 @@ int won2008_N_L_rhs(double t, const double *restrict x, const double *restrict d
         switch ((int)d[D_backfill_A1]) {
         case 0: { /* inside_passive */
             const double t0 = p[PD_backfill_Kref]*pow(fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]), -p[P_backfill_exponent]);
-            const double t1 = 2*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
+            const double t1 = 2.0*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
             R_backfill_A1 = D*t0 + V*t1;
-            xdot[X_backfill_A1_xm] = 0;
+            xdot[X_backfill_A1_xm] = 0.0;
             xdot[X_backfill_A1_dissipated] = (V*V)*t1;
         } break;
         case 1: { /* inside_active */
             const double t0 = p[PD_backfill_Kref]*p[P_ratio_active]*pow(fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]), -p[P_backfill_exponent]);
-            const double t1 = 2*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
+            const double t1 = 2.0*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
             R_backfill_A1 = D*t0 + V*t1;
-            xdot[X_backfill_A1_xm] = 0;
+            xdot[X_backfill_A1_xm] = 0.0;
             xdot[X_backfill_A1_dissipated] = (V*V)*t1;
         } break;
         case 2: { /* envelope_passive */
             const double t0 = fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]);
             const double t1 = p[PD_backfill_Kref]*pow(t0, -p[P_backfill_exponent]);
-            const double t2 = 2*p[P_zeta_A]*sqrt(p[P_m_A]*t1);
+            const double t2 = 2.0*p[P_zeta_A]*sqrt(p[P_m_A]*t1);
             R_backfill_A1 = D*t1 + V*t2;
             xdot[X_backfill_A1_xm] = V;
-            xdot[X_backfill_A1_dissipated] = ((1.0/2.0))*(D*D)*V*p[P_backfill_exponent]*t1*((p[P_backfill_x_cr] - x[X_backfill_A1_xm] > 0) ? (1) : (0))/t0 + (V*V)*t2;
+            xdot[X_backfill_A1_dissipated] = (0.5)*(D*D)*V*p[P_backfill_exponent]*t1*((p[P_backfill_x_cr] - x[X_backfill_A1_xm] > 0.0) ? (1.0) : (0.0))/t0 + (V*V)*t2;
         } break;
         case 3: { /* envelope_active */
             const double t0 = fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]);
             const double t1 = p[PD_backfill_Kref]*p[P_ratio_active]*pow(t0, -p[P_backfill_exponent]);
             const double t2 = D*t1;
-            const double t3 = 2*V*p[P_zeta_A]*sqrt(p[P_m_A]*t1) + t2;
+            const double t3 = 2.0*V*p[P_zeta_A]*sqrt(p[P_m_A]*t1) + t2;
             R_backfill_A1 = t3;
             xdot[X_backfill_A1_xm] = -V;
-            xdot[X_backfill_A1_dissipated] = -(1.0/2.0)*(D*D)*V*p[P_backfill_exponent]*t1*((p[P_backfill_x_cr] - x[X_backfill_A1_xm] > 0) ? (1) : (0))/t0 - V*t2 + V*t3;
+            xdot[X_backfill_A1_dissipated] = -0.5*(D*D)*V*p[P_backfill_exponent]*t1*((p[P_backfill_x_cr] - x[X_backfill_A1_xm] > 0.0) ? (1.0) : (0.0))/t0 - V*t2 + V*t3;
         } break;
         default: return -1;
         }
@@ -740,22 +740,22 @@ int won2008_N_L_rhs(double t, const double *restrict x, const double *restrict d
         const double V = -p[P_L_pier]*x[X_th_P1_ftg_dot] + x[X_u_P1_cap_dot] - x[X_u_P1_ftg_dot];  /* deformation rate */
         switch ((int)d[D_pier_P1]) {
         case 0: { /* elastic */
-            R_pier_P1 = D*p[P_K_pier]*p[P_alpha_pier] + V*p[PD_pier_c] + p[P_K_pier]*x[X_pier_P1_z]*(1 - p[P_alpha_pier]);
+            R_pier_P1 = D*p[P_K_pier]*p[P_alpha_pier] + V*p[PD_pier_c] + p[P_K_pier]*x[X_pier_P1_z]*(1.0 - p[P_alpha_pier]);
             xdot[X_pier_P1_z] = V;
             xdot[X_pier_P1_dissipated] = (V*V)*p[PD_pier_c];
         } break;
         case 1: { /* yield_pos */
             const double t0 = p[P_K_pier]*p[P_alpha_pier];
             const double t1 = p[P_K_pier]*x[X_pier_P1_z];
-            R_pier_P1 = D*t0 + V*p[PD_pier_c] + t1*(1 - p[P_alpha_pier]);
-            xdot[X_pier_P1_z] = 0;
+            R_pier_P1 = D*t0 + V*p[PD_pier_c] + t1*(1.0 - p[P_alpha_pier]);
+            xdot[X_pier_P1_z] = 0.0;
             xdot[X_pier_P1_dissipated] = (V*V)*p[PD_pier_c] - V*t0*x[X_pier_P1_z] + V*t1;
         } break;
         case 2: { /* yield_neg */
             const double t0 = p[P_K_pier]*p[P_alpha_pier];
             const double t1 = p[P_K_pier]*x[X_pier_P1_z];
-            R_pier_P1 = D*t0 + V*p[PD_pier_c] + t1*(1 - p[P_alpha_pier]);
-            xdot[X_pier_P1_z] = 0;
+            R_pier_P1 = D*t0 + V*p[PD_pier_c] + t1*(1.0 - p[P_alpha_pier]);
+            xdot[X_pier_P1_z] = 0.0;
             xdot[X_pier_P1_dissipated] = (V*V)*p[PD_pier_c] - V*t0*x[X_pier_P1_z] + V*t1;
         } break;
         default: return -1;
@@ -781,22 +781,22 @@ int won2008_N_L_rhs(double t, const double *restrict x, const double *restrict d
         const double V = -p[P_L_pier]*x[X_th_P2_ftg_dot] + x[X_u_P2_cap_dot] - x[X_u_P2_ftg_dot];  /* deformation rate */
         switch ((int)d[D_pier_P2]) {
         case 0: { /* elastic */
-            R_pier_P2 = D*p[P_K_pier]*p[P_alpha_pier] + V*p[PD_pier_c] + p[P_K_pier]*x[X_pier_P2_z]*(1 - p[P_alpha_pier]);
+            R_pier_P2 = D*p[P_K_pier]*p[P_alpha_pier] + V*p[PD_pier_c] + p[P_K_pier]*x[X_pier_P2_z]*(1.0 - p[P_alpha_pier]);
             xdot[X_pier_P2_z] = V;
             xdot[X_pier_P2_dissipated] = (V*V)*p[PD_pier_c];
         } break;
         case 1: { /* yield_pos */
             const double t0 = p[P_K_pier]*p[P_alpha_pier];
             const double t1 = p[P_K_pier]*x[X_pier_P2_z];
-            R_pier_P2 = D*t0 + V*p[PD_pier_c] + t1*(1 - p[P_alpha_pier]);
-            xdot[X_pier_P2_z] = 0;
+            R_pier_P2 = D*t0 + V*p[PD_pier_c] + t1*(1.0 - p[P_alpha_pier]);
+            xdot[X_pier_P2_z] = 0.0;
             xdot[X_pier_P2_dissipated] = (V*V)*p[PD_pier_c] - V*t0*x[X_pier_P2_z] + V*t1;
         } break;
         case 2: { /* yield_neg */
             const double t0 = p[P_K_pier]*p[P_alpha_pier];
             const double t1 = p[P_K_pier]*x[X_pier_P2_z];
-            R_pier_P2 = D*t0 + V*p[PD_pier_c] + t1*(1 - p[P_alpha_pier]);
-            xdot[X_pier_P2_z] = 0;
+            R_pier_P2 = D*t0 + V*p[PD_pier_c] + t1*(1.0 - p[P_alpha_pier]);
+            xdot[X_pier_P2_z] = 0.0;
             xdot[X_pier_P2_dissipated] = (V*V)*p[PD_pier_c] - V*t0*x[X_pier_P2_z] + V*t1;
         } break;
         default: return -1;
@@ -823,34 +823,34 @@ int won2008_N_L_rhs(double t, const double *restrict x, const double *restrict d
         switch ((int)d[D_backfill_A2]) {
         case 0: { /* inside_passive */
             const double t0 = p[PD_backfill_Kref]*pow(fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]), -p[P_backfill_exponent]);
-            const double t1 = 2*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
+            const double t1 = 2.0*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
             R_backfill_A2 = D*t0 + V*t1;
-            xdot[X_backfill_A2_xm] = 0;
+            xdot[X_backfill_A2_xm] = 0.0;
             xdot[X_backfill_A2_dissipated] = (V*V)*t1;
         } break;
         case 1: { /* inside_active */
             const double t0 = p[PD_backfill_Kref]*p[P_ratio_active]*pow(fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]), -p[P_backfill_exponent]);
-            const double t1 = 2*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
+            const double t1 = 2.0*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
             R_backfill_A2 = D*t0 + V*t1;
-            xdot[X_backfill_A2_xm] = 0;
+            xdot[X_backfill_A2_xm] = 0.0;
             xdot[X_backfill_A2_dissipated] = (V*V)*t1;
         } break;
         case 2: { /* envelope_passive */
             const double t0 = fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]);
             const double t1 = p[PD_backfill_Kref]*pow(t0, -p[P_backfill_exponent]);
-            const double t2 = 2*p[P_zeta_A]*sqrt(p[P_m_A]*t1);
+            const double t2 = 2.0*p[P_zeta_A]*sqrt(p[P_m_A]*t1);
             R_backfill_A2 = D*t1 + V*t2;
             xdot[X_backfill_A2_xm] = V;
-            xdot[X_backfill_A2_dissipated] = ((1.0/2.0))*(D*D)*V*p[P_backfill_exponent]*t1*((p[P_backfill_x_cr] - x[X_backfill_A2_xm] > 0) ? (1) : (0))/t0 + (V*V)*t2;
+            xdot[X_backfill_A2_dissipated] = (0.5)*(D*D)*V*p[P_backfill_exponent]*t1*((p[P_backfill_x_cr] - x[X_backfill_A2_xm] > 0.0) ? (1.0) : (0.0))/t0 + (V*V)*t2;
         } break;
         case 3: { /* envelope_active */
             const double t0 = fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]);
             const double t1 = p[PD_backfill_Kref]*p[P_ratio_active]*pow(t0, -p[P_backfill_exponent]);
             const double t2 = D*t1;
-            const double t3 = 2*V*p[P_zeta_A]*sqrt(p[P_m_A]*t1) + t2;
+            const double t3 = 2.0*V*p[P_zeta_A]*sqrt(p[P_m_A]*t1) + t2;
             R_backfill_A2 = t3;
             xdot[X_backfill_A2_xm] = -V;
-            xdot[X_backfill_A2_dissipated] = -(1.0/2.0)*(D*D)*V*p[P_backfill_exponent]*t1*((p[P_backfill_x_cr] - x[X_backfill_A2_xm] > 0) ? (1) : (0))/t0 - V*t2 + V*t3;
+            xdot[X_backfill_A2_dissipated] = -0.5*(D*D)*V*p[P_backfill_exponent]*t1*((p[P_backfill_x_cr] - x[X_backfill_A2_xm] > 0.0) ? (1.0) : (0.0))/t0 - V*t2 + V*t3;
         } break;
         default: return -1;
         }
@@ -933,8 +933,8 @@ int won2008_N_L_rhs(double t, const double *restrict x, const double *restrict d
         const double V = x[X_u_S1_dot] - x[X_u_S2_dot];  /* deformation rate */
         switch ((int)d[D_joint_A1_P1]) {
         case 0: { /* open */
-            R_joint_A1_P1 = 0;
-            xdot[X_joint_A1_P1_dissipated] = 0;
+            R_joint_A1_P1 = 0.0;
+            xdot[X_joint_A1_P1_dissipated] = 0.0;
         } break;
         case 1: { /* contact */
             R_joint_A1_P1 = V*p[PD_pounding_C] + p[P_S_imp]*(D - p[P_gap]);
@@ -949,8 +949,8 @@ int won2008_N_L_rhs(double t, const double *restrict x, const double *restrict d
         const double V = x[X_u_S2_dot] - x[X_u_S3_dot];  /* deformation rate */
         switch ((int)d[D_joint_P1_P2]) {
         case 0: { /* open */
-            R_joint_P1_P2 = 0;
-            xdot[X_joint_P1_P2_dissipated] = 0;
+            R_joint_P1_P2 = 0.0;
+            xdot[X_joint_P1_P2_dissipated] = 0.0;
         } break;
         case 1: { /* contact */
             R_joint_P1_P2 = V*p[PD_pounding_C] + p[P_S_imp]*(D - p[P_gap]);
@@ -965,8 +965,8 @@ int won2008_N_L_rhs(double t, const double *restrict x, const double *restrict d
         const double V = -x[X_u_A2_dot] + x[X_u_S3_dot];  /* deformation rate */
         switch ((int)d[D_joint_P2_A2]) {
         case 0: { /* open */
-            R_joint_P2_A2 = 0;
-            xdot[X_joint_P2_A2_dissipated] = 0;
+            R_joint_P2_A2 = 0.0;
+            xdot[X_joint_P2_A2_dissipated] = 0.0;
         } break;
         case 1: { /* contact */
             R_joint_P2_A2 = V*p[PD_joint_P2_A2_C] + p[P_S_imp]*(D - p[P_gap]);
@@ -1461,47 +1461,47 @@ int won2008_N_L_init_modes(double t, const double *x, double *d, const double *p
     { /* backfill.A1 */
         const double D = -x[X_u_A1];
         const double V = -x[X_u_A1_dot];
-        d[D_backfill_A1] = (((D >= x[X_backfill_A1_xm]) && (V > 0)) ? (2) : ((((V < 0) && (D <= -x[X_backfill_A1_xm])) ? (3) : (((D < 0) ? (1) : (0))))));
+        d[D_backfill_A1] = (((D >= x[X_backfill_A1_xm]) && (V > 0.0)) ? (2.0) : ((((V < 0.0) && (D <= -x[X_backfill_A1_xm])) ? (3.0) : (((D < 0.0) ? (1.0) : (0.0))))));
     }
     { /* pier.P1 */
         const double V = -p[P_L_pier]*x[X_th_P1_ftg_dot] + x[X_u_P1_cap_dot] - x[X_u_P1_ftg_dot];
-        d[D_pier_P1] = (((p[PD_pier_uy] <= x[X_pier_P1_z]) && (V > 0)) ? (1) : ((((V < 0) && (p[PD_pier_uy] <= -x[X_pier_P1_z])) ? (2) : (0))));
+        d[D_pier_P1] = (((p[PD_pier_uy] <= x[X_pier_P1_z]) && (V > 0.0)) ? (1.0) : ((((V < 0.0) && (p[PD_pier_uy] <= -x[X_pier_P1_z])) ? (2.0) : (0.0))));
     }
     { /* pier.P2 */
         const double V = -p[P_L_pier]*x[X_th_P2_ftg_dot] + x[X_u_P2_cap_dot] - x[X_u_P2_ftg_dot];
-        d[D_pier_P2] = (((p[PD_pier_uy] <= x[X_pier_P2_z]) && (V > 0)) ? (1) : ((((V < 0) && (p[PD_pier_uy] <= -x[X_pier_P2_z])) ? (2) : (0))));
+        d[D_pier_P2] = (((p[PD_pier_uy] <= x[X_pier_P2_z]) && (V > 0.0)) ? (1.0) : ((((V < 0.0) && (p[PD_pier_uy] <= -x[X_pier_P2_z])) ? (2.0) : (0.0))));
     }
     { /* backfill.A2 */
         const double D = x[X_u_A2];
         const double V = x[X_u_A2_dot];
-        d[D_backfill_A2] = (((D >= x[X_backfill_A2_xm]) && (V > 0)) ? (2) : ((((V < 0) && (D <= -x[X_backfill_A2_xm])) ? (3) : (((D < 0) ? (1) : (0))))));
+        d[D_backfill_A2] = (((D >= x[X_backfill_A2_xm]) && (V > 0.0)) ? (2.0) : ((((V < 0.0) && (D <= -x[X_backfill_A2_xm])) ? (3.0) : (((D < 0.0) ? (1.0) : (0.0))))));
     }
     { /* bearing.S1.P1 */
         const double V = -x[X_u_P1_cap_dot] + x[X_u_S1_dot];
-        d[D_bearing_S1_P1] = ((V >= p[P_eps_fric]) ? (1) : (((V <= -p[P_eps_fric]) ? (2) : (0))));
+        d[D_bearing_S1_P1] = ((V >= p[P_eps_fric]) ? (1.0) : (((V <= -p[P_eps_fric]) ? (2.0) : (0.0))));
     }
     { /* bearing.S2.P2 */
         const double V = -x[X_u_P2_cap_dot] + x[X_u_S2_dot];
-        d[D_bearing_S2_P2] = ((V >= p[P_eps_fric]) ? (1) : (((V <= -p[P_eps_fric]) ? (2) : (0))));
+        d[D_bearing_S2_P2] = ((V >= p[P_eps_fric]) ? (1.0) : (((V <= -p[P_eps_fric]) ? (2.0) : (0.0))));
     }
     { /* bearing.S3.A2 */
         const double V = -x[X_u_A2_dot] + x[X_u_S3_dot];
-        d[D_bearing_S3_A2] = ((V >= p[P_eps_fric]) ? (1) : (((V <= -p[P_eps_fric]) ? (2) : (0))));
+        d[D_bearing_S3_A2] = ((V >= p[P_eps_fric]) ? (1.0) : (((V <= -p[P_eps_fric]) ? (2.0) : (0.0))));
     }
     { /* joint.A1-P1 */
         const double D = x[X_u_S1] - x[X_u_S2];
         const double V = x[X_u_S1_dot] - x[X_u_S2_dot];
-        d[D_joint_A1_P1] = (((D - p[P_gap] > 0) || ((V > 0) && (D - p[P_gap] == 0))) ? (1) : (0));
+        d[D_joint_A1_P1] = (((D - p[P_gap] > 0.0) || ((V > 0.0) && (D - p[P_gap] == 0.0))) ? (1.0) : (0.0));
     }
     { /* joint.P1-P2 */
         const double D = x[X_u_S2] - x[X_u_S3];
         const double V = x[X_u_S2_dot] - x[X_u_S3_dot];
-        d[D_joint_P1_P2] = (((D - p[P_gap] > 0) || ((V > 0) && (D - p[P_gap] == 0))) ? (1) : (0));
+        d[D_joint_P1_P2] = (((D - p[P_gap] > 0.0) || ((V > 0.0) && (D - p[P_gap] == 0.0))) ? (1.0) : (0.0));
     }
     { /* joint.P2-A2 */
         const double D = -x[X_u_A2] + x[X_u_S3];
         const double V = -x[X_u_A2_dot] + x[X_u_S3_dot];
-        d[D_joint_P2_A2] = (((D - p[P_gap] > 0) || ((V > 0) && (D - p[P_gap] == 0))) ? (1) : (0));
+        d[D_joint_P2_A2] = (((D - p[P_gap] > 0.0) || ((V > 0.0) && (D - p[P_gap] == 0.0))) ? (1.0) : (0.0));
     }
     return 0;
 }
@@ -1553,23 +1553,23 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         switch ((int)d[D_backfill_A1]) {
         case 0: { /* inside_passive */
             const double t0 = p[PD_backfill_Kref]*pow(fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]), -p[P_backfill_exponent]);
-            R_backfill_A1 = D*t0 + 2*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
-            U_backfill_A1 = ((1.0/2.0))*(D*D)*t0;
+            R_backfill_A1 = D*t0 + 2.0*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
+            U_backfill_A1 = (0.5)*(D*D)*t0;
         } break;
         case 1: { /* inside_active */
             const double t0 = p[PD_backfill_Kref]*p[P_ratio_active]*pow(fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]), -p[P_backfill_exponent]);
-            R_backfill_A1 = D*t0 + 2*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
-            U_backfill_A1 = ((1.0/2.0))*(D*D)*t0;
+            R_backfill_A1 = D*t0 + 2.0*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
+            U_backfill_A1 = (0.5)*(D*D)*t0;
         } break;
         case 2: { /* envelope_passive */
             const double t0 = p[PD_backfill_Kref]*pow(fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]), -p[P_backfill_exponent]);
-            R_backfill_A1 = D*t0 + 2*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
-            U_backfill_A1 = ((1.0/2.0))*(D*D)*t0;
+            R_backfill_A1 = D*t0 + 2.0*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
+            U_backfill_A1 = (0.5)*(D*D)*t0;
         } break;
         case 3: { /* envelope_active */
             const double t0 = p[PD_backfill_Kref]*p[P_ratio_active]*pow(fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]), -p[P_backfill_exponent]);
-            R_backfill_A1 = D*t0 + 2*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
-            U_backfill_A1 = ((1.0/2.0))*(D*D)*t0;
+            R_backfill_A1 = D*t0 + 2.0*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
+            U_backfill_A1 = (0.5)*(D*D)*t0;
         } break;
         default: return -1;
         }
@@ -1585,21 +1585,21 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         switch ((int)d[D_pier_P1]) {
         case 0: { /* elastic */
             const double t0 = p[P_K_pier]*p[P_alpha_pier];
-            const double t1 = p[P_K_pier]*(1 - p[P_alpha_pier]);
+            const double t1 = p[P_K_pier]*(1.0 - p[P_alpha_pier]);
             R_pier_P1 = D*t0 + V*p[PD_pier_c] + t1*x[X_pier_P1_z];
-            U_pier_P1 = ((1.0/2.0))*(D*D)*t0 + ((1.0/2.0))*t1*(x[X_pier_P1_z]*x[X_pier_P1_z]);
+            U_pier_P1 = (0.5)*(D*D)*t0 + (0.5)*t1*(x[X_pier_P1_z]*x[X_pier_P1_z]);
         } break;
         case 1: { /* yield_pos */
             const double t0 = p[P_K_pier]*p[P_alpha_pier];
-            const double t1 = p[P_K_pier]*(1 - p[P_alpha_pier]);
+            const double t1 = p[P_K_pier]*(1.0 - p[P_alpha_pier]);
             R_pier_P1 = D*t0 + V*p[PD_pier_c] + t1*x[X_pier_P1_z];
-            U_pier_P1 = ((1.0/2.0))*(D*D)*t0 + ((1.0/2.0))*t1*(x[X_pier_P1_z]*x[X_pier_P1_z]);
+            U_pier_P1 = (0.5)*(D*D)*t0 + (0.5)*t1*(x[X_pier_P1_z]*x[X_pier_P1_z]);
         } break;
         case 2: { /* yield_neg */
             const double t0 = p[P_K_pier]*p[P_alpha_pier];
-            const double t1 = p[P_K_pier]*(1 - p[P_alpha_pier]);
+            const double t1 = p[P_K_pier]*(1.0 - p[P_alpha_pier]);
             R_pier_P1 = D*t0 + V*p[PD_pier_c] + t1*x[X_pier_P1_z];
-            U_pier_P1 = ((1.0/2.0))*(D*D)*t0 + ((1.0/2.0))*t1*(x[X_pier_P1_z]*x[X_pier_P1_z]);
+            U_pier_P1 = (0.5)*(D*D)*t0 + (0.5)*t1*(x[X_pier_P1_z]*x[X_pier_P1_z]);
         } break;
         default: return -1;
         }
@@ -1613,7 +1613,7 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         const double V = x[X_u_P1_ftg_dot];  /* deformation rate */
         (void)D; (void)V;
         R_footing_sway_P1 = D*p[P_K_sway] + V*p[PD_footing_sway_c];
-        U_footing_sway_P1 = ((1.0/2.0))*(D*D)*p[P_K_sway];
+        U_footing_sway_P1 = (0.5)*(D*D)*p[P_K_sway];
         y[Y_footing_sway_P1_deformation] = D;
         y[Y_footing_sway_P1_force] = R_footing_sway_P1;
         y[Y_footing_sway_P1_dissipated] = x[X_footing_sway_P1_dissipated];
@@ -1624,7 +1624,7 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         const double V = x[X_th_P1_ftg_dot];  /* deformation rate */
         (void)D; (void)V;
         R_footing_rocking_P1 = D*p[P_K_rock] + V*p[PD_footing_rocking_c];
-        U_footing_rocking_P1 = ((1.0/2.0))*(D*D)*p[P_K_rock];
+        U_footing_rocking_P1 = (0.5)*(D*D)*p[P_K_rock];
         y[Y_footing_rocking_P1_deformation] = D;
         y[Y_footing_rocking_P1_force] = R_footing_rocking_P1;
         y[Y_footing_rocking_P1_dissipated] = x[X_footing_rocking_P1_dissipated];
@@ -1637,21 +1637,21 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         switch ((int)d[D_pier_P2]) {
         case 0: { /* elastic */
             const double t0 = p[P_K_pier]*p[P_alpha_pier];
-            const double t1 = p[P_K_pier]*(1 - p[P_alpha_pier]);
+            const double t1 = p[P_K_pier]*(1.0 - p[P_alpha_pier]);
             R_pier_P2 = D*t0 + V*p[PD_pier_c] + t1*x[X_pier_P2_z];
-            U_pier_P2 = ((1.0/2.0))*(D*D)*t0 + ((1.0/2.0))*t1*(x[X_pier_P2_z]*x[X_pier_P2_z]);
+            U_pier_P2 = (0.5)*(D*D)*t0 + (0.5)*t1*(x[X_pier_P2_z]*x[X_pier_P2_z]);
         } break;
         case 1: { /* yield_pos */
             const double t0 = p[P_K_pier]*p[P_alpha_pier];
-            const double t1 = p[P_K_pier]*(1 - p[P_alpha_pier]);
+            const double t1 = p[P_K_pier]*(1.0 - p[P_alpha_pier]);
             R_pier_P2 = D*t0 + V*p[PD_pier_c] + t1*x[X_pier_P2_z];
-            U_pier_P2 = ((1.0/2.0))*(D*D)*t0 + ((1.0/2.0))*t1*(x[X_pier_P2_z]*x[X_pier_P2_z]);
+            U_pier_P2 = (0.5)*(D*D)*t0 + (0.5)*t1*(x[X_pier_P2_z]*x[X_pier_P2_z]);
         } break;
         case 2: { /* yield_neg */
             const double t0 = p[P_K_pier]*p[P_alpha_pier];
-            const double t1 = p[P_K_pier]*(1 - p[P_alpha_pier]);
+            const double t1 = p[P_K_pier]*(1.0 - p[P_alpha_pier]);
             R_pier_P2 = D*t0 + V*p[PD_pier_c] + t1*x[X_pier_P2_z];
-            U_pier_P2 = ((1.0/2.0))*(D*D)*t0 + ((1.0/2.0))*t1*(x[X_pier_P2_z]*x[X_pier_P2_z]);
+            U_pier_P2 = (0.5)*(D*D)*t0 + (0.5)*t1*(x[X_pier_P2_z]*x[X_pier_P2_z]);
         } break;
         default: return -1;
         }
@@ -1665,7 +1665,7 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         const double V = x[X_u_P2_ftg_dot];  /* deformation rate */
         (void)D; (void)V;
         R_footing_sway_P2 = D*p[P_K_sway] + V*p[PD_footing_sway_c];
-        U_footing_sway_P2 = ((1.0/2.0))*(D*D)*p[P_K_sway];
+        U_footing_sway_P2 = (0.5)*(D*D)*p[P_K_sway];
         y[Y_footing_sway_P2_deformation] = D;
         y[Y_footing_sway_P2_force] = R_footing_sway_P2;
         y[Y_footing_sway_P2_dissipated] = x[X_footing_sway_P2_dissipated];
@@ -1676,7 +1676,7 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         const double V = x[X_th_P2_ftg_dot];  /* deformation rate */
         (void)D; (void)V;
         R_footing_rocking_P2 = D*p[P_K_rock] + V*p[PD_footing_rocking_c];
-        U_footing_rocking_P2 = ((1.0/2.0))*(D*D)*p[P_K_rock];
+        U_footing_rocking_P2 = (0.5)*(D*D)*p[P_K_rock];
         y[Y_footing_rocking_P2_deformation] = D;
         y[Y_footing_rocking_P2_force] = R_footing_rocking_P2;
         y[Y_footing_rocking_P2_dissipated] = x[X_footing_rocking_P2_dissipated];
@@ -1689,23 +1689,23 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         switch ((int)d[D_backfill_A2]) {
         case 0: { /* inside_passive */
             const double t0 = p[PD_backfill_Kref]*pow(fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]), -p[P_backfill_exponent]);
-            R_backfill_A2 = D*t0 + 2*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
-            U_backfill_A2 = ((1.0/2.0))*(D*D)*t0;
+            R_backfill_A2 = D*t0 + 2.0*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
+            U_backfill_A2 = (0.5)*(D*D)*t0;
         } break;
         case 1: { /* inside_active */
             const double t0 = p[PD_backfill_Kref]*p[P_ratio_active]*pow(fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]), -p[P_backfill_exponent]);
-            R_backfill_A2 = D*t0 + 2*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
-            U_backfill_A2 = ((1.0/2.0))*(D*D)*t0;
+            R_backfill_A2 = D*t0 + 2.0*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
+            U_backfill_A2 = (0.5)*(D*D)*t0;
         } break;
         case 2: { /* envelope_passive */
             const double t0 = p[PD_backfill_Kref]*pow(fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]), -p[P_backfill_exponent]);
-            R_backfill_A2 = D*t0 + 2*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
-            U_backfill_A2 = ((1.0/2.0))*(D*D)*t0;
+            R_backfill_A2 = D*t0 + 2.0*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
+            U_backfill_A2 = (0.5)*(D*D)*t0;
         } break;
         case 3: { /* envelope_active */
             const double t0 = p[PD_backfill_Kref]*p[P_ratio_active]*pow(fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]), -p[P_backfill_exponent]);
-            R_backfill_A2 = D*t0 + 2*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
-            U_backfill_A2 = ((1.0/2.0))*(D*D)*t0;
+            R_backfill_A2 = D*t0 + 2.0*V*p[P_zeta_A]*sqrt(p[P_m_A]*t0);
+            U_backfill_A2 = (0.5)*(D*D)*t0;
         } break;
         default: return -1;
         }
@@ -1719,7 +1719,7 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         const double V = -x[X_u_A1_dot] + x[X_u_S1_dot];  /* deformation rate */
         (void)D; (void)V;
         R_bearing_S1_A1 = D*p[P_K_fb];
-        U_bearing_S1_A1 = ((1.0/2.0))*(D*D)*p[P_K_fb];
+        U_bearing_S1_A1 = (0.5)*(D*D)*p[P_K_fb];
         y[Y_bearing_S1_A1_deformation] = D;
         y[Y_bearing_S1_A1_force] = R_bearing_S1_A1;
     }
@@ -1731,15 +1731,15 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         switch ((int)d[D_bearing_S1_P1]) {
         case 0: { /* band */
             R_bearing_S1_P1 = V*p[PD_movable_bearing_c];
-            U_bearing_S1_P1 = 0;
+            U_bearing_S1_P1 = 0.0;
         } break;
         case 1: { /* slip_pos */
             R_bearing_S1_P1 = p[PD_movable_bearing_F];
-            U_bearing_S1_P1 = 0;
+            U_bearing_S1_P1 = 0.0;
         } break;
         case 2: { /* slip_neg */
             R_bearing_S1_P1 = -p[PD_movable_bearing_F];
-            U_bearing_S1_P1 = 0;
+            U_bearing_S1_P1 = 0.0;
         } break;
         default: return -1;
         }
@@ -1753,7 +1753,7 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         const double V = -x[X_u_P1_cap_dot] + x[X_u_S2_dot];  /* deformation rate */
         (void)D; (void)V;
         R_bearing_S2_P1 = D*p[P_K_fb];
-        U_bearing_S2_P1 = ((1.0/2.0))*(D*D)*p[P_K_fb];
+        U_bearing_S2_P1 = (0.5)*(D*D)*p[P_K_fb];
         y[Y_bearing_S2_P1_deformation] = D;
         y[Y_bearing_S2_P1_force] = R_bearing_S2_P1;
     }
@@ -1765,15 +1765,15 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         switch ((int)d[D_bearing_S2_P2]) {
         case 0: { /* band */
             R_bearing_S2_P2 = V*p[PD_movable_bearing_c];
-            U_bearing_S2_P2 = 0;
+            U_bearing_S2_P2 = 0.0;
         } break;
         case 1: { /* slip_pos */
             R_bearing_S2_P2 = p[PD_movable_bearing_F];
-            U_bearing_S2_P2 = 0;
+            U_bearing_S2_P2 = 0.0;
         } break;
         case 2: { /* slip_neg */
             R_bearing_S2_P2 = -p[PD_movable_bearing_F];
-            U_bearing_S2_P2 = 0;
+            U_bearing_S2_P2 = 0.0;
         } break;
         default: return -1;
         }
@@ -1787,7 +1787,7 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         const double V = -x[X_u_P2_cap_dot] + x[X_u_S3_dot];  /* deformation rate */
         (void)D; (void)V;
         R_bearing_S3_P2 = D*p[P_K_fb];
-        U_bearing_S3_P2 = ((1.0/2.0))*(D*D)*p[P_K_fb];
+        U_bearing_S3_P2 = (0.5)*(D*D)*p[P_K_fb];
         y[Y_bearing_S3_P2_deformation] = D;
         y[Y_bearing_S3_P2_force] = R_bearing_S3_P2;
     }
@@ -1799,15 +1799,15 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         switch ((int)d[D_bearing_S3_A2]) {
         case 0: { /* band */
             R_bearing_S3_A2 = V*p[PD_movable_bearing_c];
-            U_bearing_S3_A2 = 0;
+            U_bearing_S3_A2 = 0.0;
         } break;
         case 1: { /* slip_pos */
             R_bearing_S3_A2 = p[PD_movable_bearing_F];
-            U_bearing_S3_A2 = 0;
+            U_bearing_S3_A2 = 0.0;
         } break;
         case 2: { /* slip_neg */
             R_bearing_S3_A2 = -p[PD_movable_bearing_F];
-            U_bearing_S3_A2 = 0;
+            U_bearing_S3_A2 = 0.0;
         } break;
         default: return -1;
         }
@@ -1822,13 +1822,13 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         (void)D; (void)V;
         switch ((int)d[D_joint_A1_P1]) {
         case 0: { /* open */
-            R_joint_A1_P1 = 0;
-            U_joint_A1_P1 = 0;
+            R_joint_A1_P1 = 0.0;
+            U_joint_A1_P1 = 0.0;
         } break;
         case 1: { /* contact */
             const double t0 = D - p[P_gap];
             R_joint_A1_P1 = V*p[PD_pounding_C] + p[P_S_imp]*t0;
-            U_joint_A1_P1 = ((1.0/2.0))*p[P_S_imp]*(t0*t0);
+            U_joint_A1_P1 = (0.5)*p[P_S_imp]*(t0*t0);
         } break;
         default: return -1;
         }
@@ -1843,13 +1843,13 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         (void)D; (void)V;
         switch ((int)d[D_joint_P1_P2]) {
         case 0: { /* open */
-            R_joint_P1_P2 = 0;
-            U_joint_P1_P2 = 0;
+            R_joint_P1_P2 = 0.0;
+            U_joint_P1_P2 = 0.0;
         } break;
         case 1: { /* contact */
             const double t0 = D - p[P_gap];
             R_joint_P1_P2 = V*p[PD_pounding_C] + p[P_S_imp]*t0;
-            U_joint_P1_P2 = ((1.0/2.0))*p[P_S_imp]*(t0*t0);
+            U_joint_P1_P2 = (0.5)*p[P_S_imp]*(t0*t0);
         } break;
         default: return -1;
         }
@@ -1864,13 +1864,13 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
         (void)D; (void)V;
         switch ((int)d[D_joint_P2_A2]) {
         case 0: { /* open */
-            R_joint_P2_A2 = 0;
-            U_joint_P2_A2 = 0;
+            R_joint_P2_A2 = 0.0;
+            U_joint_P2_A2 = 0.0;
         } break;
         case 1: { /* contact */
             const double t0 = D - p[P_gap];
             R_joint_P2_A2 = V*p[PD_joint_P2_A2_C] + p[P_S_imp]*t0;
-            U_joint_P2_A2 = ((1.0/2.0))*p[P_S_imp]*(t0*t0);
+            U_joint_P2_A2 = (0.5)*p[P_S_imp]*(t0*t0);
         } break;
         default: return -1;
         }
@@ -1897,7 +1897,7 @@ int won2008_N_L_outputs(double t, const double *restrict x, const double *restri
     y[Y_th_P2_ftg] = x[X_th_P2_ftg];
     y[Y_u_A2] = x[X_u_A2];
     y[Y_energy_input] = x[X_energy_input];
-    y[Y_energy_kinetic] = ((1.0/2.0))*p[P_J_ftg]*(x[X_th_P1_ftg_dot]*x[X_th_P1_ftg_dot]) + ((1.0/2.0))*p[P_J_ftg]*(x[X_th_P2_ftg_dot]*x[X_th_P2_ftg_dot]) + ((1.0/2.0))*p[P_m_A]*(x[X_u_A1_dot]*x[X_u_A1_dot]) + ((1.0/2.0))*p[P_m_A]*(x[X_u_A2_dot]*x[X_u_A2_dot]) + ((1.0/2.0))*p[P_m_cap]*(x[X_u_P1_cap_dot]*x[X_u_P1_cap_dot]) + ((1.0/2.0))*p[P_m_cap]*(x[X_u_P2_cap_dot]*x[X_u_P2_cap_dot]) + ((1.0/2.0))*p[P_m_ftg]*(x[X_u_P1_ftg_dot]*x[X_u_P1_ftg_dot]) + ((1.0/2.0))*p[P_m_ftg]*(x[X_u_P2_ftg_dot]*x[X_u_P2_ftg_dot]) + ((1.0/2.0))*p[P_m_span]*(x[X_u_S1_dot]*x[X_u_S1_dot]) + ((1.0/2.0))*p[P_m_span]*(x[X_u_S2_dot]*x[X_u_S2_dot]) + ((1.0/2.0))*p[P_m_span]*(x[X_u_S3_dot]*x[X_u_S3_dot]);
+    y[Y_energy_kinetic] = (0.5)*p[P_J_ftg]*(x[X_th_P1_ftg_dot]*x[X_th_P1_ftg_dot]) + (0.5)*p[P_J_ftg]*(x[X_th_P2_ftg_dot]*x[X_th_P2_ftg_dot]) + (0.5)*p[P_m_A]*(x[X_u_A1_dot]*x[X_u_A1_dot]) + (0.5)*p[P_m_A]*(x[X_u_A2_dot]*x[X_u_A2_dot]) + (0.5)*p[P_m_cap]*(x[X_u_P1_cap_dot]*x[X_u_P1_cap_dot]) + (0.5)*p[P_m_cap]*(x[X_u_P2_cap_dot]*x[X_u_P2_cap_dot]) + (0.5)*p[P_m_ftg]*(x[X_u_P1_ftg_dot]*x[X_u_P1_ftg_dot]) + (0.5)*p[P_m_ftg]*(x[X_u_P2_ftg_dot]*x[X_u_P2_ftg_dot]) + (0.5)*p[P_m_span]*(x[X_u_S1_dot]*x[X_u_S1_dot]) + (0.5)*p[P_m_span]*(x[X_u_S2_dot]*x[X_u_S2_dot]) + (0.5)*p[P_m_span]*(x[X_u_S3_dot]*x[X_u_S3_dot]);
     y[Y_energy_strain] = U_backfill_A1 + U_backfill_A2 + U_bearing_S1_A1 + U_bearing_S1_P1 + U_bearing_S2_P1 + U_bearing_S2_P2 + U_bearing_S3_A2 + U_bearing_S3_P2 + U_footing_rocking_P1 + U_footing_rocking_P2 + U_footing_sway_P1 + U_footing_sway_P2 + U_joint_A1_P1 + U_joint_P1_P2 + U_joint_P2_A2 + U_pier_P1 + U_pier_P2;
     y[Y_energy_dissipated] = x[X_backfill_A1_dissipated] + x[X_backfill_A2_dissipated] + x[X_bearing_S1_P1_dissipated] + x[X_bearing_S2_P2_dissipated] + x[X_bearing_S3_A2_dissipated] + x[X_footing_rocking_P1_dissipated] + x[X_footing_rocking_P2_dissipated] + x[X_footing_sway_P1_dissipated] + x[X_footing_sway_P2_dissipated] + x[X_joint_A1_P1_dissipated] + x[X_joint_P1_P2_dissipated] + x[X_joint_P2_A2_dissipated] + x[X_pier_P1_dissipated] + x[X_pier_P2_dissipated];
     (void)U_backfill_A1;
