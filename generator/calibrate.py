@@ -35,6 +35,7 @@ import numpy as np
 
 from .errors import StudyError
 from .io import write_atomic
+from .stats import pct
 from . import study as S
 
 FIT_DEFAULT = [{"table": 2, "statistic": "mean"}]
@@ -213,7 +214,18 @@ def calibrate(study_path, unknowns: list, paper_file, out, fit_sel: list | None 
         except (ValueError, KeyError, TypeError) as exc:
             raise StudyError(f"{paper_file}: not a table of published rows ({exc})") from None
         fit_rows, val_rows = split_rows(rows, fit_sel or FIT_DEFAULT, val_sel or VALIDATE_DEFAULT)
+        from .stats import MIN_FIT_RECORDS
+        n_rec = (int(base.records["count"]) if base.records.get("source") == "simqke"
+                 else len(S.folder_records(base)))
+        gum = [r for r in fit_rows + val_rows if r["statistic"] != "mean"]
+        if gum and n_rec < MIN_FIT_RECORDS:     # issue 21: a Gumbel fit of 2 records is not a statistic
+            raise StudyError(f"{paper_file}: {len(gum)} selected rows are Gumbel fractiles, but the study has "
+                             f"{n_rec} records per level and a Gumbel fit needs at least {MIN_FIT_RECORDS}: select "
+                             f"the means only, or more records")
         lock = S.FolderLock(out).acquire()      # the inputs are good: from here on OUT is written
+        from .io import clean_temp
+        clean_temp(out / "figures")             # a killed run's figure temporaries
+        clean_temp(out, recursive=False)
         target = np.log([r["value_cm"] for r in fit_rows])
         ev = Evaluator(base, out, workers)
         cache: dict = {}
@@ -353,7 +365,7 @@ def write_report(rep: dict, out: Path) -> None:
            "| set | cells | within +-30 % | fraction | rms ln ratio | median ratio |", "|---|---|---|---|---|---|"]
     for label, s in [("fitted", rep["fit"]), ("validation (all)", rep["validation"])] + \
             [(f"validation {k}", v) for k, v in rep["validation_by_set"].items()]:
-        md.append(f"| {label} | {s['cells']} | {s['within_30pct']} | {s['fraction_within_30pct']:.0%} | "
+        md.append(f"| {label} | {s['cells']} | {s['within_30pct']} | {pct(s['fraction_within_30pct'])} | "
                   f"{s['rms_log_ratio']:.3f} | {s['median_ratio']:.3f} |")
     if rep.get("conclusions"):
         md += ["", "Qualitative conclusions at the optimum: " +
@@ -417,8 +429,8 @@ def run_cli(a) -> int:
     for n, u in rep["unknowns"].items():
         b = u["bootstrap_5_50_95"]
         print(f"{n} = {u['value']:.4g} (bootstrap 5-95 %: {b[0]:.4g} - {b[2]:.4g})" + (" AT A BOUND" if u["at_bound"] else ""))
-    print(f"fitted cells within +-30 %: {rep['fit']['fraction_within_30pct']:.0%} of {rep['fit']['cells']}; "
-          f"validation: {rep['validation']['fraction_within_30pct']:.0%} of {rep['validation']['cells']}")
+    print(f"fitted cells within +-30 %: {pct(rep['fit']['fraction_within_30pct'])} of {rep['fit']['cells']}; "
+          f"validation: {pct(rep['validation']['fraction_within_30pct'])} of {rep['validation']['cells']}")
     print(_convergence_line(rep))
     print(f"report in {a.output}/calibration.md")
     return 0

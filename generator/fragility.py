@@ -890,7 +890,9 @@ def run_class(fc: FragilityClass, out: str | Path, n: int | None = None, workers
         man_p = store / "fragility.json"
         if man_p.exists() and not resume:
             raise StudyError(f"{out} already holds a fragility store; use --resume to continue it or another folder")
-        clean_temp(store)
+        for d in (store, out / "tables", out / "figures", out / "records"):   # a killed run's temporaries
+            clean_temp(d)
+        clean_temp(out, recursive=False)
         t0 = time.perf_counter()
         P = plan(fc, n, out, workers if not dask else 1, quiet)
         t_plan = time.perf_counter() - t0

@@ -34,14 +34,16 @@ import csv
 import io
 import itertools
 import math
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .errors import StudyError
+from .errors import BridgegenError, StudyError
 from .io import write_atomic
+from .stats import pct
 from . import study as S
 
 
@@ -202,9 +204,31 @@ def _label(setting: dict) -> str:
     return "baseline" if not setting else ", ".join(f"{k}={v}" for k, v in setting.items())
 
 
+def _cell_name(variant, level: float, output: str) -> str:
+    """'VARIANT LEVELg OUTPUT', or 'LEVELg OUTPUT' for a study without variants (issue 21: the
+    labels read 'None 0.2g disp')."""
+    return f"{level:g}g {output}" if variant is None else f"{variant} {level:g}g {output}"
+
+
 def _cells_of(summary: dict) -> dict:
-    """'VARIANT LEVELg OUTPUT' -> mean over records (m)."""
-    return {f"{s['variant']} {s['level']:g}g {s['output']}": s["mean"] for s in summary["statistics"]}
+    """cell name (:func:`_cell_name`) -> mean over records (m)."""
+    return {_cell_name(s["variant"], s["level"], s["output"]): s["mean"] for s in summary["statistics"]}
+
+
+def _user_error(exc, spec: S.StudySpec, user_topology: str, setting: dict):
+    """An error of a setting's study that names the edited copy of the topology (a file the
+    user never wrote, in OUT/topologies) as one naming the user's file and the --vary values;
+    None when it names no such file."""
+    from .errors import TopologyError
+    tp = str(spec.topology)
+    if tp == str(user_topology) or tp not in str(exc):
+        return None
+    if isinstance(exc, TopologyError) and exc.problem:
+        key = re.sub(r"\s*\(line \d+\)", "", exc.key or "")      # a line of the copy, not of the user's file
+        what = (f"key '{key}': " if key else "") + exc.problem.replace(tp, "the edited topology")
+    else:
+        what = str(exc).replace(tp, "the edited topology")
+    return StudyError(f"{user_topology} with --vary {_label(setting)}: {what}")
 
 
 def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", workers: int | None = None,
@@ -243,8 +267,12 @@ def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", wo
             for v in f.values:
                 S.check_simqke_records(Source(f"--vary {f.name}={v!r}"),
                                        {**base.records, f.name.split(".", 1)[1]: v})
+    user_topology = base.topology          # a reading below replaces it by an edited copy
     lock = S.FolderLock(out).acquire()
     try:
+        from .io import clean_temp
+        clean_temp(out / "figures")          # a killed run's figure temporaries (the runs/ clean their own)
+        clean_temp(out, recursive=False)
         if rs is not None:
             won2008.apply_reading(base, rs[reading], out / "topologies")
         defaults = _defaults(base, fs)
@@ -260,7 +288,13 @@ def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", wo
         for k, st in enumerate(settings):
             spec = setting_spec(base, st, fmap, out / "topologies")
             t1 = time.perf_counter()
-            summ = S.run_study(spec, runs, workers, resume=True, quiet=quiet)
+            try:
+                summ = S.run_study(spec, runs, workers, resume=True, quiet=quiet)
+            except BridgegenError as exc:
+                mine = _user_error(exc, spec, user_topology, st)
+                if mine is None:
+                    raise
+                raise mine from None
             rec = {"id": k, "setting": st, "label": _label(st), "cells": _cells_of(summ),
                    "n_failed": summ["n_failed"], "store": summ["store"].get("message"),
                    "wall_s": time.perf_counter() - t1, "topology": spec.topology, "params": spec.params}
@@ -413,7 +447,7 @@ def write_report(report: dict, results: list, out: Path) -> None:
         lows = [lo for lo, _ in t.values()]
         highs = [hi for _, hi in t.values()]
         worst = max(t, key=lambda c: math.log(t[c][1] / t[c][0]) if t[c][0] > 0 else 0)
-        md.append(f"| {name} | {f['baseline']} | {', '.join(map(str, f['values']))} | {f.get('span', 0):.3f} | "
+        md.append(f"| {name} | {'(not set)' if f['baseline'] is None else f['baseline']} | {', '.join(map(str, f['values']))} | {f.get('span', 0):.3f} | "
                   f"{np.median(lows):.3f} | {np.median(highs):.3f} | {worst} ({t[worst][0]:.2f} - {t[worst][1]:.2f}) |")
     md.append("")
     base = report["baseline"]
@@ -426,7 +460,7 @@ def write_report(report: dict, results: list, out: Path) -> None:
             sc = r.get("scores") or {}
             held = sum(1 for b in (r.get("conclusions") or {}).values() if b)
             flips = [k for k, b in (r.get("conclusions") or {}).items() if b != base["conclusions"].get(k)]
-            md.append(f"| {r['label']} | " + " | ".join(f"{sc[k]['fraction']:.0%}" for k in keys) +
+            md.append(f"| {r['label']} | " + " | ".join(f"{pct(sc[k]['fraction'])}" for k in keys) +
                       f" | {held}/{len(r.get('conclusions') or {})} | {'; '.join(flips) or '-'} |")
         md.append("")
     md += ["## Elasticities d ln cell / d ln factor (numeric factors; median and range over cells)", "",

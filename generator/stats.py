@@ -4,7 +4,17 @@ Gumbel type I (largest values) fitted by the method of moments (default), Gumbel
 finite-sample method and maximum likelihood; the p-fractile (90 % by default) of each.
 Every result names the fit that produced it. With 10 samples the fits differ by more than
 many of the model differences of interest (K = 1.30 against 1.85 for moments against
-Gumbel's method): reports say so.
+Gumbel's method): reports say so, with the real count.
+
+A Gumbel fit needs at least :data:`MIN_FIT_RECORDS` = 5 values; below that the fractiles are
+not computed (NaN, and the tables print ``n/a (n=2 < 5)``). Why 5: the fit estimates two
+parameters, and its scale alpha comes from the sample standard deviation, whose relative
+standard error for Gumbel data is about sqrt((kurtosis - 1) / (4 n)) = sqrt(1.1 / n) (kurtosis
+5.4): 74 % at n = 2, 61 % at 3, 52 % at 4, 47 % at 5, 33 % at 10. At 5 the 90 % fractile
+(mean + 1.30 s for the moments fit) is still uncertain by about a third of the spread of the
+records, the largest uncertainty a table can carry and still rank models; fewer values give a
+number that only looks like a statistic (issue 21: a study with 2 records printed a
+"Gumbel 90 %").
 """
 from __future__ import annotations
 
@@ -77,13 +87,30 @@ def gumbel_fractile(x, p: float = 0.9, fit: str = "moments") -> float:
     return u + reduced_variate(p) * a
 
 
+MIN_FIT_RECORDS = 5      # values a Gumbel fit needs (module docstring: why 5)
+
+
+def too_few(n: int) -> str:
+    """The table text of a fit not made for lack of values, '' when ``n`` is enough."""
+    return f"n/a (n={n} < {MIN_FIT_RECORDS})" if n < MIN_FIT_RECORDS else ""
+
+
+def pct(x) -> str:
+    """A fraction as a percentage, 'n/a' when it has no value (0 of 0 cells printed 'nan%')."""
+    return f"{x:.0%}" if isinstance(x, (int, float)) and math.isfinite(x) else "n/a"
+
+
 def summarize(x, p: float = 0.9) -> dict:
-    """Mean, standard deviation and the p-fractile of every Gumbel fit of a sample."""
+    """Mean, standard deviation and the p-fractile of every Gumbel fit of a sample; the fits
+    are NaN below :data:`MIN_FIT_RECORDS` values, and every statistic NaN for no value (without
+    NumPy's empty-slice warnings)."""
     x = np.asarray(x, dtype=float)
-    out = {"n": int(len(x)), "mean": float(np.mean(x)), "std": float(np.std(x, ddof=1)) if len(x) > 1 else 0.0,
-           "min": float(np.min(x)), "max": float(np.max(x)), "p": p}
+    n = int(len(x))
+    nan = math.nan
+    out = {"n": n, "mean": float(np.mean(x)) if n else nan, "std": float(np.std(x, ddof=1)) if n > 1 else (0.0 if n else nan),
+           "min": float(np.min(x)) if n else nan, "max": float(np.max(x)) if n else nan, "p": p}
     for fit in FITS:
-        out[f"gumbel_{fit}"] = gumbel_fractile(x, p, fit)
+        out[f"gumbel_{fit}"] = gumbel_fractile(x, p, fit) if n >= MIN_FIT_RECORDS else nan
     return out
 
 

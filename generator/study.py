@@ -1147,11 +1147,14 @@ def aggregate(spec: StudySpec, out: Path, tasks: list | None = None) -> dict:
     groups: dict = {}
     for r in res:
         groups.setdefault((r["variant"], r["level"]), []).append(r)
+    planned = _planned_counts(spec, tasks)
+    units = _output_units(spec)
     for (v, lev), rs in sorted(groups.items(), key=lambda k: (str(k[0][0]), k[0][1])):
         for o in spec.outputs:
             x = [r["peaks"][o]["absmax"] for r in rs]
             s = summarize(x, spec.probability)
-            s.update(variant=v, level=lev, output=o, fit=spec.fit, gumbel90=s[f"gumbel_{spec.fit}"])
+            s.update(variant=v, level=lev, output=o, fit=spec.fit, gumbel90=s[f"gumbel_{spec.fit}"],
+                     planned=planned.get((v, lev), len(rs)), unit=units.get(o, ""))
             table.append(s)
     limits = []
     for lim in spec.limits:
@@ -1173,10 +1176,60 @@ def aggregate(spec: StudySpec, out: Path, tasks: list | None = None) -> dict:
             "failed": [{"task": f["task"], "record_file": f["record_file"], "error": f["error"]} for f in failed],
             "fit": spec.fit, "probability": spec.probability, "scaling": spec.scaling,
             **({"level_note": UNSCALED_NOTE} if spec.scaling == "none" else {}),
-            "fit_note": "the 90 % value of each cell is the Gumbel type-I fit named in 'fit'; all three fits "
-                        "(moments, gumbel1958, mle) are listed per cell. With 10 records the fits differ by more "
-                        "than many model differences.",
+            "fit_note": _fit_note(table),
             "statistics": table, "limits": limits, "_fingerprints": [r["fingerprint"] for r in res]}
+
+
+def _planned_counts(spec: StudySpec, tasks: list | None) -> dict:
+    """(variant, level) -> the number of records planned for the cell."""
+    out: dict = {}
+    if tasks is not None:
+        for t in tasks:
+            out[(t["variant"], t["level"])] = out.get((t["variant"], t["level"]), 0) + 1
+    return out
+
+
+def _output_units(spec: StudySpec) -> dict:
+    """output name -> unit, from the stored metadata of the study's first model ({} unknown)."""
+    for m in (spec.models or {}).values():
+        try:
+            md = json.loads(Path(m["metadata_file"]).read_text())
+            return {e["name"]: e.get("unit", "") for e in md.get("outputs", [])}
+        except (OSError, KeyError, ValueError, TypeError):
+            return {}
+    return {}
+
+
+def _fit_note(table: list) -> str:
+    """The note on the Gumbel fits, with the real record counts (issue 21: 'With 10 records'
+    was printed for a study of 2)."""
+    from .stats import MIN_FIT_RECORDS
+    ns = sorted({s["n"] for s in table})
+    if not ns:
+        return "no results"
+    count = f"{ns[0]}" if len(ns) == 1 else f"{ns[0]}-{ns[-1]}"
+    few = sum(1 for s in table if s["n"] < MIN_FIT_RECORDS)
+    return (f"the {table[0]['p'] * 100:g} % value of each cell is the Gumbel type-I fit named in 'fit'; all three "
+            f"fits (moments, gumbel1958, mle) are listed per cell. With {count} records per cell the fits differ by "
+            f"more than many model differences."
+            + (f" A Gumbel fit needs at least {MIN_FIT_RECORDS} records: {few} of {len(table)} cells have fewer and no "
+               f"fit (null)." if few else ""))
+
+
+def _cell_text(s: dict | None, stat: str, scale: float, digits: int) -> str:
+    """A paper-layout table cell: the value, 'n/a (n=2 < 5)' for a fit of too few records,
+    'n/a (n=0)' for a cell without results, and '(n=8)' after a value from fewer records
+    than planned (failed analyses)."""
+    from .stats import too_few
+    if not s or not s.get("n"):
+        return "n/a (n=0)"
+    if stat != "mean" and too_few(s["n"]):
+        return too_few(s["n"])
+    v = s.get(stat)
+    if v is None or not math.isfinite(v):
+        return f"n/a (n={s['n']})"
+    txt = f"{v * scale:.{digits}f}"
+    return txt + (f" (n={s['n']})" if s["n"] < s.get("planned", s["n"]) else "")
 
 
 def status(out: str | Path) -> tuple[str, bool]:
@@ -1226,13 +1279,24 @@ def write_tables(spec: StudySpec, summary: dict, out: Path) -> None:
     import io
     tdir = out / "tables"
     tdir.mkdir(parents=True, exist_ok=True)
+    from .stats import too_few
     buf = io.StringIO()
-    cols = ["variant", "level", "output", "n", "mean", "std", "min", "max", "fit", "gumbel90", "gumbel_moments",
-            "gumbel_gumbel1958", "gumbel_mle"]
+    # every column names its unit (issue 21: units.csv was in cm, statistics.csv in m, neither said so):
+    # the peaks in the output's own unit (the 'unit' column; in the headers when every output has the same)
+    vals = ["mean", "std", "min", "max"]
+    fits = ["gumbel90", "gumbel_moments", "gumbel_gumbel1958", "gumbel_mle"]
+    us = {s.get("unit", "") for s in summary["statistics"]}
+    suffix = f"_{next(iter(us)).replace(' ', '')}" if len(us) == 1 and "" not in us else "_in_unit"
+    lev_col = "level_g" if spec.scaling == "pga" else "level_label"
+    cols = ["variant", lev_col, "output", "unit", "n", "planned"] + [c + suffix for c in vals] + ["fit"] + \
+        [c + suffix for c in fits]
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
     for s in summary["statistics"]:
-        w.writerow([s[c] if not isinstance(s[c], float) else f"{s[c]:.6g}" for c in cols])
+        row = [s["variant"], s["level"], s["output"], s.get("unit", ""), s["n"], s.get("planned", s["n"])]
+        row += [f"{s[c]:.6g}" for c in vals] + [s["fit"]]
+        row += [too_few(s["n"]) or f"{s[c]:.6g}" for c in fits]
+        w.writerow(row)
     _put(tdir / "statistics.csv", buf.getvalue())
     cell = {(s["variant"], s["level"], s["output"]): s for s in summary["statistics"]}
     for tname, outs in (("units", [o for o in spec.outputs if o.startswith("unit.")]),
@@ -1245,21 +1309,27 @@ def write_tables(spec: StudySpec, summary: dict, out: Path) -> None:
 
         def head(o, v):
             return o if v is None else f"{o} {v}"
-        md = ["| PGA | statistic | " + " | ".join(head(o, v) for o in outs for v in spec.variants) + " |",
-              "|---|---|" + "---|" * (len(outs) * len(spec.variants))]
+        # the record count last: the columns that other checks read keep their places
+        md = ["| PGA | statistic | " + " | ".join(head(o, v) for o in outs for v in spec.variants) + " | n |",
+              "|---|---|" + "---|" * (len(outs) * len(spec.variants) + 1)]
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["pga_g", "statistic"] + [head(o, v) for o in outs for v in spec.variants])
+        w.writerow(["pga_g", "statistic"] + [f"{head(o, v)} (cm)" for o in outs for v in spec.variants] + ["n"])
         for lev in spec.levels:
+            cs = [cell.get((v, lev, o)) for o in outs for v in spec.variants]
+            ns = sorted({c["n"] for c in cs if c} or {0})
+            n_s = f"{ns[0]}" if len(ns) == 1 else f"{ns[0]}-{ns[-1]}"
             for stat in ("mean", "gumbel90"):
-                vals = [cell.get((v, lev, o), {}).get(stat, math.nan) * 100 for o in outs for v in spec.variants]
                 label = stat if stat == "mean" else f"gumbel90 ({spec.fit})"
                 lev_s = f"{lev:g} g" if spec.scaling == "pga" else f"{lev:g} (unscaled)"
-                md.append(f"| {lev_s} | {label} | " + " | ".join(f"{x:.2f}" for x in vals) + " |")
-                w.writerow([lev, stat] + [f"{x:.4f}" for x in vals])
+                md.append(f"| {lev_s} | {label} | " + " | ".join(_cell_text(c, stat, 100, 2) for c in cs) + f" | {n_s} |")
+                w.writerow([lev, stat] + [_cell_text(c, stat, 100, 4) for c in cs] + [n_s])
         _put(tdir / f"{tname}.csv", buf.getvalue())
         note = f"\n\n{UNSCALED_NOTE}." if spec.scaling == "none" else ""
-        _put(tdir / f"{tname}.md", f"Peak {tname} (cm){note}\n\n" + "\n".join(md) + "\n")
+        from .stats import MIN_FIT_RECORDS
+        counts = (f"\n\nn: records per cell. A cell from fewer records than planned (failed analyses) shows its "
+                  f"count, (n=8); a Gumbel fractile needs at least {MIN_FIT_RECORDS} records (n/a below).")
+        _put(tdir / f"{tname}.md", f"Peak {tname} (cm){note}{counts}\n\n" + "\n".join(md) + "\n")
 
 
 def figures(spec: StudySpec, summary: dict, out: Path) -> list[str]:

@@ -21,6 +21,7 @@ import numpy as np
 
 from .errors import StudyError
 from .io import clean_temp, write_atomic
+from .stats import pct
 from .resources import reference_example
 from . import study as S
 
@@ -89,7 +90,8 @@ def compare_rows(summary: dict, paper_file: Path | None = None) -> list[dict]:
     rows = []
     for r in paper["rows"]:
         s = cell.get((r["variant"], round(r["pga_g"], 6), r["output"]))
-        ours = s[r["statistic"]] * 100 if s else None
+        v = s.get(r["statistic"]) if s else None
+        ours = v * 100 if v is not None and math.isfinite(v) else None     # a fit of too few records has none
         rows.append({**r, "ours_cm": ours,
                      "ratio": (ours / r["value_cm"]) if ours is not None and r["value_cm"] else None})
     return rows
@@ -180,7 +182,7 @@ def write_comparison(cmp: dict, out: Path, reading: str = "", reading_doc: str =
                "parameter file as written)", ""]
     md += ["## Cells within +-30 % of the paper", "", "| cells | within | of | fraction |", "|---|---|---|---|"]
     for k, s in cmp.get("scores", {}).items():
-        md.append(f"| {k} | {s['within']} | {s['cells']} | {s['fraction']:.0%} |")
+        md.append(f"| {k} | {s['within']} | {s['cells']} | {pct(s['fraction'])} |")
     md.append("")
     for t in (2, 3):
         rows = [r for r in cmp["rows"] if r["table"] == t]
@@ -276,7 +278,7 @@ def run_reproduce_cli(a) -> int:
                                           "for the parameter file as written)" if r.get("default") else "")
           + f": {r.get('doc', '')}")
     for k, s in summary.get("comparison_scores", {}).items():
-        print(f"  {k}: {s['within']}/{s['cells']} cells within +-30 % ({s['fraction']:.0%})")
+        print(f"  {k}: {s['within']}/{s['cells']} cells within +-30 % ({pct(s['fraction'])})")
     c = summary.get("comparison_conclusions", {})
     if c:
         print(f"paper's qualitative conclusions hold: {c.get('all hold')} (details in {out}/comparison.md)")

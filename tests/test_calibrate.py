@@ -22,7 +22,7 @@ outputs = ["disp"]
 
 [records]
 source = "simqke"
-count = 3
+count = 5               # the Gumbel rows need >= 5 records (stats.MIN_FIT_RECORDS; 3 before issue 21)
 seed = 11
 duration = 6.0
 dt = 0.01
@@ -52,14 +52,14 @@ def _synthetic_paper(tmp_path, k_true, noise, seed=4):
 
 def test_recovers_a_known_stiffness_with_noise(tmp_path):
     """k_true = 1.7 K0, 3 % noise on the cells: the fit of the means alone, started at the
-    centre of [K0/3, 3 K0], recovers k within 15 % (measured 1.5 %), the bootstrap interval
+    centre of [K0/3, 3 K0], recovers k within 15 % (measured 1.8 %), the bootstrap interval
     contains it, and the held-out Gumbel rows agree within +-30 %."""
     k_true = 1.7 * K0
     s, pf = _synthetic_paper(tmp_path, k_true, 0.03)
     rep = CA.calibrate(s, [("k", K0 / 3, 3 * K0)], pf, tmp_path / "cal", fit_sel=[{"table": 2, "statistic": "mean"}],
                        val_sel=[{"table": 3}], workers=1, iters=30, bootstrap=100)
     k = rep["unknowns"]["k"]
-    assert k["value"] == pytest.approx(k_true, rel=0.15)       # measured 1.5 % (SciPy), 0.5 % (built-in)
+    assert k["value"] == pytest.approx(k_true, rel=0.15)       # measured 1.8 % (SciPy, 5 records)
     lo, _, hi = k["bootstrap_5_50_95"]
     assert lo <= k_true * 1.02 and hi >= k_true * 0.98
     assert rep["fit"]["cells"] == 3 and rep["validation"]["cells"] == 3
@@ -121,3 +121,17 @@ def test_an_optimizer_stopped_by_its_budget_says_so(tmp_path, optimizer):
     full = CA.calibrate(s, [("k", K0 / 3, 3 * K0)], pf, tmp_path / "full", iters=30, **kw)
     # measured 2.0e-4 (SciPy), 5.0e-3 (built-in, its simplex tolerance)
     assert full["converged"] is True and full["unknowns"]["k"]["value"] == pytest.approx(k_true, rel=0.05)
+
+
+def test_gumbel_rows_of_too_few_records_are_refused(tmp_path):
+    """Issue 21: a Gumbel fractile of 3 records is no statistic (stats.MIN_FIT_RECORDS = 5); a
+    calibration selecting such rows is refused before anything is written."""
+    s = write(tmp_path, "cal3.toml", STUDY.format(topo=str(NETS / "sdof.toml")).replace("count = 5", "count = 3"))
+    rows = [{"table": 3, "pga_g": 0.1, "statistic": "gumbel90", "output": "disp", "variant": "None", "value_cm": 1.0},
+            {"table": 2, "pga_g": 0.1, "statistic": "mean", "output": "disp", "variant": "None", "value_cm": 1.0}]
+    pf = write(tmp_path, "p.json", json.dumps({"source": "synthetic", "rows": rows}))
+    with pytest.raises(StudyError, match=r"p.json: 1 selected rows are Gumbel fractiles, but the study has 3 records "
+                                         r"per level and a Gumbel fit needs at least 5"):
+        CA.calibrate(s, [("k", K0 / 3, 3 * K0)], pf, tmp_path / "o", fit_sel=[{"table": 2}], val_sel=[{"table": 3}],
+                     workers=1)
+    assert not (tmp_path / "o").exists()

@@ -60,7 +60,7 @@ def test_sdof_oat_and_factorial_against_the_spectrum(tmp_path):
     spec = study.load_study(s)
     runs = out / "runs"
     sd1 = _sd_mean(runs, spec, 1.0)
-    cell = "None 0.3g disp"
+    cell = "0.3g disp"          # issue 21: a study without variants labelled its cells "None 0.3g disp"
     assert rep["baseline"]["cells"][cell] == pytest.approx(sd1, rel=3e-7)     # measured 3.0e-8
     fk = rep["factors"]["k"]["per_value"]
     for v, T in ((K0 / 2, math.sqrt(2)), (K0 * 2, math.sqrt(0.5))):
@@ -73,6 +73,8 @@ def test_sdof_oat_and_factorial_against_the_spectrum(tmp_path):
     # every setting and report file written; a rerun computes nothing
     for f in ("sensitivity.json", "sensitivity.md", "tornado.csv", "elasticities.csv"):
         assert (out / f).is_file()
+    md = (out / "sensitivity.md").read_text()
+    assert "None" not in md and f"| {cell} (" in md.replace("most affected cell", "")   # the tornado's worst cell
     n_log = len((runs / "store" / "computed.log").read_text().splitlines())
     SE.run_sensitivity(s, [f"k={K0 * 2!r}", "m=200.0"], out, "factorial", workers=1)
     log = (runs / "store" / "computed.log").read_text().splitlines()
@@ -117,3 +119,10 @@ def test_refusals(tmp_path):
     with pytest.raises(BridgegenError, match=r"--vary records.duration=1000000.0.*records.duration.*1e\+08 samples"):
         SE.run_sensitivity(s, ["records.duration=1e6"], tmp_path / "o4", workers=1)
     assert not (tmp_path / "o4").exists() and not (tmp_path / "o5").exists()
+    # issue 21: an error in an edited setting named the temporary copy OUT/topologies/sdof_<hash>.toml
+    with pytest.raises(StudyError) as ei:
+        SE.run_sensitivity(s, ["laws.spring_damper.k=nope"], tmp_path / "o6", workers=1)
+    msg = str(ei.value)
+    assert msg.startswith(f"{NETS / 'sdof.toml'} with --vary laws.spring_damper.k=nope: key 'laws.spring_damper.k': "
+                          f"unknown name 'nope'"), msg
+    assert "topologies" not in msg and "(line" not in msg, msg

@@ -184,6 +184,14 @@ def test_failed_task_is_reported_and_the_rest_finishes(tmp_path, monkeypatch):
     assert all("r9.txt" in f["record_file"] and "IntegrationError: step size collapsed" in f["error"]
                for f in summ["failed"])
     assert len(list((out / "store" / "failed").glob("*.json"))) == 4
+    # issue 21: the paper-layout tables averaged over 2 of the 3 planned records without a mark
+    res = study.load_results(out)
+    want = np.mean([r["peaks"]["unit.A1"]["absmax"] for r in res if r["variant"] == "N-L" and r["level"] == 0.2])
+    md = (out / "tables" / "units.md").read_text()
+    assert f"| 0.2 g | mean | " in md and f"{want * 100:.2f} (n=2)" in md, md
+    assert "| 0.2 g | gumbel90 (moments) | n/a (n=2 < 5) |" in md and md.count(" | n/a (n=2 < 5) | 2 |\n") == 2
+    st = (out / "tables" / "statistics.csv").read_text().splitlines()
+    assert st[0].startswith("variant,level_g,output,unit,n,planned,mean_m,") and ",m,2,3," in st[1]
 
 
 MULTI = """
@@ -279,12 +287,12 @@ def test_multi_support_records_meet_the_model_by_support_name(tmp_path):
 def test_unscaled_tables_say_the_level_is_a_label(tmp_path):
     spec = study.load_study(small_study(tmp_path, count=2))
     spec.scaling, spec.levels, spec.variants, spec.outputs = "none", [1.0], [None], ["unit.A1"]
-    cell = {c: 0.0 for c in ("n", "std", "min", "max", "gumbel_moments", "gumbel_gumbel1958", "gumbel_mle")}
-    summary = {"statistics": [{**cell, "variant": None, "level": 1.0, "output": "unit.A1", "mean": 0.0123,
+    cell = {c: 0.0 for c in ("std", "min", "max", "gumbel_moments", "gumbel_gumbel1958", "gumbel_mle")}
+    summary = {"statistics": [{**cell, "n": 10, "variant": None, "level": 1.0, "output": "unit.A1", "mean": 0.0123,
                                "fit": "moments", "gumbel90": 0.02}]}
     study.write_tables(spec, summary, tmp_path / "o")
     md = (tmp_path / "o" / "tables" / "units.md").read_text()
-    assert study.UNSCALED_NOTE in md and "| 1 (unscaled) | mean | 1.23 |" in md
+    assert study.UNSCALED_NOTE in md and "| 1 (unscaled) | mean | 1.23 | 10 |" in md
 
 
 def test_multi_support_record_naming_a_support_the_model_lacks_is_refused(tmp_path):
@@ -490,3 +498,39 @@ def test_a_dollar_in_a_record_or_output_name_is_literal_figure_text(tmp_path):
     report.plot_histories({"n$\\q$": (t, t)}, tmp_path / "h.png", title="unit.A1, record a$\\b$", ylabel="cm")
     report.plot_peaks_vs_pga({("v$\\x$", 0.2, "o"): {"gumbel90": 0.1}}, ["o"], tmp_path / "p.png")
     assert (tmp_path / "h.png").stat().st_size > 1000 and (tmp_path / "p.png").stat().st_size > 1000
+
+
+# --------------------------------------------------------------------------- issue 21: counts and units
+
+def test_tables_state_the_record_count_and_refuse_fits_of_too_few(tmp_path):
+    """A study of 2 records printed a 'Gumbel 90 %' and the note 'With 10 records'; units.csv
+    was in cm and statistics.csv in m, neither saying so. Now every table names its count and
+    its unit, and no Gumbel fit is made below stats.MIN_FIT_RECORDS = 5."""
+    out = tmp_path / "out"
+    summ = study.run_study(study.load_study(small_study(tmp_path, count=2)), out, workers=1, quiet=True)
+    assert "With 2 records per cell" in summ["fit_note"] and "10 records" not in summ["fit_note"]
+    assert all(c["n"] == 2 and math.isnan(c["gumbel90"]) for c in summ["statistics"])
+    saved = json.loads((out / "summary.json").read_text())
+    assert all(c["gumbel90"] is None and c["unit"] == "m" for c in saved["statistics"])
+    res = study.load_results(out)
+    x = [r["peaks"]["joint.A1-P1"]["absmax"] for r in res if r["variant"] == "L-C2" and r["level"] == 0.5]
+    head, *rows = (out / "tables" / "joints.csv").read_text().splitlines()
+    assert head == "pga_g,statistic,joint.A1-P1 N-L (cm),joint.A1-P1 L-C2 (cm),n"
+    nl = next(c for c in summ["statistics"] if c["variant"] == "N-L" and c["level"] == 0.5 and c["output"] == "joint.A1-P1")
+    assert rows[2] == f"0.5,mean,{nl['mean'] * 100:.4f},{np.mean(x) * 100:.4f},2"
+    assert rows[3] == "0.5,gumbel90,n/a (n=2 < 5),n/a (n=2 < 5),2"
+    head = (out / "tables" / "statistics.csv").read_text().splitlines()[0]
+    assert head == ("variant,level_g,output,unit,n,planned,mean_m,std_m,min_m,max_m,fit,gumbel90_m,gumbel_moments_m,"
+                    "gumbel_gumbel1958_m,gumbel_mle_m")
+    md = (out / "tables" / "units.md").read_text()
+    assert "| PGA | statistic | unit.A1 N-L |" in md and md.splitlines()[4].endswith(" | n |")
+    assert "at least 5 records" in md and "nan" not in md
+    # the fits themselves: none below 5 values, the usual numbers from 5 on
+    assert math.isnan(stats.summarize([1.0, 2.0])["gumbel_moments"]) and stats.too_few(4) == "n/a (n=4 < 5)"
+    x5 = np.array([3.1, 4.7, 2.2, 5.9, 3.8])
+    assert stats.summarize(x5)["gumbel_moments"] == pytest.approx(x5.mean() + 1.3046 * x5.std(ddof=1), rel=1e-4)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")          # no NumPy empty-slice warning reaches the terminal
+        e = stats.summarize([])
+    assert e["n"] == 0 and math.isnan(e["mean"]) and stats.pct(math.nan) == "n/a" and stats.pct(0.76) == "76%"
