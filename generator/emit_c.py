@@ -359,6 +359,19 @@ def environment() -> jinja2.Environment:
     return env
 
 
+# The uniformity rule of generator/motions/records.py (_uniform, _read_text_fast): a step may
+# differ from the first by STEP_REL_TOL dt + STEP_ABS_TOL s. tests/test_emit.py checks that the
+# driver and the Python reader accept and refuse the same records at this boundary.
+STEP_REL_TOL, STEP_ABS_TOL = 1e-6, 1e-9
+
+
+def driver_constants() -> dict[str, str]:
+    """The Python CLI's limits that the generated driver ``main_<model>.c`` applies too."""
+    from .motions.records import RECORD_LIMIT
+    return {"g": repr(constants.G), "max_pga": double_literal(constants.MAX_PGA), "record_limit": str(int(RECORD_LIMIT)),
+            "step_rel_tol": repr(STEP_REL_TOL), "step_abs_tol": repr(STEP_ABS_TOL)}
+
+
 def render_files(ir: ModelIR) -> dict[str, str]:
     """Relative path -> file text of the C model folder."""
     import json
@@ -372,7 +385,7 @@ def render_files(ir: ModelIR) -> dict[str, str]:
         f"{P}.h": env.get_template("model.h.j2").render(**ctx),
         f"{P}.c": env.get_template("model.c.j2").render(**ctx),
         f"{P}_bind.c": env.get_template("bind.c.j2").render(**ctx),
-        f"main_{P}.c": env.get_template("main.c.j2").render(**ctx, g=repr(constants.G)),
+        f"main_{P}.c": env.get_template("main.c.j2").render(**ctx, **driver_constants()),
         "CMakeLists.txt": env.get_template("CMakeLists.txt.j2").render(**ctx),
         f"{P}.json": json.dumps(ir.metadata(), indent=1, sort_keys=False) + "\n",
         "bg_integrator.h": (RUNTIME_DIR / "bg_integrator.h").read_text(),

@@ -381,3 +381,155 @@ def test_a_derived_constant_outside_a_double_is_refused_at_emission():
             pipeline.emit(ir, backend)
         msg = str(ei.value)
         assert "model 'sdof'" in msg and "1.0e+400 overflows a double" in msg and "\n" not in msg, msg
+
+
+# --- issue 21 item 8: the generated driver main_<model> checks its arguments and records -----------
+@pytest.fixture(scope="module")
+def sdof_driver(tmp_path_factory):
+    """main_sdof built from the generator's current output with the strict flags."""
+    if CC is None:
+        pytest.skip("no C compiler")
+    from generator import pipeline
+    d = tmp_path_factory.mktemp("driver")
+    _, ir = pipeline.lower(pipeline.load(NETS / "sdof.toml"))
+    files, _ = pipeline.emit(ir)
+    for rel, text in files.items():
+        (d / rel).write_text(text)
+    exe = d / "main_sdof"
+    r = subprocess.run([CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "main_sdof.c", "sdof.c",
+                        "sdof_bind.c", "bg_integrator.c", "-lm", "-o", str(exe)], cwd=d, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return exe
+
+
+def _drive(exe, *args):
+    r = subprocess.run([str(exe), *map(str, args)], capture_output=True, text=True, timeout=120)
+    peaks = {ln.split()[0]: (float(ln.split()[1]), float(ln.split()[2])) for ln in r.stdout.splitlines()
+             if ln and not ln.startswith("#")}
+    return r.returncode, r.stderr, peaks
+
+
+def _sine_lines(n=200, dt=0.01):
+    import math
+    return [f"{dt * i:.2f} {math.sin(0.3 * i):.6f}" for i in range(n)]
+
+
+def test_driver_reads_long_lines_and_matches_simulate(sdof_driver, tmp_path):
+    """A comment line over 511 bytes (fgets cut it and its tail became a sample), a data line
+    over 511 bytes, CRLF and an inline comment: the driver's peaks equal simulate's on the same
+    record, unscaled, scaled to a PGA and with RK4."""
+    from generator.model import load_model
+    from generator.motions.records import read_record
+    from generator.runtime import Options
+    rows = _sine_lines()
+    text = "# " + "1 2 " * 300 + "\n" + "\n".join(rows[:5]) + "\n"
+    text += rows[5].replace(" ", " " * 700) + "   # an inline note\r\n" + "\n".join(rows[6:]) + "\n"
+    rec_path = tmp_path / "long.txt"
+    rec_path.write_text(text)
+    rec = read_record(rec_path)
+    assert len(rec.acc) == 200
+    cm = load_model(NETS / "sdof.toml")
+    cases = [((), rec, Options(method="dopri5")),
+             ((0.3,), rec.scaled_to_pga(0.3), Options(method="dopri5")),
+             (("-", "dopri5", 1e-9), rec, Options(method="dopri5", rtol=1e-9)),
+             ((0.3, "rk4", 1e-3), rec.scaled_to_pga(0.3), Options(method="rk4", dt=1e-3))]
+    for args, r, opts in cases:
+        rc, err, peaks = _drive(sdof_driver, rec_path, *args)
+        assert rc == 0 and set(peaks) == {"disp"}, (args, err)
+        pk = cm.simulate(r.acc, r.dt, opts).peak("disp")
+        # measured <= 1.9e-13 (the driver prints 13 digits)
+        assert peaks["disp"][0] == pytest.approx(pk["max"], rel=3e-12), args
+        assert peaks["disp"][1] == pytest.approx(pk["min"], rel=3e-12), args
+        assert abs(pk["min"]) > 5e-3
+
+
+DRIVER_BAD_ARGS = [  # (id, arguments after RECORD, fragment of the one-line message)
+    ("pga-negative", ["-0.3"], "PGA_G: must be positive"),
+    ("pga-zero", ["0"], "PGA_G: must be positive"),
+    ("pga-text", ["abc"], "PGA_G: 'abc' is not a finite decimal number"),
+    ("pga-nan", ["nan"], "PGA_G: 'nan'"),
+    ("pga-hex", ["0x1p-2"], "PGA_G: '0x1p-2'"),
+    ("pga-overflow", ["1e999"], "PGA_G: '1e999'"),
+    ("pga-trailing-text", ["0.3g"], "PGA_G: '0.3g'"),
+    ("pga-in-ms2", ["50"], "PGA_G: 50 g is above any earthquake"),
+    ("method-upper-case", ["-", "RK4"], "METHOD: 'RK4' is not a method"),
+    ("method-unknown", ["-", "euler"], "METHOD: 'euler'"),
+    ("rtol-negative", ["-", "dopri5", "-1e-6"], "RTOL: must be positive"),
+    ("rtol-one", ["-", "dopri5", "1"], "RTOL: a relative tolerance must be below 1"),
+    ("rtol-text", ["-", "dopri5", "tight"], "RTOL: 'tight'"),
+    ("dt-zero", ["-", "rk4", "0"], "DT: must be positive"),
+    ("dt-negative", ["-", "rk4", "-1e-3"], "DT: must be positive"),
+    ("dt-above-record-step", ["-", "rk4", "0.05"], "DT: the RK4 step 0.05 s is larger than the record's"),
+    ("too-many-arguments", ["0.3", "rk4", "1e-3", "x"], "usage:"),
+]
+
+
+@pytest.mark.parametrize("row", DRIVER_BAD_ARGS, ids=[r[0] for r in DRIVER_BAD_ARGS])
+def test_driver_refuses_bad_arguments_in_one_line_exit_2(sdof_driver, tmp_path, row):
+    _, args, fragment = row
+    rec = tmp_path / "r.txt"
+    rec.write_text("\n".join(_sine_lines()) + "\n")
+    rc, err, peaks = _drive(sdof_driver, rec, *args)
+    assert rc == 2 and not peaks, (rc, err)
+    assert len(err.strip().splitlines()) == 1 and fragment in err, err
+
+
+def _record_rows(edit):
+    rows = _sine_lines()
+    edit(rows)
+    return "\n".join(rows) + "\n"
+
+
+DRIVER_BAD_RECORDS = [  # (id, record text, PGA argument or None, fragment)
+    ("step-changes", _record_rows(lambda r: r.__setitem__(50, "0.505 0.1")), None,
+     "line 51: non-uniform time step (0.015000000000000013 s, expected 0.01 s)"),
+    ("step-doubles-later", _record_rows(lambda r: r.__delitem__(120)), None, "line 121: non-uniform time step (0.020000000000000018 s"),
+    ("duplicate-time", _record_rows(lambda r: r.__setitem__(50, "0.49 0.1")), None,
+     "line 51: duplicate time 0.49 s (also on line 50)"),
+    ("time-goes-back", _record_rows(lambda r: r.__setitem__(50, "0.3 0.1")), None, "line 51: time goes back"),
+    ("non-finite", _record_rows(lambda r: r.__setitem__(3, "0.03 nan")), None, "line 4: non-finite value 'nan'"),
+    ("overflowing-number", _record_rows(lambda r: r.__setitem__(3, "0.03 1e999")), None, "line 4: non-finite value"),
+    ("text-in-data", _record_rows(lambda r: r.__setitem__(3, "0.03 abc")), None, "line 4: expected numbers"),
+    ("three-columns", _record_rows(lambda r: r.__setitem__(3, "0.03 0.1 0.2")), None, "line 4: expected 2 columns"),
+    ("one-column", _record_rows(lambda r: r.__setitem__(3, "0.03")), None, "line 4: expected 2 columns"),
+    ("one-sample", "0 1\n", None, "a record needs at least two samples, the file has 1"),
+    ("all-zero-scaled", "".join(f"{0.01 * i:.2f} 0\n" for i in range(50)), "0.3", "every sample is zero"),
+    ("nul-byte", "0 1\n0.01 \x002\n0.02 3\n", None, "line 2: expected numbers"),
+]
+
+
+@pytest.mark.parametrize("row", DRIVER_BAD_RECORDS, ids=[r[0] for r in DRIVER_BAD_RECORDS])
+def test_driver_refuses_bad_records_in_one_line_exit_2(sdof_driver, tmp_path, row):
+    from generator.errors import RecordError
+    from generator.motions.records import read_record
+    _, text, pga, fragment = row
+    rec = tmp_path / "bad.txt"
+    rec.write_bytes(text.encode())
+    rc, err, peaks = _drive(sdof_driver, rec, *([pga] if pga else []))
+    assert rc == 2 and not peaks, (rc, err)
+    assert len(err.strip().splitlines()) == 1 and "bad.txt" in err and fragment in err, err
+    with pytest.raises(RecordError):           # the Python reader refuses it too
+        r = read_record(rec)
+        if pga:
+            r.scaled_to_pga(float(pga))
+
+
+def test_driver_and_python_reader_share_the_uniformity_tolerance(sdof_driver, tmp_path):
+    """One step off by 5e-9 s at dt = 0.01 s (tolerance 1e-6 dt + 1e-9 s = 1.1e-8 s) is
+    accepted by both, by 3e-8 s refused by both."""
+    from generator.errors import RecordError
+    from generator.motions.records import read_record
+    for off, ok in ((5e-9, True), (3e-8, False)):
+        rows = [[0.01 * i, float(np.sin(0.3 * i))] for i in range(200)]
+        for row in rows[60:]:
+            row[0] += off                         # the step from sample 59 to 60 is dt + off
+        rec = tmp_path / f"off{off:g}.txt"
+        rec.write_text("".join(f"{t!r} {a!r}\n" for t, a in rows))
+        rc, err, _ = _drive(sdof_driver, rec)
+        if ok:
+            assert rc == 0, err
+            read_record(rec)
+        else:
+            assert rc == 2 and "line 61: non-uniform time step" in err, err
+            with pytest.raises(RecordError, match="line 61: non-uniform time step"):
+                read_record(rec)

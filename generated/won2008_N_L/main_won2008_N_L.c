@@ -3,13 +3,20 @@
  * How to drive won2008_N_L from C without Python: read a ground-motion record, set the
  * parameters, integrate with the shared event integrator and print the peaks.
  *
- *   main_won2008_N_L RECORD [PGA_G [rk4|dopri5 [DT_OR_RTOL]]]
+ *   main_won2008_N_L RECORD [PGA_G|- [rk4|dopri5 [DT_OR_RTOL]]]
  *
- * RECORD: two columns, time (s) and ground acceleration (m/s^2), uniform sampling; lines
- * starting with '#' are comments. PGA_G (optional, > 0) scales the record to that peak
- * ground acceleration in g. Units: kN, m, s, t.
+ * RECORD: two columns, time (s) and ground acceleration (m/s^2), separated by blanks or
+ * commas, uniform sampling; lines starting with '#' are comments (of any length), as is the
+ * rest of a line after '#'. PGA_G (optional): scale the record to that peak ground
+ * acceleration in g, in (0, 5.0]; '-' keeps the record as it is. rk4 takes the time
+ * step DT (s, at most the record's interval), dopri5 the relative tolerance RTOL in (0, 1)
+ * (atol = 1e-2 RTOL). The rules are those of `bridgegen simulate`
+ * (generator/cli.py, generator/runtime check_options, generator/motions/records.py): a bad
+ * argument or record is refused with one line on stderr and exit code 2. Units: kN, m, s, t.
  */
+#include <errno.h>
 #include <math.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <signal.h>
 #include <stdlib.h>
@@ -21,6 +28,10 @@
 const bg_model *won2008_N_L_bg_model(void);
 
 #define G_MS2 9.81   /* m/s^2: the g of "PGA in g" (generator/constants.py G) */
+#define MAX_PGA_G 5.0   /* g: no target PGA above this is an earthquake (generator/constants.py MAX_PGA) */
+#define RECORD_LIMIT 268435456L   /* bytes: the largest record read (generator/motions/records.py RECORD_LIMIT) */
+#define STEP_REL_TOL 1e-06   /* a time step may differ from the first by STEP_REL_TOL dt + STEP_ABS_TOL */
+#define STEP_ABS_TOL 1e-09   /* s (the uniformity rule of generator/motions/records.py) */
 
 /* default values of the user parameters (from the topology file) */
 static const double defaults[WON2008_N_L_NP_USER] = {
@@ -57,6 +68,8 @@ static const double defaults[WON2008_N_L_NP_USER] = {
     0.96,
 };
 
+static const char *prog = "main_won2008_N_L";
+
 /* Ctrl-C: the integrator stops at its next step (bg_request_stop is async-signal-safe) */
 static void on_sigint(int sig)
 {
@@ -64,43 +77,223 @@ static void on_sigint(int sig)
     bg_request_stop();
 }
 
+/* one line on stderr, the program's name first; returns the exit code of a refusal */
+static int refuse(const char *fmt, ...)
+{
+    va_list ap;
+    fprintf(stderr, "%s: ", prog);
+    va_start(ap, fmt);
+    vfprintf(stderr, fmt, ap);
+    va_end(ap);
+    fputc('\n', stderr);
+    return 2;
+}
+
+/* at most 40 characters of s[0..len), other bytes than printable ASCII shown as '?' */
+static const char *excerpt(const char *s, size_t len)
+{
+    static char out[48];
+    size_t i, n = len < 40 ? len : 40;
+    for (i = 0; i < n; ++i) out[i] = (s[i] >= 32 && s[i] < 127) ? s[i] : '?';
+    if (len > n) { out[n++] = '.'; out[n++] = '.'; out[n++] = '.'; }
+    out[n] = '\0';
+    return out;
+}
+
+/* A decimal number of s[0..len) (digits, sign, point and exponent only: no nan, inf,
+ * hexadecimal or trailing text, as the Python CLI's parse_float): 0 and the value in *v
+ * when it is finite, 1 when it is not a number, 2 when it is not finite (1e999, nan, inf). */
+static int decimal(const char *s, size_t len, double *v)
+{
+    char small[64], *tmp = small, *end;
+    size_t i, skip = (len > 0 && (s[0] == '+' || s[0] == '-')) ? 1 : 0;
+    int bad = 0;
+    if (len == 0) return 1;
+    for (i = 0; i < len && !bad; ++i)
+        bad = s[i] == '\0' || !strchr("0123456789+-.eE", s[i]);
+    if (bad) {
+        static const char *nonfinite[] = {"nan", "inf", "infinity"};
+        for (i = 0; i < 3; ++i) {
+            size_t m = strlen(nonfinite[i]), c;
+            if (len - skip != m) continue;
+            for (c = 0; c < m && (s[skip + c] | 0x20) == nonfinite[i][c]; ++c) {}
+            if (c == m) return 2;
+        }
+        return 1;
+    }
+    if (len >= sizeof small && !(tmp = malloc(len + 1))) return 1;
+    memcpy(tmp, s, len);
+    tmp[len] = '\0';
+    *v = strtod(tmp, &end);
+    bad = end != tmp + len ? 1 : (!isfinite(*v) ? 2 : 0);
+    if (tmp != small) free(tmp);
+    return bad;
+}
+
+/* the shortest of %.15g, %.16g, %.17g that reads back as v (Python's repr, for messages) */
+static const char *num(char buf[32], double v)
+{
+    int prec;
+    for (prec = 15; prec <= 17; ++prec) {
+        sprintf(buf, "%.*g", prec, v);
+        if (strtod(buf, NULL) == v) break;
+    }
+    return buf;
+}
+
+static int arg_number(const char *text, double *v)
+{
+    return decimal(text, strlen(text), v) != 0;
+}
+
+/* the next line of f, of any length, in *buf (grown as needed, NUL-terminated; the line may
+ * hold NUL bytes: its length is *len). 1: a line, 0: end of file, -1: read error, -2: no
+ * memory, -3: more than RECORD_LIMIT bytes read. */
+static int next_line(FILE *f, char **buf, size_t *cap, size_t *len, long *total)
+{
+    int ch = EOF;
+    size_t n = 0;
+    while ((ch = getc(f)) != EOF) {
+        if (++*total > RECORD_LIMIT) return -3;
+        if (n + 1 >= *cap) {
+            size_t nc = *cap * 2;
+            char *nb = realloc(*buf, nc);
+            if (!nb) return -2;
+            *buf = nb;
+            *cap = nc;
+        }
+        if (ch == '\n') break;
+        (*buf)[n++] = (char)ch;
+    }
+    if (ferror(f)) return -1;
+    if (ch == EOF && n == 0) return 0;
+    if (n > 0 && (*buf)[n - 1] == '\r') --n;
+    (*buf)[n] = '\0';
+    *len = n;
+    return 1;
+}
+
+static int is_sep(char c)
+{
+    return c == ' ' || c == '\t' || c == '\v' || c == '\f' || c == '\r' || c == ',';
+}
+
+/* The record: t (s) and a (m/s^2) of every data line, uniformly sampled (the rules and the
+ * messages of generator/motions/records.py). 0, or the exit code of a refusal. */
 static int read_record(const char *path, double **acc, long *n, double *dt, double *t0)
 {
-    FILE *f = fopen(path, "r");
-    char line[512];
-    long cap = 4096, k = 0;
-    double *a, *t;
-    if (!f) { fprintf(stderr, "%s: cannot open\n", path); return 1; }
-    a = malloc(sizeof(double) * (size_t)cap);
-    t = malloc(sizeof(double) * (size_t)cap);
-    if (!a || !t) { fclose(f); free(a); free(t); return 1; }
-    while (fgets(line, sizeof line, f)) {
-        double ti, ai;
-        char *s = line;
-        while (*s == ' ' || *s == '\t') ++s;
-        if (*s == '#' || *s == '\n' || *s == '\0' || *s == '\r') continue;
-        if (sscanf(s, "%lf %lf", &ti, &ai) != 2) {
-            fprintf(stderr, "%s: line %ld: expected two numbers (time s, acceleration m/s^2)\n", path, k + 1);
-            fclose(f); free(a); free(t); return 1;
+    FILE *f = fopen(path, "rb");
+    char *line = NULL;
+    size_t cap = 1024, len = 0;
+    long scap = 4096, k = 0, ln = 0, total = 0, i;
+    long *lines = NULL;
+    double *a = NULL, *t = NULL, d0;
+    int rc = 0, got;
+    if (!f) return refuse("%s: cannot open: %s", path, strerror(errno));
+    line = malloc(cap);
+    a = malloc(sizeof(double) * (size_t)scap);
+    t = malloc(sizeof(double) * (size_t)scap);
+    lines = malloc(sizeof(long) * (size_t)scap);
+    if (!line || !a || !t || !lines) { rc = refuse("%s: out of memory", path); goto done; }
+    while ((got = next_line(f, &line, &cap, &len, &total)) == 1) {
+        size_t p = 0, q;
+        double vals[2];
+        int nv = 0;
+        ++ln;
+        if (ln == 1 && len >= 3 && (unsigned char)line[0] == 0xEF && (unsigned char)line[1] == 0xBB
+            && (unsigned char)line[2] == 0xBF)
+            p = 3;                                       /* a UTF-8 byte-order mark */
+        for (q = p; q < len; ++q)
+            if (line[q] == '#') { len = q; break; }      /* a comment, whole line or the rest of one */
+        while (p < len) {
+            while (p < len && is_sep(line[p])) ++p;
+            if (p >= len) break;
+            q = p;
+            while (q < len && !is_sep(line[q])) ++q;
+            {
+                double v = 0.0;
+                int why = decimal(line + p, q - p, &v);
+                if (why == 1) {
+                    rc = refuse("%s: line %ld: expected numbers (time s, acceleration m/s^2), got '%s'", path, ln,
+                                excerpt(line + p, q - p));
+                    goto done;
+                }
+                if (why == 2) {
+                    rc = refuse("%s: line %ld: non-finite value '%s'", path, ln, excerpt(line + p, q - p));
+                    goto done;
+                }
+                if (nv < 2) vals[nv] = v;
+                ++nv;
+            }
+            p = q;
         }
-        if (k == cap) {
+        if (nv == 0) continue;                           /* blank or comment line */
+        if (nv != 2) {
+            rc = refuse("%s: line %ld: expected 2 columns (time s, acceleration m/s^2; this driver applies one "
+                        "motion to every support), got %d", path, ln, nv);
+            goto done;
+        }
+        if (k == scap) {
             double *na, *nt;
-            cap *= 2;
-            na = realloc(a, sizeof(double) * (size_t)cap);
-            nt = realloc(t, sizeof(double) * (size_t)cap);
-            if (!na || !nt) { fclose(f); free(na ? na : a); free(nt ? nt : t); return 1; }
-            a = na; t = nt;
+            long *nl;
+            scap *= 2;
+            na = realloc(a, sizeof(double) * (size_t)scap);
+            if (na) a = na;
+            nt = realloc(t, sizeof(double) * (size_t)scap);
+            if (nt) t = nt;
+            nl = realloc(lines, sizeof(long) * (size_t)scap);
+            if (nl) lines = nl;
+            if (!na || !nt || !nl) { rc = refuse("%s: out of memory at line %ld", path, ln); goto done; }
         }
-        t[k] = ti; a[k] = ai; ++k;
+        t[k] = vals[0];
+        a[k] = vals[1];
+        lines[k] = ln;
+        ++k;
     }
-    fclose(f);
-    if (k < 2) { fprintf(stderr, "%s: fewer than two samples\n", path); free(a); free(t); return 1; }
+    if (got == -1) { rc = refuse("%s: cannot read: %s", path, strerror(errno)); goto done; }
+    if (got == -2) { rc = refuse("%s: out of memory at line %ld", path, ln + 1); goto done; }
+    if (got == -3) { rc = refuse("%s: larger than %ld bytes, the limit of a record file", path, RECORD_LIMIT); goto done; }
+    if (k < 2) {
+        rc = refuse("%s: line %ld: a record needs at least two samples, the file has %ld", path, ln > 0 ? ln : 1, k);
+        goto done;
+    }
+    /* the time column: the first duplicate or step back, else the first unequal step */
+    for (i = 1; i < k; ++i) {
+        double d = t[i] - t[i - 1];
+        char b1[32], b2[32];
+        if (d == 0) {
+            rc = refuse("%s: line %ld: duplicate time %s s (also on line %ld)", path, lines[i], num(b1, t[i]),
+                        lines[i - 1]);
+            goto done;
+        }
+        if (d < 0) {
+            rc = refuse("%s: line %ld: time goes back (%s s after %s s); times must increase", path, lines[i],
+                        num(b1, t[i]), num(b2, t[i - 1]));
+            goto done;
+        }
+    }
+    d0 = t[1] - t[0];
+    for (i = 2; i < k; ++i) {
+        double d = t[i] - t[i - 1];
+        char b1[32], b2[32];
+        if (fabs(d - d0) > STEP_REL_TOL * d0 + STEP_ABS_TOL) {
+            rc = refuse("%s: line %ld: non-uniform time step (%s s, expected %s s); resample the record to one step",
+                        path, lines[i], num(b1, d), num(b2, d0));
+            goto done;
+        }
+    }
     *dt = (t[k - 1] - t[0]) / (double)(k - 1);
     *t0 = t[0];
     *n = k;
     *acc = a;
+    a = NULL;
+done:
+    fclose(f);
+    free(line);
+    free(a);
     free(t);
-    return 0;
+    free(lines);
+    return rc;
 }
 
 int main(int argc, char **argv)
@@ -109,22 +302,79 @@ int main(int argc, char **argv)
     double p[WON2008_N_L_NP] = {0.0}, x0[WON2008_N_L_NX] = {0.0};   /* zero-filled: no slot is ever read uninitialised */
     double ymax[WON2008_N_L_NY], ymin[WON2008_N_L_NY], tmax[WON2008_N_L_NY], tmin[WON2008_N_L_NY];
     double xf[WON2008_N_L_NX], fx[WON2008_N_L_NX];
-    double *rec = NULL, *acc = NULL, dt, t0, amax = 0.0, scale = 1.0;
-    long n, i, j;
+    double *rec = NULL, *acc = NULL, dt = 0.0, t0 = 0.0, amax = 0.0, scale = 1.0, pga = 0.0, step = 0.0;
+    const char *method = "dopri5";
+    long n = 0, i, j;
     int rc, k, nsup = m->nsup;
     bg_options o;
     bg_input in;
     bg_result r;
 
-    if (argc < 2) {
-        fprintf(stderr, "usage: %s RECORD [PGA_G [rk4|dopri5 [DT_OR_RTOL]]]\n", argv[0]);
+    if (argc > 0 && argv[0] && argv[0][0]) prog = argv[0];
+    if (argc < 2 || argc > 5) {
+        fprintf(stderr, "usage: %s RECORD [PGA_G|- [rk4|dopri5 [DT_OR_RTOL]]]\n", prog);
         return 2;
     }
-    if (read_record(argv[1], &rec, &n, &dt, &t0)) return 2;
+    /* every argument is checked before the record is read */
+    if (argc > 2 && strcmp(argv[2], "-") != 0) {
+        if (arg_number(argv[2], &pga))
+            return refuse("PGA_G: '%s' is not a finite decimal number (a PGA in g, or '-' for the record as it is)",
+                          excerpt(argv[2], strlen(argv[2])));
+        if (!(pga > 0))
+            return refuse("PGA_G: must be positive, got %s ('-' keeps the record as it is)", argv[2]);
+        if (pga > MAX_PGA_G)
+            return refuse("PGA_G: %s g is above any earthquake (at most %g g): the PGA is in g (a value in m/s^2 is "
+                          "%.3g g, in gal %.3g g)", argv[2], MAX_PGA_G, pga / G_MS2, pga / (100 * G_MS2));
+    }
+    if (argc > 3) {
+        if (strcmp(argv[3], "rk4") != 0 && strcmp(argv[3], "dopri5") != 0)
+            return refuse("METHOD: '%s' is not a method (rk4 or dopri5)", excerpt(argv[3], strlen(argv[3])));
+        method = argv[3];
+    }
+    if (argc > 4) {
+        const char *what = strcmp(method, "rk4") == 0 ? "DT" : "RTOL";
+        if (arg_number(argv[4], &step))
+            return refuse("%s: '%s' is not a finite decimal number", what, excerpt(argv[4], strlen(argv[4])));
+        if (!(step > 0))
+            return refuse("%s: must be positive, got %s", what, argv[4]);
+        if (strcmp(method, "dopri5") == 0 && !(step < 1))
+            return refuse("RTOL: a relative tolerance must be below 1, got %s", argv[4]);
+    }
+    rc = read_record(argv[1], &rec, &n, &dt, &t0);
+    if (rc) return rc;
     for (i = 0; i < n; ++i) if (fabs(rec[i]) > amax) amax = fabs(rec[i]);
-    if (argc > 2 && atof(argv[2]) > 0.0 && amax > 0.0) scale = atof(argv[2]) * G_MS2 / amax;
+    if (pga > 0) {
+        if (!(amax > 0)) {
+            free(rec);
+            return refuse("%s: every sample is zero: the record cannot be scaled to a PGA", argv[1]);
+        }
+        scale = pga * G_MS2 / amax;
+    }
+
+    bg_default_options(&o);
+    o.t0 = t0;
+    o.t1 = t0 + (double)(n - 1) * dt;
+    o.method = BG_DOPRI5;
+    if (strcmp(method, "rk4") == 0) {
+        o.method = BG_RK4;
+        o.h = step > 0 ? step : BG_DEFAULT_RK4_DT;
+        o.n_scan = 0;
+        if (o.h > dt * (1 + 1e-9)) {
+            free(rec);
+            return refuse("DT: the RK4 step %g s is larger than the record's sampling interval %g s: the ground "
+                          "motion between samples would be skipped", o.h, dt);
+        }
+        if ((o.t1 - o.t0) / o.h > BG_MAX_STEPS_CAP) {
+            free(rec);
+            return refuse("DT: rk4 at %g s needs %.3g steps for %g s, more than the largest budget (%.0e): use a "
+                          "larger DT or dopri5", o.h, (o.t1 - o.t0) / o.h, o.t1 - o.t0, BG_MAX_STEPS_CAP);
+        }
+    } else if (step > 0) {
+        o.rtol = step;
+        o.atol = BG_DEFAULT_ATOL_PER_RTOL * o.rtol;   /* as the Python binding: rtol alone sets both */
+    }
     acc = malloc(sizeof(double) * (size_t)(n * nsup));
-    if (!acc) return 1;
+    if (!acc) { free(rec); return refuse("%s: out of memory", argv[1]); }
     for (i = 0; i < n; ++i)
         for (j = 0; j < nsup; ++j) acc[i * nsup + j] = scale * rec[i];  /* the same motion at every support */
 
@@ -132,19 +382,6 @@ int main(int argc, char **argv)
     won2008_N_L_derived_params(p);
     won2008_N_L_init_state(p, x0);
 
-    bg_default_options(&o);
-    o.t0 = t0;
-    o.t1 = t0 + (double)(n - 1) * dt;
-    o.method = BG_DOPRI5;
-    if (argc > 3 && strcmp(argv[3], "rk4") == 0) {
-        o.method = BG_RK4;
-        o.h = BG_DEFAULT_RK4_DT;
-        o.n_scan = 0;
-        if (argc > 4) o.h = atof(argv[4]);
-    } else if (argc > 4) {
-        o.rtol = atof(argv[4]);
-        o.atol = BG_DEFAULT_ATOL_PER_RTOL * o.rtol;   /* as the Python binding: rtol alone sets both */
-    }
     in.nsamp = n; in.dt = dt; in.t0 = t0; in.acc = acc;
     memset(&r, 0, sizeof r);
     r.peak_max = ymax; r.peak_min = ymin; r.t_max = tmax; r.t_min = tmin;
