@@ -1173,8 +1173,9 @@ def analyse(fc: FragilityClass, results: list[dict], group: str | None = None, i
         for s, ((med, _b), _P) in _system_medians(fc, pb, Cb, grid, max(2000, st["mc"] // 10), rng, group).items():
             boot[s].append(med)
     lo_q, hi_q = 50 * (1 - st["confidence"]), 50 * (1 + st["confidence"])
-    bands = {s: ((float(np.nanpercentile(v, lo_q)), float(np.nanpercentile(v, hi_q))) if v else (math.nan, math.nan))
-             for s, v in boot.items()}
+    fin = {s: [x for x in v if math.isfinite(x)] for s, v in boot.items()}   # no All-NaN warning on the terminal
+    bands = {s: ((float(np.percentile(v, lo_q)), float(np.percentile(v, hi_q))) if v else (math.nan, math.nan))
+             for s, v in fin.items()}
     order = np.random.default_rng(st["seed"] + 1).permutation(nb)
     ns = sorted({int(x) for x in np.geomspace(min(20, nb), nb, 8)})
     conv = []

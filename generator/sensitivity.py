@@ -398,12 +398,14 @@ def _regress(f: Factor, results: list, cells: list) -> dict:
         levels = {}
         for lv in {str(v) for v in val}:
             sel = [r for r, v in zip(results, val) if str(v) == lv]
-            levels[lv] = {c: float(np.exp(np.mean([math.log(r["cells"][c]) for r in sel if r["cells"].get(c, 0) > 0])))
-                          for c in cells}
+            logs = {c: [math.log(r["cells"][c]) for r in sel if (r["cells"].get(c) or 0) > 0] for c in cells}
+            # a cell with no positive value has no geometric mean (None, not NumPy's empty-mean warning and NaN)
+            levels[lv] = {c: float(np.exp(np.mean(v))) if v else None for c, v in logs.items()}
         b = levels.get(str(f.baseline)) or next(iter(levels.values()))
-        per = {lv: {c: m[c] / b[c] for c in cells} for lv, m in levels.items()}
+        per = {lv: {c: _ratio(m[c], b[c]) for c in cells} for lv, m in levels.items()}
         out["level_ratio"] = per
-        out["tornado"] = {c: [min(p[c] for p in per.values()), max(p[c] for p in per.values())] for c in cells}
+        rs = {c: [p[c] for p in per.values() if p[c] is not None] for c in cells}
+        out["tornado"] = {c: [min(v), max(v)] for c, v in rs.items() if v}
         out["span"] = _span(out["tornado"])
     return out
 

@@ -126,3 +126,17 @@ def test_refusals(tmp_path):
     assert msg.startswith(f"{NETS / 'sdof.toml'} with --vary laws.spring_damper.k=nope: key 'laws.spring_damper.k': "
                           f"unknown name 'nope'"), msg
     assert "topologies" not in msg and "(line" not in msg, msg
+
+
+def test_a_cell_without_a_positive_value_has_no_ratio_and_no_warning():
+    """Issue 21: NumPy's empty-mean warning reached the terminal (and NaN the report) when a
+    non-numeric factor's level had no positive value in a cell (a peak of 0 at every setting)."""
+    import warnings
+    f = SE.Factor("laws.a", "edit", ["@b", "@c"], baseline="@b")
+    results = [{"setting": {}, "cells": {"x": 0.0, "y": 2.0}},
+               {"setting": {"laws.a": "@c"}, "cells": {"x": 0.0, "y": 3.0}}]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = SE._regress(f, results, ["x", "y"])
+    assert r["level_ratio"]["@c"] == {"x": None, "y": pytest.approx(1.5, rel=1e-12)}
+    assert r["tornado"] == {"y": [1.0, pytest.approx(1.5, rel=1e-12)]}

@@ -392,7 +392,7 @@ def test_derived_topology_round_trip_and_edits(tmp_path):
     assert p1 == p2 and len(list(tmp_path.glob("*.toml"))) == 1      # named by content
 
 
-def test_readings_and_scores():
+def test_readings_and_scores(tmp_path):
     """The readings file: 'literal' changes nothing, exactly one default; the +-30 % score
     counts a cell at ratio 0.7 or 1.3 as within and 0.69 as not."""
     rs = won2008.readings()
@@ -402,6 +402,17 @@ def test_readings_and_scores():
     s = won2008.scores(rows)
     assert s["table 2 mean"] == {"within": 3, "cells": 4, "fraction": 0.75}
     assert s["abutment units (mean)"]["within"] == 3
+    # issue 21: a statistic with no cell (every Gumbel fit refused, 2 records) printed 'nan%'
+    s0 = won2008.scores([{"table": 2, "statistic": "gumbel90", "output": "unit.A1", "ratio": None}])
+    assert s0["table 2 gumbel90"]["cells"] == 0
+    cells = won2008.compare_rows({"statistics": [{"variant": "N-L", "level": 0.1, "output": "unit.A1", "mean": 0.01,
+                                                  "gumbel90": math.nan}]})
+    assert all(r["ours_cm"] is None for r in cells if r["statistic"] == "gumbel90")
+    assert any(r["ours_cm"] == pytest.approx(1.0) for r in cells if r["statistic"] == "mean")
+    won2008.write_comparison({"rows": [], "scores": {"table 3 gumbel90": s0["table 2 gumbel90"]}, "conclusions": {}},
+                             tmp_path)
+    md = (tmp_path / "comparison.md").read_text()
+    assert "| table 3 gumbel90 | 0 | 0 | n/a |" in md and "nan" not in md
 
 
 def _abut(opts, **over):
