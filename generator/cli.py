@@ -237,12 +237,11 @@ def cmd_simulate(a) -> int:
     from .motions.records import read_record
     from .runtime import Options
     sets = _sets(a.set)          # checked before anything is read or built
-    rec = read_record(a.record)
+    rec = read_record(a.record, allow_implausible=a.allow_implausible_record)
     if a.pga is not None:
         rec = rec.scaled_to_pga(a.pga)
     cm = load_model(a.topology, a.variant, a.backend)
-    if cm.ir.multi:
-        rec = rec.for_supports(list(cm.ir.supports))     # columns by the header's support names
+    rec = rec.for_model(cm.ir.multi, list(cm.ir.supports))     # columns by the header's support names
     opts = Options(method=a.method, dt=a.dt, rtol=a.rtol, atol=a.atol, out_dt=a.out_dt or rec.dt,
                    max_steps=a.max_steps, max_wall=a.max_wall, max_output_bytes=int(a.max_output_gib * 2**30))
     named = [n for n, e in zip(cm.output_names, cm.ir.outputs) if e.kind == "named"]
@@ -392,6 +391,9 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--record", required=True, help="two-column text (t s, a m/s^2) or PEER .AT2 (g)")
     p.add_argument("--variant")
     p.add_argument("--pga", type=_pga, help="scale the record to this PGA (g)")
+    p.add_argument("--allow-implausible-record", action="store_true",
+                   help="read a record whose peak is above 5 g or whose interval is outside 1e-4-0.1 s (refused "
+                        "by default as a unit mistake)")
     p.add_argument("--method", choices=["rk4", "dopri5"], default=defaults.METHOD)
     p.add_argument("--dt", type=_number("positive"), default=defaults.RK4_DT,
                    help=f"RK4 step (s; default {defaults.RK4_DT:g})")
@@ -444,6 +446,9 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--tmax", type=_number("positive"), default=5.0, help="longest period (s)")
     p.add_argument("--plot", metavar="PNG")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--allow-implausible-record", action="store_true",
+                   help="read a record whose peak is above 5 g or whose interval is outside 1e-4-0.1 s (refused "
+                        "by default as a unit mistake)")
     p.set_defaults(fn=cmd_spectrum)
 
     p = sub.add_parser("study", help="run a probabilistic study described in a TOML file")

@@ -349,7 +349,12 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
         if why:
             raise src.error("records.dt" if why.startswith("dt ") else "records.duration", why)
     elif srcname == "files":
-        check_keys(src, rec, {"source", "path", "pattern", "factors", "doc"}, "records", required=("path",))
+        check_keys(src, rec, {"source", "path", "pattern", "factors", "doc", "allow_implausible"}, "records",
+                   required=("path",))
+        allow = rec.get("allow_implausible", False)
+        if not isinstance(allow, bool):
+            raise src.error("records.allow_implausible", "expected true or false (read records whose peak or "
+                                                         "interval looks like a unit mistake)")
         folder = (Path(file).parent / _str(src, "records.path", rec["path"])).resolve()
         if not folder.is_dir():
             raise src.error("records.path", f"folder '{folder}' does not exist")
@@ -364,13 +369,15 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
             raise src.error("records.pattern", f"no record file matches '{pat}' in '{folder}'")
         from .motions.records import read_record
         for f in files:                 # every record read before any analysis: a bad one exits 2 naming it
-            if read_record(f).acc.ndim != 1:
+            if read_record(f, allow_implausible=allow).acc.ndim != 1:
                 raise src.error("records.path", f"{f}: a multi-support record (several acceleration columns); "
                                 "a class study applies one motion to every support")
         fac = rec.get("factors", [1.0])
         if not isinstance(fac, list) or not fac:
             raise src.error("records.factors", "expected a list of scale factors")
         records = {"source": "files", "files": files, "factors": [_num(src, "records.factors", x, "pos") for x in fac]}
+        if allow:
+            records["allow_implausible"] = True
     else:
         raise src.error("records.source", f"unknown record source {srcname!r}; use 'simqke' or 'files'")
 
@@ -621,7 +628,8 @@ def record_list(fc: FragilityClass, out: Path, workers: int = 1, quiet: bool = T
         for f in r["files"]:
             sha = _sha(Path(f).read_bytes())
             for fac in r["factors"]:
-                out_l.append({"file": f, "factor": fac, "level": None, "sha256": sha})
+                out_l.append({"file": f, "factor": fac, "level": None, "sha256": sha,
+                              **({"allow_implausible": True} if r.get("allow_implausible") else {})})
         return out_l
     jobs, out_l = [], []
     for li, lev in enumerate(r["levels"]):
@@ -685,11 +693,11 @@ def _load_model(m: dict):
     return _MODELS[key]
 
 
-def _load_record(f: str, factor: float):
-    key = (f, factor)
+def _load_record(f: str, factor: float, allow_implausible: bool = False):
+    key = (f, factor, allow_implausible)
     if key not in _RECORDS:
         from .motions.records import read_record
-        r = read_record(f)
+        r = read_record(f, allow_implausible=allow_implausible)
         acc = r.acc if r.acc.ndim == 1 else r.acc[:, 0]
         _RECORDS[key] = (np.ascontiguousarray(acc * factor), r.dt, r.t0)
         if len(_RECORDS) > 400:
@@ -729,7 +737,7 @@ def run_chunk(chunk: dict) -> dict:
         head = {"i": a["i"], "fingerprint": a["fingerprint"]}
         try:
             cm = _load_model(m)
-            acc, dt, t0r = _load_record(a["record_file"], a["factor"])
+            acc, dt, t0r = _load_record(a["record_file"], a["factor"], a.get("allow_implausible", False))
             opts = Options(method=it["method"], rtol=it["rtol"], atol=it["atol"], dt=it["dt"], handle_sigint=False)
             r = cm.simulate(acc, dt, opts, params=a["overrides"], t0=t0r)
             peaks = {}
@@ -830,7 +838,7 @@ def plan(fc: FragilityClass, n: int, out: Path, workers: int = 1, quiet: bool = 
     t_build = time.perf_counter() - t0
     rims = []
     for r in recs:
-        acc, dt, _ = _load_record(r["file"], r["factor"])
+        acc, dt, _ = _load_record(r["file"], r["factor"], r.get("allow_implausible", False))
         rims.append(record_measures(acc, dt, fc.measures, fc.damping))
     want_t1 = any(k == "sa_t1" for _, k, _ in fc.measures)
     base = {k: float(v["value"]) if isinstance(v, dict) else float(v) for k, v in fc.data["parameters"].items()}
@@ -852,7 +860,8 @@ def plan(fc: FragilityClass, n: int, out: Path, workers: int = 1, quiet: bool = 
         analyses.append({"i": i, "layout": lk, "overrides": over, "values": vals, "record": int(rec_idx[i]),
                          "record_file": r["file"], "factor": r["factor"], "record_ims": rims[rec_idx[i]],
                          "T1": T1, "fingerprint": fp, "spans": int(S["spans"][i]),
-                         "lawset": S["lawset_names"][S["lawset"][i]]})
+                         "lawset": S["lawset_names"][S["lawset"][i]],
+                         **({"allow_implausible": True} if r.get("allow_implausible") else {})})
     chunks = []
     for c0 in range(0, n, fc.chunk):
         part = analyses[c0:c0 + fc.chunk]
@@ -1287,10 +1296,10 @@ def report(fc: FragilityClass, As: list, out: Path, run: dict) -> dict:
     tdir = out / "tables"
     u = im_unit(fc.primary)
     conf = int(round(100 * fc.stats["confidence"]))
-    frag = [["group", "component", "damage state", f"median {fc.primary} ({u})", "beta", f"{conf} % band low",
-             f"{conf} % band high", "capacity median", "capacity beta", "capacity source"]]
+    frag = [["group", "component", "damage state", f"median {fc.primary} ({u})", "beta", f"{conf} % band low ({u})",
+             f"{conf} % band high ({u})", "capacity median", "capacity beta", "capacity source", "capacity unit"]]
     psdm = [["group", "IM", "component", "demand", "a", "b", "beta_D|IM", "se(a)", "se(b)", "n"]]
-    conv = [["group", "analyses"] + fc.states]
+    conv = [["group", "analyses"] + [f"{s} ({u})" for s in fc.states]]
     summ = {"im": fc.primary, "groups": {}}
     md = [f"# Fragility of the class {fc.name}\n\n",
           f"{sum(A['n'] for A in As)} analyses, {run.get('n_builds')} model builds (one per layout).\n"]
@@ -1301,9 +1310,10 @@ def report(fc: FragilityClass, As: list, out: Path, run: dict) -> dict:
         for c in fc.components:
             caps = c.capacities_for(A["group"])
             for s, (med, beta) in A["component"][c.name].items():
-                comp_rows.append([g, c.name, s, med, beta, "", "", caps[s][0], caps[s][1], c.source_for(A["group"])])
+                comp_rows.append([g, c.name, s, med, beta, "", "", caps[s][0], caps[s][1], c.source_for(A["group"]),
+                                  c.unit])
         sys_rows = [[g, "system", s, A["system"][s][0], A["system"][s][1], A["bands"][s][0], A["bands"][s][1], "", "",
-                     "series system, Monte Carlo over the joint demand model"] for s in A["system"]]
+                     "series system, Monte Carlo over the joint demand model", ""] for s in A["system"]]
         frag += comp_rows + sys_rows
         for m, d in A["psdm_all"].items():
             for c in fc.components:
@@ -1331,8 +1341,9 @@ def report(fc: FragilityClass, As: list, out: Path, run: dict) -> dict:
                    + [[s, A["system"][s][0], f"{A['bands'][s][0]:.3g}-{A['bands'][s][1]:.3g}", A["system"][s][1]]
                       for s in A["system"]]),
                f"\n### {g}: components\n\n",
-               _md([["component", "damage state", "median", "beta", "capacity median", "capacity beta"]]
-                   + [[r[1], r[2], r[3], r[4], r[7], r[8]] for r in comp_rows]),
+               _md([["component", "damage state", f"median ({u})", "beta", "capacity median", "capacity unit",
+                     "capacity beta"]]
+                   + [[r[1], r[2], r[3], r[4], r[7], r[10] or "-", r[8]] for r in comp_rows]),
                f"\n### {g}: convergence of the system medians\n\n",
                _md([["analyses"] + list(A["system"])] + [[c["n"]] + [c[s] for s in A["system"]]
                                                           for c in A["convergence"]])]

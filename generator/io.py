@@ -10,6 +10,7 @@ Temporary files left by a killed process match :data:`TEMP_GLOB` and are removed
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from pathlib import Path
 
@@ -104,3 +105,33 @@ def json_text(obj, **kw) -> str:
     """Strict JSON text of ``obj`` (see :func:`json_safe`), with a final newline."""
     import json
     return json.dumps(json_safe(obj), allow_nan=False, **kw) + "\n"
+
+
+class InputTooLarge(Exception):
+    """A file longer than its reader's limit (:func:`read_bounded`); the message is one line
+    naming the file and the limit. Readers turn it into their own error class."""
+
+    def __init__(self, path: str, limit: int, what: str):
+        self.path, self.limit, self.what = str(path), int(limit), what
+        size = f"{limit / 2**20:g} MiB" if limit >= 2**20 else f"{limit} bytes"
+        super().__init__(f"{path}: larger than {size}, the limit for {what} (an endless stream such as "
+                         f"/dev/zero, or not {what}?)")
+
+
+def read_bounded(path: str | Path, limit: int, what: str) -> bytes:
+    """The bytes of ``path``, read once, at most ``limit`` of them: a longer file, or a stream
+    that does not end (``/dev/zero``, a FIFO), raises :class:`InputTooLarge` (``what`` names
+    the kind of file in its message: "a record file"). A regular file is judged by its size
+    before anything is read; a stream by reading at most ``limit + 1`` bytes. OSError
+    (FileNotFoundError, IsADirectoryError, ...) passes through for the caller to word."""
+    with open(path, "rb") as f:
+        try:
+            st = os.fstat(f.fileno())
+        except OSError:
+            st = None
+        if st is not None and stat.S_ISREG(st.st_mode) and st.st_size > limit:
+            raise InputTooLarge(str(path), limit, what)
+        data = f.read(limit + 1)
+    if len(data) > limit:
+        raise InputTooLarge(str(path), limit, what)
+    return data

@@ -188,7 +188,8 @@ class CompiledModel:
 
         ``record``: accelerations (m/s^2, one column per support for multi-support models)
         sampled every ``dt_rec`` s, or a :class:`generator.motions.records.Record`, or the path
-        of a record file (two-column text or PEER AT2). ``pga`` (g) scales it first.
+        of a record file (two-column text or PEER AT2; a file whose peak or interval is implausible
+        is refused unless ``allow_implausible=True``). ``pga`` (g) scales it first.
         ``options`` (:class:`Options`) or the shortcuts ``method`` (``"dopri5"``/``"rk4"``),
         ``rtol``, ``dt`` (RK4 step, s), and any other :class:`Options` field as a keyword
         (``atol``, ``max_steps``, ``max_wall`` s, ``out_dt`` s, ...); ``outputs`` (names whose
@@ -197,7 +198,7 @@ class CompiledModel:
         (checked against their domains). ``sample``: outputs whose time histories to keep
         (default: none). Returns a :class:`Result` (peaks, events, energy balance in kN m)."""
         from dataclasses import fields, replace
-        run_keys = ("outputs", "energy", "t0", "x0", "d0")
+        run_keys = ("outputs", "energy", "t0", "x0", "d0", "allow_implausible")
         opt_keys = {f.name for f in fields(Options)}
         unknown = sorted(k for k in kw if k not in run_keys and k not in opt_keys)
         if unknown:
@@ -205,15 +206,16 @@ class CompiledModel:
                             f"dt, params, sample, options, {', '.join(run_keys)} and the Options fields "
                             f"{', '.join(sorted(opt_keys - {'method', 'rtol', 'dt'}))}")
         opt_kw = {k: kw.pop(k) for k in list(kw) if k in opt_keys}
+        allow = bool(kw.pop("allow_implausible", False))     # a record file's plausibility check (records.py)
         if isinstance(record, (str, Path)):
             from .motions.records import read_record
-            record = read_record(record)
+            record = read_record(record, allow_implausible=allow)
         if hasattr(record, "acc") and hasattr(record, "dt"):
             if dt_rec is not None and float(dt_rec) != record.dt:
                 raise TypeError(f"simulate: dt_rec = {dt_rec!r} s given with a record whose interval is {record.dt!r} "
                                 "s (a record file or Record carries its own interval: leave dt_rec out)")
-            if self.ir.multi and hasattr(record, "for_supports"):
-                record = record.for_supports(list(self.ir.supports))   # columns by the header's names
+            if hasattr(record, "for_model"):     # columns by the header's names; one column for uniform input
+                record = record.for_model(self.ir.multi, list(self.ir.supports))
             if pga is not None:
                 record = record.scaled_to_pga(pga)
             kw.setdefault("t0", getattr(record, "t0", 0.0))

@@ -166,7 +166,10 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     if source == "simqke":
         check_simqke_records(src, rec)
     elif source == "folder":
-        check_keys(src, rec, {"source", "path", "pattern"}, "records", required=("path",))
+        check_keys(src, rec, {"source", "path", "pattern", "allow_implausible"}, "records", required=("path",))
+        if not isinstance(rec.get("allow_implausible", False), bool):
+            raise src.error("records.allow_implausible", "expected true or false (read records whose peak or "
+                                                         "interval looks like a unit mistake)")
         pat = str(rec.get("pattern", "*.txt"))
         if "\0" in pat or pat.startswith(("/", "\\")) or ".." in re.split(r"[/\\]", pat):
             raise src.error("records.pattern", f"pattern '{pat}' may not leave the record folder ('..' or an "
@@ -421,7 +424,7 @@ def check_records(spec: StudySpec, files, models: dict) -> dict:
     for f in files:
         if f in part:
             continue
-        r = read_record(f)
+        r = read_record(f, allow_implausible=spec.records.get("allow_implausible") is True)
         for m in models.values():
             sup = m.get("supports")
             if sup:
@@ -515,7 +518,7 @@ def run_task(t: dict, run_id: str = "") -> dict:
             "record": t["rec"] + 1, "record_file": t["record_file"]}
     t0 = time.perf_counter()
     try:
-        r = read_record(t["record_file"])
+        r = read_record(t["record_file"], allow_implausible=t.get("allow_implausible", False))
         if t["model"].get("supports"):
             r = r.for_supports(t["model"]["supports"])     # columns by the header's support names
         if t["scaling"] == "pga":
@@ -856,6 +859,7 @@ def plan(spec: StudySpec, out: Path, models: dict, rec_files: dict, n_rec: int,
                          "integrator": integ, "outputs": list(spec.outputs), "history": hist}
                 tasks.append({"task": task_id(v, lev, i), "fingerprint": fingerprint(parts), "variant": v,
                               "level": lev, "li": li, "rec": i, "record_file": f, "scaling": spec.scaling,
+                              "allow_implausible": spec.records.get("allow_implausible") is True,
                               "integrator": integ, "outputs": list(spec.outputs), "history": hist,
                               "model": {k: m[k] for k in ("lib", "metadata_file", "metadata_sha256", "params",
                                                           "topology", "variant", "supports")},

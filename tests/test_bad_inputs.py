@@ -293,6 +293,19 @@ FILE_ROWS = [  # (id, argv builder(tmp, record), fragment)
     ("study-missing", lambda t, r: ["study", t / "nope.toml", "-o", t / "s"], "nope.toml"),
     ("study-workers-zero", lambda t, r: ["study", t / "nope.toml", "--workers", "0"], "--workers"),
     ("inspect-set-payload", lambda t, r: ["inspect", SDOF, "--set", "k=().__class__"], "--set k"),
+    # issue 21 items 4, 16, 19, 20: implausible, endless and mislabelled records, every message naming the file
+    ("record-cm-read-as-m", lambda t, r: ["simulate", SDOF, "--record", _w(t / "cm.txt", "".join(
+        f"{0.01 * i:.2f} {300 * math.sin(0.3 * i):.6f}\n" for i in range(200)))], "cm.txt: peak acceleration"),
+    ("record-time-in-ms", lambda t, r: ["simulate", SDOF, "--record", _w(t / "ms.txt", "".join(
+        f"{10 * i} {math.sin(0.3 * i):.6f}\n" for i in range(200)))], "ms.txt: sampling interval 10 s"),
+    ("record-at2-g-holding-cm", lambda t, r: ["spectrum", _w(t / "g.AT2", "PEER\nEV\nACCELERATION TIME SERIES IN "
+                                              "UNITS OF G\nNPTS= 200, DT= 0.01 SEC\n" + "\n".join(
+        f"{300 * math.sin(0.3 * i):.6f}" for i in range(200)) + "\n")], "g.AT2: peak acceleration"),
+    ("record-at2-without-header", lambda t, r: ["simulate", SDOF, "--record", _w(t / "h.AT2", "0 0\n0.01 1\n")],
+     "h.AT2: line 1"),
+    ("record-three-columns-uniform-model", lambda t, r: ["simulate", SDOF, "--record", _w(t / "c3.txt", "".join(
+        f"{0.01 * i:.2f} 0.1 0.2 0.3\n" for i in range(200)))], "c3.txt: the record has 3 acceleration columns"),
+    ("record-dev-zero", lambda t, r: ["simulate", SDOF, "--record", "/dev/zero"], "/dev/zero: larger than 256 MiB"),
 ]
 
 

@@ -346,6 +346,11 @@ def test_statistics_and_reports_of_a_small_class(tmp_path, recs):
     m = g["system"]["slight"]["median"]
     assert f"median is {m:.3g} g PGA, {m / 0.24:.2f}-{m / 0.19:.2f} x the 0.19-0.24 g" in md
     assert "(as recalled)" in md and "| unseating | every law set | assumed |" in md
+    head = rows[0].split(",")
+    assert head[3] == "median PGA (g)" and head[5:7] == ["90 % band low (g)", "90 % band high (g)"]
+    assert head[-1] == "capacity unit" and rows[1].endswith(",-") and any(r.endswith(",m") for r in rows)
+    conv = (tmp_path / "out" / "tables" / "convergence.csv").read_text().splitlines()[0]
+    assert conv == "group,analyses,slight (g),moderate (g),extensive (g),complete (g)"
 
 
 def test_figure_axes_name_the_intensity_unit(tmp_path, recs, monkeypatch):

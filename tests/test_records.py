@@ -1,6 +1,8 @@
 """Record files as validated data (issue 11 item 4): every bad record is one RecordError line
 naming the file and the line (or the key), and good AT2 files in every unit system PEER uses
 give the same accelerations in m/s^2."""
+import re
+
 import numpy as np
 import pytest
 
@@ -215,9 +217,222 @@ def test_written_records_round_trip_their_dt(tmp_path, dt):
     rec = records.Record(acc, dt, t0=0.7)
     records.write_text(tmp_path / "r.txt", rec)
     records.write_at2(tmp_path / "r.AT2", rec)
-    rt, ra = records.read_record(tmp_path / "r.txt"), records.read_record(tmp_path / "r.AT2")
+    # dt of 1/3 s and 2.5e-5 s are outside the plausible range of a ground motion: read with the override
+    rt = records.read_record(tmp_path / "r.txt", allow_implausible=True)
+    ra = records.read_record(tmp_path / "r.AT2", allow_implausible=True)
     assert ra.dt == dt                        # DT written with repr: exact
     # text: dt = (t_last - t0)/(n - 1) of times written exactly: measured error 0 for all six dt
     # (one rounding of the division may give 1 ulp, 2.2e-16)
     assert rt.dt == pytest.approx(dt, rel=2e-15, abs=0) and rt.t0 == 0.7 and rt.n == rec.n
     np.testing.assert_array_equal(rt.acc, acc)
+
+
+# --- issue 21 item 19: the AT2 headers real files use, found by content, not by suffix -------------------------
+def _at2_body(npts: int, amp: float) -> tuple[str, list[str]]:
+    """NPTS values (5 per line, %15.7E as PEER writes them) and their tokens."""
+    toks = [f"{amp * np.sin(0.05 * i) * np.exp(-i / npts):15.7E}" for i in range(npts)]
+    return "".join("".join(toks[i:i + 5]) + "\n" for i in range(0, npts, 5)), [t.strip() for t in toks]
+
+
+REAL_HEADERS = [  # (id, header lines verbatim, NPTS, DT s, m/s^2 per unit of the file)
+    # OpenSees/OpenSees, EXAMPLES/ExampleScripts/elCentro.AT2 (refused before issue 21: "The units are (g)")
+    ("opensees-elcentro", ["Data for El Centro 1940 North South Component (Peknold Version)",
+                           "1559 points at equal spacing of 0.02 sec Points are listed in the format of 8F10.5, "
+                           "i.e., 8 points across in a row with 5 decimal places",
+                           "The units are (g)", "NPTS=  1559, DT= .02000 SEC"], 1559, 0.02, G0),
+    # OpenSees/OpenSees, OpenSees-master/Workshops/OpenSeesDays/el_centro.AT2: seven header lines
+    ("opensees-days-elcentro", ["Data for El Centro 1940 North South Component (Peknold Version)",
+                                "1559 points at equal spacing of 0.02 sec",
+                                "Points are listed in the format of 8F10.5, i.e., 8 points across in",
+                                "a row with 5 decimal places", "The units are (g)", "*** Begin data ***",
+                                "NPTS=  1559, DT= .02000 SEC"], 1559, 0.02, G0),
+    # OpenSees/OpenSees, EXAMPLES/SmallMP/GM/HWA013-N.AT2 (PEER, Chi-Chi 1999): filter points after the unit
+    ("peer-chichi-hwa013", ["PEER STRONG MOTION DATABASE RECORD. PROCESSING BY PACIFIC ENGINEERING.",
+                            "CHI-CHI 09/20/99, HWA013, N (CWB)",
+                            "ACCELERATION TIME HISTORY IN UNITS OF G. FILTER POINTS: HP=0.02 Hz LP=50.0 Hz",
+                            "NPTS= 18000, DT= .00500 SEC"], 18000, 0.005, G0),
+    # OpenSees/OpenSees, OpenSees-master/EXAMPLES/ExampleScripts/ARL360.at2 (Northridge 1994): trailing blanks
+    ("peer-northridge-arl360", ["PACIFIC ENGINEERING AND ANALYSIS STRONG-MOTION DATA",
+                                "NORTHRIDGE 01/17/94 1231, ARLETA, 360" + " " * 43,
+                                "ACCELERATION TIME HISTORY IN UNITS OF G" + " " * 41,
+                                "NPTS=  2000, DT= .02000 SEC"], 2000, 0.02, G0),
+    # PEER PUL164.AT2 (San Fernando 1971, Pacoima Dam), the older 'n dt NPTS, DT' form, header as quoted in
+    # the ONSAS examples (a MATLAB FEM code) that read it
+    ("peer-old-pul164", ["PEER NGA STRONG MOTION DATABASE RECORD",
+                         "SAN FERNANDO 02/09/71 14:00, PACOIMA DAM, 164 (CDMG STATION 279)" + " " * 16,
+                         "ACCELERATION TIME HISTORY IN UNITS OF G", "4164    0.0100    NPTS, DT"], 4164, 0.01, G0),
+    # variants of the NPTS/DT line (no comma; NGA-West2 spacing with a trailing comma; the values reversed,
+    # as arkottke/pystrata's tests list them) and a units line in cm/s^2
+    ("npts-no-comma", ["TITLE", "EVENT", "ACCELERATION TIME HISTORY IN UNITS OF G", "NPTS= 1559 DT= .0100"],
+     1559, 0.01, G0),
+    ("nga-west2-comma", ["PEER NGA STRONG MOTION DATABASE RECORD", "EVENT, 1/1/2000, STATION, 090",
+                         "ACCELERATION TIME SERIES IN UNITS OF G", "NPTS=   5590, DT=   .0050 SEC,"], 5590, 0.005, G0),
+    ("old-reversed", ["TITLE", "EVENT", "ACCELERATION TIME HISTORY IN UNITS OF CM/SEC/SEC",
+                      "  0.0100    4096    DT, NPTS"], 4096, 0.01, 0.01),
+]
+
+
+@pytest.mark.parametrize("hid,header,npts,dt,unit", REAL_HEADERS, ids=[h[0] for h in REAL_HEADERS])
+@pytest.mark.parametrize("suffix", [".AT2", ".at2", ".txt"])
+def test_real_at2_headers_give_npts_dt_units_and_values(tmp_path, hid, header, npts, dt, unit, suffix):
+    """Each header read into its NPTS, DT and unit, whatever the suffix (a .txt holding an AT2
+    header is an AT2 file): the accelerations are the file's numbers times the unit, exactly."""
+    body, toks = _at2_body(npts, 0.3 if unit == G0 else 300.0)
+    p = _write(tmp_path, "rec" + suffix, "\n".join(header) + "\n" + body)
+    rec = records.read_record(p)
+    assert rec.n == npts and rec.dt == dt and rec.t0 == 0.0 and rec.acc.ndim == 1
+    np.testing.assert_array_equal(rec.acc, np.array([float(t) for t in toks]) * unit)   # one product each: exact
+    assert 0.28 * G0 < rec.pga < 0.31 * G0     # 0.3 g (or 300 cm/s^2) peak, in m/s^2
+
+
+def test_an_at2_without_its_header_is_refused_clearly(tmp_path):
+    p = _write(tmp_path, "text.AT2", "0 0.1\n0.01 0.2\n0.02 0\n")
+    with pytest.raises(RecordError) as e:
+        records.read_record(p)
+    assert str(e.value).startswith(f"{p}: line 1: an AT2 file starts with header lines") and "text record" in str(e.value)
+    # a velocity series of PEER (.VT2 content under an .AT2 name) is not an acceleration record
+    v = _write(tmp_path, "vel.AT2", f"{HDR}VELOCITY TIME HISTORY IN UNITS OF CM/SEC\nNPTS= 4, DT= .0100 SEC\n1 2 3 4\n")
+    with pytest.raises(RecordError, match=r"vel\.AT2: line 3: .* is a velocity or displacement time series"):
+        records.read_record(v)
+
+
+# --- issue 21 item 4: one set of plausibility rules for every record read --------------------------------------
+def _sine_text(peak: float, dt: float = 0.01, n: int = 400) -> str:
+    return "".join(f"{dt * i!r} {float(peak * np.sin(0.1 * i))!r}\n" for i in range(n))
+
+
+def _sine_at2(units: str, peak: float, dt_line: str = "NPTS= 400, DT= .0100 SEC") -> str:
+    vals = "\n".join(f"{peak * np.sin(0.1 * i):.7E}" for i in range(400))
+    return f"{HDR}ACCELERATION TIME SERIES IN UNITS OF {units}\n{dt_line}\n{vals}\n"
+
+
+IMPLAUSIBLE = [  # (file name, content, words the one-line refusal must hold)
+    ("cm_as_m.txt", _sine_text(294.0), "looks like cm/s^2 read as m/s^2: divide the accelerations by 100"),
+    ("mm_as_m.txt", _sine_text(29400.0), "looks like mm/s^2 read as m/s^2"),     # 3 g in mm/s^2
+    ("g_holds_cm.AT2", _sine_at2("G", 294.0), "looks like cm/s^2 labelled g: correct line 3"),
+    ("ms_time.txt", _sine_text(2.0, dt=10.0), "looks like a time in milliseconds read as seconds (10 ms = 0.01 s)"),
+    ("ms_dt.AT2", _sine_at2("G", 0.2, "NPTS= 400, DT= 10.0 SEC"), "give DT in SEC"),
+    ("coarse.txt", _sine_text(2.0, dt=0.2), "outside 0.0001-0.1 s"),
+    ("fine.txt", _sine_text(2.0, dt=5e-5), "outside 0.0001-0.1 s"),
+    ("5.1g.txt", _sine_text(5.1 * 9.81), "above any earthquake (at most 5 g)"),
+]
+
+
+@pytest.mark.parametrize("name,content,words", IMPLAUSIBLE, ids=[r[0] for r in IMPLAUSIBLE])
+def test_implausible_records_are_refused_with_the_likely_cause_and_the_override(tmp_path, name, content, words):
+    p = _write(tmp_path, name, content)
+    with pytest.raises(RecordError) as e:
+        records.read_record(p)
+    msg = str(e.value)
+    assert msg.startswith(f"{p}: ") and words in msg and "allow_implausible=True" in msg, msg
+    assert "--allow-implausible-record" in msg and "\n" not in msg
+    # the override reads the file as it is: the numbers in the file times the declared unit
+    rec = records.read_record(p, allow_implausible=True)
+    assert rec.n == 400
+    if name.endswith(".txt"):
+        np.testing.assert_array_equal(rec.acc, np.loadtxt(p)[:, 1])
+
+
+@pytest.mark.parametrize("peak_g,dt", [(4.99, 0.01), (0.3, 0.1), (0.3, 1e-4), (0.3, 0.02)])
+def test_records_inside_the_rules_are_read(tmp_path, peak_g, dt):
+    """The edges of the rules (5 g, 1e-4 s and 0.1 s) are plausible; the peak is that of the file."""
+    rec = records.read_record(_write(tmp_path, "ok.txt", _sine_text(peak_g * 9.81, dt=dt)))
+    assert rec.dt == pytest.approx(dt, rel=1e-12)
+    assert rec.pga == pytest.approx(peak_g * 9.81 * np.max(np.abs(np.sin(0.1 * np.arange(400)))), rel=1e-15)
+
+
+def test_an_endless_or_huge_record_is_refused_naming_the_file_and_the_limit(tmp_path, monkeypatch):
+    """Item 16: /dev/zero was read until memory ran out; a regular file above the limit is refused
+    from its size, before a byte of it is read."""
+    huge = tmp_path / "huge.txt"
+    with open(huge, "wb") as f:
+        f.truncate(records.RECORD_LIMIT + 1)           # sparse: no disk used
+    with pytest.raises(RecordError) as e:
+        records.read_record(huge)
+    assert str(e.value).startswith(f"{huge}: larger than 256 MiB, the limit for a record file"), str(e.value)
+    monkeypatch.setattr(records, "RECORD_LIMIT", 2**20)     # the stream case, without reading 256 MiB of zeros
+    with pytest.raises(RecordError, match=r"^/dev/zero: larger than 1 MiB, the limit for a record file"):
+        records.read_record("/dev/zero")
+    from generator.io import InputTooLarge, read_bounded
+    assert read_bounded(_write(tmp_path, "small.txt", "0 0\n0.01 1\n"), 11, "a record file") == b"0 0\n0.01 1\n"
+    with pytest.raises(InputTooLarge):
+        read_bounded(tmp_path / "small.txt", 10, "a record file")
+
+
+REPO = __import__("pathlib").Path(__file__).resolve().parent.parent
+SDOF = REPO / "examples" / "networks" / "sdof.toml"
+
+
+def _cli(argv, capsys):
+    from generator.cli import main
+    rc = main([str(a) for a in argv])
+    return rc, capsys.readouterr().err.strip()
+
+
+def test_every_entry_point_applies_the_rules_and_takes_the_override(tmp_path, capsys):
+    """The CLI (simulate, spectrum), the API (simulate, run_many) and a study's folder source
+    refuse a record in cm/s^2 (read as m/s^2: 30 g) with one line naming the file, and read it
+    with their override; the linear oscillator's peak under it is then 100 times the peak under
+    the same motion in m/s^2."""
+    cm_file = _write(tmp_path, "cm.txt", _sine_text(294.0))     # 0.3 g, written in cm/s^2
+    m_file = _write(tmp_path, "m.txt", _sine_text(2.94))        # the same motion in m/s^2
+    for argv in (["simulate", SDOF, "--record", cm_file], ["spectrum", cm_file]):
+        rc, err = _cli(argv, capsys)
+        assert rc == 2 and len(err.splitlines()) == 1 and f"{cm_file}: peak acceleration 294 m/s^2" in err, err
+        assert "looks like cm/s^2 read as m/s^2" in err and "Traceback" not in err
+        rc, err = _cli(argv + ["--allow-implausible-record"], capsys)
+        assert rc == 0, err
+    from generator.model import load_model
+    cm = load_model(SDOF)
+    with pytest.raises(RecordError, match="cm.txt: peak acceleration 294 m/s"):
+        cm.simulate(str(cm_file))
+    with pytest.raises(RecordError, match="cm.txt: peak acceleration 294 m/s"):
+        cm.run_many([str(m_file), str(cm_file)])
+    big = cm.simulate(str(cm_file), allow_implausible=True).peak("disp")["absmax"]
+    small = cm.simulate(str(m_file)).peak("disp")["absmax"]
+    # linear: 100x; measured 100 (1 - 3.0e-11): the DOPRI5 steps differ slightly between the two scales
+    assert big / small == pytest.approx(100.0, rel=3e-10)
+    # a study's folder source: refused before any analysis; records.allow_implausible = true reads it
+    (tmp_path / "recs").mkdir()
+    (tmp_path / "recs" / "cm.txt").write_text(cm_file.read_text())
+    study = (f'[study]\nname = "cm"\ntopology = "{SDOF.as_posix()}"\nlevels = [0.3]\nscaling = "pga"\n'
+             f'outputs = ["disp"]\n\n[records]\nsource = "folder"\npath = "recs"\n')
+    f = _write(tmp_path, "s.toml", study)
+    rc, err = _cli(["study", f, "-o", tmp_path / "out", "-q"], capsys)
+    assert rc == 2 and len(err.splitlines()) == 1 and "recs/cm.txt: peak acceleration 294 m/s^2" in err, err
+    f.write_text(study + "allow_implausible = true\n")
+    rc, err = _cli(["study", f, "-o", tmp_path / "out2", "-q"], capsys)
+    assert rc == 0, err
+    assert len(list((tmp_path / "out2" / "store" / "results").glob("*.json"))) == 1
+    f.write_text(study + 'allow_implausible = "yes"\n')
+    rc, err = _cli(["study", f, "-o", tmp_path / "out3", "-q"], capsys)
+    assert rc == 2 and "records.allow_implausible" in err, err
+
+
+def test_a_record_with_more_columns_than_the_model_has_supports_names_the_file(tmp_path, capsys):
+    """Item 20: 'the record has 3 columns but the model has 1 supports' named no file."""
+    p = _write(tmp_path, "three.txt", "".join(f"{0.01 * i!r} {float(np.sin(0.1 * i))!r} 1.0 2.0\n" for i in range(300)))
+    rc, err = _cli(["simulate", SDOF, "--record", p], capsys)
+    assert rc == 2 and err.startswith(f"bridgegen simulate: error: {p}: the record has 3 acceleration columns"), err
+    from generator.model import load_model
+    with pytest.raises(RecordError, match=r"three\.txt: the record has 3 acceleration columns but the model has one"):
+        load_model(SDOF).simulate(str(p))
+
+
+def test_a_start_time_the_run_cannot_resolve_is_refused():
+    """Item 17: t0 = 1e300 gave t0 + duration == t0, an empty run and all-zero peaks."""
+    from generator.errors import IntegrationError
+    from generator.model import load_model
+    cm = load_model(SDOF)
+    t = np.arange(0.0, 20.0, 0.01)
+    acc = 3.0 * np.sin(2 * np.pi * 1.1 * t) * np.exp(-0.1 * t)
+    base = cm.simulate(acc, 0.01).peak("disp")["absmax"]
+    assert base > 0.3                                              # 0.333 m
+    # a large but resolved start time gives the same run: measured 4.3e-11 relative at t0 = 1e7 s
+    assert cm.simulate(acc, 0.01, t0=1e7).peak("disp")["absmax"] == pytest.approx(base, rel=5e-10)
+    for t0, words in [(1e300, "t0 = 1e+300 s is outside the times a run resolves"),
+                      (1e8, "keep |t0| + duration below 6.711e+07 s"),
+                      (float("nan"), "must be a finite number, got nan"), (float("inf"), "finite number"),
+                      ("0", "must be a finite number, got '0'")]:
+        with pytest.raises(IntegrationError, match=re.escape(words)):
+            cm.simulate(acc, 0.01, t0=t0)

@@ -55,7 +55,7 @@ def run_motions(a) -> int:
 
 
 def run_spectrum(a) -> int:
-    rec = read_record(a.record)
+    rec = read_record(a.record, allow_implausible=getattr(a, "allow_implausible_record", False))
     acc = rec.acc if rec.acc.ndim == 1 else rec.acc[:, 0]
     T = spectra.default_periods(a.periods, a.tmin, a.tmax)
     rs = spectra.response_spectrum(acc, rec.dt, T, a.damping)

@@ -1,18 +1,33 @@
 """Ground-motion record files.
 
 * two-column text: time (s), acceleration (m/s^2); ``#`` comments; uniform sampling
-* PEER NGA ``.AT2``: four header lines (the third names the units, ``... IN UNITS OF G``, or
-  CM/S^2, M/S^2, IN/S^2 in the spellings PEER uses; the fourth gives ``NPTS`` and ``DT``,
-  DT in seconds: ``SEC``, ``S`` or no unit, any other unit such as ``MSEC`` is refused),
-  then NPTS accelerations, any number per line
+* PEER NGA ``.AT2`` and the AT2 files OpenSees ships: header lines, then NPTS accelerations,
+  any number per line. The header is found by its content, not by the file's suffix: the
+  ``NPTS``/``DT`` line is one of the first :data:`AT2_HEADER_LINES` lines, in any of the
+  forms real files use (``NPTS=  5590, DT= .0050 SEC`` of NGA-West2, ``NPTS= 1559 DT= .0100``,
+  ``4000 0.01 NPTS, DT`` of the older PEER files); DT is in seconds (``SEC``, ``S`` or no
+  unit; any other unit such as ``MSEC`` is refused). A header line before it names the
+  units: ``... IN UNITS OF G`` (or CM/S^2, M/S^2, IN/S^2 in the spellings PEER uses, GAL),
+  ``The units are (g)`` (OpenSees's ``elCentro.AT2``). A text file holding such a header is
+  read as AT2; a ``.AT2`` file without one is refused.
 * multi-column text for multi-support input: time, then one acceleration column (m/s^2)
   per support, with an optional header line ``# t A1 P1 P2 A2`` naming the supports; a
   record with such a header is matched to a model's supports by name
   (:meth:`Record.for_supports`), one without by position
 
-Files are parsed as data. Every problem is a :class:`RecordError` with one line: the file,
-the line and what is wrong (bad bytes, a missing header line, NPTS that disagree with the
-data, a time column that repeats, goes back or is not uniform, non-finite values).
+Files are parsed as data and read once, at most :data:`RECORD_LIMIT` bytes (a larger file or
+an endless stream such as ``/dev/zero`` is refused). Every problem is a :class:`RecordError`
+with one line: the file, the line and what is wrong (bad bytes, a missing header line, NPTS
+that disagree with the data, a time column that repeats, goes back or is not uniform,
+non-finite values).
+
+**Plausibility** (:func:`check_plausible`, the same rules for every record read, whatever its
+format or the command): a peak acceleration above :data:`~generator.constants.MAX_PGA` g
+(in the file's declared units, converted to m/s^2) or a sampling interval outside
+[:data:`DT_MIN`, :data:`DT_MAX`] s is refused as a unit mistake (cm/s^2 read as m/s^2, an AT2
+labelled G that holds cm/s^2, a time column in milliseconds), unless the caller passes
+``allow_implausible=True`` (``simulate``/``spectrum --allow-implausible-record``, a study or
+class file's ``records.allow_implausible = true``).
 """
 from __future__ import annotations
 
@@ -30,6 +45,23 @@ from ..constants import G, G_STANDARD, MAX_PGA  # noqa: E402 (m/s^2: "in g" / AT
 
 # G_STANDARD: see generator/constants.py
 """m/s^2: standard gravity (exact, CGPM 1901), the unit 'g' of record files (PEER AT2)."""
+
+RECORD_LIMIT = 256 * 2**20
+"""bytes: the largest record file read (about 6 million two-column text lines, 50 times the
+longest NGA-West2 record); a larger file or an endless stream is refused before parsing."""
+
+DT_MIN, DT_MAX = 1e-4, 0.1
+"""s: the plausible sampling intervals of a record. Real accelerograms are sampled every 0.001 s
+(1 kHz) to 0.05 s (the 20 Hz of some digitised analogue records; PEER NGA: 0.005-0.02 s); the
+range leaves a factor 2-10 on each side for resampled and synthetic records. A time column in
+milliseconds read as seconds gives 1 s or more; a step above 0.1 s cannot carry the
+5-10 Hz content that drives bridge periods of 0.1-1 s."""
+
+AT2_HEADER_LINES = 10
+"""lines at the top of a file searched for the AT2 ``NPTS``/``DT`` line (4 in PEER files)."""
+
+OVERRIDE = ("to read it anyway: allow_implausible=True (CLI --allow-implausible-record; "
+            "a study or class file: records.allow_implausible = true)")
 
 # acceleration units of AT2 files, in m/s^2 per unit
 _AT2_UNITS = {"g": G_STANDARD, "cm": 0.01, "m": 1.0, "in": 0.0254}
@@ -97,6 +129,18 @@ class Record:
                               f"the record cannot be scaled to it")
         return self._scaled(sa_target / sa)
 
+    def for_model(self, multi: bool, names: list[str]) -> "Record":
+        """The record for a model: matched to its supports ``names`` (:meth:`for_supports`) when
+        the model has multi-support excitation (``multi``), else checked to hold one acceleration
+        column (uniform excitation); a misfit is a RecordError naming the file."""
+        if multi:
+            return self.for_supports(names)
+        if self.acc.ndim != 1 and self.acc.shape[1] != 1:
+            raise RecordError(f"{self._where()}: the record has {self.acc.shape[1]} acceleration columns but the "
+                              f"model has one ground motion (uniform excitation): give a two-column record "
+                              f"(time s, acceleration m/s^2)")
+        return self
+
     def for_supports(self, names: list[str]) -> "Record":
         """The record with one acceleration column (m/s^2) per support of a multi-support model,
         in the model's order ``names``.
@@ -145,9 +189,17 @@ def _excerpt(s: str, n: int = 40) -> str:
 
 
 def _read_lines(path: str) -> list[str]:
-    """The file's lines (split at \\n only, \\r stripped), decoded as UTF-8."""
+    """The file's lines (split at \\n only, \\r stripped), decoded as UTF-8; the file is read
+    once, at most :data:`RECORD_LIMIT` bytes."""
+    from ..io import InputTooLarge, read_bounded
     try:
-        data = Path(path).read_bytes()
+        data = read_bounded(path, RECORD_LIMIT, "a record file")
+    except FileNotFoundError:
+        raise RecordError(f"{path}: file not found") from None
+    except IsADirectoryError:
+        raise RecordError(f"{path}: is a folder, not a record file") from None
+    except InputTooLarge as exc:
+        raise RecordError(str(exc)) from None
     except OSError as exc:
         raise RecordError(f"{path}: cannot read: {exc.strerror or exc}") from None
     try:
@@ -188,12 +240,15 @@ def _uniform(path: str, t: np.ndarray, lines: list[int]) -> float:
     return float((t[-1] - t[0]) / (len(t) - 1))
 
 
-def read_text(path: str | Path, columns: int | None = None) -> Record:
-    """Two-column (or multi-column) text record: time (s), acceleration (m/s^2) per column."""
+def read_text(path: str | Path, columns: int | None = None, allow_implausible: bool = False) -> Record:
+    """Two-column (or multi-column) text record: time (s), acceleration (m/s^2) per column
+    (checked by :func:`check_plausible` unless ``allow_implausible``)."""
     path = str(path)
-    lines = _read_lines(path)
-    text = "\n".join(lines)
-    fast = _read_text_fast(path, text, columns)
+    return check_plausible(_parse_text(path, _read_lines(path), columns), allow_implausible)
+
+
+def _parse_text(path: str, lines: list[str], columns: int | None = None) -> Record:
+    fast = _read_text_fast(path, "\n".join(lines), columns)
     if fast is not None:
         return fast
     return _read_text_checked(path, lines, columns)
@@ -263,13 +318,20 @@ def _read_text_checked(path: str, text_lines: list[str], columns: int | None) ->
     return Record(np.ascontiguousarray(acc), dt, float(arr[0, 0]), Path(path).stem, names, path)
 
 
+_UNITS_LINE = re.compile(r"\bUNITS?\b(?:\s+(?:OF|ARE|IS|IN)\b|\s*[:=])\s*\(?\s*([^\s()]+)", re.I)
+
+
 def at2_unit(path: str, line: str, ln: int = 3) -> float:
-    """m/s^2 per unit of the AT2 units line ``... IN UNITS OF <unit>`` (line ``ln`` of ``path``)."""
-    m = re.search(r"UNITS\s+OF\s+(\S+)", line, re.I)
+    """m/s^2 per unit of an AT2 units line (line ``ln`` of ``path``): ``... IN UNITS OF <unit>``
+    (PEER) or ``The units are (<unit>)`` (OpenSees's examples)."""
+    m = _UNITS_LINE.search(line)
     if not m:
         raise RecordError(f"{path}: line {ln}: expected the units line ('ACCELERATION TIME SERIES IN UNITS "
-                          f"OF G', or CM/S^2, M/S^2, IN/S^2), got '{_excerpt(line.strip())}'")
-    raw = m.group(1).rstrip(".,;")
+                          f"OF G', 'The units are (g)', or CM/S^2, M/S^2, IN/S^2), got '{_excerpt(line.strip())}'")
+    if re.search(r"\b(VELOCITY|DISPLACEMENT)\b", line, re.I) and not re.search(r"\bACCEL", line, re.I):
+        raise RecordError(f"{path}: line {ln}: '{_excerpt(line.strip())}' is a velocity or displacement time "
+                          f"series (PEER .VT2/.DT2), not an acceleration record")
+    raw = m.group(1).rstrip(".,;:")
     u = _UNIT_RE.match(raw.lower())
     if not u:
         raise RecordError(f"{path}: line {ln}: '{_excerpt(raw, 20)}' is not an acceleration unit "
@@ -279,61 +341,99 @@ def at2_unit(path: str, line: str, ln: int = 3) -> float:
     return _AT2_UNITS[u.group(1)]
 
 
-def _at2_npts_dt(path: str, hdr: str) -> tuple[int, float]:
+_CARD_NEW = re.compile(r"\bNPTS\s*=.*\bDT\s*=|\bDT\s*=.*\bNPTS\s*=", re.I)
+# older PEER files: the two values, then their labels ('3930  0.0100  NPTS, DT', or 'DT, NPTS' reversed)
+_CARD_OLD = re.compile(r"^\s*([^\s,#]+)[\s,]+([^\s,]+)[\s,]+(NPTS|DT)\b[\s,]*(NPTS|DT)\b", re.I)
+
+
+def _at2_card(lines: list[str]) -> int | None:
+    """Index of the AT2 ``NPTS``/``DT`` line among the first :data:`AT2_HEADER_LINES` lines
+    (``#`` comment lines of a text record excluded), or None: the content test for AT2."""
+    for i, line in enumerate(lines[:AT2_HEADER_LINES]):
+        if line.lstrip().startswith("#"):
+            continue
+        if _CARD_NEW.search(line) or _CARD_OLD.match(line):
+            return i
+    return None
+
+
+def _at2_npts_dt(path: str, hdr: str, ln: int = 4) -> tuple[int, float]:
     m_n = re.search(r"NPTS\s*=\s*([^\s,]+)", hdr, re.I)
     m_dt = re.search(r"\bDT\s*=\s*([^\s,]+)[ \t]*([^\s,]*)", hdr, re.I)
     if m_n and m_dt:
         sn, sdt = m_n.group(1), m_dt.group(1)
         unit = m_dt.group(2)
         if unit and "=" not in unit and unit.upper() not in ("SEC", "S"):
-            raise RecordError(f"{path}: line 4: DT is in '{_excerpt(unit, 20)}', not seconds: write DT in SEC "
+            raise RecordError(f"{path}: line {ln}: DT is in '{_excerpt(unit, 20)}', not seconds: write DT in SEC "
                               f"(e.g. 'DT= 0.01 SEC')")
     else:
-        m = re.match(r"\s*(\S+)[\s,]+(\S+)\s+NPTS", hdr, re.I)     # older PEER: '3930  0.0100  NPTS, DT'
-        if not m:
-            raise RecordError(f"{path}: line 4: expected 'NPTS= n, DT= dt SEC' (or 'n dt NPTS, DT'), "
+        m = _CARD_OLD.match(hdr)
+        if not m or m.group(3).upper() == m.group(4).upper():
+            raise RecordError(f"{path}: line {ln}: expected 'NPTS= n, DT= dt SEC' (or 'n dt NPTS, DT'), "
                               f"got '{_excerpt(hdr.strip())}'")
-        sn, sdt = m.group(1).rstrip(","), m.group(2).rstrip(",")
+        sn, sdt = (m.group(1), m.group(2)) if m.group(3).upper() == "NPTS" else (m.group(2), m.group(1))
     if not re.fullmatch(r"\+?\d+", sn):
-        raise RecordError(f"{path}: line 4: NPTS must be a whole number, got '{_excerpt(sn, 20)}'")
+        raise RecordError(f"{path}: line {ln}: NPTS must be a whole number, got '{_excerpt(sn, 20)}'")
     npts = int(sn)
     if npts < 2:
-        raise RecordError(f"{path}: line 4: NPTS={npts}: a record needs at least two samples")
+        raise RecordError(f"{path}: line {ln}: NPTS={npts}: a record needs at least two samples")
     try:
         dt = float(sdt)
     except ValueError:
-        raise RecordError(f"{path}: line 4: DT must be a number of seconds, got '{_excerpt(sdt, 20)}'") from None
+        raise RecordError(f"{path}: line {ln}: DT must be a number of seconds, got '{_excerpt(sdt, 20)}'") from None
     if not (math.isfinite(dt) and dt > 0):
-        raise RecordError(f"{path}: line 4: DT must be a positive number of seconds, got {sdt}")
+        raise RecordError(f"{path}: line {ln}: DT must be a positive number of seconds, got {sdt}")
     return npts, dt
 
 
-def read_at2(path: str | Path) -> Record:
-    """PEER NGA .AT2 record, converted from the units its third line names to m/s^2
-    (g = 9.80665 m/s^2, standard gravity)."""
+def read_at2(path: str | Path, allow_implausible: bool = False) -> Record:
+    """PEER NGA .AT2 record (or an AT2 file as OpenSees ships them), converted from the units its
+    header names to m/s^2 (g = 9.80665 m/s^2, standard gravity); checked by
+    :func:`check_plausible` unless ``allow_implausible``."""
     path = str(path)
-    lines = _read_lines(path)
+    rec, unit_line = _parse_at2(path, _read_lines(path))
+    return check_plausible(rec, allow_implausible, unit_line)
+
+
+def _parse_at2(path: str, lines: list[str]) -> tuple[Record, tuple[int, str, float]]:
+    """The record of an AT2 file's lines and its units line (line number, text, m/s^2 per unit)."""
     while lines and not lines[-1].strip():
-        lines.pop()
-    if len(lines) < 4:
-        raise RecordError(f"{path}: line {len(lines) + 1}: an AT2 file has four header lines (title, event, "
-                          f"units, 'NPTS= n, DT= dt SEC'); the file ends after {len(lines)}")
-    unit = at2_unit(path, lines[2])
-    npts, dt = _at2_npts_dt(path, lines[3])
-    body = lines[4:]
+        lines = lines[:-1]
+    k = _at2_card(lines)
+    if k is None:
+        first = next((ln for ln in lines if ln.strip()), "")
+        if re.fullmatch(r"[\s,]*[-+.\d][-+.\deE]*([\s,]+[-+.\deE]+)*[\s,]*", first):
+            raise RecordError(f"{path}: line 1: an AT2 file starts with header lines (title, event, units, "
+                              f"'NPTS= n, DT= dt SEC'), this one with numbers ('{_excerpt(first.strip())}'): a "
+                              f"text record (time s, acceleration m/s^2)? give it a .txt name")
+        if len(lines) < 4:
+            raise RecordError(f"{path}: line {len(lines) + 1}: an AT2 file has four header lines (title, event, "
+                              f"units, 'NPTS= n, DT= dt SEC'); the file ends after {len(lines)}")
+        # the standard place of the NPTS/DT line is line 4: name what is there
+        _at2_npts_dt(path, lines[3], 4)
+        raise RecordError(f"{path}: line 4: expected 'NPTS= n, DT= dt SEC' (or 'n dt NPTS, DT'), got "
+                          f"'{_excerpt(lines[3].strip())}'")
+    if k == 0:
+        raise RecordError(f"{path}: line 1: an AT2 file names its units before the 'NPTS= n, DT= dt SEC' line "
+                          f"(four header lines: title, event, units, NPTS/DT); this file starts with it")
+    u_ln = next((i for i in range(k - 1, -1, -1) if _UNITS_LINE.search(lines[i])), k - 1)   # nearest first
+    unit = at2_unit(path, lines[u_ln], u_ln + 1)
+    npts, dt = _at2_npts_dt(path, lines[k], k + 1)
+    body = lines[k + 1:]
     try:
         vals = np.array(" ".join(body).split(), dtype=float)
     except ValueError:
         vals = None
     if vals is None or len(vals) != npts or not np.all(np.isfinite(vals)):
-        _at2_report(path, body, npts)
-    return Record(vals * unit, dt, 0.0, Path(path).stem, [], path)
+        _at2_report(path, body, npts, k + 2, k + 1)
+    return Record(vals * unit, dt, 0.0, Path(path).stem, [], path), (u_ln + 1, lines[u_ln].strip(), unit)
 
 
-def _at2_report(path: str, body: list[str], npts: int) -> None:
-    """Find and report the first problem in the data lines of an AT2 file (always raises)."""
+def _at2_report(path: str, body: list[str], npts: int, first: int = 5, card: int = 4) -> None:
+    """Find and report the first problem in the data lines of an AT2 file (always raises);
+    ``first``: the line number of ``body[0]``, ``card``: that of the NPTS/DT line."""
     count = 0
-    for ln, line in enumerate(body, 5):
+    for ln, line in enumerate(body, first):
         for tok in line.split():
             try:
                 v = float(tok)
@@ -344,19 +444,66 @@ def _at2_report(path: str, body: list[str], npts: int) -> None:
                 raise RecordError(f"{path}: line {ln}: non-finite value '{_excerpt(tok, 20)}'")
             count += 1
             if count > npts:
-                raise RecordError(f"{path}: line {ln}: more values than NPTS={npts} (line 4) in the data")
-    last = 4 + len(body)
-    raise RecordError(f"{path}: line {last}: the data end after {count} values but line 4 says NPTS={npts}")
+                raise RecordError(f"{path}: line {ln}: more values than NPTS={npts} (line {card}) in the data")
+    last = first - 1 + len(body)
+    raise RecordError(f"{path}: line {last}: the data end after {count} values but line {card} says NPTS={npts}")
 
 
-def read_record(path: str | Path) -> Record:
-    """Read a record file by its extension (.AT2 is PEER; anything else is text)."""
-    p = Path(path)
-    if not p.exists():
-        raise RecordError(f"{path}: file not found")
-    if p.suffix.lower() == ".at2":
-        return read_at2(p)
-    return read_text(p)
+def read_record(path: str | Path, allow_implausible: bool = False) -> Record:
+    """Read a record file, read once, by its content: a file whose first lines hold an AT2
+    ``NPTS``/``DT`` line is an AT2 file whatever its suffix; a ``.AT2`` file without one is
+    refused; anything else is text. The record is checked by :func:`check_plausible` unless
+    ``allow_implausible``."""
+    path = str(path)
+    lines = _read_lines(path)
+    if _at2_card(lines) is not None or Path(path).suffix.lower() == ".at2":
+        rec, unit_line = _parse_at2(path, lines)
+        return check_plausible(rec, allow_implausible, unit_line)
+    return check_plausible(_parse_text(path, lines), allow_implausible)
+
+
+def check_plausible(rec: Record, allow_implausible: bool = False,
+                    unit_line: tuple[int, str, float] | None = None) -> Record:
+    """``rec`` when it can be a ground motion, else a RecordError naming its file, what is
+    implausible, the likely unit mistake and the override: the peak acceleration (m/s^2, from
+    the units the file declares: m/s^2 for text, the units line ``unit_line`` = (line, text,
+    m/s^2 per unit) of an AT2 file) is at most MAX_PGA g, and the sampling interval is within
+    [DT_MIN, DT_MAX] s. ``allow_implausible=True`` skips the check (the rare real case)."""
+    if allow_implausible:
+        return rec
+    where = rec._where()
+    peak = rec.pga
+    if peak > MAX_PGA * G:
+        if unit_line is None:
+            declared, per = "read as m/s^2, the unit of a text record", 1.0
+        else:
+            declared, per = f"in the units of line {unit_line[0]}, '{_excerpt(unit_line[1], 50)}'", unit_line[2]
+        raw = peak / per                      # the largest number in the file
+        if 0.01 * raw <= MAX_PGA * G and per != 0.01 and unit_line is None:
+            hint = ("looks like cm/s^2 read as m/s^2: divide the accelerations by 100, or give the record as an AT2 "
+                    "file that declares 'IN UNITS OF CM/S^2'")
+        elif 0.01 * raw <= MAX_PGA * G and per != 0.01:
+            name = {G_STANDARD: "g", 1.0: "m/s^2", 0.0254: "in/s^2"}.get(per, "its unit")
+            hint = (f"looks like cm/s^2 labelled {name}: correct line {unit_line[0]} to "
+                    f"'ACCELERATION TIME SERIES IN UNITS OF CM/S^2'")
+        elif 0.001 * raw <= MAX_PGA * G and per == 1.0:
+            hint = "looks like mm/s^2 read as m/s^2: divide the accelerations by 1000"
+        else:
+            hint = "check the units of the file"
+        raise RecordError(f"{where}: peak acceleration {peak:.4g} m/s^2 ({peak / G:.3g} g, {declared}) is above "
+                          f"any earthquake (at most {MAX_PGA:g} g): {hint}; {OVERRIDE}")
+    dt = rec.dt
+    if not DT_MIN * (1 - 1e-9) <= dt <= DT_MAX * (1 + 1e-9):      # a text record's dt carries rounding
+        if 1e-3 <= dt / 1000 <= DT_MAX:     # 1 ms to 100 ms written as 1 to 100 'seconds'
+            hint = (f"looks like a time in milliseconds read as seconds ({dt:g} ms = {dt / 1000:g} s): "
+                    + ("give the times in s" if unit_line is None else "give DT in SEC"))
+        elif dt > DT_MAX:
+            hint = f"a step this coarse cannot carry the 5-10 Hz content of a ground motion; times in s?"
+        else:
+            hint = "no accelerograph samples this fast (1 kHz at most); times in s?"
+        raise RecordError(f"{where}: sampling interval {dt:.6g} s is outside {DT_MIN:g}-{DT_MAX:g} s, the range of "
+                          f"real accelerograms (0.001-0.05 s): {hint}; {OVERRIDE}")
+    return rec
 
 
 def write_text(path: str | Path, rec: Record, header: str = "") -> None:

@@ -591,6 +591,27 @@ def _cascade_hint(cm, msg: str, t_fail: float, ev_t: np.ndarray, ev_g: np.ndarra
     return "; " + "; ".join(parts)
 
 
+T0_RESOLUTION = 1e-6     # of the record interval: the coarsest time resolution a run accepts at |t0| + duration
+
+
+def _check_t0(cm, t0, dt_rec: float, duration: float) -> None:
+    """``t0`` (s, the time of the record's first sample, where the run starts) is a finite number
+    at which the run's times are resolved: the spacing of doubles at |t0| + duration is at most
+    T0_RESOLUTION of the record interval (at t0 = 1e300, t0 + duration == t0 and the run was
+    empty: all-zero peaks; measured on the sdof example, peaks move by 4e-11 at t0 = 1e7 s and
+    6.5e-10 at 1e8 s, where the spacing is 1.5e-6 of a 0.01 s interval)."""
+    if isinstance(t0, bool) or not isinstance(t0, (int, float, np.integer, np.floating)) or not math.isfinite(t0):
+        raise IntegrationError(f"{cm.name}: t0 (the time of the record's first sample, s) must be a finite number, "
+                               f"got {t0!r}")
+    end = abs(float(t0)) + duration
+    if math.ulp(end) > T0_RESOLUTION * dt_rec:
+        bound = 2.0 ** (math.floor(math.log2(T0_RESOLUTION * dt_rec / math.ulp(1.0))) + 1)
+        raise IntegrationError(f"{cm.name}: t0 = {t0!r} s is outside the times a run resolves: the record's samples "
+                               f"(every {dt_rec:g} s for {duration:g} s from t0) would be placed only to "
+                               f"{math.ulp(end):.3g} s, more than {T0_RESOLUTION:g} of the interval; t0 is the time of "
+                               f"the first sample: keep |t0| + duration below {bound:.4g} s")
+
+
 def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, sample: list[str] | None = None,
               x0: np.ndarray | None = None, d0: np.ndarray | None = None, t0: float = 0.0,
               outputs: list[str] | None = None, energy: bool | None = None) -> Result:
@@ -634,6 +655,7 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
         raise IntegrationError(f"{cm.name}: a record needs at least 2 samples, got {n}")
     duration = opts.duration if opts.duration is not None else (n - 1) * dt_rec
     check_options(opts, duration)
+    _check_t0(cm, t0, dt_rec, duration)
     if opts.method == "rk4" and opts.max_steps == 0 and duration / opts.dt > MAX_STEPS_CAP:
         raise IntegrationError(f"{cm.name}: rk4 at dt = {opts.dt:g} s needs {duration / opts.dt:.3g} steps for "
                                f"{duration:g} s, more than the largest default budget ({MAX_STEPS_CAP:.0e}): use a "
