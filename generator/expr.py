@@ -473,6 +473,8 @@ def evaluate(text: str, values: dict[str, float]) -> float:
                 return float(values[node.id])
             if node.id == "pi":
                 return math.pi
+            if node.id == "E":     # sympy's sstr of exp(1) (a parameter named E, checked first, would shadow it)
+                return math.e
             raise ExprError(f"unknown name '{node.id}'")
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
             v = ev(node.operand)

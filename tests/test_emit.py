@@ -329,6 +329,10 @@ def test_integer_and_symbolic_constants_are_exact_doubles_in_c_and_casadi(tmp_pa
             assert r.peak("ue")["min"] == pytest.approx(math.e * peaks[what], rel=1e-15)      # measured 0
             assert abs(r.peak("big")["min"]) > 8e17
     assert peaks["k*10**20 (C)"] == peaks["k*10**20 (CasADi)"] == peaks["k*1e20"]
+    # run-time parameters: the domain checks evaluate the binding's text, where sympy writes exp(1) as E
+    # (it raised "unknown name 'E'", exit 3 from the CLI)
+    r = runs["k*exp(1)"].simulate(acc, dt, opts, params={"k": _K0 / 2.718281828459045})
+    assert r.peak("disp")["min"] == peaks["k*exp(1)"]
 
 
 def test_constants_print_as_double_literals_never_int_literals_or_macros():
