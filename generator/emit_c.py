@@ -367,9 +367,10 @@ STEP_REL_TOL, STEP_ABS_TOL = 1e-6, 1e-9
 
 def driver_constants() -> dict[str, str]:
     """The Python CLI's limits that the generated driver ``main_<model>.c`` applies too."""
-    from .motions.records import RECORD_LIMIT
+    from .motions.records import DT_MAX, DT_MIN, RECORD_LIMIT
     return {"g": repr(constants.G), "max_pga": double_literal(constants.MAX_PGA), "record_limit": str(int(RECORD_LIMIT)),
-            "step_rel_tol": repr(STEP_REL_TOL), "step_abs_tol": repr(STEP_ABS_TOL)}
+            "step_rel_tol": repr(STEP_REL_TOL), "step_abs_tol": repr(STEP_ABS_TOL),
+            "dt_min": repr(DT_MIN), "dt_max": repr(DT_MAX)}
 
 
 def render_files(ir: ModelIR) -> dict[str, str]:

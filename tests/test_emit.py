@@ -465,6 +465,7 @@ DRIVER_BAD_ARGS = [  # (id, arguments after RECORD, fragment of the one-line mes
     ("dt-negative", ["-", "rk4", "-1e-3"], "DT: must be positive"),
     ("dt-above-record-step", ["-", "rk4", "0.05"], "DT: the RK4 step 0.05 s is larger than the record's"),
     ("too-many-arguments", ["0.3", "rk4", "1e-3", "x"], "usage:"),
+    ("unknown-option", ["--pga=0.3"], "unknown option '--pga=0.3'"),
 ]
 
 
@@ -499,6 +500,11 @@ DRIVER_BAD_RECORDS = [  # (id, record text, PGA argument or None, fragment)
     ("one-sample", "0 1\n", None, "a record needs at least two samples, the file has 1"),
     ("all-zero-scaled", "".join(f"{0.01 * i:.2f} 0\n" for i in range(50)), "0.3", "every sample is zero"),
     ("nul-byte", "0 1\n0.01 \x002\n0.02 3\n", None, "line 2: expected numbers"),
+    # the plausibility rules of every record read (a unit mistake), before any scaling
+    ("cm-read-as-m", "".join(f"{0.01 * i:.2f} {300 * np.sin(0.3 * i):.6f}\n" for i in range(200)), "0.3",
+     "peak acceleration 300 m/s^2 (30.6 g, read as m/s^2, the unit of a text record) is above any earthquake"),
+    ("times-in-ms", "".join(f"{10 * i} {np.sin(0.3 * i):.6f}\n" for i in range(200)), None,
+     "sampling interval 10 s is outside 0.0001-0.1 s"),
 ]
 
 
@@ -537,3 +543,20 @@ def test_driver_and_python_reader_share_the_uniformity_tolerance(sdof_driver, tm
             assert rc == 2 and "line 61: non-uniform time step" in err, err
             with pytest.raises(RecordError, match="line 61: non-uniform time step"):
                 read_record(rec)
+
+
+def test_driver_reads_an_implausible_record_when_told_and_matches_simulate(sdof_driver, tmp_path):
+    """--allow-implausible-record is the driver's allow_implausible=True: a record of 30 g
+    runs and gives simulate's peaks on the same record."""
+    from generator.model import load_model
+    from generator.motions.records import read_record
+    from generator.runtime import Options
+    rec = tmp_path / "big.txt"
+    rec.write_text("".join(f"{0.01 * i:.2f} {300 * np.sin(0.3 * i):.6f}\n" for i in range(200)))
+    rc, err, peaks = _drive(sdof_driver, "--allow-implausible-record", rec)
+    assert rc == 0, err
+    r = read_record(rec, allow_implausible=True)
+    pk = load_model(NETS / "sdof.toml").simulate(r.acc, r.dt, Options(method="dopri5")).peak("disp")
+    assert peaks["disp"][0] == pytest.approx(pk["max"], rel=3e-12)       # measured 2.8e-13
+    assert peaks["disp"][1] == pytest.approx(pk["min"], rel=3e-12)
+    assert abs(pk["min"]) > 1.0

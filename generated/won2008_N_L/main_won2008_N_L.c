@@ -3,14 +3,16 @@
  * How to drive won2008_N_L from C without Python: read a ground-motion record, set the
  * parameters, integrate with the shared event integrator and print the peaks.
  *
- *   main_won2008_N_L RECORD [PGA_G|- [rk4|dopri5 [DT_OR_RTOL]]]
+ *   main_won2008_N_L [--allow-implausible-record] RECORD [PGA_G|- [rk4|dopri5 [DT_OR_RTOL]]]
  *
  * RECORD: two columns, time (s) and ground acceleration (m/s^2), separated by blanks or
  * commas, uniform sampling; lines starting with '#' are comments (of any length), as is the
  * rest of a line after '#'. PGA_G (optional): scale the record to that peak ground
  * acceleration in g, in (0, 5.0]; '-' keeps the record as it is. rk4 takes the time
  * step DT (s, at most the record's interval), dopri5 the relative tolerance RTOL in (0, 1)
- * (atol = 1e-2 RTOL). The rules are those of `bridgegen simulate`
+ * (atol = 1e-2 RTOL). A record whose peak is above 5.0 g (cm/s^2 read as m/s^2) or whose
+ * step is outside 0.0001-0.1 s (times in ms) is refused as a unit mistake unless
+ * --allow-implausible-record is given. The rules are those of `bridgegen simulate`
  * (generator/cli.py, generator/runtime check_options, generator/motions/records.py): a bad
  * argument or record is refused with one line on stderr and exit code 2. Units: kN, m, s, t.
  */
@@ -32,6 +34,8 @@ const bg_model *won2008_N_L_bg_model(void);
 #define RECORD_LIMIT 268435456L   /* bytes: the largest record read (generator/motions/records.py RECORD_LIMIT) */
 #define STEP_REL_TOL 1e-06   /* a time step may differ from the first by STEP_REL_TOL dt + STEP_ABS_TOL */
 #define STEP_ABS_TOL 1e-09   /* s (the uniformity rule of generator/motions/records.py) */
+#define DT_MIN 0.0001   /* s: the plausible sampling intervals of a record (generator/motions/records.py) */
+#define DT_MAX 0.1
 
 /* default values of the user parameters (from the topology file) */
 static const double defaults[WON2008_N_L_NP_USER] = {
@@ -296,6 +300,37 @@ done:
     return rc;
 }
 
+/* a record that cannot be a ground motion in m/s^2 and s (generator/motions/records.py
+ * check_plausible): 0, or the exit code of its refusal */
+static int check_plausible(const char *path, const double *a, long n, double dt)
+{
+    static const char *override = "to read it anyway: --allow-implausible-record";
+    double peak = 0.0;
+    long i;
+    for (i = 0; i < n; ++i) if (fabs(a[i]) > peak) peak = fabs(a[i]);
+    if (peak > MAX_PGA_G * G_MS2) {
+        const char *hint = 0.01 * peak <= MAX_PGA_G * G_MS2
+            ? "looks like cm/s^2 read as m/s^2: divide the accelerations by 100"
+            : (0.001 * peak <= MAX_PGA_G * G_MS2 ? "looks like mm/s^2 read as m/s^2: divide the accelerations by 1000"
+                                                 : "check the units of the file");
+        return refuse("%s: peak acceleration %.4g m/s^2 (%.3g g, read as m/s^2, the unit of a text record) is above "
+                      "any earthquake (at most %g g): %s; %s", path, peak, peak / G_MS2, MAX_PGA_G, hint, override);
+    }
+    if (!(DT_MIN * (1 - 1e-9) <= dt && dt <= DT_MAX * (1 + 1e-9))) {
+        char h[160];
+        if (1e-3 <= dt / 1000 && dt / 1000 <= DT_MAX)
+            sprintf(h, "looks like a time in milliseconds read as seconds (%g ms = %g s): give the times in s", dt,
+                    dt / 1000);
+        else if (dt > DT_MAX)
+            sprintf(h, "a step this coarse cannot carry the 5-10 Hz content of a ground motion; times in s?");
+        else
+            sprintf(h, "no accelerograph samples this fast (1 kHz at most); times in s?");
+        return refuse("%s: sampling interval %.6g s is outside %g-%g s, the range of real accelerograms "
+                      "(0.001-0.05 s): %s; %s", path, dt, DT_MIN, DT_MAX, h, override);
+    }
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
     const bg_model *m = won2008_N_L_bg_model();
@@ -309,12 +344,28 @@ int main(int argc, char **argv)
     bg_options o;
     bg_input in;
     bg_result r;
+    int allow_implausible = 0, npos = 0;
+    char *pos[5] = {NULL, NULL, NULL, NULL, NULL};
 
     if (argc > 0 && argv[0] && argv[0][0]) prog = argv[0];
-    if (argc < 2 || argc > 5) {
-        fprintf(stderr, "usage: %s RECORD [PGA_G|- [rk4|dopri5 [DT_OR_RTOL]]]\n", prog);
+    for (k = 1; k < argc; ++k) {
+        if (strncmp(argv[k], "--", 2) == 0) {
+            if (strcmp(argv[k], "--allow-implausible-record") != 0)
+                return refuse("unknown option '%s' (the one option: --allow-implausible-record)",
+                              excerpt(argv[k], strlen(argv[k])));
+            allow_implausible = 1;
+        } else if (npos < 5) {
+            pos[++npos] = argv[k];
+        } else {
+            ++npos;
+        }
+    }
+    if (npos < 1 || npos > 4) {
+        fprintf(stderr, "usage: %s [--allow-implausible-record] RECORD [PGA_G|- [rk4|dopri5 [DT_OR_RTOL]]]\n", prog);
         return 2;
     }
+    argc = npos + 1;
+    argv = pos;
     /* every argument is checked before the record is read */
     if (argc > 2 && strcmp(argv[2], "-") != 0) {
         if (arg_number(argv[2], &pga))
@@ -342,6 +393,10 @@ int main(int argc, char **argv)
     }
     rc = read_record(argv[1], &rec, &n, &dt, &t0);
     if (rc) return rc;
+    if (!allow_implausible && (rc = check_plausible(argv[1], rec, n, dt)) != 0) {
+        free(rec);
+        return rc;
+    }
     for (i = 0; i < n; ++i) if (fabs(rec[i]) > amax) amax = fabs(rec[i]);
     if (pga > 0) {
         if (!(amax > 0)) {
