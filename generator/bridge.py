@@ -269,6 +269,17 @@ class _Ctx:
             if why:
                 where = self.param_key(tbl.get(spec.name), f"{lkey}.{spec.name}") if spec.name in tbl else lkey
                 raise self.src.error(where, f"{spec.name} ({spec.doc}, {spec.unit}) of law '{lkey.rsplit('.', 1)[-1]}' {why}")
+        from .elements import RELATIONS
+        for rel in RELATIONS.get(law.name, ()):
+            if not all(p.name in out for p in law.params if not p.optional):
+                continue
+            vals = {k: self.value(v) for k, v in out.items()}
+            if domain_problem(float(rel.expr(vals)), rel.domain):
+                where = f"{lkey}.{rel.key}"
+                if rel.key in tbl:
+                    where = self.param_key(tbl.get(rel.key), where)
+                raise self.src.error(where, f"{rel.refusal(vals)} (law '{lkey.rsplit('.', 1)[-1]}')")
+            self.run_check(f"{rel.what} of law '{lkey.rsplit('.', 1)[-1]}'", rel.expr(out), rel.domain)
         if law.name == "friction_exact" and "mu_s" in out:
             if self.value(out["mu_s"]) < self.value(out["mu"]):
                 raise self.src.error(f"{lkey}.mu_s", f"static friction mu_s = {self.value(out['mu_s'])!r} must not be "

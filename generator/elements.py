@@ -83,6 +83,44 @@ DOMAINS = {
 }
 
 
+@dataclass(frozen=True)
+class Relation:
+    """A rule between parameters of one law (beyond each one's own domain): refused when the file is
+    loaded (``refusal`` of the values, blamed on ``key``) and replayed on every run-time parameter
+    vector (``what``, ``expr`` over the law's parameters and ``domain``, see ir.param_checks)."""
+
+    key: str
+    what: str
+    expr: Callable[[dict], sp.Expr]
+    domain: str
+    refusal: Callable[[dict], str]
+
+
+def _hfd_tangent(P):
+    """Initial tangent of the hyperbolic backbone, C = 2 K50 - F_ult / y_max (kN/m)."""
+    return 2 * P["K50"] - P["F_ult"] / P["y_max"]
+
+
+# law -> its relations, checked in this order after the domains (bridge._Ctx.check_domains)
+RELATIONS: dict[str, tuple[Relation, ...]] = {
+    "abutment_hyperbolic": (
+        Relation("K50", "K50 - F_ult/y_max (a softening hyperbola: the average stiffness to F_ult/2 above the "
+                        "secant F_ult/y_max, kN/m)",
+                 lambda P: P["K50"] - P["F_ult"] / P["y_max"], ">0",
+                 lambda v: f"K50 = {v['K50']!r} kN/m must exceed F_ult / y_max = {v['F_ult'] / v['y_max']!r} kN/m: "
+                           "at or below it the backbone F = C y / (1 + D y) is a line or stiffens towards a pole "
+                           "(D = 2 (K50/F_ult - 1/y_max) <= 0), not a hyperbola reaching F_ult at y_max"),
+        Relation("Kur", "Kur (Kur - (2 K50 - F_ult/y_max)) (Kur is 0, meaning the initial tangent 2 K50 - F_ult/y_max, "
+                        "or at least that tangent)",
+                 lambda P: P["Kur"] * (P["Kur"] - _hfd_tangent(P)), ">=0",
+                 lambda v: f"Kur = {v['Kur']!r} kN/m lies between 0 and the initial tangent 2 K50 - F_ult/y_max = "
+                           f"{_hfd_tangent(v)!r} kN/m: an unloading line below the tangent falls beneath the "
+                           "envelope at once (an event cascade); give 0 (the tangent) or at least "
+                           f"{_hfd_tangent(v)!r}"),
+    ),
+}
+
+
 @dataclass
 class Guard:
     """One guard of one mode: the event fires when ``expr`` falls to <= 0."""

@@ -172,9 +172,18 @@ class SymbolicModel:
             k = int(np.argmin(w2))
             q = self.coords[int(np.argmax(np.abs(V[:, k])))]
             mass = self.network.mass(q)
+            held_by = [em for em in self.elements if q in em.B]
+            if any(em.element.group == "abutment" for em in held_by):
+                laws = ", ".join(sorted({em.element.law for em in held_by if em.element.group == "abutment"}))
+                how = (f"its backfill ({laws}) has no stiffness at rest; give unit '{mass.unit_name or q}' "
+                       "a `foundation` law (piles or a footing, in parallel with the backfill), e.g. "
+                       "foundation = \"abut_piles\" with [laws.abut_piles] type = \"kelvin\"")
+            else:
+                how = ("add a spring, bearing or footing (an abutment: a `foundation` law on its unit, in parallel "
+                       "with the backfill)")
             raise TopologyError(f"mass '{q}' ({mass.label or 'mass'}) is not supported: no element with stiffness "
-                                "holds it (the linearised model has a zero-frequency mode); add a spring, bearing "
-                                "or footing (or declare [model] free_masses = true for free bodies)",
+                                f"holds it (the linearised model has a zero-frequency mode); {how} "
+                                "(or declare [model] free_masses = true for free bodies)",
                                 self.network.source or self.network.name)
 
     def modal(self, overrides: dict[str, float] | None = None):

@@ -209,6 +209,18 @@ TOPO_ROWS = [
      "masses[0].mass"),
     ("net-law-constant-exp-overflows", net(lambda d: d["laws"]["spring_damper"].update(k="k*exp(400)*exp(400)")), [],
      "laws.spring_damper.k"),
+    # issue 21 item 13: an HFD unloading stiffness between 0 and the initial tangent 2 K50 - F_ult/y_max
+    # (here 173,333 kN/m) ran into an event cascade; a K50 at or below F_ult/y_max is no softening hyperbola
+    ("hfd-Kur-below-the-tangent", two(lambda d: d["laws"].update(backfill={
+        "type": "abutment_hyperbolic", "F_ult": 8000.0, "y_max": 0.3, "K50": 1.0e5, "gap": 0.01, "Kur": 1.0e5})), [],
+     "laws.backfill.Kur (line"),
+    ("hfd-K50-not-softening", two(lambda d: d["laws"].update(backfill={
+        "type": "abutment_hyperbolic", "F_ult": 8000.0, "y_max": 0.3, "K50": 2.0e4, "gap": 0.01})), [],
+     "laws.backfill.K50 (line"),
+    # issue 21 item 22: a compression-only backfill holds nothing at rest: the refusal names the foundation key
+    ("hfd-abutment-without-foundation", two(lambda d: d["laws"].update(backfill={
+        "type": "abutment_hyperbolic", "F_ult": 8000.0, "y_max": 0.3, "K50": 1.0e5, "gap": 0.01})), [],
+     "give unit 'A1' a `foundation` law"),
 ]
 
 RUNS = [  # (id, CLI args after 'simulate TOPO --record REC', fragment)

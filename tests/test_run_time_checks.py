@@ -179,3 +179,28 @@ def test_a_clip_law_with_its_default_e_freezes_that_default(tmp_path):
     assert "pounding_e" in m.param_names and "e_imp" not in m.ir.meta.get("frozen_params", {})
     with pytest.raises(TopologyError, match=r"'pounding_e' is read only when the file is loaded"):
         m.simulate(ACC, 0.01, params={"pounding_e": 0.9})
+
+
+def test_hfd_unloading_stiffness_below_the_initial_tangent_is_refused_at_run_time():
+    """Issue 21 item 13: the HFD unloading/reloading line starts at the backbone's initial tangent
+    C = 2 K50 - F_ult/y_max (0 means C); a Kur in (0, C) crossed the envelope at the first unloading and
+    ended in an event cascade. Checked on every run-time vector, as at load (tests/test_bad_inputs.py)."""
+    from generator.errors import TopologyError
+    from generator.model import load_model
+    m = load_model(REPO / "examples" / "networks" / "abutment_hfd.toml")
+    v = m.defaults()
+    C = 2 * v["K50"] - v["F_ult"] / v["y_max"]                 # 173,333 kN/m
+    acc = 3.0 * ACC
+    base = m.simulate(acc, 0.01)
+    assert base.events.get("backfill.A2.contact", 0) > 0       # the deck reaches the backfill and unloads
+    assert base.events.get("backfill.A2.unload", 0) > 0
+    tangent = m.simulate(acc, 0.01, params={"backfill_Kur": C})   # Kur = C is the default's line itself
+    assert tangent.peak("unit.deck")["max"] == pytest.approx(base.peak("unit.deck")["max"], rel=1e-9)
+    m.simulate(acc, 0.01, params={"backfill_Kur": 2 * C})      # stiffer than the tangent: allowed
+    for kur in (0.5 * C, 1.0, C * (1 - 1e-9)):
+        with pytest.raises(TopologyError, match=r"--set F_ult,y_max,K50,backfill_Kur': Kur \(Kur - \(2 K50 - "
+                                                r"F_ult/y_max\)\).* of law 'backfill' .* must be >= 0"):
+            m.simulate(acc, 0.01, params={"backfill_Kur": kur})
+    # K50 at or below F_ult/y_max: a line or a stiffening curve, not the hyperbola
+    with pytest.raises(TopologyError, match=r"K50 - F_ult/y_max .* of law 'backfill' .* must be > 0"):
+        m.simulate(acc, 0.01, params={"K50": v["F_ult"] / v["y_max"]})
