@@ -317,12 +317,19 @@ FILE_ROWS = [  # (id, argv builder(tmp, record), fragment)
      "h.AT2: line 1"),
     ("record-three-columns-uniform-model", lambda t, r: ["simulate", SDOF, "--record", _w(t / "c3.txt", "".join(
         f"{0.01 * i:.2f} 0.1 0.2 0.3\n" for i in range(200)))], "c3.txt: the record has 3 acceleration columns"),
-    ("record-dev-zero", lambda t, r: ["simulate", SDOF, "--record", "/dev/zero"], "/dev/zero: larger than 256 MiB"),
+    ("record-huge", lambda t, r: ["simulate", SDOF, "--record", _huge(t / "huge.txt")], "huge.txt: larger than 512 MiB"),
 ]
 
 
 def _w(p: Path, text: str) -> Path:
     p.write_text(text)
+    return p
+
+
+def _huge(p: Path) -> Path:
+    """A sparse file one byte above the record limit (refused from its size, nothing read)."""
+    with open(p, "wb") as f:
+        f.truncate(512 * 2**20 + 1)
     return p
 
 

@@ -243,3 +243,14 @@ def test_motions_cli_record_with_an_awkward_dt_reads_back(tmp_path):
     rec = records.read_record(next(out.glob("*.txt")))
     assert rec.dt == pytest.approx(0.0001234, rel=2e-15, abs=0)     # measured: exactly 0.0001234
     assert rec.pga == pytest.approx(0.3 * 9.81, rel=1e-6)
+
+
+def test_simqke_refuses_an_interval_its_record_could_not_be_read_back_with():
+    """Issue 21 item 4: records are refused below records.DT_MIN (1e-4 s) when read; a SIMQKE
+    record finer than that (a study's or `motions`') would be written and then refused in a
+    worker, so the SIMQKE rules (simqke.check_options) stop it first; 1e-4 s itself is read."""
+    from generator.motions import simqke
+    why = simqke.check_options(2.0, 5e-5)
+    assert why is not None and why.startswith("dt 5e-05 s is finer than any record bridgegen reads back"), why
+    assert simqke.check_options(2.0, 1e-4) is None
+    assert simqke.check_options(2.0, records.DT_MIN) is None

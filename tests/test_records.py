@@ -341,7 +341,7 @@ def test_records_inside_the_rules_are_read(tmp_path, peak_g, dt):
     assert rec.pga == pytest.approx(peak_g * 9.81 * np.max(np.abs(np.sin(0.1 * np.arange(400)))), rel=1e-15)
 
 
-def test_an_endless_or_huge_record_is_refused_naming_the_file_and_the_limit(tmp_path, monkeypatch):
+def test_an_endless_or_huge_record_is_refused_naming_the_file_and_the_limit(tmp_path, monkeypatch, capsys):
     """Item 16: /dev/zero was read until memory ran out; a regular file above the limit is refused
     from its size, before a byte of it is read."""
     huge = tmp_path / "huge.txt"
@@ -349,10 +349,13 @@ def test_an_endless_or_huge_record_is_refused_naming_the_file_and_the_limit(tmp_
         f.truncate(records.RECORD_LIMIT + 1)           # sparse: no disk used
     with pytest.raises(RecordError) as e:
         records.read_record(huge)
-    assert str(e.value).startswith(f"{huge}: larger than 256 MiB, the limit for a record file"), str(e.value)
-    monkeypatch.setattr(records, "RECORD_LIMIT", 2**20)     # the stream case, without reading 256 MiB of zeros
+    assert str(e.value).startswith(f"{huge}: larger than 512 MiB, the limit for a record file"), str(e.value)
+    monkeypatch.setattr(records, "RECORD_LIMIT", 2**20)     # the stream case, without reading 512 MiB of zeros
     with pytest.raises(RecordError, match=r"^/dev/zero: larger than 1 MiB, the limit for a record file"):
         records.read_record("/dev/zero")
+    for argv in (["simulate", SDOF, "--record", "/dev/zero"], ["spectrum", "/dev/zero"]):     # the CLI
+        rc, err = _cli(argv, capsys)
+        assert rc == 2 and len(err.splitlines()) == 1 and "/dev/zero: larger than 1 MiB" in err, err
     from generator.io import InputTooLarge, read_bounded
     assert read_bounded(_write(tmp_path, "small.txt", "0 0\n0.01 1\n"), 11, "a record file") == b"0 0\n0.01 1\n"
     with pytest.raises(InputTooLarge):

@@ -46,9 +46,12 @@ from ..constants import G, G_STANDARD, MAX_PGA  # noqa: E402 (m/s^2: "in g" / AT
 # G_STANDARD: see generator/constants.py
 """m/s^2: standard gravity (exact, CGPM 1901), the unit 'g' of record files (PEER AT2)."""
 
-RECORD_LIMIT = 256 * 2**20
-"""bytes: the largest record file read (about 6 million two-column text lines, 50 times the
-longest NGA-West2 record); a larger file or an endless stream is refused before parsing."""
+RECORD_LIMIT = 512 * 2**20
+"""bytes: the largest record file read; a larger file or an endless stream (``/dev/zero``) is
+refused before parsing. The longest record bridgegen itself writes (SIMQKE, at most 10^7
+samples, :data:`generator.motions.simqke.MAX_RECORD_SAMPLES`, about 40 bytes a text line) must
+read back; the longest real records are 10^5 samples (1-5 MB). Parsing a file at the limit
+takes a few GB of memory (about 6 times its size)."""
 
 DT_MIN, DT_MAX = 1e-4, 0.1
 """s: the plausible sampling intervals of a record. Real accelerograms are sampled every 0.001 s
@@ -191,6 +194,19 @@ def _excerpt(s: str, n: int = 40) -> str:
 def _read_lines(path: str) -> list[str]:
     """The file's lines (split at \\n only, \\r stripped), decoded as UTF-8; the file is read
     once, at most :data:`RECORD_LIMIT` bytes."""
+    return _split_lines(_read_file_text(path))
+
+
+def _split_lines(text: str) -> list[str]:
+    lines = text.split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()   # the newline that ends the last line does not start another
+    return [ln[:-1] if ln.endswith("\r") else ln for ln in lines]
+
+
+def _read_file_text(path: str) -> str:
+    """The file's text, decoded as UTF-8 (a byte-order mark dropped); read once, at most
+    :data:`RECORD_LIMIT` bytes."""
     from ..io import InputTooLarge, read_bounded
     try:
         data = read_bounded(path, RECORD_LIMIT, "a record file")
@@ -210,10 +226,7 @@ def _read_lines(path: str) -> list[str]:
                           f"a record file is text") from None
     if text.startswith("\ufeff"):
         text = text[1:]
-    lines = text.split("\n")
-    if lines and lines[-1] == "":
-        lines.pop()   # the newline that ends the last line does not start another
-    return [ln[:-1] if ln.endswith("\r") else ln for ln in lines]
+    return text
 
 
 def _uniform(path: str, t: np.ndarray, lines: list[int]) -> float:
@@ -244,14 +257,34 @@ def read_text(path: str | Path, columns: int | None = None, allow_implausible: b
     """Two-column (or multi-column) text record: time (s), acceleration (m/s^2) per column
     (checked by :func:`check_plausible` unless ``allow_implausible``)."""
     path = str(path)
-    return check_plausible(_parse_text(path, _read_lines(path), columns), allow_implausible)
+    return check_plausible(_parse_text(path, _read_file_text(path), columns), allow_implausible)
 
 
-def _parse_text(path: str, lines: list[str], columns: int | None = None) -> Record:
-    fast = _read_text_fast(path, "\n".join(lines), columns)
+def _parse_text(path: str, text: str, columns: int | None = None) -> Record:
+    """A text record from the file's text: NumPy's parser on the whole text (a copy of the file's
+    size, not a list of its lines), the line-by-line checked parser to report a bad file."""
+    fast = _read_text_fast(path, text.replace("\r\n", "\n") if "\r" in text else text, columns)
     if fast is not None:
         return fast
-    return _read_text_checked(path, lines, columns)
+    return _read_text_checked(path, _split_lines(text), columns)
+
+
+_NAMES_LINE = re.compile(r"[ \t]*#[ \t]*t[ \t]+([^\n]*)")
+
+
+def _header_names_text(text: str) -> list[str]:
+    """:func:`_header_names` of a whole text, looking only at the lines that hold a '#' (no list
+    of lines is made)."""
+    i = text.find("#")
+    while i != -1:
+        start = text.rfind("\n", 0, i) + 1
+        end = text.find("\n", i)
+        end = len(text) if end == -1 else end
+        m = _NAMES_LINE.fullmatch(text, start, end)
+        if m and len(m.group(1).split()) >= 2:
+            return m.group(1).split()
+        i = text.find("#", end)
+    return []
 
 
 def _header_names(lines) -> list[str]:
@@ -272,7 +305,7 @@ def _read_text_fast(path: str, text: str, columns: int | None) -> Record | None:
     import warnings
     if any(c in text for c in "\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"):
         return None   # line separators that NumPy and an editor count differently
-    names = _header_names(text.split("\n"))
+    names = _header_names_text(text)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
@@ -391,7 +424,7 @@ def read_at2(path: str | Path, allow_implausible: bool = False) -> Record:
     header names to m/s^2 (g = 9.80665 m/s^2, standard gravity); checked by
     :func:`check_plausible` unless ``allow_implausible``."""
     path = str(path)
-    rec, unit_line = _parse_at2(path, _read_lines(path))
+    rec, unit_line = _parse_at2(path, _read_lines(path))   # the whole file: its lines are reported
     return check_plausible(rec, allow_implausible, unit_line)
 
 
@@ -420,19 +453,23 @@ def _parse_at2(path: str, lines: list[str]) -> tuple[Record, tuple[int, str, flo
     unit = at2_unit(path, lines[u_ln], u_ln + 1)
     npts, dt = _at2_npts_dt(path, lines[k], k + 1)
     body = lines[k + 1:]
+    import warnings
     try:
-        vals = np.array(" ".join(body).split(), dtype=float)
-    except ValueError:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")       # a token fromstring cannot read warns: the checked parser reports it
+            vals = np.fromstring(" ".join(body), dtype=float, sep=" ")
+    except (ValueError, Warning):
         vals = None
     if vals is None or len(vals) != npts or not np.all(np.isfinite(vals)):
-        _at2_report(path, body, npts, k + 2, k + 1)
+        vals = _at2_report(path, body, npts, k + 2, k + 1)
     return Record(vals * unit, dt, 0.0, Path(path).stem, [], path), (u_ln + 1, lines[u_ln].strip(), unit)
 
 
-def _at2_report(path: str, body: list[str], npts: int, first: int = 5, card: int = 4) -> None:
-    """Find and report the first problem in the data lines of an AT2 file (always raises);
-    ``first``: the line number of ``body[0]``, ``card``: that of the NPTS/DT line."""
-    count = 0
+def _at2_report(path: str, body: list[str], npts: int, first: int = 5, card: int = 4) -> np.ndarray:
+    """Find and report the first problem in the data lines of an AT2 file; ``first``: the line
+    number of ``body[0]``, ``card``: that of the NPTS/DT line. Returns the values (read with
+    Python's float) when there is none."""
+    count, out = 0, []
     for ln, line in enumerate(body, first):
         for tok in line.split():
             try:
@@ -443,8 +480,11 @@ def _at2_report(path: str, body: list[str], npts: int, first: int = 5, card: int
             if not math.isfinite(v):
                 raise RecordError(f"{path}: line {ln}: non-finite value '{_excerpt(tok, 20)}'")
             count += 1
+            out.append(v)
             if count > npts:
                 raise RecordError(f"{path}: line {ln}: more values than NPTS={npts} (line {card}) in the data")
+    if count == npts:
+        return np.array(out)
     last = first - 1 + len(body)
     raise RecordError(f"{path}: line {last}: the data end after {count} values but line {card} says NPTS={npts}")
 
@@ -455,11 +495,12 @@ def read_record(path: str | Path, allow_implausible: bool = False) -> Record:
     refused; anything else is text. The record is checked by :func:`check_plausible` unless
     ``allow_implausible``."""
     path = str(path)
-    lines = _read_lines(path)
-    if _at2_card(lines) is not None or Path(path).suffix.lower() == ".at2":
-        rec, unit_line = _parse_at2(path, lines)
+    text = _read_file_text(path)
+    head = [ln[:-1] if ln.endswith("\r") else ln for ln in text.split("\n", AT2_HEADER_LINES)[:AT2_HEADER_LINES]]
+    if _at2_card(head) is not None or Path(path).suffix.lower() == ".at2":
+        rec, unit_line = _parse_at2(path, _split_lines(text))
         return check_plausible(rec, allow_implausible, unit_line)
-    return check_plausible(_parse_text(path, lines), allow_implausible)
+    return check_plausible(_parse_text(path, text), allow_implausible)
 
 
 def check_plausible(rec: Record, allow_implausible: bool = False,

@@ -38,7 +38,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .records import Record
+from .records import DT_MIN, Record
 from .spectra import Spectrum, response_spectrum
 
 
@@ -96,6 +96,9 @@ def check_options(duration, dt) -> str | None:
     if dt > MAX_SIMQKE_DT:
         return (f"dt {dt:g} s is too coarse for a spectrum-compatible record (the target spectrum starts at "
                 f"0.05 s periods): use at most {MAX_SIMQKE_DT:g} s")
+    if dt < DT_MIN:     # the plausibility rule of every record read (records.check_plausible)
+        return (f"dt {dt:g} s is finer than any record bridgegen reads back ({DT_MIN:g} s at least, "
+                f"records.DT_MIN)")
     n = duration / dt
     if not MIN_RECORD_SAMPLES <= n <= MAX_RECORD_SAMPLES:
         return (f"duration {duration:g} s / dt {dt:g} s = {n:.3g} samples; a record needs {MIN_RECORD_SAMPLES} to "
