@@ -365,7 +365,8 @@ def test_reduced_reproduction_conclusions(tmp_path):
     ratio = c["N-L / max(linear) mean ratio above 0.3 g"]
     assert ratio["unit.A1"] > 1.5 and ratio["unit.A2"] > 1.5 and ratio["unit.P1"] > 1.1
     rows = [r for r in cmp["rows"] if r["pga_g"] == 0.5 and r["ours_cm"] is not None]
-    assert len(rows) == 2 * 21
+    assert len(rows) == 21 and all(r["statistic"] == "mean" for r in rows)   # Gumbel of 3 records: none (issue 21)
+    assert sum(1 for r in cmp["rows"] if r["pga_g"] == 0.5 and r["statistic"] == "gumbel90") == 21
     assert (out / "comparison.md").read_text().count("|") > 100
 
 
