@@ -152,6 +152,13 @@ class LawModel:
     force_unit: str = "kN"
     doc: str = ""
     constraint: bool = False        # the force of some mode is F_REQ (computed after the other forces)
+    # [(condition on the parameters, modes)]: where the condition holds these modes are one branch
+    # (same force, energy and state rates), so the guards between them are idle (see coincide)
+    same_modes: list[tuple[sp.Expr, tuple[int, ...]]] = field(default_factory=list)
+    # the force of the dashpot in parallel, per mode (None: the law has none). The bridge reports
+    # it and the rest of the force (the restoring force: spring, hysteresis, backbone) as the
+    # outputs <label>.damping and <label>.restoring beside the total <label>.force
+    damping: list[sp.Expr] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.modes)
@@ -189,6 +196,47 @@ def pw(*pairs):
 
 
 # ---------------------------------------------------------------------------------------
+# Modes that coincide for some parameter values (issue 21, item 11). A law whose branches are
+# identical for some parameter values (an abutment whose active side is as stiff as the passive,
+# a bearing without friction) would still log a switch, and pay an event location and a restart,
+# at every crossing of its switching surface. Such a law declares the condition once, with
+# coincide(); its guards between the coinciding modes are then written
+#     g_idle = modes_differ * g + modes_same      (1, never falling to 0, where the modes coincide)
+# and the guards it needs only where they coincide (watching both sides from one merged mode)
+#     g_live = modes_same * g + modes_differ
+# with two derived constants computed once per run from the run-time parameter vector (so
+# `--set ratio_active=0.5` switches again). 1 * g + 0 is g to the last bit, so a law whose
+# branches differ runs exactly as before; the guard stays affine in the state (its interior scans
+# keep their closed form).
+# ---------------------------------------------------------------------------------------
+
+def coincide(lm_derived: dict, same, modes: tuple[int, ...], declared: list) -> tuple[sp.Expr, sp.Expr]:
+    """Declare that ``modes`` are one branch where the parameter condition ``same`` holds: adds the
+    derived constants ``modes_same`` (1 there, else 0) and ``modes_differ`` (1 - that) to the
+    law's derived table and the declaration to ``declared`` (LawModel.same_modes); returns the
+    two symbols (differ, same) for :func:`idle_where_same` and :func:`live_where_same`."""
+    same = sp.sympify(same)
+    lm_derived["modes_same"] = sp.Piecewise((1, same), (0, True))
+    lm_derived["modes_differ"] = sp.Piecewise((0, same), (1, True))
+    declared.append((same, tuple(modes)))
+    return derived("modes_differ"), derived("modes_same")
+
+
+def idle_where_same(g: Guard | None, gates) -> Guard | None:
+    """The guard ``g``, held at 1 (it never fires) where the modes it switches between coincide."""
+    if g is None:
+        return None
+    differ, same = gates
+    return Guard(differ * g.expr + same, g.event, g.target, dict(g.resets), g.project)
+
+
+def live_where_same(g: Guard, gates) -> Guard:
+    """The guard ``g``, held at 1 except where the modes coincide (a guard only the merged mode needs)."""
+    differ, same = gates
+    return Guard(same * g.expr + differ, g.event, g.target, dict(g.resets), g.project)
+
+
+# ---------------------------------------------------------------------------------------
 # Linear elements
 # ---------------------------------------------------------------------------------------
 
@@ -219,7 +267,7 @@ def _kelvin(P, O):
     """Linear spring and dashpot in parallel, R = k Delta + c dDelta/dt."""
     k, c = P["k"], P["c"]
     return LawModel("kelvin", ["elastic"], [k * DELTA + c * DELTA_DOT], energy=[k * DELTA**2 / 2],
-                    k0=k, c0=c, linear=True)
+                    k0=k, c0=c, linear=True, damping=[c * DELTA_DOT])
 
 
 # ---------------------------------------------------------------------------------------
@@ -381,8 +429,9 @@ def _pounding(P, O):
         guards = [[Guard(-delta, "contact", 1), Guard(DELTA_DOT, "rebound", 2),
                    Guard(delta, "separation", 0)]]
         init = pw((1, sp.Gt(delta, 0) & sp.Gt(DELTA_DOT, 0)), (2, sp.Gt(delta, 0)), (0, True))
+    damping = [sp.Integer(0), C * DELTA_DOT] + [sp.Integer(0)] * (len(modes) - 2)
     return LawModel("pounding", modes, force, energy=energy, guards=guards, init_mode=init,
-                    derived=der)
+                    derived=der, damping=damping)
 
 
 @register("hertz", [ParamSpec("kh", "kN/m^1.5", "Hertz stiffness"), *_POUND_COMMON[:1]])
@@ -418,7 +467,8 @@ def _hertzdamp(P, O):
                     energy=[sp.Integer(0), sp.Rational(2, 5) * kh * dp**sp.Rational(5, 2)],
                     guards=[[Guard(-delta, "contact", 1, {"v0": sp.Max(DELTA_DOT, sp.Float(1e-9))}),
                              Guard(delta, "separation", 0)]],
-                    init_mode=pw((1, sp.Gt(delta, 0)), (0, True)), derived=der)
+                    init_mode=pw((1, sp.Gt(delta, 0)), (0, True)), derived=der,
+                    damping=[sp.Integer(0), kh * dp**sp.Rational(3, 2) * derived("xi") * DELTA_DOT / v0])
 
 
 @register("jankowski", [ParamSpec("beta", "kN/m^1.5", "stiffness"),
@@ -442,7 +492,7 @@ def _jankowski(P, O):
                     guards=[[Guard(-delta, "contact", 1), Guard(DELTA_DOT, "rebound", 2),
                              Guard(delta, "separation", 0)]],
                     init_mode=pw((1, sp.Gt(delta, 0) & sp.Gt(DELTA_DOT, 0)), (2, sp.Gt(delta, 0)), (0, True)),
-                    derived=der)
+                    derived=der, damping=[sp.Integer(0), c * DELTA_DOT, sp.Integer(0)])
 
 
 # ---------------------------------------------------------------------------------------
@@ -463,9 +513,14 @@ def _friction(P, O):
     guards = [[Guard(eps - DELTA_DOT, "slip_pos", 1), Guard(DELTA_DOT - eps, "band", 0),
                Guard(-DELTA_DOT - eps, "band", 0)],
               [Guard(eps + DELTA_DOT, "slip_neg", 2), None, None]]
+    # mu N = 0 (a frictionless bearing, e.g. a study that varies mu down to 0): the three branches
+    # are all F = 0, so the band edges are no switches
+    same: list = []
+    gates = coincide(der, sp.Eq(F, 0) & sp.Eq(c, 0), (0, 1, 2), same)
+    guards = [[idle_where_same(g, gates) for g in slot] for slot in guards]
     init = pw((1, sp.Ge(DELTA_DOT, eps)), (2, sp.Le(DELTA_DOT, -eps)), (0, True))
     return LawModel("friction", ["band", "slip_pos", "slip_neg"], [c * DELTA_DOT, F, -F],
-                    guards=guards, init_mode=init, derived=der)
+                    guards=guards, init_mode=init, derived=der, same_modes=same)
 
 
 @register("friction_exact", [ParamSpec("mu", "-", "kinetic friction coefficient"),
@@ -487,9 +542,15 @@ def _friction_exact(P, O):
     guards = [[Guard(Fs - F_REQ, "slip_pos", 1), Guard(DELTA_DOT, "stick", 0, project=True),
                Guard(-DELTA_DOT, "stick", 0, project=True)],
               [Guard(Fs + F_REQ, "slip_neg", 2), None, None]]
+    # mu_s N = 0 (so mu N = 0 too): the two slip branches are both F = 0, and a bearing that holds
+    # no force cannot stick (it would stick at every reversal of its slip and break away at once,
+    # two events each): the stick guards are idle, the bearing slides free after its first breakaway
+    same: list = []
+    gates = coincide(der, sp.Eq(Fs, 0) & sp.Eq(Fk, 0), (1, 2), same)
+    guards[0][1], guards[0][2] = idle_where_same(guards[0][1], gates), idle_where_same(guards[0][2], gates)
     init = pw((1, sp.Gt(DELTA_DOT, 0)), (2, sp.Lt(DELTA_DOT, 0)), (0, True))
     return LawModel("friction_exact", ["stick", "slip_pos", "slip_neg"], [F_REQ, Fk, -Fk], guards=guards,
-                    init_mode=init, derived=der, constraint=True)
+                    init_mode=init, derived=der, constraint=True, same_modes=same)
 
 
 # ---------------------------------------------------------------------------------------
@@ -515,12 +576,18 @@ def _abutment_linear(P, O):
     ka = k if O.get("active", "ratio") == "scaled" else ra * k
     der = {"cp": 2 * z * sp.sqrt(k * m),
            "ca": 2 * z * sp.sqrt((ka if O.get("active_damping", "active") == "active" else k) * m)}
+    # the two sides are one spring and one dashpot where K_a = k and c_a = c_p (ratio_active = 1, or
+    # active = "scaled" for any ratio): no passive/active switch is then logged
+    same: list = []
+    gates = coincide(der, sp.Eq(ka, k) & sp.Eq(der["ca"], der["cp"]), (0, 1), same)
+    guards = [[idle_where_same(Guard(DELTA, "active", 1), gates), idle_where_same(Guard(-DELTA, "passive", 0), gates)]]
     return LawModel("abutment_linear", ["passive", "active"],
                     [k * DELTA + derived("cp") * DELTA_DOT, ka * DELTA + derived("ca") * DELTA_DOT],
                     energy=[k * DELTA**2 / 2, ka * DELTA**2 / 2],
-                    guards=[[Guard(DELTA, "active", 1), Guard(-DELTA, "passive", 0)]],
+                    guards=guards,
                     init_mode=pw((1, sp.Lt(DELTA, 0)), (0, True)), derived=der,
-                    k0=k, c0=2 * z * sp.sqrt(k * m))
+                    k0=k, c0=2 * z * sp.sqrt(k * m), same_modes=same,
+                    damping=[derived("cp") * DELTA_DOT, derived("ca") * DELTA_DOT])
 
 
 @register("abutment_siddharthan",
@@ -598,6 +665,15 @@ def _abutment_siddharthan(P, O):
                Guard(DELTA_DOT, "unload", 0), Guard(-DELTA_DOT, "unload", 1)],
               [Guard(xm - DELTA, "load", 2, {"xm": DELTA}), Guard(xa + DELTA, "load", 3, act_reset),
                None, None]]
+    same: list = []
+    if not separate:
+        # one history and K_a = ratio_active K: with ratio_active = 1 the two inside modes are one
+        # branch (force, damper and energy of either damping option alike), the passive/active switch
+        # is idle and each inside mode watches both envelopes (+x_m and -x_m) itself
+        gates = coincide(der, sp.Eq(ra, 1), (0, 1), same)
+        guards[0][0], guards[0][1] = idle_where_same(guards[0][0], gates), idle_where_same(guards[0][1], gates)
+        guards.append([live_where_same(Guard(xa + DELTA, "load", 3, dict(act_reset)), gates),
+                       live_where_same(Guard(xm - DELTA, "load", 2, {"xm": DELTA}), gates), None, None])
     init = pw((2, sp.Ge(DELTA, xm) & sp.Gt(DELTA_DOT, 0)), (3, sp.Le(DELTA, -xa) & sp.Lt(DELTA_DOT, 0)),
               (1, sp.Lt(DELTA, 0)), (0, True))
     k0 = derived("Kref") * P["x_min"] ** (-nexp)
@@ -610,7 +686,8 @@ def _abutment_siddharthan(P, O):
                                              "envelope_active"],
                     [fp, fa, fp, fa], states=states, rates=rates,
                     energy=[ep, ea, ep, ea], guards=guards, init_mode=init, derived=der,
-                    k0=k0, c0=2 * z * sp.sqrt(k0 * m))
+                    k0=k0, c0=2 * z * sp.sqrt(k0 * m), same_modes=same,
+                    damping=[cp * DELTA_DOT, ca * DELTA_DOT, cp * DELTA_DOT, ca * DELTA_DOT])
 
 
 @register("abutment_hyperbolic",
@@ -646,7 +723,8 @@ def _abutment_hyperbolic(P, O):
                     [sp.Integer(0), Fenv + c * DELTA_DOT, Fline + c * DELTA_DOT],
                     states=[("x0", "m", g0), ("xmax", "m", g0)], rates=[[0, 0], [0, DELTA_DOT], [0, 0]],
                     energy=[sp.Integer(0), Fenv**2 / (2 * Kur), Fline**2 / (2 * Kur)], guards=guards,
-                    init_mode=init, derived=der, k0=sp.Integer(0))
+                    init_mode=init, derived=der, k0=sp.Integer(0),
+                    damping=[sp.Integer(0), c * DELTA_DOT, c * DELTA_DOT])
 
 
 @lru_cache(maxsize=16)
@@ -696,7 +774,8 @@ def _pier_bilinear(P, O):
     init = pw((1, sp.Ge(z, uy) & sp.Gt(DELTA_DOT, 0)), (2, sp.Le(z, -uy) & sp.Lt(DELTA_DOT, 0)), (0, True))
     return LawModel("pier_bilinear", ["elastic", "yield_pos", "yield_neg"], [f, f, f],
                     states=[("z", "m", sp.Integer(0))], rates=[[DELTA_DOT], [0], [0]],
-                    energy=[en, en, en], guards=guards, init_mode=init, derived=der, k0=k, c0=c)
+                    energy=[en, en, en], guards=guards, init_mode=init, derived=der, k0=k, c0=c,
+                    damping=[c * DELTA_DOT] * 3)
 
 
 @register("pier_boucwen", [ParamSpec("k", "kN/m", "initial stiffness"),
@@ -715,7 +794,7 @@ def _pier_boucwen(P, O):
     f = a * k * DELTA + (1 - a) * k * z + c * DELTA_DOT
     en = a * k * DELTA**2 / 2 + (1 - a) * k * z**2 / 2
     return LawModel("pier_boucwen", ["smooth"], [f], states=[("z", "m", sp.Integer(0))],
-                    rates=[[zdot]], energy=[en], derived=der, k0=k, c0=c)
+                    rates=[[zdot]], energy=[en], derived=der, k0=k, c0=c, damping=[c * DELTA_DOT])
 
 
 # ---------------------------------------------------------------------------------------
@@ -767,7 +846,8 @@ def _footing_soil(P, O):
     k = gazetas_symbolic(Ll, Bt, G, nu, D, dd, O.get("component", "sway"), O.get("embedded", "no") == "yes",
                          O.get("long_side", "auto"))
     return LawModel("footing_soil", ["elastic"], [derived("k") * DELTA + c * DELTA_DOT],
-                    energy=[derived("k") * DELTA**2 / 2], derived={"k": k}, k0=derived("k"), c0=c, linear=True)
+                    energy=[derived("k") * DELTA**2 / 2], derived={"k": k}, k0=derived("k"), c0=c, linear=True,
+                    damping=[c * DELTA_DOT])
 
 
 def gazetas_symbolic(Ll, Bt, G, nu, D, dd, component, embedded, long_side="auto"):

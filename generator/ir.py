@@ -332,6 +332,7 @@ class _Lowering:
         self.gsub: dict = {}                            # ground-motion symbol -> u slot
         self.xsub: dict = {}                            # coordinate / velocity symbol -> x slot
         self.derived_cache: dict[str, sp.Symbol] = {}
+        self.damping_of: dict[str, list[sp.Expr]] = {}  # element name -> its dashpot's force per mode
         self.used_names: set[str] = {p.name for p in self.net.params}
         self.n_user = 0
         self.ein_idx: int | None = None
@@ -456,6 +457,8 @@ class _Lowering:
                     doc=f"energy dissipated by {el.display}")
             self.states[-1].expr = sp.Integer(0)
         cases = self._cases(lm, st, localise, diss_idx is not None)
+        if lm.damping is not None and not lm.constraint:
+            self.damping_of[ename] = [localise(e) for e in lm.damping]
         self._guards(em, lm, st, localise, mode_index)
         init_mode = localise(lm.init_mode) if mode_index is not None else None
         rot = len(em.B) == 1 and self.net.mass(next(iter(em.B))).kind == "rotation"
@@ -600,6 +603,42 @@ class _Lowering:
             mk("y", out, "energy.kinetic", unit="kN m", kind="energy", doc="relative kinetic energy", expr=kin)
             mk("y", out, "energy.strain", unit="kN m", kind="energy", doc="stored strain energy", expr=strain)
             mk("y", out, "energy.dissipated", unit="kN m", kind="energy", doc="dissipated energy", expr=diss)
+        self.force_parts()
+
+    def force_parts(self) -> None:
+        """<label>.restoring and <label>.damping of every element with a dashpot in parallel: the
+        force without its dashpot (spring, hysteresis, backbone: what a column-shear or backfill
+        capacity is compared with) and the dashpot's force; their sum is <label>.force. Listed after
+        every other output, so the indices of the outputs that existed before them are unchanged."""
+        out, mk = self.outputs_, self.mk
+        masses = {m.name: m for m in self.net.masses}
+        for bi, (b, em) in enumerate(self.pairs):
+            damp = self.damping_of.get(b.name)
+            if damp is None:
+                continue
+            full = {LOCAL_D: b.D, LOCAL_V: b.V}
+            rest = []
+            for cs, dm in zip(b.cases, damp):
+                r = cs.force - dm
+                if r.has(LOCAL_V):
+                    r = sp.expand(r)
+                if r.has(LOCAL_V):
+                    raise AssertionError(f"law {b.law}: its restoring force depends on the deformation rate")
+                rest.append(r.xreplace(full))
+            damp = [dm.xreplace(full) for dm in damp]
+            rot = any(masses[q].kind == "rotation" for q in em.B) and len(em.B) == 1
+            unit = "kN m" if rot else em.law.force_unit
+
+            def per_mode(vals):
+                if b.mode_index is None or all(v == vals[0] for v in vals):
+                    return vals[0]
+                dsym = self.modes[b.mode_index].sym
+                return sp.Piecewise(*[(v, sp.Eq(dsym, m)) for m, v in enumerate(vals[:-1])], (vals[-1], True))
+            mk("y", out, f"{b.label}.restoring", unit=unit, kind="restoring", block=bi,
+               doc=f"restoring force of {b.label} (its force without the parallel dashpot)", expr=per_mode(rest))
+            mk("y", out, f"{b.label}.damping", unit=unit, kind="damping", block=bi,
+               doc=f"force of the dashpot in parallel in {b.label} ({b.label}.force = restoring + damping)",
+               expr=per_mode(damp))
 
     def link_guards(self) -> None:
         block_index = {b.name: i for i, b in enumerate(self.blocks)}

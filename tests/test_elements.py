@@ -577,3 +577,218 @@ def test_six_span_with_restrainers_and_elastomeric_bearings(record):
         assert r.peak("restrainer.A1-P1.force")["min"] >= -2e-12
     for n in ("unit.P1", "unit.P3", "joint.P2-P3", "restrainer.A1-P1.force"):   # measured <= 1.8e-6
         assert a.peak(n)["absmax"] == pytest.approx(b.peak(n)["absmax"], rel=2e-5), n
+
+
+# --- issue 21 item 11: a switch between branches that coincide is no event ---------------------
+
+_T11 = np.arange(0.0, 8.0, 0.01)
+_ACC11 = 3.0 * np.sin(2 * math.pi * 1.3 * _T11) * np.exp(-0.25 * _T11) + 1.5 * np.sin(2 * math.pi * 3.1 * _T11)
+
+
+def _deck_on_backfill(backfill: dict, name: str):
+    """A deck on a pier (Kelvin) that pounds an abutment mass held by a backfill law alone."""
+    from generator import topology
+    d = {"model": {"name": name, "level": "network"},
+         "parameters": {"m_d": {"value": 900.0}, "m_a": {"value": 1500.0}, "k_p": {"value": 3.0e4},
+                        "c_p": {"value": 300.0}, "k_b": {"value": 2.0e6}, "zeta": {"value": 0.05},
+                        "ra": {"value": 1.0}, "S": {"value": 1.0e6}, "gap": {"value": 0.004}},
+         "laws": {"pier": {"type": "kelvin", "k": "k_p", "c": "c_p"}, "backfill": backfill,
+                  "pound": {"type": "pounding", "k": "S", "e": 0.65, "gap": "gap"}},
+         "masses": [{"name": "u_d", "mass": "m_d"}, {"name": "u_a", "mass": "m_a"}],
+         "elements": [{"name": "pier", "law": "pier", "deformation": "u_d"},
+                      {"name": "joint", "law": "pound", "deformation": "u_d - u_a"},
+                      {"name": "backfill", "law": "backfill", "deformation": "u_a"}],
+         "outputs": [{"name": "deck", "expr": "u_d"}, {"name": "abut", "expr": "u_a"}]}
+    return compile_network(topology.load_dict(d))
+
+
+def test_an_active_side_as_stiff_as_the_passive_logs_no_switch_and_runs_as_a_kelvin_backfill():
+    lin = _deck_on_backfill({"type": "abutment_linear", "k": "k_b", "zeta": "zeta", "ratio_active": "ra"}, "bf_lin")
+    kel = _deck_on_backfill({"type": "kelvin", "k": "k_b", "c": "2*zeta*sqrt(k_b*m_a)"}, "bf_kel")
+    r1 = lin.simulate(_ACC11, 0.01)
+    rk = kel.simulate(_ACC11, 0.01)
+    assert rk.events.get("joint.contact", 0) > 5                 # the deck does pound the abutment (measured 10)
+    # ratio_active = 1: no passive/active switch at all (there were 2 per half cycle of the abutment)
+    assert not any(k.startswith("backfill.") for k in r1.events), r1.events
+    assert r1.events == rk.events
+    for name in ("deck", "abut", "joint.deformation", "pier.force", "backfill.force", "joint.force",
+                 "backfill.restoring", "backfill.damping", "energy.dissipated"):
+        for key in ("max", "min"):
+            a, b = r1.peak(name)[key], rk.peak(name)[key]
+            assert a == pytest.approx(b, rel=1e-9, abs=1e-12), (name, key, a, b)    # measured 0 (bit-equal)
+    # a run-time ratio below 1 switches again (no rebuild), and the switch changes the response
+    r5 = lin.simulate(_ACC11, 0.01, params={"ra": 0.5})
+    assert r5.events.get("backfill.active", 0) > 5 and r5.events.get("backfill.passive", 0) > 5   # measured 35/35
+    assert r5.peak("abut")["min"] < 1.2 * r1.peak("abut")["min"]     # the softer active side: deeper (measured 1.46x)
+    # and a ratio a hair below 1 is a real (tiny) difference: its switches are logged
+    assert lin.simulate(_ACC11, 0.01, params={"ra": 1 - 1e-9}).events.get("backfill.active", 0) > 5
+
+
+def test_a_frictionless_bearing_logs_no_band_or_stick_switch():
+    """mu = 0: the regularised law's three branches are all F = 0 (band edges are no switches); the
+    exact law cannot stick (it broke away again at once, two events per reversal)."""
+    from generator import topology
+
+    def block(bearing):
+        d = {"model": {"name": f"mu0_{bearing['type']}", "level": "network"},
+             "parameters": {"m1": {"value": 500.0}, "m2": {"value": 300.0}, "k1": {"value": 2.0e4},
+                            "c1": {"value": 100.0}, "k2": {"value": 1.0e4}, "mu": {"value": 0.0},
+                            "N": {"value": 2943.0}},
+             "laws": {"col": {"type": "kelvin", "k": "k1", "c": "c1"}, "link": {"type": "spring", "k": "k2"},
+                      "brg": bearing},
+             "masses": [{"name": "u1", "mass": "m1"}, {"name": "u2", "mass": "m2"}],
+             "elements": [{"name": "col", "law": "col", "deformation": "u1"},
+                          {"name": "link", "law": "link", "deformation": "u2 - u1"},
+                          {"name": "brg", "law": "brg", "deformation": "u2"}]}
+        return compile_network(topology.load_dict(d))
+    free = block({"type": "free"}).simulate(_ACC11, 0.01)
+    reg = block({"type": "friction", "mu": "mu", "N": "N"})
+    ex = block({"type": "friction_exact", "mu": "mu", "N": "N"})
+    rr, re_ = reg.simulate(_ACC11, 0.01), ex.simulate(_ACC11, 0.01)
+    assert rr.events == {}, rr.events
+    assert sum(re_.events.values()) <= 1, re_.events            # the breakaway from rest at t = 0 only (measured 1)
+    for name in ("u1", "u2", "brg.deformation", "link.force"):
+        for key in ("max", "min"):
+            assert rr.peak(name)[key] == pytest.approx(free.peak(name)[key], rel=1e-9), (name, key)  # measured 0 (was 1.7e-8)
+            assert re_.peak(name)[key] == pytest.approx(free.peak(name)[key], rel=1e-9), (name, key)
+    # with friction the band edges and the sticks are events again
+    assert reg.simulate(_ACC11, 0.01, params={"mu": 0.05}).events.get("brg.band", 0) > 3
+    assert ex.simulate(_ACC11, 0.01, params={"mu": 0.05}).events.get("brg.stick", 0) > 3
+
+
+def test_siddharthan_with_ratio_one_switches_only_on_its_envelopes():
+    """Common history and K_a = ratio_active K: at ratio 1 the inside modes are one branch; the
+    law watches both envelopes from either and logs only load/unload (a real change of the history)."""
+    path = [0.0, 0.003, -0.002, 0.0025, -0.006, 0.001, -0.004, 0.007, -0.001]
+    tr = drive("abutment_siddharthan", dict(SID, ratio_active=1.0), path, steps=600)
+    assert {e for _, e in tr.events} <= {"load", "unload"}
+    # x_m = the largest |x| so far; F = K(x_m) x on both sides
+    xm_ref = np.maximum(np.maximum.accumulate(np.abs(tr.D)), 0.001)
+    np.testing.assert_allclose(tr.states["xm"], xm_ref, rtol=1e-12, atol=0)             # measured 0
+    K = np.array([siddharthan_stiffness(x) for x in xm_ref])
+    # (the driver's deformation rate of 1e-9 m/s leaves a damper force of about 1.2e-5 kN: measured 1.17e-5)
+    np.testing.assert_allclose(tr.F, K * tr.D, rtol=1e-6, atol=1e-4)
+    # loads onto the passive envelope at 1 mm and onto the active one (x = -x_m) past -3 mm and -6 mm
+    loads = [x for x, e in tr.events if e == "load"]
+    assert loads[0] == pytest.approx(0.001, abs=1e-9)
+    assert any(x == pytest.approx(-0.003, abs=1e-9) for x in loads) and min(loads) > -0.0061
+    # a ratio below 1 keeps its passive/active switches
+    tr5 = drive("abutment_siddharthan", dict(SID, ratio_active=0.5), path, steps=600)
+    assert {"active", "passive"} <= {e for _, e in tr5.events}
+
+
+def test_declared_coinciding_modes_are_one_branch():
+    """Every law's same_modes declaration: where its condition holds the modes have the same force,
+    stored energy and state rates at random states (and where it does not, some differ)."""
+    import sympy as sp
+    from generator.elements import DELTA, DELTA_DOT, F_REQ, LAWS, derived_values, state
+    cases = [("abutment_linear", dict(k=2e6, zeta=0.05, m=1500.0), {}, "ratio_active", 1.0, 0.5),
+             ("abutment_linear", dict(k=2e6, zeta=0.05, m=1500.0), {"active_damping": "passive"}, "ratio_active",
+              1.0, 0.5),
+             ("abutment_siddharthan", SID, {}, "ratio_active", 1.0, 0.5),
+             ("abutment_siddharthan", SID, {"damping": "initial"}, "ratio_active", 1.0, 0.5),
+             ("abutment_siddharthan", SID, {"active_damping": "passive"}, "ratio_active", 1.0, 0.5),
+             ("friction", dict(N=1000.0, eps=0.001), {}, "mu", 0.0, 0.05),
+             ("friction_exact", dict(N=1000.0), {}, "mu", 0.0, 0.05)]
+    rng = np.random.default_rng(3)
+    for law, base, opts, key, same_v, diff_v in cases:
+        for v, expect in ((same_v, True), (diff_v, False)):
+            lm = LAWS[law].build({k: sp.Float(x) for k, x in {**base, key: v}.items()}, opts)
+            sub = derived_values(lm)
+            assert lm.same_modes, law
+            for cond, modes in lm.same_modes:
+                assert bool(cond.xreplace(sub)) is expect, (law, opts, v)
+                zs = [state(n) for n, _, _ in lm.states]
+                equal = True
+                for _ in range(20):
+                    pt = {DELTA: rng.uniform(-0.02, 0.02), DELTA_DOT: rng.uniform(-0.5, 0.5), F_REQ: rng.uniform(-9, 9),
+                          **{z: rng.uniform(0.001, 0.03) for z in zs}}
+                    for what in ("force", "energy", "rates"):
+                        vals = []
+                        for m in modes:
+                            e = getattr(lm, what)[m]
+                            e = e if isinstance(e, list) else [e]
+                            vals.append([float(sp.sympify(x).xreplace(sub).xreplace(pt)) for x in e])
+                        equal &= all(vv == vals[0] for vv in vals)
+                if law == "friction_exact":     # the declared modes are the two slips (stick is a constraint)
+                    assert modes == (1, 2)
+                assert equal is expect, (law, opts, v, what)
+
+
+# --- issue 21 item 12: the restoring force and the dashpot's force, reported apart ----------------
+
+def test_pier_restoring_force_is_the_bilinear_law_and_the_dashpot_is_reported_apart(won, record):
+    """pier.P1.force is the total (bilinear spring + parallel dashpot); pier.P1.restoring is the
+    bilinear law alone: on its yield surface |R - alpha k D| <= (1 - alpha) Fy to the last bit, while
+    the total leaves it by the dashpot's force. restoring + damping = force."""
+    cm = won("N-L")
+    rec = record(0.6, 5)
+    names = ["pier.P1.force", "pier.P1.restoring", "pier.P1.damping", "pier.P1.deformation"]
+    r = cm.simulate(rec.acc, rec.dt, Options(out_dt=0.002), sample=names)
+    F, R, Dm, D = (r.series(n) for n in names)
+    k, Fy, alpha = 38000.0, 2000.0, 0.05
+    assert np.max(np.abs(R + Dm - F)) <= 1e-12 * np.max(np.abs(F))          # measured 1.6e-16
+    excess = np.abs(R - alpha * k * D) / ((1 - alpha) * Fy)
+    assert np.max(excess) <= 1 + 1e-12                                      # measured 1 + 2.2e-16
+    assert np.sum(excess >= 1 - 1e-12) > 1000          # on the surface while yielding (measured 2832 of 10001)
+    assert np.max(np.abs(F - alpha * k * D)) / ((1 - alpha) * Fy) > 1.2     # the total is not (measured 1.42)
+    assert r.peak("pier.P1.restoring")["absmax"] < 0.9 * r.peak("pier.P1.force")["absmax"]   # 2415 against 2883 kN
+    # at states drawn at random: restoring = alpha k D + (1 - alpha) k z and damping = c D' with
+    # c = 2 zeta sqrt(k (m_cap + m_span)), computed here from the parameter values
+    v = cm.defaults()
+    c = 2 * v["zeta_str"] * math.sqrt(v["K_pier"] * (v["m_cap"] + v["m_span"]))
+    p = cm.params()
+    rng = np.random.default_rng(7)
+    yi = {n: cm.output_names.index(n) for n in names}
+    zi = cm.state_names.index("pier_P1.z")
+    n = cm.ir.n_coords
+    for _ in range(20):
+        x = rng.uniform(-0.05, 0.05, cm.dims["nx"])
+        x[zi] = rng.uniform(-Fy / k, Fy / k)
+        d = np.array([float(rng.integers(0, 2)) for _ in range(cm.dims["nd"])])
+        y = cm.outputs(0.0, x, d, p, np.zeros(max(cm.dims["nu"], 1)))
+        xv = np.zeros_like(x)
+        xv[:n] = x[n:2 * n]                                                 # D is linear in q: D(q') = D'
+        Dv = cm.outputs(0.0, xv, d, p, np.zeros(max(cm.dims["nu"], 1)))[yi["pier.P1.deformation"]]
+        Dx = y[yi["pier.P1.deformation"]]
+        assert y[yi["pier.P1.restoring"]] == pytest.approx(alpha * k * Dx + (1 - alpha) * k * x[zi], rel=1e-12)
+        assert y[yi["pier.P1.damping"]] == pytest.approx(c * Dv, rel=1e-12)
+        assert y[yi["pier.P1.restoring"]] + y[yi["pier.P1.damping"]] == pytest.approx(y[yi["pier.P1.force"]],
+                                                                                      rel=1e-12, abs=1e-9)
+
+
+def test_every_element_with_a_dashpot_reports_its_parts():
+    """Bearings, backfills, footings, piers and impact springs: each element whose law has a dashpot
+    in parallel has .restoring and .damping beside .force (their sum), and the restoring part does not
+    depend on the deformation rate; the existing outputs keep their names and their places."""
+    import sympy as sp
+    from conftest import WON
+    from generator import topology
+    from generator.elements import DELTA_DOT, LAWS
+    from generator.mechanics import derive
+    from generator.ir import build
+    for name, law in LAWS.items():
+        P = {p.name: sp.Symbol(p.name, positive=True) for p in law.params}
+        opts = {k: v[0] for k, v in law.options}
+        if name == "footing_soil":
+            opts["long_side"] = "across"
+        for variant in (dict(law.options).get("variant") or ("",)):
+            lm = law.build(P, {**opts, **({"variant": variant} if variant else {})})
+            if lm.damping is None:
+                continue
+            assert len(lm.damping) == len(lm.modes), name
+            for f, dm in zip(lm.force, lm.damping):
+                assert not sp.expand(f - dm).has(DELTA_DOT), (name, variant)
+    with_parts = {"kelvin", "footing_soil", "abutment_linear", "abutment_siddharthan", "abutment_hyperbolic",
+                  "pier_bilinear", "pier_boucwen", "pounding", "hertzdamp", "jankowski"}
+    assert {n for n, law in LAWS.items()
+            if law.build({p.name: sp.Symbol(p.name, positive=True) for p in law.params},
+                         {k: v[0] for k, v in law.options} | ({"long_side": "across"} if n == "footing_soil" else {})
+                         ).damping is not None} == with_parts
+    ir = build(derive(topology.load(WON, variant="N-L")))
+    names = [o.name for o in ir.outputs]
+    parts = [nm for nm in names if nm.endswith((".restoring", ".damping"))]
+    # 2 piers, 4 footing springs, 2 backfills, 3 joints: 11 elements, two parts each, listed last
+    assert len(parts) == 22 and names[-22:] == parts
+    for nm in parts:
+        assert nm.rsplit(".", 1)[0] + ".force" in names

@@ -17,6 +17,8 @@ static const unsigned char sdof_y_linear[] = {
     0,
     0,
     0,
+    0,
+    0,
     0};
 
 /* energy quadrature states (outside the error norm unless asked) */

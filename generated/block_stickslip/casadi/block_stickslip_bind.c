@@ -23,6 +23,8 @@ static const unsigned char block_stickslip_y_linear[] = {
     0,
     0,
     0,
+    0,
+    0,
     0};
 
 /* energy quadrature states (outside the error norm unless asked) */

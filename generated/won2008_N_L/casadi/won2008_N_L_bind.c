@@ -6,10 +6,12 @@
 static const int won2008_N_L_guard_modes[] = {
     0,
     0,
+    0,
     1,
     1,
     2,
     2,
+    3,
     3,
     3,
     4,
@@ -95,6 +97,28 @@ static const unsigned char won2008_N_L_y_linear[] = {
     0,
     0,
     0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
+    0,
     0};
 
 /* energy quadrature states (outside the error norm unless asked) */
@@ -144,6 +168,8 @@ static const unsigned char won2008_N_L_x_energy[] = {
 
 /* guards affine in x in each mode (interior scans in closed form) */
 static const unsigned char won2008_N_L_g_linear[] = {
+    1,
+    1,
     1,
     1,
     1,
