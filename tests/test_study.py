@@ -546,3 +546,32 @@ def test_tables_state_the_record_count_and_refuse_fits_of_too_few(tmp_path):
         warnings.simplefilter("error")          # no NumPy empty-slice warning reaches the terminal
         e = stats.summarize([])
     assert e["n"] == 0 and math.isnan(e["mean"]) and stats.pct(math.nan) == "n/a" and stats.pct(0.76) == "76%"
+
+
+@pytest.mark.parametrize("duration, dt, key", [(1e6, 0.01, "duration"), (20.0, 0.5, "dt"), (0.5, 0.01, "duration")])
+def test_one_set_of_simqke_length_rules_for_motions_studies_and_classes(tmp_path, capsys, duration, dt, key):
+    """Issue 21 item 14: `motions` refused duration = 1e6 and dt = 0.5 while a study grew until
+    the kernel killed it and raised an IndexError; a class file took both. All three now say
+    the same sentence of simqke.check_options, naming their own argument or key, exit 2."""
+    from generator.cli import main
+    from generator.motions.simqke import check_options
+    why = check_options(duration, dt)
+    assert why and "\n" not in why
+    rc = main(["motions", "--pga", "0.3", "--duration", str(duration), "--dt", str(dt), "-o", str(tmp_path / "m")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and why in err and ("--dt" if key == "dt" else "--duration") in err, err
+    text = (REPO / "examples/two_span/study.toml").read_text().replace(
+        'topology = "bridge.toml"', f'topology = "{(REPO / "examples/two_span/bridge.toml").as_posix()}"')
+    text = re.sub(r"(?m)^duration = .*$", f"duration = {duration!r}", re.sub(r"(?m)^dt = .*$", f"dt = {dt!r}", text))
+    f = write(tmp_path, "s.toml", text)
+    rc = main(["study", str(f), "-o", str(tmp_path / "o"), "-q"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and why in err and f"records.{key}" in err and str(f) in err and "\n" not in err, err
+    from generator import fragility as F
+    import tomllib
+    d = tomllib.loads((REPO / "examples/class_msss/class.toml").read_text())
+    d["records"].update(duration=duration, dt=dt)
+    with pytest.raises(Exception) as ei:
+        F.load_class(REPO / "examples/class_msss/class.toml", d)
+    assert why in str(ei.value) and f"records.{key}" in str(ei.value)
+    assert not (tmp_path / "m").exists() and not (tmp_path / "o").exists()
