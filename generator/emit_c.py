@@ -343,6 +343,7 @@ def context(ir: ModelIR) -> dict:
         "guard_blocks": guard_blocks, "jump_cases": jump_cases, "init_modes": init_modes,
         "guard_needs_forces": guard_needs_forces, "force_blocks": force_blocks,
         "multi": ir.multi, "multi_flag": 1 if ir.multi else 0, "nsup": len(ir.supports),
+        "support_names": list(ir.supports), "support_list": ", ".join(ir.supports),
         "n_named": sum(1 for o in ir.outputs if o.kind == "named"),
         "defaults": [repr(float(e.default)) for e in ir.params[:ir.n_user_params]],
         "y_linear": output_linear_flags(ir),

@@ -388,22 +388,26 @@ def test_a_derived_constant_outside_a_double_is_refused_at_emission():
 
 
 # --- issue 21 item 8: the generated driver main_<model> checks its arguments and records -----------
-@pytest.fixture(scope="module")
-def sdof_driver(tmp_path_factory):
-    """main_sdof built from the generator's current output with the strict flags."""
+def _build_driver(d, topology):
+    """main_<model> built in ``d`` from the generator's current output with the strict flags."""
     if CC is None:
         pytest.skip("no C compiler")
     from generator import pipeline
-    d = tmp_path_factory.mktemp("driver")
-    _, ir = pipeline.lower(pipeline.load(NETS / "sdof.toml"))
+    _, ir = pipeline.lower(pipeline.load(topology))
     files, _ = pipeline.emit(ir)
     for rel, text in files.items():
         (d / rel).write_text(text)
-    exe = d / "main_sdof"
-    r = subprocess.run([CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "main_sdof.c", "sdof.c",
-                        "sdof_bind.c", "bg_integrator.c", "-lm", "-o", str(exe)], cwd=d, capture_output=True, text=True)
+    P = ir.prefix
+    exe = d / f"main_{P}"
+    r = subprocess.run([CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", f"main_{P}.c", f"{P}.c",
+                        f"{P}_bind.c", "bg_integrator.c", "-lm", "-o", str(exe)], cwd=d, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     return exe
+
+
+@pytest.fixture(scope="module")
+def sdof_driver(tmp_path_factory):
+    return _build_driver(tmp_path_factory.mktemp("driver"), NETS / "sdof.toml")
 
 
 def _drive(exe, *args):
@@ -497,6 +501,8 @@ DRIVER_BAD_RECORDS = [  # (id, record text, PGA argument or None, fragment)
     ("text-in-data", _record_rows(lambda r: r.__setitem__(3, "0.03 abc")), None, "line 4: expected numbers"),
     ("three-columns", _record_rows(lambda r: r.__setitem__(3, "0.03 0.1 0.2")), None, "line 4: expected 2 columns"),
     ("one-column", _record_rows(lambda r: r.__setitem__(3, "0.03")), None, "line 4: expected 2 columns"),
+    ("two-acceleration-columns", "".join(f"{0.01 * i:.2f} 0.1 0.2\n" for i in range(50)), None,
+     "the record has 2 acceleration columns but the model has one ground motion"),
     ("one-sample", "0 1\n", None, "a record needs at least two samples, the file has 1"),
     ("all-zero-scaled", "".join(f"{0.01 * i:.2f} 0\n" for i in range(50)), "0.3", "every sample is zero"),
     ("nul-byte", "0 1\n0.01 \x002\n0.02 3\n", None, "line 2: expected numbers"),
@@ -519,7 +525,7 @@ def test_driver_refuses_bad_records_in_one_line_exit_2(sdof_driver, tmp_path, ro
     assert rc == 2 and not peaks, (rc, err)
     assert len(err.strip().splitlines()) == 1 and "bad.txt" in err and fragment in err, err
     with pytest.raises(RecordError):           # the Python reader refuses it too
-        r = read_record(rec)
+        r = read_record(rec).for_model(False, ["ground"])
         if pga:
             r.scaled_to_pga(float(pga))
 
@@ -560,3 +566,46 @@ def test_driver_reads_an_implausible_record_when_told_and_matches_simulate(sdof_
     assert peaks["disp"][0] == pytest.approx(pk["max"], rel=3e-12)       # measured 2.8e-13
     assert peaks["disp"][1] == pytest.approx(pk["min"], rel=3e-12)
     assert abs(pk["min"]) > 1.0
+
+
+def test_multi_support_driver_takes_a_column_per_support_matched_by_header_names(tmp_path):
+    """A multi-support model: one column per support, reordered by the header's names as
+    Record.for_supports does (the driver applied one column to every support and ignored the
+    others); a header or column count that does not fit is refused as simulate refuses it."""
+    from generator.errors import RecordError
+    from generator.model import load_model
+    from generator.motions.records import read_record
+    from generator.runtime import Options
+    topo = tmp_path / "multi.toml"
+    topo.write_text((REPO / "examples/two_span/bridge.toml").read_text().replace(
+        'excitation = "uniform"', 'excitation = "multi"'))
+    exe = _build_driver(tmp_path, topo)
+    cm = load_model(topo)
+    assert list(cm.ir.supports) == ["A1", "P1", "A2"]
+    t = 0.01 * np.arange(300)
+    cols = {"A1": np.sin(30 * t), "P1": 0.5 * np.sin(20 * t + 1), "A2": 0.8 * np.cos(25 * t)}
+
+    def write(name, order, header=True):
+        lines = ([f"# t {' '.join(order)}"] if header else []) + [
+            f"{ti:.2f} " + " ".join(f"{cols.get(s, cols['A1'])[i]:.6f}" for s in order) for i, ti in enumerate(t)]
+        (tmp_path / name).write_text("\n".join(lines) + "\n")
+        return tmp_path / name
+    reference = None
+    for path in (write("pos.txt", ["A1", "P1", "A2"], header=False), write("named.txt", ["P1", "A2", "A1"])):
+        rc, err, peaks = _drive(exe, path)
+        assert rc == 0, err
+        rec = read_record(path).for_model(True, ["A1", "P1", "A2"])
+        res = cm.simulate(rec.acc, rec.dt, Options(method="dopri5"))
+        for k, (mx, mn) in peaks.items():        # measured <= 3.7e-13 (peaks above 1e-12 m)
+            assert mx == pytest.approx(res.peak(k)["max"], rel=3e-12, abs=1e-15), k
+            assert mn == pytest.approx(res.peak(k)["min"], rel=3e-12, abs=1e-15), k
+        reference = reference or peaks
+        assert peaks == reference                 # the same motions, by name or by position
+    bad = [(write("x9.txt", ["P1", "A2", "X9"]), "the header names 'X9', not a support of the model"),
+           (write("twice.txt", ["P1", "A2", "A2"]), "the header names support 'A2' twice"),
+           (write("one.txt", ["A1"], header=False), "the record has 1 acceleration column but the model has 3 supports")]
+    for path, fragment in bad:
+        rc, err, peaks = _drive(exe, path)
+        assert rc == 2 and not peaks and len(err.strip().splitlines()) == 1 and fragment in err, err
+        with pytest.raises(RecordError):
+            read_record(path).for_model(True, ["A1", "P1", "A2"])

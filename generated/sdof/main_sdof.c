@@ -5,9 +5,10 @@
  *
  *   main_sdof [--allow-implausible-record] RECORD [PGA_G|- [rk4|dopri5 [DT_OR_RTOL]]]
  *
- * RECORD: two columns, time (s) and ground acceleration (m/s^2), separated by blanks or
- * commas, uniform sampling; lines starting with '#' are comments (of any length), as is the
- * rest of a line after '#'. PGA_G (optional): scale the record to that peak ground
+ * RECORD: time (s) and ground acceleration (m/s^2), separated by blanks or commas, uniformly
+ * sampled, two columns. Lines starting with '#' are comments (of any length), as is the rest
+ * of a line after '#'.
+ * PGA_G (optional): scale the record to that peak ground
  * acceleration in g, in (0, 5.0]; '-' keeps the record as it is. rk4 takes the time
  * step DT (s, at most the record's interval), dopri5 the relative tolerance RTOL in (0, 1)
  * (atol = 1e-2 RTOL). A record whose peak is above 5.0 g (cm/s^2 read as m/s^2) or whose
@@ -43,6 +44,14 @@ static const double defaults[SDOF_NP_USER] = {
     3947.8417604357433,
     0.05,
     9.81,
+};
+
+/* the model's supports, in the order of its inputs (a multi-support record is matched to them) */
+#define MULTI 0
+#define NSUP 1
+#define SUPPORT_LIST "ground"
+static const char *support_names[NSUP] = {
+    "ground",
 };
 
 static const char *prog = "main_sdof";
@@ -155,103 +164,157 @@ static int is_sep(char c)
     return c == ' ' || c == '\t' || c == '\v' || c == '\f' || c == '\r' || c == ',';
 }
 
-/* The record: t (s) and a (m/s^2) of every data line, uniformly sampled (the rules and the
- * messages of generator/motions/records.py). 0, or the exit code of a refusal. */
-static int read_record(const char *path, double **acc, long *n, double *dt, double *t0)
+/* the support names of a header line '# t A1 P1 ...' (more than one name after 't'), as
+ * records.py _header_names: the first such comment line of the file */
+static int header_names(const char *s, size_t len, char ***names, int *count)
+{
+    size_t p = 0, q;
+    int k = 0, first = 1;
+    char **out = NULL;
+    while (p < len) {
+        while (p < len && (s[p] == ' ' || s[p] == '\t' || s[p] == '\v' || s[p] == '\f' || s[p] == '\r')) ++p;
+        if (p >= len) break;
+        q = p;
+        while (q < len && !(s[q] == ' ' || s[q] == '\t' || s[q] == '\v' || s[q] == '\f' || s[q] == '\r')) ++q;
+        if (first) {
+            if (q - p != 1 || s[p] != 't') return 0;
+            first = 0;
+        } else {
+            char **no = realloc(out, sizeof(char *) * (size_t)(k + 1));
+            char *nm = malloc(q - p + 1);
+            if (!no || !nm) { free(nm); if (no) out = no; while (k > 0) free(out[--k]); free(out); return -1; }
+            out = no;
+            memcpy(nm, s + p, q - p);
+            nm[q - p] = '\0';
+            out[k++] = nm;
+        }
+        p = q;
+    }
+    if (k < 2) { while (k > 0) free(out[--k]); free(out); return 0; }
+    *names = out;
+    *count = k;
+    return 1;
+}
+
+/* The record: the time t (s) and the ground accelerations (m/s^2) of every data line, one
+ * column, or one per support of a multi-support model, uniformly sampled (the rules and the
+ * messages of generator/motions/records.py). *data holds n rows of *ncol numbers (time
+ * first); *names the supports a header line names (NULL: none). 0, or the exit code of a
+ * refusal. */
+static int read_record(const char *path, double **data, long *n, int *ncol, char ***names, int *nnames,
+                       double *dt, double *t0)
 {
     FILE *f = fopen(path, "rb");
     char *line = NULL;
     size_t cap = 1024, len = 0;
-    long scap = 4096, k = 0, ln = 0, total = 0, i;
+    long dcap = 8192, scap = 4096, k = 0, ln = 0, total = 0, i;
     long *lines = NULL;
-    double *a = NULL, *t = NULL, d0;
-    int rc = 0, got;
+    double *v = NULL, *row = NULL, d0;
+    int rc = 0, got, width = 0, rcap = 8;
+    *names = NULL;
+    *nnames = 0;
     if (!f) return refuse("%s: cannot open: %s", path, strerror(errno));
     line = malloc(cap);
-    a = malloc(sizeof(double) * (size_t)scap);
-    t = malloc(sizeof(double) * (size_t)scap);
+    v = malloc(sizeof(double) * (size_t)dcap);
     lines = malloc(sizeof(long) * (size_t)scap);
-    if (!line || !a || !t || !lines) { rc = refuse("%s: out of memory", path); goto done; }
+    row = malloc(sizeof(double) * (size_t)rcap);
+    if (!line || !v || !lines || !row) { rc = refuse("%s: out of memory", path); goto done; }
     while ((got = next_line(f, &line, &cap, &len, &total)) == 1) {
         size_t p = 0, q;
-        double vals[2];
         int nv = 0;
         ++ln;
         if (ln == 1 && len >= 3 && (unsigned char)line[0] == 0xEF && (unsigned char)line[1] == 0xBB
             && (unsigned char)line[2] == 0xBF)
             p = 3;                                       /* a UTF-8 byte-order mark */
         for (q = p; q < len; ++q)
-            if (line[q] == '#') { len = q; break; }      /* a comment, whole line or the rest of one */
+            if (line[q] == '#') {                        /* a comment, whole line or the rest of one */
+                size_t b = p;
+                while (b < q && is_sep(line[b]) && line[b] != ',') ++b;
+                if (b == q && !*names && header_names(line + q + 1, len - q - 1, names, nnames) < 0) {
+                    rc = refuse("%s: out of memory at line %ld", path, ln);
+                    goto done;
+                }
+                len = q;
+                break;
+            }
         while (p < len) {
+            double x = 0.0;
+            int why;
             while (p < len && is_sep(line[p])) ++p;
             if (p >= len) break;
             q = p;
             while (q < len && !is_sep(line[q])) ++q;
-            {
-                double v = 0.0;
-                int why = decimal(line + p, q - p, &v);
-                if (why == 1) {
-                    rc = refuse("%s: line %ld: expected numbers (time s, acceleration m/s^2), got '%s'", path, ln,
-                                excerpt(line + p, q - p));
-                    goto done;
-                }
-                if (why == 2) {
-                    rc = refuse("%s: line %ld: non-finite value '%s'", path, ln, excerpt(line + p, q - p));
-                    goto done;
-                }
-                if (nv < 2) vals[nv] = v;
-                ++nv;
+            why = decimal(line + p, q - p, &x);
+            if (why == 1) {
+                rc = refuse("%s: line %ld: expected numbers (time s, acceleration m/s^2), got '%s'", path, ln,
+                            excerpt(line + p, q - p));
+                goto done;
             }
+            if (why == 2) {
+                rc = refuse("%s: line %ld: non-finite value '%s'", path, ln, excerpt(line + p, q - p));
+                goto done;
+            }
+            if (nv == rcap) {
+                double *nr = realloc(row, sizeof(double) * (size_t)(rcap *= 2));
+                if (!nr) { rc = refuse("%s: out of memory at line %ld", path, ln); goto done; }
+                row = nr;
+            }
+            row[nv++] = x;
             p = q;
         }
         if (nv == 0) continue;                           /* blank or comment line */
-        if (nv != 2) {
-            rc = refuse("%s: line %ld: expected 2 columns (time s, acceleration m/s^2; this driver applies one "
-                        "motion to every support), got %d", path, ln, nv);
+        if (width == 0) width = nv;
+        if (nv != width || nv < 2) {
+            int want = width > 2 ? width : 2;
+            rc = refuse("%s: line %ld: expected %d columns (time s, acceleration m/s^2%s), got %d", path, ln, want,
+                        want > 2 ? " per support" : "", nv);
             goto done;
         }
         if (k == scap) {
-            double *na, *nt;
-            long *nl;
+            long *nl = realloc(lines, sizeof(long) * (size_t)(scap * 2));
+            if (!nl) { rc = refuse("%s: out of memory at line %ld", path, ln); goto done; }
+            lines = nl;
             scap *= 2;
-            na = realloc(a, sizeof(double) * (size_t)scap);
-            if (na) a = na;
-            nt = realloc(t, sizeof(double) * (size_t)scap);
-            if (nt) t = nt;
-            nl = realloc(lines, sizeof(long) * (size_t)scap);
-            if (nl) lines = nl;
-            if (!na || !nt || !nl) { rc = refuse("%s: out of memory at line %ld", path, ln); goto done; }
         }
-        t[k] = vals[0];
-        a[k] = vals[1];
+        while ((k + 1) * width > dcap) {
+            double *nd = realloc(v, sizeof(double) * (size_t)(dcap * 2));
+            if (!nd) { rc = refuse("%s: out of memory at line %ld", path, ln); goto done; }
+            v = nd;
+            dcap *= 2;
+        }
+        memcpy(v + k * width, row, sizeof(double) * (size_t)width);
         lines[k] = ln;
         ++k;
     }
     if (got == -1) { rc = refuse("%s: cannot read: %s", path, strerror(errno)); goto done; }
     if (got == -2) { rc = refuse("%s: out of memory at line %ld", path, ln + 1); goto done; }
     if (got == -3) { rc = refuse("%s: larger than %ld bytes, the limit of a record file", path, RECORD_LIMIT); goto done; }
+    if (k == 0) {
+        rc = refuse("%s: line %ld: no data lines (time s, acceleration m/s^2)", path, ln > 0 ? ln : 1);
+        goto done;
+    }
     if (k < 2) {
-        rc = refuse("%s: line %ld: a record needs at least two samples, the file has %ld", path, ln > 0 ? ln : 1, k);
+        rc = refuse("%s: line %ld: a record needs at least two samples, the file has %ld", path, lines[k - 1], k);
         goto done;
     }
     /* the time column: the first duplicate or step back, else the first unequal step */
     for (i = 1; i < k; ++i) {
-        double d = t[i] - t[i - 1];
+        double d = v[i * width] - v[(i - 1) * width];
         char b1[32], b2[32];
         if (d == 0) {
-            rc = refuse("%s: line %ld: duplicate time %s s (also on line %ld)", path, lines[i], num(b1, t[i]),
+            rc = refuse("%s: line %ld: duplicate time %s s (also on line %ld)", path, lines[i], num(b1, v[i * width]),
                         lines[i - 1]);
             goto done;
         }
         if (d < 0) {
             rc = refuse("%s: line %ld: time goes back (%s s after %s s); times must increase", path, lines[i],
-                        num(b1, t[i]), num(b2, t[i - 1]));
+                        num(b1, v[i * width]), num(b2, v[(i - 1) * width]));
             goto done;
         }
     }
-    d0 = t[1] - t[0];
+    d0 = v[width] - v[0];
     for (i = 2; i < k; ++i) {
-        double d = t[i] - t[i - 1];
+        double d = v[i * width] - v[(i - 1) * width];
         char b1[32], b2[32];
         if (fabs(d - d0) > STEP_REL_TOL * d0 + STEP_ABS_TOL) {
             rc = refuse("%s: line %ld: non-uniform time step (%s s, expected %s s); resample the record to one step",
@@ -259,28 +322,78 @@ static int read_record(const char *path, double **acc, long *n, double *dt, doub
             goto done;
         }
     }
-    *dt = (t[k - 1] - t[0]) / (double)(k - 1);
-    *t0 = t[0];
+    *dt = (v[(k - 1) * width] - v[0]) / (double)(k - 1);
+    *t0 = v[0];
     *n = k;
-    *acc = a;
-    a = NULL;
+    *ncol = width;
+    *data = v;
+    v = NULL;
 done:
+    if (rc) {
+        while (*nnames > 0) free((*names)[--*nnames]);
+        free(*names);
+        *names = NULL;
+    }
     fclose(f);
     free(line);
-    free(a);
-    free(t);
+    free(v);
+    free(row);
     free(lines);
     return rc;
 }
 
+/* the record's column of each of the model's supports (records.py Record.for_model and
+ * for_supports): by the header's names when it names them, else by position. 0, or the
+ * exit code of a refusal. */
+static int match_supports(const char *path, int nacc, char **names, int nnames, int *col)
+{
+    int j, i;
+    if (!MULTI) {
+        if (nacc != 1)
+            return refuse("%s: the record has %d acceleration columns but the model has one ground motion (uniform "
+                          "excitation): give a two-column record (time s, acceleration m/s^2)", path, nacc);
+        col[0] = 0;
+        return 0;
+    }
+    if (!names) {
+        if (nacc != NSUP)
+            return refuse("%s: the record has %d acceleration column%s but the model has %d support%s (%s)", path, nacc,
+                          nacc != 1 ? "s" : "", NSUP, NSUP != 1 ? "s" : "", SUPPORT_LIST);
+        for (j = 0; j < NSUP; ++j) col[j] = j;
+        return 0;
+    }
+    for (i = 0; i < nnames; ++i)
+        for (j = 0; j < i; ++j)
+            if (strcmp(names[i], names[j]) == 0)
+                return refuse("%s: the header names support '%s' twice", path, excerpt(names[i], strlen(names[i])));
+    if (nnames != nacc)
+        return refuse("%s: the header names %d supports but the file has %d acceleration column%s", path, nnames, nacc,
+                      nacc != 1 ? "s" : "");
+    for (i = 0; i < nnames; ++i) {
+        for (j = 0; j < NSUP && strcmp(names[i], support_names[j]) != 0; ++j) {}
+        if (j == NSUP)
+            return refuse("%s: the header names '%s', not a support of the model (the model's supports: %s)", path,
+                          excerpt(names[i], strlen(names[i])), SUPPORT_LIST);
+    }
+    for (j = 0; j < NSUP; ++j) {
+        for (i = 0; i < nnames && strcmp(names[i], support_names[j]) != 0; ++i) {}
+        if (i == nnames)
+            return refuse("%s: the header lacks '%s' (the model's supports: %s)", path, support_names[j], SUPPORT_LIST);
+        col[j] = i;
+    }
+    return 0;
+}
+
 /* a record that cannot be a ground motion in m/s^2 and s (generator/motions/records.py
  * check_plausible): 0, or the exit code of its refusal */
-static int check_plausible(const char *path, const double *a, long n, double dt)
+static int check_plausible(const char *path, const double *v, long n, int ncol, double dt)
 {
     static const char *override = "to read it anyway: --allow-implausible-record";
     double peak = 0.0;
     long i;
-    for (i = 0; i < n; ++i) if (fabs(a[i]) > peak) peak = fabs(a[i]);
+    int j;
+    for (i = 0; i < n; ++i)
+        for (j = 1; j < ncol; ++j) if (fabs(v[i * ncol + j]) > peak) peak = fabs(v[i * ncol + j]);
     if (peak > MAX_PGA_G * G_MS2) {
         const char *hint = 0.01 * peak <= MAX_PGA_G * G_MS2
             ? "looks like cm/s^2 read as m/s^2: divide the accelerations by 100"
@@ -311,6 +424,8 @@ int main(int argc, char **argv)
     double ymax[SDOF_NY], ymin[SDOF_NY], tmax[SDOF_NY], tmin[SDOF_NY];
     double xf[SDOF_NX], fx[SDOF_NX];
     double *rec = NULL, *acc = NULL, dt = 0.0, t0 = 0.0, amax = 0.0, scale = 1.0, pga = 0.0, step = 0.0;
+    char **names = NULL;
+    int ncol = 0, nnames = 0, col[NSUP];
     const char *method = "dopri5";
     long n = 0, i, j;
     int rc, k, nsup = m->nsup;
@@ -364,13 +479,18 @@ int main(int argc, char **argv)
         if (strcmp(method, "dopri5") == 0 && !(step < 1))
             return refuse("RTOL: a relative tolerance must be below 1, got %s", argv[4]);
     }
-    rc = read_record(argv[1], &rec, &n, &dt, &t0);
+    rc = read_record(argv[1], &rec, &n, &ncol, &names, &nnames, &dt, &t0);
     if (rc) return rc;
-    if (!allow_implausible && (rc = check_plausible(argv[1], rec, n, dt)) != 0) {
+    rc = match_supports(argv[1], ncol - 1, names, nnames, col);
+    while (nnames > 0) free(names[--nnames]);
+    free(names);
+    if (!rc && !allow_implausible) rc = check_plausible(argv[1], rec, n, ncol, dt);
+    if (rc) {
         free(rec);
         return rc;
     }
-    for (i = 0; i < n; ++i) if (fabs(rec[i]) > amax) amax = fabs(rec[i]);
+    for (i = 0; i < n; ++i)
+        for (j = 1; j < ncol; ++j) if (fabs(rec[i * ncol + j]) > amax) amax = fabs(rec[i * ncol + j]);
     if (pga > 0) {
         if (!(amax > 0)) {
             free(rec);
@@ -404,7 +524,7 @@ int main(int argc, char **argv)
     acc = malloc(sizeof(double) * (size_t)(n * nsup));
     if (!acc) { free(rec); return refuse("%s: out of memory", argv[1]); }
     for (i = 0; i < n; ++i)
-        for (j = 0; j < nsup; ++j) acc[i * nsup + j] = scale * rec[i];  /* the same motion at every support */
+        for (j = 0; j < nsup; ++j) acc[i * nsup + j] = scale * rec[i * ncol + 1 + col[j]];
 
     memcpy(p, defaults, sizeof defaults);
     sdof_derived_params(p);
