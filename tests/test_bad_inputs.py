@@ -317,7 +317,7 @@ FILE_ROWS = [  # (id, argv builder(tmp, record), fragment)
      "h.AT2: line 1"),
     ("record-three-columns-uniform-model", lambda t, r: ["simulate", SDOF, "--record", _w(t / "c3.txt", "".join(
         f"{0.01 * i:.2f} 0.1 0.2 0.3\n" for i in range(200)))], "c3.txt: the record has 3 acceleration columns"),
-    ("record-huge", lambda t, r: ["simulate", SDOF, "--record", _huge(t / "huge.txt")], "huge.txt: larger than 512 MiB"),
+    ("record-huge", lambda t, r: ["simulate", SDOF, "--record", _huge(t / "huge.txt")], "huge.txt: larger than 256 MiB"),
 ]
 
 
@@ -329,7 +329,7 @@ def _w(p: Path, text: str) -> Path:
 def _huge(p: Path) -> Path:
     """A sparse file one byte above the record limit (refused from its size, nothing read)."""
     with open(p, "wb") as f:
-        f.truncate(512 * 2**20 + 1)
+        f.truncate(256 * 2**20 + 1)
     return p
 
 

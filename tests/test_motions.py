@@ -254,3 +254,6 @@ def test_simqke_refuses_an_interval_its_record_could_not_be_read_back_with():
     assert why is not None and why.startswith("dt 5e-05 s is finer than any record bridgegen reads back"), why
     assert simqke.check_options(2.0, 1e-4) is None
     assert simqke.check_options(2.0, records.DT_MIN) is None
+    # and no record whose text could pass the 256 MiB a record file may have: 256 MiB / 50 bytes a line
+    assert simqke.check_options(53000.0, 0.01) is None                       # 5.30e6 samples
+    assert simqke.check_options(54000.0, 0.01).startswith("duration 54000 s / dt 0.01 s = 5.4e+06 samples: its text")

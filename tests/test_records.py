@@ -349,8 +349,8 @@ def test_an_endless_or_huge_record_is_refused_naming_the_file_and_the_limit(tmp_
         f.truncate(records.RECORD_LIMIT + 1)           # sparse: no disk used
     with pytest.raises(RecordError) as e:
         records.read_record(huge)
-    assert str(e.value).startswith(f"{huge}: larger than 512 MiB, the limit for a record file"), str(e.value)
-    monkeypatch.setattr(records, "RECORD_LIMIT", 2**20)     # the stream case, without reading 512 MiB of zeros
+    assert str(e.value).startswith(f"{huge}: larger than 256 MiB, the limit for a record file"), str(e.value)
+    monkeypatch.setattr(records, "RECORD_LIMIT", 2**20)     # the stream case, without reading 256 MiB of zeros
     with pytest.raises(RecordError, match=r"^/dev/zero: larger than 1 MiB, the limit for a record file"):
         records.read_record("/dev/zero")
     for argv in (["simulate", SDOF, "--record", "/dev/zero"], ["spectrum", "/dev/zero"]):     # the CLI

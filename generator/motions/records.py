@@ -46,12 +46,17 @@ from ..constants import G, G_STANDARD, MAX_PGA  # noqa: E402 (m/s^2: "in g" / AT
 # G_STANDARD: see generator/constants.py
 """m/s^2: standard gravity (exact, CGPM 1901), the unit 'g' of record files (PEER AT2)."""
 
-RECORD_LIMIT = 512 * 2**20
+RECORD_LIMIT = 256 * 2**20
 """bytes: the largest record file read; a larger file or an endless stream (``/dev/zero``) is
-refused before parsing. The longest record bridgegen itself writes (SIMQKE, at most 10^7
-samples, :data:`generator.motions.simqke.MAX_RECORD_SAMPLES`, about 40 bytes a text line) must
-read back; the longest real records are 10^5 samples (1-5 MB). Parsing a file at the limit
-takes a few GB of memory (about 6 times its size)."""
+refused before parsing. The longest real records are about 10^5 samples (1-5 MB); a text line
+bridgegen writes is at most :data:`TEXT_LINE_BYTES`, so the SIMQKE rules
+(:func:`generator.motions.simqke.check_options`) keep a generated record below the limit.
+Parsing a file at the limit takes about 6 times its size in memory (measured: 350 MB for 58 MB
+of text). The generated drivers (``main_<model>.c``) embed this number."""
+
+TEXT_LINE_BYTES = 50
+"""bytes: the longest line of a one-column text record written by :func:`write_text` (two
+``repr`` doubles of at most 24 characters, a space and the newline)."""
 
 DT_MIN, DT_MAX = 1e-4, 0.1
 """s: the plausible sampling intervals of a record. Real accelerograms are sampled every 0.001 s

@@ -38,7 +38,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .records import DT_MIN, Record
+from .records import DT_MIN, RECORD_LIMIT, TEXT_LINE_BYTES, Record
 from .spectra import Spectrum, response_spectrum
 
 
@@ -103,6 +103,10 @@ def check_options(duration, dt) -> str | None:
     if not MIN_RECORD_SAMPLES <= n <= MAX_RECORD_SAMPLES:
         return (f"duration {duration:g} s / dt {dt:g} s = {n:.3g} samples; a record needs {MIN_RECORD_SAMPLES} to "
                 f"{MAX_RECORD_SAMPLES:.0e}")
+    if n * TEXT_LINE_BYTES > RECORD_LIMIT:      # written as text, it must read back (records.RECORD_LIMIT)
+        return (f"duration {duration:g} s / dt {dt:g} s = {n:.3g} samples: its text file could exceed the "
+                f"{RECORD_LIMIT // 2**20} MiB a record file may have (at most {RECORD_LIMIT // TEXT_LINE_BYTES:.3g} "
+                f"samples)")
     return None
 
 
