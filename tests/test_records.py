@@ -439,3 +439,31 @@ def test_a_start_time_the_run_cannot_resolve_is_refused():
                       ("0", "must be a finite number, got '0'")]:
         with pytest.raises(IntegrationError, match=re.escape(words)):
             cm.simulate(acc, 0.01, t0=t0)
+
+
+def test_a_class_file_source_applies_the_rules_and_takes_the_override(tmp_path):
+    """Fragility class files (records.source = 'files') read every record at load: a cm/s^2
+    record is refused naming it; records.allow_implausible = true reads it, and the workers'
+    reader (_load_record) is told so through the record list."""
+    import tomllib
+    from generator import fragility as F
+    from generator.errors import BridgegenError
+    example = REPO / "examples" / "class_msss" / "class.toml"
+    recs = tmp_path / "recs"
+    recs.mkdir()
+    _write(recs, "cm.txt", _sine_text(294.0))
+    d = tomllib.loads(example.read_text())
+    d["records"] = {"source": "files", "path": str(recs), "factors": [1.0]}
+    with pytest.raises(BridgegenError, match=r"recs/cm\.txt: peak acceleration 294 m/s\^2"):
+        F.load_class(tmp_path / "class.toml", d)
+    d["records"]["allow_implausible"] = True
+    cls = F.load_class(tmp_path / "class.toml", d)
+    assert cls.records["allow_implausible"] is True
+    (entry,) = F.record_list(cls, tmp_path / "out")
+    assert entry["allow_implausible"] is True
+    acc, dt, _ = F._load_record(entry["file"], entry["factor"], entry["allow_implausible"])
+    assert dt == pytest.approx(0.01, rel=1e-12)
+    np.testing.assert_array_equal(acc, np.loadtxt(recs / "cm.txt")[:, 1])      # as written, factor 1
+    d["records"]["allow_implausible"] = 1
+    with pytest.raises(BridgegenError, match="records.allow_implausible"):
+        F.load_class(tmp_path / "class.toml", d)
