@@ -219,8 +219,9 @@ def test_corrupt_and_truncated_results_are_detected_and_recomputed(base, tmp_pat
     b.write_text(json.dumps(d))
     # temporary files of a killed run
     stale = [out / "store" / "results" / ".x.json.abc123.tmp", out / "records" / ".L0_R01_x.txt.q.tmp",
-             out / "tables" / ".units.md.zz.tmp"]
-    for p in stale:
+             out / "tables" / ".units.md.zz.tmp", out / "figures" / ".peaks_units.png.k9.tmp"]
+    (out / "figures").mkdir(exist_ok=True)
+    for p in stale:           # the figure's: what report._save leaves when killed (issue 21; was tmpXXXX.png)
         p.write_text("partial")
     r = subprocess.run([sys.executable, "-m", "generator", "study", "--status", str(out)], cwd=REPO,
                        capture_output=True, text=True)
@@ -230,7 +231,7 @@ def test_corrupt_and_truncated_results_are_detected_and_recomputed(base, tmp_pat
     st = summ["store"]
     assert st["recomputed"] == 2 and st["kept"] == 10 and st["reasons"] == {"corrupt": 2}
     assert sorted(c.split(":")[1].strip() for c in st["corrupt"]) == ["checksum mismatch", "not valid JSON (truncated?)"]
-    assert st["cleaned_temp_files"] == 3 and not any(p.exists() for p in stale)
+    assert st["cleaned_temp_files"] == 4 and not any(p.exists() for p in stale)
     assert sorted(p.name for p in (out / "store" / "corrupt").iterdir()) == sorted([a.name, b.name])
     r = subprocess.run([sys.executable, "-m", "generator", "study", "--status", str(out)], cwd=REPO,
                        capture_output=True, text=True)
