@@ -575,3 +575,6 @@ def test_one_set_of_simqke_length_rules_for_motions_studies_and_classes(tmp_path
         F.load_class(REPO / "examples/class_msss/class.toml", d)
     assert why in str(ei.value) and f"records.{key}" in str(ei.value)
     assert not (tmp_path / "m").exists() and not (tmp_path / "o").exists()
+    from generator.motions import simqke, spectra
+    with pytest.raises(ValueError, match=re.escape(why)):          # and the API's door
+        simqke.generate(spectra.moct2005(0.3), 1, simqke.SimqkeOptions(duration=duration, dt=dt))

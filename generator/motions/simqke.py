@@ -197,6 +197,9 @@ def final_velocity_displacement(a: np.ndarray, dt: float) -> tuple[float, float,
 def generate(spec: Spectrum, seed: int, opts: SimqkeOptions | None = None, name: str = "") -> tuple[Record, dict]:
     """One spectrum-compatible record scaled to the spectrum's PGA. Returns (record, info)."""
     o = opts or SimqkeOptions()
+    why = check_options(o.duration, o.dt)
+    if why:             # the API's door too (the CLI and the file loaders say it first, naming their key)
+        raise ValueError(f"SIMQKE options: {why}")
     rng = np.random.default_rng(seed)
     best = None
     passes = 0
