@@ -42,6 +42,17 @@ class CompiledModel:
     build_hit: bool
     timings: dict = field(default_factory=dict)
     symbolic: SymbolicModel | None = None
+    source_sha256: str | None = None     # sha256 of the topology bytes it was built from (None: a dict)
+
+    def with_source(self, sha: str | None) -> "CompiledModel":
+        """This model labelled with the sha256 of the topology bytes it came from (a shallow
+        copy: the library, its bindings and the IR are shared)."""
+        if self.source_sha256 == sha:
+            return self
+        c = object.__new__(type(self))
+        c.__dict__.update(self.__dict__)
+        c.source_sha256 = sha
+        return c
 
     def __post_init__(self):
         P = self.ir.prefix
@@ -292,12 +303,33 @@ class CompiledModel:
                 rows = list(ex.map(_run_one, jobs))
         else:
             rows = [_run_one(j) for j in jobs]
-        dtype = [("record", "U128")] + [(n, "f8") for n in names]
-        return np.array([tuple(r) for r in rows], dtype=dtype)
+        labels = _record_labels(recs)
+        width = max([len(x) for x in labels] + [1])
+        dtype = [("record", f"U{width}")] + [(n, "f8") for n in names]
+        return np.array([(lab, *r[1:]) for lab, r in zip(labels, rows)], dtype=dtype)
 
     def __reduce__(self):
         """Pickled as (library, metadata): a worker reopens the built model from the cache."""
         return (load_prebuilt, (str(self.path), self.ir.metadata(), self.backend))
+
+
+def _record_labels(recs: list) -> list[str]:
+    """One distinct label per record of :meth:`CompiledModel.run_many`: a path as given (never
+    cut, never its file name alone: two folders may hold the same name), a Record's name, an
+    (acc, dt) pair ``array[i]``; a label that still occurs twice (the same file twice, two
+    Records of one name) gets `` #i`` (its position) on every occurrence."""
+    labels = []
+    for i, r in enumerate(recs):
+        if isinstance(r, (str, Path)):
+            labels.append(str(r))
+        elif isinstance(r, tuple):
+            labels.append(f"array[{i}]")
+        else:
+            labels.append(str(getattr(r, "name", "") or f"record[{i}]"))
+    seen: dict[str, int] = {}
+    for lab in labels:
+        seen[lab] = seen.get(lab, 0) + 1
+    return [f"{lab} #{i}" if seen[lab] > 1 else lab for i, lab in enumerate(labels)]
 
 
 def _run_one(job) -> list:
@@ -325,8 +357,9 @@ def load_prebuilt(lib_path: str | Path, metadata: dict, backend: str = "c") -> C
 
 
 def load_model(path: str | Path, variant: str | None = None, backend: str = "c", energy: bool = True,
-               cached: bool = True) -> CompiledModel:
+               cached: bool = True, data: bytes | None = None) -> CompiledModel:
     """The model of a topology file, from the input-keyed cache when possible
-    (:func:`generator.pipeline.load_model`)."""
+    (:func:`generator.pipeline.load_model`); the file is read once (``data``: its bytes when
+    the caller has them), and ``cm.source_sha256`` is the sha256 of those bytes."""
     from . import pipeline
-    return pipeline.load_model(path, variant, backend, energy, cached)
+    return pipeline.load_model(path, variant, backend, energy, cached, data)

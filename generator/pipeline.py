@@ -62,10 +62,11 @@ def input_key(text: bytes, variant: str | None, backend: str, energy: bool) -> s
 
 
 # --- the phases ---------------------------------------------------------------------------
-def load(path: str | Path, variant: str | None = None):
-    """Phase 'load': a validated network (see :mod:`generator.topology`)."""
+def load(path: str | Path, variant: str | None = None, data: bytes | None = None):
+    """Phase 'load': a validated network (see :mod:`generator.topology`); ``data``: the
+    file's bytes when the caller has read them already."""
     from . import topology
-    return topology.load(path, variant)
+    return topology.load(path, variant, data)
 
 
 def lower(net, energy: bool = True, timings: dict | None = None):
@@ -144,22 +145,24 @@ def _entry_path(key: str) -> Path:
 
 
 def load_model(path: str | Path, variant: str | None = None, backend: str = "c", energy: bool = True,
-               cached: bool = True):
+               cached: bool = True, data: bytes | None = None):
     """The model of a topology file: from the input-keyed cache when it has it (no sympy),
     else through every phase (see the module docstring). ``cached=False`` always derives
-    (the returned model then carries its full IR and symbolic model)."""
+    (the returned model then carries its full IR and symbolic model).
+
+    The file is read once (``data``: its bytes, when the caller has read them for its own
+    provenance): the cache key, the build and ``cm.source_sha256`` all come from the same
+    bytes, so a file that changes between two reads (a FIFO, an editor saving) can never be
+    built as one content and cached under another, and ``/dev/stdin`` works."""
+    from .source import read_source_bytes, sha256_hex
     t0 = time.perf_counter()
     if variant is not None and not isinstance(variant, str):
         raise TopologyError(f"variant must be a name (string) or None, got {variant!r}", str(path), "variant")
     if backend not in ("c", "casadi"):
         raise TopologyError(f"unknown backend {backend!r} (c or casadi)", str(path), "backend")
-    try:
-        text = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise TopologyError("file not found", str(path)) from None
-    except OSError as exc:
-        raise TopologyError(f"cannot read file: {exc.strerror}", str(path)) from None
+    text = read_source_bytes(path) if data is None else bytes(data)
     key = input_key(text, variant, backend, energy)
+    sha = sha256_hex(text)
     if cached and ("input", key) in _MEMO:
         return _MEMO[("input", key)]
     entry = _entry_path(key)
@@ -169,19 +172,22 @@ def load_model(path: str | Path, variant: str | None = None, backend: str = "c",
             if rec.get("key") == key:
                 cm = open_prebuilt(rec["library"], rec["metadata"], backend)
                 cm.timings.setdefault("cache_hit_s", time.perf_counter() - t0)
+                cm = cm.with_source(sha)
                 _MEMO[("input", key)] = cm
                 return cm
         except (OSError, ValueError, KeyError, TypeError, BuildError):
             pass        # unreadable, stale or its library is gone: rebuild below
     timings = {"load_s": 0.0}
     t1 = time.perf_counter()
-    net = load(path, variant)
+    net = load(path, variant, text)
     timings["load_s"] = time.perf_counter() - t1
     cm = compile_network(net, backend, energy)
     for k, v in timings.items():
         cm.timings.setdefault(k, v)
+    cm = cm.with_source(sha)
     from .io import write_atomic
     write_atomic(entry, json.dumps({"key": key, "library": str(cm.path), "backend": backend,
-                                    "source": str(path), "metadata": cm.ir.metadata()}) + "\n")
+                                    "source": str(path), "source_sha256": sha,
+                                    "metadata": cm.ir.metadata()}) + "\n")
     _MEMO[("input", key)] = cm
     return cm

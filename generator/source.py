@@ -29,6 +29,7 @@ class Source:
 
     file: str
     text: str = ""
+    sha256: str = ""        # of the bytes the description was parsed from ("" for a dict)
 
     def line_of(self, key: str) -> int | None:
         """Best-effort line number of a dotted key such as ``units[1].cap_mass`` in the source."""
@@ -105,25 +106,50 @@ def parse_linear_expr(src: Source, text: Any, key: str, allowed: dict[str, sp.Sy
         raise src.error(key, str(exc)) from None
 
 
-def read_toml(path: str | Path) -> tuple[dict, Source]:
-    p = Path(path)
+TOML_LIMIT = 8 * 2**20      # bytes: a description file is a few kB; a stream such as /dev/zero is refused
+
+
+def read_source_bytes(path: str | Path, limit: int = TOML_LIMIT, what: str = "TOML file") -> bytes:
+    """The bytes of a description file, read once and at most ``limit`` bytes (a larger file
+    or an endless stream is refused with a TopologyError naming the file and the limit). Every
+    consumer (the model-cache key, the build, the provenance) works from these bytes, so a
+    file edited or served differently between two reads cannot mix two models."""
     try:
-        text = p.read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            data = f.read(limit + 1)
     except FileNotFoundError:
         raise TopologyError("file not found", str(path)) from None
     except IsADirectoryError:
-        raise TopologyError("is a folder, not a TOML file", str(path)) from None
+        raise TopologyError(f"is a folder, not a {what}", str(path)) from None
+    except OSError as exc:
+        raise TopologyError(f"cannot read file: {exc.strerror or exc}", str(path)) from None
+    if len(data) > limit:
+        raise TopologyError(f"larger than {limit // 2**20} MiB: is this a {what}? (bridgegen reads at most "
+                            f"{limit} bytes of it)", str(path))
+    return data
+
+
+def sha256_hex(data: bytes) -> str:
+    import hashlib
+    return hashlib.sha256(data).hexdigest()
+
+
+def read_toml(path: str | Path, data: bytes | None = None) -> tuple[dict, Source]:
+    """Parse a TOML description file as data. ``data``: its bytes, when the caller has read
+    them already (:func:`read_source_bytes`); the file is then not read again."""
+    if data is None:
+        data = read_source_bytes(path)
+    try:
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise TopologyError(f"not UTF-8 text (byte {exc.start}): is this a TOML file?", str(path)) from None
-    except OSError as exc:
-        raise TopologyError(f"cannot read file: {exc.strerror}", str(path)) from None
     try:
-        data = tomllib.loads(text)
+        parsed = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise TopologyError(f"TOML syntax error: {exc}", str(path)) from None
     except RecursionError:
         raise TopologyError("TOML nested too deeply", str(path)) from None
-    return data, Source(str(path), text)
+    return parsed, Source(str(path), text, sha256_hex(data))
 
 
 # units of other systems: bridgegen computes in kN, m, s, t and never converts a parameter

@@ -79,9 +79,12 @@ class StudySpec:
     file: str = ""
     params: dict = field(default_factory=dict)      # run-time parameter overrides {name: value}, every variant
     models: dict = field(default_factory=dict)      # variant -> {"lib": path, "metadata": dict}, set by the runner
+    file_sha256: str = ""       # of the study-file bytes this spec was parsed from (provenance)
 
     def to_dict(self) -> dict:
-        return dict(self.__dict__)
+        d = dict(self.__dict__)
+        d.pop("file_sha256", None)
+        return d
 
 
 MAX_LEVEL = MAX_PGA      # g: no study level above this is an earthquake (constants.MAX_PGA)
@@ -219,7 +222,7 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     spec = StudySpec(name=str(st["name"]), topology=str(topo), variants=variants, levels=[float(v) for v in levels],
                      scaling=scaling, outputs=list(st["outputs"]), records=dict(rec), integrator=dict(integ),
                      fit=stt.get("fit", "moments"), probability=float(stt.get("probability", 0.9)), limits=limits,
-                     histories=hist, file=str(p.resolve()))
+                     histories=hist, file=str(p.resolve()), file_sha256=src.sha256)
     if rec.get("source") == "folder":
         spec.records["path"] = str((p.parent / rec["path"]).resolve())
     for k, v in (overrides or {}).items():
@@ -758,6 +761,15 @@ def _file_sha(path) -> str | None:
         return None
 
 
+def _models_topology_sha(models: dict, spec: StudySpec) -> str | None:
+    """The sha256 of the topology bytes the study's models were built from (read once, in
+    :func:`_build_models`), not of the file as it is now: provenance names what was run."""
+    for m in models.values():
+        if m.get("topology_sha256"):
+            return m["topology_sha256"]
+    return _file_sha(spec.topology)
+
+
 def _integrator(spec: StudySpec) -> dict:
     from .defaults import integrator_settings
     return integrator_settings(spec.integrator)
@@ -770,14 +782,16 @@ def _build_models(spec: StudySpec, store: Path) -> dict:
     """Build every variant once here (workers load the libraries without deriving); returns
     variant -> model info with the model hash and the full parameter vector."""
     from .model import load_model
+    from .source import read_source_bytes, sha256_hex
     models = {}
-    topo_sha = _file_sha(spec.topology)
+    topo_bytes = read_source_bytes(spec.topology)     # read once: the models and the provenance share these bytes
+    topo_sha = sha256_hex(topo_bytes)
     known: set = set()
     for v in spec.variants:
         key = (topo_sha, str(v))        # a topology is one file: same bytes, same model (once per process)
         cm = _BUILT.get(key)
         if cm is None or not Path(cm.path).exists():
-            cm = _BUILT[key] = load_model(spec.topology, v)
+            cm = _BUILT[key] = load_model(spec.topology, v, data=topo_bytes)
         md_text = json.dumps(cm.ir.metadata()) + "\n"
         md_sha = _sha(md_text)
         mf = store / "models" / f"{md_sha}.json"      # by content hash, never by a sanitised name
@@ -786,6 +800,7 @@ def _build_models(spec: StudySpec, store: Path) -> dict:
         models[str(v)] = {"lib": str(cm.path), "metadata_file": str(mf), "metadata_sha256": md_sha, "_text": md_text,
                           "model_hash": cm.ir.model_hash(), "params": {**cm.defaults(), **over},
                           "param_vector": [float(x) for x in p], "topology": spec.topology, "variant": v,
+                          "topology_sha256": topo_sha,
                           "name": cm.name, "supports": list(cm.ir.supports) if cm.ir.multi else None}
         known |= set(cm.param_names)
         if spec.records.get("source") == "simqke" and cm.ir.multi and len(cm.ir.supports) > 1:
@@ -1028,8 +1043,8 @@ def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force) -> di
         store_info.update(kept=len(kept), recomputed=len(todo), reasons=reasons, changed=changed,
                           corrupt=corrupt, message=msg)
         manifest = {"format": STORE_FORMAT, "study": spec.name, "study_file": spec.file,
-                    "study_file_sha256": _file_sha(spec.file) if spec.file else None,
-                    "topology": spec.topology, "topology_sha256": _file_sha(spec.topology),
+                    "study_file_sha256": (spec.file_sha256 or _file_sha(spec.file)) if spec.file else None,
+                    "topology": spec.topology, "topology_sha256": _models_topology_sha(models, spec),
                     "spec": {k: v for k, v in spec.to_dict().items() if k != "models"}, "components": comps,
                     "plan": {t["fingerprint"]: t["task"] for t in tasks}, "software": _software(),
                     "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
@@ -1094,8 +1109,8 @@ def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force) -> di
         if (out / "tables" / f"{tname}.csv").exists():
             tables[f"tables/{tname}.csv"] = tables[f"tables/{tname}.md"] = fps
     summary["provenance"] = {"software": _software(), "machine": _machine(), "timings": timings,
-                             "study_file_sha256": _file_sha(spec.file) if spec.file else None,
-                             "topology_sha256": _file_sha(spec.topology), "tables": tables,
+                             "study_file_sha256": (spec.file_sha256 or _file_sha(spec.file)) if spec.file else None,
+                             "topology_sha256": _models_topology_sha(models, spec), "tables": tables,
                              "models": {v: {"model_hash": m["model_hash"], "name": m["name"],
                                             "metadata_sha256": m["metadata_sha256"]} for v, m in models.items()}}
     _put(out / "summary.json", json_text(summary, indent=1))

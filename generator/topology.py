@@ -171,7 +171,9 @@ def _build(merged: dict, src: Source, name: str, used: str | None, file: str) ->
     raise src.error("model.level", f"unknown level '{level}'; use 'bridge' or 'network'")
 
 
-def load(path: str | Path, variant: str | None = None) -> Network:
-    """Load and validate a topology TOML file into a :class:`Network`."""
-    data, src = read_toml(path)
+def load(path: str | Path, variant: str | None = None, data: bytes | None = None) -> Network:
+    """Load and validate a topology TOML file into a :class:`Network`; ``data``: the file's
+    bytes when the caller has read them (the model-cache key and the build then come from the
+    same bytes: :func:`generator.pipeline.load_model`)."""
+    data, src = read_toml(path, data)
     return load_dict(data, src.file, variant, src.text)

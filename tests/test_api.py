@@ -213,3 +213,121 @@ deformation = "uA"
     assert r1.peak("uA") == r2.peak("uA") and r1.peak("uB") == r2.peak("uB")
     # the two oscillators are equal and linear: B's motion is 10 x A's (by position it was 0.1)
     assert r1.peak("uB")["absmax"] / r1.peak("uA")["absmax"] == pytest.approx(10.0, rel=2e-15)   # measured 2.2e-16
+
+
+# --- issue 21: read once, mode vectors checked, labels that cannot collide -----------------------------------
+
+def _stiffer(text: str, factor: float) -> str:
+    """The sdof topology with its spring ``factor`` times stiffer (k's value multiplied)."""
+    import re
+    m = re.search(r"(\bk\s*=\s*\{\s*value\s*=\s*)([0-9.eE+-]+)", text)
+    assert m, "sdof.toml: the k parameter's inline table moved; update this test"
+    return text[: m.start(2)] + repr(float(m.group(2)) * factor) + text[m.end(2):]
+
+
+def test_a_topology_is_read_once_so_a_fifo_cannot_cache_one_model_under_another(tmp_path, monkeypatch):
+    """A FIFO serving the real file on its first open and a 100x stiffer one on the second
+    (39eade6 opened it twice: keyed the cache on the first bytes, built the second, and later
+    runs of the real file got the stiff model's peak). Read once, the FIFO's model is the
+    real one's, and the real file's later run is its own."""
+    import os
+    import threading
+    from generator.model import load_model
+    from generator import pipeline
+    monkeypatch.setenv("BRIDGEGEN_CACHE", str(tmp_path / "cache"))
+    pipeline._MEMO.clear()
+    real = SDOF.read_text()
+    stiff = _stiffer(real, 100.0)
+    fifo = tmp_path / "bridge.toml"
+    os.mkfifo(fifo)
+    served = []
+
+    def serve():
+        import time
+        for text in (real, stiff):          # the second open (if any) gets the other model
+            with open(fifo, "w") as f:
+                f.write(text)
+            served.append(text is stiff)
+            time.sleep(0.3)                 # let the reader see EOF before the FIFO is opened again
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    via_fifo = load_model(fifo).simulate(ACC, 0.01).peak("disp")["absmax"]
+    real_file = tmp_path / "real.toml"
+    real_file.write_text(real)
+    stiff_file = tmp_path / "stiff.toml"
+    stiff_file.write_text(stiff)
+    pipeline._MEMO.clear()
+    want = load_model(real_file, cached=False).simulate(ACC, 0.01).peak("disp")["absmax"]
+    stiff_peak = load_model(stiff_file, cached=False).simulate(ACC, 0.01).peak("disp")["absmax"]
+    assert served == [False], "the topology was opened more than once"
+    assert stiff_peak < 0.2 * want          # the two models differ (measured ratio ~0.01)
+    assert via_fifo == pytest.approx(want, rel=1e-12)      # the same bytes: the same numbers (bit-equal measured)
+    pipeline._MEMO.clear()
+    again = load_model(real_file).simulate(ACC, 0.01).peak("disp")["absmax"]   # a cache hit keyed on the real bytes
+    assert again == pytest.approx(want, rel=1e-12)
+    fd = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)    # release the server thread, which waits for a 2nd reader
+    th.join(timeout=5)
+    os.close(fd)
+
+
+def test_a_model_reports_the_sha256_of_the_bytes_it_was_built_from(tmp_path, monkeypatch):
+    import hashlib
+    from generator.model import load_model
+    monkeypatch.setenv("BRIDGEGEN_CACHE", str(tmp_path / "cache"))
+    data = SDOF.read_bytes()
+    cm = load_model(SDOF, data=data)
+    assert cm.source_sha256 == hashlib.sha256(data).hexdigest()
+    edited = tmp_path / "e.toml"
+    edited.write_bytes(data + b"\n# an edit\n")
+    assert load_model(edited).source_sha256 == hashlib.sha256(data + b"\n# an edit\n").hexdigest()
+
+
+def test_simulate_from_stdin_reads_the_topology_once(tmp_path):
+    """`cat bridge.toml | bridgegen simulate /dev/stdin` (39eade6: "missing [model] table",
+    the second read found the pipe empty); the peak equals the file's."""
+    import os
+    rec = tmp_path / "rec.txt"
+    rec.write_text("".join(f"{t:.4f} {a:.10g}\n" for t, a in zip(T, ACC)))
+    env = {**os.environ, "BRIDGEGEN_CACHE": str(tmp_path / "cache")}
+    cmd = [sys.executable, "-m", "generator", "simulate"]
+    via_pipe = subprocess.run(cmd + ["/dev/stdin", "--record", str(rec), "--json"], input=SDOF.read_text(),
+                              cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert via_pipe.returncode == 0, via_pipe.stderr
+    direct = subprocess.run(cmd + [str(SDOF), "--record", str(rec), "--json"], cwd=REPO, env=env,
+                            capture_output=True, text=True, timeout=300)
+    a = json.loads(via_pipe.stdout)["peaks"]["disp"]["absmax"]
+    b = json.loads(direct.stdout)["peaks"]["disp"]["absmax"]
+    assert a == b and a > 0
+
+
+def test_d0_is_checked_against_the_mode_variables(won):
+    from generator.errors import IntegrationError
+    cm = won("N-L")
+    nd = cm.dims["nd"]
+    d_ok = cm.init_modes(0.0, cm.init_state(cm.params()), cm.params(), np.zeros(1))
+    base = cm.simulate(ACC, 0.01, d0=d_ok).peak("unit.A1")["absmax"]
+    assert base == cm.simulate(ACC, 0.01).peak("unit.A1")["absmax"]     # the modes init_modes gives
+    for bad in ([], list(d_ok[:-1]), list(d_ok) + [0.0], [0.5] + list(d_ok[1:]), [99.0] + list(d_ok[1:]),
+                [-1.0] + list(d_ok[1:]), [float("nan")] * nd, [[0.0] * nd]):
+        with pytest.raises(IntegrationError, match="d0"):
+            cm.simulate(ACC, 0.01, d0=bad)
+
+
+def test_run_many_labels_are_distinct_and_uncut(tmp_path):
+    """Two files of one name in two folders, a path longer than 128 characters, the same file
+    twice: 39eade6 labelled Path records by file name and cut paths to 128 characters, so rows
+    with different peaks shared a label."""
+    import generator as b
+    m = b.load(SDOF)
+    deep = tmp_path / ("d" * 120) / "x"
+    (tmp_path / "a").mkdir()
+    deep.mkdir(parents=True)
+    f1, f2, f3 = tmp_path / "a" / "rec.txt", deep / "rec.txt", tmp_path / "a" / "rec2.txt"
+    for f, s in ((f1, 1.0), (f2, 2.0), (f3, 1.0)):
+        f.write_text("".join(f"{t:.4f} {s * a:.10g}\n" for t, a in zip(T, ACC)))
+    res = m.run_many([f1, f2, str(f3), f1, (ACC, 0.01)], outputs=["disp"])
+    labels = list(res["record"])
+    assert len(set(labels)) == 5
+    assert labels[1] == str(f2) and len(labels[1]) > 128
+    assert labels[0] == f"{f1} #0" and labels[3] == f"{f1} #3" and labels[4] == "array[4]"
+    assert res["disp"][1] == pytest.approx(2.0 * res["disp"][0], rel=1e-9)    # linear model: measured 1e-15

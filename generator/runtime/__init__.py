@@ -137,7 +137,7 @@ class Options:
     Bounds: ``max_steps`` is the step budget (accepted + rejected steps; 0: the default,
     ceil(duration / h_floor) + 1e5 for dopri5 with ``h_floor`` 0 meaning 1e-6 s, and
     2 ceil(duration / dt) + 1e5 for rk4, capped at 1e9); ``hmin`` (s) the smallest step dopri5
-    may retry; ``max_wall`` a wall-clock limit (s, 0: none, checked every 256 steps);
+    may retry; ``max_wall`` a wall-clock limit (s, 0: none, checked every 1024 model calls, inside a step too);
     ``max_output_bytes`` the largest buffer of sampled outputs (bytes, default 2 GiB);
     ``handle_sigint``: Ctrl-C stops the run with Interrupted (main thread only).
     """
@@ -591,6 +591,28 @@ def _cascade_hint(cm, msg: str, t_fail: float, ev_t: np.ndarray, ev_g: np.ndarra
     return "; " + "; ".join(parts)
 
 
+def _check_modes(cm, d0) -> np.ndarray:
+    """``d0`` as the C integrator's mode vector, after checking it: one entry per mode variable
+    of the model (the C code reads exactly that many: a shorter array would be read past its
+    end), each a whole number naming one of that variable's modes (``cm.ir.modes[i].doc``)."""
+    modes = list(cm.ir.modes)
+    nd = len(modes)
+    try:
+        d0a = np.array(d0, dtype=float).reshape(-1) if np.ndim(d0) <= 1 else None
+    except (TypeError, ValueError):
+        d0a = None
+    if d0a is None or np.ndim(d0) != 1 or d0a.shape != (nd,):
+        raise IntegrationError(f"{cm.name}: d0 must be {nd} mode numbers, one per mode variable "
+                               f"({', '.join(m.name for m in modes) or 'none'}), got "
+                               f"{'shape ' + str(np.shape(d0)) if np.ndim(d0) else repr(d0)}")
+    for i, (m, v) in enumerate(zip(modes, d0a)):
+        names = [s for s in (m.doc or "").split(",") if s]
+        if not (math.isfinite(v) and v == int(v) and 0 <= v < max(len(names), 1)):
+            raise IntegrationError(f"{cm.name}: d0[{i}] ({m.name}) = {v!r} is not a mode number: 0 to "
+                                   f"{max(len(names), 1) - 1} ({', '.join(names)})")
+    return np.ascontiguousarray(d0a if nd else np.zeros(1))
+
+
 T0_RESOLUTION = 1e-6     # of the record interval: the coarsest time resolution a run accepts at |t0| + duration
 
 
@@ -739,7 +761,7 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     x0 = cm.init_state(p) if x0 is None else np.ascontiguousarray(x0, dtype=float)
     if x0.shape != (nx,) or not np.all(np.isfinite(x0)):
         raise IntegrationError(f"{cm.name}: the initial state must be {nx} finite values")
-    d0a = np.ascontiguousarray(d0, dtype=float) if d0 is not None else None
+    d0a = _check_modes(cm, d0) if d0 is not None else None
     d0p = _dp(d0a) if d0a is not None else None
     if opts.method == "rk4" and opts.rk4_precheck:
         _check_rk4_step(cm, p, opts, t0, x0, d0a, dt_rec)
