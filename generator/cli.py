@@ -349,7 +349,8 @@ NOTHING_HALF_WRITTEN = {"simulate", "generate", "motions", "sensitivity", "calib
 # command line asks for them (or for help), so that a cached simulate stays light
 HEAVY = {"sensitivity": ("sensitivity", "effect of parameters, law options, law replacements and record seeds on a "
                          "study's tables"),
-         "calibrate": ("calibrate", "fit bounded unknowns to published tables, validate on the cells not fitted")}
+         "calibrate": ("calibrate", "fit bounded unknowns to published tables, validate on the cells not fitted"),
+         "export": ("exporters", "write the model for another tool: an FMU (FMI 2/3) or an OpenSeesPy script")}
 
 
 def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
