@@ -101,6 +101,11 @@ def _sha256_file(p: Path) -> str:
 
 
 def _clean_stale_builds(root: Path) -> None:
+    """Remove the build folders of killed builds: every ``.build-*`` folder whose creator no
+    longer holds its lock (:func:`generator.io.make_locked_tempdir`), and any older than
+    STALE_BUILD_S (a folder of a version that did not lock)."""
+    from .io import remove_abandoned
+    remove_abandoned(root, ".build-*")
     now = time.time()
     for d in root.glob(".build-*"):
         try:
@@ -160,7 +165,22 @@ def build_library(name: str, files: dict[str, str], sources: list[str], flags=No
     if os.path.lexists(lib):
         return BuildResult(lib, key, True, time.perf_counter() - t0)
     _clean_stale_builds(root)
-    tmp = Path(tempfile.mkdtemp(prefix=f".build-{name}-", dir=root))     # 0700
+    if os.path.lexists(lib):        # another process finished it meanwhile
+        return BuildResult(lib, key, True, time.perf_counter() - t0)
+    if os.path.isdir(final) and not os.path.islink(final) and _private_problem(final, True) is None:
+        # an entry whose library was deleted (by hand, or a cleaner): rebuild it, do not fail on the rename
+        shutil.rmtree(final, ignore_errors=True)
+    from .io import make_locked_tempdir
+    tmp, lock_fd = make_locked_tempdir(root, f".build-{name}-")     # 0700, locked while this process lives
+    try:
+        return _build_in(tmp, final, lib, name, files, sources, flags, cc, key, t0)
+    finally:
+        os.close(lock_fd)
+
+
+def _build_in(tmp: Path, final: Path, lib: Path, name: str, files: dict[str, str], sources: list[str], flags,
+              cc: str, key: str, t0: float) -> BuildResult:
+    """Compile in the locked folder ``tmp`` and rename it to ``final`` (see :func:`build_library`)."""
     for rel, text in files.items():
         p = tmp / rel
         p.parent.mkdir(parents=True, exist_ok=True)

@@ -489,7 +489,26 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; every failure ends in one line on stderr and an exit code:
-    2 bad input (file, key, problem), 130 interrupted, 141 closed pipe, 3 internal error."""
+    2 bad input (file, key, problem), 130 interrupted, 141 closed pipe, 3 internal error.
+    Ctrl-C at any moment (while the parser and its modules load, too) ends in exit 130 with
+    one line, and a folder that the interrupted command created for its output is removed."""
+    state: dict = {}
+    try:
+        return _main(argv, state)
+    except KeyboardInterrupt:
+        _remove_fresh(state.get("fresh_out"))
+        print(f"bridgegen {state.get('cmd') or ''}: interrupted".replace("  ", " "), file=sys.stderr)
+        return 130
+
+
+def _remove_fresh(fresh_out) -> None:
+    """Remove an output folder that the failed or interrupted command created itself."""
+    if fresh_out is not None and fresh_out.is_dir() and not fresh_out.is_symlink():
+        import shutil
+        shutil.rmtree(fresh_out, ignore_errors=True)
+
+
+def _main(argv: list[str] | None, state: dict) -> int:
     try:
         args = parser(argv).parse_args(argv)
     except SystemExit as exc:        # --help, --version, or a one-line usage error (exit 2)
@@ -503,9 +522,12 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         if isinstance(v, str) and v and not os.path.lexists(v) and args.cmd in NOTHING_HALF_WRITTEN:
             fresh_out = Path(v)
+    state.update(cmd=args.cmd, fresh_out=fresh_out)
     try:
         return int(args.fn(args) or 0)
     except Interrupted as exc:
+        if not (fresh_out is not None and any(fresh_out.glob("**/store/results/*.json"))):
+            _remove_fresh(fresh_out)
         print(f"bridgegen {args.cmd}: {exc}", file=sys.stderr)
         return 130
     except BridgegenError as exc:
@@ -524,6 +546,8 @@ def main(argv: list[str] | None = None) -> int:
             print("\n".join(msg[1:]), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        if not (fresh_out is not None and any(fresh_out.glob("**/store/results/*.json"))):
+            _remove_fresh(fresh_out)       # resumable analyses (sensitivity, calibrate) are kept
         print(f"bridgegen {args.cmd}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:

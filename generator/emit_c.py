@@ -403,9 +403,40 @@ def write_atomic(path: Path, text: str) -> None:
 
 
 def write_folder(files: dict[str, str], out: Path) -> list[Path]:
-    written = []
-    for rel in sorted(files):
-        p = out / rel
-        write_atomic(p, files[rel])
-        written.append(p)
-    return written
+    """Write ``files`` ({relative path: text}) under ``out``. A new folder appears whole or not
+    at all: it is filled as a locked temporary beside it (:func:`generator.io.make_locked_tempdir`)
+    and renamed into place, so an interrupted ``generate`` leaves no partial folder (a killed
+    one leaves a temporary that the next write into the same parent removes). Into an
+    existing folder each file is written atomically."""
+    import os
+    import shutil
+    from .io import make_locked_tempdir, remove_abandoned
+    out = Path(out)
+    if os.path.lexists(out):
+        written = []
+        for rel in sorted(files):
+            p = out / rel
+            write_atomic(p, files[rel])
+            written.append(p)
+        return written
+    out.parent.mkdir(parents=True, exist_ok=True)
+    remove_abandoned(out.parent, f".{out.name}.*.partial")
+    part, fd = make_locked_tempdir(out.parent, f".{out.name}.", ".partial")
+    try:
+        for rel in sorted(files):
+            write_atomic(part / rel, files[rel])
+        os.chmod(part, 0o777 & ~_umask())
+        os.rename(part, out)
+    except BaseException:
+        shutil.rmtree(part, ignore_errors=True)
+        raise
+    finally:
+        os.close(fd)
+    return [out / rel for rel in sorted(files)]
+
+
+def _umask() -> int:
+    import os
+    old = os.umask(0o022)
+    os.umask(old)
+    return old

@@ -57,11 +57,14 @@ def write_atomic(path: str | Path, data: bytes | str, durable: bool = True, mode
             if durable:
                 os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except OSError:
             pass
+        if isinstance(exc, OSError) and not exc.filename:
+            # "File too large", "No space left on device" from write/fsync name no file: name it
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
         raise
     if durable:
         fsync_dir(path.parent)
@@ -135,3 +138,46 @@ def read_bounded(path: str | Path, limit: int, what: str) -> bytes:
     if len(data) > limit:
         raise InputTooLarge(str(path), limit, what)
     return data
+
+
+# --- temporary folders that the next run can tell from live ones ---------------------------
+def make_locked_tempdir(parent: str | Path, prefix: str, suffix: str = ""):
+    """A new private folder ``parent/<prefix><random>`` and an open descriptor holding an
+    exclusive ``flock`` on it for as long as the creating process lives (the kernel drops the
+    lock when it dies, however it dies). :func:`remove_abandoned` removes such folders whose
+    lock is free: the leftovers of a killed run, never a folder that a live process is
+    filling. Returns (path, fd); close the fd (after renaming or removing the folder)."""
+    import fcntl
+    path = Path(tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=parent))     # 0700
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    return path, fd
+
+
+def remove_abandoned(parent: str | Path, pattern: str) -> list[Path]:
+    """Remove the folders ``parent/<pattern>`` made by :func:`make_locked_tempdir` whose
+    creator is gone (their lock is free); returns what was removed."""
+    import fcntl
+    import shutil
+    removed = []
+    parent = Path(parent)
+    if not parent.is_dir():
+        return removed
+    for d in parent.glob(pattern):
+        try:
+            if d.is_symlink() or not d.is_dir():
+                continue
+            fd = os.open(d, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)            # a live process holds it
+            continue
+        try:
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+        finally:
+            os.close(fd)
+    return removed
