@@ -402,6 +402,7 @@ def _pounding(P, O):
     C = derived("C")
     E_el = k * delta**2 / 2
     F = k * delta + C * DELTA_DOT
+    same: list = []
     if variant == "keep":
         modes = ["open", "contact"]
         force = [sp.Integer(0), F]
@@ -426,12 +427,21 @@ def _pounding(P, O):
         modes = ["open", "approach", "restitution"]
         force = [sp.Integer(0), F, k * delta]
         energy = [sp.Integer(0), E_el, E_el]
-        guards = [[Guard(-delta, "contact", 1), Guard(DELTA_DOT, "rebound", 2),
-                   Guard(delta, "separation", 0)]]
+        guards = _approach_rebound_guards(delta, der, sp.Eq(C, 0), same)
         init = pw((1, sp.Gt(delta, 0) & sp.Gt(DELTA_DOT, 0)), (2, sp.Gt(delta, 0)), (0, True))
     damping = [sp.Integer(0), C * DELTA_DOT] + [sp.Integer(0)] * (len(modes) - 2)
     return LawModel("pounding", modes, force, energy=energy, guards=guards, init_mode=init,
-                    derived=der, damping=damping)
+                    derived=der, damping=damping, same_modes=same)
+
+
+def _approach_rebound_guards(delta, der: dict, no_damper, same: list) -> list:
+    """Guards of a contact law damped only while approaching (open 0, approach 1, restitution 2):
+    contact, rebound at delta' = 0, separation. Without a damper (``no_damper``: e = 1) approach and
+    restitution are one branch: the rebound is idle and the approach mode watches the separation."""
+    gates = coincide(der, no_damper, (1, 2), same)
+    return [[Guard(-delta, "contact", 1), idle_where_same(Guard(DELTA_DOT, "rebound", 2), gates),
+             Guard(delta, "separation", 0)],
+            [None, live_where_same(Guard(delta, "separation", 0), gates), None]]
 
 
 @register("hertz", [ParamSpec("kh", "kN/m^1.5", "Hertz stiffness"), *_POUND_COMMON[:1]])
@@ -486,11 +496,11 @@ def _jankowski(P, O):
     c = 2 * derived("xi") * sp.sqrt(b * sp.sqrt(dp) * derived("meff"))
     fel = b * dp**sp.Rational(3, 2)
     eel = sp.Rational(2, 5) * b * dp**sp.Rational(5, 2)
+    same: list = []
     return LawModel("jankowski", ["open", "approach", "restitution"],
                     [sp.Integer(0), fel + c * DELTA_DOT, fel],
                     energy=[sp.Integer(0), eel, eel],
-                    guards=[[Guard(-delta, "contact", 1), Guard(DELTA_DOT, "rebound", 2),
-                             Guard(delta, "separation", 0)]],
+                    guards=_approach_rebound_guards(delta, der, sp.Eq(derived("xi"), 0), same), same_modes=same,
                     init_mode=pw((1, sp.Gt(delta, 0) & sp.Gt(DELTA_DOT, 0)), (2, sp.Gt(delta, 0)), (0, True)),
                     derived=der, damping=[sp.Integer(0), c * DELTA_DOT, sp.Integer(0)])
 

@@ -35,8 +35,10 @@ def bridges(draw, max_spans=8):
     elif back == "linear":
         d["laws"]["backfill"] = {"type": "abutment_linear", "k": 3.0e5, "zeta": "zeta_A", "ratio_active": 0.1}
     elif back == "hyperbolic":
+        # Kur at least the initial tangent 2 K50 - F_ult/y_max (173,333 kN/m) for every parameter point that
+        # backends_agree draws (each parameter scaled by 0.8-1.25: the tangent reaches 233,000 kN/m)
         d["laws"]["backfill"] = {"type": "abutment_hyperbolic", "F_ult": 8000.0, "y_max": 0.3, "K50": 1.0e5,
-                                 "gap": 0.01, "Kur": 2.0e5}
+                                 "gap": 0.01, "Kur": 4.0e5}
         d["laws"]["piles"] = {"type": "kelvin", "k": 2.0e5, "zeta": 0.05}
         for u in d["units"]:
             if u["type"] == "abutment":

@@ -689,7 +689,9 @@ def test_declared_coinciding_modes_are_one_branch():
              ("abutment_siddharthan", SID, {"damping": "initial"}, "ratio_active", 1.0, 0.5),
              ("abutment_siddharthan", SID, {"active_damping": "passive"}, "ratio_active", 1.0, 0.5),
              ("friction", dict(N=1000.0, eps=0.001), {}, "mu", 0.0, 0.05),
-             ("friction_exact", dict(N=1000.0), {}, "mu", 0.0, 0.05)]
+             ("friction_exact", dict(N=1000.0), {}, "mu", 0.0, 0.05),
+             ("pounding", dict(k=1e6, e=0.65, gap=0.01, m1=600.0, m2=400.0), {"variant": "approach"}, "zeta", 0.0, 0.1),
+             ("jankowski", dict(beta=2.75e6, gap=0.01, m1=600.0, m2=400.0), {}, "e", 1.0, 0.7)]
     rng = np.random.default_rng(3)
     for law, base, opts, key, same_v, diff_v in cases:
         for v, expect in ((same_v, True), (diff_v, False)):
@@ -792,3 +794,35 @@ def test_every_element_with_a_dashpot_reports_its_parts():
     assert len(parts) == 22 and names[-22:] == parts
     for nm in parts:
         assert nm.rsplit(".", 1)[0] + ".force" in names
+
+
+@pytest.mark.parametrize("law", ["approach", "jankowski"])
+def test_an_undamped_approach_law_logs_no_rebound(law, unheld_masses):
+    """A contact law damped only while approaching (pounding 'approach', jankowski) has identical
+    approach and restitution branches without its damper (e = 1): one impact is a contact and a
+    separation, no rebound, and it is elastic; with a damper set at run time the rebound is back."""
+    m1, m2 = 600.0, 400.0
+    if law == "approach":
+        cm = compile_network(two_bodies(m1, m2, 1.0e6, 1.0, "pounding", "approach", name="imp_e1_approach"))
+        ref = compile_network(two_bodies(m1, m2, 1.0e6, 1.0, "pounding", "keep", name="imp_e1_keep"))
+        damper = {"contact_zeta": 0.2}
+    else:
+        cm = compile_network(two_bodies(m1, m2, 2.75e6, 1.0, "jankowski", name="imp_e1_jankowski"))
+        ref, damper = None, {"contact_xi": 0.3}
+    p = cm.params()
+    x0 = cm.init_state(p)
+    x0[2], x0[3] = 1.0, 0.0
+    r = _run(cm, p, x0)
+    assert [ev[2] for ev in r.event_log] == ["joint.contact", "joint.separation"], r.event_log
+    assert -(r.x_final[2] - r.x_final[3]) == pytest.approx(1.0, rel=1e-9)   # elastic (measured 1.3e-11, 4.3e-12)
+    assert m1 * r.x_final[2] + m2 * r.x_final[3] == pytest.approx(m1, rel=1e-14)
+    if ref is not None:                      # the same force k delta as the undamped 'keep' law
+        pr = ref.params()
+        xr = ref.init_state(pr)
+        xr[2], xr[3] = 1.0, 0.0
+        rr = _run(ref, pr, xr)
+        np.testing.assert_allclose(r.x_final[:4], rr.x_final[:4], rtol=1e-12, atol=1e-15)     # measured 0
+        assert r.event_log[-1][0] == pytest.approx(rr.event_log[-1][0], rel=1e-12)     # the separation time
+    pd = cm.params(damper)
+    rd = _run(cm, pd, x0)
+    assert [ev[2] for ev in rd.event_log] == ["joint.contact", "joint.rebound", "joint.separation"]
