@@ -515,7 +515,7 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
             outputs.append(OutputDef(f"unit.{uname}", ((span_q[own[0]], 1),) if own else ((cap, 1),), "m",
                                      f"displacement of unit {uname} relative to its ground"))
 
-    # --- bearings (and the unseating check of the movable ones, physics.md 10.1)
+    # --- bearings (and the unseating check of the movable ones, docs/physics.md 10.1)
     from .constants import AASHTO_SEISMIC_FACTOR
     from .elements import aashto_seat_length
     seat_checks = []
@@ -642,7 +642,7 @@ def build_bridge(data: dict, src: Source, name: str, variant: str | None) -> Net
                 outputs.append(OutputDef(lab, ((ql, 1), (qr, -1)), "m",
                                          f"relative distance {ul}-{ur}, positive when approaching"))
 
-    # coordinates unit by unit (the unit's spans first, then its own masses), as physics.md 1.5
+    # coordinates unit by unit (the unit's spans first, then its own masses), as docs/physics.md 1.5
     order = {u: i for i, u in enumerate(unit_by_name)}
     masses.sort(key=lambda m: (order[m.unit_name], 0 if m.name in span_q.values() else 1))
     supports = tuple(unit_by_name) if multi else ("ground",)

@@ -1,4 +1,4 @@
-"""Lagrange's equations of a lumped network, derived with sympy (physics.md section 1).
+"""Lagrange's equations of a lumped network, derived with sympy (docs/physics.md section 1).
 
 ``T = 1/2 sum m_i (q_i' + iota_i u_g,s(i)')^2``, ``V = sum_linear U_e(Delta_e)``,
 ``D = 1/2 sum_linear c_e Delta_e'^2`` and the generalised forces of the other elements by
@@ -13,7 +13,7 @@ element by element, so the work grows linearly with the network; M is never inve
 symbolically and nothing large is simplified.
 
 Coordinates are relative to the ground (uniform excitation) or to the unit's own support
-(multi-support, unit-relative form of physics.md section 1.4): elements joining two units
+(multi-support, unit-relative form of docs/physics.md section 1.4): elements joining two units
 then carry the support-displacement difference in their deformation.
 """
 from __future__ import annotations

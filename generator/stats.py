@@ -1,4 +1,4 @@
-"""Extreme-value statistics of peak responses (physics.md section 8) and fragility fits.
+"""Extreme-value statistics of peak responses (docs/physics.md section 8) and fragility fits.
 
 Gumbel type I (largest values) fitted by the method of moments (default), Gumbel's
 finite-sample method and maximum likelihood; the p-fractile (90 % by default) of each.

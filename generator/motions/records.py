@@ -41,7 +41,7 @@ import numpy as np
 from ..errors import RecordError
 
 from ..constants import G, G_STANDARD, MAX_PGA  # noqa: E402 (m/s^2: "in g" / AT2 standard gravity)
-"""m/s^2: the project's g for quantities given in g (a PGA, the design spectra; physics.md)."""
+"""m/s^2: the project's g for quantities given in g (a PGA, the design spectra; docs/physics.md)."""
 
 # G_STANDARD: see generator/constants.py
 """m/s^2: standard gravity (exact, CGPM 1901), the unit 'g' of record files (PEER AT2)."""

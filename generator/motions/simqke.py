@@ -1,5 +1,5 @@
 """SIMQKE-type spectrum-compatible artificial accelerograms (Gasparini & Vanmarcke 1976;
-physics.md section 7.2).
+docs/physics.md section 7.2).
 
 1. one-sided PSD G(w) from the target spectrum (Vanmarcke 1976 recursion, peak factor of
    Vanmarcke 1975 with p = 0.5, iterated);
@@ -28,7 +28,7 @@ physics.md section 7.2).
 6. baseline correction: subtract c0 + c1 t so that the final velocity and displacement of
    the piecewise-linear record are zero (solved exactly for the discrete integrals).
 
-Every choice is an option with the project defaults of physics.md; a record is reproducible
+Every choice is an option with the project defaults of docs/physics.md; a record is reproducible
 bit for bit from its seed. Units: s, m/s^2, rad/s.
 """
 from __future__ import annotations

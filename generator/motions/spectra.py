@@ -1,4 +1,4 @@
-"""Design spectra and response spectra (physics.md sections 7.1 and 7.3).
+"""Design spectra and response spectra (docs/physics.md sections 7.1 and 7.3).
 
 Design spectra return pseudo-spectral acceleration S_a (m/s^2) at periods T (s), 5 %
 damping unless stated. Response spectra use the Nigam & Jennings (1969) exact recursion,
@@ -42,7 +42,7 @@ def moct2005(pga_g: float, soil: str = "I", damping: float = 0.05, ramp: bool = 
     """Korean highway-bridge spectrum (MOCT 2005) in the AASHTO Division I-A form.
 
     C_s = 1.2 A S / T^(2/3) <= 2.5 A (<= 2.0 A for soil III/IV with A >= 0.3); T > 4 s:
-    3 A S / T^(4/3); A = PGA/g. Project choice (physics.md 7.1): a linear ramp from A g at
+    3 A S / T^(4/3); A = PGA/g. Project choice (docs/physics.md 7.1): a linear ramp from A g at
     T = 0 to 2.5 A g at T0 = 0.2 T_c, T_c = (0.48 S)^1.5, so that S_a(0) = PGA. A damping
     other than 5 % is corrected with the EN 1998-1 factor sqrt(10/(5 + xi%)) (>= 0.55), an
     assumption: the Korean text was not available.

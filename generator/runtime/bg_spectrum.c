@@ -1,5 +1,5 @@
 /* bg_spectrum.c - Nigam & Jennings (1969) exact recursion for linear SDOF response to a
- * piecewise-linear ground acceleration (physics.md section 7.3), over many periods.
+ * piecewise-linear ground acceleration (docs/physics.md section 7.3), over many periods.
  * Units: acceleration m/s^2, periods s, outputs m, m/s, m/s^2.
  *
  * Speed (issue 15) without changing a single bit of the results:
