@@ -347,6 +347,9 @@ NOTHING_HALF_WRITTEN = {"simulate", "generate", "motions", "sensitivity", "calib
 
 # subcommands whose modules are heavier to import: their full parsers are built only when the
 # command line asks for them (or for help), so that a cached simulate stays light
+TOPOLOGY_HELP = "the bridge's topology TOML file (a path, or /dev/stdin)"
+VARIANT_HELP = "a variant defined in the topology's [variants] (default: [model] default_variant, else the base model)"
+
 HEAVY = {"sensitivity": ("sensitivity", "effect of parameters, law options, law replacements and record seeds on a "
                          "study's tables"),
          "calibrate": ("calibrate", "fit bounded unknowns to published tables, validate on the cells not fitted"),
@@ -369,8 +372,8 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     sub.add_parser = add_parser
 
     p = sub.add_parser("inspect", help="print coordinates, matrices, equations of motion and periods")
-    p.add_argument("topology")
-    p.add_argument("--variant")
+    p.add_argument("topology", help=TOPOLOGY_HELP)
+    p.add_argument("--variant", help=VARIANT_HELP)
     p.add_argument("--format", choices=["text", "latex", "json"], default="text",
                    help="text (readable), latex (the equations and matrices), json (numbers for other tools)")
     p.add_argument("--standalone", action="store_true", help="with --format latex: a compilable document")
@@ -378,19 +381,20 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.set_defaults(fn=cmd_inspect)
 
     p = sub.add_parser("generate", help="emit C (and CasADi) code of a layout; --check/--update generated/")
-    p.add_argument("topology", nargs="?")
-    p.add_argument("--variant")
-    p.add_argument("-o", "--output")
-    p.add_argument("--backend", choices=["c", "casadi", "both"], default="c")
+    p.add_argument("topology", nargs="?", help=TOPOLOGY_HELP + " (not with --check / --update)")
+    p.add_argument("--variant", help=VARIANT_HELP)
+    p.add_argument("-o", "--output", help="folder to write (default: the model's name)")
+    p.add_argument("--backend", choices=["c", "casadi", "both"], default="c",
+                   help="c: dependency-free C (default); casadi: CasADi-generated C; both")
     p.add_argument("--check", action="store_true", help="verify that generated/ is in sync (exit 1 with a diff)")
     p.add_argument("--update", action="store_true", help="rewrite generated/")
-    p.add_argument("--no-compile", action="store_true")
+    p.add_argument("--no-compile", action="store_true", help="write the files only; do not build the library")
     p.set_defaults(fn=cmd_generate)
 
     p = sub.add_parser("simulate", help="integrate a layout under a ground-motion record")
-    p.add_argument("topology")
+    p.add_argument("topology", help=TOPOLOGY_HELP)
     p.add_argument("--record", required=True, help="two-column text (t s, a m/s^2) or PEER .AT2 (g)")
-    p.add_argument("--variant")
+    p.add_argument("--variant", help=VARIANT_HELP)
     p.add_argument("--pga", type=_pga, help="scale the record to this PGA (g)")
     p.add_argument("--allow-implausible-record", action="store_true",
                    help="read a record whose peak is above 5 g or whose interval is outside 1e-4-0.1 s (refused "
@@ -404,7 +408,8 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
                    help=f"DOPRI5 absolute tolerance (state units; default {defaults.ATOL_PER_RTOL:g} x rtol, i.e. "
                         f"{defaults.atol_for(defaults.RTOL):g} at rtol {defaults.RTOL:g})")
     p.add_argument("--out-dt", type=_number("nonneg"), default=0.0, help="output sampling interval (s); default: record dt")
-    p.add_argument("--backend", choices=["c", "casadi"], default="c")
+    p.add_argument("--backend", choices=["c", "casadi"], default="c",
+                   help="the generated code to run: c (default) or casadi (the same model through CasADi's C)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="a run-time parameter (never recompiles)")
     p.add_argument("--max-steps", type=_count(0), default=0, metavar="N",
                    help="step budget (accepted + rejected steps; 0: from the duration, see README)")
