@@ -46,7 +46,7 @@ from statistics import NormalDist
 import numpy as np
 
 from .defaults import integrator_settings
-from .errors import Interrupted, StudyError, TopologyError
+from .errors import Interrupted, RecordError, StudyError, TopologyError
 from .io import clean_temp, json_text, write_atomic
 from .source import Source, check_ident, check_keys, read_toml
 
@@ -738,6 +738,10 @@ def run_chunk(chunk: dict) -> dict:
         try:
             cm = _load_model(m)
             acc, dt, t0r = _load_record(a["record_file"], a["factor"], a.get("allow_implausible", False))
+            if a.get("record_samples_sha256") and _sha(np.ascontiguousarray(acc, dtype="<f8").tobytes()) != \
+                    a["record_samples_sha256"]:
+                raise RecordError(f"{a['record_file']}: the record changed after the analyses were planned (its "
+                                  "samples differ from those the plan measured): run the class again")
             opts = Options(method=it["method"], rtol=it["rtol"], atol=it["atol"], dt=it["dt"], handle_sigint=False)
             r = cm.simulate(acc, dt, opts, params=a["overrides"], t0=t0r)
             peaks = {}
@@ -836,10 +840,11 @@ def plan(fc: FragilityClass, n: int, out: Path, workers: int = 1, quiet: bool = 
     t0 = time.perf_counter()
     models = build_layouts(fc, needed, out / "store")
     t_build = time.perf_counter() - t0
-    rims = []
+    rims, rsha = [], []
     for r in recs:
         acc, dt, _ = _load_record(r["file"], r["factor"], r.get("allow_implausible", False))
         rims.append(record_measures(acc, dt, fc.measures, fc.damping))
+        rsha.append(_sha(np.ascontiguousarray(acc, dtype="<f8").tobytes()))
     want_t1 = any(k == "sa_t1" for _, k, _ in fc.measures)
     base = {k: float(v["value"]) if isinstance(v, dict) else float(v) for k, v in fc.data["parameters"].items()}
     analyses = []
@@ -859,6 +864,7 @@ def plan(fc: FragilityClass, n: int, out: Path, workers: int = 1, quiet: bool = 
                                 "measures": fc.measures, "damping": fc.damping})
         analyses.append({"i": i, "layout": lk, "overrides": over, "values": vals, "record": int(rec_idx[i]),
                          "record_file": r["file"], "factor": r["factor"], "record_ims": rims[rec_idx[i]],
+                         "record_samples_sha256": rsha[rec_idx[i]],
                          "T1": T1, "fingerprint": fp, "spans": int(S["spans"][i]),
                          "lawset": S["lawset_names"][S["lawset"][i]],
                          **({"allow_implausible": True} if r.get("allow_implausible") else {})})

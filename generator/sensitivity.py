@@ -323,8 +323,11 @@ def _defaults(spec: S.StudySpec, fs: list[Factor]) -> dict | None:
     from .model import load_model
     d = {}
     for v in spec.variants:
-        cm = S._BUILT.get((S._file_sha(spec.topology), str(v))) or load_model(spec.topology, v)
-        S._BUILT[(S._file_sha(spec.topology), str(v))] = cm
+        from .source import read_source_bytes, sha256_hex
+        data = read_source_bytes(spec.topology)       # once: the memo key and the model from the same bytes
+        key = (sha256_hex(data), str(v))
+        cm = S._BUILT.get(key) or load_model(spec.topology, v, data=data)
+        S._BUILT[key] = cm
         d[str(v)] = cm.defaults()
     return d
 

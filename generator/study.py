@@ -56,7 +56,7 @@ from pathlib import Path
 import numpy as np
 
 from .constants import MAX_PGA
-from .errors import Interrupted, StudyError
+from .errors import Interrupted, RecordError, StudyError
 from .io import clean_temp, json_text, write_atomic
 from .source import check_keys, read_toml
 
@@ -522,6 +522,12 @@ def run_task(t: dict, run_id: str = "") -> dict:
     t0 = time.perf_counter()
     try:
         r = read_record(t["record_file"], allow_implausible=t.get("allow_implausible", False))
+        want = t.get("record_samples_sha256")
+        if want and _sha(np.ascontiguousarray(r.acc, dtype="<f8").tobytes()) != want:
+            # the file was edited after the plan fingerprinted it: these are not the samples the
+            # task's fingerprint (and the study's provenance) names, so no result is made of them
+            raise RecordError(f"{t['record_file']}: the record changed after the study was planned (its samples "
+                              "differ from the fingerprinted ones): run the study again to plan with the new file")
         if t["model"].get("supports"):
             r = r.for_supports(t["model"]["supports"])     # columns by the header's support names
         if t["scaling"] == "pga":
@@ -874,6 +880,7 @@ def plan(spec: StudySpec, out: Path, models: dict, rec_files: dict, n_rec: int,
                          "integrator": integ, "outputs": list(spec.outputs), "history": hist}
                 tasks.append({"task": task_id(v, lev, i), "fingerprint": fingerprint(parts), "variant": v,
                               "level": lev, "li": li, "rec": i, "record_file": f, "scaling": spec.scaling,
+                              "record_samples_sha256": rec_part[f]["samples_sha256"],
                               "allow_implausible": spec.records.get("allow_implausible") is True,
                               "integrator": integ, "outputs": list(spec.outputs), "history": hist,
                               "model": {k: m[k] for k in ("lib", "metadata_file", "metadata_sha256", "params",

@@ -578,3 +578,25 @@ def test_one_set_of_simqke_length_rules_for_motions_studies_and_classes(tmp_path
     from generator.motions import simqke, spectra
     with pytest.raises(ValueError, match=re.escape(why)):          # and the API's door
         simqke.generate(spectra.moct2005(0.3), 1, simqke.SimqkeOptions(duration=duration, dt=dt))
+
+
+def test_a_record_edited_after_the_plan_is_not_analysed_as_the_planned_one(tmp_path, monkeypatch):
+    """The plan fingerprints each record's samples; a worker reads the file again. On 39eade6 a
+    record file edited in between was analysed (the new samples) under the old fingerprint,
+    and the provenance named bytes the result did not come from. Now the task fails, naming
+    the file, and the other records' results are the planned ones."""
+    recs = _folder_of_records(tmp_path, n=2, duration=5.0)
+    s = small_study(tmp_path, source="folder", records='path = "recs"\npattern = "*.txt"')
+    spec = study.load_study(s)
+    real_plan = study.plan
+
+    def plan_then_edit(*a, **kw):
+        tasks = real_plan(*a, **kw)
+        txt = (recs / "r1.txt").read_text().splitlines()
+        (recs / "r1.txt").write_text("\n".join(txt[:-1] + [txt[-1].split()[0] + " 0.123"]) + "\n")   # last sample
+        return tasks
+    monkeypatch.setattr(study, "plan", plan_then_edit)
+    summ = study.run_study(spec, tmp_path / "out", workers=1, quiet=True)
+    assert summ["n_failed"] == 2 * 2 and summ["n_results"] == 2 * 2
+    assert all("r1.txt" in f["record_file"] and "changed after the study was planned" in f["error"]
+               for f in summ["failed"])
