@@ -1,0 +1,207 @@
+"""bridgegen.equations / CompiledModel.equations (issue 24 item 3): public, PyDy-shaped sympy
+equations, checked against sympy.physics.mechanics.LagrangesMethod on the same energies,
+against `bridgegen inspect --format json` and against the compiled right-hand side."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import sympy as sp
+from sympy.physics import mechanics as me
+
+from conftest import NETS, REPO, WON
+import generator
+from generator import mechanics, pipeline
+from generator.equations import from_symbolic
+
+LAYOUTS = [(NETS / "sdof.toml", None), (NETS / "two_masses_gap.toml", None), (NETS / "block_stickslip.toml", None),
+           (NETS / "abutment_hfd.toml", None), (WON, "N-L"), (WON, "L-C1")]
+IDS = ["sdof", "two_masses_gap", "block_stickslip", "abutment_hfd", "won_N-L", "won_L-C1"]
+
+
+def _sm(path, variant):
+    return mechanics.derive(pipeline.load(path, variant))
+
+
+def _lagranges_method(sm):
+    """LagrangesMethod on bridgegen's T, V, Rayleigh D and the generalised forces -B^T R of the
+    nonlinear elements, every coordinate a dynamicsymbol with a point of its own moving along N.x
+    (so a force F N.x on it is the generalised force F of that coordinate)."""
+    t = me.dynamicsymbols._t
+    N = me.ReferenceFrame("N")
+    O = me.Point("O")
+    O.set_vel(N, 0)
+    qs = [me.dynamicsymbols(q) for q in sm.coords]
+    sub = {}
+    for q, qt in zip(sm.coords, qs):
+        sub[sp.Symbol(q, real=True)] = qt
+        sub[mechanics.vel(q)] = qt.diff(t)
+    gfun = {}
+    for s in sm.supports:
+        a, v, u = sm.ground[s]
+        gfun[u] = me.dynamicsymbols(u.name)
+        sub[u] = gfun[u]
+        sub[v] = gfun[u].diff(t)
+    L = (sm.T - sm.V).xreplace(sub)
+    forces = []
+    for j, q in enumerate(sm.coords):
+        Pj = O.locatenew(f"P_{q}", qs[j] * N.x)
+        Pj.set_vel(N, qs[j].diff(t) * N.x)
+        Qj = -sp.diff(sm.D, mechanics.vel(q))
+        for em in sm.elements:
+            if not em.law.linear and q in em.B:
+                Qj += -em.B[q] * sp.Symbol(f"R_{em.name}")
+        forces.append((Pj, Qj.xreplace(sub) * N.x))
+    lm = me.LagrangesMethod(L, qs, forcelist=forces, frame=N)
+    lm.form_lagranges_equations()
+    back = {}
+    for s in sm.supports:
+        a, v, u = sm.ground[s]
+        back[gfun[u].diff(t, 2)] = sp.Symbol(a.name)
+    return lm.mass_matrix, lm.forcing.xreplace(back), qs
+
+
+@pytest.mark.parametrize("path,variant", LAYOUTS, ids=IDS)
+def test_lagranges_method_gives_the_same_mass_matrix_and_forcing(path, variant):
+    sm = _sm(path, variant)
+    eq = from_symbolic(sm, placeholders=True)
+    M_lm, f_lm, qs = _lagranges_method(sm)
+    M_eq, f_eq, qs2 = eq.dynamic()
+    assert qs == qs2
+    plain = {s: sp.Symbol(s.name) for s in (M_lm.free_symbols | f_lm.free_symbols) if isinstance(s, sp.Symbol)}
+    M_lm, f_lm = M_lm.xreplace(plain), f_lm.xreplace(plain)
+    assert sp.simplify(M_lm - M_eq) == sp.zeros(*M_eq.shape)
+    diff = (f_lm - f_eq).applyfunc(sp.expand)
+    assert diff == sp.zeros(*f_eq.shape), diff
+
+
+@pytest.mark.parametrize("path,variant", LAYOUTS, ids=IDS)
+def test_linearize_equals_inspect_json(path, variant):
+    cmd = [sys.executable, "-m", "generator", "inspect", str(path), "--format", "json"]
+    if variant:
+        cmd += ["--variant", variant]
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+    if out.returncode:
+        # inspect refuses a model whose linearisation has a free mode (a block on exact friction,
+        # rigid only while stuck): its matrices are the same mechanics.K0/C0 that inspect prints
+        assert "zero-frequency mode" in out.stderr, out.stderr
+        sm = _sm(path, variant)
+        data = {"M": sm.numeric(sm.M), "C": sm.numeric(sm.C0), "K": sm.numeric(sm.K0)}
+    else:
+        data = json.loads(out.stdout)
+    for placeholders in (False, True):
+        eq = generator.equations(path, variant, placeholders=placeholders)
+        M, C, K = eq.linearize()
+        vals = eq.values()
+        for name, A in (("M", M), ("C", C), ("K", K)):
+            num = np.array(A.xreplace(vals).evalf(), dtype=float)
+            ref = np.array(data[name])
+            scale = max(1.0, np.abs(ref).max())
+            # measured: 0 (sdof ... won N-L), float rounding at most ~1e-16 relative
+            assert np.abs(num - ref).max() <= 1e-12 * scale, (name, placeholders, num, ref)
+        # the Jacobian of the written-out laws at rest: the same K (gaps open, backfills passive);
+        # C differs only by the steep dashpot of regularised friction bearings (won N-L, L-C1)
+        Mj, Cj, Kj = eq.linearize(jacobian=True)
+        num = np.array(Kj.xreplace(vals).evalf(), dtype=float)
+        assert np.abs(num - np.array(data["K"])).max() <= 1e-12 * max(1.0, np.abs(data["K"]).max())
+
+
+def _random_point(cm, eq, rng):
+    """A random state (x, d, u) of the compiled model and the same point as {symbol: value}."""
+    nx, nd, nu = cm.dims["nx"], cm.dims["nd"], cm.dims["nu"]
+    x = np.zeros(nx)
+    for i, e in enumerate(cm.ir.states):
+        x[i] = rng.uniform(0.0, 0.05) if e.kind == "internal" else rng.uniform(-0.05, 0.05)
+    d = np.array([float(rng.integers(0, len(e.doc.split(",")))) for e in cm.ir.modes])
+    u = rng.uniform(-3, 3, nu)
+    point = {}
+    names = cm.state_names
+    for s in (*eq.coordinates, *eq.speeds, *eq.states.values()):
+        point[s] = x[names.index(s.name)]
+    modes = [e.name for e in cm.ir.modes]
+    for dn in eq.modes:
+        point[sp.Symbol(dn)] = d[modes.index(dn[2:])]
+    inputs = [e.name for e in cm.ir.inputs]
+    for k, s in eq.inputs.items():
+        point[s] = u[inputs.index(k)]
+    return x, d, u, point
+
+
+@pytest.mark.parametrize("path,variant", LAYOUTS, ids=IDS)
+def test_forcing_equals_mass_times_compiled_rhs(path, variant):
+    cm = generator.load(path, variant)
+    eq = cm.equations()
+    n = len(eq.coordinates)
+    p = cm.params()
+    vals = eq.values()
+    Mn = np.array(eq.mass_matrix.xreplace(vals), dtype=float)
+    f = sp.lambdify([list(vals), list(_random_point(cm, eq, np.random.default_rng(0))[3])],
+                    list(eq.forcing), modules="math")
+    rng = np.random.default_rng(24)
+    worst = 0.0
+    for _ in range(40):
+        x, d, u, point = _random_point(cm, eq, rng)
+        xdot = cm.rhs(0.0, x, d, p, u)
+        ref = Mn @ xdot[n:2 * n]
+        got = np.array(f(list(vals.values()), list(point.values())), dtype=float).ravel()
+        scale = max(1.0, np.abs(ref).max())
+        worst = max(worst, np.abs(got - ref).max() / scale)
+    assert worst <= 1e-10, worst        # measured: 4.2e-15 (sdof) ... 2.3e-16 (won L-C1), float rounding
+
+
+def test_a_plain_symbol_of_a_name_is_the_models_symbol():
+    eq = generator.equations(WON, "N-L")
+    u = sp.Symbol(eq.coordinates[0].name)                 # what a user types: sp.Symbol("u_...")
+    assert eq.symbol(u.name) == u and eq.coordinates[0] == u
+    J = eq.forcing.jacobian([u])
+    assert J != sp.zeros(*J.shape)
+    # the Jacobian is the real one: at rest it is -K[:, 0] of linearize() where no element with
+    # internal states or a constraint acts on u (the deck is held by its bearings and joints only)
+    M, C, K = eq.linearize()
+    vals = eq.values()
+    assert float(K[0, 0].xreplace(vals)) > 0
+    v = sp.Symbol(eq.speeds[0].name)
+    assert eq.forcing.jacobian([v]) != sp.zeros(len(eq.coordinates), 1)
+    assert eq.forcing.subs(u, sp.Float(0.01)) != eq.forcing
+    k = sp.Symbol(next(iter(eq.parameters)))
+    assert eq.forcing.diff(k) != sp.zeros(len(eq.coordinates), 1)
+    # a symbol with assumptions is refused with what to use
+    with pytest.raises(ValueError, match=r"sympy.Symbol\('" + u.name):
+        eq.check_symbols(sp.Symbol(u.name, real=True) + 1)
+    eq.check_symbols(u + v)
+    with pytest.raises(KeyError, match="coordinates"):
+        eq.symbol("no_such_name")
+
+
+def test_piecewise_by_mode_unless_placeholders():
+    eq = generator.equations(NETS / "two_masses_gap.toml")
+    assert eq.forcing.has(sp.Piecewise) and not any(s.name.startswith("R_") for s in eq.forcing.free_symbols)
+    assert list(eq.modes) == ["d_joint"]
+    eqp = generator.equations(NETS / "two_masses_gap.toml", placeholders=True)
+    assert sp.Symbol("R_joint") in eqp.forcing.free_symbols and not eqp.forcing.has(sp.Piecewise)
+    tex = eq.latex()
+    assert "\\begin{align}" in tex and "\\ddot{u1}" in tex
+
+
+def test_cached_model_without_symbolic_derives_on_demand():
+    """A second process opens the model from the input-keyed cache (no symbolic model) and
+    derives its equations from the topology file again."""
+    generator.load(NETS / "sdof.toml")          # fills the cache entry
+    code = ("import sys; sys.path.insert(0, %r); import generator, sympy as sp\n"
+            "cm = generator.load(%r)\n"
+            "assert cm.symbolic is None and cm.build_hit\n"
+            "f = cm.equations().forcing[0]\n"
+            "S = sp.Symbol\n"
+            "print(sp.expand(f - (-S('a_g')*S('m') - S('k')*S('u') - 2*S('zeta')*sp.sqrt(S('k')*S('m'))*S('u_dot'))))\n"
+            % (str(REPO), str(NETS / "sdof.toml")))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "0"
+
+
+def test_bridgegen_equations_stays_callable_after_its_module_is_imported():
+    import importlib
+    importlib.import_module("generator.equations")
+    eq = generator.equations(NETS / "sdof.toml")
+    assert [s.name for s in eq.coordinates] == ["u"]
