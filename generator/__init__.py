@@ -15,7 +15,7 @@ Public API (imported on first use, so ``import bridgegen`` stays light)::
 """
 __version__ = "0.1.0"
 
-__all__ = ["load", "load_dict", "read_record", "Options", "Result", "BridgegenError", "__version__"]
+__all__ = ["load", "load_dict", "read_record", "equations", "Options", "Result", "BridgegenError", "__version__"]
 
 
 def load(path, variant=None, backend="c", energy=True):
@@ -25,6 +25,14 @@ def load(path, variant=None, backend="c", energy=True):
     ``energy`` adds the energy-balance states (kN m)."""
     from .model import load_model
     return load_model(path, variant, backend, energy)
+
+
+def equations(path, variant=None, placeholders=False):
+    """The equations of motion of a topology file as public sympy objects
+    (:class:`bridgegen.equations.Equations`: ``coordinates``, ``mass_matrix``, ``forcing``,
+    ``linearize()``...; element laws as Piecewise by mode unless ``placeholders``)."""
+    from .equations import equations as _equations
+    return _equations(path, variant, placeholders)
 
 
 def __getattr__(name):

@@ -43,6 +43,7 @@ class CompiledModel:
     timings: dict = field(default_factory=dict)
     symbolic: SymbolicModel | None = None
     source_sha256: str | None = None     # sha256 of the topology bytes it was built from (None: a dict)
+    topology: tuple | None = None        # (path, variant) it was loaded from (equations() of a cached model)
 
     def with_source(self, sha: str | None) -> "CompiledModel":
         """This model labelled with the sha256 of the topology bytes it came from (a shallow
@@ -308,6 +309,49 @@ class CompiledModel:
         dtype = [("record", f"U{width}")] + [(n, "f8") for n in names]
         return np.array([(lab, *r[1:]) for lab, r in zip(labels, rows)], dtype=dtype)
 
+    def equations(self, placeholders: bool = False):
+        """The equations of motion as public sympy objects (:class:`bridgegen.equations.Equations`:
+        ``mass_matrix``, ``forcing``, ``linearize()`` ...). A model loaded from the cache carries no
+        symbolic model: it is derived again from its topology file (whose bytes must still be the
+        ones the model was built from)."""
+        from .equations import from_symbolic
+        sm = self.symbolic
+        if sm is None:
+            if self.topology is None:
+                raise TopologyError("this model carries neither its symbolic model nor the topology file it came "
+                                    "from (a prebuilt library): use bridgegen.equations(path, variant)",
+                                    self.name, "equations")
+            from . import mechanics, pipeline
+            from .source import read_source_bytes, sha256_hex
+            path, variant = self.topology
+            data = read_source_bytes(path)
+            if self.source_sha256 is not None and sha256_hex(data) != self.source_sha256:
+                raise TopologyError("the topology file changed since this model was built from it; load it again",
+                                    str(path), "equations")
+            sm = mechanics.derive(pipeline.load(path, variant, data))
+        return from_symbolic(sm, placeholders)
+
+    def casadi(self, prefix: str = "") -> dict:
+        """The model as CasADi Functions (:func:`bridgegen.emit_casadi.public_functions`): ``rhs``,
+        ``outputs``, ``guards``, ``jump`` (and ``jump_<k>``, ``init_modes``, ``derived``,
+        ``init_state``), arguments ``(t, x, d, p, u)`` in the layouts of ``state_names``, the mode
+        table, the full parameter vector ``params()`` and the inputs (docs/linking.md, CasADi)."""
+        from .emit_casadi import public_functions
+        ir = self.ir
+        if not hasattr(ir, "blocks"):          # a cached model: its IR as metadata only
+            if self.topology is None:
+                raise TopologyError("this model carries no IR and no topology file to derive it from",
+                                    self.name, "casadi")
+            from . import pipeline
+            from .source import read_source_bytes
+            path, variant = self.topology
+            net = pipeline.load(path, variant, read_source_bytes(path))
+            _, ir = pipeline.lower(net, energy=any(e.kind == "energy" for e in self.ir.states))
+            if ir.model_hash() != self.ir.model_hash():
+                raise TopologyError("the topology file no longer gives this model (model hash differs); load it "
+                                    "again", str(path), "casadi")
+        return public_functions(ir, prefix)
+
     def __reduce__(self):
         """Pickled as (library, metadata): a worker reopens the built model from the cache."""
         return (load_prebuilt, (str(self.path), self.ir.metadata(), self.backend))
@@ -362,4 +406,10 @@ def load_model(path: str | Path, variant: str | None = None, backend: str = "c",
     (:func:`generator.pipeline.load_model`); the file is read once (``data``: its bytes when
     the caller has them), and ``cm.source_sha256`` is the sha256 of those bytes."""
     from . import pipeline
-    return pipeline.load_model(path, variant, backend, energy, cached, data)
+    cm = pipeline.load_model(path, variant, backend, energy, cached, data)
+    if cm.topology != (str(path), variant):       # a labelled copy: the library and IR are shared
+        c = object.__new__(type(cm))
+        c.__dict__.update(cm.__dict__)
+        c.topology = (str(path), variant)
+        cm = c
+    return cm
