@@ -9,7 +9,7 @@ initial-mode rule. Everything is a sympy expression in the law-local symbols
 * the element's parameter expressions and ``derived(name)`` for derived constants,
 
 so that the C emitter, the CasADi emitter and the Python evaluator all read the same law.
-Sign convention (physics.md section 1.3): the law returns the resisting force ``R`` that
+Sign convention (docs/physics.md section 1.3): the law returns the resisting force ``R`` that
 the element exerts against an increase of ``Delta``; generalised forces are ``Q = -B^T R``.
 
 Modes follow architecture principle 2: inside a mode the force is smooth; every switch is a
@@ -271,7 +271,7 @@ def _kelvin(P, O):
 
 
 # ---------------------------------------------------------------------------------------
-# Pounding (physics.md section 3). Deformation: relative distance, positive when the two
+# Pounding (docs/physics.md section 3). Deformation: relative distance, positive when the two
 # sides approach (u_left - u_right); penetration delta = Delta - gap.
 # ---------------------------------------------------------------------------------------
 
@@ -429,9 +429,11 @@ def _pounding(P, O):
         energy = [sp.Integer(0), E_el, E_el]
         guards = _approach_rebound_guards(delta, der, sp.Eq(C, 0), same)
         init = pw((1, sp.Gt(delta, 0) & sp.Gt(DELTA_DOT, 0)), (2, sp.Gt(delta, 0)), (0, True))
-    damping = [sp.Integer(0), C * DELTA_DOT] + [sp.Integer(0)] * (len(modes) - 2)
+    # no damping part (LawModel.damping) for impact laws: their dashpot force jumps from 0 to C v at
+    # every contact, a peak taken only when the restart after the contact is settled (2 % apart between
+    # the integrator's two guard paths on the reference bridge); the impact force is .force
     return LawModel("pounding", modes, force, energy=energy, guards=guards, init_mode=init,
-                    derived=der, damping=damping, same_modes=same)
+                    derived=der, same_modes=same)
 
 
 def _approach_rebound_guards(delta, der: dict, no_damper, same: list) -> list:
@@ -464,7 +466,7 @@ def _hertzdamp(P, O):
     """Hertzdamp (Muthukumar & DesRoches 2006) with Ye, Li & Zhu (2009) damping:
     F = k_h delta^n (1 + xi delta'/v0), xi = 8(1-e)/(5e); v0 (approach velocity at onset)
     is an internal state written by the contact jump. Ye's formula misses its target e by up
-    to 6 % (physics.md 3.4); option damping = "calibrated" (default) uses xi from a root find
+    to 6 % (docs/physics.md 3.4); option damping = "calibrated" (default) uses xi from a root find
     on the single-impact problem instead (:func:`xi_from_restitution`)."""
     kh, gap, e = P["kh"], P["gap"], P["e"]
     delta = DELTA - gap
@@ -477,8 +479,7 @@ def _hertzdamp(P, O):
                     energy=[sp.Integer(0), sp.Rational(2, 5) * kh * dp**sp.Rational(5, 2)],
                     guards=[[Guard(-delta, "contact", 1, {"v0": sp.Max(DELTA_DOT, sp.Float(1e-9))}),
                              Guard(delta, "separation", 0)]],
-                    init_mode=pw((1, sp.Gt(delta, 0)), (0, True)), derived=der,
-                    damping=[sp.Integer(0), kh * dp**sp.Rational(3, 2) * derived("xi") * DELTA_DOT / v0])
+                    init_mode=pw((1, sp.Gt(delta, 0)), (0, True)), derived=der)
 
 
 @register("jankowski", [ParamSpec("beta", "kN/m^1.5", "stiffness"),
@@ -502,11 +503,11 @@ def _jankowski(P, O):
                     energy=[sp.Integer(0), eel, eel],
                     guards=_approach_rebound_guards(delta, der, sp.Eq(derived("xi"), 0), same), same_modes=same,
                     init_mode=pw((1, sp.Gt(delta, 0) & sp.Gt(DELTA_DOT, 0)), (2, sp.Gt(delta, 0)), (0, True)),
-                    derived=der, damping=[sp.Integer(0), c * DELTA_DOT, sp.Integer(0)])
+                    derived=der)
 
 
 # ---------------------------------------------------------------------------------------
-# Friction at movable bearings (physics.md section 4). Deformation: span end relative to
+# Friction at movable bearings (docs/physics.md section 4). Deformation: span end relative to
 # its seat.
 # ---------------------------------------------------------------------------------------
 
@@ -537,7 +538,7 @@ def _friction(P, O):
                              ParamSpec("N", "kN", "normal force (half the span weight)"),
                              ParamSpec("mu_s", "-", "static friction coefficient (default: mu)", optional=True)])
 def _friction_exact(P, O):
-    """Exact event-driven Coulomb stick/slip (physics.md 4.3), no regularisation.
+    """Exact event-driven Coulomb stick/slip (docs/physics.md 4.3), no regularisation.
 
     STICK: the force is the one that keeps the relative velocity at zero with every other force
     present (F_req, solved in the generated right-hand side from the other forces; bearings that
@@ -564,7 +565,7 @@ def _friction_exact(P, O):
 
 
 # ---------------------------------------------------------------------------------------
-# Abutment backfill (physics.md section 2). Deformation: x = n u_A, positive into the backfill.
+# Abutment backfill (docs/physics.md section 2). Deformation: x = n u_A, positive into the backfill.
 # ---------------------------------------------------------------------------------------
 
 _ABUT_COMMON = [ParamSpec("zeta", "-", "damping ratio of the abutment damper", 0.05),
@@ -619,7 +620,7 @@ def _abutment_siddharthan(P, O):
     origin-oriented force R = K_side x + c_side x'. Active side: K_a = ratio_active K(x_m).
     Damper: 5 % of critical on the current stiffness of the side.
 
-    Option ``history`` (physics.md 2.2, ambiguity (a)): ``common`` (default) -- one history
+    Option ``history`` (docs/physics.md 2.2, ambiguity (a)): ``common`` (default) -- one history
     x_m = max |x| over both sides, so an excursion on the active side degrades the passive
     stiffness too; ``separate`` -- x_m (passive) and x_ma (active) follow their own side.
 
@@ -708,7 +709,7 @@ def _abutment_siddharthan(P, O):
            ParamSpec("Kur", "kN/m", "unloading/reloading stiffness (0: the initial tangent)", 0.0),
            ParamSpec("c", "kN s/m", "dashpot in contact", 0.0)])
 def _abutment_hyperbolic(P, O):
-    """Hyperbolic force-displacement backfill (Shamsabadi, Rollins & Kapuskar 2007; physics.md
+    """Hyperbolic force-displacement backfill (Shamsabadi, Rollins & Kapuskar 2007; docs/physics.md
     2.4) with a gap, compression only, unloading and reloading on a line of slope Kur as in
     the OpenSees HyperbolicGap model (Wilson & Elgamal): the zero-force point x0 (the gap) grows
     with every new peak. Envelope F(y) = C y / (1 + D y), y = x - gap_0 beyond the initial gap,
@@ -762,7 +763,7 @@ def caltrans_abutment_stiffness(w: float, h: float, Ki: float = 11.5e3) -> float
 
 
 # ---------------------------------------------------------------------------------------
-# Pier (physics.md section 5). Deformation: u_cap - u_footing - L theta.
+# Pier (docs/physics.md section 5). Deformation: u_cap - u_footing - L theta.
 # ---------------------------------------------------------------------------------------
 
 @register("pier_bilinear", [ParamSpec("k", "kN/m", "initial stiffness"),
@@ -808,7 +809,7 @@ def _pier_boucwen(P, O):
 
 
 # ---------------------------------------------------------------------------------------
-# Restrainer (physics.md section 10.2). Deformation: opening (>= 0 when the units move apart).
+# Restrainer (docs/physics.md section 10.2). Deformation: opening (>= 0 when the units move apart).
 # ---------------------------------------------------------------------------------------
 
 @register("restrainer", [ParamSpec("k", "kN/m", "cable stiffness n E A / L"),
@@ -849,7 +850,7 @@ def _restrainer(P, O):
           options=[("component", ("sway", "rocking")), ("embedded", ("no", "yes"))])
 def _footing_soil(P, O):
     """Footing spring from the soil and the footing geometry (Gazetas 1991 static impedances,
-    physics.md section 6): longitudinal sway or rocking of a rectangular footing, surface or
+    docs/physics.md section 6): longitudinal sway or rocking of a rectangular footing, surface or
     embedded, in parallel with a dashpot. The long side of the footing may lie across or along
     the bridge; the formulas pick the matching Gazetas component."""
     Ll, Bt, G, nu, D, dd, c = P["L_long"], P["B_trans"], P["G"], P["nu"], P["D"], P["d"], P["c"]
@@ -904,7 +905,7 @@ def gazetas_symbolic(Ll, Bt, G, nu, D, dd, component, embedded, long_side="auto"
 
 def gazetas_footing(length_long: float, width_trans: float, G: float, nu: float,
                     embed_depth: float = 0.0, sidewall: float = 0.0) -> dict[str, float]:
-    """Static impedances of a rectangular footing (Gazetas 1991, physics.md section 6), as numbers.
+    """Static impedances of a rectangular footing (Gazetas 1991, docs/physics.md section 6), as numbers.
 
     ``length_long``: footing dimension along the bridge (m); ``width_trans``: across (m);
     G: soil shear modulus (kPa); nu: Poisson's ratio; embed_depth D and sidewall contact

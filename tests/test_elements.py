@@ -760,7 +760,7 @@ def test_pier_restoring_force_is_the_bilinear_law_and_the_dashpot_is_reported_ap
 
 
 def test_every_element_with_a_dashpot_reports_its_parts():
-    """Bearings, backfills, footings, piers and impact springs: each element whose law has a dashpot
+    """Bearings, backfills, footings and piers: each element whose law has a dashpot
     in parallel has .restoring and .damping beside .force (their sum), and the restoring part does not
     depend on the deformation rate; the existing outputs keep their names and their places."""
     import sympy as sp
@@ -781,8 +781,9 @@ def test_every_element_with_a_dashpot_reports_its_parts():
             assert len(lm.damping) == len(lm.modes), name
             for f, dm in zip(lm.force, lm.damping):
                 assert not sp.expand(f - dm).has(DELTA_DOT), (name, variant)
+    # (not the impact laws: their dashpot force jumps at every contact, see elements._pounding)
     with_parts = {"kelvin", "footing_soil", "abutment_linear", "abutment_siddharthan", "abutment_hyperbolic",
-                  "pier_bilinear", "pier_boucwen", "pounding", "hertzdamp", "jankowski"}
+                  "pier_bilinear", "pier_boucwen"}
     assert {n for n, law in LAWS.items()
             if law.build({p.name: sp.Symbol(p.name, positive=True) for p in law.params},
                          {k: v[0] for k, v in law.options} | ({"long_side": "across"} if n == "footing_soil" else {})
@@ -790,8 +791,8 @@ def test_every_element_with_a_dashpot_reports_its_parts():
     ir = build(derive(topology.load(WON, variant="N-L")))
     names = [o.name for o in ir.outputs]
     parts = [nm for nm in names if nm.endswith((".restoring", ".damping"))]
-    # 2 piers, 4 footing springs, 2 backfills, 3 joints: 11 elements, two parts each, listed last
-    assert len(parts) == 22 and names[-22:] == parts
+    # 2 piers, 4 footing springs, 2 backfills: 8 elements, two parts each, listed last
+    assert len(parts) == 16 and names[-16:] == parts
     for nm in parts:
         assert nm.rsplit(".", 1)[0] + ".force" in names
 

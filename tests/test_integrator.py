@@ -326,7 +326,8 @@ def test_outputs_and_linearity_flags_of_the_bind_table(osc):
     # treated as such (forces come from mode blocks, energies are quadratic or quadratures)
     assert dict(zip(osc.output_names, flags)) == {
         "disp": 1, "u": 1, "support.deformation": 1, "support.force": 0, "support.dissipated": 0,
-        "energy.input": 0, "energy.kinetic": 0, "energy.strain": 0, "energy.dissipated": 0}
+        "energy.input": 0, "energy.kinetic": 0, "energy.strain": 0, "energy.dissipated": 0,
+        "support.restoring": 0, "support.damping": 0}
     assert [osc.model_struct.y_linear[i] for i in range(len(flags))] == flags
     kinds = [e.kind for e in osc.ir.states]
     assert [osc.model_struct.x_energy[i] for i in range(len(kinds))] == [int(k == "energy") for k in kinds]

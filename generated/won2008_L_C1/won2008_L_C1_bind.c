@@ -109,12 +109,6 @@ static const unsigned char won2008_L_C1_y_linear[] = {
     0,
     0,
     0,
-    0,
-    0,
-    0,
-    0,
-    0,
-    0,
     0};
 
 /* energy quadrature states (outside the error norm unless asked) */

@@ -29,8 +29,6 @@ static const unsigned char two_masses_gap_y_linear[] = {
     0,
     0,
     0,
-    0,
-    0,
     0};
 
 /* energy quadrature states (outside the error norm unless asked) */

@@ -113,12 +113,6 @@ static const unsigned char won2008_N_L_y_linear[] = {
     0,
     0,
     0,
-    0,
-    0,
-    0,
-    0,
-    0,
-    0,
     0};
 
 /* energy quadrature states (outside the error norm unless asked) */
