@@ -208,6 +208,11 @@ def pw(*pairs):
 # `--set ratio_active=0.5` switches again). 1 * g + 0 is g to the last bit, so a law whose
 # branches differ runs exactly as before; the guard stays affine in the state (its interior scans
 # keep their closed form).
+# Laws checked and not of this class: pier_bilinear and restrainer (their yield branches coincide only
+# at alpha = 1, outside the domain [0, 1)); the Siddharthan backfill with separate histories or active
+# = "scaled"/"elastic" (the sides read different states: each switch changes the history in use);
+# pounding keep/clip, hertz, hertzdamp (open and contact differ for every k > 0); the HFD backfill
+# (envelope and line coincide only for a linear envelope, K50 = F_ult/y_max, which RELATIONS refuses).
 # ---------------------------------------------------------------------------------------
 
 def coincide(lm_derived: dict, same, modes: tuple[int, ...], declared: list) -> tuple[sp.Expr, sp.Expr]:
