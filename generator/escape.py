@@ -56,4 +56,53 @@ def md_cell(text: object) -> str:
     return s.replace("<", "&lt;").replace(">", "&gt;")
 
 
-FILTERS = {"c_comment": c_comment, "c_string": c_string, "hash_comment": hash_comment, "md_cell": md_cell}
+def python_string(text: object) -> str:
+    """A Python string literal (quotes included) holding ``text``: ASCII only, one line.
+
+    Backslash and the double quote are escaped; every character outside printable ASCII
+    (control characters, line and paragraph separators, any non-ASCII character) becomes a
+    ``\\xNN``, ``\\uNNNN`` or ``\\UNNNNNNNN`` escape, so ``ast.literal_eval`` of the result gives
+    back ``text`` exactly and the literal can neither end early nor span lines."""
+    out = ['"']
+    for ch in str(text):
+        o = ord(ch)
+        if ch in '\\"':
+            out.append("\\" + ch)
+        elif 32 <= o < 127:
+            out.append(ch)
+        elif o < 0x100:
+            out.append(f"\\x{o:02x}")
+        elif o < 0x10000:
+            out.append(f"\\u{o:04x}")
+        else:
+            out.append(f"\\U{o:08x}")
+    out.append('"')
+    return "".join(out)
+
+
+def xml_attr(text: object) -> str:
+    """Text for an XML attribute value ``"..."`` (or element text): one line, ASCII.
+
+    ``& < > " '`` become entities, control characters (not allowed in XML 1.0) become spaces,
+    every non-ASCII character a numeric character reference ``&#xHEX;``."""
+    out = []
+    for ch in _one_line(text):
+        if ch == "&":
+            out.append("&amp;")
+        elif ch == "<":
+            out.append("&lt;")
+        elif ch == ">":
+            out.append("&gt;")
+        elif ch == '"':
+            out.append("&quot;")
+        elif ch == "'":
+            out.append("&apos;")
+        elif ord(ch) > 126:
+            cp = ord(ch)
+            out.append(" " if 0xD800 <= cp <= 0xDFFF or cp in (0xFFFE, 0xFFFF) else f"&#x{cp:X};")
+        else:
+            out.append(ch)
+    return "".join(out)
+
+
+FILTERS = {"xml_attr": xml_attr, "python_string": python_string, "c_comment": c_comment, "c_string": c_string, "hash_comment": hash_comment, "md_cell": md_cell}

@@ -1,0 +1,153 @@
+"""`bridgegen export opensees` (issue 24 item 5): the OpenSeesPy twin against native `simulate`.
+
+(a) periods of OpenSees's eigenvalue analysis equal `inspect --format json` on the reference
+bridge (L-C1) and the two-span example; (b) a linear variant of the reference bridge (bearings
+elastic, piers Kelvin, ratio_active = 1, no pounding) gives the native peaks at a small step;
+(c) a pounding model (elastic impacts, the law OpenSees's ElasticPPGap reproduces exactly)
+converges towards bridgegen as the step shrinks; refusals and determinism.
+"""
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("openseespy.opensees", reason="openseespy is not installed (pip install bridgegen[opensees])")
+
+import generator as bg  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+WON = ROOT / "examples" / "won2008" / "bridge.toml"
+TWO = ROOT / "examples" / "two_span" / "bridge.toml"
+GAP = ROOT / "examples" / "networks" / "two_masses_gap.toml"
+
+
+def _cli(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "generator", *map(str, args)], cwd=cwd, capture_output=True,
+                          text=True, timeout=600)
+
+
+def _export(top, out, variant=None):
+    r = _cli("export", "opensees", top, *(["--variant", variant] if variant else []), "-o", out, "-q")
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def _script(script, *args):
+    r = subprocess.run([sys.executable, str(script), *map(str, args)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout)
+
+
+def _record(path, duration=4.0, dt=0.01):
+    t = np.arange(0.0, duration + 1e-9, dt)
+    env = np.sin(np.pi * t / duration)
+    a = 3.0 * np.sin(2 * np.pi * 1.1 * t) * env + 1.5 * np.sin(2 * np.pi * 3.7 * t) * env
+    np.savetxt(path, np.column_stack([t, a]), fmt="%.17g")
+    return path
+
+
+def _linear_won(tmp_path) -> Path:
+    """The reference bridge made linear: movable bearings elastic (1e5 kN/m), piers Kelvin,
+    ratio_active = 1 (the abutment is one spring and one dashpot), no pounding elements."""
+    s = WON.read_text()
+    for old, new in [('type = "friction"\nmu = "mu"\neps = "eps_fric"', 'type = "spring"\nk = "1.0e5"'),
+                     ('type = "pier_bilinear"\nk = "K_pier"\nFy = "Fy_pier"\nalpha = "alpha_pier"',
+                      'type = "kelvin"\nk = "K_pier"'),
+                     ('[laws.pounding]\ntype = "pounding"\nk = "S_imp"\ne = "e_imp"', '[laws.pounding]\ntype = "none"'),
+                     ("ratio_active = { value = 0.1,", "ratio_active = { value = 1.0,"),
+                     ('name = "won2008"', 'name = "won2008_linear"')]:
+        assert old in s, old
+        s = s.replace(old, new)
+    p = tmp_path / "linear.toml"
+    p.write_text(s)
+    return p
+
+
+@pytest.mark.parametrize("top,variant", [(WON, "L-C1"), (TWO, None)])
+def test_periods_equal_inspect(tmp_path, top, variant):
+    script = _export(top, tmp_path / "model.py", variant)
+    got = _script(script, "--periods")["periods"]
+    r = _cli("inspect", top, *(["--variant", variant] if variant else []), "--format", "json")
+    assert r.returncode == 0, r.stderr
+    want = json.loads(r.stdout)["periods"]
+    assert len(got) == len(want)
+    # measured: 6e-14 relative (won2008 L-C1), the eigen solver's rounding
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=0)
+
+
+def test_linear_peaks_equal_native(tmp_path):
+    top = _linear_won(tmp_path)
+    rec = _record(tmp_path / "rec.txt")
+    script = _export(top, tmp_path / "model.py", "L-C1")
+    out = _script(script, rec, "--dt", "5e-4")
+    res = bg.load(str(top), variant="L-C1").simulate(str(rec), rtol=1e-10)
+    worst = 0.0
+    names = list(out["nodes"]) + [n for n in out["elements"]]
+    assert len(out["nodes"]) == 11 and "pier.P1.force" in out["elements"]
+    for name in names:
+        p = out["nodes"].get(name) or out["elements"][name]
+        want = res.peak(name)["absmax"]
+        worst = max(worst, abs(p["absmax"] - want) / want)
+    # Newmark average acceleration at dt = 5e-4 s against DOPRI5 at rtol 1e-10, over the 11
+    # coordinates and every element's deformation and force: measured 1.65e-5 (coordinates
+    # only: 5.2e-5 at dt = 1e-3, 3.3e-6 at 2.5e-4, second order)
+    assert worst < 1.65e-4, worst
+
+
+def test_pounding_converges_to_native(tmp_path):
+    """Two oscillators pounding across a 2 cm gap with elastic impacts (e = 1): the ElasticPPGap
+    contact is the same law, so the difference is Newmark's step error and shrinks with it."""
+    s = GAP.read_text().replace("e   = { value = 0.65,", "e   = { value = 1.0, ")
+    top = tmp_path / "gap.toml"
+    top.write_text(s)
+    rec = _record(tmp_path / "rec.txt")
+    script = _export(top, tmp_path / "model.py")
+    res = bg.load(str(top)).simulate(str(rec), rtol=1e-10)
+    assert res.events.get("joint.1-2.contact", 0) > 0, res.events      # the bodies do pound
+    errs = []
+    for dt in (1e-3, 5e-4, 2.5e-4):
+        out = _script(script, rec, "--dt", dt)
+        e = max(abs(out["nodes"][q]["absmax"] - res.peak(q)["absmax"]) / res.peak(q)["absmax"] for q in ("u1", "u2"))
+        errs.append(e)
+    # measured: 1.2e-4, 2.2e-5, 6.6e-6
+    assert errs[0] > errs[1] > errs[2], errs
+    assert errs[2] < 6.6e-5, errs
+
+
+def test_refusal_names_element_and_law(tmp_path):
+    out = tmp_path / "nl.py"
+    r = _cli("export", "opensees", WON, "--variant", "N-L", "-o", out)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr
+    assert "backfill.A1" in lines[0] and "abutment_siddharthan" in lines[0]
+    assert not out.exists()
+
+
+def test_deterministic_and_escaped(tmp_path):
+    s = GAP.read_text().replace('title = "two oscillators with a pounding gap"',
+                                'title = "evil \\" title\\nimport os; os.system(\'x\') \\u2028 \\\\"')
+    top = tmp_path / "gap.toml"
+    top.write_text(s)
+    a = _export(top, tmp_path / "a.py").read_bytes()
+    b = _export(top, tmp_path / "b.py").read_bytes()
+    assert a == b
+    text = a.decode("ascii")                      # ASCII only
+    tree = ast.parse(text)
+    # the title stays inside one comment line: no statement imports os
+    assert not any(isinstance(n, ast.Import) and any(al.name == "os" for al in n.names) for n in ast.walk(tree))
+    assert any(line.startswith("# evil \" title import os") for line in text.splitlines())
+
+
+def test_python_string_round_trips():
+    from generator.escape import python_string
+    for t in ['a"b\\c', "x\n\u2028\x00\xe9\U0001f600", "'''", "\\"]:
+        lit = python_string(t)
+        assert lit.isascii() and "\n" not in lit
+        assert ast.literal_eval(lit) == t
