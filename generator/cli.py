@@ -273,7 +273,8 @@ def cmd_simulate(a) -> int:
     if idle and not a.quiet:
         print(f"bridgegen simulate: note: {', '.join(idle)} not used by model {cm.name} (a run-time value changes "
               "nothing)", file=sys.stderr)
-    res = cm.simulate(rec.acc, rec.dt, opts, params=sets, sample=sample, t0=rec.t0, **kw)
+    res = cm.simulate(rec.acc, rec.dt, opts, params=sets, sample=sample, t0=rec.t0,
+                      allow_implausible=a.allow_implausible_record, **kw)
     summary = res.summary()
     summary["model"] = cm.name
     summary["record"] = {"file": str(a.record), "dt": rec.dt, "duration": rec.duration, "pga": rec.pga}

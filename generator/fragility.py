@@ -743,7 +743,8 @@ def run_chunk(chunk: dict) -> dict:
                 raise RecordError(f"{a['record_file']}: the record changed after the analyses were planned (its "
                                   "samples differ from those the plan measured): run the class again")
             opts = Options(method=it["method"], rtol=it["rtol"], atol=it["atol"], dt=it["dt"], handle_sigint=False)
-            r = cm.simulate(acc, dt, opts, params=a["overrides"], t0=t0r)
+            r = cm.simulate(acc, dt, opts, params=a["overrides"], t0=t0r,
+                            allow_implausible=bool(a.get("allow_implausible", False)))
             peaks = {}
             for d in m["demands"]:
                 for o in d["outputs"]:

@@ -8,6 +8,7 @@ This module does not import sympy: a cached model opens without it.
 from __future__ import annotations
 
 import ctypes as C
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -202,7 +203,9 @@ class CompiledModel:
         sampled every ``dt_rec`` s, or a :class:`generator.motions.records.Record`, or the path
         of a record file (two-column text or PEER AT2; a file whose peak or interval is implausible
         is refused unless ``allow_implausible=True``). ``pga`` (g) scales it first.
-        ``options`` (:class:`Options`) or the shortcuts ``method`` (``"dopri5"``/``"rk4"``),
+        ``options`` (:class:`Options`) or the shortcuts ``method`` (``"dopri5"``/``"rk4"``, or
+        ``"scipy:<solver>"``: any solve_ivp method with the same event rules, see
+        :mod:`generator.scipy_driver`),
         ``rtol``, ``dt`` (RK4 step, s), and any other :class:`Options` field as a keyword
         (``atol``, ``max_steps``, ``max_wall`` s, ``out_dt`` s, ...); ``outputs`` (names whose
         peaks to track), ``energy``, ``t0``, ``x0``, ``d0`` as in
@@ -239,6 +242,15 @@ class CompiledModel:
             if pga is not None:
                 from .motions.records import Record
                 acc = Record(np.asarray(acc, dtype=float), float(dt_rec)).scaled_to_pga(pga).acc
+        if not allow:
+            # the same plausibility rules for every record (issue 21): arrays and Records too, not
+            # only files (an array in cm/s^2 ran as a 30 g earthquake); a scaled record is plausible
+            from .motions.records import Record, check_plausible
+            a = np.asarray(acc, dtype=float)
+            if a.size and np.all(np.isfinite(a)) and isinstance(dt_rec, (int, float, np.floating)) \
+                    and not isinstance(dt_rec, bool) and math.isfinite(float(dt_rec)) and dt_rec > 0:
+                check_plausible(Record(a, float(dt_rec), name=getattr(record, "path", "") or getattr(
+                    record, "name", "") or "the record array"))
         if options is not None and not isinstance(options, Options):
             raise TypeError(f"options must be a bridgegen.Options, got {type(options).__name__} (keywords such as "
                             "rtol=... or max_steps=... may be given to simulate directly)")
@@ -258,7 +270,11 @@ class CompiledModel:
                 raise TopologyError(f"unknown output '{unknown[0]}'; outputs: {', '.join(self.output_names)}",
                                     self.name, "sample")
         p = self.params(params)
-        res = integrate(self, np.asarray(acc, dtype=float), dt_rec, p, opts, sample, **kw)
+        if opts.method.startswith("scipy:"):     # a SciPy solver with the same event rules (scipy_driver)
+            from .scipy_driver import integrate as scipy_integrate
+            res = scipy_integrate(self, np.asarray(acc, dtype=float), dt_rec, p, opts, sample, **kw)
+        else:
+            res = integrate(self, np.asarray(acc, dtype=float), dt_rec, p, opts, sample, **kw)
         if params and res.meta.get("seat_checks"):
             res.meta = {**res.meta, "seat_checks": self._seat_checks_at(res.meta["seat_checks"], p)}
         return res

@@ -541,7 +541,8 @@ def run_task(t: dict, run_id: str = "") -> dict:
         # only the study's outputs are tracked and no energy states (issue 15: pay for what is asked;
         # the energy balance is a check mode of simulate --energy)
         res = cm.simulate(r.acc, r.dt, opts, params=t["model"]["params"], sample=t["outputs"] if hist else None,
-                          t0=r.t0, outputs=list(t["outputs"]), energy=False)
+                          t0=r.t0, outputs=list(t["outputs"]), energy=False,
+                          allow_implausible=bool(t.get("allow_implausible", False)))
         peaks = {o: res.peak(o) for o in t["outputs"]}
         out_d = {**head, "peaks": peaks, "events": res.events, "energy": res.energy(), "stats": res.stats,
                  "wall_s": time.perf_counter() - t0}

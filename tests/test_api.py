@@ -331,3 +331,24 @@ def test_run_many_labels_are_distinct_and_uncut(tmp_path):
     assert labels[1] == str(f2) and len(labels[1]) > 128
     assert labels[0] == f"{f1} #0" and labels[3] == f"{f1} #3" and labels[4] == "array[4]"
     assert res["disp"][1] == pytest.approx(2.0 * res["disp"][0], rel=1e-9)    # linear model: measured 1e-15
+
+
+def test_arrays_and_records_meet_the_same_plausibility_rules_as_files():
+    """An array in cm/s^2 given to simulate ran as a 30 g earthquake on 39eade6 (only files were
+    checked); with the override, or scaled to a PGA, it runs, and the linear model's peak is
+    exactly 100x the m/s^2 one."""
+    import generator as b
+    from generator.errors import RecordError
+    from generator.motions.records import Record
+    m = b.load(SDOF)
+    with pytest.raises(RecordError, match="cm/s\\^2"):
+        m.simulate(100 * ACC, 0.01)
+    with pytest.raises(RecordError, match="cm/s\\^2"):
+        m.simulate(Record(100 * ACC, 0.01, name="r"))
+    with pytest.raises(RecordError, match="milliseconds"):
+        m.simulate(ACC, 10.0)
+    base = m.simulate(ACC, 0.01).peak("disp")["absmax"]
+    big = m.simulate(100 * ACC, 0.01, allow_implausible=True).peak("disp")["absmax"]
+    assert big == pytest.approx(100 * base, rel=1e-9)       # measured 1e-15 (linear)
+    scaled = m.simulate(100 * ACC, 0.01, pga=0.3).peak("disp")["absmax"]
+    assert scaled == pytest.approx(m.simulate(ACC, 0.01, pga=0.3).peak("disp")["absmax"], rel=1e-9)
