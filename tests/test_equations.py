@@ -205,3 +205,15 @@ def test_bridgegen_equations_stays_callable_after_its_module_is_imported():
     importlib.import_module("generator.equations")
     eq = generator.equations(NETS / "sdof.toml")
     assert [s.name for s in eq.coordinates] == ["u"]
+
+
+def test_docs_sympy_example_holds():
+    """The worked example of docs/linking.md (SymPy) runs and its checks hold."""
+    import re
+    text = (REPO / "docs" / "linking.md").read_text(encoding="utf-8")
+    m = re.search(r"^## SymPy\n(.*?)(?=^## |\Z)", text, re.S | re.M)
+    assert m, "docs/linking.md has no '## SymPy' section"
+    code = re.findall(r"```python\n(.*?)```", m.group(1), re.S)[0]
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "periods (s): [1.08827962 0.62831853]" in r.stdout      # = inspect --format json periods

@@ -1,0 +1,134 @@
+"""CasADi, public (issue 24 item 2): CompiledModel.casadi() Functions against the C library,
+the serialized Functions and the CMake build of the CasADi C (Jacobians without enable_fd),
+and the docs/linking.md CasADi example (cvodes forward sensitivities == finite differences,
+the trajectory == native simulate)."""
+import re
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ca = pytest.importorskip("casadi", reason="casadi is not installed")
+
+from conftest import NETS, REPO, WON  # noqa: E402
+import generator  # noqa: E402
+
+LAYOUTS = [(NETS / "sdof.toml", None), (NETS / "two_masses_gap.toml", None), (NETS / "block_stickslip.toml", None),
+           (NETS / "abutment_hfd.toml", None), (WON, "N-L")]
+IDS = ["sdof", "two_masses_gap", "block_stickslip", "abutment_hfd", "won_N-L"]
+
+
+def _random_state(cm, rng):
+    x = np.array([rng.uniform(0.0, 0.05) if e.kind == "internal" else rng.uniform(-0.05, 0.05)
+                  for e in cm.ir.states])
+    d = np.array([float(rng.integers(0, len(e.doc.split(",")))) for e in cm.ir.modes])
+    return x, d, rng.uniform(-3, 3, cm.dims["nu"])
+
+
+def _rel(a, b):
+    a, b = np.asarray(a, float).ravel(), np.asarray(b, float).ravel()
+    return float(np.abs(a - b).max() / max(1.0, np.abs(b).max())) if b.size else 0.0
+
+
+@pytest.mark.parametrize("path,variant", LAYOUTS, ids=IDS)
+def test_casadi_functions_equal_the_c_library(path, variant):
+    cm = generator.load(path, variant)
+    F = cm.casadi()
+    assert {"rhs", "outputs", "guards", "jump", "init_modes", "derived", "init_state"} <= set(F)
+    assert F["rhs"].name_in() == ["t", "x", "d", "p", "u"] and F["jump"].name_in()[0] == "k"
+    p = cm.params()
+    assert _rel(F["derived"](np.r_[p[:len(cm.param_names)], np.zeros(len(p) - len(cm.param_names))]), p) == 0.0
+    assert _rel(F["init_state"](p), cm.init_state(p)) <= 1e-15
+    rng = np.random.default_rng(7)
+    worst = {"rhs": 0.0, "outputs": 0.0, "guards": 0.0, "jump": 0.0}
+    compared = 0
+    for _ in range(60):
+        x, d, u = _random_state(cm, rng)
+        t = float(rng.uniform(0, 10))
+        if np.abs(cm.rhs(t, x, d, p, u)).max() > 1e5:
+            # a random state beyond a law's pole (the backfill hyperbola on its unloading side in its
+            # loading mode, unreachable in a run): ill-conditioned, the two operation orders differ by
+            # rounding amplified ~1e8 times; not a point to compare at
+            continue
+        compared += 1
+        worst["rhs"] = max(worst["rhs"], _rel(F["rhs"](t, x, d, p, u), cm.rhs(t, x, d, p, u)))
+        worst["outputs"] = max(worst["outputs"], _rel(F["outputs"](t, x, d, p, u), cm.outputs(t, x, d, p, u)))
+        if cm.dims["ng"]:
+            worst["guards"] = max(worst["guards"], _rel(F["guards"](t, x, d, p, u), cm.guards(t, x, d, p, u)))
+            k = int(rng.integers(0, cm.dims["ng"]))
+            xn, dn, ok = F["jump"](k, t, x, d, p, u)
+            rc, xc, dc = cm.jump(k, t, x, d, p, u)
+            assert (float(ok) == 1.0) == (rc == 0)
+            if rc == 0:
+                worst["jump"] = max(worst["jump"], _rel(xn, xc), _rel(dn, dc))
+    # measured: rhs <= 2.7e-16 (sdof, gap, stickslip, won N-L), 1.5e-13 (abutment_hfd: random states near its
+    # hyperbola's pole), outputs, guards, jump <= 5e-16 (the same doubles, another operation order)
+    assert compared >= 40 and all(v <= 1e-12 for v in worst.values()), (compared, worst)
+
+
+def _build_cmake(src, build):
+    subprocess.run(["cmake", "-S", str(src), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release"], check=True,
+                   capture_output=True, text=True)
+    subprocess.run(["cmake", "--build", str(build)], check=True, capture_output=True, text=True)
+
+
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake is not installed")
+def test_generate_casadi_writes_serialized_functions_and_a_cmake_build_with_jacobians(tmp_path):
+    out = tmp_path / "gen"
+    r = subprocess.run([sys.executable, "-m", "generator", "generate", str(NETS / "two_masses_gap.toml"),
+                        "--backend", "casadi", "-o", str(out), "--no-compile"], cwd=REPO, capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stderr
+    src = out / "casadi"
+    cm = generator.load(NETS / "two_masses_gap.toml")
+    F = cm.casadi()
+    rng = np.random.default_rng(3)
+    p = cm.params()
+    x, d, u = _random_state(cm, rng)
+    # the serialized Functions load in plain CasADi and give the same numbers as the C library
+    for name in ("rhs", "outputs", "guards", "jump", "init_modes", "derived", "init_state"):
+        assert (src / "two_masses_gap_casadi" / f"{name}.casadi").is_file(), name
+    G = {n: ca.Function.load(str(src / "two_masses_gap_casadi" / f"{n}.casadi")) for n in ("rhs", "guards", "jump")}
+    assert _rel(G["rhs"](0.0, x, d, p, u), cm.rhs(0.0, x, d, p, u)) <= 1e-15
+    assert _rel(G["guards"](0.0, x, d, p, u), cm.guards(0.0, x, d, p, u)) <= 1e-15
+    # the CMake build: the ABI library and the CasADi C alone, whose Jacobians casadi.external finds
+    _build_cmake(src, tmp_path / "build")
+    libs = {p.name for p in (tmp_path / "build").glob("lib*.so")}
+    assert {"libtwo_masses_gap_casadi.so", "libtwo_masses_gap_cg.so"} <= libs, libs
+    ext = ca.external("two_masses_gap_cg_rhs", str(tmp_path / "build" / "libtwo_masses_gap_cg.so"))
+    J = ext.jacobian()                       # no enable_fd: the jac_ function is in the library
+    assert "jac_two_masses_gap_cg_rhs" in J.name()
+    Jx_ext = np.array(J(0.0, x, d, p, u, 0)[1])
+    Jx_sx = np.array(F["rhs"].jacobian()(0.0, x, d, p, u, 0)[1])
+    assert Jx_ext.shape == (cm.dims["nx"], cm.dims["nx"]) and np.abs(Jx_ext).max() > 0
+    assert _rel(Jx_ext, Jx_sx) <= 1e-14      # measured: 0
+    # and the Jacobian is the derivative: a central difference of the C rhs in the first coordinate
+    h = 1e-6
+    e0 = np.zeros_like(x)
+    e0[0] = h
+    fd = (cm.rhs(0.0, x + e0, d, p, u) - cm.rhs(0.0, x - e0, d, p, u)) / (2 * h)
+    assert _rel(Jx_ext[:, 0], fd) <= 1e-6   # measured: ~1e-9 (the central difference's truncation)
+    for name in ("outputs", "guards"):
+        e = ca.external(f"two_masses_gap_cg_{name}", str(tmp_path / "build" / "libtwo_masses_gap_cg.so"))
+        e.jacobian()
+
+
+def _doc_block(section: str) -> str:
+    text = (REPO / "docs" / "linking.md").read_text(encoding="utf-8")
+    m = re.search(rf"^## {re.escape(section)}\n(.*?)(?=^## |\Z)", text, re.S | re.M)
+    assert m, f"docs/linking.md has no '## {section}' section"
+    blocks = re.findall(r"```python\n(.*?)```", m.group(1), re.S)
+    assert blocks, f"no python block in '## {section}'"
+    return blocks[0]
+
+
+def test_docs_casadi_example_holds(tmp_path):
+    """The worked example of docs/linking.md (CasADi): cvodes forward sensitivities of a peak
+    equal central finite differences; the cvodes trajectory equals native simulate."""
+    code = _doc_block("CasADi")
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
+                       env={**__import__("os").environ, "PYTHONPATH": str(REPO / "tests") + ":" + str(REPO)})
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "finite difference" in r.stdout
