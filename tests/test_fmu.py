@@ -1,0 +1,185 @@
+"""FMU export (issue 24 item 1): FMI 2.0 Co-Simulation and Model Exchange, checked with FMPy
+against native ``simulate`` on the reference bridge (N-L) under a SIMQKE record at 0.5 g."""
+import xml.etree.ElementTree as ET
+import zipfile
+
+import numpy as np
+import pytest
+
+from conftest import NETS, WON
+
+fmpy = pytest.importorskip("fmpy", reason="the FMU tests need FMPy (pip install 'bridgegen[fmi]')")
+
+from fmpy import extract, read_model_description  # noqa: E402
+from fmpy.fmi2 import FMU2Model, FMU2Slave  # noqa: E402
+from fmpy.validation import validate_fmu  # noqa: E402
+
+from generator import export_fmu, pipeline  # noqa: E402
+from generator.escape import xml_attr  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def won_ir():
+    net = pipeline.load(WON, "N-L")
+    return pipeline.lower(net)[1]
+
+
+@pytest.fixture(scope="module")
+def fmus(won_ir, tmp_path_factory):
+    d = tmp_path_factory.mktemp("fmu")
+    out = {}
+    for kind in ("cs", "me"):
+        p = d / f"won_{kind}.fmu"
+        p.write_bytes(export_fmu.build_fmu(won_ir, kind))
+        out[kind] = p
+    return out
+
+
+@pytest.fixture(scope="module")
+def rec05():
+    from generator.motions import simqke, spectra
+    rec, _ = simqke.generate(spectra.moct2005(0.5, "I"), 1)
+    return rec.scaled_to_pga(0.5)
+
+
+def _sampled_peaks(y):
+    return np.abs(np.asarray(y)).max(axis=0)
+
+
+def test_modeldescription_is_valid_and_complete(fmus, won_ir):
+    meta = won_ir.metadata()
+    P = meta["name"]
+    for kind, path in fmus.items():
+        assert validate_fmu(str(path)) == [], kind
+        md = read_model_description(str(path))
+        assert md.guid == meta["model_hash"]
+        byname = {v.name: v for v in md.modelVariables}
+        for p in meta["params"][:meta["n_user_params"]]:
+            v = byname[p["name"]]
+            assert (v.causality, v.variability) == ("parameter", "fixed")
+            assert float(v.start) == p["default"] and (v.unit or "") == p["unit"] and v.description == p["doc"]
+        assert byname["a_g"].causality == "input" and byname["a_g"].unit == "m/s^2"
+        assert [o.variable.name for o in md.outputs] == [o["name"] for o in meta["outputs"]]
+        names = zipfile.ZipFile(path).namelist()
+        assert names == sorted(names)
+        assert f"binaries/linux64/{P}.so" in names and f"sources/{P}_fmi2.c" in names
+        assert "sources/bg_integrator.c" in names
+    me = read_model_description(str(fmus["me"]))
+    assert me.numberOfEventIndicators == meta["dims"]["ng"] and me.numberOfContinuousStates == meta["dims"]["nx"]
+
+
+def _run_cs(path, rec, rtol, derivatives=True, names=None):
+    """Drive the CS FMU through FMPy's low-level API: fmpy 0.3.32's simulate_fmu(set_input_derivatives=True)
+    raises a ValueError from a fixed-size buffer, so the input and its derivative are set here."""
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="cs")
+    s.instantiate()
+    s.setReal([vr["solver.rtol"]], [rtol])
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    yv = [vr[n] for n in names]
+    acc, dt = rec.acc, rec.dt
+    ys = [s.getReal(yv)]
+    for k in range(len(acc) - 1):
+        s.setReal([vr["a_g"]], [acc[k]])
+        if derivatives:
+            s.setRealInputDerivatives([vr["a_g"]], [1], [(acc[k + 1] - acc[k]) / dt])
+        s.doStep(k * dt, dt)
+        ys.append(s.getReal(yv))
+    events = s.getInteger([0])[0]
+    s.terminate()
+    s.freeInstance()
+    return np.array(ys), events
+
+
+def test_cosimulation_matches_native_simulate(fmus, won, rec05):
+    cm = won("N-L")
+    names = cm.output_names
+    rtol = 1e-12          # both sides: a restart at every communication point shifts DOPRI5's steps
+    res = cm.simulate(rec05, sample=names, rtol=rtol)
+    y, events = _run_cs(fmus["cs"], rec05, rtol, names=names)
+    assert y.shape == res.y.shape                       # the communication points are the native samples
+    assert events == sum(res.events.values())           # 1017 = 1017
+    pn, pf = _sampled_peaks(res.y), _sampled_peaks(y)
+    rel = np.abs(pf - pn) / pn
+    assert rel.max() < 1e-8                             # measured 1.9e-9 .. 4.9e-9 (impact and bearing forces)
+    for n in ("unit.A1", "unit.P1", "unit.P2", "unit.A2"):
+        j = names.index(n)
+        assert np.abs(y[:, j] - res.y[:, j]).max() / pn[j] < 1e-8    # measured 8.3e-10 .. 1.9e-9
+    # the input derivatives are used: the same run with the input held over each step is far off
+    y_held, _ = _run_cs(fmus["cs"], rec05, 1e-8, derivatives=False, names=["unit.A1"])
+    j = names.index("unit.A1")
+    off = np.abs(y_held[:, 0] - res.y[:, j]).max() / pn[j]
+    assert off > 5e-3                                   # measured 2.3e-2 of the peak (its peak: 8.8e-4)
+
+
+class FMU2ModelInterp(FMU2Model):
+    """fmpy's ME loop applies the input only in the root function and at output points, so the rhs
+    would see a staircase; this applies the record's linear interpolation at every setTime (the class
+    name must start with FMU2 for fmpy to bind the FMI functions)."""
+    ts = acc = None
+    vr = 0
+
+    def setTime(self, time):
+        super().setTime(time)
+        self.setReal([self.vr], [float(np.interp(time, self.ts, self.acc))])
+
+
+def test_model_exchange_under_cvode_matches_native(fmus, won, rec05):
+    cm = won("N-L")
+    names = cm.output_names
+    res = cm.simulate(rec05, sample=names, rtol=1e-10)
+    path = str(fmus["me"])
+    md = read_model_description(path)
+    inst = FMU2ModelInterp(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.modelExchange.modelIdentifier,
+                           instanceName="me")
+    n = len(rec05.acc)
+    inst.ts, inst.acc = np.arange(n) * rec05.dt, rec05.acc
+    inst.vr = next(v.valueReference for v in md.modelVariables if v.name == "a_g")
+    inst.instantiate()
+    sig = np.zeros(n, dtype=[("time", np.float64), ("a_g", np.float64)])
+    sig["time"], sig["a_g"] = inst.ts, rec05.acc
+    r = fmpy.simulate_fmu(path, model_description=md, fmu_instance=inst, stop_time=(n - 1) * rec05.dt, solver="CVode",
+                          relative_tolerance=1e-8, output_interval=rec05.dt, input=sig, output=names + ["events"],
+                          record_events=False)
+    assert len(r) == n
+    assert int(r["events"][-1]) == sum(res.events.values())          # 1017 = 1017
+    pn = _sampled_peaks(res.y)
+    pf = np.array([np.abs(r[name]).max() for name in names])
+    rel = np.abs(pf - pn) / pn
+    for name in ("unit.A1", "unit.P1", "unit.P2", "unit.A2", "pier.P1.force", "pier.P2.force"):
+        assert rel[names.index(name)] < 1e-5, name     # measured 1.2e-6, 1.9e-6, ..., 7.9e-7
+    assert np.median(rel) < 2e-5                       # measured 2.3e-6 (max 3.7e-5: impact dashpot forces)
+
+
+def test_export_is_deterministic(tmp_path, monkeypatch):
+    """Two exports, each compiled in its own fresh build cache, give the same bytes."""
+    blobs = []
+    for i in range(2):
+        monkeypatch.setenv("BRIDGEGEN_CACHE", str(tmp_path / f"cache{i}"))
+        out = tmp_path / f"sdof{i}.fmu"
+        export_fmu.export_fmu(NETS / "sdof.toml", out)
+        blobs.append(out.read_bytes())
+    assert blobs[0] == blobs[1]
+    for info in zipfile.ZipFile(tmp_path / "sdof0.fmu").infolist():
+        assert info.date_time == (1980, 1, 1, 0, 0, 0)
+
+
+def test_free_text_is_xml_escaped(tmp_path):
+    text = (NETS / "sdof.toml").read_text()
+    hostile = 'x" onload="1 </fmiModelDescription> & <b> \u00e9 \x01'
+    import re
+    line = 'title = "' + hostile.replace('"', '\\"').replace('\x01', '\\u0001') + '"'
+    text2, n = re.subn(r'(?m)^title\s*=.*$', lambda m: line, text, count=1)
+    assert n == 1
+    topo = tmp_path / "t.toml"
+    topo.write_text(text2)
+    out = tmp_path / "t.fmu"
+    export_fmu.export_fmu(topo, out)
+    assert validate_fmu(str(out)) == []
+    root = ET.fromstring(zipfile.ZipFile(out).read("modelDescription.xml"))
+    assert root.get("description") == hostile.replace("\x01", " ")
+    assert xml_attr("a<b>&\"'\n") == "a&lt;b&gt;&amp;&quot;&apos; "
