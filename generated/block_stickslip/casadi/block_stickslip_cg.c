@@ -21,17 +21,32 @@
 /* Add prefix to internal symbols */
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
+#define casadi_f10 CASADI_PREFIX(f10)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_f7 CASADI_PREFIX(f7)
+#define casadi_f8 CASADI_PREFIX(f8)
+#define casadi_f9 CASADI_PREFIX(f9)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
+#define casadi_s10 CASADI_PREFIX(s10)
+#define casadi_s11 CASADI_PREFIX(s11)
+#define casadi_s12 CASADI_PREFIX(s12)
+#define casadi_s13 CASADI_PREFIX(s13)
+#define casadi_s14 CASADI_PREFIX(s14)
+#define casadi_s15 CASADI_PREFIX(s15)
+#define casadi_s16 CASADI_PREFIX(s16)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
+#define casadi_s5 CASADI_PREFIX(s5)
+#define casadi_s6 CASADI_PREFIX(s6)
+#define casadi_s7 CASADI_PREFIX(s7)
+#define casadi_s8 CASADI_PREFIX(s8)
+#define casadi_s9 CASADI_PREFIX(s9)
 #define casadi_sq CASADI_PREFIX(sq)
 
 /* Symbol visibility in DLLs */
@@ -65,6 +80,42 @@ static const casadi_int casadi_s1[3] = {7, 1, 1};
 static const casadi_int casadi_s2[3] = {1, 1, 1};
 static const casadi_int casadi_s3[3] = {2, 1, 1};
 static const casadi_int casadi_s4[3] = {15, 1, 1};
+static const casadi_int casadi_s5[4] = {7, 1, 0, 0};
+static const casadi_int casadi_s6[28] = 
+  {7, 7, 0, 3, 6, 12, 18, 18,
+  18, 18, 2, 3, 4, 2, 3, 4,
+  0, 2, 3, 4, 5, 6, 1, 2,
+  3, 4, 5, 6};
+static const casadi_int casadi_s7[6] = {7, 1, 0, 2, 2, 4};
+static const casadi_int casadi_s8[31] = 
+  {7, 14, 0, 1, 2, 5, 9, 9,
+  9, 9, 9, 9, 11, 11, 11, 13,
+  14, 6, 6, 2, 3, 4, 2, 3,
+  4, 5, 2, 4, 2, 4, 3};
+static const casadi_int casadi_s9[8] = {7, 1, 0, 4, 2, 3, 4, 6};
+static const casadi_int casadi_s10[4] = {15, 1, 0, 0};
+static const casadi_int casadi_s11[37] = 
+  {15, 7, 0, 8, 14, 18, 22, 24,
+  26, 27, 0, 1, 3, 4, 6, 7,
+  11, 13, 2, 3, 4, 7, 11, 13,
+  4, 7, 10, 14, 4, 7, 10, 14,
+  8, 12, 5, 12, 9};
+static const casadi_int casadi_s12[5] = {15, 1, 0, 1, 7};
+static const casadi_int casadi_s13[28] = 
+  {15, 14, 0, 1, 2, 6, 9, 9,
+  9, 9, 9, 9, 10, 10, 10, 11,
+  11, 10, 10, 4, 7, 11, 13, 4,
+  7, 14, 7, 7};
+static const casadi_int casadi_s14[4] = {2, 1, 0, 0};
+static const casadi_int casadi_s15[18] = 
+  {2, 7, 0, 2, 4, 6, 8, 8,
+  8, 8, 0, 1, 0, 1, 0, 1,
+  0, 1};
+static const casadi_int casadi_s16[27] = 
+  {2, 14, 0, 0, 0, 2, 4, 4,
+  4, 4, 4, 6, 6, 7, 8, 10,
+  10, 0, 1, 0, 1, 0, 1, 0,
+  0, 0, 1};
 
 /* block_stickslip_cg_derived:(p[14])->(p_full[14]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -1051,6 +1102,695 @@ CASADI_SYMBOL_EXPORT int block_stickslip_cg_jump_1_work(casadi_int *sz_arg, casa
 CASADI_SYMBOL_EXPORT int block_stickslip_cg_jump_1_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* jac_block_stickslip_cg_rhs:(t,x[7],d,p[14],u,out_xdot[7x1,0nz])->(jac_xdot_t[7x1,0nz],jac_xdot_x[7x7,18nz],jac_xdot_d[7x1,2nz],jac_xdot_p[7x14,14nz],jac_xdot_u[7x1,4nz]) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22;
+  a00=arg[3]? arg[3][12] : 0;
+  a01=arg[2]? arg[2][0] : 0;
+  a02=0.;
+  a03=(a01==a02);
+  a04=arg[3]? arg[3][2] : 0;
+  a05=(-a04);
+  a05=(a03?a05:0);
+  a05=(a05+a04);
+  a05=(a00*a05);
+  a05=(-a05);
+  if (res[1]!=0) res[1][0]=a05;
+  a05=arg[3]? arg[3][13] : 0;
+  a06=(a05*a04);
+  if (res[1]!=0) res[1][1]=a06;
+  a06=(a01==a02);
+  a07=arg[1]? arg[1][2] : 0;
+  a08=(a07/a00);
+  a09=(a00*a04);
+  a09=(a08*a09);
+  a09=(-a09);
+  a09=(a06?a09:0);
+  if (res[1]!=0) res[1][2]=a09;
+  a09=(a03?a04:0);
+  a09=(a09-a04);
+  a09=(a00*a09);
+  a09=(-a09);
+  if (res[1]!=0) res[1][3]=a09;
+  a09=(a05*a04);
+  a09=(-a09);
+  if (res[1]!=0) res[1][4]=a09;
+  a09=(a00*a04);
+  a09=(a08*a09);
+  a09=(a06?a09:0);
+  if (res[1]!=0) res[1][5]=a09;
+  a09=1.;
+  if (res[1]!=0) res[1][6]=a09;
+  a10=arg[3]? arg[3][3] : 0;
+  a11=(-a10);
+  a11=(a03?a11:0);
+  a11=(a11+a10);
+  a11=(a00*a11);
+  a11=(-a11);
+  if (res[1]!=0) res[1][7]=a11;
+  a11=(a05*a10);
+  if (res[1]!=0) res[1][8]=a11;
+  a11=arg[1]? arg[1][1] : 0;
+  a12=arg[1]? arg[1][0] : 0;
+  a11=(a11-a12);
+  a04=(a11*a04);
+  a12=arg[1]? arg[1][3] : 0;
+  a13=(a12-a07);
+  a14=(a13*a10);
+  a04=(a04+a14);
+  a14=(a04*a00);
+  a15=arg[4]? arg[4][0] : 0;
+  a14=(a14-a15);
+  a16=(a14/a00);
+  a17=(a00*a10);
+  a17=(a08*a17);
+  a16=(a16-a17);
+  a16=(a06?a16:0);
+  a17=(!a06);
+  a18=(a01==a09);
+  a19=arg[3]? arg[3][9] : 0;
+  a20=(a18?a19:0);
+  a21=(!a18);
+  a22=(-a19);
+  a22=(a21?a22:0);
+  a20=(a20+a22);
+  a20=(a17?a20:0);
+  a16=(a16+a20);
+  if (res[1]!=0) res[1][9]=a16;
+  a16=(2.*a13);
+  a20=(a10*a16);
+  a20=(-a20);
+  if (res[1]!=0) res[1][10]=a20;
+  a20=arg[3]? arg[3][0] : 0;
+  a22=(a20*a15);
+  a22=(-a22);
+  if (res[1]!=0) res[1][11]=a22;
+  if (res[1]!=0) res[1][12]=a09;
+  a22=(a03?a10:0);
+  a22=(a22-a10);
+  a22=(a00*a22);
+  a22=(-a22);
+  if (res[1]!=0) res[1][13]=a22;
+  a22=(a05*a10);
+  a22=(-a22);
+  if (res[1]!=0) res[1][14]=a22;
+  a22=(a00*a10);
+  a22=(a08*a22);
+  a22=(a06?a22:0);
+  if (res[1]!=0) res[1][15]=a22;
+  a10=(a10*a16);
+  if (res[1]!=0) res[1][16]=a10;
+  a10=arg[3]? arg[3][1] : 0;
+  a16=(a10*a15);
+  a16=(-a16);
+  if (res[1]!=0) res[1][17]=a16;
+  if (res[2]!=0) res[2][0]=a02;
+  if (res[2]!=0) res[2][1]=a02;
+  a02=(a07*a15);
+  a02=(-a02);
+  if (res[3]!=0) res[3][0]=a02;
+  a15=(a12*a15);
+  a15=(-a15);
+  if (res[3]!=0) res[3][1]=a15;
+  a15=(a03?a11:0);
+  a15=(a15-a11);
+  a15=(a00*a15);
+  a15=(-a15);
+  if (res[3]!=0) res[3][2]=a15;
+  a15=(a05*a11);
+  a15=(-a15);
+  if (res[3]!=0) res[3][3]=a15;
+  a11=(a00*a11);
+  a11=(a08*a11);
+  a11=(a06?a11:0);
+  if (res[3]!=0) res[3][4]=a11;
+  a11=(a03?a13:0);
+  a11=(a11-a13);
+  a11=(a00*a11);
+  a11=(-a11);
+  if (res[3]!=0) res[3][5]=a11;
+  a05=(a05*a13);
+  a05=(-a05);
+  if (res[3]!=0) res[3][6]=a05;
+  a05=(a00*a13);
+  a05=(a08*a05);
+  a05=(a06?a05:0);
+  if (res[3]!=0) res[3][7]=a05;
+  a13=casadi_sq(a13);
+  if (res[3]!=0) res[3][8]=a13;
+  a13=(!a03);
+  a01=(a01==a09);
+  a05=(a01?a09:0);
+  a11=(!a01);
+  a15=-1.;
+  a02=(a11?a15:0);
+  a05=(a05+a02);
+  a05=(a00*a05);
+  a05=(-a05);
+  a05=(a13?a05:0);
+  if (res[3]!=0) res[3][9]=a05;
+  a18=(a18?a07:0);
+  a05=(-a07);
+  a21=(a21?a05:0);
+  a18=(a18+a21);
+  a17=(a17?a18:0);
+  if (res[3]!=0) res[3][10]=a17;
+  a17=(a14/a00);
+  a18=(a03?a17:0);
+  a01=(a01?a19:0);
+  a19=(-a19);
+  a11=(a11?a19:0);
+  a01=(a01+a11);
+  a13=(a13?a01:0);
+  a18=(a18+a13);
+  a18=(a18-a04);
+  a13=(a04/a00);
+  a17=(a17/a00);
+  a13=(a13-a17);
+  a13=(a00*a13);
+  a13=(a03?a13:0);
+  a18=(a18+a13);
+  a18=(-a18);
+  if (res[3]!=0) res[3][11]=a18;
+  a18=(a08*a04);
+  a00=(a08/a00);
+  a14=(a14*a00);
+  a18=(a18-a14);
+  a18=(a06?a18:0);
+  if (res[3]!=0) res[3][12]=a18;
+  a04=(-a04);
+  if (res[3]!=0) res[3][13]=a04;
+  a03=(a03?a15:0);
+  a09=(a09+a03);
+  a09=(-a09);
+  if (res[4]!=0) res[4][0]=a09;
+  if (res[4]!=0) res[4][1]=a15;
+  a08=(-a08);
+  a06=(a06?a08:0);
+  if (res[4]!=0) res[4][2]=a06;
+  a07=(a07*a20);
+  a12=(a12*a10);
+  a07=(a07+a12);
+  a07=(-a07);
+  if (res[4]!=0) res[4][3]=a07;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_block_stickslip_cg_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f8(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int jac_block_stickslip_cg_rhs_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void jac_block_stickslip_cg_rhs_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_block_stickslip_cg_rhs_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_block_stickslip_cg_rhs_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_block_stickslip_cg_rhs_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_block_stickslip_cg_rhs_n_out(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_real jac_block_stickslip_cg_rhs_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_block_stickslip_cg_rhs_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "d";
+    case 3: return "p";
+    case 4: return "u";
+    case 5: return "out_xdot";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_block_stickslip_cg_rhs_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "jac_xdot_t";
+    case 1: return "jac_xdot_x";
+    case 2: return "jac_xdot_d";
+    case 3: return "jac_xdot_p";
+    case 4: return "jac_xdot_u";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_block_stickslip_cg_rhs_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s0;
+    case 4: return casadi_s2;
+    case 5: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_block_stickslip_cg_rhs_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s5;
+    case 1: return casadi_s6;
+    case 2: return casadi_s7;
+    case 3: return casadi_s8;
+    case 4: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int jac_block_stickslip_cg_rhs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_block_stickslip_cg_rhs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* jac_block_stickslip_cg_outputs:(t,x[7],d,p[14],u,out_y[15x1,0nz])->(jac_y_t[15x1,0nz],jac_y_x[15x7,27nz],jac_y_d[15x1,1nz],jac_y_p[15x14,11nz],jac_y_u[15x1,1nz]) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14;
+  a00=1.;
+  if (res[1]!=0) res[1][0]=a00;
+  if (res[1]!=0) res[1][1]=a00;
+  a01=-1.;
+  if (res[1]!=0) res[1][2]=a01;
+  a02=arg[3]? arg[3][2] : 0;
+  a03=(-a02);
+  if (res[1]!=0) res[1][3]=a03;
+  if (res[1]!=0) res[1][4]=a00;
+  a03=arg[2]? arg[2][0] : 0;
+  a04=0.;
+  a05=(a03==a04);
+  a06=(-a02);
+  a06=(a05?a06:0);
+  if (res[1]!=0) res[1][5]=a06;
+  a06=5.0000000000000000e-01;
+  a07=(a06*a02);
+  a08=arg[1]? arg[1][1] : 0;
+  a09=arg[1]? arg[1][0] : 0;
+  a10=(a08-a09);
+  a11=(2.*a10);
+  a12=(a07*a11);
+  a12=(-a12);
+  if (res[1]!=0) res[1][6]=a12;
+  a12=(-a02);
+  if (res[1]!=0) res[1][7]=a12;
+  if (res[1]!=0) res[1][8]=a00;
+  if (res[1]!=0) res[1][9]=a00;
+  if (res[1]!=0) res[1][10]=a02;
+  a12=(a05?a02:0);
+  if (res[1]!=0) res[1][11]=a12;
+  a07=(a07*a11);
+  if (res[1]!=0) res[1][12]=a07;
+  if (res[1]!=0) res[1][13]=a02;
+  a07=arg[3]? arg[3][3] : 0;
+  a11=(-a07);
+  if (res[1]!=0) res[1][14]=a11;
+  a11=(-a07);
+  a11=(a05?a11:0);
+  if (res[1]!=0) res[1][15]=a11;
+  a11=arg[3]? arg[3][0] : 0;
+  a11=(a06*a11);
+  a12=arg[1]? arg[1][2] : 0;
+  a13=(2.*a12);
+  a11=(a11*a13);
+  if (res[1]!=0) res[1][16]=a11;
+  a11=(-a07);
+  if (res[1]!=0) res[1][17]=a11;
+  if (res[1]!=0) res[1][18]=a07;
+  a11=(a05?a07:0);
+  if (res[1]!=0) res[1][19]=a11;
+  a11=arg[3]? arg[3][1] : 0;
+  a11=(a06*a11);
+  a13=arg[1]? arg[1][3] : 0;
+  a14=(2.*a13);
+  a11=(a11*a14);
+  if (res[1]!=0) res[1][20]=a11;
+  if (res[1]!=0) res[1][21]=a07;
+  if (res[1]!=0) res[1][22]=a00;
+  if (res[1]!=0) res[1][23]=a00;
+  if (res[1]!=0) res[1][24]=a00;
+  if (res[1]!=0) res[1][25]=a00;
+  if (res[1]!=0) res[1][26]=a00;
+  if (res[2]!=0) res[2][0]=a04;
+  a04=casadi_sq(a12);
+  a04=(a06*a04);
+  if (res[3]!=0) res[3][0]=a04;
+  a04=casadi_sq(a13);
+  a04=(a06*a04);
+  if (res[3]!=0) res[3][1]=a04;
+  if (res[3]!=0) res[3][2]=a10;
+  a04=(a05?a10:0);
+  if (res[3]!=0) res[3][3]=a04;
+  a04=casadi_sq(a10);
+  a06=(a06*a04);
+  if (res[3]!=0) res[3][4]=a06;
+  a08=(a08-a09);
+  if (res[3]!=0) res[3][5]=a08;
+  a08=(a13-a12);
+  if (res[3]!=0) res[3][6]=a08;
+  a09=(a05?a08:0);
+  if (res[3]!=0) res[3][7]=a09;
+  a13=(a13-a12);
+  if (res[3]!=0) res[3][8]=a13;
+  a13=(!a05);
+  a03=(a03==a00);
+  a00=(a03?a00:0);
+  a03=(!a03);
+  a03=(a03?a01:0);
+  a00=(a00+a03);
+  a13=(a13?a00:0);
+  if (res[3]!=0) res[3][9]=a13;
+  a10=(a10*a02);
+  a08=(a08*a07);
+  a10=(a10+a08);
+  a08=arg[3]? arg[3][12] : 0;
+  a07=(a10/a08);
+  a10=(a10*a08);
+  a02=arg[4]? arg[4][0] : 0;
+  a10=(a10-a02);
+  a10=(a10/a08);
+  a10=(a10/a08);
+  a07=(a07-a10);
+  a07=(a05?a07:0);
+  if (res[3]!=0) res[3][10]=a07;
+  a08=(1./a08);
+  a08=(-a08);
+  a05=(a05?a08:0);
+  if (res[4]!=0) res[4][0]=a05;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_block_stickslip_cg_outputs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f9(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int jac_block_stickslip_cg_outputs_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void jac_block_stickslip_cg_outputs_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_block_stickslip_cg_outputs_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_block_stickslip_cg_outputs_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_block_stickslip_cg_outputs_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_block_stickslip_cg_outputs_n_out(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_real jac_block_stickslip_cg_outputs_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_block_stickslip_cg_outputs_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "d";
+    case 3: return "p";
+    case 4: return "u";
+    case 5: return "out_y";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_block_stickslip_cg_outputs_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "jac_y_t";
+    case 1: return "jac_y_x";
+    case 2: return "jac_y_d";
+    case 3: return "jac_y_p";
+    case 4: return "jac_y_u";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_block_stickslip_cg_outputs_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s0;
+    case 4: return casadi_s2;
+    case 5: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_block_stickslip_cg_outputs_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s11;
+    case 2: return casadi_s12;
+    case 3: return casadi_s13;
+    case 4: return casadi_s12;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int jac_block_stickslip_cg_outputs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_block_stickslip_cg_outputs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* jac_block_stickslip_cg_guards:(t,x[7],d,p[14],u,out_g[2x1,0nz])->(jac_g_t[2x1,0nz],jac_g_x[2x7,8nz],jac_g_d[2],jac_g_p[2x14,10nz],jac_g_u[2]) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12;
+  a00=arg[2]? arg[2][0] : 0;
+  a01=0.;
+  a02=(a00==a01);
+  a03=arg[3]? arg[3][2] : 0;
+  a04=(a02?a03:0);
+  if (res[1]!=0) res[1][0]=a04;
+  a04=(a00==a01);
+  a05=(-a03);
+  a05=(a04?a05:0);
+  if (res[1]!=0) res[1][1]=a05;
+  a05=(-a03);
+  a05=(a02?a05:0);
+  if (res[1]!=0) res[1][2]=a05;
+  a05=(a04?a03:0);
+  if (res[1]!=0) res[1][3]=a05;
+  a05=2.;
+  a05=(a00==a05);
+  a06=1.;
+  a00=(a00==a06);
+  a07=(!a00);
+  a08=(!a02);
+  a09=arg[3]? arg[3][11] : 0;
+  a10=(-a09);
+  a10=(a08?a10:0);
+  a10=(a07?a10:0);
+  a10=(a05?a10:0);
+  a09=(a08?a09:0);
+  a09=(a00?a09:0);
+  a10=(a10+a09);
+  a09=arg[3]? arg[3][3] : 0;
+  a11=(a02?a09:0);
+  a10=(a10+a11);
+  if (res[1]!=0) res[1][4]=a10;
+  a10=(-a09);
+  a10=(a04?a10:0);
+  if (res[1]!=0) res[1][5]=a10;
+  a10=(-a09);
+  a10=(a02?a10:0);
+  if (res[1]!=0) res[1][6]=a10;
+  a10=(a04?a09:0);
+  if (res[1]!=0) res[1][7]=a10;
+  if (res[2]!=0) res[2][0]=a01;
+  if (res[2]!=0) res[2][1]=a01;
+  a01=arg[1]? arg[1][1] : 0;
+  a10=arg[1]? arg[1][0] : 0;
+  a01=(a01-a10);
+  a10=(-a01);
+  a10=(a02?a10:0);
+  if (res[3]!=0) res[3][0]=a10;
+  a10=(a04?a01:0);
+  if (res[3]!=0) res[3][1]=a10;
+  a10=arg[1]? arg[1][3] : 0;
+  a11=arg[1]? arg[1][2] : 0;
+  a10=(a10-a11);
+  a12=(-a10);
+  a12=(a02?a12:0);
+  if (res[3]!=0) res[3][2]=a12;
+  a12=(a04?a10:0);
+  if (res[3]!=0) res[3][3]=a12;
+  a12=(a02?a06:0);
+  if (res[3]!=0) res[3][4]=a12;
+  a12=(a04?a06:0);
+  if (res[3]!=0) res[3][5]=a12;
+  a12=(a08?a06:0);
+  a12=(a07?a12:0);
+  a12=(a05?a12:0);
+  a06=(a08?a06:0);
+  a06=(a00?a06:0);
+  a12=(a12+a06);
+  if (res[3]!=0) res[3][6]=a12;
+  a12=(-a11);
+  a12=(a08?a12:0);
+  a07=(a07?a12:0);
+  a05=(a05?a07:0);
+  a08=(a08?a11:0);
+  a00=(a00?a08:0);
+  a05=(a05+a00);
+  if (res[3]!=0) res[3][7]=a05;
+  a01=(a01*a03);
+  a10=(a10*a09);
+  a01=(a01+a10);
+  a10=arg[3]? arg[3][12] : 0;
+  a09=(a01*a10);
+  a03=arg[4]? arg[4][0] : 0;
+  a09=(a09-a03);
+  a03=(a09/a10);
+  a03=(a03/a10);
+  a05=(a01/a10);
+  a03=(a03-a05);
+  a03=(a02?a03:0);
+  if (res[3]!=0) res[3][8]=a03;
+  a01=(a01/a10);
+  a09=(a09/a10);
+  a09=(a09/a10);
+  a01=(a01-a09);
+  a01=(a04?a01:0);
+  if (res[3]!=0) res[3][9]=a01;
+  a01=(1./a10);
+  a02=(a02?a01:0);
+  if (res[4]!=0) res[4][0]=a02;
+  a10=(1./a10);
+  a10=(-a10);
+  a04=(a04?a10:0);
+  if (res[4]!=0) res[4][1]=a04;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_block_stickslip_cg_guards(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f10(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int jac_block_stickslip_cg_guards_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void jac_block_stickslip_cg_guards_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_block_stickslip_cg_guards_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_block_stickslip_cg_guards_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_block_stickslip_cg_guards_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_block_stickslip_cg_guards_n_out(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_real jac_block_stickslip_cg_guards_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_block_stickslip_cg_guards_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "d";
+    case 3: return "p";
+    case 4: return "u";
+    case 5: return "out_g";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_block_stickslip_cg_guards_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "jac_g_t";
+    case 1: return "jac_g_x";
+    case 2: return "jac_g_d";
+    case 3: return "jac_g_p";
+    case 4: return "jac_g_u";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_block_stickslip_cg_guards_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s0;
+    case 4: return casadi_s2;
+    case 5: return casadi_s14;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_block_stickslip_cg_guards_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s14;
+    case 1: return casadi_s15;
+    case 2: return casadi_s3;
+    case 3: return casadi_s16;
+    case 4: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int jac_block_stickslip_cg_guards_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_block_stickslip_cg_guards_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;

@@ -25,11 +25,26 @@
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
+#define casadi_f6 CASADI_PREFIX(f6)
+#define casadi_f7 CASADI_PREFIX(f7)
+#define casadi_f8 CASADI_PREFIX(f8)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
+#define casadi_s10 CASADI_PREFIX(s10)
+#define casadi_s11 CASADI_PREFIX(s11)
+#define casadi_s12 CASADI_PREFIX(s12)
+#define casadi_s13 CASADI_PREFIX(s13)
+#define casadi_s14 CASADI_PREFIX(s14)
+#define casadi_s15 CASADI_PREFIX(s15)
+#define casadi_s16 CASADI_PREFIX(s16)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
+#define casadi_s5 CASADI_PREFIX(s5)
+#define casadi_s6 CASADI_PREFIX(s6)
+#define casadi_s7 CASADI_PREFIX(s7)
+#define casadi_s8 CASADI_PREFIX(s8)
+#define casadi_s9 CASADI_PREFIX(s9)
 #define casadi_sq CASADI_PREFIX(sq)
 
 /* Symbol visibility in DLLs */
@@ -63,6 +78,27 @@ static const casadi_int casadi_s1[3] = {4, 1, 1};
 static const casadi_int casadi_s2[3] = {1, 1, 1};
 static const casadi_int casadi_s3[3] = {0, 1, 1};
 static const casadi_int casadi_s4[3] = {11, 1, 1};
+static const casadi_int casadi_s5[4] = {4, 1, 0, 0};
+static const casadi_int casadi_s6[12] = 
+  {4, 4, 0, 1, 5, 5, 5, 1,
+  0, 1, 2, 3};
+static const casadi_int casadi_s7[3] = {4, 0, 1};
+static const casadi_int casadi_s8[14] = 
+  {4, 6, 0, 1, 2, 2, 2, 4,
+  5, 3, 1, 1, 2, 1};
+static const casadi_int casadi_s9[6] = {4, 1, 0, 2, 1, 3};
+static const casadi_int casadi_s10[4] = {11, 1, 0, 0};
+static const casadi_int casadi_s11[19] = 
+  {11, 4, 0, 6, 9, 11, 12, 0,
+  1, 2, 3, 7, 9, 3, 6, 10,
+  4, 8, 5};
+static const casadi_int casadi_s12[3] = {11, 0, 1};
+static const casadi_int casadi_s13[15] = 
+  {11, 6, 0, 1, 4, 4, 4, 6,
+  6, 6, 3, 7, 9, 3, 10};
+static const casadi_int casadi_s14[3] = {0, 4, 1};
+static const casadi_int casadi_s15[3] = {0, 0, 1};
+static const casadi_int casadi_s16[3] = {0, 6, 1};
 
 /* sdof_cg_derived:(p[6])->(p_full[6]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -621,6 +657,367 @@ CASADI_SYMBOL_EXPORT int sdof_cg_outputs_work(casadi_int *sz_arg, casadi_int* sz
 CASADI_SYMBOL_EXPORT int sdof_cg_outputs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* jac_sdof_cg_rhs:(t,x[4],d[0],p[6],u,out_xdot[4x1,0nz])->(jac_xdot_t[4x1,0nz],jac_xdot_x[4x4,5nz],jac_xdot_d[4x0],jac_xdot_p[4x6,5nz],jac_xdot_u[4x1,2nz]) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6;
+  a0=arg[3]? arg[3][5] : 0;
+  a1=arg[3]? arg[3][1] : 0;
+  a2=(a0*a1);
+  a2=(-a2);
+  if (res[1]!=0) res[1][0]=a2;
+  a2=1.;
+  if (res[1]!=0) res[1][1]=a2;
+  a2=arg[3]? arg[3][4] : 0;
+  a3=(a0*a2);
+  a3=(-a3);
+  if (res[1]!=0) res[1][2]=a3;
+  a3=arg[1]? arg[1][1] : 0;
+  a4=(2.*a3);
+  a4=(a2*a4);
+  if (res[1]!=0) res[1][3]=a4;
+  a4=arg[3]? arg[3][0] : 0;
+  a5=arg[4]? arg[4][0] : 0;
+  a6=(a4*a5);
+  a6=(-a6);
+  if (res[1]!=0) res[1][4]=a6;
+  a5=(a3*a5);
+  a5=(-a5);
+  if (res[3]!=0) res[3][0]=a5;
+  a5=arg[1]? arg[1][0] : 0;
+  a6=(a0*a5);
+  a6=(-a6);
+  if (res[3]!=0) res[3][1]=a6;
+  a0=(a0*a3);
+  a0=(-a0);
+  if (res[3]!=0) res[3][2]=a0;
+  a0=casadi_sq(a3);
+  if (res[3]!=0) res[3][3]=a0;
+  a5=(a5*a1);
+  a2=(a3*a2);
+  a5=(a5+a2);
+  a5=(-a5);
+  if (res[3]!=0) res[3][4]=a5;
+  a5=-1.;
+  if (res[4]!=0) res[4][0]=a5;
+  a3=(a3*a4);
+  a3=(-a3);
+  if (res[4]!=0) res[4][1]=a3;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_sdof_cg_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f6(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int jac_sdof_cg_rhs_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void jac_sdof_cg_rhs_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_sdof_cg_rhs_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_sdof_cg_rhs_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_sdof_cg_rhs_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_sdof_cg_rhs_n_out(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_real jac_sdof_cg_rhs_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_sdof_cg_rhs_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "d";
+    case 3: return "p";
+    case 4: return "u";
+    case 5: return "out_xdot";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_sdof_cg_rhs_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "jac_xdot_t";
+    case 1: return "jac_xdot_x";
+    case 2: return "jac_xdot_d";
+    case 3: return "jac_xdot_p";
+    case 4: return "jac_xdot_u";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_sdof_cg_rhs_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s1;
+    case 2: return casadi_s3;
+    case 3: return casadi_s0;
+    case 4: return casadi_s2;
+    case 5: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_sdof_cg_rhs_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s5;
+    case 1: return casadi_s6;
+    case 2: return casadi_s7;
+    case 3: return casadi_s8;
+    case 4: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int jac_sdof_cg_rhs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_sdof_cg_rhs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* jac_sdof_cg_outputs:(t,x[4],d[0],p[6],u,out_y[11x1,0nz])->(jac_y_t[11x1,0nz],jac_y_x[11x4,12nz],jac_y_d[11x0],jac_y_p[11x6,6nz],jac_y_u[11x1,0nz]) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6;
+  a0=1.;
+  if (res[1]!=0) res[1][0]=a0;
+  if (res[1]!=0) res[1][1]=a0;
+  if (res[1]!=0) res[1][2]=a0;
+  a1=arg[3]? arg[3][1] : 0;
+  if (res[1]!=0) res[1][3]=a1;
+  a2=5.0000000000000000e-01;
+  a3=(a2*a1);
+  a4=arg[1]? arg[1][0] : 0;
+  a5=(2.*a4);
+  a3=(a3*a5);
+  if (res[1]!=0) res[1][4]=a3;
+  if (res[1]!=0) res[1][5]=a1;
+  a1=arg[3]? arg[3][4] : 0;
+  if (res[1]!=0) res[1][6]=a1;
+  a3=arg[3]? arg[3][0] : 0;
+  a3=(a2*a3);
+  a5=arg[1]? arg[1][1] : 0;
+  a6=(2.*a5);
+  a3=(a3*a6);
+  if (res[1]!=0) res[1][7]=a3;
+  if (res[1]!=0) res[1][8]=a1;
+  if (res[1]!=0) res[1][9]=a0;
+  if (res[1]!=0) res[1][10]=a0;
+  if (res[1]!=0) res[1][11]=a0;
+  a0=casadi_sq(a5);
+  a0=(a2*a0);
+  if (res[3]!=0) res[3][0]=a0;
+  if (res[3]!=0) res[3][1]=a4;
+  a0=casadi_sq(a4);
+  a2=(a2*a0);
+  if (res[3]!=0) res[3][2]=a2;
+  if (res[3]!=0) res[3][3]=a4;
+  if (res[3]!=0) res[3][4]=a5;
+  if (res[3]!=0) res[3][5]=a5;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_sdof_cg_outputs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f7(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int jac_sdof_cg_outputs_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void jac_sdof_cg_outputs_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_sdof_cg_outputs_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_sdof_cg_outputs_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_sdof_cg_outputs_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_sdof_cg_outputs_n_out(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_real jac_sdof_cg_outputs_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_sdof_cg_outputs_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "d";
+    case 3: return "p";
+    case 4: return "u";
+    case 5: return "out_y";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_sdof_cg_outputs_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "jac_y_t";
+    case 1: return "jac_y_x";
+    case 2: return "jac_y_d";
+    case 3: return "jac_y_p";
+    case 4: return "jac_y_u";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_sdof_cg_outputs_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s1;
+    case 2: return casadi_s3;
+    case 3: return casadi_s0;
+    case 4: return casadi_s2;
+    case 5: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_sdof_cg_outputs_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s11;
+    case 2: return casadi_s12;
+    case 3: return casadi_s13;
+    case 4: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int jac_sdof_cg_outputs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_sdof_cg_outputs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* jac_sdof_cg_guards:(t,x[4],d[0],p[6],u,out_g[0])->(jac_g_t[0],jac_g_x[0x4],jac_g_d[],jac_g_p[0x6],jac_g_u[0]) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_sdof_cg_guards(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f8(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int jac_sdof_cg_guards_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void jac_sdof_cg_guards_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_sdof_cg_guards_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_sdof_cg_guards_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_sdof_cg_guards_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_sdof_cg_guards_n_out(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_real jac_sdof_cg_guards_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_sdof_cg_guards_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "d";
+    case 3: return "p";
+    case 4: return "u";
+    case 5: return "out_g";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_sdof_cg_guards_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "jac_g_t";
+    case 1: return "jac_g_x";
+    case 2: return "jac_g_d";
+    case 3: return "jac_g_p";
+    case 4: return "jac_g_u";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_sdof_cg_guards_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s1;
+    case 2: return casadi_s3;
+    case 3: return casadi_s0;
+    case 4: return casadi_s2;
+    case 5: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_sdof_cg_guards_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s14;
+    case 2: return casadi_s15;
+    case 3: return casadi_s16;
+    case 4: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int jac_sdof_cg_guards_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_sdof_cg_guards_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;

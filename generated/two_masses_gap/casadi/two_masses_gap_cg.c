@@ -26,10 +26,25 @@
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
+#define casadi_f7 CASADI_PREFIX(f7)
+#define casadi_f8 CASADI_PREFIX(f8)
+#define casadi_f9 CASADI_PREFIX(f9)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
+#define casadi_s10 CASADI_PREFIX(s10)
+#define casadi_s11 CASADI_PREFIX(s11)
+#define casadi_s12 CASADI_PREFIX(s12)
+#define casadi_s13 CASADI_PREFIX(s13)
+#define casadi_s14 CASADI_PREFIX(s14)
+#define casadi_s15 CASADI_PREFIX(s15)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
+#define casadi_s4 CASADI_PREFIX(s4)
+#define casadi_s5 CASADI_PREFIX(s5)
+#define casadi_s6 CASADI_PREFIX(s6)
+#define casadi_s7 CASADI_PREFIX(s7)
+#define casadi_s8 CASADI_PREFIX(s8)
+#define casadi_s9 CASADI_PREFIX(s9)
 #define casadi_sq CASADI_PREFIX(sq)
 
 /* Symbol visibility in DLLs */
@@ -62,6 +77,43 @@ static const casadi_int casadi_s0[3] = {15, 1, 1};
 static const casadi_int casadi_s1[3] = {8, 1, 1};
 static const casadi_int casadi_s2[3] = {1, 1, 1};
 static const casadi_int casadi_s3[3] = {20, 1, 1};
+static const casadi_int casadi_s4[4] = {8, 1, 0, 0};
+static const casadi_int casadi_s5[27] = 
+  {8, 8, 0, 2, 4, 10, 16, 16,
+  16, 16, 16, 2, 3, 2, 3, 0,
+  2, 3, 4, 6, 7, 1, 2, 3,
+  5, 6, 7};
+static const casadi_int casadi_s6[7] = {8, 1, 0, 3, 2, 3, 6};
+static const casadi_int casadi_s7[35] = 
+  {8, 15, 0, 1, 2, 3, 4, 4,
+  6, 8, 8, 8, 10, 12, 12, 15,
+  16, 17, 7, 7, 2, 3, 2, 3,
+  2, 3, 2, 4, 3, 5, 2, 3,
+  6, 2, 3};
+static const casadi_int casadi_s8[7] = {8, 1, 0, 3, 2, 3, 7};
+static const casadi_int casadi_s9[4] = {20, 1, 0, 0};
+static const casadi_int casadi_s10[42] = 
+  {20, 8, 0, 8, 16, 20, 24, 26,
+  28, 30, 31, 0, 1, 3, 4, 9,
+  10, 14, 16, 0, 2, 6, 7, 9,
+  10, 14, 18, 4, 10, 13, 17, 7,
+  10, 13, 19, 5, 15, 8, 15, 11,
+  15, 12};
+static const casadi_int casadi_s11[6] = {20, 1, 0, 2, 10, 14};
+static const casadi_int casadi_s12[35] = 
+  {20, 15, 0, 1, 2, 5, 8, 8,
+  10, 12, 12, 12, 14, 16, 16, 17,
+  17, 17, 13, 13, 4, 14, 16, 7,
+  14, 18, 10, 14, 10, 14, 4, 17,
+  7, 19, 10};
+static const casadi_int casadi_s13[4] = {1, 1, 0, 0};
+static const casadi_int casadi_s14[13] = 
+  {1, 8, 0, 1, 2, 2, 2, 2,
+  2, 2, 2, 0, 0};
+static const casadi_int casadi_s15[19] = 
+  {1, 15, 0, 0, 0, 0, 0, 0,
+  1, 1, 1, 1, 1, 1, 1, 1,
+  1, 1, 0};
 
 /* two_masses_gap_cg_derived:(p[15])->(p_full[15]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -919,6 +971,588 @@ CASADI_SYMBOL_EXPORT int two_masses_gap_cg_jump_0_work(casadi_int *sz_arg, casad
 CASADI_SYMBOL_EXPORT int two_masses_gap_cg_jump_0_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* jac_two_masses_gap_cg_rhs:(t,x[8],d,p[15],u,out_xdot[8x1,0nz])->(jac_xdot_t[8x1,0nz],jac_xdot_x[8x8,16nz],jac_xdot_d[8x1,3nz],jac_xdot_p[8x15,17nz],jac_xdot_u[8x1,3nz]) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18;
+  a00=arg[3]? arg[3][13] : 0;
+  a01=arg[2]? arg[2][0] : 0;
+  a02=0.;
+  a03=(a01==a02);
+  a03=(!a03);
+  a04=arg[3]? arg[3][6] : 0;
+  a05=(a03?a04:0);
+  a06=arg[3]? arg[3][2] : 0;
+  a05=(a05+a06);
+  a05=(a00*a05);
+  a05=(-a05);
+  if (res[1]!=0) res[1][0]=a05;
+  a05=arg[3]? arg[3][14] : 0;
+  a07=(a05*a04);
+  a07=(a03?a07:0);
+  if (res[1]!=0) res[1][1]=a07;
+  a07=(a00*a04);
+  a07=(a03?a07:0);
+  if (res[1]!=0) res[1][2]=a07;
+  a07=arg[3]? arg[3][3] : 0;
+  a08=(a03?a04:0);
+  a08=(a07+a08);
+  a08=(a05*a08);
+  a08=(-a08);
+  if (res[1]!=0) res[1][3]=a08;
+  a08=1.;
+  if (res[1]!=0) res[1][4]=a08;
+  a09=arg[3]? arg[3][12] : 0;
+  a10=(a03?a09:0);
+  a11=arg[3]? arg[3][9] : 0;
+  a10=(a10+a11);
+  a10=(a00*a10);
+  a10=(-a10);
+  if (res[1]!=0) res[1][5]=a10;
+  a10=(a05*a09);
+  a10=(a03?a10:0);
+  if (res[1]!=0) res[1][6]=a10;
+  a10=arg[1]? arg[1][2] : 0;
+  a12=(2.*a10);
+  a12=(a11*a12);
+  if (res[1]!=0) res[1][7]=a12;
+  a01=(a01==a02);
+  a01=(!a01);
+  a12=arg[1]? arg[1][3] : 0;
+  a13=(a10-a12);
+  a14=(2.*a13);
+  a15=(a09*a14);
+  a15=(a01?a15:0);
+  if (res[1]!=0) res[1][8]=a15;
+  a15=arg[3]? arg[3][0] : 0;
+  a16=arg[4]? arg[4][0] : 0;
+  a17=(a15*a16);
+  a17=(-a17);
+  if (res[1]!=0) res[1][9]=a17;
+  if (res[1]!=0) res[1][10]=a08;
+  a08=(a00*a09);
+  a08=(a03?a08:0);
+  if (res[1]!=0) res[1][11]=a08;
+  a08=arg[3]? arg[3][10] : 0;
+  a17=(a03?a09:0);
+  a17=(a08+a17);
+  a17=(a05*a17);
+  a17=(-a17);
+  if (res[1]!=0) res[1][12]=a17;
+  a17=(2.*a12);
+  a17=(a08*a17);
+  if (res[1]!=0) res[1][13]=a17;
+  a14=(a09*a14);
+  a14=(-a14);
+  a14=(a01?a14:0);
+  if (res[1]!=0) res[1][14]=a14;
+  a14=arg[3]? arg[3][1] : 0;
+  a17=(a14*a16);
+  a17=(-a17);
+  if (res[1]!=0) res[1][15]=a17;
+  if (res[2]!=0) res[2][0]=a02;
+  if (res[2]!=0) res[2][1]=a02;
+  if (res[2]!=0) res[2][2]=a02;
+  a02=(a10*a16);
+  a02=(-a02);
+  if (res[3]!=0) res[3][0]=a02;
+  a16=(a12*a16);
+  a16=(-a16);
+  if (res[3]!=0) res[3][1]=a16;
+  a16=arg[1]? arg[1][0] : 0;
+  a02=(a00*a16);
+  a02=(-a02);
+  if (res[3]!=0) res[3][2]=a02;
+  a02=arg[1]? arg[1][1] : 0;
+  a17=(a05*a02);
+  a17=(-a17);
+  if (res[3]!=0) res[3][3]=a17;
+  a17=(a00*a04);
+  a17=(a03?a17:0);
+  if (res[3]!=0) res[3][4]=a17;
+  a17=(a05*a04);
+  a17=(-a17);
+  a17=(a03?a17:0);
+  if (res[3]!=0) res[3][5]=a17;
+  a17=(a16-a02);
+  a18=arg[3]? arg[3][5] : 0;
+  a17=(a17-a18);
+  a18=(a00*a17);
+  a18=(-a18);
+  a18=(a03?a18:0);
+  if (res[3]!=0) res[3][6]=a18;
+  a18=(a05*a17);
+  a18=(a03?a18:0);
+  if (res[3]!=0) res[3][7]=a18;
+  a18=(a00*a10);
+  a18=(-a18);
+  if (res[3]!=0) res[3][8]=a18;
+  a18=casadi_sq(a10);
+  if (res[3]!=0) res[3][9]=a18;
+  a18=(a05*a12);
+  a18=(-a18);
+  if (res[3]!=0) res[3][10]=a18;
+  a18=casadi_sq(a12);
+  if (res[3]!=0) res[3][11]=a18;
+  a00=(a00*a13);
+  a00=(-a00);
+  a00=(a03?a00:0);
+  if (res[3]!=0) res[3][12]=a00;
+  a05=(a05*a13);
+  a05=(a03?a05:0);
+  if (res[3]!=0) res[3][13]=a05;
+  a05=casadi_sq(a13);
+  a01=(a01?a05:0);
+  if (res[3]!=0) res[3][14]=a01;
+  a13=(a13*a09);
+  a04=(a04*a17);
+  a13=(a13+a04);
+  a04=(a03?a13:0);
+  a16=(a16*a06);
+  a11=(a10*a11);
+  a16=(a16+a11);
+  a04=(a04+a16);
+  a04=(-a04);
+  if (res[3]!=0) res[3][15]=a04;
+  a02=(a02*a07);
+  a08=(a12*a08);
+  a02=(a02+a08);
+  a13=(-a13);
+  a03=(a03?a13:0);
+  a02=(a02+a03);
+  a02=(-a02);
+  if (res[3]!=0) res[3][16]=a02;
+  a02=-1.;
+  if (res[4]!=0) res[4][0]=a02;
+  if (res[4]!=0) res[4][1]=a02;
+  a10=(a10*a15);
+  a12=(a12*a14);
+  a10=(a10+a12);
+  a10=(-a10);
+  if (res[4]!=0) res[4][2]=a10;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_two_masses_gap_cg_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f7(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int jac_two_masses_gap_cg_rhs_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void jac_two_masses_gap_cg_rhs_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_two_masses_gap_cg_rhs_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_two_masses_gap_cg_rhs_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_two_masses_gap_cg_rhs_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_two_masses_gap_cg_rhs_n_out(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_real jac_two_masses_gap_cg_rhs_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_two_masses_gap_cg_rhs_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "d";
+    case 3: return "p";
+    case 4: return "u";
+    case 5: return "out_xdot";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_two_masses_gap_cg_rhs_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "jac_xdot_t";
+    case 1: return "jac_xdot_x";
+    case 2: return "jac_xdot_d";
+    case 3: return "jac_xdot_p";
+    case 4: return "jac_xdot_u";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_two_masses_gap_cg_rhs_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s0;
+    case 4: return casadi_s2;
+    case 5: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_two_masses_gap_cg_rhs_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s4;
+    case 1: return casadi_s5;
+    case 2: return casadi_s6;
+    case 3: return casadi_s7;
+    case 4: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int jac_two_masses_gap_cg_rhs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_two_masses_gap_cg_rhs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* jac_two_masses_gap_cg_outputs:(t,x[8],d,p[15],u,out_y[20x1,0nz])->(jac_y_t[20x1,0nz],jac_y_x[20x8,31nz],jac_y_d[20x1,2nz],jac_y_p[20x15,17nz],jac_y_u[20x1,0nz]) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15;
+  a00=1.;
+  if (res[1]!=0) res[1][0]=a00;
+  if (res[1]!=0) res[1][1]=a00;
+  if (res[1]!=0) res[1][2]=a00;
+  a01=arg[3]? arg[3][2] : 0;
+  if (res[1]!=0) res[1][3]=a01;
+  if (res[1]!=0) res[1][4]=a00;
+  a02=arg[2]? arg[2][0] : 0;
+  a03=0.;
+  a04=(a02==a03);
+  a04=(!a04);
+  a05=arg[3]? arg[3][6] : 0;
+  a06=(a04?a05:0);
+  if (res[1]!=0) res[1][5]=a06;
+  a02=(a02==a03);
+  a02=(!a02);
+  a06=5.0000000000000000e-01;
+  a07=(a06*a05);
+  a08=arg[1]? arg[1][0] : 0;
+  a09=arg[1]? arg[1][1] : 0;
+  a10=(a08-a09);
+  a11=arg[3]? arg[3][5] : 0;
+  a10=(a10-a11);
+  a11=(2.*a10);
+  a12=(a07*a11);
+  a12=(a02?a12:0);
+  a13=(a06*a01);
+  a14=(2.*a08);
+  a13=(a13*a14);
+  a12=(a12+a13);
+  if (res[1]!=0) res[1][6]=a12;
+  if (res[1]!=0) res[1][7]=a01;
+  a01=-1.;
+  if (res[1]!=0) res[1][8]=a01;
+  if (res[1]!=0) res[1][9]=a00;
+  if (res[1]!=0) res[1][10]=a00;
+  a12=arg[3]? arg[3][3] : 0;
+  if (res[1]!=0) res[1][11]=a12;
+  if (res[1]!=0) res[1][12]=a01;
+  a01=(-a05);
+  a01=(a04?a01:0);
+  if (res[1]!=0) res[1][13]=a01;
+  a01=(a07*a11);
+  a01=(-a01);
+  a01=(a02?a01:0);
+  a13=(a06*a12);
+  a14=(2.*a09);
+  a13=(a13*a14);
+  a01=(a01+a13);
+  if (res[1]!=0) res[1][14]=a01;
+  if (res[1]!=0) res[1][15]=a12;
+  a12=arg[3]? arg[3][9] : 0;
+  if (res[1]!=0) res[1][16]=a12;
+  a01=arg[3]? arg[3][12] : 0;
+  a13=(a04?a01:0);
+  if (res[1]!=0) res[1][17]=a13;
+  a13=arg[3]? arg[3][0] : 0;
+  a13=(a06*a13);
+  a14=arg[1]? arg[1][2] : 0;
+  a15=(2.*a14);
+  a13=(a13*a15);
+  if (res[1]!=0) res[1][18]=a13;
+  if (res[1]!=0) res[1][19]=a12;
+  a12=arg[3]? arg[3][10] : 0;
+  if (res[1]!=0) res[1][20]=a12;
+  a01=(-a01);
+  a01=(a04?a01:0);
+  if (res[1]!=0) res[1][21]=a01;
+  a01=arg[3]? arg[3][1] : 0;
+  a01=(a06*a01);
+  a13=arg[1]? arg[1][3] : 0;
+  a15=(2.*a13);
+  a01=(a01*a15);
+  if (res[1]!=0) res[1][22]=a01;
+  if (res[1]!=0) res[1][23]=a12;
+  if (res[1]!=0) res[1][24]=a00;
+  if (res[1]!=0) res[1][25]=a00;
+  if (res[1]!=0) res[1][26]=a00;
+  if (res[1]!=0) res[1][27]=a00;
+  if (res[1]!=0) res[1][28]=a00;
+  if (res[1]!=0) res[1][29]=a00;
+  if (res[1]!=0) res[1][30]=a00;
+  if (res[2]!=0) res[2][0]=a03;
+  if (res[2]!=0) res[2][1]=a03;
+  a03=casadi_sq(a14);
+  a03=(a06*a03);
+  if (res[3]!=0) res[3][0]=a03;
+  a03=casadi_sq(a13);
+  a03=(a06*a03);
+  if (res[3]!=0) res[3][1]=a03;
+  if (res[3]!=0) res[3][2]=a08;
+  a03=casadi_sq(a08);
+  a03=(a06*a03);
+  if (res[3]!=0) res[3][3]=a03;
+  if (res[3]!=0) res[3][4]=a08;
+  if (res[3]!=0) res[3][5]=a09;
+  a08=casadi_sq(a09);
+  a08=(a06*a08);
+  if (res[3]!=0) res[3][6]=a08;
+  if (res[3]!=0) res[3][7]=a09;
+  a05=(-a05);
+  a05=(a04?a05:0);
+  if (res[3]!=0) res[3][8]=a05;
+  a07=(a07*a11);
+  a07=(-a07);
+  a07=(a02?a07:0);
+  if (res[3]!=0) res[3][9]=a07;
+  a07=(a04?a10:0);
+  if (res[3]!=0) res[3][10]=a07;
+  a10=casadi_sq(a10);
+  a06=(a06*a10);
+  a02=(a02?a06:0);
+  if (res[3]!=0) res[3][11]=a02;
+  if (res[3]!=0) res[3][12]=a14;
+  if (res[3]!=0) res[3][13]=a14;
+  if (res[3]!=0) res[3][14]=a13;
+  if (res[3]!=0) res[3][15]=a13;
+  a14=(a14-a13);
+  a04=(a04?a14:0);
+  if (res[3]!=0) res[3][16]=a04;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_two_masses_gap_cg_outputs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f8(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int jac_two_masses_gap_cg_outputs_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void jac_two_masses_gap_cg_outputs_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_two_masses_gap_cg_outputs_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_two_masses_gap_cg_outputs_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_two_masses_gap_cg_outputs_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_two_masses_gap_cg_outputs_n_out(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_real jac_two_masses_gap_cg_outputs_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_two_masses_gap_cg_outputs_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "d";
+    case 3: return "p";
+    case 4: return "u";
+    case 5: return "out_y";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_two_masses_gap_cg_outputs_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "jac_y_t";
+    case 1: return "jac_y_x";
+    case 2: return "jac_y_d";
+    case 3: return "jac_y_p";
+    case 4: return "jac_y_u";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_two_masses_gap_cg_outputs_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s0;
+    case 4: return casadi_s2;
+    case 5: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_two_masses_gap_cg_outputs_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s10;
+    case 2: return casadi_s11;
+    case 3: return casadi_s12;
+    case 4: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int jac_two_masses_gap_cg_outputs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_two_masses_gap_cg_outputs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* jac_two_masses_gap_cg_guards:(t,x[8],d,p[15],u,out_g[1x1,0nz])->(jac_g_t[1x1,0nz],jac_g_x[1x8,2nz],jac_g_d,jac_g_p[1x15,1nz],jac_g_u[1x1,0nz]) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
+  a0=arg[2]? arg[2][0] : 0;
+  a1=1.;
+  a2=(a0==a1);
+  a3=0.;
+  a0=(a0==a3);
+  a4=(!a0);
+  a5=(a4?a1:0);
+  a5=(a2?a5:0);
+  a6=-1.;
+  a7=(a0?a6:0);
+  a5=(a5+a7);
+  if (res[1]!=0) res[1][0]=a5;
+  a5=(-a5);
+  if (res[1]!=0) res[1][1]=a5;
+  if (res[2]!=0) res[2][0]=a3;
+  a4=(a4?a6:0);
+  a2=(a2?a4:0);
+  a0=(a0?a1:0);
+  a2=(a2+a0);
+  if (res[3]!=0) res[3][0]=a2;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_two_masses_gap_cg_guards(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f9(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int jac_two_masses_gap_cg_guards_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void jac_two_masses_gap_cg_guards_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_two_masses_gap_cg_guards_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void jac_two_masses_gap_cg_guards_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_two_masses_gap_cg_guards_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int jac_two_masses_gap_cg_guards_n_out(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_real jac_two_masses_gap_cg_guards_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_two_masses_gap_cg_guards_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "d";
+    case 3: return "p";
+    case 4: return "u";
+    case 5: return "out_g";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* jac_two_masses_gap_cg_guards_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "jac_g_t";
+    case 1: return "jac_g_x";
+    case 2: return "jac_g_d";
+    case 3: return "jac_g_p";
+    case 4: return "jac_g_u";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_two_masses_gap_cg_guards_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s0;
+    case 4: return casadi_s2;
+    case 5: return casadi_s13;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_two_masses_gap_cg_guards_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s13;
+    case 1: return casadi_s14;
+    case 2: return casadi_s2;
+    case 3: return casadi_s15;
+    case 4: return casadi_s13;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int jac_two_masses_gap_cg_guards_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int jac_two_masses_gap_cg_guards_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
