@@ -318,6 +318,9 @@ FILE_ROWS = [  # (id, argv builder(tmp, record), fragment)
     ("record-three-columns-uniform-model", lambda t, r: ["simulate", SDOF, "--record", _w(t / "c3.txt", "".join(
         f"{0.01 * i:.2f} 0.1 0.2 0.3\n" for i in range(200)))], "c3.txt: the record has 3 acceleration columns"),
     ("record-huge", lambda t, r: ["simulate", SDOF, "--record", _huge(t / "huge.txt")], "huge.txt: larger than 256 MiB"),
+    # issue 24 item 1: export fmu
+    ("export-fmu-not-a-fmu", lambda t, r: ["export", "fmu", SDOF, "-o", t / "m.zip"], "-o"),
+    ("export-fmu-topology-missing", lambda t, r: ["export", "fmu", t / "none.toml", "-o", t / "m.fmu"], "none.toml"),
 ]
 
 
