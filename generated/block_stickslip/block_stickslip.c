@@ -213,9 +213,9 @@ int block_stickslip_init_state(const double *p, double *x)
 }
 
 /* Right-hand side x' = f(t, x, d, p, u). Element forces R (kN or kN m) by mode, then
-   M q'' = -M iota a_g - B^T R with M diagonal. xdot must not overlap the inputs. The result is
-   not checked for finiteness here: the integrator checks each step's new state and derivative
-   (a caller that needs the check tests xdot itself). */
+   M q'' = -M iota a_g - B^T R with M diagonal. xdot must not overlap the inputs. Returns 1
+   (recoverable, as in SUNDIALS CVODE) when a derivative is not finite (NaN or inf), 0 otherwise,
+   -1 for a mode value outside its element's modes. */
 int block_stickslip_rhs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
         const double *restrict u, double *restrict xdot)
 {
@@ -259,6 +259,12 @@ int block_stickslip_rhs(double t, const double *restrict x, const double *restri
     xdot[X_u2_dot] = -R_spring*p[PD_inv_m2] - u[U_a_g];
     /* relative input energy [kN m/s] */
     xdot[X_energy_input] = -p[P_m1]*u[U_a_g]*x[X_u1_dot] - p[P_m2]*u[U_a_g]*x[X_u2_dot];
+    { /* x * 0 is NaN exactly when x is NaN or inf: one sum, no branch per state */
+        double z = 0.0;
+        int i;
+        for (i = 0; i < BLOCK_STICKSLIP_NX; ++i) z += xdot[i] * 0.0;
+        if (z != z) return 1;
+    }
     return 0;
 }
 
@@ -376,7 +382,9 @@ int block_stickslip_init_modes(double t, const double *x, double *d, const doubl
     return 0;
 }
 
-/* Outputs: named responses, coordinates, element deformations and forces, energies. */
+/* Outputs: named responses, coordinates, element deformations and forces, energies. Returns 1
+   when an output is not finite (NaN or inf; y is filled all the same), 0 otherwise, -1 for a
+   mode value outside its element's modes. */
 int block_stickslip_outputs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
         const double *restrict u, double *restrict y)
 {
@@ -431,5 +439,11 @@ int block_stickslip_outputs(double t, const double *restrict x, const double *re
     y[Y_energy_dissipated] = x[X_bearing_dissipated] + x[X_spring_dissipated];
     (void)U_spring;
     (void)U_bearing;
+    { /* as in the rhs: the sum of y * 0 is NaN exactly when some output is not finite */
+        double z = 0.0;
+        int i;
+        for (i = 0; i < BLOCK_STICKSLIP_NY; ++i) z += y[i] * 0.0;
+        if (z != z) return 1;
+    }
     return 0;
 }

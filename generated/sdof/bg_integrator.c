@@ -441,13 +441,25 @@ static void peak_point(W *w, double t, const double *y)
     w->nhist++;
 }
 
+/* The code of an outputs call at (t, x) that returned rc != 0 with y: < 0 fatal; > 0 an output
+   not finite, reported as BG_ERR_NONFINITE naming the first such output by its index. */
+static int out_fail(W *w, int rc, double t, const double *x, const double *y)
+{
+    char msg[96];
+    int i = 0;
+    if (rc < 0) return fail(w, BG_ERR_RHS, "outputs", t, x, "outputs function failed");
+    while (i < w->ny && isfinite(y[i])) ++i;
+    snprintf(msg, sizeof msg, "non-finite output %d at t = %.17g s", i < w->ny ? i : -1, t);
+    return fail(w, BG_ERR_NONFINITE, "outputs", t, x, msg);
+}
+
 static int peaks_at(W *w, double t, const double *x)
 {
     int rc;
     if (w->nnl == 0) return 0;
     input_at(w, t);
     rc = w->m->outputs(t, x, w->d, w->p, w->u, w->y);
-    if (rc < 0) return fail(w, BG_ERR_RHS, "outputs", t, x, "outputs function failed");
+    if (rc != 0) return out_fail(w, rc, t, x, w->y);
     peak_point(w, t, w->y);
     return 0;
 }
@@ -656,7 +668,7 @@ static int sample_outputs(W *w, double t_end, int use_interp)
         }
         input_at(w, ts);
         rc = w->m->outputs(ts, xs, w->d, w->p, w->u, w->y);
-        if (rc < 0) return fail(w, BG_ERR_RHS, "outputs", ts, xs, "outputs function failed");
+        if (rc != 0) return out_fail(w, rc, ts, xs, w->y);
         r->out_t[w->next_out] = ts;
         for (j = 0; j < r->nsel; ++j) r->out_y[w->next_out * r->nsel + j] = w->y[r->sel[j]];
         w->next_out++;
@@ -1152,6 +1164,8 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
         }
     }
     if ((rc = peaks_setup(&w)) != 0) { free_w(&w); return rc; }
+    input_at(&w, w.t);   /* every output finite at the start (a linear one is not evaluated again) */
+    if ((rc = m->outputs(w.t, w.x, w.d, p, w.u, w.y)) != 0) { rc = out_fail(&w, rc, w.t, w.x, w.y); free_w(&w); return rc; }
     if (r->ev_count) memset(r->ev_count, 0, sizeof(long) * (size_t)(ng * BG_MAX_MODES));
     rc = eval_f(&w, w.t, w.x, w.f0);
     if (rc != 0 || !finite_vec(w.f0, nx)) {
@@ -1340,8 +1354,8 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
         /* the outputs at the final state with the input at the final time (support motions of a
            multi-support run included); a failure here is reported only on an otherwise good run */
         input_at(&w, w.t);
-        if (m->outputs(w.t, w.x, w.d, p, w.u, r->y_final) < 0 && rc == 0)
-            rc = fail(&w, BG_ERR_RHS, "outputs", w.t, w.x, "outputs function failed at the final state");
+        int yrc = m->outputs(w.t, w.x, w.d, p, w.u, r->y_final);
+        if (yrc != 0 && rc == 0) rc = out_fail(&w, yrc, w.t, w.x, r->y_final);
     }
     if (rc == 0) r->status = BG_OK;
     free_w(&w);

@@ -155,9 +155,9 @@ int sdof_init_state(const double *p, double *x)
 }
 
 /* Right-hand side x' = f(t, x, d, p, u). Element forces R (kN or kN m) by mode, then
-   M q'' = -M iota a_g - B^T R with M diagonal. xdot must not overlap the inputs. The result is
-   not checked for finiteness here: the integrator checks each step's new state and derivative
-   (a caller that needs the check tests xdot itself). */
+   M q'' = -M iota a_g - B^T R with M diagonal. xdot must not overlap the inputs. Returns 1
+   (recoverable, as in SUNDIALS CVODE) when a derivative is not finite (NaN or inf), 0 otherwise,
+   -1 for a mode value outside its element's modes. */
 int sdof_rhs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
         const double *restrict u, double *restrict xdot)
 {
@@ -177,6 +177,12 @@ int sdof_rhs(double t, const double *restrict x, const double *restrict d, const
     xdot[X_u_dot] = -R_support*p[PD_inv_m] - u[U_a_g];
     /* relative input energy [kN m/s] */
     xdot[X_energy_input] = -p[P_m]*u[U_a_g]*x[X_u_dot];
+    { /* x * 0 is NaN exactly when x is NaN or inf: one sum, no branch per state */
+        double z = 0.0;
+        int i;
+        for (i = 0; i < SDOF_NX; ++i) z += xdot[i] * 0.0;
+        if (z != z) return 1;
+    }
     return 0;
 }
 
@@ -204,7 +210,9 @@ int sdof_init_modes(double t, const double *x, double *d, const double *p, const
     return 0;
 }
 
-/* Outputs: named responses, coordinates, element deformations and forces, energies. */
+/* Outputs: named responses, coordinates, element deformations and forces, energies. Returns 1
+   when an output is not finite (NaN or inf; y is filled all the same), 0 otherwise, -1 for a
+   mode value outside its element's modes. */
 int sdof_outputs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
         const double *restrict u, double *restrict y)
 {
@@ -231,5 +239,11 @@ int sdof_outputs(double t, const double *restrict x, const double *restrict d, c
     y[Y_energy_strain] = U_support;
     y[Y_energy_dissipated] = x[X_support_dissipated];
     (void)U_support;
+    { /* as in the rhs: the sum of y * 0 is NaN exactly when some output is not finite */
+        double z = 0.0;
+        int i;
+        for (i = 0; i < SDOF_NY; ++i) z += y[i] * 0.0;
+        if (z != z) return 1;
+    }
     return 0;
 }

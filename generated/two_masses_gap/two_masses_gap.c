@@ -233,9 +233,9 @@ int two_masses_gap_init_state(const double *p, double *x)
 }
 
 /* Right-hand side x' = f(t, x, d, p, u). Element forces R (kN or kN m) by mode, then
-   M q'' = -M iota a_g - B^T R with M diagonal. xdot must not overlap the inputs. The result is
-   not checked for finiteness here: the integrator checks each step's new state and derivative
-   (a caller that needs the check tests xdot itself). */
+   M q'' = -M iota a_g - B^T R with M diagonal. xdot must not overlap the inputs. Returns 1
+   (recoverable, as in SUNDIALS CVODE) when a derivative is not finite (NaN or inf), 0 otherwise,
+   -1 for a mode value outside its element's modes. */
 int two_masses_gap_rhs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
         const double *restrict u, double *restrict xdot)
 {
@@ -283,6 +283,12 @@ int two_masses_gap_rhs(double t, const double *restrict x, const double *restric
     xdot[X_u2_dot] = -p[PD_inv_m2]*(-R_joint + R_spring2) - u[U_a_g];
     /* relative input energy [kN m/s] */
     xdot[X_energy_input] = -p[P_m1]*u[U_a_g]*x[X_u1_dot] - p[P_m2]*u[U_a_g]*x[X_u2_dot];
+    { /* x * 0 is NaN exactly when x is NaN or inf: one sum, no branch per state */
+        double z = 0.0;
+        int i;
+        for (i = 0; i < TWO_MASSES_GAP_NX; ++i) z += xdot[i] * 0.0;
+        if (z != z) return 1;
+    }
     return 0;
 }
 
@@ -337,7 +343,9 @@ int two_masses_gap_init_modes(double t, const double *x, double *d, const double
     return 0;
 }
 
-/* Outputs: named responses, coordinates, element deformations and forces, energies. */
+/* Outputs: named responses, coordinates, element deformations and forces, energies. Returns 1
+   when an output is not finite (NaN or inf; y is filled all the same), 0 otherwise, -1 for a
+   mode value outside its element's modes. */
 int two_masses_gap_outputs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
         const double *restrict u, double *restrict y)
 {
@@ -405,5 +413,11 @@ int two_masses_gap_outputs(double t, const double *restrict x, const double *res
     (void)U_spring1;
     (void)U_spring2;
     (void)U_joint;
+    { /* as in the rhs: the sum of y * 0 is NaN exactly when some output is not finite */
+        double z = 0.0;
+        int i;
+        for (i = 0; i < TWO_MASSES_GAP_NY; ++i) z += y[i] * 0.0;
+        if (z != z) return 1;
+    }
     return 0;
 }

@@ -722,9 +722,9 @@ int won2008_L_C1_init_state(const double *p, double *x)
 }
 
 /* Right-hand side x' = f(t, x, d, p, u). Element forces R (kN or kN m) by mode, then
-   M q'' = -M iota a_g - B^T R with M diagonal. xdot must not overlap the inputs. The result is
-   not checked for finiteness here: the integrator checks each step's new state and derivative
-   (a caller that needs the check tests xdot itself). */
+   M q'' = -M iota a_g - B^T R with M diagonal. xdot must not overlap the inputs. Returns 1
+   (recoverable, as in SUNDIALS CVODE) when a derivative is not finite (NaN or inf), 0 otherwise,
+   -1 for a mode value outside its element's modes. */
 int won2008_L_C1_rhs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
         const double *restrict u, double *restrict xdot)
 {
@@ -1021,6 +1021,12 @@ int won2008_L_C1_rhs(double t, const double *restrict x, const double *restrict 
     const double e2 = p[P_m_ftg]*u[U_a_g];
     const double e3 = p[P_m_span]*u[U_a_g];
     xdot[X_energy_input] = -e0*x[X_u_A1_dot] - e0*x[X_u_A2_dot] - e1*x[X_u_P1_cap_dot] - e1*x[X_u_P2_cap_dot] - e2*x[X_u_P1_ftg_dot] - e2*x[X_u_P2_ftg_dot] - e3*x[X_u_S1_dot] - e3*x[X_u_S2_dot] - e3*x[X_u_S3_dot];
+    { /* x * 0 is NaN exactly when x is NaN or inf: one sum, no branch per state */
+        double z = 0.0;
+        int i;
+        for (i = 0; i < WON2008_L_C1_NX; ++i) z += xdot[i] * 0.0;
+        if (z != z) return 1;
+    }
     return 0;
 }
 
@@ -1427,7 +1433,9 @@ int won2008_L_C1_init_modes(double t, const double *x, double *d, const double *
     return 0;
 }
 
-/* Outputs: named responses, coordinates, element deformations and forces, energies. */
+/* Outputs: named responses, coordinates, element deformations and forces, energies. Returns 1
+   when an output is not finite (NaN or inf; y is filled all the same), 0 otherwise, -1 for a
+   mode value outside its element's modes. */
 int won2008_L_C1_outputs(double t, const double *restrict x, const double *restrict d, const double *restrict p,
         const double *restrict u, double *restrict y)
 {
@@ -1832,5 +1840,11 @@ int won2008_L_C1_outputs(double t, const double *restrict x, const double *restr
     (void)U_joint_A1_P1;
     (void)U_joint_P1_P2;
     (void)U_joint_P2_A2;
+    { /* as in the rhs: the sum of y * 0 is NaN exactly when some output is not finite */
+        double z = 0.0;
+        int i;
+        for (i = 0; i < WON2008_L_C1_NY; ++i) z += y[i] * 0.0;
+        if (z != z) return 1;
+    }
     return 0;
 }

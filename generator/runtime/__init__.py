@@ -419,8 +419,11 @@ def check_options(opts: "Options", duration: float = 0.0) -> None:
 
     def number(v):
         return not isinstance(v, bool) and isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v)
-    if opts.method not in METHODS:
-        bad("method", f"is '{opts.method}' (rk4 or dopri5)")
+    if not isinstance(opts.method, str) or (opts.method not in METHODS and not opts.method.startswith("scipy:")):
+        bad("method", f"is '{opts.method}' (rk4, dopri5 or scipy:<solve_ivp method>)")
+    if opts.method.startswith("scipy:"):
+        from ..scipy_driver import solver_name
+        solver_name(opts.method)         # one of the solve_ivp methods, refused naming them otherwise
     if not (number(duration) and duration >= 0):
         bad("duration", f"must be finite and >= 0 s, got {duration!r}")
     if not (number(opts.dt) and opts.dt > 0):
@@ -777,7 +780,10 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
         state = {cm.state_names[i]: float(fx[i]) for i in range(nx)}
         worst = ", ".join(f"{k}={v:.6g}" for k, v in list(state.items())[: min(nx, 12)])
         hint = ""
-        if rc in (BG_ERR_NONFINITE, BG_ERR_STEPSIZE, BG_ERR_MAXSTEPS, BG_ERR_WALLTIME):
+        m_out = re.match(r"non-finite output (-?\d+)", msg) if r.fail_fn.decode() == "outputs" else None
+        if m_out and 0 <= int(m_out.group(1)) < len(names):   # the output by name (the C side knows its index)
+            msg = msg.replace(m_out.group(0), f"non-finite output '{names[int(m_out.group(1))]}'", 1)
+        if m_out is None and rc in (BG_ERR_NONFINITE, BG_ERR_STEPSIZE, BG_ERR_MAXSTEPS, BG_ERR_WALLTIME):
             dg = diagnose(cm, p, opts, float(r.fail_t), fx, df[:nd],
                           x0, d0a if d0a is not None else cm.init_modes(t0, x0, p, np.zeros(max(d["nu"], 1))),
                           duration=duration)

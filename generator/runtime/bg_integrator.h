@@ -37,9 +37,12 @@
  * error norm only when bg_options.energy_err is 1 (the default); with 0 they are integrated but
  * do not steer the step (the norm is the RMS over the other states).
  *
- * Non-finite values: the model's rhs does not check its result; the integrator checks the new
- * state and its derivative once per step (DOPRI5: a non-finite stage, state or error norm
- * rejects the step with the factor BG_FAC_NONFINITE; RK4: stops with BG_ERR_NONFINITE).
+ * Non-finite values: the generated rhs and outputs return 1 when a value they wrote is not
+ * finite (0 otherwise); the integrator also checks the new state and its derivative once per
+ * step (DOPRI5: an rhs code > 0, a non-finite stage, state or error norm rejects the step with
+ * the factor BG_FAC_NONFINITE; RK4: stops with BG_ERR_NONFINITE). An outputs code > 0 (at the
+ * start, a scan point, a sample or the end) stops the run with BG_ERR_NONFINITE, fail_fn
+ * "outputs" and the message "non-finite output <index> at t = <t> s".
  *
  * Units are those of the model (kN, m, s, t). Return codes follow SUNDIALS CVODE: model
  * functions return 0 (ok), > 0 (recoverable: the adaptive method retries a smaller step),

@@ -661,8 +661,9 @@ int won2008_L_C1_rhs(double t, const double *x, const double *d, const double *p
     casadi_real *res[1];
     arg[0] = &t; arg[1] = x; arg[2] = d; arg[3] = p; arg[4] = u;
     res[0] = xdot;
-    /* as the C backend: no finiteness check here, the integrator checks each step */
+    /* as the C backend: 1 when a derivative is not finite (x * 0 is NaN exactly then) */
     if (call_rhs(arg, res)) return -1;
+    { double z = 0.0; int i; for (i = 0; i < WON2008_L_C1_NX; ++i) z += xdot[i] * 0.0; if (z != z) return 1; }
     return 0;
 }
 
@@ -722,5 +723,8 @@ int won2008_L_C1_outputs(double t, const double *x, const double *d, const doubl
     casadi_real *res[1];
     arg[0] = &t; arg[1] = x; arg[2] = d; arg[3] = p; arg[4] = u;
     res[0] = y;
-    return call_outputs(arg, res);
+    if (call_outputs(arg, res)) return -1;
+    /* as the C backend: 1 when an output is not finite */
+    { double z = 0.0; int i; for (i = 0; i < WON2008_L_C1_NY; ++i) z += y[i] * 0.0; if (z != z) return 1; }
+    return 0;
 }

@@ -1,0 +1,101 @@
+"""Any SciPy solver with the event rules of the C integrator (issue 24 item 4):
+``simulate(..., method="scipy:<solver>")`` gives the same events (counts by name) and the same
+peaks as native DOPRI5 at a tight tolerance, and says which step limit it set."""
+import numpy as np
+import pytest
+
+from conftest import REPO, WON
+
+pytest.importorskip("scipy", reason="the scipy: methods need scipy")
+
+TWO_SPAN = REPO / "examples" / "two_span" / "bridge.toml"
+RTOL = 1e-10
+PEAK_REL = 1e-5      # the issue's requirement; measured errors are written beside each case
+
+
+def _worst(nat, res):
+    """The largest relative difference of the peak |value| over every output (those above 1e-12)."""
+    worst, name = 0.0, None
+    for n in nat.peak_names:
+        a, b = nat.peak(n)["absmax"], res.peak(n)["absmax"]
+        if a > 1e-12:
+            e = abs(a - b) / a
+            if e > worst:
+                worst, name = e, n
+    return worst, name
+
+
+@pytest.fixture(scope="module")
+def two_span():
+    from generator.model import load_model
+    return load_model(TWO_SPAN)
+
+
+@pytest.fixture(scope="module")
+def two_span_run(two_span, record):
+    rec = record(0.4, 1)
+    acc = rec.acc[: int(2.5 / rec.dt) + 1]
+    nat = two_span.simulate(acc, rec.dt, rtol=RTOL)
+    assert sum(nat.events.values()) >= 20          # the run has contact and friction events to match
+    return acc, rec.dt, nat
+
+
+# measured on this layout, 2.5 s of the 0.4 g SIMQKE record (seed 1), 40 events: worst peak difference
+# LSODA 5.9e-8, DOP853 6.4e-8 (footing_sway.P1.damping); event times 1.8e-10 s and 4.8e-9 s
+@pytest.mark.parametrize("solver", ["LSODA", "DOP853"])
+def test_scipy_solver_matches_native_events_and_peaks_on_two_span(two_span, two_span_run, solver):
+    acc, dt, nat = two_span_run
+    res = two_span.simulate(acc, dt, rtol=RTOL, method=f"scipy:{solver}")
+    assert res.method == f"scipy:{solver}"
+    assert res.events == nat.events
+    assert [e[2] for e in res.event_log] == [e[2] for e in nat.event_log]
+    t_nat = np.array([e[0] for e in nat.event_log])
+    t_sp = np.array([e[0] for e in res.event_log])
+    assert np.max(np.abs(t_nat - t_sp)) < 1e-7                      # measured 1.8e-10 (LSODA), 4.8e-9 s (DOP853)
+    worst, name = _worst(nat, res)
+    assert worst < PEAK_REL, (worst, name)
+    # the same Result: peaks with times, energy balance, final state
+    e_nat, e_sp = nat.energy(), res.energy()
+    assert e_sp["balance_error"] < 1e-6 and abs(e_sp["input"] - e_nat["input"]) <= 1e-6 * abs(e_nat["input"])
+    assert np.allclose(res.x_final, nat.x_final, rtol=1e-4, atol=1e-8)
+    for n in ("unit.A1", "unit.P1") if "unit.A1" in nat.peak_names else nat.peak_names[:2]:
+        assert res.peak(n)["t_absmax"] == pytest.approx(nat.peak(n)["t_absmax"], abs=2e-3)
+    # the step limit is set and said
+    assert res.stats["max_step"] == pytest.approx(dt)
+    assert "max_step" in res.stats["note"] and "2 ms" in res.stats["note"]
+
+
+def test_scipy_sampled_histories_match_native(two_span, two_span_run):
+    acc, dt, nat0 = two_span_run
+    acc = acc[: int(1.0 / dt) + 1]
+    name = nat0.peak_names[0]
+    nat = two_span.simulate(acc, dt, rtol=RTOL, sample=[name])
+    res = two_span.simulate(acc, dt, rtol=RTOL, sample=[name], method="scipy:LSODA")
+    assert np.array_equal(res.t, nat.t)
+    scale = np.max(np.abs(nat.series(name)))
+    assert np.max(np.abs(res.series(name) - nat.series(name))) < 1e-8 * scale   # measured 2.9e-10 of the peak
+
+
+def test_scipy_method_names_are_checked(two_span, two_span_run):
+    from generator.errors import IntegrationError
+    acc, dt, _ = two_span_run
+    with pytest.raises(IntegrationError, match="scipy:<solver>.*LSODA"):
+        two_span.simulate(acc, dt, method="scipy:Euler")
+    with pytest.raises(IntegrationError, match="method"):
+        two_span.simulate(acc, dt, method="lsoda")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", ["LSODA", "DOP853"])
+def test_scipy_solver_matches_native_on_the_reference_bridge(won, record, solver):
+    """The reference bridge N-L, 5 s of the 0.4 g record. Measured: events identical (212),
+    worst peak difference LSODA 7.7e-8 (footing_sway.P2.damping), DOP853 6.7e-6 (joint.P1-P2,
+    a pounding force whose peak lies at a contact)."""
+    cm = won("N-L")
+    rec = record(0.4, 1)
+    acc = rec.acc[: int(5.0 / rec.dt) + 1]
+    nat = cm.simulate(acc, rec.dt, rtol=RTOL)
+    res = cm.simulate(acc, rec.dt, rtol=RTOL, method=f"scipy:{solver}")
+    assert res.events == nat.events
+    worst, name = _worst(nat, res)
+    assert worst < PEAK_REL, (worst, name)
