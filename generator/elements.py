@@ -220,7 +220,7 @@ def coincide(lm_derived: dict, same, modes: tuple[int, ...], declared: list) -> 
     derived constants ``modes_same`` (1 there, else 0) and ``modes_differ`` (1 - that) to the
     law's derived table and the declaration to ``declared`` (LawModel.same_modes); returns the
     two symbols (differ, same) for :func:`idle_where_same` and :func:`live_where_same`."""
-    same = sp.sympify(same)
+    same = same if isinstance(same, sp.Basic) else (sp.true if same else sp.false)
     lm_derived["modes_same"] = sp.Piecewise((1, same), (0, True))
     lm_derived["modes_differ"] = sp.Piecewise((0, same), (1, True))
     declared.append((same, tuple(modes)))
