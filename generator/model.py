@@ -303,7 +303,9 @@ class CompiledModel:
         or one per record. Columns: ``record`` (name or index), then ``<output>`` = the peak
         |value| of each output in ``outputs`` (default: the named outputs, e.g. unit.A1, m).
         ``workers > 1`` runs in a process pool (each worker reopens this model from the
-        cache). ``.to_pandas()``: ``pandas.DataFrame(result)``."""
+        cache). The array is a :class:`bridgegen.frames.PeakTable` (``.units``: output -> unit)
+        with ``.to_pandas()``, ``.to_xarray()``, ``.to_parquet(path)`` and ``.to_netcdf(path)``
+        (optional extra ``frames``)."""
         names = list(outputs) if outputs is not None else [e.name for e in self.ir.outputs if e.kind == "named"]
         unknown = [n for n in names if n not in self.output_names]
         if unknown:
@@ -323,7 +325,10 @@ class CompiledModel:
         labels = _record_labels(recs)
         width = max([len(x) for x in labels] + [1])
         dtype = [("record", f"U{width}")] + [(n, "f8") for n in names]
-        return np.array([(lab, *r[1:]) for lab, r in zip(labels, rows)], dtype=dtype)
+        from .frames import PeakTable
+        units = {e.name: e.unit for e in self.ir.outputs}
+        return PeakTable(np.array([(lab, *r[1:]) for lab, r in zip(labels, rows)], dtype=dtype),
+                         {n: units.get(n, "") for n in names}, self.name)
 
     def equations(self, placeholders: bool = False):
         """The equations of motion as public sympy objects (:class:`bridgegen.equations.Equations`:

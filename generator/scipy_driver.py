@@ -654,4 +654,4 @@ def integrate(cm, acc, dt_rec: float, p, opts, sample=None, x0=None, d0=None, t0
     ys = np.array(out_y, dtype=float).reshape(len(out_t), len(sel))
     return Result(cm.name, opts.method, names, pmax, pmin, tmax, tmin, events, ev_log, stats, ts, ys, sample,
                   y_final, x_final, np.array(F.d[:nd]), dict(cm.ir.meta), requested=outputs,
-                  energy_tracked=bool(energy))
+                  energy_tracked=bool(energy), units={e.name: e.unit for e in cm.ir.outputs})

@@ -185,6 +185,19 @@ class Result:
     meta: dict = field(default_factory=dict)
     requested: list[str] | None = None     # the outputs whose peaks were tracked (None: every output)
     energy_tracked: bool = True            # the energy states steered the step (see integrate())
+    units: dict = field(default_factory=dict)   # output name -> unit (m, kN, kN m ...)
+
+    def to_dataframe(self, what: str = "series"):
+        """A pandas DataFrame: ``"series"`` the sampled histories indexed by ``t`` (s), ``"peaks"``
+        one row per tracked output; units in ``.attrs["units"]`` (optional extra ``frames``)."""
+        from ..frames import to_dataframe
+        return to_dataframe(self, what)
+
+    def to_xarray(self):
+        """An xarray Dataset with the histories over ``t`` and the peaks over ``output``, units as
+        attributes (optional extra ``frames``; see :mod:`bridgegen.frames`)."""
+        from ..frames import to_xarray
+        return to_xarray(self)
 
     def index(self, name: str) -> int:
         """The position of output ``name``; an unknown name is refused listing the outputs."""
@@ -819,4 +832,4 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
              "events": int(r.n_events), "wall_s": wall, "step_budget": int(r.max_steps)}
     return Result(cm.name, opts.method, names, pmax, pmin, tmax, tmin, events, log, stats, out_t[:nout].copy(),
                   out_y[:nout, : len(sample)].copy(), sample, yf[:ny].copy(), xf, df[:nd].copy(), dict(cm.ir.meta),
-                  requested=outputs, energy_tracked=bool(energy))
+                  requested=outputs, energy_tracked=bool(energy), units={e.name: e.unit for e in cm.ir.outputs})

@@ -1,0 +1,191 @@
+"""Results in the formats people load: pandas DataFrames, xarray Datasets, Parquet and NetCDF.
+
+``Result.to_dataframe()`` (the sampled histories, indexed by time ``t`` in s, one column per
+sampled output), ``Result.to_dataframe("peaks")`` (one row per tracked output: max, min,
+absmax, t_absmax, t_max, t_min, unit), ``Result.to_xarray()`` (one Dataset holding both: the
+histories over the dimension ``t``, the peaks over the dimension ``output``); units are in the
+attributes (``df.attrs["units"]`` name -> unit; ``ds[name].attrs["units"]``).
+
+``CompiledModel.run_many`` returns a :class:`PeakTable`: the NumPy structured array it always
+was (one row per record, ``record`` then the peak |value| of each output) with ``to_pandas()``,
+``to_xarray()``, ``to_parquet(path)`` and ``to_netcdf(path)``. The module functions
+:func:`to_parquet` and :func:`to_netcdf` take a Result, a PeakTable, a DataFrame or a Dataset.
+Files are written atomically (io.write_atomic).
+
+pandas, xarray and pyarrow (Parquet) are the optional extra ``frames``
+(``pip install bridgegen[frames]``); NetCDF is written with xarray's scipy engine (NetCDF 3,
+no netCDF4 library needed). Nothing here is imported by ``import bridgegen``.
+"""
+from __future__ import annotations
+
+import io as _io
+from pathlib import Path
+
+import numpy as np
+
+PEAK_COLUMNS = ("max", "min", "absmax", "t_absmax", "t_max", "t_min")
+
+
+def _need(mod: str):
+    import importlib
+    try:
+        return importlib.import_module(mod)
+    except ImportError:
+        from .errors import BridgegenError
+        raise BridgegenError(f"this export needs {mod}: pip install 'bridgegen[frames]' (pandas, xarray, "
+                             "pyarrow)") from None
+
+
+def _units(res) -> dict:
+    return dict(getattr(res, "units", None) or {})
+
+
+def series_frame(res):
+    """The sampled histories of a Result: index ``t`` (s), one column per sampled output."""
+    pd = _need("pandas")
+    units = _units(res)
+    df = pd.DataFrame(np.asarray(res.y, dtype=float).reshape(len(res.t), len(res.sampled)),
+                      index=pd.Index(np.asarray(res.t, dtype=float), name="t"), columns=list(res.sampled))
+    df.attrs.update(_attrs(res))
+    df.attrs["units"] = {"t": "s", **{n: units.get(n, "") for n in res.sampled}}
+    return df
+
+
+def peaks_frame(res):
+    """The peaks of a Result: one row per tracked output (index ``output``), the columns of
+    ``Result.peak`` and ``unit``; times in s."""
+    pd = _need("pandas")
+    units = _units(res)
+    names = res.peak_names
+    rows = [res.peak(n) for n in names]
+    df = pd.DataFrame({c: [r[c] for r in rows] for c in PEAK_COLUMNS}, index=pd.Index(names, name="output"))
+    df["unit"] = [units.get(n, "") for n in names]
+    df.attrs.update(_attrs(res))
+    df.attrs["units"] = {n: units.get(n, "") for n in names}
+    return df
+
+
+def _attrs(res) -> dict:
+    """Scalar, file-safe facts of a run (strings and numbers only: NetCDF takes nothing else)."""
+    out = {"model": str(res.model), "method": str(res.method)}
+    for k, v in (res.stats or {}).items():
+        if isinstance(v, (bool, np.bool_)):
+            out[f"stats_{k}"] = int(v)
+        elif isinstance(v, (int, float, str, np.integer, np.floating)):
+            out[f"stats_{k}"] = v.item() if hasattr(v, "item") else v
+    for k, v in sorted((res.events or {}).items()):
+        out[f"events_{k}"] = int(v)
+    return out
+
+
+def to_dataframe(res, what: str = "series"):
+    """``what``: "series" (the sampled histories) or "peaks"."""
+    if what == "series":
+        return series_frame(res)
+    if what == "peaks":
+        return peaks_frame(res)
+    raise ValueError(f"to_dataframe: what is 'series' or 'peaks', got {what!r}")
+
+
+def to_xarray(res):
+    """One Dataset: each sampled output over ``t`` (s), the peaks (``peak_max``, ``peak_min``,
+    ``peak_absmax``, ``t_absmax``, ``t_max``, ``t_min``) over ``output``; ``units`` attributes."""
+    xr = _need("xarray")
+    units = _units(res)
+    data = {}
+    y = np.asarray(res.y, dtype=float).reshape(len(res.t), len(res.sampled))
+    for j, n in enumerate(res.sampled):
+        data[n] = xr.Variable(("t",), y[:, j], attrs={"units": units.get(n, "")})
+    names = res.peak_names
+    rows = [res.peak(n) for n in names]
+    for c in PEAK_COLUMNS:
+        key = c if c.startswith("t_") else f"peak_{c}"
+        data[key] = xr.Variable(("output",), np.array([r[c] for r in rows], dtype=float),
+                                attrs={"units": "s" if c.startswith("t_") else "of each output (see output_unit)"})
+    data["output_unit"] = xr.Variable(("output",), np.array([units.get(n, "") for n in names], dtype=str))
+    coords = {"t": xr.Variable(("t",), np.asarray(res.t, dtype=float), attrs={"units": "s"}),
+              "output": np.array(names, dtype=str)}
+    return xr.Dataset(data, coords=coords, attrs=_attrs(res))
+
+
+class PeakTable(np.ndarray):
+    """The structured array of :meth:`CompiledModel.run_many` (``record``, then one column per
+    output: its peak |value|), with its units (``.units``: output -> unit) and exports."""
+
+    def __new__(cls, arr, units: dict | None = None, model: str = ""):
+        obj = np.asarray(arr).view(cls)
+        obj.units = dict(units or {})
+        obj.model = model
+        return obj
+
+    def __array_finalize__(self, obj):
+        self.units = getattr(obj, "units", {})
+        self.model = getattr(obj, "model", "")
+
+    def __reduce__(self):          # the units and the model survive a pickle (a process pool)
+        f, args, state = super().__reduce__()
+        return f, args, (state, self.units, self.model)
+
+    def __setstate__(self, st):
+        state, self.units, self.model = st
+        super().__setstate__(state)
+
+    def to_pandas(self):
+        """A DataFrame indexed by ``record``; ``attrs["units"]``."""
+        pd = _need("pandas")
+        a = np.asarray(self)
+        df = pd.DataFrame({n: a[n] for n in a.dtype.names if n != "record"},
+                          index=pd.Index([str(r) for r in a["record"]], name="record"))
+        df.attrs["units"] = {n: self.units.get(n, "") for n in df.columns}
+        df.attrs["model"] = self.model
+        df.attrs["quantity"] = "peak absolute value of each output"
+        return df
+
+    def to_xarray(self):
+        xr = _need("xarray")
+        a = np.asarray(self)
+        data = {n: xr.Variable(("record",), np.asarray(a[n], dtype=float), attrs={"units": self.units.get(n, "")})
+                for n in a.dtype.names if n != "record"}
+        return xr.Dataset(data, coords={"record": np.array([str(r) for r in a["record"]], dtype=str)},
+                          attrs={"model": self.model, "quantity": "peak absolute value of each output"})
+
+    def to_parquet(self, path):
+        to_parquet(self, path)
+
+    def to_netcdf(self, path):
+        to_netcdf(self, path)
+
+
+def _frame_of(obj, what="series"):
+    if isinstance(obj, PeakTable):
+        return obj.to_pandas()
+    if hasattr(obj, "peak_names") and hasattr(obj, "sampled"):     # a Result
+        return to_dataframe(obj, what)
+    if isinstance(obj, np.ndarray) and obj.dtype.names:
+        return PeakTable(obj).to_pandas()
+    return obj
+
+
+def to_parquet(obj, path, what: str = "series") -> None:
+    """A Result (``what``: series or peaks), a PeakTable or a DataFrame as Parquet (pyarrow),
+    written atomically; the units go in the file's metadata (pandas keeps ``attrs``)."""
+    _need("pyarrow")
+    from .io import write_atomic
+    df = _frame_of(obj, what)
+    buf = _io.BytesIO()
+    df.to_parquet(buf)
+    write_atomic(Path(path), buf.getvalue())
+
+
+def to_netcdf(obj, path) -> None:
+    """A Result (both histories and peaks), a PeakTable or a Dataset as NetCDF 3 (xarray's scipy
+    engine), written atomically."""
+    from .io import write_atomic
+    if isinstance(obj, PeakTable) or (isinstance(obj, np.ndarray) and obj.dtype.names):
+        ds = (obj if isinstance(obj, PeakTable) else PeakTable(obj)).to_xarray()
+    elif hasattr(obj, "peak_names") and hasattr(obj, "sampled"):
+        ds = to_xarray(obj)
+    else:
+        ds = obj
+    data = ds.to_netcdf(engine="scipy")
+    write_atomic(Path(path), bytes(data))

@@ -1,0 +1,104 @@
+"""Results in the formats people load (issue 24 item 7): Result.to_dataframe()/to_xarray() with
+units as attributes, run_many's PeakTable with to_pandas()/to_xarray(), Parquet and NetCDF files
+that read back to the same numbers."""
+import pickle
+
+import numpy as np
+import pytest
+
+from conftest import NETS
+
+pd = pytest.importorskip("pandas", reason="the frames extra (pandas, xarray, pyarrow) is not installed")
+xr = pytest.importorskip("xarray", reason="the frames extra (pandas, xarray, pyarrow) is not installed")
+
+
+@pytest.fixture(scope="module")
+def run():
+    from generator.model import load_model
+    cm = load_model(NETS / "sdof.toml")
+    t = np.arange(0.0, 2.0 + 1e-12, 0.01)
+    acc = 3.0 * np.sin(2 * np.pi * t)
+    res = cm.simulate(acc, 0.01, sample=["disp", "support.force"], out_dt=0.01)
+    return cm, acc, res
+
+
+def test_result_to_dataframe_series_and_peaks_with_units(run):
+    cm, acc, res = run
+    df = res.to_dataframe()
+    assert df.index.name == "t" and list(df.columns) == ["disp", "support.force"]
+    assert np.array_equal(df.index.to_numpy(), res.t) and np.array_equal(df["disp"].to_numpy(), res.series("disp"))
+    assert df.attrs["units"] == {"t": "s", "disp": "m", "support.force": "kN"}
+    assert df.attrs["model"] == "sdof" and df.attrs["stats_steps"] == res.stats["steps"]
+    pk = res.to_dataframe("peaks")
+    assert pk.index.name == "output" and list(pk.index) == res.peak_names
+    for n in ("disp", "support.force", "energy.input"):
+        for c in ("max", "min", "absmax", "t_absmax"):
+            assert pk.loc[n, c] == res.peak(n)[c]
+    assert pk.loc["support.force", "unit"] == "kN" and pk.attrs["units"]["energy.input"] == "kN m"
+    # the sampled history never exceeds the tracked peak (the peak is located between samples)
+    assert df["disp"].abs().max() <= pk.loc["disp", "absmax"] * (1 + 1e-12)
+    with pytest.raises(ValueError, match="series"):
+        res.to_dataframe("bogus")
+
+
+def test_result_to_xarray_holds_histories_and_peaks_with_units(run):
+    cm, acc, res = run
+    ds = res.to_xarray()
+    assert ds["disp"].dims == ("t",) and ds["disp"].attrs["units"] == "m"
+    assert ds["t"].attrs["units"] == "s"
+    assert np.array_equal(ds["support.force"].values, res.series("support.force"))
+    assert list(ds["output"].values) == res.peak_names
+    i = res.peak_names.index("disp")
+    assert ds["peak_absmax"].values[i] == res.peak("disp")["absmax"]
+    assert ds["t_absmax"].values[i] == res.peak("disp")["t_absmax"]
+    assert ds["output_unit"].values[i] == "m"
+
+
+def test_netcdf_and_parquet_files_read_back_the_same_numbers(run, tmp_path):
+    from generator import frames
+    cm, acc, res = run
+    frames.to_netcdf(res, tmp_path / "r.nc")
+    back = xr.open_dataset(tmp_path / "r.nc", engine="scipy")
+    assert np.array_equal(back["disp"].values, res.series("disp")) and back["disp"].attrs["units"] == "m"
+    assert np.array_equal(back["peak_max"].values, res.peak_max[[res.output_names.index(n) for n in res.peak_names]])
+    back.close()
+    pytest.importorskip("pyarrow", reason="Parquet needs pyarrow (the frames extra)")
+    frames.to_parquet(res, tmp_path / "r.parquet")
+    df = pd.read_parquet(tmp_path / "r.parquet")
+    assert np.array_equal(df["support.force"].to_numpy(), res.series("support.force"))
+    frames.to_parquet(res, tmp_path / "p.parquet", what="peaks")
+    assert pd.read_parquet(tmp_path / "p.parquet").loc["disp", "absmax"] == res.peak("disp")["absmax"]
+
+
+def test_run_many_is_a_peak_table_with_exports(run, tmp_path):
+    cm, acc, res = run
+    tab = cm.run_many([(acc, 0.01), (2 * acc, 0.01)], outputs=["disp", "support.force"])
+    assert isinstance(tab, np.ndarray) and tab.dtype.names == ("record", "disp", "support.force")
+    assert tab.units == {"disp": "m", "support.force": "kN"}
+    # linear model: twice the record, twice every peak (to rounding of the adaptive steps)
+    assert tab["disp"][1] == pytest.approx(2 * tab["disp"][0], rel=1e-5)
+    assert tab["disp"][0] == pytest.approx(res.peak("disp")["absmax"], rel=1e-12)
+    df = tab.to_pandas()
+    assert list(df.index) == ["array[0]", "array[1]"] and df.attrs["units"]["support.force"] == "kN"
+    assert np.array_equal(df["disp"].to_numpy(), tab["disp"])
+    ds = tab.to_xarray()
+    assert ds["disp"].attrs["units"] == "m" and list(ds["record"].values) == ["array[0]", "array[1]"]
+    tab.to_netcdf(tmp_path / "t.nc")
+    back = xr.open_dataset(tmp_path / "t.nc", engine="scipy")
+    assert np.array_equal(back["support.force"].values, tab["support.force"])
+    back.close()
+    t2 = pickle.loads(pickle.dumps(tab))
+    assert t2.units == tab.units and np.array_equal(np.asarray(t2), np.asarray(tab))
+    pytest.importorskip("pyarrow", reason="Parquet needs pyarrow (the frames extra)")
+    tab.to_parquet(tmp_path / "t.parquet")
+    assert np.array_equal(pd.read_parquet(tmp_path / "t.parquet")["disp"].to_numpy(), tab["disp"])
+
+
+def test_the_core_does_not_import_pandas_or_xarray():
+    import subprocess
+    import sys
+    code = ("import sys; sys.path.insert(0, '.'); import generator, generator.model, generator.frames; "
+            "print('pandas' in sys.modules, 'xarray' in sys.modules)")
+    from conftest import REPO
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["False", "False"]
