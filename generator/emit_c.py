@@ -173,13 +173,14 @@ def linear_in_states(ir: ModelIR, expr, support_displacements: bool = False, tab
 
 def output_linear_flags(ir: ModelIR) -> list[int]:
     """1 for every output affine in x (named combinations, coordinates, element deformations
-    that are), 2 for one affine in x and the ground displacements of a multi-support model (a
+    that are, the restoring and damping parts of a linear spring or dashpot or of a bilinear
+    pier), 2 for one affine in x and the ground displacements of a multi-support model (a
     joint distance, an element joining two units), else 0 (forces, energies). Element
     deformations are judged on the block's D."""
     tab = ir.symbol_table()
     flags = []
     for o in ir.outputs:
-        e = o.expr if o.kind in ("named", "coordinate") else (
+        e = o.expr if o.kind in ("named", "coordinate", "restoring", "damping") else (
             ir.blocks[o.block].D if o.kind == "deformation" and o.block is not None else None)
         if e is None:
             flags.append(0)

@@ -322,12 +322,13 @@ def test_linear_output_peaks_by_hermite_match_the_closed_form_extrema(osc, opts,
 def test_outputs_and_linearity_flags_of_the_bind_table(osc):
     from generator import emit_c, ir, mechanics
     flags = emit_c.output_linear_flags(ir.build(mechanics.derive(sdof())))
-    # named output, coordinate and a deformation are affine in x; the force and energies are not
-    # treated as such (forces come from mode blocks, energies are quadratic or quadratures)
+    # named output, coordinate, a deformation and the Kelvin support's spring and dashpot parts are
+    # affine in x; the force and energies are not treated as such (forces come from mode blocks,
+    # energies are quadratic or quadratures)
     assert dict(zip(osc.output_names, flags)) == {
         "disp": 1, "u": 1, "support.deformation": 1, "support.force": 0, "support.dissipated": 0,
         "energy.input": 0, "energy.kinetic": 0, "energy.strain": 0, "energy.dissipated": 0,
-        "support.restoring": 0, "support.damping": 0}
+        "support.restoring": 1, "support.damping": 1}
     assert [osc.model_struct.y_linear[i] for i in range(len(flags))] == flags
     kinds = [e.kind for e in osc.ir.states]
     assert [osc.model_struct.x_energy[i] for i in range(len(kinds))] == [int(k == "energy") for k in kinds]

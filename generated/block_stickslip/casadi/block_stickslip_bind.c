@@ -23,8 +23,8 @@ static const unsigned char block_stickslip_y_linear[] = {
     0,
     0,
     0,
-    0,
-    0,
+    1,
+    1,
     0};
 
 /* energy quadrature states (outside the error norm unless asked) */

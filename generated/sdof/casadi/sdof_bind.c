@@ -17,8 +17,8 @@ static const unsigned char sdof_y_linear[] = {
     0,
     0,
     0,
-    0,
-    0,
+    1,
+    1,
     0};
 
 /* energy quadrature states (outside the error norm unless asked) */

@@ -25,10 +25,10 @@ static const unsigned char two_masses_gap_y_linear[] = {
     0,
     0,
     0,
-    0,
-    0,
-    0,
-    0,
+    1,
+    1,
+    1,
+    1,
     0};
 
 /* energy quadrature states (outside the error norm unless asked) */
