@@ -1,9 +1,12 @@
-"""``bridgegen export fmu``: the generated model as a Functional Mock-up Unit (FMI 2.0).
+"""``bridgegen export fmu``: the generated model as a Functional Mock-up Unit (FMI 2.0 or 3.0).
 
 The FMU holds ``modelDescription.xml``, the C sources under ``sources/`` (the model, its
-function table, the shared event integrator and the FMI wrapper ``<model>_fmi2.c`` rendered from
-``templates/fmu_fmi2.c.j2``) and a binary for this platform (``binaries/linux64/<model>.so``),
-built through the content-addressed cache of :mod:`generator.build`.
+function table, the shared event integrator and the FMI wrapper ``<model>_fmi2.c`` or
+``<model>_fmi3.c`` rendered from ``templates/fmu_fmi2.c.j2`` / ``fmu_fmi3.c.j2``; FMI 3 adds
+``sources/buildDescription.xml``) and a binary for this platform (FMI 2
+``binaries/linux64/<model>.so``, FMI 3 ``binaries/x86_64-linux/<model>.so``), built through the
+content-addressed cache of :mod:`generator.build`. Both versions share one variable table
+(:func:`variables`) and the same wrapper logic; each has its own template pair.
 
 * **Co-Simulation** (``--kind cs``): ``fmi2DoStep`` runs the shared event integrator (DOPRI5
   with located events) over the communication step, the ground acceleration linear over the step
@@ -25,9 +28,10 @@ not FMI variables), the states ``state.<name>`` (outputs may carry a coordinate'
 ``events`` (events so far). The GUID is the model hash. The archive is deterministic: sorted
 entries, fixed timestamps and permissions.
 
-FMI 3.0 is not written yet (``--fmi 3`` is refused); it would be a second template pair
-(``fmu_fmi3.c.j2``, ``fmu_fmi3.xml.j2``) on the same variable table (:func:`variables`).
-Multi-support models are refused: their inputs are the support accelerations, velocities and
+FMI 3.0 has no fmi2SetRealInputDerivatives: the Co-Simulation FMU declares the input
+``der(a_g)`` (``derivative`` = the value reference of ``a_g``) that the master sets with
+``fmi3SetFloat64``; its Model Exchange event indicators are the variables ``guard.<element>.<slot>``
+and it has the independent variable ``time``. Multi-support models are refused: their inputs are the support accelerations, velocities and
 displacements, which the integrator integrates from the record's start.
 """
 from __future__ import annotations
@@ -44,23 +48,32 @@ from .errors import TopologyError
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
 
-def platform_folder() -> str:
-    """The FMI binaries folder of this platform (``linux64``, ``darwin64``, ``win64``)."""
+def platform_folder(fmi: int = 2) -> tuple[str, str]:
+    """The FMI binaries folder of this platform and the library suffix: FMI 2 ``linux64``,
+    ``darwin64``, ``win64``; FMI 3 the platform tuple (``x86_64-linux``, ``aarch64-darwin``, ...)."""
     bits = "64" if sys.maxsize > 2**32 else "32"
     system = platform.system()
     name = {"Linux": "linux", "Darwin": "darwin", "Windows": "win"}.get(system)
     if name is None:
         raise TopologyError(f"FMI defines no binaries folder for the platform {system!r}", None, "export fmu")
-    return name + bits
+    ext = {"linux": ".so", "darwin": ".dylib", "win": ".dll"}[name]
+    if fmi == 2:
+        return name + bits, ext
+    machine = platform.machine().lower()
+    arch = {"amd64": "x86_64", "x86_64": "x86_64", "arm64": "aarch64", "aarch64": "aarch64", "i386": "x86",
+            "i686": "x86"}.get(machine, machine)
+    return f"{arch}-{'windows' if name == 'win' else name}", ext
 
 
 def _num(v: float) -> str:
     return repr(float(v))
 
 
-def variables(meta: dict, kind: str) -> tuple[list[dict], dict, dict]:
+def variables(meta: dict, kind: str, fmi: int = 2) -> tuple[list[dict], dict, dict]:
     """The FMI variable table of a model's metadata: (variables in ModelVariables order,
-    value references by group, ModelStructure index lists (1-based))."""
+    value references by group, ModelStructure lists: FMI 2 1-based indices, FMI 3 value
+    references). FMI 3 adds the independent ``time``, the input ``der(a_g)`` (Co-Simulation:
+    the input derivative) and, for Model Exchange, the event indicators ``guard.<element>.<slot>``."""
     n_user = int(meta["n_user_params"])
     params = meta["params"][:n_user]
     inputs, outputs, states, modes = meta["inputs"], meta["outputs"], meta["states"], meta["modes"]
@@ -69,7 +82,12 @@ def variables(meta: dict, kind: str) -> tuple[list[dict], dict, dict]:
     vr["x"] = vr["y"] + len(outputs)
     vr["xdot"] = vr["x"] + len(states)
     vr["d"] = vr["xdot"] + len(states)
-    vr["end"] = vr["d"] + len(modes)
+    vr["end"] = vr["g"] = vr["d"] + len(modes)
+    guards = meta.get("guards", [])
+    vr["events"] = vr["g"] + len(guards)
+    vr["du"] = vr["events"] + 1
+    vr["time"] = vr["du"] + 1
+    real = "Real" if fmi == 2 else "Float64"
     var: list[dict] = []
 
     def add(**kw):
@@ -78,9 +96,13 @@ def variables(meta: dict, kind: str) -> tuple[list[dict], dict, dict]:
         kw.setdefault("initial", None)
         kw.setdefault("start", None)
         kw.setdefault("derivative", None)
-        kw.setdefault("type", "Real")
+        kw.setdefault("type", real)
         var.append(kw)
-        return len(var)
+        return len(var) if fmi == 2 else kw["vr"]
+
+    if fmi == 3:
+        add(name="time", vr=vr["time"], unit="s", description="time", causality="independent",
+            variability="continuous")
 
     for i, p in enumerate(params):
         add(name=p["name"], vr=i, description=p.get("doc", ""), unit=p.get("unit", ""), causality="parameter",
@@ -90,6 +112,12 @@ def variables(meta: dict, kind: str) -> tuple[list[dict], dict, dict]:
     for i, u in enumerate(inputs):
         add(name=u["name"], vr=vr["u"] + i, description=u.get("doc", ""), unit=u.get("unit", ""),
             causality="input", variability="continuous", start=_num(0.0))
+    if fmi == 3 and kind == "cs":
+        for i, u in enumerate(inputs):
+            unit = u.get("unit", "")
+            add(name=f"der({u['name']})", vr=vr["du"] + i, unit=f"{unit}/s" if unit else "1/s", causality="input",
+                variability="continuous", start=_num(0.0), derivative=vr["u"] + i,
+                description=f"rate of {u['name']} over the communication step (linear interpolation)")
     out_idx = []
     for i, y in enumerate(outputs):
         out_idx.append(add(name=y["name"], vr=vr["y"] + i, description=y.get("doc", ""), unit=y.get("unit", ""),
@@ -110,9 +138,15 @@ def variables(meta: dict, kind: str) -> tuple[list[dict], dict, dict]:
         desc = "mode of " + m["name"] + (": " + ", ".join(f"{j} {v}" for j, v in enumerate(values)) if values else "")
         add(name=f"mode.{m['name']}", vr=vr["d"] + i, description=desc, causality="local", variability="discrete",
             initial="calculated")
-    add(name="events", vr=0, type="Integer", description="events (changes of mode) so far", causality="local",
-        variability="discrete", initial="calculated")
-    structure = {"outputs": out_idx, "derivatives": der_idx,
+    ind_vr = []
+    if fmi == 3 and kind == "me":
+        for k, g in enumerate(guards):
+            ind_vr.append(add(name=f"guard.{g['element']}.{g['slot']}", vr=vr["g"] + k, causality="local",
+                              variability="continuous", initial="calculated",
+                              description="event indicator: the guard in the current mode (1 while disarmed)"))
+    add(name="events", vr=0 if fmi == 2 else vr["events"], type="Integer" if fmi == 2 else "Int32",
+        description="events (changes of mode) so far", causality="local", variability="discrete", initial="calculated")
+    structure = {"outputs": out_idx, "derivatives": der_idx, "indicators": ind_vr,
                  "initial": sorted(out_idx + (state_idx + der_idx if kind == "me" else []))}
     return var, vr, structure
 
@@ -120,8 +154,8 @@ def variables(meta: dict, kind: str) -> tuple[list[dict], dict, dict]:
 def render(model_ir, kind: str = "cs", fmi: int = 2) -> tuple[dict[str, str], list[str]]:
     """({path inside the FMU: text}, the C sources to compile) of a lowered model."""
     from . import __version__, defaults, emit_c
-    if fmi != 2:
-        raise TopologyError("FMI 3.0 export is not available yet (use --fmi 2)", None, "--fmi")
+    if fmi not in (2, 3):
+        raise TopologyError(f"unknown FMI version {fmi!r} (2 or 3)", None, "--fmi")
     if kind not in ("cs", "me"):
         raise TopologyError(f"unknown FMU kind {kind!r} (cs or me)", None, "--kind")
     meta = model_ir.metadata()
@@ -134,20 +168,32 @@ def render(model_ir, kind: str = "cs", fmi: int = 2) -> tuple[dict[str, str], li
     model_files = {k: v for k, v in files.items() if k in (f"{P}.h", f"{P}.c", f"{P}_bind.c", "bg_integrator.h",
                                                               "bg_integrator.c")}
     env = emit_c.environment()
-    var, vr, structure = variables(meta, kind)
+    var, vr, structure = variables(meta, kind, fmi)
     n_user = int(meta["n_user_params"])
     ctx = dict(name=P, NAME=P.upper(), title=meta.get("title", ""), hash=meta["model_hash"], guid=meta["model_hash"],
                kind=kind, vr=vr, n_user=n_user, max_cascade=int(defaults.MAX_CASCADE),
                param_starts=[emit_c.double_literal(float(p["default"])) for p in meta["params"][:n_user]])
-    wrapper = f"{P}_fmi2.c"
-    model_files[wrapper] = env.get_template("fmu_fmi2.c.j2").render(**ctx)
+    wrapper = f"{P}_fmi{fmi}.c"
+    model_files[wrapper] = env.get_template(f"fmu_fmi{fmi}.c.j2").render(**ctx)
     c_sources = [f"{P}.c", f"{P}_bind.c", "bg_integrator.c", wrapper]
     units = sorted({v["unit"] for v in var if v["unit"]})
-    xml = env.get_template("fmu_fmi2.xml.j2").render(
-        name=P, guid=meta["model_hash"], title=meta.get("title", ""), tool_version=__version__, kind=kind,
-        n_event_indicators=int(meta["dims"]["ng"]) if kind == "me" else 0, c_sources=c_sources, units=units,
-        stop_time=_num(10.0), tolerance=_num(1e-6), variables=var, outputs_idx=structure["outputs"],
-        derivatives_idx=structure["derivatives"], initial_idx=structure["initial"])
+    common = dict(name=P, guid=meta["model_hash"], title=meta.get("title", ""), tool_version=__version__, kind=kind,
+                  units=units, stop_time=_num(10.0), tolerance=_num(1e-6), variables=var)
+    if fmi == 2:
+        xml = env.get_template("fmu_fmi2.xml.j2").render(
+            **common, n_event_indicators=int(meta["dims"]["ng"]) if kind == "me" else 0, c_sources=c_sources,
+            outputs_idx=structure["outputs"], derivatives_idx=structure["derivatives"],
+            initial_idx=structure["initial"])
+    else:
+        xml = env.get_template("fmu_fmi3.xml.j2").render(
+            **common, outputs_vr=structure["outputs"], derivatives_vr=structure["derivatives"],
+            initial_vr=structure["initial"], indicators_vr=structure["indicators"])
+        from .escape import xml_attr
+        model_files["buildDescription.xml"] = (
+            '<?xml version="1.0" encoding="UTF-8"?>\n<fmiBuildDescription fmiVersion="3.0">\n'
+            f'  <BuildConfiguration modelIdentifier="{xml_attr(P)}">\n    <SourceFileSet language="C99">\n'
+            + "".join(f'      <SourceFile name="{xml_attr(f)}"/>\n' for f in c_sources)
+            + "    </SourceFileSet>\n  </BuildConfiguration>\n</fmiBuildDescription>\n")
     out = {"modelDescription.xml": xml}
     out.update({f"sources/{k}": v for k, v in model_files.items()})
     return out, c_sources
@@ -158,11 +204,10 @@ def build_fmu(model_ir, kind: str = "cs", fmi: int = 2) -> bytes:
     from . import build
     entries, c_sources = render(model_ir, kind, fmi)
     P = model_ir.prefix
-    srcs = {k[len("sources/"):]: v for k, v in entries.items() if k.startswith("sources/")}
+    srcs = {k[len("sources/"):]: v for k, v in entries.items() if k.startswith("sources/") and k.endswith((".c", ".h"))}
     res = build.build_library(f"{P}_fmi{fmi}", srcs, c_sources)
     binary = res.path.read_bytes()
-    folder = platform_folder()
-    ext = {"linux": ".so", "darwin": ".dylib", "win": ".dll"}[folder.rstrip("0123456789")]
+    folder, ext = platform_folder(fmi)
     blobs = {k: v.encode("utf-8") for k, v in entries.items()}
     blobs[f"binaries/{folder}/{P}{ext}"] = binary
     buf = io.BytesIO()
@@ -182,8 +227,6 @@ def export_fmu(topology: str | Path, output: str | Path, variant: str | None = N
     from . import pipeline
     from .io import write_atomic
     from .source import read_source_bytes
-    if int(fmi) != 2:
-        raise TopologyError("FMI 3.0 export is not available yet (use --fmi 2)", None, "--fmi")
     output = Path(output)
     if output.suffix != ".fmu":
         raise TopologyError(f"the output must be a .fmu file, got {str(output)!r}", None, "-o")

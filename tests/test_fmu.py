@@ -1,5 +1,5 @@
-"""FMU export (issue 24 item 1): FMI 2.0 Co-Simulation and Model Exchange, checked with FMPy
-against native ``simulate`` on the reference bridge (N-L) under a SIMQKE record at 0.5 g."""
+"""FMU export (issue 24 item 1): FMI 2.0 and 3.0, Co-Simulation and Model Exchange, checked with
+FMPy against native ``simulate`` on the reference bridge (N-L) under a SIMQKE record at 0.5 g."""
 import xml.etree.ElementTree as ET
 import zipfile
 
@@ -12,6 +12,7 @@ fmpy = pytest.importorskip("fmpy", reason="the FMU tests need FMPy (pip install 
 
 from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi2 import FMU2Model, FMU2Slave  # noqa: E402
+from fmpy.fmi3 import FMU3Model, FMU3Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 from generator import export_fmu, pipeline  # noqa: E402
@@ -28,10 +29,11 @@ def won_ir():
 def fmus(won_ir, tmp_path_factory):
     d = tmp_path_factory.mktemp("fmu")
     out = {}
-    for kind in ("cs", "me"):
-        p = d / f"won_{kind}.fmu"
-        p.write_bytes(export_fmu.build_fmu(won_ir, kind))
-        out[kind] = p
+    for fmi in (2, 3):
+        for kind in ("cs", "me"):
+            p = d / f"won{fmi}_{kind}.fmu"
+            p.write_bytes(export_fmu.build_fmu(won_ir, kind, fmi))
+            out[kind if fmi == 2 else kind + "3"] = p
     return out
 
 
@@ -52,7 +54,7 @@ def test_modeldescription_is_valid_and_complete(fmus, won_ir):
     for kind, path in fmus.items():
         assert validate_fmu(str(path)) == [], kind
         md = read_model_description(str(path))
-        assert md.guid == meta["model_hash"]
+        assert (md.guid if kind in ("cs", "me") else md.instantiationToken) == meta["model_hash"]
         byname = {v.name: v for v in md.modelVariables}
         for p in meta["params"][:meta["n_user_params"]]:
             v = byname[p["name"]]
@@ -62,45 +64,75 @@ def test_modeldescription_is_valid_and_complete(fmus, won_ir):
         assert [o.variable.name for o in md.outputs] == [o["name"] for o in meta["outputs"]]
         names = zipfile.ZipFile(path).namelist()
         assert names == sorted(names)
-        assert f"binaries/linux64/{P}.so" in names and f"sources/{P}_fmi2.c" in names
+        if kind in ("cs", "me"):
+            assert f"binaries/linux64/{P}.so" in names and f"sources/{P}_fmi2.c" in names
+        else:
+            assert f"binaries/x86_64-linux/{P}.so" in names and f"sources/{P}_fmi3.c" in names
+            assert "sources/buildDescription.xml" in names
         assert "sources/bg_integrator.c" in names
-    me = read_model_description(str(fmus["me"]))
-    assert me.numberOfEventIndicators == meta["dims"]["ng"] and me.numberOfContinuousStates == meta["dims"]["nx"]
+    for kind in ("me", "me3"):
+        me = read_model_description(str(fmus[kind]))
+        assert me.numberOfEventIndicators == meta["dims"]["ng"] and me.numberOfContinuousStates == meta["dims"]["nx"]
 
 
 def _run_cs(path, rec, rtol, derivatives=True, names=None):
     """Drive the CS FMU through FMPy's low-level API: fmpy 0.3.32's simulate_fmu(set_input_derivatives=True)
-    raises a ValueError from a fixed-size buffer, so the input and its derivative are set here."""
+    raises a ValueError from a fixed-size buffer, so the input and its derivative are set here (FMI 2:
+    fmi2SetRealInputDerivatives; FMI 3: the input variable der(a_g))."""
     md = read_model_description(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName="cs")
-    s.instantiate()
-    s.setReal([vr["solver.rtol"]], [rtol])
-    s.setupExperiment(startTime=0.0)
-    s.enterInitializationMode()
-    s.exitInitializationMode()
-    yv = [vr[n] for n in names]
     acc, dt = rec.acc, rec.dt
-    ys = [s.getReal(yv)]
-    for k in range(len(acc) - 1):
-        s.setReal([vr["a_g"]], [acc[k]])
-        if derivatives:
-            s.setRealInputDerivatives([vr["a_g"]], [1], [(acc[k + 1] - acc[k]) / dt])
-        s.doStep(k * dt, dt)
-        ys.append(s.getReal(yv))
-    events = s.getInteger([0])[0]
+    yv = [vr[n] for n in names]
+    if md.fmiVersion.startswith("2"):
+        s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="cs")
+        s.instantiate()
+        s.setReal([vr["solver.rtol"]], [rtol])
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        get, ys = s.getReal, []
+        ys.append(get(yv))
+        for k in range(len(acc) - 1):
+            s.setReal([vr["a_g"]], [acc[k]])
+            if derivatives:
+                s.setRealInputDerivatives([vr["a_g"]], [1], [(acc[k + 1] - acc[k]) / dt])
+            s.doStep(k * dt, dt)
+            ys.append(get(yv))
+        events = s.getInteger([vr["events"]])[0]
+    else:
+        s = FMU3Slave(guid=md.instantiationToken, unzipDirectory=extract(str(path)),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="cs3")
+        s.instantiate()
+        s.setFloat64([vr["solver.rtol"]], [rtol])
+        s.enterInitializationMode(startTime=0.0)
+        s.exitInitializationMode()
+        ys = [s.getFloat64(yv)]
+        for k in range(len(acc) - 1):
+            s.setFloat64([vr["a_g"]], [acc[k]])
+            if derivatives:
+                s.setFloat64([vr["der(a_g)"]], [(acc[k + 1] - acc[k]) / dt])
+            s.doStep(k * dt, dt)
+            ys.append(s.getFloat64(yv))
+        events = s.getInt32([vr["events"]])[0]
     s.terminate()
     s.freeInstance()
     return np.array(ys), events
 
 
-def test_cosimulation_matches_native_simulate(fmus, won, rec05):
+@pytest.fixture(scope="module")
+def native_1e12(won, rec05):
+    cm = won("N-L")
+    return cm.simulate(rec05, sample=cm.output_names, rtol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["cs", "cs3"])
+def test_cosimulation_matches_native_simulate(kind, fmus, won, rec05, native_1e12):
     cm = won("N-L")
     names = cm.output_names
     rtol = 1e-12          # both sides: a restart at every communication point shifts DOPRI5's steps
-    res = cm.simulate(rec05, sample=names, rtol=rtol)
-    y, events = _run_cs(fmus["cs"], rec05, rtol, names=names)
+    res = native_1e12
+    y, events = _run_cs(fmus[kind], rec05, rtol, names=names)
     assert y.shape == res.y.shape                       # the communication points are the native samples
     assert events == sum(res.events.values())           # 1017 = 1017
     pn, pf = _sampled_peaks(res.y), _sampled_peaks(y)
@@ -110,7 +142,7 @@ def test_cosimulation_matches_native_simulate(fmus, won, rec05):
         j = names.index(n)
         assert np.abs(y[:, j] - res.y[:, j]).max() / pn[j] < 1e-8    # measured 8.3e-10 .. 1.9e-9
     # the input derivatives are used: the same run with the input held over each step is far off
-    y_held, _ = _run_cs(fmus["cs"], rec05, 1e-8, derivatives=False, names=["unit.A1"])
+    y_held, _ = _run_cs(fmus[kind], rec05, 1e-8, derivatives=False, names=["unit.A1"])
     j = names.index("unit.A1")
     off = np.abs(y_held[:, 0] - res.y[:, j]).max() / pn[j]
     assert off > 5e-3                                   # measured 2.3e-2 of the peak (its peak: 8.8e-4)
@@ -128,14 +160,26 @@ class FMU2ModelInterp(FMU2Model):
         self.setReal([self.vr], [float(np.interp(time, self.ts, self.acc))])
 
 
-def test_model_exchange_under_cvode_matches_native(fmus, won, rec05):
+class FMU3ModelInterp(FMU3Model):
+    """The same for FMI 3.0."""
+    ts = acc = None
+    vr = 0
+
+    def setTime(self, time):
+        super().setTime(time)
+        self.setFloat64([self.vr], [float(np.interp(time, self.ts, self.acc))])
+
+
+@pytest.mark.parametrize("kind", ["me", "me3"])
+def test_model_exchange_under_cvode_matches_native(kind, fmus, won, rec05):
     cm = won("N-L")
     names = cm.output_names
     res = cm.simulate(rec05, sample=names, rtol=1e-10)
-    path = str(fmus["me"])
+    path = str(fmus[kind])
     md = read_model_description(path)
-    inst = FMU2ModelInterp(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.modelExchange.modelIdentifier,
-                           instanceName="me")
+    cls, token = (FMU2ModelInterp, md.guid) if kind == "me" else (FMU3ModelInterp, md.instantiationToken)
+    inst = cls(guid=token, unzipDirectory=extract(path), modelIdentifier=md.modelExchange.modelIdentifier,
+               instanceName="me")
     n = len(rec05.acc)
     inst.ts, inst.acc = np.arange(n) * rec05.dt, rec05.acc
     inst.vr = next(v.valueReference for v in md.modelVariables if v.name == "a_g")
@@ -155,13 +199,14 @@ def test_model_exchange_under_cvode_matches_native(fmus, won, rec05):
     assert np.median(rel) < 2e-5                       # measured 2.3e-6 (max 3.7e-5: impact dashpot forces)
 
 
-def test_export_is_deterministic(tmp_path, monkeypatch):
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_export_is_deterministic(fmi, tmp_path, monkeypatch):
     """Two exports, each compiled in its own fresh build cache, give the same bytes."""
     blobs = []
     for i in range(2):
         monkeypatch.setenv("BRIDGEGEN_CACHE", str(tmp_path / f"cache{i}"))
         out = tmp_path / f"sdof{i}.fmu"
-        export_fmu.export_fmu(NETS / "sdof.toml", out)
+        export_fmu.export_fmu(NETS / "sdof.toml", out, fmi=fmi)
         blobs.append(out.read_bytes())
     assert blobs[0] == blobs[1]
     for info in zipfile.ZipFile(tmp_path / "sdof0.fmu").infolist():
