@@ -228,3 +228,19 @@ def test_free_text_is_xml_escaped(tmp_path):
     root = ET.fromstring(zipfile.ZipFile(out).read("modelDescription.xml"))
     assert root.get("description") == hostile.replace("\x01", " ")
     assert xml_attr("a<b>&\"'\n") == "a&lt;b&gt;&amp;&quot;&apos; "
+
+
+def test_second_checker_fmutool(fmus):
+    """fmu-manipulation-toolbox's `fmutool -check` (schema and semantic checks) on all four kinds."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+    pytest.importorskip("fmu_manipulation_toolbox", reason="the second FMU checker is fmu-manipulation-toolbox")
+    tool = shutil.which("fmutool", path=str(Path(sys.executable).parent)) or shutil.which("fmutool")
+    if tool is None:
+        pytest.skip("fmutool is not on the PATH")
+    for kind, path in fmus.items():
+        out = subprocess.run([tool, "-input", str(path), "-check"], capture_output=True, text=True, timeout=300)
+        text = out.stdout + out.stderr
+        assert "No semantic error" in text and "ERROR" not in text, (kind, text[-2000:])
