@@ -369,3 +369,43 @@ def test_an_rk4_run_beyond_the_largest_budget_is_refused_before_it_starts(osc):
     # 10 s at 1e-9 s: 1e10 steps > 1e9
     with pytest.raises(IntegrationError, match=r"rk4 at dt = 1e-09 s needs 1e\+10 steps for 10 s"):
         integrate(osc, ACC, 0.01, osc.params(), Options(method="rk4", dt=1e-9))
+
+
+@pytest.fixture(scope="module")
+def pounding():
+    from generator.model import compile_network
+    from nets import wall
+    return compile_network(wall(gap=0.01))
+
+
+# 2e6 interior scan points per step: each step evaluates the guards (and the outputs of nonlinear
+# laws) 2e6 times, about 0.1-0.3 s a step on this machine; 10 s of record are thousands of steps
+SCAN_HEAVY = dict(n_scan=2_000_000)
+
+
+def test_the_wall_clock_limit_is_honoured_whatever_a_step_costs(pounding):
+    """max_wall was checked every 256 steps: with expensive steps (a large n_scan) max_wall = 1
+    stopped after 14.3 s. The clock is now read by the work done (model calls), so the limit holds
+    within a fraction of a step: measured 0.503 s for max_wall = 0.5 (24.6 s before)."""
+    from generator.runtime import integrate
+    t0 = time.monotonic()
+    with pytest.raises(IntegrationError) as ei:
+        integrate(pounding, 5 * ACC, 0.01, pounding.params(), Options(max_wall=0.5, **SCAN_HEAVY))
+    el = time.monotonic() - t0
+    assert "wall-clock limit of 0.5 s exceeded" in str(ei.value), str(ei.value)
+    assert 0.5 <= el < 1.5, el           # generous: a busy machine; measured 0.50 s
+    assert 0 <= ei.value.t < 10
+
+
+def test_a_stop_request_is_honoured_inside_an_expensive_step(pounding):
+    """Ctrl-C (bg_request_stop) was seen only between steps: with a large n_scan it took 20.6 s.
+    The flag is now read at every scan point: measured 0.3 ms from the request (6.0 s before)."""
+    from generator.runtime import integrate, request_stop
+    asked = []
+    th = _when_running(lambda: (asked.append(time.monotonic()), request_stop(pounding.lib)))
+    with pytest.raises(Interrupted) as ei:      # 1e8 scan points: a step takes seconds
+        integrate(pounding, 5 * ACC, 0.01, pounding.params(), Options(n_scan=100_000_000))
+    done = time.monotonic()
+    th.join()
+    assert asked and done - asked[0] < 1.0, done - asked[0]      # generous; measured 0.3 ms
+    assert 0 <= ei.value.t < 10

@@ -175,9 +175,13 @@ def test_crossing_and_recrossing_inside_one_step_is_caught():
     got = [e[0] for e in r.event_log]
     assert len(want) == 4 and len(got) == 4
     np.testing.assert_allclose(got, want, atol=5e-3)   # loose rtol: located on a loose solution (measured 4.4e-4)
-    # without interior scan points the same step hides the double crossing
+    # without interior scan points the step ends alone do not show the double crossing (the guard
+    # is positive at every step end); the parabola through three step ends dips below 0 and finds
+    # it (find_event's dip(); before, it was missed: fewer than 4 events)
     r0 = cm.simulate(np.zeros(3), 2.0, Options(n_scan=0, **opts), x0=x0)
-    assert len(r0.event_log) < 4
+    got0 = [e[0] for e in r0.event_log]
+    assert len(got0) == 4
+    np.testing.assert_allclose(got0, want, atol=5e-3)    # measured 3.2e-4
 
 
 def test_two_simultaneous_contacts_in_guard_order():
@@ -514,11 +518,12 @@ def test_a_guard_armed_at_an_event_restart_is_not_missed(moct_record):
     r = m.simulate(moct_record.acc, moct_record.dt)
     muN = 0.05 * 600.0 * 9.81 / 2
     for b in ("bearing.S1.P1.force", "bearing.S2.P2.force", "bearing.S3.A2.force"):
-        # measured 1.1e-13, 3.1e-4 (a band-edge peak, parabola-refined), 5.6e-14 above mu N
-        assert r.peak(b)["absmax"] <= muN * (1 + 3e-3), b
-    # against rtol 1e-9: measured 3.1e-4
+        # measured 1.1e-13, 6.5e-12, 5.6e-14 above mu N (S2.P2 was 3.1e-4 above: a missed 0.46 ms
+        # slip excursion inside one scan interval, see test_a_friction_bearing_force_stays_at_mu_n)
+        assert r.peak(b)["absmax"] <= muN * (1 + 1e-9), b
+    # against rtol 1e-9: measured 6.4e-12 (was 3.1e-4)
     assert r.peak("bearing.S2.P2.force")["absmax"] == pytest.approx(
-        m.simulate(moct_record.acc, moct_record.dt, rtol=1e-9).peak("bearing.S2.P2.force")["absmax"], rel=3e-3)
+        m.simulate(moct_record.acc, moct_record.dt, rtol=1e-9).peak("bearing.S2.P2.force")["absmax"], rel=1e-9)
 
 
 @pytest.mark.parametrize("method", ["dopri5", "rk4"])
@@ -531,3 +536,63 @@ def test_no_peak_is_taken_in_a_mode_that_does_not_hold(moct_record, method):
     v = cm.defaults()
     r = cm.simulate(moct_record.acc, moct_record.dt, Options(method=method))
     assert r.peak("bearing.force")["absmax"] == pytest.approx(v["mus"] * v["N"], rel=1e-9)
+
+
+@pytest.fixture(scope="module")
+def moct_seed2(tmp_path_factory):
+    """The ten SIMQKE records of seed 2 (MOCT 2005, soil I) at 0.3 g, as files."""
+    import subprocess
+    import sys
+    out = tmp_path_factory.mktemp("moct2")
+    subprocess.run([sys.executable, "-m", "generator", "motions", "--spectrum", "moct2005", "--soil", "I", "--pga",
+                    "0.3", "--count", "10", "--seed", "2", "--no-plot", "-q", "-o", str(out)], check=True,
+                   cwd=WON_TOML.parents[2])
+    return out
+
+
+@pytest.mark.parametrize("variant,number,pga,tol", [
+    # the step map's guard was already negative at the scan bracket's left end (the interpolant of a
+    # 3.2 ms step placed the band edge 0.32 ms late): refine stopped there, 4.76e-3 above mu N;
+    # measured 8.3e-7 (Newton's last iterate on the step map)
+    ("N-L", 10, 0.8, 1e-5),
+    # a 0.18 ms slip_neg excursion inside one scan interval (the guard positive at every scan point,
+    # its parabola below 0): 2.88e-3 above mu N; measured 1.6e-11
+    ("N-L", 9, 0.6, 1e-9),
+    # the same, 2.68e-3 above; measured 1.0e-10
+    ("L-C1", 5, 0.8, 1e-9),
+])
+def test_a_friction_bearing_force_stays_at_mu_n(moct_seed2, variant, number, pga, tol):
+    """At the default tolerance the regularised friction force c V of a bearing went past mu N
+    (4.8e-3 at worst over 273 runs of 13 records, 3 variants, 0.2-0.8 g; exact at rtol 1e-9, RK4):
+    events located late, or missed inside a scan interval. Now the peak stays at mu N and the events
+    are those of the converged run (rtol 1e-9)."""
+    import generator as bg
+    m = bg.load(WON_TOML, variant=variant)
+    rec = bg.read_record(moct_seed2 / f"moct2005_pga0.3_{number:02d}.txt").scaled_to_pga(pga)
+    r = m.simulate(rec.acc, rec.dt)
+    ref = m.simulate(rec.acc, rec.dt, rtol=1e-9)
+    muN = 0.05 * 600.0 * 9.81 / 2
+    worst = max(r.peak(f"bearing.{b}.force")["absmax"] for b in ("S1.P1", "S2.P2", "S3.A2"))
+    assert worst <= muN * (1 + tol), worst / muN - 1
+    assert len(r.event_log) == len(ref.event_log)
+    assert [e[2] for e in r.event_log] == [e[2] for e in ref.event_log]
+
+
+def test_a_stick_that_does_not_hold_slips_back_at_once(moct_record):
+    """block_stickslip: at 5.935 s the block sticks where the force that would hold it is 2.7 %
+    beyond mu_s N (the slip_neg guard -3.98 kN at the restart), so it slips back at once. On a
+    4.8 ms DOPRI5 step the guard was positive again at the first scan point and the stick was kept
+    for 13 ms: 106 events instead of 108, u1 1.0e-4 off at rtol 1e-6 (and at 1e-8). A disarmed
+    guard below its restart uncertainty (rate x 1 ns and 64 rounding units of its terms) now
+    fires at the restart. Against rtol 1e-11 and RK4 (which agree to 1e-10): measured 1.4e-9
+    (peak of u1) and 2.6e-9 (final u1)."""
+    from conftest import NETS
+    cm = compile_network(__import__("generator").topology.load(NETS / "block_stickslip.toml"))
+    runs = {k: cm.simulate(moct_record.acc, moct_record.dt, o) for k, o in
+            [("default", Options()), ("tight", Options(rtol=1e-11)), ("rk4", Options(method="rk4"))]}
+    ref = runs["tight"]
+    assert runs["rk4"].peak("slip")["absmax"] == pytest.approx(ref.peak("slip")["absmax"], rel=1e-9)
+    r = runs["default"]
+    assert [e[2] for e in r.event_log] == [e[2] for e in ref.event_log]      # 108 events
+    assert r.peak("slip")["absmax"] == pytest.approx(ref.peak("slip")["absmax"], rel=2e-8)
+    assert r.final("slip") == pytest.approx(ref.final("slip"), rel=3e-8)

@@ -27,11 +27,14 @@ typedef struct {
     const double *p;
     bg_result *r;
     int nx, nd, ng, ny, nu, nsup, nscan;
-    double *u, *vcum, *dcum;
+    double *u, *uz, *vcum, *dcum;
     double *x, *d, *f0, *x1, *f1, *xe, *xi, *tmp;
     double *k[7];
     double *rr[5];
     double *g0, *g1, *ge, *gi, *gA, *gB;
+    double *gS, tS;                   /* the guards at the last interior scan point of the previous
+                                         accepted step and its time (NaN: none, e.g. after an event) */
+    int *newk;                        /* ng: the guards armed at the current scan point (find_event) */
     double *y, *yprev, *ypp;
     double tp, tpp;
     long nhist;
@@ -66,6 +69,11 @@ typedef struct {
     double *gp;                       /* 5 ng polynomial coefficients of the current step */
     int gp_ready;                     /* the polynomials of the current step: 1 set, 0 not yet, -1 failed */
     int gl_valid;                     /* gl_row holds the rows of the current modes */
+    /* bounded runs: work done since the last read of the clock (model calls), the stop found by
+       a poll inside a step (0: none; BG_ERR_INTERRUPTED or BG_ERR_WALLTIME) */
+    long work;
+    int halt, wall_on;
+    double wall0, wall_el;
 } W;
 
 int bg_version(void) { return BG_INTEGRATOR_VERSION; }
@@ -88,8 +96,13 @@ int bg_version(void) { return BG_INTEGRATOR_VERSION; }
 #define BG_ILLINOIS_MAXIT 100    /* Illinois iterations on the interpolant */
 #define BG_ILLINOIS_TOL_MIN 1e-15/* smallest theta tolerance of Illinois */
 #define BG_NEWTON_MAXIT 4        /* Newton iterations on the step map */
+#define BG_RETARGET_MAX 3        /* guards located in turn when the step map puts another one first */
+#define BG_WIDEN_MAXIT 2         /* further ones per bracket widening (refine) */
 #define BG_NEWTON_FD 1e-6        /* theta half-width of the guard rate's central difference */
 #define BG_TINY_POSITIVE 1e-300  /* stands in for a guard value of exactly 0 at the left end */
+#define BG_SIGN_DT 1e-9          /* s: a restart guard that its rate brings back to 0 within this is on its surface */
+#define BG_SIGN_ULPS 64.0        /* ... and one within this many rounding units of its terms (breakaway()) */
+#define BG_SIGN_FD 1e-6          /* step (in units of the last step) of the guard rate's forward difference */
 #define BG_GRAZE_PROBES 40       /* probes th1 2^-i, i = 1..this, of a zero-start guard (find_event) */
 
 /* Stop request (Ctrl-C): set by bg_request_stop(), polled once per step. */
@@ -109,6 +122,24 @@ static double wall_now(void)
     return (double)clock() / (double)CLOCKS_PER_SEC;
 #endif
 }
+
+/* The bounds a run checks by the work it does, not by its steps: one unit per model call (rhs,
+   guards, outputs). Called in every loop whose trip count the options set (the scan points of
+   a step, sampled outputs) and once per step: returns 1 and sets w->halt when bg_request_stop()
+   was called or, every BG_WALL_CHECK_WORK units, when the clock is past max_wall. A step that
+   calls it and sees 1 is abandoned: the run stops at the last accepted step. */
+static int halted_check(W *w)
+{
+    if (bg_stop_flag) { w->halt = BG_ERR_INTERRUPTED; return 1; }
+    w->work = 0;
+    w->wall_el = wall_now() - w->wall0;
+    if (w->wall_el > w->o->max_wall) { w->halt = BG_ERR_WALLTIME; return 1; }
+    return 0;
+}
+
+/* the cheap part in line: the flag, and the work counter when there is a wall-clock limit */
+#define halted(w, units) ((bg_stop_flag || ((w)->wall_on && ((w)->work += (units)) >= BG_WALL_CHECK_WORK)) && \
+                          halted_check(w))
 
 /* The step budget of a run (attempted steps); see bg_integrator.h. */
 static long step_budget(const bg_options *o)
@@ -231,6 +262,18 @@ static int fail(W *w, int code, const char *fn, double t, const double *x, const
     r->fail_fn[sizeof(r->fail_fn) - 1] = '\0';
     snprintf(r->message, sizeof(r->message), "%s", msg);
     return code;
+}
+
+/* The stop found by halted(): reported at the last accepted time and state (w->t, w->x). */
+static int stop_run(W *w)
+{
+    char msg[200];
+    if (w->halt == BG_ERR_INTERRUPTED)
+        snprintf(msg, sizeof msg, "interrupted at t = %.9g s after %ld steps", w->t, w->r->steps);
+    else
+        snprintf(msg, sizeof msg, "wall-clock limit of %.3g s exceeded at t = %.9g s (%.3g s elapsed, %ld steps)",
+                 w->o->max_wall, w->t, w->wall_el, w->r->steps);
+    return fail(w, w->halt, "bg_integrate", w->t, w->x, msg);
 }
 
 /* 1 when every v[i] is finite: v[i] * 0 is 0 for a finite value and NaN otherwise (no branch
@@ -474,6 +517,7 @@ static int peaks_dense(W *w, double th_end)
         double th = (double)j / (double)npts;
         if (th > th_end) break;
         if (j < npts) {
+            if (halted(w, 1)) return stop_run(w);
             interp(w, th, w->xi);
             rc = peaks_at(w, w->t + th * w->h, w->xi);
         } else {
@@ -660,6 +704,7 @@ static int sample_outputs(W *w, double t_end, int use_interp)
         const double *xs;
         if (ts > t_end + BG_OUT_SNAP * o->out_dt || ts > o->t1 + BG_OUT_SNAP * o->out_dt) break;
         if (w->next_out >= r->out_cap) break;   /* full: later samples cannot be stored either */
+        if (halted(w, 1)) return stop_run(w);
         if (use_interp) {
             interp(w, (ts - w->t) / w->h, w->xi);
             xs = w->xi;
@@ -860,24 +905,59 @@ static int graze_probe(W *w, int k, double th1, double g1, double *a, double *ga
     return 0;
 }
 
+/* A dip of armed guard k below 0 between samples, with the guard positive at all three of
+   (tpp, gpp) < (tp, gp) < (tc, gc) (theta of the current step; tpp < 0: a sample of the previous
+   step) and gp their smallest: the vertex of the parabola through them. When the vertex lies in
+   (max(0, tpp), tc) at a value <= 0 and the guard on the interpolant is <= 0 there, the crossing
+   is the root between the sample left of the vertex and the vertex: returns 1 with it and that
+   left end. A friction bearing's relative velocity that overshoots the band's far edge for a
+   fifth of a millisecond, inside one scan interval, was missed (its band force c V 0.27 % above
+   mu N); the peaks' own parabola saw it. */
+static int dip(W *w, int k, double tpp, double gpp, double tp, double gp, double tc, double gc, double *root,
+               double *left)
+{
+    double h0 = tp - tpp, h1 = tc - tp, d1, d2, aa, bb, tv, gv, ta, ga;
+    if (!(gp < gpp && gp <= gc && gp > 0.0) || !(h0 > 0.0 && h1 > 0.0)) return 0;
+    d1 = (gp - gpp) / h0;
+    d2 = (gc - gp) / h1;
+    aa = (d2 - d1) / (h0 + h1);
+    bb = (d1 * h1 + d2 * h0) / (h0 + h1);
+    if (!(aa > 0.0) || gp - bb * bb / (4.0 * aa) > 0.0) return 0;
+    tv = tp - bb / (2.0 * aa);
+    if (!(tv > (tpp > 0.0 ? tpp : 0.0) && tv < tc)) return 0;
+    gv = guard_at(w, tv, k);
+    if (gv > 0.0) return 0;
+    if (tv < tp) { ta = tpp; ga = gpp; } else { ta = tp; ga = gp; }
+    *root = illinois(w, k, ta, ga, tv, gv);
+    *left = ta;
+    return 1;
+}
+
 /* Scan the attempted step for the earliest guard event.
-   Returns 1 with *kk and *th (theta in [0, 1]) when an event occurs, else 0; loc_armed
-   receives the armed flags valid at the end of the step. */
+   Returns 1 with *kk and *th (theta in [0, 1]) when an event occurs, else 0 (-1: halted, see
+   halted()); loc_armed receives the armed flags valid at the end of the step. Besides the sign
+   changes at the scan points, a guard that stays positive at three consecutive samples but
+   whose parabola through them dips below 0 is looked for between them (dip()). */
 static int find_event(W *w, int *kk, double *th, double *th_lo_out)
 {
     int j, k, ng = w->ng, npts = w->nscan + 1;
-    double th_prev = 0.0;
-    double *gprev = w->gA, *gcur = w->gB;
+    double th_prev = 0.0, th_pp = (w->tS - w->t) / w->h;    /* NaN: no earlier sample */
+    /* three rotating buffers (the samples at th_pp, th_prev, thj): gA, gB and gS, which holds the
+       previous step's last interior sample; at the end gS is the one at this step's */
+    double *gprev = w->gA, *gcur = w->gB, *gpp = w->gS;
+    int have_pp = th_pp == th_pp;
     memcpy(w->loc_armed, w->armed, (size_t)ng);
     if (ng == 0) return 0;
     memset(w->zs, 0, (size_t)ng);
     memcpy(gprev, w->g0, sizeof(double) * (size_t)ng);
     for (j = 1; j <= npts; ++j) {
         double thj = (double)j / (double)npts;
-        int found = 0;
+        double best = 2.0, best_lo = th_prev;
+        int bestk = -1, found = 0, ndip = 0, nnew = 0;
         if (j == npts) {
             memcpy(gcur, w->g1, sizeof(double) * (size_t)ng);
         } else {
+            if (halted(w, 1)) return -1;
             if (w->gfast && (w->gp_ready == 1 || (w->gp_ready == 0 && gpoly_prepare(w) == 0))) {
                 for (k = 0; k < ng; ++k) {
                     const double *c = w->gp + 5 * k;
@@ -905,12 +985,15 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
                 }
             }
         }
-        for (k = 0; k < ng; ++k)
-            if (w->loc_armed[k] && gcur[k] <= 0.0) found = 1;
+        /* one pass: an armed guard <= 0 is a crossing; a positive one is armed (undone below when
+           this interval holds an event) and, when the middle sample is its lowest, may dip */
+        for (k = 0; k < ng; ++k) {
+            if (gcur[k] <= 0.0) found |= w->loc_armed[k];
+            else if (w->loc_armed[k]) ndip |= (gprev[k] < gpp[k]) & (gprev[k] <= gcur[k]);
+            else { w->loc_armed[k] = 1; w->newk[nnew++] = k; }
+        }
         if (found) {
             /* locate every candidate in (th_prev, thj]; keep the earliest (lowest index on ties) */
-            double best = 2.0, best_lo = th_prev;
-            int bestk = -1;
             for (k = 0; k < ng; ++k) {
                 double root, fa, lo = th_prev;
                 if (!(w->loc_armed[k] && gcur[k] <= 0.0)) continue;
@@ -923,16 +1006,35 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
                 else root = illinois(w, k, th_prev, fa, thj, gcur[k]);
                 if (root < best) { best = root; bestk = k; best_lo = lo; }
             }
+        }
+        /* dips between three positive samples (the middle one the lowest; not a guard armed only
+           at this scan point: it was <= 0 before) */
+        if (ndip && have_pp) {
+            for (k = 0; k < ng; ++k) {
+                double root, left;
+                if (!w->loc_armed[k] || !(gcur[k] > 0.0) || !(gprev[k] < gpp[k]) || !(gprev[k] > 0.0)) continue;
+                if (dip(w, k, th_pp, gpp[k], th_prev, gprev[k], thj, gcur[k], &root, &left) &&
+                    (root < best || (root == best && k < bestk))) {
+                    best = root; bestk = k; best_lo = left;
+                }
+            }
+        }
+        if (bestk >= 0) {
+            /* the armed flags at the event are those before this scan point */
+            while (nnew > 0) w->loc_armed[w->newk[--nnew]] = 0;
             *kk = bestk;
             *th = best;
             *th_lo_out = best_lo;
             return 1;
         }
-        for (k = 0; k < ng; ++k)
-            if (gcur[k] > 0.0) w->loc_armed[k] = 1;
-        { double *s = gprev; gprev = gcur; gcur = s; }
+        { double *s = gpp; gpp = gprev; gprev = gcur; gcur = s; }
+        th_pp = th_prev;
         th_prev = thj;
+        have_pp = 1;
     }
+    /* no event: the last interior sample (theta th_pp) is the earlier sample of the next step */
+    w->gS = gpp; w->gA = gprev; w->gB = gcur;
+    w->tS = w->t + th_pp * w->h;
     return 0;
 }
 
@@ -943,35 +1045,64 @@ static int step_to(W *w, double tau)
 }
 
 /* Step-map refinement: Newton on tau -> g_k(step(x, tau)), the derivative taken from the
-   interpolant. Leaves the state at t + tau in w->xe. */
+   interpolant, kept inside (lo, h] with lo the left end of the scan bracket (theta_lo h).
+   The interpolant can place the root late: on a long step the guard of the step map can already
+   be negative at lo (a friction band's edge passed 0.3 ms before the located point, the band
+   force c V 0.48 % above mu N). When Newton leaves the bracket below lo for a guard that was
+   armed and positive at the step start, the step map is read at lo: negative there, the bracket
+   is widened to (0, lo] (g(0) = g0 > 0) and Newton goes on from lo; positive, the next iterate is
+   the secant between lo and tau. Leaves the state at t + tau in w->xe. */
 static int refine(W *w, int k, double th, double th_lo, double *tau_out)
 {
-    double h = w->h, tau = th * h, lo = th_lo * h;
-    int it, rc;
+    double h = w->h, tau = th * h, lo = th_lo * h, glo = 0.0, hi = h, ghi = 0.0, t_xe;
+    int it, rc, maxit = BG_NEWTON_MAXIT, bracketed = 0;
+    int widen = lo > 0.0 && w->armed[k] && w->g0[k] > 0.0;
     if ((rc = step_to(w, tau)) != 0) return rc;
-    for (it = 0; it < BG_NEWTON_MAXIT; ++it) {
+    t_xe = tau;                    /* w->xe holds the step map at t_xe */
+    for (it = 0; it < maxit; ++it) {
         double gk, dg, a, b, tnew;
         eval_g(w, w->t + tau, w->xe, w->gi);
         gk = w->gi[k];
         if (gk == 0.0) break;
+        if (bracketed) {           /* keep g(lo) > 0 >= g(hi) on the step map */
+            if (gk > 0.0) { lo = tau; glo = gk; }
+            else { hi = tau; ghi = gk; }
+        }
         a = tau / h - BG_NEWTON_FD;
         b = tau / h + BG_NEWTON_FD;
         if (a < 0.0) a = 0.0;
         if (b > 1.0) b = 1.0;
         dg = (guard_at(w, b, k) - guard_at(w, a, k)) / ((b - a) * h);
-        if (!(fabs(dg) > 0.0)) break;
-        tnew = tau - gk / dg;
+        tnew = fabs(dg) > 0.0 ? tau - gk / dg : NAN;
+        if (!bracketed && widen && gk < 0.0 && tau > lo && !(tnew > lo)) {
+            /* Newton leaves the scan bracket below lo: read the step map at lo */
+            double glo_read, lo_old = lo;
+            widen = 0;
+            maxit += BG_WIDEN_MAXIT;
+            if ((rc = step_to(w, lo)) != 0) return rc;
+            t_xe = lo;
+            eval_g(w, w->t + lo, w->xe, w->gi);
+            glo_read = w->gi[k];
+            bracketed = 1;
+            if (glo_read > 0.0) { glo = glo_read; hi = tau; ghi = gk; }   /* the root is in (lo, tau] */
+            else { lo = 0.0; glo = w->g0[k]; hi = tau = lo_old; ghi = gk = glo_read; }  /* in (0, lo] */
+            tnew = NAN;
+        }
+        if (bracketed && !(tnew > lo && tnew < hi)) {
+            /* regula falsi on the bracket, else its midpoint */
+            tnew = glo != ghi ? lo + (hi - lo) * glo / (glo - ghi) : 0.5 * (lo + hi);
+            if (!(tnew > lo && tnew < hi)) tnew = 0.5 * (lo + hi);
+        }
         if (!(tnew > lo && tnew <= h)) break;
         if (fabs(tnew - tau) <= w->o->event_tol) {
-            if (tnew != tau) {
-                tau = tnew;
-                if ((rc = step_to(w, tau)) != 0) return rc;
-            }
+            tau = tnew;
             break;
         }
         tau = tnew;
         if ((rc = step_to(w, tau)) != 0) return rc;
+        t_xe = tau;
     }
+    if (t_xe != tau && (rc = step_to(w, tau)) != 0) return rc;
     *tau_out = tau;
     return 0;
 }
@@ -1039,15 +1170,89 @@ static int process_events(W *w, int k0, int *cascade)
     return 0;
 }
 
+/* A guard that is disarmed at a restart and negative there by more than the restart's own
+   uncertainty is a real sign: the new mode does not hold (an exact-friction bearing that sticks
+   where the force that would hold it is beyond mu_s N, 2.7 % here, and must slip back at once).
+   find_event fires such a guard only when it is still negative at the first scan point; on a
+   long step it can rise above 0 by then, and the mode that does not hold was kept (the block
+   stuck instead of slipping back for 13 ms). A restart value is taken as a real sign when the
+   guard is rising (a falling or flat one is left to find_event, where it fires at the restart
+   if negative at the first scan point) and it is below both
+     - minus its rate times max(BG_SIGN_DT, 10 event_tol): the event time is located to
+       event_tol, so a guard that lies on its surface to that precision (the other side of a
+       friction band's edge) is within that of 0; and
+     - minus BG_SIGN_ULPS rounding units of its terms (the sum of |c0| and |C_i x_i| of an affine
+       guard, else of |g(x) - g(x with x_i = 0)| and |g(x, u) - g(x, 0)|, at most nx + 2 guard
+       calls, only for a guard that passed the first test): a guard set to 0 by the jump itself
+       (the stick velocity) is 0 to rounding.
+   Returns the first such guard, or -1 (the guards at the restart in w->g0, the rate from w->f0). */
+static int breakaway(W *w)
+{
+    int k, i, ng = w->ng, nx = w->nx, have_rate = 0, have_terms = 0;
+    double dt = w->o->event_tol * 10.0 > BG_SIGN_DT ? w->o->event_tol * 10.0 : BG_SIGN_DT;
+    double *rate = w->gA, *terms = w->gB, *g = w->gi;
+    int fast = 0;
+    for (k = 0; k < ng; ++k) {
+        double rk;
+        if (w->armed[k] || !(w->g0[k] < 0.0)) continue;
+        if (!have_rate) {
+            have_rate = 1;
+            fast = w->gfast && (w->gl_valid || gl_rows(w) == 0);
+            if (fast) {
+                int q, j;
+                w->gl_valid = 1;
+                for (j = 0; j < ng; ++j) {
+                    int r = w->gl_row[j];
+                    double sr = 0.0, st = fabs(w->gl_c0[r]);
+                    for (q = w->gl_off[r]; q < w->gl_off[r] + w->gl_cnt[r]; ++q) {
+                        sr += w->gl_c[q] * w->f0[w->gl_idx[q]];
+                        st += fabs(w->gl_c[q] * w->x[w->gl_idx[q]]);
+                    }
+                    rate[j] = sr;
+                    terms[j] = st;
+                }
+                have_terms = 1;
+            } else {
+                double del = BG_SIGN_FD * (w->h > 0.0 && w->h < 1.0 ? w->h : 1.0);
+                for (i = 0; i < nx; ++i) w->xi[i] = w->x[i] + del * w->f0[i];
+                if (eval_g(w, w->t + del, w->xi, g) != 0) return -1;
+                for (i = 0; i < ng; ++i) rate[i] = (g[i] - w->g0[i]) / del;
+            }
+        }
+        rk = rate[k];
+        if (!(rk > 0.0) || !(-w->g0[k] > rk * dt)) continue;
+        if (!have_terms) {
+            have_terms = 1;
+            for (i = 0; i < ng; ++i) terms[i] = fabs(w->g0[i]);
+            memcpy(w->xi, w->x, sizeof(double) * (size_t)nx);
+            input_at(w, w->t);
+            for (i = 0; i <= nx; ++i) {
+                int j, rc;
+                if (i < nx) {
+                    w->xi[i] = 0.0;
+                    rc = w->m->guards(w->t, w->xi, w->d, w->p, w->u, g);
+                    w->xi[i] = w->x[i];
+                } else {
+                    rc = w->m->guards(w->t, w->x, w->d, w->p, w->uz, g);
+                }
+                if (rc != 0) return -1;
+                for (j = 0; j < ng; ++j) terms[j] += fabs(w->g0[j] - g[j]);
+            }
+        }
+        if (-w->g0[k] > BG_SIGN_ULPS * DBL_EPSILON * terms[k]) return k;
+    }
+    return -1;
+}
+
 /* ---------------------------------------------------------------- driver --------------- */
 
 static void free_w(W *w)
 {
-    free(w->u); free(w->vcum); free(w->dcum);
+    free(w->u); free(w->uz); free(w->vcum); free(w->dcum);
     free(w->x); free(w->d); free(w->f0); free(w->x1); free(w->f1); free(w->xe); free(w->xi);
     free(w->tmp);
     { int i; for (i = 0; i < 7; ++i) free(w->k[i]); for (i = 0; i < 5; ++i) free(w->rr[i]); }
-    free(w->g0); free(w->g1); free(w->ge); free(w->gi); free(w->gA); free(w->gB); free(w->y); free(w->yprev); free(w->ypp);
+    free(w->g0); free(w->g1); free(w->ge); free(w->gi); free(w->gA); free(w->gB); free(w->gS); free(w->newk); free(w->y); free(w->yprev); free(w->ypp);
     free(w->armed); free(w->due); free(w->loc_armed);
     free(w->zs); free(w->zs_a); free(w->zs_ga); free(w->zs_b); free(w->zs_gb);
     free(w->pk_lin); free(w->pk_nl); free(w->lin_col); free(w->lin_usup); free(w->lin_uidx); free(w->lin_uc); free(w->lin_idx); free(w->lin_c); free(w->lin_c0);
@@ -1062,8 +1267,8 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
 {
     W w;
     int i, rc, nx = m->nx, ng = m->ng, cascade = 0;
-    long ngrid = 0, nsamp = in->nsamp, budget, since_wall = 0;
-    double hnat, t1 = o->t1, wall0 = 0.0;
+    long ngrid = 0, nsamp = in->nsamp, budget, rhs_seen = 0;
+    double hnat, t1 = o->t1;
     memset(&w, 0, sizeof w);
     w.m = m; w.o = o; w.in = in; w.p = p; w.r = r;
     w.nx = nx; w.nd = m->nd; w.ng = ng; w.ny = m->ny; w.nu = m->nu; w.nsup = m->nsup;
@@ -1081,9 +1286,10 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     if (!(o->max_wall >= 0.0)) return fail(&w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "max_wall must be >= 0 s (0: none)");
     budget = step_budget(o);
     r->max_steps = budget;
-    if (o->max_wall > 0.0) wall0 = wall_now();
+    if (o->max_wall > 0.0) { w.wall0 = wall_now(); w.wall_on = 1; }
     if (nsamp > 0 && !(in->dt > 0.0)) return fail(&w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "record dt must be > 0");
     w.u = zalloc((size_t)(m->nu > 3 * m->nsup ? m->nu : 3 * m->nsup), sizeof(double));
+    w.uz = zalloc((size_t)(m->nu > 3 * m->nsup ? m->nu : 3 * m->nsup), sizeof(double));   /* stays 0 */
     w.vcum = zalloc((size_t)(nsamp * m->nsup), sizeof(double));
     w.dcum = zalloc((size_t)(nsamp * m->nsup), sizeof(double));
     w.x = zalloc((size_t)nx, sizeof(double)); w.d = zalloc((size_t)m->nd, sizeof(double));
@@ -1095,6 +1301,9 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     w.g0 = zalloc((size_t)ng, sizeof(double)); w.g1 = zalloc((size_t)ng, sizeof(double));
     w.ge = zalloc((size_t)ng, sizeof(double)); w.gi = zalloc((size_t)ng, sizeof(double));
     w.gA = zalloc((size_t)ng, sizeof(double)); w.gB = zalloc((size_t)ng, sizeof(double));
+    w.gS = zalloc((size_t)ng, sizeof(double));
+    w.newk = zalloc((size_t)ng, sizeof(int));
+    w.tS = NAN;
     w.y = zalloc((size_t)m->ny, sizeof(double));
     w.yprev = zalloc((size_t)m->ny, sizeof(double));
     w.ypp = zalloc((size_t)m->ny, sizeof(double));
@@ -1134,8 +1343,8 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     w.nint = nx;
     if (o->energy_err == 0 && m->x_energy)
         while (w.nint > 1 && m->x_energy[w.nint - 1]) w.nint--;
-    if (!w.u || !w.vcum || !w.dcum || !w.x || !w.d || !w.f0 || !w.x1 || !w.f1 || !w.xe || !w.xi || !w.tmp ||
-        !w.k[6] || !w.rr[4] || !w.g0 || !w.g1 || !w.ge || !w.gi || !w.gA || !w.gB || !w.y || !w.yprev || !w.ypp || !w.armed || !w.due ||
+    if (!w.u || !w.uz || !w.vcum || !w.dcum || !w.x || !w.d || !w.f0 || !w.x1 || !w.f1 || !w.xe || !w.xi || !w.tmp ||
+        !w.k[6] || !w.rr[4] || !w.g0 || !w.g1 || !w.ge || !w.gi || !w.gA || !w.gB || !w.gS || !w.newk || !w.y || !w.yprev || !w.ypp || !w.armed || !w.due ||
         !w.loc_armed || !w.zs || !w.zs_a || !w.zs_ga || !w.zs_b || !w.zs_gb) {
         free_w(&w);
         return fail(&w, BG_ERR_ALLOC, "bg_integrate", o->t0, NULL, "out of memory");
@@ -1185,12 +1394,9 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
     while (w.t < t1 - BG_T_END_REL * (fabs(t1) + 1.0)) {
         double h, err = 0.0, th = 0.0, th_lo = 0.0;
         int clipped = 0, kk = -1, ev;
-        if (bg_stop_flag) {
-            char msg[200];
-            snprintf(msg, sizeof msg, "interrupted at t = %.9g s after %ld steps", w.t, r->steps);
-            rc = fail(&w, BG_ERR_INTERRUPTED, "bg_integrate", w.t, w.x, msg);
-            break;
-        }
+        /* the stop flag at every step, the clock by the model calls of the steps since the last poll */
+        if (halted(&w, r->rhs_calls - rhs_seen)) { rc = stop_run(&w); break; }
+        rhs_seen = r->rhs_calls;
         if (r->steps + r->rejected >= budget) {
             char msg[200];
             snprintf(msg, sizeof msg, "step budget of %ld steps exhausted at t = %.9g s (%ld accepted, %ld rejected; "
@@ -1198,17 +1404,6 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
                      r->steps > 0 ? (w.t - o->t0) / (double)r->steps : 0.0);
             rc = fail(&w, BG_ERR_MAXSTEPS, "bg_integrate", w.t, w.x, msg);
             break;
-        }
-        if (o->max_wall > 0.0 && ++since_wall >= BG_WALL_CHECK_STEPS) {
-            double el = wall_now() - wall0;
-            since_wall = 0;
-            if (el > o->max_wall) {
-                char msg[200];
-                snprintf(msg, sizeof msg, "wall-clock limit of %.3g s exceeded at t = %.9g s (%.3g s elapsed, %ld steps)",
-                         o->max_wall, w.t, el, r->steps);
-                rc = fail(&w, BG_ERR_WALLTIME, "bg_integrate", w.t, w.x, msg);
-                break;
-            }
         }
         if (o->method == BG_RK4) {
             double tg = o->t0 + (double)(ngrid + 1) * o->h;
@@ -1269,6 +1464,7 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
         w.gp_ready = 0;
         eval_g(&w, w.t + h, w.x1, w.g1);
         ev = find_event(&w, &kk, &th, &th_lo);
+        if (ev < 0) { rc = stop_run(&w); break; }
         if (!ev) {
             if ((rc = sample_outputs(&w, w.t + h, 1)) != 0) break;
             /* RK4's steps are tiny: its peaks are sampled every peak_stride steps (and at events) */
@@ -1300,7 +1496,30 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
             if (!w.dense_ready) prepare_dense(&w);     /* before refine() overwrites the stages */
             if (w.gfast && w.gp_ready == 0) gpoly_prepare(&w);
             if (th > 0.0) {
+                int again;
                 rc = refine(&w, kk, th, th_lo, &tau);
+                /* the step map can put another guard's crossing first: one armed and positive at
+                   the step start that is already negative at the located state, by more than
+                   10 event_tol at its rate (a friction bearing's band edge passed 45 us before the
+                   event of another bearing, its band force 1.3e-4 above mu N), is located instead */
+                for (again = 0; rc == 0 && again < BG_RETARGET_MAX; ++again) {
+                    int q, k2 = -1;
+                    double past = 10.0 * o->event_tol;
+                    eval_g(&w, w.t + tau, w.xe, w.gi);
+                    for (q = 0; q < ng; ++q) {
+                        double a, b, dg;
+                        if (q == kk || !w.armed[q] || !(w.g0[q] > 0.0) || !(w.gi[q] < 0.0)) continue;
+                        a = tau / h - BG_NEWTON_FD;
+                        b = tau / h + BG_NEWTON_FD;
+                        if (a < 0.0) a = 0.0;
+                        if (b > 1.0) b = 1.0;
+                        dg = (guard_at(&w, b, q) - guard_at(&w, a, q)) / ((b - a) * h);
+                        if (dg < 0.0 && w.gi[q] / dg > past) { past = w.gi[q] / dg; k2 = q; }
+                    }
+                    if (k2 < 0) break;
+                    kk = k2;
+                    rc = refine(&w, kk, tau / h, 0.0, &tau);
+                }
                 if (rc != 0) { rc = fail(&w, BG_ERR_RHS, "rhs", w.t, w.x, "right-hand side failed during event location"); break; }
                 if (!finite_vec(w.xe, nx)) { rc = fail(&w, BG_ERR_NONFINITE, "rhs", w.t, w.x, "non-finite state at an event"); break; }
                 if ((rc = sample_outputs(&w, w.t + tau, 1)) != 0) break;
@@ -1325,6 +1544,19 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
             }
             if ((rc = process_events(&w, kk, &cascade)) != 0) break;
             w.nhist = 0;       /* outputs may jump with the mode: no parabola across the event */
+            w.tS = NAN;        /* nor for the guards (dip()) */
+            for (;;) {
+                int kb;
+                rc = eval_f(&w, w.t, w.x, w.f0);
+                if (rc != 0 || !finite_vec(w.f0, nx)) {
+                    rc = fail(&w, rc < 0 ? BG_ERR_RHS : BG_ERR_NONFINITE, "rhs", w.t, w.x, "right-hand side failed after a jump");
+                    break;
+                }
+                /* a guard that is really negative at the restart fires at once (same instant) */
+                if ((kb = breakaway(&w)) < 0) break;
+                if ((rc = process_events(&w, kb, &cascade)) != 0) break;
+            }
+            if (rc != 0) break;
             {
                 /* the restart state in its new modes, unless a disarmed guard is negative there: then
                    some element's new mode does not hold yet (a bearing stuck where the force needed
@@ -1334,11 +1566,6 @@ int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, con
                 int settled = 1;
                 for (i = 0; i < ng; ++i) if (!w.armed[i] && w.g0[i] < 0.0) { settled = 0; break; }
                 if (settled && (rc = peaks_at(&w, w.t, w.x)) != 0) break;
-            }
-            rc = eval_f(&w, w.t, w.x, w.f0);
-            if (rc != 0 || !finite_vec(w.f0, nx)) {
-                rc = fail(&w, rc < 0 ? BG_ERR_RHS : BG_ERR_NONFINITE, "rhs", w.t, w.x, "right-hand side failed after a jump");
-                break;
             }
             lin_restart(&w, w.t, w.x, w.f0);
             if (o->method == BG_RK4) {

@@ -3,9 +3,15 @@
  * One integrator for every generated model, driven through a table of function pointers
  * (bg_model). Methods: fixed-step classical RK4 (the reference paper's method) and adaptive
  * Dormand-Prince 5(4) with dense output. Guards are scanned at the step end and at interior
- * points of the step's interpolant; crossings are located by Illinois on the interpolant and
- * refined by Newton on the step map itself, then the step is redone exactly to the event
- * time, the jump applied and the method restarted.
+ * points of the step's interpolant; a guard that stays positive at three consecutive samples
+ * (scan points and step ends, across accepted steps) but whose parabola through them dips
+ * below 0 is looked for at the vertex on the interpolant (a brief excursion inside one scan
+ * interval). Crossings are located by Illinois on the interpolant and refined by Newton on the
+ * step map itself (kept in the scan bracket; widened to the step start when the step map is
+ * already negative at the bracket's left end; when another guard, armed and positive at the
+ * step start, is negative at the located state by more than 10 event_tol at its rate, that one
+ * is located instead, up to 3 times), then the step is redone exactly to the event time, the
+ * jump applied and the method restarted.
  *
  * Event semantics: a guard fires when it falls to <= 0 after having been > 0 since the last
  * restart ("armed"). A guard that is <= 0 at a restart (a root of its own jump, or a grazing
@@ -13,8 +19,13 @@
  * at the restart time itself (one that stays exactly 0 does not fire), unless it first rises
  * into the new mode: rate > 0 at the restart and positive at one of the probes th1 2^-i
  * (i = 1..BG_GRAZE_PROBES, th1 the first scan point), a grazing of its switching surface; it
- * is then armed and its crossing located in the step. Events at one instant, including event
- * steps too short to advance t (below half an ulp of t), count towards max_cascade.
+ * is then armed and its crossing located in the step. A disarmed guard that is negative at a
+ * restart by more than the restart's uncertainty is a real sign and fires at once, whatever
+ * its sign at the first scan point: rising, and below both -(its rate x max(1 ns, 10 event_tol))
+ * (the time to which events are located) and -64 rounding units of its terms (a value set to 0
+ * by the jump itself); a falling or flat one is left to the first-scan-point rule. Events at one
+ * instant, including event steps too short to advance t (below half an ulp of t), count towards
+ * max_cascade.
  *
  * Peaks: of every output, or of the outputs listed in bg_result.peak_sel. An output flagged
  * linear by the model (bg_model.y_linear: affine in x, coefficients independent of t, d and u)
@@ -54,11 +65,16 @@
  * for DOPRI5 (h_floor 0: BG_H_FLOOR) and BG_RK4_BUDGET_FACTOR * ceil((t1 - t0) / h) +
  * BG_STEP_BUDGET_MARGIN for RK4 (room for one event step per grid step), never more than
  * BG_MAX_STEPS_CAP. DOPRI5 stops when the step it would retry falls below
- * max(hmin, BG_HMIN_ULPS * DBL_EPSILON * |t|) (BG_ERR_STEPSIZE). With max_wall > 0 a
- * monotonic clock is read every BG_WALL_CHECK_STEPS loop iterations and the run stops past
- * max_wall seconds (BG_ERR_WALLTIME). bg_request_stop() (async-signal-safe: it only sets a
- * volatile sig_atomic_t) makes the running bg_integrate, in any thread of the process, return
- * BG_ERR_INTERRUPTED at its next step; the flag stays set (and later calls return at once)
+ * max(hmin, BG_HMIN_ULPS * DBL_EPSILON * |t|) (BG_ERR_STEPSIZE). The clock and the stop flag
+ * are checked by the work done, not by the steps, so that a step made expensive by its options
+ * (a large n_scan, a small out_dt) does not delay them: the stop flag at every step and every
+ * scan point and sampled output inside a step; with max_wall > 0 a monotonic clock is read
+ * whenever BG_WALL_CHECK_WORK model calls (rhs, guards at a scan point, outputs) have been made
+ * since the last read, and the run stops past max_wall seconds (BG_ERR_WALLTIME), within that
+ * much work (plus at most one event location: bounded iterations) of the limit. bg_request_stop()
+ * (async-signal-safe: it only sets a volatile sig_atomic_t) makes the running bg_integrate, in
+ * any thread of the process, return BG_ERR_INTERRUPTED at its next step or scan point (the step
+ * in progress is dropped); the flag stays set (and later calls return at once)
  * until bg_clear_stop(). A caller that wants Ctrl-C to stop a run calls bg_clear_stop(),
  * then arranges for SIGINT to call bg_request_stop() while bg_integrate runs. Every stop
  * fills fail_t (s) and fail_x with the last accepted time and state.
@@ -92,7 +108,7 @@ extern "C" {
 #define BG_STEP_BUDGET_MARGIN 100000.0  /* steps added to every default budget */
 #define BG_MAX_STEPS_CAP 1e9            /* the default budget never exceeds this many steps */
 #define BG_HMIN_ULPS 8.0                /* relative floor of the DOPRI5 step, in units of eps |t| */
-#define BG_WALL_CHECK_STEPS 256         /* loop iterations between two reads of the clock */
+#define BG_WALL_CHECK_WORK 1024         /* model calls between two reads of the clock (max_wall) */
 #define BG_RK4_PEAK_DT 1e-4             /* s: RK4 samples the peaks of nonlinear outputs about this often */
 
 typedef int (*bg_rhs_fn)(double t, const double *x, const double *d, const double *p, const double *u,
