@@ -8,8 +8,10 @@ attributes (``df.attrs["units"]`` name -> unit; ``ds[name].attrs["units"]``).
 
 ``CompiledModel.run_many`` returns a :class:`PeakTable`: the NumPy structured array it always
 was (one row per record, ``record`` then the peak |value| of each output) with ``to_pandas()``,
-``to_xarray()``, ``to_parquet(path)`` and ``to_netcdf(path)``. The module functions
-:func:`to_parquet` and :func:`to_netcdf` take a Result, a PeakTable, a DataFrame or a Dataset.
+``to_xarray()``, ``to_parquet(path)`` and ``to_netcdf(path)``. A study folder's peaks are
+:func:`study_frame` (one row per variant, level, record and output). The module functions
+:func:`to_parquet` and :func:`to_netcdf` take a Result, a PeakTable, a study folder, a DataFrame
+or a Dataset.
 Files are written atomically (io.write_atomic).
 
 pandas, xarray and pyarrow (Parquet) are the optional extra ``frames``
@@ -156,7 +158,43 @@ class PeakTable(np.ndarray):
         to_netcdf(self, path)
 
 
+def study_frame(out):
+    """The peaks of a study folder (``bridgegen study ... -o OUT``) as one long DataFrame: one row
+    per (variant, level, record, output) of the current plan's stored results, with ``absmax``,
+    ``max``, ``min``, ``t_absmax`` (s) and ``unit``; level in g (a label with scaling 'none')."""
+    import json
+    pd = _need("pandas")
+    from .study import load_results
+    out = Path(out)
+    if not (out / "store" / "manifest.json").is_file():
+        from .errors import StudyError
+        raise StudyError(f"{out}: not a study folder (no store/manifest.json)")
+    units: dict = {}
+    for mf in sorted((out / "store" / "models").glob("*.json")):
+        try:
+            units.update({e["name"]: e.get("unit", "") for e in json.loads(mf.read_text()).get("outputs", [])})
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            continue
+    rows = []
+    for r in load_results(out):
+        for o, pk in sorted(r.get("peaks", {}).items()):
+            rows.append({"variant": str(r["variant"]), "level": float(r["level"]), "record": int(r["record"]),
+                         "record_file": str(r.get("record_file", "")), "output": o,
+                         **{c: float(pk[c]) for c in ("absmax", "max", "min", "t_absmax")}, "unit": units.get(o, "")})
+    df = pd.DataFrame(rows, columns=["variant", "level", "record", "record_file", "output", "absmax", "max", "min",
+                                     "t_absmax", "unit"])
+    df.attrs["units"] = {"level": "g", "t_absmax": "s", **{o: units.get(o, "") for o in sorted(set(df["output"]))}}
+    df.attrs["study"] = str(out)
+    return df
+
+
+def _is_study(obj) -> bool:
+    return isinstance(obj, (str, Path)) and Path(obj).is_dir()
+
+
 def _frame_of(obj, what="series"):
+    if _is_study(obj):
+        return study_frame(obj)
     if isinstance(obj, PeakTable):
         return obj.to_pandas()
     if hasattr(obj, "peak_names") and hasattr(obj, "sampled"):     # a Result
@@ -167,7 +205,7 @@ def _frame_of(obj, what="series"):
 
 
 def to_parquet(obj, path, what: str = "series") -> None:
-    """A Result (``what``: series or peaks), a PeakTable or a DataFrame as Parquet (pyarrow),
+    """A Result (``what``: series or peaks), a PeakTable, a study folder or a DataFrame as Parquet (pyarrow),
     written atomically; the units go in the file's metadata (pandas keeps ``attrs``)."""
     _need("pyarrow")
     from .io import write_atomic
@@ -181,7 +219,13 @@ def to_netcdf(obj, path) -> None:
     """A Result (both histories and peaks), a PeakTable or a Dataset as NetCDF 3 (xarray's scipy
     engine), written atomically."""
     from .io import write_atomic
-    if isinstance(obj, PeakTable) or (isinstance(obj, np.ndarray) and obj.dtype.names):
+    if _is_study(obj):
+        df = study_frame(obj)
+        ds = _need("xarray").Dataset.from_dataframe(df.reset_index(drop=True).rename_axis("row"))
+        ds.attrs.update({"study": str(obj), "quantity": "peaks of each analysis of the study"})
+        for c, u in (("level", "g"), ("t_absmax", "s")):
+            ds[c].attrs["units"] = u
+    elif isinstance(obj, PeakTable) or (isinstance(obj, np.ndarray) and obj.dtype.names):
         ds = (obj if isinstance(obj, PeakTable) else PeakTable(obj)).to_xarray()
     elif hasattr(obj, "peak_names") and hasattr(obj, "sampled"):
         ds = to_xarray(obj)

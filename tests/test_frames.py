@@ -102,3 +102,50 @@ def test_the_core_does_not_import_pandas_or_xarray():
     from conftest import REPO
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True).stdout
     assert out.split() == ["False", "False"]
+
+
+def test_a_study_folder_exports_its_peaks(tmp_path):
+    """A small study (2 levels x 2 records of the reference bridge N-L): the long table holds
+    every stored peak, the same numbers as the study's own result files, and reads back from
+    Parquet and NetCDF."""
+    import json
+    from conftest import REPO, write
+    from generator import frames, study
+    spec_path = write(tmp_path, "s.toml", f"""
+[study]
+name = "tiny"
+topology = "{REPO / 'examples/won2008/bridge.toml'}"
+variants = ["N-L"]
+levels = [0.2, 0.4]
+outputs = ["unit.A1", "joint.A1-P1"]
+
+[records]
+source = "simqke"
+count = 2
+seed = 7
+duration = 4.0
+
+[integrator]
+method = "dopri5"
+rtol = 1e-6
+""")
+    out = tmp_path / "out"
+    study.run_study(study.load_study(spec_path), out, workers=1, quiet=True)
+    df = frames.study_frame(out)
+    assert len(df) == 2 * 2 * 2 and set(df["output"]) == {"unit.A1", "joint.A1-P1"}
+    assert df.attrs["units"]["unit.A1"] == "m" and set(df["unit"]) == {"m"}
+    stored = [json.loads(p.read_text()) for p in (out / "store" / "results").glob("*.json")]
+    for r in stored:
+        for o, pk in r["peaks"].items():
+            row = df[(df["level"] == r["level"]) & (df["record"] == r["record"]) & (df["output"] == o)]
+            assert len(row) == 1 and row["absmax"].iloc[0] == pk["absmax"]
+    frames.to_netcdf(out, tmp_path / "s.nc")
+    back = xr.open_dataset(tmp_path / "s.nc", engine="scipy")
+    assert np.array_equal(np.sort(back["absmax"].values), np.sort(df["absmax"].to_numpy()))
+    back.close()
+    pytest.importorskip("pyarrow", reason="Parquet needs pyarrow (the frames extra)")
+    frames.to_parquet(out, tmp_path / "s.parquet")
+    assert pd.read_parquet(tmp_path / "s.parquet").equals(df.reset_index(drop=True))
+    from generator.errors import StudyError
+    with pytest.raises(StudyError, match="not a study folder"):
+        frames.study_frame(tmp_path)
