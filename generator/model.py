@@ -247,7 +247,8 @@ class CompiledModel:
             # only files (an array in cm/s^2 ran as a 30 g earthquake); a scaled record is plausible
             from .motions.records import Record, check_plausible
             a = np.asarray(acc, dtype=float)
-            if a.size and np.all(np.isfinite(a)) and isinstance(dt_rec, (int, float, np.floating)) \
+            # (an all-zero array is free vibration from x0: no accelerations, no unit to mistake)
+            if a.size and np.all(np.isfinite(a)) and np.any(a) and isinstance(dt_rec, (int, float, np.floating)) \
                     and not isinstance(dt_rec, bool) and math.isfinite(float(dt_rec)) and dt_rec > 0:
                 check_plausible(Record(a, float(dt_rec), name=getattr(record, "path", "") or getattr(
                     record, "name", "") or "the record array"))
