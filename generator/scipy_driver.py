@@ -647,7 +647,8 @@ def integrate(cm, acc, dt_rec: float, p, opts, sample=None, x0=None, d0=None, t0
     note = (f"{name} (scipy.integrate) with the bg_integrator event rules: guards scanned at {n_scan} interior "
             f"points of each step's dense output and at its end; max_step = {max_step:g} s (the record's "
             f"interval{', hmax' if opts.hmax > 0 and opts.hmax < dt_rec else ''}), since a solver whose steps "
-            "outrun a brief guard excursion (a 2 ms friction-band crossing) misses it")
+            "outrun a brief guard excursion (a 2 ms friction-band crossing) misses it; scipy's solvers do not report "
+            "rejected steps (0 here)")
     stats.update({"rhs_calls": F.rhs_calls, "wall_s": wall, "step_budget": budget, "rejected": 0,
                   "max_step": max_step, "solver": name, "restarts": n_restarts, "note": note})
     ts = np.array(out_t, dtype=float)

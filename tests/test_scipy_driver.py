@@ -99,3 +99,48 @@ def test_scipy_solver_matches_native_on_the_reference_bridge(won, record, solver
     assert res.events == nat.events
     worst, name = _worst(nat, res)
     assert worst < PEAK_REL, (worst, name)
+
+
+MULTI = """[model]
+name = "two_supports_gap"
+level = "network"
+excitation = "multi"
+[parameters]
+m = { value = 100.0, unit = "t" }
+k = { value = 3947.8417604357433, unit = "kN/m" }
+[laws.s]
+type = "kelvin"
+k = "k"
+zeta = 0.05
+[[masses]]
+name = "uB"
+mass = "m"
+support = "B"
+[[masses]]
+name = "uA"
+mass = "m"
+support = "A"
+[[elements]]
+name = "eB"
+law = "s"
+deformation = "uB"
+[[elements]]
+name = "eA"
+law = "s"
+deformation = "uA"
+"""
+
+
+def test_scipy_solver_on_a_multi_support_model(tmp_path):
+    """Two supports with different motions: the support velocities and displacements that
+    enter u are the driver's own integrals of the piecewise-linear accelerations."""
+    from generator.model import load_model
+    topo = tmp_path / "multi.toml"
+    topo.write_text(MULTI)
+    cm = load_model(topo)
+    t = np.arange(0.0, 3.0 + 1e-12, 0.01)
+    acc = np.column_stack([2.0 * np.sin(2 * np.pi * t), 3.0 * np.sin(2 * np.pi * 1.7 * t + 0.3)])
+    nat = cm.simulate(acc, 0.01, rtol=RTOL)
+    res = cm.simulate(acc, 0.01, rtol=RTOL, method="scipy:LSODA")
+    worst, name = _worst(nat, res)
+    assert worst < 2e-7, (worst, name)       # measured 2.2e-8 (energy.input)
