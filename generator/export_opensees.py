@@ -2,9 +2,12 @@
 
 The script holds the same lumped model as the generated C: one OpenSees node per generalised
 coordinate (a footing's sway and rocking share one node of a 2-D model, ``ndm 2 ndf 3``, when a
-pier's drift ``u_cap - u_ftg - L th_ftg`` couples them: the drift is measured from a node tied
-to the footing node by a rigid link ``L`` long; a model without rotations is 1-D, ``ndm 1 ndf
-1``), the same masses and inertias, and one ``zeroLength`` element per element, with the
+pier's drift ``u_cap - u_ftg - L th_ftg`` couples them: the pier is then a ``twoNodeLink`` from
+the footing node down to the cap, ``L`` long, whose shear deformation with the shear at the
+footing end is that drift; no constraint: OpenSees 3.7.1's Transformation handler with a rigid
+link gave transient peaks 7 % off for the same M, K and load, checked with GimmeMCK; a model
+without rotations is 1-D, ``ndm 1 ndf 1``), the same masses and inertias, and one
+``zeroLength`` element per other element, with the
 nearest OpenSees material (the table :data:`LAW_MAP` and :func:`_material`). Every
 approximation is written into the script's header comment; a law with no OpenSees equivalent
 (Siddharthan's degrading secant backfill, the Hertz and Jankowski contacts, a restrainer with
@@ -14,7 +17,7 @@ The approach (not the code) of the independent OpenSees cross-check of docs/repr
 relative coordinates under ``UniformExcitation`` for uniform input; for multi-support input,
 absolute coordinates with each support's ground node driven by ``MultipleSupport`` imposed
 displacements (the exact double integral of the piecewise-linear record at every analysis
-step), and the peaks reported relative to each coordinate's own support, as bridgegen reports
+step, enforced by Lagrange multipliers), and the peaks reported relative to each coordinate's own support, as bridgegen reports
 them.
 
 The script reads a record (two columns: time s, acceleration m/s^2; ``#`` comments; one more
@@ -49,10 +52,12 @@ LAW_MAP = {
     "pounding": "ElasticPPGap E=k gap (Fy unbounded: a linear compression-only contact spring; exact for "
                 "e = 1; the contact dashpot of e < 1 is NOT represented: OpenSees has no contact-only "
                 "dashpot, so impacts are elastic)",
-    "friction": "ElasticPP E=mu N/d_y, yield mu N (a flat slider: rigid-plastic Coulomb friction with an "
-                "elastic stick stiffness, d_y = FRICTION_DY in the script; bridgegen's law is regularised "
-                "in velocity, F = mu N v/eps inside |v| < eps: the two agree while sliding, not in the band)",
-    "friction_exact": "ElasticPP E=mu N/d_y, yield mu N (exact stick/slip approximated by a stiff elastic "
+    "friction": "--friction maxwell (default): BilinearOilDamper Cd=mu N/eps Fr=mu N p=0 K=Cd/FRICTION_TAU, "
+                "the same law F = min(Cd |v|, mu N) sgn v behind a Maxwell spring of relaxation time "
+                "FRICTION_TAU (it tends to bridgegen's as FRICTION_TAU -> 0; measured 6e-4 on the peaks at "
+                "1e-4 s, dt 1e-3 s; the material sub-steps, about 10x slower); --friction slider: ElasticPP "
+                "E=mu N/FRICTION_DY, yield mu N (a flat slider, displacement-based: 6e-3 on the peaks)",
+    "friction_exact": "ElasticPP E=mu N/FRICTION_DY, yield mu N (exact stick/slip approximated by a stiff elastic "
                       "stick of d_y = FRICTION_DY; mu_s = mu only)",
     "abutment_hyperbolic": "HyperbolicGap Kmax=C Kur Rf=D F_ult/C F_ult gap (the same hyperbola "
                            "C y/(1 + D y); unloading and reloading after Wilson & Elgamal as in bridgegen, "
@@ -68,6 +73,7 @@ REFUSED = {
     "restrainer": "a cable with slack growing by yield and fracture has no single OpenSees uniaxial material",
 }
 FRICTION_DY = 1.0e-4      # m: stick (elastic) displacement of the flat-slider friction, stated in the script
+FRICTION_TAU = 1.0e-4     # s: relaxation time Cd/K of the Maxwell (BilinearOilDamper) friction
 BIG_FY = 1.0e30           # kN: 'no yield' for ElasticPPGap
 
 
@@ -146,11 +152,13 @@ def _material(em, vals, src: str) -> tuple[list[tuple], float, list[str]]:
         if law == "friction_exact" and "mu_s" in P and P["mu_s"] != P["mu"]:
             _refuse(src, label, law, f"a static coefficient mu_s = {P['mu_s']!r} above mu = {P['mu']!r} "
                     "(ElasticPP has one yield force)")
-        notes.append(f"{label}: friction mu N = {F!r} kN as a flat slider (ElasticPP, stick displacement "
-                     "FRICTION_DY)")
         if F <= 0.0:
             return [("Elastic", 0.0)], k0, notes
-        return [("ElasticPP", "FRICTION", F)], k0, notes
+        if law == "friction":
+            return [("Friction", F, der("c"))], k0, notes
+        notes.append(f"{label}: exact stick/slip, mu N = {F!r} kN, as a flat slider (ElasticPP, stick "
+                     "displacement FRICTION_DY)")
+        return [("Slider", F)], k0, notes
     if law == "abutment_hyperbolic":
         if P.get("c", 0.0):
             _refuse(src, label, law, f"a contact dashpot c = {P['c']!r} kN s/m (HyperbolicGap has none; "
@@ -320,7 +328,7 @@ def _tuple(t) -> str:
     out = []
     for v in t:
         if isinstance(v, str):
-            out.append(v if v == "FRICTION" else python_string(v))
+            out.append(python_string(v))
         else:
             out.append(_r(v))
     return "(" + ", ".join(out) + ("," if len(out) == 1 else "") + ")"
@@ -383,8 +391,11 @@ def render(spec: dict) -> str:
     w(f"NDF = {3 if spec['ndm'] == 2 else 1}")
     w(f"MULTI = {spec['multi']!r}")
     w(f"SUPPORTS = [{', '.join(python_string(s) for s in spec['supports'])}]")
-    w(f"FRICTION_DY = {_r(FRICTION_DY)}   # m, stick displacement of the flat-slider friction")
-    w('FRICTION = "FRICTION"   # in a material row: its yield force is mu N, its stiffness mu N / FRICTION_DY')
+    w(f"FRICTION_DY = {_r(FRICTION_DY)}   # m, stick displacement of the flat-slider friction (--friction slider)")
+    w(f"FRICTION_TAU = {_r(FRICTION_TAU)}   # s, relaxation time of the Maxwell friction (--friction maxwell)")
+    w('FRICTION_MODEL = "maxwell"   # or "slider" (set by --friction)')
+    w("# material rows: (OpenSees material, its arguments); (\"Friction\", mu N, mu N/eps) and (\"Slider\", mu N)")
+    w("# are mapped in build() by FRICTION_MODEL")
     w("")
     w("# (tag, x, y, mass along x, rotary inertia, fixity (ux, uy, rz), support)")
     w("NODES = [")
@@ -456,10 +467,13 @@ def build(linearised):
         else:
             tags = []
             for m in mats:
-                args = list(m[1:])
-                if m[0] == "ElasticPP":          # friction: (FRICTION, mu N) -> E, yield strain
-                    args = [args[1] / FRICTION_DY, FRICTION_DY]
-                ops.uniaxialMaterial(m[0], mtag, *args)
+                name, args = m[0], list(m[1:])
+                if name == "Friction" and FRICTION_MODEL == "maxwell":
+                    F, c = args
+                    name, args = "BilinearOilDamper", [c / FRICTION_TAU, c, F, 0.0, 0.0, 1, 1e-6, 1e-10, 15]
+                elif name in ("Friction", "Slider"):
+                    name, args = "ElasticPP", [args[0] / FRICTION_DY, FRICTION_DY]
+                ops.uniaxialMaterial(name, mtag, *args)
                 tags.append(mtag)
                 mtag += 1
             if len(tags) == 1:
@@ -475,7 +489,9 @@ def build(linearised):
 
 
 def _analysis_objects(static=False):
-    ops.constraints("Plain")
+    # imposed support motions by Lagrange multipliers: OpenSees 3.7.1's Transformation handler gave
+    # transient peaks 2 % off (and 7 % with a rigid link) for the same M, K and load
+    ops.constraints("Lagrange" if MULTI and not static else "Plain")
     ops.numberer("Plain")
     ops.system("FullGeneral")
 
@@ -483,7 +499,7 @@ def _analysis_objects(static=False):
 def periods():
     """Natural periods (s, descending) of the linearised model."""
     build(True)
-    _analysis_objects()
+    _analysis_objects(static=True)
     n = len(COORDS)
     w2 = ops.eigen("-fullGenLapack", n)
     return sorted((2.0 * math.pi / math.sqrt(v) for v in w2), reverse=True)
@@ -491,11 +507,14 @@ def periods():
 
 def read_record(path):
     """(dt, columns): a text record of time and one acceleration column per input (m/s^2)."""
-    t, cols = [], []
+    t, cols, names = [], [], None
     with open(path, encoding="utf-8") as f:
         for ln, line in enumerate(f, 1):
             s = line.split("#", 1)[0].strip()
             if not s:
+                head = line.split("#", 1)[1].split() if "#" in line else []
+                if not t and names is None and len(head) >= 2 and head[0] == "t":
+                    names = head[1:]          # a header "# t A1 P1 ..." names the columns
                 continue
             v = [float(x) for x in s.replace(",", " ").split()]
             if len(v) < 2:
@@ -505,7 +524,10 @@ def read_record(path):
     if len(t) < 2:
         raise SystemExit(f"{path}: fewer than two samples")
     dt = (t[-1] - t[0]) / (len(t) - 1)
-    return dt, [list(c) for c in zip(*cols)]
+    cols = [list(c) for c in zip(*cols)]
+    if MULTI and names is not None and sorted(names) == sorted(SUPPORTS) and len(names) == len(cols):
+        cols = [cols[names.index(s)] for s in SUPPORTS]      # by name, as bridgegen matches them
+    return dt, cols
 
 
 def _ground_motion(acc, dt_rec, dt, nsteps):
@@ -548,7 +570,8 @@ def run(acc_cols, dt_rec, dt=None, scale=1.0):
     build(False)
     cols = [[scale * a for a in c] for c in acc_cols]
     if not MULTI:
-        ops.timeSeries("Path", 1, "-dt", dt_rec, "-values", *cols[0])
+        # -useLast: the last step's time may round past the record's end (Path gives 0 there)
+        ops.timeSeries("Path", 1, "-dt", dt_rec, "-values", *cols[0], "-useLast")
         ops.pattern("UniformExcitation", 1, 1, "-accel", 1)
         ground_u = None
     else:
@@ -560,7 +583,7 @@ def run(acc_cols, dt_rec, dt=None, scale=1.0):
         for si, s in enumerate(SUPPORTS):
             u = _ground_motion(cols[si], dt_rec, dt, nsteps)
             ground_u[s] = u
-            ops.timeSeries("Path", 10 + si, "-dt", dt, "-values", *u)
+            ops.timeSeries("Path", 10 + si, "-dt", dt, "-values", *u, "-useLast")
             ops.groundMotion(10 + si, "Plain", "-disp", 10 + si)
         for tag, _x, _y, s in GROUNDS:
             ops.imposedMotion(tag, 1, 10 + SUPPORTS.index(s))
@@ -606,8 +629,12 @@ def main(argv):
     ap.add_argument("--dt", type=float, help="analysis step (s; default: the record's interval)")
     ap.add_argument("--scale", type=float, default=1.0, help="factor on the record's accelerations")
     ap.add_argument("--periods", action="store_true", help="only the periods of the linearised model")
+    ap.add_argument("--friction", choices=["maxwell", "slider"], default="maxwell",
+                    help="regularised friction as BilinearOilDamper (maxwell, nearest) or ElasticPP (slider, fast)")
     ap.add_argument("-o", "--output", help="write the JSON here instead of printing it")
     a = ap.parse_args(argv)
+    global FRICTION_MODEL
+    FRICTION_MODEL = a.friction
     out = {"model": MODEL, "periods": periods()}
     if not a.periods:
         if not a.record:

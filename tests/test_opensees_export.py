@@ -151,3 +151,90 @@ def test_python_string_round_trips():
         lit = python_string(t)
         assert lit.isascii() and "\n" not in lit
         assert ast.literal_eval(lit) == t
+
+
+MULTI_TOPO = """[model]
+name = "two_supports_coupled"
+level = "network"
+excitation = "multi"
+[parameters]
+m = { value = 100.0, unit = "t" }
+k = { value = 3947.8417604357433, unit = "kN/m" }
+kc = { value = 2000.0, unit = "kN/m" }
+[laws.s]
+type = "kelvin"
+k = "k"
+zeta = 0.05
+[laws.c]
+type = "kelvin"
+k = "kc"
+c = 30.0
+[[masses]]
+name = "uB"
+mass = "m"
+support = "B"
+[[masses]]
+name = "uA"
+mass = "m"
+support = "A"
+[[elements]]
+name = "eB"
+law = "s"
+deformation = "uB"
+[[elements]]
+name = "eA"
+law = "s"
+deformation = "uA"
+[[elements]]
+name = "eAB"
+law = "c"
+deformation = "uA - uB"
+"""
+
+
+def test_multi_support_peaks_equal_native(tmp_path):
+    """Two oscillators on supports A and B, coupled by a Kelvin element that feels the differential
+    motion: MultipleSupport with imposed displacements (absolute coordinates) reported relative to
+    each support equals bridgegen's unit-relative formulation. The record's columns are matched
+    by the header's names (B before A here), as bridgegen matches them."""
+    top = tmp_path / "multi.toml"
+    top.write_text(MULTI_TOPO)
+    t = np.arange(0.0, 4.0 + 1e-9, 0.01)
+    env = np.sin(np.pi * t / 4.0)
+    a, b = 2.0 * np.sin(2 * np.pi * 1.3 * t) * env, np.sin(2 * np.pi * 0.7 * t + 0.5) * env
+    rec = tmp_path / "rec.txt"
+    rec.write_text("# t B A\n" + "".join(f"{float(x)!r} {float(y)!r} {float(z)!r}\n" for x, y, z in zip(t, b, a)))
+    script = _export(top, tmp_path / "model.py")
+    out = _script(script, rec, "--dt", "5e-4")
+    res = bg.load(str(top)).simulate(str(rec), rtol=1e-10)
+    worst = 0.0
+    for name in ("uA", "uB", "eA.deformation", "eA.force", "eB.deformation", "eB.force", "eAB.deformation",
+                 "eAB.force"):
+        p = out["nodes"].get(name) or out["elements"][name]
+        want = res.peak(name)["absmax"]
+        worst = max(worst, abs(p["absmax"] - want) / want)
+    # Newmark at dt = 5e-4 s against DOPRI5 at rtol 1e-10: measured 2.8e-6
+    assert worst < 2.8e-5, worst
+
+
+@pytest.mark.slow
+def test_friction_maxwell_nearer_than_slider(tmp_path):
+    """The regularised friction bearings of the reference bridge (piers Kelvin, no pounding): the
+    BilinearOilDamper mapping (the same saturated-viscous law behind a stiff Maxwell spring) is an
+    order of magnitude nearer to bridgegen than the ElasticPP flat slider."""
+    s = _linear_won(tmp_path).read_text().replace(
+        '[laws.movable_bearing]   # normal force N = half the span weight, derived by the builder\ntype = "spring"\n'
+        'k = "1.0e5"', '[laws.movable_bearing]\ntype = "friction"\nmu = "mu"\neps = "eps_fric"')
+    assert 'type = "friction"' in s
+    top = tmp_path / "friction.toml"
+    top.write_text(s.replace('name = "won2008_linear"', 'name = "won2008_friction"'))
+    rec = _record(tmp_path / "rec.txt")
+    script = _export(top, tmp_path / "model.py", "L-C1")
+    res = bg.load(str(top), variant="L-C1").simulate(str(rec), rtol=1e-9)
+    worst = {}
+    for model in ("maxwell", "slider"):
+        out = _script(script, rec, "--dt", "1e-3", "--friction", model)
+        worst[model] = max(abs(p["absmax"] - res.peak(q)["absmax"]) / res.peak(q)["absmax"]
+                           for q, p in out["nodes"].items())
+    # measured: maxwell 6.1e-4, slider 5.8e-3
+    assert worst["maxwell"] < 6.1e-3 and worst["slider"] < 5.8e-2 and worst["maxwell"] < worst["slider"] / 3, worst
