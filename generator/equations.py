@@ -39,13 +39,15 @@ from dataclasses import dataclass, field
 import sympy as sp
 
 from .errors import TopologyError
+from .expr import as_expr
 
 __all__ = ["Equations", "equations", "from_symbolic"]
 
 
 def _plain(e, memo: dict):
     """``e`` with every symbol replaced by a plain Symbol of its name (no assumptions)."""
-    e = sp.sympify(e)
+    if not isinstance(e, sp.MatrixBase):
+        e = as_expr(e)
     sub = {}
     for s in e.free_symbols:
         if s not in memo:
@@ -113,7 +115,8 @@ class Equations:
         assumption) is a different sympy symbol from the model's plain ``Symbol(name)`` and
         would match nothing (a zero derivative, no error); this names what to use."""
         tab = self._table()
-        for s in sp.sympify(expr).free_symbols:
+        syms = expr.free_symbols if hasattr(expr, "free_symbols") else as_expr(expr).free_symbols
+        for s in syms:
             own = tab.get(s.name)
             if own is not None and s is not own and s != own:
                 raise ValueError(f"symbol {s.name!r} has assumptions {s.assumptions0} and is not the model's "
@@ -288,7 +291,7 @@ def from_symbolic(sm, placeholders: bool = False) -> Equations:
             fq = base[j] + sum(element_part(j, others).values(), sp.Integer(0))
             num += c * fq / masses[j]
             den += c**2 / masses[j]
-        gacc = sp.sympify(em.ground_rate).xreplace(a_of_v)
+        gacc = as_expr(em.ground_rate).xreplace(a_of_v)
         freq = (num + gacc) / den
         forces_net[em.name] = forces_net[em.name].xreplace({F_REQ: freq})
 
