@@ -217,3 +217,40 @@ def test_docs_sympy_example_holds():
     r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "periods (s): [1.08827962 0.62831853]" in r.stdout      # = inspect --format json periods
+
+
+@pytest.mark.parametrize("src,variant", [(REPO / "examples/two_span/bridge.toml", None), (WON, "N-L")],
+                         ids=["two_span", "won_N-L"])
+def test_multi_support_equations(tmp_path, src, variant):
+    """Multi-support excitation (unit-relative coordinates, a_g/v_g/u_g per support): the same
+    three checks, LagrangesMethod, the compiled rhs and a plain Symbol of a support input."""
+    topo = tmp_path / "multi.toml"
+    text = src.read_text()
+    assert 'excitation = "uniform"' in text
+    topo.write_text(text.replace('excitation = "uniform"', 'excitation = "multi"'))
+    sm = _sm(topo, variant)
+    assert sm.multi and len(sm.supports) >= 3
+    eq = from_symbolic(sm, placeholders=True)
+    M_lm, f_lm, _ = _lagranges_method(sm)
+    M_eq, f_eq, _ = eq.dynamic()
+    plain = {s: sp.Symbol(s.name) for s in (M_lm.free_symbols | f_lm.free_symbols) if isinstance(s, sp.Symbol)}
+    assert (M_lm.xreplace(plain) - M_eq).applyfunc(sp.simplify) == sp.zeros(*M_eq.shape)
+    assert (f_lm.xreplace(plain) - f_eq).applyfunc(sp.expand) == sp.zeros(*f_eq.shape)
+    cm = generator.load(topo, variant)
+    eq = cm.equations()
+    assert {"a_g_A1", "v_g_A1", "u_g_A1"} <= set(eq.inputs)
+    assert eq.forcing.jacobian([sp.Symbol("a_g_A1")]) != sp.zeros(len(eq.coordinates), 1)
+    n = len(eq.coordinates)
+    p = cm.params()
+    vals = eq.values()
+    Mn = np.array(eq.mass_matrix.xreplace(vals), dtype=float)
+    rng = np.random.default_rng(5)
+    syms = list(_random_point(cm, eq, rng)[3])
+    f = sp.lambdify([list(vals), syms], list(eq.forcing), modules="math")
+    worst = 0.0
+    for _ in range(20):
+        x, d, u, point = _random_point(cm, eq, rng)
+        ref = Mn @ cm.rhs(0.0, x, d, p, u)[n:2 * n]
+        got = np.array(f(list(vals.values()), [point[s] for s in syms]), dtype=float).ravel()
+        worst = max(worst, np.abs(got - ref).max() / max(1.0, np.abs(ref).max()))
+    assert worst <= 1e-10, worst        # measured: 2.7e-16 (two_span), 3.0e-16 (won N-L)
