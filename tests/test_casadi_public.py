@@ -132,3 +132,19 @@ def test_docs_casadi_example_holds(tmp_path):
                        env={**__import__("os").environ, "PYTHONPATH": str(REPO / "tests") + ":" + str(REPO)})
     assert r.returncode == 0, r.stdout + r.stderr
     assert "finite difference" in r.stdout
+
+
+def test_casadi_of_a_model_opened_from_the_cache():
+    """A model opened from the input-keyed cache carries its IR as metadata only: casadi()
+    lowers its topology again (same model hash) and the Functions equal its C library."""
+    generator.load(NETS / "two_masses_gap.toml", energy=False)       # fills the cache entry
+    code = ("import sys; sys.path.insert(0, %r); import numpy as np, generator\n"
+            "cm = generator.load(%r, energy=False)\n"
+            "assert cm.symbolic is None and not hasattr(cm.ir, 'blocks')\n"
+            "F = cm.casadi(); p = cm.params(); rng = np.random.default_rng(1)\n"
+            "x = rng.uniform(-0.05, 0.05, cm.dims['nx']); d = np.array([1.0]); u = np.array([2.0])\n"
+            "a = np.array(F['rhs'](0.0, x, d, p, u)).ravel(); b = cm.rhs(0.0, x, d, p, u)\n"
+            "print(np.abs(a - b).max() / np.abs(b).max())\n" % (str(REPO), str(NETS / "two_masses_gap.toml")))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    assert float(out.stdout.strip()) <= 1e-12          # measured: 0
