@@ -35,9 +35,9 @@ step limit and without interior scans missed a 2 ms friction-band excursion of t
 bridge (its history 46 % off).
 
 Peaks: every tracked output is evaluated on the dense output at ``PEAK_POINTS`` interior points of
-each step and at its end; where a sample is a local extremum, the output is evaluated again at
-the vertex of the parabola through the last three samples (on the dense output, not the
-parabola's value). Times are those of the samples or vertices. The peaks agree with the native
+each step and at its end; where a sample is a local extremum of the last three, the extremum
+between its neighbours is located on the dense output by Brent's bounded method (to a few ulps
+of t). Times are those of the samples or located extrema. The peaks agree with the native
 DOPRI5 ones to the tolerance of both solvers (tests/test_scipy_driver.py).
 
 scipy is imported only when such a run is asked for.
@@ -216,6 +216,33 @@ class _Peaks:
         self.pmin[i[dn]] = vn[dn]
         self.tmin[i[dn]] = ts[jn[dn]]
 
+    def _refine(self, at, k, a, m, b, is_max):
+        """The extremum of output k in (a, b) around the sample at m, located by Brent's bounded
+        method on the dense output (``at``) to a few ulps of t; taken when it beats the peak."""
+        from scipy.optimize import minimize_scalar
+        sign = -1.0 if is_max else 1.0
+        vals = {}
+
+        def f(tv):
+            yv = at(tv)
+            if yv is None:
+                return np.inf
+            vals[tv] = yv[k]
+            return sign * yv[k]
+        tol = max(8 * EPS * max(abs(a), abs(b)), 1e-15)
+        try:
+            r = minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": tol, "maxiter": 200})
+        except ValueError:
+            return
+        if r.x in vals:
+            val, tv = vals[r.x], float(r.x)
+        else:
+            return
+        if is_max and val > self.pmax[k]:
+            self.pmax[k], self.tmax[k] = val, tv
+        if not is_max and val < self.pmin[k]:
+            self.pmin[k], self.tmin[k] = val, tv
+
     def add(self, ts, ys, at=None):
         """Samples in time order (ts, ys: full output vectors); ``at(t)`` -> the outputs at t on the
         dense output, or None (no refinement)."""
@@ -238,21 +265,9 @@ class _Peaks:
                         off = -bb / (2.0 * aa)
                     ok = ext & (h0 > 0) & (h1 > 0) & (aa != 0.0) & np.isfinite(off) & (off > -h0) & (off < h1)
                     rows, cols = np.nonzero(ok)
-                    tv = tt[1:-1][rows] + off[rows, cols]
-                    done = {}
-                    for tvi, c in zip(tv.tolist(), cols.tolist()):
-                        key = round(tvi, 15)
-                        if key not in done:
-                            done[key] = at(tvi)
-                        yv = done[key]
-                        if yv is None:
-                            continue
-                        val = yv[self.idx[c]]
-                        k = self.idx[c]
-                        if val > self.pmax[k]:
-                            self.pmax[k], self.tmax[k] = val, tvi
-                        if val < self.pmin[k]:
-                            self.pmin[k], self.tmin[k] = val, tvi
+                    for r_, c in zip(rows.tolist(), cols.tolist()):
+                        self._refine(at, int(self.idx[c]), tt[r_], tt[r_ + 1], tt[r_ + 2],
+                                     bool(y1[r_, c] > y0[r_, c]))
             self.ht = tt[-2:].tolist()
             self.hy = list(YY[-2:])
         else:

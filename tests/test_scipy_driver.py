@@ -41,7 +41,7 @@ def two_span_run(two_span, record):
 
 
 # measured on this layout, 2.5 s of the 0.4 g SIMQKE record (seed 1), 40 events: worst peak difference
-# LSODA 5.9e-8, DOP853 6.4e-8 (footing_sway.P1.damping); event times 1.8e-10 s and 4.8e-9 s
+# LSODA 2.9e-8, DOP853 3.4e-8 (footing_sway.P1.damping); event times 1.8e-10 s and 4.8e-9 s
 @pytest.mark.parametrize("solver", ["LSODA", "DOP853"])
 def test_scipy_solver_matches_native_events_and_peaks_on_two_span(two_span, two_span_run, solver):
     acc, dt, nat = two_span_run
@@ -89,8 +89,9 @@ def test_scipy_method_names_are_checked(two_span, two_span_run):
 @pytest.mark.parametrize("solver", ["LSODA", "DOP853"])
 def test_scipy_solver_matches_native_on_the_reference_bridge(won, record, solver):
     """The reference bridge N-L, 5 s of the 0.4 g record. Measured: events identical (212),
-    worst peak difference LSODA 7.7e-8 (footing_sway.P2.damping), DOP853 6.7e-6 (joint.P1-P2,
-    a pounding force whose peak lies at a contact)."""
+    worst peak difference LSODA 2.3e-8, DOP853 6.7e-6 (both joint.P1-P2, the joint's opening,
+    whose peak is its value at the end of the run: a drift, so DOP853's global error after 212
+    restarts; 1.5e-6 with hmax = 1 ms)."""
     cm = won("N-L")
     rec = record(0.4, 1)
     acc = rec.acc[: int(5.0 / rec.dt) + 1]
