@@ -98,7 +98,7 @@ def test_linearize_equals_inspect_json(path, variant):
             num = np.array(A.xreplace(vals).evalf(), dtype=float)
             ref = np.array(data[name])
             scale = max(1.0, np.abs(ref).max())
-            # measured: 0 (sdof ... won N-L), float rounding at most ~1e-16 relative
+            # measured: 0 on every layout (the same expressions evaluated in the same order)
             assert np.abs(num - ref).max() <= 1e-12 * scale, (name, placeholders, num, ref)
         # the Jacobian of the written-out laws at rest: the same K (gaps open, backfills passive);
         # C differs only by the steep dashpot of regularised friction bearings (won N-L, L-C1)
