@@ -562,7 +562,8 @@ def test_driver_reads_an_implausible_record_when_told_and_matches_simulate(sdof_
     rc, err, peaks = _drive(sdof_driver, "--allow-implausible-record", rec)
     assert rc == 0, err
     r = read_record(rec, allow_implausible=True)
-    pk = load_model(NETS / "sdof.toml").simulate(r.acc, r.dt, Options(method="dopri5")).peak("disp")
+    pk = load_model(NETS / "sdof.toml").simulate(r.acc, r.dt, Options(method="dopri5"),
+                                                     allow_implausible=True).peak("disp")
     assert peaks["disp"][0] == pytest.approx(pk["max"], rel=3e-12)       # measured 2.8e-13
     assert peaks["disp"][1] == pytest.approx(pk["min"], rel=3e-12)
     assert abs(pk["min"]) > 1.0
