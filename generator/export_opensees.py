@@ -59,7 +59,7 @@ LAW_MAP = {
                 "E=mu N/FRICTION_DY, yield mu N (a flat slider, displacement-based: 6e-3 on the peaks)",
     "friction_exact": "ElasticPP E=mu N/FRICTION_DY, yield mu N (exact stick/slip approximated by a stiff elastic "
                       "stick of d_y = FRICTION_DY; mu_s = mu only)",
-    "abutment_hyperbolic": "HyperbolicGap Kmax=C Kur Rf=D F_ult/C F_ult gap (the same hyperbola "
+    "abutment_hyperbolic": "HyperbolicGapMaterial Kmax=C Kur Rf=D F_ult/C -F_ult -gap (the same hyperbola "
                            "C y/(1 + D y); unloading and reloading after Wilson & Elgamal as in bridgegen, "
                            "but OpenSees's rules, not bridgegen's events; the contact dashpot c must be 0)",
 }
@@ -161,14 +161,14 @@ def _material(em, vals, src: str) -> tuple[list[tuple], float, list[str]]:
         return [("Slider", F)], k0, notes
     if law == "abutment_hyperbolic":
         if P.get("c", 0.0):
-            _refuse(src, label, law, f"a contact dashpot c = {P['c']!r} kN s/m (HyperbolicGap has none; "
+            _refuse(src, label, law, f"a contact dashpot c = {P['c']!r} kN s/m (HyperbolicGapMaterial has none; "
                     "give c = 0 to export)")
         C, D, Fu = der("C"), der("D"), P["F_ult"]
         Kur = P.get("Kur", 0.0) or C
-        notes.append(f"{label}: HyperbolicGap's own unloading/reloading rules (Kur = {Kur!r} kN/m)")
+        notes.append(f"{label}: HyperbolicGapMaterial's own unloading/reloading rules (Kur = {Kur!r} kN/m)")
         # compression-only in OpenSees: the element is flipped (see _Orient) so that a push into the
         # backfill is a negative strain; its gap is then negative
-        return [("HyperbolicGap", C, Kur, D * Fu / C, Fu, -P.get("gap", 0.0))], k0, notes
+        return [("HyperbolicGapMaterial", C, Kur, D * Fu / C, -Fu, -P.get("gap", 0.0))], k0, notes
     _refuse(src, label, law, "no OpenSees equivalent is known to the exporter")
     raise AssertionError
 

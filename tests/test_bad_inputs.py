@@ -321,6 +321,12 @@ FILE_ROWS = [  # (id, argv builder(tmp, record), fragment)
     # issue 24 item 1: export fmu
     ("export-fmu-not-a-fmu", lambda t, r: ["export", "fmu", SDOF, "-o", t / "m.zip"], "-o"),
     ("export-fmu-topology-missing", lambda t, r: ["export", "fmu", t / "none.toml", "-o", t / "m.fmu"], "none.toml"),
+    # issue 24 item 5: export opensees refuses a law without an OpenSees equivalent, naming element and law
+    ("export-opensees-siddharthan", lambda t, r: ["export", "opensees", REPO / "examples" / "won2008" / "bridge.toml",
+                                                  "--variant", "N-L", "-o", t / "m.py"],
+     "element 'backfill.A1': law abutment_siddharthan cannot be exported to OpenSees"),
+    ("export-opensees-topology-missing", lambda t, r: ["export", "opensees", t / "none.toml", "-o", t / "m.py"],
+     "none.toml"),
 ]
 
 

@@ -95,8 +95,8 @@ def test_linear_peaks_equal_native(tmp_path):
         want = res.peak(name)["absmax"]
         worst = max(worst, abs(p["absmax"] - want) / want)
     # Newmark average acceleration at dt = 5e-4 s against DOPRI5 at rtol 1e-10, over the 11
-    # coordinates and every element's deformation and force: measured 1.65e-5 (coordinates
-    # only: 5.2e-5 at dt = 1e-3, 3.3e-6 at 2.5e-4, second order)
+    # coordinates and every element's deformation and force: measured 1.65e-5 (6.8e-5 at
+    # dt = 1e-3 s: second order)
     assert worst < 1.65e-4, worst
 
 
@@ -115,7 +115,7 @@ def test_pounding_converges_to_native(tmp_path):
         out = _script(script, rec, "--dt", dt)
         e = max(abs(out["nodes"][q]["absmax"] - res.peak(q)["absmax"]) / res.peak(q)["absmax"] for q in ("u1", "u2"))
         errs.append(e)
-    # measured: 1.2e-4, 2.2e-5, 6.6e-6
+    # measured: 1.2e-4, 2.2e-5, 6.6e-6 (2.9e-4 at 2e-3 s)
     assert errs[0] > errs[1] > errs[2], errs
     assert errs[2] < 6.6e-5, errs
 
@@ -238,3 +238,38 @@ def test_friction_maxwell_nearer_than_slider(tmp_path):
                            for q, p in out["nodes"].items())
     # measured: maxwell 6.1e-4, slider 5.8e-3
     assert worst["maxwell"] < 6.1e-3 and worst["slider"] < 5.8e-2 and worst["maxwell"] < worst["slider"] / 3, worst
+
+
+def _pier_yield_won(tmp_path) -> Path:
+    """The linear reference bridge with bilinear piers yielding at Fy/4 (the Steel01 mapping)."""
+    s = _linear_won(tmp_path).read_text()
+    a = '[laws.pier]\ntype = "kelvin"\nk = "K_pier"'
+    assert a in s
+    p = tmp_path / "pier.toml"
+    p.write_text(s.replace(a, '[laws.pier]\ntype = "pier_bilinear"\nk = "K_pier"\nFy = "Fy_pier/4"\nalpha = "alpha_pier"')
+                 .replace('name = "won2008_linear"', 'name = "won2008_pier_yield"'))
+    return p
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["pier_bilinear", "abutment_hyperbolic"])
+def test_nonlinear_exact_laws_converge(tmp_path, case):
+    """Laws whose OpenSees material is the same law (Steel01 for the bilinear pier, HyperbolicGap
+    for the hyperbolic backfill): the difference is Newmark's step error and shrinks with dt."""
+    if case == "pier_bilinear":
+        top, variant, event = _pier_yield_won(tmp_path), "L-C1", "pier.P1.yield_pos"
+        names = ("u_S2", "u_P1_cap", "pier.P1.deformation", "pier.P1.force")
+    else:
+        top, variant, names, event = ROOT / "examples" / "networks" / "abutment_hfd.toml", None, \
+            ("u_deck", "u_abut"), "backfill.A2.contact"
+    rec = _record(tmp_path / "rec.txt")
+    script = _export(top, tmp_path / "model.py", variant)
+    res = bg.load(str(top), variant=variant).simulate(str(rec), rtol=1e-10)
+    assert res.events.get(event, 0) > 0, res.events          # the nonlinear branch is reached
+    errs = []
+    for dt in (1e-3, 5e-4, 2.5e-4):
+        out = _script(script, rec, "--dt", dt)
+        got = {**out["nodes"], **out["elements"]}
+        errs.append(max(abs(got[q]["absmax"] - res.peak(q)["absmax"]) / res.peak(q)["absmax"] for q in names))
+    # measured: pier (coordinates, drift and force) 8.5e-5, 2.2e-5, 5.0e-6; backfill 1.0e-4, 2.6e-5, 4.9e-6
+    assert errs[0] > errs[1] > errs[2] and errs[2] < 5.0e-5, errs
