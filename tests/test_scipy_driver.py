@@ -145,3 +145,21 @@ def test_scipy_solver_on_a_multi_support_model(tmp_path):
     res = cm.simulate(acc, 0.01, rtol=RTOL, method="scipy:LSODA")
     worst, name = _worst(nat, res)
     assert worst < 2e-7, (worst, name)       # measured 2.2e-8 (energy.input)
+
+
+# measured on block_stickslip (exact stick/slip: zero-start, grazing and breakaway rules), 3 s of
+# 3 sin(2 pi t), 11 events: worst peak difference RK45 4.2e-8, RK23 2.2e-7 (rtol 1e-8), DOP853
+# 6.0e-8, Radau 5.2e-9, BDF 2.5e-8, LSODA 5.1e-9; events identical for every method
+@pytest.mark.parametrize("solver,tol", [("RK45", 6e-7), ("RK23", 3e-6), ("DOP853", 6e-7), ("Radau", 6e-7),
+                                        ("BDF", 6e-7), ("LSODA", 6e-7)])
+def test_every_solve_ivp_method_on_exact_stick_slip(solver, tol):
+    from conftest import NETS
+    from generator.model import load_model
+    cm = load_model(NETS / "block_stickslip.toml")
+    t = np.arange(301) * 0.01
+    acc = 3.0 * np.sin(2 * np.pi * t)
+    nat = cm.simulate(acc, 0.01, rtol=RTOL)
+    res = cm.simulate(acc, 0.01, rtol=1e-8 if solver == "RK23" else RTOL, method=f"scipy:{solver}")
+    assert res.events == nat.events and sum(nat.events.values()) == 11
+    worst, name = _worst(nat, res)
+    assert worst < tol, (worst, name)
