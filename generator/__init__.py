@@ -48,4 +48,7 @@ def __getattr__(name):
     if name == "BridgegenError":
         from .errors import BridgegenError
         return BridgegenError
+    if name == "frames":              # bridgegen.frames.to_parquet(...) without importing it first
+        import importlib
+        return importlib.import_module(f"{__name__}.frames")
     raise AttributeError(f"module 'bridgegen' has no attribute {name!r}")

@@ -94,6 +94,16 @@ def test_run_many_is_a_peak_table_with_exports(run, tmp_path):
     assert np.array_equal(pd.read_parquet(tmp_path / "t.parquet")["disp"].to_numpy(), tab["disp"])
 
 
+def test_frames_is_an_attribute_of_the_package_without_importing_pandas_first():
+    import subprocess
+    import sys
+    from conftest import REPO
+    code = ("import sys; sys.path.insert(0, '.'); import generator; f = generator.frames.to_netcdf; "
+            "print('pandas' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["False"]
+
+
 def test_the_core_does_not_import_pandas_or_xarray():
     import subprocess
     import sys
