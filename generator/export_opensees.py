@@ -48,7 +48,8 @@ LAW_MAP = {
     "pier_bilinear": "Parallel(Steel01 Fy E0=k b=alpha, Elastic E=0 eta=c) (exact: Steel01 without isotropic "
                      "hardening is the bilinear kinematic law)",
     "pier_boucwen": "Parallel(BoucWen alpha ko=k n gamma=beta=0.5 uy^-n A0=1, Elastic E=0 eta=c) (the same "
-                    "equations; OpenSees integrates z with its own Newton iteration)",
+                    "equations; OpenSees integrates z by its own first-order implicit step, so the peaks "
+                    "converge as dt, not dt^2: measured 2.1e-4, 9.0e-5, 4.2e-5 at dt 1e-3, 5e-4, 2.5e-4 s)",
     "pounding": "ElasticPPGap E=k gap (Fy unbounded: a linear compression-only contact spring; exact for "
                 "e = 1; the contact dashpot of e < 1 is NOT represented: OpenSees has no contact-only "
                 "dashpot, so impacts are elastic)",

@@ -252,24 +252,29 @@ def _pier_yield_won(tmp_path) -> Path:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", ["pier_bilinear", "abutment_hyperbolic"])
+@pytest.mark.parametrize("case", ["pier_bilinear", "abutment_hyperbolic", "pier_boucwen"])
 def test_nonlinear_exact_laws_converge(tmp_path, case):
     """Laws whose OpenSees material is the same law (Steel01 for the bilinear pier, HyperbolicGap
     for the hyperbolic backfill): the difference is Newmark's step error and shrinks with dt."""
-    if case == "pier_bilinear":
+    if case in ("pier_bilinear", "pier_boucwen"):
         top, variant, event = _pier_yield_won(tmp_path), "L-C1", "pier.P1.yield_pos"
         names = ("u_S2", "u_P1_cap", "pier.P1.deformation", "pier.P1.force")
+        if case == "pier_boucwen":          # smooth: no events; the same Fy/4, alpha, n = 2
+            top.write_text(top.read_text().replace('type = "pier_bilinear"', 'type = "pier_boucwen"')
+                           .replace('name = "won2008_pier_yield"', 'name = "won2008_pier_boucwen"'))
+            event = None
     else:
         top, variant, names, event = ROOT / "examples" / "networks" / "abutment_hfd.toml", None, \
             ("u_deck", "u_abut"), "backfill.A2.contact"
     rec = _record(tmp_path / "rec.txt")
     script = _export(top, tmp_path / "model.py", variant)
     res = bg.load(str(top), variant=variant).simulate(str(rec), rtol=1e-10)
-    assert res.events.get(event, 0) > 0, res.events          # the nonlinear branch is reached
+    assert event is None or res.events.get(event, 0) > 0, res.events          # the nonlinear branch is reached
     errs = []
     for dt in (1e-3, 5e-4, 2.5e-4):
         out = _script(script, rec, "--dt", dt)
         got = {**out["nodes"], **out["elements"]}
         errs.append(max(abs(got[q]["absmax"] - res.peak(q)["absmax"]) / res.peak(q)["absmax"] for q in names))
-    # measured: pier (coordinates, drift and force) 8.5e-5, 2.2e-5, 5.0e-6; backfill 1.0e-4, 2.6e-5, 4.9e-6
-    assert errs[0] > errs[1] > errs[2] and errs[2] < 5.0e-5, errs
+    # measured: pier (coordinates, drift and force) 8.5e-5, 2.2e-5, 5.0e-6; backfill 1.0e-4, 2.6e-5, 4.9e-6;
+    # Bouc-Wen (first order: OpenSees's own implicit step for z) 1.5e-4, 7.7e-5, 3.9e-5
+    assert errs[0] > errs[1] > errs[2] and errs[2] < (3.9e-4 if case == "pier_boucwen" else 5.0e-5), errs
