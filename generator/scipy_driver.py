@@ -466,6 +466,8 @@ def integrate(cm, acc, dt_rec: float, p, opts, sample=None, x0=None, d0=None, t0
     while t < t1 - t_end_rel:
         if stats["steps"] + stats["rejected"] >= budget:
             fail(f"step budget of {budget} steps exhausted at t = {t:.9g} s", t, x, "bg_integrate")
+        if opts.max_wall > 0 and time.perf_counter() - wall0 > opts.max_wall:
+            fail(f"wall-clock limit of {opts.max_wall:g} s exceeded at t = {t:.9g} s", t, x, "bg_integrate")
         msg = solver.step()
         if solver.status == "failed":
             fail(f"{name} failed: {msg}", t, x)

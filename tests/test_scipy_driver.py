@@ -163,3 +163,15 @@ def test_every_solve_ivp_method_on_exact_stick_slip(solver, tol):
     assert res.events == nat.events and sum(nat.events.values()) == 11
     worst, name = _worst(nat, res)
     assert worst < tol, (worst, name)
+
+
+def test_scipy_runs_keep_the_bounds_of_a_run(two_span, two_span_run):
+    """max_steps and max_wall stop a scipy: run as they stop a native one: IntegrationError with
+    the time inside the run; the step budget counts the solver's accepted steps."""
+    from generator.errors import IntegrationError
+    acc, dt, _ = two_span_run
+    with pytest.raises(IntegrationError, match="step budget of 50 steps") as ei:
+        two_span.simulate(acc, dt, method="scipy:LSODA", max_steps=50)
+    assert 0 < ei.value.t < 2.5
+    with pytest.raises(IntegrationError, match="wall-clock limit"):
+        two_span.simulate(acc, dt, rtol=RTOL, method="scipy:LSODA", max_wall=0.05)
