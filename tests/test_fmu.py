@@ -170,33 +170,59 @@ class FMU3ModelInterp(FMU3Model):
         self.setFloat64([self.vr], [float(np.interp(time, self.ts, self.acc))])
 
 
+def _run_me(path, rec, names, rtol=1e-8):
+    """simulate_fmu with CVode, the input interpolated at every setTime: (outputs at the record's
+    samples, events)."""
+    path = str(path)
+    md = read_model_description(path)
+    cls, token = (FMU2ModelInterp, md.guid) if md.fmiVersion.startswith("2") else (FMU3ModelInterp,
+                                                                                   md.instantiationToken)
+    inst = cls(guid=token, unzipDirectory=extract(path), modelIdentifier=md.modelExchange.modelIdentifier,
+               instanceName="me")
+    n = len(rec.acc)
+    inst.ts, inst.acc = np.arange(n) * rec.dt, rec.acc
+    inst.vr = next(v.valueReference for v in md.modelVariables if v.name == "a_g")
+    inst.instantiate()
+    sig = np.zeros(n, dtype=[("time", np.float64), ("a_g", np.float64)])
+    sig["time"], sig["a_g"] = inst.ts, rec.acc
+    r = fmpy.simulate_fmu(path, model_description=md, fmu_instance=inst, stop_time=(n - 1) * rec.dt, solver="CVode",
+                          relative_tolerance=rtol, output_interval=rec.dt, input=sig, output=names + ["events"],
+                          record_events=False)
+    assert len(r) == n
+    return np.column_stack([r[name] for name in names]), int(r["events"][-1])
+
+
 @pytest.mark.parametrize("kind", ["me", "me3"])
 def test_model_exchange_under_cvode_matches_native(kind, fmus, won, rec05):
     cm = won("N-L")
     names = cm.output_names
     res = cm.simulate(rec05, sample=names, rtol=1e-10)
-    path = str(fmus[kind])
-    md = read_model_description(path)
-    cls, token = (FMU2ModelInterp, md.guid) if kind == "me" else (FMU3ModelInterp, md.instantiationToken)
-    inst = cls(guid=token, unzipDirectory=extract(path), modelIdentifier=md.modelExchange.modelIdentifier,
-               instanceName="me")
-    n = len(rec05.acc)
-    inst.ts, inst.acc = np.arange(n) * rec05.dt, rec05.acc
-    inst.vr = next(v.valueReference for v in md.modelVariables if v.name == "a_g")
-    inst.instantiate()
-    sig = np.zeros(n, dtype=[("time", np.float64), ("a_g", np.float64)])
-    sig["time"], sig["a_g"] = inst.ts, rec05.acc
-    r = fmpy.simulate_fmu(path, model_description=md, fmu_instance=inst, stop_time=(n - 1) * rec05.dt, solver="CVode",
-                          relative_tolerance=1e-8, output_interval=rec05.dt, input=sig, output=names + ["events"],
-                          record_events=False)
-    assert len(r) == n
-    assert int(r["events"][-1]) == sum(res.events.values())          # 1017 = 1017
+    y, events = _run_me(fmus[kind], rec05, names)
+    assert events == sum(res.events.values())          # 1017 = 1017
     pn = _sampled_peaks(res.y)
-    pf = np.array([np.abs(r[name]).max() for name in names])
+    pf = _sampled_peaks(y)
     rel = np.abs(pf - pn) / pn
     for name in ("unit.A1", "unit.P1", "unit.P2", "unit.A2", "pier.P1.force", "pier.P2.force"):
         assert rel[names.index(name)] < 1e-5, name     # measured 1.2e-6, 1.9e-6, ..., 7.9e-7
     assert np.median(rel) < 2e-5                       # measured 2.3e-6 (max 3.7e-5: impact dashpot forces)
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_model_exchange_stick_then_slip_is_one_instant(fmi, tmp_path, rec05):
+    """Exact friction: a stick whose stuck force already exceeds the capacity the other way slips at
+    the same instant (bg_integrate's rule for a guard clearly negative at a restart). Before that rule
+    was in the ME wrapper the slip waited for CVode's next completed step: 104 events instead of 108."""
+    from generator.model import load_model
+    topo = NETS / "block_stickslip.toml"
+    cm = load_model(topo)
+    names = cm.output_names
+    res = cm.simulate(rec05, sample=names, rtol=1e-10)
+    path = tmp_path / "ss.fmu"
+    export_fmu.export_fmu(topo, path, kind="me", fmi=fmi)
+    y, events = _run_me(path, rec05, names)
+    assert events == sum(res.events.values())          # 108 = 108
+    pn, pf = _sampled_peaks(res.y), _sampled_peaks(y)
+    assert (np.abs(pf - pn) / pn).max() < 1e-4           # measured 1.8e-5 (median 4.2e-7)
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
