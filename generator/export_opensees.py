@@ -354,8 +354,10 @@ def render(spec: dict) -> str:
     w("# as JSON (keys sorted), bridgegen's names and signs.")
     w("#")
     w("# The model: a node per generalised coordinate (a footing's sway and rocking share one node),")
-    w(f"# ndm {spec['ndm']}, ndf {3 if spec['ndm'] == 2 else 1}; one zeroLength element per bridgegen element; "
-      "Newmark average")
+    w(f"# ndm {spec['ndm']}, ndf {3 if spec['ndm'] == 2 else 1}; one zeroLength element per bridgegen element, except a "
+      "pier on a")
+    w("# rocking footing: a twoNodeLink from the footing node down to the cap, L long, whose shear")
+    w("# deformation (shear at the footing end) is the drift u_cap - u_ftg - L th_ftg. Newmark average")
     w("# acceleration (gamma 1/2, beta 1/4) at --dt, Newton iterations on the displacement increment.")
     w("#")
     w("# Approximations and exact equivalences (bridgegen law -> OpenSees):")
