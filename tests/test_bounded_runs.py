@@ -181,8 +181,8 @@ def test_negative_damping_stops_with_the_growth_hint(method):
     assert "energy grows: suspected negative damping or divergence" in d["msg"] and "mostly in u" in d["msg"]
     # the state grows as exp(251.17 t) from ~1e-3 m: it overflows doubles (1.8e308) near t = 1.43 s
     assert 1.0 < d["t"] < 2.0, d
-    if method == "dopri5":
-        assert "step size collapsed" in d["msg"]
+    if method == "dopri5":     # since issue 21 item 5 the overflowing energy output may stop it first
+        assert "step size collapsed" in d["msg"] or "non-finite output" in d["msg"]
 
 
 def test_negative_damping_through_the_api_is_refused_or_stopped():

@@ -281,7 +281,9 @@ def test_numerical_failure_reports_time_and_state():
     assert "suspected negative damping or divergence (a mode grows at Re(lambda) = 1000 1/s, mostly in u)" in str(err)
     with pytest.raises(IntegrationError) as ei:
         integrate(cm, np.ones(101), 0.01, p, Options(method="rk4", dt=1e-3))
-    assert ei.value.function == "rhs" and ei.value.t < 1.0 and "non-finite" in str(ei.value)
+    # the energy outputs overflow (1e306 and more) a step before the state does: since issue 21 item 5
+    # a non-finite output stops the run too, named by the outputs function
+    assert ei.value.function in ("rhs", "outputs") and ei.value.t < 1.0 and "non-finite" in str(ei.value)
 
 
 # --- peaks of the requested outputs (issue 15) -------------------------------------------------

@@ -796,7 +796,10 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
         m_out = re.match(r"non-finite output (-?\d+)", msg) if r.fail_fn.decode() == "outputs" else None
         if m_out and 0 <= int(m_out.group(1)) < len(names):   # the output by name (the C side knows its index)
             msg = msg.replace(m_out.group(0), f"non-finite output '{names[int(m_out.group(1))]}'", 1)
-        if m_out is None and rc in (BG_ERR_NONFINITE, BG_ERR_STEPSIZE, BG_ERR_MAXSTEPS, BG_ERR_WALLTIME):
+        # a diverging state overflows an energy output before the state itself: the growth hint
+        # applies then too (an output that is NaN at a sane state, sqrt of a negative, gets none)
+        big = not bool(np.all(np.isfinite(fx))) or float(np.max(np.abs(fx), initial=0.0)) > 1e100
+        if (m_out is None or big) and rc in (BG_ERR_NONFINITE, BG_ERR_STEPSIZE, BG_ERR_MAXSTEPS, BG_ERR_WALLTIME):
             dg = diagnose(cm, p, opts, float(r.fail_t), fx, df[:nd],
                           x0, d0a if d0a is not None else cm.init_modes(t0, x0, p, np.zeros(max(d["nu"], 1))),
                           duration=duration)
