@@ -20,7 +20,8 @@ content-addressed cache of :mod:`generator.build`. Both versions share one varia
   ``fmi2CompletedIntegratorStep`` (see the wrapper's header comment).
 
 Variables: every user parameter (name, unit, description, start = its default; fixed: set before
-``fmi2ExitInitializationMode``), ``solver.rtol`` (the Co-Simulation integrator's relative
+``fmi2ExitInitializationMode``, which replays the topology's load-time domain checks
+(:func:`param_checks`) on the values set and refuses non-finite derived constants), ``solver.rtol`` (the Co-Simulation integrator's relative
 tolerance; the experiment's tolerance, when the master defines one, replaces it), the inputs
 (``a_g``, m/s^2), every output of the model as a continuous output (time histories; peaks are
 not FMI variables), the states ``state.<name>`` (outputs may carry a coordinate's own name),
@@ -151,6 +152,28 @@ def variables(meta: dict, kind: str, fmi: int = 2) -> tuple[list[dict], dict, di
     return var, vr, structure
 
 
+DOMAIN_C = {">0": "v > 0.0", ">=0": "v >= 0.0", "(0,1]": "v > 0.0 && v <= 1.0", "[0,1)": "v >= 0.0 && v < 1.0",
+            "[0,1]": "v >= 0.0 && v <= 1.0", "(0,1)": "v > 0.0 && v < 1.0", "[0,0.5)": "v >= 0.0 && v < 0.5",
+            "finite": "1"}
+
+
+def param_checks(meta: dict) -> list[dict]:
+    """The load-time domain checks of the topology (``meta.param_checks``: law parameters and
+    masses as expressions of the user parameters) as C expressions over ``p[]``, so that a
+    parameter set through FMI meets the same checks as ``--set``."""
+    import sympy as sp
+    from . import emit_c
+    from .expr import DOMAIN_TEXT, parse_expr
+    n_user = int(meta["n_user_params"])
+    syms = {p["name"]: sp.Symbol(f"p[{i}]", real=True) for i, p in enumerate(meta["params"][:n_user])}
+    out = []
+    for chk in meta.get("meta", {}).get("param_checks", []):
+        expr = parse_expr(chk["expr"], syms)
+        out.append({"what": chk["what"], "text": chk["expr"], "c": emit_c.c(expr), "cond": DOMAIN_C[chk["domain"]],
+                    "must": DOMAIN_TEXT[chk["domain"]]})
+    return out
+
+
 def render(model_ir, kind: str = "cs", fmi: int = 2) -> tuple[dict[str, str], list[str]]:
     """({path inside the FMU: text}, the C sources to compile) of a lowered model."""
     from . import __version__, defaults, emit_c
@@ -172,7 +195,8 @@ def render(model_ir, kind: str = "cs", fmi: int = 2) -> tuple[dict[str, str], li
     n_user = int(meta["n_user_params"])
     ctx = dict(name=P, NAME=P.upper(), title=meta.get("title", ""), hash=meta["model_hash"], guid=meta["model_hash"],
                kind=kind, vr=vr, n_user=n_user, max_cascade=int(defaults.MAX_CASCADE),
-               param_starts=[emit_c.double_literal(float(p["default"])) for p in meta["params"][:n_user]])
+               param_starts=[emit_c.double_literal(float(p["default"])) for p in meta["params"][:n_user]],
+               checks=param_checks(meta))
     wrapper = f"{P}_fmi{fmi}.c"
     model_files[wrapper] = env.get_template(f"fmu_fmi{fmi}.c.j2").render(**ctx)
     c_sources = [f"{P}.c", f"{P}_bind.c", "bg_integrator.c", wrapper]

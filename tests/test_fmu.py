@@ -270,3 +270,41 @@ def test_second_checker_fmutool(fmus):
         out = subprocess.run([tool, "-input", str(path), "-check"], capture_output=True, text=True, timeout=300)
         text = out.stdout + out.stderr
         assert "No semantic error" in text and "ERROR" not in text, (kind, text[-2000:])
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_parameters_set_through_fmi_meet_the_load_time_checks(fmi, tmp_path):
+    """A parameter outside its domain (here mu_s < mu: the check '-mu + mus >= 0' of exact friction,
+    and a negative mass) is refused at initialization with the topology's own reason, as --set is."""
+    topo = NETS / "block_stickslip.toml"
+    path = tmp_path / "ss.fmu"
+    export_fmu.export_fmu(topo, path, kind="cs", fmi=fmi)
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    default = {v.name: float(v.start) for v in md.modelVariables if v.causality == "parameter"}
+    for name, value, fragment in (("mus", 0.5 * default["mu"], "-mu + mus"), ("m1", -1.0, "m1")):
+        msgs = []
+        if fmi == 2:
+            from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                                   fmi2CallbackLoggerTYPE)
+            from fmpy import calloc, free
+            cb = fmi2CallbackFunctions()
+            cb.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: msgs.append(msg.decode()))
+            cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+            s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
+                          instanceName="chk")
+            s.instantiate(callbacks=cb)
+            s.setReal([vr[name]], [value])
+            s.setupExperiment(startTime=0.0)
+            s.enterInitializationMode()
+        else:
+            s = FMU3Slave(guid=md.instantiationToken, unzipDirectory=extract(str(path)),
+                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName="chk")
+            s.instantiate(logMessage=lambda env, status, cat, msg: msgs.append(msg.decode()))
+            s.setFloat64([vr[name]], [value])
+            s.enterInitializationMode(startTime=0.0)
+        with pytest.raises(Exception):
+            s.exitInitializationMode()
+        assert any(f"= {fragment} is " in m and "it must be" in m for m in msgs), msgs
+        s.freeInstance()
