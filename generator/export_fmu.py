@@ -184,8 +184,8 @@ def render(model_ir, kind: str = "cs", fmi: int = 2) -> tuple[dict[str, str], li
     meta = model_ir.metadata()
     if meta.get("excitation") != "uniform" or int(meta["dims"]["nu"]) != 1:
         raise TopologyError(f"model {meta['name']}: only uniform excitation (one ground acceleration input) can be "
-                            f"exported as an FMU for now; this model has {len(meta.get('supports', []))} supports",
-                            None, "export fmu")
+                            f"exported as an FMU for now; this model has multi-support excitation "
+                            f"({len(meta.get('supports', []))} supports)", None, "model.excitation")
     P = meta["name"]
     files = emit_c.render_files(model_ir)
     model_files = {k: v for k, v in files.items() if k in (f"{P}.h", f"{P}.c", f"{P}_bind.c", "bg_integrator.h",
@@ -257,7 +257,12 @@ def export_fmu(topology: str | Path, output: str | Path, variant: str | None = N
     data = read_source_bytes(topology)
     net = pipeline.load(topology, variant, data)
     _, model_ir = pipeline.lower(net)
-    blob = build_fmu(model_ir, kind, int(fmi))
+    try:
+        blob = build_fmu(model_ir, kind, int(fmi))
+    except TopologyError as exc:
+        if exc.file is None:        # a refusal of what this model cannot be as an FMU: name the file
+            raise TopologyError(exc.problem, str(topology), exc.key) from None
+        raise
     write_atomic(output, blob)
     return output
 

@@ -321,6 +321,9 @@ FILE_ROWS = [  # (id, argv builder(tmp, record), fragment)
     # issue 24 item 1: export fmu
     ("export-fmu-not-a-fmu", lambda t, r: ["export", "fmu", SDOF, "-o", t / "m.zip"], "-o"),
     ("export-fmu-topology-missing", lambda t, r: ["export", "fmu", t / "none.toml", "-o", t / "m.fmu"], "none.toml"),
+    ("export-fmu-multi-support", lambda t, r: ["export", "fmu", _w(t / "multi.toml", (SDOF.parent.parent / "two_span" /
+     "bridge.toml").read_text().replace('excitation = "uniform"', 'excitation = "multi"')), "-o", t / "m.fmu"],
+     "multi.toml: key 'model.excitation': model two_span: only uniform excitation"),
     # issue 24 item 5: export opensees refuses a law without an OpenSees equivalent, naming element and law
     ("export-opensees-siddharthan", lambda t, r: ["export", "opensees", REPO / "examples" / "won2008" / "bridge.toml",
                                                   "--variant", "N-L", "-o", t / "m.py"],
