@@ -50,9 +50,12 @@ LAW_MAP = {
     "pier_boucwen": "Parallel(BoucWen alpha ko=k n gamma=beta=0.5 uy^-n A0=1, Elastic E=0 eta=c) (the same "
                     "equations; OpenSees integrates z by its own first-order implicit step, so the peaks "
                     "converge as dt, not dt^2: measured 2.1e-4, 9.0e-5, 4.2e-5 at dt 1e-3, 5e-4, 2.5e-4 s)",
-    "pounding": "ElasticPPGap E=k gap (Fy unbounded: a linear compression-only contact spring; exact for "
-                "e = 1; the contact dashpot of e < 1 is NOT represented: OpenSees has no contact-only "
-                "dashpot, so impacts are elastic)",
+    "pounding": "--pounding elastic (default): ElasticPPGap E=k gap, no yield (a linear compression-only "
+                "contact spring; exact for e = 1; the contact dashpot of e < 1 is NOT represented: OpenSees "
+                "has no contact-only dashpot, so impacts are elastic); --pounding impact: ImpactMaterial "
+                "(Muthukumar & DesRoches) with the secant k at an assumed penetration --delta-m and a loop "
+                "dissipating (1 - e^2) of the contact energy there (on the reference bridge L-C1 it brought "
+                "the impact forces from 30-64 % to 3-13 % of bridgegen's at --delta-m 0.01)",
     "friction": "--friction maxwell (default): BilinearOilDamper Cd=mu N/eps Fr=mu N p=0 K=Cd/FRICTION_TAU, "
                 "the same law F = min(Cd |v|, mu N) sgn v behind a Maxwell spring of relaxation time "
                 "FRICTION_TAU (it tends to bridgegen's as FRICTION_TAU -> 0; measured 6e-4 on the peaks at "
@@ -75,7 +78,7 @@ REFUSED = {
 }
 FRICTION_DY = 1.0e-4      # m: stick (elastic) displacement of the flat-slider friction, stated in the script
 FRICTION_TAU = 1.0e-4     # s: relaxation time Cd/K of the Maxwell (BilinearOilDamper) friction
-BIG_FY = 1.0e30           # kN: 'no yield' for ElasticPPGap
+DELTA_M = 0.01            # m: assumed peak penetration of the ImpactMaterial pounding option
 
 
 def _num(expr, vals) -> float:
@@ -145,9 +148,18 @@ def _material(em, vals, src: str) -> tuple[list[tuple], float, list[str]]:
         return mats, k0, notes
     if law == "pounding":
         zeta = der("zeta")
+        variant = el.option("variant", "keep")
+        if variant == "keep":
+            e = P["e"]
+        else:
+            from .elements import restitution_of_zeta_approach, restitution_of_zeta_clip
+            e = (restitution_of_zeta_clip if variant == "clip" else restitution_of_zeta_approach)(zeta)
         if zeta > 0.0:
-            notes.append(f"{label}: contact damping zeta = {zeta!r} (e < 1) not represented: elastic impacts")
-        return [("ElasticPPGap", P["k"], BIG_FY, P["gap"])], k0, notes
+            notes.append(f"{label}: restitution e = {e!r} (zeta = {zeta!r}): with --pounding elastic the contact "
+                         "dashpot is dropped (elastic impacts); --pounding impact dissipates (1 - e^2) of the "
+                         "contact energy at the penetration --delta-m")
+        # compression-only materials: the element is flipped (approach = negative strain)
+        return [("Pounding", P["k"], P["gap"], e)], k0, notes
     if law in ("friction", "friction_exact"):
         F = P["mu"] * P["N"]
         if law == "friction_exact" and "mu_s" in P and P["mu_s"] != P["mu"]:
@@ -310,12 +322,12 @@ def build_spec(path: str, variant: str | None = None) -> dict:
             else:
                 _refuse(src, label, el.law, f"deformation {em.deformation()} is not +-u, u_a - u_b or "
                         "u_a - u_b - L th (unit coefficients between two nodes)")
-        if el.law == "abutment_hyperbolic":
-            sign = -sign            # compression-only material: a push into the backfill is negative strain
+        if el.law in ("abutment_hyperbolic", "pounding"):
+            sign = -sign            # compression-only materials: a push (approach) is a negative strain
         if sign < 0 and kind == "zeroLength":
             i, j = j, i             # strain = u_j - u_i = the bridgegen deformation times sign
         elements.append(dict(tag=ix + 1, kind=kind, label=label, law=el.law, i=i, j=j, dir=direction,
-                             sign=1.0 if el.law != "abutment_hyperbolic" else -1.0,
+                             sign=-1.0 if el.law in ("abutment_hyperbolic", "pounding") else 1.0,
                              mats=mats, k0=k0))
     supports = list(net.supports)
     return dict(model=net.name, title=net.title, source=src, variant=variant or "", ndm=ndm,
@@ -397,6 +409,8 @@ def render(spec: dict) -> str:
     w(f"FRICTION_DY = {_r(FRICTION_DY)}   # m, stick displacement of the flat-slider friction (--friction slider)")
     w(f"FRICTION_TAU = {_r(FRICTION_TAU)}   # s, relaxation time of the Maxwell friction (--friction maxwell)")
     w('FRICTION_MODEL = "maxwell"   # or "slider" (set by --friction)')
+    w('POUNDING_MODEL = "elastic"   # or "impact" (set by --pounding)')
+    w(f"DELTA_M = {_r(DELTA_M)}   # m, assumed peak penetration of --pounding impact (--delta-m)")
     w("# material rows: (OpenSees material, its arguments); (\"Friction\", mu N, mu N/eps) and (\"Slider\", mu N)")
     w("# are mapped in build() by FRICTION_MODEL")
     w("")
@@ -476,6 +490,8 @@ def build(linearised):
                     name, args = "BilinearOilDamper", [c / FRICTION_TAU, c, F, 0.0, 0.0, 1, 1e-6, 1e-10, 15]
                 elif name in ("Friction", "Slider"):
                     name, args = "ElasticPP", [args[0] / FRICTION_DY, FRICTION_DY]
+                elif name == "Pounding":
+                    name, args = _pounding(*args)
                 ops.uniaxialMaterial(name, mtag, *args)
                 tags.append(mtag)
                 mtag += 1
@@ -489,6 +505,19 @@ def build(linearised):
             ops.element("twoNodeLink", tag, i, j, "-mat", top, "-dir", dof, "-shearDist", 1.0)
         else:
             ops.element("zeroLength", tag, i, j, "-mat", top, "-dir", dof)
+
+
+def _pounding(k, gap, e):
+    """A compression-only contact: ElasticPPGap (elastic impacts) or, with --pounding impact,
+    ImpactMaterial (Muthukumar & DesRoches 2006) with the secant stiffness k at the penetration
+    DELTA_M and a loop dissipating (1 - e^2) k DELTA_M^2 / 2, yield at 0.1 DELTA_M."""
+    if POUNDING_MODEL == "elastic" or e >= 1.0:
+        return "ElasticPPGap", [k, -1.0e30, -gap]
+    a, dm = 0.1, DELTA_M
+    dE = k * dm * dm * (1.0 - e * e) / 2.0
+    k1 = k + dE / (a * dm * dm)
+    k2 = max(k - dE / ((1.0 - a) * dm * dm), 0.0)
+    return "ImpactMaterial", [k1, k2, -a * dm, -gap]
 
 
 def _analysis_objects(static=False):
@@ -626,18 +655,23 @@ def record_peaks(nodes, elems, t, ground_u, step):
 
 
 def main(argv):
+    global FRICTION_MODEL, POUNDING_MODEL, DELTA_M
     import argparse
     ap = argparse.ArgumentParser(description="OpenSeesPy twin of the bridgegen model " + MODEL)
     ap.add_argument("record", nargs="?", help="two-column text record: time (s), acceleration (m/s^2)")
     ap.add_argument("--dt", type=float, help="analysis step (s; default: the record's interval)")
     ap.add_argument("--scale", type=float, default=1.0, help="factor on the record's accelerations")
     ap.add_argument("--periods", action="store_true", help="only the periods of the linearised model")
+    ap.add_argument("--pounding", choices=["elastic", "impact"], default="elastic",
+                    help="pounding with e < 1: elastic impacts (ElasticPPGap, the contact dashpot dropped) or "
+                         "ImpactMaterial dissipating (1 - e^2) of the contact energy at --delta-m")
+    ap.add_argument("--delta-m", type=float, default=DELTA_M, help="assumed peak penetration for --pounding "
+                    "impact (m)")
     ap.add_argument("--friction", choices=["maxwell", "slider"], default="maxwell",
                     help="regularised friction as BilinearOilDamper (maxwell, nearest) or ElasticPP (slider, fast)")
     ap.add_argument("-o", "--output", help="write the JSON here instead of printing it")
     a = ap.parse_args(argv)
-    global FRICTION_MODEL
-    FRICTION_MODEL = a.friction
+    FRICTION_MODEL, POUNDING_MODEL, DELTA_M = a.friction, a.pounding, a.delta_m
     out = {"model": MODEL, "periods": periods()}
     if not a.periods:
         if not a.record:
