@@ -555,7 +555,13 @@ def read_record(path):
             cols.append(v[1:])
     if len(t) < 2:
         raise SystemExit(f"{path}: fewer than two samples")
+    if any(len(c) != len(cols[0]) for c in cols):
+        raise SystemExit(f"{path}: rows with different numbers of columns")
     dt = (t[-1] - t[0]) / (len(t) - 1)
+    if not dt > 0 or any(abs((t[i + 1] - t[i]) - dt) > 1e-6 * dt for i in range(len(t) - 1)):
+        raise SystemExit(f"{path}: the time column is not uniformly sampled (bridgegen refuses it too)")
+    if not all(math.isfinite(v) for c in cols for v in c):
+        raise SystemExit(f"{path}: a non-finite acceleration")
     cols = [list(c) for c in zip(*cols)]
     if MULTI and names is not None and sorted(names) == sorted(SUPPORTS) and len(names) == len(cols):
         cols = [cols[names.index(s)] for s in SUPPORTS]      # by name, as bridgegen matches them
@@ -671,6 +677,12 @@ def main(argv):
                     help="regularised friction as BilinearOilDamper (maxwell, nearest) or ElasticPP (slider, fast)")
     ap.add_argument("-o", "--output", help="write the JSON here instead of printing it")
     a = ap.parse_args(argv)
+    if a.dt is not None and not (math.isfinite(a.dt) and a.dt > 0):
+        ap.error(f"--dt must be a positive number of seconds, got {a.dt!r}")
+    if not math.isfinite(a.scale):
+        ap.error(f"--scale must be finite, got {a.scale!r}")
+    if not (math.isfinite(a.delta_m) and a.delta_m > 0):
+        ap.error(f"--delta-m must be a positive penetration in m, got {a.delta_m!r}")
     FRICTION_MODEL, POUNDING_MODEL, DELTA_M = a.friction, a.pounding, a.delta_m
     out = {"model": MODEL, "periods": periods()}
     if not a.periods:
