@@ -467,3 +467,53 @@ def test_a_class_file_source_applies_the_rules_and_takes_the_override(tmp_path):
     d["records"]["allow_implausible"] = 1
     with pytest.raises(BridgegenError, match="records.allow_implausible"):
         F.load_class(tmp_path / "class.toml", d)
+
+
+# issue 21 (item 3 of the follow-up): Python-only number syntax read silently as another number
+PY_ONLY = ["4_0", "\u0664\u0660", "\uff14\uff10", "0.5\u00a00.2"]   # 40 with '_', Arabic-Indic 40, fullwidth 40, NBSP
+
+
+@pytest.mark.parametrize("tok", PY_ONLY, ids=["underscore", "arabic-indic", "fullwidth", "nbsp"])
+def test_only_ascii_decimal_numbers_are_read(tmp_path, tok):
+    """Python's float reads '4_0' as 40.0 and '٤٠' / '４０' as 40.0; no other reader of a record
+    (NumPy, the C driver's strtod) does. Every path refuses them naming the file and line: the
+    text checked parser (a comma forces it), the text fast path (plain two columns), the AT2 data
+    (fast and checked) and the AT2 DT field."""
+    if "\u00a0" not in tok:
+        assert float(tok) == 40.0          # what the checked parser read before, silently
+    words = f"got '{records._excerpt(tok)}'" if "\u00a0" not in tok else "expected"
+    cases = {
+        "fast.txt": "0 0.1\n0.01 " + tok + "\n0.02 0.1\n",
+        "checked.txt": "0,0.1\n0.01, " + tok + "\n0.02,0.1\n",
+        "data.AT2": at2(data="0.1 0.2\n0.3 " + tok + "\n"),
+    }
+    lines = {"fast.txt": 2, "checked.txt": 2, "data.AT2": 6}
+    for name, text in cases.items():
+        p = _write(tmp_path, name, text)
+        with pytest.raises(RecordError) as ei:
+            records.read_record(p)
+        msg = str(ei.value)
+        assert msg.startswith(f"{p}: line {lines[name]}: expected") and words in msg and "\n" not in msg, msg
+    if "\u00a0" not in tok:
+        p = _write(tmp_path, "dt.AT2", at2(npts_dt=f"NPTS= 4, DT= {tok} SEC"))
+        with pytest.raises(RecordError, match=r"line 4: DT must be a number of seconds"):
+            records.read_record(p)
+        p = _write(tmp_path, "npts.AT2", at2(npts_dt=f"NPTS= {tok}, DT= 0.01 SEC"))
+        with pytest.raises(RecordError, match=r"line 4: NPTS must be a whole number"):
+            records.read_record(p)
+
+
+def test_ascii_decimals_in_every_spelling_still_read(tmp_path):
+    """Signs, leading/trailing points, exponents (e/E, signed), commas, tabs and trailing
+    comments read as before: exact values."""
+    p = _write(tmp_path, "ok.txt", "# t a\n0,\t+.5e1\n.01 -5.\n0.02 1E-3 # note\n3e-2\t0\n")
+    r = records.read_record(p)
+    np.testing.assert_array_equal(r.acc, [5.0, -5.0, 1e-3, 0.0])
+    assert r.dt == pytest.approx(0.01, rel=1e-12) and r.t0 == 0.0
+
+
+def test_an_empty_record_names_no_line_zero(tmp_path):
+    p = _write(tmp_path, "empty.txt", "")
+    with pytest.raises(RecordError) as ei:
+        records.read_record(p)
+    assert str(ei.value) == f"{p}: no data lines (time s, acceleration m/s^2)"

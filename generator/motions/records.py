@@ -310,6 +310,8 @@ def _read_text_fast(path: str, text: str, columns: int | None) -> Record | None:
     import warnings
     if any(c in text for c in "\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"):
         return None   # line separators that NumPy and an editor count differently
+    if not text.isascii():
+        return None   # NumPy splits at Unicode spaces; the checked parser reads ASCII numbers only
     names = _header_names_text(text)
     try:
         with warnings.catch_warnings():
@@ -327,29 +329,51 @@ def _read_text_fast(path: str, text: str, columns: int | None) -> Record | None:
     return Record(np.ascontiguousarray(acc), dt, float(arr[0, 0]), Path(path).stem, names, path)
 
 
+_SEPS = re.compile(r"[ \t\v\f\r,]+")
+"""the separators of a text record's numbers (those of the generated C driver's ``is_sep``)."""
+_DECIMAL_CHARS = frozenset("0123456789+-.eE")
+_NONFINITE = re.compile(r"[+-]?(nan|inf|infinity)", re.I)
+
+
+def _decimal(tok: str) -> tuple[int, float]:
+    """(0, value) of an ASCII decimal number (digits, sign, point, exponent: what C's ``strtod``
+    reads, as the generated driver's ``decimal``), (2, nan) of a non-finite one (``nan``,
+    ``inf``, ``1e999``), (1, nan) of anything else: Python's ``float`` alone also reads
+    ``4_0`` as 40 and Arabic-Indic or fullwidth digits, which no other reader of the file does."""
+    if not set(tok) <= _DECIMAL_CHARS:
+        return (2, math.nan) if _NONFINITE.fullmatch(tok) else (1, math.nan)
+    try:
+        v = float(tok)
+    except ValueError:
+        return 1, math.nan
+    return (0, v) if math.isfinite(v) else (2, v)
+
+
 def _read_text_checked(path: str, text_lines: list[str], columns: int | None) -> Record:
     rows, lines, names = [], [], _header_names(text_lines)
     for ln, line in enumerate(text_lines, 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
+        s = line.split("#", 1)[0]       # a comment: a whole line or the rest of one (as NumPy and the C driver)
+        parts = [p for p in _SEPS.split(s) if p]
+        if not parts:
             continue
-        parts = re.split(r"[,\s]+", s)
-        try:
-            vals = [float(v) for v in parts if v]
-        except ValueError:
-            raise RecordError(f"{path}: line {ln}: expected numbers (time s, acceleration m/s^2), "
-                              f"got '{_excerpt(s)}'") from None
+        vals = []
+        for tok in parts:
+            why, v = _decimal(tok)
+            if why == 1:
+                raise RecordError(f"{path}: line {ln}: expected numbers (time s, acceleration m/s^2), "
+                                  f"got '{_excerpt(tok)}'")
+            if why == 2:
+                raise RecordError(f"{path}: line {ln}: non-finite value '{_excerpt(tok, 20)}'")
+            vals.append(v)
         want = columns or (len(rows[0]) if rows else len(vals))
         if len(vals) != want or len(vals) < 2:
             raise RecordError(f"{path}: line {ln}: expected {max(want, 2)} columns (time s, acceleration m/s^2"
                               f"{' per support' if want > 2 else ''}), got {len(vals)}")
-        bad = [p for p, v in zip([p for p in parts if p], vals) if not math.isfinite(v)]
-        if bad:
-            raise RecordError(f"{path}: line {ln}: non-finite value '{_excerpt(bad[0], 20)}'")
         rows.append(vals)
         lines.append(ln)
     if not rows:
-        raise RecordError(f"{path}: line {len(text_lines)}: no data lines (time s, acceleration m/s^2)")
+        where = f"line {len(text_lines)}: " if text_lines else ""      # an empty file has no line to name
+        raise RecordError(f"{path}: {where}no data lines (time s, acceleration m/s^2)")
     arr = np.array(rows)
     dt = _uniform(path, arr[:, 0], lines)
     acc = arr[:, 1] if arr.shape[1] == 2 else arr[:, 1:]
@@ -410,16 +434,15 @@ def _at2_npts_dt(path: str, hdr: str, ln: int = 4) -> tuple[int, float]:
             raise RecordError(f"{path}: line {ln}: expected 'NPTS= n, DT= dt SEC' (or 'n dt NPTS, DT'), "
                               f"got '{_excerpt(hdr.strip())}'")
         sn, sdt = (m.group(1), m.group(2)) if m.group(3).upper() == "NPTS" else (m.group(2), m.group(1))
-    if not re.fullmatch(r"\+?\d+", sn):
+    if not re.fullmatch(r"\+?[0-9]+", sn):      # ASCII digits: int() also reads '4_0' and '٤٠'
         raise RecordError(f"{path}: line {ln}: NPTS must be a whole number, got '{_excerpt(sn, 20)}'")
     npts = int(sn)
     if npts < 2:
         raise RecordError(f"{path}: line {ln}: NPTS={npts}: a record needs at least two samples")
-    try:
-        dt = float(sdt)
-    except ValueError:
-        raise RecordError(f"{path}: line {ln}: DT must be a number of seconds, got '{_excerpt(sdt, 20)}'") from None
-    if not (math.isfinite(dt) and dt > 0):
+    why, dt = _decimal(sdt)
+    if why == 1:
+        raise RecordError(f"{path}: line {ln}: DT must be a number of seconds, got '{_excerpt(sdt, 20)}'")
+    if not (why == 0 and dt > 0):
         raise RecordError(f"{path}: line {ln}: DT must be a positive number of seconds, got {sdt}")
     return npts, dt
 
@@ -460,6 +483,8 @@ def _parse_at2(path: str, lines: list[str]) -> tuple[Record, tuple[int, str, flo
     body = lines[k + 1:]
     import warnings
     try:
+        if not all(ln.isascii() for ln in body):
+            raise ValueError("not ASCII")      # the checked parser reads ASCII numbers only and names the line
         with warnings.catch_warnings():
             warnings.simplefilter("error")       # a token fromstring cannot read warns: the checked parser reports it
             vals = np.fromstring(" ".join(body), dtype=float, sep=" ")
@@ -470,19 +495,23 @@ def _parse_at2(path: str, lines: list[str]) -> tuple[Record, tuple[int, str, flo
     return Record(vals * unit, dt, 0.0, Path(path).stem, [], path), (u_ln + 1, lines[u_ln].strip(), unit)
 
 
+_AT2_SEPS = re.compile(r"[ \t\v\f\r]+")     # ASCII spaces: a Unicode space is no separator
+
+
 def _at2_report(path: str, body: list[str], npts: int, first: int = 5, card: int = 4) -> np.ndarray:
     """Find and report the first problem in the data lines of an AT2 file; ``first``: the line
-    number of ``body[0]``, ``card``: that of the NPTS/DT line. Returns the values (read with
-    Python's float) when there is none."""
+    number of ``body[0]``, ``card``: that of the NPTS/DT line. Returns the values (ASCII decimals,
+    :func:`_decimal`) when there is none."""
     count, out = 0, []
     for ln, line in enumerate(body, first):
-        for tok in line.split():
-            try:
-                v = float(tok)
-            except ValueError:
+        for tok in _AT2_SEPS.split(line):
+            if not tok:
+                continue
+            why, v = _decimal(tok)
+            if why == 1:
                 raise RecordError(f"{path}: line {ln}: expected a number (acceleration), "
-                                  f"got '{_excerpt(tok, 20)}'") from None
-            if not math.isfinite(v):
+                                  f"got '{_excerpt(tok, 20)}'")
+            if why == 2:
                 raise RecordError(f"{path}: line {ln}: non-finite value '{_excerpt(tok, 20)}'")
             count += 1
             out.append(v)
