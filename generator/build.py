@@ -184,7 +184,10 @@ def _build_in(tmp: Path, final: Path, lib: Path, name: str, files: dict[str, str
     for rel, text in files.items():
         p = tmp / rel
         p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(text, encoding="utf-8")
+        try:
+            p.write_text(text, encoding="utf-8")
+        except OSError as exc:       # "File too large" / "No space left" name no file
+            raise OSError(exc.errno, f"{exc.strerror} (writing the build of {name} in the cache)", str(p)) from None
     cmd = [cc, *flags, "-o", f"lib{name}{LIBEXT}", *sources, "-lm"]
     try:
         proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True, timeout=600)

@@ -86,6 +86,21 @@ def _pga(text: str) -> float:
     return v
 
 
+# s: the periods of a response spectrum. Below 1 ms the oscillator is a rigid body (Sa = PGA)
+# and its exact step needs ever finer substeps (1e-7 s took 70 s); far beyond the record the
+# response is the ground displacement and the recursion loses it to round-off (1e7 s gave
+# Sd = 4.8e5 m): engineering spectra span 0.01-10 s
+PERIOD_RANGE = (1e-3, 100.0)
+
+
+def _period(text: str) -> float:
+    v = _number("positive")(text)
+    if not PERIOD_RANGE[0] <= v <= PERIOD_RANGE[1]:
+        raise argparse.ArgumentTypeError(f"a spectrum period must be within {PERIOD_RANGE[0]:g}-{PERIOD_RANGE[1]:g} s, "
+                                         f"got {text}")
+    return v
+
+
 _fraction = _below_one("a relative tolerance")
 _ratio = _below_one("a damping ratio")
 
@@ -101,7 +116,7 @@ def _target_damping(text: str) -> float:
 
 def _count(minimum: int, maximum: int | None = None):
     def conv(text: str) -> int:
-        if not re.fullmatch(r"\s*[+-]?\d+\s*", text):
+        if not re.fullmatch(r"\s*[+-]?[0-9]+\s*", text):      # ASCII digits only (int() reads '٣')
             raise argparse.ArgumentTypeError(f"'{text}' is not a whole number")
         v = int(text)
         if v < minimum:
@@ -242,6 +257,17 @@ def cmd_simulate(a) -> int:
         rec = rec.scaled_to_pga(a.pga)
     cm = load_model(a.topology, a.variant, a.backend)
     rec = rec.for_model(cm.ir.multi, list(cm.ir.supports))     # columns by the header's support names
+    # an option of the other method would change nothing: refused, not ignored
+    if a.method == "dopri5" and a.dt is not None:
+        raise TopologyError("--dt is the RK4 step; dopri5 chooses its own steps (set --rtol, or --method rk4)",
+                            None, "--dt")
+    if a.method == "rk4":
+        given = [o for o, v in (("--rtol", a.rtol), ("--atol", a.atol)) if v is not None]
+        if given:
+            raise TopologyError(f"{given[0]} is a dopri5 tolerance; rk4 takes a fixed step (set --dt, or --method "
+                                "dopri5)", None, given[0])
+    a.dt = defaults.RK4_DT if a.dt is None else a.dt
+    a.rtol = defaults.RTOL if a.rtol is None else a.rtol
     opts = Options(method=a.method, dt=a.dt, rtol=a.rtol, atol=a.atol, out_dt=a.out_dt or rec.dt,
                    max_steps=a.max_steps, max_wall=a.max_wall, max_output_bytes=int(a.max_output_gib * 2**30))
     named = [n for n, e in zip(cm.output_names, cm.ir.outputs) if e.kind == "named"]
@@ -401,9 +427,9 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
                    help="read a record whose peak is above 5 g or whose interval is outside 1e-4-0.1 s (refused "
                         "by default as a unit mistake)")
     p.add_argument("--method", choices=["rk4", "dopri5"], default=defaults.METHOD)
-    p.add_argument("--dt", type=_number("positive"), default=defaults.RK4_DT,
+    p.add_argument("--dt", type=_number("positive"), default=None,
                    help=f"RK4 step (s; default {defaults.RK4_DT:g})")
-    p.add_argument("--rtol", type=_fraction, default=defaults.RTOL,
+    p.add_argument("--rtol", type=_fraction, default=None,
                    help=f"DOPRI5 relative tolerance (0-1; default {defaults.RTOL:g})")
     p.add_argument("--atol", type=_number("positive"), default=None,
                    help=f"DOPRI5 absolute tolerance (state units; default {defaults.ATOL_PER_RTOL:g} x rtol, i.e. "
@@ -449,8 +475,10 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("record")
     p.add_argument("--damping", type=_ratio, default=0.05, help="damping ratio (0-1)")
     p.add_argument("--periods", type=_count(2, 10000), default=50, help="number of periods (at most 10000)")
-    p.add_argument("--tmin", type=_number("positive"), default=0.02, help="shortest period (s)")
-    p.add_argument("--tmax", type=_number("positive"), default=5.0, help="longest period (s)")
+    p.add_argument("--tmin", type=_period, default=0.02,
+                   help=f"shortest period (s; {PERIOD_RANGE[0]:g}-{PERIOD_RANGE[1]:g})")
+    p.add_argument("--tmax", type=_period, default=5.0,
+                   help=f"longest period (s; {PERIOD_RANGE[0]:g}-{PERIOD_RANGE[1]:g})")
     p.add_argument("--plot", metavar="PNG")
     p.add_argument("--json", action="store_true")
     p.add_argument("--allow-implausible-record", action="store_true",
@@ -564,6 +592,7 @@ def _main(argv: list[str] | None, state: dict) -> int:
             pass
         return 141
     except OSError as exc:      # disk full, permissions, a file where a folder is wanted, ...
+        _remove_fresh(fresh_out)         # a refused command leaves nothing in the folder it created
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"bridgegen {args.cmd}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2

@@ -422,10 +422,16 @@ def write_folder(files: dict[str, str], out: Path) -> list[Path]:
         return written
     out.parent.mkdir(parents=True, exist_ok=True)
     remove_abandoned(out.parent, f".{out.name}.*.partial")
-    part, fd = make_locked_tempdir(out.parent, f".{out.name}.", ".partial")
+    try:
+        part, fd = make_locked_tempdir(out.parent, f".{out.name}.", ".partial")
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror or str(exc), str(out)) from None
     try:
         for rel in sorted(files):
-            write_atomic(part / rel, files[rel])
+            try:
+                write_atomic(part / rel, files[rel])
+            except OSError as exc:      # named by the file the user asked for, not the temporary folder
+                raise OSError(exc.errno, exc.strerror or str(exc), str(out / rel)) from None
         os.chmod(part, 0o777 & ~_umask())
         os.rename(part, out)
     except BaseException:

@@ -135,15 +135,15 @@ def c_fragment(name: str) -> str:
 def parse_float(text: object) -> float:
     """A finite float from a number or a plain decimal string (CLI options, ``--set``).
 
-    Refuses booleans, ``nan``, ``inf``, hexadecimal, underscores and anything that is not a
-    plain decimal number.
+    Refuses booleans, ``nan``, ``inf``, hexadecimal, underscores, non-ASCII digits (``٣``,
+    fullwidth ``３``: Python's float() reads them) and anything that is not a plain decimal number.
     """
     import numbers
     if isinstance(text, bool) or type(text).__name__ == "bool_":
         raise ExprError("expected a number, got a boolean")
     if isinstance(text, numbers.Real):           # int, float and NumPy scalars (np.float32, np.int64)
         v = float(text)
-    elif isinstance(text, str) and re.fullmatch(r"\s*[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?\s*", text):
+    elif isinstance(text, str) and re.fullmatch(r"\s*[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?\s*", text, re.ASCII):
         v = float(text)
     else:
         raise ExprError(f"'{text}' is not a number")

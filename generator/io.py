@@ -48,7 +48,10 @@ def write_atomic(path: str | Path, data: bytes | str, durable: bool = True, mode
     path.parent.mkdir(parents=True, exist_ok=True)
     if isinstance(data, str):
         data = data.encode("utf-8")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:      # named by the file asked for, not by the temporary's random name
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
     try:
         os.fchmod(fd, FILE_MODE if mode is None else mode)
         with os.fdopen(fd, "wb") as f:
@@ -62,8 +65,9 @@ def write_atomic(path: str | Path, data: bytes | str, durable: bool = True, mode
             os.unlink(tmp)
         except OSError:
             pass
-        if isinstance(exc, OSError) and not exc.filename:
-            # "File too large", "No space left on device" from write/fsync name no file: name it
+        if isinstance(exc, OSError) and (not exc.filename or str(exc.filename) == str(tmp)):
+            # "File too large", "No space left on device" from write/fsync name no file, a failed
+            # rename names the temporary: name the file asked for
             raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
         raise
     if durable:

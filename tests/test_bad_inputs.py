@@ -238,6 +238,15 @@ RUNS = [  # (id, CLI args after 'simulate TOPO --record REC', fragment)
     # ctypes wraps it: 2^64 + 5 became a budget of 5 steps
     ("max-steps-beyond-a-c-long", ["--max-steps", "18446744073709551621"], "integrator option 'max_steps' must be"),
     ("pga-in-gal-or-ms2", ["--pga", "50"], "--pga: 50 g is above any earthquake"),
+    # issue 21 (red team): Python's float() and int() read these; they are no plain decimals
+    ("pga-arabic-indic-digits", ["--pga", "\u0660.\u0663"], "--pga"),
+    ("set-fullwidth-digits", ["--set", "mu=\uff10.\uff11"], "--set mu"),
+    ("max-steps-arabic-indic-digits", ["--max-steps", "\u0663\u0660"], "--max-steps"),
+    # an option of the other method changed nothing
+    ("dt-with-dopri5", ["--dt", "0.001"], "--dt is the RK4 step"),
+    ("rtol-with-rk4", ["--method", "rk4", "--rtol", "1e-3"], "--rtol is a dopri5 tolerance"),
+    ("atol-with-rk4", ["--method", "rk4", "--atol", "1e-3"], "--atol is a dopri5 tolerance"),
+    ("rtol-below-rounding", ["--rtol", "1e-300"], "'rtol' must be at least 1e-13"),
     ("out-dt-nan", ["--out-dt", "nan"], "--out-dt"),
     ("method-unknown", ["--method", "euler"], "--method"),
     ("backend-unknown", ["--backend", "fortran"], "--backend"),
@@ -302,6 +311,10 @@ FILE_ROWS = [  # (id, argv builder(tmp, record), fragment)
      "--spectrum"),
     ("spectrum-periods-one", lambda t, r: ["spectrum", r, "--periods", "1"], "--periods"),
     ("spectrum-tmin-zero", lambda t, r: ["spectrum", r, "--tmin", "0"], "--tmin"),
+    # issue 21 (red team): 1e7 s gave Sd = 4.8e5 m with exit 0; 1e-7 s ran for 70 s
+    ("spectrum-tmax-beyond-the-range", lambda t, r: ["spectrum", r, "--tmax", "1e7"], "--tmax: a spectrum period"),
+    ("spectrum-tmin-below-the-range", lambda t, r: ["spectrum", r, "--tmin", "1e-7"], "--tmin: a spectrum period"),
+    ("spectrum-plot-is-a-folder", lambda t, r: ["spectrum", r, "--plot", _d(t / "p.png")], "p.png: Is a directory"),
     ("study-missing", lambda t, r: ["study", t / "nope.toml", "-o", t / "s"], "nope.toml"),
     ("study-workers-zero", lambda t, r: ["study", t / "nope.toml", "--workers", "0"], "--workers"),
     ("inspect-set-payload", lambda t, r: ["inspect", SDOF, "--set", "k=().__class__"], "--set k"),
@@ -331,6 +344,11 @@ FILE_ROWS = [  # (id, argv builder(tmp, record), fragment)
     ("export-opensees-topology-missing", lambda t, r: ["export", "opensees", t / "none.toml", "-o", t / "m.py"],
      "none.toml"),
 ]
+
+
+def _d(path: Path) -> Path:
+    path.mkdir()
+    return path
 
 
 def _w(p: Path, text: str) -> Path:

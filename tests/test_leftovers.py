@@ -123,3 +123,23 @@ def test_an_os_error_while_writing_names_the_file(tmp_path):
     assert r.returncode == 2, r.stderr
     assert "File too large" in r.stderr and ".c" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "g").exists()
+
+
+def test_an_os_error_in_simulate_o_leaves_no_folder(tmp_path):
+    """`ulimit -f` during `simulate -o` left the folder with a result.json only (red team)."""
+    rec = tmp_path / "rec.txt"
+    t = np.arange(0.0, 5.0, 0.01)
+    rec.write_text("".join(f"{a:.4f} {2 * np.sin(2 * np.pi * a):.10g}\n" for a in t))
+    out = tmp_path / "fbig"
+    code = ("import resource, signal, sys; resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000)); "
+            "signal.signal(signal.SIGXFSZ, signal.SIG_IGN); from generator.cli import main; "
+            "sys.exit(main(['simulate', {s!r}, '--record', {r!r}, '-o', {o!r}, '--sample', 'disp,u', '-q']))"
+            ).format(s=str(SDOF), r=str(rec), o=str(out))
+    warm = subprocess.run([sys.executable, "-m", "generator", "simulate", str(SDOF), "--record", str(rec), "-q"],
+                          cwd=REPO, env=_env(tmp_path / "c"), capture_output=True, text=True, timeout=300)
+    assert warm.returncode == 0, warm.stderr         # the model is built before the file-size limit
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=_env(tmp_path / "c"), stdout=subprocess.DEVNULL,
+                       stderr=subprocess.PIPE, text=True, timeout=300)
+    assert r.returncode == 2 and "File too large" in r.stderr and str(out) in r.stderr, r.stderr
+    assert ".tmp" not in r.stderr           # the file asked for, not the temporary's name
+    assert not out.exists()

@@ -423,6 +423,9 @@ class _SigintWatch:
         return False
 
 
+RTOL_MIN = 1e-13      # 450 units of rounding: a smaller DOPRI5 tolerance cannot be met (1e-300 collapsed the step)
+
+
 def check_options(opts: "Options", duration: float = 0.0) -> None:
     """Every integrator setting in its range, one line naming the field otherwise (the one rule
     the API and the CLI share). Integers are bounded by their C types, which would wrap a larger
@@ -449,6 +452,9 @@ def check_options(opts: "Options", duration: float = 0.0) -> None:
             bad(k, f"must be finite and > 0, got {v!r}")
     if not opts.rtol < 1:
         raise IntegrationError(f"rtol must be in (0, 1), got {opts.rtol!r}")
+    if opts.rtol < RTOL_MIN:
+        bad("rtol", f"must be at least {RTOL_MIN:g}, got {opts.rtol!r}: a relative error below that is rounding "
+                    "(the step size would collapse)")
     for k in ("out_dt", "hmax", "hmin", "max_wall", "h_floor", "event_tol"):
         v = getattr(opts, k)
         if not (number(v) and v >= 0):
