@@ -379,20 +379,32 @@ def write_report(rep: dict, out: Path) -> None:
     write_atomic(Path(out) / "calibration.md", "\n".join(md) + "\n")
 
 
+def _workers(text: str) -> int:
+    from .cli import _count
+    return _count(1, 4096)(text)
+
+
+def _whole(lo: int, hi: int):
+    from .cli import _count
+    return _count(lo, hi)
+
+
 def add_cli(subparsers) -> None:
     p = subparsers.add_parser("calibrate", help="fit bounded unknown parameters to published tables (log-ratio least "
                               "squares), validate on the cells not fitted")
-    p.add_argument("study")
+    p.add_argument("study", help="the study TOML file whose unknowns are fitted")
     p.add_argument("--fit", action="append", required=True, metavar="NAME=LO:HI",
                    help="an unknown run-time parameter and its physically plausible range")
     p.add_argument("--paper", help="published rows (JSON like examples/won2008/paper_tables.json); default: the "
                    "won2008 tables for the won2008 study")
     p.add_argument("--reading", help="a won2008 reading applied to the study first (readings.toml)")
-    p.add_argument("-o", "--output", required=True)
-    p.add_argument("--workers", type=int)
+    p.add_argument("-o", "--output", required=True, help="the output folder (calibration.md, store/)")
+    p.add_argument("--workers", type=_workers, help="worker processes (default: the CPU count)")
     p.add_argument("--iterations", type=int, default=40, help="largest number of objective evaluations")
-    p.add_argument("--bootstrap", type=int, default=200)
-    p.add_argument("--optimizer", choices=["auto", "scipy", "builtin"], default="auto")
+    p.add_argument("--bootstrap", type=_whole(0, 100_000), default=200,
+                   help="bootstrap resamples of the fitted values (0: none; default 200)")
+    p.add_argument("--optimizer", choices=["auto", "scipy", "builtin"], default="auto",
+                   help="Nelder-Mead of SciPy (auto: when installed) or the built-in one")
     p.set_defaults(fn=run_cli)
 
 

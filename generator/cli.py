@@ -426,7 +426,9 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--allow-implausible-record", action="store_true",
                    help="read a record whose peak is above 5 g or whose interval is outside 1e-4-0.1 s (refused "
                         "by default as a unit mistake)")
-    p.add_argument("--method", choices=["rk4", "dopri5"], default=defaults.METHOD)
+    p.add_argument("--method", choices=["rk4", "dopri5"], default=defaults.METHOD,
+                   help=f"rk4: fixed step --dt (the reference paper's); dopri5: adaptive with located events "
+                        f"(default {defaults.METHOD})")
     p.add_argument("--dt", type=_number("positive"), default=None,
                    help=f"RK4 step (s; default {defaults.RK4_DT:g})")
     p.add_argument("--rtol", type=_fraction, default=None,
@@ -456,7 +458,8 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.set_defaults(fn=cmd_simulate)
 
     p = sub.add_parser("motions", help="generate spectrum-compatible artificial records (SIMQKE type)")
-    p.add_argument("--spectrum", default="moct2005", choices=["moct2005", "ec8-1", "ec8-2", "asce7"])
+    p.add_argument("--spectrum", default="moct2005", choices=["moct2005", "ec8-1", "ec8-2", "asce7"],
+                   help="the target design spectrum (Korean MOCT 2005, Eurocode 8 type 1 or 2, ASCE 7)")
     p.add_argument("--soil", default="I", help="site class of the spectrum (MOCT 2005: I-IV; EC8: A-E; ASCE 7: A-E)")
     p.add_argument("--pga", type=_pga, required=True, help="peak ground acceleration (g)")
     p.add_argument("--count", type=_count(1, 10000), default=10, help="number of records (at most 10000)")
@@ -465,47 +468,52 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--dt", type=_number("positive"), default=0.01, help="record time step (s)")
     p.add_argument("--damping", type=_target_damping, default=0.05,
                    help="damping ratio of the target spectrum (0-0.5)")
-    p.add_argument("--envelope", default="compound", choices=["compound", "trapezoidal", "exponential"])
+    p.add_argument("--envelope", default="compound", choices=["compound", "trapezoidal", "exponential"],
+                   help="the intensity envelope of the stationary motion (default: compound, Jennings' shape)")
     p.add_argument("--iterations", type=_count(1), default=30, help="SIMQKE correction iterations")
-    p.add_argument("--no-plot", action="store_true")
-    p.add_argument("-o", "--output", required=True)
+    p.add_argument("--no-plot", action="store_true", help="do not draw spectra.png (needs matplotlib)")
+    p.add_argument("-o", "--output", required=True, help="folder for the records and summary.json")
     p.set_defaults(fn=cmd_motions)
 
     p = sub.add_parser("spectrum", help="response spectrum of a record")
-    p.add_argument("record")
+    p.add_argument("record", help="two-column text (t s, a m/s^2) or PEER .AT2 (g)")
     p.add_argument("--damping", type=_ratio, default=0.05, help="damping ratio (0-1)")
     p.add_argument("--periods", type=_count(2, 10000), default=50, help="number of periods (at most 10000)")
     p.add_argument("--tmin", type=_period, default=0.02,
                    help=f"shortest period (s; {PERIOD_RANGE[0]:g}-{PERIOD_RANGE[1]:g})")
     p.add_argument("--tmax", type=_period, default=5.0,
                    help=f"longest period (s; {PERIOD_RANGE[0]:g}-{PERIOD_RANGE[1]:g})")
-    p.add_argument("--plot", metavar="PNG")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="PNG", help="draw the pseudo-acceleration spectrum to this PNG file")
+    p.add_argument("--json", action="store_true", help="print periods, PSA (m/s^2), Sd (m) and Sv (m/s) as JSON")
     p.add_argument("--allow-implausible-record", action="store_true",
                    help="read a record whose peak is above 5 g or whose interval is outside 1e-4-0.1 s (refused "
                         "by default as a unit mistake)")
     p.set_defaults(fn=cmd_spectrum)
 
     p = sub.add_parser("study", help="run a probabilistic study described in a TOML file")
-    p.add_argument("study", nargs="?")
-    p.add_argument("-o", "--output")
+    p.add_argument("study", nargs="?", help="the study TOML file (not with --status)")
+    p.add_argument("-o", "--output", help="the study folder: tables/, figures/, summary.json, store/")
     p.add_argument("--workers", type=_count(1), help="worker processes (default: the CPU count)")
     p.add_argument("--dask", metavar="ADDRESS", help="tcp://host:port of a Dask scheduler, or 'local'")
-    p.add_argument("--resume", action="store_true")
+    p.add_argument("--resume", action="store_true", help="continue the study in -o: only missing, failed or "
+                   "changed analyses run")
     p.add_argument("--force", action="store_true", help="discard an existing store in -o and start fresh")
     p.add_argument("--status", metavar="DIR", help="print what is done, missing, failed and stale in a study "
                    "folder (exit 1 unless complete)")
     p.set_defaults(fn=cmd_study)
 
     p = sub.add_parser("reproduce", help="reproduce a reference study end to end (won2008)")
-    p.add_argument("case", choices=["won2008"])
-    p.add_argument("-o", "--output")
+    p.add_argument("case", choices=["won2008"], help="the reference study: won2008 (Won et al. 2008)")
+    p.add_argument("-o", "--output", help="the output folder (default: out_<case>)")
     p.add_argument("--quick", action="store_true", help="3 records per PGA level instead of 10")
     p.add_argument("--workers", type=_count(1), help="worker processes (default: the CPU count)")
-    p.add_argument("--dask", metavar="ADDRESS")
-    p.add_argument("--resume", action="store_true")
+    p.add_argument("--dask", metavar="ADDRESS", help="tcp://host:port of a Dask scheduler, or 'local'")
+    p.add_argument("--resume", action="store_true", help="continue the run in -o: only missing or changed analyses "
+                   "run")
     p.add_argument("--force", action="store_true", help="discard an existing store in -o and start fresh")
-    p.add_argument("--method", choices=["rk4", "dopri5"], default=defaults.METHOD)
+    p.add_argument("--method", choices=["rk4", "dopri5"], default=defaults.METHOD,
+                   help="the integrator of every analysis: rk4 at dt = 2e-5 s as the paper, or dopri5 (default) at "
+                        "the study file's rtol")
     p.add_argument("--reading", help="reading of what the paper leaves unstated (examples/won2008/readings.toml; "
                    "default: the best-supported one, docs/reproduction.md; 'literal': the parameter file as written)")
     p.set_defaults(fn=cmd_reproduce)

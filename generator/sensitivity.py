@@ -108,8 +108,7 @@ def _baseline(spec: S.StudySpec, f: Factor, models: dict | None):
             if f.name in m:
                 return m[f.name]
         raise StudyError(f"--vary {f.name}: no parameter named '{f.name}' in {spec.topology}")
-    from . import topology
-    data, _ = topology.read_toml(spec.topology)
+    data = S.topology_toml(spec)        # the bytes the study read (once)
     parts = f.name.split(".")
     if parts[0] == "laws":
         law = (data.get("laws") or {}).get(parts[1])
@@ -145,7 +144,6 @@ def _edit_value(f: Factor, v, data: dict):
 
 def setting_spec(base: S.StudySpec, setting: dict, factors: dict, folder: Path) -> S.StudySpec:
     """The study with one setting {factor name: value} applied."""
-    from . import topology
     spec = copy.deepcopy(base)
     edits = {}
     data = None
@@ -160,11 +158,11 @@ def setting_spec(base: S.StudySpec, setting: dict, factors: dict, folder: Path) 
                 S.check_simqke_records(Source(f"--vary {name}={v!r}"), spec.records)
         else:
             if data is None:
-                data, _ = topology.read_toml(base.topology)
+                data = S.topology_toml(base)
             if v != f.baseline:
                 edits[name] = _edit_value(f, v, data)
     if edits:
-        spec.topology = S.derived_topology(base.topology, edits, folder)
+        spec.topology = S.derived_topology(base.topology, edits, folder, S.topology_bytes(base))
     return spec
 
 
@@ -254,8 +252,7 @@ def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", wo
     fs = [parse_vary(f) if isinstance(f, str) else f for f in factors]
     if len({f.name for f in fs}) != len(fs):
         raise StudyError("--vary: a factor is named twice")
-    from . import topology
-    tparams = set((topology.read_toml(base.topology)[0].get("parameters") or {}))
+    tparams = set((S.topology_toml(base).get("parameters") or {}))
     if rs is not None:
         tparams |= {k.split(".", 1)[1] for k in rs[reading]["edits"] if k.startswith("parameters.")}
     for f in fs:
@@ -323,8 +320,8 @@ def _defaults(spec: S.StudySpec, fs: list[Factor]) -> dict | None:
     from .model import load_model
     d = {}
     for v in spec.variants:
-        from .source import read_source_bytes, sha256_hex
-        data = read_source_bytes(spec.topology)       # once: the memo key and the model from the same bytes
+        from .source import sha256_hex
+        data = S.topology_bytes(spec)       # once: the memo key and the model from the same bytes
         key = (sha256_hex(data), str(v))
         cm = S._BUILT.get(key) or load_model(spec.topology, v, data=data)
         S._BUILT[key] = cm
@@ -519,17 +516,28 @@ def _tornado_figure(fs: list, path: Path) -> None:
 # command line
 # ---------------------------------------------------------------------------------------
 
+def _workers(text: str) -> int:
+    from .cli import _count
+    return _count(1, 4096)(text)
+
+
+def _whole(lo: int, hi: int):
+    from .cli import _count
+    return _count(lo, hi)
+
+
 def add_cli(subparsers) -> None:
     p = subparsers.add_parser("sensitivity", help="effect of parameters, law options, law replacements and record "
                               "seeds on a study's tables (tornado, elasticities, conclusions that flip)")
-    p.add_argument("study")
+    p.add_argument("study", help="the base study TOML file whose tables the factors change")
     p.add_argument("--vary", action="append", required=True, metavar="NAME=v1,v2,...",
                    help="a parameter, laws.LAW.OPTION, laws.LAW=@OTHER, units.UNIT.KEY or records.KEY")
-    p.add_argument("-o", "--output", required=True)
-    p.add_argument("--design", choices=["oat", "factorial", "lhs"], default="oat")
+    p.add_argument("-o", "--output", required=True, help="the output folder (sensitivity.md, store/)")
+    p.add_argument("--design", choices=["oat", "factorial", "lhs"], default="oat",
+                   help="one factor at a time (default), full factorial, or Latin hypercube")
     p.add_argument("--samples", type=int, default=8, help="points of a Latin-hypercube design")
     p.add_argument("--seed", type=int, default=1, help="seed of the Latin-hypercube design")
-    p.add_argument("--workers", type=int, help="worker processes (default: the CPU count)")
+    p.add_argument("--workers", type=_workers, help="worker processes (default: the CPU count)")
     p.add_argument("--reading", help="a won2008 reading applied to the base study (readings.toml)")
     p.add_argument("--no-paper", action="store_true", help="no comparison with the paper even for won2008")
     p.set_defaults(fn=run_cli)

@@ -130,3 +130,23 @@ def test_simulate_notes_a_set_that_no_expression_reads(tmp_path, record):
     assert r.returncode == 0 and base.returncode == 0, r.stderr
     assert "note: Ki_caltrans not used by model won2008_L_C1" in r.stderr and "mu" not in r.stderr.split("note:")[1]
     assert json.loads(r.stdout)["peaks"] == json.loads(base.stdout)["peaks"]
+
+
+def test_every_argument_of_every_command_has_help_text():
+    """issue 21 item 22: topology, --variant, --backend (and, the red team found, a dozen more)
+    had no help text."""
+    import argparse
+    from generator import cli
+    missing = []
+    for cmd in ["inspect", "generate", "simulate", "motions", "spectrum", "study", "reproduce", "fragility",
+                "sensitivity", "calibrate", "export"]:
+        ap = cli.parser([cmd])
+        sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
+        parsers = [(cmd, sub.choices[cmd])]
+        for a in sub.choices[cmd]._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                parsers += [(f"{cmd} {k}", v) for k, v in a.choices.items()]
+        for name, p in parsers:
+            missing += [f"{name}: {'/'.join(a.option_strings) or a.dest}" for a in p._actions
+                        if not isinstance(a, (argparse._HelpAction, argparse._SubParsersAction)) and not a.help]
+    assert missing == []
