@@ -173,9 +173,21 @@ def _num(src: Source, key: str, v, kind: str = "any") -> float:
     return x
 
 
-def _int(src: Source, key: str, v, lo: int = 1) -> int:
+# stated maxima of the counts (issue 21: mc = 1e11 ran 80 s, then MemoryError, exit 3): the
+# system Monte Carlo holds several (mc x components) float arrays, the plan one dict per analysis
+MAX_MC = 1_000_000              # statistics.mc: system Monte Carlo samples
+MAX_BOOTSTRAP = 100_000         # statistics.bootstrap: resamples
+MAX_ANALYSES = 1_000_000        # analysis.count, analysis.quick, --analyses
+MAX_CHUNK = 10_000              # analysis.chunk: analyses per stored chunk file
+MAX_RECORDS = 10_000            # records.count: SIMQKE records per level
+MIN_ANALYSES = 10               # analyses each demand-model fit (each group) needs
+
+
+def _int(src: Source, key: str, v, lo: int = 1, hi: int | None = None) -> int:
     if isinstance(v, bool) or not isinstance(v, int) or v < lo:
         raise src.error(key, f"expected an integer >= {lo}, got {v!r}")
+    if hi is not None and v > hi:
+        raise src.error(key, f"at most {hi:,} (the stated maximum), got {v:,}")
     return int(v)
 
 
@@ -333,13 +345,13 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
         if why:
             raise src.error("records", why)
         lv = rec["levels"]
-        if not (isinstance(lv, list) and lv):
-            raise src.error("records.levels", "expected a list of PGA levels (g)")
+        if not (isinstance(lv, list) and lv) or len(lv) > 100:
+            raise src.error("records.levels", "expected a list of 1 to 100 PGA levels (g)")
         if any(isinstance(x, (int, float)) and not isinstance(x, bool) and x > MAX_PGA for x in lv):
             raise src.error("records.levels", f"a PGA level above {MAX_PGA:g} g is not an earthquake")
         records = {"source": "simqke", "spectrum": rec.get("spectrum", "moct2005"), "soil": _str(src, "records.soil", rec.get("soil", "I")),
                    "levels": [_num(src, "records.levels", x, "pos") for x in lv],
-                   "count": _int(src, "records.count", rec.get("count", 5)),
+                   "count": _int(src, "records.count", rec.get("count", 5), 1, MAX_RECORDS),
                    "seed": _int(src, "records.seed", rec.get("seed", 1), 0),
                    "duration": _num(src, "records.duration", rec.get("duration", 20.0), "pos"),
                    "dt": _num(src, "records.dt", rec.get("dt", 0.01), "pos"),
@@ -367,15 +379,24 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
             files = [f for f in files if Path(f).suffix.lower() in RECORD_SUFFIXES]
         if not files:
             raise src.error("records.pattern", f"no record file matches '{pat}' in '{folder}'")
-        from .motions.records import read_record
-        for f in files:                 # every record read before any analysis: a bad one exits 2 naming it
-            if read_record(f, allow_implausible=allow).acc.ndim != 1:
-                raise src.error("records.path", f"{f}: a multi-support record (several acceleration columns); "
-                                "a class study applies one motion to every support")
         fac = rec.get("factors", [1.0])
         if not isinstance(fac, list) or not fac:
             raise src.error("records.factors", "expected a list of scale factors")
-        records = {"source": "files", "files": files, "factors": [_num(src, "records.factors", x, "pos") for x in fac]}
+        factors = [_num(src, "records.factors", x, "pos") for x in fac]
+        from .motions.records import read_record
+        from .constants import MAX_PGA
+        for f in files:                 # every record read before any analysis: a bad one exits 2 naming it
+            r_ = read_record(f, allow_implausible=allow)
+            if r_.acc.ndim != 1:
+                raise src.error("records.path", f"{f}: a multi-support record (several acceleration columns); "
+                                "a class study applies one motion to every support")
+            # issue 21: factors = [100, 1e6] ran every analysis into a misleading "cm/s^2 read as m/s^2"
+            # failure; a scaled record above MAX_PGA is no earthquake (allow_implausible: the override)
+            pga = float(np.max(np.abs(r_.acc))) / G if r_.acc.size else 0.0
+            if not allow and factors and max(factors) * pga > MAX_PGA:
+                raise src.error("records.factors", f"factor {max(factors):g} scales {f} (PGA {pga:.3g} g) to "
+                                f"{max(factors) * pga:.3g} g, above the {MAX_PGA:g} g of any earthquake")
+        records = {"source": "files", "files": files, "factors": factors}
         if allow:
             records["allow_implausible"] = True
     else:
@@ -399,6 +420,10 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
         raise src.error("damage_states.names", "expected a list of damage-state names")
     for s in states:
         check_ident(src, s, "damage_states.names")
+    dup = sorted({s for s in states if states.count(s) > 1})
+    if dup:     # issue 21: a repeated name was blamed on components.<c>.<state> ("unknown key")
+        raise src.error("damage_states.names", f"damage state '{dup[0]}' is named twice; each state once, "
+                        "lightest first")
 
     comps = []
     craw = data["components"]
@@ -460,8 +485,8 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
     integ = {k: v for k, v in integrator_settings(it).items() if k != "hmax"}
     st = data.get("statistics", {})
     check_keys(src, st, {"bootstrap", "mc", "confidence", "im_range", "seed"}, "statistics")
-    stats = {"bootstrap": _int(src, "statistics.bootstrap", st.get("bootstrap", 200), 0),
-             "mc": _int(src, "statistics.mc", st.get("mc", 20000), 100),
+    stats = {"bootstrap": _int(src, "statistics.bootstrap", st.get("bootstrap", 200), 0, MAX_BOOTSTRAP),
+             "mc": _int(src, "statistics.mc", st.get("mc", 20000), 100, MAX_MC),
              "confidence": _num(src, "statistics.confidence", st.get("confidence", 0.9), "prob"),
              "seed": _int(src, "statistics.seed", st.get("seed", 7), 0)}
     rng_ = st.get("im_range", [0.01, 3.0])
@@ -475,10 +500,11 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
     fc = FragilityClass(name=name, file=file, data=data, span_counts=counts, span_weights=w, lawsets=lawsets,
                         pattern=pattern, dists=dists, corr=corr, records=records, measures=measures, primary=primary,
                         damping=damping, components=comps, states=states,
-                        count=_int(src, "analysis.count", an.get("count", 1000), 2),
-                        quick_count=_int(src, "analysis.quick", an.get("quick", 100), 2),
+                        count=_int(src, "analysis.count", an.get("count", 1000), 2, MAX_ANALYSES),
+                        quick_count=_int(src, "analysis.quick", an.get("quick", 100), 2, MAX_ANALYSES),
                         seed=_int(src, "analysis.seed", an.get("seed", 1), 0),
-                        chunk=_int(src, "analysis.chunk", an.get("chunk", 25)), integrator=integ, stats=stats,
+                        chunk=_int(src, "analysis.chunk", an.get("chunk", 25), 1, MAX_CHUNK), integrator=integ,
+                        stats=stats,
                         text=src.text, sha256=hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest())
     for n, ls_ in fc.layouts():     # every layout must build: a bad template is one line here, not in a worker
         layout_network(fc, n, ls_)
@@ -894,11 +920,13 @@ def run_class(fc: FragilityClass, out: str | Path, n: int | None = None, workers
     report them; returns the summary. ``max_chunks`` stops after that many new chunks (tests)."""
     from . import study
     out = Path(out)
+    n = n or fc.count
+    if statistics:              # before the folder: a refused plan leaves nothing behind
+        check_group_counts(fc, n, "the analysis count")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise StudyError(f"{out}: cannot create the output folder ({exc.strerror})") from None
-    n = n or fc.count
     workers = workers if workers is not None else (os.cpu_count() or 1)
     lock = study.FolderLock(out).acquire()
     try:
@@ -1078,15 +1106,37 @@ def fit_lognormal_curve(ims, P) -> tuple[float, float]:
         return math.nan, math.nan
     y = np.array([_ND.inv_cdf(float(p)) for p in P[ok]])
     x = np.log(ims[ok])
-    slope, icpt = np.polyfit(x, y, 1)
+    if np.ptp(x) <= 0:
+        return math.nan, math.nan
+    slope, icpt = (float(v) for v in np.polyfit(x, y, 1))
+    if not slope > 0:           # a flat or falling curve has no lognormal fit (no divide warning)
+        return math.nan, math.nan
     return math.exp(-icpt / slope), 1.0 / slope
 
 
 def _fit_all(fc, im, D):
     ps = [fit_psdm(im, D[:, j]) for j in range(D.shape[1])]
     R = np.column_stack([residuals(p, im, D[:, j]) for j, p in enumerate(ps)])
-    C = np.corrcoef(R, rowvar=False) if D.shape[1] > 1 else np.ones((1, 1))
-    return ps, np.atleast_2d(C)
+    return ps, residual_corr(R)
+
+
+def residual_corr(R: np.ndarray) -> np.ndarray:
+    """Correlation matrix of the residual columns of R. A column without spread (a bootstrap
+    resample of one repeated analysis, a demand floored everywhere) has no correlation: it is
+    taken as uncorrelated with the others (unit diagonal), computed explicitly (issue 21:
+    np.corrcoef divided by its zero deviation and printed a RuntimeWarning on the terminal)."""
+    m = R.shape[1]
+    if m < 2:
+        return np.ones((1, 1))
+    Z = R - R.mean(axis=0)
+    sd = np.sqrt(np.sum(Z * Z, axis=0))
+    ok = sd > 1e-300
+    Z[:, ok] = Z[:, ok] / sd[ok]
+    Z[:, ~ok] = 0.0
+    C = Z.T @ Z
+    C = np.clip(C, -1.0, 1.0)
+    np.fill_diagonal(C, 1.0)
+    return C
 
 
 def system_curves(psdms: list, caps: list, states: list, corr: np.ndarray, ims: np.ndarray, n_mc: int,
@@ -1155,6 +1205,28 @@ def groups_of(fc: FragilityClass) -> list:
     return list(fc.lawsets)
 
 
+def check_group_counts(fc: FragilityClass, n: int, option: str = "--analyses") -> None:
+    """Refuse, before any analysis, a plan whose Latin sample gives some analysed group fewer
+    than :data:`MIN_ANALYSES` analyses (issue 21: a law set of weight 0.25 got 3 of 12 analyses,
+    and its PSDMs were fitted from n = 3 with tight bootstrap bands; weight 0.08 ran every
+    analysis, then stopped naming no key). One TopologyError naming lawsets.<name>.weight."""
+    if n < MIN_ANALYSES:
+        raise StudyError(f"{option}: at least {MIN_ANALYSES} analyses are needed for the PSDM fits, got {n}")
+    gs = groups_of(fc)
+    if gs == [None] or len(gs) == 1:
+        return
+    S = sample_class(fc, n)
+    names = S["lawset_names"]
+    counts = np.bincount(S["lawset"], minlength=len(names))
+    few = sorted((int(counts[i]), g) for i, g in enumerate(names) if g in gs and counts[i] < MIN_ANALYSES)
+    if few:                     # the smallest group named first (its weight is the key to raise)
+        k, g = few[0]
+        more = "".join(f"; '{g2}' gets {k2}" for k2, g2 in few[1:])
+        raise TopologyError(f"law set '{g}' gets {k} of the {n} analyses{more}, below the {MIN_ANALYSES} each law "
+                            f"set's demand models need (its capacities differ, so it is fitted on its own): raise "
+                            f"{option} or lawsets.{g}.weight", fc.file, f"lawsets.{g}.weight")
+
+
 def analyse(fc: FragilityClass, results: list[dict], group: str | None = None, im_name: str | None = None) -> dict:
     """PSDMs, joint demand model, component and system fragilities with bootstrap bands and
     the convergence of the medians, over the analyses of law set ``group`` (None: all).
@@ -1163,7 +1235,11 @@ def analyse(fc: FragilityClass, results: list[dict], group: str | None = None, i
     im_name = im_name or fc.primary
     names = [c.name for c in fc.components]
     if len(ok) < 3:
-        raise StudyError(f"only {len(ok)} successful analyses for {group or 'the class'}: too few to fit demand models")
+        nf = sum(1 for r in results if "error" in r and (group is None or r["lawset"] == group))
+        raise StudyError(f"only {len(ok)} successful analyses for {group or 'the class'} ({nf} failed; the first: "
+                         + next((" ".join(r["error"].split())[:200] for r in results
+                                 if "error" in r and (group is None or r["lawset"] == group)), "none")
+                         + "): too few to fit demand models")
     D = np.array([[r["demands"][c] for c in names] for r in ok])
     IMS = {m[0]: np.array([r["ims"][m[0]] for r in ok]) for m in fc.measures}
     floored = {c: int(np.sum(D[:, j] < DEMAND_FLOOR)) for j, c in enumerate(names)}
@@ -1208,6 +1284,7 @@ def analyse(fc: FragilityClass, results: list[dict], group: str | None = None, i
             "system_curve": {s: sysm[s][1] for s in sysm}, "grid": grid, "bands": bands, "convergence": conv,
             "order": order_problem({s: sysm[s][0] for s in sysm}, fc.states),
             "n": nb, "failed": sum(1 for r in results if "error" in r and (group is None or r["lawset"] == group)),
+            "too_few": nb < MIN_ANALYSES,
             "floored": floored, "layouts": sorted({(r["spans"], r["lawset"]) for r in ok})}
 
 
@@ -1340,10 +1417,13 @@ def report(fc: FragilityClass, As: list, out: Path, run: dict) -> dict:
             "psdm": {c.name: {"a": A["psdm"][j].a, "b": A["psdm"][j].b, "beta": A["psdm"][j].beta}
                      for j, c in enumerate(fc.components)},
             "residual_correlation": [[float(x) for x in r] for r in A["corr"]],
-            "convergence": A["convergence"], "floored_demands": A["floored"]}
+            "convergence": A["convergence"], "floored_demands": A["floored"], "too_few": A["too_few"]}
         md += [f"\n## {g}: system fragility ({fc.primary}, {u}; {conf} % bootstrap band of the median)\n\n",
                f"{A['n']} analyses ({A['failed']} failed); layouts: "
                + ", ".join(summ['groups'][g]['layouts']) + "\n\n",
+               (f"**Too few analyses: {A['n']} successful < {MIN_ANALYSES}.** The demand models of {g} are fitted "
+                f"from {A['n']} analyses; their medians and bands are not reliable. Run more analyses.\n\n"
+                if A["too_few"] else ""),
                _md([["damage state", "median", "band", "beta"]]
                    + [[s, A["system"][s][0], f"{A['bands'][s][0]:.3g}-{A['bands'][s][1]:.3g}", A["system"][s][1]]
                       for s in A["system"]]),
@@ -1444,11 +1524,14 @@ def add_cli(subparsers) -> argparse.ArgumentParser:
 
 def run_cli(a) -> int:
     fc = load_class(a.klass)
-    if a.analyses is not None and a.analyses < 10:
-        raise StudyError(f"--analyses: at least 10 analyses are needed for the PSDM fits, got {a.analyses}")
+    if a.analyses is not None and a.analyses < MIN_ANALYSES:
+        raise StudyError(f"--analyses: at least {MIN_ANALYSES} analyses are needed for the PSDM fits, got {a.analyses}")
+    if a.analyses is not None and a.analyses > MAX_ANALYSES:
+        raise StudyError(f"--analyses: at most {MAX_ANALYSES:,} analyses (the stated maximum), got {a.analyses:,}")
     if a.workers is not None and a.workers < 1:
         raise StudyError(f"--workers: expected a positive number, got {a.workers}")
     n = a.analyses or (fc.quick_count if a.quick else fc.count)
+    check_group_counts(fc, n, "--analyses" if a.analyses else ("analysis.quick" if a.quick else "analysis.count"))
     if a.quick:
         fc.stats["bootstrap"] = min(fc.stats["bootstrap"], 50)
     s = run_class(fc, a.out, n, a.workers, a.dask, a.resume, getattr(a, "quiet", False))
@@ -1457,6 +1540,8 @@ def run_cli(a) -> int:
               f"{s['n_builds']} model builds" + (f", {s['per_analysis_ms']:.1f} ms per analysis in a worker, "
                                                   f"{s['analyses_per_s']:.0f} analyses/s" if s.get("per_analysis_ms") else ""))
         for g, G_ in s["groups"].items():
+            if G_.get("too_few"):
+                print(f"  {g:12s} warning: {G_['analysed']} successful analyses < {MIN_ANALYSES}: not reliable")
             for st, v in G_["system"].items():
                 print(f"  {g:12s} {st:10s} median {s['im']} {v['median']:.3f} {im_unit(s['im'])} "
                       f"(band {v['band'][0]:.3f}-{v['band'][1]:.3f}), beta {v['beta']:.2f}")

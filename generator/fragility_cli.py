@@ -19,7 +19,7 @@ def add_cli(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--dask", default=None, metavar="ADDR", help="a Dask scheduler address, or 'local'")
     p.add_argument("--resume", action="store_true", help="continue the store in DIR")
-    p.add_argument("--analyses", type=int, default=None, help="number of analyses (overrides the class)")
+    p.add_argument("--analyses", type=int, default=None, help="number of analyses (overrides the class; 10 to 1,000,000)")
     try:
         p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     except argparse.ArgumentError:

@@ -106,23 +106,50 @@ def plot_abutment_curves(path: Path, x_mm=None) -> None:
     _save(fig, path)
 
 
-def plot_peaks_vs_pga(table: dict, outputs: list[str], path: Path, stat: str = "gumbel90", ylabel: str = "cm") -> None:
+def peaks_series(table: dict, outputs: list[str], stat: str = "gumbel90", base: str = "base") -> dict:
+    """The series :func:`plot_peaks_vs_pga` draws: ``{"series": {output: {label: (pgas, values cm)}},
+    "stat": statistic drawn, "ylabel": axis text}``. The base model (variant None) is labelled
+    ``base``. Where no cell has a finite ``stat`` (a Gumbel fit needs
+    :data:`stats.MIN_FIT_RECORDS` records) the means are drawn and the label says why (issue 21:
+    with 3 records the figure was empty panels titled "gumbel90 peak", its legend "None")."""
+    from .stats import MIN_FIT_RECORDS
+    variants = sorted({k[0] for k in table}, key=lambda v: (v is not None, str(v)))
+    pgas = sorted({k[1] for k in table})
+
+    def val(c, st):
+        x = (c or {}).get(st)
+        return float(x) * 100 if isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) else np.nan
+
+    cells = [table.get((v, g, o)) for v in variants for g in pgas for o in outputs]
+    use, note = stat, ""
+    if stat != "mean" and not any(np.isfinite(val(c, stat)) for c in cells):
+        ns = sorted({int(c["n"]) for c in cells if c and c.get("n") is not None})
+        n_s = (f"{ns[0]}" if len(ns) == 1 else f"{ns[0]}-{ns[-1]}") if ns else "0"
+        use, note = "mean", f"; no Gumbel fit: n = {n_s} < {MIN_FIT_RECORDS}"
+    series = {o: {(base if v is None else str(v)): (list(pgas), [val(table.get((v, g, o)), use) for g in pgas])
+                  for v in variants} for o in outputs}
+    return {"series": series, "stat": use, "note": note}
+
+
+def plot_peaks_vs_pga(table: dict, outputs: list[str], path: Path, stat: str = "gumbel90", ylabel: str = "cm",
+                      base: str = "base") -> None:
     """Peak statistic per output against PGA, one line per model variant (paper Figs. 8, 13).
 
-    ``table[(variant, pga, output)] = {"mean": .., "gumbel90": ..}`` in m."""
+    ``table[(variant, pga, output)] = {"mean": .., "gumbel90": .., "n": ..}`` in m; see
+    :func:`peaks_series` (means where no Gumbel value exists, the base model labelled ``base``)."""
     plt = _plt()
-    variants = sorted({k[0] for k in table})
-    pgas = sorted({k[1] for k in table})
+    P = peaks_series(table, outputs, stat, base)
     n = len(outputs)
     fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.4), squeeze=False)
     for ax, o in zip(axes[0], outputs):
-        for v in variants:
-            ys = [table.get((v, g, o), {}).get(stat, np.nan) * 100 for g in pgas]
-            ax.plot(pgas, ys, "o-", label=text(v), ms=4)
+        for lab, (xs, ys) in P["series"][o].items():
+            ax.plot(xs, ys, "o-", label=text(lab), ms=4)
         ax.set_title(text(o), fontsize=9)
         ax.set_xlabel("PGA (g)")
         ax.grid(True, alpha=0.3)
-    axes[0][0].set_ylabel(f"{stat} peak ({ylabel})")
+    axes[0][0].set_ylabel(f"{P['stat']} peak ({ylabel}){P['note']}", fontsize=8 if P["note"] else None)
+    if P["note"]:
+        fig.suptitle(f"{P['stat']} peak ({ylabel}){P['note']}", fontsize=9)
     labelled = [ax for ax in axes[0] if ax.get_legend_handles_labels()[0]]
     if labelled:                     # a legend only where there are labelled lines (no warning)
         labelled[-1].legend(fontsize=8)

@@ -39,7 +39,8 @@ def recs(tmp_path_factory):
     return d
 
 
-def small_class(tmp_path, recs, spans=(2, 2), dists=True, lawsets=("steel",), count=40, chunk=10) -> F.FragilityClass:
+def small_class(tmp_path, recs, spans=(2, 2), dists=True, lawsets=("steel",), count=40, chunk=10, factors=(1.0, 2.0),
+                weights=None) -> F.FragilityClass:
     d = example_data()
     d["layout"]["spans"] = list(spans)
     d["layout"]["span_weights"] = [1.0] * (spans[1] - spans[0] + 1)
@@ -51,7 +52,9 @@ def small_class(tmp_path, recs, spans=(2, 2), dists=True, lawsets=("steel",), co
     if not dists:
         d.pop("distributions")
         d.pop("correlations")
-    d["records"] = {"source": "files", "path": str(recs), "pattern": "*.txt", "factors": [1.0, 2.0]}
+    for k, w in (weights or {}).items():
+        d["lawsets"][k]["weight"] = w
+    d["records"] = {"source": "files", "path": str(recs), "pattern": "*.txt", "factors": list(factors)}
     d["analysis"] = {"count": count, "quick": count, "seed": 3, "chunk": chunk}
     d["statistics"] = {"bootstrap": 20, "mc": 4000, "im_range": [0.05, 3.0]}
     return F.load_class(tmp_path / "class.toml", d)
@@ -400,6 +403,16 @@ def test_example_quick_run(tmp_path):
      "components.abutment_active.extensive.median", "must increase with the damage state"),
     (lambda d: d["components"]["fixed_bearings"]["lawsets"]["elastomeric"]["complete"].update(median=0.1),
      "components.fixed_bearings.lawsets.elastomeric.complete.median", "not above the extensive median"),
+    # issue 21: a repeated state name was blamed on components.columns.moderate ("unknown key")
+    (lambda d: d["damage_states"].update(names=["slight", "slight", "extensive", "complete"]),
+     "damage_states.names", "damage state 'slight' is named twice"),
+    # issue 21: counts without an upper bound ran 80 s into MemoryError (exit 3)
+    (lambda d: d["statistics"].update(mc=100_000_000_000), "statistics.mc", "at most 1,000,000"),
+    (lambda d: d["statistics"].update(bootstrap=10**9), "statistics.bootstrap", "at most 100,000"),
+    (lambda d: d["analysis"].update(count=10**12), "analysis.count", "at most 1,000,000"),
+    (lambda d: d["analysis"].update(quick=10**12), "analysis.quick", "at most 1,000,000"),
+    (lambda d: d["analysis"].update(chunk=10**8), "analysis.chunk", "at most 10,000"),
+    (lambda d: d["records"].update(count=10**9), "records.count", "at most 10,000"),
 ])
 def test_bad_class_is_one_line_naming_key_and_line(tmp_path, edit, key, words):
     d = example_data()
@@ -444,3 +457,128 @@ def test_a_files_source_takes_record_files_only_and_reads_them_before_running(tm
     (recs / "r1.txt").write_text("0.0 1.0\n0.01 oops\n")
     with pytest.raises(BridgegenError, match=r"r1.txt: line 2"):
         F.load_class(tmp_path / "class.toml", d)
+
+
+# --------------------------------------------------------------------------- issue 21 (red team, last round)
+
+def test_analyses_above_the_maximum_refused_before_the_folder(tmp_path, capsys):
+    """--analyses 1e12 ended in MemoryError (exit 3) and left the output folder."""
+    out = tmp_path / "fa"
+    assert F.main([str(EXAMPLE), "-o", str(out), "--analyses", "1000000000000"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "--analyses: at most 1,000,000" in err, err
+    assert not out.exists()
+
+
+def test_record_factors_above_any_earthquake_refused_at_load(tmp_path, recs):
+    """factors = [100, 1e6] ran every analysis into a misleading unit advice, then 'only 0
+    successful analyses' naming no key: the largest factor x the record's PGA must stay <= 5 g."""
+    with pytest.raises(TopologyError) as ei:
+        small_class(tmp_path, recs, count=20, chunk=20, factors=[100.0, 1e6])
+    msg = str(ei.value)
+    # r0.txt is the 0.3 g record: 1e6 x 0.3 g = 3e5 g
+    assert "records.factors" in msg and "r0.txt" in msg and "above the 5 g" in msg and "\n" not in msg, msg
+    # a factor that keeps the 0.5 g record at 5 g passes; one that lifts it just above is refused
+    small_class(tmp_path, recs, count=20, chunk=20, factors=[1.0, 9.9])
+    with pytest.raises(TopologyError, match="records.factors"):
+        small_class(tmp_path, recs, count=20, chunk=20, factors=[10.5])
+
+
+def test_a_law_set_group_below_the_minimum_is_refused_before_any_analysis(tmp_path, recs):
+    """[lawsets.elastomeric] weight = 0.25 with 12 analyses gave it 3, and its PSDMs were fitted
+    from n = 3 with tight bands; weight 0.08 ran every analysis, then stopped naming no key."""
+    for w, n in ((0.25, 12), (0.08, 20)):
+        fc = small_class(tmp_path, recs, spans=(2, 2), lawsets=("steel", "elastomeric"), count=n, chunk=n,
+                         weights={"elastomeric": w})
+        assert F.groups_of(fc) == ["steel", "elastomeric"]
+        S = F.sample_class(fc, n)
+        n_el = int(np.sum(np.array(S["lawset_names"])[S["lawset"]] == "elastomeric"))
+        assert n_el < F.MIN_ANALYSES                      # the plan already shows it: 3 and 1 (LHS strata)
+        out = tmp_path / f"o{w}"
+        with pytest.raises(TopologyError) as ei:
+            F.run_class(fc, out, n, workers=1, quiet=True)
+        msg = str(ei.value)
+        assert "lawsets.elastomeric.weight" in msg and f"gets {n_el} of the {n} analyses" in msg, msg
+        assert not out.exists()                           # refused before any analysis or folder
+    # equal weights and 40 analyses: 20 each, accepted
+    fc = small_class(tmp_path, recs, spans=(2, 2), lawsets=("steel", "elastomeric"), count=40)
+    F.check_group_counts(fc, 40)
+
+
+def _synthetic(fc, n, group, seed=4):
+    """n successful results of law set ``group``: ln D = ln 0.01 + 1.2 ln PGA + 0.3 eps (every demand)."""
+    rng = np.random.default_rng(seed)
+    res = []
+    for i, pga in enumerate(np.geomspace(0.1, 1.5, n)):
+        d = {c.name: float(0.01 * pga**1.2 * math.exp(0.3 * rng.standard_normal())) for c in fc.components}
+        res.append({"i": i, "demands": d, "ims": {m[0]: float(pga) for m in fc.measures}, "lawset": group,
+                    "spans": 2, "T1": 0.5})
+    return res
+
+
+def test_a_group_whose_successful_analyses_fell_below_the_minimum_is_flagged(tmp_path, recs):
+    """Failures can still leave a group under the minimum after the run: the report says so."""
+    fc = small_class(tmp_path, recs, count=20, chunk=20)
+    A = F.analyse(fc, _synthetic(fc, 6, "steel"), "steel")
+    assert A["n"] == 6 and A["too_few"]
+    s = F.report(fc, [A], tmp_path / "out", {"n_builds": 1})
+    assert s["groups"]["steel"]["too_few"] is True
+    md = (tmp_path / "out" / "fragility.md").read_text()
+    assert "Too few analyses: 6 successful < 10" in md
+    A2 = F.analyse(fc, _synthetic(fc, 12, "steel"), "steel")
+    assert not A2["too_few"]
+
+
+def test_residual_correlation_of_a_resample_without_spread_warns_nothing():
+    """A bootstrap resample with a zero-spread residual column made np.corrcoef divide by zero
+    (RuntimeWarning on the terminal): that column is taken as uncorrelated, explicitly."""
+    import warnings
+    rng = np.random.default_rng(2)
+    R = np.column_stack([rng.standard_normal(30), rng.standard_normal(30), np.zeros(30)])
+    R[:, 1] += 0.6 * R[:, 0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        C = F.residual_corr(R)
+        im = np.geomspace(0.1, 1.0, 30)
+        D = np.column_stack([0.01 * im * np.exp(R[:, 0]), 0.02 * im * np.exp(R[:, 1]), np.full(30, 1e-9)])
+        _ps, C2 = F._fit_all(None, im, D)                 # the third demand floored everywhere: no spread
+        assert math.isnan(F.fit_lognormal_curve([0.1, 0.2, 0.3], [0.5, 0.5, 0.5])[0])   # flat: no divide
+    ref = np.corrcoef(R[:, :2], rowvar=False)[0, 1]
+    assert abs(C[0, 1] - ref) < 1e-12                      # the same as corrcoef where defined
+    assert C[0, 2] == C[1, 2] == 0.0 and np.all(np.diag(C) == 1.0)
+    assert np.all(np.isfinite(C2)) and C2[0, 2] == 0.0 and C2[2, 2] == 1.0
+
+
+def test_peaks_figure_of_too_few_records_draws_the_means_labelled_base():
+    """generator/report.py: with n = 3 < 5 records the peaks figures were empty panels titled
+    'gumbel90 peak (cm)', the legend 'None'."""
+    from generator import report
+    nan = float("nan")
+    table = {(None, g, o): {"mean": 0.01 * g * (i + 1), "gumbel90": nan, "n": 3}
+             for g in (0.2, 0.4) for i, o in enumerate(("unit.P1", "unit.P2"))}
+    P = report.peaks_series(table, ["unit.P1", "unit.P2"])
+    assert P["stat"] == "mean" and P["note"] == "; no Gumbel fit: n = 3 < 5"
+    xs, ys = P["series"]["unit.P2"]["base"]
+    assert xs == [0.2, 0.4] and ys == pytest.approx([0.4, 0.8])     # 0.01 x 0.2 x 2 m = 0.4 cm
+    # with Gumbel values the statistic stays, and variants keep their names
+    t2 = {("N-L", g, "unit.P1"): {"mean": 0.01, "gumbel90": 0.02 * g, "n": 10} for g in (0.2, 0.4)}
+    P2 = report.peaks_series(t2, ["unit.P1"])
+    assert P2["stat"] == "gumbel90" and P2["note"] == "" and P2["series"]["unit.P1"]["N-L"][1] == pytest.approx([0.4, 0.8])
+    pytest.importorskip("matplotlib")
+    import matplotlib.figure
+    seen = []
+    orig = matplotlib.figure.Figure.savefig
+    def grab(self, *a, **k):
+        ax = self.axes[0]
+        seen.append((ax.get_ylabel(), [ln.get_label() for ln in ax.lines], [list(ln.get_ydata()) for ln in ax.lines]))
+        return orig(self, *a, **k)
+    import tempfile
+    matplotlib.figure.Figure.savefig = grab
+    try:
+        with tempfile.TemporaryDirectory() as d:
+            report.plot_peaks_vs_pga(table, ["unit.P1", "unit.P2"], Path(d) / "p.png")
+    finally:
+        matplotlib.figure.Figure.savefig = orig
+    ylabel, labels, ys = seen[0]
+    assert ylabel.startswith("mean peak (cm)") and "n = 3 < 5" in ylabel and labels == ["base"]
+    assert ys[0] == pytest.approx([0.2, 0.4])
