@@ -17,7 +17,7 @@ import numpy as np
 
 from typing import TYPE_CHECKING
 
-from .errors import BuildError, TopologyError
+from .errors import BuildError, IntegrationError, TopologyError
 from .expr import ExprError, evaluate, parse_float
 from .meta import ABI_VERSION
 from .runtime import BGModel, Options, Result, bind_integrator, check_options, integrate
@@ -242,6 +242,8 @@ class CompiledModel:
             if pga is not None:
                 from .motions.records import Record
                 acc = Record(np.asarray(acc, dtype=float), float(dt_rec)).scaled_to_pga(pga).acc
+        if np.iscomplexobj(acc):       # NumPy would drop the imaginary part with a warning
+            raise IntegrationError(f"{self.name}: the record must be real numbers (m/s^2), got complex values")
         if not allow:
             # the same plausibility rules for every record (issue 21): arrays and Records too, not
             # only files (an array in cm/s^2 ran as a 30 g earthquake); a scaled record is plausible

@@ -352,3 +352,17 @@ def test_arrays_and_records_meet_the_same_plausibility_rules_as_files():
     assert big == pytest.approx(100 * base, rel=1e-9)       # measured 1e-15 (linear)
     scaled = m.simulate(100 * ACC, 0.01, pga=0.3).peak("disp")["absmax"]
     assert scaled == pytest.approx(m.simulate(ACC, 0.01, pga=0.3).peak("disp")["absmax"], rel=1e-9)
+
+
+def test_a_complex_record_is_refused_not_cut_to_its_real_part():
+    """NumPy's ComplexWarning reached the terminal and the imaginary part was dropped (red team)."""
+    import warnings
+    import generator as b
+    from generator.errors import IntegrationError
+    m = b.load(SDOF)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(IntegrationError, match="real numbers"):
+            m.simulate(ACC.astype(complex), 0.01)
+        with pytest.raises(IntegrationError, match="real numbers"):
+            m.simulate(ACC.astype(complex), 0.01, allow_implausible=True)

@@ -679,6 +679,9 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
     ``opts.max_output_bytes``; Interrupted on Ctrl-C.
     """
     d = cm.dims
+    if np.iscomplexobj(acc) or (isinstance(acc, np.ndarray) and acc.dtype.kind not in "biuf"):
+        raise IntegrationError(f"{cm.name}: the record must be real numbers (m/s^2), got an array of "
+                               f"{np.asarray(acc).dtype}")      # complex: NumPy dropped the imaginary part
     acc = np.ascontiguousarray(acc, dtype=float)
     if acc.ndim == 1:
         acc = acc[:, None]
