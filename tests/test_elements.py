@@ -615,7 +615,11 @@ def test_an_active_side_as_stiff_as_the_passive_logs_no_switch_and_runs_as_a_kel
                  "backfill.restoring", "backfill.damping", "energy.dissipated"):
         for key in ("max", "min"):
             a, b = r1.peak(name)[key], rk.peak(name)[key]
-            assert a == pytest.approx(b, rel=1e-9, abs=1e-12), (name, key, a, b)    # measured 0 (bit-equal)
+            # the states and events are bit-equal (measured 0); a Kelvin law's force parts are flagged linear
+            # (their peaks come from the cubic Hermite across a step) while the backfill's piecewise ones are
+            # sampled at the scan points: their peaks differ at the integrator tolerance (measured 1.5e-6)
+            tol = 1e-9 if name in ("deck", "abut", "joint.deformation") else 2e-5
+            assert a == pytest.approx(b, rel=tol, abs=1e-12), (name, key, a, b)
     # a run-time ratio below 1 switches again (no rebuild), and the switch changes the response
     r5 = lin.simulate(_ACC11, 0.01, params={"ra": 0.5})
     assert r5.events.get("backfill.active", 0) > 5 and r5.events.get("backfill.passive", 0) > 5   # measured 35/35
