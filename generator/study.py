@@ -80,15 +80,53 @@ class StudySpec:
     params: dict = field(default_factory=dict)      # run-time parameter overrides {name: value}, every variant
     models: dict = field(default_factory=dict)      # variant -> {"lib": path, "metadata": dict}, set by the runner
     file_sha256: str = ""       # of the study-file bytes this spec was parsed from (provenance)
+    topology_data: tuple | None = field(default=None, repr=False)
+    """(path, bytes) of the topology as read once (by :func:`load_study`, or on first use by
+    :func:`topology_bytes`): the variants check, the models, the derived topologies and the
+    provenance all use these bytes, so a FIFO or a file rewritten meanwhile cannot mix two."""
 
     def to_dict(self) -> dict:
         d = dict(self.__dict__)
         d.pop("file_sha256", None)
+        d.pop("topology_data", None)
         return d
 
 
+def topology_bytes(spec: "StudySpec") -> bytes:
+    """The bytes of ``spec.topology``, read once per path (a spec whose topology was replaced,
+    e.g. by a derived copy, reads the new file once)."""
+    td = spec.topology_data
+    if td is None or td[0] != spec.topology:
+        from .source import read_source_bytes
+        spec.topology_data = td = (spec.topology, read_source_bytes(spec.topology))
+    return td[1]
+
+
+def topology_toml(spec: "StudySpec") -> dict:
+    """The parsed topology of ``spec`` (from :func:`topology_bytes`)."""
+    from .source import read_toml as _read
+    return _read(spec.topology, topology_bytes(spec))[0]
+
+
+def as_given(path: str | Path, base: str | Path | None = None) -> Path:
+    """An absolute path of ``path`` (relative to ``base``): resolved when it names a regular file
+    or folder, else kept as given (``/dev/stdin``, ``/dev/fd/3``, ``/proc/self/fd/0`` resolve to
+    ``pipe:[...]``, a name that does not exist)."""
+    q = Path(path)
+    if base is not None and not q.is_absolute():
+        q = Path(base) / q
+    try:
+        r = q.resolve()
+        if r.is_file() or r.is_dir():
+            return r
+    except OSError:
+        pass
+    return Path(os.path.abspath(q))
+
+
 MAX_LEVEL = MAX_PGA      # g: no study level above this is an earthquake (constants.MAX_PGA)
-MAX_RECORDS = 100_000    # records per level
+MIN_LEVEL = 1e-3         # g: a study level below this is no earthquake (a unit mistake: cm/s^2 or m/s^2 for g)
+from .motions.cli import MAX_COUNT as MAX_RECORDS     # noqa: E402 records per level: that of `motions --count`
 
 
 def _check_number(src, key: str, v, kind: str) -> None:
@@ -148,13 +186,17 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
         raise src.error("study.outputs", f"'{dup}' is listed twice (each output is one column of the tables)")
     for v in st.get("variants") or []:
         _check_name(src, "study.variants", v)
-    topo = (p.parent / st["topology"]).resolve()
+    if not isinstance(st["topology"], str) or not st["topology"]:
+        raise src.error("study.topology", f"expected the path of a topology file, got {st['topology']!r}")
+    topo = as_given(st["topology"], p.parent)
     if not topo.exists():
         raise src.error("study.topology", f"topology file '{st['topology']}' not found")
     levels = st["levels"]
     if not (isinstance(levels, list) and levels and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                        and math.isfinite(v) and 0 < v <= MAX_LEVEL for v in levels)):
-        raise src.error("study.levels", f"expected a non-empty list of PGA values (g) in (0, {MAX_LEVEL:g}]")
+                                                        and math.isfinite(v) and MIN_LEVEL <= v <= MAX_LEVEL
+                                                        for v in levels)):
+        raise src.error("study.levels", f"expected a non-empty list of PGA values (g) in [{MIN_LEVEL:g}, "
+                                        f"{MAX_LEVEL:g}], got {levels!r}")
     if len(set(levels)) != len(levels):
         raise src.error("study.levels", "a level is listed twice")
     scaling = st.get("scaling", "pga")
@@ -213,7 +255,9 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
         if not (isinstance(h["record"], int) and h["record"] >= 1 and (n_rec is None or h["record"] <= n_rec)):
             raise src.error(f"histories[{i}].record", f"{h['record']!r} is not a record number (1 to {n_rec})")
     from . import topology
-    tdata, _ = topology.read_toml(topo)
+    from .source import read_source_bytes
+    topo_data = read_source_bytes(topo)       # once: the variants checked here and the models built are one file
+    tdata, _ = topology.read_toml(topo, topo_data)
     known = topology.variants_of(tdata)
     variants = st.get("variants") or [None]
     for v in variants:
@@ -222,7 +266,8 @@ def load_study(path: str | Path, overrides: dict | None = None) -> StudySpec:
     spec = StudySpec(name=str(st["name"]), topology=str(topo), variants=variants, levels=[float(v) for v in levels],
                      scaling=scaling, outputs=list(st["outputs"]), records=dict(rec), integrator=dict(integ),
                      fit=stt.get("fit", "moments"), probability=float(stt.get("probability", 0.9)), limits=limits,
-                     histories=hist, file=str(p.resolve()), file_sha256=src.sha256)
+                     histories=hist, file=str(as_given(p)), file_sha256=src.sha256,
+                     topology_data=(str(topo), topo_data))
     if rec.get("source") == "folder":
         spec.records["path"] = str((p.parent / rec["path"]).resolve())
     for k, v in (overrides or {}).items():
@@ -402,16 +447,40 @@ records (any case), not the checksums (``*.sha256``), READMEs or plots beside th
 
 def folder_records(spec: StudySpec) -> list[str]:
     """The record files of a folder-source study, sorted: those matching ``records.pattern``,
-    or without one every ``*.txt``, ``*.AT2`` / ``*.at2`` file (:data:`RECORD_SUFFIXES`)."""
+    or without one every ``*.txt``, ``*.AT2`` / ``*.at2`` file (:data:`RECORD_SUFFIXES`).
+    A symbolic link to a regular file is a record the user put there (followed, wherever it
+    points); an entry that is no regular file (a FIFO, a device, a socket, a folder, a broken
+    link) is refused naming it (:func:`record_entry_problem`), never skipped silently."""
     folder = Path(spec.records["path"]).resolve()
     pat = spec.records.get("pattern")
     files = []
     for p in sorted(folder.glob(pat or "*")):
         if pat is None and p.suffix.lower() not in RECORD_SUFFIXES:
             continue
-        if p.is_file() and p.resolve().is_relative_to(folder):
-            files.append(str(p))
+        why = record_entry_problem(p)
+        if why:
+            raise RecordError(f"{p}: {why}")
+        files.append(str(p))
     return files
+
+
+def record_entry_problem(p: Path) -> str | None:
+    """Why the folder entry ``p`` cannot be a record file (read once, as a regular file), or
+    None: a link is followed to what it names."""
+    import stat
+    try:
+        mode = os.stat(p).st_mode
+    except FileNotFoundError:
+        return f"a broken symbolic link (to '{os.readlink(p)}')" if p.is_symlink() else "file not found"
+    except OSError as exc:
+        return f"cannot read: {exc.strerror or exc}"
+    if stat.S_ISREG(mode):
+        return None
+    kind = ("a folder" if stat.S_ISDIR(mode) else "a FIFO (named pipe)" if stat.S_ISFIFO(mode)
+            else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode)
+            else "not a regular file")
+    return (f"{kind}, not a record file: a folder source reads regular files only (remove it or narrow "
+            f"records.pattern)")
 
 
 def check_records(spec: StudySpec, files, models: dict) -> dict:
@@ -762,10 +831,23 @@ def _machine() -> dict:
 
 
 def _file_sha(path) -> str | None:
+    """sha256 of a regular file's bytes; None for a stream (``/dev/stdin``: reading it would
+    consume or wait for someone else's input) or a file that cannot be read."""
+    import stat
     try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return None
         return _sha(Path(path).read_bytes())
     except OSError:
         return None
+
+
+def _regular(path) -> bool:
+    import stat
+    try:
+        return stat.S_ISREG(os.stat(path).st_mode)
+    except OSError:
+        return True          # missing: reported as changed
 
 
 def _models_topology_sha(models: dict, spec: StudySpec) -> str | None:
@@ -774,7 +856,8 @@ def _models_topology_sha(models: dict, spec: StudySpec) -> str | None:
     for m in models.values():
         if m.get("topology_sha256"):
             return m["topology_sha256"]
-    return _file_sha(spec.topology)
+    return _sha(topology_bytes(spec))
+
 
 
 def _integrator(spec: StudySpec) -> dict:
@@ -789,9 +872,9 @@ def _build_models(spec: StudySpec, store: Path) -> dict:
     """Build every variant once here (workers load the libraries without deriving); returns
     variant -> model info with the model hash and the full parameter vector."""
     from .model import load_model
-    from .source import read_source_bytes, sha256_hex
+    from .source import sha256_hex
     models = {}
-    topo_bytes = read_source_bytes(spec.topology)     # read once: the models and the provenance share these bytes
+    topo_bytes = topology_bytes(spec)     # read once (load_study): the check, the models, the provenance share them
     topo_sha = sha256_hex(topo_bytes)
     known: set = set()
     for v in spec.variants:
@@ -1290,7 +1373,11 @@ def status(out: str | Path) -> tuple[str, bool]:
     lines.append(f"  running now: PID {pid}" if pid else "  no run in progress")
     for key, what in (("study_file", "study file"), ("topology", "topology file")):
         f = m.get(key)
-        if f and _file_sha(f) != m.get(f"{key}_sha256"):
+        if not f:
+            continue
+        if not _regular(f):
+            lines.append(f"  the {what} {f} is not a regular file (a pipe or device): not checked for changes")
+        elif _file_sha(f) != m.get(f"{key}_sha256"):
             lines.append(f"  the {what} {f} changed since the last run: --resume recomputes what it changes")
     for label, items in (("missing", missing), ("failed", failed), ("corrupt", corrupt)):
         for tid, why in items[:20]:
@@ -1560,14 +1647,16 @@ def edit_topology_data(data: dict, edits: dict) -> dict:
     return d
 
 
-def derived_topology(base: str | Path, edits: dict, folder: str | Path) -> str:
+def derived_topology(base: str | Path, edits: dict, folder: str | Path, base_bytes: bytes | None = None) -> str:
     """Write the topology ``base`` with ``edits`` (see :func:`edit_topology_data`) to
     ``folder/<name>_<hash>.toml`` (atomic; named by its content, so the same edits reuse the
-    same file and the same compiled model); returns its path. No edits: ``base`` itself."""
+    same file and the same compiled model); returns its path. No edits: ``base`` itself.
+    ``base_bytes``: the bytes of ``base`` as the study read them (:func:`topology_bytes`), so
+    the copy is edited from what the study checked, not from a second read of the file."""
     if not edits:
         return str(base)
     from . import topology
-    data, _ = topology.read_toml(base)
+    data, _ = topology.read_toml(base, base_bytes)
     text = f"# {Path(base).name} with {json.dumps(edits, sort_keys=True)}\n" + toml_dumps(edit_topology_data(data, edits))
     if tomllib.loads(text) != edit_topology_data(data, edits):
         raise StudyError(f"edits {edits} of {base} do not round-trip through TOML")

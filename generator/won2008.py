@@ -71,7 +71,7 @@ def apply_reading(spec: S.StudySpec, reading: dict, folder: Path) -> S.StudySpec
     ``folder``, named by content)."""
     spec.params = {**spec.params, **reading.get("params", {})}
     if reading.get("edits"):
-        spec.topology = S.derived_topology(spec.topology, reading["edits"], folder)
+        spec.topology = S.derived_topology(spec.topology, reading["edits"], folder, S.topology_bytes(spec))
     return spec
 
 

@@ -600,3 +600,144 @@ def test_a_record_edited_after_the_plan_is_not_analysed_as_the_planned_one(tmp_p
     assert summ["n_failed"] == 2 * 2 and summ["n_results"] == 2 * 2
     assert all("r1.txt" in f["record_file"] and "changed after the study was planned" in f["error"]
                for f in summ["failed"])
+
+
+# --------------------------------------------------------------------------- issue 21: one read of every input
+
+SDOF_TOPO = REPO / "examples" / "networks" / "sdof.toml"
+SDOF_STUDY = """
+[study]
+name = "sd"
+topology = "{topo}"
+levels = [{level}]
+outputs = ["disp"]
+
+[records]
+source = "{source}"
+{records}
+"""
+
+
+def _sdof_study(tmp_path, topo, name="sd.toml", level="0.2", source="simqke", records=None):
+    rec = records or "count = 1\nseed = 3\nduration = 4.0"
+    return write(tmp_path, name, SDOF_STUDY.format(topo=topo, level=level, source=source, records=rec))
+
+
+def _serve_fifo(path, contents):
+    """A writer thread serving ``contents`` one after the other, one per open of the FIFO."""
+    import threading
+
+    def serve():
+        for c in contents:
+            with open(path, "wb") as f:
+                f.write(c)
+            time.sleep(0.5)          # the reader sees EOF and closes before the next content is served
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    return t
+
+
+def _unblock_fifo(path):
+    """Let a writer blocked on opening the FIFO go (open it for reading, non-blocking)."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    time.sleep(0.2)
+    os.close(fd)
+
+
+def test_a_study_reads_its_topology_once(tmp_path):
+    """load_study read the topology for the variants check and _build_models read it again: a
+    FIFO serving the soft oscillator and then one 100x stiffer ran the stiffer one under the
+    study's check. Now the one read of load_study is used for the models and the provenance:
+    the peak equals that of the same study on a regular copy of the soft file (exactly), not the
+    stiff one (0.0014 m against 0.072 m: measured)."""
+    import hashlib
+    soft = SDOF_TOPO.read_bytes()
+    stiff = soft.replace(b"value = 3947.8417604357433", b"value = 394784.17604357433")
+    assert stiff != soft
+    regular = tmp_path / "regular"
+    regular.mkdir()
+    write(regular, "sdof.toml", soft.decode())
+    ref = study.run_study(study.load_study(_sdof_study(regular, regular / "sdof.toml")), tmp_path / "o_ref",
+                          workers=1, quiet=True)
+    write(regular, "stiff.toml", stiff.decode())
+    hard = study.run_study(study.load_study(_sdof_study(regular, regular / "stiff.toml", "st.toml")),
+                           tmp_path / "o_stiff", workers=1, quiet=True)
+    peak = lambda s: s["statistics"][0]["mean"]       # noqa: E731
+    assert peak(hard) < 0.05 * peak(ref)          # the two models differ (0.0014 m against 0.072 m)
+    fifo = tmp_path / "topo.toml"
+    os.mkfifo(fifo)
+    t = _serve_fifo(fifo, [soft, stiff])
+    try:
+        spec = study.load_study(_sdof_study(tmp_path, fifo))
+        summ = study.run_study(spec, tmp_path / "o_fifo", workers=1, quiet=True)
+    finally:
+        _unblock_fifo(fifo)
+        t.join(5)
+    assert peak(summ) == peak(ref)
+    assert summ["provenance"]["topology_sha256"] == hashlib.sha256(soft).hexdigest()
+    assert "topology_data" not in json.dumps(spec.to_dict(), default=str)      # the bytes are not spec data
+
+
+def test_a_study_topology_or_study_file_on_stdin(tmp_path):
+    """topology = "/dev/stdin" was refused 'not found' (it was resolved to 'pipe:[...]'); a study
+    file on stdin was reported by --status as '/proc/<pid>/fd/pipe:[...] changed'. Both run
+    now and give the peak of the regular files; --status names them as given."""
+    ref = study.run_study(study.load_study(_sdof_study(tmp_path, SDOF_TOPO, "ref.toml")), tmp_path / "o_ref",
+                          workers=1, quiet=True)["statistics"][0]["mean"]
+    s = _sdof_study(tmp_path, "/dev/stdin")
+    r = _run_cli(["study", str(s), "-o", str(tmp_path / "o1"), "-q", "--workers", "1"],
+                 input=SDOF_TOPO.read_text(), timeout=300)
+    assert r.returncode == 0, r.stderr
+    got = json.loads((tmp_path / "o1" / "summary.json").read_text())["statistics"][0]["mean"]
+    assert got == ref
+    r = _run_cli(["study", "/dev/stdin", "-o", str(tmp_path / "o2"), "-q", "--workers", "1"],
+                 input=_sdof_study(tmp_path, SDOF_TOPO, "x.toml").read_text(), timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "o2" / "summary.json").read_text())["statistics"][0]["mean"] == ref
+    for out, what in (("o1", "topology file"), ("o2", "study file")):
+        st = _run_cli(["study", "--status", str(tmp_path / out)], timeout=60)
+        assert "pipe:[" not in st.stdout and f"the {what} /dev/stdin is not a regular file" in st.stdout, st.stdout
+
+
+def test_folder_records_follow_links_and_refuse_fifos(tmp_path):
+    """A symlinked record outside the folder and a FIFO were dropped silently ('1 analyses').
+    A link to a regular file is read (2 records: the linked one gives the peak of the file it
+    names); a FIFO is refused naming it, before any analysis."""
+    from generator.motions import simqke, spectra
+    from generator.motions.records import write_text
+    recs = tmp_path / "fold"
+    recs.mkdir()
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    for d, seed in ((recs, 5), (other, 6)):
+        rec, _ = simqke.generate(spectra.moct2005(0.3), seed, simqke.SimqkeOptions(duration=4.0))
+        write_text(d / "a.txt" if d is recs else d / "b_real.txt", rec)
+    (recs / "b.txt").symlink_to(other / "b_real.txt")
+    s = _sdof_study(tmp_path, SDOF_TOPO, source="folder", records='path = "fold"')
+    spec = study.load_study(s)
+    assert [os.path.basename(f) for f in study.folder_records(spec)] == ["a.txt", "b.txt"]
+    summ = study.run_study(spec, tmp_path / "o", workers=1, quiet=True)
+    assert summ["n_results"] == 2
+    ref = study.run_study(study.load_study(_sdof_study(other, SDOF_TOPO, source="folder", records='path = "."')),
+                          tmp_path / "o2", workers=1, quiet=True)
+    peaks = sorted(r["peaks"]["disp"]["absmax"] for r in study.load_results(tmp_path / "o"))
+    assert ref["statistics"][0]["mean"] in peaks
+    os.mkfifo(recs / "c.txt")
+    r = _run_cli(["study", str(s), "-o", str(tmp_path / "o3"), "-q", "--workers", "1"], timeout=120)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert f"{recs / 'c.txt'}: a FIFO (named pipe), not a record file" in r.stderr
+    assert not (tmp_path / "o3" / "store").exists()
+
+
+@pytest.mark.parametrize("level,count,key", [("1e-9", 1, "study.levels"), ("0.2", 10001, "records.count")])
+def test_study_levels_and_counts_have_the_limits_of_motions(tmp_path, level, count, key):
+    """levels = [1e-9] was accepted (no earthquake; a unit mistake) and records.count took
+    100000 per level where `motions --count` stops at 10000: one constant now."""
+    s = _sdof_study(tmp_path, SDOF_TOPO, level=level, records=f"count = {count}\nseed = 3\nduration = 4.0")
+    with pytest.raises(Exception) as e:
+        study.load_study(s)
+    assert key in str(e.value) and "\n" not in str(e.value)
+    ok = _sdof_study(tmp_path, SDOF_TOPO, "ok.toml", level="1e-3", records="count = 10000\nseed = 3\nduration = 4.0")
+    assert study.load_study(ok).levels == [1e-3]
+    from generator.motions.cli import MAX_COUNT
+    assert study.MAX_RECORDS == MAX_COUNT == 10000 and study.MIN_LEVEL == 1e-3

@@ -11,6 +11,10 @@ from ..io import write_atomic
 from . import simqke, spectra
 from .records import read_record, write_text
 
+MAX_COUNT = 10_000
+"""records: the most ``bridgegen motions --count`` generates and a study's ``records.count``
+takes per level (one limit for both)."""
+
 
 def run_motions(a) -> int:
     spec = spectra.target(a.spectrum, a.pga, a.soil, a.damping)
