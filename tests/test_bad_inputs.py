@@ -343,7 +343,18 @@ FILE_ROWS = [  # (id, argv builder(tmp, record), fragment)
      "element 'backfill.A1': law abutment_siddharthan cannot be exported to OpenSees"),
     ("export-opensees-topology-missing", lambda t, r: ["export", "opensees", t / "none.toml", "-o", t / "m.py"],
      "none.toml"),
+    # issue 21 (fragility): unbounded counts ran into MemoryError (exit 3); a tiny law-set group was fitted
+    ("fragility-analyses-above-max", lambda t, r: ["fragility", CLASS, "-o", t / "fa", "--analyses", "1000000000000"],
+     "--analyses: at most 1,000,000"),
+    ("fragility-mc-above-max", lambda t, r: ["fragility", _w(t / "c.toml", CLASS.read_text().replace(
+        "mc = 20000", "mc = 100000000000")), "-o", t / "fa"], "key 'statistics.mc (line"),
+    ("fragility-duplicate-state", lambda t, r: ["fragility", _w(t / "c.toml", CLASS.read_text().replace(
+        'names = ["slight", "moderate"', 'names = ["slight", "slight"')), "-o", t / "fa"], "key 'damage_states.names (line"),
+    ("fragility-lawset-group-too-small", lambda t, r: ["fragility", _w(t / "c.toml", CLASS.read_text().replace(
+        'movable = "elast_exp"\nweight = 1.0', 'movable = "elast_exp"\nweight = 0.08')), "-o", t / "fa", "--analyses", "20"],
+     "key 'lawsets.elastomeric.weight'"),
 ]
+CLASS = REPO / "examples" / "class_msss" / "class.toml"
 
 
 def _d(path: Path) -> Path:
