@@ -373,10 +373,14 @@ def load_class(path: str | Path, data: dict | None = None, text: str = "") -> Fr
         pat = _str(src, "records.pattern", rec.get("pattern", "*"))
         if "/" in pat or ".." in pat:
             raise src.error("records.pattern", "a file pattern inside records.path (no '/' or '..')")
-        files = [str(p) for p in sorted(folder.glob(pat)) if p.is_file() and p.resolve().is_relative_to(folder)]
+        from .study import RECORD_SUFFIXES, record_entry_problem
+        files = [str(p) for p in sorted(folder.glob(pat))]
         if "pattern" not in rec:        # without a pattern: record files only (not checksums, READMEs)
-            from .study import RECORD_SUFFIXES
             files = [f for f in files if Path(f).suffix.lower() in RECORD_SUFFIXES]
+        for f in files:                 # a link to a file is followed; a FIFO or device is refused, never skipped
+            why = record_entry_problem(Path(f))
+            if why:
+                raise src.error("records.path", f"{f}: {why}")
         if not files:
             raise src.error("records.pattern", f"no record file matches '{pat}' in '{folder}'")
         fac = rec.get("factors", [1.0])

@@ -517,3 +517,30 @@ def test_an_empty_record_names_no_line_zero(tmp_path):
     with pytest.raises(RecordError) as ei:
         records.read_record(p)
     assert str(ei.value) == f"{p}: no data lines (time s, acceleration m/s^2)"
+
+
+def test_a_class_folder_follows_links_and_refuses_fifos(tmp_path):
+    """Fragility 'files' sources dropped a symlinked record and a FIFO without a word. A link to
+    a regular record is read (its samples, exactly); a FIFO is refused naming it and the key."""
+    import os
+    import tomllib
+    from generator import fragility as F
+    from generator.errors import BridgegenError
+    example = REPO / "examples" / "class_msss" / "class.toml"
+    recs, other = tmp_path / "recs", tmp_path / "other"
+    recs.mkdir()
+    other.mkdir()
+    _write(recs, "a.txt", _sine_text(2.0))
+    _write(other, "b_real.txt", _sine_text(3.0))
+    (recs / "b.txt").symlink_to(other / "b_real.txt")
+    d = tomllib.loads(example.read_text())
+    d["records"] = {"source": "files", "path": str(recs), "factors": [1.0]}
+    cls = F.load_class(tmp_path / "class.toml", d)
+    assert [f.rsplit("/", 1)[1] for f in cls.records["files"]] == ["a.txt", "b.txt"]
+    acc, _, _ = F._load_record(str(recs / "b.txt"), 1.0, False)
+    np.testing.assert_array_equal(acc, np.loadtxt(other / "b_real.txt")[:, 1])
+    os.mkfifo(recs / "c.txt")
+    with pytest.raises(BridgegenError) as e:
+        F.load_class(tmp_path / "class.toml", d)
+    msg = str(e.value)
+    assert "records.path" in msg and f"{recs / 'c.txt'}: a FIFO (named pipe), not a record file" in msg, msg
