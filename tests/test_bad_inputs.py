@@ -302,6 +302,9 @@ FILE_ROWS = [  # (id, argv builder(tmp, record), fragment)
     ("record-time-backwards", lambda t, r: ["simulate", SDOF, "--record",
                                             _w(t / "b.txt", "0 0\n0.02 1\n0.01 0\n0.03 1\n")], "b.txt"),
     ("record-nan", lambda t, r: ["simulate", SDOF, "--record", _w(t / "n.txt", "0 0\n0.01 nan\n0.02 0\n")], "n.txt"),
+    ("record-python-only-number",
+     lambda t, r: ["simulate", SDOF, "--record", _w(t / "u.txt", "0 0\n0.01 4_0\n0.02 0\n")],
+     "u.txt: line 2: expected numbers (time s, acceleration m/s^2), got '4_0'"),
     ("output-is-a-file", lambda t, r: ["simulate", SDOF, "--record", r, "-o", _w(t / "f", "")], "f"),
     ("motions-count-zero", lambda t, r: ["motions", "--pga", "0.3", "--count", "0", "-o", t / "m"], "--count"),
     ("motions-damping-beyond-a-spectrum", lambda t, r: ["motions", "--pga", "0.3", "--damping", "0.99", "-o", t / "m"],
@@ -407,6 +410,9 @@ STUDY_ROWS = [  # (id, edit of the study text, fragment) -- found by the red tea
     # issue 21 item 14: the rules of `bridgegen motions` (simqke.check_options) for study files too
     ("simqke-duration-huge", lambda s: re.sub(r"(?m)^duration = .*$", "duration = 1e6", s), "records.duration"),
     ("simqke-dt-coarse", lambda s: re.sub(r"(?m)^dt = 0.01$", "dt = 0.5", s), "records.dt"),
+    # issue 21 follow-up: a level of no earthquake; records.count above the 10000 of `motions --count`
+    ("level-tiny", lambda s: re.sub(r"(?m)^levels = .*$", "levels = [1e-9]", s), "study.levels"),
+    ("count-above-motions", lambda s: re.sub(r"(?m)^count = .*$", "count = 10001", s), "records.count"),
 ]
 
 
