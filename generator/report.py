@@ -126,6 +126,8 @@ def peaks_series(table: dict, outputs: list[str], stat: str = "gumbel90", base: 
         ns = sorted({int(c["n"]) for c in cells if c and c.get("n") is not None})
         n_s = (f"{ns[0]}" if len(ns) == 1 else f"{ns[0]}-{ns[-1]}") if ns else "0"
         use, note = "mean", f"; no Gumbel fit: n = {n_s} < {MIN_FIT_RECORDS}"
+    elif stat != "mean" and any(c and not np.isfinite(val(c, stat)) for c in cells):
+        note = f"; gaps: cells of n < {MIN_FIT_RECORDS} records or none"
     series = {o: {(base if v is None else str(v)): (list(pgas), [val(table.get((v, g, o)), use) for g in pgas])
                   for v in variants} for o in outputs}
     return {"series": series, "stat": use, "note": note}
