@@ -1215,7 +1215,10 @@ def check_group_counts(fc: FragilityClass, n: int, option: str = "--analyses") -
     and its PSDMs were fitted from n = 3 with tight bootstrap bands; weight 0.08 ran every
     analysis, then stopped naming no key). One TopologyError naming lawsets.<name>.weight."""
     if n < MIN_ANALYSES:
-        raise StudyError(f"{option}: at least {MIN_ANALYSES} analyses are needed for the PSDM fits, got {n}")
+        msg = f"at least {MIN_ANALYSES} analyses are needed for the PSDM fits, got {n}"
+        if option.startswith("analysis."):          # a class key: name the file and the key
+            raise TopologyError(msg, fc.file, option)
+        raise StudyError(f"{option}: {msg}")
     gs = groups_of(fc)
     if gs == [None] or len(gs) == 1:
         return
