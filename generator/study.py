@@ -563,8 +563,13 @@ def _model(minfo: dict):
         mf = Path(minfo["metadata_file"])
         if Path(minfo["lib"]).exists() and mf.exists():
             _MODELS[key] = load_prebuilt(minfo["lib"], json.loads(mf.read_text()))
-        else:
-            _MODELS[key] = load_model(minfo["topology"], minfo["variant"])
+        else:           # the bytes must be those the runner built from (a FIFO or an edited file is not)
+            from .source import read_source_bytes, sha256_hex
+            data = read_source_bytes(minfo["topology"])
+            if minfo.get("topology_sha256") and sha256_hex(data) != minfo["topology_sha256"]:
+                raise StudyError(f"{minfo['topology']}: the topology changed since the study built its models "
+                                 f"(or is a stream that cannot be read again): rerun the study")
+            _MODELS[key] = load_model(minfo["topology"], minfo["variant"], data=data)
     return _MODELS[key]
 
 

@@ -741,3 +741,20 @@ def test_study_levels_and_counts_have_the_limits_of_motions(tmp_path, level, cou
     assert study.load_study(ok).levels == [1e-3]
     from generator.motions.cli import MAX_COUNT
     assert study.MAX_RECORDS == MAX_COUNT == 10000 and study.MIN_LEVEL == 1e-3
+
+
+def test_a_worker_deriving_its_model_checks_the_topology_bytes(tmp_path):
+    """A worker that cannot reach the runner's library derives the model itself: it read the
+    topology again, unchecked (a file edited meanwhile gave another model under the study's
+    hash). Now the bytes must have the sha256 the runner built from."""
+    import hashlib
+    topo = tmp_path / "sdof.toml"
+    topo.write_bytes(SDOF_TOPO.read_bytes())
+    minfo = {"lib": str(tmp_path / "missing.so"), "metadata_file": str(tmp_path / "missing.json"),
+             "metadata_sha256": "x" * 64, "topology": str(topo), "variant": None,
+             "topology_sha256": hashlib.sha256(SDOF_TOPO.read_bytes()).hexdigest()}
+    cm = study._model(minfo)
+    assert cm.defaults()["k"] == 3947.8417604357433
+    topo.write_text(SDOF_TOPO.read_text().replace("3947.8417604357433", "394784.17604357433"))
+    with pytest.raises(StudyError, match="the topology changed since the study built its models"):
+        study._model({**minfo, "metadata_sha256": "y" * 64})
