@@ -1231,7 +1231,8 @@ def check_group_counts(fc: FragilityClass, n: int, option: str = "--analyses") -
         more = "".join(f"; '{g2}' gets {k2}" for k2, g2 in few[1:])
         raise TopologyError(f"law set '{g}' gets {k} of the {n} analyses{more}, below the {MIN_ANALYSES} each law "
                             f"set's demand models need (its capacities differ, so it is fitted on its own): raise "
-                            f"{option} or lawsets.{g}.weight", fc.file, f"lawsets.{g}.weight")
+                            f"{option} or lawsets.{g}.weight", fc.file,
+                            Source(fc.file, fc.text).error(f"lawsets.{g}.weight", "").key)
 
 
 def analyse(fc: FragilityClass, results: list[dict], group: str | None = None, im_name: str | None = None) -> dict:
