@@ -355,7 +355,7 @@ FILE_ROWS = [  # (id, argv builder(tmp, record), fragment)
         'names = ["slight", "moderate"', 'names = ["slight", "slight"')), "-o", t / "fa"], "key 'damage_states.names (line"),
     ("fragility-lawset-group-too-small", lambda t, r: ["fragility", _w(t / "c.toml", CLASS.read_text().replace(
         'movable = "elast_exp"\nweight = 1.0', 'movable = "elast_exp"\nweight = 0.08')), "-o", t / "fa", "--analyses", "20"],
-     "key 'lawsets.elastomeric.weight'"),
+     "key 'lawsets.elastomeric.weight (line"),
     ("fragility-class-count-below-min", lambda t, r: ["fragility", _w(t / "c.toml", CLASS.read_text().replace(
         "count = 2000", "count = 5")), "-o", t / "fa"], "c.toml: key 'analysis.count': at least 10 analyses"),
 ]
