@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from . import defaults
+from .constants import MAX_RECORD_COUNT
 from .errors import BridgegenError, Interrupted, TopologyError
 from .expr import ExprError, name_problem, parse_float
 
@@ -462,7 +463,8 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
                    help="the target design spectrum (Korean MOCT 2005, Eurocode 8 type 1 or 2, ASCE 7)")
     p.add_argument("--soil", default="I", help="site class of the spectrum (MOCT 2005: I-IV; EC8: A-E; ASCE 7: A-E)")
     p.add_argument("--pga", type=_pga, required=True, help="peak ground acceleration (g)")
-    p.add_argument("--count", type=_count(1, 10000), default=10, help="number of records (at most 10000)")
+    p.add_argument("--count", type=_count(1, MAX_RECORD_COUNT), default=10,
+                   help=f"number of records (at most {MAX_RECORD_COUNT})")
     p.add_argument("--seed", type=_count(0), default=1, help="random seed")
     p.add_argument("--duration", type=_number("positive"), default=20.0, help="record duration (s)")
     p.add_argument("--dt", type=_number("positive"), default=0.01, help="record time step (s)")

@@ -10,3 +10,4 @@ MAX_PGA = 5.0         # g: no target PGA above this is an earthquake (the larges
                       # a larger one is taken for a unit slip (m/s^2 or gal given as g) and refused
 G_STANDARD = 9.80665  # m/s^2
 AASHTO_SEISMIC_FACTOR = 1.5   # the seat required in seismic zones 2-4: 150 % of N (AASHTO LRFD 4.7.4.4)
+MAX_RECORD_COUNT = 10_000     # records: the most `motions --count` generates and a study's records.count per level

@@ -11,7 +11,9 @@ from ..io import write_atomic
 from . import simqke, spectra
 from .records import read_record, write_text
 
-MAX_COUNT = 10_000
+from ..constants import MAX_RECORD_COUNT
+
+MAX_COUNT = MAX_RECORD_COUNT
 """records: the most ``bridgegen motions --count`` generates and a study's ``records.count``
 takes per level (one limit for both)."""
 
