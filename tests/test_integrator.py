@@ -439,8 +439,16 @@ def test_integrator_defaults_have_one_home(osc):
     assert (o.max_steps, o.hmax, o.out_dt, o.max_wall, o.h_floor, o.energy_err) == \
         (py.max_steps, py.hmax, py.out_dt, py.max_wall, py.h_floor, 1)
     assert (py.rtol, py.dt, resolved_atol(py)) == (1e-6, 2e-5, 1e-8)      # the documented values
+    # the CLI leaves --dt/--rtol unset (an option of the other method is refused, issue 21) and
+    # cmd_simulate fills them from the same defaults; its help states them
     a = parser().parse_args(["simulate", "x.toml", "--record", "r.txt"])
-    assert (a.method, a.dt, a.rtol, a.atol) == (py.method, py.dt, py.rtol, None)
+    assert (a.method, a.dt, a.rtol, a.atol) == (py.method, None, None, None)
+    import inspect as _inspect
+    from generator import cli
+    src = _inspect.getsource(cli.cmd_simulate)
+    assert "defaults.RK4_DT if a.dt is None" in src and "defaults.RTOL if a.rtol is None" in src
+    helps = {x.dest: x.help for x in parser()._subparsers._group_actions[0].choices["simulate"]._actions}
+    assert f"default {py.dt:g}" in helps["dt"] and f"default {py.rtol:g}" in helps["rtol"]
 
 
 def test_an_event_cascade_names_the_element_events_not_stiffness():

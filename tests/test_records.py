@@ -405,7 +405,8 @@ def test_every_entry_point_applies_the_rules_and_takes_the_override(tmp_path, ca
     assert rc == 2 and len(err.splitlines()) == 1 and "recs/cm.txt: peak acceleration 294 m/s^2" in err, err
     f.write_text(study + "allow_implausible = true\n")
     rc, err = _cli(["study", f, "-o", tmp_path / "out2", "-q"], capsys)
-    assert rc == 0, err
+    failed = [x.read_text() for x in (tmp_path / "out2" / "store" / "failed").glob("*.json")]
+    assert rc == 0, (err, failed)
     assert len(list((tmp_path / "out2" / "store" / "results").glob("*.json"))) == 1
     f.write_text(study + 'allow_implausible = "yes"\n')
     rc, err = _cli(["study", f, "-o", tmp_path / "out3", "-q"], capsys)
