@@ -162,9 +162,10 @@ def load_model(path: str | Path, variant: str | None = None, backend: str = "c",
         raise TopologyError(f"unknown backend {backend!r} (c or casadi)", str(path), "backend")
     text = read_source_bytes(path) if data is None else bytes(data)
     key = input_key(text, variant, backend, energy)
+    memo_key = ("input", key, str(_build.cache_root()))    # a model of another cache is not this cache's
     sha = sha256_hex(text)
-    if cached and ("input", key) in _MEMO:
-        return _MEMO[("input", key)]
+    if cached and memo_key in _MEMO:
+        return _MEMO[memo_key]
     entry = _entry_path(key)
     if cached and entry.exists():
         try:
@@ -173,7 +174,7 @@ def load_model(path: str | Path, variant: str | None = None, backend: str = "c",
                 cm = open_prebuilt(rec["library"], rec["metadata"], backend)
                 cm.timings.setdefault("cache_hit_s", time.perf_counter() - t0)
                 cm = cm.with_source(sha)
-                _MEMO[("input", key)] = cm
+                _MEMO[memo_key] = cm
                 return cm
         except (OSError, ValueError, KeyError, TypeError, BuildError):
             pass        # unreadable, stale or its library is gone: rebuild below
@@ -189,5 +190,5 @@ def load_model(path: str | Path, variant: str | None = None, backend: str = "c",
     write_atomic(entry, json.dumps({"key": key, "library": str(cm.path), "backend": backend,
                                     "source": str(path), "source_sha256": sha,
                                     "metadata": cm.ir.metadata()}) + "\n")
-    _MEMO[("input", key)] = cm
+    _MEMO[memo_key] = cm
     return cm

@@ -322,7 +322,8 @@ def _defaults(spec: S.StudySpec, fs: list[Factor]) -> dict | None:
     for v in spec.variants:
         from .source import sha256_hex
         data = S.topology_bytes(spec)       # once: the memo key and the model from the same bytes
-        key = (sha256_hex(data), str(v))
+        from . import build as _build
+        key = (sha256_hex(data), str(v), str(_build.cache_root()))
         cm = S._BUILT.get(key) or load_model(spec.topology, v, data=data)
         S._BUILT[key] = cm
         d[str(v)] = cm.defaults()

@@ -883,7 +883,10 @@ def _build_models(spec: StudySpec, store: Path) -> dict:
     topo_sha = sha256_hex(topo_bytes)
     known: set = set()
     for v in spec.variants:
-        key = (topo_sha, str(v))        # a topology is one file: same bytes, same model (once per process)
+        # a topology is one file: same bytes, same model (once per process), in the cache now in force
+        # (a library of another BRIDGEGEN_CACHE is refused by the workers' load)
+        from . import build as _build
+        key = (topo_sha, str(v), str(_build.cache_root()))
         cm = _BUILT.get(key)
         if cm is None or not Path(cm.path).exists():
             cm = _BUILT[key] = load_model(spec.topology, v, data=topo_bytes)
