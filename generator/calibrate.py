@@ -379,17 +379,8 @@ def write_report(rep: dict, out: Path) -> None:
     write_atomic(Path(out) / "calibration.md", "\n".join(md) + "\n")
 
 
-def _workers(text: str) -> int:
-    from .cli import _count
-    return _count(1, 4096)(text)
-
-
-def _whole(lo: int, hi: int):
-    from .cli import _count
-    return _count(lo, hi)
-
-
 def add_cli(subparsers) -> None:
+    from .cli import MAX_WORKERS, _count
     p = subparsers.add_parser("calibrate", help="fit bounded unknown parameters to published tables (log-ratio least "
                               "squares), validate on the cells not fitted")
     p.add_argument("study", help="the study TOML file whose unknowns are fitted")
@@ -399,9 +390,9 @@ def add_cli(subparsers) -> None:
                    "won2008 tables for the won2008 study")
     p.add_argument("--reading", help="a won2008 reading applied to the study first (readings.toml)")
     p.add_argument("-o", "--output", required=True, help="the output folder (calibration.md, store/)")
-    p.add_argument("--workers", type=_workers, help="worker processes (default: the CPU count)")
+    p.add_argument("--workers", type=_count(1, MAX_WORKERS), help="worker processes (default: the CPU count)")
     p.add_argument("--iterations", type=int, default=40, help="largest number of objective evaluations")
-    p.add_argument("--bootstrap", type=_whole(0, 100_000), default=200,
+    p.add_argument("--bootstrap", type=_count(0, 100_000), default=200,
                    help="bootstrap resamples of the fitted values (0: none; default 200)")
     p.add_argument("--optimizer", choices=["auto", "scipy", "builtin"], default="auto",
                    help="Nelder-Mead of SciPy (auto: when installed) or the built-in one")

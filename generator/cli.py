@@ -115,6 +115,9 @@ def _target_damping(text: str) -> float:
     return v
 
 
+MAX_WORKERS = 4096      # worker processes any command may start
+
+
 def _count(minimum: int, maximum: int | None = None):
     def conv(text: str) -> int:
         if not re.fullmatch(r"\s*[+-]?[0-9]+\s*", text):      # ASCII digits only (int() reads '٣')

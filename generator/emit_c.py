@@ -411,7 +411,7 @@ def write_folder(files: dict[str, str], out: Path) -> list[Path]:
     existing folder each file is written atomically."""
     import os
     import shutil
-    from .io import make_locked_tempdir, remove_abandoned
+    from .io import _umask as io_umask, make_locked_tempdir, remove_abandoned
     out = Path(out)
     if os.path.lexists(out):
         written = []
@@ -432,7 +432,7 @@ def write_folder(files: dict[str, str], out: Path) -> list[Path]:
                 write_atomic(part / rel, files[rel])
             except OSError as exc:      # named by the file the user asked for, not the temporary folder
                 raise OSError(exc.errno, exc.strerror or str(exc), str(out / rel)) from None
-        os.chmod(part, 0o777 & ~_umask())
+        os.chmod(part, 0o777 & ~io_umask())
         os.rename(part, out)
     except BaseException:
         shutil.rmtree(part, ignore_errors=True)
@@ -441,9 +441,3 @@ def write_folder(files: dict[str, str], out: Path) -> list[Path]:
         os.close(fd)
     return [out / rel for rel in sorted(files)]
 
-
-def _umask() -> int:
-    import os
-    old = os.umask(0o022)
-    os.umask(old)
-    return old

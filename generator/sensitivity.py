@@ -517,17 +517,8 @@ def _tornado_figure(fs: list, path: Path) -> None:
 # command line
 # ---------------------------------------------------------------------------------------
 
-def _workers(text: str) -> int:
-    from .cli import _count
-    return _count(1, 4096)(text)
-
-
-def _whole(lo: int, hi: int):
-    from .cli import _count
-    return _count(lo, hi)
-
-
 def add_cli(subparsers) -> None:
+    from .cli import MAX_WORKERS, _count
     p = subparsers.add_parser("sensitivity", help="effect of parameters, law options, law replacements and record "
                               "seeds on a study's tables (tornado, elasticities, conclusions that flip)")
     p.add_argument("study", help="the base study TOML file whose tables the factors change")
@@ -538,7 +529,7 @@ def add_cli(subparsers) -> None:
                    help="one factor at a time (default), full factorial, or Latin hypercube")
     p.add_argument("--samples", type=int, default=8, help="points of a Latin-hypercube design")
     p.add_argument("--seed", type=int, default=1, help="seed of the Latin-hypercube design")
-    p.add_argument("--workers", type=_workers, help="worker processes (default: the CPU count)")
+    p.add_argument("--workers", type=_count(1, MAX_WORKERS), help="worker processes (default: the CPU count)")
     p.add_argument("--reading", help="a won2008 reading applied to the base study (readings.toml)")
     p.add_argument("--no-paper", action="store_true", help="no comparison with the paper even for won2008")
     p.set_defaults(fn=run_cli)

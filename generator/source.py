@@ -114,19 +114,17 @@ def read_source_bytes(path: str | Path, limit: int = TOML_LIMIT, what: str = "TO
     or an endless stream is refused with a TopologyError naming the file and the limit). Every
     consumer (the model-cache key, the build, the provenance) works from these bytes, so a
     file edited or served differently between two reads cannot mix two models."""
+    from .io import InputTooLarge, read_bounded
     try:
-        with open(path, "rb") as f:
-            data = f.read(limit + 1)
+        return read_bounded(path, limit, f"a {what}")
+    except InputTooLarge as exc:
+        raise TopologyError(str(exc).split(": ", 1)[1], str(path)) from None
     except FileNotFoundError:
         raise TopologyError("file not found", str(path)) from None
     except IsADirectoryError:
         raise TopologyError(f"is a folder, not a {what}", str(path)) from None
     except OSError as exc:
         raise TopologyError(f"cannot read file: {exc.strerror or exc}", str(path)) from None
-    if len(data) > limit:
-        raise TopologyError(f"larger than {limit // 2**20} MiB: is this a {what}? (bridgegen reads at most "
-                            f"{limit} bytes of it)", str(path))
-    return data
 
 
 def sha256_hex(data: bytes) -> str:
