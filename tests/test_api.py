@@ -330,7 +330,8 @@ def test_run_many_labels_are_distinct_and_uncut(tmp_path):
     assert len(set(labels)) == 5
     assert labels[1] == str(f2) and len(labels[1]) > 128
     assert labels[0] == f"{f1} #0" and labels[3] == f"{f1} #3" and labels[4] == "array[4]"
-    assert res["disp"][1] == pytest.approx(2.0 * res["disp"][0], rel=1e-9)    # linear model: measured 1e-15
+    # linear model; the DOPRI5 steps differ with the scale (atol): measured 1.1e-11
+    assert res["disp"][1] == pytest.approx(2.0 * res["disp"][0], rel=1e-10)
 
 
 def test_arrays_and_records_meet_the_same_plausibility_rules_as_files():
@@ -349,9 +350,9 @@ def test_arrays_and_records_meet_the_same_plausibility_rules_as_files():
         m.simulate(ACC, 10.0)
     base = m.simulate(ACC, 0.01).peak("disp")["absmax"]
     big = m.simulate(100 * ACC, 0.01, allow_implausible=True).peak("disp")["absmax"]
-    assert big == pytest.approx(100 * base, rel=1e-9)       # measured 1e-15 (linear)
+    assert big == pytest.approx(100 * base, rel=4e-11)      # linear; steps differ with the scale: measured 3.6e-12
     scaled = m.simulate(100 * ACC, 0.01, pga=0.3).peak("disp")["absmax"]
-    assert scaled == pytest.approx(m.simulate(ACC, 0.01, pga=0.3).peak("disp")["absmax"], rel=1e-9)
+    assert scaled == pytest.approx(m.simulate(ACC, 0.01, pga=0.3).peak("disp")["absmax"], rel=1e-14)     # the same scaled record: measured 8.9e-16
 
 
 def test_a_complex_record_is_refused_not_cut_to_its_real_part():
