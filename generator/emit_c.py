@@ -364,7 +364,7 @@ def environment() -> jinja2.Environment:
 # The uniformity rule of generator/motions/records.py (_uniform, _read_text_fast): a step may
 # differ from the first by STEP_REL_TOL dt + STEP_ABS_TOL s. tests/test_emit.py checks that the
 # driver and the Python reader accept and refuse the same records at this boundary.
-STEP_REL_TOL, STEP_ABS_TOL = 1e-6, 1e-9
+from .motions.records import STEP_ABS_TOL, STEP_REL_TOL  # noqa: E402  (one home: the record reader)
 
 
 def driver_constants() -> dict[str, str]:

@@ -147,6 +147,14 @@ def variables(meta: dict, kind: str, fmi: int = 2) -> tuple[list[dict], dict, di
                               description="event indicator: the guard in the current mode (1 while disarmed)"))
     add(name="events", vr=0 if fmi == 2 else vr["events"], type="Integer" if fmi == 2 else "Int32",
         description="events (changes of mode) so far", causality="local", variability="discrete", initial="calculated")
+    seen: dict[str, int] = {}
+    for v in var:
+        seen[v["name"]] = seen.get(v["name"], 0) + 1
+    twice = sorted(k for k, c in seen.items() if c > 1)
+    if twice:   # the FMU's own names (time, events, solver.rtol, state.*, mode.*) beside the model's
+        raise TopologyError(f"'{twice[0]}' names two FMU variables (a model output, parameter or input and one the "
+                            f"FMU adds: time, events, solver.rtol, state.<x>, mode.<element>): rename it in the "
+                            f"topology", meta.get("name"), twice[0])
     structure = {"outputs": out_idx, "derivatives": der_idx, "indicators": ind_vr,
                  "initial": sorted(out_idx + (state_idx + der_idx if kind == "me" else []))}
     return var, vr, structure

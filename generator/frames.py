@@ -201,7 +201,13 @@ def _frame_of(obj, what="series"):
         return to_dataframe(obj, what)
     if isinstance(obj, np.ndarray) and obj.dtype.names:
         return PeakTable(obj).to_pandas()
-    return obj
+    import pandas as pd
+    if isinstance(obj, pd.DataFrame):
+        return obj
+    from .errors import TopologyError
+    what_it_is = f"'{obj}' is not a study folder" if isinstance(obj, (str, Path)) else f"a {type(obj).__name__}"
+    raise TopologyError(f"{what_it_is}: give a Result, a run_many table, a study folder or a pandas DataFrame",
+                        None, "frames")
 
 
 def to_parquet(obj, path, what: str = "series") -> None:

@@ -121,8 +121,8 @@ class InputTooLarge(Exception):
     def __init__(self, path: str, limit: int, what: str):
         self.path, self.limit, self.what = str(path), int(limit), what
         size = f"{limit / 2**20:g} MiB" if limit >= 2**20 else f"{limit} bytes"
-        super().__init__(f"{path}: larger than {size}, the limit for {what} (an endless stream such as "
-                         f"/dev/zero, or not {what}?)")
+        self.reason = f"larger than {size}, the limit for {what} (an endless stream such as /dev/zero, or not {what}?)"
+        super().__init__(f"{path}: {self.reason}")
 
 
 def read_bounded(path: str | Path, limit: int, what: str) -> bytes:

@@ -61,7 +61,8 @@ NEWTON_FD = 1e-6              # theta of the zero-start guard's rate (BG_NEWTON_
 SIGN_DT = 1e-9                # s (BG_SIGN_DT)
 SIGN_ULPS = 64.0              # (BG_SIGN_ULPS)
 SIGN_FD = 1e-6                # (BG_SIGN_FD)
-ILLINOIS_MAXIT = 200
+ILLINOIS_MAXIT = 100          # (BG_ILLINOIS_MAXIT)
+ILLINOIS_TOL_MIN = 1e-15      # smallest theta tolerance (BG_ILLINOIS_TOL_MIN)
 EPS = np.finfo(float).eps
 
 
@@ -283,7 +284,7 @@ def integrate(cm, acc, dt_rec: float, p, opts, sample=None, x0=None, d0=None, t0
         import scipy.integrate as si
     except ImportError as e:      # pragma: no cover - scipy is a dependency of the test extra
         raise IntegrationError(f"method '{opts.method}' needs scipy (pip install scipy): {e}") from None
-    from .runtime import Result, check_options, resolved_atol, _check_modes
+    from .runtime import Result, _check_modes, _check_t0, check_options, resolved_atol
     from . import defaults
     name = solver_name(opts.method)
     dims = cm.dims
@@ -300,8 +301,11 @@ def integrate(cm, acc, dt_rec: float, p, opts, sample=None, x0=None, d0=None, t0
         raise IntegrationError(f"{cm.name}: non-finite ground acceleration")
     dt_rec = float(dt_rec)
     n = acc.shape[0]
+    if n < 2 and opts.duration is None:         # the native path's rules (runtime.integrate)
+        raise IntegrationError(f"{cm.name}: a record needs at least 2 samples, got {n}")
     duration = opts.duration if opts.duration is not None else (n - 1) * dt_rec
     check_options(opts, duration)
+    _check_t0(cm, t0, dt_rec, duration)
     names = cm.output_names
     sample = list(sample or [])
     unknown = [s for s in sample + list(outputs or []) if s not in names]
@@ -498,8 +502,9 @@ def integrate(cm, acc, dt_rec: float, p, opts, sample=None, x0=None, d0=None, t0
         def illinois(k, a, fa, b, fb):
             """Root of guard k in (a, b] (theta) with fa > 0 >= fb: returns the right end."""
             side = 0
+            tol = max(event_tol / (h if h > 0 else 1.0), ILLINOIS_TOL_MIN)
             for _ in range(ILLINOIS_MAXIT):
-                if (b - a) * h <= event_tol:
+                if b - a <= tol:
                     break
                 c = (a * fb - b * fa) / (fb - fa) if fb != fa else 0.5 * (a + b)
                 if not (a < c < b):

@@ -118,7 +118,7 @@ def read_source_bytes(path: str | Path, limit: int = TOML_LIMIT, what: str = "TO
     try:
         return read_bounded(path, limit, f"a {what}")
     except InputTooLarge as exc:
-        raise TopologyError(str(exc).split(": ", 1)[1], str(path)) from None
+        raise TopologyError(exc.reason, str(path)) from None
     except FileNotFoundError:
         raise TopologyError("file not found", str(path)) from None
     except IsADirectoryError:

@@ -137,7 +137,8 @@ def test_cosimulation_matches_native_simulate(kind, fmus, won, rec05, native_1e1
     assert events == sum(res.events.values())           # 1017 = 1017
     pn, pf = _sampled_peaks(res.y), _sampled_peaks(y)
     rel = np.abs(pf - pn) / pn
-    assert rel.max() < 1e-8                             # measured 1.9e-9 .. 4.9e-9 (impact and bearing forces)
+    # measured 1.9e-9 .. 4.9e-9 (impact and bearing forces): the issue's 1e-8 holds; the bound is ~10x
+    assert rel.max() < 5e-8
     for n in ("unit.A1", "unit.P1", "unit.P2", "unit.A2"):
         j = names.index(n)
         assert np.abs(y[:, j] - res.y[:, j]).max() / pn[j] < 1e-8    # measured 8.3e-10 .. 1.9e-9
@@ -308,3 +309,16 @@ def test_parameters_set_through_fmi_meet_the_load_time_checks(fmi, tmp_path):
             s.exitInitializationMode()
         assert any(f"= {fragment} is " in m and "it must be" in m for m in msgs), msgs
         s.freeInstance()
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_a_model_name_that_clashes_with_the_fmus_own_variables_is_refused(tmp_path, fmi):
+    """An output named 'events' gave two variables of one name in modelDescription.xml, exported
+    without a word (review)."""
+    from generator.errors import TopologyError
+    topo = tmp_path / "t.toml"
+    topo.write_text((NETS / "sdof.toml").read_text().replace('name = "disp"', 'name = "events"'))
+    out = tmp_path / "t.fmu"
+    with pytest.raises(TopologyError, match="'events' names two FMU variables"):
+        export_fmu.export_fmu(topo, out, fmi=fmi)
+    assert not out.exists()

@@ -159,3 +159,15 @@ rtol = 1e-6
     from generator.errors import StudyError
     with pytest.raises(StudyError, match="not a study folder"):
         frames.study_frame(tmp_path)
+
+
+def test_something_that_is_no_table_is_refused_in_one_line(tmp_path):
+    """A typo for a study folder failed with "'str' object has no attribute to_parquet" (review)."""
+    pytest.importorskip("pyarrow", reason="Parquet needs pyarrow (the frames extra)")
+    from generator import frames
+    from generator.errors import TopologyError
+    with pytest.raises(TopologyError, match="typo' is not a study folder"):
+        frames.to_parquet(str(tmp_path / "typo"), tmp_path / "x.parquet")
+    with pytest.raises(TopologyError, match="a dict"):
+        frames.to_parquet({"a": 1}, tmp_path / "x.parquet")
+    assert not (tmp_path / "x.parquet").exists()

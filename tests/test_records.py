@@ -545,3 +545,18 @@ def test_a_class_folder_follows_links_and_refuses_fifos(tmp_path):
         F.load_class(tmp_path / "class.toml", d)
     msg = str(e.value)
     assert "records.path" in msg and f"{recs / 'c.txt'}: a FIFO (named pipe), not a record file" in msg, msg
+
+
+def test_a_long_header_like_line_is_refused_in_linear_time(tmp_path):
+    """One pattern 'NPTS=.*DT=' took time quadratic in a line's length: a 48 kB line of 'NPTS= '
+    took 8 s, a 256 MiB file hours (review). 200 kB now takes milliseconds (old code: about 2 min);
+    the bound is generous so that a loaded machine does not fail it."""
+    import time
+    from generator.errors import RecordError
+    from generator.motions.records import read_record
+    f = tmp_path / "card.txt"
+    f.write_text("NPTS= " * 35000 + "\n")
+    t0 = time.perf_counter()
+    with pytest.raises(RecordError, match="card.txt: line 1"):
+        read_record(f)
+    assert time.perf_counter() - t0 < 10.0

@@ -76,6 +76,18 @@ def test_scipy_sampled_histories_match_native(two_span, two_span_run):
     assert np.max(np.abs(res.series(name) - nat.series(name))) < 1e-8 * scale   # measured 2.9e-10 of the peak
 
 
+def test_scipy_runs_meet_the_native_record_rules(two_span, two_span_run):
+    """t0 = 1e300 / NaN and a one-sample record returned zero peaks and 0 steps (review): the same
+    refusals as the native integrator."""
+    from generator.errors import IntegrationError
+    acc, dt, _ = two_span_run
+    for t0 in (1e300, float("nan")):
+        with pytest.raises(IntegrationError, match="t0"):
+            two_span.simulate(acc, dt, method="scipy:LSODA", t0=t0)
+    with pytest.raises(IntegrationError, match="at least 2 samples"):
+        two_span.simulate(acc[:1], dt, method="scipy:LSODA")
+
+
 def test_scipy_method_names_are_checked(two_span, two_span_run):
     from generator.errors import IntegrationError
     acc, dt, _ = two_span_run
@@ -96,7 +108,10 @@ def test_scipy_solver_matches_native_on_the_reference_bridge(won, record, solver
     rec = record(0.4, 1)
     acc = rec.acc[: int(5.0 / rec.dt) + 1]
     nat = cm.simulate(acc, rec.dt, rtol=RTOL)
-    res = cm.simulate(acc, rec.dt, rtol=RTOL, method=f"scipy:{solver}")
+    # DOP853 at its default step limit drifts to 6.7e-6, within 2x of PEAK_REL: a 1 ms step limit
+    # keeps the bound about 7x above it (1.5e-6)
+    extra = {"hmax": 1e-3} if solver == "DOP853" else {}
+    res = cm.simulate(acc, rec.dt, rtol=RTOL, method=f"scipy:{solver}", **extra)
     assert res.events == nat.events
     worst, name = _worst(nat, res)
     assert worst < PEAK_REL, (worst, name)

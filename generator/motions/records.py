@@ -191,6 +191,11 @@ class Record:
         return Record(np.ascontiguousarray(acc), self.dt, self.t0, self.name, names, self.path)
 
 
+# a record is uniform when every time step differs from the first by at most
+# STEP_REL_TOL dt + STEP_ABS_TOL s (text rounding of the times); the generated drivers embed these
+STEP_REL_TOL, STEP_ABS_TOL = 1e-6, 1e-9
+
+
 def _excerpt(s: str, n: int = 40) -> str:
     """Up to n characters of s for a message, control characters shown as '?'."""
     return "".join(c if c.isprintable() else "?" for c in s[:n])
@@ -250,7 +255,7 @@ def _uniform(path: str, t: np.ndarray, lines: list[int]) -> float:
         raise RecordError(f"{path}: line {lines[i]}: time goes back ({float(t[i])!r} s after {float(t[i - 1])!r} s); "
                           f"times must increase")
     dt = float(d[0])
-    bad = np.nonzero(np.abs(d - dt) > 1e-6 * dt + 1e-9)[0]
+    bad = np.nonzero(np.abs(d - dt) > STEP_REL_TOL * dt + STEP_ABS_TOL)[0]
     if len(bad):
         i = int(bad[0]) + 1
         raise RecordError(f"{path}: line {lines[i]}: non-uniform time step ({float(d[i - 1])!r} s, "
@@ -322,7 +327,7 @@ def _read_text_fast(path: str, text: str, columns: int | None) -> Record | None:
     if arr.shape[0] < 2 or arr.shape[1] < 2 or (columns and arr.shape[1] != columns) or not np.all(np.isfinite(arr)):
         return None
     d = np.diff(arr[:, 0])
-    if not d[0] > 0 or np.any(np.abs(d - d[0]) > 1e-6 * d[0] + 1e-9):
+    if not d[0] > 0 or np.any(np.abs(d - d[0]) > STEP_REL_TOL * d[0] + STEP_ABS_TOL):
         return None
     dt = float((arr[-1, 0] - arr[0, 0]) / (arr.shape[0] - 1))
     acc = arr[:, 1] if arr.shape[1] == 2 else arr[:, 1:]
@@ -403,7 +408,14 @@ def at2_unit(path: str, line: str, ln: int = 3) -> float:
     return _AT2_UNITS[u.group(1)]
 
 
-_CARD_NEW = re.compile(r"\bNPTS\s*=.*\bDT\s*=|\bDT\s*=.*\bNPTS\s*=", re.I)
+# the NGA-West2 card 'NPTS=  5590, DT= .0050 SEC' (either order): two linear searches (one pattern
+# 'NPTS=.*DT=' took time quadratic in the line's length: a 48 kB line of 'NPTS= ' took 8 s)
+_NPTS_EQ = re.compile(r"\bNPTS\s*=", re.I)
+_DT_EQ = re.compile(r"\bDT\s*=", re.I)
+
+
+def _card_new(line: str) -> bool:
+    return bool(_NPTS_EQ.search(line) and _DT_EQ.search(line))
 # older PEER files: the two values, then their labels ('3930  0.0100  NPTS, DT', or 'DT, NPTS' reversed)
 _CARD_OLD = re.compile(r"^\s*([^\s,#]+)[\s,]+([^\s,]+)[\s,]+(NPTS|DT)\b[\s,]*(NPTS|DT)\b", re.I)
 
@@ -414,7 +426,7 @@ def _at2_card(lines: list[str]) -> int | None:
     for i, line in enumerate(lines[:AT2_HEADER_LINES]):
         if line.lstrip().startswith("#"):
             continue
-        if _CARD_NEW.search(line) or _CARD_OLD.match(line):
+        if _card_new(line) or _CARD_OLD.match(line):
             return i
     return None
 
