@@ -44,3 +44,31 @@ def test_a_friction_force_peak_never_exceeds_mu_times_the_largest_normal_force(p
     # N, to the rounding of mu N tanh); the parabola's vertex gave 1.19 and 1.11 at rk4 1e-3 and 5e-4
     assert worst <= 1.0 + 1e-14
     assert worst > 0.9            # the corners slide: the bound is nearly reached
+
+
+WON = Path(__file__).resolve().parents[1] / "examples" / "won2008" / "bridge.toml"
+
+
+@pytest.mark.parametrize("rtol", [1e-6, 1e-10])
+def test_a_peak_holds_every_value_the_run_passes_through_after_an_event(won, record, rtol):
+    """The outputs of the restart state in its new modes were left out of the peaks whenever a
+    disarmed guard sat below 0 by round-off (the new mode's own guard, -5e-20 after a backfill's
+    switch from active to passive: half of the restarts). The backfill's damping force jumps up at
+    that switch (c to c / sqrt(ratio_active)) and decays: its peak read 825.11 kN at rtol 1e-10
+    (823.44 at 1e-6 on the guards' general path) while the run passed through 826.14 kN at
+    1.928045 s. Every nonlinear output's peak now holds its own sampled history (2 s at 1e-5 s):
+    measured excess 0 at both tolerances (1.2e-3 of the peak before, at 1e-10)."""
+    import numpy as np
+    cm = won("N-L")
+    rec = record(0.4, 1)
+    n = int(2.0 / rec.dt)
+    nonlinear = [name for i, name in enumerate(cm.output_names) if not cm.model_struct.y_linear[i]]
+    assert "backfill.A2.damping" in nonlinear
+    r = cm.simulate(rec.acc[:n], rec.dt, Options(rtol=rtol, atol=rtol * 1e-2, out_dt=1e-5), sample=nonlinear)
+    worst = 0.0
+    for name in nonlinear:
+        y, pk = r.series(name), r.peak(name)
+        scale = max(pk["absmax"], 1e-300)
+        worst = max(worst, (np.max(y) - pk["max"]) / scale, (pk["min"] - np.min(y)) / scale)
+    assert worst < 1e-8, worst
+    assert r.peak("backfill.A2.damping")["max"] == pytest.approx(826.1386, rel=1e-5)   # rtol 1e-10: 826.13859

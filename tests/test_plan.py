@@ -50,10 +50,15 @@ def test_skew0_without_transverse_input_is_the_chain(record):
         worst = max(worst, float(np.max(np.abs(a - b)) / np.max(np.abs(a))))
     # the issue's contract is 1e-9; measured 1.5e-13 (rounding: the corners' halves sum in another order)
     assert worst < 1.5e-12
+    # round-off seeds: the two corners of a joint separate at one instant, located to 2 ulp of t
+    # (an event's last Newton correction below that is not stepped to): one corner may let go
+    # that much before the other, a transverse impulse of ~1e4 kN x 1e-15 s; measured <= 7.6e-17 m
+    # and 4.0e-18 rad (5.1e-18 and 3.2e-19 while every event was stepped to Newton's last iterate),
+    # 1e-15 of the longitudinal 0.13 m
     for q in ("v_S1", "v_S2", "v_S3"):
-        assert np.max(np.abs(rp.series(q))) < 5e-17            # m: round-off seeds, measured <= 5.1e-18
+        assert np.max(np.abs(rp.series(q))) < 8e-16            # m
     for q in ("th_S1", "th_S2", "th_S3"):
-        assert np.max(np.abs(rp.series(q))) < 3e-18            # rad: measured <= 3.2e-19
+        assert np.max(np.abs(rp.series(q))) < 4e-17            # rad
     Fc = rc.series("joint.P2-A2.force")
     Fp = rp.series("joint.P2-A2.N.force") + rp.series("joint.P2-A2.S.force")
     assert np.max(np.abs(Fc)) > 1e3                            # the joint pounds (measured 1.1e4 kN)

@@ -88,6 +88,7 @@ typedef struct {
                                          chord, and the interpolated state at the last scan point of the last
                                          quiet step (xN: the current step's, swapped in when it is quiet) */
     int gS_lazy;                      /* gS is to be read from xS (the last step was quiet) */
+    int g_rate_ok;                    /* gA holds the guards' rates at the restart (breakaway) */
     /* bounded runs: work done since the last read of the clock (model calls), the stop found by
        a poll inside a step (0: none; BG_ERR_INTERRUPTED or BG_ERR_WALLTIME) */
     long work;
@@ -1545,7 +1546,12 @@ static int refine(W *w, int k, double th, double th_lo, double *tau_out)
         }
         if (!(tnew > lo && tnew <= h)) break;
         if (fabs(tnew - tau) <= w->o->event_tol) {
-            tau = tnew;
+            /* located to event_tol; a last correction below the resolution of the time itself
+               (2 ulp of t + tau) moves the event state by less than its rate times that: the step
+               map at tau is kept (no redo of the step, 6 rhs calls; 3.9 % of a run's instructions) */
+            if (fabs(tnew - tau) > 2.0 * DBL_EPSILON * fabs(w->t + tau)) {
+                tau = tnew;
+            }
             break;
         }
         tau = tnew;
@@ -1642,11 +1648,13 @@ static int breakaway(W *w)
     double dt = w->o->event_tol * 10.0 > BG_SIGN_DT ? w->o->event_tol * 10.0 : BG_SIGN_DT;
     double *rate = w->gA, *terms = w->gB, *g = w->gi;
     int fast = 0;
+    w->g_rate_ok = 0;
     for (k = 0; k < ng; ++k) {
         double rk;
         if (w->armed[k] || !(w->g0[k] < 0.0)) continue;
         if (!have_rate) {
             have_rate = 1;
+            w->g_rate_ok = 1;
             fast = w->gfast && (w->gl_valid || gl_rows(w) == 0);
             if (fast) {
                 int q, j;
@@ -2075,13 +2083,22 @@ static int restart(W *w, int kk)
         if ((rc = process_events(w, kb, &w->cascade)) != 0) return rc;
     }
     {
-        /* the restart state in its new modes, unless a disarmed guard is negative there: then
-           some element's new mode does not hold yet (a bearing stuck where the force needed
+        /* the restart state in its new modes, unless a disarmed guard is really negative there:
+           then some element's new mode does not hold yet (a bearing stuck where the force needed
            exceeds mu_s N, which slips at the next scan) and its output at this state is not a
            response (415 kN recorded for a capacity of 147 kN); the event state itself was
-           taken in the old modes (to_event), and the settled state is taken at the next restart */
+           taken in the old modes (to_event), and the settled state is taken at the next restart.
+           A guard below 0 by no more than its rate times breakaway's dt lies on its surface (the
+           new mode's own guard, -5e-20 after a backfill's switch to passive): that state holds,
+           and its outputs are the response (skipping it lost the backfill damping force's jump at
+           the switch, its peak: 825.11 kN reported at rtol 1e-10 against 826.14 in the record) */
         int settled = 1;
-        for (i = 0; i < w->ng; ++i) if (!w->armed[i] && w->g0[i] < 0.0) { settled = 0; break; }
+        double sdt = w->o->event_tol * 10.0 > BG_SIGN_DT ? w->o->event_tol * 10.0 : BG_SIGN_DT;
+        for (i = 0; i < w->ng; ++i)
+            if (!w->armed[i] && w->g0[i] < 0.0 && !(w->g_rate_ok && -w->g0[i] <= fabs(w->gA[i]) * sdt)) {
+                settled = 0;
+                break;
+            }
         if (settled && (rc = peaks_at(w, w->t, w->x)) != 0) return rc;
     }
     lin_restart(w, w->t, w->x, w->f0);
