@@ -81,8 +81,16 @@ typedef struct {
     int gl_hi;                        /* 1 + the largest state index in the pool */
     double *gl_c;
     int *gl_row;                      /* ng: the row of each guard in the current step (index into gl_off) */
+    double *gl_ca;                    /* the pool's |coefficients| (quiet_step's bound) */
+    int gl_ver;                       /* counts the reads of gl_row (gl_rows) */
+    int ga_ver, ga_n, *ga_k, *ga_off, *ga_cnt;  /* quiet_step's table of the rows of gl_ver: the guards that are
+                                         not a positive constant (an element's inactive slot), in order */
+    double *ga_c0a;                   /* ... their |c0| */
     double *gp;                       /* 5 ng polynomial coefficients of the current step */
-    int gp_ready;                     /* the polynomials of the current step: 1 set, 0 not yet, -1 failed */
+    int gp_ready;                     /* the polynomials of the current step: 1 all set, 0 not all yet, -1 failed */
+    int gp_step, *gp_stamp;           /* the step's number; ng: the step whose polynomial gp holds (lazy: gpoly_need) */
+    int ncand, *cand, *cand_all;      /* the guards the step's scan reads (find_event): cand[0 .. ncand); cand_all 0 .. ng-1 */
+    int *cand_buf;                    /* ng: the candidates of a partly quiet step (quiet_step) */
     int gl_valid;                     /* gl_row holds the rows of the current modes */
     double *dev, *xS, *xN;            /* nx: per state, a bound of the step's interpolant's distance from its
                                          chord, and the interpolated state at the last scan point of the last
@@ -547,7 +555,9 @@ BG_VEC static void dense_coeffs(int n, double h, BG_CR x, BG_CR x1, BG_CR f0, BG
 
 /* What quiet_step needs of a DOPRI5 step's dense output (n states), without the coefficients
    themselves (prepare_dense forms them when something reads the interpolant): per state the bound
-   dev of its distance from the chord and the state xS at theta th, by the operations of
+   d of its distance from the chord, in dev its weight in quiet_step's test,
+   (1 + BG_HERMITE_SLACK) d + BG_HERMITE_SLACK (|x| + |x1|) (the bound and the rounding room of
+   its terms, one product per term of a guard), and the state xS at theta th, by the operations of
    dense_coeffs and interp (the same values). */
 BG_VEC static void dense_bound(int n, double h, BG_CR x, BG_CR x1, BG_CR f0, BG_CR f1, BG_CR k3, BG_CR k4,
                                BG_CR k5, BG_CR k6, BG_R dev, BG_R xS, double th)
@@ -559,7 +569,8 @@ BG_VEC static void dense_bound(int n, double h, BG_CR x, BG_CR x1, BG_CR f0, BG_
         double r3 = h * f0[i] - r2;
         double r3v = r2 - h * f1[i] - r3;
         double r4v = h * (dd1 * f0[i] + dd3 * k3[i] + dd4 * k4[i] + dd5 * k5[i] + dd6 * k6[i] + dd7 * f1[i]);
-        dev[i] = 0.25 * fabs(r3) + (4.0 / 27.0) * fabs(r3v) + 0.0625 * fabs(r4v);
+        double d = 0.25 * fabs(r3) + (4.0 / 27.0) * fabs(r3v) + 0.0625 * fabs(r4v);
+        dev[i] = (1.0 + BG_HERMITE_SLACK) * d + BG_HERMITE_SLACK * (fabs(x[i]) + fabs(x1[i]));
         xS[i] = x[i] + th * (r2 + sv * (r3 + th * (r3v + sv * r4v)));   /* the operations of interp */
     }
 }
@@ -1109,6 +1120,7 @@ static int gl_rows(W *w)
     int k, i, ng = w->ng, nx = w->nx, need = 0, rc = 0;
     const int *gm = w->m->guard_mode;
     double *xp, *g0, *g, *G;
+    w->gl_ver++;
     for (k = 0; k < ng; ++k) {
         int mv = gm[k] >= 0 ? (int)w->d[gm[k]] : 0;
         if (mv < 0 || mv >= BG_MAX_MODES || (gm[k] >= 0 && (double)mv != w->d[gm[k]])) return -1;
@@ -1140,6 +1152,9 @@ static int gl_rows(W *w)
             nc = realloc(w->gl_c, sizeof(double) * (size_t)cap);
             if (nc) w->gl_c = nc;
             if (!ni || !nc) { rc = -1; break; }
+            nc = realloc(w->gl_ca, sizeof(double) * (size_t)cap);
+            if (!nc) { rc = -1; break; }
+            w->gl_ca = nc;
             w->gl_cap = cap;
         }
         w->gl_off[r] = w->gl_nz;
@@ -1151,6 +1166,7 @@ static int gl_rows(W *w)
             w->gl_idx[w->gl_nz] = i;
             if (i >= w->gl_hi) w->gl_hi = i + 1;
             w->gl_c[w->gl_nz] = cki;
+            w->gl_ca[w->gl_nz] = fabs(cki);
             w->gl_nz++;
         }
     }
@@ -1158,60 +1174,85 @@ static int gl_rows(W *w)
     return rc;
 }
 
-/* The guards on the current step's interpolant as quartics in theta, from the stages:
-   DOPRI5: x + th (r1 + s (r2 + th (r3 + s r4))), s = 1 - th; RK4: the cubic Hermite. */
-static int gpoly_prepare(W *w)
+/* Guard k on the current step's interpolant as a quartic in theta (gp[5 k .. 5 k + 4]), from its
+   row and the stages: DOPRI5: x + th (r1 + s (r2 + th (r3 + s r4))), s = 1 - th; RK4: the cubic
+   Hermite. */
+static void gpoly_row(W *w, int k)
 {
-    int k, ng = w->ng, dopri = w->o->method == BG_DOPRI5;
+    int dopri = w->o->method == BG_DOPRI5;
     double h = w->h;
     BG_CR x = w->x;
     BG_CR x1 = w->x1;
     BG_CR f0 = w->f0;
     BG_CR f1 = w->f1;
-    BG_CR k3 = w->k[2];
-    BG_CR k4 = w->k[3];
-    BG_CR k5 = w->k[4];
-    BG_CR k6 = w->k[5];
     const int *restrict gidx = w->gl_idx;
     BG_CR gc = w->gl_c;
-    BG_R gp = w->gp;
-    /* the rows change only with the modes: read again after events (w->gl_valid cleared) */
-    if (!w->gl_valid) {
-        if (gl_rows(w) != 0) { w->gp_ready = -1; return -1; }
-        w->gl_valid = 1;
-        gidx = w->gl_idx;
-        gc = w->gl_c;
+    int r = w->gl_row[k], q, o = w->gl_off[r], n = w->gl_cnt[r];
+    double X0 = 0.0, X1 = 0.0, F0 = 0.0, F1 = 0.0, *c = w->gp + 5 * k;
+    for (q = o; q < o + n; ++q) {
+        int i = gidx[q];
+        double a = gc[q];
+        X0 += a * x[i]; X1 += a * x1[i]; F0 += a * f0[i]; F1 += a * f1[i];
     }
-    for (k = 0; k < ng; ++k) {
-        int r = w->gl_row[k], q, o = w->gl_off[r], n = w->gl_cnt[r];
-        double X0 = 0.0, X1 = 0.0, F0 = 0.0, F1 = 0.0, *c = gp + 5 * k;
+    if (dopri) {
+        BG_CR k3 = w->k[2];
+        BG_CR k4 = w->k[3];
+        BG_CR k5 = w->k[4];
+        BG_CR k6 = w->k[5];
+        double K3 = 0.0, K4 = 0.0, K5 = 0.0, K6 = 0.0, r1, r2, r3, r4;
         for (q = o; q < o + n; ++q) {
             int i = gidx[q];
             double a = gc[q];
-            X0 += a * x[i]; X1 += a * x1[i]; F0 += a * f0[i]; F1 += a * f1[i];
+            K3 += a * k3[i]; K4 += a * k4[i]; K5 += a * k5[i]; K6 += a * k6[i];
         }
-        if (dopri) {
-            double K3 = 0.0, K4 = 0.0, K5 = 0.0, K6 = 0.0, r1, r2, r3, r4;
-            for (q = o; q < o + n; ++q) {
-                int i = gidx[q];
-                double a = gc[q];
-                K3 += a * k3[i]; K4 += a * k4[i]; K5 += a * k5[i]; K6 += a * k6[i];
-            }
-            r1 = X1 - X0;
-            r2 = h * F0 - r1;
-            r3 = r1 - h * F1 - r2;
-            r4 = h * (dd1 * F0 + dd3 * K3 + dd4 * K4 + dd5 * K5 + dd6 * K6 + dd7 * F1);
-            c[0] = w->gl_c0[r] + X0;
-            c[1] = r1 + r2;
-            c[2] = -r2 + r3 + r4;
-            c[3] = -r3 - 2.0 * r4;
-            c[4] = r4;
-        } else {
-            hermite3_mono(X0, h * F0, X1, h * F1, c);
-            c[0] = w->gl_c0[r] + X0;
-            c[4] = 0.0;
-        }
+        r1 = X1 - X0;
+        r2 = h * F0 - r1;
+        r3 = r1 - h * F1 - r2;
+        r4 = h * (dd1 * F0 + dd3 * K3 + dd4 * K4 + dd5 * K5 + dd6 * K6 + dd7 * F1);
+        c[0] = w->gl_c0[r] + X0;
+        c[1] = r1 + r2;
+        c[2] = -r2 + r3 + r4;
+        c[3] = -r3 - 2.0 * r4;
+        c[4] = r4;
+    } else {
+        hermite3_mono(X0, h * F0, X1, h * F1, c);
+        c[0] = w->gl_c0[r] + X0;
+        c[4] = 0.0;
     }
+    w->gp_stamp[k] = w->gp_step;
+}
+
+/* The rows of the current modes, read on first use after events (w->gl_valid cleared): 0, or -1
+   when a mode value is outside the cache (the step then takes the general path). */
+static int gpoly_rows(W *w)
+{
+    if (w->gp_ready < 0) return -1;
+    if (!w->gl_valid) {
+        if (gl_rows(w) != 0) { w->gp_ready = -1; return -1; }
+        w->gl_valid = 1;
+    }
+    return 0;
+}
+
+/* Guard k's polynomial of the current step, formed on first use (a scan reads only the guards
+   that can change sign in the step, issue 26): 0, or -1 (the general path). */
+static inline int gpoly_need(W *w, int k)
+{
+    if (w->gp_ready == 1 || w->gp_stamp[k] == w->gp_step) return 0;
+    if (gpoly_rows(w) != 0) return -1;
+    gpoly_row(w, k);
+    return 0;
+}
+
+/* Every guard's polynomial of the current step (before an event's location overwrites the
+   stages): 0, or -1. */
+static int gpoly_prepare(W *w)
+{
+    int k;
+    if (w->gp_ready == 1) return 0;
+    if (gpoly_rows(w) != 0) return -1;
+    for (k = 0; k < w->ng; ++k)
+        if (w->gp_stamp[k] != w->gp_step) gpoly_row(w, k);
     w->gp_ready = 1;
     return 0;
 }
@@ -1220,7 +1261,7 @@ static int gpoly_prepare(W *w)
    evaluated on the interpolated state. */
 static double guard_at(W *w, double th, int k)
 {
-    if (w->gfast && (w->gp_ready == 1 || (w->gp_ready == 0 && gpoly_prepare(w) == 0))) {
+    if (w->gfast && gpoly_need(w, k) == 0) {
         const double *c = w->gp + 5 * k;
         return c[0] + th * (c[1] + th * (c[2] + th * (c[3] + th * c[4])));
     }
@@ -1268,7 +1309,7 @@ static int graze_probe(W *w, int k, double th1, double g1, double *a, double *ga
 {
     int i;
     double rate, hi = th1, ghi = g1;
-    if (w->gfast && (w->gp_ready == 1 || (w->gp_ready == 0 && gpoly_prepare(w) == 0)))
+    if (w->gfast && gpoly_need(w, k) == 0)
         rate = w->gp[5 * k + 1];              /* d g / d theta at 0 of the quartic */
     else
         rate = guard_at(w, BG_NEWTON_FD * th1, k) - w->g0[k];
@@ -1313,45 +1354,74 @@ static int dip(W *w, int k, double tpp, double gpp, double tp, double gp, double
    x(theta) = x0 + theta r1 + theta s (r2 + theta (r3 + s r4)), s = 1 - theta, each state lies within
    dev_i = |r2| / 4 + 4 |r3| / 27 + |r4| / 16 of its chord x0 + theta r1 (the largest theta s,
    theta^2 s and theta^2 s^2 on [0, 1]), so an affine guard g = c0 + C x lies above
-   min(g(x0), g(x1)) - |C| dev on the whole step. When every guard is armed, positive at the step end
-   and above 0 by that bound (with room for rounding: 1e-12 of its terms), no guard can fire, be
-   armed or dip in the step: the scan points and the guard polynomials are skipped (most steps).
-   Returns 1 then, with the state at the last scan point in w->xS (the guards there, the earlier
+   min(g(x0), g(x1)) - |C| dev on the whole step. A guard armed, positive at the step end and above
+   0 by that bound (with room for rounding: 1e-12 of its terms) cannot fire, be armed or dip in the
+   step. When every guard is such, the scan points and the guard polynomials are skipped (most
+   steps): returns 1, with the state at the last scan point in w->xS (the guards there, the earlier
    sample of the next step's first interval, are read from it only when that step is scanned:
    gS_fill; the dense output itself is formed only when something reads the interpolant:
-   prepare_dense); else 0. */
+   prepare_dense). Else returns 0 with the others, the candidates, in w->cand / w->ncand: the scan
+   reads only them and forms only their polynomials (issue 26: the lean baseline's rule; 1 to 3 of
+   the reference bridge's 19 guards), the state at the last scan point in w->xN. Without the
+   bound (RK4, a guard not affine, n_scan 0) every guard is a candidate. */
 static int quiet_step(W *w)
 {
     int i, k, n = w->nint, ng = w->ng, npts = w->nscan + 1, hi;
     double h = w->h, th = (double)(npts - 1) / (double)npts;
     const int *restrict gidx, *restrict grow = w->gl_row, *restrict goff, *restrict gcnt;
-    BG_CR gc;
     BG_CR g0 = w->g0;
     BG_CR g1 = w->g1;
-    BG_CR x = w->x;
-    BG_CR x1 = w->x1;
     BG_CR dev = w->dev;
+    int *restrict cand = w->cand_buf, nc = 0;
+    w->cand = w->cand_all;            /* by default the scan reads every guard */
+    w->ncand = ng;
     if (!w->gfast || w->o->method != BG_DOPRI5 || w->nscan <= 0) return 0;
-    for (k = 0; k < ng; ++k)
-        if (!w->armed[k] || !(g1[k] > 0.0)) return 0;
     if (!w->gl_valid) {
         if (gl_rows(w) != 0) return 0;
         w->gl_valid = 1;
     }
     dense_bound(n, h, w->x, w->x1, w->f0, w->f1, w->k[2], w->k[3], w->k[4], w->k[5], w->dev, w->xN, th);
     /* the states past nint (not integrated) that some row reads: on no chord, at their values */
-    for (i = n, hi = w->gl_hi; i < hi; ++i) { w->dev[i] = 0.0; w->xN[i] = w->x[i]; }
-    gidx = w->gl_idx; goff = w->gl_off; gcnt = w->gl_cnt; gc = w->gl_c;
-    for (k = 0; k < ng; ++k) {
-        int r = grow[k], q, o = goff[r], e = goff[r] + gcnt[r];
-        double sd = 0.0, terms = fabs(w->gl_c0[r]), lo = g0[k] < g1[k] ? g0[k] : g1[k];
-        for (q = o; q < e; ++q) {
-            int j = gidx[q];
-            double a = fabs(gc[q]);
-            sd += a * dev[j];
-            terms += a * (fabs(x[j]) + fabs(x1[j]));
+    for (i = n, hi = w->gl_hi; i < hi; ++i) { w->dev[i] = BG_HERMITE_SLACK * 2.0 * fabs(w->x[i]); w->xN[i] = w->x[i]; }
+    gidx = w->gl_idx; goff = w->gl_off; gcnt = w->gl_cnt;
+    if (w->ga_ver != w->gl_ver) {
+        /* the table of the current rows: a positive constant guard (an inactive slot) is armed at
+           every restart and can never change sign */
+        w->ga_n = 0;
+        for (k = 0; k < ng; ++k) {
+            int r = grow[k];
+            if (goff[r] >= 0 && gcnt[r] == 0 && w->gl_c0[r] > 0.0) continue;
+            w->ga_k[w->ga_n] = k;
+            w->ga_off[w->ga_n] = goff[r];
+            w->ga_cnt[w->ga_n] = gcnt[r];
+            w->ga_c0a[w->ga_n] = fabs(w->gl_c0[r]);
+            w->ga_n++;
         }
-        if (!(lo - sd > BG_HERMITE_SLACK * (terms + sd))) return 0;
+        w->ga_ver = w->gl_ver;
+    }
+    {
+        const int *restrict ak = w->ga_k, *restrict aoff = w->ga_off, *restrict acnt = w->ga_cnt;
+        BG_CR ac0 = w->ga_c0a;
+        BG_CR gca = w->gl_ca;
+        int na = w->ga_n, a;
+        for (a = 0; a < na; ++a) {
+            int q, o = aoff[a], e = aoff[a] + acnt[a];
+            double sd = BG_HERMITE_SLACK * ac0[a], lo;
+            k = ak[a];
+            if (!w->armed[k] || !(g1[k] > 0.0)) { cand[nc++] = k; continue; }
+            lo = g0[k] < g1[k] ? g0[k] : g1[k];
+            /* lo - |C| d > slack (|c0| + |C| (|x| + |x1|) + |C| d): dev holds both weights */
+            for (q = o; q < e; ++q) sd += gca[q] * dev[gidx[q]];
+            if (!(lo > sd)) cand[nc++] = k;
+        }
+    }
+    if (nc > 0) {
+        /* partly quiet: the scan reads the candidates only; the others, above 0 on the whole
+           step by their bound, cannot fire, be armed or dip in it (their samples at the last
+           scan point are read from w->xN at the end of the scan, find_event) */
+        w->cand = cand;
+        w->ncand = nc;
+        return 0;
     }
     /* quiet: its last scan point is the earlier sample of the next step (the previous quiet step's
        stays in w->xS until then: a step that is not quiet reads it, gS_fill) */
@@ -1379,7 +1449,8 @@ static void gS_fill(W *w)
    whose parabola through them dips below 0 is looked for between them (dip()). */
 static int find_event(W *w, int *kk, double *th, double *th_lo_out)
 {
-    int j, k, ng = w->ng, npts = w->nscan + 1;
+    int j, k, q, nc, ng = w->ng, npts = w->nscan + 1;
+    const int *cl;
     double th_prev = 0.0, th_pp = (w->tS - w->t) / w->h;    /* NaN: no earlier sample */
     /* three rotating buffers (the samples at th_pp, th_prev, thj): gA, gB and gS, which holds the
        previous step's last interior sample; at the end gS is the one at this step's */
@@ -1398,6 +1469,8 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
         else th_pp = NAN;
     }
     have_pp = th_pp == th_pp;
+    cl = w->cand;                 /* the guards that can change sign in the step (quiet_step) */
+    nc = w->ncand;
     if (w->zs_any) { memset(w->zs, 0, (size_t)ng); w->zs_any = 0; }
     memcpy(gprev, w->g0, sizeof(double) * (size_t)ng);
     for (j = 1; j <= npts; ++j) {
@@ -1408,9 +1481,12 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
             memcpy(gcur, w->g1, sizeof(double) * (size_t)ng);
         } else {
             if (halted(w, 1)) return -1;
-            if (w->gfast && (w->gp_ready == 1 || (w->gp_ready == 0 && gpoly_prepare(w) == 0))) {
-                for (k = 0; k < ng; ++k) {
-                    const double *c = w->gp + 5 * k;
+            if (w->gfast && gpoly_rows(w) == 0) {
+                for (q = 0; q < nc; ++q) {
+                    const double *c;
+                    k = cl[q];
+                    if (w->gp_ready != 1 && w->gp_stamp[k] != w->gp_step) gpoly_row(w, k);
+                    c = w->gp + 5 * k;
                     gcur[k] = c[0] + thj * (c[1] + thj * (c[2] + thj * (c[3] + thj * c[4])));
                 }
             } else {
@@ -1422,7 +1498,8 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
            unless they first rise into the new mode (graze_probe: armed, located below); one that
            stays exactly 0, e.g. an element at rest on its switching surface, does not fire */
         if (j == 1) {
-            for (k = 0; k < ng; ++k) {
+            for (q = 0; q < nc; ++q) {
+                k = cl[q];
                 if (!w->loc_armed[k] && w->g0[k] <= 0.0 && gcur[k] < 0.0) {
                     /* gprev is w->gA: guard_at does not touch it */
                     if (graze_probe(w, k, thj, gcur[k], &w->zs_a[k], &w->zs_ga[k], &w->zs_b[k], &w->zs_gb[k])) {
@@ -1438,15 +1515,17 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
         }
         /* one pass: an armed guard <= 0 is a crossing; a positive one is armed (undone below when
            this interval holds an event) and, when the middle sample is its lowest, may dip */
-        for (k = 0; k < ng; ++k) {
+        for (q = 0; q < nc; ++q) {
+            k = cl[q];
             if (gcur[k] <= 0.0) found |= w->loc_armed[k];
             else if (w->loc_armed[k]) ndip |= (gprev[k] < gpp[k]) & (gprev[k] <= gcur[k]);
             else { w->loc_armed[k] = 1; w->newk[nnew++] = k; }
         }
         if (found) {
             /* locate every candidate in (th_prev, thj]; keep the earliest (lowest index on ties) */
-            for (k = 0; k < ng; ++k) {
+            for (q = 0; q < nc; ++q) {
                 double root, fa, lo = th_prev;
+                k = cl[q];
                 if (!(w->loc_armed[k] && gcur[k] <= 0.0)) continue;
                 fa = gprev[k] > 0.0 ? gprev[k] : BG_TINY_POSITIVE;
                 if (j == 1 && w->zs[k]) {
@@ -1461,8 +1540,9 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
         /* dips between three positive samples (the middle one the lowest; not a guard armed only
            at this scan point: it was <= 0 before) */
         if (ndip && have_pp) {
-            for (k = 0; k < ng; ++k) {
+            for (q = 0; q < nc; ++q) {
                 double root, left;
+                k = cl[q];
                 if (!w->loc_armed[k] || !(gcur[k] > 0.0) || !(gprev[k] < gpp[k]) || !(gprev[k] > 0.0)) continue;
                 if (dip(w, k, th_pp, gpp[k], th_prev, gprev[k], thj, gcur[k], &root, &left) &&
                     (root < best || (root == best && k < bestk))) {
@@ -1483,7 +1563,20 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
         th_prev = thj;
         have_pp = 1;
     }
-    /* no event: the last interior sample (theta th_pp) is the earlier sample of the next step */
+    /* no event: the last interior sample (theta th_pp) is the earlier sample of the next step; the
+       guards not scanned (a partly quiet step) take theirs from the state there (w->xN, the same
+       theta) */
+    if (nc < ng) {
+        for (k = 0, q = 0; k < ng; ++k) {
+            int r, i2;
+            double g;
+            if (q < nc && cl[q] == k) { ++q; continue; }
+            r = w->gl_row[k];
+            g = w->gl_c0[r];
+            for (i2 = w->gl_off[r]; i2 < w->gl_off[r] + w->gl_cnt[r]; ++i2) g += w->gl_c[i2] * w->xN[w->gl_idx[i2]];
+            gpp[k] = g;
+        }
+    }
     w->gS = gpp; w->gA = gprev; w->gB = gcur;
     w->tS = w->t + th_pp * w->h;
     return 0;
@@ -1724,6 +1817,8 @@ static void free_w(W *w)
     free(w->lin_urow); free(w->lpk); free(w->lneed);
     free(w->ly); free(w->lyd); free(w->ly1); free(w->lyd1); free(w->ew); free(w->ectl);
     free(w->gl_off); free(w->gl_cnt); free(w->gl_c0); free(w->gl_idx); free(w->gl_c); free(w->gl_row); free(w->gp);
+    free(w->gl_ca); free(w->ga_k); free(w->ga_off); free(w->ga_cnt); free(w->ga_c0a);
+    free(w->gp_stamp); free(w->cand_buf); free(w->cand_all);
     free(w->dev); free(w->xS); free(w->xN); free(w->ws);
 }
 
@@ -1777,8 +1872,17 @@ static int alloc_w(W *w)
         BG_ALLOC(w->gl_off, ng * BG_MAX_MODES, sizeof(int)); BG_ALLOC(w->gl_cnt, ng * BG_MAX_MODES, sizeof(int));
         BG_ALLOC(w->gl_c0, ng * BG_MAX_MODES, D); BG_ALLOC(w->gl_row, ng, sizeof(int)); BG_ALLOC(w->gp, 5 * ng, D);
         BG_ALLOC(w->dev, nx, D); BG_ALLOC(w->xS, nx, D); BG_ALLOC(w->xN, nx, D);
+        BG_ALLOC(w->gp_stamp, ng, sizeof(int)); BG_ALLOC(w->cand_buf, ng, sizeof(int));
+        BG_ALLOC(w->ga_k, ng, sizeof(int)); BG_ALLOC(w->ga_off, ng, sizeof(int)); BG_ALLOC(w->ga_cnt, ng, sizeof(int));
+        BG_ALLOC(w->ga_c0a, ng, D);
+        w->ga_ver = -1;
         if (ok) for (i = 0; i < (int)ng * BG_MAX_MODES; ++i) w->gl_off[i] = -1;
     }
+    BG_ALLOC(w->cand_all, ng, sizeof(int));
+    if (ok) for (i = 0; i < (int)ng; ++i) w->cand_all[i] = i;
+    w->cand = w->cand_all;
+    w->ncand = ng;
+    w->gp_step = 1;                   /* the stamps start at 0: no polynomial is held */
 #undef BG_ALLOC
     w->tS = NAN;
     if (ok) return 0;
@@ -2134,6 +2238,7 @@ static int one_step(W *w)
     w->h = h;
     w->dense_ready = 0;      /* the dense output and the guard polynomials are prepared on first use */
     w->gp_ready = 0;
+    w->gp_step++;
     eval_g(w, w->t + h, w->x1, w->g1);
     ev = find_event(w, &kk, &th, &th_lo);
     if (ev < 0) return stop_run(w);
