@@ -274,7 +274,7 @@ def cmd_generate(a) -> int:
     return 0
 
 
-def _plan_record(a, rec, cm, factor: float = 1.0):
+def _plan_record(a, rec, cm):
     """A plan model's pair of components (docs/plan.md): --record X --record-y Y, a file with the
     header '# t x y', or one component alone, which excites x only (and says so)."""
     plan = cm.ir.meta.get("plane") == "plan"
@@ -289,7 +289,7 @@ def _plan_record(a, rec, cm, factor: float = 1.0):
             raise TopologyError(f"model {cm.name} is not a plan model ([model] plane = \"plan\"): it takes one "
                                 "ground motion", a.topology, "--record-y")
         ry = records.read_record(a.record_y, allow_implausible=a.allow_implausible_record)
-        return records.pair_xy(rec, ry._scaled(factor) if factor != 1.0 else ry)
+        return records.pair_xy(rec, ry)
     if plan and (rec.acc.ndim == 1 or rec.acc.shape[1] == 1):
         if rec.component == "y":
             raise TopologyError(f"{a.record}: its header names its one column 'y', but a record given alone excites "
@@ -342,12 +342,13 @@ def _draw_plan_plots(a, cm, res, spans) -> None:
 def cmd_simulate(a) -> int:
     sets = _sets(a.set)          # checked before anything is read or built
     rec = records.read_record(a.record, allow_implausible=a.allow_implausible_record)
-    peak = rec.pga
-    if a.pga is not None:
-        rec = rec.scaled_to_pga(a.pga)
     cm = build_model.load_model(a.topology, a.variant, a.backend)
-    factor = rec.pga / peak if a.pga is not None else 1.0
-    rec = _plan_record(a, rec, cm, factor)    # a pair keeps its ratio: y scaled by x's factor
+    rec = _plan_record(a, rec, cm)     # the pair of a plan model, as given
+    if a.pga is not None:
+        # one factor for every column: the stronger component (the largest peak |a| over the
+        # columns) to the PGA, as for a '# t x y' file (red team: a pair given as two files was
+        # scaled by x's peak, 0.48 g where 0.30 g was asked)
+        rec = rec.scaled_to_pga(a.pga)
     rec = rec.for_model(cm.ir.multi, list(cm.ir.supports))     # columns by the header's support names
     # an option of the other method would change nothing: refused, not ignored
     if a.method == "dopri5" and a.dt is not None:
@@ -408,7 +409,8 @@ def cmd_simulate(a) -> int:
             print(f"bridgegen simulate: note: {w.message}", file=sys.stderr)
     summary = res.summary()
     summary["model"] = cm.name
-    summary["record"] = {"file": str(a.record), "dt": rec.dt, "duration": rec.duration, "pga": rec.pga}
+    summary["record"] = {"file": str(a.record), "dt": rec.dt, "duration": rec.duration, "pga": rec.pga,
+                         "pga_g": rec.pga / G}
     if getattr(a, "record_y", None) is not None:      # a plan model's pair: both files are the provenance
         summary["record"]["file_y"] = str(a.record_y)
     if a.verbose:

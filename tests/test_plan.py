@@ -293,6 +293,19 @@ def test_record_pairs_on_the_command_line(tmp_path):
     import json
     p1, p2 = json.loads(r1.stdout)["peaks"], json.loads(r2.stdout)["peaks"]
     assert p1["v_S1"] == p2["v_S1"] and p1["th_S1"]["absmax"] > 0
+    # --pga scales the pair by one factor, its stronger component (here y, 1.8x x's peak) to the
+    # PGA, whether it comes as two files or one (red team: two files were scaled by x's peak, 0.48 g
+    # where 0.30 g was asked, and u_S1 read 11 % high)
+    fy2, fxy2 = tmp_path / "y2.txt", tmp_path / "xy2.txt"
+    np.savetxt(fy2, np.column_stack([t, 2.4 * ay]))
+    fxy2.write_text("# t x y\n" + "\n".join(f"{float(a)!r} {float(b)!r} {float(2.4 * c)!r}"
+                                           for a, b, c in zip(t, ax, ay)) + "\n")
+    r3 = _cli(*base, "--record", str(fx), "--record-y", str(fy2), "--pga", "0.3")
+    r4 = _cli(*base, "--record", str(fxy2), "--pga", "0.3")
+    assert r3.returncode == 0 and r4.returncode == 0, r3.stderr + r4.stderr
+    j3, j4 = json.loads(r3.stdout), json.loads(r4.stdout)
+    assert j3["record"]["pga_g"] == pytest.approx(0.3, rel=1e-12) and j3["record"]["pga"] == j4["record"]["pga"]
+    assert j3["peaks"] == j4["peaks"]
     for bad, what in (("short.txt", "lengths differ"), ("coarse.txt", "intervals differ")):
         r = _cli(*base, "--record", str(fx), "--record-y", str(tmp_path / bad))
         assert r.returncode == 2 and what in r.stderr and bad in r.stderr and "--record-y" in r.stderr, r.stderr
