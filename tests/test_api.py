@@ -135,8 +135,12 @@ def test_simulate_takes_option_fields_as_keywords_and_names_an_unknown_one():
     from generator.build.model import load_model
     from generator.runtime import Options
     m = load_model(SDOF)
-    assert m.simulate(ACC, 0.01, atol=1e-10).peak("disp") == m.simulate(ACC, 0.01, Options(atol=1e-10)).peak("disp")
-    assert m.simulate(ACC, 0.01, atol=1e-10).peak("disp") != m.simulate(ACC, 0.01).peak("disp")
+    # at rtol 1e-9 the steps are below the record interval and atol steers them near the zero
+    # crossings (1639 steps at atol 1e-16 against 1603 at the default 1e-11; at the default rtol
+    # every step is the record's 0.01 s, and the energy states, which start at 0, are out of the norm)
+    assert m.simulate(ACC, 0.01, rtol=1e-9, atol=1e-16).peak("disp") == \
+        m.simulate(ACC, 0.01, Options(rtol=1e-9, atol=1e-16)).peak("disp")
+    assert m.simulate(ACC, 0.01, rtol=1e-9, atol=1e-16).peak("disp") != m.simulate(ACC, 0.01, rtol=1e-9).peak("disp")
     with pytest.raises(IntegrationError, match="step budget of 50 steps exhausted"):
         m.simulate(ACC, 0.01, max_steps=50)
     with pytest.raises(TypeError, match=r"unknown keyword\(s\) rtoll; keywords: pga, method, rtol.*max_steps"):

@@ -492,6 +492,23 @@ def test_study_outputs_without_energy_stay_at_the_tolerance(won, record):
         assert r.energy() == {}
 
 
+def test_asking_for_the_energy_does_not_change_the_response(won, record):
+    """The energy quadratures are integrated but stay out of the DOPRI5 error norm (CVODES's
+    default for quadratures): a run that tracks the energy takes the steps of one that does not,
+    so its other outputs are the same bit for bit. Before, adding energy.input to a study's outputs
+    took another step sequence through a chaotic run (red team: joint.P2-A2 at 0.6 g moved from
+    0.2747 to 0.2463 m). The balance still closes to the tolerance's order (measured 4.5e-7 at
+    rtol 1e-6; 5.5e-7 with the quadratures in the norm, on 2.6 % fewer steps)."""
+    rec = record(0.6, 2)
+    cm = won("N-L")
+    a = cm.simulate(rec.acc, rec.dt, Options(rtol=1e-6), outputs=STUDY_OUTPUTS)
+    b = cm.simulate(rec.acc, rec.dt, Options(rtol=1e-6), outputs=STUDY_OUTPUTS + ["energy.input"])
+    assert a.energy() == {} and b.energy()["input"] > 0
+    assert (a.stats["steps"], a.stats["rejected"], a.event_log) == (b.stats["steps"], b.stats["rejected"], b.event_log)
+    assert all(a.peak(n) == b.peak(n) for n in STUDY_OUTPUTS)
+    assert b.energy()["balance_error"] < 5e-6
+
+
 def test_closed_form_guard_scans_match_the_general_path(won, record):
     """Every guard of the reference bridge is affine in x in each mode: the interior scans and
     the event location evaluate the guards as quartics on the interpolant. With the flags
@@ -543,7 +560,7 @@ def test_integrator_defaults_have_one_home(osc):
     assert (o.method, o.rtol, o.atol, o.hmin, o.n_scan, o.max_cascade, o.event_tol) == \
         (1, py.rtol, resolved_atol(py), py.hmin, defaults.N_SCAN, py.max_cascade, py.event_tol)
     assert (o.max_steps, o.hmax, o.out_dt, o.max_wall, o.h_floor, o.energy_err) == \
-        (py.max_steps, py.hmax, py.out_dt, py.max_wall, py.h_floor, 1)
+        (py.max_steps, py.hmax, py.out_dt, py.max_wall, py.h_floor, 2)
     assert (py.rtol, py.dt, resolved_atol(py)) == (1e-6, 2e-5, 1e-8)      # the documented values
     # the CLI leaves --dt/--rtol unset (an option of the other method is refused, issue 21) and
     # cmd_simulate fills them from the same defaults; its help states them
@@ -690,8 +707,24 @@ def test_a_friction_bearing_force_stays_at_mu_n(moct_seed2, variant, number, pga
     muN = 0.05 * 600.0 * 9.81 / 2
     worst = max(r.peak(f"bearing.{b}.force")["absmax"] for b in ("S1.P1", "S2.P2", "S3.A2"))
     assert worst <= muN * (1 + tol), worst / muN - 1
-    assert len(r.event_log) == len(ref.event_log)
-    assert [e[2] for e in r.event_log] == [e[2] for e in ref.event_log]
+    # the events of the converged run, but for zero-length pairs: a mode entered and left within
+    # 1e-8 s (record 10 at 0.8 g, t = 13.8275 s: slip_pos, band at the same instant and slip_pos
+    # 1.8 ns later, the band edge located 6.7 us late, since the energy quadratures left the error
+    # norm; while they steered the step the default run hit the converged sequence)
+    assert _without_zero_length_pairs(r.event_log) == _without_zero_length_pairs(ref.event_log)
+
+
+def _without_zero_length_pairs(log, dt=1e-8):
+    """The mode names of an event log without the pairs that undo each other within dt s (an
+    element entering a mode and leaving it at once)."""
+    out = []
+    for t, g, name, before, after in log:
+        elem = name.rsplit(".", 1)[0]
+        if out and out[-1][1] == elem and t - out[-1][0] <= dt and out[-1][2] == after:
+            out.pop()
+            continue
+        out.append((t, elem, before, name))
+    return [e[3] for e in out]
 
 
 def test_a_stick_that_does_not_hold_slips_back_at_once(moct_record):

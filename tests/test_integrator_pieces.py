@@ -34,14 +34,16 @@ def t_after(cm, x0, opts):
     return float(m.group(1))
 
 
-def hinit(f, x, t, rtol, atol):
-    """Hairer's hinit (dopri5, order 5) with RMS norms, written from the book's recipe."""
+def hinit(f, x, t, rtol, atol, weighted=None):
+    """Hairer's hinit (dopri5, order 5) with RMS norms, written from the book's recipe, over the
+    states the error norm weighs (``weighted``: a mask; the energy quadratures are out of it)."""
+    wt = np.ones(len(x), bool) if weighted is None else np.asarray(weighted, bool)
     f0 = f(t, x)
     sk = atol + rtol * np.abs(x)
-    dnf, dny = np.mean((f0 / sk) ** 2), np.mean((x / sk) ** 2)
+    dnf, dny = np.mean((f0[wt] / sk[wt]) ** 2), np.mean((x[wt] / sk[wt]) ** 2)
     h = 1e-6 if dnf <= 1e-10 or dny <= 1e-10 else 0.01 * math.sqrt(dny / dnf)
     f1 = f(t + h, x + h * f0)
-    der2 = math.sqrt(np.mean(((f1 - f0) / sk) ** 2)) / h
+    der2 = math.sqrt(np.mean(((f1[wt] - f0[wt]) / sk[wt]) ** 2)) / h
     der12 = max(der2, math.sqrt(dnf))
     h1 = max(1e-6, h * 1e-3) if der12 <= 1e-15 else (0.01 / der12) ** 0.2
     return min(100 * h, h1)
@@ -51,7 +53,8 @@ def test_the_first_dopri5_step_is_hairers_initial_step(osc):
     cm, p, x0 = osc
     d, u = np.zeros(0), np.zeros(1)       # no modes; the ground at rest
     for rtol in (1e-4, 1e-6, 1e-8):
-        h0 = hinit(lambda t, x: cm.rhs(t, x, d, p, u), x0, 0.0, rtol, 1e-2 * rtol)
+        weighted = [not cm.model_struct.x_energy[i] for i in range(cm.dims["nx"])]
+        h0 = hinit(lambda t, x: cm.rhs(t, x, d, p, u), x0, 0.0, rtol, 1e-2 * rtol, weighted)
         t1 = t_after(cm, x0, Options(method="dopri5", rtol=rtol, atol=1e-2 * rtol, max_steps=1))
         # the first step is accepted (t moved) and is h0, to the message's 9 digits (<= 2.2e-9)
         assert t1 == pytest.approx(h0, rel=2e-8, abs=0)

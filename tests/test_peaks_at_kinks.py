@@ -72,3 +72,32 @@ def test_a_peak_holds_every_value_the_run_passes_through_after_an_event(won, rec
         worst = max(worst, (np.max(y) - pk["max"]) / scale, (pk["min"] - np.min(y)) / scale)
     assert worst < 1e-8, worst
     assert r.peak("backfill.A2.damping")["max"] == pytest.approx(826.1386, rel=1e-5)   # rtol 1e-10: 826.13859
+
+
+REAL = Path(__file__).resolve().parents[1] / "examples" / "records_real"
+
+
+@pytest.mark.parametrize("variant, record, pga, duration, rtol, name, side, before", [
+    # a backfill's damping force just after its switch to passive: the maximum between the restart
+    # and the first scan point (the samples fall away from the segment's start)
+    ("L-C2", "A-ELC180.AT2", 0.5, 9.7, 1e-6, "backfill.A2.damping", "max", 2444.1545),
+    # a contact force's maximum 0.1 ms before a bearing's event (the samples rise into its end)
+    ("N-L", "RIO270.AT2", 0.6, 7.6, 1e-8, "joint.P2-A2.force", "max", 16890.779),
+    # a linear output (a Kelvin damping force): its extremum on the dense output, not the Hermite's
+    ("N-L", "TAP094-E.AT2", 0.6, 17.2, 1e-6, "footing_rocking.P1.damping", "min", -44.5975),
+])
+def test_peaks_at_the_ends_of_a_mode_segment_and_of_linear_outputs(won, variant, record, pga, duration, rtol, name,
+                                                                   side, before):
+    """Red team: three peaks read 7.3e-5, 1.1e-5 and 8.6e-5 of their value away from a tight run
+    (the values in `before`): an extremum inside the first or the last sample interval of a mode
+    segment, which the middle-sample test cannot see, and a linear output's extremum taken on the
+    cubic Hermite of (y, dy/dt). Now each is within 1e-6 of rtol 1e-11 (measured 9.7e-8, 5.7e-8,
+    4.5e-8)."""
+    from generator.motions.records import read_record
+    cm = won(variant)
+    rec = read_record(REAL / record).scaled_to_pga(pga)
+    r = cm.simulate(rec, duration=duration, rtol=rtol)
+    ref = cm.simulate(rec, duration=duration, rtol=1e-11)
+    got, tight = r.peak(name)[side], ref.peak(name)[side]
+    assert abs(got - tight) < 1e-6 * abs(tight), (got, tight)
+    assert abs(before - tight) > 1e-5 * abs(tight)          # what the old code reported was off

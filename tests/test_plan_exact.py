@@ -127,7 +127,9 @@ def test_energy_balance_of_a_large_rotation_with_impacts():
     assert 0.1 < float(np.max(np.abs(th))) < 0.6              # a large rotation (measured 0.22 rad)
     en = r.energy()
     assert en["dissipated"] > 1.0              # the contact and its friction dissipate (measured 992 of 1603 kN m)
-    assert en["balance_error"] < 5e-11, en                    # measured 4.8e-12
+    # measured 6.5e-11 (4.8e-12 while the energy quadratures steered the step: they are out of the
+    # error norm now, so that tracking the energy does not change the response)
+    assert en["balance_error"] < 7e-10, en
 
 
 # --- (c) a rotated corner pressed into a contact, by hand ---------------------------------------------

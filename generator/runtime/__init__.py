@@ -818,7 +818,11 @@ def _c_options(cm, opts: Options, t0: float, duration: float, energy: bool) -> B
     o.max_cascade, o.max_steps = opts.max_cascade, int(opts.max_steps)
     o.out_dt, o.event_tol = opts.out_dt, opts.event_tol
     o.max_wall, o.h_floor = opts.max_wall, opts.h_floor
-    o.energy_err = 1 if energy else 0
+    # energy tracked: integrated, but out of the error norm (CVODES's default for quadratures), so
+    # that asking for the energy never changes the response (red team: adding energy.input to a
+    # study's outputs moved a pounding peak at 0.6 g by 11 %, a new step sequence through a chaotic
+    # run); not tracked: not integrated either
+    o.energy_err = 2 if energy else 0
     return o
 
 

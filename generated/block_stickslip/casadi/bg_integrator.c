@@ -43,6 +43,14 @@ typedef struct {
     double *y, *yprev, *ypp;
     double *yv;                       /* ny: the outputs at a parabola's vertex (peak_point) */
     int vtx_ok;                       /* the current step's interpolant holds the samples' times (peaks_dense) */
+    double vtx_hi;                    /* ... up to this theta (1; an event's: its theta) */
+    /* DOPRI5 with sampled peaks: the previous accepted step's dense output (its start state and
+       coefficients, rotated in at step_accept, no copy), where a vertex between samples that lies
+       in that step is evaluated (red team: the current step's polynomial extrapolated back read a
+       contact force peak 1.1e-5 low at rtol 1e-8) */
+    double *xprev, *rrp[5], t_prev, h_prev;
+    int prev_ok;
+    int seg_end;                      /* the sample peak_point takes is the last of a mode segment (an event's) */
     double tp, tpp;
     long nhist;
     long peak_stride, since_peak;
@@ -211,7 +219,7 @@ void bg_default_options(bg_options *o)
     o->event_tol = BG_DEFAULT_EVENT_TOL;
     o->max_wall = 0.0;
     o->h_floor = 0.0;
-    o->energy_err = 1;
+    o->energy_err = 2;           /* energy integrated, out of the error norm: the response does not depend on it */
 }
 
 /* ---------------------------------------------------------------- input ---------------- */
@@ -633,6 +641,22 @@ BG_VEC static void interp_poly(W *w, double th, double *out_)
     }
 }
 
+/* The previous accepted step's dense output (DOPRI5, kept when prev_ok) at time t (s), the states
+   past nint at their current values. */
+BG_VEC static void interp_prev(W *w, double t, double *out_)
+{
+    int i, n = w->nint;
+    double th = (t - w->t_prev) / w->h_prev, s = 1.0 - th;
+    BG_R out = out_;
+    BG_CR x = w->xprev;
+    BG_CR r1 = w->rrp[1];
+    BG_CR r2 = w->rrp[2];
+    BG_CR r3 = w->rrp[3];
+    BG_CR r4 = w->rrp[4];
+    if (n < w->nx) memcpy(out + n, w->x + n, sizeof(double) * (size_t)(w->nx - n));
+    for (i = 0; i < n; ++i) out[i] = x[i] + th * (r1[i] + s * (r2[i] + th * (r3[i] + s * r4[i])));
+}
+
 static void interp(W *w, double th, double *out)
 {
     if (th <= 0.0) { memcpy(out, w->x, sizeof(double) * (size_t)w->nx); return; }
@@ -658,6 +682,19 @@ static int vertex3(double ta, double ya, double tb, double yb, double tc, double
     return 1;
 }
 
+/* Output i at time tv (theta th of the current step) on the interpolant that holds it (the
+   previous step's when th < 0 and it is kept), into *y: 1, or 0 when not finite. Leaves the input
+   at tv (the caller restores it). */
+static int vtx_output(W *w, int i, double tv, double th, double *y)
+{
+    if (th < 0.0 && w->prev_ok) interp_prev(w, tv, w->xi);
+    else interp_poly(w, th, w->xi);
+    input_at(w, tv);
+    if (eval_y_nl(w, tv, w->xi, w->yv) != 0 || !isfinite(w->yv[i])) return 0;
+    *y = w->yv[i];
+    return 1;
+}
+
 /* The extremum of output i between three samples whose middle one (tb, yb) is a local extremum,
    into (*te, *ye) (the caller passes the middle sample). Where the samples are of the current
    step's scan (peaks_dense), successive parabolic interpolation on the output evaluated on the
@@ -672,23 +709,23 @@ static int vertex3(double ta, double ya, double tb, double yb, double tc, double
 static void vertex_value(W *w, int i, double t, double ta, double ya, double tb, double yb, double tc, double yc,
                          double *te, double *ye)
 {
-    double tv, yv, yp, s = yb >= ya ? 1.0 : -1.0, th;
+    double tv, yv, yp, s = yb >= ya ? 1.0 : -1.0, th, lo;
     int it, moved = 0;
+    /* the thetas the interpolants hold: the previous step's when kept, else the current one's
+       continued back one step; forward up to vtx_hi */
+    lo = w->prev_ok && w->h > 0.0 ? (w->t_prev - w->t) / w->h : -1.0;
     for (it = 0; it < 4 && vertex3(ta, ya, tb, yb, tc, yc, &tv, &yp); ++it) {
         th = w->h > 0.0 ? (tv - w->t) / w->h : 2.0;
-        if (it == 0 && !(w->vtx_ok && th > -1.0 && th < 1.0)) {
+        if (it == 0 && !(w->vtx_ok && th > lo && th < w->vtx_hi)) {
             /* no interpolant holds the vertex: the parabola's, when it rises above the middle sample
                by no more than the samples differ, scaled by the ratio of their spacings */
             double r = fmax((tb - ta) / (tc - tb), (tc - tb) / (tb - ta));
             if (fabs(yp - yb) <= fmax(fabs(yb - ya), fabs(yc - yb)) * r) { tb = tv; yb = yp; }
             break;
         }
-        if (!(th > -1.0 && th < 1.0) || fabs(tv - tb) <= 1e-9 * (tc - ta)) break;
-        interp_poly(w, th, w->xi);
-        input_at(w, tv);
+        if (!(th > lo && th < w->vtx_hi) || fabs(tv - tb) <= 1e-9 * (tc - ta)) break;
         moved = 1;
-        if (eval_y_nl(w, tv, w->xi, w->yv) != 0 || !isfinite(w->yv[i])) break;
-        yv = w->yv[i];
+        if (!vtx_output(w, i, tv, th, &yv)) break;
         if (s * (yv - yb) > 0.0) {          /* a better extremum: the bracket closes on it */
             if (tv < tb) { tc = tb; yc = yb; } else { ta = tb; ya = yb; }
             tb = tv; yb = yv;
@@ -700,6 +737,34 @@ static void vertex_value(W *w, int i, double t, double ta, double ya, double tb,
     }
     if (moved) input_at(w, t);
     *te = tb; *ye = yb;
+}
+
+/* An extremum of output i inside the first or the last sample interval of a mode segment, which
+   the middle-sample test cannot see: the samples fall away from that end, and the extremum lies
+   between the end and its neighbour (red team: a contact force's maximum 0.17 ms before a
+   bearing's event, 11392.885 kN reported at the event for 11393.175 on the run, 2.5e-5 low at
+   rtol 1e-8; a backfill's damping force just after its switch, 2444.15 for 2444.33). With the
+   samples (ta, ya) < (tb, yb) < (tc, yc): the parabola through them, its vertex inside the end
+   interval (ta, tb) (first) or (tb, tc) (last) and beyond both of its ends, is evaluated on the
+   interpolant and, when the output is there too, refined by vertex_value. */
+static void peak_edge(W *w, int i, double t, double ta, double ya, double tb, double yb, double tc, double yc,
+                      int last)
+{
+    bg_result *r = w->r;
+    double tv, yp, yv, te, ye, th, lo, t0 = last ? tb : ta, t1 = last ? tc : tb, y0 = last ? yb : ya;
+    double y1 = last ? yc : yb, sg;
+    if (!vertex3(ta, ya, tb, yb, tc, yc, &tv, &yp) || !(tv > t0 && tv < t1) || !(w->h > 0.0)) return;
+    sg = yp > y0 && yp > y1 ? 1.0 : (yp < y0 && yp < y1 ? -1.0 : 0.0);
+    if (sg == 0.0) return;
+    th = (tv - w->t) / w->h;
+    lo = w->prev_ok ? (w->t_prev - w->t) / w->h : -1.0;
+    if (!(w->vtx_ok && th > lo && th < w->vtx_hi)) return;
+    if (vtx_output(w, i, tv, th, &yv) && sg * (yv - y0) > 0.0 && sg * (yv - y1) > 0.0) {
+        vertex_value(w, i, t, t0, y0, tv, yv, t1, y1, &te, &ye);
+        if (ye > r->peak_max[i]) { r->peak_max[i] = ye; r->t_max[i] = te; }
+        if (ye < r->peak_min[i]) { r->peak_min[i] = ye; r->t_min[i] = te; }
+    }
+    input_at(w, t);
 }
 
 /* One output sample (t, y) in time order: running max/min, and where the previous sample is a
@@ -721,6 +786,11 @@ static void peak_point(W *w, double t, const double *y)
                 vertex_value(w, i, t, w->tpp, y0, w->tp, y1, t, v, &te, &ye);
                 if (ye > r->peak_max[i]) { r->peak_max[i] = ye; r->t_max[i] = te; }
                 if (ye < r->peak_min[i]) { r->peak_min[i] = ye; r->t_min[i] = te; }
+            } else {
+                /* the ends of a mode segment: its first interval (the third sample since the
+                   restart) and, at an event, its last */
+                if (w->nhist == 2) peak_edge(w, i, t, w->tpp, y0, w->tp, y1, t, v, 0);
+                if (w->seg_end) peak_edge(w, i, t, w->tpp, y0, w->tp, y1, t, v, 1);
             }
         }
     }
@@ -766,6 +836,7 @@ static int peaks_dense(W *w, double th_end)
     int npts = w->nscan + 1, j, rc = 0;
     if (w->nnl == 0) return 0;
     w->vtx_ok = 1;
+    w->vtx_hi = 1.0;
     for (j = 1; j <= npts; ++j) {
         double th = (double)j / (double)npts;
         if (th > th_end) break;
@@ -839,6 +910,60 @@ static void lin_restart(W *w, double t, const double *x, const double *xdot)
     for (j = 0; j < w->nlu; ++j) lin_peak(w, j, t, w->ly[j]);
 }
 
+/* DOPRI5: linear row j at its extremum on the step's dense output, a quartic in the step's theta
+   (plus, for a row with support displacements, those of the ground at their velocities and
+   accelerations), near the Hermite's extremum at theta *s of the part [t, t + h] of the step
+   (h <= w->h: an event's part): Newton on the derivative from there, kept inside the part.
+   Returns the value and moves *s there; NAN when it does not converge inside. The Hermite on
+   (y, dy/dt) is a cubic: at rtol 1e-6 its extremum of a damping force read 8.6e-5 below the
+   run's own history (red team); the dense output is the run's. Leaves the input at t + h. */
+static double lin_dense_extremum(W *w, int j, double h, double *s)
+{
+    int q, it, n = w->nint, sup = 0, ok = 0;
+    double R1 = 0.0, R2 = 0.0, R3 = 0.0, R4 = 0.0, c1, c2, c3, c4, sc = h / w->h, th = *s * sc, y0 = w->ly[j];
+    double hh = w->h, dg0 = 0.0, dg = 0.0;
+    for (q = 0; q < w->nluz; ++q) sup |= w->lin_uidx[q] == j;
+    if (!w->dense_ready) prepare_dense(w);
+    for (q = w->lin_ptr[j]; q < w->lin_ptr[j + 1]; ++q) {
+        int i = w->lin_col[q];
+        double c = w->lin_c[q];
+        if (i >= n) continue;                  /* a state not integrated: constant */
+        R1 += c * w->rr[1][i]; R2 += c * w->rr[2][i]; R3 += c * w->rr[3][i]; R4 += c * w->rr[4][i];
+    }
+    c1 = R1 + R2; c2 = -R2 + R3 + R4; c3 = -R3 - 2.0 * R4; c4 = R4;
+    if (sup) {                                 /* the support displacements at the step start */
+        input_at(w, w->t);
+        for (q = 0; q < w->nluz; ++q)
+            if (w->lin_uidx[q] == j) dg0 += w->lin_uc[q] * w->u[2 * w->nsup + w->lin_usup[q]];
+    }
+    for (it = 0; it < 6; ++it) {
+        double d1 = c1 + th * (2.0 * c2 + th * (3.0 * c3 + th * 4.0 * c4));
+        double d2 = 2.0 * c2 + th * (6.0 * c3 + th * 12.0 * c4), step;
+        if (sup) {
+            input_at(w, w->t + th * hh);
+            for (q = 0; q < w->nluz; ++q) {
+                if (w->lin_uidx[q] != j) continue;
+                d1 += hh * w->lin_uc[q] * w->u[w->nsup + w->lin_usup[q]];
+                d2 += hh * hh * w->lin_uc[q] * w->u[w->lin_usup[q]];
+            }
+        }
+        if (!(d2 != 0.0)) break;
+        step = d1 / d2;
+        th -= step;
+        if (!(th > 0.0 && th < sc)) break;
+        if (fabs(step) <= 1e-13) { ok = 1; break; }
+    }
+    if (ok && sup) {
+        input_at(w, w->t + th * hh);
+        for (q = 0; q < w->nluz; ++q)
+            if (w->lin_uidx[q] == j) dg += w->lin_uc[q] * w->u[2 * w->nsup + w->lin_usup[q]];
+    }
+    if (sup) input_at(w, w->t + h);
+    if (!ok) return NAN;
+    *s = th / sc;
+    return y0 + th * (c1 + th * (c2 + th * (c3 + th * c4))) + (dg - dg0);
+}
+
 /* The extremes of one linear row j inside a step [t, t + h] (the cubic Hermite through (y0, m0)
    and (y1, m1), m = h dy/dt): its derivative a theta^2 + b theta + c changes sign inside (0, 1)
    only if it differs in sign at the ends, or the vertex of the parabola lies inside with the
@@ -866,10 +991,16 @@ static void lin_inside(W *w, int j, double t, double h, double y0, double m0, do
         }
     }
     for (q = 0; q < nr; ++q) {
-        double s = th[q], bs[4];
+        double s = th[q], bs[4], v, pk0 = w->lpk[j], pk1 = w->lpk[w->nlu + j];
         if (!(s > 0.0 && s < 1.0)) continue;
         hermite3(s, bs);
-        lin_peak(w, j, t + s * h, bs[0] * y0 + bs[1] * m0 + bs[2] * y1 + bs[3] * m1);
+        v = bs[0] * y0 + bs[1] * m0 + bs[2] * y1 + bs[3] * m1;
+        if (w->o->method == BG_DOPRI5 && (v > pk0 || v < pk1)) {
+            /* a new extreme: taken on the dense output, the run's own solution */
+            double sd = s, vd = lin_dense_extremum(w, j, h, &sd);
+            if (vd == vd) { s = sd; v = vd; }
+        }
+        lin_peak(w, j, t + s * h, v);
     }
 }
 
@@ -1809,7 +1940,8 @@ static void free_w(W *w)
     free(w->u); free(w->uz); free(w->vcum); free(w->dcum);
     free(w->x); free(w->d); free(w->f0); free(w->x1); free(w->f1); free(w->xe); free(w->xi);
     free(w->tmp); free(w->eq);
-    { int i; for (i = 0; i < 7; ++i) free(w->k[i]); for (i = 0; i < 5; ++i) free(w->rr[i]); }
+    { int i; for (i = 0; i < 7; ++i) free(w->k[i]); for (i = 0; i < 5; ++i) { free(w->rr[i]); free(w->rrp[i]); } }
+    free(w->xprev);
     free(w->g0); free(w->g1); free(w->ge); free(w->gi); free(w->gA); free(w->gB); free(w->gS); free(w->newk); free(w->y); free(w->yprev); free(w->ypp); free(w->yv);
     free(w->armed); free(w->due); free(w->loc_armed);
     free(w->zs); free(w->zs_a); free(w->zs_ga); free(w->zs_b); free(w->zs_gb);
@@ -1831,6 +1963,8 @@ static int check_args(W *w, const double *x0)
     if (!(isfinite(o->t0) && isfinite(o->t1))) return fail(w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "t0 and t1 must be finite");
     if (o->max_steps < 0) return fail(w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "max_steps must be >= 0 (0: the default budget)");
     if (!(o->max_wall >= 0.0)) return fail(w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "max_wall must be >= 0 s (0: none)");
+    if (o->energy_err < 0 || o->energy_err > 2)
+        return fail(w, BG_ERR_ARGS, "bg_integrate", o->t0, x0, "energy_err must be 0, 1 or 2");
     w->budget = step_budget(o);
     r->max_steps = w->budget;
     if (o->max_wall > 0.0) { w->wall0 = wall_now(); w->wall_on = 1; }
@@ -1854,6 +1988,8 @@ static int alloc_w(W *w)
     BG_ALLOC(w->eq, nx, D);
     for (i = 0; i < 7; ++i) BG_ALLOC(w->k[i], nx, D);
     for (i = 0; i < 5; ++i) BG_ALLOC(w->rr[i], nx, D);
+    for (i = 1; i < 5; ++i) BG_ALLOC(w->rrp[i], nx, D);
+    BG_ALLOC(w->xprev, nx, D);
     BG_ALLOC(w->g0, ng, D); BG_ALLOC(w->g1, ng, D); BG_ALLOC(w->ge, ng, D); BG_ALLOC(w->gi, ng, D);
     BG_ALLOC(w->gA, ng, D); BG_ALLOC(w->gB, ng, D); BG_ALLOC(w->gS, ng, D); BG_ALLOC(w->newk, ng, sizeof(int));
     BG_ALLOC(w->y, ny, D); BG_ALLOC(w->yprev, ny, D); BG_ALLOC(w->ypp, ny, D); BG_ALLOC(w->yv, ny, D);
@@ -1940,9 +2076,9 @@ static int run_setup(W *w, const double *x0, const double *d0)
        through the last three samples refines them) */
     w->peak_stride = (o->method == BG_RK4 && o->h > 0.0) ? (long)floor(BG_RK4_PEAK_DT / o->h + 0.5) : 1;
     if (w->peak_stride < 1) w->peak_stride = 1;
-    /* the error norm's states: all, or all but the energy quadratures */
+    /* the error norm's states: all (energy_err 1), or all but the energy quadratures (0 and 2) */
     for (i = 0; i < nx; ++i) {
-        w->ew[i] = (o->energy_err == 0 && m->x_energy && m->x_energy[i]) ? 0.0 : 1.0;
+        w->ew[i] = (o->energy_err != 1 && m->x_energy && m->x_energy[i]) ? 0.0 : 1.0;
         if (w->ew[i] > 0.0) w->nctrl++;
     }
     if (w->nctrl == 0) { for (i = 0; i < nx; ++i) w->ew[i] = 1.0; w->nctrl = nx; }
@@ -2091,8 +2227,21 @@ static int step_accept(W *w, double h, double err, int clipped)
     int rc, ng = w->ng;
     if ((rc = sample_outputs(w, w->t + h, 1)) != 0) return rc;
     if ((rc = peaks_step(w, h)) != 0) return rc;
-    w->t += h;
-    { double *s = w->x; w->x = w->x1; w->x1 = s; s = w->f0; w->f0 = w->f1; w->f1 = s; s = w->g0; w->g0 = w->g1; w->g1 = s; }
+    if (w->o->method == BG_DOPRI5 && w->nnl > 0 && w->dense_ready) {
+        /* this step's dense output becomes the previous step's: its start state and coefficients
+           by rotating buffers (x1 takes the old previous start, which the next step overwrites) */
+        int q;
+        double *s = w->xprev;
+        w->xprev = w->x; w->x = w->x1; w->x1 = s;
+        for (q = 1; q < 5; ++q) { s = w->rrp[q]; w->rrp[q] = w->rr[q]; w->rr[q] = s; }
+        w->t_prev = w->t; w->h_prev = h; w->prev_ok = 1;
+        w->t += h;
+    } else {
+        double *s = w->x; w->x = w->x1; w->x1 = s;
+        w->prev_ok = 0;
+        w->t += h;
+    }
+    { double *s = w->f0; w->f0 = w->f1; w->f1 = s; s = w->g0; w->g0 = w->g1; w->g1 = s; }
     /* the armed flags of the step end: find_event's, which already arm every guard positive at the
        step end (its last sample; a quiet step: every guard armed and positive) */
     memcpy(w->armed, w->loc_armed, (size_t)ng);
@@ -2150,7 +2299,15 @@ static int to_event(W *w, double th, double tau)
     int rc;
     if ((rc = sample_outputs(w, w->t + tau, 1)) != 0) return rc;
     if ((rc = peaks_dense(w, th * (1.0 - BG_EVENT_PEAK_REL))) != 0) return rc;
-    if ((rc = peaks_at(w, w->t + tau, w->xe)) != 0) return rc;   /* the event state, old modes */
+    /* the event state, old modes; a vertex between it and the samples before lies on the step's
+       interpolant up to the event (formed before the location overwrote the stages) */
+    w->vtx_ok = 1;
+    w->vtx_hi = w->h > 0.0 ? tau / w->h : 0.0;
+    w->seg_end = 1;
+    rc = peaks_at(w, w->t + tau, w->xe);
+    w->seg_end = 0;
+    w->vtx_ok = 0;
+    if (rc != 0) return rc;
     if (w->nlin > 0) {
         /* the rate at the event state, old modes (DOPRI5: the last stage of the redo step, evaluated
            once here, not at every trial step of the location) */
@@ -2176,6 +2333,7 @@ static int restart(W *w, int kk)
     int i, kb, rc;
     if ((rc = process_events(w, kk, &w->cascade)) != 0) return rc;
     w->nhist = 0;       /* outputs may jump with the mode: no parabola across the event */
+    w->prev_ok = 0;     /* nor an interpolant of the old modes */
     w->tS = NAN;        /* nor for the guards (dip()) */
     w->gS_lazy = 0;
     for (;;) {

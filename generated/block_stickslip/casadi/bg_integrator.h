@@ -51,8 +51,9 @@
  * when the next step is scanned.
  *
  * Energy states (bg_model.x_energy: quadratures that feed back into nothing) enter the DOPRI5
- * error norm only when bg_options.energy_err is 1 (the default); with 0 they do not steer the
- * step (the norm is the RMS over the other states) and, when the model has a bg_model.rhs_dynamic
+ * error norm only when bg_options.energy_err is 1; with 2 (the default) they are integrated but do
+ * not steer the step (the norm is the RMS over the other states: the steps, events and response
+ * are those of a run without them, bit for bit), and with 0, when the model has a bg_model.rhs_dynamic
  * (version 4), they are not integrated: that rhs computes the other rates as rhs does and sets
  * the energy rates to 0, so the energy states keep their initial values (without it they are
  * integrated, those after the last other state excepted).
@@ -193,7 +194,9 @@ typedef struct bg_options {
     double max_wall;     /* wall-clock limit (s); 0: none */
     double h_floor;      /* floor on the mean DOPRI5 step behind the default budget (s); 0: BG_H_FLOOR */
     /* appended in version 3 */
-    int energy_err;      /* 1 (default): energy states enter the DOPRI5 error norm; 0: they do not */
+    int energy_err;      /* 2 (default): energy states integrated, not in the DOPRI5 error norm
+                            (CVODES's default for quadratures): the steps are those of 0; 1: they
+                            enter it too; 0: neither in it nor integrated */
 } bg_options;
 
 typedef struct bg_input {
