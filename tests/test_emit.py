@@ -106,7 +106,13 @@ def _python_model(ir):
     symbols: one xreplace per expression instead of lambdify's substitution of each dotted
     state, mode and parameter name in turn (less than half the CPU: 2.3-2.8 s instead of
     6.6-6.8 s for 14 points of the reference bridge N-L). Its values differ from PythonModel's
-    by summation order only: measured 4e-14 relative, below _close's 1e-12."""
+    by summation order only: measured 4e-14 relative, below _close's 1e-12.
+
+    Each function takes only the symbols its expression holds (the call still passes every
+    state, mode, parameter and input; a wrapper picks them): lambdify's cost grows with its
+    argument count (about 26 ms per expression over the six-span bridge's few hundred
+    symbols), the printed body is the same, so the values are bit for bit those of a
+    lambdify over every symbol."""
     import sympy as sp
     from generator.derive.ir import PythonModel
 
@@ -115,9 +121,12 @@ def _python_model(ir):
             key = (expr, tuple(extra))
             if key not in self._cache:
                 args = list(self.syms) + list(extra)
-                safe = [sp.Symbol(f"_a{i}") for i in range(len(args))]
-                e = sp.sympify(expr).xreplace(dict(zip(args, safe)))
-                self._cache[key] = (sp.lambdify(safe, e, modules="math", dummify=False), args)
+                e = sp.sympify(expr)
+                free = e.free_symbols
+                used = [i for i, a in enumerate(args) if a in free]
+                safe = {args[i]: sp.Symbol(f"_a{i}") for i in used}
+                fn = sp.lambdify([safe[args[i]] for i in used], e.xreplace(safe), modules="math", dummify=False)
+                self._cache[key] = ((lambda *v, fn=fn, used=used: fn(*[v[i] for i in used])), args)
             return self._cache[key][0]
     return Fast(ir)
 
