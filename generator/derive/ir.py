@@ -21,7 +21,8 @@ from dataclasses import dataclass, field, fields, replace
 
 import sympy as sp
 
-from ..describe.elements import DELTA, DELTA_DOT, F_REQ, LAWS, NORMAL, PARTNER_DOT, derived, partner_state, state
+from ..describe.elements import (DELTA, DELTA_DOT, F_REQ, LAWS, NORMAL, NORMAL_ACTIVE, NORMAL_RATE, PARTNER_DOT, derived,
+                                 partner_state, state)
 from ..common.errors import TopologyError
 from ..describe.expr import c_fragment, as_expr
 from .mechanics import SymbolicModel, placeholder, vel
@@ -268,6 +269,14 @@ def _no_heaviside(e: sp.Expr) -> sp.Expr:
     return e.replace(sp.Heaviside, lambda *a: sp.Piecewise((1, sp.Gt(a[0], 0)), (0, True)))
 
 
+def _reads(lm, *syms) -> bool:
+    """True when a law's forces, rates, energies, guards or initial-mode rule read any of ``syms``."""
+    exprs = [*lm.force, *(r for m in lm.rates for r in m), *lm.energy, lm.init_mode,
+             *(g.expr for slot in lm.guards for g in slot if g is not None),
+             *(r for slot in lm.guards for g in slot if g is not None for r in g.resets.values())]
+    return any(as_expr(e).free_symbols & set(syms) for e in exprs)
+
+
 def param_checks(net) -> list[dict]:
     """The domain of every law parameter and mass that depends on user parameters, as data
     (expression text over user parameter names, the domain key of elements.DOMAINS), so a
@@ -315,6 +324,7 @@ def build(sm: SymbolicModel, energy: bool = True) -> ModelIR:
     lw.constraint_forces()
     lw.input_energy_state()
     lw.accelerations()
+    lw.normal_rates()
     lw.initial_state()
     lw.outputs()
     lw.link_guards()
@@ -348,6 +358,8 @@ class _Lowering:
         self.derived_cache: dict[str, sp.Symbol] = {}
         self.damping_of: dict[str, list[sp.Expr]] = {}  # element name -> its dashpot's force per mode
         self.states_of: dict[str, dict[str, sp.Symbol]] = {}   # element name -> {its law's state: x symbol}
+        self.reset_sub: dict[str, dict] = {}            # element name -> {R of its normal: that force written out}
+        self.normal_rate: dict = {}                     # Rdot_<normal> -> (its block, its force written out)
         self.used_names: set[str] = {p.name for p in self.net.params}
         self.n_user = 0
         self.ein_idx: int | None = None
@@ -466,11 +478,21 @@ class _Lowering:
         gr = em.ground_rate.xreplace(self.xsub).xreplace(self.gsub)     # an exact contact's: its normal turns
 
         normal = el.option("normal")        # a friction law's contact: its force, built before this one
+        init_sub: dict = {}
         if normal is not None:
-            if not any(b.name == normal for b in self.blocks):
+            nb = next((b for b in self.blocks if b.name == normal), None)
+            if nb is None:
                 raise TopologyError(f"element '{el.display}': its normal force element '{normal}' is not an element "
                                     "listed before it", self.net.source or self.net.name)
-            loc[NORMAL] = sp.Symbol(f"R_{normal}", real=True)
+            loc[NORMAL] = nb.R
+            if _reads(lm, NORMAL_ACTIVE, NORMAL_RATE) or any(NORMAL in as_expr(r).free_symbols for sl in lm.guards
+                                                              for g in sl if g is not None for r in g.resets.values()):
+                active, active0, written = self._normal_of(el, nb)
+                loc[NORMAL_ACTIVE] = active
+                loc[NORMAL_RATE] = sp.Symbol(f"Rdot_{normal}", real=True)   # written out after the accelerations
+                init_sub = {NORMAL_ACTIVE: active0}
+                self.reset_sub[ename] = {nb.R: written}
+                self.normal_rate[loc[NORMAL_RATE]] = (nb, written)
         self.states_of[ename] = {sname: st[state(sname)] for sname, _, _ in lm.states}
         loc.update(self._partner(el, lm))
 
@@ -487,7 +509,7 @@ class _Lowering:
         if lm.damping is not None and not lm.constraint:
             self.damping_of[ename] = [localise(e) for e in lm.damping]
         self._guards(em, lm, st, localise, mode_index, diss_idx)
-        init_mode = localise(lm.init_mode) if mode_index is not None else None
+        init_mode = localise(as_expr(lm.init_mode).xreplace(init_sub)) if mode_index is not None else None
         rot = len(em.B) == 1 and self.net.mass(next(iter(em.B))).kind == "rotation"
         units = "Delta rad, R kN m" if rot else "Delta m, R kN"
         comment = f"{el.display}: {lm.law} on Delta = {sp.sstr(em.deformation())} [{units}]"
@@ -497,6 +519,76 @@ class _Lowering:
         self.pairs.append((self.blocks[-1], em))
         if lm.constraint:
             self.constraints[ename] = em
+
+    def _normal_of(self, el, nb: Block) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
+        """What a law reads of its normal element ``nb`` (option ``normal``) beyond its force R, in IR
+        symbols: whether it touches (1 in a mode whose force is not identically 0, else 0: from its
+        mode, and from its initial-mode rule for the initial mode) and its force written out per mode
+        (for a jump, which computes no forces, and for the force's rate)."""
+        src = self.net.source or self.net.name
+        full = {LOCAL_D: nb.D, LOCAL_V: nb.V}
+        forces = [cs.force.xreplace(full) for cs in nb.cases]
+        if any(s.name.startswith(("R_", "F_req")) for f in forces for s in f.free_symbols):
+            raise TopologyError(f"element '{el.display}': its normal element '{nb.name}' has a force that reads other "
+                                "elements' forces (a contact law is needed there)", src)
+        if any(self.symbol_kind(s) == "u" for f in forces for s in f.free_symbols):
+            raise TopologyError(f"element '{el.display}': the stick/slip law reads the rate of its normal force, which "
+                                "here moves with a support's own motion (multi-support excitation): not supported; "
+                                "use 'contact_friction'", src)
+        zero = [cs.mode for cs in nb.cases if cs.force == 0]
+        if nb.mode_index is None:
+            c = sp.Integer(0 if zero else 1)
+            return c, c, forces[0]
+        dsym = self.modes[nb.mode_index].sym
+
+        def touching(m):
+            return sp.Piecewise((0, sp.Or(*[sp.Eq(m, z) for z in zero])), (1, True)) if zero else sp.Integer(1)
+        written = sp.Piecewise(*[(f, sp.Eq(dsym, cs.mode)) for cs, f in zip(nb.cases[:-1], forces)], (forces[-1], True))
+        return touching(dsym), touching(nb.init_mode.xreplace(full)), written
+
+    def symbol_kind(self, s) -> str | None:
+        """'x', 'd', 'p' or 'u' for an IR symbol (None otherwise)."""
+        for kind, lst in (("x", self.states), ("x", self.energy_states), ("d", self.modes), ("p", self.params),
+                          ("u", self.inputs)):
+            if any(e.sym == s for e in lst):
+                return kind
+        return None
+
+    def normal_rates(self) -> None:
+        """``Rdot_<normal>`` in the guards (a stick/slip contact's plastic slip rate reads the rate of its
+        normal force): that force's total time derivative, sum over the states of dR/dx x', with x' the
+        velocities, the accelerations (which read every element's force: the guards compute the forces
+        first) and the normal element's own state rates in its mode."""
+        if not self.normal_rate:
+            return
+        n = self.n
+        accel = dict(self.accel)
+        sub = {}
+        for sym, (nb, written) in self.normal_rate.items():
+            rate = {i: self.states[n + i].sym for i in range(n)}
+            rate.update(accel)
+            for cs in nb.cases:
+                for xi, r in cs.rates:
+                    rate.setdefault(xi, {})[cs.mode] = r.xreplace({LOCAL_D: nb.D, LOCAL_V: nb.V})
+            terms = []
+            for s in sorted(written.free_symbols, key=str):
+                xi = self.state_index.get(s)
+                if xi is None or xi not in rate:
+                    continue
+                r = rate[xi]
+                if isinstance(r, dict):          # an internal state of the normal element: its rate in its mode
+                    dsym = self.modes[nb.mode_index].sym
+                    r = sp.Piecewise(*[(v, sp.Eq(dsym, m)) for m, v in r.items()], (0, True))
+                terms.append(sp.diff(written, s) * r)
+            sub[sym] = _no_heaviside(sp.Add(*terms))
+        self.guards = [replace(g, cases=tuple(replace(gc, expr=gc.expr.xreplace(sub)) for gc in g.cases))
+                       for g in self.guards]
+
+    def dissipated(self, b: Block, em) -> sp.Expr:
+        """The energy dissipated by block ``b`` (kN m): its dissipation state, less its stored energy U for
+        a law whose state integrates the work (LawModel.work_dissipation)."""
+        x = self.states[b.diss_state].sym
+        return x - b.U if em.law.work_dissipation else x
 
     def _partner(self, el, lm) -> dict:
         """The law-local symbols of the element option ``partner`` (the other direction of one
@@ -541,7 +633,7 @@ class _Lowering:
                 for (xi, r) in rates:
                     dU += sp.diff(U, self.states[xi].sym) * r
                 power = f * LOCAL_V if lm.power is None else localise(lm.power[mi])
-                diss = power - dU
+                diss = power if lm.work_dissipation else power - dU   # work: the outputs subtract U
                 diss = sp.expand(diss) if diss.count_ops() < 40 else diss
                 diss = _no_heaviside(diss)
             cases.append(Case(mi, mname, f, rates, diss, U))
@@ -557,7 +649,9 @@ class _Lowering:
             for mi, gd in enumerate(slot):
                 if gd is None:
                     continue
-                resets = [(self.state_index[st[state(sn)]], localise(rexpr)) for sn, rexpr in gd.resets.items()]
+                rsub = self.reset_sub.get(em.name, {})     # a jump computes no forces: the normal's written out
+                resets = [(self.state_index[st[state(sn)]], localise(rexpr).xreplace(rsub))
+                          for sn, rexpr in gd.resets.items()]
                 if gd.project:
                     # v <- v - M^-1 B^T (B M^-1 B^T)^-1 Delta': the smallest (momentum-conserving) change
                     # (B = dDelta/dq at the current q for an exact deformation)
@@ -670,11 +764,11 @@ class _Lowering:
                doc=f"force of {b.label}", expr=b.R, block=bi)
             if self.energy and lm.dissipative:
                 mk("y", out, f"{b.label}.dissipated", unit="kN m", kind="energy",
-                   doc=f"energy dissipated by {b.label}", expr=states[b.diss_state].sym, block=bi)
+                   doc=f"energy dissipated by {b.label}", expr=self.dissipated(b, em), block=bi)
         if self.energy:
             kin = sp.Add(*[m.value.xreplace(self.psub) * states[n + i].sym**2 / 2 for i, m in enumerate(net.masses)])
             strain = sp.Add(*[b.U for b in self.blocks])
-            diss = sp.Add(*[states[b.diss_state].sym for b in self.blocks if b.diss_state is not None])
+            diss = sp.Add(*[self.dissipated(b, em) for b, em in self.pairs if b.diss_state is not None])
             mk("y", out, "energy.input", unit="kN m", kind="energy", doc="relative input energy",
                expr=states[self.ein_idx].sym)
             mk("y", out, "energy.kinetic", unit="kN m", kind="energy", doc="relative kinetic energy", expr=kin)

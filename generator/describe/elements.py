@@ -40,6 +40,13 @@ NORMAL = sp.Symbol("N_normal", real=True)
 # one bearing with coupled two-direction friction, docs/plan.md section 4b; m/s); the IR writes it as
 # that element's Delta' (0 without a partner: the law is then the one-direction law)
 PARTNER_DOT = sp.Symbol("Delta_dot_partner", real=True)
+# 1 while the element named by the option ``normal`` is in a mode whose force is not identically 0
+# (a contact that touches), 0 in its force-free modes (open; a clipped contact's detached); the IR
+# writes it from that element's mode (its initial-mode rule in the initial-mode rule)
+NORMAL_ACTIVE = sp.Symbol("A_normal", real=True)
+# the time derivative of the normal element's force R (kN/s); the IR writes it out (the chain rule
+# through the states' rates, the accelerations included) in guards only
+NORMAL_RATE = sp.Symbol("N_normal_dot", real=True)
 
 
 def state(name: str) -> sp.Symbol:
@@ -93,6 +100,7 @@ DOMAINS = {
     "pier_boucwen": {"n": ">0"},
     "restrainer": {"slack": ">=0", "du": ">0", "alpha": "[0,1)"},
     "friction_2d_stick_slip": {"mu": ">0"},
+    "contact_stick_slip": {"mu": ">0"},
     "footing_soil": {"L_long": ">0", "B_trans": ">0", "G": ">0", "nu": "[0,0.5)", "D": ">=0", "d": ">=0"},
 }
 
@@ -181,6 +189,10 @@ class LawModel:
     # that carries the pair's stored energy (friction_2d_stick_slip) counts its partner's power too, so
     # that its dissipation rate power - dU/dt is the pair's
     power: list[sp.Expr] | None = None
+    # the dissipation state integrates the work R Delta' (or ``power``) and the element's dissipated
+    # energy is that work less its stored energy U (a law whose U reads another element's force, whose
+    # rate the element's own state rates cannot give: contact_stick_slip's (mu N)^2 / (2 k) in slip)
+    work_dissipation: bool = False
 
     def __post_init__(self) -> None:
         n = len(self.modes)
@@ -648,6 +660,43 @@ def _contact_friction(P, O):
     der = {"inv_eps": 1 / eps}
     N = sp.Max(NORMAL, 0)
     return LawModel("contact_friction", ["slide"], [mu * N * sp.tanh(derived("inv_eps") * DELTA_DOT)], derived=der)
+
+
+@register("contact_stick_slip", [ParamSpec("mu", "-", "friction coefficient at the contact"),
+                                 ParamSpec("k", "kN/m", "tangential stick stiffness of the contact point")])
+def _contact_stick_slip(P, O):
+    """Exact Coulomb stick/slip of a contact in plan with a compliant stick (docs/plan.md section 4):
+    N = max(R_n, 0) the force of the companion contact element (option ``normal``), varying in time;
+    z (m) the elastic tangential deformation, Delta the slip along the face.
+
+    Modes: free (the contact is in a force-free mode: F = 0, no guard but the contact's), stick
+    (F = k z, z' = Delta'), slip_pos / slip_neg (F = +-mu N). Free -> stick (z = 0) when the contact
+    touches, any -> free (z = 0) when it opens: the switches follow the contact's own events (read
+    through A_normal), so an open corner logs none. Stick -> slip when k z reaches +-mu N (N falling
+    under a sticking corner included); slip -> stick when the plastic slip rate
+    Delta' -+ mu N'/k reverses (the yield force +-mu N moves at mu N': a slip ends where the
+    elastic trial force stops outrunning it), z = +-mu N / k (the force continuous). Stored energy
+    F^2 / (2 k) (k z^2 / 2 in stick, (mu N)^2 / (2 k) in slip); dissipated energy = work - stored,
+    whose rate F (Delta' -+ mu N'/k) is >= 0 in slip and 0 in stick."""
+    mu, k = P["mu"], P["k"]
+    der = {"inv_k": 1 / k}
+    ik = derived("inv_k")
+    z = state("z")
+    N = sp.Max(NORMAL, 0)
+    Ndot = pw((NORMAL_RATE, sp.Gt(NORMAL, 0)), (0, True))
+    on, off = 1 - 2 * NORMAL_ACTIVE, 2 * NORMAL_ACTIVE - 1
+    guards = [[Guard(on, "touch", 1, {"z": sp.Integer(0)}), Guard(mu * N - k * z, "slip_pos", 2),
+               Guard(DELTA_DOT - mu * Ndot * ik, "stick", 1, {"z": mu * N * ik}),
+               Guard(-DELTA_DOT - mu * Ndot * ik, "stick", 1, {"z": -mu * N * ik})],
+              [None, Guard(mu * N + k * z, "slip_neg", 3), None, None],
+              [None, Guard(off, "open", 0, {"z": sp.Integer(0)}), Guard(off, "open", 0, {"z": sp.Integer(0)}),
+               Guard(off, "open", 0, {"z": sp.Integer(0)})]]
+    eslip = (mu * N) ** 2 * ik / 2
+    return LawModel("contact_stick_slip", ["free", "stick", "slip_pos", "slip_neg"],
+                    [sp.Integer(0), k * z, mu * N, -mu * N], states=[("z", "m", sp.Integer(0))],
+                    rates=[[0], [DELTA_DOT], [0], [0]], energy=[sp.Integer(0), k * z**2 / 2, eslip, eslip],
+                    guards=guards, init_mode=pw((1, sp.Gt(NORMAL_ACTIVE, 0)), (0, True)), derived=der,
+                    work_dissipation=True)
 
 
 # ---------------------------------------------------------------------------------------

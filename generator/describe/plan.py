@@ -48,6 +48,8 @@ from .expr import ExprError, as_expr, parse_expr
 from .network import Element, Mass, Network, OutputDef, Param, psym, qsym
 from .source import Source, check_keys, unit_mismatch
 
+# the tangential laws of a contact point (each reads its contact's force through the option ``normal``)
+CORNER_FRICTION = ("contact_friction", "contact_stick_slip")
 PLAN_KEYS = {"width", "skew_deg", "contact_points", "spans", "bearing_y", "pier_y", "corner_friction",
              "shear_key", "doc"}
 SPAN_KEYS = {"width", "inertia", "doc"}
@@ -488,9 +490,10 @@ def _corners(e: Element, body: dict, units: dict, geo: _Plan, ctx, src: Source, 
                            e.law_name, exact=ex["normal"]))
         if fr is not None:
             ltype, FP, FO = ctx.law(fr, "plan.corner_friction", {})
-            if ltype != "contact_friction":
+            if ltype not in CORNER_FRICTION:
                 raise src.error("plan.corner_friction", f"law '{fr}' is of type '{ltype}'; the friction at a contact "
-                                "point is type 'contact_friction' (its normal force is the contact's)")
+                                "point is type 'contact_friction' (regularised) or 'contact_stick_slip' (exact "
+                                "stick/slip; its normal force is the contact's)")
             f = make(f"friction_{nm}", ltype, dt, FP, FO, f"{lab}.friction", "joint", None, ctx, "plan.corner_friction")
             out.append(replace(f, options=tuple(sorted(dict(f.options, normal=nm).items())), exact=ex["tangent"]))
     return out

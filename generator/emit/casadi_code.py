@@ -186,6 +186,11 @@ def _graphs(ir: ModelIR) -> dict[str, tuple]:
         b = ir.blocks[gs.block]
         D, V, loc = blocks_env[b.name]
         dm = d[gs.mode_index]
+        # a guard may read any element's force, as the C guards function computes them all first (a stick/slip
+        # corner's plastic slip rate reads the accelerations, docs/plan.md section 4): the forces of the blocks
+        # after this one too, where it reads one (else its own translator, the graph unchanged)
+        if any(s in Rs and s not in loc.env for gc in gs.cases for s in gc.expr.free_symbols):
+            loc = Translator({**env, **Rs, LOCAL_D: D, LOCAL_V: V})
         pairs = [(gc.mode, loc(gc.expr)) for gc in gs.cases]
         val = ca.SX(1.0)
         for m, v in reversed(pairs):
