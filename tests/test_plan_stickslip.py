@@ -17,6 +17,7 @@ import plan_reference as ref
 from generator.build.model import compile_network, load_model
 from generator.common.errors import TopologyError
 from generator.describe import topology
+from generator.motions.records import Record
 from generator.runtime import Options, integrate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -383,3 +384,96 @@ def test_the_casadi_functions_and_the_python_evaluator_equal_the_c_library():
                 assert np.array_equal(np.asarray(dn, float).ravel(), np.asarray(dc, float))
     # measured 5.8e-16 (CasADi), 1.2e-14 (Python: math's operation order, relative to the largest entry)
     assert worst["casadi"] < 6e-15 and worst["python"] < 1.2e-13, worst
+
+
+# --- the normal force's rate in the plastic slip rate ---------------------------------------------------
+
+def _ms_single(tmp_path) -> Path:
+    """examples/skew_single with multi-support excitation (every unit its own pair)."""
+    text = SINGLE.read_text().replace('plane = "plan"', 'plane = "plan"\nexcitation = "multi"', 1)
+    p = tmp_path / "skew_single_ms.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("which", ["uniform", "multi"])
+def test_the_slip_guard_reads_the_rate_of_the_normal_force(tmp_path, which):
+    """In slip the stick guard is Delta' - (mu/k) N': its N' (the chain rule through the state rates, the
+    accelerations and, with multi-support excitation, the support motions) equals a central difference
+    of the generated normal force along the generated rates, at random states of a pressed corner."""
+    if which == "uniform":
+        cm = _model(30.0, SS)
+        mu, k = 0.3, 1e9
+        p = cm.params()
+    else:
+        cm = compile_network(topology.load(_ms_single(tmp_path), "skew30_stickslip"))
+        mu, k = 0.2, 5e5
+        p = cm.params()
+    names, n = cm.state_names, cm.ir.n_coords
+    outs = cm.output_names
+    modes = [e.name for e in cm.ir.modes]
+    fr = [m for m in modes if m.startswith("friction_") and m.endswith("_N")][-1]    # at A2: its D reads u_g
+    ct = fr[len("friction_"):]
+    flab = next(o[: -len(".force")] for o in outs if o.endswith(".N.friction.force") and
+                o.startswith(next(b.label for b in cm.ir.blocks if b.name == fr)))
+    nlab = flab[: -len(".friction")]
+    slot = next(g.index for g in cm.ir.guards if g.element == fr and any(c.event == "stick" for c in g.cases))
+    rng = np.random.default_rng(2)
+    worst, checked = 0.0, 0
+    nu = max(cm.dims["nu"], 1)
+    for _ in range(200):
+        x = np.zeros(cm.dims["nx"])
+        x[:n] = rng.uniform(-0.01, 0.01, n)
+        x[n:2 * n] = rng.uniform(-0.3, 0.3, n)
+        if which == "multi":
+            x[names.index("u_S1")] += 0.06                          # the A2 corner near its gap of 5 cm
+        for nm in names:
+            if nm.endswith(".v0"):
+                x[names.index(nm)] = rng.uniform(0.2, 1.0)
+        u = rng.uniform(-0.02, 0.02, nu) if which == "multi" else rng.uniform(-2, 2, nu)
+        d = np.zeros(cm.dims["nd"])
+        d[modes.index(ct)] = 1.0
+        d[modes.index(fr)] = 2.0                                   # slip_pos
+        y = cm.outputs(0.0, x, d, p, u)
+        N = y[outs.index(f"{nlab}.force")]
+        if not N > 10.0:                                          # a corner pressed by at least 10 kN
+            continue
+        f = np.asarray(cm.rhs(0.0, x, d, p, u))
+        h = 1e-7
+
+        def at(s, what):
+            us = u.copy()
+            if which == "multi":               # u = [a_s..., v_s..., d_s...]: v += s a, d += s v
+                m = nu // 3
+                us[m:2 * m] = u[m:2 * m] + s * u[:m]
+                us[2 * m:] = u[2 * m:] + s * u[m:2 * m]
+            return cm.outputs(0.0, x + s * f, d, p, us)[outs.index(what)]
+        # Delta is linear in q and the support displacements: Delta' is Delta of (q', the support velocities)
+        xv, uv = np.zeros_like(x), np.zeros(nu)
+        xv[:n] = x[n:2 * n]
+        if which == "multi":
+            uv[2 * (nu // 3):] = u[nu // 3: 2 * (nu // 3)]
+        V = cm.outputs(0.0, xv, d, p, uv)[outs.index(f"{flab}.deformation")]
+        g = cm.guards(0.0, x, d, p, u)[slot]
+        Ndot = (V - g) * k / mu
+        num = (at(h, f"{nlab}.force") - at(-h, f"{nlab}.force")) / (2 * h)
+        worst = max(worst, abs(Ndot - num) / max(abs(num), 1.0))
+        checked += 1
+    assert checked > 20, checked
+    # measured 1.5e-9 (uniform), 3.8e-10 (multi; 0.78 with the support motions' terms left out of the
+    # difference): the central difference's own error
+    assert worst < 1.5e-8, worst
+
+
+def test_energy_balance_closes_with_different_support_motions(tmp_path, record):
+    """skew_single skew30_stickslip with multi-support excitation (a different pair at each abutment,
+    the A2 corners' approach moving with the supports' own motions): input = kinetic + strain +
+    dissipated, and the corners slip."""
+    cm = load_model(_ms_single(tmp_path), "skew30_stickslip")
+    recs = [record(0.5, s) for s in (1, 2, 101, 102)]
+    n = min(r.n for r in recs) - 1
+    cols = np.column_stack([recs[0].acc[:n], 0.7 * recs[2].acc[:n], recs[1].acc[:n], 0.7 * recs[3].acc[:n]])
+    r = cm.simulate(Record(cols, recs[0].dt, supports=list(cm.ir.supports)), options=Options(rtol=1e-9, atol=1e-11),
+                    sample=["th_S1"])
+    assert r.energy()["balance_error"] < 9e-9               # measured 9.0e-10
+    assert sum(v for k, v in r.events.items() if ".friction.slip" in k) > 20     # measured 75

@@ -531,10 +531,10 @@ class _Lowering:
         if any(s.name.startswith(("R_", "F_req")) for f in forces for s in f.free_symbols):
             raise TopologyError(f"element '{el.display}': its normal element '{nb.name}' has a force that reads other "
                                 "elements' forces (a contact law is needed there)", src)
-        if any(self.symbol_kind(s) == "u" for f in forces for s in f.free_symbols):
-            raise TopologyError(f"element '{el.display}': the stick/slip law reads the rate of its normal force, which "
-                                "here moves with a support's own motion (multi-support excitation): not supported; "
-                                "use 'contact_friction'", src)
+        accel = {self.gsub[self.sm.ground[s][0]] for s in self.sm.supports}
+        if any(s in accel for f in forces for s in f.free_symbols):
+            raise TopologyError(f"element '{el.display}': its normal element '{nb.name}' has a force that reads a ground "
+                                "acceleration, whose rate is not known (a contact law is needed there)", src)
         zero = [cs.mode for cs in nb.cases if cs.force == 0]
         if nb.mode_index is None:
             c = sp.Integer(0 if zero else 1)
@@ -546,14 +546,6 @@ class _Lowering:
         written = sp.Piecewise(*[(f, sp.Eq(dsym, cs.mode)) for cs, f in zip(nb.cases[:-1], forces)], (forces[-1], True))
         return touching(dsym), touching(nb.init_mode.xreplace(full)), written
 
-    def symbol_kind(self, s) -> str | None:
-        """'x', 'd', 'p' or 'u' for an IR symbol (None otherwise)."""
-        for kind, lst in (("x", self.states), ("x", self.energy_states), ("d", self.modes), ("p", self.params),
-                          ("u", self.inputs)):
-            if any(e.sym == s for e in lst):
-                return kind
-        return None
-
     def normal_rates(self) -> None:
         """``Rdot_<normal>`` in the guards (a stick/slip contact's plastic slip rate reads the rate of its
         normal force): that force's total time derivative, sum over the states of dR/dx x', with x' the
@@ -563,6 +555,11 @@ class _Lowering:
             return
         n = self.n
         accel = dict(self.accel)
+        ground = {}             # multi-support: a support's displacement moves at its velocity, that at its acceleration
+        if self.sm.multi:
+            for s in self.sm.supports:
+                a, v, d = (self.gsub[g] for g in self.sm.ground[s][:3])
+                ground.update({d: v, v: a})
         sub = {}
         for sym, (nb, written) in self.normal_rate.items():
             rate = {i: self.states[n + i].sym for i in range(n)}
@@ -570,7 +567,7 @@ class _Lowering:
             for cs in nb.cases:
                 for xi, r in cs.rates:
                     rate.setdefault(xi, {})[cs.mode] = r.xreplace({LOCAL_D: nb.D, LOCAL_V: nb.V})
-            terms = []
+            terms = [sp.diff(written, g) * r for g, r in ground.items() if g in written.free_symbols]
             for s in sorted(written.free_symbols, key=str):
                 xi = self.state_index.get(s)
                 if xi is None or xi not in rate:
