@@ -8,7 +8,8 @@ module adds, per span ``S``, the transverse translation ``v_S`` (m) and the rota
 corners of the joint line, north y = +W/2 and south y = -W/2, or the points given), each with
 the joint's normal law (every pounding law; stiffness and masses split in half, so at skew 0
 the two corners sum to the chain's joint force to the bit) and, optionally, a tangential
-friction law (``contact_friction``) driven by that corner's normal force. Transverse
+friction law (``contact_friction``, regularised, or ``contact_stick_slip``, exact stick/slip with a
+compliant stick, idle while the corner is open) driven by that corner's normal force. Transverse
 bearings join ``v_S + x_b th_S`` to the cap's transverse coordinate ``v_P_cap`` (a pier bent in
 y, footing rigid transversely) or to the abutment (rigid transversely); transverse shear keys
 at the abutments are any law on the deck's transverse movement towards the key (a
