@@ -229,9 +229,22 @@ def test_c_energy_balance_on_skew_single_and_no_events_at_an_open_corner(record)
         d = r.series(f"{lb}.dissipated")
         assert np.diff(d).min() > -1e-9 * max(d.max(), 1.0)   # measured -8.5e-9 kN m of 82 (dense output)
     assert slips > 10                                       # measured 94 (47 per corner of the A2 joint)
-    ev = [e for e in r.event_log if ".friction." in e[2]]
-    touched = {e[2].rsplit(".", 1)[0] for e in ev}
-    assert len(touched) == 2 and len(ev) == sum(r.events[k] for k in r.events if ".friction." in k)
+    # replay the log: every friction event of a corner falls while its contact touches, its touch and open at
+    # the instant of the contact's contact and separation; the A1 corners never touch and log nothing
+    touching, last = {}, {}
+    for t, _, name in ((e[0], None, e[2]) for e in r.event_log):
+        corner, what = name.rsplit(".", 1)
+        if not corner.endswith(".friction"):
+            if what in ("contact", "separation"):
+                touching[corner] = what == "contact"
+                last[corner] = t
+            continue
+        c = corner[: -len(".friction")]
+        if what in ("touch", "open"):
+            assert last[c] == t and touching[c] == (what == "touch"), (t, name)
+        else:
+            assert touching.get(c), (t, name)
+    assert {lb for lb in labs if r.events.get(f"{lb}.touch", 0)} == {lb for lb in labs if ".A1-S1." not in lb}
 
 
 def _plan_stickslip(sign=1.0) -> dict:
