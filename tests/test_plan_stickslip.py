@@ -5,6 +5,7 @@ under a record pair, the regularised law ``contact_friction`` in the limit, no e
 corner, and its refusals."""
 import copy
 import math
+import re
 import subprocess
 import sys
 import tomllib
@@ -16,7 +17,10 @@ import pytest
 import plan_reference as ref
 from generator.build.model import compile_network, load_model
 from generator.common.errors import TopologyError
+from generator.derive.ir import PythonModel, build
+from generator.derive.mechanics import derive
 from generator.describe import topology
+from generator.describe.elements import xi_from_restitution
 from generator.motions.records import Record
 from generator.runtime import Options, integrate
 
@@ -111,7 +115,6 @@ def test_a_pressed_corner_pushed_along_the_face_is_elastic_then_slips_at_mu_n_an
 def _impact(skew_deg, law, V, omega, e, mu, stiff):
     """tests/test_plan.py's single impact of the north-east corner (south corner 0.1 m short)."""
     cm = _model(skew_deg, law)
-    from generator.describe.elements import xi_from_restitution
     over = {"hit_xi": xi_from_restitution(e, "hertzdamp"), "mu_c": mu, ("k_c" if law == SS else "eps_c"): stiff}
     p = cm.params(over)
     x0 = cm.init_state(p)
@@ -348,7 +351,6 @@ def test_the_casadi_functions_and_the_python_evaluator_equal_the_c_library():
     (the stick reset writes out the normal force) equal the C library's at random states in every
     combination of the contact's and the friction's modes."""
     pytest.importorskip("casadi")
-    from generator.derive.ir import PythonModel
     cm = _model(30.0, SS)
     F = cm.casadi()
     py = PythonModel(cm.ir)
@@ -490,3 +492,29 @@ def test_energy_balance_closes_with_different_support_motions(tmp_path, record):
                     sample=["th_S1"])
     assert r.energy()["balance_error"] < 9e-9               # measured 9.0e-10
     assert sum(v for k, v in r.events.items() if ".friction.slip" in k) > 20     # measured 75
+
+
+@pytest.mark.parametrize("law", [{"type": SS, "mu": "mu", "k": 1e5}, {"type": REG, "mu": "mu", "eps": 1e-3}])
+def test_a_corner_law_without_a_contact_is_refused_in_one_line(law, tmp_path):
+    """A contact point's tangential law as a chain bearing (no contact to read its force from) is refused
+    naming the law's key, exit 2, nothing written (it generated C that read an undefined N_normal)."""
+    d = tomllib.loads((ROOT / "examples" / "won2008" / "bridge.toml").read_text())
+    d["laws"]["movable_bearing"] = law
+    with pytest.raises(TopologyError) as exc:
+        build(derive(topology.load_dict(d, "bridge.toml")))
+    msg = str(exc.value)
+    assert "\n" not in msg and "laws.movable_bearing" in msg and "has no contact" in msg, msg
+    if law["type"] != SS:
+        return
+    src = (ROOT / "examples" / "won2008" / "bridge.toml").read_text()
+    bad = re.sub(r'^type = "friction"$', 'type = "contact_stick_slip"\nk = 1e5', src, count=1, flags=re.M)
+    bad = re.sub(r'^eps = "eps_fric"$', "", bad, count=1, flags=re.M)
+    assert bad.count("contact_stick_slip") == 1
+    f = tmp_path / "bridge.toml"
+    f.write_text(bad)
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-m", "generator", "generate", str(f), "-o", str(out), "--no-compile"],
+                       capture_output=True, text=True, cwd=ROOT)
+    lines = [x for x in p.stderr.splitlines() if x.strip()]
+    assert p.returncode == 2 and len(lines) == 1 and "has no contact" in lines[0], p.stderr
+    assert not out.exists()

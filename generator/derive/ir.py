@@ -479,6 +479,10 @@ class _Lowering:
 
         normal = el.option("normal")        # a friction law's contact: its force, built before this one
         init_sub: dict = {}
+        if normal is None and _reads(lm, NORMAL, NORMAL_ACTIVE, NORMAL_RATE):
+            raise TopologyError(f"element '{el.display}': law '{lm.law}' is the tangential law of a contact point in "
+                                "plan (plan.corner_friction), which reads the force of its contact; here it has no "
+                                "contact", self.net.source or self.net.name, f"laws.{lname}" if el.law_name else None)
         if normal is not None:
             nb = next((b for b in self.blocks if b.name == normal), None)
             if nb is None:
