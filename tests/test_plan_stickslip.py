@@ -107,7 +107,7 @@ def test_a_pressed_corner_pushed_along_the_face_is_elastic_then_slips_at_mu_n_an
     assert abs(F[-1]) < 0.9 * Fy[-1] and abs(F[-1] - F[i1]) > 0.5 * Fy[-1]   # it did unload
     # the two corners share the push m a (the friction's moment about the centroid makes them differ)
     assert np.abs(N + NS - M * a).max() < 3e-6 * M * a     # measured 2.7e-7 (the slow push's inertia)
-    assert np.ptp(N) > 0.1 * M * a / 2
+    assert np.ptp(N) > 0.5 * M * a / 2                      # N varies: measured by 1.05 m a / 2
 
 
 # --- (b) one oblique impact ---------------------------------------------------------------------
