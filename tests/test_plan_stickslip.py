@@ -60,7 +60,8 @@ def _model(skew_deg, law, normal="hertzdamp", mA=1e16):
     key = (skew_deg, law, normal, mA)
     if key not in _MODELS:
         nlaw = ({"type": "hertzdamp", "kh": "kh", "e": "e"} if normal == "hertzdamp"
-                else {"type": "pounding", "k": 2e8, "e": "e", "m1": M, "m2": M})
+                else {"type": "pounding", "k": 2e8, "e": "e", "m1": M, "m2": M,
+                      **({"variant": "clip"} if normal == "clip" else {})})
         nm = f"ss_{int(skew_deg)}_{law[8]}_{normal[:4]}_{int(math.log10(mA))}"
         _MODELS[key] = compile_network(topology.load_dict(_deck(skew_deg, law, nlaw, nm, mA)))
     return _MODELS[key]
@@ -518,3 +519,25 @@ def test_a_corner_law_without_a_contact_is_refused_in_one_line(law, tmp_path):
     lines = [x for x in p.stderr.splitlines() if x.strip()]
     assert p.returncode == 2 and len(lines) == 1 and "has no contact" in lines[0], p.stderr
     assert not out.exists()
+
+
+def test_the_friction_is_free_in_every_force_free_mode_of_its_contact():
+    """A clipped Kelvin contact has two force-free modes, open and detached (still overlapping, its force
+    clipped at 0): the corner's friction leaves contact (its 'open' guard falls below 0) in both and
+    enters it (its 'touch' guard) only in the touching mode."""
+    cm = _model(0.0, SS, normal="clip", mA=1e6)
+    p = cm.params()
+    modes = [e.name for e in cm.ir.modes]
+    fr = next(m for m in modes if m.startswith("friction_") and m.endswith("_N"))
+    ct = modes.index(fr[len("friction_"):])
+    slots = {c.event: g.index for g in cm.ir.guards if g.element == fr for c in g.cases}
+    x = cm.init_state(p)
+    u = np.zeros(max(cm.dims["nu"], 1))
+    for cmode, touching in ((0, False), (1, True), (2, False)):
+        d = np.zeros(cm.dims["nd"])
+        d[ct] = cmode
+        d[modes.index(fr)] = 0.0                                  # free
+        g_touch = cm.guards(0.0, x, d, p, u)[slots["touch"]]
+        d[modes.index(fr)] = 1.0                                  # stick
+        g_open = cm.guards(0.0, x, d, p, u)[slots["open"]]
+        assert (g_touch, g_open) == ((-1.0, 1.0) if touching else (1.0, -1.0)), (cmode, g_touch, g_open)
