@@ -231,7 +231,9 @@ def test_c_energy_balance_on_skew_single_and_no_events_at_an_open_corner(record)
         assert r.events.get(f"{lb}.open", 0) == r.events.get(f"{c}.separation", 0)
         slips += r.events.get(f"{lb}.slip_pos", 0) + r.events.get(f"{lb}.slip_neg", 0)
         d = r.series(f"{lb}.dissipated")
-        assert np.diff(d).min() > -1e-9 * max(d.max(), 1.0)   # measured -8.5e-9 kN m of 82 (dense output)
+        # measured -2.2e-7 kN m of 76 between samples (the dense output; -8.5e-9 while the energy
+        # quadratures were in the error norm, out of it since they must not steer the response)
+        assert np.diff(d).min() > -3e-8 * max(d.max(), 1.0)
     assert slips > 10                                       # measured 94 (47 per corner of the A2 joint)
     # replay the log: every friction event of a corner falls while its contact touches, its touch and open at
     # the instant of the contact's contact and separation; the A1 corners never touch and log nothing
