@@ -439,7 +439,9 @@ def test_support_linear_flags_are_exactly_the_outputs_affine_in_the_support_moti
     others affine."""
     text = (REPO / "examples/two_span/bridge.toml").read_text()
     assert 'excitation = "uniform"' in text
-    cm = load_model(write(tmp_path, "multi.toml", text.replace('excitation = "uniform"', 'excitation = "multi"')))
+    # cached=False: the full IR (a warm input cache opens the model from its metadata, which has no blocks)
+    cm = load_model(write(tmp_path, "multi.toml", text.replace('excitation = "uniform"', 'excitation = "multi"')),
+                    cached=False)
     flags = dict(zip(cm.output_names, (cm.model_struct.y_linear[i] for i in range(cm.dims["ny"]))))
     assert 2 in flags.values()
     affine = set(cm.output_names) - _support_affine_failures(cm)
