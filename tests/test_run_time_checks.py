@@ -181,7 +181,7 @@ def test_a_clip_law_with_its_default_e_freezes_that_default(tmp_path):
     p = _two(tmp_path, "clip_default", lambda t: t.replace('[laws.pounding]\ntype = "pounding"',
                                                            '[laws.pounding]\ntype = "pounding"\nvariant = "clip"')
              .replace('e = "e_imp"\n', ''))
-    m = load_model(p)
+    m = load_model(p, cached=False)      # the full IR (a warm input cache opens the metadata only)
     assert "pounding_e" in m.param_names and "e_imp" not in m.ir.meta.get("frozen_params", {})
     with pytest.raises(TopologyError, match=r"'pounding_e' is read only when the file is loaded"):
         m.simulate(ACC, 0.01, params={"pounding_e": 0.9})
