@@ -101,3 +101,20 @@ def test_peaks_at_the_ends_of_a_mode_segment_and_of_linear_outputs(won, variant,
     got, tight = r.peak(name)[side], ref.peak(name)[side]
     assert abs(got - tight) < 1e-6 * abs(tight), (got, tight)
     assert abs(before - tight) > 1e-5 * abs(tight)          # what the old code reported was off
+
+
+def test_sampled_friction_forces_stay_at_mu_n_up_to_an_event(won):
+    """Red team: a movable bearing's band force sampled 0.98 us before its band->slip event read
+    147.170 kN for mu N = 147.15 (1.4e-4 over): the samples of an event step came from the attempted
+    step's interpolant, which had passed the band edge before the step map reached it. They come
+    from the redo step's own dense output now, the solution that reaches the event state: measured
+    excess 0 over the whole record (all three movable bearings, out_dt 1e-4 s)."""
+    import numpy as np
+    from generator.motions.records import read_record
+    cm = won("L-C2")
+    rec = read_record(REAL / "A-ELC180.AT2").scaled_to_pga(0.6)
+    names = [f"bearing.{b}.force" for b in ("S1.P1", "S2.P2", "S3.A2")]
+    r = cm.simulate(rec, sample=names, out_dt=1e-4)
+    muN = 0.05 * 600.0 * 9.81 / 2
+    worst = max(float(np.max(np.abs(r.series(n)))) for n in names) / muN - 1
+    assert worst < 1e-9, worst

@@ -2296,11 +2296,30 @@ static int locate_event(W *w, int *kk, double th, double th_lo, double *tau)
    theta): outputs and peaks in the old modes, then the step taken. */
 static int to_event(W *w, double th, double tau)
 {
-    int rc;
+    int rc, redo = 0;
+    double h_step = w->h;
+    const bg_options *o = w->o;
+    if (o->method == BG_DOPRI5 && tau > 0.0 &&
+        (w->nnl > 0 || w->nlin > 0 || (o->out_dt > 0.0 && w->r->nsel > 0))) {
+        /* the redo step's own dense output (its stages are the location's last step to tau): the
+           samples and peaks up to the event lie on the solution that reaches the event state.
+           The attempted step's interpolant differs from it by the dense output's error: a friction
+           band force sampled 0.98 us before its band->slip event read 147.170 kN for mu N =
+           147.15 (red team), the interpolant past the band edge the step map had not reached */
+        if ((rc = eval_f(w, w->t + tau, w->xe, w->k[6])) != 0)
+            return fail(w, BG_ERR_RHS, "rhs", w->t, w->x, "right-hand side failed during event location");
+        dense_coeffs(w->nint, tau, w->x, w->xe, w->f0, w->k[6], w->k[2], w->k[3], w->k[4], w->k[5], w->rr[1],
+                     w->rr[2], w->rr[3], w->rr[4]);
+        w->dense_ready = 1;
+        w->h = tau;
+        th = 1.0;
+        redo = 1;
+    }
     if ((rc = sample_outputs(w, w->t + tau, 1)) != 0) return rc;
     if ((rc = peaks_dense(w, th * (1.0 - BG_EVENT_PEAK_REL))) != 0) return rc;
-    /* the event state, old modes; a vertex between it and the samples before lies on the step's
-       interpolant up to the event (formed before the location overwrote the stages) */
+    /* the event state, old modes; a vertex between it and the samples before lies on the
+       interpolant up to the event (the redo step's, or the attempted step's, formed before the
+       location overwrote the stages) */
     w->vtx_ok = 1;
     w->vtx_hi = w->h > 0.0 ? tau / w->h : 0.0;
     w->seg_end = 1;
@@ -2311,10 +2330,11 @@ static int to_event(W *w, double th, double tau)
     if (w->nlin > 0) {
         /* the rate at the event state, old modes (DOPRI5: the last stage of the redo step, evaluated
            once here, not at every trial step of the location) */
-        if ((rc = eval_f(w, w->t + tau, w->xe, w->k[6])) != 0)
+        if (!redo && (rc = eval_f(w, w->t + tau, w->xe, w->k[6])) != 0)
             return fail(w, BG_ERR_RHS, "rhs", w->t, w->x, "right-hand side failed during event location");
         lin_step(w, w->t, tau, w->xe, w->k[6]);
     }
+    w->h = h_step;
     /* an event step too short to advance t (tau below half an ulp of t) belongs to the
        same instant: the cascade count goes on, so modes that switch back and forth
        without time advancing stop after max_cascade events, not the step budget */
