@@ -614,6 +614,26 @@ static void hermite3_mono(double y0, double m0, double y1, double m1, double c[4
     c[3] = 2.0 * y0 + m0 - 2.0 * y1 + m1;
 }
 
+/* A DOPRI5 dense output x + th (r1 + s (r2 + th (r3 + s r4))), s = 1 - th, over n states. */
+BG_VEC static void dense_eval(int n, double th, BG_R out, BG_CR x, BG_CR r1, BG_CR r2, BG_CR r3, BG_CR r4)
+{
+    int i;
+    double s = 1.0 - th;
+    for (i = 0; i < n; ++i) out[i] = x[i] + th * (r1[i] + s * (r2[i] + th * (r3[i] + s * r4[i])));
+}
+
+/* The monomial coefficients c[0..4] (c[0] = 0) in theta of the dense output's part
+   th (R1 + s (R2 + th (R3 + s R4))), s = 1 - th, of one combination of the states (a guard's or
+   an output's row applied to r1..r4). */
+static void dense_mono(double R1, double R2, double R3, double R4, double c[5])
+{
+    c[0] = 0.0;
+    c[1] = R1 + R2;
+    c[2] = -R2 + R3 + R4;
+    c[3] = -R3 - 2.0 * R4;
+    c[4] = R4;
+}
+
 /* The current step's interpolant at theta, any theta (peak_point's vertex may lie a little before
    the step: its polynomial continued there); interp clamps theta to the step. */
 BG_VEC static void interp_poly(W *w, double th, double *out_)
@@ -624,12 +644,7 @@ BG_VEC static void interp_poly(W *w, double th, double *out_)
     if (!w->dense_ready) prepare_dense(w);
     if (n < w->nx) memcpy(out + n, x + n, sizeof(double) * (size_t)(w->nx - n));
     if (w->o->method == BG_DOPRI5) {
-        double s = 1.0 - th;
-        BG_CR r1 = w->rr[1];
-        BG_CR r2 = w->rr[2];
-        BG_CR r3 = w->rr[3];
-        BG_CR r4 = w->rr[4];
-        for (i = 0; i < n; ++i) out[i] = x[i] + th * (r1[i] + s * (r2[i] + th * (r3[i] + s * r4[i])));
+        dense_eval(n, th, out, x, w->rr[1], w->rr[2], w->rr[3], w->rr[4]);
     } else {
         double h = w->h, b[4], h00, h10, h01, h11;
         BG_CR x1 = w->x1;
@@ -643,18 +658,11 @@ BG_VEC static void interp_poly(W *w, double th, double *out_)
 
 /* The previous accepted step's dense output (DOPRI5, kept when prev_ok) at time t (s), the states
    past nint at their current values. */
-BG_VEC static void interp_prev(W *w, double t, double *out_)
+static void interp_prev(W *w, double t, double *out)
 {
-    int i, n = w->nint;
-    double th = (t - w->t_prev) / w->h_prev, s = 1.0 - th;
-    BG_R out = out_;
-    BG_CR x = w->xprev;
-    BG_CR r1 = w->rrp[1];
-    BG_CR r2 = w->rrp[2];
-    BG_CR r3 = w->rrp[3];
-    BG_CR r4 = w->rrp[4];
+    int n = w->nint;
     if (n < w->nx) memcpy(out + n, w->x + n, sizeof(double) * (size_t)(w->nx - n));
-    for (i = 0; i < n; ++i) out[i] = x[i] + th * (r1[i] + s * (r2[i] + th * (r3[i] + s * r4[i])));
+    dense_eval(n, (t - w->t_prev) / w->h_prev, out, w->xprev, w->rrp[1], w->rrp[2], w->rrp[3], w->rrp[4]);
 }
 
 static void interp(W *w, double th, double *out)
@@ -920,7 +928,7 @@ static void lin_restart(W *w, double t, const double *x, const double *xdot)
 static double lin_dense_extremum(W *w, int j, double h, double *s)
 {
     int q, it, n = w->nint, sup = 0, ok = 0;
-    double R1 = 0.0, R2 = 0.0, R3 = 0.0, R4 = 0.0, c1, c2, c3, c4, sc = h / w->h, th = *s * sc, y0 = w->ly[j];
+    double R1 = 0.0, R2 = 0.0, R3 = 0.0, R4 = 0.0, c[5], c1, c2, c3, c4, sc = h / w->h, th = *s * sc, y0 = w->ly[j];
     double hh = w->h, dg0 = 0.0, dg = 0.0;
     for (q = 0; q < w->nluz; ++q) sup |= w->lin_uidx[q] == j;
     if (!w->dense_ready) prepare_dense(w);
@@ -930,7 +938,8 @@ static double lin_dense_extremum(W *w, int j, double h, double *s)
         if (i >= n) continue;                  /* a state not integrated: constant */
         R1 += c * w->rr[1][i]; R2 += c * w->rr[2][i]; R3 += c * w->rr[3][i]; R4 += c * w->rr[4][i];
     }
-    c1 = R1 + R2; c2 = -R2 + R3 + R4; c3 = -R3 - 2.0 * R4; c4 = R4;
+    dense_mono(R1, R2, R3, R4, c);
+    c1 = c[1]; c2 = c[2]; c3 = c[3]; c4 = c[4];
     if (sup) {                                 /* the support displacements at the step start */
         input_at(w, w->t);
         for (q = 0; q < w->nluz; ++q)
@@ -1340,11 +1349,8 @@ static void gpoly_row(W *w, int k)
         r2 = h * F0 - r1;
         r3 = r1 - h * F1 - r2;
         r4 = h * (dd1 * F0 + dd3 * K3 + dd4 * K4 + dd5 * K5 + dd6 * K6 + dd7 * F1);
+        dense_mono(r1, r2, r3, r4, c);
         c[0] = w->gl_c0[r] + X0;
-        c[1] = r1 + r2;
-        c[2] = -r2 + r3 + r4;
-        c[3] = -r3 - 2.0 * r4;
-        c[4] = r4;
     } else {
         hermite3_mono(X0, h * F0, X1, h * F1, c);
         c[0] = w->gl_c0[r] + X0;
@@ -1560,17 +1566,21 @@ static int quiet_step(W *w)
     return 1;
 }
 
+/* Affine guard k at the state x from its row of the current modes. */
+static double gl_value(const W *w, int k, const double *x)
+{
+    int q, r = w->gl_row[k];
+    double g = w->gl_c0[r];
+    for (q = w->gl_off[r]; q < w->gl_off[r] + w->gl_cnt[r]; ++q) g += w->gl_c[q] * x[w->gl_idx[q]];
+    return g;
+}
+
 /* The guards at the last scan point of a quiet step (w->xS, the rows of the current modes):
    the earlier sample of this step's first interval (dip()). */
 static void gS_fill(W *w)
 {
-    int k, q;
-    for (k = 0; k < w->ng; ++k) {
-        int r = w->gl_row[k];
-        double g = w->gl_c0[r];
-        for (q = w->gl_off[r]; q < w->gl_off[r] + w->gl_cnt[r]; ++q) g += w->gl_c[q] * w->xS[w->gl_idx[q]];
-        w->gS[k] = g;
-    }
+    int k;
+    for (k = 0; k < w->ng; ++k) w->gS[k] = gl_value(w, k, w->xS);
 }
 
 /* Scan the attempted step for the earliest guard event.
@@ -1699,13 +1709,8 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
        theta) */
     if (nc < ng) {
         for (k = 0, q = 0; k < ng; ++k) {
-            int r, i2;
-            double g;
             if (q < nc && cl[q] == k) { ++q; continue; }
-            r = w->gl_row[k];
-            g = w->gl_c0[r];
-            for (i2 = w->gl_off[r]; i2 < w->gl_off[r] + w->gl_cnt[r]; ++i2) g += w->gl_c[i2] * w->xN[w->gl_idx[i2]];
-            gpp[k] = g;
+            gpp[k] = gl_value(w, k, w->xN);
         }
     }
     w->gS = gpp; w->gA = gprev; w->gB = gcur;
@@ -1850,6 +1855,13 @@ static int process_events(W *w, int k0, int *cascade)
     return 0;
 }
 
+/* The time within which a restart guard's rate brings it back to 0 (it lies on its surface):
+   max(BG_SIGN_DT, 10 event_tol), s. */
+static double sign_dt(const W *w)
+{
+    return w->o->event_tol * 10.0 > BG_SIGN_DT ? w->o->event_tol * 10.0 : BG_SIGN_DT;
+}
+
 /* A guard that is disarmed at a restart and negative there by more than the restart's own
    uncertainty is a real sign: the new mode does not hold (an exact-friction bearing that sticks
    where the force that would hold it is beyond mu_s N, 2.7 % here, and must slip back at once).
@@ -1869,7 +1881,7 @@ static int process_events(W *w, int k0, int *cascade)
 static int breakaway(W *w)
 {
     int k, i, ng = w->ng, nx = w->nx, have_rate = 0, have_terms = 0;
-    double dt = w->o->event_tol * 10.0 > BG_SIGN_DT ? w->o->event_tol * 10.0 : BG_SIGN_DT;
+    double dt = sign_dt(w);
     double *rate = w->gA, *terms = w->gB, *g = w->gi;
     int fast = 0;
     w->g_rate_ok = 0;
@@ -2375,7 +2387,7 @@ static int restart(W *w, int kk)
            and its outputs are the response (skipping it lost the backfill damping force's jump at
            the switch, its peak: 825.11 kN reported at rtol 1e-10 against 826.14 in the record) */
         int settled = 1;
-        double sdt = w->o->event_tol * 10.0 > BG_SIGN_DT ? w->o->event_tol * 10.0 : BG_SIGN_DT;
+        double sdt = sign_dt(w);
         for (i = 0; i < w->ng; ++i)
             if (!w->armed[i] && w->g0[i] < 0.0 && !(w->g_rate_ok && -w->g0[i] <= fabs(w->gA[i]) * sdt)) {
                 settled = 0;
