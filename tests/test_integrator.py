@@ -687,20 +687,28 @@ def moct_seed2(tmp_path_factory):
 
 @pytest.mark.parametrize("variant,number,pga,tol", [
     # the step map's guard was already negative at the scan bracket's left end (the interpolant of a
-    # 3.2 ms step placed the band edge 0.32 ms late): refine stopped there, 4.76e-3 above mu N;
-    # measured 8.3e-7 (Newton's last iterate on the step map)
-    ("N-L", 10, 0.8, 1e-5),
+    # 3.2 ms step placed the band edge 0.32 ms late): refine stopped there, 4.76e-3 above mu N.
+    # Then a zero-length pair (t = 13.8275 s: slip_pos, band at the same instant, slip_pos 1.8 ns
+    # later): Newton on the interpolant's slope, 8 % off the step map's where the band edge is
+    # grazed (V' = 0.013 m/s^2), converged linearly and stopped after 4 iterations with the guard
+    # 2.5e-11 on the old side; 3.1e-7 above mu N. Measured now 2.3e-10
+    ("N-L", 10, 0.8, 2e-9),
     # a 0.18 ms slip_neg excursion inside one scan interval (the guard positive at every scan point,
-    # its parabola below 0): 2.88e-3 above mu N; measured 1.6e-11
+    # its parabola below 0): 2.88e-3 above mu N. Then (found with the secant of refine) a restart
+    # guard on the band's edge, +8.7e-19 and rising, whose guard polynomial started at the affine
+    # row's -1.1e-16: Illinois took theta 1.5e-14 for its root, 1.9e-3 above mu N for 4 ms.
+    # Measured now 7.8e-11
     ("N-L", 9, 0.6, 1e-9),
-    # the same, 2.68e-3 above; measured 1.0e-10
-    ("L-C1", 5, 0.8, 1e-9),
+    # the same, 2.68e-3 above; measured 2.0e-10
+    ("L-C1", 5, 0.8, 2e-9),
 ])
 def test_a_friction_bearing_force_stays_at_mu_n(moct_seed2, variant, number, pga, tol):
     """At the default tolerance the regularised friction force c V of a bearing went past mu N
     (4.8e-3 at worst over 273 runs of 13 records, 3 variants, 0.2-0.8 g; exact at rtol 1e-9, RK4):
-    events located late, or missed inside a scan interval. Now the peak stays at mu N and the events
-    are those of the converged run (rtol 1e-9)."""
+    events located late, or missed inside a scan interval. Now the peak stays at mu N and the
+    events are those of the converged run (rtol 1e-9), in the same order, with no mode entered
+    and left at one instant (over the 90 runs of these 10 records, 3 variants at 0.4, 0.6 and 0.8 g:
+    no such pair and at most 3.0e-10 above mu N; 10 pairs and 3.1e-7 before)."""
     import generator as bg
     m = bg.load(WON_TOML, variant=variant)
     rec = bg.read_record(moct_seed2 / f"moct2005_pga0.3_{number:02d}.txt").scaled_to_pga(pga)
@@ -709,24 +717,7 @@ def test_a_friction_bearing_force_stays_at_mu_n(moct_seed2, variant, number, pga
     muN = 0.05 * 600.0 * 9.81 / 2
     worst = max(r.peak(f"bearing.{b}.force")["absmax"] for b in ("S1.P1", "S2.P2", "S3.A2"))
     assert worst <= muN * (1 + tol), worst / muN - 1
-    # the events of the converged run, but for zero-length pairs: a mode entered and left within
-    # 1e-8 s (record 10 at 0.8 g, t = 13.8275 s: slip_pos, band at the same instant and slip_pos
-    # 1.8 ns later, the band edge located 6.7 us late, since the energy quadratures left the error
-    # norm; while they steered the step the default run hit the converged sequence)
-    assert _without_zero_length_pairs(r.event_log) == _without_zero_length_pairs(ref.event_log)
-
-
-def _without_zero_length_pairs(log, dt=1e-8):
-    """The mode names of an event log without the pairs that undo each other within dt s (an
-    element entering a mode and leaving it at once)."""
-    out = []
-    for t, g, name, before, after in log:
-        elem = name.rsplit(".", 1)[0]
-        if out and out[-1][1] == elem and t - out[-1][0] <= dt and out[-1][2] == after:
-            out.pop()
-            continue
-        out.append((t, elem, before, name))
-    return [e[3] for e in out]
+    assert [e[2] for e in r.event_log] == [e[2] for e in ref.event_log]
 
 
 def test_a_stick_that_does_not_hold_slips_back_at_once(moct_record):

@@ -1350,12 +1350,17 @@ static void gpoly_row(W *w, int k)
         r3 = r1 - h * F1 - r2;
         r4 = h * (dd1 * F0 + dd3 * K3 + dd4 * K4 + dd5 * K5 + dd6 * K6 + dd7 * F1);
         dense_mono(r1, r2, r3, r4, c);
-        c[0] = w->gl_c0[r] + X0;
     } else {
         hermite3_mono(X0, h * F0, X1, h * F1, c);
-        c[0] = w->gl_c0[r] + X0;
         c[4] = 0.0;
     }
+    /* the value at theta = 0 is the guard's own at the step start (g0, the generated guard code),
+       not the row's c0 + sum a_i x_i: the row's coefficients are read by differences and carry
+       their rounding (a friction band's edge, -V - eps at a restart: the row gave -1.1e-16 where
+       the guard was +8.7e-19 and rising; Illinois took the first interior iterate, <= 0 on the
+       row, as a root at theta 1.5e-14, the edge was crossed at once and the band force overshot
+       mu N by 1.9e-3 for 4 ms). The scan's samples at 0 and the polynomial now agree. */
+    c[0] = w->g0[k];
     w->gp_stamp[k] = w->gp_step;
 }
 
@@ -1734,7 +1739,7 @@ static int step_to(W *w, double tau)
    the secant between lo and tau. Leaves the state at t + tau in w->xe. */
 static int refine(W *w, int k, double th, double th_lo, double *tau_out)
 {
-    double h = w->h, tau = th * h, lo = th_lo * h, glo = 0.0, hi = h, ghi = 0.0, t_xe;
+    double h = w->h, tau = th * h, lo = th_lo * h, glo = 0.0, hi = h, ghi = 0.0, t_xe, tau_p = NAN, g_p = NAN;
     int it, rc, maxit = BG_NEWTON_MAXIT, bracketed = 0;
     int widen = lo > 0.0 && w->armed[k] && w->g0[k] > 0.0;
     if ((rc = step_to(w, tau)) != 0) return rc;
@@ -1753,6 +1758,19 @@ static int refine(W *w, int k, double th, double th_lo, double *tau_out)
         if (a < 0.0) a = 0.0;
         if (b > 1.0) b = 1.0;
         dg = (guard_at(w, b, k) - guard_at(w, a, k)) / ((b - a) * h);
+        if (it > 0 && tau != tau_p) {
+            /* from the second iterate on, the secant of the step map's own last two values: the
+               interpolant's slope differs from the step map's (by 8 % on a 3.1 ms step where a
+               friction band's edge is grazed, V' = 0.013 m/s^2), and Newton on it converges only
+               linearly (a factor 0.085 per iteration: 4 iterations left the guard 2.5e-11 on the
+               old side, the event 1.8 ns early, and the new mode's exit guard fired at the
+               restart); the secant converges superlinearly. Kept only when of the interpolant's
+               sign (a secant across a kink of the guard is not its slope). */
+            double ds = (gk - g_p) / (tau - tau_p);
+            if (ds * dg > 0.0) dg = ds;
+        }
+        tau_p = tau;
+        g_p = gk;
         tnew = fabs(dg) > 0.0 ? tau - gk / dg : NAN;
         if (!bracketed && widen && gk < 0.0 && tau > lo && !(tnew > lo)) {
             /* Newton leaves the scan bracket below lo: read the step map at lo */
