@@ -251,6 +251,56 @@ static int header_names(const char *s, size_t len, char ***names, int *count)
     return 1;
 }
 
+#define LOOSE_HEADER "%s: line %ld: the comment names components but is not a header (the columns would be read by " \
+    "position): write the time label and the column names alone, separated by spaces, e.g. '# t x y' (units are " \
+    "those of the docs: s, m/s^2)"
+
+/* a separator of a comment's words for names_components: white space, ',', ';' and every
+ * non-ASCII byte (records.py _LOOSE_SPLIT) */
+static int loose_sep(char c)
+{
+    return c == ' ' || c == '\t' || c == '\v' || c == '\f' || c == '\r' || c == ',' || c == ';' || (unsigned char)c >= 0x80;
+}
+
+static int name_char(char c, int first)
+{
+    return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || c == '_'
+           || (!first && ((c >= '0' && c <= '9') || c == '.' || c == '-'));
+}
+
+/* 1 when a comment (the text after '#') that is no header starts with a time label and names a
+ * component: a word, stripped of brackets, that is 'x', 'y' or a name ending in '.x' or '.y'
+ * ('# t y x (m/s^2)', '# t, y, x'). records.py _not_a_header_but_names: such a line is refused, not
+ * taken for a comment (the columns would be read by position whatever it says). */
+static int names_components(const char *s, size_t len)
+{
+    size_t p = 0, q;
+    int first = 1;
+    while (p < len && (s[p] == ' ' || s[p] == '\t')) ++p;
+    while (p < len) {
+        size_t a, b, c;
+        q = p;
+        while (q < len && !loose_sep(s[q])) ++q;
+        if (first) {
+            if (q == len || !time_label(s + p, q - p)) return 0;
+            first = 0;
+        } else {
+            a = p; b = q;
+            while (a < b && strchr("()[]{}", s[a])) ++a;
+            while (b > a && strchr("()[]{}", s[b - 1])) --b;
+            if (b - a == 1 && (s[a] == 'x' || s[a] == 'y')) return 1;
+            if (b - a >= 3 && s[b - 2] == '.' && (s[b - 1] == 'x' || s[b - 1] == 'y') && name_char(s[a], 1)) {
+                int ok = 1;
+                for (c = a + 1; ok && c < b - 2; ++c) ok = name_char(s[c], 0);
+                if (ok) return 1;
+            }
+        }
+        p = q;
+        while (p < len && loose_sep(s[p])) ++p;
+    }
+    return 0;
+}
+
 /* The record: the time t (s) and the ground accelerations (m/s^2) of every data line, one
  * column, or one per support of a multi-support model, uniformly sampled (the rules and the
  * messages of generator/motions/records.py). *data holds n rows of *ncol numbers (time
@@ -291,6 +341,10 @@ static int read_record(const char *path, double **data, long *n, int *ncol, char
                         goto done;
                     }
                     if (*names) header_ln = ln;
+                    else if (names_components(line + q + 1, len - q - 1)) {
+                        rc = refuse(LOOSE_HEADER, path, ln);
+                        goto done;
+                    }
                 } else if (b == q) {
                     /* a second header naming as many columns otherwise is refused (records.py _first_header) */
                     char **n2 = NULL;
@@ -301,6 +355,10 @@ static int read_record(const char *path, double **data, long *n, int *ncol, char
                     same = n2 != NULL && k2 == *nnames;
                     for (j = 0; same && j < k2; ++j) same = strcmp(n2[j], (*names)[j]) == 0;
                     rival = n2 != NULL && k2 == *nnames && !same;
+                    if (hr == 0 && names_components(line + q + 1, len - q - 1)) {
+                        rc = refuse(LOOSE_HEADER, path, ln);
+                        goto done;
+                    }
                     while (k2 > 0) free(n2[--k2]);
                     free(n2);
                     if (rival) {

@@ -365,6 +365,43 @@ def _header(m) -> tuple[list[str], bool] | None:
     return names, m.group(1).lower() == "t"
 
 
+_LOOSE_SPLIT = re.compile(r"[\s,;]+|[^\x00-\x7f]+")
+"""the words of a time-labelled comment that is not a header, for :func:`_not_a_header_but_names`:
+any white space, commas, semicolons and every non-ASCII character split them (the C driver's
+``names_columns`` splits at the same characters, non-ASCII bytes included)."""
+_LOOSE_LINE = re.compile(r"[ \t]*#[ \t]*(" + "|".join(re.escape(lb) for lb in TIME_LABELS) + r")((?:[\s,;]|[^\x00-\x7f])[^\n]*)",
+                         re.I | re.ASCII)
+"""a comment line that starts with a time label and a separator of any kind (white space, comma,
+semicolon, a non-ASCII character): the lines :func:`_not_a_header_but_names` looks at."""
+_COMPONENT_WORD = re.compile(r"[xy]|[A-Za-z_][A-Za-z0-9_.\-]*\.[xy]", re.ASCII)
+
+
+def _not_a_header_but_names(m) -> str | None:
+    """The time-labelled comment of ``m`` (not a header by :func:`_header`) when one of its words,
+    stripped of brackets, names a component ('x', 'y', 'A1.x'...): '# t y x (m/s^2)', '# t, y, x',
+    '# t y<no-break space>x'. Such a line was taken for a comment and the columns read by position,
+    x first, whatever the line said (red team 8: a pair in the order t y x under such a line ran with
+    its components swapped, u_S1 29 % low); it is refused instead. None for any other comment."""
+    words = [w.strip("()[]{}") for w in _LOOSE_SPLIT.split(m.group(2))]
+    return m.group(0).strip() if any(_COMPONENT_WORD.fullmatch(w) for w in words) else None
+
+
+def _lookalike_error(path: str, ln: int, k: int, word: str) -> RecordError:
+    return RecordError(f"{path}: line {ln}: header word {k + 1} '{_excerpt(word, 20)}' (column {k + 2}) is not a "
+                       "column name (ASCII letters, digits, '_', '.', '-'; a look-alike letter?)")
+
+
+def _refuse_loose_header(m, path: str, ln: int) -> None:
+    bad = _not_a_header_but_names(m) if m else None
+    if bad is not None:
+        for k, w in enumerate(w for w in _HEADER_SPACE.split(m.group(2)) if w):
+            if not w.isascii():     # a Cyrillic 'А1.x', a fullwidth '．', a no-break space: the word named
+                raise _lookalike_error(path, ln, k, w)
+        raise RecordError(f"{path}: line {ln}: '{_excerpt(bad, 60)}' names components but is not a header (the "
+                          "columns would be read by position): write the time label and the column names alone, "
+                          "separated by spaces, e.g. '# t x y' (units are those of the docs: s, m/s^2)")
+
+
 def _first_header(found, path: str) -> tuple[list[str], bool]:
     """The first of the header lines ``found`` ((line number, (names, plain)) in file order); a
     later one naming as many columns in another order or other names is refused (red team 6: a
@@ -393,6 +430,8 @@ def _header_names_text(text: str, path: str = "") -> tuple[list[str], bool]:
             h = _header(m) if m else None
             if h:
                 yield text.count("\n", 0, start) + 1, h
+            else:
+                _refuse_loose_header(_LOOSE_LINE.fullmatch(text, start, end), path, text.count("\n", 0, start) + 1)
             i = text.find("#", end)
     return _first_header(scan(), path)
 
@@ -409,6 +448,8 @@ def _header_names(lines, path: str = "") -> tuple[list[str], bool]:
             h = _header(m) if m else None
             if h:
                 yield ln, h
+            else:
+                _refuse_loose_header(_LOOSE_LINE.fullmatch(line.rstrip("\r\n")), path, ln)
     return _first_header(scan(), path)
 
 
@@ -520,8 +561,7 @@ def _refuse_lookalike_header(path: str, text_lines: list[str], ncol: int) -> Non
             continue
         for k, w in enumerate(words):
             if not w.isascii():         # an ASCII comment ('# t a(1) a(2)') stays one: columns by position
-                raise RecordError(f"{path}: line {ln}: header word {k + 1} '{_excerpt(w, 20)}' (column {k + 2}) is "
-                                  "not a column name (ASCII letters, digits, '_', '.', '-'; a look-alike letter?)")
+                raise _lookalike_error(path, ln, k, w)
 
 
 _UNITS_LINE = re.compile(r"\bUNITS?\b(?:\s+(?:OF|ARE|IS|IN)\b|\s*[:=])\s*\(?\s*([^\s()]+)", re.I)
@@ -683,6 +723,18 @@ def is_plan_multi(supports) -> bool:
     return len(names) >= 2 and all(n.endswith((".x", ".y")) for n in names)
 
 
+SAME_MOTION_RHO = 0.99
+"""|correlation| of a pair's x and y accelerations above which they are one motion (:func:`pair_xy`):
+recorded horizontal components correlate far less (and generated ones are independent)."""
+
+
+def _correlation(a: np.ndarray, b: np.ndarray) -> float:
+    """Pearson's correlation of two acceleration histories (0 when either is constant)."""
+    a, b = a - a.mean(), b - b.mean()
+    den = math.sqrt(float(a @ a) * float(b @ b))
+    return float(a @ b) / den if den > 0 else 0.0
+
+
 def pair_xy(rx: Record, ry: Record, key: str = "--record-y") -> Record:
     """Two one-component records as the pair (x, y) of a plan model (m/s^2 columns "x", "y").
 
@@ -707,6 +759,14 @@ def pair_xy(rx: Record, ry: Record, key: str = "--record-y") -> Record:
         raise RecordError(f"{ry._where()}: {key}: the pair {rx._where()} (x) and {ry._where()} (y) does not match: "
                           f"{what}")
     acc = np.column_stack([rx.acc.reshape(-1), ry.acc.reshape(-1)])
+    rho = _correlation(acc[:, 0], acc[:, 1])
+    if abs(rho) > SAME_MOTION_RHO:
+        # the same file twice, or one record scaled: one accelerogram at 45 degrees times sqrt 2, not
+        # two components (EN 1998-1 wants different motions in the two directions; red team 8)
+        raise RecordError(f"{ry._where()}: {key}: the x and y records are one motion (correlation {rho:.4f} of "
+                          f"{rx._where()} and {ry._where()}): a pair is two components of one event or two "
+                          "independent records; to send one record in another direction, give it alone with an angle "
+                          "of incidence (records.incidence_deg in a study)")
     return Record(acc, rx.dt, rx.t0, f"{rx.name}+{ry.name}", list(PLAN_COMPONENTS), rx.path)
 
 
@@ -819,9 +879,14 @@ def write_text(path: str | Path, rec: Record, header: str = "") -> None:
 
 
 def write_at2(path: str | Path, rec: Record, title: str = "bridgegen record") -> None:
-    """PEER NGA .AT2 (first support only), in units of g = 9.80665 m/s^2, atomically; DT (s)
-    in shortest round-trip form (``repr``)."""
-    acc = (rec.acc if rec.acc.ndim == 1 else rec.acc[:, 0]) / G_STANDARD
+    """PEER NGA .AT2 of a one-column record, in units of g = 9.80665 m/s^2, atomically; DT (s)
+    in shortest round-trip form (``repr``). A record of several columns (a pair, a multi-support
+    record) is refused (ValueError): an AT2 file holds one component, and writing the first one
+    dropped the others silently (red team 8); write each column as a Record of its own."""
+    if rec.acc.ndim != 1 and rec.acc.shape[1] != 1:
+        raise ValueError(f"write_at2: an AT2 file holds one component; this record has {rec.acc.shape[1]} columns "
+                         f"({', '.join(rec.supports) or 'unnamed'}): write each as a Record of its own")
+    acc = rec.acc.reshape(-1) / G_STANDARD
     lines = ["PEER NGA STRONG MOTION DATABASE RECORD (written by bridgegen)", title,
              "ACCELERATION TIME SERIES IN UNITS OF G", f"NPTS= {rec.n}, DT= {float(rec.dt)!r} SEC"]
     for i in range(0, len(acc), 5):

@@ -1,0 +1,135 @@
+"""A record's header is matched by name, or the record is refused: never read by position when a
+comment names the components (red team 8).
+
+A pair in the order t, y, x under '# t y x (m/s^2)' (a unit after the names), '# t, y, x' or
+'# t y<no-break space>x' was taken for a comment: the columns were read by position, x first, and
+skew_single skew30 ran with its components swapped (u_S1 0.0615 m against 0.0870, th_S1 48 % low),
+in Python and in the generated C driver alike. Such a line is now refused in one line naming the
+file and the line, by both readers; the comments that name no component stay comments."""
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from generator.build import pipeline
+from generator.build.model import load_model
+from generator.common.errors import RecordError
+from generator.motions.records import read_record
+
+ROOT = Path(__file__).resolve().parents[1]
+SINGLE = ROOT / "examples" / "skew_single" / "bridge.toml"
+
+LOOSE = {"unit": "# t y x (m/s^2)", "unit_bare": "# t y x m/s^2", "time_unit": "# t [s] y x", "commas": "# t, y, x",
+         "semicolons": "# t;y;x", "nbsp": "# t y\u00a0x", "thin_space": "# t y\u2009x", "one_with_unit": "# t y (m/s^2)",
+         "support_names": "# time, A1.x, A1.y"}
+COMMENTS = {"unit_words": "# t (s) acc (m/s^2)", "prose": "# Time history recorded at station 7", "step": "# t = 0.01 s"}
+
+
+def _write(path: Path, header: str, cols: np.ndarray, dt: float) -> Path:
+    t = dt * np.arange(cols.shape[0])
+    body = "\n".join(" ".join(repr(float(v)) for v in (ti, *row)) for ti, row in zip(t, cols))
+    path.write_text(header + "\n" + body + "\n", encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def pair(record):
+    """(dt, columns y, x) of a SIMQKE pair at 0.5 g, the y component 0.7 of another record."""
+    rx, ry = record(0.5, 1), record(0.5, 101)
+    n = min(rx.n, ry.n)
+    return rx.dt, np.column_stack([0.7 * ry.acc[:n], rx.acc[:n]])
+
+
+@pytest.mark.parametrize("name", sorted(LOOSE))
+def test_a_comment_naming_components_that_is_no_header_is_refused(tmp_path, pair, name):
+    dt, cols = pair
+    cols = cols[:, :1] if name == "one_with_unit" else cols
+    f = _write(tmp_path / f"{name}.txt", LOOSE[name], cols, dt)
+    with pytest.raises(RecordError) as e:
+        read_record(f)
+    msg = str(e.value)
+    assert msg.startswith(f"{f}: line 1: ") and "\n" not in msg
+    if name in ("nbsp", "thin_space"):      # the word with the non-ASCII space named, as a look-alike letter is
+        assert "header word 1 'y?x' (column 2) is not a column name" in msg, msg
+    else:
+        assert "names components but is not a header" in msg, msg
+
+
+@pytest.mark.parametrize("name", sorted(COMMENTS))
+def test_comments_that_name_no_component_stay_comments(tmp_path, pair, name):
+    dt, cols = pair
+    rec = read_record(_write(tmp_path / f"{name}.txt", COMMENTS[name], cols[:, 1:], dt))
+    np.testing.assert_array_equal(rec.acc, cols[:, 1])      # one column, read as it is
+    assert rec.supports == [] and rec.component == ""
+
+
+def test_the_bare_header_is_matched_by_name_and_the_driver_refuses_the_loose_one(tmp_path, pair):
+    """The same data under '# t y x' runs as the pair (x, y) in simulate and in main_<model>; under
+    '# t y x (m/s^2)' the driver refuses it (exit 2, one line), as read_record does."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    dt, cols = pair
+    good = _write(tmp_path / "good.txt", "# t y x", cols, dt)
+    swapped = _write(tmp_path / "swapped.txt", "# t x y", cols, dt)        # the columns taken as they stand
+    m = load_model(SINGLE, "skew30")
+    right, wrong = m.simulate(good), m.simulate(swapped)
+    # the header decides: the two readings differ by what the swap did (u_S1 0.0870 against 0.0615)
+    assert abs(right.peak("u_S1")["absmax"] / wrong.peak("u_S1")["absmax"] - 1) > 0.05
+    ref = m.simulate(np.ascontiguousarray(cols[:, [1, 0]]), dt)          # the array (x, y), by hand
+    assert ref.peak("u_S1")["absmax"] == right.peak("u_S1")["absmax"]
+    if cc is None:
+        pytest.skip("no C compiler")
+    _, ir = pipeline.lower(pipeline.load(SINGLE, "skew30"))
+    files, _ = pipeline.emit(ir)
+    for rel, text in files.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    P = ir.prefix
+    r = subprocess.run([cc, "-std=c99", "-O1", "-Wall", "-Wextra", "-Werror", "-pedantic", f"main_{P}.c", f"{P}.c",
+                        f"{P}_bind.c", "bg_integrator.c", "-lm", "-o", f"main_{P}"], cwd=tmp_path, capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stderr
+    out = subprocess.run([str(tmp_path / f"main_{P}"), str(good)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    peaks = {ln.split()[0]: float(ln.split()[1]) for ln in out.stdout.splitlines() if not ln.startswith("#")}
+    # the same integrator on the same columns by name: measured 0 (the driver prints 13 digits)
+    for n in ("seat.S1.A2.N", "corner.S1.NE.y"):
+        assert abs(peaks[n] - right.peak(n)["max"]) <= 1e-12 * abs(right.peak(n)["max"]), n
+    for name in ("unit", "commas", "nbsp"):
+        f = _write(tmp_path / f"{name}.txt", LOOSE[name], cols, dt)
+        out = subprocess.run([str(tmp_path / f"main_{P}"), str(f)], capture_output=True, text=True, timeout=60)
+        assert out.returncode == 2 and "names components but is not a header" in out.stderr, (name, out.stderr)
+        assert len(out.stderr.strip().splitlines()) == 1 and out.stdout == ""
+
+
+def test_a_pair_of_one_motion_twice_is_refused(tmp_path, pair):
+    """--record X --record-y X (or X scaled) ran one accelerogram at 45 degrees times sqrt 2 as if it
+    were two components (red team 8): refused in one line naming --record-y; two independent SIMQKE
+    records pass (their correlation measured 0.15, far below SAME_MOTION_RHO = 0.99)."""
+    import sys
+    from generator.motions import records as R
+    dt, cols = pair
+    fx = _write(tmp_path / "x.txt", "# t", cols[:, 1:], dt)
+    fy = _write(tmp_path / "y.txt", "# t", cols[:, :1], dt)
+    fs = _write(tmp_path / "x_scaled.txt", "# t", -0.6 * cols[:, 1:], dt)
+    rx, ry, rs = read_record(fx), read_record(fy), read_record(fs)
+    assert abs(R._correlation(rx.acc, ry.acc)) < 0.5          # measured 0.15
+    np.testing.assert_array_equal(R.pair_xy(rx, ry).acc, cols[:, [1, 0]])
+    for other in (rx, rs):
+        with pytest.raises(RecordError, match=r"--record-y: the x and y records are one motion \(correlation -?1\.0000"):
+            R.pair_xy(rx, other)
+    r = subprocess.run([sys.executable, "-m", "generator", "simulate", str(SINGLE), "--variant", "skew30", "--record",
+                        str(fx), "--record-y", str(fx)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 2 and "one motion" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_an_at2_file_of_a_pair_is_refused(tmp_path, pair):
+    """write_at2 wrote the first column of a pair and dropped the y component silently (red team 8)."""
+    from generator.motions.records import Record, write_at2
+    dt, cols = pair
+    with pytest.raises(ValueError, match="an AT2 file holds one component; this record has 2 columns"):
+        write_at2(tmp_path / "p.AT2", Record(np.ascontiguousarray(cols), dt, supports=["y", "x"]))
+    assert not (tmp_path / "p.AT2").exists()
+    write_at2(tmp_path / "x.AT2", Record(np.ascontiguousarray(cols[:, 1]), dt))
+    np.testing.assert_allclose(read_record(tmp_path / "x.AT2").acc, cols[:, 1], rtol=1e-7, atol=0)   # 8 digits in g
