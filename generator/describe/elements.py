@@ -1069,7 +1069,14 @@ def _restrainer(P, O):
     s = state("s")
     env = Fy + a * k * (DELTA - s0 - Fy / k)
     f_t = k * (DELTA - s)
-    guards = [[Guard(s - DELTA, "taut", 1), Guard(DELTA - s, "slack", 0), Guard(DELTA_DOT, "unload", 1), None],
+    # unloading leaves the envelope from it: s is set so that f_t = env exactly. In yield f_t - env is
+    # a linear invariant, constant to rounding, but it keeps the residual of the located yield event
+    # (f_t a few 1e-12 above env); after an unload at Delta' = 0 the taut mode's yield guard
+    # env - f_t was then negative with a rate of 0, and it fired at once: yield, unload, yield ... 64
+    # times at one instant (an event cascade, skew_single's shear key A2.S under a 2-support record)
+    s_env = DELTA - env / k
+    guards = [[Guard(s - DELTA, "taut", 1), Guard(DELTA - s, "slack", 0), Guard(DELTA_DOT, "unload", 1, {"s": s_env}),
+               None],
               [None, Guard(env - f_t, "yield", 2), Guard(du - DELTA, "fracture", 3, release=True), None],
               [None, Guard(du - DELTA, "fracture", 3, release=True), None, None]]
     init = pw((1, sp.Gt(DELTA, s)), (0, True))
