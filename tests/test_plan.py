@@ -230,7 +230,9 @@ def test_mirror_symmetry(record):
         # measured <= 2.9e-13 (rounding: the mirrored corners' forces are summed in the other order)
         assert np.max(np.abs(sa - sgn * sb)) <= 3e-12 * np.max(np.abs(sa)), q
     FN, FS = a.series("joint.P2-A2.N.force"), b.series("joint.P2-A2.S.force")
-    assert np.max(np.abs(FN - FS)) <= 3e-12 * np.max(np.abs(FN))
+    # measured 4.0e-12 (2.7e-8 kN of 6894): the two runs' contact events are located to event_tol
+    # (1e-13 s) a rounding apart, and a contact force moves by its rate S v times that
+    assert np.max(np.abs(FN - FS)) <= 4e-11 * np.max(np.abs(FN))
     assert np.max(np.abs(a.series("th_S1"))) > 1e-4          # it does turn (measured 2.4e-3 rad)
 
 
@@ -412,3 +414,26 @@ def test_a_straight_plan_bridge_needs_no_skew_key(tmp_path):
     for net in nets:
         assert [str(e.deformation) for e in net.elements] == \
             [str(e.deformation) for e in ref.elements]
+
+
+@pytest.mark.parametrize("al, ar", [(-30.0, 30.0), (0.0, 60.0), (30.0, 30.0)])
+def test_the_default_rotary_inertia_of_a_deck_with_unequal_end_skews(tmp_path, al, ar):
+    """The deck's J about its centreline midpoint, from `inspect --format json`, against the
+    quadrature of r^2 over the quadrilateral (independent): the mean skew used before gave 87 and
+    91 m x m where the deck has 91 and 105 (-4.4 %, -13 %; red team 8). Measured 8.8e-10 (the
+    quadrature's own error)."""
+    import json
+    text = SINGLE.read_text().replace('skew_deg = "skew"', f"skew_deg = {{ A1 = {al}, A2 = {ar} }}")
+    assert text != SINGLE.read_text()
+    f = tmp_path / "bridge.toml"
+    f.write_text(text)
+    r = _cli("inspect", str(f), "--format", "json", "-q")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    i = d["dofs"].index("th_S1")
+    L, W, m = 30.0, 12.0, 510.0                    # examples/skew_single: L_span, W_deck, m_span
+    ta, tb = math.tan(math.radians(al)), math.tan(math.radians(ar))
+    y = np.linspace(-W / 2, W / 2, 20001)
+    xa, xb = -L / 2 - y * ta, L / 2 - y * tb        # the end lines (plan.corner_x)
+    J = m * np.trapezoid((xb ** 3 - xa ** 3) / 3 + y ** 2 * (xb - xa), y) / (L * W)
+    assert d["M"][i][i] == pytest.approx(J, rel=1e-8)

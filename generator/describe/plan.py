@@ -59,6 +59,20 @@ MASSES = ("m1", "m2")
 MAX_SKEW_DEG = 89.0                      # beyond: the corner offset W tan(alpha)/2 is unbounded
 
 
+def deck_inertia_per_mass(L: float, W: float, al: float, ar: float) -> float:
+    """The rotary inertia per unit mass (m^2) of a uniform deck of length L and width W (m) whose
+    ends are skewed by al and ar (rad), about the midpoint of its centreline (the point whose
+    coordinates u, v the span has): m (L^2 + W^2 (1 + (tan^2 al + tan^2 ar) / 2)) / 12 per m,
+    integrated over the quadrilateral; for equal skews the parallelogram's (L^2 + W^2 / cos^2 a) / 12.
+    The mean skew used before was 4.4 % low at ends of -30 and +30 deg and 13 % at 0 and 60 deg
+    (red team 8). The centroid of a deck with unequal skews lies off that point (x_c = (tan^2 ar -
+    tan^2 al) W^2 / (24 L), y_c = (tan ar - tan al) W^2 / (12 L)): the coupling of its rotation with
+    its translations is not modelled (docs/plan.md section 2)."""
+    if al == ar:
+        return (L * L + W * W / math.cos(al) ** 2) / 12.0
+    return (L * L + W * W * (1.0 + 0.5 * (math.tan(al) ** 2 + math.tan(ar) ** 2))) / 12.0
+
+
 def corner_x(x_end: float, y: float, alpha: float) -> float:
     """x (m, from the deck's centre) of the point at transverse offset y (m) on a deck end at
     x_end whose support line is skewed by alpha (rad): x_end - y tan(alpha). The corners' rest
@@ -329,9 +343,7 @@ def _deck_segments(net: Network, spans: dict, geo: _Plan, ctx, src: Source) -> t
         if "inertia" in st:
             J = ctx.mass_expr(st["inertia"], f"plan.spans.{sname}.inertia", "t m^2")
         else:
-            # parallelogram of sides L (along x) and W / cos(alpha) (the skewed ends; mean skew)
-            am = 0.5 * (al + ar)
-            J = m_expr * sp.Float((L * L + W * W / math.cos(am) ** 2) / 12.0)
+            J = m_expr * sp.Float(deck_inertia_per_mass(L, W, al, ar))
         unit = next(m.unit_name for m in net.masses if m.name == f"u_{sname}")
         vq, tq = ctx.claim(f"v_{sname}", f"spans[{i}].name"), ctx.claim(f"th_{sname}", f"spans[{i}].name")
         extra += [Mass(vq, m_expr, "translation", geo.sup(unit, "y"), f"span {sname} (transverse)", unit),
