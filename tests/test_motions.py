@@ -292,3 +292,20 @@ def test_asce7_takes_no_site_class():
                         "--pga", "0.3", "--count", "1", "-o", "/nonexistent/never"], capture_output=True, text=True,
                        cwd=REPO)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "site class" in r.stderr, r.stderr
+
+
+def test_a_record_that_ends_on_its_plateau_says_so():
+    """A compound-envelope record no longer than t_level (12 s) ends on the plateau (red team 8): its
+    last second is as strong as the strong phase (RMS ratio measured 1.19 at 10 s, 0.077 at 20 s),
+    and `motions` says so; a 20 s record decays and gets no note."""
+    from generator.motions import simqke, spectra
+    ratios = {}
+    for T in (10.0, 20.0):
+        o = simqke.SimqkeOptions(duration=T)
+        rec, _ = simqke.generate(spectra.moct2005(0.3, "I"), 2, o)
+        n1 = int(round(1.0 / rec.dt))
+        strong = rec.acc[int(o.t_rise / rec.dt):int(min(o.t_level, T - 1.0) / rec.dt)]
+        ratios[T] = float(np.sqrt(np.mean(rec.acc[-n1:] ** 2) / np.mean(strong ** 2)))
+    assert ratios[10.0] > 0.5 and ratios[20.0] < 0.2, ratios
+    assert "ends on the compound envelope's plateau" in simqke.plateau_note(simqke.SimqkeOptions(duration=10.0))
+    assert simqke.plateau_note(simqke.SimqkeOptions(duration=20.0)) is None

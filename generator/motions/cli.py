@@ -53,6 +53,9 @@ def run_motions(a) -> int:
     spec = spectra.target(a.spectrum, a.pga, a.soil, a.damping)
     o = simqke.SimqkeOptions(duration=a.duration, dt=a.dt, damping=a.damping, envelope=a.envelope,
                              iterations=a.iterations)
+    note = simqke.plateau_note(o)
+    if note:
+        print(f"bridgegen motions: note: {note}", file=sys.stderr)
     pair = getattr(a, "components", 1) == 2
     ratio = getattr(a, "ratio_y", None)
     ratio = 1.0 if ratio is None else ratio

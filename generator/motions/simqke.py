@@ -146,6 +146,18 @@ def envelope(t: np.ndarray, o: SimqkeOptions) -> np.ndarray:
     raise ValueError(f"unknown envelope '{o.envelope}' ({', '.join(ENVELOPES)})")
 
 
+def plateau_note(o: SimqkeOptions) -> str | None:
+    """Why a record of o.duration s ends on its envelope's plateau (compound or trapezoidal, duration
+    <= t_level): it never decays, end_level is not reached, and a response's peak may fall in its
+    last seconds (red team 8: 47 of 216 peaks of a 10 s study after 9 s). None otherwise. Scaling the
+    envelope's times down instead was tried: the 10 s records then met the spectrum only to 0.88
+    (criterion 0.95) and a pair's components correlated by 0.49."""
+    if o.envelope in ("compound", "trapezoidal") and o.duration <= o.t_level:
+        return (f"a {o.duration:g} s record ends on the {o.envelope} envelope's plateau (t_level {o.t_level:g} s): it "
+                f"does not decay; a duration above {o.t_level:g} s gives it its decaying tail")
+    return None
+
+
 def strong_motion_duration(o: SimqkeOptions) -> float:
     if o.envelope in ("compound", "trapezoidal"):
         return o.t_level - o.t_rise
