@@ -232,7 +232,8 @@ typedef struct bg_result {
 } bg_result;
 
 /* Every option at its default (BG_DEFAULT_*; t0 = t1 = 0, h 0, no out_dt, no wall limit, the
-   default step budget, energy_err 1, method DOPRI5: set t0, t1 and, for RK4, h). */
+   default step budget, energy_err 2 (the energy quadratures integrated, out of the error norm),
+   method DOPRI5: set t0, t1 and, for RK4, h). */
 void bg_default_options(bg_options *o);
 int bg_integrate(const bg_model *m, const bg_options *o, const bg_input *in, const double *p,
                  const double *x0, const double *d0, bg_result *r);
