@@ -371,11 +371,15 @@ def test_the_generated_driver_matches_the_columns_by_name(tmp_path, record):
     two.write_text("# t A2.y A1.x A2.x A1.y\n# t A1.x A1.y A2.x A2.y\n" + "\n".join(body) + "\n")
     nbsp = tmp_path / "nbsp.txt"
     nbsp.write_text("# t A2.y A1.x\u00a0A2.x A1.y\n" + "\n".join(body) + "\n", encoding="utf-8")
-    for bad, words in ((two, "line 2: a second header"), (nbsp, "needs a header")):
+    # the no-break space: a line that names components but is no header (red team 8), refused as such
+    # by the driver; simulate names the word as a look-alike
+    for bad, words, py_words in ((two, "line 2: a second header", "line 2: a second header"),
+                                 (nbsp, "line 1: the comment names components but is not a header",
+                                  "line 1: header word 2 'A1.x?A2.x' (column 3) is not a column name")):
         out = subprocess.run([str(tmp_path / f"main_{P}"), str(bad)], capture_output=True, text=True, timeout=60)
         assert out.returncode == 2 and words in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
         r = _cli("simulate", top, "--variant", "skew30", "--record", bad)
-        assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr, r.stderr
+        assert r.returncode == 2 and py_words in r.stderr and "Traceback" not in r.stderr, r.stderr
     same = tmp_path / "same_twice.txt"              # the same header twice is no rival
     same.write_text("# t A2.y A1.x A2.x A1.y\n# t A2.y A1.x A2.x A1.y\n" + "\n".join(body) + "\n")
     out = subprocess.run([str(tmp_path / f"main_{P}"), str(same)], capture_output=True, text=True, timeout=300)
