@@ -401,7 +401,8 @@ def test_an_array_to_a_multi_support_plan_model_is_refused(tmp_path, record):
 
 
 def test_a_study_over_multi_support_plan_records_is_refused_in_one_line(tmp_path):
-    """Studies over such records are not supported yet: refused before anything runs."""
+    """A SIMQKE study of such a model (one pair per record, not one per support) is refused before
+    anything runs; a folder of named records is studied (tests/test_plan_multistudy.py)."""
     from generator.common.errors import StudyError
     from generator.ensemble import study
     top = _multi(tmp_path, SINGLE)

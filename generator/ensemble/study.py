@@ -479,7 +479,7 @@ def check_records(spec: StudySpec, files, models: dict) -> dict:
         for m in models.values():
             sup = m.get("supports")
             if sup:
-                r.for_supports(sup)
+                r.for_model(True, sup)      # a plan model's U.x, U.y: every column named (Record._plan_columns)
             elif r.acc.ndim != 1:
                 raise RecordError(f"{f}: the record has {r.acc.shape[1]} acceleration columns but the model "
                                   f"{m.get('name', '')} has one support (uniform excitation)")
@@ -542,11 +542,14 @@ def _task_record(t: dict, shipped: dict | None):
         raise RecordError(f"{t['record_file']}: the record changed after the study was planned (its samples "
                           "differ from the fingerprinted ones): run the study again to plan with the new file")
     if t["model"].get("supports"):
-        r = r.for_supports(t["model"]["supports"])     # columns by the header's support names
+        r = r.for_model(True, t["model"]["supports"])     # columns by the header's support names
     if t["scaling"] == "pga":
-        r = r.scaled_to_pga(t["level"])        # a pair: its stronger component to the level, before turning it
+        # one factor for every column: a pair's stronger component, a multi-support record's largest |a| of
+        # any support's x or y column, to the level; before turning it (every angle has the same intensity)
+        r = r.scaled_to_pga(t["level"])
     if t.get("incidence_deg") is not None:
-        r = records_mod.rotate_pair(r, t["incidence_deg"])
+        turn = records_mod.rotate_supports if records_mod.is_plan_multi(r.supports) else records_mod.rotate_pair
+        r = turn(r, t["incidence_deg"])       # a multi-support record: every support's (x, y) by the same angle
     return r
 
 
@@ -575,8 +578,10 @@ def run_task(t: dict, run_id: str = "", shipped: dict | None = None) -> dict:
             # a drift between supports is warned by simulate and the API, not per task of a study (one
             # line per level and variant would flood it; SIMQKE records end at v = u = 0 anyway)
             warnings.simplefilter("ignore", SupportDriftWarning)
-            res = cm.simulate(r.acc, r.dt, opts, params=t["model"]["params"], sample=t["outputs"] if hist else None,
-                              t0=r.t0, outputs=list(t["outputs"]), energy=False,
+            # a multi-support plan model takes its columns by name only: the Record, not its array
+            named = records_mod.is_plan_multi(t["model"].get("supports") or [])
+            res = cm.simulate(r if named else r.acc, None if named else r.dt, opts, params=t["model"]["params"],
+                              sample=t["outputs"] if hist else None, t0=r.t0, outputs=list(t["outputs"]), energy=False,
                               allow_implausible=bool(t.get("allow_implausible", False)))
         peaks = {o: res.peak(o) for o in t["outputs"]}
         out_d = {**head, "peaks": peaks, "events": res.events, "energy": res.energy(), "stats": res.stats,
@@ -689,10 +694,15 @@ def _check_pairs(spec: StudySpec, cm) -> None:
     """Record pairs (``records.components = 2``) and incidence angles are a plan model's
     (supports ``x``, ``y``); SIMQKE's one ground motion is a model with one support's."""
     plan = cm.ir.multi and list(cm.ir.supports) == records_mod.PLAN_COMPONENTS
+    multi_plan = records_mod.is_plan_multi(cm.ir.supports)     # U.x, U.y per unit (docs/plan.md section 12)
     rec = spec.records
-    if records_mod.is_plan_multi(cm.ir.supports):       # docs/plan.md section 12: simulate and the API only
+    if multi_plan and rec.get("source") == "simqke":
         raise StudyError(f"{spec.file}: records: {cm.name} has multi-support excitation in plan (supports "
-                         f"{', '.join(cm.ir.supports)}); a study over its records is not supported yet")
+                         f"{', '.join(cm.ir.supports)}): SIMQKE generates one ground motion (or pair) per record; "
+                         f"use a folder of records whose header names every support's columns "
+                         f"('# t {' '.join(cm.ir.supports)}', e.g. written by motions --wave-speed)")
+    if multi_plan:
+        return          # a folder of named records; incidence_deg turns every support's pair
     if rec.get("components", 1) == 2 and not plan:
         raise StudyError(f"{spec.file}: records.components: 2 components are the pair (x, y) of a plan model; "
                          f"{cm.name} is not one ([model] plane = \"plan\"): give components = 1")
@@ -1133,8 +1143,38 @@ def aggregate(spec: StudySpec, out: Path, tasks: list | None = None) -> dict:
             "failed": [{"task": f["task"], "record_file": f["record_file"], "error": f["error"]} for f in failed],
             "fit": spec.fit, "probability": spec.probability, "scaling": spec.scaling,
             **({"level_note": UNSCALED_NOTE} if spec.scaling == "none" else {}),
+            **_excitation_info(spec),
             "fit_note": _fit_note(table),
             "statistics": table, "limits": limits, "_fingerprints": fps}
+
+
+def _excitation_info(spec: StudySpec) -> dict:
+    """For a plan model with multi-support excitation (docs/plan.md section 12): the supports and
+    a note of how its records were scaled and turned (``excitation`` and ``excitation_note`` of
+    summary.json, said in the paper-layout tables too); {} for every other model."""
+    sup = _metadata_of(spec).get("supports") or []
+    if not records_mod.is_plan_multi(sup):
+        return {}
+    units = list(dict.fromkeys(str(n).rsplit(".", 1)[0] for n in sup))
+    how = ("scaled by one factor per record (every column alike) so that its largest |acceleration| over the "
+           "x and y columns of every support is the level" if spec.scaling == "pga" else
+           "run as they are (scaling 'none')")
+    turn = (f"; at each angle of incidence every support's pair (x, y) is turned by that angle "
+            f"(x' = x cos a - y sin a, y' = x sin a + y cos a), after the scaling"
+            if spec.records.get("incidence_deg") is not None else "")
+    return {"excitation": {"kind": "multi-support in plan", "supports": list(sup)},
+            "excitation_note": f"multi-support records in plan ({len(units)} supports {', '.join(units)}, each "
+                               f"with its x and y columns, matched by the header's names): {how}{turn}"}
+
+
+def _metadata_of(spec: StudySpec) -> dict:
+    """The stored metadata of the study's first model ({} unknown)."""
+    for m in (spec.models or {}).values():
+        try:
+            return json.loads(Path(m["metadata_file"]).read_text())
+        except (OSError, KeyError, ValueError, TypeError):
+            return {}
+    return {}
 
 
 def _planned_counts(spec: StudySpec, tasks: list | None) -> dict:
@@ -1282,6 +1322,8 @@ def write_tables(spec: StudySpec, summary: dict, out: Path) -> None:
                 w.writerow([lev, st] + [_cell_text(c, st, 100, 4) for c in cs] + [n_s])
         _put(tdir / f"{tname}.csv", buf.getvalue())
         note = f"\n\n{UNSCALED_NOTE}." if spec.scaling == "none" else ""
+        if summary.get("excitation_note"):
+            note += f"\n\nRecords: {summary['excitation_note']}."
         counts = (f"\n\nn: records per cell. A cell from fewer records than planned (failed analyses) shows its "
                   f"count, (n=8); a Gumbel fractile needs at least {MIN_FIT_RECORDS} records (n/a below).")
         _put(tdir / f"{tname}.md", f"Peak {tname} (cm){note}{counts}\n\n" + "\n".join(md) + "\n")

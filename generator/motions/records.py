@@ -737,6 +737,33 @@ def rotate_pair(r: Record, angle_deg: float, key: str = "records.incidence_deg")
     return Record(acc, r.dt, r.t0, r.name, list(r.supports), r.path)
 
 
+def rotate_supports(r: Record, angle_deg: float, key: str = "records.incidence_deg") -> Record:
+    """A multi-support plan record (columns ``U.x``, ``U.y`` per unit, docs/plan.md section 12)
+    arriving at the incidence ``angle_deg`` (degrees): every support's pair (x, y), found by its
+    names, turned by the same angle as :func:`rotate_pair` turns a pair (the record's axes turned
+    counter-clockwise from the bridge's x). At 0 the record itself, to the bit. A record whose
+    named columns are not the x and y of each of its units (or without names) is a RecordError
+    naming ``key``."""
+    if isinstance(angle_deg, bool) or not isinstance(angle_deg, (int, float)) or not math.isfinite(angle_deg):
+        raise RecordError(f"{r._where()}: {key}: an incidence angle is a finite number of degrees, got {angle_deg!r}")
+    sup = [str(s) for s in r.supports]
+    ncol = 1 if r.acc.ndim == 1 else r.acc.shape[1]
+    if not is_plan_multi(sup) or len(sup) != ncol:
+        raise RecordError(f"{r._where()}: {key}: only records whose header names every support's x and y columns "
+                          f"('# t A1.x A1.y ...') can arrive at an angle here")
+    c, s = cos_sin_deg(angle_deg)
+    acc = np.array(r.acc, dtype=float, copy=True)
+    units = list(dict.fromkeys(n.rsplit(".", 1)[0] for n in sup))
+    for u in units:
+        if f"{u}.x" not in sup or f"{u}.y" not in sup:
+            raise RecordError(f"{r._where()}: {key}: support {u} has one component of two; every support's x and "
+                              f"y columns are needed to turn its pair")
+        ix, iy = sup.index(f"{u}.x"), sup.index(f"{u}.y")
+        x, y = r.acc[:, ix], r.acc[:, iy]
+        acc[:, ix], acc[:, iy] = c * x - s * y, s * x + c * y
+    return Record(acc, r.dt, r.t0, r.name, sup, r.path)
+
+
 def x_only(r: Record) -> Record:
     """A one-component record as the pair (x, 0) of a plan model."""
     a = r.acc.reshape(-1)
