@@ -41,6 +41,7 @@ records = lazy(".motions.records", __package__)
 simqke = lazy(".motions.simqke", __package__)
 spectra = lazy(".motions.spectra", __package__)
 motions_cli = lazy(".motions.cli", __package__)
+wave = lazy(".motions.wave", __package__)
 study = lazy(".ensemble.study", __package__)
 plan_figures = lazy(".ensemble.plan_figures", __package__)
 won2008 = lazy(".reproductions.won2008", __package__)
@@ -458,7 +459,44 @@ def cmd_motions(a) -> int:
         spectra.target(a.spectrum, a.pga, a.soil, a.damping)
     except ValueError as exc:
         raise TopologyError(str(exc), None, "--soil") from None
+    _wave_options(a)         # before anything is generated or written
     return motions_cli.run_motions(a)
+
+
+def _wave_options(a) -> None:
+    """``motions --wave-speed C`` (m/s) with ``--topology FILE [--variant V]`` or ``--positions``:
+    sets ``a.wave_positions`` {unit: m}; every misuse is one line naming the option."""
+    speed, topo, pos = getattr(a, "wave_speed", None), getattr(a, "topology", None), getattr(a, "positions", None)
+    a.wave_positions = None
+    if speed is None:
+        for given, key in ((topo, "--topology"), (pos, "--positions"), (getattr(a, "variant", None), "--variant")):
+            if given is not None:
+                raise TopologyError("gives the supports' positions for wave passage: needs --wave-speed", None, key)
+        return
+    if a.components != 2:
+        raise TopologyError("wave passage delays a record pair at every support of a plan model: needs "
+                            "--components 2", None, "--wave-speed")
+    if (topo is None) == (pos is None):
+        raise TopologyError("the supports' positions come from --topology FILE (its span lengths) or --positions "
+                            "A1=0,P1=30,...: give one of them", None, "--wave-speed")
+    if getattr(a, "variant", None) is not None and topo is None:
+        raise TopologyError("a variant of a topology: needs --topology", None, "--variant")
+    if pos is not None:
+        a.wave_positions, a.wave_positions_from = wave.parse_positions(pos), "--positions"
+    else:
+        a.wave_positions, a.wave_positions_from = wave.topology_positions(topo, a.variant), str(topo)
+
+
+def _wave_speed(text: str) -> float:
+    """An argparse type: an apparent wave speed, m/s, positive (inf: no delay)."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"an apparent wave speed is a positive number of m/s (inf: no delay), "
+                                         f"got {text}")
+    return v
 
 
 def cmd_spectrum(a) -> int:
@@ -520,6 +558,15 @@ def _motions_parser(sub) -> None:
     p.add_argument("--ratio-y", type=float, default=None, metavar="R",
                    help="with --components 2: the y component's intensity (spectrum and PGA) / the x component's, "
                         "in (0, 1] (default 1)")
+    p.add_argument("--wave-speed", type=_wave_speed, default=None, metavar="C",
+                   help="with --components 2: multi-support records '# t A1.x A1.y ...' for a plan model, the same "
+                        "pair at every support delayed by its position along the bridge / C (apparent wave speed, "
+                        "m/s; inf: no delay). Wave passage only: no loss of coherency, no site effects")
+    p.add_argument("--topology", default=None, metavar="FILE",
+                   help="with --wave-speed: the plan topology whose span lengths place the supports")
+    p.add_argument("--variant", default=None, help="with --topology: " + VARIANT_HELP)
+    p.add_argument("--positions", default=None, metavar="U=m,...",
+                   help="with --wave-speed: the supports' positions along the bridge (m), e.g. A1=0,P1=35,A2=70")
     p.add_argument("--no-plot", action="store_true", help="do not draw spectra.png (needs matplotlib)")
     p.add_argument("-o", "--output", required=True, help="folder for the records and summary.json")
     p.set_defaults(fn=cmd_motions)

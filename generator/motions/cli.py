@@ -11,7 +11,7 @@ import numpy as np
 from ..common.errors import RecordError, TopologyError
 from ..common.io import write_atomic
 from ..common.lazy import lazy
-from . import simqke, spectra
+from . import simqke, spectra, wave
 from .records import _excerpt, read_record, write_text
 from .selection import RECORD_SUFFIXES
 
@@ -63,6 +63,8 @@ def run_motions(a) -> int:
     seeds = [a.seed + i for i in range(a.count)]
     recs, infos = [], []
     quiet = getattr(a, "quiet", False)
+    passage = getattr(a, "wave_positions", None)       # {unit: m}, set by cli.cmd_motions with --wave-speed
+    delays = wave.delays(passage, a.wave_speed) if passage else None
     for i, sd in enumerate(seeds):
         name = names[i]
         if pair:
@@ -78,7 +80,15 @@ def run_motions(a) -> int:
         if not quiet:
             print(f"records: {i + 1}/{a.count}", file=sys.stderr, flush=True)
         fn = out / f"{rec.name}.txt"
-        write_text(fn, rec, head)
+        if passage:
+            multi = wave.wave_passage(rec, passage, a.wave_speed)
+            head += (f"\nwave passage at {_speed_text(a.wave_speed)} m/s along the bridge (the same pair at every "
+                     f"support, delayed; no loss of coherency, no site effects), delays (s): "
+                     + ", ".join(f"{u} {d:.6g}" for u, d in delays.items()))
+            info["pga_g_supports"] = multi.pga / spectra.G      # the strongest component over the supports
+            write_text(fn, multi, head)
+        else:
+            write_text(fn, rec, head)
         info["file"] = fn.name
         recs.append(rec)
         infos.append(info)
@@ -98,6 +108,14 @@ def run_motions(a) -> int:
             info["compatibility_y"] = pr
         summary.update(components=2, ratio_y=ratio,
                        suite_y={k: comp_y[k] for k in ("band_s", "suite_mean_min_ratio", "project_ok")})
+    if passage:
+        summary["wave_passage"] = {
+            "wave_speed_m_s": a.wave_speed if np.isfinite(a.wave_speed) else "inf",
+            "positions_m": passage, "delays_s": delays, "positions_from": getattr(a, "wave_positions_from", ""),
+            "supports": [f"{u}.{c}" for u in passage for c in ("x", "y")],
+            "modelled": "the time lag of one wave along the bridge: the same pair at every support, delayed by "
+                        "(position - first position) / speed; not modelled: loss of coherency, site effects, "
+                        "attenuation, vertical motion"}
     write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     if not a.no_plot:
         try:
@@ -106,9 +124,16 @@ def run_motions(a) -> int:
             print("matplotlib not installed: no plot (pip install 'bridgegen[plots]')")
     ok = "yes" if comp["project_ok"] and (not pair or summary["suite_y"]["project_ok"]) else "NO"
     what = f"{a.count} record pairs (# t x y, y at {ratio:g} x)" if pair else f"{a.count} records"
+    if passage:
+        what = (f"{a.count} multi-support records (# t {' '.join(summary['wave_passage']['supports'])}: pairs, y at "
+                f"{ratio:g} x, wave passage at {_speed_text(a.wave_speed)} m/s)")
     print(f"wrote {what} to {out}/ (suite mean / target >= {comp['suite_mean_min_ratio']:.3f} in "
           f"{o.band[0]}-{o.band[1]} s; project criteria met: {ok})")
     return 0
+
+
+def _speed_text(c: float) -> str:
+    return "infinite" if not np.isfinite(c) else f"{c:g}"
 
 
 def _spectrum_column(rec, a) -> int:
