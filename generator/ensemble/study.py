@@ -29,8 +29,12 @@ Records: every record of the plan is read and checked before any analysis runs (
 source before anything is written): a file that is not a record, whose columns do not fit a
 variant's supports (multi-support records are matched to the model's supports by the names of
 their ``# t A B`` header, :meth:`~generator.motions.records.Record.for_supports`, else by
-position) or, with ``scaling = "pga"``, that is all zero, is bad input (RecordError naming the
-file, exit 2), not a failed analysis. A folder source without ``records.pattern`` takes the
+position; a plan model with multi-support excitation, supports ``U.x``, ``U.y``: by name only,
+docs/plan.md section 12) or, with ``scaling = "pga"``, that is all zero, is bad input (RecordError
+naming the file, exit 2), not a failed analysis. ``scaling = "pga"`` scales a record by one
+factor, its strongest component over every column (a pair's stronger component, a multi-support
+record's largest of any support) to the level; ``records.incidence_deg`` then turns the pair, or
+every support's pair by the same angle. A folder source without ``records.pattern`` takes the
 ``*.txt`` and ``*.AT2``/``*.at2`` files only. ``scaling = "none"`` runs the records as they are
 and allows one level (a label, said so in the tables and summary.json).
 
@@ -1408,6 +1412,8 @@ def _print_summary(summary: dict, out: Path) -> None:
         print(f"  failed: {f['task']}: {f['error']}")
     if summary.get("level_note"):
         print(f"note: {summary['level_note']}")
+    if summary.get("excitation_note"):
+        print(f"records: {summary['excitation_note']}")
     print(f"results in {out}/ (summary.json, tables/, figures/)")
 
 

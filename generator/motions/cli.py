@@ -82,7 +82,7 @@ def run_motions(a) -> int:
         fn = out / f"{rec.name}.txt"
         if passage:
             multi = wave.wave_passage(rec, passage, a.wave_speed)
-            head += (f"\nwave passage at {_speed_text(a.wave_speed)} m/s along the bridge (the same pair at every "
+            head += (f"\nwave passage at {_speed_text(a.wave_speed)} along the bridge (the same pair at every "
                      f"support, delayed; no loss of coherency, no site effects), delays (s): "
                      + ", ".join(f"{u} {d:.6g}" for u, d in delays.items()))
             info["pga_g_supports"] = multi.pga / spectra.G      # the strongest component over the supports
@@ -126,14 +126,14 @@ def run_motions(a) -> int:
     what = f"{a.count} record pairs (# t x y, y at {ratio:g} x)" if pair else f"{a.count} records"
     if passage:
         what = (f"{a.count} multi-support records (# t {' '.join(summary['wave_passage']['supports'])}: pairs, y at "
-                f"{ratio:g} x, wave passage at {_speed_text(a.wave_speed)} m/s)")
+                f"{ratio:g} x, wave passage at {_speed_text(a.wave_speed)})")
     print(f"wrote {what} to {out}/ (suite mean / target >= {comp['suite_mean_min_ratio']:.3f} in "
           f"{o.band[0]}-{o.band[1]} s; project criteria met: {ok})")
     return 0
 
 
 def _speed_text(c: float) -> str:
-    return "infinite" if not np.isfinite(c) else f"{c:g}"
+    return "an infinite speed (no delay)" if not np.isfinite(c) else f"{c:g} m/s"
 
 
 def _spectrum_column(rec, a) -> int:
