@@ -1175,9 +1175,10 @@ def _metadata_of(spec: StudySpec) -> dict:
     """The stored metadata of the study's first model ({} unknown)."""
     for m in (spec.models or {}).values():
         try:
-            return json.loads(Path(m["metadata_file"]).read_text())
+            md = json.loads(Path(m["metadata_file"]).read_text())
         except (OSError, KeyError, ValueError, TypeError):
             return {}
+        return md if isinstance(md, dict) else {}
     return {}
 
 
@@ -1193,13 +1194,10 @@ def _planned_counts(spec: StudySpec, tasks: list | None) -> dict:
 
 def _output_units(spec: StudySpec) -> dict:
     """output name -> unit, from the stored metadata of the study's first model ({} unknown)."""
-    for m in (spec.models or {}).values():
-        try:
-            md = json.loads(Path(m["metadata_file"]).read_text())
-            return {e["name"]: e.get("unit", "") for e in md.get("outputs", [])}
-        except (OSError, KeyError, ValueError, TypeError):
-            return {}
-    return {}
+    try:
+        return {e["name"]: e.get("unit", "") for e in _metadata_of(spec).get("outputs", [])}
+    except (KeyError, TypeError, AttributeError):
+        return {}
 
 
 def _fit_note(table: list) -> str:
