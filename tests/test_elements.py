@@ -574,8 +574,10 @@ def test_six_span_with_restrainers_and_elastomeric_bearings(record):
     assert a.energy()["balance_error"] < 2e-6          # measured 1.9e-7 (rtol 1e-7)
     assert b.energy()["balance_error"] < 5e-10         # measured 4.2e-11
     for r in (a, b):
-        # a cable never pushes (measured min -1.7e-13 kN)
-        assert r.peak("restrainer.A1-P1.force")["min"] >= -2e-12
+        # a cable never pushes but for the rounding of k (Delta - s): k eps |Delta| = 1.7e-13 kN per
+        # rounding unit; measured min -1.4e-12 (DOPRI5), -2.8e-12 kN (RK4) since the unload sets s
+        # from the envelope (-1.7e-13 before), of a peak 1213 kN
+        assert r.peak("restrainer.A1-P1.force")["min"] >= -3e-11
     for n in ("unit.P1", "unit.P3", "joint.P2-P3", "restrainer.A1-P1.force"):   # measured <= 1.8e-6
         assert a.peak(n)["absmax"] == pytest.approx(b.peak(n)["absmax"], rel=2e-5), n
 
