@@ -94,14 +94,34 @@ def lower(net, energy: bool = True, timings: dict | None = None):
     return sm, model_ir
 
 
+#: the last few renderings in this process, (id(IR), backend name, id(backend)) -> (IR, backend,
+#: files, sources): the IR is frozen and rendering is deterministic, so the same IR object through
+#: the same backend object gives the same files. ``compile_network`` renders to find its memo key,
+#: and a fragility plan asks for each layout again (the memoised derivation returns the same IR
+#: object): each of those re-rendered the C (1-3 s CPU a bridge). The entry keeps the IR and the
+#: backend alive, so their ids cannot be reused while it exists.
+_EMITTED: dict[tuple, tuple] = {}
+EMITTED_KEEP = 8
+
+
 def emit(model_ir, backend: str = "c", timings: dict | None = None) -> tuple[dict[str, str], list[str]]:
     """Phase 'render': ({relative path: text}, the sources to compile) of one backend
-    (:data:`generator.emit.backends.BACKENDS`)."""
+    (:data:`generator.emit.backends.BACKENDS`); the last few renderings are kept (``_EMITTED``),
+    and each call returns its own copies."""
     timings = {} if timings is None else timings
     be = backends.get(backend)
+    key = (id(model_ir), backend, id(be))
+    hit = _EMITTED.get(key)
+    if hit is not None and hit[0] is model_ir and hit[1] is be:
+        timings["render_s"] = 0.0
+        _EMITTED[key] = _EMITTED.pop(key)          # the most recent last
+        return dict(hit[2]), list(hit[3])
     t0 = time.perf_counter()
     out = be.render(model_ir)
     timings["render_s"] = time.perf_counter() - t0
+    _EMITTED[key] = (model_ir, be, dict(out.files), list(out.sources))
+    while len(_EMITTED) > EMITTED_KEEP:
+        _EMITTED.pop(next(iter(_EMITTED)))
     return out.files, out.sources
 
 
