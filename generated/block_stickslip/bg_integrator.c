@@ -105,6 +105,8 @@ typedef struct {
                                          quiet step (xN: the current step's, swapped in when it is quiet) */
     int gS_lazy;                      /* gS is to be read from xS (the last step was quiet) */
     int g_rate_ok;                    /* gA holds the guards' rates at the restart (breakaway) */
+    double loc_unc;                   /* s: the located event's time uncertainty, 0 when refine
+                                         converged (sign_dt; kept for every restart at its instant) */
     /* bounded runs: work done since the last read of the clock (model calls), the stop found by
        a poll inside a step (0: none; BG_ERR_INTERRUPTED or BG_ERR_WALLTIME) */
     long work;
@@ -1742,6 +1744,7 @@ static int refine(W *w, int k, double th, double th_lo, double *tau_out)
     double h = w->h, tau = th * h, lo = th_lo * h, glo = 0.0, hi = h, ghi = 0.0, t_xe, tau_p = NAN, g_p = NAN;
     int it, rc, maxit = BG_NEWTON_MAXIT, bracketed = 0;
     int widen = lo > 0.0 && w->armed[k] && w->g0[k] > 0.0;
+    w->loc_unc = 0.0;
     if ((rc = step_to(w, tau)) != 0) return rc;
     t_xe = tau;                    /* w->xe holds the step map at t_xe */
     for (it = 0; it < maxit; ++it) {
@@ -1791,8 +1794,11 @@ static int refine(W *w, int k, double th, double th_lo, double *tau_out)
             tnew = glo != ghi ? lo + (hi - lo) * glo / (glo - ghi) : 0.5 * (lo + hi);
             if (!(tnew > lo && tnew < hi)) tnew = 0.5 * (lo + hi);
         }
+        /* the correction not taken, should the iterations stop here: the event time's uncertainty */
+        w->loc_unc = fabs(tnew - tau) == fabs(tnew - tau) ? fabs(tnew - tau) : 0.0;
         if (!(tnew > lo && tnew <= h)) break;
         if (fabs(tnew - tau) <= w->o->event_tol) {
+            w->loc_unc = 0.0;
             /* located to event_tol; a last correction below the resolution of the time itself
                (2 ulp of t + tau) moves the event state by less than its rate times that: the step
                map at tau is kept (no redo of the step, 6 rhs calls; 3.9 % of a run's instructions) */
@@ -1877,7 +1883,16 @@ static int process_events(W *w, int k0, int *cascade)
    max(BG_SIGN_DT, 10 event_tol), s. */
 static double sign_dt(const W *w)
 {
-    return w->o->event_tol * 10.0 > BG_SIGN_DT ? w->o->event_tol * 10.0 : BG_SIGN_DT;
+    double dt = w->o->event_tol * 10.0 > BG_SIGN_DT ? w->o->event_tol * 10.0 : BG_SIGN_DT;
+    /* an event that refine could not locate to event_tol (its last correction, not taken, was
+       w->loc_unc: a root near a velocity's minimum on an RK4 step map, 8.6 ns after 8 iterations)
+       is uncertain by that: a guard its rate brings back to 0 within 10 times that lies on its
+       surface. Without this a shear key unloaded there with Delta' = -9.6e-7 m/s rising at
+       126 m/s^2 (back to 0 in 7.6 ns), yielded again at once, unloaded again: 64 events at one
+       instant, and the run stopped (an event cascade; 5 of 16 RK4 runs of skew_single under
+       independent support motions) */
+    if (10.0 * w->loc_unc > dt) dt = 10.0 * w->loc_unc;
+    return dt;
 }
 
 /* A guard that is disarmed at a restart and negative there by more than the restart's own
@@ -2255,6 +2270,7 @@ static int peaks_step(W *w, double h)
 static int step_accept(W *w, double h, double err, int clipped)
 {
     int rc, ng = w->ng;
+    w->loc_unc = 0.0;           /* time moves on without an event */
     if ((rc = sample_outputs(w, w->t + h, 1)) != 0) return rc;
     if ((rc = peaks_step(w, h)) != 0) return rc;
     if (w->o->method == BG_DOPRI5 && w->nnl > 0 && w->dense_ready) {
