@@ -520,3 +520,25 @@ def test_a_look_alike_header_word_is_named_with_its_column(tmp_path, bad, k):
         read_record(f)
     r = _cli("simulate", _multi(tmp_path, SINGLE), "--variant", "skew30", "--record", f)
     assert r.returncode == 2 and f"(column {k + 1})" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_a_shear_key_unloading_on_an_uncertain_event_does_not_cascade(tmp_path, seed):
+    """skew_single skew30 under independent SIMQKE motions at its two supports (0.6 g, 6 s), RK4 at
+    5e-4 s: refine could not locate a shear key's unload to event_tol on the RK4 step map (the last
+    correction 4e-7 s), the restart had Delta' = -9.9e-8 m/s rising at 72 m/s^2, breakaway fired
+    it, and the key yielded and unloaded 64 times at one instant: the run stopped (5 of 16 such
+    runs). A restart guard within ten times the event's own uncertainty is on its surface now; the
+    run completes, and its peaks are DOPRI5's at rtol 1e-9 to RK4's accuracy (measured u_S1 6.0e-3
+    and 1.9e-5, v_S1 6.9e-5 and 6.9e-4, th_S1 6.4e-5 and 6.8e-4)."""
+    from generator.motions import simqke, spectra
+    cm = load_model(_multi(tmp_path, SINGLE), "skew30")
+    o = simqke.SimqkeOptions(duration=6.0)
+    acc = [simqke.generate(spectra.moct2005(0.6, "I"), seed * 10 + j, o)[0].acc for j in range(4)]
+    n = min(len(a) for a in acc)
+    rec = Record(np.column_stack([a[:n] for a in acc]), 0.01, supports=["A1.x", "A1.y", "A2.x", "A2.y"])
+    r = cm.simulate(rec, method="rk4", dt=5e-4)
+    ref = cm.simulate(rec, rtol=1e-9)
+    assert sum(v for k, v in r.events.items() if k.startswith("shear_key.")) > 100
+    for q, tol in (("u_S1", 6e-2), ("v_S1", 7e-3), ("th_S1", 7e-3)):
+        assert r.peak(q)["absmax"] == pytest.approx(ref.peak(q)["absmax"], rel=tol), q
