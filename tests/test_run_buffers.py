@@ -15,7 +15,8 @@ def test_a_result_is_not_changed_by_the_next_run(won, record):
     log1 = list(r1.event_log)
     assert len(log1) > 10                       # a run with events (measured 151)
     r2 = cm.simulate(b.acc[:n], b.dt, rtol=1e-6, outputs=["unit.A1", "joint.A1-P1"], sample=["unit.A1"])
-    assert cm.__dict__["_buf_pool"].buf.busy is False
+    pool = cm.__dict__["_buf_pool"].bufs
+    assert pool and not any(b.busy for b in pool.values())
     # the second run differs (another record), the first result is as it was
     assert r2.peak("unit.A1")["max"] != r1.peak("unit.A1")["max"]
     for k, v in keep.items():
@@ -24,3 +25,24 @@ def test_a_result_is_not_changed_by_the_next_run(won, record):
         else:
             assert getattr(r1, k) == v, k
     assert list(r1.event_log) == log1
+
+
+def test_alternating_output_sets_reuse_their_buffers(won, record):
+    """A study alternating the requested outputs with the default run keeps the buffers of each
+    (the pool holds POOL_KEYS keys): the second round allocates nothing, and each result is that
+    of a fresh run bit for bit."""
+    from generator.runtime import POOL_KEYS
+    cm = won("N-L")
+    a = record(0.4, 1)
+    n = int(1.0 / a.dt)
+    sets = [["unit.A1"], None, ["joint.A1-P1", "unit.P1"]]
+    assert len(sets) <= POOL_KEYS
+    first = [cm.simulate(a.acc[:n], a.dt, rtol=1e-6, outputs=s) for s in sets]
+    pool = cm.__dict__["_buf_pool"].bufs
+    held = {k: id(b) for k, b in pool.items()}
+    again = [cm.simulate(a.acc[:n], a.dt, rtol=1e-6, outputs=s) for s in sets]
+    assert {k: id(b) for k, b in pool.items()} == held          # the same buffers, none new
+    for r1, r2 in zip(first, again):
+        for k in ("peak_max", "peak_min", "t_max", "t_min", "x_final", "final_outputs"):
+            assert np.array_equal(getattr(r1, k), getattr(r2, k), equal_nan=True), k
+        assert r1.stats["steps"] == r2.stats["steps"] and list(r1.event_log) == list(r2.event_log)

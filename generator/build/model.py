@@ -29,10 +29,12 @@ from ..describe.expr import ExprError, domain_problem, evaluate, parse_float
 from ..describe.source import read_source_bytes, sha256_hex
 from ..motions.records import Record, check_plausible, is_plan_multi, read_record, x_only
 from .meta import ABI_VERSION, MetaIR
-from ..runtime import Options, Result, abi, bind_integrator, check_options, integrate
+from ..runtime import Options, Result, abi, all_finite, bind_integrator, check_options, integrate
 from ..runtime import scipy_driver
 from ..runtime.ground import GroundInput
 from ..runtime.frames import PeakTable
+
+_dp = abi.double_ptr
 
 equations_mod = lazy("..derive.equations", __package__)
 mechanics = lazy("..derive.mechanics", __package__)
@@ -45,8 +47,9 @@ if TYPE_CHECKING:
 #: ``Options.method`` prefix -> the integrate() that runs it (the native C integrator otherwise)
 INTEGRATORS = {scipy_driver.PREFIX: scipy_driver.integrate}
 
-def _dp(a):
-    return a.ctypes.data_as(abi.DP)
+#: the keywords of simulate() besides the Options fields, and those fields
+RUN_KEYS = ("outputs", "energy", "t0", "x0", "d0", "allow_implausible")
+OPTION_KEYS = frozenset(f.name for f in fields(Options))
 
 
 def _key(origin: str, names: list) -> str:
@@ -169,7 +172,12 @@ class CompiledModel:
 
     @property
     def dims(self) -> dict:
-        return self.ir.dims()
+        """nx, nd, np, nu, ng, ny (a copy of the dict made once per model: it was rebuilt from the
+        IR several times per direct call)."""
+        d = self.__dict__.get("_dims")
+        if d is None:
+            d = self.__dict__["_dims"] = self.ir.dims()
+        return dict(d)
 
     @property
     def output_names(self) -> list[str]:
@@ -270,19 +278,22 @@ class CompiledModel:
             if what == "p" and v.size == self.ir.n_user_params:
                 hint = " (the user parameters only: pass model.params({...}), the full vector with the derived constants)"
             raise ValueError(f"{self.name}: {what} must be a vector of {n} values, got shape {np.shape(a)}{hint}")
-        if finite and not np.all(np.isfinite(v)):
+        if finite and not all_finite(v):
             raise ValueError(f"{self.name}: {what} holds a value that is not finite")
         return v
 
     def _args(self, x, d, p, u, *, need_d: bool = True) -> list:
         """x, d, p, u checked against the model's sizes (nx, nd, every parameter, nu); an empty d
         or u becomes one 0 (the C functions take a non-null pointer)."""
-        dims = self.dims
+        dims = self.__dict__.get("_dims") or self.dims
         out = [self._vec("x", x, dims["nx"], finite=False)]
         if need_d:
             dv = self._vec("d", d, dims["nd"]) if dims["nd"] else np.zeros(1)
             if dims["nd"]:
-                top = np.array([len(e.doc.split(",")) for e in self.ir.modes], dtype=float)
+                top = self.__dict__.get("_mode_counts")       # each element's number of modes, made once
+                if top is None:
+                    top = self.__dict__["_mode_counts"] = np.array([len(e.doc.split(",")) for e in self.ir.modes],
+                                                                   dtype=float)
                 if not np.all((dv == np.round(dv)) & (dv >= 0) & (dv < top)):
                     raise ValueError(f"{self.name}: d (the modes) must hold whole numbers, each below its element's "
                                      f"number of modes {top.astype(int).tolist()}, got {dv.tolist()}")
@@ -349,8 +360,7 @@ class CompiledModel:
         :func:`generator.runtime.integrate`. ``params``: run-time parameter overrides by name
         (checked against their domains). ``sample``: outputs whose time histories to keep
         (default: none). Returns a :class:`Result` (peaks, events, energy balance in kN m)."""
-        run_keys = ("outputs", "energy", "t0", "x0", "d0", "allow_implausible")
-        opt_keys = {f.name for f in fields(Options)}
+        run_keys, opt_keys = RUN_KEYS, OPTION_KEYS
         unknown = sorted(k for k in kw if k not in run_keys and k not in opt_keys)
         if unknown:
             raise TypeError(f"simulate() got unknown keyword(s) {', '.join(unknown)}; keywords: pga, method, rtol, "
@@ -389,7 +399,7 @@ class CompiledModel:
             # only files (an array in cm/s^2 ran as a 30 g earthquake); a scaled record is plausible
             a = np.asarray(acc, dtype=float)
             # (an all-zero array is free vibration from x0: no accelerations, no unit to mistake)
-            if a.size and np.all(np.isfinite(a)) and np.any(a) and isinstance(dt_rec, (int, float, np.floating)) \
+            if a.size and all_finite(a) and a.any() and isinstance(dt_rec, (int, float, np.floating)) \
                     and not isinstance(dt_rec, bool) and math.isfinite(float(dt_rec)) and dt_rec > 0:
                 check_plausible(Record(a, float(dt_rec), name=getattr(record, "path", "") or getattr(
                     record, "name", "") or "the record array"))

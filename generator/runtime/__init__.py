@@ -33,6 +33,11 @@ import warnings
 
 import numpy as np
 
+try:        # the C module that the signal module wraps (see _SigintWatch.__enter__)
+    import _signal as _sig
+except ImportError:           # not CPython: the wrappers
+    _sig = signal
+
 from ..common import defaults
 from ..common.defaults import HEADER, atol_for
 from ..common.errors import BuildError, IntegrationError, Interrupted, TopologyError
@@ -64,8 +69,16 @@ EVENT_BYTES = 8 + 3 * 4       # one event-log entry: time, guard, modes before a
 EVENT_CAP_MAX = 10 ** 8       # entries (1.1 GiB); the counts by event are exact beyond the log
 
 
-def _dp(a: np.ndarray):
-    return a.ctypes.data_as(DP)
+_dp, _ip = abi.double_ptr, abi.int_ptr
+
+
+def all_finite(a: np.ndarray) -> bool:
+    """Whether every value of the contiguous float array ``a`` is finite: the sum of the squares
+    (a dot product) is finite (a NaN or an infinity makes a square NaN or infinite, and squares
+    cannot cancel), else, as finite squares can overflow, the elementwise test (the dot product
+    costs a third of np.all(np.isfinite(a)) on the short arrays of a call)."""
+    v = a.reshape(-1)
+    return math.isfinite(v @ v) or bool(np.isfinite(v).all())
 
 
 def bind_integrator(lib: C.CDLL):
@@ -166,9 +179,13 @@ class Result:
 
     def index(self, name: str) -> int:
         """The position of output ``name``; an unknown name is refused listing the outputs."""
+        names = self.output_names
+        memo = self.__dict__.get("_index")           # (names, name -> position), made on first use: the
+        if memo is None or memo[0] is not names:     # scan of the list was a third of the cost of peak()
+            memo = self.__dict__["_index"] = (names, {n: i for i, n in reversed(list(enumerate(names)))})
         try:
-            return self.output_names.index(name)
-        except ValueError:
+            return memo[1][name]
+        except KeyError:
             raise TopologyError(f"unknown output '{name}'; outputs: {', '.join(self.output_names)}", self.model,
                                 "output") from None
 
@@ -334,6 +351,7 @@ class _Watcher:
 
 
 _WATCHER: _Watcher | None = None
+_SIGINT = int(signal.SIGINT)
 
 
 class _SigintWatch:
@@ -361,14 +379,17 @@ class _SigintWatch:
         self.lib.bg_clear_stop()
         if not self.enabled:
             return self
-        old = signal.getsignal(signal.SIGINT)
-        if old is signal.SIG_IGN or old is None:
+        # the handlers through the C module's functions that the signal module wraps: the wrappers
+        # convert both handlers to and from the Handlers enum by catching a TypeError and a
+        # ValueError for every function handler, 25 us of the fixed cost of a call (issue 26)
+        old = _sig.getsignal(_SIGINT)
+        if old == signal.SIG_IGN or old is None:
             self.enabled = False
             return self
         if _WATCHER is None or _WATCHER.pid != os.getpid():
             _WATCHER = _Watcher()
         self._w = _WATCHER
-        self._old = signal.signal(signal.SIGINT, self._handler)
+        self._old = _sig.signal(_SIGINT, self._handler)
         try:
             self._old_fd = signal.set_wakeup_fd(self._w.ws.fileno(), warn_on_full_buffer=False)
         except (ValueError, OSError):
@@ -384,7 +405,7 @@ class _SigintWatch:
             self._w.active.remove(self)
         if self._old_fd is not None:
             signal.set_wakeup_fd(self._old_fd)
-        signal.signal(signal.SIGINT, self._old)
+        _sig.signal(_SIGINT, self._old)
         if self.hit and callable(self._old) and self._old is not signal.default_int_handler:
             self._old(signal.SIGINT, None)      # chain a custom handler (e.g. a study runner's)
         return False
@@ -406,21 +427,57 @@ def solver_name(method: str) -> str:
 RTOL_MIN = 1e-13      # 450 units of rounding: a smaller DOPRI5 tolerance cannot be met (1e-300 collapsed the step)
 
 
+#: the options that :func:`check_options` accepted, by their values and the values' types (a
+#: call checks its options twice, in simulate and in integrate, and a study runs the same options
+#: thousands of times); cleared when it holds OPTIONS_OK_MAX of them
+_OPTIONS_OK: dict = {}
+OPTIONS_OK_MAX = 256
+
+
+def _number(v) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v)
+
+
 def check_options(opts: "Options", duration: float | None = None) -> None:
     """Every integrator setting in its range, one line naming the field otherwise (the one rule
     the API and the CLI share). Integers are bounded by their C types, which would wrap a larger
-    value silently (2^64 + 5 steps became a budget of 5); booleans are not numbers."""
+    value silently (2^64 + 5 steps became a budget of 5); booleans are not numbers.
+
+    Options whose values (with their types: 1, 1.0 and True are three keys) were accepted before
+    are not checked again, only ``duration``: the checks read nothing else."""
+    vals = getattr(opts, "__dict__", None)
+    key = None if vals is None else (type(opts), tuple(vals.values()), tuple(map(type, vals.values())))
+    try:
+        known = key is not None and key in _OPTIONS_OK
+    except TypeError:               # an unhashable value (a list for a number): checked, and refused
+        key, known = None, False
+    if not known:
+        _check_option_values(opts, duration)
+        if key is not None:
+            if len(_OPTIONS_OK) >= OPTIONS_OK_MAX:
+                _OPTIONS_OK.clear()
+            _OPTIONS_OK[key] = True
+    else:
+        _check_duration(duration)
+
+
+def _check_duration(duration) -> None:
+    if duration is not None and not (_number(duration) and duration > 0):
+        raise IntegrationError(f"integrator option 'duration' must be finite and > 0 s (None: the record's length), "
+                               f"got {duration!r}")
+
+
+def _check_option_values(opts: "Options", duration: float | None) -> None:
+    """:func:`check_options`'s checks, in their order."""
     def bad(key, what):
         raise IntegrationError(f"integrator option '{key}' {what}")
 
-    def number(v):
-        return not isinstance(v, bool) and isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v)
+    number = _number
     if not isinstance(opts.method, str) or (opts.method not in METHODS and not opts.method.startswith(SCIPY_PREFIX)):
         bad("method", f"is '{opts.method}' (rk4, dopri5 or scipy:<solve_ivp method>)")
     if opts.method.startswith(SCIPY_PREFIX):
         solver_name(opts.method)         # one of the solve_ivp methods, refused naming them otherwise
-    if duration is not None and not (number(duration) and duration > 0):
-        bad("duration", f"must be finite and > 0 s (None: the record's length), got {duration!r}")
+    _check_duration(duration)
     if not (number(opts.dt) and opts.dt > 0):
         bad("dt", f"must be finite and > 0 s, got {opts.dt!r}")
     for k in ("rtol", "atol"):
@@ -694,18 +751,28 @@ def integrate(cm, acc: np.ndarray, dt_rec: float, p: np.ndarray, opts: Options, 
 
 
 def _run(cm, acc, dt_rec, p, opts, sample, x0, d0, t0, outputs, energy, duration, o, inp, buf) -> Result:
-    """The part of :func:`integrate` that holds the run's buffers ``buf``."""
-    nx = cm.dims["nx"]
-    x0 = cm.init_state(p) if x0 is None else np.ascontiguousarray(x0, dtype=float)
-    if x0.shape != (nx,) or not np.all(np.isfinite(x0)):
+    """The part of :func:`integrate` that holds the run's buffers ``buf``: the parameters are
+    copied into ``buf.p`` and the initial state (``init_state`` of them, unless ``x0`` is given)
+    into ``buf.x0``, whose pointers were made with the buffers."""
+    tab = _tables(cm)
+    nx = tab.nx
+    buf.p[: len(p)] = p
+    if x0 is None:
+        x0 = buf.x0
+        tab.init_state(buf.p_ptr, buf.x0_ptr)       # p is checked (finite, every parameter)
+    else:
+        x0 = np.ascontiguousarray(x0, dtype=float)
+        if x0.shape == (nx,):
+            buf.x0[:] = x0
+    if x0.shape != (nx,) or not all_finite(x0):
         raise IntegrationError(f"{cm.name}: the initial state must be {nx} finite values")
     d0a = _check_modes(cm, d0) if d0 is not None else None
     if opts.method == "rk4" and opts.rk4_precheck:
         _check_rk4_step(cm, p, opts, t0, x0, d0a, dt_rec)
     t_start = time.perf_counter()
     with _SigintWatch(cm.lib, opts.handle_sigint) as watch:
-        rc = cm.integrate_fn(cm.model_ptr, C.byref(o), C.byref(inp), _dp(p), _dp(x0),
-                             _dp(d0a) if d0a is not None else None, C.byref(buf.r))
+        rc = cm.integrate_fn(cm.model_ptr, C.byref(o), C.byref(inp), buf.p_ptr, buf.x0_ptr,
+                             _dp(d0a) if d0a is not None else None, buf.r_ref)
     wall = time.perf_counter() - t_start
     if rc == BG_ERR_INTERRUPTED or (watch.hit and rc == 0):
         t_int = buf.r.fail_t if rc != 0 else buf.r.t_final
@@ -714,7 +781,10 @@ def _run(cm, acc, dt_rec, p, opts, sample, x0, d0, t0, outputs, energy, duration
         _raise_failure(cm, rc, buf, p, opts, t0, x0, d0a, duration)
     res = buf.result(cm, opts, sample, outputs, energy, wall)
     if energy:        # the inputs at t0 as the C run starts with them (its input_at(t0), as the SciPy driver)
-        u0 = np.asarray(GroundInput(acc, dt_rec, t0, bool(cm.ir.multi), cm.dims["nu"])(t0), dtype=float)
+        # input_at(t0) reads the first interval only (samples 0 and 1, integrals 0 there): the
+        # record's first two samples give it operation for operation, without integrating the
+        # whole record (O(n): 20-40 us of a short run's fixed cost on a 20 s record)
+        u0 = np.asarray(GroundInput(acc[:2], dt_rec, t0, tab.multi, tab.nu)(t0), dtype=float)
         d_start = d0a if d0a is not None else cm.init_modes(t0, x0, p, u0)
         res.energy_initial = initial_energy(cm, t0, x0, d_start, p, u0)
     return res
@@ -731,7 +801,7 @@ def _check_record(cm, acc, dt_rec, opts) -> tuple[np.ndarray, float, float]:
         acc = acc[:, None]
     if acc.ndim != 2 or acc.shape[0] < 1:
         raise IntegrationError(f"{cm.name}: the record must be samples x supports, got shape {acc.shape}")
-    nsup = cm.model_struct.nsup
+    nsup = _tables(cm).nsup
     if acc.shape[1] == 1 and nsup > 1:
         if (getattr(cm.ir, "meta", None) or {}).get("plane") == "plan":
             # one component to a plan model (supports x, y of one motion): x only, and said so
@@ -757,7 +827,7 @@ def check_outputs(cm, sample, outputs, energy) -> tuple[list[str], list[str] | N
     """(sample, outputs, energy) of a run checked against the model's outputs: the sampled names,
     the tracked ones (None: all; deduplicated) and whether the energy states steer the step
     (None: when every output is tracked or an energy output is asked for)."""
-    names = cm.output_names
+    names = _tables(cm).out_index            # name -> index: a set lookup, not a scan of the list
     sample = list(sample or [])
     unknown = [s for s in sample if s not in names]
     if unknown:
@@ -771,9 +841,9 @@ def check_outputs(cm, sample, outputs, energy) -> tuple[list[str], list[str] | N
             raise IntegrationError(f"{cm.name}: unknown output(s): {', '.join(unknown)}")
         if not outputs:
             raise IntegrationError(f"{cm.name}: outputs is empty (None tracks every output)")
-    if energy is None:
-        energy = outputs is None or any(o.startswith("energy.") or o.endswith(".dissipated")
-                                        for o in list(outputs) + sample)
+    if energy is None:                       # (every name is the model's, checked above)
+        en = _tables(cm).energy_names
+        energy = outputs is None or not en.isdisjoint(outputs) or not en.isdisjoint(sample)
     return sample, outputs, bool(energy)
 
 
@@ -796,19 +866,19 @@ def _check_params(cm, p, acc: np.ndarray, dt_rec: float, t0: float) -> np.ndarra
     if p.shape != (len(cm.ir.params),):
         raise IntegrationError(f"{cm.name}: the parameter vector must have {len(cm.ir.params)} entries, got "
                                f"shape {p.shape}")
-    bad = [cm.ir.params[i].name for i in np.flatnonzero(~np.isfinite(p)) if i < len(cm.ir.params)]
+    bad = [] if all_finite(p) else [cm.ir.params[i].name for i in np.flatnonzero(~np.isfinite(p))]
     if bad:
         raise IntegrationError(f"{cm.name}: non-finite parameter(s) (derived constants included): {', '.join(bad)}")
-    if not np.all(np.isfinite(acc)):
+    if not all_finite(acc):
         i = int(np.flatnonzero(~np.all(np.isfinite(acc), axis=1))[0])
         raise IntegrationError(f"{cm.name}: non-finite ground acceleration in sample {i} (t = {t0 + i * dt_rec:.6g} s)")
     return p
 
 
 def _c_options(cm, opts: Options, t0: float, duration: float, energy: bool) -> BGOptions:
-    """The C options of a run: bg_default_options(), then the run's settings."""
-    o = BGOptions()
-    cm.lib.bg_default_options(C.byref(o))
+    """The C options of a run: bg_default_options() (called once per model, :class:`_Tables`),
+    then the run's settings."""
+    o = BGOptions.from_buffer_copy(_tables(cm).default_options)
     o.method = METHODS[opts.method]
     o.t0 = t0
     o.t1 = t0 + duration
@@ -828,43 +898,99 @@ def _c_options(cm, opts: Options, t0: float, duration: float, energy: bool) -> B
 
 #: buffers of at most this many sampled values (out_cap x outputs) are kept for the next run
 POOL_MAX_SAMPLES = 1 << 16
+#: the buffers of at most this many (outputs, sampling, event capacity) keys are kept per model
+#: and thread, the least recently used dropped first (a study or a benchmark alternating the
+#: requested outputs with the default run allocated new buffers at every call with one kept)
+POOL_KEYS = 4
+
+
+class _Tables:
+    """What every run of a model reads of it, computed once per model (:func:`_tables`; issue 26:
+    the dimensions, the output names and their index, the energy states and outputs, the units
+    and the C default options were rebuilt from the IR at every call)."""
+
+    def __init__(self, cm):
+        ir = cm.ir
+        d = self.dims = dict(cm.dims)
+        self.nx, self.nd, self.ny, self.ng, self.nu = d["nx"], d["nd"], d["ny"], d["ng"], d["nu"]
+        self.nsup = int(cm.model_struct.nsup)
+        self.multi = bool(ir.multi)
+        self.out_names = tuple(e.name for e in ir.outputs)
+        self.out_index = {n: i for i, n in enumerate(self.out_names)}
+        self.units = {e.name: e.unit for e in ir.outputs}
+        # the outputs whose request makes a run track the energy (check_outputs)
+        self.energy_names = frozenset(n for n in self.out_names if n.startswith("energy.") or n.endswith(".dissipated"))
+        # the energy states and outputs: a slice when they are consecutive (they are last), else an index array
+        self.x_energy = _index_or_slice([i for i, e in enumerate(ir.states) if e.kind == "energy"])
+        self.y_energy = _index_or_slice([i for i, e in enumerate(ir.outputs) if e.kind == "energy"])
+        o = BGOptions()
+        cm.lib.bg_default_options(C.byref(o))
+        self.default_options = bytes(o)
+        self.init_state = getattr(cm.lib, f"{ir.prefix}_init_state")
+
+
+def _index_or_slice(idx: list[int]):
+    """``idx`` as a slice when its entries are consecutive (basic indexing: a third of the cost of
+    an index array's assignment), else as an index array."""
+    if idx and idx == list(range(idx[0], idx[-1] + 1)):
+        return slice(idx[0], idx[-1] + 1)
+    return np.array(idx, dtype=np.intp)
+
+
+def _tables(cm) -> _Tables:
+    """The :class:`_Tables` of ``cm``, made on its first run (kept in its ``__dict__``, as the
+    buffer pool: a copy by ``with_source`` shares them, as it shares the library and the IR)."""
+    t = cm.__dict__.get("_run_tables")
+    if t is None:
+        t = cm.__dict__.setdefault("_run_tables", _Tables(cm))
+    return t
 
 
 def _buffers(cm, sample: list[str], outputs: list[str] | None, cap: int, ecap: int) -> "_Buffers":
-    """The buffers of a run of ``cm``: those of the last run of this model in this thread when it
-    had the same outputs, sampling capacity and event capacity and they are free (not held by a
-    run in progress, e.g. one whose failure runs diagnose()), else new ones, kept for the next
-    run unless their sampled part is large. Allocating the event log (2 MB at the default
-    event_cap) and pointing ctypes at some 20 arrays was half the fixed cost of a call (issue 26);
-    a Result holds copies, never these arrays."""
+    """The buffers of a run of ``cm``: those of an earlier run of this model in this thread with the
+    same sampled and tracked outputs, sampling capacity and event capacity when they are free (not
+    held by a run in progress, e.g. one whose failure runs diagnose()), else new ones, kept for the
+    next runs (the POOL_KEYS most recently used keys) unless their sampled part is large.
+    Allocating the event log (2 MB at the default event_cap) and pointing ctypes at some 20 arrays
+    was half the fixed cost of a call (issue 26); a Result holds copies, never these arrays."""
     pool = cm.__dict__.get("_buf_pool")
     if pool is None:
         pool = cm.__dict__.setdefault("_buf_pool", threading.local())
+    bufs = getattr(pool, "bufs", None)
+    if bufs is None:
+        bufs = pool.bufs = {}                    # key -> _Buffers, the most recently used last
     key = (tuple(sample), None if outputs is None else tuple(outputs), cap, ecap)
-    b = getattr(pool, "buf", None)
-    if b is None or b.key != key or b.busy:
+    b = bufs.pop(key, None)
+    if b is None or b.busy:
+        if b is not None:
+            bufs[key] = b                        # held by a run in progress: kept, a new one for this run
         b = _Buffers(cm, sample, outputs, cap, ecap)
         b.key = key
-        if cap * max(len(sample), 1) <= POOL_MAX_SAMPLES:
-            pool.buf = b
+        if cap * max(len(sample), 1) > POOL_MAX_SAMPLES:
+            b.busy = True
+            return b
+    bufs[key] = b
+    while len(bufs) > POOL_KEYS:
+        del bufs[next(iter(bufs))]
     b.busy = True
     return b
 
 
 class _Buffers:
     """The caller's buffers of one bg_integrate call (NumPy arrays of the header's element types)
-    and the bg_result pointing at them; :meth:`result` reads the run back (copies: the buffers
-    serve the next run, :func:`_buffers`)."""
+    and the bg_result pointing at them, with the pointers to the run's parameter vector ``p`` and
+    initial state ``x0`` (copied in by :func:`_run`); :meth:`result` reads the run back (copies:
+    the buffers serve the next run, :func:`_buffers`)."""
 
     key: tuple = ()
     busy: bool = False
 
     def __init__(self, cm, sample: list[str], outputs: list[str] | None, cap: int, ecap: int):
-        names = cm.output_names
-        d = cm.dims
-        ny, nx, nd, ng = d["ny"], d["nx"], d["nd"], d["ng"]
+        tab = _tables(cm)
+        names = tab.out_index
+        ny, nx, nd, ng = tab.ny, tab.nx, tab.nd, tab.ng
         self.ecap = ecap
-        self.sel = np.array([names.index(s) for s in sample] or [0], dtype=np.intc)
+        self.sel = np.array([names[s] for s in sample] or [0], dtype=np.intc)
         self.out_t = np.zeros(max(cap, 1))
         self.out_y = np.zeros((max(cap, 1), max(len(sample), 1)))
         self.pmax, self.pmin, self.tmax, self.tmin = (np.zeros(ny) for _ in range(4))
@@ -875,30 +1001,34 @@ class _Buffers:
         self.ev_g, self.ev_mb, self.ev_ma = (np.empty(max(ecap, 1), dtype=np.intc) for _ in range(3))
         self.ev_count = np.zeros(max(ng, 1) * MAX_MODES, dtype=abi.EV_COUNT_CTYPE)   # the header's long
         self.xf, self.df, self.fx, self.yf = np.zeros(nx), np.zeros(max(nd, 1)), np.zeros(nx), np.zeros(max(ny, 1))
+        self.p, self.x0 = np.zeros(max(tab.dims["np"], 1)), np.zeros(max(nx, 1))
+        self.p_ptr, self.x0_ptr = _dp(self.p), _dp(self.x0)
         r = self.r = BGResult()
+        self.r_ref = C.byref(r)
         r.nsel = len(sample)
-        r.sel = self.sel.ctypes.data_as(IP)
+        r.sel = _ip(self.sel)
         r.out_cap = cap
         r.out_t, r.out_y = _dp(self.out_t), _dp(self.out_y)
         r.peak_max, r.peak_min, r.t_max, r.t_min = _dp(self.pmax), _dp(self.pmin), _dp(self.tmax), _dp(self.tmin)
         r.ev_cap = ecap
         r.ev_t = _dp(self.ev_t)
-        r.ev_guard, r.ev_mode_before, r.ev_mode_after = (a.ctypes.data_as(IP) for a in (self.ev_g, self.ev_mb,
-                                                                                          self.ev_ma))
-        r.ev_count = self.ev_count.ctypes.data_as(LP)
+        r.ev_guard, r.ev_mode_before, r.ev_mode_after = _ip(self.ev_g), _ip(self.ev_mb), _ip(self.ev_ma)
+        r.ev_count = abi.pointer_to(self.ev_count, LP, C.c_long)
         r.x_final, r.d_final, r.fail_x, r.y_final = _dp(self.xf), _dp(self.df), _dp(self.fx), _dp(self.yf)
         if outputs is not None:
-            self.pk_sel = np.array([names.index(s) for s in outputs], dtype=np.intc)
-            r.npeak, r.peak_sel = len(self.pk_sel), self.pk_sel.ctypes.data_as(IP)
+            self.pk_sel = np.array([names[s] for s in outputs], dtype=np.intc)
+            r.npeak, r.peak_sel = len(self.pk_sel), _ip(self.pk_sel)
         else:
             r.npeak, r.peak_sel = 0, None
 
     def events(self, cm) -> dict[str, int]:
         """The counts by event name (exact beyond the log's capacity)."""
-        evnames = cm.event_names
         events: dict[str, int] = {}
-        cnts = self.ev_count[: cm.dims["ng"] * MAX_MODES]
-        for i in np.flatnonzero(cnts).tolist():       # in (guard, mode) order, as the loop over both was
+        if self.r.n_events == 0:                 # every count is 0
+            return events
+        evnames = cm.event_names
+        cnts = self.ev_count[: _tables(cm).ng * MAX_MODES]
+        for i in cnts.nonzero()[0].tolist():       # in (guard, mode) order, as the loop over both was
             k, mb = divmod(i, MAX_MODES)
             nm = evnames.get((k, mb), f"guard{k}.mode{mb}")
             events[nm] = events.get(nm, 0) + int(cnts[i])
@@ -906,27 +1036,25 @@ class _Buffers:
 
     def result(self, cm, opts: Options, sample: list[str], outputs, energy: bool, wall: float) -> Result:
         r = self.r
-        d = cm.dims
-        ny, nd = d["ny"], d["nd"]
+        tab = _tables(cm)
+        ny, nd = tab.ny, tab.nd
         nlog = min(int(r.n_events), self.ecap)
         # copies of the logged part: a Result does not keep the whole event_cap buffers alive
         log = _EventLog(self.ev_t[:nlog].copy(), self.ev_g[:nlog].copy(), self.ev_mb[:nlog].copy(),
                         self.ev_ma[:nlog].copy(), cm.event_names)
         nout = int(r.n_out)
-        xf, yf = self.xf.copy(), self.yf.copy()
+        xf, yf = self.xf.copy(), self.yf[:ny].copy()
         if not energy:
             # the energy states did not steer the step (the trailing ones were not even integrated):
             # their final values and the energy outputs at the end are not results of this run
-            kinds = [e.kind for e in cm.ir.states]
-            xf[[i for i, k in enumerate(kinds) if k == "energy"]] = np.nan
-            yf[[i for i, e in enumerate(cm.ir.outputs) if e.kind == "energy"]] = np.nan
+            xf[tab.x_energy] = np.nan
+            yf[tab.y_energy] = np.nan
         stats = {"steps": int(r.steps), "rejected": int(r.rejected), "rhs_calls": int(r.rhs_calls),
                  "events": int(r.n_events), "wall_s": wall, "step_budget": int(r.max_steps)}
-        return Result(cm.name, opts.method, cm.output_names, self.pmax.copy(), self.pmin.copy(), self.tmax.copy(),
-                      self.tmin.copy(),
-                      self.events(cm), log, stats, self.out_t[:nout].copy(), self.out_y[:nout, : len(sample)].copy(),
-                      sample, yf[:ny].copy(), xf, self.df[:nd].copy(), dict(cm.ir.meta), requested=outputs,
-                      energy_tracked=bool(energy), units={e.name: e.unit for e in cm.ir.outputs})
+        return Result(cm.name, opts.method, list(tab.out_names), self.pmax.copy(), self.pmin.copy(),
+                      self.tmax.copy(), self.tmin.copy(), self.events(cm), log, stats, self.out_t[:nout].copy(),
+                      self.out_y[:nout, : len(sample)].copy(), sample, yf, xf, self.df[:nd].copy(),
+                      dict(cm.ir.meta), requested=outputs, energy_tracked=bool(energy), units=dict(tab.units))
 
 
 def _raise_failure(cm, rc: int, buf: _Buffers, p, opts: Options, t0: float, x0, d0a, duration: float):

@@ -80,6 +80,28 @@ class BGResult(C.Structure):
                 ("max_steps", C.c_long), ("h_last", C.c_double), ("npeak", C.c_int), ("peak_sel", IP)]
 
 
+def pointer_to(a, ptype, ctype):
+    """A ``ptype`` pointer to the data of the array ``a`` (keeping ``a`` alive): through the buffer
+    protocol (``ctype.from_buffer``, about 2 us) when ``a`` exports a writable C-contiguous buffer
+    of at least one ``ctype``, else NumPy's ``a.ctypes.data_as`` (about 12 us on the loaded
+    machine: five of them were a tenth of the fixed cost of a call, issue 26). The same address
+    either way."""
+    try:
+        return ptype(ctype.from_buffer(a))
+    except (TypeError, ValueError, BufferError):     # read-only, not contiguous, or smaller than one element
+        return a.ctypes.data_as(ptype)
+
+
+def double_ptr(a):
+    """``double *`` to the data of the float64 array ``a`` (:func:`pointer_to`)."""
+    return pointer_to(a, DP, C.c_double)
+
+
+def int_ptr(a):
+    """``int *`` to the data of the C int array ``a`` (:func:`pointer_to`)."""
+    return pointer_to(a, IP, C.c_int)
+
+
 #: C struct name -> its ctypes mirror (the order is the index bg_abi.c's functions take)
 STRUCTS: dict[str, type[C.Structure]] = {"bg_model": BGModel, "bg_options": BGOptions, "bg_input": BGInput,
                                          "bg_result": BGResult}
