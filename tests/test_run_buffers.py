@@ -3,6 +3,7 @@ allocation was half the fixed cost of a call): a Result must not share them."""
 import copy
 
 import numpy as np
+import pytest
 
 
 def test_a_result_is_not_changed_by_the_next_run(won, record):
@@ -46,3 +47,42 @@ def test_alternating_output_sets_reuse_their_buffers(won, record):
         for k in ("peak_max", "peak_min", "t_max", "t_min", "x_final", "final_outputs"):
             assert np.array_equal(getattr(r1, k), getattr(r2, k), equal_nan=True), k
         assert r1.stats["steps"] == r2.stats["steps"] and list(r1.event_log) == list(r2.event_log)
+
+
+def test_all_finite_fast_path_agrees_with_the_elementwise_test():
+    """runtime.all_finite (the dot product's finiteness, the elementwise test when the squares
+    overflow) against np.isfinite on the cases where the shortcut could err."""
+    from generator.runtime import all_finite
+    rng = np.random.default_rng(3)
+    cases = [rng.normal(size=50), np.full(10, 1e200), np.array([1e308, -1e308]), np.zeros(0), np.zeros((4, 3))]
+    for bad in (np.nan, np.inf, -np.inf):
+        for big in (1.0, 1e200):                  # a non-finite value beside values whose squares overflow
+            a = np.full(20, big)
+            a[7] = bad
+            cases.append(a)
+    cases.append(np.array([[1.0, np.nan], [2.0, 3.0]]))
+    for a in cases:
+        assert all_finite(a) == bool(np.all(np.isfinite(a))), a
+
+
+def test_accepted_options_are_not_a_pass_for_changed_ones(won, record):
+    """check_options remembers the options it accepted by value and type: the same Options object
+    changed after a run, or a bool where an int was accepted, is refused with the field's message."""
+    from generator.common.errors import IntegrationError
+    from generator.runtime import Options, check_options
+    cm = won("N-L")
+    a = record(0.4, 1)
+    n = int(0.2 / a.dt)
+    opts = Options(method="dopri5", rtol=1e-6, max_steps=100000)
+    cm.simulate(a.acc[:n], a.dt, opts)
+    check_options(opts)                                   # accepted, remembered
+    opts.rtol = -1e-6
+    with pytest.raises(IntegrationError, match="'rtol' must be finite and > 0"):
+        cm.simulate(a.acc[:n], a.dt, opts)
+    opts.rtol = 1e-6
+    opts.max_steps = True                                  # == 1 and hashes as 1, but not an integer option
+    with pytest.raises(IntegrationError, match="'max_steps' must be an integer"):
+        check_options(opts)
+    opts.max_steps = 100000
+    with pytest.raises(IntegrationError, match="'duration' must be finite and > 0"):
+        check_options(opts, duration=float("nan"))       # remembered options, a bad duration
