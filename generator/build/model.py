@@ -179,13 +179,21 @@ class CompiledModel:
             d = self.__dict__["_dims"] = self.ir.dims()
         return dict(d)
 
+    def _names(self, what: str) -> list[str]:
+        """The names of ``ir.<what>`` (a copy of the tuple made once per model)."""
+        memo = self.__dict__.setdefault("_name_lists", {})
+        t = memo.get(what)
+        if t is None:
+            t = memo[what] = tuple(e.name for e in getattr(self.ir, what))
+        return list(t)
+
     @property
     def output_names(self) -> list[str]:
-        return [e.name for e in self.ir.outputs]
+        return self._names("outputs")
 
     @property
     def state_names(self) -> list[str]:
-        return [e.name for e in self.ir.states]
+        return self._names("states")
 
     @property
     def input_names(self) -> list[str]:

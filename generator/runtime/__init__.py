@@ -76,9 +76,9 @@ def all_finite(a: np.ndarray) -> bool:
     """Whether every value of the contiguous float array ``a`` is finite: the sum of the squares
     (a dot product) is finite (a NaN or an infinity makes a square NaN or infinite, and squares
     cannot cancel), else, as finite squares can overflow, the elementwise test (the dot product
-    costs a third of np.all(np.isfinite(a)) on the short arrays of a call)."""
+    costs 7-11k instructions against 22k for np.all(np.isfinite(a)) on the short arrays of a call)."""
     v = a.reshape(-1)
-    return math.isfinite(v @ v) or bool(np.isfinite(v).all())
+    return math.isfinite(np.dot(v, v)) or bool(np.isfinite(v).all())
 
 
 def bind_integrator(lib: C.CDLL):
@@ -179,13 +179,9 @@ class Result:
 
     def index(self, name: str) -> int:
         """The position of output ``name``; an unknown name is refused listing the outputs."""
-        names = self.output_names
-        memo = self.__dict__.get("_index")           # (names, name -> position), made on first use: the
-        if memo is None or memo[0] is not names:     # scan of the list was a third of the cost of peak()
-            memo = self.__dict__["_index"] = (names, {n: i for i, n in reversed(list(enumerate(names)))})
         try:
-            return memo[1][name]
-        except KeyError:
+            return self.output_names.index(name)
+        except ValueError:
             raise TopologyError(f"unknown output '{name}'; outputs: {', '.join(self.output_names)}", self.model,
                                 "output") from None
 
@@ -678,11 +674,11 @@ def initial_energy(cm, t0: float, x, d, p, u) -> dict | None:
     """The energy outputs (kN m) at the start of a run: the model's outputs at (t0, x, d) with the
     inputs ``u`` (the kinetic and strain energy do not depend on the ground acceleration; the
     support motions start at rest); None for a model without energy outputs."""
-    names = cm.output_names
-    if "energy.input" not in names:
+    ix = _tables(cm).out_index
+    if "energy.input" not in ix:
         return None
     y = cm.outputs(float(t0), x, d, p, u)
-    return {k: float(y[names.index(f"energy.{k}")]) for k in ENERGY_TERMS}
+    return {k: float(y[ix[f"energy.{k}"]]) for k in ENERGY_TERMS}
 
 
 T0_RESOLUTION = 1e-6     # of the record interval: the coarsest time resolution a run accepts at |t0| + duration
