@@ -33,11 +33,15 @@ def _bits(a):
 def test_memo_rhs_equals_the_pure_rhs_bit_for_bit_along_a_random_walk(won, which):
     """6000 calls with one workspace: states drawn at random, the backfill history states kept
     for runs of calls (memo hits) and changed (misses), modes changed at random (other call
-    sites), negative history states among them (NaN forces: the memo keeps NaN too)."""
+    sites), negative history states among them (NaN forces: the memo keeps NaN too).
+    rhs_dynamic_memo does not write the rates of the energy states (the integrator's buffers
+    keep their 0): they are left as they were."""
     cm = won("N-L")
     nws = cm.model_struct.nws
-    assert nws == 76           # 2 backfills x 4 modes x (pow, sqrt) x (key, value) in the rhs and the outputs
-    #                            (32 each), and 6 sites of their restoring and damping outputs
+    assert nws == 76 + 14 + 14  # 2 backfills x 4 modes x (pow, sqrt) x (key, value) in the rhs and the outputs
+    #                            (32 each), and 6 sites of their restoring and damping outputs; then the
+    #                            parameter-only operands of rhs_memo and rhs_dynamic_memo (a flag and 13 each)
+    energy = np.array([e.kind == "energy" for e in cm.ir.states])
     nx, ny = cm.dims["nx"], cm.dims["ny"]
     nmodes = [len(e.doc.split(",")) for e in cm.ir.modes]
     hist = [i for i, e in enumerate(cm.ir.states) if e.name.endswith(".xm")]
@@ -65,6 +69,9 @@ def test_memo_rhs_equals_the_pure_rhs_bit_for_bit_along_a_random_walk(won, which
         rc_a = pure(0.0, _ptr(x), _ptr(d), _ptr(p), _ptr(u), _ptr(a))
         rc_b = memo(0.0, _ptr(x), _ptr(d), _ptr(p), _ptr(u), _ptr(b), _ptr(ws))
         assert rc_a == rc_b, n
+        if which == "rhs_dynamic":
+            assert np.all(b[energy] == -7.0), n      # not written
+            a, b = a[~energy], b[~energy]
         assert np.array_equal(_bits(a), _bits(b)), (n, np.flatnonzero(_bits(a) != _bits(b)))
         tally["nonfinite"] += rc_a > 0
     # both the hits and the non-finite branch were exercised (measured 4226 and 961)

@@ -223,6 +223,10 @@ int block_stickslip_rhs(double t, const double *restrict x, const double *restri
     double R_bearing = 0.0;
     (void)t; (void)d; (void)u;
 
+    /* kinematics (first: copies of the state, never held across the blocks) */
+    xdot[X_u1] = x[X_u1_dot];
+    xdot[X_u2] = x[X_u2_dot];
+
     { /* spring: kelvin on Delta = -u1 + u2 [Delta m, R kN] */
         const double D = -x[X_u1] + x[X_u2];  /* deformation */
         const double V = -x[X_u1_dot] + x[X_u2_dot];  /* deformation rate */
@@ -250,9 +254,6 @@ int block_stickslip_rhs(double t, const double *restrict x, const double *restri
         }
     }
 
-    /* kinematics */
-    xdot[X_u1] = x[X_u1_dot];
-    xdot[X_u2] = x[X_u2_dot];
     /* u1_dot: velocity of u1, its rate [m/s^2] */
     xdot[X_u1_dot] = -p[PD_inv_m1]*(R_bearing - R_spring) - u[U_a_g];
     /* u2_dot: velocity of u2, its rate [m/s^2] */
@@ -301,6 +302,10 @@ int block_stickslip_rhs_dynamic(double t, const double *restrict x, const double
     double R_bearing = 0.0;
     (void)t; (void)d; (void)u;
 
+    /* kinematics (first: copies of the state, never held across the blocks) */
+    xdot[X_u1] = x[X_u1_dot];
+    xdot[X_u2] = x[X_u2_dot];
+
     { /* spring: kelvin on Delta = -u1 + u2 [Delta m, R kN] */
         const double D = -x[X_u1] + x[X_u2];  /* deformation */
         const double V = -x[X_u1_dot] + x[X_u2_dot];  /* deformation rate */
@@ -323,9 +328,6 @@ int block_stickslip_rhs_dynamic(double t, const double *restrict x, const double
         }
     }
 
-    /* kinematics */
-    xdot[X_u1] = x[X_u1_dot];
-    xdot[X_u2] = x[X_u2_dot];
     /* u1_dot: velocity of u1, its rate [m/s^2] */
     xdot[X_u1_dot] = -p[PD_inv_m1]*(R_bearing - R_spring) - u[U_a_g];
     /* u2_dot: velocity of u2, its rate [m/s^2] */

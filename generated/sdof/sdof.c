@@ -164,6 +164,9 @@ int sdof_rhs(double t, const double *restrict x, const double *restrict d, const
     double R_support = 0.0;
     (void)t; (void)d; (void)u;
 
+    /* kinematics (first: copies of the state, never held across the blocks) */
+    xdot[X_u] = x[X_u_dot];
+
     { /* support: kelvin on Delta = u [Delta m, R kN] */
         const double D = x[X_u];  /* deformation */
         const double V = x[X_u_dot];  /* deformation rate */
@@ -171,8 +174,6 @@ int sdof_rhs(double t, const double *restrict x, const double *restrict d, const
         xdot[X_support_dissipated] = (V*V)*p[PD_spring_damper_c];
     }
 
-    /* kinematics */
-    xdot[X_u] = x[X_u_dot];
     /* u_dot: velocity of u, its rate [m/s^2] */
     xdot[X_u_dot] = -R_support*p[PD_inv_m] - u[U_a_g];
     /* relative input energy [kN m/s] */
@@ -215,14 +216,15 @@ int sdof_rhs_dynamic(double t, const double *restrict x, const double *restrict 
     double R_support = 0.0;
     (void)t; (void)d; (void)u;
 
+    /* kinematics (first: copies of the state, never held across the blocks) */
+    xdot[X_u] = x[X_u_dot];
+
     { /* support: kelvin on Delta = u [Delta m, R kN] */
         const double D = x[X_u];  /* deformation */
         const double V = x[X_u_dot];  /* deformation rate */
         R_support = D*p[P_k] + V*p[PD_spring_damper_c];
     }
 
-    /* kinematics */
-    xdot[X_u] = x[X_u_dot];
     /* u_dot: velocity of u, its rate [m/s^2] */
     xdot[X_u_dot] = -R_support*p[PD_inv_m] - u[U_a_g];
     /* the energy quadratures are not integrated */

@@ -244,6 +244,10 @@ int two_masses_gap_rhs(double t, const double *restrict x, const double *restric
     double R_joint = 0.0;
     (void)t; (void)d; (void)u;
 
+    /* kinematics (first: copies of the state, never held across the blocks) */
+    xdot[X_u1] = x[X_u1_dot];
+    xdot[X_u2] = x[X_u2_dot];
+
     { /* spring1: kelvin on Delta = u1 [Delta m, R kN] */
         const double D = x[X_u1];  /* deformation */
         const double V = x[X_u1_dot];  /* deformation rate */
@@ -274,9 +278,6 @@ int two_masses_gap_rhs(double t, const double *restrict x, const double *restric
         }
     }
 
-    /* kinematics */
-    xdot[X_u1] = x[X_u1_dot];
-    xdot[X_u2] = x[X_u2_dot];
     /* u1_dot: velocity of u1, its rate [m/s^2] */
     xdot[X_u1_dot] = -p[PD_inv_m1]*(R_joint + R_spring1) - u[U_a_g];
     /* u2_dot: velocity of u2, its rate [m/s^2] */
@@ -327,6 +328,10 @@ int two_masses_gap_rhs_dynamic(double t, const double *restrict x, const double 
     double R_joint = 0.0;
     (void)t; (void)d; (void)u;
 
+    /* kinematics (first: copies of the state, never held across the blocks) */
+    xdot[X_u1] = x[X_u1_dot];
+    xdot[X_u2] = x[X_u2_dot];
+
     { /* spring1: kelvin on Delta = u1 [Delta m, R kN] */
         const double D = x[X_u1];  /* deformation */
         const double V = x[X_u1_dot];  /* deformation rate */
@@ -353,9 +358,6 @@ int two_masses_gap_rhs_dynamic(double t, const double *restrict x, const double 
         }
     }
 
-    /* kinematics */
-    xdot[X_u1] = x[X_u1_dot];
-    xdot[X_u2] = x[X_u2_dot];
     /* u1_dot: velocity of u1, its rate [m/s^2] */
     xdot[X_u1_dot] = -p[PD_inv_m1]*(R_joint + R_spring1) - u[U_a_g];
     /* u2_dot: velocity of u2, its rate [m/s^2] */

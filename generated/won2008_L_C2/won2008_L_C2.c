@@ -747,6 +747,19 @@ int won2008_L_C2_rhs(double t, const double *restrict x, const double *restrict 
     double R_joint_P2_A2 = 0.0;
     (void)t; (void)d; (void)u;
 
+    /* kinematics (first: copies of the state, never held across the blocks) */
+    xdot[X_u_S1] = x[X_u_S1_dot];
+    xdot[X_u_A1] = x[X_u_A1_dot];
+    xdot[X_u_S2] = x[X_u_S2_dot];
+    xdot[X_u_P1_cap] = x[X_u_P1_cap_dot];
+    xdot[X_u_P1_ftg] = x[X_u_P1_ftg_dot];
+    xdot[X_th_P1_ftg] = x[X_th_P1_ftg_dot];
+    xdot[X_u_S3] = x[X_u_S3_dot];
+    xdot[X_u_P2_cap] = x[X_u_P2_cap_dot];
+    xdot[X_u_P2_ftg] = x[X_u_P2_ftg_dot];
+    xdot[X_th_P2_ftg] = x[X_th_P2_ftg_dot];
+    xdot[X_u_A2] = x[X_u_A2_dot];
+
     { /* backfill.A1: abutment_linear on Delta = -u_A1 [Delta m, R kN] */
         const double D = -x[X_u_A1];  /* deformation */
         const double V = -x[X_u_A1_dot];  /* deformation rate */
@@ -967,18 +980,6 @@ int won2008_L_C2_rhs(double t, const double *restrict x, const double *restrict 
         }
     }
 
-    /* kinematics */
-    xdot[X_u_S1] = x[X_u_S1_dot];
-    xdot[X_u_A1] = x[X_u_A1_dot];
-    xdot[X_u_S2] = x[X_u_S2_dot];
-    xdot[X_u_P1_cap] = x[X_u_P1_cap_dot];
-    xdot[X_u_P1_ftg] = x[X_u_P1_ftg_dot];
-    xdot[X_th_P1_ftg] = x[X_th_P1_ftg_dot];
-    xdot[X_u_S3] = x[X_u_S3_dot];
-    xdot[X_u_P2_cap] = x[X_u_P2_cap_dot];
-    xdot[X_u_P2_ftg] = x[X_u_P2_ftg_dot];
-    xdot[X_th_P2_ftg] = x[X_th_P2_ftg_dot];
-    xdot[X_u_A2] = x[X_u_A2_dot];
     /* u_S1_dot: velocity of u_S1, its rate [m/s^2] */
     xdot[X_u_S1_dot] = -p[PD_inv_m_span]*(R_bearing_S1_A1 + R_bearing_S1_P1 + R_joint_A1_P1) - u[U_a_g];
     /* u_A1_dot: velocity of u_A1, its rate [m/s^2] */
@@ -1095,6 +1096,19 @@ int won2008_L_C2_rhs_dynamic(double t, const double *restrict x, const double *r
     double R_joint_P1_P2 = 0.0;
     double R_joint_P2_A2 = 0.0;
     (void)t; (void)d; (void)u;
+
+    /* kinematics (first: copies of the state, never held across the blocks) */
+    xdot[X_u_S1] = x[X_u_S1_dot];
+    xdot[X_u_A1] = x[X_u_A1_dot];
+    xdot[X_u_S2] = x[X_u_S2_dot];
+    xdot[X_u_P1_cap] = x[X_u_P1_cap_dot];
+    xdot[X_u_P1_ftg] = x[X_u_P1_ftg_dot];
+    xdot[X_th_P1_ftg] = x[X_th_P1_ftg_dot];
+    xdot[X_u_S3] = x[X_u_S3_dot];
+    xdot[X_u_P2_cap] = x[X_u_P2_cap_dot];
+    xdot[X_u_P2_ftg] = x[X_u_P2_ftg_dot];
+    xdot[X_th_P2_ftg] = x[X_th_P2_ftg_dot];
+    xdot[X_u_A2] = x[X_u_A2_dot];
 
     { /* backfill.A1: abutment_linear on Delta = -u_A1 [Delta m, R kN] */
         const double D = -x[X_u_A1];  /* deformation */
@@ -1289,18 +1303,6 @@ int won2008_L_C2_rhs_dynamic(double t, const double *restrict x, const double *r
         }
     }
 
-    /* kinematics */
-    xdot[X_u_S1] = x[X_u_S1_dot];
-    xdot[X_u_A1] = x[X_u_A1_dot];
-    xdot[X_u_S2] = x[X_u_S2_dot];
-    xdot[X_u_P1_cap] = x[X_u_P1_cap_dot];
-    xdot[X_u_P1_ftg] = x[X_u_P1_ftg_dot];
-    xdot[X_th_P1_ftg] = x[X_th_P1_ftg_dot];
-    xdot[X_u_S3] = x[X_u_S3_dot];
-    xdot[X_u_P2_cap] = x[X_u_P2_cap_dot];
-    xdot[X_u_P2_ftg] = x[X_u_P2_ftg_dot];
-    xdot[X_th_P2_ftg] = x[X_th_P2_ftg_dot];
-    xdot[X_u_A2] = x[X_u_A2_dot];
     /* u_S1_dot: velocity of u_S1, its rate [m/s^2] */
     xdot[X_u_S1_dot] = -p[PD_inv_m_span]*(R_bearing_S1_A1 + R_bearing_S1_P1 + R_joint_A1_P1) - u[U_a_g];
     /* u_A1_dot: velocity of u_A1, its rate [m/s^2] */

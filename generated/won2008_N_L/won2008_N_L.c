@@ -764,6 +764,19 @@ int won2008_N_L_rhs(double t, const double *restrict x, const double *restrict d
     double R_joint_P2_A2 = 0.0;
     (void)t; (void)d; (void)u;
 
+    /* kinematics (first: copies of the state, never held across the blocks) */
+    xdot[X_u_S1] = x[X_u_S1_dot];
+    xdot[X_u_A1] = x[X_u_A1_dot];
+    xdot[X_u_S2] = x[X_u_S2_dot];
+    xdot[X_u_P1_cap] = x[X_u_P1_cap_dot];
+    xdot[X_u_P1_ftg] = x[X_u_P1_ftg_dot];
+    xdot[X_th_P1_ftg] = x[X_th_P1_ftg_dot];
+    xdot[X_u_S3] = x[X_u_S3_dot];
+    xdot[X_u_P2_cap] = x[X_u_P2_cap_dot];
+    xdot[X_u_P2_ftg] = x[X_u_P2_ftg_dot];
+    xdot[X_th_P2_ftg] = x[X_th_P2_ftg_dot];
+    xdot[X_u_A2] = x[X_u_A2_dot];
+
     { /* backfill.A1: abutment_siddharthan on Delta = -u_A1 [Delta m, R kN] */
         const double D = -x[X_u_A1];  /* deformation */
         const double V = -x[X_u_A1_dot];  /* deformation rate */
@@ -1030,18 +1043,6 @@ int won2008_N_L_rhs(double t, const double *restrict x, const double *restrict d
         }
     }
 
-    /* kinematics */
-    xdot[X_u_S1] = x[X_u_S1_dot];
-    xdot[X_u_A1] = x[X_u_A1_dot];
-    xdot[X_u_S2] = x[X_u_S2_dot];
-    xdot[X_u_P1_cap] = x[X_u_P1_cap_dot];
-    xdot[X_u_P1_ftg] = x[X_u_P1_ftg_dot];
-    xdot[X_th_P1_ftg] = x[X_th_P1_ftg_dot];
-    xdot[X_u_S3] = x[X_u_S3_dot];
-    xdot[X_u_P2_cap] = x[X_u_P2_cap_dot];
-    xdot[X_u_P2_ftg] = x[X_u_P2_ftg_dot];
-    xdot[X_th_P2_ftg] = x[X_th_P2_ftg_dot];
-    xdot[X_u_A2] = x[X_u_A2_dot];
     /* u_S1_dot: velocity of u_S1, its rate [m/s^2] */
     xdot[X_u_S1_dot] = -p[PD_inv_m_span]*(R_bearing_S1_A1 + R_bearing_S1_P1 + R_joint_A1_P1) - u[U_a_g];
     /* u_A1_dot: velocity of u_A1, its rate [m/s^2] */
@@ -1161,6 +1162,19 @@ int won2008_N_L_rhs_dynamic(double t, const double *restrict x, const double *re
     double R_joint_P2_A2 = 0.0;
     (void)t; (void)d; (void)u;
 
+    /* kinematics (first: copies of the state, never held across the blocks) */
+    xdot[X_u_S1] = x[X_u_S1_dot];
+    xdot[X_u_A1] = x[X_u_A1_dot];
+    xdot[X_u_S2] = x[X_u_S2_dot];
+    xdot[X_u_P1_cap] = x[X_u_P1_cap_dot];
+    xdot[X_u_P1_ftg] = x[X_u_P1_ftg_dot];
+    xdot[X_th_P1_ftg] = x[X_th_P1_ftg_dot];
+    xdot[X_u_S3] = x[X_u_S3_dot];
+    xdot[X_u_P2_cap] = x[X_u_P2_cap_dot];
+    xdot[X_u_P2_ftg] = x[X_u_P2_ftg_dot];
+    xdot[X_th_P2_ftg] = x[X_th_P2_ftg_dot];
+    xdot[X_u_A2] = x[X_u_A2_dot];
+
     { /* backfill.A1: abutment_siddharthan on Delta = -u_A1 [Delta m, R kN] */
         const double D = -x[X_u_A1];  /* deformation */
         const double V = -x[X_u_A1_dot];  /* deformation rate */
@@ -1396,18 +1410,6 @@ int won2008_N_L_rhs_dynamic(double t, const double *restrict x, const double *re
         }
     }
 
-    /* kinematics */
-    xdot[X_u_S1] = x[X_u_S1_dot];
-    xdot[X_u_A1] = x[X_u_A1_dot];
-    xdot[X_u_S2] = x[X_u_S2_dot];
-    xdot[X_u_P1_cap] = x[X_u_P1_cap_dot];
-    xdot[X_u_P1_ftg] = x[X_u_P1_ftg_dot];
-    xdot[X_th_P1_ftg] = x[X_th_P1_ftg_dot];
-    xdot[X_u_S3] = x[X_u_S3_dot];
-    xdot[X_u_P2_cap] = x[X_u_P2_cap_dot];
-    xdot[X_u_P2_ftg] = x[X_u_P2_ftg_dot];
-    xdot[X_th_P2_ftg] = x[X_th_P2_ftg_dot];
-    xdot[X_u_A2] = x[X_u_A2_dot];
     /* u_S1_dot: velocity of u_S1, its rate [m/s^2] */
     xdot[X_u_S1_dot] = -p[PD_inv_m_span]*(R_bearing_S1_A1 + R_bearing_S1_P1 + R_joint_A1_P1) - u[U_a_g];
     /* u_A1_dot: velocity of u_A1, its rate [m/s^2] */
@@ -1499,10 +1501,17 @@ int won2008_N_L_rhs_dynamic(double t, const double *restrict x, const double *re
 
 /* Internal entries of the shared integrator (not part of the model ABI): won2008_N_L_rhs and
    won2008_N_L_rhs_dynamic with every libm call whose arguments depend only on the parameters and
-   one element history state read from the run's workspace ws (76 doubles, 2 per call site:
+   one element history state read from the run's workspace ws (104 doubles, 2 per call site:
    the key state's value at the site's last evaluation and the call's value; the keys NaN at the
    start of a run, p fixed through it). Only the call's text is replaced, by a ternary on the same
-   value: the same rates, bit for bit, as the pure functions. */
+   value: the same rates, bit for bit, as the pure functions. Their parameter-only operands are
+   read from a block of ws filled at the first call of the run (the same doubles: each the C text
+   the pure function evaluates as one operand). Called by the integrator only, they return 1 when
+   a rate that is not affine in the state is not finite (an affine one, as the copies x' = v, is
+   finite at a finite state unless it overflows; the integrator checks the states at every step
+   end), and
+   won2008_N_L_rhs_dynamic_memo leaves the rates of the energy states unwritten (the integrator
+   integrates only the states before them, and its zero-filled rate buffers keep 0 there). */
 int won2008_N_L_rhs_memo(double t, const double *restrict x, const double *restrict d, const double *restrict p,
         const double *restrict u, double *restrict xdot, double *restrict ws)
 {
@@ -1525,36 +1534,68 @@ int won2008_N_L_rhs_memo(double t, const double *restrict x, const double *restr
     double R_joint_P1_P2 = 0.0;
     double R_joint_P2_A2 = 0.0;
     (void)t; (void)d; (void)u;
+    if (ws[76] != ws[76]) {   /* the parameter-only operands, once per run (ws NaN at its start, p fixed) */
+        ws[77] = -p[P_backfill_exponent];
+        ws[78] = 2.0*p[P_zeta_A];
+        ws[79] = p[PD_backfill_Kref]*p[P_ratio_active];
+        ws[80] = 1.0 - p[P_alpha_pier];
+        ws[81] = p[P_K_pier]*p[P_alpha_pier];
+        ws[82] = -p[P_L_pier];
+        ws[83] = -p[PD_movable_bearing_F];
+        ws[84] = -p[P_gap];
+        ws[85] = -p[PD_inv_m_span];
+        ws[86] = -p[PD_inv_m_A];
+        ws[87] = -p[PD_inv_m_cap];
+        ws[88] = -p[PD_inv_m_ftg];
+        ws[89] = -p[PD_inv_J_ftg];
+        ws[76] = 0.0;
+    }
+    const double *const wc = ws + 76;
+
+    /* kinematics (first: copies of the state, never held across the blocks) */
+    xdot[X_u_S1] = x[X_u_S1_dot];
+    xdot[X_u_A1] = x[X_u_A1_dot];
+    xdot[X_u_S2] = x[X_u_S2_dot];
+    xdot[X_u_P1_cap] = x[X_u_P1_cap_dot];
+    xdot[X_u_P1_ftg] = x[X_u_P1_ftg_dot];
+    xdot[X_th_P1_ftg] = x[X_th_P1_ftg_dot];
+    xdot[X_u_S3] = x[X_u_S3_dot];
+    xdot[X_u_P2_cap] = x[X_u_P2_cap_dot];
+    xdot[X_u_P2_ftg] = x[X_u_P2_ftg_dot];
+    xdot[X_th_P2_ftg] = x[X_th_P2_ftg_dot];
+    xdot[X_u_A2] = x[X_u_A2_dot];
 
     { /* backfill.A1: abutment_siddharthan on Delta = -u_A1 [Delta m, R kN] */
         const double D = -x[X_u_A1];  /* deformation */
         const double V = -x[X_u_A1_dot];  /* deformation rate */
         switch ((int)d[D_backfill_A1]) {
         case 0: { /* inside_passive */
-            const double t0 = p[PD_backfill_Kref]*(x[X_backfill_A1_xm] == ws[0] ? ws[1] : (ws[0] = x[X_backfill_A1_xm], ws[1] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]), -p[P_backfill_exponent])));
-            const double t1 = 2.0*p[P_zeta_A]*(x[X_backfill_A1_xm] == ws[2] ? ws[3] : (ws[2] = x[X_backfill_A1_xm], ws[3] = sqrt(p[P_m_A]*t0)));
+            const int hit0 = x[X_backfill_A1_xm] == ws[0];
+            const double t0 = p[PD_backfill_Kref]*(hit0 ? ws[1] : (ws[0] = x[X_backfill_A1_xm], ws[1] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]), wc[1])));
+            const double t1 = wc[2]*(hit0 ? ws[3] : (ws[2] = x[X_backfill_A1_xm], ws[3] = sqrt(p[P_m_A]*t0)));
             R_backfill_A1 = D*t0 + V*t1;
             xdot[X_backfill_A1_xm] = 0.0;
             xdot[X_backfill_A1_dissipated] = (V*V)*t1;
         } break;
         case 1: { /* inside_active */
-            const double t0 = p[PD_backfill_Kref]*p[P_ratio_active]*(x[X_backfill_A1_xm] == ws[4] ? ws[5] : (ws[4] = x[X_backfill_A1_xm], ws[5] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]), -p[P_backfill_exponent])));
-            const double t1 = 2.0*p[P_zeta_A]*(x[X_backfill_A1_xm] == ws[6] ? ws[7] : (ws[6] = x[X_backfill_A1_xm], ws[7] = sqrt(p[P_m_A]*t0)));
+            const int hit0 = x[X_backfill_A1_xm] == ws[4];
+            const double t0 = wc[3]*(hit0 ? ws[5] : (ws[4] = x[X_backfill_A1_xm], ws[5] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]), wc[1])));
+            const double t1 = wc[2]*(hit0 ? ws[7] : (ws[6] = x[X_backfill_A1_xm], ws[7] = sqrt(p[P_m_A]*t0)));
             R_backfill_A1 = D*t0 + V*t1;
             xdot[X_backfill_A1_xm] = 0.0;
             xdot[X_backfill_A1_dissipated] = (V*V)*t1;
         } break;
         case 2: { /* envelope_passive */
             const double t0 = fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]);
-            const double t1 = p[PD_backfill_Kref]*(x[X_backfill_A1_xm] == ws[8] ? ws[9] : (ws[8] = x[X_backfill_A1_xm], ws[9] = pow(t0, -p[P_backfill_exponent])));
-            const double t2 = 2.0*p[P_zeta_A]*(x[X_backfill_A1_xm] == ws[10] ? ws[11] : (ws[10] = x[X_backfill_A1_xm], ws[11] = sqrt(p[P_m_A]*t1)));
+            const double t1 = p[PD_backfill_Kref]*(x[X_backfill_A1_xm] == ws[8] ? ws[9] : (ws[8] = x[X_backfill_A1_xm], ws[9] = pow(t0, wc[1])));
+            const double t2 = wc[2]*(x[X_backfill_A1_xm] == ws[10] ? ws[11] : (ws[10] = x[X_backfill_A1_xm], ws[11] = sqrt(p[P_m_A]*t1)));
             R_backfill_A1 = D*t1 + V*t2;
             xdot[X_backfill_A1_xm] = V;
             xdot[X_backfill_A1_dissipated] = (0.5)*(D*D)*V*p[P_backfill_exponent]*t1*((p[P_backfill_x_cr] - x[X_backfill_A1_xm] > 0.0) ? (1.0) : (0.0))/t0 + (V*V)*t2;
         } break;
         case 3: { /* envelope_active */
             const double t0 = fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]);
-            const double t1 = p[PD_backfill_Kref]*p[P_ratio_active]*(x[X_backfill_A1_xm] == ws[12] ? ws[13] : (ws[12] = x[X_backfill_A1_xm], ws[13] = pow(t0, -p[P_backfill_exponent])));
+            const double t1 = wc[3]*(x[X_backfill_A1_xm] == ws[12] ? ws[13] : (ws[12] = x[X_backfill_A1_xm], ws[13] = pow(t0, wc[1])));
             const double t2 = D*t1;
             const double t3 = 2.0*V*p[P_zeta_A]*(x[X_backfill_A1_xm] == ws[14] ? ws[15] : (ws[14] = x[X_backfill_A1_xm], ws[15] = sqrt(p[P_m_A]*t1))) + t2;
             R_backfill_A1 = t3;
@@ -1566,18 +1607,18 @@ int won2008_N_L_rhs_memo(double t, const double *restrict x, const double *restr
     }
 
     { /* pier.P1: pier_bilinear on Delta = -L_pier*th_P1_ftg + u_P1_cap - u_P1_ftg [Delta m, R kN] */
-        const double D = -p[P_L_pier]*x[X_th_P1_ftg] + x[X_u_P1_cap] - x[X_u_P1_ftg];  /* deformation */
-        const double V = -p[P_L_pier]*x[X_th_P1_ftg_dot] + x[X_u_P1_cap_dot] - x[X_u_P1_ftg_dot];  /* deformation rate */
+        const double D = wc[6]*x[X_th_P1_ftg] + x[X_u_P1_cap] - x[X_u_P1_ftg];  /* deformation */
+        const double V = wc[6]*x[X_th_P1_ftg_dot] + x[X_u_P1_cap_dot] - x[X_u_P1_ftg_dot];  /* deformation rate */
         switch ((int)d[D_pier_P1]) {
         case 0: { /* elastic */
-            R_pier_P1 = D*p[P_K_pier]*p[P_alpha_pier] + V*p[PD_pier_c] + p[P_K_pier]*x[X_pier_P1_z]*(1.0 - p[P_alpha_pier]);
+            R_pier_P1 = D*p[P_K_pier]*p[P_alpha_pier] + V*p[PD_pier_c] + p[P_K_pier]*x[X_pier_P1_z]*(wc[4]);
             xdot[X_pier_P1_z] = V;
             xdot[X_pier_P1_dissipated] = (V*V)*p[PD_pier_c];
         } break;
         case 1: case 2: { /* yield_pos, yield_neg */
-            const double t0 = p[P_K_pier]*p[P_alpha_pier];
+            const double t0 = wc[5];
             const double t1 = p[P_K_pier]*x[X_pier_P1_z];
-            R_pier_P1 = D*t0 + V*p[PD_pier_c] + t1*(1.0 - p[P_alpha_pier]);
+            R_pier_P1 = D*t0 + V*p[PD_pier_c] + t1*(wc[4]);
             xdot[X_pier_P1_z] = 0.0;
             xdot[X_pier_P1_dissipated] = (V*V)*p[PD_pier_c] - V*t0*x[X_pier_P1_z] + V*t1;
         } break;
@@ -1600,18 +1641,18 @@ int won2008_N_L_rhs_memo(double t, const double *restrict x, const double *restr
     }
 
     { /* pier.P2: pier_bilinear on Delta = -L_pier*th_P2_ftg + u_P2_cap - u_P2_ftg [Delta m, R kN] */
-        const double D = -p[P_L_pier]*x[X_th_P2_ftg] + x[X_u_P2_cap] - x[X_u_P2_ftg];  /* deformation */
-        const double V = -p[P_L_pier]*x[X_th_P2_ftg_dot] + x[X_u_P2_cap_dot] - x[X_u_P2_ftg_dot];  /* deformation rate */
+        const double D = wc[6]*x[X_th_P2_ftg] + x[X_u_P2_cap] - x[X_u_P2_ftg];  /* deformation */
+        const double V = wc[6]*x[X_th_P2_ftg_dot] + x[X_u_P2_cap_dot] - x[X_u_P2_ftg_dot];  /* deformation rate */
         switch ((int)d[D_pier_P2]) {
         case 0: { /* elastic */
-            R_pier_P2 = D*p[P_K_pier]*p[P_alpha_pier] + V*p[PD_pier_c] + p[P_K_pier]*x[X_pier_P2_z]*(1.0 - p[P_alpha_pier]);
+            R_pier_P2 = D*p[P_K_pier]*p[P_alpha_pier] + V*p[PD_pier_c] + p[P_K_pier]*x[X_pier_P2_z]*(wc[4]);
             xdot[X_pier_P2_z] = V;
             xdot[X_pier_P2_dissipated] = (V*V)*p[PD_pier_c];
         } break;
         case 1: case 2: { /* yield_pos, yield_neg */
-            const double t0 = p[P_K_pier]*p[P_alpha_pier];
+            const double t0 = wc[5];
             const double t1 = p[P_K_pier]*x[X_pier_P2_z];
-            R_pier_P2 = D*t0 + V*p[PD_pier_c] + t1*(1.0 - p[P_alpha_pier]);
+            R_pier_P2 = D*t0 + V*p[PD_pier_c] + t1*(wc[4]);
             xdot[X_pier_P2_z] = 0.0;
             xdot[X_pier_P2_dissipated] = (V*V)*p[PD_pier_c] - V*t0*x[X_pier_P2_z] + V*t1;
         } break;
@@ -1638,30 +1679,32 @@ int won2008_N_L_rhs_memo(double t, const double *restrict x, const double *restr
         const double V = x[X_u_A2_dot];  /* deformation rate */
         switch ((int)d[D_backfill_A2]) {
         case 0: { /* inside_passive */
-            const double t0 = p[PD_backfill_Kref]*(x[X_backfill_A2_xm] == ws[16] ? ws[17] : (ws[16] = x[X_backfill_A2_xm], ws[17] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]), -p[P_backfill_exponent])));
-            const double t1 = 2.0*p[P_zeta_A]*(x[X_backfill_A2_xm] == ws[18] ? ws[19] : (ws[18] = x[X_backfill_A2_xm], ws[19] = sqrt(p[P_m_A]*t0)));
+            const int hit0 = x[X_backfill_A2_xm] == ws[16];
+            const double t0 = p[PD_backfill_Kref]*(hit0 ? ws[17] : (ws[16] = x[X_backfill_A2_xm], ws[17] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]), wc[1])));
+            const double t1 = wc[2]*(hit0 ? ws[19] : (ws[18] = x[X_backfill_A2_xm], ws[19] = sqrt(p[P_m_A]*t0)));
             R_backfill_A2 = D*t0 + V*t1;
             xdot[X_backfill_A2_xm] = 0.0;
             xdot[X_backfill_A2_dissipated] = (V*V)*t1;
         } break;
         case 1: { /* inside_active */
-            const double t0 = p[PD_backfill_Kref]*p[P_ratio_active]*(x[X_backfill_A2_xm] == ws[20] ? ws[21] : (ws[20] = x[X_backfill_A2_xm], ws[21] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]), -p[P_backfill_exponent])));
-            const double t1 = 2.0*p[P_zeta_A]*(x[X_backfill_A2_xm] == ws[22] ? ws[23] : (ws[22] = x[X_backfill_A2_xm], ws[23] = sqrt(p[P_m_A]*t0)));
+            const int hit0 = x[X_backfill_A2_xm] == ws[20];
+            const double t0 = wc[3]*(hit0 ? ws[21] : (ws[20] = x[X_backfill_A2_xm], ws[21] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]), wc[1])));
+            const double t1 = wc[2]*(hit0 ? ws[23] : (ws[22] = x[X_backfill_A2_xm], ws[23] = sqrt(p[P_m_A]*t0)));
             R_backfill_A2 = D*t0 + V*t1;
             xdot[X_backfill_A2_xm] = 0.0;
             xdot[X_backfill_A2_dissipated] = (V*V)*t1;
         } break;
         case 2: { /* envelope_passive */
             const double t0 = fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]);
-            const double t1 = p[PD_backfill_Kref]*(x[X_backfill_A2_xm] == ws[24] ? ws[25] : (ws[24] = x[X_backfill_A2_xm], ws[25] = pow(t0, -p[P_backfill_exponent])));
-            const double t2 = 2.0*p[P_zeta_A]*(x[X_backfill_A2_xm] == ws[26] ? ws[27] : (ws[26] = x[X_backfill_A2_xm], ws[27] = sqrt(p[P_m_A]*t1)));
+            const double t1 = p[PD_backfill_Kref]*(x[X_backfill_A2_xm] == ws[24] ? ws[25] : (ws[24] = x[X_backfill_A2_xm], ws[25] = pow(t0, wc[1])));
+            const double t2 = wc[2]*(x[X_backfill_A2_xm] == ws[26] ? ws[27] : (ws[26] = x[X_backfill_A2_xm], ws[27] = sqrt(p[P_m_A]*t1)));
             R_backfill_A2 = D*t1 + V*t2;
             xdot[X_backfill_A2_xm] = V;
             xdot[X_backfill_A2_dissipated] = (0.5)*(D*D)*V*p[P_backfill_exponent]*t1*((p[P_backfill_x_cr] - x[X_backfill_A2_xm] > 0.0) ? (1.0) : (0.0))/t0 + (V*V)*t2;
         } break;
         case 3: { /* envelope_active */
             const double t0 = fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]);
-            const double t1 = p[PD_backfill_Kref]*p[P_ratio_active]*(x[X_backfill_A2_xm] == ws[28] ? ws[29] : (ws[28] = x[X_backfill_A2_xm], ws[29] = pow(t0, -p[P_backfill_exponent])));
+            const double t1 = wc[3]*(x[X_backfill_A2_xm] == ws[28] ? ws[29] : (ws[28] = x[X_backfill_A2_xm], ws[29] = pow(t0, wc[1])));
             const double t2 = D*t1;
             const double t3 = 2.0*V*p[P_zeta_A]*(x[X_backfill_A2_xm] == ws[30] ? ws[31] : (ws[30] = x[X_backfill_A2_xm], ws[31] = sqrt(p[P_m_A]*t1))) + t2;
             R_backfill_A2 = t3;
@@ -1689,7 +1732,7 @@ int won2008_N_L_rhs_memo(double t, const double *restrict x, const double *restr
             xdot[X_bearing_S1_P1_dissipated] = V*p[PD_movable_bearing_F];
         } break;
         case 2: { /* slip_neg */
-            R_bearing_S1_P1 = -p[PD_movable_bearing_F];
+            R_bearing_S1_P1 = wc[7];
             xdot[X_bearing_S1_P1_dissipated] = -V*p[PD_movable_bearing_F];
         } break;
         default: return -1;
@@ -1713,7 +1756,7 @@ int won2008_N_L_rhs_memo(double t, const double *restrict x, const double *restr
             xdot[X_bearing_S2_P2_dissipated] = V*p[PD_movable_bearing_F];
         } break;
         case 2: { /* slip_neg */
-            R_bearing_S2_P2 = -p[PD_movable_bearing_F];
+            R_bearing_S2_P2 = wc[7];
             xdot[X_bearing_S2_P2_dissipated] = -V*p[PD_movable_bearing_F];
         } break;
         default: return -1;
@@ -1737,7 +1780,7 @@ int won2008_N_L_rhs_memo(double t, const double *restrict x, const double *restr
             xdot[X_bearing_S3_A2_dissipated] = V*p[PD_movable_bearing_F];
         } break;
         case 2: { /* slip_neg */
-            R_bearing_S3_A2 = -p[PD_movable_bearing_F];
+            R_bearing_S3_A2 = wc[7];
             xdot[X_bearing_S3_A2_dissipated] = -V*p[PD_movable_bearing_F];
         } break;
         default: return -1;
@@ -1753,7 +1796,7 @@ int won2008_N_L_rhs_memo(double t, const double *restrict x, const double *restr
             xdot[X_joint_A1_P1_dissipated] = 0.0;
         } break;
         case 1: { /* contact */
-            R_joint_A1_P1 = V*p[PD_pounding_C] + p[P_S_imp]*(D - p[P_gap]);
+            R_joint_A1_P1 = V*p[PD_pounding_C] + p[P_S_imp]*(D + wc[8]);
             xdot[X_joint_A1_P1_dissipated] = (V*V)*p[PD_pounding_C];
         } break;
         default: return -1;
@@ -1769,7 +1812,7 @@ int won2008_N_L_rhs_memo(double t, const double *restrict x, const double *restr
             xdot[X_joint_P1_P2_dissipated] = 0.0;
         } break;
         case 1: { /* contact */
-            R_joint_P1_P2 = V*p[PD_pounding_C] + p[P_S_imp]*(D - p[P_gap]);
+            R_joint_P1_P2 = V*p[PD_pounding_C] + p[P_S_imp]*(D + wc[8]);
             xdot[X_joint_P1_P2_dissipated] = (V*V)*p[PD_pounding_C];
         } break;
         default: return -1;
@@ -1785,101 +1828,74 @@ int won2008_N_L_rhs_memo(double t, const double *restrict x, const double *restr
             xdot[X_joint_P2_A2_dissipated] = 0.0;
         } break;
         case 1: { /* contact */
-            R_joint_P2_A2 = V*p[PD_joint_P2_A2_C] + p[P_S_imp]*(D - p[P_gap]);
+            R_joint_P2_A2 = V*p[PD_joint_P2_A2_C] + p[P_S_imp]*(D + wc[8]);
             xdot[X_joint_P2_A2_dissipated] = (V*V)*p[PD_joint_P2_A2_C];
         } break;
         default: return -1;
         }
     }
 
-    /* kinematics */
-    xdot[X_u_S1] = x[X_u_S1_dot];
-    xdot[X_u_A1] = x[X_u_A1_dot];
-    xdot[X_u_S2] = x[X_u_S2_dot];
-    xdot[X_u_P1_cap] = x[X_u_P1_cap_dot];
-    xdot[X_u_P1_ftg] = x[X_u_P1_ftg_dot];
-    xdot[X_th_P1_ftg] = x[X_th_P1_ftg_dot];
-    xdot[X_u_S3] = x[X_u_S3_dot];
-    xdot[X_u_P2_cap] = x[X_u_P2_cap_dot];
-    xdot[X_u_P2_ftg] = x[X_u_P2_ftg_dot];
-    xdot[X_th_P2_ftg] = x[X_th_P2_ftg_dot];
-    xdot[X_u_A2] = x[X_u_A2_dot];
     /* u_S1_dot: velocity of u_S1, its rate [m/s^2] */
-    xdot[X_u_S1_dot] = -p[PD_inv_m_span]*(R_bearing_S1_A1 + R_bearing_S1_P1 + R_joint_A1_P1) - u[U_a_g];
+    xdot[X_u_S1_dot] = wc[9]*(R_bearing_S1_A1 + R_bearing_S1_P1 + R_joint_A1_P1) - u[U_a_g];
     /* u_A1_dot: velocity of u_A1, its rate [m/s^2] */
-    xdot[X_u_A1_dot] = -p[PD_inv_m_A]*(-R_backfill_A1 - R_bearing_S1_A1) - u[U_a_g];
+    xdot[X_u_A1_dot] = wc[10]*(-R_backfill_A1 - R_bearing_S1_A1) - u[U_a_g];
     /* u_S2_dot: velocity of u_S2, its rate [m/s^2] */
-    xdot[X_u_S2_dot] = -p[PD_inv_m_span]*(R_bearing_S2_P1 + R_bearing_S2_P2 - R_joint_A1_P1 + R_joint_P1_P2) - u[U_a_g];
+    xdot[X_u_S2_dot] = wc[9]*(R_bearing_S2_P1 + R_bearing_S2_P2 - R_joint_A1_P1 + R_joint_P1_P2) - u[U_a_g];
     /* u_P1_cap_dot: velocity of u_P1_cap, its rate [m/s^2] */
-    xdot[X_u_P1_cap_dot] = -p[PD_inv_m_cap]*(-R_bearing_S1_P1 - R_bearing_S2_P1 + R_pier_P1) - u[U_a_g];
+    xdot[X_u_P1_cap_dot] = wc[11]*(-R_bearing_S1_P1 - R_bearing_S2_P1 + R_pier_P1) - u[U_a_g];
     /* u_P1_ftg_dot: velocity of u_P1_ftg, its rate [m/s^2] */
-    xdot[X_u_P1_ftg_dot] = -p[PD_inv_m_ftg]*(R_footing_sway_P1 - R_pier_P1) - u[U_a_g];
+    xdot[X_u_P1_ftg_dot] = wc[12]*(R_footing_sway_P1 - R_pier_P1) - u[U_a_g];
     /* th_P1_ftg_dot: velocity of th_P1_ftg, its rate [rad/s^2] */
-    xdot[X_th_P1_ftg_dot] = -p[PD_inv_J_ftg]*(R_footing_rocking_P1 - R_pier_P1*p[P_L_pier]);
+    xdot[X_th_P1_ftg_dot] = wc[13]*(R_footing_rocking_P1 - R_pier_P1*p[P_L_pier]);
     /* u_S3_dot: velocity of u_S3, its rate [m/s^2] */
-    xdot[X_u_S3_dot] = -p[PD_inv_m_span]*(R_bearing_S3_A2 + R_bearing_S3_P2 - R_joint_P1_P2 + R_joint_P2_A2) - u[U_a_g];
+    xdot[X_u_S3_dot] = wc[9]*(R_bearing_S3_A2 + R_bearing_S3_P2 - R_joint_P1_P2 + R_joint_P2_A2) - u[U_a_g];
     /* u_P2_cap_dot: velocity of u_P2_cap, its rate [m/s^2] */
-    xdot[X_u_P2_cap_dot] = -p[PD_inv_m_cap]*(-R_bearing_S2_P2 - R_bearing_S3_P2 + R_pier_P2) - u[U_a_g];
+    xdot[X_u_P2_cap_dot] = wc[11]*(-R_bearing_S2_P2 - R_bearing_S3_P2 + R_pier_P2) - u[U_a_g];
     /* u_P2_ftg_dot: velocity of u_P2_ftg, its rate [m/s^2] */
-    xdot[X_u_P2_ftg_dot] = -p[PD_inv_m_ftg]*(R_footing_sway_P2 - R_pier_P2) - u[U_a_g];
+    xdot[X_u_P2_ftg_dot] = wc[12]*(R_footing_sway_P2 - R_pier_P2) - u[U_a_g];
     /* th_P2_ftg_dot: velocity of th_P2_ftg, its rate [rad/s^2] */
-    xdot[X_th_P2_ftg_dot] = -p[PD_inv_J_ftg]*(R_footing_rocking_P2 - R_pier_P2*p[P_L_pier]);
+    xdot[X_th_P2_ftg_dot] = wc[13]*(R_footing_rocking_P2 - R_pier_P2*p[P_L_pier]);
     /* u_A2_dot: velocity of u_A2, its rate [m/s^2] */
-    xdot[X_u_A2_dot] = -p[PD_inv_m_A]*(R_backfill_A2 - R_bearing_S3_A2 - R_joint_P2_A2) - u[U_a_g];
+    xdot[X_u_A2_dot] = wc[10]*(R_backfill_A2 - R_bearing_S3_A2 - R_joint_P2_A2) - u[U_a_g];
     /* relative input energy [kN m/s] */
     const double e0 = p[P_m_A]*u[U_a_g];
     const double e1 = p[P_m_cap]*u[U_a_g];
     const double e2 = p[P_m_ftg]*u[U_a_g];
     const double e3 = p[P_m_span]*u[U_a_g];
     xdot[X_energy_input] = -e0*x[X_u_A1_dot] - e0*x[X_u_A2_dot] - e1*x[X_u_P1_cap_dot] - e1*x[X_u_P2_cap_dot] - e2*x[X_u_P1_ftg_dot] - e2*x[X_u_P2_ftg_dot] - e3*x[X_u_S1_dot] - e3*x[X_u_S2_dot] - e3*x[X_u_S3_dot];
-    { /* x * 0 is NaN exactly when x is NaN or inf: no branch per state */
+    { /* x * 0 is NaN exactly when x is NaN or inf; the plain sum over the rates that are not affine in the state (c_code.affine_rates: those are finite at a finite state unless they overflow, and the integrator checks the states at every step end): 1 when one of these is not finite, or when their sum is not and any rate is not */
         /* in lanes, not one chain of dependent additions (up to 64 values written out, two lanes).
            The plain sum first: it is finite when every value is (and none so large that the sum
            overflows); only when it is not, the sum of v * 0, NaN exactly when a value is NaN or
            inf, decides */
         double z0 = 0.0, z1 = 0.0, z2 = 0.0, z3 = 0.0;
         int i;
-        z0 += xdot[0];
-        z1 += xdot[1];
-        z0 += xdot[2];
-        z1 += xdot[3];
-        z0 += xdot[4];
-        z1 += xdot[5];
-        z0 += xdot[6];
-        z1 += xdot[7];
-        z0 += xdot[8];
-        z1 += xdot[9];
-        z0 += xdot[10];
-        z1 += xdot[11];
-        z0 += xdot[12];
-        z1 += xdot[13];
-        z0 += xdot[14];
-        z1 += xdot[15];
-        z0 += xdot[16];
-        z1 += xdot[17];
-        z0 += xdot[18];
-        z1 += xdot[19];
-        z0 += xdot[20];
-        z1 += xdot[21];
-        z0 += xdot[22];
-        z1 += xdot[23];
-        z0 += xdot[24];
-        z1 += xdot[25];
-        z0 += xdot[26];
-        z1 += xdot[27];
-        z0 += xdot[28];
-        z1 += xdot[29];
-        z0 += xdot[30];
-        z1 += xdot[31];
-        z0 += xdot[32];
-        z1 += xdot[33];
-        z0 += xdot[34];
-        z1 += xdot[35];
-        z0 += xdot[36];
-        z1 += xdot[37];
-        z0 += xdot[38];
-        z1 += xdot[39];
-        z0 += xdot[40];
+        z0 += xdot[11];
+        z1 += xdot[12];
+        z0 += xdot[13];
+        z1 += xdot[14];
+        z0 += xdot[15];
+        z1 += xdot[16];
+        z0 += xdot[17];
+        z1 += xdot[18];
+        z0 += xdot[19];
+        z1 += xdot[20];
+        z0 += xdot[21];
+        z1 += xdot[26];
+        z0 += xdot[27];
+        z1 += xdot[28];
+        z0 += xdot[29];
+        z1 += xdot[30];
+        z0 += xdot[31];
+        z1 += xdot[32];
+        z0 += xdot[33];
+        z1 += xdot[34];
+        z0 += xdot[35];
+        z1 += xdot[36];
+        z0 += xdot[37];
+        z1 += xdot[38];
+        z0 += xdot[39];
+        z1 += xdot[40];
         z0 += z1 + z2 + z3;
         if (z0 * 0.0 != 0.0) {
             z0 = z1 = z2 = z3 = 0.0;
@@ -1920,35 +1936,69 @@ int won2008_N_L_rhs_dynamic_memo(double t, const double *restrict x, const doubl
     double R_joint_P1_P2 = 0.0;
     double R_joint_P2_A2 = 0.0;
     (void)t; (void)d; (void)u;
+    if (ws[90] != ws[90]) {   /* the parameter-only operands, once per run (ws NaN at its start, p fixed) */
+        ws[91] = -p[P_backfill_exponent];
+        ws[92] = 2.0*p[P_zeta_A];
+        ws[93] = p[PD_backfill_Kref]*p[P_ratio_active];
+        ws[94] = 1.0 - p[P_alpha_pier];
+        ws[95] = p[P_K_pier]*p[P_alpha_pier];
+        ws[96] = -p[P_L_pier];
+        ws[97] = -p[PD_movable_bearing_F];
+        ws[98] = -p[P_gap];
+        ws[99] = -p[PD_inv_m_span];
+        ws[100] = -p[PD_inv_m_A];
+        ws[101] = -p[PD_inv_m_cap];
+        ws[102] = -p[PD_inv_m_ftg];
+        ws[103] = -p[PD_inv_J_ftg];
+        ws[90] = 0.0;
+    }
+    const double *const wc = ws + 90;
+
+    /* kinematics (first: copies of the state, never held across the blocks) */
+    xdot[X_u_S1] = x[X_u_S1_dot];
+    xdot[X_u_A1] = x[X_u_A1_dot];
+    xdot[X_u_S2] = x[X_u_S2_dot];
+    xdot[X_u_P1_cap] = x[X_u_P1_cap_dot];
+    xdot[X_u_P1_ftg] = x[X_u_P1_ftg_dot];
+    xdot[X_th_P1_ftg] = x[X_th_P1_ftg_dot];
+    xdot[X_u_S3] = x[X_u_S3_dot];
+    xdot[X_u_P2_cap] = x[X_u_P2_cap_dot];
+    xdot[X_u_P2_ftg] = x[X_u_P2_ftg_dot];
+    xdot[X_th_P2_ftg] = x[X_th_P2_ftg_dot];
+    xdot[X_u_A2] = x[X_u_A2_dot];
 
     { /* backfill.A1: abutment_siddharthan on Delta = -u_A1 [Delta m, R kN] */
         const double D = -x[X_u_A1];  /* deformation */
         const double V = -x[X_u_A1_dot];  /* deformation rate */
         switch ((int)d[D_backfill_A1]) {
         case 0: { /* inside_passive */
-            const double t0 = p[PD_backfill_Kref]*(x[X_backfill_A1_xm] == ws[0] ? ws[1] : (ws[0] = x[X_backfill_A1_xm], ws[1] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]), -p[P_backfill_exponent])));
-            const double t1 = 2.0*p[P_zeta_A]*(x[X_backfill_A1_xm] == ws[2] ? ws[3] : (ws[2] = x[X_backfill_A1_xm], ws[3] = sqrt(p[P_m_A]*t0)));
+            const int hit0 = x[X_backfill_A1_xm] == ws[0];
+            const double t0 = p[PD_backfill_Kref]*(hit0 ? ws[1] : (ws[0] = x[X_backfill_A1_xm], ws[1] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]), wc[1])));
+            const double t1 = wc[2]*(hit0 ? ws[3] : (ws[2] = x[X_backfill_A1_xm], ws[3] = sqrt(p[P_m_A]*t0)));
             R_backfill_A1 = D*t0 + V*t1;
             xdot[X_backfill_A1_xm] = 0.0;
         } break;
         case 1: { /* inside_active */
-            const double t0 = p[PD_backfill_Kref]*p[P_ratio_active]*(x[X_backfill_A1_xm] == ws[4] ? ws[5] : (ws[4] = x[X_backfill_A1_xm], ws[5] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]), -p[P_backfill_exponent])));
-            const double t1 = 2.0*p[P_zeta_A]*(x[X_backfill_A1_xm] == ws[6] ? ws[7] : (ws[6] = x[X_backfill_A1_xm], ws[7] = sqrt(p[P_m_A]*t0)));
+            const int hit0 = x[X_backfill_A1_xm] == ws[4];
+            const double t0 = wc[3]*(hit0 ? ws[5] : (ws[4] = x[X_backfill_A1_xm], ws[5] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]), wc[1])));
+            const double t1 = wc[2]*(hit0 ? ws[7] : (ws[6] = x[X_backfill_A1_xm], ws[7] = sqrt(p[P_m_A]*t0)));
             R_backfill_A1 = D*t0 + V*t1;
             xdot[X_backfill_A1_xm] = 0.0;
         } break;
         case 2: { /* envelope_passive */
+            const int hit0 = x[X_backfill_A1_xm] == ws[8];
             const double t0 = fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]);
-            const double t1 = p[PD_backfill_Kref]*(x[X_backfill_A1_xm] == ws[8] ? ws[9] : (ws[8] = x[X_backfill_A1_xm], ws[9] = pow(t0, -p[P_backfill_exponent])));
-            const double t2 = 2.0*p[P_zeta_A]*(x[X_backfill_A1_xm] == ws[10] ? ws[11] : (ws[10] = x[X_backfill_A1_xm], ws[11] = sqrt(p[P_m_A]*t1)));
+            const double t1 = p[PD_backfill_Kref]*(hit0 ? ws[9] : (ws[8] = x[X_backfill_A1_xm], ws[9] = pow(t0, wc[1])));
+            const double t2 = wc[2]*(hit0 ? ws[11] : (ws[10] = x[X_backfill_A1_xm], ws[11] = sqrt(p[P_m_A]*t1)));
             R_backfill_A1 = D*t1 + V*t2;
             xdot[X_backfill_A1_xm] = V;
         } break;
         case 3: { /* envelope_active */
+            const int hit0 = x[X_backfill_A1_xm] == ws[12];
             const double t0 = fmin(p[P_backfill_x_cr], x[X_backfill_A1_xm]);
-            const double t1 = p[PD_backfill_Kref]*p[P_ratio_active]*(x[X_backfill_A1_xm] == ws[12] ? ws[13] : (ws[12] = x[X_backfill_A1_xm], ws[13] = pow(t0, -p[P_backfill_exponent])));
+            const double t1 = wc[3]*(hit0 ? ws[13] : (ws[12] = x[X_backfill_A1_xm], ws[13] = pow(t0, wc[1])));
             const double t2 = D*t1;
-            const double t3 = 2.0*V*p[P_zeta_A]*(x[X_backfill_A1_xm] == ws[14] ? ws[15] : (ws[14] = x[X_backfill_A1_xm], ws[15] = sqrt(p[P_m_A]*t1))) + t2;
+            const double t3 = 2.0*V*p[P_zeta_A]*(hit0 ? ws[15] : (ws[14] = x[X_backfill_A1_xm], ws[15] = sqrt(p[P_m_A]*t1))) + t2;
             R_backfill_A1 = t3;
             xdot[X_backfill_A1_xm] = -V;
         } break;
@@ -1957,17 +2007,17 @@ int won2008_N_L_rhs_dynamic_memo(double t, const double *restrict x, const doubl
     }
 
     { /* pier.P1: pier_bilinear on Delta = -L_pier*th_P1_ftg + u_P1_cap - u_P1_ftg [Delta m, R kN] */
-        const double D = -p[P_L_pier]*x[X_th_P1_ftg] + x[X_u_P1_cap] - x[X_u_P1_ftg];  /* deformation */
-        const double V = -p[P_L_pier]*x[X_th_P1_ftg_dot] + x[X_u_P1_cap_dot] - x[X_u_P1_ftg_dot];  /* deformation rate */
+        const double D = wc[6]*x[X_th_P1_ftg] + x[X_u_P1_cap] - x[X_u_P1_ftg];  /* deformation */
+        const double V = wc[6]*x[X_th_P1_ftg_dot] + x[X_u_P1_cap_dot] - x[X_u_P1_ftg_dot];  /* deformation rate */
         switch ((int)d[D_pier_P1]) {
         case 0: { /* elastic */
-            R_pier_P1 = D*p[P_K_pier]*p[P_alpha_pier] + V*p[PD_pier_c] + p[P_K_pier]*x[X_pier_P1_z]*(1.0 - p[P_alpha_pier]);
+            R_pier_P1 = D*p[P_K_pier]*p[P_alpha_pier] + V*p[PD_pier_c] + p[P_K_pier]*x[X_pier_P1_z]*(wc[4]);
             xdot[X_pier_P1_z] = V;
         } break;
         case 1: case 2: { /* yield_pos, yield_neg */
-            const double t0 = p[P_K_pier]*p[P_alpha_pier];
+            const double t0 = wc[5];
             const double t1 = p[P_K_pier]*x[X_pier_P1_z];
-            R_pier_P1 = D*t0 + V*p[PD_pier_c] + t1*(1.0 - p[P_alpha_pier]);
+            R_pier_P1 = D*t0 + V*p[PD_pier_c] + t1*(wc[4]);
             xdot[X_pier_P1_z] = 0.0;
         } break;
         default: return -1;
@@ -1987,17 +2037,17 @@ int won2008_N_L_rhs_dynamic_memo(double t, const double *restrict x, const doubl
     }
 
     { /* pier.P2: pier_bilinear on Delta = -L_pier*th_P2_ftg + u_P2_cap - u_P2_ftg [Delta m, R kN] */
-        const double D = -p[P_L_pier]*x[X_th_P2_ftg] + x[X_u_P2_cap] - x[X_u_P2_ftg];  /* deformation */
-        const double V = -p[P_L_pier]*x[X_th_P2_ftg_dot] + x[X_u_P2_cap_dot] - x[X_u_P2_ftg_dot];  /* deformation rate */
+        const double D = wc[6]*x[X_th_P2_ftg] + x[X_u_P2_cap] - x[X_u_P2_ftg];  /* deformation */
+        const double V = wc[6]*x[X_th_P2_ftg_dot] + x[X_u_P2_cap_dot] - x[X_u_P2_ftg_dot];  /* deformation rate */
         switch ((int)d[D_pier_P2]) {
         case 0: { /* elastic */
-            R_pier_P2 = D*p[P_K_pier]*p[P_alpha_pier] + V*p[PD_pier_c] + p[P_K_pier]*x[X_pier_P2_z]*(1.0 - p[P_alpha_pier]);
+            R_pier_P2 = D*p[P_K_pier]*p[P_alpha_pier] + V*p[PD_pier_c] + p[P_K_pier]*x[X_pier_P2_z]*(wc[4]);
             xdot[X_pier_P2_z] = V;
         } break;
         case 1: case 2: { /* yield_pos, yield_neg */
-            const double t0 = p[P_K_pier]*p[P_alpha_pier];
+            const double t0 = wc[5];
             const double t1 = p[P_K_pier]*x[X_pier_P2_z];
-            R_pier_P2 = D*t0 + V*p[PD_pier_c] + t1*(1.0 - p[P_alpha_pier]);
+            R_pier_P2 = D*t0 + V*p[PD_pier_c] + t1*(wc[4]);
             xdot[X_pier_P2_z] = 0.0;
         } break;
         default: return -1;
@@ -2021,29 +2071,33 @@ int won2008_N_L_rhs_dynamic_memo(double t, const double *restrict x, const doubl
         const double V = x[X_u_A2_dot];  /* deformation rate */
         switch ((int)d[D_backfill_A2]) {
         case 0: { /* inside_passive */
-            const double t0 = p[PD_backfill_Kref]*(x[X_backfill_A2_xm] == ws[16] ? ws[17] : (ws[16] = x[X_backfill_A2_xm], ws[17] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]), -p[P_backfill_exponent])));
-            const double t1 = 2.0*p[P_zeta_A]*(x[X_backfill_A2_xm] == ws[18] ? ws[19] : (ws[18] = x[X_backfill_A2_xm], ws[19] = sqrt(p[P_m_A]*t0)));
+            const int hit0 = x[X_backfill_A2_xm] == ws[16];
+            const double t0 = p[PD_backfill_Kref]*(hit0 ? ws[17] : (ws[16] = x[X_backfill_A2_xm], ws[17] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]), wc[1])));
+            const double t1 = wc[2]*(hit0 ? ws[19] : (ws[18] = x[X_backfill_A2_xm], ws[19] = sqrt(p[P_m_A]*t0)));
             R_backfill_A2 = D*t0 + V*t1;
             xdot[X_backfill_A2_xm] = 0.0;
         } break;
         case 1: { /* inside_active */
-            const double t0 = p[PD_backfill_Kref]*p[P_ratio_active]*(x[X_backfill_A2_xm] == ws[20] ? ws[21] : (ws[20] = x[X_backfill_A2_xm], ws[21] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]), -p[P_backfill_exponent])));
-            const double t1 = 2.0*p[P_zeta_A]*(x[X_backfill_A2_xm] == ws[22] ? ws[23] : (ws[22] = x[X_backfill_A2_xm], ws[23] = sqrt(p[P_m_A]*t0)));
+            const int hit0 = x[X_backfill_A2_xm] == ws[20];
+            const double t0 = wc[3]*(hit0 ? ws[21] : (ws[20] = x[X_backfill_A2_xm], ws[21] = pow(fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]), wc[1])));
+            const double t1 = wc[2]*(hit0 ? ws[23] : (ws[22] = x[X_backfill_A2_xm], ws[23] = sqrt(p[P_m_A]*t0)));
             R_backfill_A2 = D*t0 + V*t1;
             xdot[X_backfill_A2_xm] = 0.0;
         } break;
         case 2: { /* envelope_passive */
+            const int hit0 = x[X_backfill_A2_xm] == ws[24];
             const double t0 = fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]);
-            const double t1 = p[PD_backfill_Kref]*(x[X_backfill_A2_xm] == ws[24] ? ws[25] : (ws[24] = x[X_backfill_A2_xm], ws[25] = pow(t0, -p[P_backfill_exponent])));
-            const double t2 = 2.0*p[P_zeta_A]*(x[X_backfill_A2_xm] == ws[26] ? ws[27] : (ws[26] = x[X_backfill_A2_xm], ws[27] = sqrt(p[P_m_A]*t1)));
+            const double t1 = p[PD_backfill_Kref]*(hit0 ? ws[25] : (ws[24] = x[X_backfill_A2_xm], ws[25] = pow(t0, wc[1])));
+            const double t2 = wc[2]*(hit0 ? ws[27] : (ws[26] = x[X_backfill_A2_xm], ws[27] = sqrt(p[P_m_A]*t1)));
             R_backfill_A2 = D*t1 + V*t2;
             xdot[X_backfill_A2_xm] = V;
         } break;
         case 3: { /* envelope_active */
+            const int hit0 = x[X_backfill_A2_xm] == ws[28];
             const double t0 = fmin(p[P_backfill_x_cr], x[X_backfill_A2_xm]);
-            const double t1 = p[PD_backfill_Kref]*p[P_ratio_active]*(x[X_backfill_A2_xm] == ws[28] ? ws[29] : (ws[28] = x[X_backfill_A2_xm], ws[29] = pow(t0, -p[P_backfill_exponent])));
+            const double t1 = wc[3]*(hit0 ? ws[29] : (ws[28] = x[X_backfill_A2_xm], ws[29] = pow(t0, wc[1])));
             const double t2 = D*t1;
-            const double t3 = 2.0*V*p[P_zeta_A]*(x[X_backfill_A2_xm] == ws[30] ? ws[31] : (ws[30] = x[X_backfill_A2_xm], ws[31] = sqrt(p[P_m_A]*t1))) + t2;
+            const double t3 = 2.0*V*p[P_zeta_A]*(hit0 ? ws[31] : (ws[30] = x[X_backfill_A2_xm], ws[31] = sqrt(p[P_m_A]*t1))) + t2;
             R_backfill_A2 = t3;
             xdot[X_backfill_A2_xm] = -V;
         } break;
@@ -2066,7 +2120,7 @@ int won2008_N_L_rhs_dynamic_memo(double t, const double *restrict x, const doubl
             R_bearing_S1_P1 = p[PD_movable_bearing_F];
         } break;
         case 2: { /* slip_neg */
-            R_bearing_S1_P1 = -p[PD_movable_bearing_F];
+            R_bearing_S1_P1 = wc[7];
         } break;
         default: return -1;
         }
@@ -2087,7 +2141,7 @@ int won2008_N_L_rhs_dynamic_memo(double t, const double *restrict x, const doubl
             R_bearing_S2_P2 = p[PD_movable_bearing_F];
         } break;
         case 2: { /* slip_neg */
-            R_bearing_S2_P2 = -p[PD_movable_bearing_F];
+            R_bearing_S2_P2 = wc[7];
         } break;
         default: return -1;
         }
@@ -2108,7 +2162,7 @@ int won2008_N_L_rhs_dynamic_memo(double t, const double *restrict x, const doubl
             R_bearing_S3_A2 = p[PD_movable_bearing_F];
         } break;
         case 2: { /* slip_neg */
-            R_bearing_S3_A2 = -p[PD_movable_bearing_F];
+            R_bearing_S3_A2 = wc[7];
         } break;
         default: return -1;
         }
@@ -2122,7 +2176,7 @@ int won2008_N_L_rhs_dynamic_memo(double t, const double *restrict x, const doubl
             R_joint_A1_P1 = 0.0;
         } break;
         case 1: { /* contact */
-            R_joint_A1_P1 = V*p[PD_pounding_C] + p[P_S_imp]*(D - p[P_gap]);
+            R_joint_A1_P1 = V*p[PD_pounding_C] + p[P_S_imp]*(D + wc[8]);
         } break;
         default: return -1;
         }
@@ -2136,7 +2190,7 @@ int won2008_N_L_rhs_dynamic_memo(double t, const double *restrict x, const doubl
             R_joint_P1_P2 = 0.0;
         } break;
         case 1: { /* contact */
-            R_joint_P1_P2 = V*p[PD_pounding_C] + p[P_S_imp]*(D - p[P_gap]);
+            R_joint_P1_P2 = V*p[PD_pounding_C] + p[P_S_imp]*(D + wc[8]);
         } break;
         default: return -1;
         }
@@ -2150,95 +2204,53 @@ int won2008_N_L_rhs_dynamic_memo(double t, const double *restrict x, const doubl
             R_joint_P2_A2 = 0.0;
         } break;
         case 1: { /* contact */
-            R_joint_P2_A2 = V*p[PD_joint_P2_A2_C] + p[P_S_imp]*(D - p[P_gap]);
+            R_joint_P2_A2 = V*p[PD_joint_P2_A2_C] + p[P_S_imp]*(D + wc[8]);
         } break;
         default: return -1;
         }
     }
 
-    /* kinematics */
-    xdot[X_u_S1] = x[X_u_S1_dot];
-    xdot[X_u_A1] = x[X_u_A1_dot];
-    xdot[X_u_S2] = x[X_u_S2_dot];
-    xdot[X_u_P1_cap] = x[X_u_P1_cap_dot];
-    xdot[X_u_P1_ftg] = x[X_u_P1_ftg_dot];
-    xdot[X_th_P1_ftg] = x[X_th_P1_ftg_dot];
-    xdot[X_u_S3] = x[X_u_S3_dot];
-    xdot[X_u_P2_cap] = x[X_u_P2_cap_dot];
-    xdot[X_u_P2_ftg] = x[X_u_P2_ftg_dot];
-    xdot[X_th_P2_ftg] = x[X_th_P2_ftg_dot];
-    xdot[X_u_A2] = x[X_u_A2_dot];
     /* u_S1_dot: velocity of u_S1, its rate [m/s^2] */
-    xdot[X_u_S1_dot] = -p[PD_inv_m_span]*(R_bearing_S1_A1 + R_bearing_S1_P1 + R_joint_A1_P1) - u[U_a_g];
+    xdot[X_u_S1_dot] = wc[9]*(R_bearing_S1_A1 + R_bearing_S1_P1 + R_joint_A1_P1) - u[U_a_g];
     /* u_A1_dot: velocity of u_A1, its rate [m/s^2] */
-    xdot[X_u_A1_dot] = -p[PD_inv_m_A]*(-R_backfill_A1 - R_bearing_S1_A1) - u[U_a_g];
+    xdot[X_u_A1_dot] = wc[10]*(-R_backfill_A1 - R_bearing_S1_A1) - u[U_a_g];
     /* u_S2_dot: velocity of u_S2, its rate [m/s^2] */
-    xdot[X_u_S2_dot] = -p[PD_inv_m_span]*(R_bearing_S2_P1 + R_bearing_S2_P2 - R_joint_A1_P1 + R_joint_P1_P2) - u[U_a_g];
+    xdot[X_u_S2_dot] = wc[9]*(R_bearing_S2_P1 + R_bearing_S2_P2 - R_joint_A1_P1 + R_joint_P1_P2) - u[U_a_g];
     /* u_P1_cap_dot: velocity of u_P1_cap, its rate [m/s^2] */
-    xdot[X_u_P1_cap_dot] = -p[PD_inv_m_cap]*(-R_bearing_S1_P1 - R_bearing_S2_P1 + R_pier_P1) - u[U_a_g];
+    xdot[X_u_P1_cap_dot] = wc[11]*(-R_bearing_S1_P1 - R_bearing_S2_P1 + R_pier_P1) - u[U_a_g];
     /* u_P1_ftg_dot: velocity of u_P1_ftg, its rate [m/s^2] */
-    xdot[X_u_P1_ftg_dot] = -p[PD_inv_m_ftg]*(R_footing_sway_P1 - R_pier_P1) - u[U_a_g];
+    xdot[X_u_P1_ftg_dot] = wc[12]*(R_footing_sway_P1 - R_pier_P1) - u[U_a_g];
     /* th_P1_ftg_dot: velocity of th_P1_ftg, its rate [rad/s^2] */
-    xdot[X_th_P1_ftg_dot] = -p[PD_inv_J_ftg]*(R_footing_rocking_P1 - R_pier_P1*p[P_L_pier]);
+    xdot[X_th_P1_ftg_dot] = wc[13]*(R_footing_rocking_P1 - R_pier_P1*p[P_L_pier]);
     /* u_S3_dot: velocity of u_S3, its rate [m/s^2] */
-    xdot[X_u_S3_dot] = -p[PD_inv_m_span]*(R_bearing_S3_A2 + R_bearing_S3_P2 - R_joint_P1_P2 + R_joint_P2_A2) - u[U_a_g];
+    xdot[X_u_S3_dot] = wc[9]*(R_bearing_S3_A2 + R_bearing_S3_P2 - R_joint_P1_P2 + R_joint_P2_A2) - u[U_a_g];
     /* u_P2_cap_dot: velocity of u_P2_cap, its rate [m/s^2] */
-    xdot[X_u_P2_cap_dot] = -p[PD_inv_m_cap]*(-R_bearing_S2_P2 - R_bearing_S3_P2 + R_pier_P2) - u[U_a_g];
+    xdot[X_u_P2_cap_dot] = wc[11]*(-R_bearing_S2_P2 - R_bearing_S3_P2 + R_pier_P2) - u[U_a_g];
     /* u_P2_ftg_dot: velocity of u_P2_ftg, its rate [m/s^2] */
-    xdot[X_u_P2_ftg_dot] = -p[PD_inv_m_ftg]*(R_footing_sway_P2 - R_pier_P2) - u[U_a_g];
+    xdot[X_u_P2_ftg_dot] = wc[12]*(R_footing_sway_P2 - R_pier_P2) - u[U_a_g];
     /* th_P2_ftg_dot: velocity of th_P2_ftg, its rate [rad/s^2] */
-    xdot[X_th_P2_ftg_dot] = -p[PD_inv_J_ftg]*(R_footing_rocking_P2 - R_pier_P2*p[P_L_pier]);
+    xdot[X_th_P2_ftg_dot] = wc[13]*(R_footing_rocking_P2 - R_pier_P2*p[P_L_pier]);
     /* u_A2_dot: velocity of u_A2, its rate [m/s^2] */
-    xdot[X_u_A2_dot] = -p[PD_inv_m_A]*(R_backfill_A2 - R_bearing_S3_A2 - R_joint_P2_A2) - u[U_a_g];
-    /* the energy quadratures are not integrated */
-    xdot[X_backfill_A1_dissipated] = 0.0;
-    xdot[X_pier_P1_dissipated] = 0.0;
-    xdot[X_footing_sway_P1_dissipated] = 0.0;
-    xdot[X_footing_rocking_P1_dissipated] = 0.0;
-    xdot[X_pier_P2_dissipated] = 0.0;
-    xdot[X_footing_sway_P2_dissipated] = 0.0;
-    xdot[X_footing_rocking_P2_dissipated] = 0.0;
-    xdot[X_backfill_A2_dissipated] = 0.0;
-    xdot[X_bearing_S1_P1_dissipated] = 0.0;
-    xdot[X_bearing_S2_P2_dissipated] = 0.0;
-    xdot[X_bearing_S3_A2_dissipated] = 0.0;
-    xdot[X_joint_A1_P1_dissipated] = 0.0;
-    xdot[X_joint_P1_P2_dissipated] = 0.0;
-    xdot[X_joint_P2_A2_dissipated] = 0.0;
-    xdot[X_energy_input] = 0.0;
-    { /* x * 0 is NaN exactly when x is NaN or inf: no branch per state; the energy rates, the last, are 0 */
+    xdot[X_u_A2_dot] = wc[10]*(R_backfill_A2 - R_bearing_S3_A2 - R_joint_P2_A2) - u[U_a_g];
+    /* the rates of the energy quadratures are not written */
+    { /* x * 0 is NaN exactly when x is NaN or inf; the plain sum over the rates that are not affine in the state (c_code.affine_rates: those are finite at a finite state unless they overflow, and the integrator checks the states at every step end): 1 when one of these is not finite, or when their sum is not and any rate is not */
         /* in lanes, not one chain of dependent additions (up to 64 values written out, two lanes).
            The plain sum first: it is finite when every value is (and none so large that the sum
            overflows); only when it is not, the sum of v * 0, NaN exactly when a value is NaN or
            inf, decides */
         double z0 = 0.0, z1 = 0.0, z2 = 0.0, z3 = 0.0;
         int i;
-        z0 += xdot[0];
-        z1 += xdot[1];
-        z0 += xdot[2];
-        z1 += xdot[3];
-        z0 += xdot[4];
-        z1 += xdot[5];
-        z0 += xdot[6];
-        z1 += xdot[7];
-        z0 += xdot[8];
-        z1 += xdot[9];
-        z0 += xdot[10];
-        z1 += xdot[11];
-        z0 += xdot[12];
-        z1 += xdot[13];
-        z0 += xdot[14];
-        z1 += xdot[15];
-        z0 += xdot[16];
-        z1 += xdot[17];
-        z0 += xdot[18];
-        z1 += xdot[19];
-        z0 += xdot[20];
-        z1 += xdot[21];
-        z0 += xdot[22];
-        z1 += xdot[23];
-        z0 += xdot[24];
-        z1 += xdot[25];
+        z0 += xdot[11];
+        z1 += xdot[12];
+        z0 += xdot[13];
+        z1 += xdot[14];
+        z0 += xdot[15];
+        z1 += xdot[16];
+        z0 += xdot[17];
+        z1 += xdot[18];
+        z0 += xdot[19];
+        z1 += xdot[20];
+        z0 += xdot[21];
         z0 += z1 + z2 + z3;
         if (z0 * 0.0 != 0.0) {
             z0 = z1 = z2 = z3 = 0.0;

@@ -204,7 +204,7 @@ const bg_model *won2008_N_L_bg_model(void)
         won2008_N_L_rhs, won2008_N_L_guards, won2008_N_L_jump, won2008_N_L_init_modes, won2008_N_L_outputs,
         won2008_N_L_y_linear, won2008_N_L_x_energy, won2008_N_L_g_linear,
         won2008_N_L_rhs_dynamic,
-        won2008_N_L_rhs_memo, won2008_N_L_rhs_dynamic_memo, won2008_N_L_outputs_memo, 76,
+        won2008_N_L_rhs_memo, won2008_N_L_rhs_dynamic_memo, won2008_N_L_outputs_memo, 104,
         won2008_N_L_outputs_nl_memo};
     return &m;
 }

@@ -13,7 +13,9 @@ from pathlib import Path
 
 import jinja2
 import sympy as sp
+from sympy.core.mul import _keep_coeff
 from sympy.printing.c import C99CodePrinter
+from sympy.printing.precedence import precedence
 
 from ..describe.expr import ExprError, as_expr, number_double
 from ..common import constants, resources
@@ -187,21 +189,72 @@ class MemoPlan:
         return found
 
 
-class MemoPrinter(BGPrinter):
-    """:class:`BGPrinter` with the calls of :meth:`MemoPlan.sites` read from the workspace ws."""
+class ConstPool:
+    """The parameter-only values of one memo variant of the rhs, computed once per run into its
+    workspace (the parameters are fixed through a run, the workspace NaN at its start): slot 0
+    of the block is the flag (NaN: not filled yet), the values follow, read as ``wc[k]`` (the
+    template points ``wc`` at the block). Each value is the C text that the pure function
+    evaluates in place, as one operand (a whole parameter-only node, or the leading factors of
+    a product, which C multiplies first): the same double, so the same rates bit for bit."""
 
-    def __init__(self, sites: dict):
+    def __init__(self, ir: ModelIR):
+        self.tab = ir.symbol_table()
+        self.values: list[str] = []
+
+    def is_param(self, e) -> bool:
+        """True for a parameter-only expression worth a slot: not an atom (a number or one
+        parameter is read as it is), not a condition."""
+        if not isinstance(e, sp.Expr) or e.is_Atom or isinstance(e, sp.Piecewise) or not e.free_symbols:
+            return False
+        return all(self.tab.get(s, (None, 0))[0] == "p" for s in e.free_symbols)
+
+    def slot(self, text: str) -> str:
+        if text not in self.values:
+            self.values.append(text)
+        return f"wc[{self.values.index(text) + 1}]"
+
+
+class MemoPrinter(BGPrinter):
+    """:class:`BGPrinter` with the calls of :meth:`MemoPlan.sites` read from the workspace ws;
+    with a :class:`ConstPool` its parameter-only operands too."""
+
+    def __init__(self, sites: dict, pool: ConstPool | None = None):
         super().__init__({"strict": False})
         self.memo_sites = sites
+        self.pool = pool
+        self.hits: dict[int, str] = {}      # slot -> the shared hit test of its key (_shared_hits)
+
+    def _print_Mul(self, expr, **kw):
+        """A product whose leading printed factors (the sign included: C reads ``-a*b*c`` as
+        ``((-a)*b)*c``) are parameters only: those factors from the pool, the rest as printed."""
+        pool = self.pool
+        if pool is None:
+            return super()._print_Mul(expr, **kw)
+        prec = precedence(expr)
+        c0, e = expr.as_coeff_Mul()
+        sign = "-" if c0 < 0 else ""
+        body = _keep_coeff(-c0, e) if c0 < 0 else expr
+        args = list(body.as_ordered_factors())
+        if any(a.is_commutative and a.is_Pow and a.exp.is_Rational and a.exp.is_negative for a in args):
+            return super()._print_Mul(expr, **kw)        # a quotient: printed as it is
+        k = 0
+        while k < len(args) and (args[k].is_Number or pool.is_param(args[k]) or pool.tab.get(args[k], ("",))[0] == "p"):
+            k += 1
+        if k == len(args) or k + (1 if sign else 0) < 2:
+            return super()._print_Mul(expr, **kw)
+        head = sign + "*".join(PRINTER.parenthesize(a, prec) for a in args[:k])
+        return "*".join([pool.slot(head)] + [self.parenthesize(a, prec) for a in args[k:]])
 
     def _print(self, expr, **kw):
+        if self.pool is not None and self.pool.is_param(expr):
+            return self.pool.slot(PRINTER._print(expr))
         site = self.memo_sites.get(expr) if isinstance(expr, sp.Basic) else None
         if site is None:
             return super()._print(expr, **kw)
         key, k = site
         inner = super()._print(expr, **kw)
         kt = key or "0.0"
-        hit = f"{kt} == ws[{2 * k}]"
+        hit = self.hits.get(k, f"{kt} == ws[{2 * k}]")
         return f"({hit} ? ws[{2 * k + 1}] : (ws[{2 * k}] = {kt}, ws[{2 * k + 1}] = {inner}))"
 
 
@@ -224,14 +277,17 @@ def constant_error(ir: ModelIR, exc: ExprError):
 
 
 def cse_lines(assign: list[tuple[str, sp.Expr]], indent: str, prefix: str = "t", drop: frozenset = frozenset(),
-              memo: MemoPlan | None = None, memo_full: bool = False) -> list[str]:
+              memo: MemoPlan | None = None, memo_full: bool = False, pool: ConstPool | None = None) -> list[str]:
     """C statements for ``target = expr`` assignments after common-subexpression elimination.
     The targets in ``drop`` are left out after the elimination, with the temporaries only they
     use: the other statements are those of the full set, character for character (the rhs
     without the energy rates computes the forces and rates as the full rhs does, bit for bit).
     With ``memo`` the calls it finds are read from the workspace ws (:class:`MemoPlan`); with
     ``memo_full`` its slots are those of the full set (the dropped statements' calls take their
-    slots too), so that the statements kept read the same slots as the full set's."""
+    slots too), so that the statements kept read the same slots as the full set's; with ``pool``
+    (with ``memo`` only: the rhs memo variants, whose slots no other function reads) its
+    parameter-only operands are read from the pool (:class:`ConstPool`), and the call sites of
+    one key share one hit test (:func:`_shared_hits`)."""
     if not assign:
         return []
     exprs = [as_expr(e) for _, e in assign]
@@ -247,13 +303,37 @@ def cse_lines(assign: list[tuple[str, sp.Expr]], indent: str, prefix: str = "t",
                 live.append((sym, val))
                 need |= val.free_symbols
         repl = live[::-1]
-    if sites is not None:
-        pr = MemoPrinter(sites)
+    if memo is None:
+        pr = PRINTER
     else:
-        pr = MemoPrinter(memo.sites(repl, [e for _, e in kept])) if memo is not None else PRINTER
-    lines = [f"{indent}const double {sym} = {c(val, where, pr)};" for sym, val in repl]
+        pr = MemoPrinter(sites if sites is not None else memo.sites(repl, [e for _, e in kept]), pool)
+    lines = []
+    if pool is not None:
+        lines = _shared_hits(pr, [v for _, v in repl] + [e for _, e in kept], indent)
+    lines += [f"{indent}const double {sym} = {c(val, where, pr)};" for sym, val in repl]
     for target, e in kept:
         lines.append(f"{indent}{target} = {c(e, target, pr)};")
+    return lines
+
+
+def _shared_hits(pr: MemoPrinter, exprs: list, indent: str) -> list[str]:
+    """One hit test for the call sites of one key in one set of statements (a case body): the
+    key compared with the key slot of its first site, once, before the statements. Each site
+    still stores the key and its value on a miss, and every site of the body is evaluated at
+    every run of it (no site under a condition: else nothing is shared), so after each run every
+    site holds its value at the key in the first site's slot: the same hits, the same values.
+    Only for the rhs memo variants (no other function reads their slots)."""
+    groups: dict[str, list[int]] = {}
+    for key, k in pr.memo_sites.values():
+        if key:
+            groups.setdefault(key, []).append(k)
+    shared = sorted((key, ks) for key, ks in groups.items() if len(ks) > 1)
+    if not shared or any(as_expr(e).has(sp.Piecewise, sp.And, sp.Or, sp.ITE) for e in exprs):
+        return []
+    lines = []
+    for j, (key, ks) in enumerate(shared):
+        lines.append(f"{indent}const int hit{j} = {key} == ws[{2 * min(ks)}];")
+        pr.hits.update({k: f"hit{j}" for k in ks})
     return lines
 
 
@@ -336,6 +416,24 @@ def guard_linear_flags(ir: ModelIR) -> list[int]:
     return flags
 
 
+def affine_rates(ir: ModelIR) -> set[int]:
+    """The states whose rate is affine in the states with parameter coefficients in every mode:
+    the kinematic copies x' = v and the element states' rates that are (a pier's z' = V or 0,
+    a backfill's xm' = +-V or 0). At a finite state such a rate is finite unless it overflows,
+    which the integrator's checks of the states at every step end find (the memo variants of the
+    rhs check only the other rates)."""
+    tab = ir.symbol_table()
+    rows = {i for i, _ in ir.qdot}
+    for b in ir.blocks:
+        per: dict[int, list] = {}
+        for cs in b.cases:
+            for i, r in cs.rates:
+                per.setdefault(i, []).append(as_expr(r).xreplace({LOCAL_D: b.D, LOCAL_V: b.V}))
+        rows |= {i for i, rs in per.items()
+                 if len(rs) == len(b.cases) and all(linear_in_states(ir, r, tab=tab) for r in rs)}
+    return rows
+
+
 def energy_targets(ir: ModelIR) -> frozenset:
     """The rhs targets ``xdot[X_...]`` of the energy quadrature states (what the dynamic rhs
     leaves out)."""
@@ -353,10 +451,12 @@ def _add_case(cases: list[dict], cs, lines: list[str]) -> None:
         cases.append({"mode": cs.mode, "label": f"case {cs.mode}:", "name": cs.name, "lines": lines})
 
 
-def _block_ctx(ir: ModelIR, b, what: str, dynamic: bool = False, memo: MemoPlan | None = None) -> dict:
+def _block_ctx(ir: ModelIR, b, what: str, dynamic: bool = False, memo: MemoPlan | None = None,
+               pool: ConstPool | None = None) -> dict:
     """what: 'rhs' (forces, state rates, dissipation) or 'out' (forces and energies); with
     ``dynamic`` the rhs block without the rates of the energy states; with ``memo`` the calls
-    of :class:`MemoPlan` read from the workspace."""
+    of :class:`MemoPlan` read from the workspace, with ``pool`` its parameter-only operands
+    (:class:`ConstPool`)."""
     cases = []
     drop = energy_targets(ir) if dynamic else frozenset()
     used = []
@@ -369,8 +469,10 @@ def _block_ctx(ir: ModelIR, b, what: str, dynamic: bool = False, memo: MemoPlan 
             used += [e for t, e in assign if t not in drop]
         else:
             assign.append((str(b.U), cs.energy))
-        lines = cse_lines(assign, "            " if b.mode_index is not None else "        ", drop=drop, memo=memo)
+        lines = cse_lines(assign, "            " if b.mode_index is not None else "        ", drop=drop, memo=memo,
+                          pool=pool)
         _add_case(cases, cs, lines)
+    pr = {} if pool is None else {"printer": MemoPrinter({}, pool)}
     if what == "out":   # outputs report D and V of every element
         pre = [f"        const double D = {c(b.D)};  /* deformation */",
                f"        const double V = {c(b.V)};  /* deformation rate */",
@@ -378,9 +480,9 @@ def _block_ctx(ir: ModelIR, b, what: str, dynamic: bool = False, memo: MemoPlan 
     else:
         pre = []
         if _uses(used, LOCAL_D):
-            pre.append(f"        const double D = {c(b.D)};  /* deformation */")
+            pre.append(f"        const double D = {c(b.D, **pr)};  /* deformation */")
         if _uses(used, LOCAL_V):
-            pre.append(f"        const double V = {c(b.V)};  /* deformation rate */")
+            pre.append(f"        const double V = {c(b.V, **pr)};  /* deformation rate */")
     mode = f"d[{ir.modes[b.mode_index].macro}]" if b.mode_index is not None else None
     return {"comment": b.comment, "pre": pre, "mode": mode, "cases": cases, "R": str(b.R), "U": str(b.U),
             "name": b.name}
@@ -453,6 +555,17 @@ def _init_modes(ir: ModelIR):
         init_modes.append("    }")
 
     return init_modes
+
+
+def _accel_lines(ir: ModelIR, printer: BGPrinter = PRINTER) -> list[str]:
+    """The rhs lines of the accelerations (each with its comment), printed with ``printer``."""
+    acc = []
+    for i, e in ir.accel:
+        st = ir.states[i]
+        rate = escape.c_comment(f"{st.name}: {st.doc}, its rate [{(st.unit + '/s').replace('/s/s', '/s^2')}]")
+        acc.append(f"    /* {rate} */")
+        acc.append(f"    xdot[{st.macro}] = {c(e, st.macro, printer)};")
+    return acc
 
 
 def _output_lines(ir: ModelIR, printer=None) -> tuple[list[str], dict[int, list[str]]]:
@@ -575,12 +688,7 @@ def context(ir: ModelIR) -> dict:
     rhs_blocks = [_block_ctx(ir, b, "rhs") for b in ir.blocks]
     out_blocks = [_block_ctx(ir, b, "out") for b in ir.blocks]
     rhs_tail = [f"    xdot[{ir.states[i].macro}] = x[{ir.states[j].macro}];" for i, j in ir.qdot]
-    acc = []
-    for i, e in ir.accel:
-        st = ir.states[i]
-        rate = escape.c_comment(f"{st.name}: {st.doc}, its rate [{(st.unit + '/s').replace('/s/s', '/s^2')}]")
-        acc.append(f"    /* {rate} */")
-        acc.append(f"    xdot[{st.macro}] = {c(e, st.macro)};")
+    acc = _accel_lines(ir)
     acc_dyn = list(acc)             # the dynamic rhs: no input energy rate
     if ir.ein_index is not None:
         acc.append("    /* relative input energy [kN m/s] */")
@@ -592,13 +700,24 @@ def context(ir: ModelIR) -> dict:
     rhs_dyn_blocks = [dict(_block_ctx(ir, b, "rhs", dynamic=True), post=[]) for b in ir.blocks]
     # the internal memo variants: one plan (slot numbering) each; none when no call qualifies
     plan_full, plan_dyn = MemoPlan(ir), MemoPlan(ir)
-    memo_blocks = [dict(_block_ctx(ir, b, "rhs", memo=plan_full), post=[]) for b in ir.blocks]
-    memo_dyn_blocks = [dict(_block_ctx(ir, b, "rhs", dynamic=True, memo=plan_dyn), post=[]) for b in ir.blocks]
+    pool_full, pool_dyn = ConstPool(ir), ConstPool(ir)
+    memo_blocks = [dict(_block_ctx(ir, b, "rhs", memo=plan_full, pool=pool_full), post=[]) for b in ir.blocks]
+    memo_dyn_blocks = [dict(_block_ctx(ir, b, "rhs", dynamic=True, memo=plan_dyn, pool=pool_dyn), post=[])
+                       for b in ir.blocks]
+    memo_accel = _accel_lines(ir, MemoPrinter({}, pool_full)) + acc[len(acc_dyn):]   # the input energy rate as in rhs
+    memo_dyn_accel = _accel_lines(ir, MemoPrinter({}, pool_dyn))
     plan_out = MemoPlan(ir, start=max(plan_full.nslot, plan_dyn.nslot))
     memo_out_blocks, memo_named = _memo_outputs(ir, plan_out)
+    # the workspace: the call sites' keys and values (rhs, then outputs), then each rhs memo
+    # variant's block of parameter-only operands (ConstPool: a flag, then the values)
     nws = 2 * plan_out.nslot
+    memo_base = nws
+    memo_dyn_base = memo_base + (1 + len(pool_full.values) if pool_full.values else 0)
+    if nws:
+        nws = memo_dyn_base + (1 + len(pool_dyn.values) if pool_dyn.values else 0)
     energy_zero = [f"    xdot[{e.macro}] = 0.0;" for e in ir.states if e.kind == "energy"]
     n_dynamic = sum(1 for e in ir.states if e.kind != "energy")
+    affine = affine_rates(ir)      # the memo variants check the other rates (see model.c.j2)
     if any(e.kind == "energy" for e in ir.states[:n_dynamic]):
         raise AssertionError(f"model '{ir.name}': an energy state before a dynamic one (ir.build puts them last)")
     for blk in rhs_blocks:
@@ -622,6 +741,11 @@ def context(ir: ModelIR) -> dict:
         "rhs_dyn_blocks": rhs_dyn_blocks, "accel_dyn": acc_dyn, "energy_zero": energy_zero, "n_dynamic": n_dynamic,
         "memo_blocks": memo_blocks, "memo_dyn_blocks": memo_dyn_blocks, "memo_out_blocks": memo_out_blocks,
         "memo_named": memo_named,
+        "memo_accel": memo_accel, "memo_dyn_accel": memo_dyn_accel,
+        "memo_consts": pool_full.values, "memo_dyn_consts": pool_dyn.values,
+        "memo_base": memo_base, "memo_dyn_base": memo_dyn_base,
+        "memo_check": [i for i in range(len(ir.states)) if i not in affine],
+        "memo_dyn_check": [i for i in range(n_dynamic) if i not in affine],
         "nws": nws,
         "nl_out": _nl_outputs(ir, max(plan_full.nslot, plan_dyn.nslot), plan_out.nslot),
         "out_blocks": out_blocks, "out_named": out_named,
