@@ -19,6 +19,12 @@
 #else
 #define BG_VEC
 #endif
+/* a small helper of a per-step loop kept in line (the call's spills cost as much as its body) */
+#if defined(__GNUC__)
+#define BG_INLINE static inline __attribute__((always_inline))
+#else
+#define BG_INLINE static inline
+#endif
 
 typedef struct {
     const bg_model *m;
@@ -68,6 +74,13 @@ typedef struct {
     int *lin_urow;                    /* nlin: the distinct row of each tracked linear output */
     double *lpk;                      /* 4 nlu: running max, min, t_max, t_min of the distinct rows (by block) */
     unsigned char *lneed;             /* nlu: rows whose step lin_step solves */
+    /* RK4: linear rows skipped by a bound (lin_skip): per distinct row the drift bound accumulated since its
+       last evaluation, the drift below which its next steps can change no extreme, and whether
+       ly/lyd hold the current step start; the columns any row reads, the step's drift bound per
+       state (nx) and the |coefficients| (beside lin_c) */
+    int lsk_on, lsk_ncol, *lsk_col;
+    double *lsk_acc, *lsk_lim, *lsk_d, *lsk_ca;
+    unsigned char *lsk_stale;
     int nluz, *lin_usup, *lin_uidx;   /* support-displacement coefficients (flag 2): support, output */
     double *lin_uc;
     double *lin_c, *lin_c0;           /* coefficients (output unit per state unit) and offsets */
@@ -152,6 +165,7 @@ static void *zalloc(size_t n, size_t s) { return calloc(n > 0 ? n : 1, s); }
 #define BG_GRAZE_PROBES 40       /* probes th1 2^-i, i = 1..this, of a zero-start guard (find_event) */
 #define BG_HERMITE_BULGE 0.15    /* > 4/27: how far a cubic Hermite leaves its end values, per |m0| + |m1| */
 #define BG_HERMITE_SLACK 1e-12   /* relative room for the rounding of a Hermite's value (a few 1e-16) */
+#define BG_LIN_SKIP_REL 1e-6     /* relative room of lin_skip's bound (rounding: below 1e-9 up to 1e9 steps) */
 
 /* Stop request (Ctrl-C): set by bg_request_stop(), polled once per step. */
 static volatile sig_atomic_t bg_stop_flag = 0;
@@ -908,16 +922,6 @@ static void lin_flush(W *w)
     }
 }
 
-/* The linear outputs at a (re)start (t, x, xdot): the start of the next step's Hermite. */
-static void lin_restart(W *w, double t, const double *x, const double *xdot)
-{
-    int j;
-    if (w->nlin == 0) return;
-    if (w->nluz > 0) input_at(w, t);
-    lin_eval(w, x, xdot, w->ly, w->lyd);
-    for (j = 0; j < w->nlu; ++j) lin_peak(w, j, t, w->ly[j]);
-}
-
 /* DOPRI5: linear row j at its extremum on the step's dense output, a quartic in the step's theta
    (plus, for a row with support displacements, those of the ground at their velocities and
    accelerations), near the Hermite's extremum at theta *s of the part [t, t + h] of the step
@@ -1013,6 +1017,128 @@ static void lin_inside(W *w, int j, double t, double h, double y0, double m0, do
     }
 }
 
+/* The step end of distinct linear row j (w->ly1[j], w->lyd1[j]; its start in w->ly, w->lyd) into
+   its running extremes (end time te): lin_step's tests for one row (lin_skip; lin_step keeps
+   them as its loop over contiguous rows with restrict arrays: calling this from that loop took
+   12 % more instructions in the default DOPRI5 run). Returns 1 when its cubic on the step may hold an extreme
+   inside: not within its end values widened by 4/27 of |m0| + |m1| (the largest |h10|, |h11| of
+   the basis), nor within the hull of its Bezier points y0, y0 + m0/3, y1 - m1/3, y1, with room for
+   the rounding of its evaluation, so its roots could change no peak (skipping them changes no
+   result), nor monotone (the Bernstein coefficients m0, 3 (y1 - y0) - m0 - m1, m1 of its
+   derivative of one sign: an energy quadrature, a constant row), whose extremes are its ends. */
+BG_INLINE int lin_end(W *w, int j, double h, double te)
+{
+    int n = w->nlu;
+    double *restrict pk = w->lpk + j;
+    double a = w->ly[j], b = w->ly1[j], m0 = h * w->lyd[j], m1 = h * w->lyd1[j];
+    double am = fabs(m0) + fabs(m1), sl = BG_HERMITE_SLACK * (fabs(a) + fabs(b) + am);
+    double wide = BG_HERMITE_BULGE * am + sl, ylo = a < b ? a : b, yhi = a < b ? b : a;
+    int up = b > pk[0], dn = b < pk[n];
+    pk[0] = up ? b : pk[0];
+    pk[2 * n] = up ? te : pk[2 * n];
+    pk[n] = dn ? b : pk[n];
+    pk[3 * n] = dn ? te : pk[3 * n];
+    /* the early exit first (issue 26): inside the widened end values (most rows of most steps),
+       the Bezier hull and the monotony are not formed */
+    if ((yhi + wide < pk[0]) & (ylo - wide > pk[n])) return 0;
+    {
+        double p1 = a + m0 * (1.0 / 3.0), p2 = b - m1 * (1.0 / 3.0), qm = 3.0 * (b - a) - m0 - m1;
+        double phi = p1 > p2 ? p1 : p2, plo = p1 > p2 ? p2 : p1;
+        int mono = ((m0 >= 0.0) & (qm >= 0.0) & (m1 >= 0.0)) | ((m0 <= 0.0) & (qm <= 0.0) & (m1 <= 0.0));
+        return 1 - (((phi + sl < pk[0]) & (plo - sl > pk[n])) | mono);
+    }
+}
+
+/* Linear row j at (x, xdot) into *y, *yd: lin_eval's sums for that row alone, in its order (the
+   same values bit for bit), without support displacements (lin_skip: none); *ax the scale of
+   their rounding, |c0| + sum |c| |x|. */
+BG_INLINE void lin_row(const W *w, int j, const double *x, const double *xdot, double *y, double *yd, double *ax)
+{
+    int q;
+    double yv = w->lin_c0[j], ydv = 0.0, s = fabs(yv);
+    for (q = w->lin_ptr[j]; q < w->lin_ptr[j + 1]; ++q) {
+        double c = w->lin_c[q], xv = x[w->lin_col[q]];
+        yv += c * xv;
+        ydv += c * xdot[w->lin_col[q]];
+        s += fabs(c) * fabs(xv);
+    }
+    *y = yv;
+    *yd = ydv;
+    *ax = s;
+}
+
+/* Row j just evaluated at value ys (rounding scale ax) and its extremes updated: the drift bound
+   below which its next steps can change none of them (lin_skip), and that bound's sum restarted.
+   The room between ys and the nearer extreme, less BG_LIN_SKIP_REL of it and of |ys| + ax (the
+   rounding of the later values, of the slack of lin_end and of the sums, all below 1e-9 of
+   these). A row without terms is a constant: lin_end never changes it. */
+BG_INLINE void lin_skip_limit(W *w, int j, double ys, double ax)
+{
+    const double *pk = w->lpk + j;
+    double room = pk[0] - ys, lo = ys - pk[w->nlu];
+    room = lo < room ? lo : room;
+    room = room * (1.0 - BG_LIN_SKIP_REL) - BG_LIN_SKIP_REL * (fabs(ys) + ax);
+    w->lsk_acc[j] = 0.0;
+    w->lsk_lim[j] = w->lin_ptr[j + 1] > w->lin_ptr[j] ? room / (1.0 + BG_LIN_SKIP_REL) : HUGE_VAL;
+}
+
+/* The linear outputs at a (re)start (t, x, xdot): the start of the next step's Hermite (lin_skip:
+   every row current, its bound from there). */
+static void lin_restart(W *w, double t, const double *x, const double *xdot)
+{
+    int j;
+    if (w->nlin == 0) return;
+    if (w->nluz > 0) input_at(w, t);
+    lin_eval(w, x, xdot, w->ly, w->lyd);
+    for (j = 0; j < w->nlu; ++j) lin_peak(w, j, t, w->ly[j]);
+    for (j = 0; j < w->nlu && w->lsk_on; ++j) {
+        double y, yd, ax;
+        lin_row(w, j, x, xdot, &y, &yd, &ax);
+        w->lsk_stale[j] = 0;
+        lin_skip_limit(w, j, w->ly[j], ax);
+    }
+}
+
+/* lin_step of RK4 without support-displacement terms (lsk_on), skipping the rows whose step can
+   change no extreme. Row j's cubic on a step lies within its end values widened by
+   BG_HERMITE_BULGE (|m0| + |m1|), m = h sum c xdot, and its end value moves by sum c dx: from its
+   value at its last evaluation it stays within the sum, over the steps since, of
+   sum |c| (|dx| + BULGE h (|xdot0| + |xdot1|)) (lsk_acc; the inner bracket per state, lsk_d).
+   While that stays below lsk_lim (lin_skip_limit), lin_end's early exit holds at each of those
+   steps and leaves its extremes as they are: the row is not evaluated, the same peaks bit for
+   bit. A non-finite value makes the bound NaN: the row evaluated. A row evaluated after a skipped
+   step reads its start again from (w->x, w->f0), the step's start (lin_eval's bits). The sum
+   grows with the row's own variation (about 1.3 times it), so a row skips until it has travelled
+   about the room it had: after the first seconds most rows skip most steps (reference bridge,
+   7 outputs, dt 2e-5 s: 89 % of the row steps over the record, 65 % over its first 4 s). */
+static void lin_skip(W *w, double t, double h, const double *x1, const double *f1)
+{
+    int j, q, n = w->nlu, nc = w->lsk_ncol;
+    const int *restrict col = w->lsk_col;
+    const int *restrict lc = w->lin_col;
+    const int *restrict ptr = w->lin_ptr;
+    BG_CR x = w->x;
+    BG_CR f0 = w->f0;
+    BG_CR ca = w->lsk_ca;
+    BG_R d = w->lsk_d;
+    double bh = BG_HERMITE_BULGE * h, ax;
+    for (q = 0; q < nc; ++q) {
+        int i = col[q];
+        d[i] = fabs(x1[i] - x[i]) + bh * (fabs(f0[i]) + fabs(f1[i]));
+    }
+    for (j = 0; j < n; ++j) {
+        double e = 0.0;
+        for (q = ptr[j]; q < ptr[j + 1]; ++q) e += ca[q] * d[lc[q]];
+        if ((w->lsk_acc[j] += e) < w->lsk_lim[j]) { w->lsk_stale[j] = 1; continue; }
+        if (w->lsk_stale[j]) { lin_row(w, j, x, f0, &w->ly[j], &w->lyd[j], &ax); w->lsk_stale[j] = 0; }
+        lin_row(w, j, x1, f1, &w->ly1[j], &w->lyd1[j], &ax);
+        if (lin_end(w, j, h, t + h)) lin_inside(w, j, t, h, w->ly[j], h * w->lyd[j], w->ly1[j], h * w->lyd1[j]);
+        lin_skip_limit(w, j, w->ly1[j], ax);
+    }
+    /* a row skipped here finds its buffer stale after the swap: flagged above */
+    { double *sw = w->ly; w->ly = w->ly1; w->ly1 = sw; sw = w->lyd; w->lyd = w->lyd1; w->lyd1 = sw; }
+}
+
 /* Extrema of the linear outputs over [t, t + h]: the cubic Hermite on (y, dy/dt) at both ends
    (the step-end values at (x1, f1)), per distinct row. A row whose cubic cannot leave its running
    extremes is not solved: the cubic lies within its end values widened by 4/27 of |m0| + |m1|
@@ -1020,11 +1146,13 @@ static void lin_inside(W *w, int j, double t, double h, double y0, double m0, do
    y1 - m1/3, y1, with room for the rounding of its evaluation, so its roots could change no peak
    (skipping them changes no result); nor is a monotone one (the Bernstein coefficients m0,
    3 (y1 - y0) - m0 - m1, m1 of its derivative of one sign: an energy quadrature, a constant row),
-   whose extremes are its ends. After the first seconds most rows of most steps end there. */
+   whose extremes are its ends. After the first seconds most rows of most steps end there. RK4
+   without support-displacement terms: lin_skip, the same tests row by row (lin_end). */
 BG_VEC static void lin_step(W *w, double t, double h, const double *x1, const double *f1)
 {
     int j, n = w->nlu;
     if (w->nlin == 0) return;
+    if (w->lsk_on) { lin_skip(w, t, h, x1, f1); return; }
     if (w->nluz > 0) input_at(w, t + h);
     lin_eval(w, x1, f1, w->ly1, w->lyd1);
     {
@@ -1094,7 +1222,14 @@ static int lin_rows(W *w)
     w->lin_ptr = zalloc((size_t)nl + 1, sizeof(int));
     w->lpk = zalloc((size_t)(4 * nl), sizeof(double));
     w->lneed = zalloc((size_t)nl, 1);
-    if (!c0u || !ptr || !col || !c || !pos || !w->lin_urow || !w->lin_ptr || !w->lpk || !w->lneed) {
+    w->lsk_ca = zalloc((size_t)nz, sizeof(double));
+    w->lsk_d = zalloc((size_t)w->nx, sizeof(double));
+    w->lsk_acc = zalloc((size_t)nl, sizeof(double));
+    w->lsk_lim = zalloc((size_t)nl, sizeof(double));
+    w->lsk_stale = zalloc((size_t)nl, 1);
+    w->lsk_col = zalloc((size_t)w->nx, sizeof(int));
+    if (!c0u || !ptr || !col || !c || !pos || !w->lin_urow || !w->lin_ptr || !w->lpk || !w->lneed || !w->lsk_ca || !w->lsk_d ||
+        !w->lsk_acc || !w->lsk_lim || !w->lsk_stale || !w->lsk_col) {
         free(c0u); free(ptr); free(col); free(c); free(pos);
         return -1;
     }
@@ -1127,6 +1262,21 @@ static int lin_rows(W *w)
     for (j = 0; j < w->nlu; ++j) {
         double *pk = w->lpk + j;
         pk[0] = -HUGE_VAL; pk[w->nlu] = HUGE_VAL; pk[2 * w->nlu] = pk[3 * w->nlu] = w->t;
+    }
+    /* lin_skip (RK4 without support-displacement terms): the |coefficients|, the columns the rows
+       read. DOPRI5's steps are 100 times longer: a row skips fewer of them (83 % of the requested
+       rows' steps, 61 % of every output's) and the others cost more (their start read again, the
+       new bound): the default run took 63 M instructions in the linear rows with it, 53 without */
+    w->lsk_on = w->o->method == BG_RK4 && w->nluz == 0;
+    w->lsk_ncol = 0;
+    for (j = 0; j < w->nlu; ++j) {
+        int q;
+        for (q = w->lin_ptr[j]; q < w->lin_ptr[j + 1]; ++q) {
+            int i = w->lin_col[q], seen = 0;
+            w->lsk_ca[q] = fabs(w->lin_c[q]);
+            for (k = 0; k < w->lsk_ncol && !seen; ++k) seen = w->lsk_col[k] == i;
+            if (!seen) w->lsk_col[w->lsk_ncol++] = i;
+        }
     }
     return 0;
 }
@@ -1959,6 +2109,7 @@ static void free_w(W *w)
     free(w->zs); free(w->zs_a); free(w->zs_ga); free(w->zs_b); free(w->zs_gb);
     free(w->pk_lin); free(w->pk_nl); free(w->lin_col); free(w->lin_usup); free(w->lin_uidx); free(w->lin_uc); free(w->lin_idx); free(w->lin_c); free(w->lin_c0); free(w->lin_ptr);
     free(w->lin_urow); free(w->lpk); free(w->lneed);
+    free(w->lsk_ca); free(w->lsk_d); free(w->lsk_acc); free(w->lsk_lim); free(w->lsk_stale); free(w->lsk_col);
     free(w->ly); free(w->lyd); free(w->ly1); free(w->lyd1); free(w->ew); free(w->ectl);
     free(w->gl_off); free(w->gl_cnt); free(w->gl_c0); free(w->gl_idx); free(w->gl_c); free(w->gl_row); free(w->gp);
     free(w->gl_ca); free(w->ga_k); free(w->ga_off); free(w->ga_cnt); free(w->ga_c0a);
