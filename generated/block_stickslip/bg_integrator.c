@@ -1733,6 +1733,43 @@ static void gS_fill(W *w)
     for (k = 0; k < w->ng; ++k) w->gS[k] = gl_value(w, k, w->xS);
 }
 
+/* n_scan 0 (the step end the only sample; RK4's default): find_event's outcome in one pass when
+   the step has nothing for its scan to decide, i.e. no guard that fires at the restart (disarmed,
+   <= 0 at the start and < 0 at the end), none armed and <= 0 at the end, none armed whose middle
+   sample of the last three (the start's) is the lowest (a dip to look for) and no zero-start
+   bracket pending. Then the scan would arm every guard not <= 0 at the end, find no event and keep
+   the start's guards as the earlier sample of the next step (tS = t): written here, the same
+   values. Returns 1 then (999 of 1000 RK4 steps of the reference bridge), else 0 (find_event
+   scans; it sets loc_armed again). Issue 26: find_event's three copies and two passes at every
+   step made the integrator's own loop 1.5 times the cost of this one (RK4, first 4 s of the
+   reference record: 181.5 -> 121.9 M instructions). */
+static int quiet_end(W *w)
+{
+    int k, ng = w->ng, have_pp = (w->tS - w->t) / w->h == (w->tS - w->t) / w->h;
+    const unsigned char *restrict armed = w->armed;
+    unsigned char *restrict la = w->loc_armed;
+    BG_CR g0 = w->g0;
+    BG_CR g1 = w->g1;
+    BG_CR gs = w->gS;
+    if (w->zs_any || w->gS_lazy) return 0;
+    for (k = 0; k < ng; ++k) {
+        double q = g1[k], p = g0[k];
+        if (armed[k]) {
+            if (q <= 0.0) return 0;                                  /* a crossing */
+            if (((p < gs[k]) & (p <= q)) && have_pp) return 0;       /* a dip to look for */
+            la[k] = 1;
+        } else {
+            if ((p <= 0.0) & (q < 0.0)) return 0;                     /* fires at the restart */
+            la[k] = (unsigned char)!(q <= 0.0);
+        }
+    }
+    memcpy(w->gS, w->g0, sizeof(double) * (size_t)ng);
+    w->tS = w->t + 0.0 * w->h;
+    w->cand = w->cand_all;
+    w->ncand = ng;
+    return 1;
+}
+
 /* Scan the attempted step for the earliest guard event.
    Returns 1 with *kk and *th (theta in [0, 1]) when an event occurs, else 0 (-1: halted, see
    halted()); loc_armed receives the armed flags valid at the end of the step. Besides the sign
@@ -1747,6 +1784,7 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
        previous step's last interior sample; at the end gS is the one at this step's */
     double *gprev = w->gA, *gcur = w->gB, *gpp = w->gS;
     int have_pp;
+    if (npts == 1 && ng > 0 && quiet_end(w)) return 0;
     memcpy(w->loc_armed, w->armed, (size_t)ng);
     if (ng == 0) return 0;
     if (quiet_step(w)) {
