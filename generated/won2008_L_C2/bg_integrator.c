@@ -350,13 +350,26 @@ static int stop_run(W *w)
     return fail(w, w->halt, "bg_integrate", w->t, w->x, msg);
 }
 
-/* 1 when every v[i] is finite: v[i] * 0 is 0 for a finite value and NaN otherwise (no branch
-   per element, no overflow); summed in four lanes, not one chain of n dependent additions (any
-   NaN in any lane makes the total NaN, so the order does not matter) */
+/* 1 when every v[i] is finite. The plain sum first (the generated rhs's test): it is finite when
+   every value is, and none so large that the sum overflows (a non-finite value makes it inf or
+   NaN); only when it is not, v[i] * 0, 0 for a finite value and NaN otherwise, decides. Summed in
+   four lanes, not one chain of n dependent additions (the order changes no decision). Issue 26:
+   one addition per value instead of a product and an addition (RK4 at 2e-5 s over the reference
+   record: finite_vec2 198 -> 161 M instructions). */
 BG_VEC static int finite_vec(const double *restrict v, int n)
 {
     int i;
     double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    for (i = 0; i + 4 <= n; i += 4) {
+        s0 += v[i];
+        s1 += v[i + 1];
+        s2 += v[i + 2];
+        s3 += v[i + 3];
+    }
+    for (; i < n; ++i) s0 += v[i];
+    s0 += s1 + s2 + s3;
+    if (s0 * 0.0 == 0.0) return 1;
+    s0 = s1 = s2 = s3 = 0.0;
     for (i = 0; i + 4 <= n; i += 4) {
         s0 += v[i] * 0.0;
         s1 += v[i + 1] * 0.0;
@@ -367,11 +380,22 @@ BG_VEC static int finite_vec(const double *restrict v, int n)
     return s0 + s1 + s2 + s3 == 0.0;
 }
 
-/* finite_vec of a and b (n each) in one pass: a[i] * 0 + b[i] * 0 is NaN when either is not finite */
+/* finite_vec of a and b (n each) in one pass: the plain sum of both first, then, when it is not
+   finite, a[i] * 0 + b[i] * 0, NaN when either is not finite */
 BG_VEC static int finite_vec2(const double *restrict a, const double *restrict b, int n)
 {
     int i;
     double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    for (i = 0; i + 4 <= n; i += 4) {
+        s0 += a[i] + b[i];
+        s1 += a[i + 1] + b[i + 1];
+        s2 += a[i + 2] + b[i + 2];
+        s3 += a[i + 3] + b[i + 3];
+    }
+    for (; i < n; ++i) s0 += a[i] + b[i];
+    s0 += s1 + s2 + s3;
+    if (s0 * 0.0 == 0.0) return 1;
+    s0 = s1 = s2 = s3 = 0.0;
     for (i = 0; i + 4 <= n; i += 4) {
         s0 += a[i] * 0.0 + b[i] * 0.0;
         s1 += a[i + 1] * 0.0 + b[i + 1] * 0.0;
