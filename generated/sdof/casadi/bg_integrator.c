@@ -406,12 +406,19 @@ BG_VEC static int finite_vec2(const double *restrict a, const double *restrict b
     return s0 + s1 + s2 + s3 == 0.0;
 }
 
-static inline int eval_f(W *w, double t, const double *x, double *out)
+/* The rhs at (t, x) with the input w->u as set for t (eval_f; RK4's third stage, at the time of
+   its second) */
+static inline int eval_f_set(W *w, double t, const double *x, double *out)
 {
-    input_at(w, t);
     w->r->rhs_calls++;
     if (w->rhs_ws) return w->rhs_ws(t, x, w->d, w->p, w->u, out, w->ws);
     return w->rhs(t, x, w->d, w->p, w->u, out);
+}
+
+static inline int eval_f(W *w, double t, const double *x, double *out)
+{
+    input_at(w, t);
+    return eval_f_set(w, t, x, out);
 }
 
 /* The outputs at (t, x) in the current modes with the input w->u as set (its memo variant when the
@@ -460,7 +467,7 @@ BG_VEC static int rk4_step(W *w, double h, double *xout_)
     for (i = 0; i < n; ++i) tmp[i] = x[i] + 0.5 * h * k1[i];
     if ((rc = eval_f(w, t + 0.5 * h, tmp, k2)) != 0) return rc;
     for (i = 0; i < n; ++i) tmp[i] = x[i] + 0.5 * h * k2[i];
-    if ((rc = eval_f(w, t + 0.5 * h, tmp, k3)) != 0) return rc;
+    if ((rc = eval_f_set(w, t + 0.5 * h, tmp, k3)) != 0) return rc;     /* the input of k2's time */
     for (i = 0; i < n; ++i) tmp[i] = x[i] + h * k3[i];
     if ((rc = eval_f(w, t + h, tmp, k4)) != 0) return rc;
     for (i = 0; i < n; ++i) xout[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
@@ -2449,7 +2456,7 @@ static int peaks_step(W *w, double h)
    t1): outputs and peaks, the step taken, and the next step size. */
 static int step_accept(W *w, double h, double err, int clipped)
 {
-    int rc, ng = w->ng;
+    int rc;
     if ((rc = sample_outputs(w, w->t + h, 1)) != 0) return rc;
     if ((rc = peaks_step(w, h)) != 0) return rc;
     if (w->o->method == BG_DOPRI5 && w->nnl > 0 && w->dense_ready) {
@@ -2468,8 +2475,9 @@ static int step_accept(W *w, double h, double err, int clipped)
     }
     { double *s = w->f0; w->f0 = w->f1; w->f1 = s; s = w->g0; w->g0 = w->g1; w->g1 = s; }
     /* the armed flags of the step end: find_event's, which already arm every guard positive at the
-       step end (its last sample; a quiet step: every guard armed and positive) */
-    memcpy(w->armed, w->loc_armed, (size_t)ng);
+       step end (its last sample; a quiet step: every guard armed and positive), by swapping the
+       buffers (find_event writes every loc_armed flag before it reads one) */
+    { unsigned char *sa = w->armed; w->armed = w->loc_armed; w->loc_armed = sa; }
     w->r->steps++;
     w->cascade = 0;
     if (w->o->method == BG_RK4) w->ngrid++;
