@@ -136,3 +136,26 @@ def write(tmp_path, name, text):
     p = tmp_path / name
     p.write_text(text)
     return p
+
+
+def build_c_driver(folder: Path, topology: Path, variant: str) -> Path:
+    """The generated standalone driver main_<model> of a topology's variant, emitted into ``folder``
+    and built there with the strictest warnings (-Werror -pedantic): its path. Skips the test
+    without a C compiler."""
+    import shutil
+    import subprocess
+    from generator.build import pipeline
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    _, ir = pipeline.lower(pipeline.load(topology, variant))
+    files, _ = pipeline.emit(ir)
+    for rel, text in files.items():
+        (folder / rel).parent.mkdir(parents=True, exist_ok=True)
+        (folder / rel).write_text(text)
+    P = ir.prefix
+    r = subprocess.run([cc, "-std=c99", "-O1", "-Wall", "-Wextra", "-Werror", "-pedantic", f"main_{P}.c", f"{P}.c",
+                        f"{P}_bind.c", "bg_integrator.c", "-lm", "-o", f"main_{P}"], cwd=folder, capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stderr
+    return folder / f"main_{P}"

@@ -7,7 +7,6 @@ file and the column, (d) one abutment moved slowly across: the deck's static tra
 rotation are the rigid-body equilibrium assembled by hand from the spring stiffnesses."""
 import json
 import math
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -332,27 +331,15 @@ def test_the_generated_driver_matches_the_columns_by_name(tmp_path, record):
     """main_<model> (templates/main.c.j2) of a multi-support plan model: a record's columns by their
     header's names (in another order: the same peaks as the API's run), a record without a header
     refused in one line (exit 2), as simulate does."""
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        pytest.skip("no C compiler")
-    from generator.build import pipeline
+    from conftest import build_c_driver
     top = _multi(tmp_path, SINGLE)
-    _, ir = pipeline.lower(pipeline.load(top, "skew30"))
-    files, _ = pipeline.emit(ir)
-    for rel, text in files.items():
-        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
-        (tmp_path / rel).write_text(text)
-    P = ir.prefix
-    r = subprocess.run([cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", f"main_{P}.c", f"{P}.c",
-                        f"{P}_bind.c", "bg_integrator.c", "-lm", "-o", f"main_{P}"], cwd=tmp_path, capture_output=True,
-                       text=True)
-    assert r.returncode == 0, r.stderr
+    driver = build_c_driver(tmp_path, top, "skew30")
     dt, a1 = _pair(record, 1)
     _, a2 = _pair(record, 2, n=len(a1))
     rec = Record(np.column_stack([a2[:, 1], a1[:, 0], a2[:, 0], a1[:, 1]]), dt, supports=["A2.y", "A1.x", "A2.x", "A1.y"])
     f = tmp_path / "rec.txt"
     write_text(f, rec)
-    out = subprocess.run([str(tmp_path / f"main_{P}"), str(f)], capture_output=True, text=True, timeout=300)
+    out = subprocess.run([str(driver), str(f)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     peaks = {ln.split()[0]: float(ln.split()[1]) for ln in out.stdout.splitlines() if not ln.startswith("#")}
     res = load_model(top, "skew30").simulate(f)
@@ -361,7 +348,7 @@ def test_the_generated_driver_matches_the_columns_by_name(tmp_path, record):
         assert abs(peaks[n] - res.peak(n)["max"]) <= 1e-12 * abs(res.peak(n)["max"]), n
     bare = tmp_path / "bare.txt"
     bare.write_text("".join(" ".join(repr(float(v)) for v in (rec.time[i], *rec.acc[i])) + "\n" for i in range(rec.n)))
-    out = subprocess.run([str(tmp_path / f"main_{P}"), str(bare)], capture_output=True, text=True, timeout=60)
+    out = subprocess.run([str(driver), str(bare)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "needs a header naming each of its 4 acceleration columns" in out.stderr
     assert "# t A1.x A1.y A2.x A2.y" in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
     # red team 6: a corrected header written above an old one ran by the first (v_S1 0.022 m against
@@ -376,13 +363,13 @@ def test_the_generated_driver_matches_the_columns_by_name(tmp_path, record):
     for bad, words, py_words in ((two, "line 2: a second header", "line 2: a second header"),
                                  (nbsp, "line 1: the comment names components but is not a header",
                                   "line 1: header word 2 'A1.x?A2.x' (column 3) is not a column name")):
-        out = subprocess.run([str(tmp_path / f"main_{P}"), str(bad)], capture_output=True, text=True, timeout=60)
+        out = subprocess.run([str(driver), str(bad)], capture_output=True, text=True, timeout=60)
         assert out.returncode == 2 and words in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
         r = _cli("simulate", top, "--variant", "skew30", "--record", bad)
         assert r.returncode == 2 and py_words in r.stderr and "Traceback" not in r.stderr, r.stderr
     same = tmp_path / "same_twice.txt"              # the same header twice is no rival
     same.write_text("# t A2.y A1.x A2.x A1.y\n# t A2.y A1.x A2.x A1.y\n" + "\n".join(body) + "\n")
-    out = subprocess.run([str(tmp_path / f"main_{P}"), str(same)], capture_output=True, text=True, timeout=300)
+    out = subprocess.run([str(driver), str(same)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
 
 

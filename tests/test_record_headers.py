@@ -6,14 +6,12 @@ A pair in the order t, y, x under '# t y x (m/s^2)' (a unit after the names), '#
 skew_single skew30 ran with its components swapped (u_S1 0.0615 m against 0.0870, th_S1 48 % low),
 in Python and in the generated C driver alike. Such a line is now refused in one line naming the
 file and the line, by both readers; the comments that name no component stay comments."""
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from generator.build import pipeline
 from generator.build.model import load_model
 from generator.common.errors import RecordError
 from generator.motions.records import read_record
@@ -68,7 +66,6 @@ def test_comments_that_name_no_component_stay_comments(tmp_path, pair, name):
 def test_the_bare_header_is_matched_by_name_and_the_driver_refuses_the_loose_one(tmp_path, pair):
     """The same data under '# t y x' runs as the pair (x, y) in simulate and in main_<model>; under
     '# t y x (m/s^2)' the driver refuses it (exit 2, one line), as read_record does."""
-    cc = shutil.which("cc") or shutil.which("gcc")
     dt, cols = pair
     good = _write(tmp_path / "good.txt", "# t y x", cols, dt)
     swapped = _write(tmp_path / "swapped.txt", "# t x y", cols, dt)        # the columns taken as they stand
@@ -78,19 +75,9 @@ def test_the_bare_header_is_matched_by_name_and_the_driver_refuses_the_loose_one
     assert abs(right.peak("u_S1")["absmax"] / wrong.peak("u_S1")["absmax"] - 1) > 0.05
     ref = m.simulate(np.ascontiguousarray(cols[:, [1, 0]]), dt)          # the array (x, y), by hand
     assert ref.peak("u_S1")["absmax"] == right.peak("u_S1")["absmax"]
-    if cc is None:
-        pytest.skip("no C compiler")
-    _, ir = pipeline.lower(pipeline.load(SINGLE, "skew30"))
-    files, _ = pipeline.emit(ir)
-    for rel, text in files.items():
-        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
-        (tmp_path / rel).write_text(text)
-    P = ir.prefix
-    r = subprocess.run([cc, "-std=c99", "-O1", "-Wall", "-Wextra", "-Werror", "-pedantic", f"main_{P}.c", f"{P}.c",
-                        f"{P}_bind.c", "bg_integrator.c", "-lm", "-o", f"main_{P}"], cwd=tmp_path, capture_output=True,
-                       text=True)
-    assert r.returncode == 0, r.stderr
-    out = subprocess.run([str(tmp_path / f"main_{P}"), str(good)], capture_output=True, text=True, timeout=300)
+    from conftest import build_c_driver
+    driver = build_c_driver(tmp_path, SINGLE, "skew30")
+    out = subprocess.run([str(driver), str(good)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     peaks = {ln.split()[0]: float(ln.split()[1]) for ln in out.stdout.splitlines() if not ln.startswith("#")}
     # the same integrator on the same columns by name: measured 0 (the driver prints 13 digits)
@@ -98,7 +85,7 @@ def test_the_bare_header_is_matched_by_name_and_the_driver_refuses_the_loose_one
         assert abs(peaks[n] - right.peak(n)["max"]) <= 1e-12 * abs(right.peak(n)["max"]), n
     for name in ("unit", "commas", "nbsp"):
         f = _write(tmp_path / f"{name}.txt", LOOSE[name], cols, dt)
-        out = subprocess.run([str(tmp_path / f"main_{P}"), str(f)], capture_output=True, text=True, timeout=60)
+        out = subprocess.run([str(driver), str(f)], capture_output=True, text=True, timeout=60)
         assert out.returncode == 2 and "names components but is not a header" in out.stderr, (name, out.stderr)
         assert len(out.stderr.strip().splitlines()) == 1 and out.stdout == ""
 
