@@ -159,3 +159,18 @@ def build_c_driver(folder: Path, topology: Path, variant: str) -> Path:
                        text=True)
     assert r.returncode == 0, r.stderr
     return folder / f"main_{P}"
+
+
+@pytest.fixture(autouse=True)
+def _sigint_default_handler():
+    """Every test starts and ends with Python's default SIGINT handler. A CI run hung in
+    test_bounded_runs: its worker had SIGINT ignored when that test began (left so by an earlier
+    test in the same xdist worker), so no run installed the SIGINT watch the test waits for, and a
+    run of 1e8 scan points per step went on for minutes. The tests that need another handler set it
+    themselves."""
+    import signal
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        signal.signal(signal.SIGINT, signal.default_int_handler)

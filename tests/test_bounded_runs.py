@@ -257,14 +257,17 @@ def test_sampled_output_memory_is_estimated_and_refused(osc):
     assert len(r.t) == 1001
 
 
-def _when_running(action):
-    """Call ``action`` from a thread as soon as an integration is inside its SIGINT watch."""
+def _when_running(action, always=False):
+    """Call ``action`` from a thread as soon as an integration is inside its SIGINT watch (with
+    ``always``, after 10 s even when no watch was seen: the action then still ends the run)."""
     from generator import runtime
 
     def go():
-        deadline = time.monotonic() + HANG_TIMEOUT
+        deadline = time.monotonic() + (10.0 if always else HANG_TIMEOUT)
         while not (runtime._WATCHER is not None and runtime._WATCHER.active):
             if time.monotonic() > deadline:
+                if always:
+                    break
                 return                       # never entered: the run completes and the test fails
             time.sleep(0.005)
         time.sleep(0.05)
@@ -402,7 +405,7 @@ def test_a_stop_request_is_honoured_inside_an_expensive_step(pounding):
     The flag is now read at every scan point: measured 0.3 ms from the request (6.0 s before)."""
     from generator.runtime import integrate, request_stop
     asked = []
-    th = _when_running(lambda: (asked.append(time.monotonic()), request_stop(pounding.lib)))
+    th = _when_running(lambda: (asked.append(time.monotonic()), request_stop(pounding.lib)), always=True)
     with pytest.raises(Interrupted) as ei:      # 1e8 scan points: a step takes seconds
         integrate(pounding, 5 * ACC, 0.01, pounding.params(), Options(n_scan=100_000_000))
     done = time.monotonic()
