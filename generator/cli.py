@@ -485,13 +485,18 @@ def _wave_options(a) -> None:
         a.wave_positions, a.wave_positions_from = wave.parse_positions(pos), "--positions"
     else:
         a.wave_positions, a.wave_positions_from = wave.topology_positions(topo, a.variant), str(topo)
+    why = wave.length_problem(a.wave_positions, speed, a.duration, a.dt)
+    if why:
+        raise TopologyError(why, None, "--wave-speed")
 
 
 def _wave_speed(text: str) -> float:
     """An argparse type: an apparent wave speed, m/s, positive (inf: no delay)."""
+    if text.strip().lower() in ("inf", "+inf", "infinity"):
+        return float("inf")
     try:
-        v = float(text)
-    except ValueError:
+        v = parse_float(text)          # a plain ASCII decimal (no '1_000', no hexadecimal)
+    except ExprError:
         v = float("nan")
     if not v > 0:
         raise argparse.ArgumentTypeError(f"an apparent wave speed is a positive number of m/s (inf: no delay), "

@@ -366,6 +366,12 @@ def test_motions_writes_wave_passage_records_that_a_study_runs(tmp_path):
     (["--components", "2", "--wave-speed", "300", "--topology", str(REPO / "examples" / "won2008" / "bridge.toml")],
      "model.plane", "plan model"),
     (["--components", "2", "--wave-speed", "-5", "--positions", "A1=0,A2=30"], "--wave-speed", "positive"),
+    # a delay that no record can hold: 1e11 samples (an internal MemoryError before), 3e303 samples
+    (["--components", "2", "--wave-speed", "1", "--positions", "A1=0,A2=1e9"], "--wave-speed", "1e+11 samples"),
+    (["--components", "2", "--wave-speed", "1e-300", "--positions", "A1=0,A2=30"], "--wave-speed", "a record needs"),
+    # plain ASCII decimals only (Python's float() read '1_000' and '3_0')
+    (["--components", "2", "--wave-speed", "1_000", "--positions", "A1=0,A2=30"], "--wave-speed", "positive"),
+    (["--components", "2", "--wave-speed", "300", "--positions", "A1=0,A2=3_0"], "--positions", "finite"),
 ])
 def test_bad_wave_passage_options_are_refused_in_one_line(tmp_path, extra, key, words):
     out = tmp_path / "o"

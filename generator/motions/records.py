@@ -368,7 +368,7 @@ def _header(m) -> tuple[list[str], bool] | None:
 _LOOSE_SPLIT = re.compile(r"[\s,;]+|[^\x00-\x7f]+")
 """the words of a time-labelled comment that is not a header, for :func:`_not_a_header_but_names`:
 any white space, commas, semicolons and every non-ASCII character split them (the C driver's
-``names_columns`` splits at the same characters, non-ASCII bytes included)."""
+``names_components`` splits at the same characters, non-ASCII bytes included)."""
 _LOOSE_LINE = re.compile(r"[ \t]*#[ \t]*(" + "|".join(re.escape(lb) for lb in TIME_LABELS) + r")((?:[\s,;]|[^\x00-\x7f])[^\n]*)",
                          re.I | re.ASCII)
 """a comment line that starts with a time label and a separator of any kind (white space, comma,
@@ -786,15 +786,27 @@ def rotate_pair(r: Record, angle_deg: float, key: str = "records.incidence_deg")
     bridge's x (the deck axis): ``x' = x cos a - y sin a``, ``y' = x sin a + y cos a``. At 0 the
     pair itself (to the bit); at 90 (-y, x). A record that is not a pair, or an angle that is not
     a finite number, is a RecordError naming ``key``."""
-    if isinstance(angle_deg, bool) or not isinstance(angle_deg, (int, float)) or not math.isfinite(angle_deg):
-        raise RecordError(f"{r._where()}: {key}: an incidence angle is a finite number of degrees, got {angle_deg!r}")
+    _check_angle(r, angle_deg, key)
     if r.acc.ndim != 2 or r.acc.shape[1] != 2:
         raise RecordError(f"{r._where()}: {key}: only a pair of components (x, y) can arrive at an angle; the "
                           f"record has {1 if r.acc.ndim == 1 else r.acc.shape[1]} acceleration column(s)")
-    c, s = cos_sin_deg(angle_deg)
-    x, y = r.acc[:, 0], r.acc[:, 1]
-    acc = np.column_stack([c * x - s * y, s * x + c * y])
+    acc = np.array(r.acc, dtype=float, copy=True)
+    _turn(acc, 0, 1, angle_deg)
     return Record(acc, r.dt, r.t0, r.name, list(r.supports), r.path)
+
+
+def _turn(acc: np.ndarray, ix: int, iy: int, angle_deg: float) -> None:
+    """Columns ix, iy (x, y) of ``acc`` turned in place by the incidence angle (degrees):
+    x' = x cos a - y sin a, y' = x sin a + y cos a (the one formula of rotate_pair and
+    rotate_supports)."""
+    c, s = cos_sin_deg(angle_deg)
+    x, y = acc[:, ix].copy(), acc[:, iy].copy()
+    acc[:, ix], acc[:, iy] = c * x - s * y, s * x + c * y
+
+
+def _check_angle(r: Record, angle_deg, key: str) -> None:
+    if isinstance(angle_deg, bool) or not isinstance(angle_deg, (int, float)) or not math.isfinite(angle_deg):
+        raise RecordError(f"{r._where()}: {key}: an incidence angle is a finite number of degrees, got {angle_deg!r}")
 
 
 def rotate_supports(r: Record, angle_deg: float, key: str = "records.incidence_deg") -> Record:
@@ -804,23 +816,19 @@ def rotate_supports(r: Record, angle_deg: float, key: str = "records.incidence_d
     counter-clockwise from the bridge's x). At 0 the record itself, to the bit. A record whose
     named columns are not the x and y of each of its units (or without names) is a RecordError
     naming ``key``."""
-    if isinstance(angle_deg, bool) or not isinstance(angle_deg, (int, float)) or not math.isfinite(angle_deg):
-        raise RecordError(f"{r._where()}: {key}: an incidence angle is a finite number of degrees, got {angle_deg!r}")
+    _check_angle(r, angle_deg, key)
     sup = [str(s) for s in r.supports]
     ncol = 1 if r.acc.ndim == 1 else r.acc.shape[1]
     if not is_plan_multi(sup) or len(sup) != ncol:
         raise RecordError(f"{r._where()}: {key}: only records whose header names every support's x and y columns "
                           f"('# t A1.x A1.y ...') can arrive at an angle here")
-    c, s = cos_sin_deg(angle_deg)
     acc = np.array(r.acc, dtype=float, copy=True)
     units = list(dict.fromkeys(n.rsplit(".", 1)[0] for n in sup))
     for u in units:
         if f"{u}.x" not in sup or f"{u}.y" not in sup:
             raise RecordError(f"{r._where()}: {key}: support {u} has one component of two; every support's x and "
                               f"y columns are needed to turn its pair")
-        ix, iy = sup.index(f"{u}.x"), sup.index(f"{u}.y")
-        x, y = r.acc[:, ix], r.acc[:, iy]
-        acc[:, ix], acc[:, iy] = c * x - s * y, s * x + c * y
+        _turn(acc, sup.index(f"{u}.x"), sup.index(f"{u}.y"), angle_deg)
     return Record(acc, r.dt, r.t0, r.name, sup, r.path)
 
 

@@ -28,6 +28,8 @@ import numpy as np
 
 from ..common.errors import RecordError, TopologyError
 from ..common.lazy import lazy
+from ..describe.expr import ExprError, parse_float
+from . import simqke
 from .records import PLAN_COMPONENTS, Record
 
 topology = lazy("..describe.topology", __package__)     # sympy: only when positions come from a topology
@@ -42,10 +44,11 @@ def parse_positions(text: str, key: str = "--positions") -> dict[str, float]:
         if not m:
             raise TopologyError(f"expected UNIT=metres, got {part.strip()[:40]!r} (e.g. A1=0,P1=30,A2=60)", None, key)
         name, val = m.group(1), m.group(2)
-        number = re.fullmatch(r"[-+]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][-+]?[0-9]+)?", val)   # ASCII decimals only
-        x = float(val) if number else float("nan")
-        if not math.isfinite(x):
-            raise TopologyError(f"the position of {name} is not a finite number of metres: {val[:20]!r}", None, key)
+        try:
+            x = parse_float(val)            # a plain ASCII decimal, finite (never evaluated)
+        except ExprError:
+            raise TopologyError(f"the position of {name} is not a finite number of metres: {val[:20]!r}", None,
+                                key) from None
         if name in out:
             raise TopologyError(f"unit {name} is given twice", None, key)
         out[name] = x
@@ -92,6 +95,15 @@ def delays(positions: dict[str, float], speed: float) -> dict[str, float]:
     return {u: (0.0 if math.isinf(speed) else (x - x0) / speed) for u, x in positions.items()}
 
 
+def length_problem(positions: dict[str, float], speed: float, duration: float, dt: float) -> str | None:
+    """Why records of ``duration`` s every ``dt`` s, padded by the largest delay of ``positions`` at
+    ``speed``, are too long for a record (:func:`generator.motions.simqke.check_options`), or None.
+    Without it --positions A1=0,A2=1e9 at 1 m/s asked for 1e11 samples (an internal error)."""
+    d = max(delays(positions, speed).values())
+    why = simqke.check_options(duration + d, dt)
+    return f"the largest delay, {d:.6g} s, makes records of {duration + d:.6g} s: {why}" if why else None
+
+
 def delay_column(a: np.ndarray, dt: float, d: float, n_out: int) -> np.ndarray:
     """``a`` (samples every ``dt`` s) delayed by ``d`` s >= 0, ``n_out`` samples: the band-limited
     shift (the DFT of ``a`` zero-padded past ``n_out`` plus its length, times exp(-i w d)), zero at
@@ -119,6 +131,9 @@ def wave_passage(pair: Record, positions: dict[str, float], speed: float, order:
     the pair delayed by the unit's :func:`delays`; length ``n + ceil(max d / dt)`` samples."""
     if pair.acc.ndim != 2 or pair.acc.shape[1] != 2 or (pair.supports and list(pair.supports) != PLAN_COMPONENTS):
         raise RecordError(f"{pair._where()}: wave passage delays a pair (x, y) of a plan model's record")
+    why = length_problem(positions, speed, pair.duration, pair.dt)
+    if why:
+        raise RecordError(f"{pair._where()}: wave passage: {why}")
     d = delays(positions, speed)
     units = list(order or positions)
     n_pad = int(math.ceil(max(d.values()) / pair.dt - 1e-9)) if d else 0
