@@ -761,3 +761,33 @@ def test_energy_balance_counts_the_initial_energy_of_x0(method):
         assert e["initial"] == pytest.approx(k * 0.1**2 / 2, rel=1e-14)             # 19.739 kN m
         assert e["balance_error"] < bound, e
     assert e["input"] > 1000
+
+
+def test_the_states_past_the_integrated_ones_keep_their_initial_values(monkeypatch):
+    """With energy off the energy quadratures (the last states) are not integrated and keep x0's
+    values in the C result (docs/linking.md). The buffer that the previous step's dense output
+    rotates through (x, x1, xprev) started zeroed: on every third kept step they read 0 in
+    x_final (after 105 steps of 103-106, review). The raw C x_final, by the buffers' hook."""
+    from generator.runtime import _Buffers
+    from nets import wall
+    cm = compile_network(wall())
+    seen = {}
+    orig = _Buffers.result
+
+    def hook(self, *a, **k):
+        seen["xf"] = self.xf.copy()
+        return orig(self, *a, **k)
+    monkeypatch.setattr(_Buffers, "result", hook)
+    kinds = [e.kind for e in cm.ir.states]
+    x0 = cm.init_state(cm.params())
+    x0[[i for i, kd in enumerate(kinds) if kd == "energy"]] = 5.0
+    x0[0] = 0.05
+    nl = next(n for n, f in zip(cm.output_names, cm.model_struct.y_linear[:len(cm.output_names)])
+              if not f and not n.startswith("energy"))
+    steps = set()
+    for n in (101, 102, 103, 104):
+        acc = 3.0 * np.sin(np.arange(n) * 0.3)
+        r = cm.simulate(acc, 0.01, Options(), x0=x0, outputs=[nl], energy=False)
+        steps.add(r.stats["steps"] % 3)
+        assert [seen["xf"][i] for i, kd in enumerate(kinds) if kd == "energy"] == [5.0] * kinds.count("energy")
+    assert steps == {0, 1, 2}         # every phase of the rotation is reached

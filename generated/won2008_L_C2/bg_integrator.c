@@ -109,7 +109,7 @@ typedef struct {
     double *ga_c0a;                   /* ... their |c0| */
     double *gp;                       /* 5 ng polynomial coefficients of the current step */
     int gp_ready;                     /* the polynomials of the current step: 1 all set, 0 not all yet, -1 failed */
-    int gp_step, *gp_stamp;           /* the step's number; ng: the step whose polynomial gp holds (lazy: gpoly_need) */
+    unsigned gp_step, *gp_stamp;           /* the step's number; ng: the step whose polynomial gp holds (lazy: gpoly_need) */
     int ncand, *cand, *cand_all;      /* the guards the step's scan reads (find_event): cand[0 .. ncand); cand_all 0 .. ng-1 */
     int *cand_buf;                    /* ng: the candidates of a partly quiet step (quiet_step) */
     int gl_valid;                     /* gl_row holds the rows of the current modes */
@@ -162,6 +162,7 @@ static void *zalloc(size_t n, size_t s) { return calloc(n > 0 ? n : 1, s); }
 #define BG_NEWTON_FD 1e-6        /* theta half-width of the guard rate's central difference */
 #define BG_TINY_POSITIVE 1e-300  /* stands in for a guard value of exactly 0 at the left end */
 #define BG_SIGN_DT 1e-9          /* s: a restart guard that its rate brings back to 0 within this is on its surface */
+#define BG_LOC_UNC_MAX 1e-7      /* s: the largest event-time uncertainty sign_dt widens by (x10) */
 #define BG_SIGN_ULPS 64.0        /* ... and one within this many rounding units of its terms (breakaway()) */
 #define BG_SIGN_FD 1e-6          /* step (in units of the last step) of the guard rate's forward difference */
 #define BG_GRAZE_PROBES 40       /* probes th1 2^-i, i = 1..this, of a zero-start guard (find_event) */
@@ -1789,7 +1790,7 @@ static int quiet_end(W *w)
     BG_CR g0 = w->g0;
     BG_CR g1 = w->g1;
     BG_CR gs = w->gS;
-    if (w->zs_any || w->gS_lazy) return 0;
+    if (w->zs_any) return 0;           /* (gS_lazy is never set here: only a step with interior scan points is lazy) */
     for (k = 0; k < ng; ++k) {
         double q = g1[k], p = g0[k];
         if (armed[k]) {
@@ -1802,7 +1803,7 @@ static int quiet_end(W *w)
         }
     }
     memcpy(w->gS, w->g0, sizeof(double) * (size_t)ng);
-    w->tS = w->t + 0.0 * w->h;
+    w->tS = w->t;
     w->cand = w->cand_all;
     w->ncand = ng;
     return 1;
@@ -1852,6 +1853,7 @@ static int find_event(W *w, int *kk, double *th, double *th_lo_out)
                 for (q = 0; q < nc; ++q) {
                     const double *c;
                     k = cl[q];
+                    /* gpoly_need's test inline (gpoly_rows was checked above, once for the scan point) */
                     if (w->gp_ready != 1 && w->gp_stamp[k] != w->gp_step) gpoly_row(w, k);
                     c = w->gp + 5 * k;
                     gcur[k] = c[0] + thj * (c[1] + thj * (c[2] + thj * (c[3] + thj * c[4])));
@@ -1961,16 +1963,16 @@ static int step_to(W *w, double tau)
 static int refine(W *w, int k, double th, double th_lo, double *tau_out)
 {
     double h = w->h, tau = th * h, lo = th_lo * h, glo = 0.0, hi = h, ghi = 0.0, t_xe, tau_p = NAN, g_p = NAN;
-    int it, rc, maxit = BG_NEWTON_MAXIT, bracketed = 0;
+    double taken = 0.0;            /* the last correction taken (s) */
+    int it, rc, maxit = BG_NEWTON_MAXIT, bracketed = 0, located = 0;
     int widen = lo > 0.0 && w->armed[k] && w->g0[k] > 0.0;
-    w->loc_unc = 0.0;
     if ((rc = step_to(w, tau)) != 0) return rc;
     t_xe = tau;                    /* w->xe holds the step map at t_xe */
     for (it = 0; it < maxit; ++it) {
         double gk, dg, a, b, tnew;
         eval_g(w, w->t + tau, w->xe, w->gi);
         gk = w->gi[k];
-        if (gk == 0.0) break;
+        if (gk == 0.0) { located = 1; break; }
         if (bracketed) {           /* keep g(lo) > 0 >= g(hi) on the step map */
             if (gk > 0.0) { lo = tau; glo = gk; }
             else { hi = tau; ghi = gk; }
@@ -2005,7 +2007,10 @@ static int refine(W *w, int k, double th, double th_lo, double *tau_out)
             glo_read = w->gi[k];
             bracketed = 1;
             if (glo_read > 0.0) { glo = glo_read; hi = tau; ghi = gk; }   /* the root is in (lo, tau] */
-            else { lo = 0.0; glo = w->g0[k]; hi = tau = lo_old; ghi = gk = glo_read; }  /* in (0, lo] */
+            else {                                                          /* in (0, lo] */
+                lo = 0.0; glo = w->g0[k]; hi = tau = lo_old; ghi = gk = glo_read;
+                tau_p = tau; g_p = gk;          /* the step map's latest value, for the next secant */
+            }
             tnew = NAN;
         }
         if (bracketed && !(tnew > lo && tnew < hi)) {
@@ -2013,11 +2018,9 @@ static int refine(W *w, int k, double th, double th_lo, double *tau_out)
             tnew = glo != ghi ? lo + (hi - lo) * glo / (glo - ghi) : 0.5 * (lo + hi);
             if (!(tnew > lo && tnew < hi)) tnew = 0.5 * (lo + hi);
         }
-        /* the correction not taken, should the iterations stop here: the event time's uncertainty */
-        w->loc_unc = fabs(tnew - tau) == fabs(tnew - tau) ? fabs(tnew - tau) : 0.0;
         if (!(tnew > lo && tnew <= h)) break;
         if (fabs(tnew - tau) <= w->o->event_tol) {
-            w->loc_unc = 0.0;
+            located = 1;
             /* located to event_tol; a last correction below the resolution of the time itself
                (2 ulp of t + tau) moves the event state by less than its rate times that: the step
                map at tau is kept (no redo of the step, 6 rhs calls; 3.9 % of a run's instructions) */
@@ -2026,10 +2029,14 @@ static int refine(W *w, int k, double th, double th_lo, double *tau_out)
             }
             break;
         }
+        taken = fabs(tnew - tau);
         tau = tnew;
         if ((rc = step_to(w, tau)) != 0) return rc;
         t_xe = tau;
     }
+    /* not located to event_tol (the iterations ran out, or Newton left the bracket): the event time
+       is uncertain by about the last correction taken, at most BG_LOC_UNC_MAX (sign_dt) */
+    w->loc_unc = located ? 0.0 : (taken < BG_LOC_UNC_MAX ? taken : BG_LOC_UNC_MAX);
     if (t_xe != tau && (rc = step_to(w, tau)) != 0) return rc;
     *tau_out = tau;
     return 0;
@@ -2103,9 +2110,9 @@ static int process_events(W *w, int k0, int *cascade)
 static double sign_dt(const W *w)
 {
     double dt = w->o->event_tol * 10.0 > BG_SIGN_DT ? w->o->event_tol * 10.0 : BG_SIGN_DT;
-    /* an event that refine could not locate to event_tol (its last correction, not taken, was
-       w->loc_unc: a root near a velocity's minimum on an RK4 step map, 8.6 ns after 8 iterations)
-       is uncertain by that: a guard its rate brings back to 0 within 10 times that lies on its
+    /* an event that refine could not locate to event_tol is uncertain by about its last correction
+       taken (w->loc_unc, at most BG_LOC_UNC_MAX: a root near a velocity's minimum on an RK4 step map,
+       4e-7 s after 4 iterations): a guard its rate brings back to 0 within 10 times that lies on its
        surface. Without this a shear key unloaded there with Delta' = -9.6e-7 m/s rising at
        126 m/s^2 (back to 0 in 7.6 ns), yielded again at once, unloaded again: 64 events at one
        instant, and the run stopped (an event cascade; 5 of 16 RK4 runs of skew_single under
@@ -2273,7 +2280,7 @@ static int alloc_w(W *w)
         BG_ALLOC(w->gl_off, ng * BG_MAX_MODES, sizeof(int)); BG_ALLOC(w->gl_cnt, ng * BG_MAX_MODES, sizeof(int));
         BG_ALLOC(w->gl_c0, ng * BG_MAX_MODES, D); BG_ALLOC(w->gl_row, ng, sizeof(int)); BG_ALLOC(w->gp, 5 * ng, D);
         BG_ALLOC(w->dev, nx, D); BG_ALLOC(w->xS, nx, D); BG_ALLOC(w->xN, nx, D);
-        BG_ALLOC(w->gp_stamp, ng, sizeof(int)); BG_ALLOC(w->cand_buf, ng, sizeof(int));
+        BG_ALLOC(w->gp_stamp, ng, sizeof(unsigned)); BG_ALLOC(w->cand_buf, ng, sizeof(int));
         BG_ALLOC(w->ga_k, ng, sizeof(int)); BG_ALLOC(w->ga_off, ng, sizeof(int)); BG_ALLOC(w->ga_cnt, ng, sizeof(int));
         BG_ALLOC(w->ga_c0a, ng, D);
         w->ga_ver = -1;
@@ -2362,7 +2369,8 @@ static int run_setup(W *w, const double *x0, const double *d0)
         }
     }
     memcpy(w->x, x0, sizeof(double) * (size_t)nx);
-    memcpy(w->x1, x0, sizeof(double) * (size_t)nx);   /* the states past nint keep these values */
+    memcpy(w->x1, x0, sizeof(double) * (size_t)nx);   /* the states past nint keep these values, */
+    memcpy(w->xprev, x0, sizeof(double) * (size_t)nx);   /* in every buffer x, x1 and xprev rotate through */
     memcpy(w->xe, x0, sizeof(double) * (size_t)nx);
     w->t = o->t0;
     if (d0) memcpy(w->d, d0, sizeof(double) * (size_t)m->nd);
