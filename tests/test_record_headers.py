@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from generator.build.model import load_model
-from generator.common.errors import RecordError
+from generator.common.errors import RecordError, TopologyError
 from generator.motions.records import read_record
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -80,7 +80,8 @@ def test_the_bare_header_is_matched_by_name_and_the_driver_refuses_the_loose_one
     out = subprocess.run([str(driver), str(good)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     peaks = {ln.split()[0]: float(ln.split()[1]) for ln in out.stdout.splitlines() if not ln.startswith("#")}
-    # the same integrator on the same columns by name: measured 0 (the driver prints 13 digits)
+    # the same integrator on the same columns by name: measured 6.4e-14 (the driver prints %.12e, which
+    # rounds by <= 5e-13)
     for n in ("seat.S1.A2.N", "corner.S1.NE.y"):
         assert abs(peaks[n] - right.peak(n)["max"]) <= 1e-12 * abs(right.peak(n)["max"]), n
     for name in ("unit", "commas", "nbsp"):
@@ -120,3 +121,44 @@ def test_an_at2_file_of_a_pair_is_refused(tmp_path, pair):
     assert not (tmp_path / "p.AT2").exists()
     write_at2(tmp_path / "x.AT2", Record(np.ascontiguousarray(cols[:, 1]), dt))
     np.testing.assert_allclose(read_record(tmp_path / "x.AT2").acc, cols[:, 1], rtol=1e-7, atol=0)   # 8 digits in g
+
+
+# header lines as bytes (white space of every kind, NUL, non-ASCII), over a pair in the order y, x
+AGREE = [b"# t y x", b"# t y x (m/s^2)", b"# t, y, x", b"#t,y,x", b"# t;y;x", b"# t [s] y x", b"# t (y) [x]",
+         b"# t\xc2\xa0y x", b"# t y\xc2\xa0x", b"# t y\x00 x\x00", b"# t\x00y x", b"#\x0bt y x", b"\x0c# t y x",
+         b"# t\x0by x", b"# t\ry x", b"# t y\x1cx", b"# time_s, y, x", b"# t(s) y x", b"# T Y X", b"# Time history",
+         b"# t (s) acc (m/s^2)", b"# t = 0.01 s", b"# t y x z", b"# t A1.y A1.x"]
+
+
+@pytest.fixture(scope="module")
+def driver(tmp_path_factory):
+    from conftest import build_c_driver
+    return build_c_driver(tmp_path_factory.mktemp("driver"), SINGLE, "skew30")
+
+
+def test_the_driver_and_read_record_agree_on_every_header_line(tmp_path, pair, driver):
+    """Review: the two readers split header lines at different characters ('#\\vt y x' a header for
+    the driver and a comment here, read by position: the components swapped; '# t y\\x00 x\\x00' the
+    other way round). Each line over the same data: both refuse, or both run with the same peaks
+    (the driver prints 13 digits)."""
+    dt, cols = pair
+    m = load_model(SINGLE, "skew30")
+    t = dt * np.arange(cols.shape[0])
+    body = "\n".join(" ".join(repr(float(v)) for v in (ti, *row)) for ti, row in zip(t, cols)).encode()
+    differ = []
+    for k, head in enumerate(AGREE):
+        f = tmp_path / f"h{k}.txt"
+        f.write_bytes(head + b"\n" + body + b"\n")
+        try:
+            py = m.simulate(f).peak("seat.S1.A2.N")["max"]
+        except (RecordError, TopologyError):
+            py = None
+        out = subprocess.run([str(driver), str(f)], capture_output=True, text=True, timeout=300, errors="replace")
+        assert out.returncode in (0, 2), (head, out.stderr)
+        c = None
+        if out.returncode == 0:
+            c = {ln.split()[0]: float(ln.split()[1]) for ln in out.stdout.splitlines() if not ln.startswith("#")}
+            c = c["seat.S1.A2.N"]
+        if (py is None) != (c is None) or (py is not None and abs(py - c) > 1e-12 * abs(py)):
+            differ.append((head, py, c, out.stderr.strip()[-120:]))
+    assert not differ, differ

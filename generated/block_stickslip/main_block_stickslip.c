@@ -189,6 +189,13 @@ static int time_label(const char *s, size_t n)
     return 0;
 }
 
+/* a character of a column name (records.py COLUMN_NAME): a letter or '_' first, then also digits, '.', '-' */
+static int name_char(char c, int first)
+{
+    return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || c == '_'
+           || (!first && ((c >= '0' && c <= '9') || c == '.' || c == '-'));
+}
+
 /* the column names of a header line '# t A1 P1 ...' (a time label, then at least one name, every
  * one a column name), as records.py _header_names: the first such comment line of the file */
 static int header_names(const char *s, size_t len, char ***names, int *count)
@@ -210,10 +217,9 @@ static int header_names(const char *s, size_t len, char ***names, int *count)
             char **no;
             size_t c;
             /* a column name (records.py _COLUMN_NAME): else the line is a comment ('# t = 0.01 s') */
-            int ok = (s[p] >= 'A' && s[p] <= 'Z') || (s[p] >= 'a' && s[p] <= 'z') || s[p] == '_';
+            int ok = name_char(s[p], 1);
             for (c = p + 1; ok && c < q; ++c)
-                ok = (s[c] >= 'A' && s[c] <= 'Z') || (s[c] >= 'a' && s[c] <= 'z') || (s[c] >= '0' && s[c] <= '9')
-                     || s[c] == '_' || s[c] == '.' || s[c] == '-';
+                ok = name_char(s[c], 0);
             if (!ok) { while (k > 0) free(out[--k]); free(out); return 0; }
             no = realloc(out, sizeof(char *) * (size_t)(k + 1));
             char *nm = malloc(q - p + 1);
@@ -235,17 +241,12 @@ static int header_names(const char *s, size_t len, char ***names, int *count)
     "position): write the time label and the column names alone, separated by spaces, e.g. '# t x y' (units are " \
     "those of the docs: s, m/s^2)"
 
-/* a separator of a comment's words for names_components: white space, ',', ';' and every
+/* a separator of a comment's words for names_components: white space, ',', ';', NUL and every
  * non-ASCII byte (records.py _LOOSE_SPLIT) */
 static int loose_sep(char c)
 {
-    return c == ' ' || c == '\t' || c == '\v' || c == '\f' || c == '\r' || c == ',' || c == ';' || (unsigned char)c >= 0x80;
-}
-
-static int name_char(char c, int first)
-{
-    return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || c == '_'
-           || (!first && ((c >= '0' && c <= '9') || c == '.' || c == '-'));
+    return c == ' ' || c == '\t' || c == '\v' || c == '\f' || c == '\r' || c == ',' || c == ';' || c == '\0'
+           || (unsigned char)c >= 0x80;
 }
 
 /* 1 when a comment (the text after '#') that is no header starts with a time label and names a
@@ -256,7 +257,7 @@ static int names_components(const char *s, size_t len)
 {
     size_t p = 0, q;
     int first = 1;
-    while (p < len && (s[p] == ' ' || s[p] == '\t')) ++p;
+    while (p < len && is_sep(s[p]) && s[p] != ',') ++p;     /* header_names' leading white space */
     while (p < len) {
         size_t a, b, c;
         q = p;
@@ -266,8 +267,8 @@ static int names_components(const char *s, size_t len)
             first = 0;
         } else {
             a = p; b = q;
-            while (a < b && strchr("()[]{}", s[a])) ++a;
-            while (b > a && strchr("()[]{}", s[b - 1])) --b;
+            while (a < b && s[a] && strchr("()[]{}", s[a])) ++a;        /* (NUL is a separator, no bracket) */
+            while (b > a && s[b - 1] && strchr("()[]{}", s[b - 1])) --b;
             if (b - a == 1 && (s[a] == 'x' || s[a] == 'y')) return 1;
             if (b - a >= 3 && s[b - 2] == '.' && (s[b - 1] == 'x' || s[b - 1] == 'y') && name_char(s[a], 1)) {
                 int ok = 1;

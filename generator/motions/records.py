@@ -342,8 +342,11 @@ TIME_LABELS = ("t", "time", "t(s)", "time(s)", "t[s]", "time[s]", "t_s", "time_s
 twin read the same ones: emit.c_code.driver_constants, emit.opensees.render)."""
 COLUMN_NAME = r"[A-Za-z_][A-Za-z0-9_.\-]*"
 """A column name of a header line (the C driver's header_names tests the same characters)."""
-_NAMES_LINE = re.compile(r"[ \t]*#[ \t]*(" + "|".join(re.escape(lb) for lb in TIME_LABELS) + r")[ \t]+([^\n]*)",
-                        re.I | re.ASCII)     # ASCII case folding, as the C driver: 'tıme' is no 'time'
+_HSPACE = r"[ \t\v\f\r]"
+"""the white space of a header line around '#' and between its words (the C driver's is_sep without
+',', and header_names' split; review: '#\vt y x' was a header for the driver and a comment here)"""
+_NAMES_LINE = re.compile(_HSPACE + r"*#" + _HSPACE + r"*(" + "|".join(re.escape(lb) for lb in TIME_LABELS) + r")"
+                         + _HSPACE + r"+([^\n]*)", re.I | re.ASCII)     # ASCII case folding, as the C driver: 'tıme' is no 'time'
 
 
 
@@ -365,12 +368,12 @@ def _header(m) -> tuple[list[str], bool] | None:
     return names, m.group(1).lower() == "t"
 
 
-_LOOSE_SPLIT = re.compile(r"[\s,;]+|[^\x00-\x7f]+")
+_LOOSE_SPLIT = re.compile(r"[\s,;\x00]+|[^\x00-\x7f]+", re.ASCII)
 """the words of a time-labelled comment that is not a header, for :func:`_not_a_header_but_names`:
-any white space, commas, semicolons and every non-ASCII character split them (the C driver's
+any ASCII white space, commas, semicolons, NUL and every non-ASCII character split them (the C driver's
 ``names_components`` splits at the same characters, non-ASCII bytes included)."""
-_LOOSE_LINE = re.compile(r"[ \t]*#[ \t]*(" + "|".join(re.escape(lb) for lb in TIME_LABELS) + r")((?:[\s,;]|[^\x00-\x7f])[^\n]*)",
-                         re.I | re.ASCII)
+_LOOSE_LINE = re.compile(_HSPACE + r"*#" + _HSPACE + r"*(" + "|".join(re.escape(lb) for lb in TIME_LABELS)
+                         + r")((?:[\s,;\x00]|[^\x00-\x7f])[^\n]*)", re.I | re.ASCII)
 """a comment line that starts with a time label and a separator of any kind (white space, comma,
 semicolon, a non-ASCII character): the lines :func:`_not_a_header_but_names` looks at."""
 _COMPONENT_WORD = re.compile(r"[xy]|[A-Za-z_][A-Za-z0-9_.\-]*\.[xy]", re.ASCII)
