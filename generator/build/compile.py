@@ -46,7 +46,10 @@ from ..common.errors import BuildError
 from ..common.io import make_locked_tempdir, remove_abandoned
 
 #: every object is compiled with these and an optimisation level (:func:`source_flags`)
-OBJECT_FLAGS = ("-std=c99", "-fPIC", "-fno-fast-math")
+OBJECT_FLAGS = ("-std=c99", "-fPIC", "-fno-fast-math", "-ffp-contract=off")
+# -ffp-contract=off: no a*b + c fused into one rounding (GCC in ISO C mode does not, clang and GCC's
+# GNU modes do where FMA is native, e.g. aarch64): the memo rhs and the pure one, and every build of
+# a model, give the same bits (review)
 LINK_FLAGS = ("-shared",)
 FLAGS = ("-O2", *OBJECT_FLAGS, *LINK_FLAGS)     # one-call builds (benchmarks)
 # gcc's -O2 grows superlinearly on the giant functions of large generated bodies, for no run

@@ -200,6 +200,7 @@ class ConstPool:
     def __init__(self, ir: ModelIR):
         self.tab = ir.symbol_table()
         self.values: list[str] = []
+        self._slot: dict[str, int] = {}     # text -> its index in values (one lookup, not a list scan)
 
     def is_param(self, e) -> bool:
         """True for a parameter-only expression worth a slot: not an atom (a number or one
@@ -209,9 +210,11 @@ class ConstPool:
         return all(self.tab.get(s, (None, 0))[0] == "p" for s in e.free_symbols)
 
     def slot(self, text: str) -> str:
-        if text not in self.values:
+        i = self._slot.get(text)
+        if i is None:
+            i = self._slot[text] = len(self.values)
             self.values.append(text)
-        return f"wc[{self.values.index(text) + 1}]"
+        return f"wc[{i + 1}]"
 
 
 class MemoPrinter(BGPrinter):

@@ -73,12 +73,10 @@ _dp, _ip = abi.double_ptr, abi.int_ptr
 
 
 def all_finite(a: np.ndarray) -> bool:
-    """Whether every value of the contiguous float array ``a`` is finite: the sum of the squares
-    (a dot product) is finite (a NaN or an infinity makes a square NaN or infinite, and squares
-    cannot cancel), else, as finite squares can overflow, the elementwise test (the dot product
-    costs 7-11k instructions against 22k for np.all(np.isfinite(a)) on the short arrays of a call)."""
-    v = a.reshape(-1)
-    return math.isfinite(np.dot(v, v)) or bool(np.isfinite(v).all())
+    """Whether every value of the contiguous float array ``a`` is finite (np.isfinite(...).all():
+    2.8 us on a call's short arrays; the sum of squares by np.dot saved 1.3 us but warned of an
+    overflow for finite values above 1.3e154, an exception under -W error; review)."""
+    return bool(np.isfinite(a.reshape(-1)).all())
 
 
 def bind_integrator(lib: C.CDLL):
