@@ -571,15 +571,15 @@ def test_six_span_with_restrainers_and_elastomeric_bearings(record):
     b = cm.simulate(rec.acc, rec.dt, Options(method="rk4", dt=1e-4))
     assert a.events == b.events
     assert a.events.get("restrainer.A1-P1.yield", 0) > 0 and a.events.get("restrainer.A1-P1.unload", 0) > 0
-    assert a.energy()["balance_error"] < 2e-6          # measured 1.9e-7 (rtol 1e-7)
+    assert a.energy()["balance_error"] < 5e-7          # measured 5.1e-8 (rtol 1e-7; energy out of the error norm)
     assert b.energy()["balance_error"] < 5e-10         # measured 4.2e-11
     for r in (a, b):
         # a cable never pushes but for the rounding of k (Delta - s): k eps |Delta| = 1.7e-13 kN per
         # rounding unit; measured min -1.4e-12 (DOPRI5), -2.8e-12 kN (RK4) since the unload sets s
         # from the envelope (-1.7e-13 before), of a peak 1213 kN
         assert r.peak("restrainer.A1-P1.force")["min"] >= -3e-11
-    for n in ("unit.P1", "unit.P3", "joint.P2-P3", "restrainer.A1-P1.force"):   # measured <= 1.8e-6
-        assert a.peak(n)["absmax"] == pytest.approx(b.peak(n)["absmax"], rel=2e-5), n
+    for n in ("unit.P1", "unit.P3", "joint.P2-P3", "restrainer.A1-P1.force"):   # measured <= 6.4e-8
+        assert a.peak(n)["absmax"] == pytest.approx(b.peak(n)["absmax"], rel=1e-6), n
 
 
 # --- issue 21 item 11: a switch between branches that coincide is no event ---------------------

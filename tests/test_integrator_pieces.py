@@ -53,7 +53,7 @@ def test_the_first_dopri5_step_is_hairers_initial_step(osc):
     cm, p, x0 = osc
     d, u = np.zeros(0), np.zeros(1)       # no modes; the ground at rest
     for rtol in (1e-4, 1e-6, 1e-8):
-        weighted = [not cm.model_struct.x_energy[i] for i in range(cm.dims["nx"])]
+        weighted = [s.kind != "energy" for s in cm.ir.states]     # from the IR, not the C table under test
         h0 = hinit(lambda t, x: cm.rhs(t, x, d, p, u), x0, 0.0, rtol, 1e-2 * rtol, weighted)
         t1 = t_after(cm, x0, Options(method="dopri5", rtol=rtol, atol=1e-2 * rtol, max_steps=1))
         # the first step is accepted (t moved) and is h0, to the message's 9 digits (<= 2.2e-9)

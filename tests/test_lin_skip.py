@@ -26,21 +26,39 @@ def resonance(T=1.0, dt=1e-3, dur=12.0):
     return 0.5 * np.sin(2 * math.pi * t / T) * np.minimum(1.0, t / 4.0)
 
 
-@pytest.mark.parametrize("opts", [Options(method="rk4", dt=1e-3, out_dt=1e-3),
-                                  Options(method="dopri5", rtol=1e-8, atol=1e-10, out_dt=1e-3)])
-def test_every_step_end_lies_inside_the_skipped_rows_extremes(osc, opts):
+def _hermite_extremes(y0, y1, m0, m1):
+    """The values of the cubic Hermite through (y0, m0), (y1, m1) (m the slope in theta) at the roots
+    of its derivative inside (0, 1): the oracle, written here apart from the integrator's lin_inside."""
+    a, b, c = 6 * (y0 - y1) + 3 * (m0 + m1), 6 * (y1 - y0) - 4 * m0 - 2 * m1, m0
+    roots = []
+    if a != 0.0:
+        disc = b * b - 4 * a * c
+        if disc >= 0.0:
+            roots = [(-b + math.sqrt(disc)) / (2 * a), (-b - math.sqrt(disc)) / (2 * a)]
+    elif b != 0.0:
+        roots = [-c / b]
+    out = []
+    for s in roots:
+        if 0.0 < s < 1.0:
+            out.append((2 * s**3 - 3 * s**2 + 1) * y0 + (s**3 - 2 * s**2 + s) * m0 + (3 * s**2 - 2 * s**3) * y1
+                       + (s**3 - s**2) * m1)
+    return out
+
+
+def test_the_skipped_rows_extremes_are_those_of_every_step(osc):
+    """RK4 (lin_skip is RK4's): the extremes of 'disp' are the largest and smallest of the cubic
+    Hermite of every step, (y, dy/dt) at its ends, computed here from the sampled step ends
+    (out_dt = dt: each sample a step end; dy/dt = the damping force / c) -- a row skipped where its
+    step held a new extreme would read less. Measured 0 (max) and 1.1e-16 (min) of the amplitude."""
     acc = resonance()
-    r = osc.simulate(acc, 1e-3, opts, sample=["disp"])
-    y = r.series("disp")
+    c = osc.defaults()["c"]
+    r = osc.simulate(acc, 1e-3, Options(method="rk4", dt=1e-3, out_dt=1e-3), sample=["disp", "support.damping"])
+    y, v, t = r.series("disp"), r.series("support.damping") / c, r.t
+    ext = list(y)
+    for i in range(len(y) - 1):
+        h = t[i + 1] - t[i]
+        ext += _hermite_extremes(y[i], y[i + 1], h * v[i], h * v[i + 1])
     pk = r.peak("disp")
     scale = float(np.max(np.abs(y)))
-    # the samples are at every 1 ms: each is a step end (RK4) or on the step's interpolant (DOPRI5),
-    # and the extremes enclose them: a skipped row that passed its extreme would read below
-    assert pk["max"] >= y.max() - 1e-15 * scale and pk["min"] <= y.min() + 1e-15 * scale
-    # and exceed them by no more than the curvature between samples: a sine's crest within half a
-    # sample of one lies (omega dt)^2 / 8 = 4.9e-6 of its amplitude above it (measured 3.0e-6 at the
-    # max, 3.5e-6 at the min, RK4 and DOPRI5 alike)
-    assert pk["max"] - y.max() < 1e-5 * scale and y.min() - pk["min"] < 1e-5 * scale
-    # the times of the extremes are those of the samples there, within half a sample interval
-    # (measured 0.39 and 0.42 ms)
-    assert abs(pk["t_max"] - r.t[np.argmax(y)]) <= 5e-4 and abs(pk["t_min"] - r.t[np.argmin(y)]) <= 5e-4
+    assert abs(pk["max"] - max(ext)) <= 2e-15 * scale and abs(pk["min"] - min(ext)) <= 2e-15 * scale
+    assert max(ext) > y.max() and min(ext) < y.min()        # the crests lie between samples

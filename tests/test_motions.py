@@ -309,3 +309,10 @@ def test_a_record_that_ends_on_its_plateau_says_so():
     assert ratios[10.0] > 0.5 and ratios[20.0] < 0.2, ratios
     assert "ends on the compound envelope's plateau" in simqke.plateau_note(simqke.SimqkeOptions(duration=10.0))
     assert simqke.plateau_note(simqke.SimqkeOptions(duration=20.0)) is None
+
+
+def test_motions_prints_the_plateau_note(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "generator", "motions", "--pga", "0.3", "--count", "1", "--duration",
+                        "10", "--no-plot", "-o", str(tmp_path / "m")], capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    assert "note: a 10 s record ends on the compound envelope's plateau (t_level 12 s)" in r.stderr, r.stderr

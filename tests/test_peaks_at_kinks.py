@@ -88,11 +88,11 @@ REAL = Path(__file__).resolve().parents[1] / "examples" / "records_real"
 ])
 def test_peaks_at_the_ends_of_a_mode_segment_and_of_linear_outputs(won, variant, record, pga, duration, rtol, name,
                                                                    side, before):
-    """Red team: three peaks read 7.3e-5, 1.1e-5 and 8.6e-5 of their value away from a tight run
-    (the values in `before`): an extremum inside the first or the last sample interval of a mode
+    """Red team: three peaks read 7.3e-5, 1.1e-5 and 1.0e-4 of their value away from a tight run
+    (the values in `before`, for the record; not asserted: they test no current code): an extremum inside the first or the last sample interval of a mode
     segment, which the middle-sample test cannot see, and a linear output's extremum taken on the
     cubic Hermite of (y, dy/dt). Now each is within 1e-6 of rtol 1e-11 (measured 9.7e-8, 5.7e-8,
-    4.5e-8)."""
+    5.3e-8)."""
     from generator.motions.records import read_record
     cm = won(variant)
     rec = read_record(REAL / record).scaled_to_pga(pga)
@@ -100,7 +100,6 @@ def test_peaks_at_the_ends_of_a_mode_segment_and_of_linear_outputs(won, variant,
     ref = cm.simulate(rec, duration=duration, rtol=1e-11)
     got, tight = r.peak(name)[side], ref.peak(name)[side]
     assert abs(got - tight) < 1e-6 * abs(tight), (got, tight)
-    assert abs(before - tight) > 1e-5 * abs(tight)          # what the old code reported was off
 
 
 def test_sampled_friction_forces_stay_at_mu_n_up_to_an_event(won):

@@ -419,9 +419,9 @@ def test_a_straight_plan_bridge_needs_no_skew_key(tmp_path):
 @pytest.mark.parametrize("al, ar", [(-30.0, 30.0), (0.0, 60.0), (30.0, 30.0)])
 def test_the_default_rotary_inertia_of_a_deck_with_unequal_end_skews(tmp_path, al, ar):
     """The deck's J about its centreline midpoint, from `inspect --format json`, against the
-    quadrature of r^2 over the quadrilateral (independent): the mean skew used before gave 87 and
-    91 m x m where the deck has 91 and 105 (-4.4 %, -13 %; red team 8). Measured 8.8e-10 (the
-    quadrature's own error)."""
+    integral of r^2 over the quadrilateral (independent; the integrand is cubic in y, so Simpson's
+    rule on three points is exact): the mean skew used before gave 87 and 91 m x m where the deck has
+    91 and 105 (-4.4 %, -13 %; red team 8). Measured 0, 2.2e-16 and 0."""
     import json
     text = SINGLE.read_text().replace('skew_deg = "skew"', f"skew_deg = {{ A1 = {al}, A2 = {ar} }}")
     assert text != SINGLE.read_text()
@@ -433,7 +433,8 @@ def test_the_default_rotary_inertia_of_a_deck_with_unequal_end_skews(tmp_path, a
     i = d["dofs"].index("th_S1")
     L, W, m = 30.0, 12.0, 510.0                    # examples/skew_single: L_span, W_deck, m_span
     ta, tb = math.tan(math.radians(al)), math.tan(math.radians(ar))
-    y = np.linspace(-W / 2, W / 2, 20001)
+    y = np.array([-W / 2, 0.0, W / 2])
     xa, xb = -L / 2 - y * ta, L / 2 - y * tb        # the end lines (plan.corner_x)
-    J = m * np.trapezoid((xb ** 3 - xa ** 3) / 3 + y ** 2 * (xb - xa), y) / (L * W)
-    assert d["M"][i][i] == pytest.approx(J, rel=1e-8)
+    f = (xb ** 3 - xa ** 3) / 3 + y ** 2 * (xb - xa)   # the integral of x^2 + y^2 over x, at each y
+    J = m * (W / 6) * (f[0] + 4 * f[1] + f[2]) / (L * W)
+    assert d["M"][i][i] == pytest.approx(J, rel=1e-12)

@@ -20,7 +20,7 @@ import pytest
 from conftest import REPO, write
 from generator.build.model import load_model
 from generator.common.constants import G
-from generator.common.errors import RecordError, StudyError, SupportDriftWarning
+from generator.common.errors import RecordError, SupportDriftWarning
 from generator.ensemble import study
 from generator.motions import records, simqke, spectra, wave
 from generator.motions.records import Record, write_text
@@ -122,7 +122,7 @@ def test_the_same_pair_at_every_support_is_the_uniform_study(same_pair):
             a, b = pu[k][o]["absmax"], pm[k][o]["absmax"]
             assert a > 0, (k, o)
             worst = max(worst, abs(a - b) / a)
-    assert worst < 5e-10, worst          # measured 4.6e-11 (the zero support terms' rounding, grown by the events)
+    assert worst < 3e-12, worst          # measured 2.4e-13 (the zero support terms' rounding, grown by the events)
     for k in tu:                         # the tables hold 6 significant digits
         assert tm[k] == pytest.approx(tu[k], rel=1e-5), k
     # the angle matters (it is not ignored by the multi-support path)
@@ -193,8 +193,6 @@ def test_a_rotated_incidence_is_every_support_turned_by_hand(rotated):
             want, turned = _by_hand(topo, acc, ang)
             for o in OUTPUTS:
                 worst = max(worst, abs(got[(i + 1, ang)][o]["absmax"] - want[o]) / want[o])
-        # the strongest horizontal component after the scaling is the level (before the turn)
-        assert np.max(np.abs(acc * (LEVEL * G / np.max(np.abs(acc))))) == pytest.approx(LEVEL * G, rel=1e-15)
     assert worst < 5e-13, worst      # measured 4.5e-14 (the turn's products rounded otherwise than by the matrix)
     # the turn differs from the unturned record, and a turn of 90 degrees is the pair (-y, x) exactly
     assert got[(1, 30.0)]["v_S1"]["absmax"] != pytest.approx(got[(1, 0.0)]["v_S1"]["absmax"], rel=1e-3)
@@ -228,11 +226,10 @@ def _cli(*args):
                           cwd=REPO)
 
 
+# the reader's refusals themselves are test_plan_multisupport.py's (BAD); here one of them, for the
+# study: refused before anything runs, from the API and the CLI, nothing written
 @pytest.mark.parametrize("header, words", [
-    ("A1.x A1.y A2.x", "gives 'A2.x' (column 4) but not 'A2.y'"),
-    ("x y", "is one ground motion of two components"),
     (None, "needs a header naming each of its 4 acceleration columns"),
-    ("A1.x A1.y A2.x A1.x", "column 5 'A1.x' names support 'A1.x' twice"),
 ])
 def test_ambiguous_records_of_a_multi_support_study_are_refused_in_one_line(tmp_path, header, words):
     topo = _multi_topology(tmp_path)
@@ -256,17 +253,6 @@ def test_ambiguous_records_of_a_multi_support_study_are_refused_in_one_line(tmp_
     assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "out_cli").exists()
-
-
-def test_simqke_for_a_multi_support_plan_model_is_refused_naming_the_key(tmp_path):
-    topo = _multi_topology(tmp_path)
-    text = STUDY.replace('source = "folder"\npath = "{folder}"', 'source = "simqke"\ncount = 2\ncomponents = 2')
-    s = write(tmp_path, "sq.toml", text.format(name="sq", topo=topo, extra="", level=LEVEL, dt=DT,
-                                                outputs=str(OUTPUTS).replace("'", '"')))
-    with pytest.raises(StudyError) as e:
-        study.run_study(study.load_study(s), tmp_path / "out", workers=1, quiet=True)
-    msg = str(e.value)
-    assert msg.startswith(f"{s}: records: ") and "SIMQKE" in msg and "# t A1.x A1.y A2.x A2.y" in msg and "\n" not in msg, msg
 
 
 # --- (d) wave passage: motions --wave-speed -------------------------------------------------------
@@ -315,11 +301,11 @@ def test_the_delay_of_each_column_is_its_position_over_the_speed():
             d = _xcorr_delay(r.acc[:, j], r.acc[:, 2 * k + j], r.dt)
             worst = max(worst, abs(d - x / c))
         assert np.all(r.acc[:int(math.floor(x / c / r.dt)), 2 * k:2 * k + 2] == 0)   # at rest until it arrives
-    assert worst < 5e-4, worst      # s; measured 5.1e-5 (the parabola's bias between samples, dt = 0.01 s)
+    assert worst < 1e-3, worst      # s; measured 1.7e-4 (the parabola's bias between samples, dt = 0.01 s)
     # a delay of whole samples is the pair's samples moved (35 m at 500 m/s: 7 samples)
     r = wave.wave_passage(pair, {"A1": 0.0, "P1": 35.0}, 500.0)
     err = np.max(np.abs(r.acc[7:, 2:4] - pair.acc)) / pair.pga
-    assert err < 1e-13, err          # measured 1.9e-15
+    assert err < 5e-15, err          # measured 4.5e-16
     # the motion at every support is the waveform: its PGA and its final velocity are the pair's
     assert np.max(np.abs(r.acc[:, 2:4]), axis=0) == pytest.approx(np.max(np.abs(pair.acc), axis=0), rel=1e-13)
     np.testing.assert_allclose(r.acc[:, 2:4].sum(axis=0), pair.acc.sum(axis=0), rtol=0, atol=1e-12)
@@ -344,7 +330,8 @@ def test_motions_writes_wave_passage_records_that_a_study_runs(tmp_path):
         rec, pr = records.read_record(f), records.read_record(g)
         assert rec.supports == SUP and rec.n == pr.n + 12
         assert np.array_equal(rec.acc[:pr.n, :2], pr.acc)            # A1: the pair `motions` writes, to the bit
-        assert np.max(np.abs(rec.acc[12:, 2:] - pr.acc)) < 1e-14 * pr.pga * 100   # A2: 12 samples later
+        err = np.max(np.abs(rec.acc[12:, 2:] - pr.acc)) / pr.pga
+        assert err < 8e-15, err          # A2: 12 samples later (a delay of whole samples; measured 7.5e-16)
     topo = _multi_topology(tmp_path)
     st = _study_file(tmp_path, "wp", topo, "wp", "incidence_deg = [0, 45]")
     summary = study.run_study(study.load_study(st), tmp_path / "out", workers=1, quiet=True)

@@ -344,7 +344,8 @@ def test_the_generated_driver_matches_the_columns_by_name(tmp_path, record):
     peaks = {ln.split()[0]: float(ln.split()[1]) for ln in out.stdout.splitlines() if not ln.startswith("#")}
     res = load_model(top, "skew30").simulate(f)
     for n in ("unit.A1", "joint.A1-A2", "seat.S1.A2.N", "corner.S1.NE.y"):
-        # the same integrator on the same columns: measured 0 (the driver prints 13 digits)
+        # the same integrator on the same columns: measured 5.1e-14 (the driver prints %.12e, which
+        # rounds by <= 5e-13)
         assert abs(peaks[n] - res.peak(n)["max"]) <= 1e-12 * abs(res.peak(n)["max"]), n
     bare = tmp_path / "bare.txt"
     bare.write_text("".join(" ".join(repr(float(v)) for v in (rec.time[i], *rec.acc[i])) + "\n" for i in range(rec.n)))
@@ -416,6 +417,7 @@ components = 2
         study.run_study(study.load_study(s), tmp_path / "out", workers=1, quiet=True)
     msg = str(e.value)
     assert msg.startswith(f"{s}: records: ") and "multi-support excitation in plan" in msg and "\n" not in msg, msg
+    assert "SIMQKE" in msg and "# t A1.x A1.y A2.x A2.y" in msg, msg      # what to give instead
     assert not (tmp_path / "out" / "store").exists()
 
 
