@@ -162,6 +162,23 @@ def test_scipy_solver_on_a_multi_support_model(tmp_path):
     assert worst < 2e-7, (worst, name)       # measured 2.2e-8 (energy.input)
 
 
+def test_scipy_one_column_to_a_plan_model_is_x_only(record):
+    """A plan model given one column: x only, with the native path's warning, not the column
+    repeated onto y (red team: skew_single at skew 30 read a transverse bearing force of 4.06e3 kN
+    under scipy:LSODA where the native run reads 0)."""
+    from generator.build.model import load_model
+    cm = load_model(REPO / "examples" / "skew_single" / "bridge.toml")
+    rec = record(0.4, 1)
+    acc = rec.acc[: int(1.5 / rec.dt) + 1]
+    with pytest.warns(UserWarning, match="excites x only"):
+        res = cm.simulate(acc, rec.dt, rtol=1e-8, method="scipy:LSODA")
+    nat = cm.simulate(np.column_stack([acc, np.zeros_like(acc)]), rec.dt, rtol=1e-8)
+    # x only: no transverse motion (measured 0.0 m on both paths; u_S1 1.08e-2 m)
+    assert res.peak("v_S1")["absmax"] < 1e-9 * res.peak("u_S1")["absmax"], res.peak("v_S1")
+    worst, name = _worst(nat, res)
+    assert worst < 3e-6, (worst, name)      # measured 2.7e-7 (joint.A1-S1.N.deformation), 17 events
+
+
 # measured on block_stickslip (exact stick/slip: zero-start, grazing and breakaway rules), 3 s of
 # 3 sin(2 pi t), 11 events: worst peak difference RK45 4.2e-8, RK23 2.2e-7 (rtol 1e-8), DOP853
 # 6.0e-8, Radau 5.2e-9, BDF 2.5e-8, LSODA 5.1e-9; events identical for every method

@@ -55,8 +55,8 @@ from ..common.errors import IntegrationError
 from ..common.lazy import lazy
 from . import abi
 from .ground import GroundInput
-from . import (SCIPY_PREFIX, SCIPY_SOLVERS, Result, _check_modes, _check_t0, check_options, check_outputs,
-               initial_energy, resolved_atol, solver_name)
+from . import (SCIPY_PREFIX, SCIPY_SOLVERS, Result, _check_modes, _check_record, _check_t0, check_options,
+               check_outputs, initial_energy, resolved_atol, solver_name)
 
 si = lazy("scipy.integrate")
 scipy_optimize = lazy("scipy.optimize")
@@ -235,25 +235,6 @@ def integrate(cm, acc, dt_rec: float, p, opts, sample=None, x0=None, d0=None, t0
     return run.result()
 
 
-def _record(cm, acc, dt_rec, opts):
-    """(acc samples x supports, dt_rec s, duration s) checked as the native path checks them."""
-    acc = np.ascontiguousarray(acc, dtype=float)
-    if acc.ndim == 1:
-        acc = acc[:, None]
-    nsup = cm.model_struct.nsup
-    if acc.shape[1] == 1 and nsup > 1:
-        acc = np.repeat(acc, nsup, axis=1)
-    if acc.ndim != 2 or acc.shape[1] != nsup or acc.shape[0] < 1:
-        raise IntegrationError(f"{cm.name}: the record must be samples x {nsup} supports, got shape {acc.shape}")
-    if not np.all(np.isfinite(acc)):
-        raise IntegrationError(f"{cm.name}: non-finite ground acceleration")
-    dt_rec = float(dt_rec)
-    n = acc.shape[0]
-    if n < 2 and opts.duration is None:         # the native path's rules (runtime.integrate)
-        raise IntegrationError(f"{cm.name}: a record needs at least 2 samples, got {n}")
-    return acc, dt_rec, opts.duration if opts.duration is not None else (n - 1) * dt_rec
-
-
 class _Step:
     """One solver step from ``t`` to ``t_new`` (length ``h``) with its dense output: the state,
     the guards and the outputs inside it."""
@@ -311,7 +292,8 @@ class _Run:
         self.cm, self.opts = cm, opts
         dims = cm.dims
         self.nx, self.ng, self.ny, self.nd, nu = dims["nx"], dims["ng"], dims["ny"], dims["nd"], dims["nu"]
-        acc, dt_rec, duration = _record(cm, acc, dt_rec, opts)
+        # the native path's checks and reading of the columns (a plan model's one column: x only, said so)
+        acc, dt_rec, duration = _check_record(cm, acc, dt_rec, opts)
         check_options(opts, duration)
         _check_t0(cm, t0, dt_rec, duration)
         self.names = names = cm.output_names
