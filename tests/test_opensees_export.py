@@ -87,6 +87,25 @@ def test_periods_equal_inspect(tmp_path, top, variant):
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=0)
 
 
+def test_a_rigid_body_mode_has_no_period_and_the_twin_runs(tmp_path):
+    """A block held only by exact friction (mu_s = mu, exportable) is free in the linearised model:
+    its period is null, as inspect gives it, and the time history still runs (red team: the
+    script stopped in periods() with ZeroDivisionError before any record)."""
+    s = (ROOT / "examples" / "networks" / "block_stickslip.toml").read_text()
+    assert "mus = { value = 0.15" in s
+    top = tmp_path / "block.toml"
+    top.write_text(s.replace("mus = { value = 0.15", "mus = { value = 0.1"))
+    script = _export(top, tmp_path / "model.py")
+    got = _script(script, "--periods")["periods"]
+    r = _cli("inspect", top, "--format", "json")
+    assert r.returncode == 0, r.stderr
+    want = json.loads(r.stdout)["periods"]
+    assert got[0] is None and want[0] is None
+    np.testing.assert_allclose(got[1:], want[1:], rtol=1e-10, atol=0)     # measured: 0.8112 s, equal to 1e-15
+    out = _script(script, str(_record(tmp_path / "rec.txt", duration=2.0)), "--dt", "1e-3")
+    assert out["periods"][0] is None and out["steps"] > 0
+
+
 def test_linear_peaks_equal_native(tmp_path):
     top = _linear_won(tmp_path)
     rec = _record(tmp_path / "rec.txt")

@@ -88,6 +88,7 @@ REFUSED = {
 FRICTION_DY = 1.0e-4      # m: stick (elastic) displacement of the flat-slider friction, stated in the script
 FRICTION_TAU = 1.0e-4     # s: relaxation time Cd/K of the Maxwell (BilinearOilDamper) friction
 DELTA_M = 0.01            # m: assumed peak penetration of the ImpactMaterial pounding option
+RIGID_REL = 1.0e-10       # an eigenvalue at most this fraction of the largest: a rigid-body mode (no period)
 
 
 def _num(ex, vals) -> float:
@@ -433,6 +434,7 @@ def render(spec: dict) -> str:
     w('FRICTION_MODEL = "maxwell"   # or "slider" (set by --friction)')
     w('POUNDING_MODEL = "elastic"   # or "impact" (set by --pounding)')
     w(f"DELTA_M = {_r(DELTA_M)}   # m, assumed peak penetration of --pounding impact (--delta-m)")
+    w(f"RIGID_REL = {_r(RIGID_REL)}   # an eigenvalue below this fraction of the largest: a rigid-body mode (period null)")
     w("# material rows: (OpenSees material, its arguments); (\"Friction\", mu N, mu N/eps) and (\"Slider\", mu N)")
     w("# are mapped in build() by FRICTION_MODEL")
     w("")
@@ -551,12 +553,18 @@ def _analysis_objects(static=False):
 
 
 def periods():
-    """Natural periods (s, descending) of the linearised model."""
+    """Natural periods (s, descending) of the linearised model; a rigid-body mode (a mass held only
+    by friction, free in the linearised model) has none: null first, as bridgegen inspect gives it.
+    Rigid: an eigenvalue at most RIGID_REL of the largest (LAPACK leaves such a zero at round-off
+    of the largest, about 1e-16 of it, either sign)."""
     build(True)
     _analysis_objects(static=True)
     n = len(COORDS)
-    w2 = ops.eigen("-fullGenLapack", n)
-    return sorted((2.0 * math.pi / math.sqrt(v) for v in w2), reverse=True)
+    w2 = list(ops.eigen("-fullGenLapack", n))
+    top = max(abs(v) for v in w2)
+    rigid = [v for v in w2 if v <= RIGID_REL * top]
+    return [None] * len(rigid) + sorted((2.0 * math.pi / math.sqrt(v) for v in w2 if v > RIGID_REL * top),
+                                        reverse=True)
 
 
 def read_record(path, allow_implausible=False):
