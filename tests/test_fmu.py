@@ -326,6 +326,32 @@ def test_a_model_name_that_clashes_with_the_fmus_own_variables_is_refused(tmp_pa
     assert not out.exists()
 
 
+@pytest.mark.parametrize("kind", ["cs", "cs3"])
+def test_solver_rtol_set_through_simulate_fmu_wins_over_the_experiment_tolerance(kind, fmus):
+    """FMPy's simulate_fmu always passes a tolerance (the DefaultExperiment's 1e-6): solver.rtol
+    set as a start value must still be the integrator's rtol (red team: 1e-12 and 1e-2 gave
+    bit-identical runs). A start value of 1e-2 runs as relative_tolerance=1e-2, bit for bit, and
+    not as the default run."""
+    t = np.arange(501) * 0.01
+    sig = np.array(list(zip(t, 4.0 * np.sin(2 * np.pi * 1.1 * t) * np.minimum(t, 1))),
+                   dtype=[("time", float), ("a_g", float)])
+    out = ["unit.P1", "events"]
+
+    def run(**kw):
+        r = fmpy.simulate_fmu(str(fmus[kind]), input=sig, stop_time=5.0, output_interval=0.01, output=out, **kw)
+        return np.asarray(r["unit.P1"]), int(r["events"][-1])
+
+    y_set, ev_set = run(start_values={"solver.rtol": 1e-2})
+    y_tol, ev_tol = run(relative_tolerance=1e-2)
+    y_def, ev_def = run()
+    np.testing.assert_array_equal(y_set, y_tol)
+    assert ev_set == ev_tol
+    # the loose run is not the default one (FMI 2, measured: peaks |unit.P1| 0.2398063 and 0.2398144 m,
+    # 693 and 341 events)
+    assert ev_set != ev_def
+    assert np.max(np.abs(y_set - y_def)) > 1e-6 * np.max(np.abs(y_def)), (ev_set, ev_def)
+
+
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_a_parameter_read_only_at_load_is_a_constant_and_refused(fmi, tmp_path):
     """Red team: with variant = "approach" the pounding law turns e into impact_zeta when the file

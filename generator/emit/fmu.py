@@ -24,7 +24,7 @@ topology reads only at load, ``meta.frozen_params``, is a local constant, and se
 refused at initialization as ``--set`` refuses it; the others fixed: set before
 ``fmi2ExitInitializationMode``, which replays the topology's load-time domain checks
 (:func:`param_checks`) on the values set and refuses non-finite derived constants), ``solver.rtol`` (the Co-Simulation integrator's relative
-tolerance; the experiment's tolerance, when the master defines one, replaces it), the inputs
+tolerance; a value set wins over the experiment tolerance a master passes, which replaces the default), the inputs
 (``a_g``, m/s^2), every output of the model as a continuous output (time histories; peaks are
 not FMI variables), the states ``state.<name>`` (outputs may carry a coordinate's own name),
 (ME) their derivatives ``der(state.<name>)``, the modes ``mode.<element>`` (discrete) and the Integer
