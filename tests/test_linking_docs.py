@@ -51,6 +51,9 @@ def test_the_c_program_of_the_docs_gives_the_native_peaks_bit_for_bit(tmp_path):
     acc = 3.0 * np.sin(2.0 * 3.14159265358979323846 * np.arange(301) * 0.01)
     res = cm.simulate(acc, 0.01, rtol=1e-8, atol=1e-10)
     assert n_ev == sum(res.events.values()) == 10 and steps == res.stats["steps"]
+    # the figures the docs quote for it are this run's (red team: the docs said 568 steps for 572)
+    doc = re.search(r"\./example params\.txt\s+# events (\d+) steps (\d+)", (REPO / "docs" / "linking.md").read_text())
+    assert doc and (int(doc.group(1)), int(doc.group(2))) == (n_ev, steps), doc and doc.groups()
     got = {ln.split()[0]: (float(ln.split()[1]), float(ln.split()[2])) for ln in lines[1:]}
     assert list(got) == res.output_names
     for i, n in enumerate(res.output_names):
