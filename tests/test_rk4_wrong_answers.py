@@ -95,3 +95,22 @@ def test_a_run_whose_energy_balance_does_not_close_says_so():
         warnings.simplefilter("error")
         r = cm.simulate(rec.acc, rec.dt, pga=1.0, method="rk4", dt=0.005)
     assert r.energy()["balance_error"] < 1e-5 and abs(r.peak("cable.force")["max"] - 1500.0) < 1e-8
+
+
+def test_the_balance_note_of_a_loose_dopri5_run_at_the_default_atol():
+    """Red team: the note formatted opts.atol, None when atol is left to its default, so any loose
+    DOPRI5 run without --atol stopped with a TypeError (exit 3) instead of the note. It names the
+    atol the run used (rtol/100). Measured: the reference bridge L-C1, 10 s at 0.3 g, rtol 0.1:
+    balance 0.048; at rtol 1e-6: 3.1e-6, no note."""
+    from conftest import WON
+    from generator.build.model import load_model
+    import warnings
+    cm = load_model(WON, "L-C1")
+    rec, _ = simqke.generate(spectra.moct2005(0.3, "I"), 1)
+    with pytest.warns(UserWarning, match=r"closes only to 0\.0\d+ .*dopri5 at rtol = 0\.1, atol = 0\.001:"):
+        r = cm.simulate(rec.acc[:1001], rec.dt, rtol=0.1)
+    assert r.energy()["balance_error"] > 1e-2
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = cm.simulate(rec.acc[:1001], rec.dt, rtol=1e-6)
+    assert r.energy()["balance_error"] < 3e-5

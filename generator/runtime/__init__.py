@@ -803,7 +803,7 @@ def _warn_balance(cm, opts: Options, res: Result) -> None:
     how = (f"rk4 at dt = {opts.dt:g} s: use a smaller dt (an element stiffer in a mode it enters during the run, "
            f"a taut cable or a closed contact, needs dt below about {RK4_STABLE}/omega of that mode, which the "
            f"check at rest cannot see) or dopri5" if opts.method == "rk4" else
-           f"{opts.method} at rtol = {opts.rtol:g}, atol = {opts.atol:g}: use a tighter rtol, or an atol below "
+           f"{opts.method} at rtol = {opts.rtol:g}, atol = {resolved_atol(opts):g}: use a tighter rtol, or an atol below "
            f"the smallest response that matters (a weak record's)")
     warnings.warn(f"{cm.name}: the energy balance closes only to {err:.2g} of its largest term (the examples' "
                   f"correct runs: 1e-5 or better): the answer is not accurate; {how}", stacklevel=_caller_level())
