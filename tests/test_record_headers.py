@@ -63,6 +63,25 @@ def test_comments_that_name_no_component_stay_comments(tmp_path, pair, name):
     assert rec.supports == [] and rec.component == ""
 
 
+OTHER_UNITS = {"g": ("# time (s)  acceleration (g)", "g"), "cm": ("# t [s] a [cm/s^2]", "cm/s^2"),
+               "cmsec": ("# Time (sec) acc (CM/SEC/SEC)", "CM/SEC/SEC"), "gal": ("# t (s) a (gal)", "gal"),
+               "in": ("# time(s) acc (in/s2)", "in/s2")}
+
+
+@pytest.mark.parametrize("name", sorted(OTHER_UNITS))
+def test_a_column_line_stating_another_unit_is_refused(tmp_path, pair, name):
+    """Red team: '# time (s)  acceleration (g)' above a record in g was read as m/s^2, the response
+    9.81 times too weak (sdof: 0.0303 m for 0.297), exit 0. A time-labelled line that states the
+    accelerations in another unit is refused naming it; m/s^2 stays a comment (COMMENTS)."""
+    dt, cols = pair
+    line, unit = OTHER_UNITS[name]
+    f = _write(tmp_path / f"{name}.txt", line, cols[:, 1:] / 9.80665, dt)
+    with pytest.raises(RecordError) as e:
+        read_record(f)
+    msg = str(e.value)
+    assert msg.startswith(f"{f}: line 1: ") and f"states the accelerations in '{unit}'" in msg, msg
+
+
 def test_the_bare_header_is_matched_by_name_and_the_driver_refuses_the_loose_one(tmp_path, pair):
     """The same data under '# t y x' runs as the pair (x, y) in simulate and in main_<model>; under
     '# t y x (m/s^2)' the driver refuses it (exit 2, one line), as read_record does."""

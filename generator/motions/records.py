@@ -399,7 +399,25 @@ def _lookalike_error(path: str, ln: int, k: int, word: str) -> RecordError:
                        "column name (ASCII letters, digits, '_', '.', '-'; a look-alike letter?)")
 
 
+_OTHER_UNIT = re.compile(r"[(\[]\s*(g|gals?|(?:cm|mm|in|ft)\s*/\s*(?:s|sec)\s*(?:\^?\s*2|/\s*(?:s|sec)|\*\*\s*2))\s*[)\]]",
+                         re.I | re.ASCII)
+"""an acceleration unit other than m/s^2 in brackets: '(g)', '[cm/s^2]', '(cm/sec/sec)', '(gal)', '(in/s2)'"""
+
+
+def _refuse_other_unit(m, path: str, ln: int) -> None:
+    """A time-labelled comment that states the accelerations in another unit ('# time (s)
+    acceleration (g)') is refused: bridgegen reads m/s^2 and converts nothing (red team: such a
+    record in g ran 9.81 times too weak, exit 0)."""
+    u = _OTHER_UNIT.search(m.group(2)) if m else None
+    if u is not None:
+        raise RecordError(f"{path}: line {ln}: '{_excerpt(m.group(0).strip(), 60)}' states the accelerations in "
+                          f"'{u.group(1)}'; bridgegen reads text records in m/s^2 and converts nothing: convert the "
+                          "column (g: times 9.80665, cm/s^2 and gal: divide by 100) and say m/s^2, or give an AT2 file, "
+                          "whose units line bridgegen reads")
+
+
 def _refuse_loose_header(m, path: str, ln: int) -> None:
+    _refuse_other_unit(m, path, ln)
     bad = _not_a_header_but_names(m) if m else None
     if bad is not None:
         for k, w in enumerate(w for w in _HEADER_SPACE.split(m.group(2)) if w):
