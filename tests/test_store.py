@@ -148,8 +148,14 @@ def test_sigkill_then_resume_equals_the_uninterrupted_run(base, tmp_path, phase,
     stored = n_stored(out)
     if phase == "analyses":
         assert stored == n - 1          # the result in hand at the kill is lost, nothing else
+    if phase == "aggregate":
+        # every result stored, the tables half-written: not done (red team: --status said done, exit 0)
+        text, complete = study.status(out)
+        assert not complete and f"done {N_TASKS}, missing 0" in text and "stopped while writing" in text, text
     summ = study.run_study(study.load_study(base[0]), out, workers=1, resume=True, quiet=True)
     assert_same_as_base(base, out, summ)
+    text, complete = study.status(out)
+    assert complete and "stopped while writing" not in text, text
     st = summ["store"]
     assert st["kept"] == stored and st["kept"] + st["recomputed"] == N_TASKS
     fps, recs = computed(out)

@@ -245,7 +245,7 @@ def study_dirs(out: Path) -> dict:
     folders of the JSON-per-task layout (results/, failed/: read and migrated, never written)."""
     store = Path(out) / "store"
     return {"store": store, "db": store / DB_NAME, "results": store / "results", "failed": store / "failed",
-            "corrupt": store / "corrupt", "manifest": store / "manifest.json"}
+            "corrupt": store / "corrupt", "manifest": store / "manifest.json", "writing": store / "writing_tables"}
 
 
 def seal(fp: str, body: str) -> str:

@@ -1134,6 +1134,11 @@ def _finish(spec: StudySpec, out: Path, ctx: dict, kind: str, n_workers: int, t_
     t0 = time.perf_counter()
     timings, models = ctx["timings"], ctx["models"]
     summary = aggregate(spec, out, ctx["tasks"])
+    # a mark while tables/, figures/ and summary.json are rewritten, removed after summary.json: a run
+    # killed in between leaves files of two runs side by side, which --status then reports (red team:
+    # it said "done" over units.md of the new study beside joints.md and summary.json of the old)
+    writing = _store_dirs(out)["writing"]
+    write_atomic(writing, f"tables, figures and summary.json being written since {time.time():.0f} (PID {os.getpid()})\n")
     write_tables(spec, summary, out)
     timings["aggregate_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_all
@@ -1152,6 +1157,7 @@ def _finish(spec: StudySpec, out: Path, ctx: dict, kind: str, n_workers: int, t_
                              "models": {v: {"model_hash": m["model_hash"], "name": m["name"],
                                             "metadata_sha256": m["metadata_sha256"]} for v, m in models.items()}}
     _put(out / "summary.json", json_text(summary, indent=1))
+    writing.unlink()
     return summary
 
 
@@ -1316,6 +1322,10 @@ def status(out: str | Path) -> tuple[str, bool]:
     pid = FolderLock(out).holder()
     lines.append(f"  running now: PID {pid}" if pid else "  no run in progress")
     changed = False
+    if S["writing"].exists() and not pid:
+        lines.append("  the tables: a run stopped while writing tables/, figures/ and summary.json (they may mix two "
+                     "runs): --resume writes them again (not complete)")
+        changed = True
     for key, what in (("study_file", "study file"), ("topology", "topology file")):
         f = m.get(key)
         if not f:
