@@ -117,6 +117,37 @@ def test_published_rows_the_study_cannot_answer_are_refused_before_it_runs(tmp_p
         assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("case", ["level", "statistic", "twice", "units", "no_set"])
+def test_published_rows_at_a_level_or_statistic_the_study_lacks_or_twice_are_refused(tmp_path, case):
+    """Red team: a row at 0.35 g (no level of the study) stopped the fit with a LinAlgError after every
+    analysis (exit 3); a 'median' row or a row of table 7 was dropped from the fit and the
+    validation without a word; one cell given three times (7, 7, 70 cm) was fitted three times
+    (mu 0.022 for 0.045); "units": "m" was ignored. Each is refused before any analysis."""
+    s = write(tmp_path, "cal.toml", STUDY.format(topo=str(NETS / "sdof.toml")))
+    row = {"table": 2, "pga_g": 0.1, "statistic": "mean", "output": "disp", "variant": "None", "value_cm": 1.0}
+    paper = {"level": ({"rows": [row, {**row, "pga_g": 0.35}]}, r"rows\[1\]\.pga_g: 0\.35 is not a level of the study "
+                                                              r"\(0\.1, 0\.2, 0\.4 g\)"),
+             "statistic": ({"rows": [row, {**row, "statistic": "median"}]},
+                           r"rows\[1\]\.statistic: 'median' is not a statistic the study computes \(mean, gumbel90"),
+             "twice": ({"rows": [row, {**row, "pga_g": 0.2}, {**row, "value_cm": 10.0}]},
+                       r"rows\[2\] is the cell of rows\[0\] again"),
+             "units": ({"rows": [row], "units": "m"}, r"units: 'm'; the published values are read in cm"),
+             "no_set": ({"rows": [row, {**row, "table": 7}]}, r"1 published rows are in neither the fitted nor the "
+                                                               r"validation set \(e\.g\. table 7")}[case]
+    pf = write(tmp_path, "p.json", json.dumps(paper[0]))
+    with pytest.raises(StudyError, match=paper[1]):
+        CA.calibrate(s, ["k=1000:9000"], pf, tmp_path / "o", workers=1)
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_null_variant_is_the_study_without_variants(tmp_path):
+    """Red team: JSON null was refused for a study without variants; only the string "None" passed."""
+    spec = CA.S.load_study(write(tmp_path, "cal.toml", STUDY.format(topo=str(NETS / "sdof.toml"))))
+    row = {"table": 2, "pga_g": 0.1, "statistic": "mean", "output": "disp", "variant": None, "value_cm": 1.0}
+    pf = write(tmp_path, "p.json", json.dumps({"rows": [row]}))
+    assert [r["variant"] for r in CA._read_paper(pf, spec)] == ["None"]
+
+
 def test_published_names_reach_the_report_escaped(tmp_path):
     s = {"cells": 1, "within_30pct": 1, "fraction_within_30pct": 1.0, "rms_log_ratio": 0.0, "median_ratio": 1.0}
     rep = {"study": "x", "optimizer": "scipy", "evaluations": 1, "wall_s": 0.0, "converged": True,

@@ -82,6 +82,12 @@ def split_rows(rows: list[dict], fit_sel: list[dict], val_sel: list[dict]) -> tu
                          f"a fitted cell cannot validate the fit")
     if not fit:
         raise StudyError("no published cell matches the fitted set")
+    idle = [r for r in rows if not (_match(r, fit_sel) or _match(r, val_sel))]
+    if idle:        # red team: a row of table 7 was dropped from both without a word
+        r = idle[0]
+        raise StudyError(f"{len(idle)} published rows are in neither the fitted nor the validation set (e.g. table "
+                         f"{r['table']!r}, statistic {r['statistic']!r}; the sets: {fit_sel} and {val_sel}): select "
+                         "them, or leave them out of the file")
     return fit, val
 
 
@@ -187,10 +193,15 @@ def _read_paper(paper_file, spec: S.StudySpec | None = None) -> list[dict]:
     try:
         paper = json.loads(Path(paper_file).read_text())
         rows = paper["rows"]
+        if paper.get("units", "cm") != "cm":     # red team: "units": "m" was ignored, the values read as cm
+            raise ValueError(f"units: {paper['units']!r}; the published values are read in cm (value_cm): "
+                             "convert them and say \"cm\"")
         for i, r in enumerate(rows):
             for k in ("table", "pga_g", "statistic", "output", "variant", "value_cm"):
                 if k not in r:
                     raise KeyError(f"rows[{i}].{k}")
+            if r["variant"] is None:             # JSON null: the study without variants ("None" as before)
+                r["variant"] = "None"
             if not (isinstance(r["value_cm"], (int, float)) and math.isfinite(r["value_cm"]) and r["value_cm"] > 0):
                 raise ValueError(f"rows[{i}].value_cm: {r['value_cm']!r} is not a positive number")
             # the key fields must be plain scalars: a list 'table' or a text 'pga_g' raised a bare
@@ -213,6 +224,23 @@ def _read_paper(paper_file, spec: S.StudySpec | None = None) -> list[dict]:
             if str(r["variant"]) not in variants:
                 raise StudyError(f"{paper_file}: rows[{i}].variant: '{r['variant']}' is not a variant of the study "
                                  f"({', '.join(variants)})")
+            # red team: a level the study does not run stopped the fit with a LinAlgError after every
+            # analysis; a statistic it does not compute was scored as its Gumbel fractile, or dropped
+            if not any(abs(float(r["pga_g"]) - float(lv)) <= 1e-9 * max(1.0, abs(float(lv))) for lv in spec.levels):
+                raise StudyError(f"{paper_file}: rows[{i}].pga_g: {r['pga_g']!r} is not a level of the study "
+                                 f"({', '.join(f'{float(lv):g}' for lv in spec.levels)} g)")
+            stats = ("mean", f"gumbel{100 * spec.probability:g}")
+            if r["statistic"] not in stats:
+                raise StudyError(f"{paper_file}: rows[{i}].statistic: {r['statistic']!r} is not a statistic the study "
+                                 f"computes ({', '.join(stats)}: the mean, and the Gumbel fractile at its "
+                                 f"statistics.probability {spec.probability:g})")
+    seen: dict = {}
+    for i, r in enumerate(rows):             # red team: one cell three times (7, 7 and 70 cm) was fitted thrice
+        k = _key(r)
+        if k in seen:
+            raise StudyError(f"{paper_file}: rows[{i}] is the cell of rows[{seen[k]}] again (table {r['table']}, "
+                             f"{r['pga_g']} g, {r['statistic']}, {r['output']}, {r['variant']}): keep one")
+        seen[k] = i
     return rows
 
 
