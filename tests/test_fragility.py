@@ -459,6 +459,8 @@ def test_example_quick_run(tmp_path):
     (lambda d: d["analysis"].update(quick=10**12), "analysis.quick", "at most 1,000,000"),
     (lambda d: d["analysis"].update(chunk=10**8), "analysis.chunk", "at most 10,000"),
     (lambda d: d["records"].update(count=10**9), "records.count", "at most 10,000"),
+    # red team: a level twice was accepted (a study refuses it)
+    (lambda d: d["records"].update(levels=[0.05, 0.1, 0.1, 0.3]), "records.levels", "a level is listed twice"),
 ])
 def test_bad_class_is_one_line_naming_key_and_line(tmp_path, edit, key, words):
     d = example_data()
@@ -562,6 +564,27 @@ def test_a_law_set_group_below_the_minimum_is_refused_before_any_analysis(tmp_pa
     # equal weights and 40 analyses: 20 each, accepted
     fc = small_class(tmp_path, recs, spans=(2, 2), lawsets=("steel", "elastomeric"), count=40)
     F.check_group_counts(fc, 40)
+
+
+def test_a_distribution_that_leaves_a_laws_domain_is_refused_before_any_record(tmp_path, recs):
+    """Red team: zeta_str ~ normal(0.045, 0.05) without truncation (18 % of it below 0) ran; the
+    analyses of the negative samples failed at run time and the curves were fitted on the rest,
+    exit 0. Its 1e-6 quantile (-0.1926) is checked against the laws' domains when the layouts are
+    built, before any record: refused naming distributions.zeta_str, nothing left behind. The
+    example's truncation [0.02, 0.07] passes the same check."""
+    fc = small_class(tmp_path, recs, count=20, chunk=20)
+    z = next(d for d in fc.dists if d.name == "zeta_str")
+    z.b, z.truncate = 0.05, None            # std 0.05 (Dist: a mean, b std)
+    out = tmp_path / "o"
+    with pytest.raises(TopologyError) as ei:
+        F.run_class(fc, out, 20, workers=1, quiet=True)
+    msg = str(ei.value)
+    assert "distributions.zeta_str" in msg and "reaches -0.19267" in msg and "it must be in [0, 1)" in msg, msg
+    assert not out.exists()
+    ok = small_class(tmp_path, recs, count=20, chunk=20)
+    models = F.build_layouts(ok, [(2, "steel")], tmp_path / "s")
+    base = {k: float(v["value"]) if isinstance(v, dict) else float(v) for k, v in ok.data["parameters"].items()}
+    F.check_distribution_domains(ok, models, base)        # the example's distributions: inside
 
 
 def _synthetic(fc, n, group, seed=4):

@@ -40,6 +40,7 @@ import math
 import os
 import re
 import sys
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,7 +59,7 @@ from ..describe.source import Source, check_ident, check_keys, read_toml
 from ..emit.escape import md_cell
 from . import engine
 from .stats import DEMAND_FLOOR, residuals
-from .store import FolderLock, fingerprint, log, read_checked, sha, with_checksum
+from .store import LOCK_NAME, FolderLock, fingerprint, log, read_checked, sha, with_checksum
 
 build_model = lazy("..build.model", __package__)
 records_mod = lazy("..motions.records", __package__)
@@ -483,6 +484,9 @@ def _class_records_simqke(src, rec: dict) -> dict:
         raise src.error("records.levels", "expected a list of 1 to 100 PGA levels (g)")
     if any(isinstance(x, (int, float)) and not isinstance(x, bool) and x > MAX_PGA for x in lv):
         raise src.error("records.levels", f"a PGA level above {MAX_PGA:g} g is not an earthquake")
+    if len({x for x in lv if isinstance(x, (int, float))}) < len(lv) and all(isinstance(x, (int, float)) for x in lv):
+        # as a study refuses it (red team): the suite of that level would be drawn twice
+        raise src.error("records.levels", "a level is listed twice")
     records = {"source": "simqke", "spectrum": rec.get("spectrum", "moct2005"), "soil": _str(src, "records.soil", rec.get("soil", "I")),
                "levels": [_num(src, "records.levels", x, "pos") for x in lv],
                "count": _int(src, "records.count", rec.get("count", 5), 1, MAX_RECORDS),
@@ -986,6 +990,34 @@ def _demand_plan(fc: FragilityClass, cm, n_spans: int, lawset: str) -> list:
 
 _BUILT: dict = {}
 
+DOMAIN_TAIL = 1e-6
+"""The tail probability at each end of a sampled parameter's distribution that must lie inside
+the domains of the laws it feeds (:func:`check_distribution_domains`)."""
+
+
+def check_distribution_domains(fc: FragilityClass, models: dict, base: dict) -> None:
+    """Each sampled parameter's DOMAIN_TAIL and 1 - DOMAIN_TAIL quantiles, the others at their
+    class values, through the load-time checks of every layout that reads it: a distribution
+    whose samples leave a law's domain is refused naming ``distributions.<name>`` (red team: an
+    untruncated normal(0.045, 0.05) damping ratio, 18 % of it negative, ran; the analyses of
+    those samples failed at run time and the curves were fitted on the others, exit 0)."""
+    for d in fc.dists:
+        ends = [float(x) for x in d.ppf([DOMAIN_TAIL, 1.0 - DOMAIN_TAIL])]
+        for m in models.values():
+            cm = m["_cm"]
+            if d.name not in cm.param_names:
+                continue
+            p = dict(m["defaults"])
+            p.update({k: float(v) for k, v in base.items() if k in p})
+            for x in ends:
+                try:
+                    cm.check_params([x if n == d.name else p[n] for n in cm.param_names], key=f"distributions.{d.name}")
+                except TopologyError as e:
+                    raise TopologyError(f"its {d.type} distribution reaches {x:.6g} (the {DOMAIN_TAIL:g} or "
+                                        f"{1 - DOMAIN_TAIL:g} quantile) outside a law's domain: {e.problem}; truncate "
+                                        "it to the domain (truncate = [low, high])", fc.file,
+                                        f"distributions.{d.name}") from None
+
 
 def build_layouts(fc: FragilityClass, needed, store: Path) -> dict:
     """Compile each needed layout once (build cache); returns layout key -> model info."""
@@ -1006,19 +1038,20 @@ def plan(fc: FragilityClass, n: int, out: Path, workers: int = 1, quiet: bool = 
     """Samples, layouts (compiled), records, intensity measures and the chunks to run
     (records generated on ``ex``, else on a pool of ``workers``)."""
     S = sample_class(fc, n)
-    recs = record_list(fc, out, workers, quiet, ex)
-    rec_idx = pair_records(S["u_record"], len(recs))
     needed = sorted({(int(S["spans"][i]), S["lawset_names"][S["lawset"][i]]) for i in range(n)})
     t0 = time.perf_counter()
     models = build_layouts(fc, needed, out / "store")
     t_build = time.perf_counter() - t0
+    base = {k: float(v["value"]) if isinstance(v, dict) else float(v) for k, v in fc.data["parameters"].items()}
+    check_distribution_domains(fc, models, base)       # before any record is written
+    recs = record_list(fc, out, workers, quiet, ex)
+    rec_idx = pair_records(S["u_record"], len(recs))
     rims, rsha = [], []
     for r in recs:
         acc, dt, _ = _load_record(r["file"], r["factor"], r.get("allow_implausible", False))
         rims.append(record_measures(acc, dt, fc.measures, fc.damping))
         rsha.append(engine.samples_sha(acc))
     want_t1 = any(k == "sa_t1" for _, k, _ in fc.measures)
-    base = {k: float(v["value"]) if isinstance(v, dict) else float(v) for k, v in fc.data["parameters"].items()}
     analyses = []
     for i in range(n):
         lk = f"{int(S['spans'][i])}:{S['lawset_names'][S['lawset'][i]]}"
@@ -1114,10 +1147,23 @@ def run_class(fc: FragilityClass, out: str | Path, n: int | None = None, workers
     n = n or fc.count
     if statistics:              # before the folder: a refused plan leaves nothing behind
         check_group_counts(fc, n, "the analysis count")
+    created = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise StudyError(f"{out}: cannot create the output folder ({exc.strerror})") from None
+    try:
+        return _run_class(fc, out, n, workers, dask, resume, quiet, max_chunks, statistics)
+    except TopologyError:
+        # a class refused when its layouts are built (check_distribution_domains): the folder this run
+        # made holds no file yet (the records come after that check): nothing is left behind
+        if created and not any(f.is_file() and f.name != LOCK_NAME for f in out.rglob("*")):
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _run_class(fc: FragilityClass, out: Path, n: int, workers, dask, resume: bool, quiet: bool, max_chunks,
+               statistics: bool) -> dict:
     workers = workers if workers is not None else (os.cpu_count() or 1)
     with FolderLock(out):
         store = out / "store"
