@@ -126,6 +126,12 @@ def test_refusals(tmp_path):
     assert msg.startswith(f"{NETS / 'sdof.toml'} with --vary laws.spring_damper.k=nope: key 'laws.spring_damper.k': "
                           f"unknown name 'nope'"), msg
     assert "topologies" not in msg and "(line" not in msg, msg
+    # red team: a bad edit in a later factor was refused only when its setting came, after the earlier
+    # settings had run and written runs/ and settings/: every setting is read before any runs
+    with pytest.raises(StudyError) as ei:
+        SE.run_sensitivity(s, ["k=3000,4000", "laws.spring_damper.k=nope"], tmp_path / "o7", workers=1)
+    assert "laws.spring_damper.k=nope" in str(ei.value), str(ei.value)
+    assert not (tmp_path / "o7" / "runs").exists() and not (tmp_path / "o7" / "settings").exists()
 
 
 def test_a_cell_without_a_positive_value_has_no_ratio_and_no_warning():

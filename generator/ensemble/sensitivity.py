@@ -303,6 +303,7 @@ def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", wo
             raise StudyError(f"--design {design_kind}: {len(settings)} settings (more than {MAX_SETTINGS}); use fewer "
                              f"values, oat, or lhs with --samples")
         fmap = {f.name: f for f in fs}
+        _check_settings(base, settings, fmap, user_topology)
         with parallel.open_executor(workers or os.cpu_count() or 1, dask) as ex:   # one for every setting
             results = _run_settings(ex, base, settings, fmap, out, user_topology, paper, quiet)
         report = analyse(fs, results, design_kind)
@@ -312,6 +313,27 @@ def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", wo
     finally:
         lock.release()
     return report
+
+
+def _check_settings(base: S.StudySpec, settings: list, fmap: dict, user_topology: str) -> None:
+    """Every setting's edited topology read with the topology's checks, for each variant, before any
+    setting runs (red team: '--vary laws.pier.variant=keep', an option the law lacks, was refused only
+    when its setting came, after the earlier ones had run and written runs/ and settings/). The copies
+    go to a temporary folder; the runs write their own into OUT/topologies."""
+    import tempfile
+    with tempfile.TemporaryDirectory(prefix="bridgegen-vary-") as td:
+        for st in settings:
+            spec = setting_spec(base, st, fmap, Path(td))
+            if str(spec.topology) == str(base.topology):
+                continue
+            try:
+                for v in spec.variants:
+                    S.topology.load(spec.topology, v)
+            except BridgegenError as exc:
+                mine = _user_error(exc, spec, user_topology, st)
+                if mine is None:
+                    raise
+                raise mine from None
 
 
 def _run_settings(ex, base: S.StudySpec, settings: list, fmap: dict, out: Path, user_topology: str,
