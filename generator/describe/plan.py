@@ -81,6 +81,16 @@ def corner_x(x_end: float, y: float, alpha: float) -> float:
     return x_end - y * math.tan(alpha)
 
 
+def half_angle(th: sp.Expr) -> tuple[sp.Expr, sp.Expr]:
+    """(sin th, cos th - 1) of a deck rotation ``th`` (rad) from its half angle: 2 s c and -2 s^2,
+    s = sin(th/2), c = cos(th/2). Every exact kinematic term and its derivatives in the equations then
+    hold the sine and cosine of th/2 alone: one sine-cosine pair per deck in the generated code (the
+    compiler computes the sin and cos of one argument together), not two (th and th/2: the exact
+    skew30 plan run 6 -> 3 sincos per rhs call), and cos th - 1 without its cancellation at small th."""
+    s, c = sp.sin(th / 2), sp.cos(th / 2)
+    return 2 * s * c, -2 * s ** 2
+
+
 def contact_kinematics(alpha: float, r_left: tuple, r_right: tuple, exact: bool = False) -> dict:
     """Approach and slip of one contact point between a left body (its point ``r_left`` relative
     to its centroid, m) and a right body (``r_right``), which coincide at rest.
@@ -98,14 +108,13 @@ def contact_kinematics(alpha: float, r_left: tuple, r_right: tuple, exact: bool 
         ca, sa = sp.Float(math.cos(alpha)), sp.Float(math.sin(alpha))
 
     def rot(th, r):
-        return sp.Matrix([sp.cos(th) * r[0] - sp.sin(th) * r[1], sp.sin(th) * r[0] + sp.cos(th) * r[1]])
+        sn, vs = half_angle(th)
+        return sp.Matrix([(1 + vs) * r[0] - sn * r[1], sn * r[0] + (1 + vs) * r[1]])
 
     def turn(th, r):
-        """(R(th) - I) r; exact: with cos th - 1 = -2 sin^2(th/2) (no cancellation at small th, and 0 at rest)"""
-        if not exact:
-            return rot(th, r) - r
-        vs = -2 * sp.sin(th / 2) ** 2
-        return sp.Matrix([vs * r[0] - sp.sin(th) * r[1], sp.sin(th) * r[0] + vs * r[1]])
+        """(R(th) - I) r, with cos th - 1 from the half angle (no cancellation at small th, and 0 at rest)"""
+        sn, vs = half_angle(th)
+        return sp.Matrix([vs * r[0] - sn * r[1], sn * r[0] + vs * r[1]])
 
     rl, rr = sp.Matrix(r_left), sp.Matrix(r_right)
     pl = sp.Matrix([ul, vl]) + turn(tl, rl)          # displacement of the left point
@@ -601,9 +610,9 @@ def _exact_kinematics(elements: list[Element], outputs: list[OutputDef], body: d
     def point(sname, x, y):
         b = body[sname]
         th = qsym(b["th"])
-        vs = -2 * sp.sin(th / 2) ** 2         # cos th - 1, without its cancellation at small th
-        return (qsym(b["u"]) + sp.Float(x) * vs - sp.Float(y) * sp.sin(th),
-                qsym(b["v"]) + sp.Float(x) * sp.sin(th) + sp.Float(y) * vs)
+        sn, vs = half_angle(th)
+        return (qsym(b["u"]) + sp.Float(x) * vs - sp.Float(y) * sn,
+                qsym(b["v"]) + sp.Float(x) * sn + sp.Float(y) * vs)
 
     def end_x(e: Element, sname: str, c) -> float:
         """x of the point of span ``sname`` an element acts on along x: a bearing's end, a
@@ -632,7 +641,7 @@ def _exact_kinematics(elements: list[Element], outputs: list[OutputDef], body: d
             elif k == "v":                   # across at (x, 0), x = c_th / c_v: c_v v + c_th sin th
                 terms.append(c * qsym(q))
                 if sname in th_of:
-                    terms.append(th_of[sname] * sp.sin(qsym(body[sname]["th"])))
+                    terms.append(th_of[sname] * half_angle(qsym(body[sname]["th"]))[0])
             elif not any(deck.get(p, ("", ""))[1] == "v" and deck[p][0] == sname for p in d):
                 raise src.error("model.small_rotations", f"element '{e.display}' turns with a deck's rotation "
                                 "without its transverse movement: no exact form of it here (small_rotations = true)")
