@@ -100,3 +100,39 @@ def test_the_event_counts_buffer_has_the_headers_long():
     cm = model.load_model(NETS / "two_masses_gap.toml")
     res = cm.simulate(_record() * 5.0, 0.01)
     assert sum(res.events.values()) == len(res.event_log) > 0      # counts by kind = the logged events
+
+
+@pytest.mark.parametrize("backend", ["c", "casadi"])
+def test_check_params_of_the_abi_refuses_what_simulate_set_refuses(backend):
+    """<m>_check_params (red team: a C program such as the CVODE driver ran mu = -0.04 and
+    e_imp = 1.5 to the end, exit 0, where --set refuses them): for every user parameter of the
+    reference bridge set to -1, 0, 0.5, 1.5 and 2x its default, the C function refuses exactly
+    the vectors the Python check refuses, and names the same quantity."""
+    from generator.build.model import load_model
+    from generator.common.errors import TopologyError
+    cm = load_model(REPO / "examples" / "won2008" / "bridge.toml", "L-C1", backend=backend)
+    f = getattr(cm.lib, f"{cm.ir.prefix}_check_params")
+    dflt = cm.defaults()
+    names = list(dflt)
+    buf = C.create_string_buffer(400)
+    n_refused = n_cases = 0
+    for k, name in enumerate(names):
+        for v in (-1.0, 0.0, 0.5, 1.5, 2.0 * dflt[name], float("nan")):
+            p = np.array([dflt[n] for n in names], dtype=float)
+            p[k] = v
+            try:
+                cm.check_params(p)
+                py = None
+            except TopologyError as e:
+                py = e.problem
+            rc = f(p.ctypes.data_as(C.POINTER(C.c_double)), buf, len(buf))
+            n_cases += 1
+            assert rc == (py is not None), (name, v, py, buf.value)
+            if rc:
+                n_refused += 1
+                what = buf.value.decode().split(" = ")[0]
+                assert what in py or name in buf.value.decode(), (name, v, py, buf.value)
+    # the defaults pass; a good share of the cases are refusals (measured: 79 of 168 on L-C1)
+    p = np.array([dflt[n] for n in names], dtype=float)
+    assert f(p.ctypes.data_as(C.POINTER(C.c_double)), buf, len(buf)) == 0
+    assert 0.2 * n_cases < n_refused < n_cases

@@ -145,6 +145,9 @@ def test_bad_input_is_one_line_with_exit_code_2(built, tmp_path):
     other = out["sdof"][0] / "sdof.json"
     cases = [([str(rec), str(other)], "model_hash"), ([str(rec), str(d / "abutment_hfd.json"), "nope=1"], "unknown user parameter"),
              ([str(rec), str(d / "abutment_hfd.json"), "K50=abc"], "not a finite number"),
+             # red team: values outside the topology's domains ran to the end, exit 0 (<m>_check_params now)
+             ([str(rec), str(d / "abutment_hfd.json"), "zeta=-0.05"], "= 2*zeta*sqrt(k_pier*m_deck) is -692.82"),
+             ([str(rec), str(d / "abutment_hfd.json"), "K50=20000"], "K50 - F_ult/y_max"),
              ([str(tmp_path / "missing.txt"), str(d / "abutment_hfd.json")], "missing.txt"),
              ([str(rec), str(tmp_path / "none.json")], "none.json")]
     multi = tmp_path / "multi.json"     # the right model hash, another excitation

@@ -251,7 +251,7 @@ static int read_meta(const char *path, char *hash, size_t hcap, char *exc, size_
                     else if (!strcmp(k2, "kind")) {
                         char kind[32];
                         js_string(&j, kind, sizeof kind);
-                        q.user = !strcmp(kind, "user");
+                        q.user = !strcmp(kind, "user") || !strcmp(kind, "load_time");   /* p[0 .. NP_USER) */
                     }
                     else if (!strcmp(k2, "default") && j.i < j.n && buf[j.i] != 'n') {
                         char *end;
@@ -442,6 +442,10 @@ int main(int argc, char **argv)
         r.c.p[jp[i].slot] = v;
     }
     free(jp);
+    {   /* the topology's domains on the parameters as set (mu >= 0, 0 < e <= 1, ...), as bridgegen's --set */
+        char why[400];
+        if (F(check_params)(r.c.p, why, (long)sizeof why)) return die(meta, why);
+    }
     F(derived_params)(r.c.p);
     r.c.nu = r.nu;
 #define ALLOC(v, n, T) if (!((v) = calloc((size_t)(n) + 1, sizeof(T)))) return die(argv[0], "out of memory")

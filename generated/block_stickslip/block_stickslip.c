@@ -2,9 +2,10 @@
  *
  * blocks with exact stick/slip friction
  * Model hash e407513252e34acace11ca64587bab5c3090a779e87100a088df75e781642f13
- * Units: kN, m, s, t (tonne), rad. Needs only <math.h>.
+ * Units: kN, m, s, t (tonne), rad. Needs only <math.h> and <stdio.h> (snprintf, in check_params).
  */
 #include <math.h>
+#include <stdio.h>
 
 #include "block_stickslip.h"
 
@@ -184,6 +185,69 @@ const char *block_stickslip_unit(int kind, int i)
 }
 
 int block_stickslip_guard_mode(int k) { return (k >= 0 && k < BLOCK_STICKSLIP_NG) ? guard_mode[k] : -1; }
+
+/* The user parameters p[0 .. BLOCK_STICKSLIP_NP_USER) against the topology's load-time checks, the rules
+   bridgegen applies to --set values: every parameter finite, every law parameter and mass in its
+   declared domain, a parameter read only when the file was loaded at that value. 0 when they hold;
+   else 1 and the first reason in why (n bytes, NUL-terminated; why may be NULL when n is 0). Call it
+   before block_stickslip_derived_params on parameters that another program set. */
+int block_stickslip_check_params(const double *p, char *why, long n)
+{
+    double v;
+    int i;
+    (void)v;
+    for (i = 0; i < BLOCK_STICKSLIP_NP_USER; ++i)
+        if (!isfinite(p[i])) {
+            if (n > 0) snprintf(why, (size_t)n, "parameter %s is not finite", names_p[i]);
+            return 1;
+        }
+    v = p[BLOCK_STICKSLIP_P_m1];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of u1", "m1", v, "> 0");
+        return 1;
+    }
+    v = p[BLOCK_STICKSLIP_P_m2];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of u2", "m2", v, "> 0");
+        return 1;
+    }
+    v = p[BLOCK_STICKSLIP_P_mu];
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mu (kinetic friction coefficient) of law 'slide' (bearing)", "mu", v, ">= 0");
+        return 1;
+    }
+    v = p[BLOCK_STICKSLIP_P_N];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "N (normal force (half the span weight)) of law 'slide' (bearing)", "N", v, "> 0");
+        return 1;
+    }
+    v = p[BLOCK_STICKSLIP_P_mus];
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mu_s (static friction coefficient (default: mu)) of law 'slide' (bearing)", "mus", v, ">= 0");
+        return 1;
+    }
+    v = p[BLOCK_STICKSLIP_P_k2];
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "k (stiffness) of law 'spring' (spring)", "k2", v, ">= 0");
+        return 1;
+    }
+    v = p[BLOCK_STICKSLIP_P_c2];
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "c (damping coefficient) of law 'spring' (spring)", "c2", v, ">= 0");
+        return 1;
+    }
+    v = -p[BLOCK_STICKSLIP_P_mu] + p[BLOCK_STICKSLIP_P_mus];
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mu_s - mu of law 'slide' (static friction must not be below the kinetic)", "-mu + mus", v, ">= 0");
+        return 1;
+    }
+    v = p[BLOCK_STICKSLIP_P_k2];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "parameter 'k2' (mass 'u2' held by it alone)", "k2", v, "above 0 (else mass 'u2' is unsupported: a zero-frequency mode, the run would drift)");
+        return 1;
+    }
+    return 0;
+}
 
 /* Derived constants, computed once from the user parameters. */
 int block_stickslip_derived_params(double *p)

@@ -79,6 +79,7 @@ int sdof_jump(int k, double t, double *x, double *d, const double *p, const doub
 int sdof_init_modes(double t, const double *x, double *d, const double *p, const double *u);
 int sdof_outputs(double t, const double *x, const double *d, const double *p, const double *u, double *y);
 int sdof_rhs_dynamic(double t, const double *x, const double *d, const double *p, const double *u, double *xdot);
+int sdof_check_params(const double *p, char *why, long n);
 
 #ifdef __cplusplus
 }

@@ -2,9 +2,10 @@
  *
  * two oscillators with a pounding gap
  * Model hash cfe66e14167ea39d9098f25e50ec3b1ba165ae4cee0ad5fbcc4aea415d572068
- * Units: kN, m, s, t (tonne), rad. Needs only <math.h>.
+ * Units: kN, m, s, t (tonne), rad. Needs only <math.h> and <stdio.h> (snprintf, in check_params).
  */
 #include <math.h>
+#include <stdio.h>
 
 #include "two_masses_gap.h"
 
@@ -203,6 +204,89 @@ const char *two_masses_gap_unit(int kind, int i)
 }
 
 int two_masses_gap_guard_mode(int k) { return (k >= 0 && k < TWO_MASSES_GAP_NG) ? guard_mode[k] : -1; }
+
+/* The user parameters p[0 .. TWO_MASSES_GAP_NP_USER) against the topology's load-time checks, the rules
+   bridgegen applies to --set values: every parameter finite, every law parameter and mass in its
+   declared domain, a parameter read only when the file was loaded at that value. 0 when they hold;
+   else 1 and the first reason in why (n bytes, NUL-terminated; why may be NULL when n is 0). Call it
+   before two_masses_gap_derived_params on parameters that another program set. */
+int two_masses_gap_check_params(const double *p, char *why, long n)
+{
+    double v;
+    int i;
+    (void)v;
+    for (i = 0; i < TWO_MASSES_GAP_NP_USER; ++i)
+        if (!isfinite(p[i])) {
+            if (n > 0) snprintf(why, (size_t)n, "parameter %s is not finite", names_p[i]);
+            return 1;
+        }
+    v = p[TWO_MASSES_GAP_P_m1];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of u1", "m1", v, "> 0");
+        return 1;
+    }
+    v = p[TWO_MASSES_GAP_P_m2];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of u2", "m2", v, "> 0");
+        return 1;
+    }
+    v = p[TWO_MASSES_GAP_P_k1];
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "k (stiffness) of law 'left_support' (spring1)", "k1", v, ">= 0");
+        return 1;
+    }
+    v = 2.0*p[TWO_MASSES_GAP_P_zeta]*sqrt(p[TWO_MASSES_GAP_P_k1]*p[TWO_MASSES_GAP_P_m1]);
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "c (damping coefficient) of law 'left_support' (spring1)", "2*zeta*sqrt(k1*m1)", v, ">= 0");
+        return 1;
+    }
+    v = p[TWO_MASSES_GAP_P_k2];
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "k (stiffness) of law 'right_support' (spring2)", "k2", v, ">= 0");
+        return 1;
+    }
+    v = 2.0*p[TWO_MASSES_GAP_P_zeta]*sqrt(p[TWO_MASSES_GAP_P_k2]*p[TWO_MASSES_GAP_P_m2]);
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "c (damping coefficient) of law 'right_support' (spring2)", "2*zeta*sqrt(k2*m2)", v, ">= 0");
+        return 1;
+    }
+    v = p[TWO_MASSES_GAP_P_S];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "k (impact spring stiffness S) of law 'impact' (joint.1-2)", "S", v, "> 0");
+        return 1;
+    }
+    v = p[TWO_MASSES_GAP_P_e];
+    if (!(isfinite(v) && (v > 0.0 && v <= 1.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "e (coefficient of restitution (keep) / unused otherwise) of law 'impact' (joint.1-2)", "e", v, "in (0, 1]");
+        return 1;
+    }
+    v = p[TWO_MASSES_GAP_P_gap];
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "gap (initial gap (penetration delta = Delta - gap)) of law 'impact' (joint.1-2)", "gap", v, ">= 0");
+        return 1;
+    }
+    v = p[TWO_MASSES_GAP_P_m1];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "m1 (mass of the left body) of law 'impact' (joint.1-2)", "m1", v, "> 0");
+        return 1;
+    }
+    v = p[TWO_MASSES_GAP_P_m2];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "m2 (mass of the right body) of law 'impact' (joint.1-2)", "m2", v, "> 0");
+        return 1;
+    }
+    v = p[TWO_MASSES_GAP_P_k1];
+    if (!(isfinite(v) && (v > 5.999527060584422e-08))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "parameter 'k1' (mass 'u1' held by it alone)", "k1", v, "above 6e-08 (else mass 'u1' is unsupported: a zero-frequency mode, the run would drift)");
+        return 1;
+    }
+    v = p[TWO_MASSES_GAP_P_k2];
+    if (!(isfinite(v) && (v > 1.9999336703262373e-08))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "parameter 'k2' (mass 'u2' held by it alone)", "k2", v, "above 2e-08 (else mass 'u2' is unsupported: a zero-frequency mode, the run would drift)");
+        return 1;
+    }
+    return 0;
+}
 
 /* Derived constants, computed once from the user parameters. */
 int two_masses_gap_derived_params(double *p)

@@ -2,9 +2,10 @@
  *
  * Won et al. (2008) three-span plate-girder bridge, longitudinal model
  * Model hash a93d4bedf7f800170786ad0526a97070eefd6d000ace0244d31bc6eb6375d817
- * Units: kN, m, s, t (tonne), rad. Needs only <math.h>.
+ * Units: kN, m, s, t (tonne), rad. Needs only <math.h> and <stdio.h> (snprintf, in check_params).
  */
 #include <math.h>
+#include <stdio.h>
 
 #include "won2008_L_C1.h"
 
@@ -645,6 +646,239 @@ const char *won2008_L_C1_unit(int kind, int i)
 }
 
 int won2008_L_C1_guard_mode(int k) { return (k >= 0 && k < WON2008_L_C1_NG) ? guard_mode[k] : -1; }
+
+/* The user parameters p[0 .. WON2008_L_C1_NP_USER) against the topology's load-time checks, the rules
+   bridgegen applies to --set values: every parameter finite, every law parameter and mass in its
+   declared domain, a parameter read only when the file was loaded at that value. 0 when they hold;
+   else 1 and the first reason in why (n bytes, NUL-terminated; why may be NULL when n is 0). Call it
+   before won2008_L_C1_derived_params on parameters that another program set. */
+int won2008_L_C1_check_params(const double *p, char *why, long n)
+{
+    double v;
+    int i;
+    (void)v;
+    for (i = 0; i < WON2008_L_C1_NP_USER; ++i)
+        if (!isfinite(p[i])) {
+            if (n > 0) snprintf(why, (size_t)n, "parameter %s is not finite", names_p[i]);
+            return 1;
+        }
+    v = p[WON2008_L_C1_P_m_span];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of u_S1", "m_span", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_m_A];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of u_A1", "m_A", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_m_span];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of u_S2", "m_span", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_m_cap];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of u_P1_cap", "m_cap", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_m_ftg];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of u_P1_ftg", "m_ftg", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_J_ftg];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of th_P1_ftg", "J_ftg", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_m_span];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of u_S3", "m_span", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_m_cap];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of u_P2_cap", "m_cap", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_m_ftg];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of u_P2_ftg", "m_ftg", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_J_ftg];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of th_P2_ftg", "J_ftg", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_m_A];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of u_A2", "m_A", v, "> 0");
+        return 1;
+    }
+    v = (p[WON2008_L_C1_P_B_sid]*p[WON2008_L_C1_P_B_sid]*p[WON2008_L_C1_P_B_sid])*p[WON2008_L_C1_P_DL]*p[WON2008_L_C1_P_gamma_fill]*p[WON2008_L_C1_P_w_abut]*pow((1.0/p[WON2008_L_C1_P_H_abut]), -0.96)/(p[WON2008_L_C1_P_H_abut]*p[WON2008_L_C1_P_H_abut]);
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "k (passive stiffness) of law 'backfill' (backfill.A1)", "B_sid**3*DL*gamma_fill*w_abut/(H_abut**2*(1/H_abut)**0.96)", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_zeta_A];
+    if (!(isfinite(v) && (v >= 0.0 && v < 1.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "zeta (damping ratio of the abutment damper) of law 'backfill' (backfill.A1)", "zeta_A", v, "in [0, 1)");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_m_A];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "m (abutment-backfill mass (for the damper)) of law 'backfill' (backfill.A1)", "m_A", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_ratio_active];
+    if (!(isfinite(v) && (v >= 0.0 && v <= 1.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "ratio_active (active / passive stiffness) of law 'backfill' (backfill.A1)", "ratio_active", v, "in [0, 1]");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_K_pier];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "k (initial stiffness) of law 'pier' (pier.P1)", "K_pier", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_Fy_pier];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "Fy (yield force) of law 'pier' (pier.P1)", "Fy_pier", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_alpha_pier];
+    if (!(isfinite(v) && (v >= 0.0 && v < 1.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "alpha (post-yield stiffness ratio) of law 'pier' (pier.P1)", "alpha_pier", v, "in [0, 1)");
+        return 1;
+    }
+    v = 2.0*p[WON2008_L_C1_P_zeta_str]*sqrt(p[WON2008_L_C1_P_K_pier]*(p[WON2008_L_C1_P_m_cap] + p[WON2008_L_C1_P_m_span]));
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "c (parallel dashpot) of law 'pier' (pier.P1)", "2*zeta_str*sqrt(K_pier*(m_cap + m_span))", v, ">= 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_K_sway];
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "k (stiffness) of law 'footing_sway' (footing_sway.P1)", "K_sway", v, ">= 0");
+        return 1;
+    }
+    v = 2.0*p[WON2008_L_C1_P_zeta_str]*sqrt(p[WON2008_L_C1_P_K_sway]*(p[WON2008_L_C1_P_m_cap] + p[WON2008_L_C1_P_m_ftg] + p[WON2008_L_C1_P_m_span]));
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "c (damping coefficient) of law 'footing_sway' (footing_sway.P1)", "2*zeta_str*sqrt(K_sway*(m_cap + m_ftg + m_span))", v, ">= 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_K_rock];
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "k (stiffness) of law 'footing_rocking' (footing_rocking.P1)", "K_rock", v, ">= 0");
+        return 1;
+    }
+    v = 2.0*p[WON2008_L_C1_P_zeta_str]*sqrt(p[WON2008_L_C1_P_K_rock]*(p[WON2008_L_C1_P_J_ftg] + (p[WON2008_L_C1_P_L_pier]*p[WON2008_L_C1_P_L_pier])*(p[WON2008_L_C1_P_m_cap] + p[WON2008_L_C1_P_m_span])));
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "c (damping coefficient) of law 'footing_rocking' (footing_rocking.P1)", "2*zeta_str*sqrt(K_rock*(J_ftg + L_pier**2*(m_cap + m_span)))", v, ">= 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_K_fb];
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "k (stiffness (kN m/rad for a rotation)) of law 'fixed_bearing' (bearing.S1.A1)", "K_fb", v, ">= 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_mu];
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mu (friction coefficient) of law 'movable_bearing' (bearing.S1.P1)", "mu", v, ">= 0");
+        return 1;
+    }
+    v = (0.5)*p[WON2008_L_C1_P_g]*p[WON2008_L_C1_P_m_span];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "N (normal force (half the span weight)) of law 'movable_bearing' (bearing.S1.P1)", "g*m_span/2", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_eps_fric];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "eps (regularisation velocity) of law 'movable_bearing' (bearing.S1.P1)", "eps_fric", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_S_imp];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "k (impact spring stiffness S) of law 'pounding' (joint.A1-P1)", "S_imp", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_e_imp];
+    if (!(isfinite(v) && (v > 0.0 && v <= 1.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "e (coefficient of restitution (keep) / unused otherwise) of law 'pounding' (joint.A1-P1)", "e_imp", v, "in (0, 1]");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_gap];
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "gap (initial gap (penetration delta = Delta - gap)) of law 'pounding' (joint.A1-P1)", "gap", v, ">= 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_m_span];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "m1 (mass of the left body) of law 'pounding' (joint.A1-P1)", "m_span", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_m_span];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "m2 (mass of the right body) of law 'pounding' (joint.A1-P1)", "m_span", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_m_A];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "m2 (mass of the right body) of law 'pounding' (joint.P2-A2)", "m_A", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_L_pier];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "height of pier P1 (the footing rotation's lever arm, m)", "L_pier", v, "> 0");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_K_pier];
+    if (!(isfinite(v) && (v > 5.199683053882623e-05))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "parameter 'K_pier' (mass 'u_S3' held by it alone)", "K_pier", v, "above 5.2e-05 (else mass 'u_S3' is unsupported: a zero-frequency mode, the run would drift)");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_K_sway];
+    if (!(isfinite(v) && (v > 5.1997606003566966e-05))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "parameter 'K_sway' (mass 'u_P1_cap' held by it alone)", "K_sway", v, "above 5.2e-05 (else mass 'u_P1_cap' is unsupported: a zero-frequency mode, the run would drift)");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_K_rock];
+    if (!(isfinite(v) && (v > 9.172608729797964e-06))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "parameter 'K_rock' (mass 'u_P2_cap' held by it alone)", "K_rock", v, "above 9.17e-06 (else mass 'u_P2_cap' is unsupported: a zero-frequency mode, the run would drift)");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_K_fb];
+    if (!(isfinite(v) && (v > 5.199485115466536e-05))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "parameter 'K_fb' (mass 'u_S3' held by it alone)", "K_fb", v, "above 5.2e-05 (else mass 'u_S3' is unsupported: a zero-frequency mode, the run would drift)");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_H_abut];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "parameter 'H_abut' (mass 'u_S1' held by it alone)", "H_abut", v, "above 0 (else mass 'u_S1' is unsupported: a zero-frequency mode, the run would drift)");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_w_abut];
+    if (!(isfinite(v) && (v > 9.636309918934273e-11))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "parameter 'w_abut' (mass 'u_S1' held by it alone)", "w_abut", v, "above 9.64e-11 (else mass 'u_S1' is unsupported: a zero-frequency mode, the run would drift)");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_gamma_fill];
+    if (!(isfinite(v) && (v > 1.1336835198746205e-10))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "parameter 'gamma_fill' (mass 'u_S1' held by it alone)", "gamma_fill", v, "above 1.13e-10 (else mass 'u_S1' is unsupported: a zero-frequency mode, the run would drift)");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_B_sid];
+    if (!(isfinite(v) && (v > 0.0005348738414305528))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "parameter 'B_sid' (mass 'u_S1' held by it alone)", "B_sid", v, "above 0.000535 (else mass 'u_S1' is unsupported: a zero-frequency mode, the run would drift)");
+        return 1;
+    }
+    v = p[WON2008_L_C1_P_DL];
+    if (!(isfinite(v) && (v > 3.967892319561172e-08))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "parameter 'DL' (mass 'u_S1' held by it alone)", "DL", v, "above 3.97e-08 (else mass 'u_S1' is unsupported: a zero-frequency mode, the run would drift)");
+        return 1;
+    }
+    return 0;
+}
 
 /* Derived constants, computed once from the user parameters. */
 int won2008_L_C1_derived_params(double *p)

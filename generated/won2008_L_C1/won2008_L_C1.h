@@ -243,6 +243,7 @@ int won2008_L_C1_jump(int k, double t, double *x, double *d, const double *p, co
 int won2008_L_C1_init_modes(double t, const double *x, double *d, const double *p, const double *u);
 int won2008_L_C1_outputs(double t, const double *x, const double *d, const double *p, const double *u, double *y);
 int won2008_L_C1_rhs_dynamic(double t, const double *x, const double *d, const double *p, const double *u, double *xdot);
+int won2008_L_C1_check_params(const double *p, char *why, long n);
 
 #ifdef __cplusplus
 }

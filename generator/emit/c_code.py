@@ -17,7 +17,7 @@ from sympy.core.mul import _keep_coeff
 from sympy.printing.c import C99CodePrinter
 from sympy.printing.precedence import precedence
 
-from ..describe.expr import ExprError, as_expr, number_double
+from ..describe.expr import DOMAIN_C, DOMAIN_TEXT, ExprError, as_expr, number_double, parse_expr
 from ..common import constants, resources
 from ..common.errors import TopologyError
 from ..common.io import _umask as io_umask, make_locked_tempdir, remove_abandoned, write_atomic as _write_atomic
@@ -675,6 +675,42 @@ def _nl_outputs(ir: ModelIR, start: int, nslot: int) -> dict | None:
             "U": [b.U for i, b in enumerate(ir.blocks) if i in need_u]}
 
 
+def param_checks(ir: ModelIR) -> list[dict]:
+    """The topology's load-time checks on the user parameters, as C over ``p[]`` for
+    ``<prefix>_check_params`` (meta.c.j2): every law parameter and mass in its declared domain
+    (``ir.meta["param_checks"]``, expressions of the user parameters) and every parameter read
+    only when the file is loaded at its load-time value, the rules ``simulate --set`` applies, so
+    that a C program, the FMU or another solver refuses what bridgegen refuses."""
+    U = ir.prefix.upper()
+    user = ir.params[:ir.n_user_params]
+    # the expressions are sympy's sstr (ir.param_checks): exp(1) is 'E', as expr.evaluate reads it
+    syms = {"E": sp.E, **{e.name: sp.Symbol(f"p[{U}_{e.macro}]", real=True) for e in user}}
+    out = []
+    for chk in ir.meta.get("param_checks", []):
+        expr = parse_expr(chk["expr"], syms)
+        out.append({"what": chk["what"], "text": chk["expr"], "c": c(expr), "cond": DOMAIN_C[chk["domain"]],
+                    "must": DOMAIN_TEXT[chk["domain"]]})
+    # a parameter read only at load (a constant of the FMU's modelDescription.xml) set anyway: a
+    # run-time value would change nothing, so it is refused, as --set refuses it
+    for e in user:
+        why = ir.meta.get("frozen_params", {}).get(e.name)
+        if why is not None:
+            out.append({"what": f"parameter '{e.name}' (read only when the file is loaded: {why})",
+                        "text": e.name, "c": f"p[{U}_{e.macro}]", "cond": f"v == {double_literal(float(e.default))}",
+                        "must": f"its load-time value {float(e.default)!r} (a run-time value would change nothing)"})
+    # a stiffness that alone holds a mass: at (or below its floor) the mass is unsupported, as the load refuses
+    macro = {e.name: e.macro for e in user}
+    floors = ir.meta.get("support_floors") or {}
+    for n, q in (ir.meta.get("zero_mechanisms") or {}).items():
+        if n in macro:
+            floor = float(floors.get(n, 0.0))
+            out.append({"what": f"parameter '{n}' (mass '{q}' held by it alone)", "text": n, "c": f"p[{U}_{macro[n]}]",
+                        "cond": f"v > {double_literal(floor)}",
+                        "must": f"above {floor:.3g} (else mass '{q}' is unsupported: a zero-frequency mode, the run "
+                                "would drift)"})
+    return out
+
+
 def context(ir: ModelIR) -> dict:
     """The flat template context of one model."""
     P = ir.prefix
@@ -762,6 +798,7 @@ def context(ir: ModelIR) -> dict:
         "x_energy": [1 if e.kind == "energy" else 0 for e in ir.states],
         "g_linear": guard_linear_flags(ir),
         "abi_prototypes": abi.prototypes(P), "bind_prototypes": abi.prototypes(P, abi.BIND_FUNCTIONS),
+        "checks": param_checks(ir),
     }
 
 

@@ -23,7 +23,7 @@ Variables: every user parameter (name, unit, description, start = its default; a
 topology reads only at load, ``meta.frozen_params``, is a local constant, and setting it anyway is
 refused at initialization as ``--set`` refuses it; the others fixed: set before
 ``fmi2ExitInitializationMode``, which replays the topology's load-time domain checks
-(:func:`param_checks`) on the values set and refuses non-finite derived constants), ``solver.rtol`` (the Co-Simulation integrator's relative
+(the model's ``<prefix>_check_params``, :func:`.c_code.param_checks`) on the values set and refuses non-finite derived constants), ``solver.rtol`` (the Co-Simulation integrator's relative
 tolerance; a value set wins over the experiment tolerance a master passes, which replaces the default), the inputs
 (``a_g``, m/s^2), every output of the model as a continuous output (time histories; peaks are
 not FMI variables), the states ``state.<name>`` (outputs may carry a coordinate's own name),
@@ -53,12 +53,10 @@ from ..common.errors import TopologyError
 from ..common.io import write_atomic
 from ..common.lazy import lazy
 from ..common.version import __version__
-from ..describe.expr import DOMAIN_C, DOMAIN_TEXT, parse_expr   # the C test of each parameter domain: one table
 from ..describe.source import read_source_bytes
 from ..runtime import abi
 from .escape import xml_attr
 
-sp = lazy("sympy")
 emit_c = lazy(".c_code", __package__)
 
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
@@ -182,29 +180,6 @@ def variables(meta: dict, kind: str, fmi: int = 2) -> tuple[list[dict], dict, di
     return var, vr, structure
 
 
-def param_checks(meta: dict) -> list[dict]:
-    """The load-time domain checks of the topology (``meta.param_checks``: law parameters and
-    masses as expressions of the user parameters) as C expressions over ``p[]``, so that a
-    parameter set through FMI meets the same checks as ``--set``."""
-    n_user = int(meta["n_user_params"])
-    syms = {p["name"]: sp.Symbol(f"p[{i}]", real=True) for i, p in enumerate(meta["params"][:n_user])}
-    out = []
-    for chk in meta.get("meta", {}).get("param_checks", []):
-        expr = parse_expr(chk["expr"], syms)
-        out.append({"what": chk["what"], "text": chk["expr"], "c": emit_c.c(expr), "cond": DOMAIN_C[chk["domain"]],
-                    "must": DOMAIN_TEXT[chk["domain"]]})
-    # a parameter read only at load (a constant of modelDescription.xml) set anyway through FMI is
-    # refused at initialization, as --set refuses it: a run-time value would change nothing
-    for i, p in enumerate(meta["params"][:n_user]):
-        why = meta.get("meta", {}).get("frozen_params", {}).get(p["name"])
-        if why is not None:
-            lit = emit_c.double_literal(float(p["default"]))
-            out.append({"what": f"parameter '{p['name']}' (read only when the file is loaded: {why})",
-                        "text": p["name"], "c": f"p[{i}]", "cond": f"v == {lit}",
-                        "must": f"its load-time value {float(p['default'])!r} (a run-time value would change nothing)"})
-    return out
-
-
 def render(model_ir, kind: str = "cs", fmi: int = 2) -> tuple[dict[str, str], list[str]]:
     """({path inside the FMU: text}, the C sources to compile) of a lowered model."""
     if fmi not in (2, 3):
@@ -229,7 +204,7 @@ def render(model_ir, kind: str = "cs", fmi: int = 2) -> tuple[dict[str, str], li
     ctx = dict(name=P, NAME=P.upper(), title=meta.get("title", ""), hash=meta["model_hash"], guid=meta["model_hash"],
                kind=kind, vr=vr, n_user=n_user, max_cascade=int(defaults.MAX_CASCADE),
                param_starts=[emit_c.double_literal(float(p["default"])) for p in meta["params"][:n_user]],
-               checks=param_checks(meta), sign_dt=abi.c_constants()["BG_SIGN_DT"],
+               sign_dt=abi.c_constants()["BG_SIGN_DT"],
                sign_ulps=abi.c_constants()["BG_SIGN_ULPS"])
     wrapper = f"{P}_fmi{fmi}.c"
     model_files[wrapper] = env.get_template(f"fmu_fmi{fmi}.c.j2").render(**ctx)

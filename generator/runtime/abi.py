@@ -42,6 +42,7 @@ UBP = C.POINTER(C.c_ubyte)
 # C type text -> ctypes type (None: void)
 CTYPES = {
     "void": None, "int": C.c_int, "long": C.c_long, "double": C.c_double, "const char *": C.c_char_p,
+    "char *": C.c_char_p,
     "double *": DP, "const double *": DP, "int *": IP, "const int *": IP, "long *": LP,
 }
 
@@ -163,6 +164,8 @@ MODEL_FUNCTIONS: tuple[Function, ...] = (
                                    ("const double *", "p"), ("const double *", "u"))),
     Function("outputs", "int", _TXDPU + (("double *", "y"),)),
     Function("rhs_dynamic", "int", _TXDPU + (("double *", "xdot"),)),   # since integrator version 4
+    # the user parameters p[0 .. NP_USER) against the topology's domains: 0, or 1 with the reason in why
+    Function("check_params", "int", (("const double *", "p"), ("char *", "why"), ("long", "n"))),
 )
 
 MODEL_FUNCTION = {f.name: f for f in MODEL_FUNCTIONS}

@@ -95,6 +95,7 @@ int block_stickslip_jump(int k, double t, double *x, double *d, const double *p,
 int block_stickslip_init_modes(double t, const double *x, double *d, const double *p, const double *u);
 int block_stickslip_outputs(double t, const double *x, const double *d, const double *p, const double *u, double *y);
 int block_stickslip_rhs_dynamic(double t, const double *x, const double *d, const double *p, const double *u, double *xdot);
+int block_stickslip_check_params(const double *p, char *why, long n);
 
 #ifdef __cplusplus
 }

@@ -7,6 +7,7 @@
  * functions in sdof_cg.c, so that the shared integrator drives either backend.
  */
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "sdof.h"
@@ -123,6 +124,44 @@ const char *sdof_unit(int kind, int i)
 }
 
 int sdof_guard_mode(int k) { return (k >= 0 && k < SDOF_NG) ? guard_mode[k] : -1; }
+
+/* The user parameters p[0 .. SDOF_NP_USER) against the topology's load-time checks, the rules
+   bridgegen applies to --set values: every parameter finite, every law parameter and mass in its
+   declared domain, a parameter read only when the file was loaded at that value. 0 when they hold;
+   else 1 and the first reason in why (n bytes, NUL-terminated; why may be NULL when n is 0). Call it
+   before sdof_derived_params on parameters that another program set. */
+int sdof_check_params(const double *p, char *why, long n)
+{
+    double v;
+    int i;
+    (void)v;
+    for (i = 0; i < SDOF_NP_USER; ++i)
+        if (!isfinite(p[i])) {
+            if (n > 0) snprintf(why, (size_t)n, "parameter %s is not finite", names_p[i]);
+            return 1;
+        }
+    v = p[SDOF_P_m];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "mass of u", "m", v, "> 0");
+        return 1;
+    }
+    v = p[SDOF_P_k];
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "k (stiffness) of law 'spring_damper' (support)", "k", v, ">= 0");
+        return 1;
+    }
+    v = 2.0*p[SDOF_P_zeta]*sqrt(p[SDOF_P_k]*p[SDOF_P_m]);
+    if (!(isfinite(v) && (v >= 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "c (damping coefficient) of law 'spring_damper' (support)", "2*zeta*sqrt(k*m)", v, ">= 0");
+        return 1;
+    }
+    v = p[SDOF_P_k];
+    if (!(isfinite(v) && (v > 0.0))) {
+        if (n > 0) snprintf(why, (size_t)n, "%s = %s is %.17g; it must be %s", "parameter 'k' (mass 'u' held by it alone)", "k", v, "above 0 (else mass 'u' is unsupported: a zero-frequency mode, the run would drift)");
+        return 1;
+    }
+    return 0;
+}
 
 static int call_derived(const casadi_real **arg, casadi_real **res)
 {

@@ -102,6 +102,7 @@ int two_masses_gap_jump(int k, double t, double *x, double *d, const double *p, 
 int two_masses_gap_init_modes(double t, const double *x, double *d, const double *p, const double *u);
 int two_masses_gap_outputs(double t, const double *x, const double *d, const double *p, const double *u, double *y);
 int two_masses_gap_rhs_dynamic(double t, const double *x, const double *d, const double *p, const double *u, double *xdot);
+int two_masses_gap_check_params(const double *p, char *why, long n);
 
 #ifdef __cplusplus
 }

@@ -246,6 +246,7 @@ int won2008_N_L_jump(int k, double t, double *x, double *d, const double *p, con
 int won2008_N_L_init_modes(double t, const double *x, double *d, const double *p, const double *u);
 int won2008_N_L_outputs(double t, const double *x, const double *d, const double *p, const double *u, double *y);
 int won2008_N_L_rhs_dynamic(double t, const double *x, const double *d, const double *p, const double *u, double *xdot);
+int won2008_N_L_check_params(const double *p, char *why, long n);
 
 #ifdef __cplusplus
 }
