@@ -86,6 +86,14 @@ def test_scipy_runs_meet_the_native_record_rules(two_span, two_span_run):
             two_span.simulate(acc, dt, method="scipy:LSODA", t0=t0)
     with pytest.raises(IntegrationError, match="at least 2 samples"):
         two_span.simulate(acc[:1], dt, method="scipy:LSODA")
+    # review: a NaN sample ran (to a failed step, or to exit 0 when it lay past the duration); the
+    # native refusal, before any step, wherever it lies
+    for i, kw in ((40, {}), (len(acc) - 2, {"duration": 0.5 * (len(acc) - 1) * dt})):
+        bad = acc.copy()
+        bad[i] = np.nan
+        for m in ("dopri5", "scipy:LSODA"):
+            with pytest.raises(IntegrationError, match=f"non-finite ground acceleration in sample {i} "):
+                two_span.simulate(bad, dt, method=m, **kw)
 
 
 def test_scipy_method_names_are_checked(two_span, two_span_run):

@@ -55,8 +55,8 @@ from ..common.errors import IntegrationError
 from ..common.lazy import lazy
 from . import abi
 from .ground import GroundInput
-from . import (SCIPY_PREFIX, SCIPY_SOLVERS, Result, _check_modes, _check_record, _check_t0, check_options,
-               check_outputs, initial_energy, resolved_atol, solver_name)
+from . import (SCIPY_PREFIX, SCIPY_SOLVERS, Result, _check_modes, _check_params, _check_record, _check_t0,
+               check_options, check_outputs, initial_energy, resolved_atol, solver_name)
 
 si = lazy("scipy.integrate")
 scipy_optimize = lazy("scipy.optimize")
@@ -298,7 +298,9 @@ class _Run:
         _check_t0(cm, t0, dt_rec, duration)
         self.names = names = cm.output_names
         self.sample, self.outputs, self.energy = check_outputs(cm, sample, outputs, energy)
-        p = np.ascontiguousarray(p, dtype=float)
+        # the native path's checks of the parameter vector and the record's samples (review: the
+        # driver's own check of a non-finite sample went with its record reader)
+        p = _check_params(cm, p, acc, dt_rec, float(t0))
         self.t0 = t0 = float(t0)
         self.t1 = t0 + duration
         self.dt_rec = dt_rec
