@@ -538,3 +538,27 @@ def test_an_output_folder_named_with_uri_characters_is_that_folder(tmp_path):
     r = subprocess.run([sys.executable, "-m", "generator", "study", "--status", str(odd)], cwd=REPO,
                        capture_output=True, text=True)
     assert r.returncode == 0 and f"done {N_TASKS // 3}, missing 0, failed 0, corrupt 0" in r.stdout, r.stdout + r.stderr
+
+
+def test_a_cli_run_stopped_while_writing_its_figures_is_not_done(base, tmp_path, monkeypatch):
+    """Review: the writing mark went after summary.json, before the CLI wrote figures/: a run killed
+    there read as done. The mark stays until the figures are written; the same command with
+    --resume then completes it (the analyses kept: every one of the store's)."""
+    from conftest import cli
+    out = tmp_path / "out"
+    shutil.copytree(base[1], out)
+
+    def killed(*a, **k):
+        raise KeyboardInterrupt          # what the figures phase sees of a kill, as far as the store is concerned
+    monkeypatch.setattr(study, "figures", killed)
+    with pytest.raises(KeyboardInterrupt):
+        study.run_study_cli(type("A", (), {"study": str(base[0]), "output": str(out), "workers": 1, "dask": None,
+                                           "resume": True, "force": False, "quiet": True, "status": None})())
+    text, complete = study.status(out)
+    assert not complete and "stopped while writing" in text, text
+    monkeypatch.undo()
+    r = cli("study", base[0], "-o", out, "--resume", "-q", "--workers", "1")
+    assert r.returncode == 0, r.stderr
+    text, complete = study.status(out)
+    assert complete and "stopped while writing" not in text, text
+    assert tables(out) == base[2]

@@ -865,7 +865,7 @@ def _enospc(exc: OSError) -> bool:
 
 def run_study(spec: StudySpec, out: str | Path, workers: int | None = None, dask: str | None = None,
               resume: bool = False, quiet: bool = False, max_tasks: int | None = None,
-              force: bool = False, executor: parallel.Executor | None = None) -> dict:
+              force: bool = False, executor: parallel.Executor | None = None, keep_mark: bool = False) -> dict:
     """Run (or resume) a study and write its store, statistics and reports.
 
     Every analysis is stored under its fingerprint as soon as it finishes (a row of the open batch);
@@ -873,10 +873,19 @@ def run_study(spec: StudySpec, out: str | Path, workers: int | None = None, dask
     matches and recomputes the rest; a store of a different study is refused unless
     ``resume`` or ``force`` (start fresh). One run at a time per folder (file lock).
     ``executor``: an open :class:`generator.common.parallel.Executor` to run on (sensitivity
-    and calibrate run many studies on one), else one is opened for ``workers`` / ``dask``."""
+    and calibrate run many studies on one), else one is opened for ``workers`` / ``dask``.
+    ``keep_mark``: leave the mark of the writing phase (``store/writing_tables``) for the caller,
+    which writes more (the CLI's figures, a reproduction's comparison) and then calls
+    :func:`done_writing`."""
     out = Path(out)
     with _study_lock(out), _disk_full(out):
-        return _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force, executor)
+        return _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force, executor, keep_mark)
+
+
+def done_writing(out: str | Path) -> None:
+    """The end of a study folder's writing phase: its mark removed (see :func:`run_study`)."""
+    with contextlib.suppress(FileNotFoundError):
+        _store_dirs(Path(out))["writing"].unlink()
 
 
 @contextlib.contextmanager
@@ -898,7 +907,7 @@ def _study_lock(out: Path):
         lock.release()                         # once only: release() is a no-op when not held
 
 
-def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force, executor=None) -> dict:
+def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force, executor=None, keep_mark=False) -> dict:
     t_all = time.perf_counter()
     workers = workers or os.cpu_count() or 1
     run_id = f"{os.getpid()}-{time.time_ns()}"
@@ -926,7 +935,7 @@ def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force, execu
     _close_store(ctx)
     if executor is None:
         ex.close()
-    return _finish(spec, out, ctx, kind, n_workers, t_all)
+    return _finish(spec, out, ctx, kind, n_workers, t_all, keep_mark)
 
 
 def _close_store(ctx: dict, quiet: bool = False) -> None:
@@ -1129,7 +1138,8 @@ def _analyses_phase(out: Path, ex, ctx: dict, todo: list, run_id: str, quiet: bo
     ctx["timings"]["analyses_s"] = time.perf_counter() - t0
 
 
-def _finish(spec: StudySpec, out: Path, ctx: dict, kind: str, n_workers: int, t_all: float) -> dict:
+def _finish(spec: StudySpec, out: Path, ctx: dict, kind: str, n_workers: int, t_all: float,
+            keep_mark: bool = False) -> dict:
     """Statistics, tables, summary.json with provenance."""
     t0 = time.perf_counter()
     timings, models = ctx["timings"], ctx["models"]
@@ -1157,7 +1167,8 @@ def _finish(spec: StudySpec, out: Path, ctx: dict, kind: str, n_workers: int, t_
                              "models": {v: {"model_hash": m["model_hash"], "name": m["name"],
                                             "metadata_sha256": m["metadata_sha256"]} for v, m in models.items()}}
     _put(out / "summary.json", json_text(summary, indent=1))
-    writing.unlink()
+    if not keep_mark:
+        done_writing(out)
     return summary
 
 
@@ -1323,8 +1334,8 @@ def status(out: str | Path) -> tuple[str, bool]:
     lines.append(f"  running now: PID {pid}" if pid else "  no run in progress")
     changed = False
     if S["writing"].exists() and not pid:
-        lines.append("  the tables: a run stopped while writing tables/, figures/ and summary.json (they may mix two "
-                     "runs): --resume writes them again (not complete)")
+        lines.append("  the tables: a run stopped while writing tables/, figures/, summary.json (and a reproduction's "
+                     "comparison; they may mix two runs): the same command with --resume writes them again (not complete)")
         changed = True
     for key, what in (("study_file", "study file"), ("topology", "topology file")):
         f = m.get(key)
@@ -1504,12 +1515,13 @@ def run_study_cli(a) -> int:
     out = Path(a.output or f"out_{safe_component(spec.name, 'study name')}")
     with _study_lock(out), _disk_full(out):
         summary = run_study(spec, out, a.workers, a.dask, a.resume, force=getattr(a, "force", False),
-                            quiet=getattr(a, "quiet", False))
+                            quiet=getattr(a, "quiet", False), keep_mark=True)
         clean_temp(out / "figures")
         try:
             summary["figures"] = figures(spec, summary, out)
         except ImportError:
             pass
+        done_writing(out)          # the figures written too (review: the mark went before them)
     _print_summary(summary, out)
     return 0 if summary["n_failed"] == 0 else 1
 

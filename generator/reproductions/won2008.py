@@ -646,7 +646,7 @@ def reproduce(out: str | Path, quick: bool = False, workers: int | None = None, 
     lock = S.FolderLock(out).acquire()       # held over the study, the comparison and the figures
     try:
         spec, name = reference_spec(out, reading, quick, method, rs)
-        summary = S.run_study(spec, out, workers, dask, resume, quiet, force=force)
+        summary = S.run_study(spec, out, workers, dask, resume, quiet, force=force, keep_mark=True)
         cross = cross_validate(out, seed_list, name, quick, method, rs, workers, dask, resume, quiet, force)
         t1 = time.perf_counter()
         clean_temp(out / "figures")
@@ -662,6 +662,7 @@ def reproduce(out: str | Path, quick: bool = False, workers: int | None = None, 
         summary["timings"]["comparison_figures_s"] = time.perf_counter() - t1
         summary["timings"]["total_s"] = time.perf_counter() - t0
         S._write_json(out / "summary.json", summary)
+        S.done_writing(out)     # the comparison, figures and summary.json written (the mark of run_study)
     finally:
         lock.release()
     return summary
