@@ -338,3 +338,11 @@ def test_the_twin_reads_records_by_bridgegens_rules(tmp_path):
     note = tmp_path / "note.txt"      # a comment after the time label, as records.py reads it: no header
     np.savetxt(note, np.column_stack([t, a]), fmt="%.17g", header="t = 0.01 s, 101 points")
     assert _script(script, note)["nodes"] == _script(script, rec)["nodes"]
+    # review: a column line in another unit ran as m/s^2 in the twin, refused by simulate; a unit that is
+    # not a column's stays a comment in both
+    in_g = tmp_path / "g.txt"
+    np.savetxt(in_g, np.column_stack([t, a / 9.80665]), fmt="%.17g", header="time (s)  acceleration (g)")
+    refused(in_g, "states the accelerations in 'g'")
+    pga = tmp_path / "pga.txt"
+    np.savetxt(pga, np.column_stack([t, a]), fmt="%.17g", header="t (s) a (m/s^2), scaled to PGA 0.3 (g)")
+    assert _script(script, pga)["nodes"] == _script(script, rec)["nodes"]

@@ -65,7 +65,12 @@ def test_comments_that_name_no_component_stay_comments(tmp_path, pair, name):
 
 OTHER_UNITS = {"g": ("# time (s)  acceleration (g)", "g"), "cm": ("# t [s] a [cm/s^2]", "cm/s^2"),
                "cmsec": ("# Time (sec) acc (CM/SEC/SEC)", "CM/SEC/SEC"), "gal": ("# t (s) a (gal)", "gal"),
-               "in": ("# time(s) acc (in/s2)", "in/s2")}
+               "in": ("# time(s) acc (in/s2)", "in/s2"), "sup2": ("# t (s) a (cm/s\u00b2)", "cm/s\u00b2"),
+               "neg": ("# t (s) a (cm s^-2)", "cm s^-2"), "mg": ("# t (s) a (mg)", "mg"), "pct": ("# t (s) a (%g)", "%g")}
+# review: a bracketed unit that is not a column's (after a number, or PGA, or 'from') is a comment
+UNIT_COMMENTS = {"pga_number": "# Time history, PGA 0.35 (g)", "scaled": "# t (s) a (m/s^2), scaled to PGA 0.3 (g)",
+                 "pga_word": "# t (s) a (m/s^2) dt [s] PGA [g]", "from": "# time (s) acc (m/s^2) converted from (gal)",
+                 "si": "# time [s] acc [m/s2]"}
 
 
 @pytest.mark.parametrize("name", sorted(OTHER_UNITS))
@@ -80,6 +85,13 @@ def test_a_column_line_stating_another_unit_is_refused(tmp_path, pair, name):
         read_record(f)
     msg = str(e.value)
     assert msg.startswith(f"{f}: line 1: ") and f"states the accelerations in '{unit}'" in msg, msg
+
+
+@pytest.mark.parametrize("name", sorted(UNIT_COMMENTS))
+def test_a_unit_that_is_not_a_columns_stays_a_comment(tmp_path, pair, name):
+    dt, cols = pair
+    rec = read_record(_write(tmp_path / f"{name}.txt", UNIT_COMMENTS[name], cols[:, 1:], dt))
+    np.testing.assert_array_equal(rec.acc, cols[:, 1])
 
 
 def test_the_bare_header_is_matched_by_name_and_the_driver_refuses_the_loose_one(tmp_path, pair):
@@ -145,7 +157,13 @@ def test_an_at2_file_of_a_pair_is_refused(tmp_path, pair):
 AGREE = [b"# t y x", b"# t y x (m/s^2)", b"# t, y, x", b"#t,y,x", b"# t;y;x", b"# t [s] y x", b"# t (y) [x]",
          b"# t\xc2\xa0y x", b"# t y\xc2\xa0x", b"# t y\x00 x\x00", b"# t\x00y x", b"#\x0bt y x", b"\x0c# t y x",
          b"# t\x0by x", b"# t\ry x", b"# t y\x1cx", b"# time_s, y, x", b"# t(s) y x", b"# T Y X", b"# Time history",
-         b"# t (s) acc (m/s^2)", b"# t = 0.01 s", b"# t y x z", b"# t A1.y A1.x"]
+         b"# t (s) acc (m/s^2)", b"# t = 0.01 s", b"# t y x z", b"# t A1.y A1.x",
+         # another acceleration unit stated for a column: refused by both (review: the driver read it as m/s^2)
+         b"# time (s)  acceleration (g)", b"# t [s] a [cm/s^2]", b"# Time (sec) acc (CM/SEC/SEC)", b"# t (s) a (gal)",
+         b"# t (s) a (cm/s\xc2\xb2)", b"# t (s) a (cm s^-2)", b"# t (s) a ( mg )",
+         # ... and not for a column: comments for both
+         b"# Time history, PGA 0.35 (g)", b"# t (s) a (m/s^2) dt [s] PGA [g]", b"# time (s) acc (m/s^2) converted from (gal)",
+         b"# t (s) a (g", b"# t (s) a (m/s2)"]
 
 
 @pytest.fixture(scope="module")

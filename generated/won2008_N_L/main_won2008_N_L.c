@@ -17,6 +17,7 @@
  * (generator/cli.py, generator/runtime check_options, generator/motions/records.py): a bad
  * argument or record is refused with one line on stderr and exit code 2. Units: kN, m, s, t.
  */
+#include <ctype.h>
 #include <errno.h>
 #include <math.h>
 #include <stdarg.h>
@@ -305,6 +306,66 @@ static int names_components(const char *s, size_t len)
     return 0;
 }
 
+/* The bracketed acceleration unit other than m/s^2 that a comment starting with a time label gives
+ * a column ('# time (s) acceleration (g)'): the first '(...)' or '[...]' whose inside, ASCII lower
+ * case without spaces and tabs, is one of records.py OTHER_UNITS, right after a word that starts
+ * with an ASCII letter and is none of UNIT_STOP_WORDS ('PGA 0.35 (g)', 'PGA [g]' are comments). 1
+ * with that inside (trimmed) in out, else 0: records.py other_unit, the same scan. */
+static int other_unit(const char *s, size_t len, char *out, size_t outn)
+{
+    static const char *units[] = {"%g", "cm*s-2", "cm*s^-2", "cm*sec-2", "cm*sec^-2", "cm/s**2", "cm/s/s", "cm/s/sec", "cm/s2", "cm/s^2", "cm/sec**2", "cm/sec/s", "cm/sec/sec", "cm/sec2", "cm/sec^2", "cm/sec\302\262", "cm/s\302\262", "cms-2", "cms^-2", "cmsec-2", "cmsec^-2", "cm\302\267s-2", "cm\302\267s^-2", "cm\302\267sec-2", "cm\302\267sec^-2", "ft*s-2", "ft*s^-2", "ft*sec-2", "ft*sec^-2", "ft/s**2", "ft/s/s", "ft/s/sec", "ft/s2", "ft/s^2", "ft/sec**2", "ft/sec/s", "ft/sec/sec", "ft/sec2", "ft/sec^2", "ft/sec\302\262", "ft/s\302\262", "fts-2", "fts^-2", "ftsec-2", "ftsec^-2", "ft\302\267s-2", "ft\302\267s^-2", "ft\302\267sec-2", "ft\302\267sec^-2", "g", "gal", "gals", "in*s-2", "in*s^-2", "in*sec-2", "in*sec^-2", "in/s**2", "in/s/s", "in/s/sec", "in/s2", "in/s^2", "in/sec**2", "in/sec/s", "in/sec/sec", "in/sec2", "in/sec^2", "in/sec\302\262", "in/s\302\262", "ins-2", "ins^-2", "insec-2", "insec^-2", "in\302\267s-2", "in\302\267s^-2", "in\302\267sec-2", "in\302\267sec^-2", "mg", "mm*s-2", "mm*s^-2", "mm*sec-2", "mm*sec^-2", "mm/s**2", "mm/s/s", "mm/s/sec", "mm/s2", "mm/s^2", "mm/sec**2", "mm/sec/s", "mm/sec/sec", "mm/sec2", "mm/sec^2", "mm/sec\302\262", "mm/s\302\262", "mms-2", "mms^-2", "mmsec-2", "mmsec^-2", "mm\302\267s-2", "mm\302\267s^-2", "mm\302\267sec-2", "mm\302\267sec^-2"};
+    static const char *stop[] = {"at", "converted", "from", "in", "max", "of", "peak", "pga", "pgd", "pgv", "scaled", "to"};
+    size_t p = 0, q, i, j, k, w, m;
+    while (p < len && is_sep(s[p]) && s[p] != ',') ++p;
+    q = p;
+    while (q < len && !loose_sep(s[q])) ++q;
+    if (q == len || !time_label(s + p, q - p)) return 0;
+    for (i = q; i < len; ++i) {
+        char norm[64], close;
+        size_t nn = 0;
+        int hit = 0;
+        if (s[i] != '(' && s[i] != '[') continue;
+        close = s[i] == '(' ? ')' : ']';
+        for (j = i + 1; j < len && s[j] != close; ++j) {}
+        if (j >= len) return 0;
+        for (k = i + 1; k < j && nn + 1 < sizeof norm; ++k) {
+            char c = s[k];
+            if (c == ' ' || c == '\t') continue;
+            norm[nn++] = (c >= 'A' && c <= 'Z') ? (char)(c - 'A' + 'a') : c;
+        }
+        norm[nn] = '\0';
+        for (m = 0; !hit && k == j && m < sizeof units / sizeof units[0]; ++m) hit = strcmp(norm, units[m]) == 0;
+        if (hit) {
+            k = i;
+            while (k > q && (s[k - 1] == ' ' || s[k - 1] == '\t')) --k;
+            w = k;
+            while (w > q && (isalnum((unsigned char)s[w - 1]) || s[w - 1] == '_' || s[w - 1] == '.' || s[w - 1] == '-')
+                   && (unsigned char)s[w - 1] < 0x80)
+                --w;
+            if (w < k && isalpha((unsigned char)s[w]) && (unsigned char)s[w] < 0x80) {
+                char word[32];
+                size_t wl = k - w < sizeof word - 1 ? k - w : sizeof word - 1, a, b;
+                int stopped = 0;
+                for (m = 0; m < wl; ++m) word[m] = (char)tolower((unsigned char)s[w + m]);
+                word[wl] = '\0';
+                for (m = 0; !stopped && m < sizeof stop / sizeof stop[0]; ++m) stopped = k - w == strlen(stop[m]) && !strcmp(word, stop[m]);
+                if (!stopped) {
+                    a = i + 1; b = j;
+                    while (a < b && (s[a] == ' ' || s[a] == '\t')) ++a;
+                    while (b > a && (s[b - 1] == ' ' || s[b - 1] == '\t')) --b;
+                    snprintf(out, outn, "%.*s", (int)(b - a), s + a);
+                    return 1;
+                }
+            }
+        }
+        i = j;
+    }
+    return 0;
+}
+
+#define OTHER_UNIT "%s: line %ld: the comment states the accelerations in '%s'; bridgegen reads text records in " \
+    "m/s^2 and converts nothing: convert the column (g: times 9.80665, cm/s^2 and gal: divide by 100) and say m/s^2"
+
 /* The record: the time t (s) and the ground accelerations (m/s^2) of every data line, one
  * column, or one per support of a multi-support model, uniformly sampled (the rules and the
  * messages of generator/motions/records.py). *data holds n rows of *ncol numbers (time
@@ -320,6 +381,7 @@ static int read_record(const char *path, double **data, long *n, int *ncol, char
     long *lines = NULL;
     double *v = NULL, *row = NULL, d0;
     int rc = 0, got, width = 0, rcap = 8;
+    char unit[64];
     *names = NULL;
     *nnames = 0;
     if (!f) return refuse("%s: cannot open: %s", path, strerror(errno));
@@ -345,7 +407,10 @@ static int read_record(const char *path, double **data, long *n, int *ncol, char
                         goto done;
                     }
                     if (*names) header_ln = ln;
-                    else if (names_components(line + q + 1, len - q - 1)) {
+                    else if (other_unit(line + q + 1, len - q - 1, unit, sizeof unit)) {
+                        rc = refuse(OTHER_UNIT, path, ln, unit);
+                        goto done;
+                    } else if (names_components(line + q + 1, len - q - 1)) {
                         rc = refuse(LOOSE_HEADER, path, ln);
                         goto done;
                     }
@@ -359,6 +424,10 @@ static int read_record(const char *path, double **data, long *n, int *ncol, char
                     same = n2 != NULL && k2 == *nnames;
                     for (j = 0; same && j < k2; ++j) same = strcmp(n2[j], (*names)[j]) == 0;
                     rival = n2 != NULL && k2 == *nnames && !same;
+                    if (hr == 0 && other_unit(line + q + 1, len - q - 1, unit, sizeof unit)) {
+                        rc = refuse(OTHER_UNIT, path, ln, unit);
+                        goto done;
+                    }
                     if (hr == 0 && names_components(line + q + 1, len - q - 1)) {
                         rc = refuse(LOOSE_HEADER, path, ln);
                         goto done;

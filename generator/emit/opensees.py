@@ -30,6 +30,7 @@ Deterministic: the same topology gives the same bytes; every user string passes 
 """
 from __future__ import annotations
 
+import inspect
 import math
 import sys
 
@@ -40,7 +41,8 @@ from ..common.io import write_atomic
 from ..common.lazy import lazy
 from ..describe.expr import as_expr
 from .escape import hash_comment, python_string
-from ..motions.records import COLUMN_NAME, DT_MAX, DT_MIN, TIME_LABELS
+from ..motions import records as _records
+from ..motions.records import COLUMN_NAME, DT_MAX, DT_MIN, OTHER_UNITS, TIME_LABELS, UNIT_STOP_WORDS
 
 element_laws = lazy("..describe.elements", __package__)      # sympy
 mechanics = lazy("..derive.mechanics", __package__)
@@ -427,6 +429,8 @@ def render(spec: dict) -> str:
     w(f"SUPPORTS = [{', '.join(python_string(s) for s in spec['supports'])}]")
     w(f"TIME_LABELS = ({', '.join(python_string(lb) for lb in TIME_LABELS)})   # a header's time column")
     w(f"COLUMN_NAME = {python_string(COLUMN_NAME)}   # a header's column name")
+    w(f"OTHER_UNITS = frozenset(({', '.join(python_string(u) for u in OTHER_UNITS)}))   # refused column units")
+    w(f"UNIT_STOP_WORDS = ({', '.join(python_string(u) for u in UNIT_STOP_WORDS)})   # a unit after these: a comment's")
     w(f"PLAUSIBLE = ({_r(MAX_PGA * G)}, {_r(DT_MIN)}, {_r(DT_MAX)})   # bridgegen's record check: peak m/s^2, "
       "interval s (--allow-implausible)")
     w(f"FRICTION_DY = {_r(FRICTION_DY)}   # m, stick displacement of the flat-slider friction (--friction slider)")
@@ -463,6 +467,9 @@ def render(spec: dict) -> str:
         w(f"    ({e['tag']}, {python_string(e['kind'])}, {python_string(e['label'])}, {python_string(e['law'])}, {e['i']}, {e['j']}, "
           f"{e['dir']}, {_r(e['sign'])}, {mats}, {_r(e['k0'])}),")
     w("]")
+    w("# bridgegen's own scan (generator/motions/records.py other_unit), as it is")
+    w(inspect.getsource(_records.other_unit).rstrip("\n"))
+    w("")
     w(_SCRIPT_BODY)
     return "\n".join(L)
 
@@ -576,10 +583,16 @@ def read_record(path, allow_implausible=False):
         for ln, line in enumerate(f, 1):
             s = line.split("#", 1)[0].strip()
             if not s:
-                head = line.split("#", 1)[1].split() if "#" in line else []
+                text = line.split("#", 1)[1].rstrip("\r\n") if "#" in line else ""
+                head = text.split()
                 if names is None and len(head) >= 2 and head[0].lower() in TIME_LABELS \
                         and all(re.fullmatch(COLUMN_NAME, n) for n in head[1:]):
                     names, plain = head[1:], head[0].lower() == "t"      # else a comment ('# t = 0.01 s')
+                elif head and head[0].lower() in TIME_LABELS:
+                    unit = other_unit(text.lstrip()[len(head[0]):])
+                    if unit is not None:       # '# time (s) acceleration (g)': bridgegen refuses it too
+                        raise SystemExit(f"{path}: line {ln}: the comment states the accelerations in {unit!r}; "
+                                         "the twin reads m/s^2, as bridgegen, and converts nothing")
                 continue
             try:
                 v = [float(x) for x in s.replace(",", " ").split()]

@@ -399,19 +399,61 @@ def _lookalike_error(path: str, ln: int, k: int, word: str) -> RecordError:
                        "column name (ASCII letters, digits, '_', '.', '-'; a look-alike letter?)")
 
 
-_OTHER_UNIT = re.compile(r"[(\[]\s*(g|gals?|(?:cm|mm|in|ft)\s*/\s*(?:s|sec)\s*(?:\^?\s*2|/\s*(?:s|sec)|\*\*\s*2))\s*[)\]]",
-                         re.I | re.ASCII)
-"""an acceleration unit other than m/s^2 in brackets: '(g)', '[cm/s^2]', '(cm/sec/sec)', '(gal)', '(in/s2)'"""
+def _other_unit_set() -> tuple[str, ...]:
+    lengths, secs = ("cm", "mm", "in", "ft"), ("s", "sec")
+    per = [f"/{t}{p}" for t in secs for p in ("^2", "2", "\u00b2", "**2", "/s", "/sec")]
+    neg = [f"{m}{t}{p}" for m in ("", "*", "\u00b7") for t in secs for p in ("^-2", "-2")]
+    return tuple(sorted({"g", "%g", "mg", "gal", "gals"} | {L + q for L in lengths for q in per + neg}))
+
+
+OTHER_UNITS = _other_unit_set()
+"""Acceleration units other than m/s^2 that a record's column line may state in brackets, lower
+case without spaces: g, %g, mg, gal, and cm, mm, in, ft per s^2 written /s^2, /s2, /s\u00b2, /s**2,
+/s/s, s^-2 ... (the generated C driver and the OpenSees twin test the same list)."""
+UNIT_STOP_WORDS = ("at", "converted", "from", "in", "max", "of", "peak", "pga", "pgd", "pgv", "scaled", "to")
+"""Words before a bracketed unit that say it is not the column's ('PGA 0.35 (g)' has a number there,
+'PGA [g]', 'converted from (gal)' one of these): such a unit is a comment's."""
+
+
+def other_unit(text: str) -> str | None:
+    """The bracketed acceleration unit other than m/s^2 (:data:`OTHER_UNITS`) that the words of a
+    time-labelled comment ``text`` (after the label) give to a column: the first '(...)' or '[...]'
+    whose inside, lower case without white space, is such a unit, right after a word that starts
+    with an ASCII letter and is none of :data:`UNIT_STOP_WORDS` ('acceleration (g)', 'a [cm/s^2]');
+    None when there is none ('PGA 0.35 (g)', '(m/s^2)'). main.c.j2's other_unit is this scan."""
+    i, n = 0, len(text)
+    while i < n:
+        if text[i] in "([":
+            close = ")" if text[i] == "(" else "]"
+            j = text.find(close, i + 1)
+            if j < 0:
+                return None
+            inside = text[i + 1:j]
+            norm = "".join(ch.lower() if ch.isascii() else ch for ch in inside if ch not in " \t")
+            if norm in OTHER_UNITS:
+                k = i
+                while k > 0 and text[k - 1] in " \t":
+                    k -= 1
+                w = k
+                while w > 0 and text[w - 1].isascii() and (text[w - 1].isalnum() or text[w - 1] in "_.-"):
+                    w -= 1
+                word = text[w:k]
+                if word and word[0].isascii() and word[0].isalpha() and word.lower() not in UNIT_STOP_WORDS:
+                    return inside.strip()
+            i = j + 1
+        else:
+            i += 1
+    return None
 
 
 def _refuse_other_unit(m, path: str, ln: int) -> None:
     """A time-labelled comment that states the accelerations in another unit ('# time (s)
     acceleration (g)') is refused: bridgegen reads m/s^2 and converts nothing (red team: such a
     record in g ran 9.81 times too weak, exit 0)."""
-    u = _OTHER_UNIT.search(m.group(2)) if m else None
+    u = other_unit(m.group(2)) if m else None
     if u is not None:
         raise RecordError(f"{path}: line {ln}: '{_excerpt(m.group(0).strip(), 60)}' states the accelerations in "
-                          f"'{u.group(1)}'; bridgegen reads text records in m/s^2 and converts nothing: convert the "
+                          f"'{u}'; bridgegen reads text records in m/s^2 and converts nothing: convert the "
                           "column (g: times 9.80665, cm/s^2 and gal: divide by 100) and say m/s^2, or give an AT2 file, "
                           "whose units line bridgegen reads")
 
