@@ -140,6 +140,18 @@ def test_published_rows_at_a_level_or_statistic_the_study_lacks_or_twice_are_ref
     assert not (tmp_path / "o").exists()
 
 
+def test_published_90_percent_values_need_the_studys_probability_at_0_9(tmp_path):
+    """Review: at statistics.probability 0.95 the study's 'gumbel90' column is its 95 % fractile; a
+    published 90 % value is refused there with the remedy, and scored at 0.9."""
+    import dataclasses
+    spec = CA.S.load_study(write(tmp_path, "cal.toml", STUDY.format(topo=str(NETS / "sdof.toml"))))
+    row = {"table": 2, "pga_g": 0.1, "statistic": "gumbel90", "output": "disp", "variant": "None", "value_cm": 1.0}
+    pf = write(tmp_path, "p.json", json.dumps({"rows": [row]}))
+    assert spec.probability == 0.9 and CA._read_paper(pf, spec)[0]["statistic"] == "gumbel90"
+    with pytest.raises(StudyError, match=r"statistics.probability = 0.95: set it to 0.9"):
+        CA._read_paper(pf, dataclasses.replace(spec, probability=0.95))
+
+
 def test_a_null_variant_is_the_study_without_variants(tmp_path):
     """Red team: JSON null was refused for a study without variants; only the string "None" passed."""
     spec = CA.S.load_study(write(tmp_path, "cal.toml", STUDY.format(topo=str(NETS / "sdof.toml"))))

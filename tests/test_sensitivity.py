@@ -9,7 +9,7 @@ import pytest
 from conftest import NETS, write
 from generator.ensemble import sensitivity as SE
 from generator.ensemble import study
-from generator.common.errors import StudyError
+from generator.common.errors import StudyError, TopologyError
 
 K0 = 3947.8417604357433    # kN/m, T = 1 s with m = 100 t (examples/networks/sdof.toml)
 
@@ -132,6 +132,9 @@ def test_refusals(tmp_path):
         SE.run_sensitivity(s, ["k=3000,4000", "laws.spring_damper.k=nope"], tmp_path / "o7", workers=1)
     assert "laws.spring_damper.k=nope" in str(ei.value), str(ei.value)
     assert not (tmp_path / "o7" / "runs").exists() and not (tmp_path / "o7" / "settings").exists()
+    with pytest.raises(TopologyError, match=r"--vary zeta=-0.5"):       # a parameter's value too (review)
+        SE.run_sensitivity(s, ["k=3000,4000", "zeta=-0.5,0.05"], tmp_path / "o8", workers=1)
+    assert not (tmp_path / "o8" / "runs").exists() and not (tmp_path / "o8" / "settings").exists()
 
 
 def test_a_cell_without_a_positive_value_has_no_ratio_and_no_warning():

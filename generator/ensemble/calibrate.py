@@ -229,11 +229,14 @@ def _read_paper(paper_file, spec: S.StudySpec | None = None) -> list[dict]:
             if not any(abs(float(r["pga_g"]) - float(lv)) <= 1e-9 * max(1.0, abs(float(lv))) for lv in spec.levels):
                 raise StudyError(f"{paper_file}: rows[{i}].pga_g: {r['pga_g']!r} is not a level of the study "
                                  f"({', '.join(f'{float(lv):g}' for lv in spec.levels)} g)")
-            stats = ("mean", f"gumbel{100 * spec.probability:g}")
-            if r["statistic"] not in stats:
+            # 'gumbel90' is the study's name of its Gumbel fractile column (tables, summary): a published
+            # 90 % fractile is that column only at statistics.probability = 0.9
+            if r["statistic"] != "mean" and not (r["statistic"] == "gumbel90" and spec.probability == 0.9):
+                hint = (f"; the study's Gumbel fractile is at statistics.probability = {spec.probability:g}: set it "
+                        "to 0.9 to score published 90 % values" if r["statistic"] == "gumbel90" else "")
                 raise StudyError(f"{paper_file}: rows[{i}].statistic: {r['statistic']!r} is not a statistic the study "
-                                 f"computes ({', '.join(stats)}: the mean, and the Gumbel fractile at its "
-                                 f"statistics.probability {spec.probability:g})")
+                                 f"computes (mean, gumbel90: the mean, and the Gumbel fractile at its "
+                                 f"statistics.probability 0.9){hint}")
     seen: dict = {}
     for i, r in enumerate(rows):             # red team: one cell three times (7, 7 and 70 cm) was fitted thrice
         k = _key(r)

@@ -321,14 +321,21 @@ def _check_settings(base: S.StudySpec, settings: list, fmap: dict, user_topology
     when its setting came, after the earlier ones had run and written runs/ and settings/). The copies
     go to a temporary folder; the runs write their own into OUT/topologies."""
     import tempfile
+    from ..build.model import check_run_values
+    from ..derive.ir import param_checks
     with tempfile.TemporaryDirectory(prefix="bridgegen-vary-") as td:
         for st in settings:
             spec = setting_spec(base, st, fmap, Path(td))
-            if str(spec.topology) == str(base.topology):
+            if str(spec.topology) == str(base.topology) and not any(fmap[n].kind == "param" for n in st):
                 continue
             try:
                 for v in spec.variants:
-                    S.topology.load(spec.topology, v)
+                    net = S.topology.load(spec.topology, v)
+                    # a varied parameter's value through the run-time checks (review: 'zeta=-0.5' was refused
+                    # only when its setting ran, after the earlier ones)
+                    dflt = net.param_values()
+                    vals = {**dflt, **{k: float(x) for k, x in spec.params.items() if k in dflt}}
+                    check_run_values(str(spec.topology), vals, dflt, dict(net.frozen), param_checks(net), "params")
             except BridgegenError as exc:
                 mine = _user_error(exc, spec, user_topology, st)
                 if mine is None:
