@@ -182,6 +182,9 @@ def cmd_inspect(a) -> int:
         build_model.check_run_values(str(a.topology), {**defaults_, **sets}, defaults_, dict(net.frozen),
                                      ir.param_checks(net), "--set")
     sm = mechanics.derive(net)
+    # the model's tables as generate and simulate build them (0.4-0.5 s on the reference layouts): a file
+    # they refuse (an output named like a coordinate or 'energy.input': one C identifier) is refused here too
+    ir.build(sm)
     if a.format == "json":
         sys.stdout.write(mechanics.inspect_json(sm, sets))
     elif a.format == "latex":

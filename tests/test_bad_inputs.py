@@ -281,6 +281,20 @@ def test_bad_topology_is_one_line_exit_2(row, tmp_path, record, capsys):
     assert not out.exists(), "a refused run wrote its output folder"
 
 
+@pytest.mark.parametrize("name,clash", [("u", "Y_u"), ("energy.input", "Y_energy_input")])
+def test_inspect_refuses_what_generate_and_simulate_refuse(tmp_path, record, capsys, name, clash):
+    """Red team: an output named like a coordinate or like a generated output gave exit 0 from
+    inspect (text and JSON) and exit 2 from simulate and generate (one C identifier for both)."""
+    from conftest import NETS
+    topo = tmp_path / "clash.toml"
+    topo.write_text((NETS / "sdof.toml").read_text() + f'\n[[outputs]]\nname = "{name}"\nexpr = "2*u"\n')
+    for argv in (["inspect", topo], ["inspect", topo, "--format", "json"], ["generate", topo, "-o", tmp_path / "g"],
+                 ["simulate", topo, "--record", record]):
+        rc, err = _run(argv, capsys)
+        _one_line_error(rc, err, f"would both be the C identifier {clash}")
+    assert not (tmp_path / "g").exists()
+
+
 @pytest.mark.parametrize("row", RUNS, ids=[r[0] for r in RUNS])
 def test_bad_run_options_are_one_line_exit_2(row, tmp_path, record, capsys):
     _, extra, fragment = row
