@@ -184,7 +184,9 @@ def cmd_inspect(a) -> int:
     sm = mechanics.derive(net)
     # the model's tables as generate and simulate build them (0.4-0.5 s on the reference layouts): a file
     # they refuse (an output named like a coordinate or 'energy.input': one C identifier) is refused here too
-    ir.build(sm)
+    note = ir.period_note(ir.build(sm).meta.get("period_span_s"), net.name)
+    if note and a.format != "json":
+        print(f"bridgegen inspect: note: {note}", file=sys.stderr)
     if a.format == "json":
         sys.stdout.write(mechanics.inspect_json(sm, sets))
     elif a.format == "latex":
@@ -400,6 +402,9 @@ def cmd_simulate(a) -> int:
             raise TopologyError("exists and is not a folder", str(out), "-o")
     if sets:
         cm.params(sets, key="--set")     # refused as the --set it is (simulate's own check says params[...])
+    note = ir.period_note(cm.ir.meta.get("period_span_s"), cm.name) if not sets else None
+    if note and not a.quiet:       # red team: masses in kg ran (T1 40 s for 1.27), k = 1e300 too, without a word
+        print(f"bridgegen simulate: note: {note}", file=sys.stderr)
     idle = [k for k in (sets or {}) if k in cm.ir.meta.get("unused_params", [])]
     if idle and not a.quiet:
         print(f"bridgegen simulate: note: {', '.join(idle)} not used by model {cm.name} (a run-time value changes "

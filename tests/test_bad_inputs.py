@@ -281,6 +281,22 @@ def test_bad_topology_is_one_line_exit_2(row, tmp_path, record, capsys):
     assert not out.exists(), "a refused run wrote its output folder"
 
 
+def test_periods_no_bridge_has_are_said(tmp_path, record, capsys):
+    """Red team: two_span with its masses in kg ran (T1 40.1 s for 1.27; here the spans alone: 37.4 s), and
+    k = 1e300 kN/m gave T = 0.0000 s, exit 0, without a word. A note names the period span and the
+    likely slip; the reference files give none (their periods 0.031-0.955 s)."""
+    from conftest import REPO
+    two = (REPO / "examples" / "two_span" / "bridge.toml").read_text()
+    assert "value = 600.0," in two
+    kg = tmp_path / "kg.toml"
+    kg.write_text(two.replace("value = 600.0,", "value = 600000.0,"))
+    for argv in (["simulate", kg, "--record", record], ["inspect", kg]):
+        rc, err = _run(argv, capsys)
+        assert rc == 0 and "periods span 0.031-37.4 s, outside the 0.001-20 s" in err and "masses in t, not kg" in err, err
+    rc, err = _run(["simulate", REPO / "examples" / "two_span" / "bridge.toml", "--record", record], capsys)
+    assert rc == 0 and "periods span" not in err, err
+
+
 @pytest.mark.parametrize("name,clash", [("u", "Y_u"), ("energy.input", "Y_energy_input")])
 def test_inspect_refuses_what_generate_and_simulate_refuse(tmp_path, record, capsys, name, clash):
     """Red team: an output named like a coordinate or like a generated output gave exit 0 from
