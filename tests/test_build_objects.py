@@ -198,7 +198,7 @@ def test_two_processes_sharing_two_objects_do_not_wait_for_each_other(tmp_path):
 
 
 def test_the_reference_bodies_stay_at_o2():
-    """-O1 costs the reference N-L 1.05x run time (compile.py's measurement): its body (159 KiB)
+    """-O1 costs the reference N-L 1.05x run time (compile.py's measurement): its body (194 KiB)
     and the integrator (96 KiB) must stay below the -O1 size, which they approach as they grow."""
     from conftest import REPO
     from generator.build import compile as build

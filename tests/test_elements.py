@@ -880,15 +880,15 @@ def test_a_new_law_plugs_its_load_rule_in_as_a_hook():
 
 def test_one_domain_table_gives_the_text_the_python_and_the_c_test():
     """expr.DOMAINS is the one table of the parameter domains; the refusal text, domain_problem
-    and the C conditions (what emit/fmu.py writes into an FMU) are read from it. Checked at and
+    and the C conditions (what emit/c_code.py writes into <m>_check_params) are read from it. Checked at and
     next to every bound against the rules written out by hand."""
     from generator.describe.expr import DOMAIN_C, DOMAIN_TEXT, DOMAINS, domain_problem
-    from generator.emit import fmu
+    from generator.emit import c_code
     rules = {">0": lambda v: v > 0, ">=0": lambda v: v >= 0, "(0,1]": lambda v: 0 < v <= 1,
              "[0,1)": lambda v: 0 <= v < 1, "[0,1]": lambda v: 0 <= v <= 1, "(0,1)": lambda v: 0 < v < 1,
              "[0,0.5)": lambda v: 0 <= v < 0.5, "finite": lambda v: True}
     assert set(rules) == set(DOMAINS) == set(DOMAIN_TEXT) == set(DOMAIN_C)
-    assert fmu.DOMAIN_C == DOMAIN_C          # the FMU's own copy agrees (it may read this one)
+    assert c_code.DOMAIN_C is DOMAIN_C       # the generated C's check reads this one table
     for key, ok in rules.items():
         for v in (-1.0, -1e-300, 0.0, 1e-300, 0.25, 0.5 - 1e-16, 0.5, 0.75, 1.0 - 1e-16, 1.0, 1.0 + 1e-15, 7.0):
             assert (domain_problem(v, key) is None) == ok(v), (key, v)

@@ -58,9 +58,11 @@ FLAGS = ("-O2", *OBJECT_FLAGS, *LINK_FLAGS)     # one-call builds (benchmarks)
 # the reference N-L (82 KiB then, 98 KiB now) 0.96 / 0.52 s but 1.05x, and the integrator (84 KiB
 # then, 91 KiB now, compiled once per cache) 1.06-1.07x. So a source larger than this is compiled
 # at -O1, every other one (the integrator always) at -O2 (200 spans: 37.5 s at -O2 against 13.6 s
-# at -O1); test_build_objects keeps the reference bodies below it (the N-L body is 159 KiB since
-# its memo variants of rhs and outputs, issue 26: the limit was 128 KiB, and it fell to -O1)
-LARGE_SOURCE_BYTES = 192 * 1024
+# at -O1); test_build_objects keeps the reference bodies below it (the N-L body was 159 KiB with
+# its memo variants of rhs and outputs, issue 26: the limit was 128 KiB, and it fell to -O1; it is
+# 194 KiB with <m>_check_params, whose 15 KiB are message strings and plain tests, no giant function:
+# the limit went from 192 to 256 KiB, the 10-span body of 227 KiB now at -O2, 0.4 s more to compile)
+LARGE_SOURCE_BYTES = 256 * 1024
 
 
 def source_flags(files: dict[str, str], sources: list[str]) -> dict[str, tuple[str, ...]]:

@@ -36,6 +36,7 @@ import itertools
 import math
 import os
 import re
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,6 +54,7 @@ from . import study as S
 elements = lazy("..describe.elements", __package__)
 won2008 = lazy("..reproductions.won2008", __package__)
 build_model = lazy("..build.model", __package__)
+derive_ir = lazy("..derive.ir", __package__)
 build_compile = lazy("..build.compile", __package__)
 matplotlib = lazy("matplotlib")
 plt = lazy("matplotlib.pyplot")
@@ -320,9 +322,6 @@ def _check_settings(base: S.StudySpec, settings: list, fmap: dict, user_topology
     setting runs (red team: '--vary laws.pier.variant=keep', an option the law lacks, was refused only
     when its setting came, after the earlier ones had run and written runs/ and settings/). The copies
     go to a temporary folder; the runs write their own into OUT/topologies."""
-    import tempfile
-    from ..build.model import check_run_values
-    from ..derive.ir import param_checks
     with tempfile.TemporaryDirectory(prefix="bridgegen-vary-") as td:
         for st in settings:
             spec = setting_spec(base, st, fmap, Path(td))
@@ -335,7 +334,8 @@ def _check_settings(base: S.StudySpec, settings: list, fmap: dict, user_topology
                     # only when its setting ran, after the earlier ones)
                     dflt = net.param_values()
                     vals = {**dflt, **{k: float(x) for k, x in spec.params.items() if k in dflt}}
-                    check_run_values(str(spec.topology), vals, dflt, dict(net.frozen), param_checks(net), "params")
+                    build_model.check_run_values(str(spec.topology), vals, dflt, dict(net.frozen),
+                                                 derive_ir.param_checks(net), "params")
             except BridgegenError as exc:
                 mine = _user_error(exc, spec, user_topology, st)
                 if mine is None:
