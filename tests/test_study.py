@@ -899,6 +899,44 @@ def test_a_dask_config_file_that_would_run_code_is_refused_and_runs_nothing(tmp_
     assert not marker.exists() and not out.exists()
 
 
+def test_a_dask_config_file_with_timeouts_runs_the_study(tmp_path):
+    """Red team: the documented dask.yaml (scheduler-address and distributed.comm.timeouts) ended in
+    an internal error, KeyError 'distributed' (exit 3), leaving records/ and store/ behind: distributed
+    was first imported inside dask.config.set, which took its defaults away on exit. A local-threads
+    scheduler stands in for the cluster."""
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
+                                       host="127.0.0.1", dashboard_address=None)
+    try:
+        cfg = tmp_path / "dask.yaml"
+        cfg.write_text(f"scheduler-address: {cluster.scheduler_address}\ndistributed:\n  comm:\n    timeouts:\n"
+                       "      connect: 20s\n")
+        out = tmp_path / "out"
+        # a fresh interpreter: distributed not yet imported when the client is made (as from the shell)
+        r = subprocess.run([sys.executable, "-m", "generator", "study", str(small_study(tmp_path)), "-o", str(out),
+                            "--dask", str(cfg), "-q"], capture_output=True, text=True, cwd=REPO, timeout=600,
+                           env={**os.environ, "PYTHONPATH": str(REPO)})
+        assert r.returncode == 0, r.stderr[-1500:]
+        assert json.loads((out / "summary.json").read_text())["executor"] == "dask"
+    finally:
+        cluster.close()
+
+
+def test_a_worker_with_other_software_is_refused():
+    """Red team: a worker with another bridgegen (0.0.9, its SIMQKE scaled by 2 %) drew other records,
+    exit 0, the summary naming the client's version. A Dask task carries the client's software
+    stamp; a worker whose stamp differs refuses it, naming what differs."""
+    from generator.common import parallel
+    mine = parallel.software_stamp()
+    assert set(mine) == {"bridgegen", "source_sha256", "numpy", "python"} and len(mine["source_sha256"]) == 64
+    assert parallel._batch(abs, [(-2,), (3,)], dict(mine)) == [2, 3]
+    with pytest.raises(StudyError, match=r"a Dask worker runs other software than the client \(bridgegen "
+                                         r"[^ ]+ on the worker, 0\.0\.9 on the client\)"):
+        parallel._batch(abs, [(-2,)], {**mine, "bridgegen": "0.0.9"})
+    with pytest.raises(StudyError, match=r"numpy [^ ]+ on the worker, 1\.26\.4 on the client"):
+        parallel._batch(abs, [(-2,)], {**mine, "numpy": "1.26.4"})
+
+
 @pytest.mark.parametrize("extra, named", [(["STUDYFILE", "-o", "X"], "not with STUDY, -o"),
                                           (["-o", "X"], "not with -o"),
                                           (["--resume"], "not with --resume")])

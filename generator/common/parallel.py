@@ -32,9 +32,11 @@ CPU-bound Python.
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import json
 import multiprocessing as mp
 import os
+import platform
 import signal
 import sys
 import threading
@@ -44,9 +46,11 @@ from pathlib import Path
 
 from .errors import StudyError
 from .lazy import lazy
+from .version import __version__
 
 distributed = lazy("distributed")
 dask_config = lazy("dask.config")
+_numpy = lazy("numpy")
 
 WORKER_MARK = b"bgstudy-worker"      # /proc/<pid>/comm of a pool worker (Linux)
 DASK_RETRIES = 2                     # re-runs of a Dask task that raised (a lost worker is rescheduled anyway)
@@ -87,17 +91,46 @@ def _indexed(fn, k: int, args: tuple) -> tuple:
     return k, fn(*args)
 
 
-def _batch(fn, argsets: list) -> list:
-    """Several tasks in one Dask task (the scheduler's per-task cost is paid once)."""
+_STAMP: dict = {}
+
+
+def software_stamp() -> dict:
+    """What decides the bits of a result besides its inputs: bridgegen's version and the sha256 of
+    its package files (a patched copy that kept the version), NumPy's version (SIMQKE's FFT and
+    random draws), Python's major.minor. Computed once per process."""
+    if not _STAMP:
+        root = Path(__file__).resolve().parents[1]
+        h = hashlib.sha256()
+        # the package's code as a wheel and a checkout both hold it (the templates, another folder in a
+        # checkout, only shape generated code, which reaches a worker compiled and checked by its sha256)
+        for f in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".c", ".h") and p.is_file()):
+            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+        _STAMP.update(bridgegen=__version__, source_sha256=h.hexdigest(), numpy=_numpy.__version__,
+                      python=".".join(platform.python_version_tuple()[:2]))
+    return _STAMP
+
+
+def _batch(fn, argsets: list, stamp: dict | None = None) -> list:
+    """Several tasks in one Dask task (the scheduler's per-task cost is paid once), run only by a
+    worker whose software is the client's (``stamp``: the client's :func:`software_stamp`; red
+    team: a worker with another bridgegen drew other records, exit 0, the summary naming the
+    client's version)."""
+    if stamp is not None:
+        mine = software_stamp()
+        diff = [f"{k} {mine.get(k)!s:.16} on the worker, {v!s:.16} on the client" for k, v in stamp.items()
+                if mine.get(k) != v]
+        if diff:
+            raise StudyError("a Dask worker runs other software than the client (" + "; ".join(diff) + "): install "
+                             "the client's bridgegen and NumPy on every worker (docs/cluster.md)")
     return [fn(*a) for a in argsets]
 
 
-def _batches(fn, it, size: int):
+def _batches(fn, it, size: int, stamp: dict | None = None):
     while True:
         part = [a for a in (next(it, None) for _ in range(size)) if a is not None]
         if not part:
             return
-        yield (fn, part)
+        yield (fn, part, stamp)
 
 
 class Executor:
@@ -156,7 +189,7 @@ class Executor:
             def each(results):
                 for r in results:
                     on_done(r)
-            self._map_dask(_batch, _batches(fn, iter(argsets), batch), each, n)
+            self._map_dask(_batch, _batches(fn, iter(argsets), batch, software_stamp()), each, n)
 
     def map_ordered(self, fn, items, window: int | None = None) -> list:
         """[fn(*args) for args in items] in their order, computed on this executor."""
@@ -304,6 +337,9 @@ def _client_from_file(p: Path):
         raise StudyError(f"{p}: {', '.join(unknown[:5])}: not taken from a Dask configuration file (it may give "
                          f"scheduler-address and {allowed} only; a preload or plugin would run code when the "
                          f"client starts)")
+    # distributed's own defaults first: imported inside the block, they were set by it and removed with
+    # it (red team: a file with distributed.comm.timeouts ended in KeyError 'distributed', exit 3)
+    distributed.Client  # noqa: B018 - the import of distributed, before the block
     with dask_config.set({k: v for k, v in flat.items() if k != "scheduler-address"}):
         return distributed.Client(flat["scheduler-address"], timeout=DASK_CONNECT_S)
 
