@@ -140,6 +140,16 @@ def test_a_pair_of_one_motion_twice_is_refused(tmp_path, pair):
             R.pair_xy(rx, other)
     r = cli("simulate", SINGLE, "--variant", "skew30", "--record", fx, "--record-y", fx, cwd=ROOT)   # conftest.cli
     assert r.returncode == 2 and "one motion" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    # red team: the same in one '# t x y' file (y = x or y = -x) ran, in simulate and in a study
+    m = load_model(SINGLE, "skew30")
+    for k, y in ((1.0, "x"), (-1.0, "-x")):
+        f = _write(tmp_path / f"one_{k}.txt", "# t x y", np.column_stack([cols[:, 1], k * cols[:, 1]]), dt)
+        with pytest.raises(RecordError, match=r"the columns x and y are one motion \(correlation -?1\.0000"):
+            m.simulate(read_record(f))
+        r = cli("simulate", SINGLE, "--variant", "skew30", "--record", f, cwd=ROOT)
+        assert r.returncode == 2 and "one motion" in r.stderr, (y, r.stderr)
+    ok = _write(tmp_path / "two.txt", "# t x y", cols[:, [1, 0]], dt)     # two motions: runs
+    assert m.simulate(read_record(ok)).peak("u_S1")["absmax"] > 0
 
 
 def test_an_at2_file_of_a_pair_is_refused(tmp_path, pair):

@@ -163,7 +163,7 @@ def _multi(tmp_path, name, header, cols):
 
 
 def test_named_supports_are_matched_by_name_not_position(tmp_path):
-    a, b = [0.0, 1.0, 2.0, 3.0], [0.0, -10.0, -20.0, -30.0]
+    a, b = [0.0, 1.0, 2.0, 3.0], [0.0, -10.0, 5.0, -30.0]          # two motions (correlation -0.63)
     r = records.read_record(_multi(tmp_path, "ba.txt", "B A", [b, a])).for_supports(["A", "B"])
     assert r.supports == ["A", "B"]
     np.testing.assert_array_equal(r.acc[:, 0], a)      # column A of the model is the file's column A
@@ -196,7 +196,7 @@ def test_support_names_that_do_not_fit_the_model_are_refused_naming_the_file(tmp
 def test_a_header_with_another_time_label_is_read_by_its_names(tmp_path, label):
     # '# time y x' was not taken for a header (only a bare 't' was): the columns were read by position and
     # a plan model ran with x and y swapped (theta 6x too small on skew_single)
-    a, b = [0.0, 1.0, 2.0, 3.0], [0.0, -10.0, -20.0, -30.0]
+    a, b = [0.0, 1.0, 2.0, 3.0], [0.0, -10.0, 5.0, -30.0]          # two motions (correlation -0.63)
     body = _multi(tmp_path, "yx0.txt", "", [b, a]).read_text()
     p = _write(tmp_path, "yx.txt", f"# {label} y x\n" + body)
     r = records.read_record(p).for_supports(["x", "y"])
@@ -212,7 +212,7 @@ def test_a_header_with_another_time_label_is_read_by_its_names(tmp_path, label):
 def test_a_comment_after_a_time_label_is_no_header(tmp_path, comment):
     # red team: '# Time history recorded at station 7' before '# time y x' hid the header (x and y swapped),
     # and '# t = 0.01 s, 500 points' was refused as naming 5 columns
-    a, b = [0.0, 1.0, 2.0, 3.0], [0.0, -10.0, -20.0, -30.0]
+    a, b = [0.0, 1.0, 2.0, 3.0], [0.0, -10.0, 5.0, -30.0]          # two motions (correlation -0.63)
     body = _multi(tmp_path, "yx0.txt", "", [b, a]).read_text()
     r = records.read_record(_write(tmp_path, "c.txt", f"{comment}\n# time y x\n" + body)).for_supports(["x", "y"])
     np.testing.assert_array_equal(r.acc[:, 0], a)

@@ -217,6 +217,23 @@ class Record:
         without names is matched by position and returned unchanged, after checking that it has
         ``len(names)`` acceleration columns."""
         names = [str(n) for n in names]
+        out = self._for_supports(names)
+        if names == PLAN_COMPONENTS:
+            out._not_one_motion()
+        return out
+
+    def _not_one_motion(self) -> None:
+        """A plan model's pair of one file, its columns x and y, refused when they are one motion (red
+        team: y = x or y = -x in a '# t x y' file ran, where the same two columns as --record X
+        --record-y X are refused by :func:`pair_xy`)."""
+        rho = _correlation(self.acc[:, 0], self.acc[:, 1])
+        if abs(rho) > SAME_MOTION_RHO:
+            raise RecordError(f"{self._where()}: the columns x and y are one motion (correlation {rho:.4f}): a pair "
+                              "is two components of one event or two independent records; to send one record in "
+                              "another direction, give it alone with an angle of incidence (records.incidence_deg "
+                              "in a study)")
+
+    def _for_supports(self, names: list[str]) -> "Record":
         where = self._where()
         ncol = 1 if self.acc.ndim == 1 else self.acc.shape[1]
         have = ", ".join(names)
