@@ -922,6 +922,43 @@ def test_a_dask_config_file_with_timeouts_runs_the_study(tmp_path):
         cluster.close()
 
 
+def _plus_one(v):
+    return v + 1
+
+
+def test_tasks_that_lost_their_shared_data_stop_with_the_resume_hint():
+    """Red team: a Dask worker killed mid-study took the last copy of a shared model bundle (the memory
+    manager trims broadcast copies to one) and the study ended in an internal error, exit 3
+    (FutureCancelledError ... lost dependencies). The same loss, made by cancelling the shared value:
+    a StudyError that says what happened and that --resume continues."""
+    pytest.importorskip("distributed")
+    from generator.common import parallel
+    with parallel.open_executor(1, "local-threads") as ex:
+        shared, got = ex.share("bundle", 5), []
+        ex.map(_plus_one, [(shared,)], got.append)
+        assert got == [6]
+        ex.ex.cancel(shared)
+        with pytest.raises(StudyError, match=r"a Dask worker was lost with data the remaining tasks need "
+                                             r"\(FutureCancelledError: .*--resume continues"):
+            ex.map(_plus_one, [(shared,), (shared,)], got.append)
+
+
+def test_a_worker_without_the_c_spectrum_kernel_refuses_simqke_records(monkeypatch):
+    """Red team: a Dask worker without a C compiler drew SIMQKE records with the NumPy spectrum kernel
+    (other bits in 99.98 % of the samples, so other fingerprints; 457 s a record against 0.4 s),
+    without a word. A record task carries the client's kernel; a worker with the other one refuses."""
+    from generator.ensemble import engine
+    from generator.motions import spectra
+    assert spectra.kernel_kind() == "c"          # this machine builds bg_spectrum.c
+    recipe = engine.simqke_recipe({"count": 1, "duration": 2.0}, [0.3], 0, 0)
+    path, rec, _ = engine.generate_record(recipe, "/tmp/x.txt", "t", "c")
+    assert rec.acc.size > 100
+    monkeypatch.setattr(spectra, "kernel_kind", lambda: "numpy")
+    with pytest.raises(StudyError, match=r"this worker computes response spectra with the numpy kernel, the client "
+                                         r"with the c one"):
+        engine.generate_record(recipe, "/tmp/x.txt", "t", "c")
+
+
 def test_a_worker_with_other_software_is_refused():
     """Red team: a worker with another bridgegen (0.0.9, its SIMQKE scaled by 2 %) drew other records,
     exit 0, the summary naming the client's version. A Dask task carries the client's software

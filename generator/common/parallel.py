@@ -40,7 +40,7 @@ import platform
 import signal
 import sys
 import threading
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, CancelledError, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
@@ -233,6 +233,13 @@ class Executor:
             except distributed.KilledWorker as exc:
                 raise StudyError(f"a task killed {exc.args[1] if len(exc.args) > 1 else 'several'} Dask workers "
                                  "in turn; the finished tasks are stored, --resume continues") from None
+            except CancelledError as exc:
+                # red team: a worker killed mid-run took the last copy of a shared model bundle (Dask's
+                # memory manager trims broadcast copies to one), and the tasks that named it were cancelled:
+                # an internal error, exit 3. Said as what it is; the store holds every finished task
+                raise StudyError(f"a Dask worker was lost with data the remaining tasks need ({type(exc).__name__}: "
+                                 f"{' '.join(str(exc).split())[:160]}); the finished tasks are stored, --resume "
+                                 "continues") from None
             f.release()
             on_done(res)
             a = next(it, None)

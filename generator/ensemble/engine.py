@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..common.errors import BuildError
+from ..common.errors import BuildError, StudyError
 from ..common.io import make_locked_tempdir, write_atomic
 from ..common.lazy import lazy
 from ..common.parallel import check_parent
@@ -129,9 +129,17 @@ def record_ok(path: Path) -> bool:
         return False
 
 
-def generate_record(recipe: dict, path: str, title: str) -> tuple:
-    """Generate one record (safe in a worker, writes nothing): (path, Record, header)."""
+def generate_record(recipe: dict, path: str, title: str, kernel: str | None = None) -> tuple:
+    """Generate one record (safe in a worker, writes nothing): (path, Record, header). ``kernel``:
+    the client's :func:`.spectra.kernel_kind`, which this process must share (red team: a Dask worker
+    without a C compiler drew its records with the NumPy kernel, other bits in 99.98 % of the samples,
+    so other fingerprints, and 1000 times slower, without a word)."""
     check_parent()
+    if kernel is not None and spectra.kernel_kind() != kernel:
+        raise StudyError(f"this worker computes response spectra with the {spectra.kernel_kind()} kernel, the client "
+                         f"with the {kernel} one: its SIMQKE records would not be the client's bits (and without "
+                         "a C compiler they take about 1000 times longer): give every worker a C compiler "
+                         "(build-essential), as the client has")
     p = Path(path)
     target = spectra.target(recipe["spectrum"], recipe["pga"], recipe["soil"], recipe["damping"])
     o = simqke.SimqkeOptions(duration=recipe["duration"], dt=recipe["dt"], damping=recipe["damping"],
@@ -163,7 +171,8 @@ def generate_records(ex, jobs: list, title: str, quiet: bool, run_id: str = "", 
         if on_each is not None:
             on_each()
         pr.step()
-    ex.map(generate_record, [(r, p, title) for r, p in jobs], done)
+    kernel = spectra.kernel_kind() if ex.kind == "dask" else None      # a pool shares the client's machine
+    ex.map(generate_record, [(r, p, title, kernel) for r, p in jobs], done)
     return len(jobs)
 
 

@@ -166,6 +166,13 @@ def _kernel():
     return f
 
 
+def kernel_kind() -> str:
+    """Which response-spectrum kernel this process computes with: "c" (bg_spectrum.c, built here;
+    its SIMD and portable paths give the same bits) or "numpy" (no C compiler: the same spectra to
+    about 1e-12, not the same bits, and about 1000 times slower)."""
+    return "c" if _kernel() is not None else "numpy"
+
+
 def subdivisions(periods: np.ndarray, dt: float) -> np.ndarray:
     """Sub-steps per sample so that every period has at least 16 steps (the peak of |x| inside a
     step is then refined with the quintic Hermite interpolant of x, x', x'')."""
