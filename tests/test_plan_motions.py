@@ -93,6 +93,7 @@ def test_pairs_are_deterministic_from_the_seed(pairs, tmp_path):
 @pytest.mark.parametrize("extra, words", [
     (["--components", "2", "--ratio-y", "0"], "(0, 1]"),
     (["--components", "2", "--ratio-y", "-0.5"], "(0, 1]"),
+    (["--components", "2", "--ratio-y", "1e-300"], "below 0.001"),      # review: a y column of 3e-302 m/s^2
     (["--components", "2", "--ratio-y", "nan"], "finite"),
     (["--components", "2", "--ratio-y", "inf"], "finite"),
     (["--ratio-y", "0.8"], "--components 2"),

@@ -231,8 +231,10 @@ def check_incidence(src, rec: dict) -> None:
     for v in a:
         for k in (round(float(v) % 360.0, 9), f"{float(v):g}"):    # the same turn; the same task id and column
             if k in seen:
-                raise src.error("records.incidence_deg", f"angles {seen[k]!r} and {v!r} are the same "
-                                f"{'turn of the pair (360 deg apart)' if isinstance(k, float) else 'label'} "
+                what = ("label" if not isinstance(k, float) else
+                        "turn of the pair (360 deg apart)" if abs(float(v) - float(seen[k])) > 180 else
+                        "direction to 1e-9 deg")       # review: 0 and 1e-12 were called 360 deg apart
+                raise src.error("records.incidence_deg", f"angles {seen[k]!r} and {v!r} are the same {what} "
                                 f"('{float(v):g}' in task ids and table columns): give distinct angles")
             seen[k] = v
 

@@ -347,6 +347,10 @@ def y_seed(seed: int) -> int:
     return int(np.random.SeedSequence([int(seed), PAIR_STREAM]).generate_state(1, dtype=np.uint64)[0])
 
 
+RATIO_MIN = 1e-3
+"""The weakest y component of a generated pair, relative to x (a ratio below is a typo or no motion)."""
+
+
 def check_ratio(ratio) -> str | None:
     """Why ``ratio`` (the y component's intensity / the x component's) is refused, or None: a
     finite number above 0 and at most 1 (y is the weaker component; swap the axes, or rotate the
@@ -356,6 +360,9 @@ def check_ratio(ratio) -> str | None:
     if not 0 < ratio <= 1:
         return (f"the y component's intensity / the x component's must be in (0, 1], got {ratio!r} (y is the "
                 "weaker component; for a stronger y rotate the pair by 90 degrees)")
+    if ratio < RATIO_MIN:      # review: 1e-300 wrote a y column of 3e-302 m/s^2: no ground motion
+        return (f"the y component's intensity / the x component's is {ratio!r}, below {RATIO_MIN:g}: a y component "
+                "that weak is no ground motion; give the x record alone (x only)")
     return None
 
 
