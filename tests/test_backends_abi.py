@@ -136,3 +136,93 @@ def test_check_params_of_the_abi_refuses_what_simulate_set_refuses(backend):
     p = np.array([dflt[n] for n in names], dtype=float)
     assert f(p.ctypes.data_as(C.POINTER(C.c_double)), buf, len(buf)) == 0
     assert 0.2 * n_cases < n_refused < n_cases
+
+
+FUNCS = """[model]
+name = "funcs_checks"
+title = "checks with pi, exp(1), sqrt, log, max, abs and a parameter named E"
+level = "network"
+
+[parameters]
+E   = { value = 3.0e7, unit = "kPa" }
+d   = { value = 0.5, unit = "m" }
+L   = { value = 5.0, unit = "m" }
+rho = { value = 2.5, unit = "t/m^3" }
+z0  = { value = 0.02, unit = "-" }
+T0  = { value = 1.0, unit = "s" }
+a   = { value = 1.0, unit = "-" }
+e0  = { value = 0.24, unit = "-" }
+S   = { value = 1.0e6, unit = "kN/m" }
+gap = { value = 0.02, unit = "m" }
+
+[laws.col]
+type = "kelvin"
+k = "max(3*E*pi*d**4/64/L**3, 1000)"
+zeta = "max(z0, 0.01*log(T0))"
+
+[laws.col2]
+type = "kelvin"
+k = "1000*exp(1)*sqrt(abs(a))"
+zeta = "exp(1)*z0/(pi*sqrt(a))"
+
+[laws.impact]
+type = "pounding"
+k = "S"
+e = "e0*exp(1)"
+gap = "gap"
+
+[[masses]]
+name = "u1"
+mass = "rho*pi*d**2/4*L*100"
+
+[[masses]]
+name = "u2"
+mass = "100*sqrt(a)"
+
+[[elements]]
+name = "c1"
+law = "col"
+deformation = "u1"
+
+[[elements]]
+name = "c2"
+law = "col2"
+deformation = "u2"
+
+[[elements]]
+name = "joint"
+law = "impact"
+deformation = "u1 - u2"
+"""
+
+
+@pytest.mark.parametrize("backend", ["c", "casadi"])
+def test_checks_with_max_abs_and_exp1_beside_a_parameter_named_e(tmp_path, backend):
+    """Review: the check texts were sympy's ('Max(...)', 'Abs(...)', 'E' for exp(1)), which the C
+    check's reader refused, so a model with max or abs no longer built, and a parameter named E took
+    exp(1)'s place (the FMU refused its own defaults: 'E*e0 is 4800000.0'). The texts are the
+    language's now: the model builds in both backends, its defaults pass in Python and C, and each
+    out-of-domain value is refused by both (e0 = 0.5: e = 1.36 > 1; a = -1: the mass; z0 = -1)."""
+    from generator.build.model import load_model
+    from generator.common.errors import TopologyError
+    topo = tmp_path / "funcs.toml"
+    topo.write_text(FUNCS)
+    cm = load_model(topo, backend=backend, cached=False)
+    assert any("exp(1)" in c["expr"] for c in cm.ir.meta["param_checks"])
+    assert not any(w in c["expr"] for c in cm.ir.meta["param_checks"] for w in ("Max(", "Abs("))
+    f = getattr(cm.lib, f"{cm.ir.prefix}_check_params")
+    dflt = cm.defaults()
+    names = list(dflt)
+    buf = C.create_string_buffer(400)
+    for change in ({}, {"e0": 0.5}, {"a": -1.0}, {"z0": -1.0}, {"e0": 0.3}, {"E": 1.0}):
+        p = np.array([change.get(n, dflt[n]) for n in names], dtype=float)
+        try:
+            cm.check_params(p)
+            py = None
+        except TopologyError as e:
+            py = e.problem
+        rc = f(p.ctypes.data_as(C.POINTER(C.c_double)), buf, len(buf))
+        assert rc == (py is not None), (change, py, buf.value)
+        assert (py is None) == (change in ({}, {"e0": 0.3}, {"E": 1.0})), (change, py)
+    r = cm.simulate(_record(), 0.01)
+    assert r.energy()["balance_error"] < 1e-4

@@ -323,7 +323,7 @@ def test_ctrl_c_stops_simulate_with_one_line_and_exit_130(tmp_path, osc):
     deadline = time.monotonic() + HANG_TIMEOUT
     while not loaded() and pr.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
-    time.sleep(0.5)                            # the model is loaded: the integration runs
+    time.sleep(2.0)        # the model is loaded; the record read and checked (0.5 s was short on a loaded machine)
     sent = time.monotonic()
     pr.send_signal(signal.SIGINT)
     out, err = pr.communicate(timeout=HANG_TIMEOUT)

@@ -26,7 +26,7 @@ import sympy as sp
 from ..describe.elements import (DELTA, DELTA_DOT, F_REQ, LAWS, NORMAL, NORMAL_ACTIVE, NORMAL_RATE, PARTNER_DOT, derived,
                                  partner_state, state)
 from ..common.errors import TopologyError
-from ..describe.expr import c_fragment, as_expr
+from ..describe.expr import c_fragment, as_expr, language_text
 from .mechanics import SymbolicModel, placeholder, vel
 from ..build.meta import ABI_VERSION, RUNTIME_FIELDS
 from ..describe.network import psym, qsym
@@ -286,7 +286,7 @@ def param_checks(net) -> list[dict]:
     out, seen = [], set()
     for m in net.masses:
         if m.value.free_symbols:
-            out.append({"what": f"mass of {m.name}", "expr": sp.sstr(m.value), "domain": ">0"})
+            out.append({"what": f"mass of {m.name}", "expr": language_text(m.value), "domain": ">0"})
     for el in net.elements:
         specs = {p.name: p for p in LAWS[el.law].params}
         for k, v in el.params:
@@ -298,7 +298,7 @@ def param_checks(net) -> list[dict]:
                 continue
             seen.add(key)
             out.append({"what": f"{k} ({spec.doc}) of law '{el.law_name or el.law}' ({el.display})",
-                        "expr": sp.sstr(v), "domain": spec.domain})
+                        "expr": language_text(v), "domain": spec.domain})
     seen_rc = set()
     for c in net.run_checks:
         k = (c["expr"], c["domain"])

@@ -28,7 +28,7 @@ import sympy as sp
 from .elements import LAWS, RELATIONS, LoadContext, aashto_seat_length, derived_values
 from .network import Element, Mass, Network, OutputDef, Param, psym, qsym
 from ..common.constants import AASHTO_SEISMIC_FACTOR, G
-from .expr import ExprError, as_expr, c_fragment, domain_problem, parse_float
+from .expr import ExprError, as_expr, c_fragment, domain_problem, language_text, parse_float
 from .source import Source, check_ident, check_keys, parse_linear_expr, parse_params, unit_dims, unit_mismatch, unit_problem
 
 FRICTION_LAWS = frozenset(n for n, law in LAWS.items() if law.movable)   # movable bearings: they do not own a span
@@ -127,7 +127,7 @@ class _Ctx:
     def run_check(self, what: str, expr: sp.Expr, domain: str) -> None:
         """Replay a load-time check on every run-time parameter vector (when it depends on any)."""
         if as_expr(expr).free_symbols:
-            self.run_checks.append({"what": what, "expr": sp.sstr(expr), "domain": domain})
+            self.run_checks.append({"what": what, "expr": language_text(expr), "domain": domain})
 
     def freeze(self, expr: sp.Expr, why: str) -> None:
         """The parameters of ``expr`` are consumed when the file is loaded (``why``)."""

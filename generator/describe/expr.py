@@ -75,9 +75,18 @@ _VARIANT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")
 FUNCTIONS = {
     "sqrt": ("sqrt", 1, math.sqrt), "exp": ("exp", 1, math.exp), "log": ("log", 1, math.log),
     "sin": ("sin", 1, math.sin), "cos": ("cos", 1, math.cos), "tan": ("tan", 1, math.tan),
-    "tanh": ("tanh", 1, math.tanh), "abs": ("Abs", 1, abs), "min": ("Min", None, min), "max": ("Max", None, max),
+    "tanh": ("tanh", 1, math.tanh), "abs": ("Abs", 1, abs), "min": ("Min", None, lambda *a: _fext(min, a)),
+    "max": ("Max", None, lambda *a: _fext(max, a)),
 }
 CONSTANTS = {"pi": "pi"}
+
+
+def _fext(f, args):
+    """max or min of ``args`` as C's fmax and fmin take them: a NaN argument is ignored (NaN when all
+    are), not the first or the last one kept by Python's (review: the run-time check and the C check
+    disagreed on a max holding log(0))."""
+    xs = [float(v) for v in args if v == v]
+    return f(xs) if xs else math.nan
 
 
 class ExprError(ValueError):
@@ -442,6 +451,33 @@ def as_expr(obj: object) -> sp.Expr:
 
 # the float functions of the language, by their names and by the names sympy prints them with
 _NUMERIC_FUNCS = {**{n: f for n, (_, _, f) in FUNCTIONS.items()}, **{sym: f for _, (sym, _, f) in FUNCTIONS.items()}}
+
+
+_PRINTER: list = []
+
+
+def language_text(expr: sp.Expr) -> str:
+    """An expression as text of the language, which :func:`parse_expr` (and :func:`evaluate`) read
+    back to the same value: sympy's str printer with the language's spellings where sympy's differ
+    (abs, min, max; exp(1) for sympy's E, which a parameter named E would otherwise take). The checks
+    of a model's metadata, replayed at run time and printed as C, are written so (review: sympy's
+    'Max(...)' and 'Abs(...)' were refused there, so such a model no longer built). The printer is
+    made on first use: a cached model opens without sympy."""
+    if not _PRINTER:
+        class _Language(sp.printing.str.StrPrinter):
+            def _print_Exp1(self, e):
+                return "exp(1)"
+
+            def _print_Abs(self, e):
+                return f"abs({self._print(e.args[0])})"
+
+            def _print_Max(self, e):
+                return f"max({', '.join(self._print(a) for a in e.args)})"
+
+            def _print_Min(self, e):
+                return f"min({', '.join(self._print(a) for a in e.args)})"
+        _PRINTER.append(_Language())
+    return _PRINTER[0].doprint(expr)
 
 
 def evaluate(text: str, values: dict[str, float]) -> float:

@@ -683,8 +683,8 @@ def param_checks(ir: ModelIR) -> list[dict]:
     that a C program, the FMU or another solver refuses what bridgegen refuses."""
     U = ir.prefix.upper()
     user = ir.params[:ir.n_user_params]
-    # the expressions are sympy's sstr (ir.param_checks): exp(1) is 'E', as expr.evaluate reads it
-    syms = {"E": sp.E, **{e.name: sp.Symbol(f"p[{U}_{e.macro}]", real=True) for e in user}}
+    # the expressions are the language's text (expr.language_text, ir.param_checks), read back here
+    syms = {e.name: sp.Symbol(f"p[{U}_{e.macro}]", real=True) for e in user}
     out = []
     for chk in ir.meta.get("param_checks", []):
         expr = parse_expr(chk["expr"], syms)
