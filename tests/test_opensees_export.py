@@ -346,3 +346,9 @@ def test_the_twin_reads_records_by_bridgegens_rules(tmp_path):
     pga = tmp_path / "pga.txt"
     np.savetxt(pga, np.column_stack([t, a]), fmt="%.17g", header="t (s) a (m/s^2), scaled to PGA 0.3 (g)")
     assert _script(script, pga)["nodes"] == _script(script, rec)["nodes"]
+    comma = tmp_path / "comma.txt"          # review: the twin split the label at white space only
+    np.savetxt(comma, np.column_stack([t, a / 9.80665]), fmt="%.17g", header="time, acc (g)")
+    refused(comma, "states the accelerations in 'g'")
+    latin = tmp_path / "latin.txt"          # review: a traceback (UnicodeDecodeError); bridgegen refuses it too
+    latin.write_bytes(b"# t acc (cm/s\xb2)\n" + rec.read_bytes())
+    refused(latin, "not UTF-8 text")

@@ -70,7 +70,8 @@ OTHER_UNITS = {"g": ("# time (s)  acceleration (g)", "g"), "cm": ("# t [s] a [cm
 # review: a bracketed unit that is not a column's (after a number, or PGA, or 'from') is a comment
 UNIT_COMMENTS = {"pga_number": "# Time history, PGA 0.35 (g)", "scaled": "# t (s) a (m/s^2), scaled to PGA 0.3 (g)",
                  "pga_word": "# t (s) a (m/s^2) dt [s] PGA [g]", "from": "# time (s) acc (m/s^2) converted from (gal)",
-                 "si": "# time [s] acc [m/s2]"}
+                 "si": "# time [s] acc [m/s2]", "si_first": "# t acc (m/s^2), not (g)",
+                 "si_first2": "# time acc (m/s2) was (g)"}
 
 
 @pytest.mark.parametrize("name", sorted(OTHER_UNITS))
@@ -173,7 +174,10 @@ AGREE = [b"# t y x", b"# t y x (m/s^2)", b"# t, y, x", b"#t,y,x", b"# t;y;x", b"
          b"# t (s) a (cm/s\xc2\xb2)", b"# t (s) a (cm s^-2)", b"# t (s) a ( mg )",
          # ... and not for a column: comments for both
          b"# Time history, PGA 0.35 (g)", b"# t (s) a (m/s^2) dt [s] PGA [g]", b"# time (s) acc (m/s^2) converted from (gal)",
-         b"# t (s) a (g", b"# t (s) a (m/s2)"]
+         b"# t (s) a (g", b"# t (s) a (m/s2)",
+         # review: m/s^2 stated first makes a later unit a remark; the label split at ',' ';' NUL as records.py
+         b"# t acc (m/s^2), not (g)", b"# time (s), acceleration (m/s^2) = original (g) * 9.80665",
+         b"# time, acc (g)", b"# t,acc (g)", b"# t;acc (g)", b"# t\x00acc (g)"]
 
 
 @pytest.fixture(scope="module")

@@ -306,12 +306,14 @@ static int names_components(const char *s, size_t len)
 /* The bracketed acceleration unit other than m/s^2 that a comment starting with a time label gives
  * a column ('# time (s) acceleration (g)'): the first '(...)' or '[...]' whose inside, ASCII lower
  * case without spaces and tabs, is one of records.py OTHER_UNITS, right after a word that starts
- * with an ASCII letter and is none of UNIT_STOP_WORDS ('PGA 0.35 (g)', 'PGA [g]' are comments). 1
+ * with an ASCII letter and is none of UNIT_STOP_WORDS ('PGA 0.35 (g)', 'PGA [g]' are comments), none
+ * when a bracketed m/s^2 (SI_UNITS) comes first. 1
  * with that inside (trimmed) in out, else 0: records.py other_unit, the same scan. */
 static int other_unit(const char *s, size_t len, char *out, size_t outn)
 {
     static const char *units[] = {"%g", "cm*s-2", "cm*s^-2", "cm*sec-2", "cm*sec^-2", "cm/s**2", "cm/s/s", "cm/s/sec", "cm/s2", "cm/s^2", "cm/sec**2", "cm/sec/s", "cm/sec/sec", "cm/sec2", "cm/sec^2", "cm/sec\302\262", "cm/s\302\262", "cms-2", "cms^-2", "cmsec-2", "cmsec^-2", "cm\302\267s-2", "cm\302\267s^-2", "cm\302\267sec-2", "cm\302\267sec^-2", "ft*s-2", "ft*s^-2", "ft*sec-2", "ft*sec^-2", "ft/s**2", "ft/s/s", "ft/s/sec", "ft/s2", "ft/s^2", "ft/sec**2", "ft/sec/s", "ft/sec/sec", "ft/sec2", "ft/sec^2", "ft/sec\302\262", "ft/s\302\262", "fts-2", "fts^-2", "ftsec-2", "ftsec^-2", "ft\302\267s-2", "ft\302\267s^-2", "ft\302\267sec-2", "ft\302\267sec^-2", "g", "gal", "gals", "in*s-2", "in*s^-2", "in*sec-2", "in*sec^-2", "in/s**2", "in/s/s", "in/s/sec", "in/s2", "in/s^2", "in/sec**2", "in/sec/s", "in/sec/sec", "in/sec2", "in/sec^2", "in/sec\302\262", "in/s\302\262", "ins-2", "ins^-2", "insec-2", "insec^-2", "in\302\267s-2", "in\302\267s^-2", "in\302\267sec-2", "in\302\267sec^-2", "mg", "mm*s-2", "mm*s^-2", "mm*sec-2", "mm*sec^-2", "mm/s**2", "mm/s/s", "mm/s/sec", "mm/s2", "mm/s^2", "mm/sec**2", "mm/sec/s", "mm/sec/sec", "mm/sec2", "mm/sec^2", "mm/sec\302\262", "mm/s\302\262", "mms-2", "mms^-2", "mmsec-2", "mmsec^-2", "mm\302\267s-2", "mm\302\267s^-2", "mm\302\267sec-2", "mm\302\267sec^-2"};
     static const char *stop[] = {"at", "converted", "from", "in", "max", "of", "peak", "pga", "pgd", "pgv", "scaled", "to"};
+    static const char *si[] = {"m*s-2", "m*s^-2", "m*sec-2", "m*sec^-2", "m/s**2", "m/s/s", "m/s/sec", "m/s2", "m/s^2", "m/sec**2", "m/sec/s", "m/sec/sec", "m/sec2", "m/sec^2", "m/sec\302\262", "m/s\302\262", "ms-2", "ms^-2", "msec-2", "msec^-2", "m\302\267s-2", "m\302\267s^-2", "m\302\267sec-2", "m\302\267sec^-2"};
     size_t p = 0, q, i, j, k, w, m;
     while (p < len && is_sep(s[p]) && s[p] != ',') ++p;
     q = p;
@@ -331,6 +333,8 @@ static int other_unit(const char *s, size_t len, char *out, size_t outn)
             norm[nn++] = (c >= 'A' && c <= 'Z') ? (char)(c - 'A' + 'a') : c;
         }
         norm[nn] = '\0';
+        for (m = 0; k == j && m < sizeof si / sizeof si[0]; ++m)
+            if (!strcmp(norm, si[m])) return 0;       /* m/s^2 first: what follows is a remark */
         for (m = 0; !hit && k == j && m < sizeof units / sizeof units[0]; ++m) hit = strcmp(norm, units[m]) == 0;
         if (hit) {
             k = i;

@@ -104,7 +104,8 @@ def software_stamp() -> dict:
         # the package's code as a wheel and a checkout both hold it (the templates, another folder in a
         # checkout, only shape generated code, which reaches a worker compiled and checked by its sha256)
         for f in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".c", ".h") and p.is_file()):
-            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+            # line ends as LF: a checkout with CRLF (git's autocrlf on Windows) is the same code (review)
+            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes().replace(b"\r\n", b"\n") + b"\0")
         _STAMP.update(bridgegen=__version__, source_sha256=h.hexdigest(), numpy=_numpy.__version__,
                       python=".".join(platform.python_version_tuple()[:2]))
     return _STAMP

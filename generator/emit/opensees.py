@@ -42,7 +42,8 @@ from ..common.lazy import lazy
 from ..describe.expr import as_expr
 from .escape import hash_comment, python_string
 from ..motions import records as _records
-from ..motions.records import COLUMN_NAME, DT_MAX, DT_MIN, OTHER_UNITS, TIME_LABELS, UNIT_STOP_WORDS
+from ..motions.records import (COLUMN_NAME, DT_MAX, DT_MIN, OTHER_UNITS, SI_UNITS, TIME_LABELS,
+                               UNIT_STOP_WORDS)
 
 element_laws = lazy("..describe.elements", __package__)      # sympy
 mechanics = lazy("..derive.mechanics", __package__)
@@ -431,6 +432,8 @@ def render(spec: dict) -> str:
     w(f"COLUMN_NAME = {python_string(COLUMN_NAME)}   # a header's column name")
     w(f"OTHER_UNITS = frozenset(({', '.join(python_string(u) for u in OTHER_UNITS)}))   # refused column units")
     w(f"UNIT_STOP_WORDS = ({', '.join(python_string(u) for u in UNIT_STOP_WORDS)})   # a unit after these: a comment's")
+    w(f"SI_UNITS = frozenset(({', '.join(python_string(u) for u in SI_UNITS)}))   # m/s^2 stated first: a remark follows")
+    w(f"LOOSE_LINE = re.compile({python_string(_records._LOOSE_LINE.pattern)}, re.I | re.ASCII)   # a time-labelled comment")
     w(f"PLAUSIBLE = ({_r(MAX_PGA * G)}, {_r(DT_MIN)}, {_r(DT_MAX)})   # bridgegen's record check: peak m/s^2, "
       "interval s (--allow-implausible)")
     w(f"FRICTION_DY = {_r(FRICTION_DY)}   # m, stick displacement of the flat-slider friction (--friction slider)")
@@ -579,30 +582,33 @@ def read_record(path, allow_implausible=False):
     bridgegen's rules: a header '# t A1 P1 ...' (or another of TIME_LABELS) names the
     columns, as many as the model has inputs; the peak and the interval plausible."""
     t, cols, names, plain = [], [], None, False
-    with open(path, encoding="utf-8-sig") as f:          # a UTF-8 byte-order mark, as bridgegen
-        for ln, line in enumerate(f, 1):
-            s = line.split("#", 1)[0].strip()
-            if not s:
-                text = line.split("#", 1)[1].rstrip("\r\n") if "#" in line else ""
-                head = text.split()
-                if names is None and len(head) >= 2 and head[0].lower() in TIME_LABELS \
-                        and all(re.fullmatch(COLUMN_NAME, n) for n in head[1:]):
-                    names, plain = head[1:], head[0].lower() == "t"      # else a comment ('# t = 0.01 s')
-                elif head and head[0].lower() in TIME_LABELS:
-                    unit = other_unit(text.lstrip()[len(head[0]):])
-                    if unit is not None:       # '# time (s) acceleration (g)': bridgegen refuses it too
-                        raise SystemExit(f"{path}: line {ln}: the comment states the accelerations in {unit!r}; "
-                                         "the twin reads m/s^2, as bridgegen, and converts nothing")
-                continue
-            try:
-                v = [float(x) for x in s.replace(",", " ").split()]
-            except ValueError:
-                raise SystemExit(f"{path}: line {ln}: expected numbers (time s, acceleration m/s^2), got "
-                                 f"{s[:40]!r}") from None
-            if len(v) < 2:
-                raise SystemExit(f"{path}: line {ln}: expected time and acceleration")
-            t.append(v[0])
-            cols.append(v[1:])
+    try:
+        with open(path, encoding="utf-8-sig") as f:          # a UTF-8 byte-order mark, as bridgegen
+            for ln, line in enumerate(f, 1):
+                s = line.split("#", 1)[0].strip()
+                if not s:
+                    text = line.split("#", 1)[1].rstrip("\r\n") if "#" in line else ""
+                    head = text.split()
+                    if names is None and len(head) >= 2 and head[0].lower() in TIME_LABELS \
+                            and all(re.fullmatch(COLUMN_NAME, n) for n in head[1:]):
+                        names, plain = head[1:], head[0].lower() == "t"      # else a comment ('# t = 0.01 s')
+                    elif LOOSE_LINE.fullmatch(line.rstrip("\r\n")):       # bridgegen's split of the label
+                        unit = other_unit(LOOSE_LINE.fullmatch(line.rstrip("\r\n")).group(2))
+                        if unit is not None:       # '# time (s) acceleration (g)': bridgegen refuses it too
+                            raise SystemExit(f"{path}: line {ln}: the comment states the accelerations in {unit!r}; "
+                                             "the twin reads m/s^2, as bridgegen, and converts nothing")
+                    continue
+                try:
+                    v = [float(x) for x in s.replace(",", " ").split()]
+                except ValueError:
+                    raise SystemExit(f"{path}: line {ln}: expected numbers (time s, acceleration m/s^2), got "
+                                     f"{s[:40]!r}") from None
+                if len(v) < 2:
+                    raise SystemExit(f"{path}: line {ln}: expected time and acceleration")
+                t.append(v[0])
+                cols.append(v[1:])
+    except UnicodeDecodeError as exc:      # bridgegen refuses a record that is not UTF-8 text too
+        raise SystemExit(f"{path}: not UTF-8 text (byte {exc.start}): save it as UTF-8") from None
     if len(t) < 2:
         raise SystemExit(f"{path}: fewer than two samples")
     if any(len(c) != len(cols[0]) for c in cols):

@@ -229,9 +229,9 @@ class Record:
         rho = _correlation(self.acc[:, 0], self.acc[:, 1])
         if abs(rho) > SAME_MOTION_RHO:
             raise RecordError(f"{self._where()}: the columns x and y are one motion (correlation {rho:.4f}): a pair "
-                              "is two components of one event or two independent records; to send one record in "
-                              "another direction, give it alone with an angle of incidence (records.incidence_deg "
-                              "in a study)")
+                              "is two components of one event or two independent records (a copied column is the "
+                              "likelier slip); one motion at an angle is taken from the API only, as the two columns "
+                              "of an array (CompiledModel.simulate)")
 
     def _for_supports(self, names: list[str]) -> "Record":
         where = self._where()
@@ -423,6 +423,16 @@ def _other_unit_set() -> tuple[str, ...]:
     return tuple(sorted({"g", "%g", "mg", "gal", "gals"} | {L + q for L in lengths for q in per + neg}))
 
 
+def _si_unit_set() -> tuple[str, ...]:
+    per = [f"/{t}{p}" for t in ("s", "sec") for p in ("^2", "2", "\u00b2", "**2", "/s", "/sec")]
+    neg = [f"{m}{t}{p}" for m in ("", "*", "\u00b7") for t in ("s", "sec") for p in ("^-2", "-2")]
+    return tuple(sorted({"m" + q for q in per + neg}))
+
+
+SI_UNITS = _si_unit_set()
+"""m/s^2 as a record's column line may state it (lower case, no spaces): the first bracketed
+acceleration unit of a line being one of these, the line is the file's own m/s^2 (a later '(g)' is
+a remark: '# t acc (m/s^2), not (g)'; review)."""
 OTHER_UNITS = _other_unit_set()
 """Acceleration units other than m/s^2 that a record's column line may state in brackets, lower
 case without spaces: g, %g, mg, gal, and cm, mm, in, ft per s^2 written /s^2, /s2, /s\u00b2, /s**2,
@@ -437,7 +447,8 @@ def other_unit(text: str) -> str | None:
     time-labelled comment ``text`` (after the label) give to a column: the first '(...)' or '[...]'
     whose inside, lower case without white space, is such a unit, right after a word that starts
     with an ASCII letter and is none of :data:`UNIT_STOP_WORDS` ('acceleration (g)', 'a [cm/s^2]');
-    None when there is none ('PGA 0.35 (g)', '(m/s^2)'). main.c.j2's other_unit is this scan."""
+    None when there is none ('PGA 0.35 (g)', '(m/s^2)') or when a bracketed m/s^2 (:data:`SI_UNITS`)
+    comes first ('# t acc (m/s^2), was (g)'). main.c.j2's other_unit is this scan."""
     i, n = 0, len(text)
     while i < n:
         if text[i] in "([":
@@ -447,6 +458,8 @@ def other_unit(text: str) -> str | None:
                 return None
             inside = text[i + 1:j]
             norm = "".join(ch.lower() if ch.isascii() else ch for ch in inside if ch not in " \t")
+            if norm in SI_UNITS:
+                return None           # the line states m/s^2 first: what follows is a remark
             if norm in OTHER_UNITS:
                 k = i
                 while k > 0 and text[k - 1] in " \t":
