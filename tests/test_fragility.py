@@ -459,6 +459,11 @@ def test_example_quick_run(tmp_path):
     (lambda d: d["analysis"].update(quick=10**12), "analysis.quick", "at most 1,000,000"),
     (lambda d: d["analysis"].update(chunk=10**8), "analysis.chunk", "at most 10,000"),
     (lambda d: d["records"].update(count=10**9), "records.count", "at most 10,000"),
+    # red team: bearing capacities in mm in a file in m (medians of 7024 g printed), a ductility in percent
+    (lambda d: d["components"]["fixed_bearings"]["complete"].update(median=255.0),
+     "components.fixed_bearings.complete.median", "capacity 255 m is beyond any bearing of a bridge (at most 2 m)"),
+    (lambda d: d["components"]["columns"]["complete"].update(median=150.0), "components.columns.complete.median",
+     "a percentage?"),
     # red team: a level twice was accepted (a study refuses it)
     (lambda d: d["records"].update(levels=[0.05, 0.1, 0.1, 0.3]), "records.levels", "a level is listed twice"),
 ])

@@ -86,6 +86,11 @@ DEMANDS = {
     "joint_closing": ("joint", "m", "peak closing of the joints (largest; positive approaching)"),
     "joint_opening": ("joint", "m", "peak opening of the joints (largest), against the seat"),
 }
+CAPACITY_MAX = {"pier_ductility": 30.0, "pier_drift": 0.3, "bearing_fixed": 2.0, "bearing_movable": 2.0,
+                "abutment_passive": 2.0, "abutment_active": 2.0, "joint_closing": 2.0, "joint_opening": 2.0}
+"""The largest capacity median a component of a bridge can have, in its demand's unit (m, or a
+ratio): a deformation beyond 2 m, a displacement ductility beyond 30, a drift beyond 0.3 is a unit
+slip (mm for m, percent for a ratio), refused naming the key."""
 DIST_TYPES = {"uniform": ("low", "high"), "normal": ("mean", "std"), "lognormal": ("median", "beta")}
 _ND = NormalDist()
 
@@ -604,6 +609,13 @@ def _class_components(src, data: dict, states: list, lawsets: dict) -> list:
                     check_keys(src, v, {"median", "beta", *PROV_KEYS}, f"{k}.{s}", required=("median", "beta"))
                     caps[s] = (_num(src, f"{k}.{s}.median", v["median"], "pos"),
                                _num(src, f"{k}.{s}.beta", v["beta"], "nonneg"))
+                    top = CAPACITY_MAX[c["demand"]]
+                    if caps[s][0] > top:     # red team: bearing capacities of 6/20/40/255 (mm in a file in m) ran
+                        unit = DEMANDS[c["demand"]][1]
+                        raise src.error(f"{k}.{s}.median", f"capacity {caps[s][0]:g} {unit} is beyond any "
+                                        f"{DEMANDS[c['demand']][0]} of a bridge (at most {top:g} {unit}): "
+                                        + ("a deformation in mm? (the file's lengths are m)" if unit == "m" else
+                                           "a percentage? (give the ratio)"))
             # a heavier damage state needs a larger demand (issue 21: slight 0.454 g above moderate
             # 0.227 g was written as it came): the medians rise strictly in damage_states.names order
             given = [s for s in states if s in caps]
