@@ -177,7 +177,9 @@ AGREE = [b"# t y x", b"# t y x (m/s^2)", b"# t, y, x", b"#t,y,x", b"# t;y;x", b"
          b"# t (s) a (g", b"# t (s) a (m/s2)",
          # review: m/s^2 stated first makes a later unit a remark; the label split at ',' ';' NUL as records.py
          b"# t acc (m/s^2), not (g)", b"# time (s), acceleration (m/s^2) = original (g) * 9.80665",
-         b"# time, acc (g)", b"# t,acc (g)", b"# t;acc (g)", b"# t\x00acc (g)"]
+         b"# time, acc (g)", b"# t,acc (g)", b"# t;acc (g)", b"# t\x00acc (g)",
+         # not UTF-8 (Latin-1, a cut sequence, an overlong '/', a surrogate): refused by both (review: the driver ran it)
+         b"# t acc (cm/s\xb2)", b"# t acc \xc3", b"# t acc \xc0\xaf", b"# t acc \xed\xa0\x80", b"# t acc (cm/s\xc2\xb2) ok"]
 
 
 @pytest.fixture(scope="module")

@@ -364,6 +364,35 @@ static int other_unit(const char *s, size_t len, char *out, size_t outn)
     return 0;
 }
 
+/* The offset of the first byte of s[0 .. n) that does not begin a valid UTF-8 sequence (Python's
+ * strict decoder: no overlong forms, no surrogates, nothing above U+10FFFF), or -1: records.py reads
+ * a record as UTF-8 text and refuses any other, and so does this driver (review: a Latin-1 file ran
+ * here and was refused there). A sequence never holds '\n', so a line at a time is the whole file. */
+static long utf8_bad(const char *s, size_t n)
+{
+    size_t i = 0, k, need;
+    while (i < n) {
+        unsigned c = (unsigned char)s[i];
+        unsigned lo = 0x80, hi = 0xBF;
+        if (c < 0x80) { ++i; continue; }
+        if (c >= 0xC2 && c <= 0xDF) need = 1;
+        else if (c == 0xE0) { need = 2; lo = 0xA0; }
+        else if ((c >= 0xE1 && c <= 0xEC) || c == 0xEE || c == 0xEF) need = 2;
+        else if (c == 0xED) { need = 2; hi = 0x9F; }
+        else if (c == 0xF0) { need = 3; lo = 0x90; }
+        else if (c >= 0xF1 && c <= 0xF3) need = 3;
+        else if (c == 0xF4) { need = 3; hi = 0x8F; }
+        else return (long)i;
+        if (i + need >= n) return (long)i;              /* cut short */
+        for (k = 1; k <= need; ++k) {
+            unsigned b = (unsigned char)s[i + k];
+            if (k == 1 ? (b < lo || b > hi) : (b < 0x80 || b > 0xBF)) return (long)i;
+        }
+        i += need + 1;
+    }
+    return -1;
+}
+
 #define OTHER_UNIT "%s: line %ld: the comment states the accelerations in '%s'; bridgegen reads text records in " \
     "m/s^2 and converts nothing: convert the column (g: times 9.80665, cm/s^2 and gal: divide by 100) and say m/s^2"
 
@@ -398,6 +427,14 @@ static int read_record(const char *path, double **data, long *n, int *ncol, char
         if (ln == 1 && len >= 3 && (unsigned char)line[0] == 0xEF && (unsigned char)line[1] == 0xBB
             && (unsigned char)line[2] == 0xBF)
             p = 3;                                       /* a UTF-8 byte-order mark */
+        {
+            long bad = utf8_bad(line, len);
+            if (bad >= 0) {
+                rc = refuse("%s: line %ld: not UTF-8 text (byte 0x%02x); a record file is text", path, ln,
+                            (unsigned char)line[bad]);
+                goto done;
+            }
+        }
         for (q = p; q < len; ++q)
             if (line[q] == '#') {                        /* a comment, whole line or the rest of one */
                 size_t b = p;
