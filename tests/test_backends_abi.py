@@ -225,4 +225,4 @@ def test_checks_with_max_abs_and_exp1_beside_a_parameter_named_e(tmp_path, backe
         assert rc == (py is not None), (change, py, buf.value)
         assert (py is None) == (change in ({}, {"e0": 0.3}, {"E": 1.0})), (change, py)
     r = cm.simulate(_record(), 0.01)
-    assert r.energy()["balance_error"] < 1e-4
+    assert r.energy()["balance_error"] < 3e-5      # measured 2.4e-6 in both backends (6 events)

@@ -226,8 +226,8 @@ class Record:
         """A plan model's pair of one file, its columns x and y, refused when they are one motion (red
         team: y = x or y = -x in a '# t x y' file ran, where the same two columns as --record X
         --record-y X are refused by :func:`pair_xy`)."""
-        rho = _correlation(self.acc[:, 0], self.acc[:, 1])
-        if abs(rho) > SAME_MOTION_RHO:
+        rho = one_motion(self.acc[:, 0], self.acc[:, 1])
+        if rho is not None:
             raise RecordError(f"{self._where()}: the columns x and y are one motion (correlation {rho:.4f}): a pair "
                               "is two components of one event or two independent records (a copied column is the "
                               "likelier slip); one motion at an angle is taken from the API only, as the two columns "
@@ -416,24 +416,19 @@ def _lookalike_error(path: str, ln: int, k: int, word: str) -> RecordError:
                        "column name (ASCII letters, digits, '_', '.', '-'; a look-alike letter?)")
 
 
-def _other_unit_set() -> tuple[str, ...]:
-    lengths, secs = ("cm", "mm", "in", "ft"), ("s", "sec")
-    per = [f"/{t}{p}" for t in secs for p in ("^2", "2", "\u00b2", "**2", "/s", "/sec")]
-    neg = [f"{m}{t}{p}" for m in ("", "*", "\u00b7") for t in secs for p in ("^-2", "-2")]
-    return tuple(sorted({"g", "%g", "mg", "gal", "gals"} | {L + q for L in lengths for q in per + neg}))
-
-
-def _si_unit_set() -> tuple[str, ...]:
+def _per_s2(lengths: tuple[str, ...]) -> set[str]:
+    """Each length unit per second squared, as a record's column line may write it (lower case, no
+    spaces): /s^2, /s2, /s\u00b2, /s**2, /s/s, /sec..., s^-2, *s-2, \u00b7s^-2 ..."""
     per = [f"/{t}{p}" for t in ("s", "sec") for p in ("^2", "2", "\u00b2", "**2", "/s", "/sec")]
     neg = [f"{m}{t}{p}" for m in ("", "*", "\u00b7") for t in ("s", "sec") for p in ("^-2", "-2")]
-    return tuple(sorted({"m" + q for q in per + neg}))
+    return {L + q for L in lengths for q in per + neg}
 
 
-SI_UNITS = _si_unit_set()
+SI_UNITS = tuple(sorted(_per_s2(("m",))))
 """m/s^2 as a record's column line may state it (lower case, no spaces): the first bracketed
 acceleration unit of a line being one of these, the line is the file's own m/s^2 (a later '(g)' is
 a remark: '# t acc (m/s^2), not (g)'; review)."""
-OTHER_UNITS = _other_unit_set()
+OTHER_UNITS = tuple(sorted({"g", "%g", "mg", "gal", "gals"} | _per_s2(("cm", "mm", "in", "ft"))))
 """Acceleration units other than m/s^2 that a record's column line may state in brackets, lower
 case without spaces: g, %g, mg, gal, and cm, mm, in, ft per s^2 written /s^2, /s2, /s\u00b2, /s**2,
 /s/s, s^-2 ... (the generated C driver and the OpenSees twin test the same list)."""
@@ -833,6 +828,14 @@ def _correlation(a: np.ndarray, b: np.ndarray) -> float:
     return float(a @ b) / den if den > 0 else 0.0
 
 
+def one_motion(x: np.ndarray, y: np.ndarray) -> float | None:
+    """The correlation of two components when it says they are one motion (|rho| above
+    SAME_MOTION_RHO: a copied or scaled column), else None: the one rule of a pair from two files
+    (:func:`pair_xy`) and from one (Record.for_supports)."""
+    rho = _correlation(x, y)
+    return rho if abs(rho) > SAME_MOTION_RHO else None
+
+
 def pair_xy(rx: Record, ry: Record, key: str = "--record-y") -> Record:
     """Two one-component records as the pair (x, y) of a plan model (m/s^2 columns "x", "y").
 
@@ -857,8 +860,8 @@ def pair_xy(rx: Record, ry: Record, key: str = "--record-y") -> Record:
         raise RecordError(f"{ry._where()}: {key}: the pair {rx._where()} (x) and {ry._where()} (y) does not match: "
                           f"{what}")
     acc = np.column_stack([rx.acc.reshape(-1), ry.acc.reshape(-1)])
-    rho = _correlation(acc[:, 0], acc[:, 1])
-    if abs(rho) > SAME_MOTION_RHO:
+    rho = one_motion(acc[:, 0], acc[:, 1])
+    if rho is not None:
         # the same file twice, or one record scaled: one accelerogram at 45 degrees times sqrt 2, not
         # two components (EN 1998-1 wants different motions in the two directions; red team 8)
         raise RecordError(f"{ry._where()}: {key}: the x and y records are one motion (correlation {rho:.4f} of "
