@@ -152,3 +152,19 @@ def test_a_law_binding_of_the_right_unit_or_with_a_decimal_constant_is_taken(tmp
     want = {"2*k": 2 * kk, "k/2": kk / 2, "k*zeta": kk * zeta, "k*1.7/m*m": kk * 1.7, "k + 100": kk + 100,
             "100*k": 100 * kk}[k]
     assert abs(bound - want) < 1e-12 * want, (bound, want)
+
+
+def test_a_deformation_coefficient_that_is_zero_is_refused_by_its_key(tmp_path):
+    """'L*th' with L = 0 m: the element deforms with nothing and m / b^2 is infinite. Refused at
+    load naming elements[0].deformation (it read "c ... of law 'sd' is nan"), and the same check
+    holds for a run-time L = 0; L = 2 m runs."""
+    from generator.common.errors import TopologyError
+    bad = write(tmp_path, "rot0.toml", ROT.format(tag="zero", deform="L*th").replace('value = 2.0, unit = "m"',
+                                                                                   'value = 0.0, unit = "m"'))
+    r = cli("inspect", str(bad))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "elements[0].deformation" in r.stderr and "the coefficient L of th is 0.0" in r.stderr, r.stderr
+    cm = load_model(write(tmp_path, "rot.toml", ROT.format(tag="L", deform="L*th")))
+    with pytest.raises(TopologyError, match=r"coefficient of th in the deformation of element spr = L\*\*2 is 0.0"):
+        cm.simulate(np.zeros(3), 0.01, params={"L": 0.0})
+    assert np.isfinite(cm.simulate(np.zeros(3), 0.01, params={"L": 1.0}).peak("rot")["absmax"])

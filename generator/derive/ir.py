@@ -26,6 +26,7 @@ import sympy as sp
 from ..describe.elements import (DELTA, DELTA_DOT, F_REQ, LAWS, NORMAL, NORMAL_ACTIVE, NORMAL_RATE, PARTNER_DOT, derived,
                                  partner_state, state)
 from ..common.errors import TopologyError
+from ..describe.bridge import COEFFICIENT_CHECK
 from ..describe.expr import c_fragment, as_expr, language_text
 from .mechanics import SymbolicModel, placeholder, vel
 from ..build.meta import ABI_VERSION, RUNTIME_FIELDS
@@ -348,6 +349,10 @@ def param_checks(net) -> list[dict]:
     for m in net.masses:
         if m.value.free_symbols:
             out.append({"what": f"mass of {m.name}", "expr": language_text(m.value), "domain": ">0"})
+    # a network deformation's coefficients next (bridge._check_coefficients): a zero one makes the
+    # carried mass m / b^2 of a law's damping ratio infinite, and its c NaN, a message that names
+    # the law and not the deformation
+    out.extend(dict(c) for c in net.run_checks if c["what"].startswith(COEFFICIENT_CHECK))
     for el in net.elements:
         specs = {p.name: p for p in LAWS[el.law].params}
         for k, v in el.params:
@@ -360,7 +365,7 @@ def param_checks(net) -> list[dict]:
             seen.add(key)
             out.append({"what": f"{k} ({spec.doc}) of law '{el.law_name or el.law}' ({el.display})",
                         "expr": language_text(v), "domain": spec.domain})
-    seen_rc = set()
+    seen_rc = {(c["expr"], c["domain"]) for c in out if c["what"].startswith(COEFFICIENT_CHECK)}
     for c in net.run_checks:
         k = (c["expr"], c["domain"])
         if k not in seen_rc:

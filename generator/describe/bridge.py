@@ -787,6 +787,26 @@ def _element_masses(deform: dict[str, sp.Expr], masses: list) -> dict[str, sp.Ex
     return {"m": 1 / total, "m1": 1 / inv[qs[0]], "m2": 1 / rest if len(qs) > 1 else sp.Float(1e30)}
 
 
+#: the start of the text of a deformation coefficient's run-time check (derive.ir.param_checks runs
+#: these right after the masses)
+COEFFICIENT_CHECK = "square of the coefficient of"
+
+
+def _check_coefficients(src: Source, ctx: _Ctx, key: str, element: str, deform: dict[str, sp.Expr]) -> None:
+    """A deformation's coefficient written with parameters ('a*u') must not be 0 (nor infinite)
+    at their values: the term is then no term, and the carried mass of a damping ratio, m / b^2,
+    is infinite (the refusal read 'c of law ... is nan', naming the law, not the deformation).
+    Checked at load and, as b^2 > 0, on every run-time parameter vector."""
+    for q, b in deform.items():
+        if not as_expr(b).free_symbols:
+            continue
+        v = ctx.value(b)
+        if not (math.isfinite(v) and v != 0.0):
+            raise src.error(key, f"the coefficient {language_text(b)} of {q} is {v!r} at the parameter values; "
+                                 "it must be a finite non-zero number (drop the term instead)")
+        ctx.run_check(f"{COEFFICIENT_CHECK} {q} in the deformation of element {element}", b ** 2, ">0")
+
+
 def _linear_in(src: Source, key: str, text: Any, ctx: _Ctx, coords: dict[str, sp.Symbol]) -> dict[str, sp.Expr]:
     """coordinate -> coefficient of a linear, offset-free combination of the coordinates."""
     expr = parse_linear_expr(src, text, key, {**ctx.syms(), **coords})
@@ -949,6 +969,7 @@ def build_network_level(data: dict, src: Source, name: str, variant: str | None)
             raise src.error(f"{key}.name", f"duplicate element name '{en}'")
         label = check_ident(src, e.get("label", en), f"{key}.label", "output")
         deform = _linear_in(src, f"{key}.deformation", e["deformation"], ctx, coords)
+        _check_coefficients(src, ctx, f"{key}.deformation", en, deform)
         supplied = _element_masses(deform, masses)
         ltype, P, O = ctx.law(e["law"], f"{key}.law", supplied, supplied["m"], axis=_axis_of(deform, masses))
         support = e.get("support")
