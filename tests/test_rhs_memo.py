@@ -152,3 +152,35 @@ def test_rhs_dynamic_is_the_rhs_without_the_energy_rates(won):
                                                                            _ptr(b))
         assert np.array_equal(_bits(a[~energy]), _bits(b[~energy])), n
         assert np.all(b[energy] == 0.0), n
+
+
+@pytest.mark.parametrize("topology, variant", [("won2008/bridge.toml", "N-L"), ("won2008_plan/bridge.toml", "skew30"),
+                                               ("networks/block_stickslip.toml", None)])
+def test_energy_states_are_read_by_no_rate(won, topology, variant):
+    """The energy quadratures are integrals of the other states' power: no rate (of any state,
+    the energies' own included) may read an energy state. The integrator relies on it: its stage
+    loops stop before the trailing energy states (bg_integrator.c, nstg). At 200 random states and
+    modes, the rhs with the energy states at random values equals, bit for bit, the rhs with them
+    at 0."""
+    from pathlib import Path
+    from generator.build.model import load_model
+    cm = won("N-L") if variant == "N-L" else load_model(Path(__file__).parents[1] / "examples" / topology, variant)
+    energy = np.array([e.kind == "energy" for e in cm.ir.states])
+    assert energy.sum() >= 3 and energy[-1]            # trailing energy states (the loops' premise)
+    nx = cm.dims["nx"]
+    nmodes = [len(e.doc.split(",")) for e in cm.ir.modes]
+    p = cm.params()
+    rhs = _fn(cm, "rhs")
+    rng = np.random.default_rng(39)
+    nu = max(cm.dims["nu"], 1)
+    for n in range(200):
+        x = rng.normal(0.0, 0.05, nx)
+        x[energy] = 0.0
+        d = np.array([rng.integers(0, k) for k in nmodes] or [0], dtype=float)
+        u = rng.normal(0.0, 3.0, nu)
+        a, b = np.zeros(nx), np.zeros(nx)
+        rc_a = rhs(0.0, _ptr(x), _ptr(d), _ptr(p), _ptr(u), _ptr(a))
+        x[energy] = rng.normal(0.0, 1e3, energy.sum())
+        rc_b = rhs(0.0, _ptr(x), _ptr(d), _ptr(p), _ptr(u), _ptr(b))
+        assert rc_a == rc_b, n
+        assert np.array_equal(_bits(a), _bits(b)), (n, np.flatnonzero(_bits(a) != _bits(b)))

@@ -103,6 +103,8 @@ typedef struct {
     /* error norm: weight 1 or 0 per state (energy states excluded), number of weighted states */
     double *ew;
     int nctrl, nint;                  /* weighted states; states integrated (see rk4_step) */
+    int nstg, nerr;                   /* the stage states' length (the trailing energy quadratures, which no
+                                         rate reads, need none) and the scaled errors' (to the last weighted state) */
     int *ectl, nectl;                 /* the weighted states among the first nint (the error norm's loop) */
     int dense_ready;                  /* the dense-output coefficients of the current step are set */
     int seg_keep;                     /* at most BG_SEG_MAX supports: input_at keeps the interval of its last call */
@@ -496,7 +498,7 @@ static int eval_g(W *w, double t, const double *x, double *g)
 
 BG_WIDE BG_VEC static int rk4_step(W *w, double h, double *xout_)
 {
-    int i, rc, n = w->nint;
+    int i, rc, n = w->nint, ns = w->nstg;
     double t = w->t;
     BG_R k2 = w->k[1];
     BG_R k3 = w->k[2];
@@ -505,11 +507,11 @@ BG_WIDE BG_VEC static int rk4_step(W *w, double h, double *xout_)
     BG_R xout = xout_;
     BG_CR x = w->x;
     BG_CR k1 = w->f0;
-    for (i = 0; i < n; ++i) tmp[i] = x[i] + 0.5 * h * k1[i];
+    for (i = 0; i < ns; ++i) tmp[i] = x[i] + 0.5 * h * k1[i];
     if ((rc = eval_f(w, t + 0.5 * h, tmp, k2)) != 0) return rc;
-    for (i = 0; i < n; ++i) tmp[i] = x[i] + 0.5 * h * k2[i];
+    for (i = 0; i < ns; ++i) tmp[i] = x[i] + 0.5 * h * k2[i];
     if ((rc = eval_f_set(w, t + 0.5 * h, tmp, k3)) != 0) return rc;     /* the input of k2's time */
-    for (i = 0; i < n; ++i) tmp[i] = x[i] + h * k3[i];
+    for (i = 0; i < ns; ++i) tmp[i] = x[i] + h * k3[i];
     if ((rc = eval_f(w, t + h, tmp, k4)) != 0) return rc;
     for (i = 0; i < n; ++i) xout[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
     return 0;
@@ -596,19 +598,19 @@ BG_WIDE BG_VEC static void scaled_err(int n, BG_R q, BG_CR x, BG_CR xout, double
    exact, is left out). */
 static int dopri5_step(W *w, double h, double *xout, double *f7, double *err)
 {
-    int rc, n = w->nint;
+    int rc, n = w->nint, ns = w->nstg;
     double t = w->t, *tmp = w->tmp;
     const double *x = w->x, *k1 = w->f0;
     double *k2 = w->k[1], *k3 = w->k[2], *k4 = w->k[3], *k5 = w->k[4], *k6 = w->k[5];
-    stage2(n, tmp, x, h, k1);
+    stage2(ns, tmp, x, h, k1);
     if ((rc = eval_f(w, t + c2 * h, tmp, k2)) != 0) return rc;
-    stage3(n, tmp, x, h, k1, k2);
+    stage3(ns, tmp, x, h, k1, k2);
     if ((rc = eval_f(w, t + c3 * h, tmp, k3)) != 0) return rc;
-    stage4(n, tmp, x, h, k1, k2, k3);
+    stage4(ns, tmp, x, h, k1, k2, k3);
     if ((rc = eval_f(w, t + c4 * h, tmp, k4)) != 0) return rc;
-    stage5(n, tmp, x, h, k1, k2, k3, k4);
+    stage5(ns, tmp, x, h, k1, k2, k3, k4);
     if ((rc = eval_f(w, t + c5 * h, tmp, k5)) != 0) return rc;
-    stage6(n, tmp, x, h, k1, k2, k3, k4, k5);
+    stage6(ns, tmp, x, h, k1, k2, k3, k4, k5);
     if ((rc = eval_f(w, t + h, tmp, k6)) != 0) return rc;
     stage7(n, xout, x, h, k1, k3, k4, k5, k6);
     if (!f7) return 0;
@@ -617,7 +619,7 @@ static int dopri5_step(W *w, double h, double *xout, double *f7, double *err)
         int i;
         double s = 0.0;
         const double *q = w->eq;
-        scaled_err(n, w->eq, x, xout, h, w->o->atol, w->o->rtol, k1, k3, k4, k5, k6, f7);
+        scaled_err(w->nerr, w->eq, x, xout, h, w->o->atol, w->o->rtol, k1, k3, k4, k5, k6, f7);
         if (w->nectl < n) {
             const int *ectl = w->ectl;
             for (i = 0; i < w->nectl; ++i) s += q[ectl[i]] * q[ectl[i]];
@@ -2415,6 +2417,13 @@ static int run_setup(W *w, const double *x0, const double *d0)
     if (o->energy_err == 0 && m->x_energy)
         while (w->nint > 1 && m->x_energy[w->nint - 1]) w->nint--;
     for (i = 0; i < w->nint; ++i) if (w->ew[i] > 0.0) w->ectl[w->nectl++] = i;
+    /* the stage states of the trailing energy quadratures are never read (a rate reads no energy
+       state: test_energy_states_are_read_by_no_rate), so the stage loops stop before them; the
+       default run's DOPRI5 stage loops over 26 of its 41 states (issue 26) */
+    w->nstg = w->nint;
+    if (m->x_energy)
+        while (w->nstg > 1 && m->x_energy[w->nstg - 1]) w->nstg--;
+    w->nerr = w->nectl < w->nint ? (w->nectl > 0 ? w->ectl[w->nectl - 1] + 1 : 0) : w->nint;
     /* exact integrals of the piecewise-linear accelerations at the samples */
     for (i = 0; i < ns; ++i) {
         long j;
