@@ -168,3 +168,38 @@ def test_casadi_of_a_model_opened_from_the_cache(tmp_path, monkeypatch):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
     assert out.returncode == 0, out.stderr
     assert float(out.stdout.strip()) <= 1e-12          # measured: 0
+
+
+def test_guards_of_a_mode_value_outside_the_elements_modes_are_refused_in_c_and_nan_in_casadi():
+    """Red team Q: with d[pier] = 3 (a pier has modes 0..2) <m>_rhs, _outputs and _jump returned
+    -1 but <m>_guards returned 0 with the pier's slots at 1.0 (inactive: a hand-written driver that
+    checks the codes saw a pier that could never yield), and CasADi gave 1 there, not NaN. Now -1
+    and NaN; in every valid mode the C and CasADi guards are unchanged (1 where inactive)."""
+    import ctypes as C
+    cm = generator.load(REPO / "examples" / "two_span" / "bridge.toml")
+    F = cm.casadi()
+    DP = C.POINTER(C.c_double)
+    fn = getattr(cm.lib, f"{cm.ir.prefix}_guards")
+    p = cm.params()
+    x, d, u = _random_state(cm, np.random.default_rng(7))
+    pier = next(i for i, m in enumerate(cm.ir.modes) if m.name.startswith("pier"))
+    nmodes = len(cm.ir.modes[pier].doc.split(","))
+    gmode = getattr(cm.lib, f"{cm.ir.prefix}_guard_mode")
+    slots = [k for k in range(cm.dims["ng"]) if gmode(k) == pier]
+    assert nmodes == 3 and slots
+    ptr = lambda a: np.ascontiguousarray(a, dtype=float).ctypes.data_as(DP)   # noqa: E731
+    seen_inactive = 0
+    for mv in range(nmodes):                       # valid modes: C and CasADi agree, 1 where inactive
+        dv = d.copy(); dv[pier] = mv
+        g = np.zeros(cm.dims["ng"])
+        assert fn(0.0, ptr(x), ptr(dv), ptr(p), ptr(u), g.ctypes.data_as(DP)) == 0
+        gc = np.asarray(F["guards"](0.0, x, dv, p, u)).ravel()
+        assert np.allclose(g, gc, rtol=1e-12, atol=1e-12), (mv, g, gc)
+        seen_inactive += int(np.sum(g[slots] == 1.0))
+    assert seen_inactive > 0                       # some slot is inactive in some mode (measured 2)
+    for bad in (3.0, -1.0, 7.0):
+        dv = d.copy(); dv[pier] = bad
+        g = np.zeros(cm.dims["ng"])
+        assert fn(0.0, ptr(x), ptr(dv), ptr(p), ptr(u), g.ctypes.data_as(DP)) == -1, bad
+        gc = np.asarray(F["guards"](0.0, x, dv, p, u)).ravel()
+        assert np.all(np.isnan(gc[slots])), (bad, gc[slots])

@@ -434,7 +434,8 @@ int block_stickslip_rhs_dynamic(double t, const double *restrict x, const double
     return 0;
 }
 
-/* Guards of the current modes: an event fires when one falls to <= 0; inactive slots are 1. */
+/* Guards of the current modes: an event fires when one falls to <= 0; inactive slots are 1.
+   Returns 0, or -1 for a mode value outside its element's modes (as the rhs). */
 int block_stickslip_guards(double t, const double *restrict x, const double *restrict d, const double *restrict p,
         const double *restrict u, double *restrict g)
 {
@@ -488,7 +489,7 @@ int block_stickslip_guards(double t, const double *restrict x, const double *res
         case 2: { /* slip_neg -> stick (stick) */
             g[0] = -V*p[PD_slide_modes_differ] + p[PD_slide_modes_same];
         } break;
-        default: g[0] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 1: bearing slot 1 */
@@ -496,7 +497,8 @@ int block_stickslip_guards(double t, const double *restrict x, const double *res
         case 0: { /* stick -> slip_neg (slip_neg) */
             g[1] = p[PD_slide_Fs] + (R_spring*p[PD_inv_m1] - u[U_a_g])/p[PD_inv_m1];
         } break;
-        default: g[1] = 1.0; break;
+        case 1: case 2: g[1] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     return 0;

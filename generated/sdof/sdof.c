@@ -301,7 +301,8 @@ int sdof_rhs_dynamic(double t, const double *restrict x, const double *restrict 
     return 0;
 }
 
-/* Guards of the current modes: an event fires when one falls to <= 0; inactive slots are 1. */
+/* Guards of the current modes: an event fires when one falls to <= 0; inactive slots are 1.
+   Returns 0, or -1 for a mode value outside its element's modes (as the rhs). */
 int sdof_guards(double t, const double *restrict x, const double *restrict d, const double *restrict p,
         const double *restrict u, double *restrict g)
 {

@@ -485,7 +485,8 @@ int two_masses_gap_rhs_dynamic(double t, const double *restrict x, const double 
     return 0;
 }
 
-/* Guards of the current modes: an event fires when one falls to <= 0; inactive slots are 1. */
+/* Guards of the current modes: an event fires when one falls to <= 0; inactive slots are 1.
+   Returns 0, or -1 for a mode value outside its element's modes (as the rhs). */
 int two_masses_gap_guards(double t, const double *restrict x, const double *restrict d, const double *restrict p,
         const double *restrict u, double *restrict g)
 {
@@ -499,7 +500,7 @@ int two_masses_gap_guards(double t, const double *restrict x, const double *rest
         case 1: { /* contact -> open (separation) */
             g[0] = D - p[P_gap];
         } break;
-        default: g[0] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     return 0;

@@ -1624,7 +1624,8 @@ int won2008_L_C2_rhs_dynamic(double t, const double *restrict x, const double *r
     return 0;
 }
 
-/* Guards of the current modes: an event fires when one falls to <= 0; inactive slots are 1. */
+/* Guards of the current modes: an event fires when one falls to <= 0; inactive slots are 1.
+   Returns 0, or -1 for a mode value outside its element's modes (as the rhs). */
 int won2008_L_C2_guards(double t, const double *restrict x, const double *restrict d, const double *restrict p,
         const double *restrict u, double *restrict g)
 {
@@ -1638,7 +1639,7 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 1: { /* active -> passive (passive) */
             g[0] = -D*p[PD_backfill_modes_differ] + p[PD_backfill_modes_same];
         } break;
-        default: g[0] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 1: pier.P1 slot 0 */
@@ -1653,7 +1654,7 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 2: { /* yield_neg -> elastic (unload) */
             g[1] = -V;
         } break;
-        default: g[1] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 2: pier.P1 slot 1 */
@@ -1661,7 +1662,8 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 0: { /* elastic -> yield_neg (yield_neg) */
             g[2] = p[PD_pier_uy] + x[X_pier_P1_z];
         } break;
-        default: g[2] = 1.0; break;
+        case 1: case 2: g[2] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 3: pier.P2 slot 0 */
@@ -1676,7 +1678,7 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 2: { /* yield_neg -> elastic (unload) */
             g[3] = -V;
         } break;
-        default: g[3] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 4: pier.P2 slot 1 */
@@ -1684,7 +1686,8 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 0: { /* elastic -> yield_neg (yield_neg) */
             g[4] = p[PD_pier_uy] + x[X_pier_P2_z];
         } break;
-        default: g[4] = 1.0; break;
+        case 1: case 2: g[4] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 5: backfill.A2 slot 0 */
@@ -1696,7 +1699,7 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 1: { /* active -> passive (passive) */
             g[5] = -D*p[PD_backfill_modes_differ] + p[PD_backfill_modes_same];
         } break;
-        default: g[5] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 6: bearing.S1.P1 slot 0 */
@@ -1711,7 +1714,7 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 2: { /* slip_neg -> band (band) */
             g[6] = p[PD_movable_bearing_modes_differ]*(-V - p[P_eps_fric]) + p[PD_movable_bearing_modes_same];
         } break;
-        default: g[6] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 7: bearing.S1.P1 slot 1 */
@@ -1720,7 +1723,8 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 0: { /* band -> slip_neg (slip_neg) */
             g[7] = p[PD_movable_bearing_modes_differ]*(V + p[P_eps_fric]) + p[PD_movable_bearing_modes_same];
         } break;
-        default: g[7] = 1.0; break;
+        case 1: case 2: g[7] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 8: bearing.S2.P2 slot 0 */
@@ -1735,7 +1739,7 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 2: { /* slip_neg -> band (band) */
             g[8] = p[PD_movable_bearing_modes_differ]*(-V - p[P_eps_fric]) + p[PD_movable_bearing_modes_same];
         } break;
-        default: g[8] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 9: bearing.S2.P2 slot 1 */
@@ -1744,7 +1748,8 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 0: { /* band -> slip_neg (slip_neg) */
             g[9] = p[PD_movable_bearing_modes_differ]*(V + p[P_eps_fric]) + p[PD_movable_bearing_modes_same];
         } break;
-        default: g[9] = 1.0; break;
+        case 1: case 2: g[9] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 10: bearing.S3.A2 slot 0 */
@@ -1759,7 +1764,7 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 2: { /* slip_neg -> band (band) */
             g[10] = p[PD_movable_bearing_modes_differ]*(-V - p[P_eps_fric]) + p[PD_movable_bearing_modes_same];
         } break;
-        default: g[10] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 11: bearing.S3.A2 slot 1 */
@@ -1768,7 +1773,8 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 0: { /* band -> slip_neg (slip_neg) */
             g[11] = p[PD_movable_bearing_modes_differ]*(V + p[P_eps_fric]) + p[PD_movable_bearing_modes_same];
         } break;
-        default: g[11] = 1.0; break;
+        case 1: case 2: g[11] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 12: joint.A1-P1 slot 0 */
@@ -1780,7 +1786,7 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 1: { /* contact -> open (separation) */
             g[12] = D - p[P_gap];
         } break;
-        default: g[12] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 13: joint.P1-P2 slot 0 */
@@ -1792,7 +1798,7 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 1: { /* contact -> open (separation) */
             g[13] = D - p[P_gap];
         } break;
-        default: g[13] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 14: joint.P2-A2 slot 0 */
@@ -1804,7 +1810,7 @@ int won2008_L_C2_guards(double t, const double *restrict x, const double *restri
         case 1: { /* contact -> open (separation) */
             g[14] = D - p[P_gap];
         } break;
-        default: g[14] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     return 0;

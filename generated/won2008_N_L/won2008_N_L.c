@@ -2553,7 +2553,8 @@ int won2008_N_L_rhs_dynamic_memo(double t, const double *restrict x, const doubl
     return 0;
 }
 
-/* Guards of the current modes: an event fires when one falls to <= 0; inactive slots are 1. */
+/* Guards of the current modes: an event fires when one falls to <= 0; inactive slots are 1.
+   Returns 0, or -1 for a mode value outside its element's modes (as the rhs). */
 int won2008_N_L_guards(double t, const double *restrict x, const double *restrict d, const double *restrict p,
         const double *restrict u, double *restrict g)
 {
@@ -2574,7 +2575,7 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 3: { /* envelope_active -> inside_active (unload) */
             g[0] = -V;
         } break;
-        default: g[0] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 1: backfill.A1 slot 1 */
@@ -2586,7 +2587,8 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 1: { /* inside_active -> envelope_active (load) */
             g[1] = D + x[X_backfill_A1_xm];
         } break;
-        default: g[1] = 1.0; break;
+        case 2: case 3: g[1] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 2: backfill.A1 slot 2 */
@@ -2598,7 +2600,8 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 1: { /* inside_active -> envelope_passive (load) */
             g[2] = p[PD_backfill_modes_differ] + p[PD_backfill_modes_same]*(-D + x[X_backfill_A1_xm]);
         } break;
-        default: g[2] = 1.0; break;
+        case 2: case 3: g[2] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 3: pier.P1 slot 0 */
@@ -2613,7 +2616,7 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 2: { /* yield_neg -> elastic (unload) */
             g[3] = -V;
         } break;
-        default: g[3] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 4: pier.P1 slot 1 */
@@ -2621,7 +2624,8 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 0: { /* elastic -> yield_neg (yield_neg) */
             g[4] = p[PD_pier_uy] + x[X_pier_P1_z];
         } break;
-        default: g[4] = 1.0; break;
+        case 1: case 2: g[4] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 5: pier.P2 slot 0 */
@@ -2636,7 +2640,7 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 2: { /* yield_neg -> elastic (unload) */
             g[5] = -V;
         } break;
-        default: g[5] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 6: pier.P2 slot 1 */
@@ -2644,7 +2648,8 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 0: { /* elastic -> yield_neg (yield_neg) */
             g[6] = p[PD_pier_uy] + x[X_pier_P2_z];
         } break;
-        default: g[6] = 1.0; break;
+        case 1: case 2: g[6] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 7: backfill.A2 slot 0 */
@@ -2663,7 +2668,7 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 3: { /* envelope_active -> inside_active (unload) */
             g[7] = -V;
         } break;
-        default: g[7] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 8: backfill.A2 slot 1 */
@@ -2675,7 +2680,8 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 1: { /* inside_active -> envelope_active (load) */
             g[8] = D + x[X_backfill_A2_xm];
         } break;
-        default: g[8] = 1.0; break;
+        case 2: case 3: g[8] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 9: backfill.A2 slot 2 */
@@ -2687,7 +2693,8 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 1: { /* inside_active -> envelope_passive (load) */
             g[9] = p[PD_backfill_modes_differ] + p[PD_backfill_modes_same]*(-D + x[X_backfill_A2_xm]);
         } break;
-        default: g[9] = 1.0; break;
+        case 2: case 3: g[9] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 10: bearing.S1.P1 slot 0 */
@@ -2702,7 +2709,7 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 2: { /* slip_neg -> band (band) */
             g[10] = p[PD_movable_bearing_modes_differ]*(-V - p[P_eps_fric]) + p[PD_movable_bearing_modes_same];
         } break;
-        default: g[10] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 11: bearing.S1.P1 slot 1 */
@@ -2711,7 +2718,8 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 0: { /* band -> slip_neg (slip_neg) */
             g[11] = p[PD_movable_bearing_modes_differ]*(V + p[P_eps_fric]) + p[PD_movable_bearing_modes_same];
         } break;
-        default: g[11] = 1.0; break;
+        case 1: case 2: g[11] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 12: bearing.S2.P2 slot 0 */
@@ -2726,7 +2734,7 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 2: { /* slip_neg -> band (band) */
             g[12] = p[PD_movable_bearing_modes_differ]*(-V - p[P_eps_fric]) + p[PD_movable_bearing_modes_same];
         } break;
-        default: g[12] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 13: bearing.S2.P2 slot 1 */
@@ -2735,7 +2743,8 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 0: { /* band -> slip_neg (slip_neg) */
             g[13] = p[PD_movable_bearing_modes_differ]*(V + p[P_eps_fric]) + p[PD_movable_bearing_modes_same];
         } break;
-        default: g[13] = 1.0; break;
+        case 1: case 2: g[13] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 14: bearing.S3.A2 slot 0 */
@@ -2750,7 +2759,7 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 2: { /* slip_neg -> band (band) */
             g[14] = p[PD_movable_bearing_modes_differ]*(-V - p[P_eps_fric]) + p[PD_movable_bearing_modes_same];
         } break;
-        default: g[14] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 15: bearing.S3.A2 slot 1 */
@@ -2759,7 +2768,8 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 0: { /* band -> slip_neg (slip_neg) */
             g[15] = p[PD_movable_bearing_modes_differ]*(V + p[P_eps_fric]) + p[PD_movable_bearing_modes_same];
         } break;
-        default: g[15] = 1.0; break;
+        case 1: case 2: g[15] = 1.0; break;   /* inactive in these modes */
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 16: joint.A1-P1 slot 0 */
@@ -2771,7 +2781,7 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 1: { /* contact -> open (separation) */
             g[16] = D - p[P_gap];
         } break;
-        default: g[16] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 17: joint.P1-P2 slot 0 */
@@ -2783,7 +2793,7 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 1: { /* contact -> open (separation) */
             g[17] = D - p[P_gap];
         } break;
-        default: g[17] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     { /* guard 18: joint.P2-A2 slot 0 */
@@ -2795,7 +2805,7 @@ int won2008_N_L_guards(double t, const double *restrict x, const double *restric
         case 1: { /* contact -> open (separation) */
             g[18] = D - p[P_gap];
         } break;
-        default: g[18] = 1.0; break;
+        default: return -1;                  /* a mode value outside the element's modes */
         }
     }
     return 0;

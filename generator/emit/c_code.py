@@ -564,8 +564,12 @@ def _guard_blocks(ir: ModelIR):
                   "lines": cse_lines([(f"g[{g.index}]", gc.expr)], "            " if g.mode_index >= 0 else "        ")}
                  for gc in g.cases]
         mode = f"d[{ir.modes[g.mode_index].macro}]" if g.mode_index >= 0 else None
+        # the element's modes in which this slot has no guard: inactive (1); a mode value outside the
+        # element's modes returns -1, as the rhs does (red team Q: the guards gave 1, inactive, and 0)
+        own = {gc.mode for gc in g.cases}
+        inactive = [m for m in range(len(b.cases)) if m not in own]
         guard_blocks.append({"index": g.index, "comment": f"{b.label} slot {g.slot}", "pre": pre, "mode": mode,
-                             "cases": cases})
+                             "cases": cases, "inactive": inactive})
     return guard_blocks, guard_needs_forces
 
 

@@ -191,11 +191,10 @@ def _graphs(ir: ModelIR) -> dict[str, tuple]:
         # after this one too, where it reads one (else its own translator, the graph unchanged)
         if any(s in Rs and s not in loc.env for gc in gs.cases for s in gc.expr.free_symbols):
             loc = Translator({**env, **Rs, LOCAL_D: D, LOCAL_V: V})
-        pairs = [(gc.mode, loc(gc.expr)) for gc in gs.cases]
-        val = ca.SX(1.0)
-        for m, v in reversed(pairs):
-            val = ca.if_else(dm == m, v, val)
-        g.append(val)
+        # the guard's own modes, 1 (inactive) in the element's other modes, NaN for a mode value
+        # outside them, as the rhs (red team Q: 1 there, the C guards' old default)
+        own = {gc.mode: loc(gc.expr) for gc in gs.cases}
+        g.append(_chain(dm, [(m, own.get(m, ca.SX(1.0))) for m in range(len(b.cases))]))
         xn = [x[i] for i in range(dims["nx"])]
         dn = [d[i] for i in range(dims["nd"])]
         ok = ca.SX(0)

@@ -254,7 +254,7 @@ static int call_rhs(const casadi_real **arg, casadi_real **res)
 static int call_guards(const casadi_real **arg, casadi_real **res)
 {
     casadi_int iw[1];
-    casadi_real w[15];
+    casadi_real w[16];
     return block_stickslip_cg_guards(arg, res, iw, w, 0) ? -1 : 0;
 }
 

@@ -494,7 +494,7 @@ CASADI_SYMBOL_EXPORT int block_stickslip_cg_rhs_work_bytes(casadi_int *sz_arg, c
 /* block_stickslip_cg_guards:(t,x[7],d,p[14],u)->(g[2]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13;
+  casadi_real a12, a13, a14;
   a00=arg[2]? arg[2][0] : 0;
   a01=0.;
   a02=(a00==a01);
@@ -527,25 +527,36 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a12=(a09?a12:0);
   a09=(!a09);
   a13=2.;
-  a13=(a00==a13);
+  a14=(a00==a13);
   a06=(a06*a11);
   a10=(a10-a06);
-  a10=(a13?a10:0);
-  a13=(!a13);
-  a13=(a13?a08:0);
-  a10=(a10+a13);
+  a10=(a14?a10:0);
+  a14=(!a14);
+  a06=casadi_nan;
+  a14=(a14?a06:0);
+  a10=(a10+a14);
   a09=(a09?a10:0);
   a12=(a12+a09);
   a02=(a02?a12:0);
   a07=(a07+a02);
   if (res[0]!=0) res[0][0]=a07;
-  a00=(a00==a01);
+  a01=(a00==a01);
   a04=(a04/a05);
   a03=(a03+a04);
-  a03=(a00?a03:0);
+  a03=(a01?a03:0);
+  a01=(!a01);
+  a04=(a00==a08);
+  a05=(a04?a08:0);
+  a04=(!a04);
+  a00=(a00==a13);
+  a08=(a00?a08:0);
   a00=(!a00);
-  a00=(a00?a08:0);
-  a03=(a03+a00);
+  a00=(a00?a06:0);
+  a08=(a08+a00);
+  a04=(a04?a08:0);
+  a05=(a05+a04);
+  a01=(a01?a05:0);
+  a03=(a03+a01);
   if (res[0]!=0) res[0][1]=a03;
   return 0;
 }

@@ -513,7 +513,8 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a3=(a3-a2);
   a3=(a0?a3:0);
   a0=(!a0);
-  a0=(a0?a5:0);
+  a2=casadi_nan;
+  a0=(a0?a2:0);
   a3=(a3+a0);
   a1=(a1?a3:0);
   a4=(a4+a1);

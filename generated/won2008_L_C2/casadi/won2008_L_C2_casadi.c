@@ -745,7 +745,7 @@ static int call_rhs(const casadi_real **arg, casadi_real **res)
 static int call_guards(const casadi_real **arg, casadi_real **res)
 {
     casadi_int iw[1];
-    casadi_real w[17];
+    casadi_real w[18];
     return won2008_L_C2_cg_guards(arg, res, iw, w, 0) ? -1 : 0;
 }
 
