@@ -19,7 +19,7 @@ from pathlib import Path
 
 from .common import defaults, resources
 from .common.constants import G, MAX_PGA, MAX_RECORD_COUNT
-from .common.errors import BridgegenError, Interrupted, TopologyError
+from .common.errors import BridgegenError, Interrupted, TopologyError, printable
 from .describe.expr import ExprError, name_problem, parse_float
 from .common.io import json_text, write_atomic
 from .common.lazy import available, lazy
@@ -165,7 +165,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (exit 2, no usage dump)."""
 
     def error(self, message: str):  # noqa: D401 - argparse API
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog.split()[0]} --help)\n")
+        self.exit(2, f"{self.prog}: error: {printable(message)} (see {self.prog.split()[0]} --help)\n")
 
 
 # ---------------------------------------------------------------------------------------
@@ -815,7 +815,7 @@ def _main(argv: list[str] | None, state: dict) -> int:
                 kept = f" (the analyses computed so far are kept in {fresh_out}: the same command resumes them)"
             else:
                 shutil.rmtree(fresh_out, ignore_errors=True)
-        msg = str(exc).splitlines()
+        msg = [printable(line) for line in str(exc).splitlines()]
         print(f"bridgegen {args.cmd}: error: {msg[0] if msg else exc.__class__.__name__}{kept}", file=sys.stderr)
         if len(msg) > 1 and getattr(exc, "compiler_output", ""):
             print("\n".join(msg[1:]), file=sys.stderr)
@@ -835,12 +835,12 @@ def _main(argv: list[str] | None, state: dict) -> int:
     except OSError as exc:      # disk full, permissions, a file where a folder is wanted, ...
         _remove_fresh(fresh_out)         # a refused command leaves nothing in the folder it created
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"bridgegen {args.cmd}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        print(f"bridgegen {args.cmd}: error: {printable(where)}{printable(exc.strerror or exc)}", file=sys.stderr)
         return 2
     except Exception as exc:  # noqa: BLE001 - the last line of defence: one line, not a traceback
         if os.environ.get("BRIDGEGEN_DEBUG"):
             raise
-        print(f"bridgegen {args.cmd}: internal error ({exc.__class__.__name__}: {exc}); please report it "
+        print(f"bridgegen {args.cmd}: internal error ({exc.__class__.__name__}: {printable(exc)}); please report it "
               "(BRIDGEGEN_DEBUG=1 shows the traceback)", file=sys.stderr)
         return 3
 

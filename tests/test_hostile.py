@@ -432,3 +432,26 @@ def test_cache_refuses_a_library_outside_the_cache(tmp_path, monkeypatch):
     build.verify_library(lib)
     with pytest.raises(BuildError, match="not in the build cache"):
         build.load_library(elsewhere / lib.name)
+
+
+def test_control_characters_of_a_file_never_reach_the_terminal(tmp_path):
+    """Red team Q: a title's BEL and an ANSI colour in a law type were printed raw, by inspect's
+    report and by the one-line error. Both now show them escaped (\\x07, \\x1b), and the rest of
+    the text is unchanged."""
+    text = SDOF.read_text()
+    title = tmp_path / "title.toml"
+    title.write_text(text.replace('title = "single-degree-of-freedom oscillator"',
+                                  'title = "osc\\u0007illator \\u001b[31mred"'))
+    r = subprocess.run([sys.executable, "-m", "generator", "inspect", str(title)], cwd=REPO, capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stderr
+    first = r.stdout.splitlines()[0]
+    assert first == "model sdof: osc\\x07illator \\x1b[31mred", first
+    law = tmp_path / "law.toml"
+    law.write_text(text.replace('type = "kelvin"', 'type = "kel\\u001b[31mvin"'))
+    r = subprocess.run([sys.executable, "-m", "generator", "inspect", str(law)], cwd=REPO, capture_output=True,
+                       text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "\x1b" not in r.stderr and "'kel\\x1b[31mvin'" in r.stderr, r.stderr
+    for out in (r.stdout, r.stderr):
+        assert not any(not ch.isprintable() and ch != "\n" for ch in out)

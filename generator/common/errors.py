@@ -76,3 +76,11 @@ class Interrupted(BridgegenError):
 class SupportDriftWarning(UserWarning):
     """A multi-support record whose supports' ground motions end with velocities or displacements
     apart (an uncorrected baseline: the elements between the supports are stretched by it)."""
+
+
+def printable(text: str) -> str:
+    """``text`` with every character that is not printable (a control character, the ESC of an
+    ANSI sequence that would drive the terminal, a NUL) written as its escape: a message or a
+    report quotes strings of files that may come from someone else (red team Q: a BEL and an
+    ANSI colour of a TOML title and law type reached the terminal)."""
+    return "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in str(text))

@@ -38,7 +38,7 @@ from sympy.printing.latex import LatexPrinter
 from ..describe.expr import as_expr
 
 from ..describe.elements import DELTA, LAWS, LawModel, derived_values
-from ..common.errors import TopologyError
+from ..common.errors import TopologyError, printable
 from ..describe.network import Element, Network, psym, qsym
 from ..describe.symbols import AccelerationSymbol, CoordSymbol, VelocitySymbol
 
@@ -625,10 +625,10 @@ def _fmt_matrix(A: np.ndarray, names: list[str]) -> str:
 
 def inspect_text(sm: SymbolicModel) -> str:
     net = sm.network
-    out = [f"model {net.name}: {net.title}".rstrip(": "), ""]
+    out = [f"model {net.name}: {printable(net.title)}".rstrip(": "), ""]
     out.append(f"coordinates ({sm.n}), relative to the {'unit supports' if sm.multi else 'ground'}:")
     for m in net.masses:
-        out.append(f"  {m.name:<14} {m.kind:<11} mass {m.value}  ({m.label})")
+        out.append(f"  {m.name:<14} {m.kind:<11} mass {m.value}  ({printable(m.label)})")
     out.append("")
     out.append("elements (deformation, law):")
     for em in sm.elements:
