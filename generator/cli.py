@@ -751,7 +751,8 @@ def parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--reading", help="reading of what the paper leaves unstated (examples/won2008/readings.toml; "
                    "default: the best-supported one, docs/reproduction.md; 'literal': the parameter file as written)")
     p.add_argument("--seeds", metavar="S1,S2", help="cross-validation: the same reading on the records of these "
-                   "SIMQKE seeds too, reported beside the run in comparison.md (OUT/cross/seed_N; one run each)")
+                   "SIMQKE seeds too, reported beside the run in comparison.md (OUT/cross/seed_N; one run each; "
+                   "seeds whose records overlap the run's or each other's are refused)")
     p.set_defaults(fn=cmd_reproduce)
     fragility_cli.add_cli(sub)
     records_cli.add_cli(sub)          # issue 27: records select

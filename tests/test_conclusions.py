@@ -126,6 +126,28 @@ def test_readings_notes_and_seeds_are_checked(tmp_path):
             W.parse_seeds(bad, 2008)
 
 
+def test_seeds_whose_records_are_shared_are_refused():
+    """Red team P: record i of level k is drawn with seed + 1000 k + i, so seeds 1 and 7 (10
+    records, 6 levels) share 4 records per level, and seed 1 shares 2008..2010 (level 2, PGA 0.3)
+    with the reference seed 2008 (level 0, PGA 0.1): the same random phases, so a
+    "cross-validation on new records" and a seed's sensitivity counted records twice. The suites
+    are counted by hand here and the refusal names the pair and the number shared."""
+    from generator.ensemble import engine
+    suite = lambda s: {s + 1000 * k + i for k in range(6) for i in range(10)}   # noqa: E731
+    assert len(suite(1) & suite(7)) == 24 and len(suite(2008) & suite(1)) == 3 * 4
+    assert not (suite(2008) & suite(100)) and not (suite(100) & suite(200)) and not (suite(200) & suite(300))
+    with pytest.raises(W.StudyError, match=r"seeds 2008 and 1 draw 12 of their 60 records"):
+        W.parse_seeds("1,42", 2008, 10, 6)
+    with pytest.raises(W.StudyError, match=r"seeds 1 and 7 draw 24 of their 60 records"):
+        W.parse_seeds("1,7", 900, 10, 6)      # 1 and 7 overlap each other (900 shares with neither)
+    assert W.parse_seeds("100,200,300", 2008, 10, 6) == [100, 200, 300]
+    assert engine.shared_records([11, 12], 7, 5).startswith("seeds 11 and 12 draw 30 of their 35 records")
+    # the suggestion is a set of independent suites
+    why = engine.shared_records([2008, 2009], 10, 6)
+    sugg = [int(x) for x in why.rsplit("e.g. ", 1)[1].rstrip(")").split(", ")]
+    assert engine.shared_records(sugg, 10, 6) is None and sugg[0] == 2008
+
+
 def test_cross_validation_runs_each_seed_in_its_own_folder_and_reports_beside(tmp_path, monkeypatch):
     """reproduce --seeds: each seed's study runs with that records seed in OUT/cross/seed_N and
     its scores and statements land beside the run's in comparison.md (the analyses are replaced

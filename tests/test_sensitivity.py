@@ -132,6 +132,11 @@ def test_refusals(tmp_path):
         SE.run_sensitivity(s, ["k=3000,4000", "laws.spring_damper.k=nope"], tmp_path / "o7", workers=1)
     assert "laws.spring_damper.k=nope" in str(ei.value), str(ei.value)
     assert not (tmp_path / "o7" / "runs").exists() and not (tmp_path / "o7" / "settings").exists()
+    # red team P: a seed next to the base seed re-ran the same records (record i is drawn with seed + i):
+    # seed 6 against 5 with 2 records shares one; 7 shares none
+    with pytest.raises(StudyError, match=r"--vary records.seed: .*seeds 5 and 6 draw 1 of their 2 records"):
+        SE.run_sensitivity(s, ["records.seed=6"], tmp_path / "o9", workers=1)
+    assert not (tmp_path / "o9").exists()
     with pytest.raises(TopologyError, match=r"--vary zeta=-0.5"):       # a parameter's value too (review)
         SE.run_sensitivity(s, ["k=3000,4000", "zeta=-0.5,0.05"], tmp_path / "o8", workers=1)
     assert not (tmp_path / "o8" / "runs").exists() and not (tmp_path / "o8" / "settings").exists()
@@ -170,3 +175,22 @@ def test_the_tornado_bar_spans_the_varied_values_not_the_baseline():
     lv = [{"setting": {}, "cells": {"y": 2.0}}, {"setting": {"laws.a": "@c"}, "cells": {"y": 2.2}},
           {"setting": {"laws.a": "@d"}, "cells": {"y": 3.0}}]
     assert SE._regress(g, lv, ["y"])["tornado"]["y"] == [pytest.approx(1.1, rel=1e-12), pytest.approx(1.5, rel=1e-12)]
+
+
+def test_a_setting_whose_analyses_all_fail_is_reported_and_exits_1(tmp_path):
+    """Red team P: --vary mu=1e300 failed all 35 analyses and read 'mu: span 0.000', exit 0, with
+    nothing in the report: a factor with no effect. Now the failed settings are listed in
+    sensitivity.md and on stderr and the command exits 1, as a study with failed analyses does;
+    a setting that runs keeps exit 0."""
+    from conftest import cli
+    s = _study(tmp_path)
+    r = cli("sensitivity", str(s), "--vary", "k=1e300", "-o", str(tmp_path / "bad"), "-q")
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    assert "k=1e+300: 2 analyses failed (every one" in r.stderr, r.stderr
+    md = (tmp_path / "bad" / "sensitivity.md").read_text()
+    assert "## Failed analyses" in md and "* k=1e+300: 2 failed (every analysis)" in md, md
+    rep = json.loads((tmp_path / "bad" / "sensitivity.json").read_text())
+    assert rep["failed"] == [{"id": 1, "label": "k=1e+300", "n_failed": 2, "all": True}]
+    r = cli("sensitivity", str(s), "--vary", "k=3000", "-o", str(tmp_path / "ok"), "-q")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "ok" / "sensitivity.json").read_text())["failed"] == []

@@ -100,6 +100,43 @@ def seed_overlap(count: int, n_levels: int) -> str | None:
     return None
 
 
+def seed_suite(seed: int, count: int, n_levels: int) -> set[int]:
+    """The SIMQKE seeds of a suite: record i of level k is drawn with seed + SEED_STRIDE k + i."""
+    return {int(seed) + SEED_STRIDE * k + i for k in range(max(int(n_levels), 1)) for i in range(int(count))}
+
+
+def shared_records(seeds, count: int, n_levels: int) -> str | None:
+    """Why the record suites of ``seeds`` (``count`` records at each of ``n_levels`` levels) are not
+    independent, or None: two of them draw records with the same SIMQKE seed (the same random
+    phases, at the same or another level), so a comparison across them counts those records twice
+    (red team P: seeds 11 and 12 share 6 of 7 records per level, and the reference seed 2008 shares
+    3 per level with seed 1 at the level two above)."""
+    seeds = [int(s) for s in seeds]
+    suites = {s: seed_suite(s, count, n_levels) for s in seeds}
+    for j, a in enumerate(seeds):
+        for b in seeds[j + 1:]:
+            common = suites[a] & suites[b]
+            if common:
+                return (f"seeds {a} and {b} draw {len(common)} of their {len(suites[a])} records with the same SIMQKE "
+                        f"seeds (record i of level k is drawn with seed + {SEED_STRIDE} k + i; with {count} "
+                        f"records at {n_levels} levels give seeds at least {count} apart and not within {count} of "
+                        f"another seed's plus a multiple of {SEED_STRIDE}, e.g. "
+                        f"{', '.join(str(x) for x in _independent_seeds(seeds[0], count, n_levels, 3))})")
+    return None
+
+
+def _independent_seeds(first: int, count: int, n_levels: int, n: int) -> list[int]:
+    """``first`` and ``n - 1`` further seeds whose suites share no record with it or each other."""
+    out, taken, s = [int(first)], set(seed_suite(first, count, n_levels)), int(first)
+    while len(out) < n:
+        s += 1
+        suite = seed_suite(s, count, n_levels)
+        if not (suite & taken):
+            out.append(s)
+            taken |= suite
+    return out
+
+
 def simqke_recipe(records: dict, levels, level_index: int, i: int) -> dict:
     """Everything a generated SIMQKE record depends on (PGA in g, times in s): the
     ``[records]`` table of a study or a fragility class, its levels, level and number."""

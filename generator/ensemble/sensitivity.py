@@ -36,6 +36,7 @@ import itertools
 import math
 import os
 import re
+import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -49,6 +50,7 @@ from ..common.io import clean_temp, write_atomic
 from ..common.lazy import lazy
 from ..describe.source import Source, sha256_hex
 from .stats import pct
+from . import engine
 from . import study as S
 
 elements = lazy("..describe.elements", __package__)
@@ -290,6 +292,15 @@ def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", wo
                     S.check_simqke_records(Source(f"--vary {f.name}={v!r}"), rec)
                 else:
                     S.check_incidence(Source(f"--vary {f.name}={v!r}"), rec)
+        if f.name == "records.seed" and base.records.get("source") == "simqke":
+            # a seed's effect is measured on new records: suites that share records understate it
+            # (red team P: seed 12 against 11 re-ran 6 of the 7 records per level, 'span 0.012')
+            counts = [int(base.records.get("count", 10))] + [int(v) for g in fs if g.name == "records.count"
+                                                               for v in g.values]
+            seeds = list(dict.fromkeys([int(base.records.get("seed", 1))] + [int(v) for v in f.values]))
+            why = engine.shared_records(seeds, max(counts), len(base.levels))
+            if why:
+                raise StudyError(f"--vary records.seed: the settings would re-run records of each other: {why}")
     user_topology = base.topology          # a reading below replaces it by an edited copy
     lock = S.FolderLock(out).acquire()
     try:
@@ -310,7 +321,8 @@ def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", wo
             results = _run_settings(ex, base, settings, fmap, out, user_topology, paper, quiet)
         report = analyse(fs, results, design_kind)
         report.update(study=base.name, design=design_kind, n_settings=len(settings),
-                      wall_s=time.perf_counter() - t0, paper=paper, reading=reading)
+                      wall_s=time.perf_counter() - t0, paper=paper, reading=reading,
+                      failed=failed_settings(results))
         write_report(report, results, out)
     finally:
         lock.release()
@@ -419,6 +431,16 @@ def analyse(fs: list[Factor], results: list[dict], design_kind: str) -> dict:
     out = {"baseline": {"cells": base["cells"], "scores": base.get("scores"), "conclusions": base.get("conclusions")},
            "factors": factors, "cells": cells}
     return out
+
+
+def failed_settings(results: list[dict]) -> list[dict]:
+    """The settings with failed analyses (label, number failed): their cells are means over the
+    records that ran, so their ratios compare other sets of records, and a setting whose every
+    analysis failed has no cells and no effect at all (red team P: 'mu: span 0.000', exit 0, for
+    35 of 35 analyses failed)."""
+    return [{"id": r["id"], "label": r["label"], "n_failed": int(r["n_failed"]),
+             "all": not any(v is not None for v in (r.get("cells") or {}).values())}
+            for r in results if r.get("n_failed")]
 
 
 def _bar(rs: list) -> list | None:
@@ -546,9 +568,16 @@ def write_report(report: dict, results: list, out: Path) -> None:
         if e:
             md.append(f"| {name} | design | {np.median(e):.3f} | {min(e):.3f} | {max(e):.3f} |")
     md.append("")
-    md += ["## Settings", "", "| # | setting | store | wall (s) |", "|---|---|---|---|"]
+    if report.get("failed"):
+        md += ["## Failed analyses", "",
+               "These settings' cells are means over the records that ran (another set than the baseline's); a",
+               "setting whose every analysis failed has no cells, and its factor's span does not measure it:", ""]
+        md += [f"* {x['label']}: {x['n_failed']} failed" + (" (every analysis)" if x["all"] else "")
+               for x in report["failed"]]
+        md.append("")
+    md += ["## Settings", "", "| # | setting | store | failed | wall (s) |", "|---|---|---|---|---|"]
     for r in results:
-        md.append(f"| {r['id']} | {r['label']} | {r['store']} | {r['wall_s']:.1f} |")
+        md.append(f"| {r['id']} | {r['label']} | {r['store']} | {r['n_failed']} | {r['wall_s']:.1f} |")
     write_atomic(out / "sensitivity.md", "\n".join(md) + "\n")
     try:
         _tornado_figure(fs, out / "figures" / "tornado.png")
@@ -615,4 +644,11 @@ def run_cli(a) -> int:
           f"(tornado.csv, elasticities.csv, figures/tornado.png)")
     for name, f in sorted(rep["factors"].items(), key=lambda kv: -kv[1].get("span", 0)):
         print(f"  {name}: span {f.get('span', 0):.3f}")
+    if rep.get("failed"):
+        # as a study with failed analyses: exit 1, the settings named (their store keeps the reasons)
+        for x in rep["failed"]:
+            print(f"bridgegen sensitivity: {x['label']}: {x['n_failed']} analyses failed"
+                  + (" (every one: the span above does not measure this value)" if x["all"] else
+                     " (its cells are means over the records that ran)"), file=sys.stderr)
+        return 1
     return 0

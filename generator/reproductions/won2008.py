@@ -28,7 +28,7 @@ from ..common.io import clean_temp, write_atomic
 from ..common.resources import reference_example
 from ..describe.source import check_keys, read_toml
 from ..emit.escape import md_cell
-from ..ensemble import report
+from ..ensemble import engine, report
 from ..ensemble import study as S
 from ..ensemble.stats import pct
 from ..motions import spectra
@@ -588,9 +588,11 @@ def reference_spec(out: Path, reading: str | None = None, quick: bool = False, m
     return spec, name
 
 
-def parse_seeds(text: str | None, own_seed) -> list[int]:
+def parse_seeds(text: str | None, own_seed, count: int | None = None, n_levels: int = 1) -> list[int]:
     """``--seeds 1,7,11`` -> [1, 7, 11]; refuses what is not a list of distinct integers other
-    than the study's own seed (one line, StudyError)."""
+    than the study's own seed, and (given the study's ``count`` records at ``n_levels`` levels)
+    seeds whose record suites share a record with each other or with the own seed's: the
+    cross-validation is on new records (one line, StudyError)."""
     if not text:
         return []
     try:
@@ -601,6 +603,10 @@ def parse_seeds(text: str | None, own_seed) -> list[int]:
         raise StudyError(f"--seeds: expected distinct non-negative integers, got {text!r}")
     if own_seed in seeds:
         raise StudyError(f"--seeds: {own_seed} is the seed of the reference run itself (examples/won2008/study.toml)")
+    if count is not None:
+        why = engine.shared_records([own_seed, *seeds], count, n_levels)
+        if why:
+            raise StudyError(f"--seeds: the cross-validation would not be on new records: {why}")
     return seeds
 
 
@@ -641,8 +647,11 @@ def reproduce(out: str | Path, quick: bool = False, workers: int | None = None, 
     rs = readings()
     if reading is not None and reading not in rs:      # before anything is written
         raise StudyError(f"--reading: '{reading}' is not one of {', '.join(rs)} (examples/won2008/readings.toml)")
-    own_seed = S.load_study(example_dir() / "study.toml").records.get("seed")
-    seed_list = seeds if isinstance(seeds, list) else parse_seeds(seeds, own_seed)
+    own_spec = S.load_study(example_dir() / "study.toml", {"count": 3} if quick else None)   # writes nothing
+    own_seed = own_spec.records.get("seed")
+    n_rec, n_lev = int(own_spec.records.get("count", 10)), len(own_spec.levels)
+    seed_list = parse_seeds(",".join(str(x) for x in seeds) if isinstance(seeds, list) else seeds, own_seed,
+                            n_rec, n_lev)
     lock = S.FolderLock(out).acquire()       # held over the study, the comparison and the figures
     try:
         spec, name = reference_spec(out, reading, quick, method, rs)
