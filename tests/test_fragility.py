@@ -700,3 +700,29 @@ def _die_in_worker(c, shipped=None):
     import os
     import signal
     os.kill(os.getpid(), signal.SIGKILL)
+
+
+def test_the_system_median_is_where_its_curve_crosses_one_half():
+    """Red team P: a series system of two lognormal components (medians 0.2 and 0.3 g, beta 0.5
+    and 0.4, independent) is not lognormal; the free probit regression put its "median" where the
+    curve read 0.44-0.46. The exact curve is 1 - (1 - P1)(1 - P2); its 50 % point, solved by
+    bisection here, is the reported median to the grid's interpolation (measured 1.5e-4 relative on
+    60 points), and the curve at the reported median is 0.5 (measured 1.5e-4); the free
+    regression's median reads 0.453 on the curve."""
+    ims = np.geomspace(0.02, 3, 60)
+    P1, P2 = (F.ncdf(np.log(ims / m) / b) for m, b in ((0.2, 0.5), (0.3, 0.4)))
+    P = 1 - (1 - P1) * (1 - P2)
+    med, beta = F.fit_lognormal_curve(ims, P)
+    sysP = lambda x: 1 - (1 - F.ncdf(math.log(x / 0.2) / 0.5)) * (1 - F.ncdf(math.log(x / 0.3) / 0.4))   # noqa: E731
+    lo, hi = 0.02, 3.0
+    for _ in range(200):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if sysP(mid) < 0.5 else (lo, mid)
+    assert med == pytest.approx(lo, rel=1.5e-3), (med, lo)
+    assert abs(sysP(med) - 0.5) < 1.5e-3
+    # the free regression's median was well off the curve's 50 % (the old estimator, by hand)
+    ok = (P > 0.005) & (P < 0.995)
+    y = np.array([F._ND.inv_cdf(float(p)) for p in P[ok]])
+    slope, icpt = np.polyfit(np.log(ims[ok]), y, 1)
+    assert abs(sysP(math.exp(-icpt / slope)) - 0.5) > 0.02          # measured 0.047
+    assert 0.3 < beta < 0.6

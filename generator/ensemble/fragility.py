@@ -1304,8 +1304,14 @@ def system_curve(psdms: list, caps: list, corr: np.ndarray, ims: np.ndarray, n_m
 
 
 def fit_lognormal_curve(ims, P) -> tuple[float, float]:
-    """(median, beta) of a lognormal CDF fitted to the points (ims, P) by linear regression of
-    Phi^-1(P) on ln IM over the points with 0.005 < P < 0.995."""
+    """(median, beta) of the fragility curve given at the points (ims, P): the median is the IM
+    at which the curve itself crosses P = 0.5 (Phi^-1(P) linear in ln IM between the grid points
+    around the crossing: exact for a lognormal curve), beta the slope of a regression of Phi^-1(P) on ln IM through that median, over the
+    points with 0.005 < P < 0.995. A series system's curve is not lognormal, and the free probit
+    regression used before weighted its tails like its middle: its "median" sat where the curve
+    read 0.44-0.46 (red team P: steel moderate 0.180 g, the curve's 50 % at 0.195 g, outside the
+    band 0.169-0.187). For a lognormal curve both are its own parameters. Where the curve does not
+    reach 0.5 on the grid, the free regression's extrapolated median."""
     ims, P = np.asarray(ims, float), np.asarray(P, float)
     ok = (P > 0.005) & (P < 0.995)
     if ok.sum() < 2:
@@ -1317,7 +1323,21 @@ def fit_lognormal_curve(ims, P) -> tuple[float, float]:
     slope, icpt = (float(v) for v in np.polyfit(x, y, 1))
     if not slope > 0:           # a flat or falling curve has no lognormal fit (no divide warning)
         return math.nan, math.nan
-    return math.exp(-icpt / slope), 1.0 / slope
+    lx = np.log(ims)
+    up = np.flatnonzero((P[:-1] < 0.5) & (P[1:] >= 0.5))
+    if up.size == 0:
+        return math.exp(-icpt / slope), 1.0 / slope
+    i = int(up[0])
+    if 0.0 < P[i] and P[i + 1] < 1.0:         # on the probit scale: exact for a lognormal curve
+        z0, z1 = _ND.inv_cdf(float(P[i])), _ND.inv_cdf(float(P[i + 1]))
+        xm = lx[i] - z0 * (lx[i + 1] - lx[i]) / (z1 - z0)
+    else:
+        xm = lx[i] + (0.5 - P[i]) * (lx[i + 1] - lx[i]) / (P[i + 1] - P[i])
+    dx = x - xm
+    sl = float(np.dot(dx, y) / np.dot(dx, dx))
+    if not sl > 0:
+        return math.exp(-icpt / slope), 1.0 / slope
+    return math.exp(xm), 1.0 / sl
 
 
 def _fit_all(fc, im, D):
@@ -1358,8 +1378,8 @@ def system_curves(psdms: list, caps: list, states: list, corr: np.ndarray, ims: 
     a heavier state without the lighter ones. The system is in state s or worse when any
     component is. With the same draws for every state the curves are nested at every IM
     (P_slight >= P_moderate >= ...), so the lognormal medians fitted to them increase with the
-    state except where a curve is far from lognormal (the fit is a regression on probit
-    scale); :func:`analyse` checks the fitted medians and says so when they do not.
+    state (each is its curve's own 50 % point, :func:`fit_lognormal_curve`); :func:`analyse`
+    checks the fitted medians and says so when they do not.
 
     Before issue 21 each state was its own series system of the components defining it,
     drawn with its own random numbers, so nothing kept the states in order."""
