@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import REPO
@@ -582,3 +583,40 @@ def test_an_rk4_study_keeps_its_tasks_when_only_the_tolerances_change(tmp_path):
     assert tables(out) == before
     other = study.run_study(spec("1e-7", "5e-5"), out, workers=1, resume=True, quiet=True)
     assert other["store"]["recomputed"] == 2 and "dt changed" in other["store"]["message"], other["store"]["message"]
+
+
+def test_status_sees_a_changed_record_folder_and_missing_tables(tmp_path):
+    """Red team P: after a record of a folder-source study changed (or one was added), and after
+    tables/ and summary.json went missing (a disk filled while they were written), --status said
+    'done ... no run in progress', exit 0. Both are 'not complete' now; --resume recomputes the
+    changed record's analyses only and writes the tables, after which it is complete again."""
+    SDOF = REPO / "examples" / "networks" / "sdof.toml"
+    recs = tmp_path / "recs"
+    recs.mkdir()
+    t = np.arange(0.0, 2.0, 0.01)
+    for k in (1, 2):
+        (recs / f"r{k}.txt").write_text("".join(f"{a:.6f} {0.5 * k * np.sin(7 * a):.9f}\n" for a in t))
+    s = tmp_path / "s.toml"
+    s.write_text(f'[study]\nname = "fold"\ntopology = "{SDOF.as_posix()}"\nlevels = [0.2]\nscaling = "pga"\n'
+                 f'outputs = ["disp"]\n\n[records]\nsource = "folder"\npath = "recs"\n')
+    out = tmp_path / "out"
+    summ = study.run_study(study.load_study(s), out, workers=1, quiet=True)
+    assert summ["n_results"] == 2
+    text, complete = study.status(out)
+    assert complete, text
+    (recs / "r2.txt").write_text((recs / "r2.txt").read_text().replace(" 0.", " 0.0", 3))
+    (recs / "r3.txt").write_text((recs / "r1.txt").read_text())
+    text, complete = study.status(out)
+    assert not complete and "the record folder changed since the last run (1 changed, 1 added)" in text, text
+    r = subprocess.run([sys.executable, "-m", "generator", "study", "--status", str(out)], cwd=REPO,
+                       capture_output=True, text=True)
+    assert r.returncode == 1, r.stdout + r.stderr
+    summ = study.run_study(study.load_study(s), out, workers=1, quiet=True, resume=True)
+    assert summ["n_results"] == 3 and summ["store"]["kept"] == 1 and summ["store"]["recomputed"] == 2
+    assert study.status(out)[1]
+    shutil.rmtree(out / "tables")
+    (out / "summary.json").unlink()
+    text, complete = study.status(out)
+    assert not complete and "summary.json or tables/ is missing" in text, text
+    study.run_study(study.load_study(s), out, workers=1, quiet=True, resume=True)
+    assert study.status(out)[1] and (out / "tables").is_dir()

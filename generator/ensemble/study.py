@@ -65,13 +65,14 @@ import warnings
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
 from ..common import parallel
 from ..common.constants import MAX_PGA
 from ..common.defaults import fingerprinted_settings, integrator_settings
-from ..common.errors import Interrupted, RecordError, StudyError, SupportDriftWarning
+from ..common.errors import BridgegenError, Interrupted, RecordError, StudyError, SupportDriftWarning
 from ..common.io import clean_temp, json_text, write_atomic
 from ..common.lazy import lazy
 from ..common.parallel import check_parent
@@ -1153,6 +1154,8 @@ def _plan_phase(spec: StudySpec, out: Path, ctx: dict, rec_files: dict, n_rec: i
                 "topology": spec.topology, "topology_sha256": _models_topology_sha(models, spec),
                 "spec": {k: v for k, v in spec.to_dict().items() if k != "models"}, "components": ctx["comps"],
                 "software": _software(), "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    if spec.records.get("source") == "folder":
+        manifest["records_sha256"] = _folder_digest(spec.records)
     # the plan goes into the database with the manifest (one transaction); manifest.json is its copy
     manifest = db.set_plan(manifest, [(t["fingerprint"], t["task"]) for t in tasks])
     _write_json(S["manifest"], manifest)
@@ -1387,6 +1390,30 @@ def _cell_text(s: dict | None, stat: str, scale: float, digits: int) -> str:
     return txt + (f" (n={s['n']})" if s["n"] < s.get("planned", s["n"]) else "")
 
 
+def _folder_digest(records: dict) -> dict:
+    """{file: sha256} of a folder-source study's record files (the manifest's records_sha256):
+    status compares it with the folder as it is now."""
+    return {f: _file_sha(f) for f in folder_records(SimpleNamespace(records=records))}
+
+
+def _folder_changes(m: dict) -> str:
+    """'' when the record folder of a folder-source study holds the files it held at the last run
+    (manifest records_sha256; a store without it: not checked), else what changed."""
+    old = m.get("records_sha256")
+    if not isinstance(old, dict):
+        return ""
+    try:
+        now = _folder_digest(m["spec"]["records"])
+    except (BridgegenError, OSError, KeyError, TypeError) as exc:
+        return f"the record folder cannot be read ({exc})"
+    if now == old:
+        return ""
+    changed = sum(1 for f in now if f in old and now[f] != old[f])
+    added, removed = len(set(now) - set(old)), len(set(old) - set(now))
+    parts = [f"{n} {w}" for n, w in ((changed, "changed"), (added, "added"), (removed, "removed")) if n]
+    return f"the record folder changed since the last run ({', '.join(parts)})"
+
+
 def status(out: str | Path) -> tuple[str, bool]:
     """(report, complete) of the store in OUT: done, missing, failed, corrupt and stale results
     against the plan in its manifest, whether a run holds the folder, whether the study or
@@ -1425,6 +1452,18 @@ def status(out: str | Path) -> tuple[str, bool]:
             lines.append(f"  the {what} {f} changed since the last run: --resume recomputes what it changes "
                          "(the results above are of the old inputs: not complete)")
             changed = True
+    moved = _folder_changes(m)
+    if moved:
+        lines.append(f"  {moved}: --resume recomputes their analyses (the results above are of the old records: "
+                     "not complete)")
+        changed = True
+    if not pid and not S["writing"].exists() and not (missing or failed or corrupt) and \
+            not ((out / "summary.json").is_file() and (out / "tables").is_dir()):
+        # every analysis stored but no tables (a disk filled while writing them, or removed by hand):
+        # red team P read "complete", exit 0
+        lines.append("  the tables: summary.json or tables/ is missing: the same command with --resume writes them "
+                     "(not complete)")
+        changed = True
     for label, items in (("missing", missing), ("failed", failed), ("corrupt", corrupt)):
         for tid, why in items[:20]:
             lines.append(f"  {label}: {tid}" + (f": {why}" if why else ""))
