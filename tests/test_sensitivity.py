@@ -194,3 +194,16 @@ def test_a_setting_whose_analyses_all_fail_is_reported_and_exits_1(tmp_path):
     r = cli("sensitivity", str(s), "--vary", "k=3000", "-o", str(tmp_path / "ok"), "-q")
     assert r.returncode == 0, r.stderr
     assert json.loads((tmp_path / "ok" / "sensitivity.json").read_text())["failed"] == []
+
+
+def test_a_second_run_into_the_same_folder_leaves_no_setting_of_the_first(tmp_path):
+    """Red team P: a 6-setting run, then a 2-setting one into the same folder, left 002-005.json of
+    the first beside the second's report (rescoring OUT/settings/*.json mixed the two runs)."""
+    s = _study(tmp_path)
+    out = tmp_path / "o"
+    SE.run_sensitivity(s, ["k=3000,4000,5000"], out, workers=1, quiet=True)
+    assert sorted(p.name for p in (out / "settings").iterdir()) == ["000.json", "001.json", "002.json", "003.json"]
+    rep = SE.run_sensitivity(s, ["zeta=0.1"], out, workers=1, quiet=True)
+    assert rep["n_settings"] == 2
+    assert sorted(p.name for p in (out / "settings").iterdir()) == ["000.json", "001.json"]
+    assert json.loads((out / "settings" / "001.json").read_text())["setting"] == {"zeta": 0.1}

@@ -1001,3 +1001,26 @@ def test_a_study_refuses_a_tolerance_that_is_no_accuracy(tmp_path, rtol, ok):
         return
     with pytest.raises(TopologyError, match=r"integrator.rtol.*at most 0.01"):
         study.load_study(s)
+
+
+def test_an_rk4_step_above_the_stable_step_is_refused_before_any_analysis(tmp_path):
+    """Red team P: an RK4 study of two_span at dt = 0.01 s ran all its analyses, each failing
+    with 'larger than the stable step 0.00829 s', wrote a folder of n/a tables and exited 1. Now
+    exit 2 naming integrator.dt, nothing written; dt = 0.004 s (below the stable step) runs."""
+    src = REPO / "examples" / "two_span"
+    for f in ("bridge.toml", "study.toml"):
+        (tmp_path / f).write_text((src / f).read_text())
+    s = tmp_path / "study.toml"
+    text = s.read_text()
+    assert 'method = "dopri5"' in text
+    s.write_text(text.replace('method = "dopri5"', 'method = "rk4"\ndt = 0.01'))
+    r = subprocess.run([sys.executable, "-m", "generator", "study", str(s), "-o", str(tmp_path / "o"), "-q"],
+                       cwd=REPO, capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "integrator.dt: two_span: the RK4 step dt = 0.01 s is larger than the stable step ~2.8/omega_max = 0.00829 s" \
+        in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()
+    from generator.build.model import load_model
+    cm = load_model(tmp_path / "bridge.toml")
+    s.write_text(text.replace('method = "dopri5"', 'method = "rk4"\ndt = 0.004'))
+    study._check_rk4(study.load_study(s), cm, cm.params())          # below the stable step: taken

@@ -317,6 +317,11 @@ def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", wo
                              f"values, oat, or lhs with --samples")
         fmap = {f.name: f for f in fs}
         _check_settings(base, settings, fmap, user_topology)
+        # the settings of an earlier run into this folder go: settings/*.json are this run's only (red
+        # team P: 002-005.json of a 6-setting run stayed beside a 2-setting report, and rescoring
+        # OUT/settings/*.json, as docs/reproduction.md does, mixed the two runs)
+        for old in sorted((out / "settings").glob("*.json")) if (out / "settings").is_dir() else []:
+            old.unlink()           # each is written again from the store (a kept analysis costs nothing)
         with parallel.open_executor(workers or os.cpu_count() or 1, dask) as ex:   # one for every setting
             results = _run_settings(ex, base, settings, fmap, out, user_topology, paper, quiet)
         report = analyse(fs, results, design_kind)

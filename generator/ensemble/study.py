@@ -72,7 +72,7 @@ import numpy as np
 from ..common import parallel
 from ..common.constants import MAX_PGA
 from ..common.defaults import fingerprinted_settings, integrator_settings
-from ..common.errors import BridgegenError, Interrupted, RecordError, StudyError, SupportDriftWarning
+from ..common.errors import BridgegenError, IntegrationError, Interrupted, RecordError, StudyError, SupportDriftWarning
 from ..common.io import clean_temp, json_text, write_atomic
 from ..common.lazy import lazy
 from ..common.parallel import check_parent
@@ -759,6 +759,7 @@ def _build_models(spec: StudySpec, store: Path, ex: parallel.Executor | None = N
                           "name": cm.name, "supports": list(cm.ir.supports) if cm.ir.multi else None}
         known |= set(cm.param_names)
         _check_pairs(spec, cm)
+        _check_rk4(spec, cm, p)
         missing = [o for o in spec.outputs if o not in cm.output_names]
         if missing:          # before any analysis runs (they would all fail)
             raise StudyError(f"{spec.file}: study.outputs: '{missing[0]}' is not an output of {cm.name}; outputs: "
@@ -774,6 +775,22 @@ def _build_models(spec: StudySpec, store: Path, ex: parallel.Executor | None = N
         raise StudyError(f"{spec.topology}: no parameter named {', '.join(map(repr, unknown))} in any variant "
                          f"(parameters: {', '.join(sorted(known))})")
     return models
+
+
+def _check_rk4(spec: StudySpec, cm, p) -> None:
+    """An RK4 study's step against the model's stable step at rest and a SIMQKE suite's sampling
+    interval, once per model before any analysis (red team P: dt = 0.01 s ran all 35 analyses
+    of two_span, each failing with the same 'larger than the stable step 0.00829 s', a folder of
+    n/a tables and exit 1): refused as bad input naming integrator.dt."""
+    it = _integrator(spec)
+    if it["method"] != "rk4":
+        return
+    opts = runtime.Options(method="rk4", dt=it["dt"], hmax=it["hmax"])
+    dt_rec = float(spec.records.get("dt", 0.01)) if spec.records.get("source") == "simqke" else math.inf
+    try:
+        runtime._check_rk4_step(cm, p, opts, 0.0, cm.init_state(p), None, dt_rec)
+    except IntegrationError as exc:
+        raise StudyError(f"{spec.file or 'study'}: integrator.dt: {exc}") from None
 
 
 def _check_pairs(spec: StudySpec, cm) -> None:
