@@ -224,3 +224,24 @@ def test_metadata_column_given_twice_is_refused(tmp_path):
     m.write_text("file,magnitude,magnitude\nA.AT2,6.5,7.0\n")
     with pytest.raises(sel.RecordError, match="column 'magnitude' is given twice"):
         sel.read_metadata(m)
+
+
+def test_a_selection_that_would_write_a_record_bridgegen_refuses_to_read_is_refused(tmp_path, capsys):
+    """Red team P: --pga 5 --scale-max 100 wrote CPM000 x 6.44 at 9.64 g, which reading it back
+    refused as 'cm/s^2 labelled g: correct line 3', a bad edit of bridgegen's own file. Refused
+    now (exit 2, nothing written) naming the record and its scaled peak; the flag writes it, and
+    the file reads back with it at the peak stated (max |a| of the source x the factor)."""
+    out = tmp_path / "sel"
+    argv = ["records", "select", str(REAL), "--spectrum", "asce7", "--pga", "5", "--scale-max", "100",
+            "--periods", "0.2:2.0", "-n", "5", "-o", str(out), "--no-plot"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "CPM000.AT2: scaled by 6.443 to fit --pga 5 it peaks at 9.64 g, above any earthquake" in err, err
+    assert not out.exists()
+    assert main(argv + ["--allow-implausible-record"]) == 0
+    d = json.loads((out / "selection.json").read_text())
+    r = next(e for e in d["records"] if e["source"].endswith("CPM000.AT2"))
+    back = read_record(out / r["file"], allow_implausible=True)
+    src = read_record(r["source"])
+    assert np.max(np.abs(back.acc)) / G == pytest.approx(np.max(np.abs(src.acc)) * r["scale_factor"] / G, rel=1e-6)
+    assert np.max(np.abs(back.acc)) / G > 9.6

@@ -137,6 +137,10 @@ def test_refusals(tmp_path):
     with pytest.raises(StudyError, match=r"--vary records.seed: .*seeds 5 and 6 draw 1 of their 2 records"):
         SE.run_sensitivity(s, ["records.seed=6"], tmp_path / "o9", workers=1)
     assert not (tmp_path / "o9").exists()
+    # red team P: --reading applied won2008's calibrated values to any study (calibrate refused it)
+    with pytest.raises(StudyError, match=r"--reading: readings belong to the won2008 reproduction, not to study 'sdof_sens'"):
+        SE.run_sensitivity(s, ["k=3000"], tmp_path / "o10", workers=1, reading="best")
+    assert not (tmp_path / "o10").exists()
     with pytest.raises(TopologyError, match=r"--vary zeta=-0.5"):       # a parameter's value too (review)
         SE.run_sensitivity(s, ["k=3000,4000", "zeta=-0.5,0.05"], tmp_path / "o8", workers=1)
     assert not (tmp_path / "o8" / "runs").exists() and not (tmp_path / "o8" / "settings").exists()

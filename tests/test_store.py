@@ -605,7 +605,7 @@ def test_status_sees_a_changed_record_folder_and_missing_tables(tmp_path):
     text, complete = study.status(out)
     assert complete, text
     (recs / "r2.txt").write_text((recs / "r2.txt").read_text().replace(" 0.", " 0.0", 3))
-    (recs / "r3.txt").write_text((recs / "r1.txt").read_text())
+    (recs / "r3.txt").write_text((recs / "r1.txt").read_text().replace(" 0.", " 0.00", 5))
     text, complete = study.status(out)
     assert not complete and "the record folder changed since the last run (1 changed, 1 added)" in text, text
     r = subprocess.run([sys.executable, "-m", "generator", "study", "--status", str(out)], cwd=REPO,
@@ -620,3 +620,8 @@ def test_status_sees_a_changed_record_folder_and_missing_tables(tmp_path):
     assert not complete and "summary.json or tables/ is missing" in text, text
     study.run_study(study.load_study(s), out, workers=1, quiet=True, resume=True)
     assert study.status(out)[1] and (out / "tables").is_dir()
+    # red team P: two copies of one record were both used (counted twice in every statistic)
+    (recs / "r4.txt").write_bytes((recs / "r1.txt").read_bytes())
+    with pytest.raises(StudyError, match=r"r4.txt and .*r1.txt are the same file's bytes"):
+        study.run_study(study.load_study(s), tmp_path / "out2", workers=1, quiet=True)
+    assert not (tmp_path / "out2").exists()

@@ -152,6 +152,11 @@ def test_a_fragility_the_counts_do_not_determine_carries_a_note():
     ok = stats.lognormal_fragility(lv, [0, 1, 3, 6, 9, 10], [10] * 6)
     assert "note" not in ok and ok["theta"] == pytest.approx(0.3400, rel=1e-3)    # measured 0.340019
     assert ok["beta"] == pytest.approx(0.3279, rel=1e-3)                           # measured 0.327854
+    # neither end determines a median (red team P: every level exceeded read theta 0.0, a median of 0 g)
+    none = stats.lognormal_fragility(lv, [0] * 6, [10] * 6)
+    every = stats.lognormal_fragility(lv, [10] * 6, [10] * 6)
+    assert none["theta"] is None and "median lies above the highest level, 0.6" in none["note"]
+    assert every["theta"] is None and "median lies below the lowest level, 0.1" in every["note"]
     # not monotone (0, 10, 0): no separation note
     assert "note" not in stats.lognormal_fragility([0.1, 0.2, 0.3], [0, 10, 0], [10] * 3)
 

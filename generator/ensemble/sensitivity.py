@@ -272,6 +272,8 @@ def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", wo
         paper = "won2008" if base.name == "won2008" else None
     rs = None
     if reading is not None:
+        if base.name != "won2008":   # as calibrate (red team P: won2008's K_pier, K_fb, S_imp went onto two_span)
+            raise StudyError(f"--reading: readings belong to the won2008 reproduction, not to study '{base.name}'")
         rs = won2008.readings()
         if reading not in rs:
             raise StudyError(f"--reading: '{reading}' is not one of {', '.join(rs)}")

@@ -132,10 +132,15 @@ def lognormal_fragility(levels, n_exceed, n_total) -> dict:
     x = np.asarray(levels, dtype=float)
     k = np.asarray(n_exceed, dtype=float)
     n = np.asarray(n_total, dtype=float)
+    # neither end determines a median: theta null (JSON) in both cases, the note says on which side of
+    # the levels it lies (red team P: every level exceeded read theta 0.0, a median of 0 g, where no
+    # exceedance read null)
     if k.sum() == 0:
-        return {"theta": math.inf, "beta": None, "note": "no exceedance at any level"}
+        return {"theta": None, "beta": None,
+                "note": f"no exceedance at any level: the median lies above the highest level, {x.max():g}"}
     if (n - k).sum() == 0:
-        return {"theta": 0.0, "beta": None, "note": "exceeded at every level"}
+        return {"theta": None, "beta": None,
+                "note": f"exceeded at every level: the median lies below the lowest level, {x.min():g}"}
 
     def ll(lt, b):
         pr = np.clip(_phi((np.log(x) - lt) / b), 1e-12, 1 - 1e-12)

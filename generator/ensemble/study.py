@@ -1050,6 +1050,16 @@ def _prepare(spec: StudySpec, out: Path, resume: bool, force: bool, ex=None) -> 
             what = "no such folder" if not Path(path).is_dir() else (
                 f"no record files (pattern '{spec.records.get('pattern', '*.txt, *.AT2, *.at2')}')")
             raise StudyError(f"{spec.file or 'study'}: records.path = '{path}': {what}")
+        # two copies of one record would count twice in every mean and Gumbel fit (red team P: b.txt = c.txt,
+        # both used, no warning)
+        seen: dict = {}
+        for f in files:
+            h = _file_sha(f)
+            if h in seen:
+                raise StudyError(f"{spec.file or 'study'}: records.path = '{spec.records['path']}': {f} and "
+                                 f"{seen[h]} are the same file's bytes: one record would count twice in every "
+                                 "statistic; remove one")
+            seen[h] = f
         # --force clears OUT's store, records, tables and figures: never the study's own records,
         # whether records.path or the pattern reaches there, or a record is a link to a file there
         for f in files if force else ():

@@ -295,9 +295,18 @@ def run_select(a) -> int:
     units = units_of(recs)
     res = select(S, tgt, units, a.count, (lo, hi), a.sigma)
     files, entries = {}, []
+    allow = getattr(a, "allow_implausible_record", False)
     for k in res["units"]:
         for i in units[k]:
             r, f = recs[i], res["scale"][k]
+            pk = float(np.max(np.abs(r.acc))) * f        # m/s^2, as written
+            if not allow and pk > MAX_PGA * G:
+                # a record bridgegen would refuse to read back as a unit mistake (red team P: CPM000 x 6.44,
+                # 9.64 g, written, then refused with 'correct line 3 to CM/S^2': a bad edit of its own file)
+                raise RecordError(f"{r.file}: scaled by {f:.4g} to fit --pga {a.pga:g} it peaks at "
+                                  f"{pk / G:.3g} g, above any earthquake (at most {MAX_PGA:g} g; bridgegen "
+                                  f"refuses such a record when it reads it): lower --scale-max (now {hi:g}) or "
+                                  "--pga, or pass --allow-implausible-record")
             name = out_name(r.file)
             files[name] = _at2_text(r.acc * f, r.dt, f"{hash_comment(r.file.name)} x {f:.6g} (target {spec.name}, PGA {a.pga:g} g)")
             entries.append({"file": name, "source": str(r.file), "scale_factor": f, "misfit": res["misfit"][k],
