@@ -274,6 +274,14 @@ def cmd_generate(a) -> int:
     name, files, tm = generate_files(a.topology, a.variant, a.backend)
     out = Path(a.output or name)
     c_code.write_folder(files, out)
+    # files of an earlier generate into this folder (another model, the other backend) are left as
+    # they are, but said (red team Q: two_masses_gap.* and an old casadi/ stayed beside sdof's files)
+    others = sorted(str(f.relative_to(out)) for f in out.rglob("*")
+                    if f.is_file() and str(f.relative_to(out)).replace(os.sep, "/") not in files)
+    if others:
+        print(f"bridgegen generate: note: {out}/ also holds {len(others)} file(s) this run did not write ("
+              f"{', '.join(printable(o) for o in others[:4])}{', ...' if len(others) > 4 else ''}): an earlier "
+              "generate's; remove them or use another -o", file=sys.stderr)
     if not a.no_compile and a.backend in ("c", "both"):
         t0 = time.perf_counter()
         P = name

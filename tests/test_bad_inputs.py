@@ -306,17 +306,19 @@ def test_periods_no_bridge_has_are_said(tmp_path, record, capsys):
     assert rc == 0 and "periods span" not in err, err
 
 
-@pytest.mark.parametrize("name,clash", [("u", "Y_u"), ("energy.input", "Y_energy_input")])
+@pytest.mark.parametrize("name,clash", [("u", "key 'outputs[1].name (line 31)': 'u' is the name of a coordinate"),
+                                        ("energy.input", "would both be the C identifier Y_energy_input")])
 def test_inspect_refuses_what_generate_and_simulate_refuse(tmp_path, record, capsys, name, clash):
     """Red team: an output named like a coordinate or like a generated output gave exit 0 from
-    inspect (text and JSON) and exit 2 from simulate and generate (one C identifier for both)."""
+    inspect (text and JSON) and exit 2 from simulate and generate (one C identifier for both).
+    An output named like a coordinate is refused naming its key and line (red team Q)."""
     from conftest import NETS
     topo = tmp_path / "clash.toml"
     topo.write_text((NETS / "sdof.toml").read_text() + f'\n[[outputs]]\nname = "{name}"\nexpr = "2*u"\n')
     for argv in (["inspect", topo], ["inspect", topo, "--format", "json"], ["generate", topo, "-o", tmp_path / "g"],
                  ["simulate", topo, "--record", record]):
         rc, err = _run(argv, capsys)
-        _one_line_error(rc, err, f"would both be the C identifier {clash}")
+        _one_line_error(rc, err, clash)
     assert not (tmp_path / "g").exists()
 
 

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import REPO, WON, write
+from conftest import REPO, WON, cli, write
 
 
 def run(args):
@@ -154,3 +154,20 @@ def test_every_argument_of_every_command_has_help_text():
             missing += [f"{name}: {'/'.join(a.option_strings) or a.dest}" for a in p._actions
                         if not isinstance(a, (argparse._HelpAction, argparse._SubParsersAction)) and not a.help]
     assert missing == []
+
+
+def test_generate_into_a_folder_of_another_model_says_what_it_left(tmp_path):
+    """Red team Q: generate sdof -o DIR over two_masses_gap's output left two_masses_gap.* beside
+    sdof's files with no word. They are left (they may be the user's), and a note on stderr names
+    them; a second generate of the same model into its own folder says nothing."""
+    nets = REPO / "examples" / "networks"
+    out = tmp_path / "g"
+    for topo in ("two_masses_gap.toml", "sdof.toml"):
+        r = cli("generate", str(nets / topo), "-o", str(out), "--no-compile", "-q")
+        assert r.returncode == 0, r.stderr
+    assert "note: " in r.stderr and "two_masses_gap.c" in r.stderr and "did not write" in r.stderr, r.stderr
+    assert (out / "two_masses_gap.c").is_file() and (out / "sdof.c").is_file()
+    own = tmp_path / "own"
+    for _ in range(2):
+        r = cli("generate", str(nets / "sdof.toml"), "-o", str(own), "--no-compile", "-q")
+        assert r.returncode == 0 and r.stderr == "", r.stderr

@@ -994,6 +994,9 @@ def build_network_level(data: dict, src: Source, name: str, variant: str | None)
         oname = check_ident(src, o["name"], f"{key}.name", "output")
         if any(x.name == oname for x in outputs):
             raise src.error(f"{key}.name", f"duplicate output name '{oname}'")
+        if oname in coords:     # every coordinate is an output already (red team Q: the refusal named no key)
+            raise src.error(f"{key}.name", f"'{oname}' is the name of a coordinate, which is an output already "
+                                           f"(its displacement); give this output another name")
         for tk in ("unit", "doc"):
             if not isinstance(o.get(tk, ""), str):
                 raise src.error(f"{key}.{tk}", "expected a string")
