@@ -203,3 +203,11 @@ def test_guards_of_a_mode_value_outside_the_elements_modes_are_refused_in_c_and_
         assert fn(0.0, ptr(x), ptr(dv), ptr(p), ptr(u), g.ctypes.data_as(DP)) == -1, bad
         gc = np.asarray(F["guards"](0.0, x, dv, p, u)).ravel()
         assert np.all(np.isnan(gc[slots])), (bad, gc[slots])
+    # the CasADi backend's library, the same ABI (review R: its guards returned 0 with NaN, its rhs 1)
+    ck = generator.load(REPO / "examples" / "two_span" / "bridge.toml", backend="casadi")
+    for what, n in (("guards", cm.dims["ng"]), ("rhs", cm.dims["nx"]), ("outputs", cm.dims["ny"])):
+        f = getattr(ck.lib, f"{ck.ir.prefix}_{what}")
+        for mv, want in ((1.0, 0), (3.0, -1), (-1.0, -1)):
+            dv = d.copy(); dv[pier] = mv
+            out = np.zeros(n)
+            assert f(0.0, ptr(x), ptr(dv), ptr(p), ptr(u), out.ctypes.data_as(DP)) == want, (what, mv)

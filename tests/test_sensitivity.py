@@ -137,6 +137,13 @@ def test_refusals(tmp_path):
     with pytest.raises(StudyError, match=r"--vary records.seed: .*seeds 5 and 6 draw 1 of their 2 records"):
         SE.run_sensitivity(s, ["records.seed=6"], tmp_path / "o9", workers=1)
     assert not (tmp_path / "o9").exists()
+    # review R: one at a time a seed's setting runs at the base count (2): seed 8 against 5 is new records
+    # even beside a records.count=10 setting; crossed with it in a design it is not
+    base_seeds = lambda design: SE.run_sensitivity(s, ["records.count=10", "records.seed=8"], tmp_path / f"o_{design}",   # noqa: E731
+                                                   design_kind=design, workers=1, quiet=True)
+    assert base_seeds("oat")["n_settings"] == 3
+    with pytest.raises(StudyError, match=r"seeds 5 and 8 draw 7 of their 10 records .* at 1 level give"):
+        base_seeds("factorial")
     # red team P: --reading applied won2008's calibrated values to any study (calibrate refused it)
     with pytest.raises(StudyError, match=r"--reading: readings belong to the won2008 reproduction, not to study 'sdof_sens'"):
         SE.run_sensitivity(s, ["k=3000"], tmp_path / "o10", workers=1, reading="best")
@@ -211,3 +218,18 @@ def test_a_second_run_into_the_same_folder_leaves_no_setting_of_the_first(tmp_pa
     assert rep["n_settings"] == 2
     assert sorted(p.name for p in (out / "settings").iterdir()) == ["000.json", "001.json"]
     assert json.loads((out / "settings" / "001.json").read_text())["setting"] == {"zeta": 0.1}
+
+
+def test_a_setting_past_the_rk4_stable_step_fails_alone(tmp_path):
+    """Review R: the up-front RK4 step check of a study ended a whole sensitivity run at its first
+    setting past the stable step (k = 1e8 kN/m on the sdof at dt = 5 ms: exit 2, no report). The
+    setting's analyses fail, are listed, and the others are reported (exit 1), as before the
+    check; a study of that setting alone is refused up front."""
+    from conftest import cli
+    s = _study(tmp_path)
+    s.write_text(s.read_text().replace('method = "dopri5"', 'method = "rk4"\ndt = 0.005'))
+    r = cli("sensitivity", str(s), "--vary", "k=3000,1e8", "-o", str(tmp_path / "o"), "-q")
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    assert "k=100000000.0: 2 analyses failed (every one" in r.stderr, r.stderr
+    rep = json.loads((tmp_path / "o" / "sensitivity.json").read_text())
+    assert rep["n_settings"] == 3 and [x["label"] for x in rep["failed"]] == ["k=100000000.0"]

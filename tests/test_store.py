@@ -620,8 +620,10 @@ def test_status_sees_a_changed_record_folder_and_missing_tables(tmp_path):
     assert not complete and "summary.json or tables/ is missing" in text, text
     study.run_study(study.load_study(s), out, workers=1, quiet=True, resume=True)
     assert study.status(out)[1] and (out / "tables").is_dir()
-    # red team P: two copies of one record were both used (counted twice in every statistic)
-    (recs / "r4.txt").write_bytes((recs / "r1.txt").read_bytes())
-    with pytest.raises(StudyError, match=r"r4.txt and .*r1.txt are the same file's bytes"):
+    # red team P: two copies of one record were both used (counted twice in every statistic); review R:
+    # a copy with a comment line added passed a comparison of bytes
+    from generator.common.errors import RecordError
+    (recs / "r4.txt").write_text("# a copy\n" + (recs / "r1.txt").read_text())
+    with pytest.raises(RecordError, match=r"r4.txt and .*r1.txt hold the same record"):
         study.run_study(study.load_study(s), tmp_path / "out2", workers=1, quiet=True)
-    assert not (tmp_path / "out2").exists()
+    assert not (tmp_path / "out2" / "tables").exists()

@@ -581,7 +581,7 @@ def _abutment_elements(ctx: _Ctx, lay: _Layout, uname: str, u: dict) -> None:
         lay.elements.append(_element(f"foundation_{uname}", ltype, {q: n}, P, O, f"foundation.{uname}",
                                      "abutment", lay.sup(uname), ctx, f"{key}.foundation"))
     lay.outputs.append(OutputDef(f"unit.{uname}", ((lay.span_q[owned[0]], 1),) if owned else ((q, 1),), "m",
-                                 _unit_doc(uname, owned)))
+                                 f"displacement of unit {uname} relative to its ground"))
 
 
 def _pier_elements(ctx: _Ctx, lay: _Layout, uname: str, u: dict) -> None:
@@ -617,17 +617,7 @@ def _pier_elements(ctx: _Ctx, lay: _Layout, uname: str, u: dict) -> None:
                                  f"{key}.name"))
     lay.elements.extend(footing_elements)
     lay.outputs.append(OutputDef(f"unit.{uname}", ((lay.span_q[own[0]], 1),) if own else ((cap, 1),), "m",
-                                 _unit_doc(uname, own)))
-
-
-def _unit_doc(uname: str, own: list[str]) -> str:
-    """The doc of output unit.<uname>: a unit that carries several spans (both spans of a
-    two-span bridge fixed on its pier) reports the first in file order, and says so (red team Q:
-    unit.P1 was span S1 alone, 2.8 % above S2, with nothing to tell)."""
-    if len(own) > 1:
-        return (f"displacement of unit {uname} relative to its ground: span {own[0]}, the first of the spans it "
-                f"carries ({', '.join(own)}; the others are u_{', u_'.join(own[1:])})")
-    return f"displacement of unit {uname} relative to its ground"
+                                 f"displacement of unit {uname} relative to its ground"))
 
 
 def _bearings(ctx: _Ctx, lay: _Layout) -> list[dict]:

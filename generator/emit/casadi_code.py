@@ -339,7 +339,8 @@ def render_files(ir: ModelIR) -> tuple[dict[str, str], list[str]]:
     jk = [k for k in keys if k.startswith("jump_")]
     dims = ir.dims()
     called = [k for k in keys if not ((k == "guards" and dims["ng"] == 0) or (k == "init_modes" and dims["nd"] == 0))]
-    ctx.update({"nws": 0,     # no memo variants of the CasADi rhs
+    ctx.update({"mode_counts": [len(e.doc.split(",")) if e.doc else 1 for e in ir.modes],
+                "nws": 0,     # no memo variants of the CasADi rhs
                 "nl_out": None,   # nor of its outputs
                 "cg_functions": [info[k] for k in keys], "cg_called": [info[k] for k in called], "cg": info,
                 "jump_keys": jk,

@@ -128,7 +128,8 @@ class Evaluator:
         ``strict``, else the point is returned with ``summary["n_failed"] > 0``."""
         spec = copy.deepcopy(self.base)
         spec.params = {**spec.params, **params}
-        summ = S.run_study(spec, self.out / "runs", self.workers, resume=True, quiet=True, executor=self.ex)
+        summ = S.run_study(spec, self.out / "runs", self.workers, resume=True, quiet=True, executor=self.ex,
+                           rk4_check=False)
         if summ["n_failed"] and strict:
             raise StudyError(f"{summ['n_failed']} analyses failed at {params} (see bridgegen study --status {self.out}/runs)")
         self.n += 1

@@ -119,7 +119,7 @@ def shared_records(seeds, count: int, n_levels: int) -> str | None:
             if common:
                 return (f"seeds {a} and {b} draw {len(common)} of their {len(suites[a])} records with the same SIMQKE "
                         f"seeds (record i of level k is drawn with seed + {SEED_STRIDE} k + i; with {count} "
-                        f"records at {n_levels} levels give seeds at least {count} apart and not within {count} of "
+                        f"records at {n_levels} level{'s' if n_levels != 1 else ''} give seeds at least {count} apart and not within {count} of "
                         f"another seed's plus a multiple of {SEED_STRIDE}, e.g. "
                         f"{', '.join(str(x) for x in _independent_seeds(seeds[0], count, n_levels, 3))})")
     return None

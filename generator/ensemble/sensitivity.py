@@ -8,7 +8,7 @@ A *factor* is one of
   (:func:`.study.derived_topology`), built once per distinct content, from the build cache;
 * a law replacement (``laws.backfill=@backfill_hfd``, the table of another law instance of
   the topology, or ``@none`` for no change);
-* a record seed (``records.seed=2008,7,11``) or another ``records.KEY``.
+* a record seed (``records.seed=100,200``) or another ``records.KEY``.
 
 Designs: ``oat`` (one at a time: the baseline and every other value of one factor with the
 rest at the baseline; the baseline is the study as written), ``factorial`` (every
@@ -297,8 +297,9 @@ def run_sensitivity(study_path, factors: list, out, design_kind: str = "oat", wo
         if f.name == "records.seed" and base.records.get("source") == "simqke":
             # a seed's effect is measured on new records: suites that share records understate it
             # (red team P: seed 12 against 11 re-ran 6 of the 7 records per level, 'span 0.012')
-            counts = [int(base.records.get("count", 10))] + [int(v) for g in fs if g.name == "records.count"
-                                                               for v in g.values]
+            # one at a time, a seed's setting runs at the base count; a design crosses it with every count
+            counts = [int(base.records.get("count", 10))] + ([] if design_kind == "oat" else [
+                int(v) for g in fs if g.name == "records.count" for v in g.values])
             seeds = list(dict.fromkeys([int(base.records.get("seed", 1))] + [int(v) for v in f.values]))
             why = engine.shared_records(seeds, max(counts), len(base.levels))
             if why:
@@ -371,7 +372,7 @@ def _run_settings(ex, base: S.StudySpec, settings: list, fmap: dict, out: Path, 
         spec = setting_spec(base, st, fmap, out / "topologies")
         t1 = time.perf_counter()
         try:
-            summ = S.run_study(spec, runs, resume=True, quiet=quiet, executor=ex)
+            summ = S.run_study(spec, runs, resume=True, quiet=quiet, executor=ex, rk4_check=False)
         except BridgegenError as exc:
             mine = _user_error(exc, spec, user_topology, st)
             if mine is None:

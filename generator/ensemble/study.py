@@ -568,6 +568,15 @@ def check_records(spec: StudySpec, files, models: dict) -> dict:
             raise RecordError(f"{f}: every sample is zero: the record cannot be scaled to the study's PGA levels")
         part[f] = {"samples_sha256": engine.samples_sha(r.acc), "shape": list(np.shape(r.acc)), "dt": r.dt,
                    "t0": r.t0}
+    # two files of one record (a copy, with or without another header) would count twice in every mean
+    # and Gumbel fit (red team P: b.txt = c.txt, both used, no warning)
+    seen: dict = {}
+    for f, fp in part.items():
+        key = (fp["samples_sha256"], tuple(fp["shape"]), fp["dt"], fp["t0"])
+        if key in seen:
+            raise RecordError(f"{f} and {seen[key]} hold the same record (the same samples, dt and start time): it "
+                              "would count twice in every statistic; remove one")
+        seen[key] = f
     return part
 
 
@@ -731,7 +740,7 @@ def _integrator(spec: StudySpec) -> dict:
 _BUILT: dict = {}
 
 
-def _build_models(spec: StudySpec, store: Path, ex: parallel.Executor | None = None) -> dict:
+def _build_models(spec: StudySpec, store: Path, ex: parallel.Executor | None = None, rk4_check: bool = True) -> dict:
     """Build every variant once (at once on ``ex``'s pool workers when the cache lacks them,
     :func:`.build_model.build_models`; the analyses' workers load the libraries without
     deriving); returns variant -> model info with the model hash and the full parameter vector."""
@@ -759,7 +768,8 @@ def _build_models(spec: StudySpec, store: Path, ex: parallel.Executor | None = N
                           "name": cm.name, "supports": list(cm.ir.supports) if cm.ir.multi else None}
         known |= set(cm.param_names)
         _check_pairs(spec, cm)
-        _check_rk4(spec, cm, p)
+        if rk4_check:
+            _check_rk4(spec, cm, p)
         missing = [o for o in spec.outputs if o not in cm.output_names]
         if missing:          # before any analysis runs (they would all fail)
             raise StudyError(f"{spec.file}: study.outputs: '{missing[0]}' is not an output of {cm.name}; outputs: "
@@ -957,7 +967,8 @@ def _enospc(exc: OSError) -> bool:
 
 def run_study(spec: StudySpec, out: str | Path, workers: int | None = None, dask: str | None = None,
               resume: bool = False, quiet: bool = False, max_tasks: int | None = None,
-              force: bool = False, executor: parallel.Executor | None = None, keep_mark: bool = False) -> dict:
+              force: bool = False, executor: parallel.Executor | None = None, keep_mark: bool = False,
+              rk4_check: bool = True) -> dict:
     """Run (or resume) a study and write its store, statistics and reports.
 
     Every analysis is stored under its fingerprint as soon as it finishes (a row of the open batch);
@@ -968,10 +979,13 @@ def run_study(spec: StudySpec, out: str | Path, workers: int | None = None, dask
     and calibrate run many studies on one), else one is opened for ``workers`` / ``dask``.
     ``keep_mark``: leave the mark of the writing phase (``store/writing_tables``) for the caller,
     which writes more (the CLI's figures, a reproduction's comparison) and then calls
-    :func:`done_writing`."""
+    :func:`done_writing`. ``rk4_check``: refuse an RK4 step above a model's stable step before any
+    analysis (a study); False for a setting of sensitivity or a point of calibrate, whose failed
+    analyses are reported with the setting and the run goes on (review R: the refusal ended the
+    whole run at its first such setting)."""
     out = Path(out)
     with _study_lock(out), _disk_full(out):
-        return _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force, executor, keep_mark)
+        return _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force, executor, keep_mark, rk4_check)
 
 
 def done_writing(out: str | Path) -> None:
@@ -999,7 +1013,8 @@ def _study_lock(out: Path):
         lock.release()                         # once only: release() is a no-op when not held
 
 
-def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force, executor=None, keep_mark=False) -> dict:
+def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force, executor=None, keep_mark=False,
+                rk4_check=True) -> dict:
     t_all = time.perf_counter()
     workers = workers or os.cpu_count() or 1
     run_id = f"{os.getpid()}-{time.time_ns()}"
@@ -1009,7 +1024,7 @@ def _run_locked(spec, out, workers, dask, resume, quiet, max_tasks, force, execu
     kind, n_workers = ex.kind, (ex.n_workers() if ex.kind != "serial" else 1)
     ctx: dict = {"tasks": []}
     try:
-        ctx.update(_prepare(spec, out, resume, force, ex))
+        ctx.update(_prepare(spec, out, resume, force, ex, rk4_check))
         rec_files, n_rec = _records_phase(spec, out, ex, ctx, run_id, quiet)
         todo = _plan_phase(spec, out, ctx, rec_files, n_rec, quiet)
         _analyses_phase(out, ex, ctx, todo[:max_tasks] if max_tasks is not None else todo, run_id, quiet)
@@ -1036,7 +1051,7 @@ def _close_store(ctx: dict, quiet: bool = False) -> None:
         ctx.pop("store").close(quiet)
 
 
-def _prepare(spec: StudySpec, out: Path, resume: bool, force: bool, ex=None) -> dict:
+def _prepare(spec: StudySpec, out: Path, resume: bool, force: bool, ex=None, rk4_check: bool = True) -> dict:
     """Before any executor: clean a killed run's temporaries, build the models, check a folder
     source's records, compare with the store already in OUT; returns the run's context."""
     S = _store_dirs(out)
@@ -1050,16 +1065,6 @@ def _prepare(spec: StudySpec, out: Path, resume: bool, force: bool, ex=None) -> 
             what = "no such folder" if not Path(path).is_dir() else (
                 f"no record files (pattern '{spec.records.get('pattern', '*.txt, *.AT2, *.at2')}')")
             raise StudyError(f"{spec.file or 'study'}: records.path = '{path}': {what}")
-        # two copies of one record would count twice in every mean and Gumbel fit (red team P: b.txt = c.txt,
-        # both used, no warning)
-        seen: dict = {}
-        for f in files:
-            h = _file_sha(f)
-            if h in seen:
-                raise StudyError(f"{spec.file or 'study'}: records.path = '{spec.records['path']}': {f} and "
-                                 f"{seen[h]} are the same file's bytes: one record would count twice in every "
-                                 "statistic; remove one")
-            seen[h] = f
         # --force clears OUT's store, records, tables and figures: never the study's own records,
         # whether records.path or the pattern reaches there, or a record is a link to a file there
         for f in files if force else ():
@@ -1077,7 +1082,7 @@ def _prepare(spec: StudySpec, out: Path, resume: bool, force: bool, ex=None) -> 
         len(clean_temp(out, recursive=False))
     timings = {}
     t0 = time.perf_counter()
-    models = _build_models(spec, S["store"], ex)
+    models = _build_models(spec, S["store"], ex, rk4_check)
     spec.models = {v: {"lib": m["lib"], "metadata_file": m["metadata_file"]} for v, m in models.items()}
     timings["models_s"] = time.perf_counter() - t0
     rec_part = None
@@ -1481,8 +1486,8 @@ def status(out: str | Path) -> tuple[str, bool]:
             changed = True
     moved = _folder_changes(m)
     if moved:
-        lines.append(f"  {moved}: --resume recomputes their analyses (the results above are of the old records: "
-                     "not complete)")
+        lines.append(f"  {moved}: --resume reads them again and recomputes the analyses of the records whose "
+                     "samples changed (not complete until it has)")
         changed = True
     if not pid and not S["writing"].exists() and not (missing or failed or corrupt) and \
             not ((out / "summary.json").is_file() and (out / "tables").is_dir()):

@@ -307,10 +307,20 @@ int block_stickslip_init_state(const double *p, double *x)
     return call_init_state(arg, res);
 }
 
+/* as the C backend: a mode value outside its element's modes (read as (int)d[i], C's truncation)
+   makes rhs, outputs and guards return -1 (review R: CasADi's NaN there gave rhs 1 and guards 0) */
+static int modes_ok(const double *d)
+{
+    if ((int)d[0] < 0 || (int)d[0] >= 3) return 0;
+    (void)d;
+    return 1;
+}
+
 int block_stickslip_rhs(double t, const double *x, const double *d, const double *p, const double *u, double *xdot)
 {
     const casadi_real *arg[5];
     casadi_real *res[1];
+    if (!modes_ok(d)) return -1;
     arg[0] = &t; arg[1] = x; arg[2] = d; arg[3] = p; arg[4] = u;
     res[0] = xdot;
     /* as the C backend: 1 when a derivative is not finite (x * 0 is NaN exactly then) */
@@ -335,6 +345,7 @@ int block_stickslip_guards(double t, const double *x, const double *d, const dou
 {
     const casadi_real *arg[5];
     casadi_real *res[1];
+    if (!modes_ok(d)) return -1;
     arg[0] = &t; arg[1] = x; arg[2] = d; arg[3] = p; arg[4] = u;
     res[0] = g;
     return call_guards(arg, res);
@@ -372,6 +383,7 @@ int block_stickslip_outputs(double t, const double *x, const double *d, const do
 {
     const casadi_real *arg[5];
     casadi_real *res[1];
+    if (!modes_ok(d)) return -1;
     arg[0] = &t; arg[1] = x; arg[2] = d; arg[3] = p; arg[4] = u;
     res[0] = y;
     if (call_outputs(arg, res)) return -1;

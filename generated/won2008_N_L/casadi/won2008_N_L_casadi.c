@@ -985,10 +985,29 @@ int won2008_N_L_init_state(const double *p, double *x)
     return call_init_state(arg, res);
 }
 
+/* as the C backend: a mode value outside its element's modes (read as (int)d[i], C's truncation)
+   makes rhs, outputs and guards return -1 (review R: CasADi's NaN there gave rhs 1 and guards 0) */
+static int modes_ok(const double *d)
+{
+    if ((int)d[0] < 0 || (int)d[0] >= 4) return 0;
+    if ((int)d[1] < 0 || (int)d[1] >= 3) return 0;
+    if ((int)d[2] < 0 || (int)d[2] >= 3) return 0;
+    if ((int)d[3] < 0 || (int)d[3] >= 4) return 0;
+    if ((int)d[4] < 0 || (int)d[4] >= 3) return 0;
+    if ((int)d[5] < 0 || (int)d[5] >= 3) return 0;
+    if ((int)d[6] < 0 || (int)d[6] >= 3) return 0;
+    if ((int)d[7] < 0 || (int)d[7] >= 2) return 0;
+    if ((int)d[8] < 0 || (int)d[8] >= 2) return 0;
+    if ((int)d[9] < 0 || (int)d[9] >= 2) return 0;
+    (void)d;
+    return 1;
+}
+
 int won2008_N_L_rhs(double t, const double *x, const double *d, const double *p, const double *u, double *xdot)
 {
     const casadi_real *arg[5];
     casadi_real *res[1];
+    if (!modes_ok(d)) return -1;
     arg[0] = &t; arg[1] = x; arg[2] = d; arg[3] = p; arg[4] = u;
     res[0] = xdot;
     /* as the C backend: 1 when a derivative is not finite (x * 0 is NaN exactly then) */
@@ -1025,6 +1044,7 @@ int won2008_N_L_guards(double t, const double *x, const double *d, const double 
 {
     const casadi_real *arg[5];
     casadi_real *res[1];
+    if (!modes_ok(d)) return -1;
     arg[0] = &t; arg[1] = x; arg[2] = d; arg[3] = p; arg[4] = u;
     res[0] = g;
     return call_guards(arg, res);
@@ -1079,6 +1099,7 @@ int won2008_N_L_outputs(double t, const double *x, const double *d, const double
 {
     const casadi_real *arg[5];
     casadi_real *res[1];
+    if (!modes_ok(d)) return -1;
     arg[0] = &t; arg[1] = x; arg[2] = d; arg[3] = p; arg[4] = u;
     res[0] = y;
     if (call_outputs(arg, res)) return -1;
