@@ -31,6 +31,7 @@ CPU-bound Python.
 """
 from __future__ import annotations
 
+import asyncio
 import ctypes
 import hashlib
 import json
@@ -61,6 +62,9 @@ DASK_CONFIG_ALLOWED = ("distributed.comm.timeouts.", "distributed.comm.retry.", 
                        "distributed.comm.require-encryption")
 KILLED_MSG = ("a worker process died (killed or out of memory); the finished tasks are stored, --resume "
               "continues")
+DASK_SCATTER_S = 120                 # s: the longest a scatter of a model bundle or a record may take
+LOST_MSG = ("the Dask cluster lost a worker or the scheduler while data went to the workers ({why}); the "
+            "finished tasks are stored, --resume continues")
 
 _PARENT: int | None = None
 
@@ -169,8 +173,15 @@ class Executor:
         if self.kind != "dask":
             return value
         if key not in self._shared:
-            # in a list: Dask scatters a dict's values under the dict's keys (two models' 'lib_bytes' would collide)
-            self._shared[key] = self.ex.scatter([value], broadcast=True, hash=False)[0]
+            # in a list: Dask scatters a dict's values under the dict's keys (two models' 'lib_bytes' would collide).
+            # A broadcast to a worker that died waited for it for ever (red team S: the client hung on
+            # 'analyses: 108/540' for 10 minutes), or failed with a closed stream or a KeyError naming the
+            # worker's address (exit 3): bounded, and said as a lost worker, as a cancelled task is
+            try:
+                self._shared[key] = self.ex.scatter([value], broadcast=True, hash=False, timeout=DASK_SCATTER_S)[0]
+            except (OSError, TimeoutError, KeyError, CancelledError, asyncio.CancelledError) as exc:
+                why = " ".join(f"{type(exc).__name__}: {exc}".split())[:160]
+                raise StudyError(LOST_MSG.format(why=why)) from None
         return self._shared[key]
 
     def map(self, fn, argsets, on_done, window: int | None = None, batch: int = 1) -> None:
@@ -236,8 +247,8 @@ class Executor:
                                  "in turn; the finished tasks are stored, --resume continues") from None
             except CancelledError as exc:
                 # red team: a worker killed mid-run took the last copy of a shared model bundle (Dask's
-                # memory manager trims broadcast copies to one), and the tasks that named it were cancelled:
-                # an internal error, exit 3. Said as what it is; the store holds every finished task
+                # memory manager trims broadcast copies to one), and the tasks that named it were cancelled
+                # (it read as an internal error). Said as what it is, exit 2; the store holds every finished task
                 raise StudyError(f"a Dask worker was lost with data the remaining tasks need ({type(exc).__name__}: "
                                  f"{' '.join(str(exc).split())[:160]}); the finished tasks are stored, --resume "
                                  "continues") from None
@@ -292,6 +303,18 @@ class Executor:
             self.close()
         else:
             self.kill()
+
+
+def _quiet_dask() -> None:
+    """distributed's own reports off the user's terminal: the client's logged tracebacks when the
+    scheduler goes (red team S: two of them above bridgegen's one line) and the version table of
+    packages bridgegen does not use on the workers (pandas on the client only, printed under -q);
+    the workers' software that matters is checked by bridgegen's own stamp (software_stamp)."""
+    import logging
+    import warnings
+    from distributed.versions import VersionMismatchWarning
+    logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
+    warnings.filterwarnings("ignore", category=VersionMismatchWarning)
 
 
 def _dask_client(dask: str, workers: int):
@@ -377,6 +400,7 @@ def open_executor(workers: int, dask: str | None = None) -> Executor:
         raise StudyError("--dask: empty; give a scheduler address (tcp://host:8786), a scheduler or Dask "
                          "configuration file, or 'local'")
     if dask:
+        _quiet_dask()
         client, cluster = _dask_client(dask, workers)
         return Executor("dask", client, workers, cluster)
     if workers <= 1:
