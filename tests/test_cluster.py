@@ -226,8 +226,9 @@ def test_a_worker_killed_mid_run_loses_nothing(cluster, pool_run):
 def test_a_scatter_to_a_lost_worker_stops_in_one_line(exc):
     """Red team S: the broadcast scatter of a record to a worker that had just died waited for ever
     (the client hung on 'analyses: 108/540' for 10 minutes), or ended as 'Stream is closed'
-    (exit 2, no word of a worker) or an internal KeyError (exit 3). The scatter is bounded
-    (DASK_SCATTER_S) and each of its failures is the lost-worker line that --resume continues."""
+    (exit 2, no word of a worker) or an internal KeyError (exit 3). The scatter goes to one worker
+    (no broadcast, whose replication waited for the dead worker) and each of its failures is the
+    lost-worker line that --resume continues."""
     from generator.common import parallel
     from generator.common.errors import StudyError
     seen = {}
@@ -240,4 +241,4 @@ def test_a_scatter_to_a_lost_worker_stops_in_one_line(exc):
     with pytest.raises(StudyError, match=r"^the Dask cluster lost a worker or the scheduler while data went to the "
                                          r"workers \(.*\); the finished tasks are stored, --resume continues$"):
         ex.share("record-1", b"data")
-    assert seen == {"broadcast": True, "timeout": parallel.DASK_SCATTER_S}
+    assert seen == {"broadcast": False, "timeout": parallel.DASK_SCATTER_S}

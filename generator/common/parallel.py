@@ -174,11 +174,13 @@ class Executor:
             return value
         if key not in self._shared:
             # in a list: Dask scatters a dict's values under the dict's keys (two models' 'lib_bytes' would collide).
-            # A broadcast to a worker that died waited for it for ever (red team S: the client hung on
-            # 'analyses: 108/540' for 10 minutes), or failed with a closed stream or a KeyError naming the
-            # worker's address (exit 3): bounded, and said as a lost worker, as a cancelled task is
+            # To one worker, not broadcast: a broadcast's replication to a worker that had died waited for it
+            # for ever, whatever its timeout (red team S: the client hung on 'analyses: 108/540' for 10
+            # minutes; Dask's memory manager trimmed the broadcast copies to one within seconds anyway, so
+            # every other worker fetched its copy from that one as it does now). A scatter that fails (a
+            # closed stream, a KeyError naming a dead worker's address: exit 3) is said as a lost worker
             try:
-                self._shared[key] = self.ex.scatter([value], broadcast=True, hash=False, timeout=DASK_SCATTER_S)[0]
+                self._shared[key] = self.ex.scatter([value], hash=False, timeout=DASK_SCATTER_S)[0]
             except (OSError, TimeoutError, KeyError, CancelledError, asyncio.CancelledError) as exc:
                 why = " ".join(f"{type(exc).__name__}: {exc}".split())[:160]
                 raise StudyError(LOST_MSG.format(why=why)) from None
