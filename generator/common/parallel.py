@@ -35,12 +35,14 @@ import asyncio
 import ctypes
 import hashlib
 import json
+import logging
 import multiprocessing as mp
 import os
 import platform
 import signal
 import sys
 import threading
+import warnings
 from concurrent.futures import FIRST_COMPLETED, CancelledError, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -50,6 +52,7 @@ from .lazy import lazy
 from .version import __version__
 
 distributed = lazy("distributed")
+dask_versions = lazy("distributed.versions")
 dask_config = lazy("dask.config")
 _numpy = lazy("numpy")
 
@@ -312,11 +315,8 @@ def _quiet_dask() -> None:
     scheduler goes (red team S: two of them above bridgegen's one line) and the version table of
     packages bridgegen does not use on the workers (pandas on the client only, printed under -q);
     the workers' software that matters is checked by bridgegen's own stamp (software_stamp)."""
-    import logging
-    import warnings
-    from distributed.versions import VersionMismatchWarning
     logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
-    warnings.filterwarnings("ignore", category=VersionMismatchWarning)
+    warnings.filterwarnings("ignore", category=dask_versions.VersionMismatchWarning)
 
 
 def _dask_client(dask: str, workers: int):
