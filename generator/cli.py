@@ -276,8 +276,11 @@ def cmd_generate(a) -> int:
     c_code.write_folder(files, out)
     # files of an earlier generate into this folder (another model, the other backend) are left as
     # they are, but said (red team Q: two_masses_gap.* and an old casadi/ stayed beside sdof's files)
-    others = sorted(str(f.relative_to(out)) for f in out.rglob("*")
-                    if f.is_file() and str(f.relative_to(out)).replace(os.sep, "/") not in files)
+    # the folder's own files and its casadi/ (where generate writes), not a walk of whatever tree -o names
+    # (a careless -o ~ would read the whole home folder)
+    near = [f for f in out.iterdir() if f.is_file()] + \
+        ([f for f in (out / "casadi").rglob("*") if f.is_file()] if (out / "casadi").is_dir() else [])
+    others = sorted(str(f.relative_to(out)) for f in near if f.relative_to(out).as_posix() not in files)
     if others:
         print(f"bridgegen generate: note: {out}/ also holds {len(others)} file(s) this run did not write ("
               f"{', '.join(printable(o) for o in others[:4])}{', ...' if len(others) > 4 else ''}): an earlier "

@@ -796,7 +796,9 @@ def _check_rk4(spec: StudySpec, cm, p) -> None:
     if it["method"] != "rk4":
         return
     opts = runtime.Options(method="rk4", dt=it["dt"], hmax=it["hmax"])
-    dt_rec = float(spec.records.get("dt", 0.01)) if spec.records.get("source") == "simqke" else math.inf
+    # a SIMQKE suite's interval as its records are drawn (the recipe's default, not a second copy of it)
+    dt_rec = engine.simqke_recipe(spec.records, spec.levels, 0, 0)["dt"] if spec.records.get("source") == "simqke" \
+        else math.inf
     try:
         runtime._check_rk4_step(cm, p, opts, 0.0, cm.init_state(p), None, dt_rec)
     except IntegrationError as exc:
